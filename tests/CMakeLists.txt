@@ -1,0 +1,17 @@
+include(GoogleTest)
+
+# A unit test of ours: `mapserver_test(name SOURCES ... LIBS ...)`, registered with ctest.
+# Tests find the shared real data through MAPSERVER_DATA_DIR (read in place).
+function(mapserver_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  mapserver_warnings(${name})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} mapserver_testdata GTest::gtest GTest::gtest_main)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
+    PROPERTIES ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR};MAPSERVER_BIN_DIR=${CMAKE_BINARY_DIR}/bin")
+endfunction()
+
+add_subdirectory(testdata)
+add_subdirectory(core)
+add_subdirectory(readers)
+add_subdirectory(integration)
