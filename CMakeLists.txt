@@ -10,6 +10,7 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_SOURCE_DIR}/cmake /usr/share/cmake/geographiclib)
 
 option(MAPSERVER_BUILD_TESTS "Build the unit and integration tests" ON)
+option(MAPSERVER_BUILD_SERVER "Build the API, server and client (off: core, readers and their tests only)" ON)
 option(MAPSERVER_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 
 include(MapserverTargets)
@@ -34,13 +35,15 @@ endif()
 # Where tests and tools find the shared real data (read in place, never copied).
 set(MAPSERVER_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Folder of the shared real data sets")
 
-add_subdirectory(proto)
 add_subdirectory(server/core)
 add_subdirectory(readers)
-add_subdirectory(storage)
-add_subdirectory(server/api)
-add_subdirectory(server)
-add_subdirectory(client)
+if(MAPSERVER_BUILD_SERVER)
+  add_subdirectory(proto)
+  add_subdirectory(storage)
+  add_subdirectory(server/api)
+  add_subdirectory(server)
+  add_subdirectory(client)
+endif()
 
 if(MAPSERVER_BUILD_TESTS)
   enable_testing()
