@@ -1,0 +1,1 @@
+mapserver_test(ray_tracer_test SOURCES ray_tracer_test.cc LIBS mapserver_core)
