@@ -4,3 +4,4 @@ mapserver_library(mapserver_core SOURCES
   dynamic_probabilities.cc
 )
 target_link_libraries(mapserver_core PUBLIC Eigen3::Eigen)
+add_subdirectory(mapping)

@@ -1,0 +1,11 @@
+# The multi-class mapping engine (thesis ch. 6, 7). No gRPC, no storage.
+mapserver_library(mapserver_mapping SOURCES
+  break_points.cc
+  break_point_eval.cc
+  map_config.cc
+  cell.cc
+  block.cc
+  scan_scratch.cc
+  multi_class_map.cc
+)
+target_link_libraries(mapserver_mapping PUBLIC mapserver_core Threads::Threads)

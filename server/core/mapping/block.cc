@@ -1,0 +1,120 @@
+#include "server/core/mapping/block.h"
+
+#include <limits>
+
+namespace mapserver::mapping {
+namespace {
+
+constexpr uint32_t kCompactLimit = std::numeric_limits<uint16_t>::max() - 1;
+
+bool RichCanCompact(const RichCell& r) {
+  return r.MissOnly() && r.totals().misses <= static_cast<float>(kCompactLimit) &&
+         r.segment_count() <= kCompactLimit;
+}
+
+}  // namespace
+
+void Block::InsertNewCells(const std::array<uint64_t, kBitmapWords>& touched) {
+  std::array<uint64_t, kBitmapWords> added{};
+  size_t n_added = 0;
+  for (size_t w = 0; w < kBitmapWords; ++w) {
+    added[w] = touched[w] & ~known_[w];
+    n_added += static_cast<size_t>(std::popcount(added[w]));
+  }
+  if (n_added == 0) return;
+  std::vector<Slot> merged;
+  merged.reserve(slots_.size() + n_added);
+  size_t old_rank = 0;
+  for (size_t w = 0; w < kBitmapWords; ++w) {
+    uint64_t bits = known_[w] | added[w];
+    while (bits != 0) {
+      const int b = std::countr_zero(bits);
+      bits &= bits - 1;
+      if ((added[w] >> b) & 1u) {
+        merged.push_back(Slot{});
+      } else {
+        merged.push_back(slots_[old_rank++]);
+      }
+    }
+    known_[w] |= added[w];
+  }
+  slots_ = std::move(merged);
+}
+
+uint32_t Block::AllocateRich(RichCell&& cell) {
+  if (!free_rich_.empty()) {
+    const uint32_t i = free_rich_.back();
+    free_rich_.pop_back();
+    rich_[i] = std::move(cell);
+    return i;
+  }
+  rich_.push_back(std::move(cell));
+  return static_cast<uint32_t>(rich_.size() - 1);
+}
+
+void Block::FreeRich(uint32_t index) {
+  rich_[index] = RichCell{};
+  free_rich_.push_back(index);
+}
+
+uint32_t Block::Apply(const ScanBlockUpdate& update, uint32_t scan, uint64_t version,
+                      const MapConfig& config) {
+  InsertNewCells(update.touched);
+  uint32_t breaks = 0;
+  size_t word_rank = 0;
+  for (size_t w = 0; w < kBitmapWords; ++w) {
+    uint64_t bits = update.touched[w];
+    while (bits != 0) {
+      const int b = std::countr_zero(bits);
+      bits &= bits - 1;
+      const uint32_t local = static_cast<uint32_t>(w * 64 + static_cast<size_t>(b));
+      const uint64_t below = (uint64_t{1} << b) - 1;
+      Slot& slot = slots_[word_rank + static_cast<size_t>(std::popcount(known_[w] & below))];
+      if (!slot.is_rich() && update.hit_slot[local] == ScanBlockUpdate::kNoHit) {
+        // The common case: a ray passed through a cell that has only seen misses.
+        CompactCell& c = slot.compact;
+        const MissAccumulator& m = update.cells[local];
+        const auto misses = static_cast<uint32_t>(m.misses);
+        if (c.scans + 1u <= kCompactLimit && c.misses + misses <= kCompactLimit) {
+          c.misses = static_cast<uint16_t>(c.misses + misses);
+          c.scans = static_cast<uint16_t>(c.scans + 1);
+          c.length_m += m.length_m;
+          continue;
+        }
+      }
+      const ScanCellUpdate u = update.CellUpdate(local);
+      if (!slot.is_rich()) {
+        CompactCell& c = slot.compact;
+        RichCell r = RichCell::FromCompact(c, config.measurement);
+        breaks += r.Push(u, scan, config) ? 1u : 0u;
+        if (RichCanCompact(r)) {
+          c = r.ToCompact();
+        } else {
+          slot = Slot::Rich(AllocateRich(std::move(r)));
+        }
+        continue;
+      }
+      const uint32_t index = slot.rich_index();
+      RichCell& r = rich_[index];
+      breaks += r.Push(u, scan, config) ? 1u : 0u;
+      if (RichCanCompact(r)) {
+        const CompactCell c = r.ToCompact();
+        FreeRich(index);
+        slot.compact = c;
+      }
+    }
+    word_rank += static_cast<size_t>(std::popcount(known_[w]));
+  }
+  version_ = version;
+  last_scan_ = scan;
+  return breaks;
+}
+
+size_t Block::MemoryBytes() const {
+  size_t bytes = sizeof(Block) + slots_.capacity() * sizeof(Slot) +
+                 rich_.capacity() * sizeof(RichCell) + free_rich_.capacity() * sizeof(uint32_t);
+  for (const RichCell& r : rich_) bytes += r.HeapBytes();
+  return bytes;
+}
+
+}  // namespace mapserver::mapping

@@ -1,0 +1,102 @@
+// The persistent 3D multi-class grid map of one map id (thesis ch. 6, 7; DESIGN §4-5):
+// sparse hashed blocks of cells in the map frame (ENU), each cell with reflectance, a histogram
+// over {static, movable, moving, miss} and per-cell break points.
+//
+// Thread-safety: all methods are safe to call concurrently. Scans are traced without any lock
+// (Prepare), and committed one at a time in the order Commit is entered, so concurrent
+// integration gives the map of integrating the scans sequentially in commit order. A commit
+// holds each block's lock only while that block is updated; readers take block locks shared,
+// so they never see a half-updated cell and never hold up a writer for more than one block.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <atomic>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <shared_mutex>
+#include <unordered_map>
+#include <vector>
+
+#include "server/core/mapping/block.h"
+#include "server/core/mapping/map_config.h"
+#include "server/core/mapping/scan_scratch.h"
+#include "server/core/status.h"
+
+namespace mapserver::mapping {
+
+struct IntegrationStats {
+  uint32_t scan = 0;  // index this scan got in the map (1-based)
+  uint64_t version = 0;
+  TraceCounts rays;
+  size_t blocks_touched = 0;
+  size_t cells_touched = 0;
+  size_t cells_with_breaks = 0;
+};
+
+struct CellReading {
+  CellIndex cell;
+  Eigen::Vector3f center_m;  // map frame
+  CellEstimate estimate;
+};
+
+struct RegionFilter {
+  float min_reflectance = 0.5f;
+  // Bit i set: keep cells whose most likely type is DynamicType(i).
+  uint8_t type_mask = 0b111;
+};
+
+struct MapStats {
+  size_t blocks = 0;
+  size_t known_cells = 0;
+  size_t rich_cells = 0;
+  size_t memory_bytes = 0;  // everything the map holds (blocks, cells, index)
+  uint32_t scans = 0;
+  uint64_t version = 0;
+};
+
+class MultiClassMap {
+ public:
+  static StatusOr<std::unique_ptr<MultiClassMap>> Create(const MapConfig& config);
+
+  const MapConfig& config() const { return config_; }
+
+  // Traces a scan into `scratch` (one per thread; reused across scans). Reads nothing of the map.
+  void Prepare(const ScanInput& input, ScanScratch& scratch) const;
+  // Prepare on scratches.size() threads; the result is in scratches[0].
+  void PrepareParallel(const ScanInput& input, std::span<ScanScratch> scratches) const;
+  // Applies a prepared scan; the commit uses `threads` threads on disjoint blocks.
+  IntegrationStats Commit(const ScanScratch& scratch, int threads = 1);
+  // Prepare + Commit with scratch owned by the map (serialised with other Integrate calls).
+  IntegrationStats Integrate(const ScanInput& input, int threads = 1);
+
+  // Known cells inside `box_map` passing `filter`, in block order.
+  std::vector<CellReading> ReadRegion(const Eigen::AlignedBox3d& box_map,
+                                      const RegionFilter& filter) const;
+  std::optional<CellEstimate> ReadCell(const CellIndex& cell) const;
+  // Calls f(block) for every block under the block's shared lock, in unspecified order.
+  void ForEachBlock(const std::function<void(const Block&)>& f) const;
+  Eigen::Vector3f CellCenter(const CellIndex& c) const;
+  CellIndex CellOfPoint(const Eigen::Vector3d& p_map) const;
+
+  MapStats Stats() const;
+  uint32_t scan_count() const { return scans_.load(); }
+  uint64_t version() const { return version_.load(); }
+
+ private:
+  explicit MultiClassMap(const MapConfig& config) : config_(config) {}
+  Block* GetOrCreateBlock(const BlockCoord& b);
+  const Block* FindBlock(const BlockCoord& b) const;
+
+  const MapConfig config_;
+  std::mutex commit_mutex_;     // serialises commits (scan order)
+  std::mutex integrate_mutex_;  // guards own_scratch_
+  std::vector<ScanScratch> own_scratch_;
+  mutable std::shared_mutex blocks_mutex_;  // guards the block index (not the blocks' cells)
+  std::unordered_map<BlockKey, std::unique_ptr<Block>> blocks_;
+  std::atomic<uint32_t> scans_{0};
+  std::atomic<uint64_t> version_{0};
+};
+
+}  // namespace mapserver::mapping

@@ -1,0 +1,247 @@
+// mapbench: speed and memory benchmarks of the mapping engine, each measured against a peer run
+// in the same process on the same input (OctoMap), printed as JSON with --json.
+//
+//   mapbench integrate [--scan FILE] [--labels FILE] [--resolutions 0.2,0.1] [--repeat 3] --json
+//   mapbench soak [--scans 10000] --json
+#include <octomap/OcTree.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "readers/kitti_odometry.h"
+#include "readers/kitti_velodyne.h"
+#include "readers/semantic_kitti.h"
+#include "server/core/mapping/multi_class_map.h"
+
+namespace mapserver {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+double MsSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0 : v[v.size() / 2];
+}
+
+std::string DefaultDataDir() {
+  if (const char* d = std::getenv("MAPSERVER_DATA_DIR")) return d;
+  return MAPSERVER_DEFAULT_DATA_DIR;
+}
+
+int Fail(const Status& s) {
+  std::cerr << "mapbench: " << s.ToString() << "\n";
+  return 1;
+}
+
+// Per-point probabilities from SemanticKITTI labels (certain), or all static without labels.
+std::vector<DynamicProbabilities> ProbabilitiesFromLabels(const std::string& labels_path, size_t n) {
+  std::vector<DynamicProbabilities> probs;
+  if (labels_path.empty() || !std::filesystem::exists(labels_path)) return probs;
+  auto labels = readers::ReadSemanticKittiLabels(labels_path, n);
+  if (!labels.ok()) return probs;
+  probs.reserve(n);
+  for (const readers::SemanticLabel& l : *labels) {
+    probs.push_back(
+        DynamicProbabilities::Certain(readers::DynamicTypeOfSemanticClass(l.semantic_class)));
+  }
+  return probs;
+}
+
+json RunOurs(const mapping::MapConfig& config, const mapping::ScanInput& input, int threads,
+             int repeat) {
+  std::vector<double> ms;
+  mapping::MapStats stats;
+  mapping::IntegrationStats last;
+  for (int r = 0; r < repeat; ++r) {
+    auto map = std::move(*mapping::MultiClassMap::Create(config));
+    const auto t0 = Clock::now();
+    last = map->Integrate(input, threads);
+    ms.push_back(MsSince(t0));
+    stats = map->Stats();
+  }
+  return {{"ms_per_scan", Median(ms)},
+          {"ms_runs", ms},
+          {"threads", threads},
+          {"map_bytes", stats.memory_bytes},
+          {"known_cells", stats.known_cells},
+          {"rich_cells", stats.rich_cells},
+          {"blocks", stats.blocks},
+          {"bytes_per_known_cell",
+           stats.known_cells ? static_cast<double>(stats.memory_bytes) / stats.known_cells : 0.0},
+          {"rays", last.rays.rays},
+          {"hits", last.rays.hits},
+          {"clipped", last.rays.clipped},
+          {"cell_steps", last.rays.steps},
+          {"cells_touched", last.cells_touched},
+          {"cells_with_breaks", last.cells_with_breaks}};
+}
+
+json RunOctomap(const Scan& scan, double resolution, double max_range, int repeat) {
+  octomap::Pointcloud pc;
+  pc.reserve(scan.size());
+  for (const PointXYZI& p : scan.points_sensor) pc.push_back(p.x, p.y, p.z);
+  std::vector<double> ms;
+  size_t bytes = 0, leaves = 0, nodes = 0;
+  for (int r = 0; r < repeat; ++r) {
+    octomap::OcTree tree(resolution);
+    const auto t0 = Clock::now();
+    tree.insertPointCloud(pc, octomap::point3d(0, 0, 0), max_range);
+    ms.push_back(MsSince(t0));
+    bytes = tree.memoryUsage();
+    leaves = tree.getNumLeafNodes();
+    nodes = tree.size();
+  }
+  return {{"ms_per_scan", Median(ms)}, {"ms_runs", ms}, {"memory_usage_bytes", bytes},
+          {"leaf_nodes", leaves}, {"nodes", nodes}};
+}
+
+int Integrate(const std::string& scan_path, const std::string& labels_path,
+              const std::vector<double>& resolutions, double max_range, int repeat,
+              int octomap_repeat, bool as_json) {
+  auto scan = readers::ReadKittiVelodyneBin(scan_path);
+  if (!scan.ok()) return Fail(scan.status());
+  const auto probs = ProbabilitiesFromLabels(labels_path, scan->size());
+  mapping::ScanInput input;
+  input.points_sensor = scan->points_sensor;
+  input.probabilities = probs;
+  json out = {{"benchmark", "integrate"},
+              {"scan", scan_path},
+              {"points", scan->size()},
+              {"probabilities", probs.empty() ? "all static" : "SemanticKITTI labels (certain)"},
+              {"max_range_m", max_range},
+              {"peer", "octomap::OcTree::insertPointCloud (liboctomap 1.9), same scan, resolution, range"},
+              {"results", json::array()}};
+  for (double res : resolutions) {
+    mapping::MapConfig config;
+    config.voxel_size_m = res;
+    config.max_range_m = max_range;
+    const json one = RunOurs(config, input, 1, repeat);
+    const json two = RunOurs(config, input, 2, repeat);
+    const json om = RunOctomap(*scan, res, max_range, octomap_repeat);
+    const double om_ms = om["ms_per_scan"].get<double>();
+    json r = {{"voxel_size_m", res},
+              {"ours_1_thread", one},
+              {"ours_2_threads", two},
+              {"octomap", om},
+              {"speedup_vs_octomap_1_thread", om_ms / one["ms_per_scan"].get<double>()},
+              {"speedup_vs_octomap_2_threads", om_ms / two["ms_per_scan"].get<double>()},
+              {"memory_ratio_ours_over_octomap",
+               one["map_bytes"].get<double>() / om["memory_usage_bytes"].get<double>()}};
+    out["results"].push_back(r);
+    if (!as_json) {
+      std::printf("%.2f m: ours %.1f ms (1 thread), %.1f ms (2 threads); octomap %.1f ms; "
+                  "speed-up %.1fx / %.1fx; memory ours %zu B vs octomap %zu B (ratio %.2f)\n",
+                  res, one["ms_per_scan"].get<double>(), two["ms_per_scan"].get<double>(), om_ms,
+                  r["speedup_vs_octomap_1_thread"].get<double>(),
+                  r["speedup_vs_octomap_2_threads"].get<double>(), one["map_bytes"].get<size_t>(),
+                  om["memory_usage_bytes"].get<size_t>(),
+                  r["memory_ratio_ours_over_octomap"].get<double>());
+    }
+  }
+  if (as_json) std::cout << out.dump(2) << "\n";
+  return 0;
+}
+
+// Integrates the real frames of kitti00-semantic-mini (with their poses) over and over.
+int Soak(const std::string& data_dir, int scans, double resolution, bool as_json) {
+  const std::string root = data_dir + "/kitti00-semantic-mini";
+  auto poses = readers::ReadKittiOdometryPoses(root + "/poses.txt");
+  if (!poses.ok()) return Fail(poses.status());
+  auto calib = readers::ReadKittiOdometryCalib(root + "/calib.txt");
+  if (!calib.ok()) return Fail(calib.status());
+  const auto lidar = readers::LidarPosesFromCameraPoses(*poses, calib->T_cam0_velo);
+  std::vector<Scan> frames;
+  std::vector<std::vector<DynamicProbabilities>> probs;
+  for (size_t i = 0; i < lidar.size(); ++i) {
+    char name[64];
+    std::snprintf(name, sizeof(name), "/velodyne/%06zu.bin", i);
+    auto s = readers::ReadKittiVelodyneBin(root + name);
+    if (!s.ok()) return Fail(s.status());
+    std::snprintf(name, sizeof(name), "/labels/%06zu.label", i);
+    probs.push_back(ProbabilitiesFromLabels(root + name, s->size()));
+    frames.push_back(std::move(*s));
+  }
+  mapping::MapConfig config;
+  config.voxel_size_m = resolution;
+  auto map = std::move(*mapping::MultiClassMap::Create(config));
+  json checkpoints = json::array();
+  const auto t0 = Clock::now();
+  int next = 10;
+  for (int k = 1; k <= scans; ++k) {
+    const size_t f = static_cast<size_t>(k - 1) % frames.size();
+    mapping::ScanInput in;
+    in.points_sensor = frames[f].points_sensor;
+    in.probabilities = probs[f];
+    in.T_map_sensor = lidar[f];
+    map->Integrate(in, 1);
+    if (k == next || k == scans) {
+      const mapping::MapStats st = map->Stats();
+      checkpoints.push_back({{"scans", k},
+                             {"map_bytes", st.memory_bytes},
+                             {"known_cells", st.known_cells},
+                             {"rich_cells", st.rich_cells},
+                             {"bytes_per_known_cell", static_cast<double>(st.memory_bytes) / st.known_cells},
+                             {"elapsed_s", MsSince(t0) / 1000.0}});
+      if (!as_json) std::cout << checkpoints.back().dump() << "\n";
+      if (k == next) next *= 10;
+    }
+  }
+  if (as_json) {
+    std::cout << json{{"benchmark", "soak"}, {"frames", frames.size()}, {"voxel_size_m", resolution},
+                      {"break_window", config.break_window}, {"checkpoints", checkpoints}}.dump(2)
+              << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace mapserver
+
+int main(int argc, char** argv) {
+  CLI::App app{"mapbench: benchmarks of the map server's engine against peers run in the same process"};
+  app.require_subcommand(1);
+  app.fallthrough();
+  bool as_json = false;
+  app.add_flag("--json", as_json, "Print the results as JSON");
+  const std::string data = mapserver::DefaultDataDir();
+
+  auto* integ = app.add_subcommand("integrate", "ms per scan and bytes per cell for one real scan vs OctoMap");
+  std::string scan_path = data + "/kitti00-semantic-mini/velodyne/000000.bin";
+  std::string labels_path = data + "/kitti00-semantic-mini/labels/000000.label";
+  std::vector<double> resolutions{0.2, 0.1};
+  double max_range = 80.0;
+  int repeat = 3, octomap_repeat = 1;
+  integ->add_option("--scan", scan_path, "KITTI velodyne .bin scan")->capture_default_str();
+  integ->add_option("--labels", labels_path, "SemanticKITTI .label for per-point types (optional)")->capture_default_str();
+  integ->add_option("--resolutions", resolutions, "Voxel sizes [m]")->delimiter(',')->capture_default_str();
+  integ->add_option("--max-range", max_range, "Max range [m]")->capture_default_str();
+  integ->add_option("--repeat", repeat, "Runs of ours per setting (median)")->check(CLI::PositiveNumber)->capture_default_str();
+  integ->add_option("--octomap-repeat", octomap_repeat, "Runs of OctoMap per setting (median)")->check(CLI::PositiveNumber)->capture_default_str();
+
+  auto* soak = app.add_subcommand("soak", "bytes per cell while the real frames are integrated thousands of times");
+  int scans = 10000;
+  double soak_res = 0.2;
+  soak->add_option("--scans", scans, "Scans to integrate")->check(CLI::PositiveNumber)->capture_default_str();
+  soak->add_option("--resolution", soak_res, "Voxel size [m]")->capture_default_str();
+  std::string data_dir = data;
+  soak->add_option("--data-dir", data_dir, "Shared data folder")->capture_default_str();
+
+  CLI11_PARSE(app, argc, argv);
+  if (*integ) {
+    return mapserver::Integrate(scan_path, labels_path, resolutions, max_range, repeat,
+                                octomap_repeat, as_json);
+  }
+  return mapserver::Soak(data_dir, scans, soak_res, as_json);
+}

@@ -1,0 +1,329 @@
+#include "server/core/mapping/multi_class_map.h"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <random>
+#include <thread>
+
+namespace mapserver::mapping {
+namespace {
+
+MapConfig SmallConfig(double voxel = 0.1) {
+  MapConfig c;
+  c.voxel_size_m = voxel;
+  c.max_range_m = 10.0;
+  c.min_range_m = 0.05;
+  return c;
+}
+
+std::unique_ptr<MultiClassMap> MakeMap(const MapConfig& c) {
+  auto m = MultiClassMap::Create(c);
+  EXPECT_TRUE(m.ok()) << m.status().ToString();
+  return std::move(*m);
+}
+
+ScanInput Input(const std::vector<PointXYZI>& pts, const std::vector<DynamicProbabilities>& probs = {},
+                const Transform3d& T = Transform3d::Identity()) {
+  ScanInput in;
+  in.points_sensor = pts;
+  in.probabilities = probs;
+  in.T_map_sensor = T;
+  return in;
+}
+
+TEST(MultiClassMapTest, RejectsInvalidConfig) {
+  MapConfig c;
+  c.voxel_size_m = -1;
+  auto m = MultiClassMap::Create(c);
+  ASSERT_FALSE(m.ok());
+  EXPECT_NE(m.status().message().find("voxel_size_m"), std::string::npos);
+}
+
+TEST(MultiClassMapTest, OneRayGivesMissesAlongAndAHitAtTheEnd) {
+  auto map = MakeMap(SmallConfig());
+  const std::vector<PointXYZI> pts{{1.05f, 0.05f, 0.05f, 0.f}};
+  const IntegrationStats s = map->Integrate(Input(pts));
+  EXPECT_EQ(s.scan, 1u);
+  EXPECT_EQ(s.rays.hits, 1u);
+  EXPECT_EQ(s.cells_touched, 11u);  // cells x = 0..10
+  for (int x = 0; x < 10; ++x) {
+    auto e = map->ReadCell({x, 0, 0});
+    ASSERT_TRUE(e.has_value()) << x;
+    EXPECT_EQ(e->hits, 0.f);
+    EXPECT_EQ(e->misses, 1.f);
+    EXPECT_EQ(e->reflectance_reflection, 0.f);
+  }
+  auto hit = map->ReadCell({10, 0, 0});
+  ASSERT_TRUE(hit.has_value());
+  EXPECT_EQ(hit->hits, 1.f);
+  EXPECT_EQ(hit->misses, 0.f);
+  EXPECT_FLOAT_EQ(hit->reflectance_reflection, 1.f);
+  EXPECT_EQ(hit->most_likely, DynamicType::kStatic);
+  EXPECT_EQ(hit->last_break_scan, 1u);
+  EXPECT_FALSE(map->ReadCell({11, 0, 0}).has_value());
+  EXPECT_FALSE(map->ReadCell({0, 1, 0}).has_value());
+  const MapStats st = map->Stats();
+  EXPECT_EQ(st.known_cells, 11u);
+  EXPECT_EQ(st.rich_cells, 1u);  // traversed cells stay compact
+}
+
+TEST(MultiClassMapTest, RaysBeyondMaxRangeGiveOnlyMisses) {
+  auto map = MakeMap(SmallConfig());
+  const std::vector<PointXYZI> pts{{25.f, 0.05f, 0.05f, 0.f}};
+  const IntegrationStats s = map->Integrate(Input(pts));
+  EXPECT_EQ(s.rays.clipped, 1u);
+  EXPECT_EQ(s.rays.hits, 0u);
+  EXPECT_EQ(map->Stats().rich_cells, 0u);
+  EXPECT_TRUE(map->ReadCell({99, 0, 0}).has_value());   // 9.9..10.0 m: last traversed cell
+  EXPECT_FALSE(map->ReadCell({100, 0, 0}).has_value());  // beyond max range
+}
+
+TEST(MultiClassMapTest, SkipsNonFiniteAndTooClosePoints) {
+  auto map = MakeMap(SmallConfig());
+  const float nan = std::nanf("");
+  const std::vector<PointXYZI> pts{{nan, 0, 0, 0}, {0.01f, 0, 0, 0}, {1.f, 0.05f, 0.05f, 0}};
+  const IntegrationStats s = map->Integrate(Input(pts));
+  EXPECT_EQ(s.rays.skipped, 2u);
+  EXPECT_EQ(s.rays.hits, 1u);
+}
+
+TEST(MultiClassMapTest, DynamicProbabilitiesSetTheCellType) {
+  auto map = MakeMap(SmallConfig());
+  const std::vector<PointXYZI> pts{{2.05f, 0.05f, 0.05f, 0.f}, {0.05f, 2.05f, 0.05f, 0.f}};
+  const std::vector<DynamicProbabilities> probs{{0.1f, 0.2f, 0.7f}, {0.1f, 0.8f, 0.1f}};
+  map->Integrate(Input(pts, probs));
+  auto moving = map->ReadCell({20, 0, 0});
+  auto movable = map->ReadCell({0, 20, 0});
+  ASSERT_TRUE(moving && movable);
+  EXPECT_EQ(moving->most_likely, DynamicType::kMoving);
+  EXPECT_EQ(movable->most_likely, DynamicType::kMovable);
+  EXPECT_NEAR(moving->types.p_moving, 0.7f, 1e-4);
+  // ch. 6 static reflectance counts the dynamic part of a hit as a miss.
+  EXPECT_NEAR(moving->reflectance_static, 0.1f, 1e-5);
+}
+
+TEST(MultiClassMapTest, EstimatorsOnAHandComputedCell) {
+  MapConfig c = SmallConfig(0.2);
+  c.breaks.method = BreakMethod::kNone;  // keep both scans in the cell
+  auto map = MakeMap(c);
+  // Scan 1: two hits in cell (10,0,0) (x in [2.0, 2.2)). Scan 2: three rays through it.
+  map->Integrate(Input({{2.05f, 0.05f, 0.05f, 0}, {2.15f, 0.05f, 0.05f, 0}}));
+  map->Integrate(Input({{3.05f, 0.05f, 0.05f, 0}, {3.05f, 0.06f, 0.05f, 0}, {3.05f, 0.07f, 0.05f, 0}}));
+  auto e = map->ReadCell({10, 0, 0});
+  ASSERT_TRUE(e);
+  EXPECT_FLOAT_EQ(e->hits, 2.f);
+  EXPECT_FLOAT_EQ(e->misses, 3.f);
+  EXPECT_NEAR(e->reflectance_reflection, 2.f / 5.f, 1e-6);  // eq. 7.11
+  // Each of the 3 rays travels ~0.2 m through the cell: R ~ 0.6 m, lambda = 2 / 0.6.
+  const double lambda = 2.0 / 0.6;
+  EXPECT_NEAR(e->reflectance_decay, 1.0 - std::exp(-lambda * 0.2), 2e-3);
+  // Histogram: mean of scan 1 (two static hits) and scan 2 (three misses), eq. 7.10 / 7.14.
+  const float eps = c.measurement.eps_miss, eh = c.measurement.eps_hit;
+  const float miss_bin = 0.5f * (eps / (1 + eps)) + 0.5f * (1.f / (1 + 3 * eh));
+  EXPECT_NEAR(e->reflectance_histogram, 1.f - miss_bin, 1e-5);
+}
+
+TEST(MultiClassMapTest, BreakPointResetsACellThatBecameFree) {
+  MapConfig c = SmallConfig(0.2);
+  c.breaks = {BreakMethod::kProbabilistic, 0.5f};
+  auto map = MakeMap(c);
+  const std::vector<PointXYZI> hit{{2.1f, 0.1f, 0.1f, 0}};
+  const std::vector<PointXYZI> through{{4.1f, 0.1f, 0.1f, 0}};
+  for (int i = 0; i < 10; ++i) map->Integrate(Input(hit));
+  auto occupied = map->ReadCell({10, 0, 0});
+  ASSERT_TRUE(occupied);
+  EXPECT_GT(occupied->reflectance, 0.9f);
+  for (int i = 0; i < 5; ++i) map->Integrate(Input(through));
+  auto freed = map->ReadCell({10, 0, 0});
+  ASSERT_TRUE(freed);
+  EXPECT_LT(freed->reflectance, 0.1f);
+  EXPECT_EQ(freed->hits, 0.f);  // data before the break is discarded
+  EXPECT_EQ(map->Stats().rich_cells, 1u);  // only the new endpoint at x = 4.1 m
+
+  // The same stream without break detection keeps all data.
+  MapConfig all = c;
+  all.breaks.method = BreakMethod::kNone;
+  auto all_map = MakeMap(all);
+  for (int i = 0; i < 10; ++i) all_map->Integrate(Input(hit));
+  for (int i = 0; i < 5; ++i) all_map->Integrate(Input(through));
+  auto kept = all_map->ReadCell({10, 0, 0});
+  ASSERT_TRUE(kept);
+  EXPECT_EQ(kept->hits, 10.f);
+  EXPECT_NEAR(kept->reflectance_reflection, 10.f / 15.f, 1e-6);
+}
+
+TEST(MultiClassMapTest, BreakRecordsTheScanWhereAParkedCarArrived) {
+  MapConfig c = SmallConfig(0.2);
+  auto map = MakeMap(c);
+  const std::vector<PointXYZI> through{{4.1f, 0.1f, 0.1f, 0}};
+  const std::vector<PointXYZI> car{{2.1f, 0.1f, 0.1f, 0}};
+  const std::vector<DynamicProbabilities> movable{{0.05f, 0.9f, 0.05f}};
+  for (int i = 0; i < 6; ++i) map->Integrate(Input(through));
+  for (int i = 0; i < 6; ++i) map->Integrate(Input(car, movable));
+  auto e = map->ReadCell({10, 0, 0});
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->last_break_scan, 7u);
+  EXPECT_EQ(e->most_likely, DynamicType::kMovable);
+  EXPECT_EQ(e->misses, 0.f);
+  EXPECT_GT(e->reflectance, 0.9f);
+}
+
+TEST(MultiClassMapTest, StaticOnlyModeTreatsDynamicHitsAsMisses) {
+  MapConfig c = SmallConfig(0.2);
+  c.mode = MapMode::kStaticOnly;
+  auto map = MakeMap(c);
+  const std::vector<PointXYZI> pts{{2.1f, 0.1f, 0.1f, 0}, {0.1f, 2.1f, 0.1f, 0}};
+  const std::vector<DynamicProbabilities> probs{{1.f, 0.f, 0.f}, {0.f, 1.f, 0.f}};
+  for (int i = 0; i < 3; ++i) map->Integrate(Input(pts, probs));
+  auto stat = map->ReadCell({10, 0, 0});
+  auto car = map->ReadCell({0, 10, 0});
+  ASSERT_TRUE(stat && car);
+  EXPECT_FLOAT_EQ(stat->reflectance, 1.f);
+  EXPECT_FLOAT_EQ(car->reflectance, 0.f);
+}
+
+std::vector<PointXYZI> RandomScan(uint32_t seed, size_t n) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-8.f, 8.f);
+  std::vector<PointXYZI> pts(n);
+  for (auto& p : pts) p = {u(rng), u(rng), u(rng) * 0.2f, 0.f};
+  return pts;
+}
+
+void ExpectSameMaps(const MultiClassMap& a, const MultiClassMap& b, float length_tol) {
+  const Eigen::AlignedBox3d all(Eigen::Vector3d(-20, -20, -20), Eigen::Vector3d(20, 20, 20));
+  RegionFilter f;
+  f.min_reflectance = -1.f;
+  auto ra = a.ReadRegion(all, f), rb = b.ReadRegion(all, f);
+  ASSERT_EQ(ra.size(), rb.size());
+  auto key = [](const CellReading& r) { return std::tuple(r.cell.x, r.cell.y, r.cell.z); };
+  auto by_key = [&](const CellReading& x, const CellReading& y) { return key(x) < key(y); };
+  std::sort(ra.begin(), ra.end(), by_key);
+  std::sort(rb.begin(), rb.end(), by_key);
+  for (size_t i = 0; i < ra.size(); ++i) {
+    ASSERT_EQ(key(ra[i]), key(rb[i]));
+    EXPECT_EQ(ra[i].estimate.hits, rb[i].estimate.hits);
+    EXPECT_EQ(ra[i].estimate.misses, rb[i].estimate.misses);
+    EXPECT_EQ(ra[i].estimate.last_break_scan, rb[i].estimate.last_break_scan);
+    EXPECT_NEAR(ra[i].estimate.reflectance, rb[i].estimate.reflectance, length_tol);
+    EXPECT_NEAR(ra[i].estimate.reflectance_decay, rb[i].estimate.reflectance_decay, length_tol);
+  }
+}
+
+TEST(MultiClassMapTest, ConcurrentPreparesCommittedInOrderEqualSequentialIntegration) {
+  const MapConfig c = SmallConfig(0.2);
+  auto seq = MakeMap(c), conc = MakeMap(c);
+  std::vector<std::vector<PointXYZI>> scans;
+  for (uint32_t s = 0; s < 6; ++s) scans.push_back(RandomScan(s, 3000));
+  std::vector<Transform3d> poses;
+  for (int s = 0; s < 6; ++s) {
+    Transform3d T = Transform3d::Identity();
+    T.translation() = Eigen::Vector3d(0.3 * s, -0.2 * s, 0.0);
+    T.rotate(Eigen::AngleAxisd(0.1 * s, Eigen::Vector3d::UnitZ()));
+    poses.push_back(T);
+  }
+  for (size_t s = 0; s < scans.size(); ++s) seq->Integrate(Input(scans[s], {}, poses[s]));
+  // Robots trace at the same time on their own threads, then commit in scan order.
+  std::vector<ScanScratch> scratch(scans.size());
+  std::vector<std::thread> threads;
+  for (size_t s = 0; s < scans.size(); ++s) {
+    threads.emplace_back([&, s] { conc->Prepare(Input(scans[s], {}, poses[s]), scratch[s]); });
+  }
+  for (auto& t : threads) t.join();
+  for (size_t s = 0; s < scans.size(); ++s) conc->Commit(scratch[s]);
+  ExpectSameMaps(*seq, *conc, 0.f);
+}
+
+TEST(MultiClassMapTest, TwoThreadIntegrationMatchesOneThread) {
+  const MapConfig c = SmallConfig(0.1);
+  auto one = MakeMap(c), two = MakeMap(c);
+  for (uint32_t s = 0; s < 3; ++s) {
+    const auto pts = RandomScan(100 + s, 5000);
+    one->Integrate(Input(pts), 1);
+    two->Integrate(Input(pts), 2);
+  }
+  ExpectSameMaps(*one, *two, 1e-4f);
+}
+
+TEST(MultiClassMapTest, ReadersSeeWholeCellsWhileAScanIsIntegrated) {
+  MapConfig config = SmallConfig(0.2);
+  config.breaks.method = BreakMethod::kNone;  // hits then count committed scans exactly
+  auto map = MakeMap(config);
+  // Every scan ends one ray in each of 400 distinct cells, identically, so each endpoint cell
+  // holds exactly as many hits as scans were applied to its block: a reader must see a whole
+  // count between the scans finished before its read and those begun before it ended.
+  std::vector<PointXYZI> pts;
+  for (int i = 0; i < 400; ++i) {
+    pts.push_back({(i % 20 - 10) * 0.2f + 0.1f, (i / 20 - 10) * 0.2f + 0.1f, 1.1f, 0.f});
+  }
+  const auto is_endpoint = [](const CellIndex& c) {
+    return c.z == 5 && c.x >= -10 && c.x < 10 && c.y >= -10 && c.y < 10;
+  };
+  std::atomic<bool> done{false};
+  std::atomic<int> bad{0};
+  std::atomic<int> reads{0};
+  std::thread reader([&] {
+    const Eigen::AlignedBox3d box(Eigen::Vector3d(-3, -3, 1.0), Eigen::Vector3d(3, 3, 1.19));
+    RegionFilter f;
+    f.min_reflectance = -1.f;
+    while (!done.load()) {
+      const uint32_t before = map->scan_count();
+      const auto cells = map->ReadRegion(box, f);
+      const uint32_t after = map->scan_count();
+      for (const CellReading& r : cells) {
+        if (!is_endpoint(r.cell)) continue;
+        const float sum = r.estimate.histogram[0] + r.estimate.histogram[1] +
+                          r.estimate.histogram[2] + r.estimate.histogram[3];
+        if (std::fabs(sum - 1.f) > 1e-3f) ++bad;
+        // scan_count() moves when a commit has finished, so one commit may be in flight.
+        if (r.estimate.hits < static_cast<float>(before) ||
+            r.estimate.hits > static_cast<float>(after + 1) ||
+            r.estimate.hits != std::floor(r.estimate.hits)) {
+          ++bad;
+        }
+      }
+      ++reads;
+    }
+  });
+  for (int s = 0; s < 30; ++s) map->Integrate(Input(pts));
+  while (reads.load() < 2) std::this_thread::yield();
+  done = true;
+  reader.join();
+  EXPECT_EQ(bad.load(), 0);
+  EXPECT_EQ(map->scan_count(), 30u);
+  RegionFilter all_cells;
+  all_cells.min_reflectance = -1.f;
+  int endpoints = 0;
+  for (const CellReading& r : map->ReadRegion(
+           Eigen::AlignedBox3d(Eigen::Vector3d(-3, -3, 1.0), Eigen::Vector3d(3, 3, 1.19)), all_cells)) {
+    if (!is_endpoint(r.cell)) continue;
+    ++endpoints;
+    EXPECT_EQ(r.estimate.hits, 30.f);
+  }
+  EXPECT_EQ(endpoints, 400);
+}
+
+TEST(MultiClassMapTest, RegionFilterSelectsByReflectanceTypeAndBox) {
+  auto map = MakeMap(SmallConfig(0.2));
+  const std::vector<PointXYZI> pts{{2.1f, 0.1f, 0.1f, 0}, {0.1f, 2.1f, 0.1f, 0}};
+  const std::vector<DynamicProbabilities> probs{{1.f, 0.f, 0.f}, {0.f, 1.f, 0.f}};
+  map->Integrate(Input(pts, probs));
+  const Eigen::AlignedBox3d all(Eigen::Vector3d(-5, -5, -5), Eigen::Vector3d(5, 5, 5));
+  RegionFilter occupied;
+  EXPECT_EQ(map->ReadRegion(all, occupied).size(), 2u);
+  RegionFilter movable_only;
+  movable_only.type_mask = 1u << static_cast<int>(DynamicType::kMovable);
+  auto m = map->ReadRegion(all, movable_only);
+  ASSERT_EQ(m.size(), 1u);
+  EXPECT_EQ(m[0].cell.y, 10);
+  const Eigen::AlignedBox3d x_side(Eigen::Vector3d(1, -1, -1), Eigen::Vector3d(3, 1, 1));
+  EXPECT_EQ(map->ReadRegion(x_side, occupied).size(), 1u);
+  RegionFilter free_too;
+  free_too.min_reflectance = -1.f;
+  EXPECT_EQ(map->ReadRegion(all, free_too).size(), 21u);  // 2 rays of 10 cells + 2 hits, origin shared
+}
+
+}  // namespace
+}  // namespace mapserver::mapping
