@@ -1,0 +1,58 @@
+// A KITTI tracking sequence as laid out in `kitti-tracking-0000/` of the shared data:
+// `pcd/NNNNNNNNNN.pcd[.xz]` scans, `calib/SSSS.txt`, `label_02/SSSS.txt`, and an OXTS folder
+// `oxts*/` (timestamps.txt + data/). One struct gives scans, poses, calibration and labels.
+//
+// Dataset quirk handled here (and not in the generic PCD reader): every PCD of that folder ends
+// with a spurious (0, 0, 0, 0) point from the bin->pcd conversion, which the scan readers below
+// drop. The zero padding after the data is ignored by the PCD reader itself.
+// Frames: `velo` (scans), `world` = the IMU frame of the FIRST OXTS record (x forward, y left,
+// z up at that time [m]).
+// Thread-safety: plain value type; reading scans does not modify it.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "readers/kitti_boxes.h"
+#include "readers/kitti_calib.h"
+#include "readers/kitti_oxts.h"
+#include "server/core/pose.h"
+#include "server/core/scan.h"
+#include "server/core/status.h"
+
+namespace mapserver::readers {
+
+// Removes the last point when it is exactly (0, 0, 0, 0) (and its ring entry). Returns whether it
+// did.
+bool DropTrailingZeroPoint(Scan* scan);
+
+// Reads one kitti-tracking PCD (`.pcd` or `.pcd.xz`) and drops the spurious last point.
+// Errors: those of ReadPcd.
+StatusOr<Scan> ReadKittiTrackingScan(const std::string& path);
+
+struct KittiTrackingSequence {
+  std::string root;
+  std::string sequence;          // e.g. "0000"
+  std::vector<int> scan_frames;  // frames that have a PCD, ascending
+  KittiCalib calib;
+  std::vector<OxtsRecord> oxts;  // one per frame of the drive
+  std::vector<double> timestamps_s;       // per frame, seconds since the epoch (UTC)
+  std::vector<Transform3d> T_world_velo;  // per frame, world = IMU frame of OXTS record 0
+  std::vector<KittiObjectLabel> labels;   // all frames
+
+  // `root/pcd/%010d.pcd.xz`, or `.pcd` when only that exists.
+  std::string ScanPath(int frame) const;
+  // The scan of `frame` with the quirk removed; timestamp from OXTS; sensor_id "velodyne".
+  // Errors: NOT_FOUND for a frame without a PCD; those of ReadPcd.
+  StatusOr<Scan> ReadScan(int frame) const;
+  // Pose of the Velodyne at frame `b` in the Velodyne frame at frame `a`.
+  Transform3d T_velo_a_velo_b(int a, int b) const;
+};
+
+// Opens a sequence folder: lists `pcd/`, reads calib (must have Tr_imu_to_velo), labels and the
+// OXTS folder (the one subfolder whose name starts with "oxts"). Errors: NOT_FOUND for missing
+// parts; INVALID_ARGUMENT when the calibration lacks Tr_imu_to_velo; those of the readers.
+StatusOr<KittiTrackingSequence> OpenKittiTrackingSequence(const std::string& root,
+                                                          const std::string& sequence = "0000");
+
+}  // namespace mapserver::readers
