@@ -30,7 +30,7 @@ struct MapConfig {
   MeasurementModel measurement;  // eps_hit, eps_miss, merge method (eq. 7.2-7.4)
   BreakParams breaks{BreakMethod::kProbabilistic, 0.5f};
   // Merged per-scan histograms a cell keeps explicitly; older ones live in running sums.
-  uint32_t break_window = 16;
+  uint32_t break_window = static_cast<uint32_t>(kDefaultBreakWindow);
   ReflectanceMethod reflectance = ReflectanceMethod::kHistogram;
 
   // Effective break parameters (static-only mode never breaks).

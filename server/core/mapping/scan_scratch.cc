@@ -69,9 +69,8 @@ void ScanScratch::Reset(const BlockCoord& lo, const BlockCoord& hi) {
   grid_.assign(nx * ny * nz, 0u);
 }
 
-ScanScratch::Block3* ScanScratch::BlockAtGrid(size_t gi, const BlockCoord& b) {
+ScanScratch::Block3* ScanScratch::NewBlockAtGrid(size_t gi, const BlockCoord& b) {
   uint32_t& slot = grid_[gi];
-  if (slot != 0) return blocks_[slot - 1].get();
   if (used_ == blocks_.size()) blocks_.push_back(std::make_unique<Block3>());
   Block3* blk = blocks_[used_].get();
   blk->coord = b;
@@ -170,7 +169,7 @@ class ScanTracer {
     // zero; such visits are not counted, which gives the cells of geometry::TraceRay.
     const auto visit = [&](double t_exit) {
       const double len = t_exit - t_entry;
-      if (len > tie_m || t_entry == 0.0) {
+      if (len > tie_m) {
         MissAccumulator& m = cells[lx | (ly << kBlockShift) | (lz << (2 * kBlockShift))];
         m.misses += 1.f;
         m.length_m += static_cast<float>(len);
@@ -181,6 +180,15 @@ class ScanTracer {
       blk = scratch_.BlockAtGrid(static_cast<size_t>(gi), {bx, by, bz});
       cells = blk->cells.data();
     };
+    // The start cell always counts, even when the origin lies on the border it leaves through
+    // (length 0); the loop's first visit of it then has length 0 and is skipped.
+    if (total > 0) {
+      const double t_exit = std::min(std::min(std::min(tx, ty), tz), length_m);
+      MissAccumulator& m0 = cells[lx | (ly << kBlockShift) | (lz << (2 * kBlockShift))];
+      m0.misses += 1.f;
+      m0.length_m += static_cast<float>(t_exit);
+      t_entry = t_exit;
+    }
     while (total > 0) {
       --total;
       if (tx < ty && tx < tz) {

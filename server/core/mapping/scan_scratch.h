@@ -70,7 +70,11 @@ class ScanScratch {
            grid_stride_[2] * static_cast<size_t>(b.z - grid_lo_.z);
   }
   // The scratch block at dense grid index gi (allocated on first touch).
-  Block3* BlockAtGrid(size_t gi, const BlockCoord& b);
+  Block3* BlockAtGrid(size_t gi, const BlockCoord& b) {
+    const uint32_t slot = grid_[gi];
+    return slot != 0 ? blocks_[slot - 1].get() : NewBlockAtGrid(gi, b);
+  }
+  Block3* NewBlockAtGrid(size_t gi, const BlockCoord& b);
   void MergeFrom(const ScanScratch& other);
   void Regrid(const BlockCoord& lo, const BlockCoord& hi);
 

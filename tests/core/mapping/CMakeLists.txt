@@ -1,5 +1,4 @@
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/break_points_test.cc)
-  mapserver_test(break_points_test SOURCES break_points_test.cc LIBS mapserver_mapping)
-endif()
+mapserver_test(break_points_test SOURCES break_points_test.cc LIBS mapserver_mapping)
 mapserver_test(multi_class_map_test SOURCES multi_class_map_test.cc LIBS mapserver_mapping)
 mapserver_test(scan_scratch_test SOURCES scan_scratch_test.cc LIBS mapserver_mapping)
+mapserver_test(export_test SOURCES export_test.cc LIBS mapserver_map_export octomap octomath)
