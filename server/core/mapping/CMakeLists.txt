@@ -9,3 +9,7 @@ mapserver_library(mapserver_mapping SOURCES
   multi_class_map.cc
 )
 target_link_libraries(mapserver_mapping PUBLIC mapserver_core Threads::Threads)
+
+mapserver_library(mapserver_map_export SOURCES export.cc)
+target_link_libraries(mapserver_map_export PUBLIC mapserver_mapping PRIVATE octomap octomath)
+target_include_directories(mapserver_map_export SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})
