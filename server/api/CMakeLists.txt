@@ -1,1 +1,15 @@
-# placeholder: filled in by the owner of server/api
+# The transport edge: gRPC services (one file per service) and HTTP handlers. Converts between
+# proto and core types; the only place that maps our Status to grpc::Status.
+mapserver_library(mapserver_api SOURCES
+  grpc_status.cc
+  unimplemented.cc
+  ingest_service.cc
+  map_service.cc
+  localization_service.cc
+  planning_service.cc
+  admin_service.cc
+  http_health.cc
+)
+target_link_libraries(mapserver_api
+  PUBLIC mapserver_core mapserver_proto gRPC::grpc++
+  PRIVATE PkgConfig::HTTPLIB)

@@ -1,1 +1,35 @@
-# placeholder: filled in by the owner of tests/integration
+# Integration tests: the real mapserver and mapctl binaries over loopback gRPC and HTTP.
+# (config_test is a unit test of server/config; it lives here until tests/ gets a server/
+# folder.)
+
+# The reflection protocol messages the tests use (the server has gRPC's own copy).
+add_library(mapserver_test_reflection_proto STATIC)
+protobuf_generate(TARGET mapserver_test_reflection_proto LANGUAGE cpp
+  PROTOS reflection_subset.proto)
+protobuf_generate(TARGET mapserver_test_reflection_proto LANGUAGE grpc
+  PROTOS reflection_subset.proto
+  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>")
+target_include_directories(mapserver_test_reflection_proto SYSTEM PUBLIC
+  ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(mapserver_test_reflection_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+
+# Child-process helpers, reusable by later crash and restart tests.
+mapserver_library(mapserver_integration_util SOURCES server_process.cc)
+target_link_libraries(mapserver_integration_util PUBLIC mapserver_core)
+target_compile_definitions(mapserver_integration_util PRIVATE
+  MAPSERVER_DEFAULT_BIN_DIR="$<TARGET_FILE_DIR:mapserver>")
+
+mapserver_test(server_integration_test
+  SOURCES server_test.cc startup_test.cc mapctl_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_proto mapserver_health_proto
+       mapserver_test_reflection_proto PkgConfig::HTTPLIB gRPC::grpc++)
+target_compile_definitions(server_integration_test PRIVATE
+  MAPSERVER_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# The tests run the binaries: building the test builds them.
+add_dependencies(server_integration_test mapserver mapctl)
+
+mapserver_test(server_config_test SOURCES config_test.cc
+  LIBS mapserver_server nlohmann_json::nlohmann_json)
+target_compile_definitions(server_config_test PRIVATE
+  MAPSERVER_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,0 +1,16 @@
+#include "client/grpc_status.h"
+
+namespace mapserver {
+
+Status FromGrpcStatus(const grpc::Status& status) {
+  if (status.ok()) return Status::Ok();
+  const int code = static_cast<int>(status.error_code());
+  // The two enums share the canonical numbering 0..16 (see server/core/status.h).
+  if (code <= static_cast<int>(StatusCode::kOk) ||
+      code > static_cast<int>(StatusCode::kUnauthenticated)) {
+    return {StatusCode::kUnknown, status.error_message()};
+  }
+  return {static_cast<StatusCode>(code), status.error_message()};
+}
+
+}  // namespace mapserver

@@ -1,0 +1,355 @@
+#include "server/config.h"
+
+#include <array>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+#include <utility>
+
+namespace mapserver {
+namespace {
+
+using json = nlohmann::json;
+
+constexpr std::array<std::pair<LogLevel, std::string_view>, 7> kLogLevelNames = {{
+    {LogLevel::kTrace, "trace"},
+    {LogLevel::kDebug, "debug"},
+    {LogLevel::kInfo, "info"},
+    {LogLevel::kWarn, "warn"},
+    {LogLevel::kError, "error"},
+    {LogLevel::kCritical, "critical"},
+    {LogLevel::kOff, "off"},
+}};
+
+// The schema: one entry per key, bound to the field of a ServerConfig it reads and writes.
+// Parsing, validation, dumping and the key list all walk this one table, so they cannot drift.
+struct Field {
+  std::string name;
+  // A section (an object of further keys) when non-empty.
+  std::vector<Field> children;
+  // For leaves: checks type and range of `value` and stores it; `key` is the full path.
+  std::function<Status(const json& value, const std::string& key)> set;
+  std::function<json()> get;
+};
+
+// A value for an error message: JSON text, shortened.
+std::string Describe(const json& value) {
+  std::string text = value.dump();
+  constexpr size_t kMaxChars = 60;
+  if (text.size() > kMaxChars) text = text.substr(0, kMaxChars) + "...";
+  return text;
+}
+
+Status KeyError(const std::string& key, const std::string& message) {
+  return InvalidArgumentError((key.empty() ? std::string("(top level)") : key) + ": " + message);
+}
+
+Field IntField(std::string name, int* target, int64_t min, int64_t max) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target, min, max](const json& value, const std::string& key) -> Status {
+    bool in_range = false;
+    int64_t v = 0;
+    if (value.is_number_unsigned()) {
+      const auto u = value.get<uint64_t>();
+      v = static_cast<int64_t>(u);
+      in_range = u <= static_cast<uint64_t>(max) && v >= min;
+    } else if (value.is_number_integer()) {
+      v = value.get<int64_t>();
+      in_range = v >= min && v <= max;
+    }
+    if (!in_range) {
+      return KeyError(key, "expected integer in [" + std::to_string(min) + ", " +
+                               std::to_string(max) + "], got " + Describe(value));
+    }
+    *target = static_cast<int>(v);
+    return Status::Ok();
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
+Field DoubleField(std::string name, double* target, double min, double max) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target, min, max](const json& value, const std::string& key) -> Status {
+    if (!value.is_number() || !std::isfinite(value.get<double>()) || value.get<double>() < min ||
+        value.get<double>() > max) {
+      return KeyError(key, "expected number in [" + json(min).dump() + ", " + json(max).dump() +
+                               "], got " + Describe(value));
+    }
+    *target = value.get<double>();
+    return Status::Ok();
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
+Field NonEmptyStringField(std::string name, std::string* target) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target](const json& value, const std::string& key) -> Status {
+    if (!value.is_string() || value.get_ref<const std::string&>().empty()) {
+      return KeyError(key, "expected non-empty string, got " + Describe(value));
+    }
+    *target = value.get<std::string>();
+    return Status::Ok();
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
+Field LogLevelField(std::string name, LogLevel* target) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target](const json& value, const std::string& key) -> Status {
+    if (value.is_string()) {
+      for (const auto& [level, level_name] : kLogLevelNames) {
+        if (value.get_ref<const std::string&>() == level_name) {
+          *target = level;
+          return Status::Ok();
+        }
+      }
+    }
+    std::string names;
+    for (const auto& entry : kLogLevelNames) {
+      names += (names.empty() ? "" : ", ") + std::string(entry.second);
+    }
+    return KeyError(key, "expected one of " + names + ", got " + Describe(value));
+  };
+  field.get = [target] { return json(std::string(LogLevelName(*target))); };
+  return field;
+}
+
+Field Section(std::string name, std::vector<Field> children) {
+  Field field;
+  field.name = std::move(name);
+  field.children = std::move(children);
+  return field;
+}
+
+std::vector<Field> Schema(ServerConfig* c) {
+  return {
+      NonEmptyStringField("data_dir", &c->data_dir),
+      Section("grpc",
+              {
+                  NonEmptyStringField("listen_address", &c->grpc.listen_address),
+                  IntField("port", &c->grpc.port, 0, 65535),
+                  // 4 KiB: below that not even a health check fits comfortably.
+                  IntField("max_message_bytes", &c->grpc.max_message_bytes, 4096,
+                           std::numeric_limits<int32_t>::max()),
+                  DoubleField("shutdown_grace_s", &c->grpc.shutdown_grace_s, 0.0, 600.0),
+              }),
+      Section("http",
+              {
+                  NonEmptyStringField("listen_address", &c->http.listen_address),
+                  IntField("port", &c->http.port, 0, 65535),
+                  IntField("threads", &c->http.threads, 1, 256),
+              }),
+      Section("log", {LogLevelField("level", &c->log.level)}),
+      Section("pipeline", {IntField("workers", &c->pipeline.workers, 1, 256)}),
+      Section("limits",
+              {IntField("max_points_per_frame", &c->limits.max_points_per_frame, 1, 10000000)}),
+  };
+}
+
+// Applies the object `value` (at key path `path`, "" for the top level) through `fields`.
+Status ApplyObject(const json& value, const std::string& path, const std::vector<Field>& fields) {
+  if (!value.is_object()) return KeyError(path, "expected object, got " + Describe(value));
+  for (auto it = value.begin(); it != value.end(); ++it) {
+    const std::string key = path.empty() ? it.key() : path + "." + it.key();
+    const Field* field = nullptr;
+    for (const Field& candidate : fields) {
+      if (candidate.name == it.key()) field = &candidate;
+    }
+    if (field == nullptr) {
+      std::string known;
+      for (const Field& candidate : fields) known += (known.empty() ? "" : ", ") + candidate.name;
+      return KeyError(key, "unknown key (known here: " + known + ")");
+    }
+    if (!field->children.empty()) {
+      MAPSERVER_RETURN_IF_ERROR(ApplyObject(it.value(), key, field->children));
+    } else {
+      MAPSERVER_RETURN_IF_ERROR(field->set(it.value(), key));
+    }
+  }
+  return Status::Ok();
+}
+
+json ToJson(const std::vector<Field>& fields) {
+  json object = json::object();
+  for (const Field& field : fields) {
+    object[field.name] = field.children.empty() ? field.get() : ToJson(field.children);
+  }
+  return object;
+}
+
+void CollectKeys(const std::vector<Field>& fields, const std::string& prefix,
+                 std::vector<std::string>* keys) {
+  for (const Field& field : fields) {
+    if (field.children.empty()) {
+      keys->push_back(prefix + field.name);
+    } else {
+      CollectKeys(field.children, prefix + field.name + ".", keys);
+    }
+  }
+}
+
+// nlohmann::json keeps the last of duplicate keys silently; this parser callback notices them.
+class DuplicateKeyDetector {
+ public:
+  bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
+    switch (event) {
+      case json::parse_event_t::object_start:
+        frames_.push_back({true, {}, {}});
+        break;
+      case json::parse_event_t::array_start:
+        frames_.push_back({false, {}, {}});
+        break;
+      case json::parse_event_t::object_end:
+      case json::parse_event_t::array_end:
+        if (!frames_.empty()) frames_.pop_back();
+        break;
+      case json::parse_event_t::key: {
+        if (frames_.empty()) break;
+        Frame& frame = frames_.back();
+        frame.current_key = parsed.get<std::string>();
+        if (!frame.keys.insert(frame.current_key).second && duplicate_.empty()) {
+          duplicate_ = CurrentPath();
+        }
+        break;
+      }
+      case json::parse_event_t::value:
+        break;
+    }
+    return true;
+  }
+
+  // The full path of the first duplicate key, or "" if there was none.
+  const std::string& duplicate() const { return duplicate_; }
+
+ private:
+  struct Frame {
+    bool is_object;
+    std::set<std::string> keys;
+    std::string current_key;
+  };
+
+  std::string CurrentPath() const {
+    std::string path;
+    for (const Frame& frame : frames_) {
+      if (!frame.is_object) continue;
+      path += (path.empty() ? "" : ".") + frame.current_key;
+    }
+    return path;
+  }
+
+  std::vector<Frame> frames_;
+  std::string duplicate_;
+};
+
+}  // namespace
+
+std::string_view LogLevelName(LogLevel level) {
+  for (const auto& [candidate, name] : kLogLevelNames) {
+    if (candidate == level) return name;
+  }
+  return "unknown";
+}
+
+Status ApplyConfigJson(std::string_view json_text, ServerConfig* config) {
+  json document;
+  // The detector is copied into the parser; share its state through a pointer.
+  auto detector = std::make_shared<DuplicateKeyDetector>();
+  try {
+    document = json::parse(
+        json_text,
+        [detector](int depth, json::parse_event_t event, json& parsed) {
+          return (*detector)(depth, event, parsed);
+        },
+        /*allow_exceptions=*/true, /*ignore_comments=*/true);
+  } catch (const json::exception& e) {
+    // e.what() names the line and column of the syntax error.
+    return InvalidArgumentError(std::string("invalid JSON: ") + e.what());
+  }
+  if (!detector->duplicate().empty()) {
+    return KeyError(detector->duplicate(), "duplicate key");
+  }
+  return ApplyObject(document, "", Schema(config));
+}
+
+Status ApplyConfigOverrides(const ConfigOverrides& overrides, ServerConfig* config) {
+  // Overrides go through the same schema as the file, so they are validated the same way.
+  json document = json::object();
+  if (overrides.data_dir) document["data_dir"] = *overrides.data_dir;
+  if (overrides.grpc_port) document["grpc"]["port"] = *overrides.grpc_port;
+  if (overrides.http_port) document["http"]["port"] = *overrides.http_port;
+  if (overrides.log_level) document["log"]["level"] = *overrides.log_level;
+  const Status status = ApplyObject(document, "", Schema(config));
+  if (!status.ok()) return InvalidArgumentError("command line: " + status.message());
+  return Status::Ok();
+}
+
+Status ValidateServerConfig(const ServerConfig& config) {
+  // Every per-field check: re-apply the config's own values through the schema.
+  ServerConfig copy = config;
+  ServerConfig scratch;
+  MAPSERVER_RETURN_IF_ERROR(ApplyObject(ToJson(Schema(&copy)), "", Schema(&scratch)));
+  if (config.grpc.port != 0 && config.grpc.port == config.http.port) {
+    return KeyError("http.port", "must differ from grpc.port (both are " +
+                                     std::to_string(config.http.port) + ")");
+  }
+  // One ScanFrame of the largest allowed size must fit into a gRPC message (16 bytes per point,
+  // 2 per ring index, plus a little for the other fields).
+  const int64_t frame_bytes = int64_t{18} * config.limits.max_points_per_frame + 4096;
+  if (frame_bytes > config.grpc.max_message_bytes) {
+    return KeyError("grpc.max_message_bytes",
+                    "must be at least " + std::to_string(frame_bytes) +
+                        " to carry a frame of limits.max_points_per_frame = " +
+                        std::to_string(config.limits.max_points_per_frame) + " points, got " +
+                        std::to_string(config.grpc.max_message_bytes));
+  }
+  return Status::Ok();
+}
+
+StatusOr<ServerConfig> LoadServerConfig(const std::optional<std::string>& path,
+                                        const ConfigOverrides& overrides) {
+  ServerConfig config;
+  if (path) {
+    std::ifstream file(*path, std::ios::binary);
+    if (!file) {
+      return NotFoundError("config " + *path + ": cannot open: " + std::strerror(errno));
+    }
+    std::ostringstream text;
+    text << file.rdbuf();
+    if (file.bad()) {
+      return NotFoundError("config " + *path + ": cannot read: " + std::strerror(errno));
+    }
+    const Status status = ApplyConfigJson(text.str(), &config);
+    if (!status.ok()) return InvalidArgumentError("config " + *path + ": " + status.message());
+  }
+  MAPSERVER_RETURN_IF_ERROR(ApplyConfigOverrides(overrides, &config));
+  MAPSERVER_RETURN_IF_ERROR(ValidateServerConfig(config));
+  return config;
+}
+
+std::string ServerConfigToJson(const ServerConfig& config, int indent) {
+  ServerConfig copy = config;
+  return ToJson(Schema(&copy)).dump(indent);
+}
+
+std::vector<std::string> ServerConfigKeys() {
+  ServerConfig scratch;
+  std::vector<std::string> keys;
+  CollectKeys(Schema(&scratch), "", &keys);
+  return keys;
+}
+
+}  // namespace mapserver

@@ -1,0 +1,101 @@
+// The server's typed configuration: defaults in place, loaded from a JSON file (comments
+// allowed), then command-line overrides, validated once at start-up.
+//
+// Every key of the file is a field below, named by its path (`grpc.port`). An unknown key at
+// any level, a value of the wrong type or out of range, or a duplicate key is an error whose
+// message starts with the full key, e.g. "grpc.port: expected integer in [0, 65535], got 70000".
+// Nothing is ever fixed up silently. `deploy/mapserver.example.json` documents every key.
+// Thread-safety: value types and pure functions.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "server/core/status.h"
+
+namespace mapserver {
+
+enum class LogLevel { kTrace, kDebug, kInfo, kWarn, kError, kCritical, kOff };
+
+// "trace", "debug", "info", "warn", "error", "critical", "off".
+std::string_view LogLevelName(LogLevel level);
+
+struct GrpcConfig {
+  // Address to listen on; "0.0.0.0" or "::" for every interface.
+  std::string listen_address = "127.0.0.1";
+  // TCP port; 0 picks a free one (the bound port is printed at start-up).
+  int port = 50051;
+  // Largest message received or sent [bytes]; ScanFrames of limits.max_points_per_frame points
+  // (16 bytes each, plus 2 per ring index) must fit.
+  int max_message_bytes = 64 * 1024 * 1024;
+  // On SIGTERM/SIGINT, calls still running after this long are cancelled [s].
+  double shutdown_grace_s = 5.0;
+};
+
+struct HttpConfig {
+  std::string listen_address = "127.0.0.1";
+  // TCP port; 0 picks a free one.
+  int port = 8080;
+  // Worker threads answering HTTP requests.
+  int threads = 4;
+};
+
+struct LogConfig {
+  LogLevel level = LogLevel::kInfo;
+};
+
+struct PipelineConfig {
+  // Threads that run the per-frame pipeline (range image, dynamics, localization, mapping).
+  int workers = 2;
+};
+
+struct LimitsConfig {
+  // Larger ScanFrames are rejected (INVALID_ARGUMENT naming `point_count`).
+  int max_points_per_frame = 500000;
+};
+
+struct ServerConfig {
+  // Where maps, scan logs and registrations are stored; created when missing.
+  std::string data_dir = "./var";
+  GrpcConfig grpc;
+  HttpConfig http;
+  LogConfig log;
+  PipelineConfig pipeline;
+  LimitsConfig limits;
+};
+
+// Command-line values that replace those of the file; unset ones leave it alone. Kept as wide
+// types so that an out-of-range value reaches validation instead of being truncated.
+struct ConfigOverrides {
+  std::optional<std::string> data_dir;   // --data-dir
+  std::optional<int64_t> grpc_port;      // --grpc-port
+  std::optional<int64_t> http_port;      // --http-port
+  std::optional<std::string> log_level;  // --log-level
+};
+
+// Applies the JSON document `json_text` on top of `*config` (keys absent from the document keep
+// their values). INVALID_ARGUMENT naming the key on any error; `*config` is then unspecified.
+Status ApplyConfigJson(std::string_view json_text, ServerConfig* config);
+
+// Applies `overrides` on top of `*config`, validated like the file's values.
+Status ApplyConfigOverrides(const ConfigOverrides& overrides, ServerConfig* config);
+
+// Checks every field's range and the relations between fields (e.g. gRPC and HTTP on the same
+// port). LoadServerConfig already does this; for configs built in code.
+Status ValidateServerConfig(const ServerConfig& config);
+
+// Defaults, then the file at `path` (when given: NOT_FOUND when unreadable, INVALID_ARGUMENT
+// for bad content, the message prefixed with the path), then `overrides`; validated.
+StatusOr<ServerConfig> LoadServerConfig(const std::optional<std::string>& path,
+                                        const ConfigOverrides& overrides);
+
+// The config as a JSON document with every key (for logging the effective configuration).
+std::string ServerConfigToJson(const ServerConfig& config, int indent = -1);
+
+// Every key path, e.g. {"data_dir", "grpc.listen_address", ...}, in schema order.
+std::vector<std::string> ServerConfigKeys();
+
+}  // namespace mapserver

@@ -1,0 +1,76 @@
+// The running server: the five mapserver.v1 gRPC services (plus gRPC health and reflection)
+// and the HTTP endpoint, started together and stopped together.
+//
+// Thread-safety: Start, Shutdown and the destructor are called from one thread (main); the
+// accessors are safe from any thread. gRPC and HTTP run their own threads.
+#pragma once
+
+#include <atomic>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "server/config.h"
+#include "server/core/status.h"
+
+namespace grpc {
+class Server;
+class Service;
+}  // namespace grpc
+
+namespace httplib {
+class Server;
+}  // namespace httplib
+
+namespace mapserver {
+
+// "host:port", with an IPv6 host in brackets ("[::1]:50051").
+std::string JoinHostPort(const std::string& host, int port);
+
+class MapServer {
+ public:
+  // Validates `config` (INVALID_ARGUMENT naming the key), creates `data_dir` when missing
+  // (FAILED_PRECONDITION when it cannot), starts gRPC and HTTP listening (UNAVAILABLE when an
+  // address cannot be bound, e.g. a port in use; SO_REUSEPORT is off for gRPC and HTTP so that a
+  // second server cannot silently share a port). On success every service reports SERVING.
+  static StatusOr<std::unique_ptr<MapServer>> Start(const ServerConfig& config);
+
+  MapServer(const MapServer&) = delete;
+  MapServer& operator=(const MapServer&) = delete;
+  // Shuts down when still running.
+  ~MapServer();
+
+  // The bound ports (the actual ones when the config said 0).
+  int grpc_port() const { return grpc_port_; }
+  int http_port() const { return http_port_; }
+  // "host:port" as bound, e.g. "127.0.0.1:50051".
+  std::string grpc_endpoint() const;
+  std::string http_endpoint() const;
+
+  // Reports NOT_SERVING (gRPC health, /readyz 503), stops accepting calls, lets running ones
+  // finish within grpc.shutdown_grace_s and cancels the rest, stops HTTP and joins its thread.
+  // Idempotent.
+  void Shutdown();
+
+ private:
+  explicit MapServer(ServerConfig config);
+
+  Status StartGrpc();
+  Status StartHttp();
+
+  const ServerConfig config_;
+  std::vector<std::unique_ptr<grpc::Service>> services_;
+  std::unique_ptr<grpc::Server> grpc_server_;
+  std::unique_ptr<httplib::Server> http_server_;
+  std::thread http_thread_;
+  // Set by the HTTP thread when its accept loop has returned.
+  std::atomic<bool> http_loop_done_{false};
+  // What /readyz answers: true between a complete start and the start of Shutdown.
+  std::atomic<bool> ready_{false};
+  int grpc_port_ = 0;
+  int http_port_ = 0;
+  bool shut_down_ = false;
+};
+
+}  // namespace mapserver
