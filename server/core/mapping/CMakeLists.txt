@@ -7,6 +7,7 @@ mapserver_library(mapserver_mapping SOURCES
   block.cc
   scan_scratch.cc
   multi_class_map.cc
+  baselines.cc
 )
 target_link_libraries(mapserver_mapping PUBLIC mapserver_core Threads::Threads)
 

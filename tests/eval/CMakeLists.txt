@@ -1,0 +1,23 @@
+# mapeval: thesis-style evaluations (ch. 6.4, 7.4.3, 7.4.5), and the tests of its parts.
+mapserver_library(mapserver_eval SOURCES
+  dynamics_source.cc
+  eval_scans.cc
+  synthetic_scene.cc
+  breakpoint_protocol.cc
+  actuality.cc
+)
+target_link_libraries(mapserver_eval PUBLIC mapserver_mapping mapserver_readers
+  nlohmann_json::nlohmann_json Threads::Threads)
+
+mapserver_executable(mapeval SOURCES mapeval.cc)
+target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_mapping mapserver_readers
+  CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_definitions(mapeval PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
+
+mapserver_test(synthetic_scene_test SOURCES synthetic_scene_test.cc LIBS mapserver_eval)
+mapserver_test(dynamics_source_test SOURCES dynamics_source_test.cc LIBS mapserver_eval)
+
+# Smoke test: runs the binary (MAPSERVER_BIN_DIR) on the real scans and checks its JSON.
+mapserver_test(mapeval_smoke_test SOURCES mapeval_smoke_test.cc LIBS nlohmann_json::nlohmann_json)
+target_compile_definitions(mapeval_smoke_test PRIVATE MAPSERVER_DEFAULT_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
+add_dependencies(mapeval_smoke_test mapeval)

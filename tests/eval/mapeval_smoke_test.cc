@@ -1,0 +1,89 @@
+// Runs the mapeval binary (from MAPSERVER_BIN_DIR) and checks the structure of its JSON.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <cstdlib>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace {
+
+using nlohmann::json;
+
+std::string MapevalPath() {
+  const char* dir = std::getenv("MAPSERVER_BIN_DIR");
+  return std::string(dir != nullptr && *dir != '\0' ? dir : MAPSERVER_DEFAULT_BIN_DIR) + "/mapeval";
+}
+
+// stdout of `command`, and its exit status.
+std::string RunCommand(const std::string& command, int* status) {
+  std::string out;
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) {
+    *status = -1;
+    return out;
+  }
+  std::array<char, 4096> buffer{};
+  size_t n;
+  while ((n = fread(buffer.data(), 1, buffer.size(), pipe)) > 0) out.append(buffer.data(), n);
+  *status = pclose(pipe);
+  return out;
+}
+
+void ExpectTable(const json& t, const std::string& what) {
+  ASSERT_TRUE(t.contains("table")) << what;
+  const json& r = t["table"]["r"];
+  ASSERT_EQ(r.size(), 3u) << what;
+  for (const json& row : r) {
+    ASSERT_EQ(row.size(), 3u) << what;
+    for (const json& v : row) {
+      ASSERT_TRUE(v.is_number()) << what;
+      EXPECT_GE(v.get<double>(), 0.0) << what;
+      EXPECT_LE(v.get<double>(), 1.0) << what;
+    }
+  }
+  const double score = t["score"].get<double>();
+  EXPECT_GT(score, 0.0) << what;
+  EXPECT_LE(score, 1.0) << what;
+}
+
+TEST(MapevalSmokeTest, BreakpointsQuickPrintsTablesScoresAndP0s) {
+  int status = 0;
+  const std::string out = RunCommand(MapevalPath() + " breakpoints --json --quick", &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  EXPECT_EQ(j["measurement_source"], "synthetic-noisy-labels (label-derived, not an estimator)");
+  EXPECT_EQ(j["command"], "breakpoints");
+  for (const char* mode : {"types", "types+miss"}) {
+    for (const char* data : {"all_data", "filtered"}) {
+      const std::string what = std::string(mode) + "/" + data;
+      ASSERT_TRUE(j["modes"].contains(mode)) << what;
+      const json& v = j["modes"][mode][data];
+      for (const char* method : {"entropy_mean_of_entropies", "entropy_of_mean", "probabilistic"}) {
+        ExpectTable(v["test"][method], what + "/" + method);
+      }
+      const double p0 = v["learned_p0"]["p0"].get<double>();
+      EXPECT_GE(p0, 0.0) << what;
+      EXPECT_LE(p0, 1.0) << what;
+      EXPECT_EQ(j["learned_p0"][what]["p0"].get<double>(), p0) << what;
+      // Real labelled points: every type has measurements in both splits.
+      for (const char* type : {"static", "movable", "moving"}) {
+        EXPECT_GT(v["train_pools"]["used"][type].get<size_t>(), 0u) << what << type;
+        EXPECT_GT(v["test_pools"]["used"][type].get<size_t>(), 0u) << what << type;
+      }
+    }
+  }
+  // On correctly classified measurements the learned probabilistic method does better.
+  EXPECT_GT(j["modes"]["types"]["filtered"]["test"]["probabilistic"]["score"].get<double>(),
+            j["modes"]["types"]["all_data"]["test"]["probabilistic"]["score"].get<double>());
+}
+
+TEST(MapevalSmokeTest, RejectsAnUnknownSource) {
+  int status = 0;
+  RunCommand(MapevalPath() + " breakpoints --json --quick --source network 2>/dev/null", &status);
+  EXPECT_NE(status, 0);
+}
+
+}  // namespace
