@@ -12,10 +12,10 @@ packages=(
   libeigen3-dev liboctomap-dev
   # logging, CLI, JSON
   libspdlog-dev libfmt-dev libcli11-dev nlohmann-json3-dev libcpp-httplib-dev
-  # compressed test data (.pcd.xz)
-  liblzma-dev xz-utils
-  # tests and benchmarks
-  libgtest-dev libgmock-dev libbenchmark-dev
+  # compressed data sets (.pcd.xz), decompressed in process
+  liblzma-dev
+  # tests (GoogleTest; GTest's CMake config also expects GoogleMock)
+  libgtest-dev libgmock-dev
 )
 
 missing=()
