@@ -5,12 +5,7 @@
 namespace mapserver::mapping {
 namespace {
 
-constexpr uint32_t kCompactLimit = std::numeric_limits<uint16_t>::max() - 1;
-
-bool RichCanCompact(const RichCell& r) {
-  return r.MissOnly() && r.totals().misses <= static_cast<float>(kCompactLimit) &&
-         r.segment_count() <= kCompactLimit;
-}
+bool RichCanCompact(const RichCell& r) { return r.MissOnly(); }
 
 }  // namespace
 
@@ -74,13 +69,9 @@ uint32_t Block::Apply(const ScanBlockUpdate& update, uint32_t scan, uint64_t ver
         // The common case: a ray passed through a cell that has only seen misses.
         CompactCell& c = slot.compact;
         const MissAccumulator& m = update.cells[local];
-        const auto misses = static_cast<uint32_t>(m.misses);
-        if (c.scans + 1u <= kCompactLimit && c.misses + misses <= kCompactLimit) {
-          c.misses = static_cast<uint16_t>(c.misses + misses);
-          c.scans = static_cast<uint16_t>(c.scans + 1);
-          c.length_m += m.length_m;
-          continue;
-        }
+        c = CompactCell::Saturating(c.misses + static_cast<double>(m.misses), c.scans + 1.0,
+                                    c.length_m + m.length_m);
+        continue;
       }
       const ScanCellUpdate u = update.CellUpdate(local);
       if (!slot.is_rich()) {

@@ -8,8 +8,6 @@
 namespace mapserver::mapping {
 namespace {
 
-constexpr float kMaxCompactCount = static_cast<float>(std::numeric_limits<uint16_t>::max());
-
 DynamicProbabilities TypesOf(const Histogram4& h) {
   return DynamicProbabilities::Normalized(h[0], h[1], h[2]);
 }
@@ -123,11 +121,7 @@ bool RichCell::Push(const ScanCellUpdate& u, uint32_t scan, const MapConfig& con
 }
 
 CompactCell RichCell::ToCompact() const {
-  CompactCell c;
-  c.length_m = totals_.length_m;
-  c.misses = static_cast<uint16_t>(std::min(totals_.misses, kMaxCompactCount));
-  c.scans = static_cast<uint16_t>(std::min<uint32_t>(segment_count(), 65535u));
-  return c;
+  return CompactCell::Saturating(totals_.misses, segment_count(), totals_.length_m);
 }
 
 Histogram4 RichCell::MeanHistogram() const {

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <span>
@@ -31,6 +32,21 @@ struct CompactCell {
   float length_m = 0.f;  // R: length travelled by misses [m]
   uint16_t misses = 0;   // M
   uint16_t scans = 0;    // number of merged (miss-only) measurements since the last break
+
+  // Largest count kept (0xFFFF marks a rich slot in Block).
+  static constexpr double kMaxCount = 65534.0;
+  // A compact cell of the given totals. Counts that do not fit are halved together with the
+  // length until they do: every estimate of a miss-only cell depends on ratios only (M : R, and N
+  // identical miss histograms), so a cell that has seen tens of thousands of misses keeps its
+  // meaning in 8 bytes, and memory per cell stays bounded however long the map runs.
+  static CompactCell Saturating(double misses, double scans, double length_m) {
+    while (misses > kMaxCount || scans > kMaxCount) {
+      misses = std::ceil(misses / 2);
+      scans = std::ceil(scans / 2);
+      length_m /= 2;
+    }
+    return {static_cast<float>(length_m), static_cast<uint16_t>(misses), static_cast<uint16_t>(scans)};
+  }
 };
 static_assert(sizeof(CompactCell) == 8);
 

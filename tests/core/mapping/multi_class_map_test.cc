@@ -89,6 +89,33 @@ TEST(MultiClassMapTest, SkipsNonFiniteAndTooClosePoints) {
   EXPECT_EQ(s.rays.hits, 1u);
 }
 
+TEST(MultiClassMapTest, CellsWithManyMissesStayCompact) {
+  auto map = MakeMap(SmallConfig(0.2));
+  // 2000 rays per scan start in the sensor's cell; after 40 scans it has 80000 misses, more than
+  // a compact cell counts, and must still be a compact free cell (memory stays bounded).
+  std::vector<PointXYZI> pts;
+  for (int i = 0; i < 2000; ++i) {
+    const float a = 0.00314f * static_cast<float>(i);
+    pts.push_back({3.f * std::cos(a), 3.f * std::sin(a), 0.1f, 0.f});
+  }
+  for (int s = 0; s < 40; ++s) map->Integrate(Input(pts));
+  auto origin = map->ReadCell({0, 0, 0});
+  ASSERT_TRUE(origin);
+  EXPECT_EQ(origin->hits, 0.f);
+  EXPECT_GT(origin->misses, 30000.f);
+  EXPECT_EQ(origin->reflectance_reflection, 0.f);
+  const MapStats st = map->Stats();
+  RegionFilter all;
+  all.min_reflectance = -1.f;
+  size_t cells_with_hits = 0;
+  for (const CellReading& r : map->ReadRegion(
+           Eigen::AlignedBox3d(Eigen::Vector3d(-5, -5, -1), Eigen::Vector3d(5, 5, 1)), all)) {
+    cells_with_hits += r.estimate.hits > 0.f ? 1 : 0;
+  }
+  EXPECT_GT(cells_with_hits, 0u);
+  EXPECT_EQ(st.rich_cells, cells_with_hits);  // only cells with hits are rich
+}
+
 TEST(MultiClassMapTest, DynamicProbabilitiesSetTheCellType) {
   auto map = MakeMap(SmallConfig());
   const std::vector<PointXYZI> pts{{2.05f, 0.05f, 0.05f, 0.f}, {0.05f, 2.05f, 0.05f, 0.f}};
