@@ -17,6 +17,11 @@ void Block::InsertNewCells(const std::array<uint64_t, kBitmapWords>& touched) {
     n_added += static_cast<size_t>(std::popcount(added[w]));
   }
   if (n_added == 0) return;
+  if (slots_.empty()) {  // a new block: every touched cell is new
+    known_ = added;
+    slots_.assign(n_added, Slot{});
+    return;
+  }
   std::vector<Slot> merged;
   merged.reserve(slots_.size() + n_added);
   size_t old_rank = 0;
@@ -69,8 +74,15 @@ uint32_t Block::Apply(const ScanBlockUpdate& update, uint32_t scan, uint64_t ver
         // The common case: a ray passed through a cell that has only seen misses.
         CompactCell& c = slot.compact;
         const MissAccumulator& m = update.cells[local];
-        c = CompactCell::Saturating(c.misses + static_cast<double>(m.misses), c.scans + 1.0,
-                                    c.length_m + m.length_m);
+        const auto misses = static_cast<uint32_t>(m.misses);
+        if (c.misses + misses <= CompactCell::kMaxCount && c.scans + 1u <= CompactCell::kMaxCount) {
+          c.misses = static_cast<uint16_t>(c.misses + misses);
+          c.scans = static_cast<uint16_t>(c.scans + 1);
+          c.length_m += m.length_m;
+        } else {
+          c = CompactCell::Saturating(c.misses + static_cast<double>(misses), c.scans + 1.0,
+                                      static_cast<double>(c.length_m + m.length_m));
+        }
         continue;
       }
       const ScanCellUpdate u = update.CellUpdate(local);
