@@ -5,3 +5,4 @@ mapserver_library(mapserver_core SOURCES
 )
 target_link_libraries(mapserver_core PUBLIC Eigen3::Eigen)
 add_subdirectory(mapping)
+add_subdirectory(dynamics)

@@ -1,0 +1,104 @@
+#include "server/core/dynamics/range_image.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <string>
+
+namespace mapserver::dynamics {
+
+Status RangeImageConfig::Validate() const {
+  if (height < 1 || height > 4096) return InvalidArgumentError("range_image.height: expected 1..4096, got " + std::to_string(height));
+  if (width < 8 || width > 65536) return InvalidArgumentError("range_image.width: expected 8..65536, got " + std::to_string(width));
+  if (!(std::isfinite(fov_up_deg) && std::isfinite(fov_down_deg) && fov_up_deg > fov_down_deg &&
+        fov_up_deg <= 90.0 && fov_down_deg >= -90.0)) {
+    return InvalidArgumentError("range_image.fov_up_deg/fov_down_deg: expected -90 <= down < up <= 90");
+  }
+  return Status::Ok();
+}
+
+double RangeImage::ShareOfPointsOwningTheirPixel() const {
+  size_t projected = 0, owners = 0;
+  for (size_t i = 0; i < pixel_of_point.size(); ++i) {
+    const int32_t px = pixel_of_point[i];
+    if (px < 0) continue;
+    ++projected;
+    if (point_of_pixel[static_cast<size_t>(px)] == static_cast<int32_t>(i)) ++owners;
+  }
+  return projected ? static_cast<double>(owners) / static_cast<double>(projected) : 0.0;
+}
+
+StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points, const RangeImageConfig& c) {
+  MAPSERVER_RETURN_IF_ERROR(c.Validate());
+  RangeImage img;
+  img.height = c.height;
+  img.width = c.width;
+  const size_t n_px = img.pixels();
+  img.point_of_pixel.assign(n_px, -1);
+  img.pixel_of_point.assign(points.size(), -1);
+  img.points_in_pixel.assign(n_px, 0);
+  img.range_m.assign(n_px, 0.f);
+  img.intensity.assign(n_px, 0.f);
+  img.height_m.assign(n_px, 0.f);
+  img.range_diff.assign(n_px, 0.f);
+  const double up = c.fov_up_deg * std::numbers::pi / 180.0;
+  const double down = c.fov_down_deg * std::numbers::pi / 180.0;
+  const double fov = up - down;
+  std::vector<double> sum_i(n_px, 0.0), sum_z(n_px, 0.0);
+  for (size_t i = 0; i < points.size(); ++i) {
+    const PointXYZI& p = points[i];
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
+    const double x = p.x, y = p.y, z = p.z;
+    const double r = std::sqrt(x * x + y * y + z * z);
+    if (!(r > 0.0)) continue;
+    const double yaw = std::atan2(y, x);
+    const double pitch = std::asin(std::clamp(z / r, -1.0, 1.0));
+    const int col = std::clamp(static_cast<int>(std::floor(0.5 * (1.0 - yaw / std::numbers::pi) * c.width)), 0, c.width - 1);
+    const int row = std::clamp(static_cast<int>(std::floor((up - pitch) / fov * c.height)), 0, c.height - 1);
+    const size_t px = static_cast<size_t>(row) * static_cast<size_t>(c.width) + static_cast<size_t>(col);
+    img.pixel_of_point[i] = static_cast<int32_t>(px);
+    if (img.points_in_pixel[px] < UINT16_MAX) ++img.points_in_pixel[px];
+    sum_i[px] += static_cast<double>(p.intensity);
+    sum_z[px] += z;
+    if (img.point_of_pixel[px] < 0 || r < static_cast<double>(img.range_m[px])) {  // eq. 5.1: the closest point
+      img.point_of_pixel[px] = static_cast<int32_t>(i);
+      img.range_m[px] = static_cast<float>(r);
+    }
+  }
+  // Means over every point of the pixel (eq. 5.2 and the height modality); counts are exact
+  // below 65535 points per pixel, far beyond any real sensor.
+  for (size_t px = 0; px < n_px; ++px) {
+    if (img.points_in_pixel[px] == 0) continue;
+    img.intensity[px] = static_cast<float>(sum_i[px] / img.points_in_pixel[px]);
+    img.height_m[px] = static_cast<float>(sum_z[px] / img.points_in_pixel[px]);
+  }
+  // eq. 5.3 over the eight neighbours; columns wrap around (the azimuth is cyclic), rows do not.
+  // The thesis normalises by 8 - 1; where some neighbours are empty or outside the image, the
+  // present ones (n >= 2) are normalised by n - 1.
+  for (int row = 0; row < c.height; ++row) {
+    for (int col = 0; col < c.width; ++col) {
+      const size_t px = static_cast<size_t>(row) * static_cast<size_t>(c.width) + static_cast<size_t>(col);
+      if (img.points_in_pixel[px] == 0) continue;
+      const double r0 = static_cast<double>(img.range_m[px]);
+      double sum = 0.0;
+      int n = 0;
+      for (int dr = -1; dr <= 1; ++dr) {
+        const int rr = row + dr;
+        if (rr < 0 || rr >= c.height) continue;
+        for (int dc = -1; dc <= 1; ++dc) {
+          if (dr == 0 && dc == 0) continue;
+          const int cc = (col + dc + c.width) % c.width;
+          const size_t q = static_cast<size_t>(rr) * static_cast<size_t>(c.width) + static_cast<size_t>(cc);
+          if (img.points_in_pixel[q] == 0) continue;
+          const double d = r0 - static_cast<double>(img.range_m[q]);
+          sum += d * d;
+          ++n;
+        }
+      }
+      img.range_diff[px] = n >= 2 ? static_cast<float>(sum / (n - 1)) : 0.f;
+    }
+  }
+  return img;
+}
+
+}  // namespace mapserver::dynamics

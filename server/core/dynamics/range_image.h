@@ -1,0 +1,60 @@
+// Spherical projection of a LiDAR scan into an H x W range image and the per-pixel modalities of
+// thesis ch. 5.3.1: range (eq. 5.1), intensity (eq. 5.2), height and rangeDiff (eq. 5.3).
+// Rows run from the top of the vertical field of view down, columns from azimuth +pi (behind,
+// left side) clockwise seen from above, so the forward direction (+x) is the middle column.
+// Thread-safety: pure functions on values.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "server/core/scan.h"
+#include "server/core/status.h"
+
+namespace mapserver::dynamics {
+
+struct RangeImageConfig {
+  int height = 64;     // laser rows (HDL-64: 64; 32- and 16-beam sensors: 32, 16)
+  int width = 2048;    // azimuth columns
+  double fov_up_deg = 2.0;      // HDL-64E: +2.0 deg
+  double fov_down_deg = -24.8;  // HDL-64E: -24.8 deg
+  Status Validate() const;
+};
+
+struct RangeImage {
+  int height = 0;
+  int width = 0;
+  // Per pixel (row * width + col): the closest point falling into it, or -1 for an empty pixel.
+  std::vector<int32_t> point_of_pixel;
+  // Per point: its pixel, or -1 for a point that could not be projected (non-finite, at the origin).
+  std::vector<int32_t> pixel_of_point;
+  std::vector<uint16_t> points_in_pixel;
+  // Modalities, per pixel; 0 in empty pixels.
+  std::vector<float> range_m;     // eq. 5.1: minimum range of the pixel's points
+  std::vector<float> intensity;   // eq. 5.2: mean intensity
+  std::vector<float> height_m;    // mean z (sensor frame, up)
+  std::vector<float> range_diff;  // eq. 5.3
+
+  size_t pixels() const { return static_cast<size_t>(height) * static_cast<size_t>(width); }
+  // Share of projected points that are the closest point of their own pixel.
+  double ShareOfPointsOwningTheirPixel() const;
+};
+
+// Projects the points (sensor frame) into the image and computes all modalities.
+StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points_sensor,
+                                         const RangeImageConfig& config);
+
+// Per point the value of its pixel (points that share a pixel get the pixel's value; points that
+// could not be projected get `fallback`). `per_pixel` has image.pixels() entries.
+template <typename T>
+std::vector<T> BackProject(const RangeImage& image, std::span<const T> per_pixel, const T& fallback) {
+  std::vector<T> out(image.pixel_of_point.size(), fallback);
+  for (size_t i = 0; i < out.size(); ++i) {
+    const int32_t px = image.pixel_of_point[i];
+    if (px >= 0) out[i] = per_pixel[static_cast<size_t>(px)];
+  }
+  return out;
+}
+
+}  // namespace mapserver::dynamics

@@ -1,0 +1,1 @@
+mapserver_test(range_image_test SOURCES range_image_test.cc LIBS mapserver_dynamics mapserver_readers)
