@@ -75,6 +75,20 @@ bool TextLine::IsBlank() const {
   return true;
 }
 
+std::optional<TextLine> NextHeaderLine(std::string_view data, size_t* pos, size_t* line_number) {
+  const size_t end = data.find('\n', *pos);
+  ++*line_number;
+  if (end == std::string_view::npos) return std::nullopt;
+  TextLine line;
+  line.text = data.substr(*pos, end - *pos);
+  if (!line.text.empty() && line.text.back() == '\r') line.text.remove_suffix(1);
+  line.number = *line_number;
+  line.offset = *pos;
+  line.has_newline = true;
+  *pos = end + 1;
+  return line;
+}
+
 std::vector<TextLine> SplitLines(std::string_view content) {
   std::vector<TextLine> lines;
   size_t start = 0;

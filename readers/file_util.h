@@ -33,11 +33,11 @@ Status ErrorAtOffset(StatusCode code, const std::string& path, uint64_t offset,
 Status ErrorAtLine(StatusCode code, const std::string& path, size_t line, uint64_t offset,
                    const std::string& what);
 
-// Plain little-endian / big-endian loads of trivially copyable values from unaligned bytes.
+// Loads of trivially copyable values from unaligned bytes stored with the given byte order.
 template <typename T>
-T LoadLittleEndian(const char* bytes) {
+T LoadWithByteOrder(const char* bytes, std::endian order) {
   T value;
-  if constexpr (std::endian::native == std::endian::little || sizeof(T) == 1) {
+  if (order == std::endian::native || sizeof(T) == 1) {
     std::memcpy(&value, bytes, sizeof(T));
   } else {
     char swapped[sizeof(T)];
@@ -46,18 +46,13 @@ T LoadLittleEndian(const char* bytes) {
   }
   return value;
 }
-
+template <typename T>
+T LoadLittleEndian(const char* bytes) {
+  return LoadWithByteOrder<T>(bytes, std::endian::little);
+}
 template <typename T>
 T LoadBigEndian(const char* bytes) {
-  T value;
-  if constexpr (std::endian::native == std::endian::big || sizeof(T) == 1) {
-    std::memcpy(&value, bytes, sizeof(T));
-  } else {
-    char swapped[sizeof(T)];
-    for (size_t i = 0; i < sizeof(T); ++i) swapped[i] = bytes[sizeof(T) - 1 - i];
-    std::memcpy(&value, swapped, sizeof(T));
-  }
-  return value;
+  return LoadWithByteOrder<T>(bytes, std::endian::big);
 }
 
 template <typename T>
@@ -87,6 +82,11 @@ struct TextLine {
   // True when the line holds only blanks.
   bool IsBlank() const;
 };
+
+// The header line of a binary format (PCD, PLY) that starts at `*pos`: the text up to the next
+// '\n' without a trailing '\r'; advances `*pos` past the break and `*line_number` by one.
+// nullopt when no line break follows (the caller reports the truncated header).
+std::optional<TextLine> NextHeaderLine(std::string_view data, size_t* pos, size_t* line_number);
 
 // Splits `content` into lines; a last line without a break is kept, an empty tail is not.
 std::vector<TextLine> SplitLines(std::string_view content);

@@ -211,19 +211,12 @@ StatusOr<PcdHeader> ParsePcdHeader(std::string_view data, const std::string& nam
         return ErrorAtLine(StatusCode::kDataLoss, name, line_number + 1, data.size(),
                            "file ends inside the PCD header (no DATA line)");
       }
-      const size_t end = data.find('\n', pos);
-      ++line_number;
-      if (end == std::string_view::npos) {
+      const std::optional<TextLine> next = NextHeaderLine(data, &pos, &line_number);
+      if (!next) {
         return ErrorAtLine(StatusCode::kDataLoss, name, line_number, pos,
                            "file ends inside the PCD header (no complete DATA line)");
       }
-      TextLine line;
-      line.text = data.substr(pos, end - pos);
-      if (!line.text.empty() && line.text.back() == '\r') line.text.remove_suffix(1);
-      line.number = line_number;
-      line.offset = pos;
-      line.has_newline = true;
-      pos = end + 1;
+      const TextLine& line = *next;
       const std::vector<TextToken> tokens = line.Tokens();
       if (tokens.empty() || tokens[0].text.front() == '#') continue;
       const std::string_view key = tokens[0].text;

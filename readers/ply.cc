@@ -90,19 +90,12 @@ StatusOr<PlyHeader> ParseHeader(std::string_view data, const std::string& name) 
     return ErrorAtLine(StatusCode::kInvalidArgument, name, line, offset, "PLY header: " + what);
   };
   while (true) {
-    const size_t end = data.find('\n', pos);
-    ++line_number;
-    if (end == std::string_view::npos) {
+    const std::optional<TextLine> next = NextHeaderLine(data, &pos, &line_number);
+    if (!next) {
       return ErrorAtLine(StatusCode::kDataLoss, name, line_number, pos,
                          "file ends inside the PLY header (no end_header line)");
     }
-    TextLine line;
-    line.text = data.substr(pos, end - pos);
-    if (!line.text.empty() && line.text.back() == '\r') line.text.remove_suffix(1);
-    line.number = line_number;
-    line.offset = pos;
-    line.has_newline = true;
-    pos = end + 1;
+    const TextLine& line = *next;
     const std::vector<TextToken> t = line.Tokens();
     if (line_number == 1) {
       if (t.size() != 1 || t[0].text != "ply") return bad(1, 0, "file does not start with 'ply'");

@@ -62,7 +62,6 @@ void ScanScratch::Reset(const BlockCoord& lo, const BlockCoord& hi) {
   used_ = 0;
   counts_ = {};
   grid_lo_ = lo;
-  grid_hi_ = hi;
   const size_t nx = static_cast<size_t>(hi.x - lo.x + 1), ny = static_cast<size_t>(hi.y - lo.y + 1),
                nz = static_cast<size_t>(hi.z - lo.z + 1);
   grid_stride_ = {1, nx, nx * ny};
@@ -311,10 +310,8 @@ void TraceScanParallel(const MapConfig& config, const ScanInput& input,
   for (size_t t = 1; t < threads; ++t) workers.emplace_back(run, t);
   run(0);
   for (auto& w : workers) w.join();
-  for (size_t t = 1; t < threads; ++t) {
-    scratches[t].counts_.rays = scratches[t].counts_.hits = 0;  // counted once, above
-    scratches[0].MergeFrom(scratches[t]);
-  }
+  // Ray counts were taken once above; the other scratches only add their steps.
+  for (size_t t = 1; t < threads; ++t) scratches[0].MergeFrom(scratches[t]);
 }
 
 }  // namespace mapserver::mapping

@@ -76,14 +76,12 @@ class ScanScratch {
   }
   Block3* NewBlockAtGrid(size_t gi, const BlockCoord& b);
   void MergeFrom(const ScanScratch& other);
-  void Regrid(const BlockCoord& lo, const BlockCoord& hi);
 
   std::vector<std::unique_ptr<Block3>> blocks_;  // [0, used_) in use, the rest pooled
   size_t used_ = 0;
   // Dense index over the scan's block bounding box: 0 = untouched, else 1 + index in blocks_.
   std::vector<uint32_t> grid_;
   BlockCoord grid_lo_;
-  BlockCoord grid_hi_;
   std::array<size_t, 3> grid_stride_{};
   TraceCounts counts_;
 };

@@ -1,6 +1,8 @@
 #include "server/core/mapping/export.h"
 
 #include <gtest/gtest.h>
+
+#include "tests/core/mapping/map_test_util.h"
 #include <octomap/ColorOcTree.h>
 #include <octomap/OcTree.h>
 
@@ -24,25 +26,14 @@
 namespace mapserver::mapping {
 namespace {
 
+using testing::MakeMap;
+using testing::SmallConfig;
+
 using Key3 = std::tuple<int32_t, int32_t, int32_t>;
 constexpr int kMaxDepth = 16;
 constexpr int32_t kKeyOffset = 1 << 15;
 
 Key3 K(const CellIndex& c) { return {c.x, c.y, c.z}; }
-
-MapConfig SmallConfig(double voxel = 0.1) {
-  MapConfig c;
-  c.voxel_size_m = voxel;
-  c.max_range_m = 10.0;
-  c.min_range_m = 0.05;
-  return c;
-}
-
-std::unique_ptr<MultiClassMap> MakeMap(const MapConfig& c) {
-  auto m = MultiClassMap::Create(c);
-  EXPECT_TRUE(m.ok()) << m.status().ToString();
-  return m.ok() ? std::move(*m) : nullptr;
-}
 
 void Integrate(MultiClassMap& map, const std::vector<PointXYZI>& points_sensor,
                const std::vector<DynamicProbabilities>& probs,

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/core/mapping/map_test_util.h"
+
 #include <atomic>
 #include <cmath>
 #include <random>
@@ -10,19 +12,8 @@
 namespace mapserver::mapping {
 namespace {
 
-MapConfig SmallConfig(double voxel = 0.1) {
-  MapConfig c;
-  c.voxel_size_m = voxel;
-  c.max_range_m = 10.0;
-  c.min_range_m = 0.05;
-  return c;
-}
-
-std::unique_ptr<MultiClassMap> MakeMap(const MapConfig& c) {
-  auto m = MultiClassMap::Create(c);
-  EXPECT_TRUE(m.ok()) << m.status().ToString();
-  return std::move(*m);
-}
+using testing::MakeMap;
+using testing::SmallConfig;
 
 ScanInput Input(const std::vector<PointXYZI>& pts, const std::vector<DynamicProbabilities>& probs = {},
                 const Transform3d& T = Transform3d::Identity()) {
