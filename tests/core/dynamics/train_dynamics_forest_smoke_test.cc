@@ -1,0 +1,66 @@
+// Runs build/bin/train_dynamics_forest (MAPSERVER_BIN_DIR) on 2 real scans with 3 trees into a
+// temporary folder and loads what it wrote.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+
+#include "server/core/dynamics/point_classifier.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver::dynamics {
+namespace {
+
+std::string ToolPath() {
+  const char* dir = std::getenv("MAPSERVER_BIN_DIR");
+  return std::string(dir != nullptr && *dir != '\0' ? dir : MAPSERVER_DEFAULT_BIN_DIR) + "/train_dynamics_forest";
+}
+
+std::string RunCommand(const std::string& command, int* status) {
+  std::string out;
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) {
+    *status = -1;
+    return out;
+  }
+  std::array<char, 4096> buffer{};
+  size_t n;
+  while ((n = fread(buffer.data(), 1, buffer.size(), pipe)) > 0) out.append(buffer.data(), n);
+  *status = pclose(pipe);
+  return out;
+}
+
+TEST(TrainDynamicsForestSmokeTest, TwoScansThreeTreesWriteLoadableModels) {
+  testdata::TempDir dir;
+  const std::string cmd = ToolPath() + " --data " + testdata::DataPath("kitti-tracking-0000") +
+                          " --first-scan 0 --num-scans 2 --trees 3 --depth 8 --samples-per-class 2000 --out " +
+                          dir.path() + " 2>&1";
+  int status = 0;
+  const std::string log = RunCommand(cmd, &status);
+  ASSERT_EQ(status, 0) << log;
+  EXPECT_NE(log.find("training-set accuracy"), std::string::npos) << log;
+  EXPECT_NE(log.find("rows per class"), std::string::npos) << log;
+  for (const int classes : {2, 3}) {
+    const std::string path = dir.File("forest_" + std::to_string(classes) + "class.yml.gz");
+    ASSERT_TRUE(std::filesystem::exists(path)) << path << "\n" << log;
+    auto model = PointClassifier::Load(path);
+    ASSERT_TRUE(model.ok()) << model.status().ToString();
+    EXPECT_EQ(model->kind(), ClassifierKind::kRandomForest);
+    EXPECT_EQ(model->num_classes(), classes);
+    EXPECT_EQ(model->dims(), classes == 2 ? 34 : 35);
+  }
+}
+
+TEST(TrainDynamicsForestSmokeTest, ABadOptionFailsWithAMessage) {
+  testdata::TempDir dir;
+  int status = 0;
+  const std::string log = RunCommand(ToolPath() + " --kind tree --num-scans 1 --out " + dir.path() + " 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(log.find("kind"), std::string::npos) << log;
+}
+
+}  // namespace
+}  // namespace mapserver::dynamics
