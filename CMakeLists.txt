@@ -24,6 +24,7 @@ find_package(CLI11 REQUIRED CONFIG)
 find_package(nlohmann_json 3.10 REQUIRED CONFIG)
 find_package(octomap REQUIRED CONFIG)
 find_package(LibLZMA REQUIRED)
+find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs ml dnn)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
@@ -34,9 +35,12 @@ endif()
 
 # Where tests and tools find the shared real data (read in place, never copied).
 set(MAPSERVER_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Folder of the shared real data sets")
+# Where the trained default models live (committed, small).
+set(MAPSERVER_MODEL_DIR "${CMAKE_SOURCE_DIR}/models" CACHE PATH "Folder of the trained models")
 
 add_subdirectory(server/core)
 add_subdirectory(readers)
+add_subdirectory(training)
 if(MAPSERVER_BUILD_SERVER)
   add_subdirectory(proto)
   add_subdirectory(storage)

@@ -14,6 +14,10 @@ packages=(
   libspdlog-dev libfmt-dev libcli11-dev nlohmann-json3-dev libcpp-httplib-dev
   # compressed data sets (.pcd.xz), decompressed in process
   liblzma-dev
+  # dynamics estimators: OpenCV ml (forest, boosting, SVM), dnn (CNN inference), imgcodecs (plots)
+  libopencv-dev
+  # CNN training (PyTorch CPU, exported to ONNX; never needed at run time)
+  python3-torch python3-numpy
   # tests (GoogleTest; GTest's CMake config also expects GoogleMock)
   libgtest-dev libgmock-dev
 )

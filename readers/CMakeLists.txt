@@ -14,5 +14,6 @@ mapserver_library(mapserver_readers SOURCES
   pcd.cc
   ply.cc
   squeezeseg_npy.cc
+  labelled_scans.cc
 )
 target_link_libraries(mapserver_readers PUBLIC mapserver_core Eigen3::Eigen PRIVATE LibLZMA::LibLZMA)

@@ -1,3 +1,8 @@
 # Dynamic-object probabilities per point (thesis ch. 4, 5, 7.3.1). No gRPC, no storage.
-mapserver_library(mapserver_dynamics SOURCES range_image.cc)
+mapserver_library(mapserver_dynamics SOURCES range_image.cc motion_prior.cc)
 target_link_libraries(mapserver_dynamics PUBLIC mapserver_core)
+
+# Features + OpenCV ml classifiers (ch. 4.3): mapserver_dynamics_forest.
+include(${CMAKE_CURRENT_SOURCE_DIR}/forest.cmake)
+# CNN inference through OpenCV dnn (ch. 5.3, 7.3.1): mapserver_dynamics_cnn.
+include(${CMAKE_CURRENT_SOURCE_DIR}/cnn.cmake)

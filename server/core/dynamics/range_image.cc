@@ -17,6 +17,40 @@ Status RangeImageConfig::Validate() const {
   return Status::Ok();
 }
 
+RangeImageProjector::RangeImageProjector(const RangeImageConfig& c)
+    : height_(c.height),
+      width_(c.width),
+      up_rad_(c.fov_up_deg * std::numbers::pi / 180.0),
+      fov_rad_((c.fov_up_deg - c.fov_down_deg) * std::numbers::pi / 180.0) {}
+
+int32_t RangeImageProjector::Pixel(double x, double y, double z, double* range_m) const {
+  if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) return -1;
+  const double r = std::sqrt(x * x + y * y + z * z);
+  if (!(r > 0.0)) return -1;
+  const double yaw = std::atan2(y, x);
+  const double pitch = std::asin(std::clamp(z / r, -1.0, 1.0));
+  const int col = std::clamp(static_cast<int>(std::floor(0.5 * (1.0 - yaw / std::numbers::pi) * width_)), 0, width_ - 1);
+  const int row = std::clamp(static_cast<int>(std::floor((up_rad_ - pitch) / fov_rad_ * height_)), 0, height_ - 1);
+  *range_m = r;
+  return row * width_ + col;
+}
+
+void ProjectRangesOnly(std::span<const PointXYZI> points, const Eigen::Isometry3d& T_image_points,
+                       const RangeImageConfig& config, std::vector<float>* range_m) {
+  const RangeImageProjector projector(config);
+  range_m->assign(static_cast<size_t>(config.height) * static_cast<size_t>(config.width), 0.f);
+  const Eigen::Matrix3d R = T_image_points.linear();
+  const Eigen::Vector3d t = T_image_points.translation();
+  for (const PointXYZI& p : points) {
+    const Eigen::Vector3d q = R * Eigen::Vector3d(p.x, p.y, p.z) + t;
+    double r = 0.0;
+    const int32_t px = projector.Pixel(q.x(), q.y(), q.z(), &r);
+    if (px < 0) continue;
+    float& slot = (*range_m)[static_cast<size_t>(px)];
+    if (slot == 0.f || static_cast<float>(r) < slot) slot = static_cast<float>(r);
+  }
+}
+
 double RangeImage::ShareOfPointsOwningTheirPixel() const {
   size_t projected = 0, owners = 0;
   for (size_t i = 0; i < pixel_of_point.size(); ++i) {
@@ -41,21 +75,15 @@ StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points, cons
   img.intensity.assign(n_px, 0.f);
   img.height_m.assign(n_px, 0.f);
   img.range_diff.assign(n_px, 0.f);
-  const double up = c.fov_up_deg * std::numbers::pi / 180.0;
-  const double down = c.fov_down_deg * std::numbers::pi / 180.0;
-  const double fov = up - down;
+  const RangeImageProjector projector(c);
   std::vector<double> sum_i(n_px, 0.0), sum_z(n_px, 0.0);
   for (size_t i = 0; i < points.size(); ++i) {
     const PointXYZI& p = points[i];
-    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
-    const double x = p.x, y = p.y, z = p.z;
-    const double r = std::sqrt(x * x + y * y + z * z);
-    if (!(r > 0.0)) continue;
-    const double yaw = std::atan2(y, x);
-    const double pitch = std::asin(std::clamp(z / r, -1.0, 1.0));
-    const int col = std::clamp(static_cast<int>(std::floor(0.5 * (1.0 - yaw / std::numbers::pi) * c.width)), 0, c.width - 1);
-    const int row = std::clamp(static_cast<int>(std::floor((up - pitch) / fov * c.height)), 0, c.height - 1);
-    const size_t px = static_cast<size_t>(row) * static_cast<size_t>(c.width) + static_cast<size_t>(col);
+    double r = 0.0;
+    const int32_t pixel = projector.Pixel(p.x, p.y, p.z, &r);
+    if (pixel < 0) continue;
+    const double z = p.z;
+    const size_t px = static_cast<size_t>(pixel);
     img.pixel_of_point[i] = static_cast<int32_t>(px);
     if (img.points_in_pixel[px] < UINT16_MAX) ++img.points_in_pixel[px];
     sum_i[px] += static_cast<double>(p.intensity);

@@ -9,6 +9,7 @@
 #include <span>
 #include <vector>
 
+#include "server/core/pose.h"
 #include "server/core/scan.h"
 #include "server/core/status.h"
 
@@ -21,6 +22,24 @@ struct RangeImageConfig {
   double fov_down_deg = -24.8;  // HDL-64E: -24.8 deg
   Status Validate() const;
 };
+
+// Pixel lookup of one configuration (precomputed angles); used by every projection.
+class RangeImageProjector {
+ public:
+  explicit RangeImageProjector(const RangeImageConfig& config);
+  // Pixel index (row * width + col) of a point in the sensor frame and its range [m], or -1 for a
+  // non-finite point or one at the origin.
+  int32_t Pixel(double x, double y, double z, double* range_m) const;
+
+ private:
+  int height_, width_;
+  double up_rad_, fov_rad_;
+};
+
+// Only the range of the closest point per pixel (0: empty) of `points` mapped by `T_image_points`
+// (e.g. an older scan seen from the current sensor pose); `range_m` is resized to the pixel count.
+void ProjectRangesOnly(std::span<const PointXYZI> points, const Eigen::Isometry3d& T_image_points,
+                       const RangeImageConfig& config, std::vector<float>* range_m);
 
 struct RangeImage {
   int height = 0;

@@ -1,0 +1,77 @@
+// Difference-based motion prior (thesis ch. 4.4 baseline `diffSeq`, ch. 7.4.2 `precompMotion`).
+//
+// The current scan is compared, on range-image level and through the poses, with the previous
+// scan and with older keyframes. Each reference keeps its own range image (ranges only, in its
+// own sensor frame); every current point is transformed into the reference's frame and looked up
+// there. A point whose pixel neighbourhood (3 x 9 by default) in the reference shows free space clearly beyond
+// it (every reference range there exceeds the point's range by a margin growing with range) stood where
+// the reference's rays passed through: evidence of motion. Testing along the reference's own rays
+// (not the current ones) keeps sparse reference rings on the ground from looking like free space
+// after the robot moved several metres. A point's score in [0, 1] is its strongest evidence over
+// the references; a pixel's score is the score of the point owning it.
+//
+// Thread-safety: keeps history; one instance per sensor stream, frames in time order.
+#pragma once
+
+#include <deque>
+#include <span>
+#include <vector>
+
+#include "server/core/dynamics/estimator.h"
+#include "server/core/dynamics/range_image.h"
+
+namespace mapserver::dynamics {
+
+struct MotionPriorOptions {
+  // Keyframes: a new one once the sensor moved this far or this much time passed since the last.
+  double keyframe_distance_m = 2.0;
+  double keyframe_interval_s = 0.5;
+  int max_keyframes = 3;
+  // Free-space margin: a reference range must exceed the current one by
+  // margin_m + margin_per_m * range to count as seen-through.
+  double margin_m = 0.3;
+  double margin_per_m = 0.02;
+  // Free space this far beyond the margin gives score 1 (linear ramp from 0).
+  double full_score_m = 1.0;
+  // Reference neighbourhood searched around a point's pixel (half sizes): thin objects (posts,
+  // poles) shift by a column or two between scans through pose and sweep-timing errors.
+  int neighbourhood_half_rows = 1;
+  int neighbourhood_half_cols = 4;
+  // Points farther than this get no evidence (sparse, noisy returns).
+  double max_range_m = 60.0;
+  Status Validate() const;
+};
+
+class MotionPrior {
+ public:
+  MotionPrior(const MotionPriorOptions& options, const RangeImageConfig& image_config);
+
+  // Per pixel of `image` (the current frame's range image, same config) the motion score in
+  // [0, 1] (0 in empty pixels and without references); then remembers the frame as the previous
+  // scan and, when due, as a keyframe. A frame without a pose gets all zeros and resets.
+  std::vector<float> ScorePixels(const DynamicsFrame& frame, const RangeImage& image);
+
+  // Per point: the score of its pixel (points without a pixel: 0).
+  static std::vector<float> PerPoint(const RangeImage& image, std::span<const float> pixel_scores);
+  // The per-point scores of the last ScorePixels call (each point its own evidence).
+  const std::vector<float>& last_point_scores() const { return point_scores_; }
+
+  void Reset();
+  size_t references() const;  // previous scan + keyframes held now
+
+ private:
+  struct Reference {
+    Transform3d T_map_sensor;
+    double timestamp_s = 0.0;
+    std::vector<float> range_m;  // its own range image (closest range per pixel, 0 = empty)
+  };
+  void AccumulateEvidence(const DynamicsFrame& frame, const Reference& ref);
+  MotionPriorOptions options_;
+  RangeImageConfig image_config_;
+  std::deque<Reference> keyframes_;  // oldest first
+  bool has_previous_ = false;
+  Reference previous_;
+  std::vector<float> point_scores_;
+};
+
+}  // namespace mapserver::dynamics

@@ -1,0 +1,3 @@
+# Training tools for the dynamics estimators; models/ holds the trained defaults.
+add_subdirectory(forest)
+add_subdirectory(cnn)
