@@ -29,3 +29,10 @@ if(NOT MAPSERVER_TORCH_PYTHON)
   message(WARNING "No python3 with torch and numpy found: the CNN training tests are not registered")
 endif()
 set(MAPSERVER_CNN_TRAINING_DIR ${CMAKE_CURRENT_SOURCE_DIR} CACHE INTERNAL "training/cnn sources")
+
+mapserver_executable(cnn_inference_bench SOURCES cnn_inference_bench.cc)
+target_include_directories(cnn_inference_bench SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(cnn_inference_bench PRIVATE mapserver_dynamics_cnn mapserver_cnn_dataset
+  CLI11::CLI11 nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+target_compile_definitions(cnn_inference_bench PRIVATE
+  MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}" MAPSERVER_DEFAULT_MODEL_DIR="${MAPSERVER_MODEL_DIR}")

@@ -1,0 +1,243 @@
+#include "server/core/dynamics/cnn_model.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <limits>
+#include <string>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/dnn.hpp>
+
+namespace mapserver::dynamics {
+namespace {
+
+using nlohmann::json;
+
+constexpr const char* kKnownChannels[] = {"range_diff", "intensity", "height", "range", "precomp_motion"};
+
+bool IsKnownChannel(const std::string& name) {
+  return std::find(std::begin(kKnownChannels), std::end(kKnownChannels), name) != std::end(kKnownChannels);
+}
+
+Status FieldError(const std::string& json_path, const std::string& field, const std::string& what) {
+  return InvalidArgumentError("cnn model " + json_path + ": field '" + field + "' " + what);
+}
+
+StatusOr<std::vector<float>> ReadFloatArray(const json& j, const std::string& field, size_t expected_size,
+                                            const std::string& json_path) {
+  if (!j.contains(field)) return FieldError(json_path, field, "is missing");
+  const json& a = j[field];
+  if (!a.is_array() || a.size() != expected_size) {
+    return FieldError(json_path, field, "must be an array of " + std::to_string(expected_size) + " numbers (one per channel)");
+  }
+  std::vector<float> out;
+  for (const json& v : a) {
+    if (!v.is_number() || !std::isfinite(v.get<double>())) return FieldError(json_path, field, "must hold finite numbers");
+    out.push_back(v.get<float>());
+  }
+  return out;
+}
+
+StatusOr<RangeImageConfig> ReadImageConfig(const json& j, const std::string& json_path) {
+  if (!j.contains("image") || !j["image"].is_object()) return FieldError(json_path, "image", "is missing (object expected)");
+  const json& im = j["image"];
+  RangeImageConfig c;
+  for (const char* key : {"height", "width"}) {
+    if (!im.contains(key) || !im[key].is_number_integer()) return FieldError(json_path, std::string("image.") + key, "is missing (integer expected)");
+  }
+  for (const char* key : {"fov_up_deg", "fov_down_deg"}) {
+    if (!im.contains(key) || !im[key].is_number()) return FieldError(json_path, std::string("image.") + key, "is missing (number expected)");
+  }
+  c.height = im["height"].get<int>();
+  c.width = im["width"].get<int>();
+  c.fov_up_deg = im["fov_up_deg"].get<double>();
+  c.fov_down_deg = im["fov_down_deg"].get<double>();
+  const Status valid = c.Validate();
+  if (!valid.ok()) return FieldError(json_path, "image", "is invalid: " + valid.message());
+  return c;
+}
+
+// The json beside the onnx file: channels, channel_means, channel_scales (optional),
+// channel_clip_max (optional), num_classes, image {height, width, fov_up_deg, fov_down_deg}.
+StatusOr<CnnModelInfo> ParseInfo(const std::string& text, const std::string& json_path) {
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) return InvalidArgumentError("cnn model " + json_path + ": not a JSON object");
+  CnnModelInfo info;
+  if (!j.contains("channels") || !j["channels"].is_array() || j["channels"].empty()) {
+    return FieldError(json_path, "channels", "is missing (non-empty array of channel names expected)");
+  }
+  for (const json& c : j["channels"]) {
+    if (!c.is_string() || !IsKnownChannel(c.get<std::string>())) {
+      return FieldError(json_path, "channels", "holds an unknown channel " + c.dump() +
+                                                   " (range_diff, intensity, height, range, precomp_motion)");
+    }
+    info.channels.push_back(c.get<std::string>());
+  }
+  auto means = ReadFloatArray(j, "channel_means", info.channels.size(), json_path);
+  if (!means.ok()) return means.status();
+  info.channel_means = *means;
+  if (j.contains("channel_scales")) {
+    auto scales = ReadFloatArray(j, "channel_scales", info.channels.size(), json_path);
+    if (!scales.ok()) return scales.status();
+    if (std::any_of(scales->begin(), scales->end(), [](float s) { return !(s > 0.f); })) {
+      return FieldError(json_path, "channel_scales", "must be positive");
+    }
+    info.channel_scales = *scales;
+  } else {
+    info.channel_scales.assign(info.channels.size(), 1.f);
+  }
+  info.channel_clip_max.assign(info.channels.size(), std::numeric_limits<float>::infinity());
+  if (j.contains("channel_clip_max") && !j["channel_clip_max"].is_null()) {
+    const json& clips = j["channel_clip_max"];
+    if (!clips.is_array() || clips.size() != info.channels.size()) {
+      return FieldError(json_path, "channel_clip_max", "must be an array with one number or null per channel");
+    }
+    for (size_t c = 0; c < clips.size(); ++c) {
+      if (clips[c].is_null()) continue;
+      if (!clips[c].is_number() || !std::isfinite(clips[c].get<double>())) {
+        return FieldError(json_path, "channel_clip_max", "must hold finite numbers or null");
+      }
+      info.channel_clip_max[c] = clips[c].get<float>();
+    }
+  }
+  if (!j.contains("num_classes") || !j["num_classes"].is_number_integer()) {
+    return FieldError(json_path, "num_classes", "is missing (integer expected)");
+  }
+  info.num_classes = j["num_classes"].get<int>();
+  if (info.num_classes < 2 || info.num_classes > 16) return FieldError(json_path, "num_classes", "must be 2..16");
+  auto image = ReadImageConfig(j, json_path);
+  if (!image.ok()) return image.status();
+  info.image = *image;
+  return info;
+}
+
+StatusOr<std::string> ReadText(const std::string& path) {
+  std::ifstream f(path, std::ios::binary | std::ios::ate);
+  if (!f) return NotFoundError("cnn model: cannot open " + path);
+  std::string text(static_cast<size_t>(f.tellg()), '\0');
+  f.seekg(0);
+  f.read(text.data(), static_cast<std::streamsize>(text.size()));
+  if (!f) return InternalError("cnn model: cannot read " + path);
+  return text;
+}
+
+}  // namespace
+
+bool CnnModelInfo::uses_motion_prior() const {
+  return std::find(channels.begin(), channels.end(), "precomp_motion") != channels.end();
+}
+
+struct CnnModel::Impl {
+  CnnModelInfo info;
+  cv::dnn::Net net;
+  std::vector<float> input;  // reused between calls
+};
+
+CnnModel::CnnModel(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+CnnModel::~CnnModel() = default;
+CnnModel::CnnModel(CnnModel&&) noexcept = default;
+CnnModel& CnnModel::operator=(CnnModel&&) noexcept = default;
+
+const CnnModelInfo& CnnModel::info() const { return impl_->info; }
+
+StatusOr<CnnModel> CnnModel::Load(const std::string& onnx_path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(onnx_path, ec)) return NotFoundError("cnn model: no file " + onnx_path);
+  const std::string json_path = std::filesystem::path(onnx_path).replace_extension(".json").string();
+  auto text = ReadText(json_path);
+  if (!text.ok()) return text.status();
+  auto info = ParseInfo(*text, json_path);
+  if (!info.ok()) return info.status();
+
+  auto impl = std::make_unique<Impl>();
+  impl->info = std::move(info).value();
+  try {
+    impl->net = cv::dnn::readNetFromONNX(onnx_path);
+    impl->net.setPreferableBackend(cv::dnn::DNN_BACKEND_OPENCV);
+    impl->net.setPreferableTarget(cv::dnn::DNN_TARGET_CPU);
+  } catch (const cv::Exception& e) {
+    return InternalError("cnn model: OpenCV rejects " + onnx_path + ": " + e.what());
+  }
+  if (impl->net.empty()) return InternalError("cnn model: OpenCV read an empty network from " + onnx_path);
+  CnnModel model(std::move(impl));
+  // One inference on an all-empty image: the network must take the json's channels and image
+  // size and give num_classes outputs per pixel, or the json does not belong to it.
+  RangeImage empty;
+  empty.height = model.info().image.height;
+  empty.width = model.info().image.width;
+  for (std::vector<float>* plane : {&empty.range_m, &empty.intensity, &empty.height_m, &empty.range_diff}) {
+    plane->assign(empty.pixels(), 0.f);
+  }
+  auto probe = model.PredictPixels(empty, {});
+  if (!probe.ok()) return InvalidArgumentError("cnn model " + onnx_path + " does not match " + json_path + ": " + probe.status().message());
+  return model;
+}
+
+std::vector<float> CnnModel::BuildInput(const RangeImage& image, std::span<const float> motion_pixels) const {
+  const CnnModelInfo& info = impl_->info;
+  const size_t pixels = image.pixels();
+  std::vector<float> input(info.channels.size() * pixels, 0.f);
+  for (size_t c = 0; c < info.channels.size(); ++c) {
+    const std::string& name = info.channels[c];
+    std::span<const float> plane;
+    if (name == "range_diff") plane = image.range_diff;
+    else if (name == "intensity") plane = image.intensity;
+    else if (name == "height") plane = image.height_m;
+    else if (name == "range") plane = image.range_m;
+    else if (name == "precomp_motion") plane = motion_pixels;
+    const float clip = info.channel_clip_max[c];
+    const float mean = info.channel_means[c];
+    const float scale = info.channel_scales[c];
+    float* out = input.data() + c * pixels;
+    // A missing plane (no motion evidence) is all zeros before normalisation.
+    for (size_t i = 0; i < pixels; ++i) {
+      const float v = std::min(i < plane.size() ? plane[i] : 0.f, clip);
+      out[i] = (v - mean) / scale;  // division, as numpy does: bit-equal inputs in the parity test
+    }
+  }
+  return input;
+}
+
+StatusOr<std::vector<float>> CnnModel::PredictPixels(const RangeImage& image, std::span<const float> motion_pixels) {
+  const CnnModelInfo& info = impl_->info;
+  if (image.height != info.image.height || image.width != info.image.width) {
+    return InvalidArgumentError("cnn model: image is " + std::to_string(image.height) + "x" + std::to_string(image.width) +
+                                ", the model expects " + std::to_string(info.image.height) + "x" + std::to_string(info.image.width));
+  }
+  const size_t pixels = image.pixels();
+  for (const auto* plane : {&image.range_m, &image.intensity, &image.height_m, &image.range_diff}) {
+    if (plane->size() != pixels) return InvalidArgumentError("cnn model: image modality planes must have one value per pixel");
+  }
+  if (!motion_pixels.empty() && motion_pixels.size() != pixels) {
+    return InvalidArgumentError("cnn model: motion_pixels has " + std::to_string(motion_pixels.size()) +
+                                " values, expected " + std::to_string(pixels) + " (one per pixel) or none");
+  }
+  impl_->input = BuildInput(image, motion_pixels);
+  const int channels = static_cast<int>(info.channels.size());
+  const auto classes = static_cast<size_t>(info.num_classes);
+  std::vector<float> probabilities(pixels * classes);
+  try {
+    const int sizes[] = {1, channels, image.height, image.width};
+    const cv::Mat blob(4, sizes, CV_32F, impl_->input.data());
+    impl_->net.setInput(blob);
+    const cv::Mat out = impl_->net.forward();
+    if (out.dims != 4 || out.size[0] != 1 || out.size[1] != info.num_classes || out.size[2] != image.height ||
+        out.size[3] != image.width || out.type() != CV_32F || !out.isContinuous()) {
+      return InternalError("cnn model: network output is not 1 x num_classes x H x W float");
+    }
+    const auto* scores = out.ptr<float>();
+    // Class-major (C x H x W) -> pixel-major.
+    for (size_t k = 0; k < classes; ++k) {
+      const float* plane = scores + k * pixels;
+      for (size_t i = 0; i < pixels; ++i) probabilities[i * classes + k] = plane[i];
+    }
+  } catch (const cv::Exception& e) {
+    return InternalError(std::string("cnn model: inference failed: ") + e.what());
+  }
+  return probabilities;
+}
+
+}  // namespace mapserver::dynamics
