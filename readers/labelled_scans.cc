@@ -148,8 +148,12 @@ StatusOr<std::vector<LabelledScan>> LoadSemanticKitti(const std::string& root) {
     }
     StatusOr<Scan> scan = ReadKittiVelodyneBin(root + "/velodyne/" + stem + ".bin");
     if (!scan.ok()) return scan.status();
+    const std::string label_path = root + "/labels/" + stem + ".label";
+    std::error_code ec;
     StatusOr<std::vector<SemanticLabel>> labels =
-        ReadSemanticKittiLabels(root + "/labels/" + stem + ".label", scan->size());
+        std::filesystem::exists(label_path, ec)
+            ? ReadSemanticKittiLabels(label_path, scan->size())
+            : StatusOr<std::vector<SemanticLabel>>(std::vector<SemanticLabel>(scan->size()));  // unlabelled frame
     if (!labels.ok()) return labels.status();
     LabelledScan out;
     out.index = static_cast<int>(scans.size());

@@ -72,7 +72,8 @@ StatusOr<std::vector<LabelledScan>> LoadKittiTracking(const std::string& root,
                                                       KittiSequenceInfo* info = nullptr);
 
 // `root`/velodyne/NNNNNN.bin + labels/NNNNNN.label + poses.txt + calib.txt (all frames found).
-// T_map_sensor from the camera poses through calib's Tr; timestamps 0.1 s apart.
+// T_map_sensor from the camera poses through calib's Tr; timestamps 0.1 s apart. A frame without
+// a .label file is loaded with no labelled point (it still serves as motion history).
 StatusOr<std::vector<LabelledScan>> LoadSemanticKitti(const std::string& root);
 
 // `root`/velodyne/NNNNNN.bin + label_2/NNNNNN.txt + calib/NNNNNN.txt; boxes grown `grow_m`.

@@ -1,7 +1,7 @@
 mapserver_executable(mapbench SOURCES mapbench.cc)
-target_link_libraries(mapbench PRIVATE mapserver_mapping mapserver_readers octomap octomath
+target_link_libraries(mapbench PRIVATE mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
-target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})
+target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(mapbench PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
 
 # Smoke test: the benchmark runs end to end on a real scan and prints its JSON (no timing asserted).
@@ -10,3 +10,8 @@ add_test(NAME mapbench_integrate_smoke
 set_tests_properties(mapbench_integrate_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"speedup_vs_octomap_1_thread\"")
+
+add_test(NAME mapbench_dynamics_smoke COMMAND mapbench dynamics --repeat 1 --json)
+set_tests_properties(mapbench_dynamics_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"range_image_and_modalities\"")

@@ -3,6 +3,7 @@
 //
 //   mapbench integrate [--scan FILE] [--labels FILE] [--resolutions 0.2,0.1] [--repeat 3] --json
 //   mapbench soak [--scans 10000] --json
+//   mapbench dynamics [--repeat 5] --json     ms per scan by stage of every dynamics estimator
 #include <octomap/OcTree.h>
 
 #include <CLI/CLI.hpp>
@@ -15,7 +16,11 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/core/utility.hpp>
+
 #include "readers/kitti_odometry.h"
+#include "readers/labelled_scans.h"
+#include "server/core/dynamics/estimators.h"
 #include "readers/kitti_velodyne.h"
 #include "readers/semantic_kitti.h"
 #include "server/core/mapping/multi_class_map.h"
@@ -206,6 +211,87 @@ int Soak(const std::string& data_dir, int scans, double resolution, bool as_json
   return 0;
 }
 
+// Every dynamics estimator on the real frames of kitti00-semantic-mini (124k points each): frames
+// 0..4 build the motion history, frame 5 is timed `repeat` times (each time after re-feeding
+// frame 4, so the history is the same). One thread: OpenCV is set to a single thread and our code
+// is single-threaded per scan.
+int Dynamics(const std::string& data_dir, int repeat, bool as_json) {
+  cv::setNumThreads(1);
+  auto scans = readers::LoadSemanticKitti(data_dir + "/kitti00-semantic-mini");
+  if (!scans.ok()) return Fail(scans.status());
+  if (scans->size() < 2) return Fail(InvalidArgumentError("kitti00-semantic-mini: need at least 2 frames"));
+  const readers::LabelledScan& timed = scans->back();
+  const auto frame_of = [](const readers::LabelledScan& s) {
+    return dynamics::DynamicsFrame{s.points_sensor, s.T_map_sensor, s.has_pose, s.timestamp_s};
+  };
+  json out = {{"command", "dynamics"},
+              {"scan", {{"file", "kitti00-semantic-mini/velodyne/" + std::to_string(timed.frame) + " (real KITTI seq. 00)"},
+                        {"points", timed.points_sensor.size()}}},
+              {"threads", 1},
+              {"repeat", repeat},
+              {"thesis_reference_ms", {{"features_and_forest_i7", 690}, {"cnn_gtx980", 47.3}}},
+              {"targets_ms", {{"range_image_and_modalities", 10}, {"cnn_path", 100}, {"forest_path", 500}}},
+              {"estimators", json::object()}};
+  for (const std::string& name : dynamics::DynamicsEstimatorNames()) {
+    dynamics::DynamicsConfig c;
+    c.estimator = name;
+    auto e = dynamics::MakeDynamicsEstimator(c);
+    if (!e.ok()) {
+      out["estimators"][name] = {{"skipped", e.status().ToString()}};
+      continue;
+    }
+    for (size_t i = 0; i + 1 < scans->size(); ++i) {
+      if (auto p = (*e)->Estimate(frame_of((*scans)[i])); !p.ok()) return Fail(p.status());
+    }
+    std::vector<double> total, image, motion, features, inference, back;
+    for (int r = 0; r < repeat; ++r) {
+      (*e)->Reset();
+      for (size_t i = scans->size() >= 4 ? scans->size() - 4 : 0; i + 1 < scans->size(); ++i) {
+        if (auto p = (*e)->Estimate(frame_of((*scans)[i])); !p.ok()) return Fail(p.status());
+      }
+      const auto t0 = Clock::now();
+      auto p = (*e)->Estimate(frame_of(timed));
+      total.push_back(MsSince(t0));
+      if (!p.ok()) return Fail(p.status());
+      const dynamics::DynamicsStageTimes& t = (*e)->last_stage_times();
+      image.push_back(t.range_image_ms);
+      motion.push_back(t.motion_prior_ms);
+      features.push_back(t.features_ms);
+      inference.push_back(t.inference_ms);
+      back.push_back(t.back_projection_ms);
+    }
+    out["estimators"][name] = {{"ms_per_scan_median", Median(total)},
+                               {"stages_ms_median",
+                                {{"range_image_and_modalities", Median(image)},
+                                 {"motion_prior", Median(motion)},
+                                 {"features", Median(features)},
+                                 {"inference", Median(inference)},
+                                 {"back_projection", Median(back)}}}};
+  }
+  const json& est = out["estimators"];
+  if (est.contains("cnn") && est["cnn"].contains("ms_per_scan_median") && est.contains("forest") &&
+      est["forest"].contains("ms_per_scan_median")) {
+    out["forest_over_cnn_time_ratio"] =
+        est["forest"]["ms_per_scan_median"].get<double>() / est["cnn"]["ms_per_scan_median"].get<double>();
+  }
+  if (as_json) {
+    std::cout << out.dump(2) << "\n";
+    return 0;
+  }
+  for (const auto& [name, v] : est.items()) {
+    if (!v.contains("ms_per_scan_median")) {
+      std::printf("%-14s skipped: %s\n", name.c_str(), v["skipped"].get<std::string>().c_str());
+      continue;
+    }
+    const json& st = v["stages_ms_median"];
+    std::printf("%-14s %7.1f ms  (image+modalities %.1f, motion %.1f, features %.1f, inference %.1f, back %.1f)\n",
+                name.c_str(), v["ms_per_scan_median"].get<double>(), st["range_image_and_modalities"].get<double>(),
+                st["motion_prior"].get<double>(), st["features"].get<double>(), st["inference"].get<double>(),
+                st["back_projection"].get<double>());
+  }
+  return 0;
+}
+
 }  // namespace
 }  // namespace mapserver
 
@@ -238,7 +324,14 @@ int main(int argc, char** argv) {
   std::string data_dir = data;
   soak->add_option("--data-dir", data_dir, "Shared data folder")->capture_default_str();
 
+  auto* dyn = app.add_subcommand("dynamics", "ms per scan by stage of every dynamics estimator on a real scan");
+  int dyn_repeat = 5;
+  std::string dyn_data = data;
+  dyn->add_option("--repeat", dyn_repeat, "Timed runs (median)")->check(CLI::PositiveNumber)->capture_default_str();
+  dyn->add_option("--data-dir", dyn_data, "Shared data folder")->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
+  if (*dyn) return mapserver::Dynamics(dyn_data, dyn_repeat, as_json);
   if (*integ) {
     return mapserver::Integrate(scan_path, labels_path, resolutions, max_range, repeat,
                                 octomap_repeat, as_json);

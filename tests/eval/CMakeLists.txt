@@ -5,9 +5,12 @@ mapserver_library(mapserver_eval SOURCES
   synthetic_scene.cc
   breakpoint_protocol.cc
   actuality.cc
+  dynamics_eval.cc
+  dynamics_command.cc
 )
-target_link_libraries(mapserver_eval PUBLIC mapserver_mapping mapserver_readers
-  nlohmann_json::nlohmann_json Threads::Threads)
+target_link_libraries(mapserver_eval PUBLIC mapserver_mapping mapserver_readers mapserver_dynamics_estimators
+  nlohmann_json::nlohmann_json Threads::Threads PRIVATE ${OpenCV_LIBS})
+target_include_directories(mapserver_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 mapserver_executable(mapeval SOURCES mapeval.cc)
 target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_mapping mapserver_readers

@@ -2,6 +2,8 @@
 //
 //   mapeval breakpoints [--quick] [--mode both|types|types+miss] [--source NAME] --json
 //       ch. 7.4.3: break point protocol on pools of real labelled kitti-tracking-0000 points
+//   mapeval dynamics [--quick] [--methods ...] [--compare DIR] [--png-dir DIR] --json
+//       the dynamics estimators on held-out real labelled scans: IoU, confusion, PR / EER, ms per scan
 //   mapeval actuality [--scene kitti|synthetic] [--scans N] [--p0 P] [--remove-ground auto|on|off] --json
 //       ch. 7.4.5.1 actuality, ch. 7.4.5.2 / Fig. 7.14 static map, ch. 6.4 dynamic cells removed;
 //       on the synthetic street also the break delays of the cars that park / leave
@@ -20,6 +22,7 @@
 
 #include "tests/eval/actuality.h"
 #include "tests/eval/breakpoint_protocol.h"
+#include "tests/eval/dynamics_command.h"
 #include "tests/eval/dynamics_source.h"
 #include "tests/eval/eval_scans.h"
 #include "tests/eval/synthetic_scene.h"
@@ -382,7 +385,18 @@ int main(int argc, char** argv) {
   ac->add_flag("--fig714-all-points", all_points_fig714, "Fig. 7.14 against the maps of all points (default: maps of the labelled points, as the thesis)");
   ac->add_flag("--progress", ao.progress, "A line per scan on stderr");
 
+  DynamicsCommandOptions dyn;
+  dyn.data_dir = DefaultDataDir();
+  auto* dy = app.add_subcommand("dynamics", "dynamics estimators on held-out real labelled scans (ch. 4.4, 5.4, 7.4.2)");
+  dy->add_option("--data-dir", dyn.data_dir, "Shared data folder")->capture_default_str();
+  dy->add_option("--model-dir", dyn.model_dir, "Trained models (default: the committed models/dynamics)");
+  dy->add_option("--compare", dyn.compare_dir, "Folder with boosting_2class.yml.gz / svm_2class.yml.gz (Fig. 4.9)");
+  dy->add_option("--png-dir", dyn.png_dir, "Where the PR-curve PNGs are written")->capture_default_str();
+  dy->add_option("--methods", dyn.methods, "Estimators (default: all whose models exist)");
+  dy->add_flag("--quick", dyn.quick, "Tracking test scans 70..79 only");
+
   CLI11_PARSE(app, argc, argv);
+  if (*dy) return RunDynamicsCommand(dyn, as_json);
   if (*bp) return Breakpoints(bp_common, quick, mode, bo, as_json);
   ao.threads = ac_common.threads;
   ao.fig714_labelled_only = !all_points_fig714;

@@ -1,0 +1,67 @@
+// The dynamics estimators behind DynamicsEstimator (estimator.h) and the factory that builds one
+// from configuration.
+//
+//   name            classes  what it uses                                    thesis
+//   all-static      1        nothing: every point static                      (trivial baseline)
+//   diffseq         2        motion prior only: {1 - m, 0, m}                ch. 4.4 baseline
+//   forest          2        34 features + random forest: {1 - f, f, 0}      ch. 4.3
+//   forest-3class   3        34 features + motion prior + random forest     ch. 4.3 / 7.4.2
+//   combined        3        mean of {1 - f, f, 0} and {1 - m, 0, m}         ch. 4.4 ("mean of both")
+//   cnn             3        CNN on rangeDiff/intensity/height/precompMotion ch. 5.3, 7.3.1
+//
+// 2-class estimators put "dynamic" on movable (the forest cannot tell moving from parked) or on
+// moving (the motion prior only sees motion). Points that could not be projected (non-finite or
+// at the origin) are static with certainty.
+// Thread-safety: see estimator.h (one instance per sensor stream); models are loaded per instance.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "server/core/dynamics/estimator.h"
+#include "server/core/dynamics/features.h"
+#include "server/core/dynamics/motion_prior.h"
+#include "server/core/dynamics/range_image.h"
+
+namespace mapserver::dynamics {
+
+inline constexpr char kAllStaticEstimator[] = "all-static";
+inline constexpr char kDiffSeqEstimator[] = "diffseq";
+inline constexpr char kForestEstimator[] = "forest";
+inline constexpr char kForest3ClassEstimator[] = "forest-3class";
+inline constexpr char kCombinedEstimator[] = "combined";
+inline constexpr char kCnnEstimator[] = "cnn";
+
+// Model files inside DynamicsConfig::model_dir.
+inline constexpr char kForest2ClassModelFile[] = "forest_2class.yml.gz";
+inline constexpr char kForest3ClassModelFile[] = "forest_3class.yml.gz";
+inline constexpr char kCnnModelFile[] = "cnn.onnx";
+
+struct DynamicsConfig {
+  std::string estimator = kCnnEstimator;
+  // Folder of the trained models; empty = the project's committed defaults (models/dynamics).
+  std::string model_dir;
+  RangeImageConfig image;
+  MotionPriorOptions motion;
+  FeatureOptions features;
+  // OK when the estimator name is known and every option is valid (errors name the field).
+  Status Validate() const;
+  std::string ResolvedModelDir() const;
+};
+
+std::vector<std::string> DynamicsEstimatorNames();
+
+class PointClassifier;
+// A feature-based estimator around any trained classifier (forest, boosting or SVM; Fig. 4.9
+// comparisons): 2 classes on the 34 features, 3 classes on the 34 features + motion prior, chosen
+// by the classifier's dims. `name` is what Name() returns. INVALID_ARGUMENT for other dims.
+StatusOr<std::unique_ptr<DynamicsEstimator>> MakeClassifierEstimator(PointClassifier classifier,
+                                                                     const DynamicsConfig& config,
+                                                                     const std::string& name);
+
+// Builds the named estimator and loads its models. Errors: INVALID_ARGUMENT for a bad config,
+// NOT_FOUND / INVALID_ARGUMENT from the model loaders (naming the file).
+StatusOr<std::unique_ptr<DynamicsEstimator>> MakeDynamicsEstimator(const DynamicsConfig& config);
+
+}  // namespace mapserver::dynamics

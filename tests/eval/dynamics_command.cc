@@ -1,0 +1,264 @@
+#include "tests/eval/dynamics_command.h"
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "readers/labelled_scans.h"
+#include "server/core/dynamics/estimators.h"
+#include "server/core/dynamics/point_classifier.h"
+#include "tests/eval/dynamics_eval.h"
+
+namespace mapserver::eval {
+namespace {
+
+using nlohmann::json;
+using readers::LabelledScan;
+
+struct EvalSet {
+  std::string name;
+  std::string description;
+  bool two_class = false;
+  std::vector<LabelledScan> scans;
+  size_t first_scored = 0;  // scans before it only feed the motion history
+};
+
+struct Method {
+  std::string name;
+  std::unique_ptr<dynamics::DynamicsEstimator> estimator;
+};
+
+StatusOr<std::vector<EvalSet>> LoadSets(const DynamicsCommandOptions& o) {
+  std::vector<EvalSet> sets;
+  {
+    readers::KittiLoadOptions k;
+    k.first_scan = std::max(0, o.tracking_first_test_scan - o.warmup_scans);
+    k.num_scans = (o.quick ? 10 : 100) + (o.tracking_first_test_scan - k.first_scan);
+    k.remove_ground = false;
+    auto scans = readers::LoadKittiTracking(o.data_dir + "/kitti-tracking-0000", k);
+    if (!scans.ok()) return scans.status();
+    EvalSet s;
+    s.name = "kitti-tracking-0000 test scans";
+    s.description = "real KITTI tracking seq. 0000, scans " + std::to_string(o.tracking_first_test_scan) + ".." +
+                    std::to_string(k.first_scan + static_cast<int>(scans->size()) - 1) +
+                    " (temporal split: the models trained on scans 0..69); 3 classes from the track boxes, "
+                    "moving/parked by world-frame track speed; camera view only";
+    s.first_scored = static_cast<size_t>(o.tracking_first_test_scan - k.first_scan);
+    s.scans = std::move(*scans);
+    sets.push_back(std::move(s));
+  }
+  if (o.quick) return sets;
+  if (auto scans = readers::LoadSemanticKitti(o.data_dir + "/kitti00-semantic-mini"); scans.ok()) {
+    EvalSet s;
+    s.name = "kitti00-semantic-mini";
+    s.description = "real SemanticKITTI seq. 00 frames 0..5 (another drive; 3 classes from the point labels; "
+                    "frame 0 has no motion history)";
+    s.scans = std::move(*scans);
+    sets.push_back(std::move(s));
+  } else {
+    return scans.status();
+  }
+  if (auto scans = readers::LoadKittiObject(o.data_dir + "/kitti-object-2frames", 0.4); scans.ok()) {
+    EvalSet s;
+    s.name = "kitti-object-2frames";
+    s.description = "real KITTI object frames 000000, 000002 (2 classes: boxes grown 0.4 m = dynamic; single "
+                    "frames, no motion history)";
+    s.two_class = true;
+    s.scans = std::move(*scans);
+    sets.push_back(std::move(s));
+  } else {
+    return scans.status();
+  }
+  if (auto scans = readers::LoadSqueezeSeg(o.data_dir + "/squeezeseg-kitti-raw"); scans.ok()) {
+    EvalSet s;
+    s.name = "squeezeseg-kitti-raw";
+    s.description = "real KITTI raw 2011_09_26_0001 SqueezeSeg samples (2 classes: car/pedestrian/cyclist = "
+                    "dynamic; front 90 deg only; single frames, no motion history)";
+    s.two_class = true;
+    s.scans = std::move(*scans);
+    sets.push_back(std::move(s));
+  } else {
+    return scans.status();
+  }
+  return sets;
+}
+
+StatusOr<std::vector<Method>> MakeMethods(const DynamicsCommandOptions& o) {
+  std::vector<Method> methods;
+  std::vector<std::string> names = o.methods;
+  const bool explicit_list = !names.empty();
+  if (!explicit_list) names = dynamics::DynamicsEstimatorNames();
+  for (const std::string& name : names) {
+    dynamics::DynamicsConfig c;
+    c.estimator = name;
+    c.model_dir = o.model_dir;
+    auto e = dynamics::MakeDynamicsEstimator(c);
+    if (!e.ok()) {
+      if (explicit_list) return e.status();
+      std::fprintf(stderr, "mapeval dynamics: skipping %s: %s\n", name.c_str(), e.status().ToString().c_str());
+      continue;
+    }
+    methods.push_back({name, std::move(*e)});
+  }
+  if (!o.compare_dir.empty()) {
+    for (const char* kind : {"boosting", "svm"}) {
+      const std::string path = o.compare_dir + "/" + kind + "_2class.yml.gz";
+      if (!std::filesystem::exists(path)) continue;
+      auto model = dynamics::PointClassifier::Load(path);
+      if (!model.ok()) return model.status();
+      auto e = dynamics::MakeClassifierEstimator(std::move(*model), dynamics::DynamicsConfig{}, kind);
+      if (!e.ok()) return e.status();
+      methods.push_back({kind, std::move(*e)});
+    }
+  }
+  if (methods.empty()) return InvalidArgumentError("methods: none could be built");
+  return methods;
+}
+
+json CurveJson(const std::vector<DynamicsScore::PrPoint>& curve) {
+  json pts = json::array();
+  // Every 50th threshold (21 points) keeps the JSON readable; the PNG has the full curve.
+  for (size_t i = 0; i < curve.size(); i += DynamicsScore::kBins / 20) {
+    pts.push_back({{"threshold", curve[i].threshold}, {"precision", curve[i].precision}, {"recall", curve[i].recall}});
+  }
+  return pts;
+}
+
+json ScoreJson(const DynamicsScore& score, double ms_per_scan, const dynamics::DynamicsStageTimes& mean_times) {
+  const std::vector<double> iou = score.Iou();
+  json j;
+  double mean = 0;
+  const char* names3[] = {"static", "movable", "moving"};
+  const char* names2[] = {"static", "dynamic"};
+  for (size_t c = 0; c < iou.size(); ++c) {
+    j["iou"][score.two_class() ? names2[c] : names3[c]] = iou[c];
+    mean += iou[c];
+  }
+  j["iou"]["mean"] = mean / static_cast<double>(iou.size());
+  const size_t k = score.two_class() ? 2 : 3;
+  json conf = json::array();
+  for (size_t t = 0; t < k; ++t) {
+    json row = json::array();
+    for (size_t e = 0; e < k; ++e) row.push_back(score.confusion()[t][e]);
+    conf.push_back(row);
+  }
+  j["confusion_truth_by_predicted"] = conf;
+  const std::optional<DynamicsScore::PrPoint> eer = score.EqualErrorPoint();
+  json eer_json = nullptr;  // degenerate curve (e.g. all-static): no crossing
+  if (eer) {
+    eer_json = {{"threshold", eer->threshold}, {"precision", eer->precision}, {"recall", eer->recall},
+                {"value", eer->precision}};
+  }
+  j["dynamic_vs_static"] = {{"equal_error_rate_point", eer_json},
+                            {"average_precision", score.AveragePrecision()},
+                            {"pr_curve", CurveJson(score.PrCurve())}};
+  j["points"] = score.points();
+  j["ms_per_scan"] = ms_per_scan;
+  j["ms_per_scan_by_stage"] = {{"range_image", mean_times.range_image_ms},
+                               {"motion_prior", mean_times.motion_prior_ms},
+                               {"features", mean_times.features_ms},
+                               {"inference", mean_times.inference_ms},
+                               {"back_projection", mean_times.back_projection_ms}};
+  return j;
+}
+
+std::string FileSafe(std::string s) {
+  for (char& ch : s) {
+    if (!std::isalnum(static_cast<unsigned char>(ch)) && ch != '-') ch = '_';
+  }
+  return s;
+}
+
+}  // namespace
+
+int RunDynamicsCommand(const DynamicsCommandOptions& o, bool as_json) {
+  const auto fail = [](const Status& s) {
+    std::cerr << "mapeval dynamics: " << s.ToString() << "\n";
+    return 1;
+  };
+  auto sets = LoadSets(o);
+  if (!sets.ok()) return fail(sets.status());
+  auto methods = MakeMethods(o);
+  if (!methods.ok()) return fail(methods.status());
+
+  json out = {{"command", "dynamics"},
+              {"note", "real labelled data, small: the learned models trained on 70 scans of ONE KITTI tracking "
+                       "sequence (kitti-tracking-0000 scans 0..69); every number below is on scans not trained on"},
+              {"datasets", json::array()}};
+  for (EvalSet& set : *sets) {
+    json dj = {{"name", set.name}, {"description", set.description}, {"classes", set.two_class ? 2 : 3}};
+    std::array<size_t, kNumDynamicTypes> counts{};
+    for (size_t i = set.first_scored; i < set.scans.size(); ++i) {
+      const LabelledScan& s = set.scans[i];
+      for (size_t p = 0; p < s.truth.size(); ++p) {
+        if (s.labelled[p]) ++counts[static_cast<size_t>(s.truth[p])];
+      }
+    }
+    dj["scored_scans"] = set.scans.size() - set.first_scored;
+    if (set.two_class) {
+      dj["labelled_points"] = {{"static", counts[0]}, {"dynamic", counts[1] + counts[2]}};
+    } else {
+      dj["labelled_points"] = {{"static", counts[0]}, {"movable", counts[1]}, {"moving", counts[2]}};
+    }
+    std::vector<PrCurveSeries> series;
+    for (Method& m : *methods) {
+      m.estimator->Reset();
+      DynamicsScore score(set.two_class);
+      double total_ms = 0;
+      dynamics::DynamicsStageTimes sum;
+      size_t timed = 0;
+      for (size_t i = 0; i < set.scans.size(); ++i) {
+        const LabelledScan& s = set.scans[i];
+        dynamics::DynamicsFrame f{s.points_sensor, s.T_map_sensor, s.has_pose, s.timestamp_s};
+        const auto t0 = std::chrono::steady_clock::now();
+        auto p = m.estimator->Estimate(f);
+        const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        if (!p.ok()) return fail(p.status());
+        if (i < set.first_scored) continue;
+        score.Add(*p, s.truth, s.labelled);
+        total_ms += ms;
+        const dynamics::DynamicsStageTimes& t = m.estimator->last_stage_times();
+        sum.range_image_ms += t.range_image_ms;
+        sum.motion_prior_ms += t.motion_prior_ms;
+        sum.features_ms += t.features_ms;
+        sum.inference_ms += t.inference_ms;
+        sum.back_projection_ms += t.back_projection_ms;
+        ++timed;
+      }
+      const double n = static_cast<double>(std::max<size_t>(timed, 1));
+      sum.range_image_ms /= n;
+      sum.motion_prior_ms /= n;
+      sum.features_ms /= n;
+      sum.inference_ms /= n;
+      sum.back_projection_ms /= n;
+      dj["methods"][m.name] = ScoreJson(score, total_ms / n, sum);
+      series.push_back({m.name, score.PrCurve()});
+    }
+    const std::string png = o.png_dir + "/dynamics_pr_" + FileSafe(set.name) + ".png";
+    if (Status st = WritePrCurvePng(png, "dynamic vs static: " + set.name, series); !st.ok()) return fail(st);
+    dj["pr_curve_png"] = png;
+    out["datasets"].push_back(dj);
+  }
+
+  if (as_json) {
+    std::cout << out.dump(2) << "\n";
+    return 0;
+  }
+  for (const json& d : out["datasets"]) {
+    std::printf("%s (%s)\n", d["name"].get<std::string>().c_str(), d["description"].get<std::string>().c_str());
+    for (const auto& [name, m] : d["methods"].items()) {
+      std::printf("  %-14s IoU", name.c_str());
+      for (const auto& [cls, v] : m["iou"].items()) std::printf(" %s %.3f", cls.c_str(), v.get<double>());
+      const json& eer = m["dynamic_vs_static"]["equal_error_rate_point"];
+      std::printf("  EER %.3f  AP %.3f  %.1f ms/scan\n", eer.is_null() ? 0.0 : eer["value"].get<double>(),
+                  m["dynamic_vs_static"]["average_precision"].get<double>(), m["ms_per_scan"].get<double>());
+    }
+    std::printf("  PR curves: %s\n", d["pr_curve_png"].get<std::string>().c_str());
+  }
+  return 0;
+}
+
+}  // namespace mapserver::eval

@@ -1,0 +1,25 @@
+// `mapeval dynamics`: the dynamics estimators on real labelled scans held out from training
+// (thesis ch. 4.4, 5.4.4, 7.4.2; Fig. 4.9 comparisons): per-class IoU, confusion matrix, PR curve
+// with equal-error rate, ms per scan; PR curves saved as PNG.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace mapserver::eval {
+
+struct DynamicsCommandOptions {
+  std::string data_dir;
+  std::string model_dir;      // empty: the committed defaults
+  std::string compare_dir;    // optional: boosting_2class.yml.gz / svm_2class.yml.gz (Fig. 4.9)
+  std::string png_dir = ".";  // where the PR-curve PNGs go
+  std::vector<std::string> methods;  // empty: every estimator whose model exists
+  int tracking_first_test_scan = 70;  // the temporal split: train 0..69, test 70..99
+  int warmup_scans = 6;               // earlier scans fed for the motion history, not scored
+  bool quick = false;                 // tracking test scans 70..79 only, other sets skipped
+};
+
+// Prints the report (JSON with as_json); returns the process exit code.
+int RunDynamicsCommand(const DynamicsCommandOptions& options, bool as_json);
+
+}  // namespace mapserver::eval
