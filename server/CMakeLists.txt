@@ -5,7 +5,7 @@ mapserver_library(mapserver_server SOURCES
   server.cc
 )
 target_link_libraries(mapserver_server
-  PUBLIC mapserver_core
+  PUBLIC mapserver_core mapserver_dynamics_estimators
   PRIVATE mapserver_api gRPC::grpc++ gRPC::grpc++_reflection PkgConfig::HTTPLIB
           spdlog::spdlog nlohmann_json::nlohmann_json)
 

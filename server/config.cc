@@ -106,6 +106,40 @@ Field NonEmptyStringField(std::string name, std::string* target) {
   return field;
 }
 
+// A string that may be empty (e.g. "use the default").
+Field StringField(std::string name, std::string* target) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target](const json& value, const std::string& key) -> Status {
+    if (!value.is_string()) return KeyError(key, "expected string, got " + Describe(value));
+    *target = value.get<std::string>();
+    return Status::Ok();
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
+// One of `allowed`.
+Field ChoiceField(std::string name, std::string* target, std::vector<std::string> allowed) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target, allowed](const json& value, const std::string& key) -> Status {
+    if (value.is_string()) {
+      for (const std::string& a : allowed) {
+        if (value.get_ref<const std::string&>() == a) {
+          *target = a;
+          return Status::Ok();
+        }
+      }
+    }
+    std::string names;
+    for (const std::string& a : allowed) names += (names.empty() ? "" : ", ") + a;
+    return KeyError(key, "expected one of " + names + ", got " + Describe(value));
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
 Field LogLevelField(std::string name, LogLevel* target) {
   Field field;
   field.name = std::move(name);
@@ -157,6 +191,17 @@ std::vector<Field> Schema(ServerConfig* c) {
       Section("pipeline", {IntField("workers", &c->pipeline.workers, 1, 256)}),
       Section("limits",
               {IntField("max_points_per_frame", &c->limits.max_points_per_frame, 1, 10000000)}),
+      Section("dynamics",
+              {
+                  ChoiceField("estimator", &c->dynamics.estimator, dynamics::DynamicsEstimatorNames()),
+                  StringField("model_dir", &c->dynamics.model_dir),
+                  Section("motion_prior",
+                          {
+                              DoubleField("keyframe_distance_m", &c->dynamics.motion.keyframe_distance_m, 0.01, 1000.0),
+                              DoubleField("keyframe_interval_s", &c->dynamics.motion.keyframe_interval_s, 0.01, 3600.0),
+                              IntField("max_keyframes", &c->dynamics.motion.max_keyframes, 0, 16),
+                          }),
+              }),
   };
 }
 

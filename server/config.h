@@ -14,6 +14,7 @@
 #include <string_view>
 #include <vector>
 
+#include "server/core/dynamics/estimators.h"
 #include "server/core/status.h"
 
 namespace mapserver {
@@ -65,6 +66,8 @@ struct ServerConfig {
   LogConfig log;
   PipelineConfig pipeline;
   LimitsConfig limits;
+  // Per-point dynamic-object probabilities of every ingested scan (estimator and models).
+  dynamics::DynamicsConfig dynamics;
 };
 
 // Command-line values that replace those of the file; unset ones leave it alone. Kept as wide

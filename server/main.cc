@@ -120,6 +120,11 @@ int Run(int argc, char** argv) {
     spdlog::error("bad configuration: {}", config.status().message());
     return kExitBadConfig;
   }
+  // The dynamics estimator must build with its models before anything listens.
+  if (auto estimator = mapserver::dynamics::MakeDynamicsEstimator(config->dynamics); !estimator.ok()) {
+    spdlog::error("bad configuration: dynamics: {}", estimator.status().message());
+    return kExitBadConfig;
+  }
   spdlog::set_level(ToSpdlogLevel(config->log.level));
   spdlog::info("configuration: {}", mapserver::ServerConfigToJson(*config));
 

@@ -98,6 +98,17 @@ TEST(ServerConfigTest, UnknownKeysAreErrorsNamingTheFullKey) {
   EXPECT_NE(ErrorOf(R"({"http": {"adress": "x"}})").find("listen_address"), std::string::npos);
 }
 
+TEST(ServerConfigTest, DynamicsEstimatorIsChosenByNameAndChecked) {
+  ServerConfig config;
+  ASSERT_TRUE(ApplyConfigJson(R"({"dynamics": {"estimator": "forest-3class", "model_dir": "/models"}})", &config).ok());
+  EXPECT_EQ(config.dynamics.estimator, "forest-3class");
+  EXPECT_EQ(config.dynamics.model_dir, "/models");
+  EXPECT_NE(ErrorOf(R"({"dynamics": {"estimator": "magic"}})").find("dynamics.estimator: expected one of all-static"),
+            std::string::npos);
+  EXPECT_NE(ErrorOf(R"({"dynamics": {"motion_prior": {"max_keyframes": 99}}})").find("dynamics.motion_prior.max_keyframes"),
+            std::string::npos);
+}
+
 TEST(ServerConfigTest, OutOfRangeValuesAreErrorsNamingTheKey) {
   EXPECT_EQ(ErrorOf(R"({"grpc": {"port": 70000}})"),
             "grpc.port: expected integer in [0, 65535], got 70000");

@@ -4,3 +4,6 @@ target_link_libraries(train_dynamics_forest PRIVATE mapserver_dynamics_forest ma
 target_compile_definitions(train_dynamics_forest PRIVATE
   MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}"
   MAPSERVER_MODEL_DIR="${MAPSERVER_MODEL_DIR}")
+# GCC 12 at -O2 -g reports a false "potential null pointer dereference" inside CLI11's
+# detail::split (std::string relocation) when inlined here; our code is not involved.
+target_compile_options(train_dynamics_forest PRIVATE -Wno-null-dereference)

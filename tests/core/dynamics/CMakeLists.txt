@@ -3,3 +3,4 @@ mapserver_test(motion_prior_test SOURCES motion_prior_test.cc LIBS mapserver_dyn
 include(${CMAKE_CURRENT_SOURCE_DIR}/forest_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/cnn_tests.cmake)
 mapserver_test(estimators_test SOURCES estimators_test.cc LIBS mapserver_dynamics_estimators mapserver_readers)
+mapserver_test(map_integration_test SOURCES map_integration_test.cc LIBS mapserver_dynamics_estimators mapserver_mapping mapserver_readers)
