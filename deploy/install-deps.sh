@@ -14,6 +14,7 @@ packages=(
   libspdlog-dev libfmt-dev libcli11-dev nlohmann-json3-dev libcpp-httplib-dev
   # compressed data sets (.pcd.xz), decompressed in process
   liblzma-dev
+  librocksdb-dev  # storage: the embedded map store and scan log
   # dynamics estimators: OpenCV ml (forest, boosting, SVM), dnn (CNN inference), imgcodecs (plots)
   libopencv-dev
   # CNN training (PyTorch CPU, exported to ONNX; never needed at run time)

@@ -1,1 +1,9 @@
-# placeholder: filled in by the owner of storage
+# Storage: the ScanLog and MapStore interfaces, an in-memory implementation (tests) and the
+# RocksDB one (the embedded default). Plain bytes and structs: no proto, no gRPC, no mapping.
+mapserver_library(mapserver_storage SOURCES
+  keys.cc
+  scan_log.cc
+  memory_storage.cc
+  rocksdb_storage.cc
+)
+target_link_libraries(mapserver_storage PUBLIC mapserver_core Threads::Threads PRIVATE RocksDB::rocksdb-shared)

@@ -5,6 +5,7 @@ mapserver_library(mapserver_mapping SOURCES
   map_config.cc
   cell.cc
   block.cc
+  block_codec.cc
   scan_scratch.cc
   multi_class_map.cc
   baselines.cc

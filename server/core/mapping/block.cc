@@ -113,6 +113,21 @@ uint32_t Block::Apply(const ScanBlockUpdate& update, uint32_t scan, uint64_t ver
   return breaks;
 }
 
+void Block::TakeStateFrom(Block& other) {
+  version_ = other.version_;
+  last_scan_ = other.last_scan_;
+  known_ = other.known_;
+  slots_ = std::move(other.slots_);
+  rich_ = std::move(other.rich_);
+  free_rich_ = std::move(other.free_rich_);
+  other.version_ = 0;
+  other.last_scan_ = 0;
+  other.known_ = {};
+  other.slots_.clear();
+  other.rich_.clear();
+  other.free_rich_.clear();
+}
+
 size_t Block::MemoryBytes() const {
   size_t bytes = sizeof(Block) + slots_.capacity() * sizeof(Slot) +
                  rich_.capacity() * sizeof(RichCell) + free_rich_.capacity() * sizeof(uint32_t);

@@ -82,11 +82,17 @@ class Block {
     return EstimateSlot(slots_[Rank(local)], config);
   }
 
+  // Replaces this block's cells, version and last scan by those of `other` (same coordinates;
+  // `other` is left empty). For recovery (MultiClassMap::RestoreBlock); needs the lock exclusive.
+  void TakeStateFrom(Block& other);
+
   size_t known_cells() const { return slots_.size(); }
   size_t rich_cells() const { return rich_.size() - free_rich_.size(); }
   size_t MemoryBytes() const;
 
  private:
+  friend struct BlockCodecAccess;  // block_codec.cc reads and rebuilds the exact state
+
   // A compact cell, or (scans == kRichMarker) the index of a rich cell in length bits.
   struct Slot {
     CompactCell compact;

@@ -33,6 +33,24 @@ RichCell RichCell::FromCompact(const CompactCell& c, const MeasurementModel& mod
   return r;
 }
 
+RichCell RichCell::Restore(const OlderSummary& older, const CellTotals& totals,
+                           uint32_t last_break_scan, std::span<const MergedMeasurement> window,
+                           std::span<const ScanSide> side) {
+  RichCell r;
+  r.older_ = older;
+  r.totals_ = totals;
+  r.last_break_scan_ = last_break_scan;
+  const size_t n = std::min({window.size(), side.size(), size_t{255}});
+  r.Reserve(static_cast<uint32_t>(n));
+  if (n > 0) {
+    std::memcpy(r.buffer_.get(), window.data(), n * sizeof(MergedMeasurement));
+    std::memcpy(r.buffer_.get() + r.capacity_ * sizeof(MergedMeasurement), side.data(),
+                n * sizeof(ScanSide));
+  }
+  r.size_ = static_cast<uint8_t>(n);
+  return r;
+}
+
 void RichCell::Reserve(uint32_t capacity) {
   if (capacity <= capacity_) return;
   auto next = std::make_unique<std::byte[]>(capacity * (sizeof(MergedMeasurement) + sizeof(ScanSide)));

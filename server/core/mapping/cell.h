@@ -72,6 +72,11 @@ class RichCell {
   RichCell() = default;
   // Promotes a compact cell: its miss-only segment becomes the older summary.
   static RichCell FromCompact(const CompactCell& c, const MeasurementModel& model);
+  // Rebuilds a cell from its persisted state (block_codec.h): the older summary, the totals,
+  // the last break and the window. `window` and `side` have the same size, at most 255.
+  static RichCell Restore(const OlderSummary& older, const CellTotals& totals,
+                          uint32_t last_break_scan, std::span<const MergedMeasurement> window,
+                          std::span<const ScanSide> side);
 
   RichCell(RichCell&&) noexcept = default;
   RichCell& operator=(RichCell&&) noexcept = default;

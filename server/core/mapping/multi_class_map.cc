@@ -4,6 +4,8 @@
 #include <cmath>
 #include <thread>
 
+#include "server/core/mapping/block_codec.h"
+
 namespace mapserver::mapping {
 
 StatusOr<std::unique_ptr<MultiClassMap>> MultiClassMap::Create(const MapConfig& config) {
@@ -54,13 +56,17 @@ IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) 
   }
   const size_t workers = static_cast<size_t>(std::clamp(threads, 1, 64));
   std::vector<size_t> cells(workers, 0), breaks(workers, 0);
+  std::vector<std::vector<BlockKey>> changed(workers);
   const auto run = [&](size_t w) {
     for (size_t i = w; i < n; i += workers) {
       if (targets[i] == nullptr) continue;
       const ScanBlockUpdate update = scratch.UpdateOfBlock(i);
       std::unique_lock block_lock(targets[i]->mutex());
+      // A restored block that already holds this scan (recovery replay; see the header).
+      if (targets[i]->version() >= stats.version) continue;
       breaks[w] += targets[i]->Apply(update, stats.scan, stats.version, config_);
       cells[w] += update.CountTouched();
+      changed[w].push_back(PackBlockKey(targets[i]->coord()));
     }
   };
   std::vector<std::thread> pool;
@@ -70,6 +76,10 @@ IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) 
   for (size_t w = 0; w < workers; ++w) {
     stats.cells_touched += cells[w];
     stats.cells_with_breaks += breaks[w];
+  }
+  {
+    std::lock_guard dirty_lock(dirty_mutex_);
+    for (const auto& keys : changed) dirty_.insert(keys.begin(), keys.end());
   }
   scans_.store(stats.scan);
   version_.store(stats.version);
@@ -157,6 +167,81 @@ void MultiClassMap::ForEachBlock(const std::function<void(const Block&)>& f) con
     std::shared_lock lock(b->mutex());
     f(*b);
   }
+}
+
+DirtySnapshot MultiClassMap::TakeDirtyBlocks() {
+  DirtySnapshot snap;
+  std::unordered_set<BlockKey> keys;
+  {
+    // Between commits: the counters and the dirty marks are of the same scans.
+    std::lock_guard commit_lock(commit_mutex_);
+    snap.scans = scans_.load();
+    snap.version = version_.load();
+    std::lock_guard dirty_lock(dirty_mutex_);
+    keys.swap(dirty_);
+  }
+  snap.blocks.reserve(keys.size());
+  for (BlockKey key : keys) {
+    const Block* b = FindBlock(UnpackBlockKey(key));
+    if (b == nullptr) continue;
+    std::shared_lock lock(b->mutex());
+    snap.blocks.push_back({b->coord(), EncodeBlock(*b), b->version(), b->last_scan()});
+  }
+  return snap;
+}
+
+void MultiClassMap::MarkDirty(std::span<const BlockCoord> coords) {
+  std::lock_guard dirty_lock(dirty_mutex_);
+  for (const BlockCoord& c : coords) {
+    if (BlockCoordInKeyRange(c)) dirty_.insert(PackBlockKey(c));
+  }
+}
+
+Status MultiClassMap::RestoreBlock(const BlockCoord& coord, std::string_view encoded) {
+  if (!BlockCoordInKeyRange(coord)) {
+    return InvalidArgumentError("RestoreBlock: block (" + std::to_string(coord.x) + ", " +
+                                std::to_string(coord.y) + ", " + std::to_string(coord.z) +
+                                ") is outside the key range");
+  }
+  StatusOr<std::unique_ptr<Block>> decoded = DecodeBlock(encoded, config_);
+  if (!decoded.ok()) return decoded.status();
+  if (!((*decoded)->coord() == coord)) {
+    return DataLossError("RestoreBlock: bytes of block (" + std::to_string((*decoded)->coord().x) +
+                         ", " + std::to_string((*decoded)->coord().y) + ", " +
+                         std::to_string((*decoded)->coord().z) + ") given for block (" +
+                         std::to_string(coord.x) + ", " + std::to_string(coord.y) + ", " +
+                         std::to_string(coord.z) + ")");
+  }
+  Block* target = GetOrCreateBlock(coord);
+  std::unique_lock lock(target->mutex());
+  target->TakeStateFrom(**decoded);
+  return Status::Ok();
+}
+
+void MultiClassMap::RestoreCounters(uint32_t scans, uint64_t version) {
+  std::lock_guard commit_lock(commit_mutex_);
+  scans_.store(scans);
+  version_.store(version);
+}
+
+std::optional<uint64_t> MultiClassMap::BlockVersion(const BlockCoord& coord) const {
+  if (!BlockCoordInKeyRange(coord)) return std::nullopt;
+  const Block* b = FindBlock(coord);
+  if (b == nullptr) return std::nullopt;
+  std::shared_lock lock(b->mutex());
+  return b->version();
+}
+
+std::vector<std::pair<BlockCoord, uint64_t>> MultiClassMap::BlocksChangedSince(
+    uint64_t since_version) const {
+  std::vector<std::pair<BlockCoord, uint64_t>> out;
+  ForEachBlock([&](const Block& b) {
+    if (b.version() > since_version) out.emplace_back(b.coord(), b.version());
+  });
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) {
+    return a.second != b.second ? a.second < b.second : PackBlockKey(a.first) < PackBlockKey(b.first);
+  });
+  return out;
 }
 
 MapStats MultiClassMap::Stats() const {

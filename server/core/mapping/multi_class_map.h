@@ -16,7 +16,10 @@
 #include <mutex>
 #include <optional>
 #include <shared_mutex>
+#include <string>
+#include <string_view>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include "server/core/mapping/block.h"
@@ -56,6 +59,23 @@ struct MapStats {
   uint64_t version = 0;
 };
 
+// A block changed since the previous TakeDirtyBlocks, encoded for storage (block_codec.h).
+struct DirtyBlock {
+  BlockCoord coord;
+  std::string encoded;    // EncodeBlock bytes
+  uint64_t version = 0;   // map version of the block's last change (also inside `encoded`)
+  uint32_t last_scan = 0; // scan index of the block's last change
+};
+
+// What TakeDirtyBlocks hands to a flusher. Every change of scans 1..`scans` is in `blocks` or in
+// blocks taken earlier; a block may also hold changes of later scans (its `version` says so,
+// and replay skips them: see Commit).
+struct DirtySnapshot {
+  uint32_t scans = 0;
+  uint64_t version = 0;
+  std::vector<DirtyBlock> blocks;
+};
+
 class MultiClassMap {
  public:
   static StatusOr<std::unique_ptr<MultiClassMap>> Create(const MapConfig& config);
@@ -80,6 +100,33 @@ class MultiClassMap {
   Eigen::Vector3f CellCenter(const CellIndex& c) const;
   CellIndex CellOfPoint(const Eigen::Vector3d& p_map) const;
 
+  // --- Persistence and recovery (storage/, DESIGN §7) ---
+  //
+  // Dirty tracking: each commit marks the blocks it changed. TakeDirtyBlocks returns them
+  // encoded, with the map counters as of the moment they were taken, and clears the marks.
+  // A flusher that fails to store them gives them back with MarkDirty.
+  //
+  // Recovery: RestoreBlock for every stored block, RestoreCounters with the counters stored
+  // with the last flush, then integrate the logged frames after that flush in log order.
+  // A block restored with a version >= a replayed scan's version already holds that scan, and
+  // Commit leaves it alone (in normal operation a block's version is always below the new
+  // scan's, so this rule never fires), which makes replay apply each frame to each block
+  // exactly once.
+
+  DirtySnapshot TakeDirtyBlocks();
+  void MarkDirty(std::span<const BlockCoord> coords);
+  // Replaces (or creates) the block at `coord` by the decoded `encoded`; the block is not
+  // marked dirty. Errors: DATA_LOSS from DecodeBlock, or when the bytes are of another block;
+  // INVALID_ARGUMENT for coordinates outside the key range.
+  Status RestoreBlock(const BlockCoord& coord, std::string_view encoded);
+  // Sets the scan count and map version (the next commit gets scans + 1, version + 1).
+  void RestoreCounters(uint32_t scans, uint64_t version);
+  // Map version of the block's last change; nullopt for an unknown block.
+  std::optional<uint64_t> BlockVersion(const BlockCoord& coord) const;
+  // Blocks whose version is greater than `since_version`, with their versions, ascending by
+  // version (a change stream's catch-up).
+  std::vector<std::pair<BlockCoord, uint64_t>> BlocksChangedSince(uint64_t since_version) const;
+
   MapStats Stats() const;
   uint32_t scan_count() const { return scans_.load(); }
   uint64_t version() const { return version_.load(); }
@@ -95,6 +142,8 @@ class MultiClassMap {
   std::vector<ScanScratch> own_scratch_;
   mutable std::shared_mutex blocks_mutex_;  // guards the block index (not the blocks' cells)
   std::unordered_map<BlockKey, std::unique_ptr<Block>> blocks_;
+  std::mutex dirty_mutex_;
+  std::unordered_set<BlockKey> dirty_;  // guarded by dirty_mutex_
   std::atomic<uint32_t> scans_{0};
   std::atomic<uint64_t> version_{0};
 };

@@ -1,0 +1,59 @@
+// The persistent block store of the fleet map server (DESIGN §7, §8): map records, blocks keyed
+// spatially by (map, bx, by, bz) (keys.h), compare-and-set writes, region scans and a change
+// stream by block version.
+//
+// A block's bytes are opaque here (mapping::EncodeBlock). Each stored block carries its version
+// (map version of its last change) and the log position it has applied; PutBatch writes many
+// blocks and the map's counters in one atomic, durable step, which is what recovery starts from.
+// Thread-safety: every method may be called concurrently; writes of one map are serialised and
+// their CAS checks see every earlier write.
+#pragma once
+
+#include <functional>
+#include <optional>
+#include <span>
+#include <string_view>
+#include <vector>
+
+#include "server/core/status.h"
+#include "storage/types.h"
+
+namespace mapserver::storage {
+
+class MapStore {
+ public:
+  // Returns false to stop the scan early.
+  using BlockVisitor = std::function<bool(const StoredBlock&)>;
+
+  virtual ~MapStore() = default;
+
+  // --- Map records. Errors: INVALID_ARGUMENT for a bad id; NOT_FOUND for an unknown map. ---
+  // ALREADY_EXISTS when the id is taken. A new map has zero counters and no blocks.
+  virtual Status CreateMap(const MapRecord& record) = 0;
+  virtual StatusOr<MapRecord> GetMap(std::string_view map_id) = 0;
+  // All maps, ordered by the id's key (its length first, then its bytes).
+  virtual StatusOr<std::vector<MapRecord>> ListMaps() = 0;
+  // Removes the record, the counters and every block of the map.
+  virtual Status DeleteMap(std::string_view map_id) = 0;
+  virtual StatusOr<MapCounters> GetCounters(std::string_view map_id) = 0;
+
+  // --- Blocks. Every call fails with NOT_FOUND for an unknown map. ---
+  // nullopt for a block never stored.
+  virtual StatusOr<std::optional<StoredBlock>> Get(std::string_view map_id, const BlockPos& pos) = 0;
+  // One entry per `positions` entry, in the same order.
+  virtual StatusOr<std::vector<std::optional<StoredBlock>>> MultiGet(
+      std::string_view map_id, std::span<const BlockPos> positions) = 0;
+  // One block, compare-and-set (BlockWrite in types.h), durable on return.
+  virtual Status Put(std::string_view map_id, const BlockWrite& write) = 0;
+  // All `writes` and the map's counters, atomically: every CAS is checked first and nothing is
+  // written when one fails (its error is returned). INVALID_ARGUMENT for a block listed twice;
+  // FAILED_PRECONDITION when `counters` are behind the stored ones. Durable on return.
+  virtual Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
+                          const MapCounters& counters) = 0;
+  // The stored blocks inside `box` (corners included), in key (Morton) order.
+  virtual Status ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) = 0;
+  // The blocks whose version is greater than `since_version`, ascending by version (ties by key).
+  virtual Status Changes(std::string_view map_id, uint64_t since_version, const BlockVisitor& visit) = 0;
+};
+
+}  // namespace mapserver::storage

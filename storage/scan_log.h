@@ -1,0 +1,59 @@
+// The durable scan log of the fleet map server (DESIGN §2, §7, §8): every acknowledged frame is
+// in it until the map store has made its effect durable and Release trims it.
+//
+// Per map the log is a sequence of records at increasing positions (types.h). A frame id
+// (robot, seq) is an idempotency key: appending a frame whose seq is already durable stores
+// nothing and reports the original position with `duplicate` set. Seqs of one robot must
+// increase; a seq at or below the robot's last durable seq is always treated as a duplicate.
+//
+// Thread-safety: every method may be called concurrently. `done` callbacks may run on an
+// internal thread; they must not block for long and must not wait for another Append.
+#pragma once
+
+#include <functional>
+#include <optional>
+#include <string>
+#include <string_view>
+
+#include "server/core/status.h"
+#include "storage/types.h"
+
+namespace mapserver::storage {
+
+class ScanLog {
+ public:
+  using AppendDone = std::function<void(StatusOr<AppendResult>)>;
+  // Returns false to stop the replay early.
+  using RecordVisitor = std::function<bool(const LogRecord&)>;
+
+  virtual ~ScanLog() = default;
+
+  // Appends one frame's bytes to the log of `map_id`. `done` is called exactly once: with the
+  // record's position when it is durable (or with the original's, for a duplicate), or with an
+  // error, after which nothing was stored. Errors: INVALID_ARGUMENT for an empty or over-long
+  // map or robot id or seq 0; UNAVAILABLE (or the mapped storage error) when the write failed.
+  virtual void Append(std::string_view map_id, const FrameId& frame, std::string bytes,
+                      AppendDone done) = 0;
+
+  // The robot's last durable seq in this map's log (kept after Release); nullopt if none.
+  virtual StatusOr<std::optional<uint64_t>> LastFor(std::string_view map_id,
+                                                    std::string_view robot_id) = 0;
+
+  // The position of the last record ever stored (0 if none).
+  virtual StatusOr<LogPosition> LastPosition(std::string_view map_id) = 0;
+
+  // Delivers the records at positions >= `from_position` in position order, those durable
+  // when the call began. Returns the storage error that stopped it, if any.
+  virtual Status Replay(std::string_view map_id, LogPosition from_position,
+                        const RecordVisitor& visit) = 0;
+
+  // Drops the records at positions <= `upto_position` (the map store holds their effect).
+  // Positions are never reused and LastFor keeps answering for the robots of dropped records.
+  virtual Status Release(std::string_view map_id, LogPosition upto_position) = 0;
+};
+
+// Append and wait for `done` (for tests and tools).
+StatusOr<AppendResult> AppendAndWait(ScanLog& log, std::string_view map_id, const FrameId& frame,
+                                     std::string bytes);
+
+}  // namespace mapserver::storage
