@@ -1,0 +1,217 @@
+// The block codec on maps built from real KITTI scans: exact round trips, and errors (never
+// crashes) for every truncation and for bit flips.
+#include "server/core/mapping/block_codec.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "tests/storage/storage_test_util.h"
+
+namespace mapserver::mapping {
+namespace {
+
+using storage::testing::EncodedBlocks;
+using storage::testing::ExpectSameCells;
+using storage::testing::ExpectSameEstimate;
+using storage::testing::LoadKittiFrames;
+using storage::testing::TestConfig;
+
+class BlockCodecTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    auto m = MultiClassMap::Create(TestConfig());
+    ASSERT_TRUE(m.ok()) << m.status().ToString();
+    map_ = std::move(*m).release();
+    for (const auto& f : LoadKittiFrames(8, 7)) map_->Integrate(f.Input());
+  }
+  static void TearDownTestSuite() {
+    delete map_;
+    map_ = nullptr;
+  }
+  static MultiClassMap* map_;
+};
+MultiClassMap* BlockCodecTest::map_ = nullptr;
+
+TEST_F(BlockCodecTest, RealMapHasCompactAndRichCellsWithBreaks) {
+  const MapStats s = map_->Stats();
+  EXPECT_GT(s.blocks, 100u);
+  EXPECT_GT(s.rich_cells, 1000u);
+  EXPECT_GT(s.known_cells, 10 * s.rich_cells);
+  size_t broken = 0;  // rich cells whose segment started after the first scan
+  map_->ForEachBlock([&](const Block& b) {
+    b.ForEachCell(map_->config(), [&](uint32_t, const CellEstimate& e) { broken += e.hits > 0.f && e.last_break_scan > 1; });
+  });
+  EXPECT_GT(broken, 100u);
+}
+
+TEST_F(BlockCodecTest, EveryBlockRoundTripsBitExactly) {
+  size_t cells = 0, blocks = 0;
+  map_->ForEachBlock([&](const Block& b) {
+    const std::string bytes = EncodeBlock(b);
+    StatusOr<std::unique_ptr<Block>> back = DecodeBlock(bytes, map_->config());
+    ASSERT_TRUE(back.ok()) << back.status().ToString();
+    const Block& d = **back;
+    EXPECT_EQ(d.coord(), b.coord());
+    EXPECT_EQ(d.version(), b.version());
+    EXPECT_EQ(d.last_scan(), b.last_scan());
+    EXPECT_EQ(d.known_cells(), b.known_cells());
+    EXPECT_EQ(d.rich_cells(), b.rich_cells());
+    EXPECT_EQ(EncodeBlock(d), bytes);
+    b.ForEachCell(map_->config(), [&](uint32_t local, const CellEstimate& e) {
+      ASSERT_TRUE(d.Knows(local));
+      ExpectSameEstimate(e, d.Estimate(local, map_->config()), "local " + std::to_string(local));
+      ++cells;
+    });
+    ++blocks;
+  });
+  EXPECT_EQ(cells, map_->Stats().known_cells);
+  EXPECT_EQ(blocks, map_->Stats().blocks);
+}
+
+TEST_F(BlockCodecTest, HeaderAloneGivesCoordinatesAndVersion) {
+  map_->ForEachBlock([&](const Block& b) {
+    StatusOr<BlockHeader> h = DecodeBlockHeader(EncodeBlock(b));
+    ASSERT_TRUE(h.ok()) << h.status().ToString();
+    EXPECT_EQ(h->coord, b.coord());
+    EXPECT_EQ(h->version, b.version());
+    EXPECT_EQ(h->last_scan, b.last_scan());
+  });
+}
+
+// The restored windows and older summaries carry on exactly: integrating more scans into a
+// restored copy gives the same map as integrating them into the original.
+TEST_F(BlockCodecTest, RestoredMapContinuesExactlyLikeTheOriginal) {
+  auto original = MultiClassMap::Create(TestConfig());
+  auto restored = MultiClassMap::Create(TestConfig());
+  ASSERT_TRUE(original.ok() && restored.ok());
+  const auto frames = LoadKittiFrames(10, 11);
+  for (size_t i = 0; i < 6; ++i) (*original)->Integrate(frames[i].Input());
+  for (const auto& [key, bytes] : EncodedBlocks(**original)) {
+    ASSERT_TRUE((*restored)->RestoreBlock(UnpackBlockKey(key), bytes).ok());
+  }
+  (*restored)->RestoreCounters((*original)->scan_count(), (*original)->version());
+  for (size_t i = 6; i < frames.size(); ++i) {
+    (*original)->Integrate(frames[i].Input());
+    (*restored)->Integrate(frames[i].Input());
+  }
+  EXPECT_EQ(EncodedBlocks(**original), EncodedBlocks(**restored));
+  EXPECT_GT(ExpectSameCells(**original, **restored), 100000u);
+}
+
+std::vector<std::string> SomeEncodedBlocks(const MultiClassMap& map, size_t n) {
+  std::vector<std::string> out;
+  for (const auto& [key, bytes] : EncodedBlocks(map)) {
+    if (out.size() == n) break;
+    out.push_back(bytes);
+  }
+  return out;
+}
+
+TEST_F(BlockCodecTest, EveryTruncationIsDataLossNamingAByte) {
+  for (const std::string& bytes : SomeEncodedBlocks(*map_, 20)) {
+    for (size_t len = 0; len < bytes.size(); ++len) {
+      StatusOr<std::unique_ptr<Block>> r = DecodeBlock(std::string_view(bytes).substr(0, len), map_->config());
+      ASSERT_FALSE(r.ok()) << len;
+      EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
+      EXPECT_NE(r.status().message().find("byte"), std::string::npos) << r.status().message();
+    }
+  }
+}
+
+TEST_F(BlockCodecTest, BitFlipsAreDetected) {
+  std::mt19937 rng(3);
+  for (const std::string& bytes : SomeEncodedBlocks(*map_, 50)) {
+    for (int k = 0; k < 40; ++k) {
+      std::string bad = bytes;
+      const size_t bit = std::uniform_int_distribution<size_t>(0, bad.size() * 8 - 1)(rng);
+      bad[bit / 8] = static_cast<char>(bad[bit / 8] ^ (1 << (bit % 8)));
+      StatusOr<std::unique_ptr<Block>> r = DecodeBlock(bad, map_->config());
+      ASSERT_FALSE(r.ok()) << "bit " << bit;
+      EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
+    }
+  }
+}
+
+// CRC-32 as the codec computes it, to forge a valid checksum over corrupted contents.
+uint32_t Crc32(std::string_view bytes) {
+  uint32_t c = 0xFFFFFFFFu;
+  for (char ch : bytes) {
+    c ^= static_cast<uint8_t>(ch);
+    for (int k = 0; k < 8; ++k) c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+  }
+  return c ^ 0xFFFFFFFFu;
+}
+void ResealChecksum(std::string& bytes) {
+  const uint32_t crc = Crc32(std::string_view(bytes).substr(0, bytes.size() - 4));
+  for (size_t i = 0; i < 4; ++i) bytes[bytes.size() - 4 + i] = static_cast<char>((crc >> (8 * i)) & 0xFFu);
+}
+
+// Corruption that the checksum cannot see (e.g. a writer bug): the structural checks still give
+// an error or a well-formed block, never a crash or an out-of-bounds read (run under ASan).
+TEST_F(BlockCodecTest, ResealedCorruptionNeverCrashes) {
+  std::mt19937 rng(5);
+  size_t rejected = 0, total = 0;
+  for (const std::string& bytes : SomeEncodedBlocks(*map_, 50)) {
+    ASSERT_TRUE(DecodeBlock(bytes, map_->config()).ok());
+    for (int k = 0; k < 60; ++k) {
+      std::string bad = bytes;
+      const size_t at = std::uniform_int_distribution<size_t>(0, bad.size() - 5)(rng);
+      bad[at] = static_cast<char>(std::uniform_int_distribution<int>(0, 255)(rng));
+      ResealChecksum(bad);
+      StatusOr<std::unique_ptr<Block>> r = DecodeBlock(bad, map_->config());
+      ++total;
+      if (!r.ok()) {
+        ++rejected;
+        EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
+        EXPECT_NE(r.status().message().find("byte"), std::string::npos) << r.status().message();
+      } else {
+        (*r)->ForEachCell(map_->config(), [](uint32_t, const CellEstimate&) {});
+      }
+    }
+  }
+  EXPECT_GT(rejected, 0u);
+  EXPECT_LT(rejected, total);  // most float changes are well-formed
+}
+
+TEST_F(BlockCodecTest, StructuralErrorsNameTheirOffset) {
+  const std::string bytes = SomeEncodedBlocks(*map_, 1).front();
+  std::string bad_format = bytes;
+  bad_format[0] = 9;
+  ResealChecksum(bad_format);
+  StatusOr<std::unique_ptr<Block>> r = DecodeBlock(bad_format, map_->config());
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("unknown format 9 at byte 0"), std::string::npos) << r.status().message();
+
+  std::string bad_count = bytes;
+  const size_t count_at = 1 + 12 + 8 + 4 + 64;
+  bad_count[count_at] = static_cast<char>(bad_count[count_at] + 1);
+  ResealChecksum(bad_count);
+  r = DecodeBlock(bad_count, map_->config());
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("at byte " + std::to_string(count_at)), std::string::npos) << r.status().message();
+
+  std::string trailing = bytes.substr(0, bytes.size() - 4) + "x" + bytes.substr(bytes.size() - 4);
+  ResealChecksum(trailing);
+  r = DecodeBlock(trailing, map_->config());
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("trailing"), std::string::npos) << r.status().message();
+}
+
+TEST_F(BlockCodecTest, WindowLongerThanTheConfigIsRejected) {
+  MapConfig narrow = TestConfig();
+  narrow.break_window = 2;
+  size_t rejected = 0;
+  map_->ForEachBlock([&](const Block& b) {
+    if (b.rich_cells() == 0 || rejected > 5) return;
+    StatusOr<std::unique_ptr<Block>> r = DecodeBlock(EncodeBlock(b), narrow);
+    if (!r.ok()) {
+      ++rejected;
+      EXPECT_NE(r.status().message().find("break_window"), std::string::npos);
+    }
+  });
+  EXPECT_GT(rejected, 0u);
+}
+
+}  // namespace
+}  // namespace mapserver::mapping
