@@ -24,3 +24,4 @@ mapserver_test(dynamics_source_test SOURCES dynamics_source_test.cc LIBS mapserv
 mapserver_test(mapeval_smoke_test SOURCES mapeval_smoke_test.cc LIBS nlohmann_json::nlohmann_json)
 target_compile_definitions(mapeval_smoke_test PRIVATE MAPSERVER_DEFAULT_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
 add_dependencies(mapeval_smoke_test mapeval)
+mapserver_test(dynamics_eval_test SOURCES dynamics_eval_test.cc LIBS mapserver_eval)

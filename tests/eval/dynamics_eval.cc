@@ -53,13 +53,14 @@ std::vector<DynamicsScore::PrPoint> DynamicsScore::PrCurve() const {
   curve.reserve(kBins + 1);
   size_t tp = 0, fp = 0;
   // Threshold above every bin: nothing predicted dynamic (precision 1 by convention).
-  curve.push_back({1.0, 1.0, 0.0});
+  curve.push_back({1.0, 1.0, 0.0, false});
   for (int b = kBins - 1; b >= 0; --b) {
     tp += dynamic_hist_[static_cast<size_t>(b)];
     fp += static_hist_[static_cast<size_t>(b)];
     PrPoint p;
     p.threshold = static_cast<double>(b) / kBins;
     p.precision = tp + fp ? static_cast<double>(tp) / static_cast<double>(tp + fp) : 1.0;
+    p.defined = tp + fp > 0;
     p.recall = total_dynamic ? static_cast<double>(tp) / static_cast<double>(total_dynamic) : 0.0;
     curve.push_back(p);
   }
@@ -74,7 +75,7 @@ std::optional<DynamicsScore::PrPoint> DynamicsScore::EqualErrorPoint() const {
     const PrPoint& a = curve[i - 1];
     const PrPoint& b = curve[i];
     const double da = a.precision - a.recall, db = b.precision - b.recall;
-    if (da >= 0.0 && db <= 0.0 && (a.recall > 0.0 || b.recall > 0.0)) {
+    if (a.defined && b.defined && da >= 0.0 && db <= 0.0) {
       const double t = da - db > 0.0 ? da / (da - db) : 0.0;
       PrPoint p;
       p.threshold = a.threshold + t * (b.threshold - a.threshold);

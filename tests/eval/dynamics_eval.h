@@ -39,6 +39,7 @@ class DynamicsScore {
     double threshold = 0.0;
     double precision = 0.0;
     double recall = 0.0;
+    bool defined = true;  // false where nothing is predicted dynamic (precision by convention)
   };
   // Dynamic-vs-static PR curve, one point per threshold from high to low (kBins + 1 points).
   std::vector<PrPoint> PrCurve() const;

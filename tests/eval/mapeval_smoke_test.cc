@@ -87,3 +87,33 @@ TEST(MapevalSmokeTest, RejectsAnUnknownSource) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(MapevalSmokeTest, DynamicsQuickScoresTheLearnedEstimatorsOnHeldOutScans) {
+  const std::string png_dir = ::testing::TempDir();
+  int status = 0;
+  const std::string out = RunCommand(
+      MapevalPath() + " dynamics --json --quick --methods diffseq forest cnn --png-dir " + png_dir, &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  ASSERT_EQ(j["datasets"].size(), 1u);
+  const json& d = j["datasets"][0];
+  EXPECT_EQ(d["classes"], 3);
+  for (const char* m : {"diffseq", "forest", "cnn"}) {
+    const json& r = d["methods"][m];
+    ASSERT_TRUE(r.contains("iou")) << m;
+    EXPECT_GT(r["iou"]["static"].get<double>(), 0.5) << m;
+    ASSERT_EQ(r["confusion_truth_by_predicted"].size(), 3u) << m;
+  }
+  // The learned estimators find parked cars; the motion prior cannot.
+  EXPECT_GT(d["methods"]["cnn"]["iou"]["movable"].get<double>(), 0.3);
+  EXPECT_GT(d["methods"]["forest"]["iou"]["movable"].get<double>(), 0.3);
+  EXPECT_LT(d["methods"]["diffseq"]["iou"]["movable"].get<double>(), 0.01);
+  FILE* png = std::fopen(d["pr_curve_png"].get<std::string>().c_str(), "rb");
+  ASSERT_NE(png, nullptr);
+  std::fclose(png);
+}
+
+}  // namespace
