@@ -1,11 +1,16 @@
-# The C++ client library (MapClient) and the `mapctl` command line.
+# The C++ client library (MapClient, IngestSession, replay sources) and the `mapctl` command line.
 mapserver_library(mapserver_client SOURCES
   grpc_status.cc
   map_client.cc
+  ingest_session.cc
+  replay_source.cc
 )
 target_link_libraries(mapserver_client
-  PUBLIC mapserver_core
+  PUBLIC mapserver_core mapserver_readers
   PRIVATE mapserver_health_proto mapserver_proto gRPC::grpc++)
 
-mapserver_executable(mapctl SOURCES mapctl.cc)
-target_link_libraries(mapctl PRIVATE mapserver_client CLI11::CLI11)
+mapserver_executable(mapctl SOURCES mapctl.cc mapctl_output.cc)
+target_link_libraries(mapctl PRIVATE mapserver_client nlohmann_json::nlohmann_json CLI11::CLI11)
+# GCC 12 at -O2 reports a false "potential null pointer dereference" inside CLI11's
+# detail::split (std::string relocation) when inlined here; our code is not involved.
+target_compile_options(mapctl PRIVATE -Wno-null-dereference)

@@ -1,7 +1,7 @@
-// mapctl: command line client of the map server, on top of MapClient.
+// mapctl: command line client of the map server, on top of MapClient and IngestSession.
 //
 // Exit codes: 0 success (for `health`: the service is SERVING), 1 the server answered
-// otherwise or could not be reached, 2 bad command line.
+// otherwise or could not be reached, 2 bad command line, 3 the server rejected a replayed frame.
 
 // GCC 12 reports a false "potential null pointer dereference" inside libstdc++ code inlined into
 // CLI11 (CLI::detail::split); silence it for the CLI11 header only, our code stays checked.
@@ -11,18 +11,29 @@
 #include <CLI/CLI.hpp>
 #pragma GCC diagnostic pop
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
+#include <limits>
+#include <optional>
 #include <string>
+#include <vector>
 
+#include "client/ingest_session.h"
 #include "client/map_client.h"
+#include "client/mapctl_output.h"
+#include "client/replay_source.h"
 
 namespace {
 
+using mapserver::Status;
+using mapserver::StatusOr;
+
 constexpr int kExitFailure = 1;
 constexpr int kExitUsage = 2;
+constexpr int kExitRejected = 3;
 
 struct GlobalOptions {
   std::string server = "127.0.0.1:50051";
@@ -30,51 +41,362 @@ struct GlobalOptions {
   double timeout_s = 10.0;
 };
 
-mapserver::StatusOr<mapserver::MapClient> Connect(const GlobalOptions& global) {
+StatusOr<mapserver::MapClient> Connect(const GlobalOptions& global) {
   mapserver::ClientOptions options;
   options.token = global.token;
   options.timeout_s = global.timeout_s;
   return mapserver::MapClient::Connect(global.server, options);
 }
 
-void PrintError(const char* command, const mapserver::Status& status) {
+int Fail(const char* command, const Status& status) {
   std::fprintf(stderr, "mapctl %s: %s\n", command, status.ToString().c_str());
+  return kExitFailure;
 }
+
+void PrintJson(const nlohmann::json& json) { std::printf("%s\n", json.dump(2).c_str()); }
+
+// "a,b,c" into exactly `count` finite numbers; nullopt otherwise.
+std::optional<std::vector<double>> ParseNumberList(const std::string& text, size_t count) {
+  std::vector<double> values;
+  size_t pos = 0;
+  while (pos <= text.size()) {
+    const size_t comma = std::min(text.find(',', pos), text.size());
+    const std::string token = text.substr(pos, comma - pos);
+    char* end = nullptr;
+    const double value = std::strtod(token.c_str(), &end);
+    if (token.empty() || *end != '\0' || !std::isfinite(value)) return std::nullopt;
+    values.push_back(value);
+    pos = comma + 1;
+  }
+  if (values.size() != count) return std::nullopt;
+  return values;
+}
+
+// A CLI11 check for `count` comma-separated numbers whose first half is <= the second half
+// (a box min,...,max,...), naming the expected form in its message.
+CLI::Validator NumberListCheck(size_t count, const std::string& form, bool min_max) {
+  return CLI::Validator(
+      [count, form, min_max](const std::string& text) -> std::string {
+        const auto values = ParseNumberList(text, count);
+        if (!values) {
+          return "expected " + std::to_string(count) + " comma-separated numbers " + form +
+                 ", got '" + text + "'";
+        }
+        if (min_max) {
+          for (size_t i = 0; i < count / 2; ++i) {
+            if ((*values)[i] > (*values)[i + count / 2]) {
+              return "min must not exceed max on axis " + std::to_string(i) + " in '" + text + "'";
+            }
+          }
+        }
+        return "";
+      },
+      form);
+}
+
+// ---- health ----
 
 int RunHealth(const GlobalOptions& global, const std::string& service) {
   auto client = Connect(global);
-  if (!client.ok()) {
-    PrintError("health", client.status());
-    return kExitFailure;
-  }
+  if (!client.ok()) return Fail("health", client.status());
   const auto state = client->Health(service);
-  if (!state.ok()) {
-    PrintError("health", state.status());
-    return kExitFailure;
-  }
+  if (!state.ok()) return Fail("health", state.status());
   std::printf("%s\n", std::string(mapserver::HealthStateName(*state)).c_str());
   return *state == mapserver::HealthState::kServing ? 0 : kExitFailure;
 }
 
-int Run(int argc, char** argv) {
-  CLI::App app{"mapctl: command line client of the fleet map server (gRPC)."};
-  app.footer(
-      "Exit codes: 0 success, 1 the server answered otherwise or could not be reached, "
-      "2 bad command line.");
-  app.require_subcommand(1);
-  // Global options are accepted before and after the subcommand.
-  app.fallthrough();
+// ---- replay ----
 
-  GlobalOptions global;
-  app.add_option("--server", global.server, "Server gRPC address host:port")
+struct ReplayArgs {
+  std::string source;
+  std::string robot_id;
+  std::string map_id;
+  std::string poses = "auto";
+  double rate = 0.0;
+  size_t first = 0;
+  size_t count = std::numeric_limits<size_t>::max();
+  bool resume = false;
+  uint32_t window = 8;
+  int max_reconnects = 5;
+  bool quiet = false;
+};
+
+// A one-line progress bar on stderr, redrawn at most every 0.1 s (and at the end).
+class ProgressBar {
+ public:
+  explicit ProgressBar(bool enabled) : enabled_(enabled) {}
+
+  void Update(const mapserver::IngestProgress& progress, size_t total, bool final_update) {
+    if (!enabled_) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (!final_update && now - last_draw_ < std::chrono::milliseconds(100)) return;
+    last_draw_ = now;
+    const uint64_t done = progress.frames_acked + progress.frames_skipped;
+    const double elapsed_s = std::chrono::duration<double>(now - start_).count();
+    const double points_per_s =
+        elapsed_s > 0.0 ? static_cast<double>(progress.points_acked) / elapsed_s : 0.0;
+    constexpr int kWidth = 30;
+    const int filled =
+        total == 0 ? kWidth
+                   : static_cast<int>(static_cast<double>(kWidth) * static_cast<double>(done) /
+                                      static_cast<double>(total));
+    std::string bar(static_cast<size_t>(std::clamp(filled, 0, kWidth)), '#');
+    bar.resize(kWidth, '.');
+    std::fprintf(stderr, "\rreplay [%s] %llu/%zu frames acked, %.2f Mpoints/s, %llu reconnects",
+                 bar.c_str(), static_cast<unsigned long long>(done), total, points_per_s / 1e6,
+                 static_cast<unsigned long long>(progress.reconnects));
+    if (final_update) std::fprintf(stderr, "\n");
+  }
+
+ private:
+  bool enabled_;
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+  std::chrono::steady_clock::time_point last_draw_{};
+};
+
+mapserver::ReplayPoses ParsePoses(const std::string& text) {
+  if (text == "provided") return mapserver::ReplayPoses::kProvided;
+  if (text == "odometry") return mapserver::ReplayPoses::kOdometry;
+  return mapserver::ReplayPoses::kAuto;
+}
+
+int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
+  auto source = mapserver::OpenReplaySource(args.source, ParsePoses(args.poses));
+  if (!source.ok()) {
+    std::fprintf(stderr, "mapctl replay: %s\n", source.status().ToString().c_str());
+    return source.status().code() == mapserver::StatusCode::kInvalidArgument ? kExitUsage
+                                                                             : kExitFailure;
+  }
+  if (args.first >= (*source)->size()) {
+    std::fprintf(stderr, "mapctl replay: --first %zu: the source has only %zu frames\n",
+                 args.first, (*source)->size());
+    return kExitUsage;
+  }
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("replay", client.status());
+  mapserver::IngestOptions options;
+  options.robot_id = args.robot_id;
+  options.map_id = args.map_id;
+  options.resume = args.resume;
+  options.max_in_flight = args.window;
+  options.max_reconnects = args.max_reconnects;
+  auto session = mapserver::IngestSession::Open(*client, options);
+  if (!session.ok()) return Fail("replay", session.status());
+  if (!args.quiet) {
+    std::fprintf(stderr, "mapctl replay: %s; server has seq <= %llu durable\n",
+                 (*source)->Describe().c_str(),
+                 static_cast<unsigned long long>((*session)->last_durable_seq_at_open()));
+  }
+
+  ProgressBar bar(!args.quiet);
+  mapserver::ReplayOptions replay;
+  replay.first = args.first;
+  replay.count = args.count;
+  replay.rate = args.rate;
+  replay.continue_sequence = args.resume;
+  replay.on_progress = [&bar](const mapserver::IngestProgress& progress, size_t total) {
+    bar.Update(progress, total, false);
+  };
+  auto result = mapserver::Replay(**source, session->get(), replay);
+  const mapserver::IngestProgress progress = (*session)->progress();
+  bar.Update(progress, result.ok() ? result->frames_total : 0, true);
+  if (!result.ok()) {
+    Fail("replay", result.status());
+    return result.status().code() == mapserver::StatusCode::kFailedPrecondition &&
+                   progress.frames_rejected > 0
+               ? kExitRejected
+               : kExitFailure;
+  }
+  std::printf("frames %zu acked %llu skipped %llu duplicate %llu rejected %llu reconnects %llu\n",
+              result->frames_total, static_cast<unsigned long long>(progress.frames_acked),
+              static_cast<unsigned long long>(progress.frames_skipped),
+              static_cast<unsigned long long>(progress.frames_duplicate),
+              static_cast<unsigned long long>(progress.frames_rejected),
+              static_cast<unsigned long long>(progress.reconnects));
+  return 0;
+}
+
+// ---- queries ----
+
+int RunPose(const GlobalOptions& global, const std::string& robot_id,
+            std::optional<double> timestamp_s) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("pose", client.status());
+  auto pose = client->GetPose(robot_id, timestamp_s);
+  if (!pose.ok()) return Fail("pose", pose.status());
+  PrintJson(mapserver::mapctl::ToJson(*pose));
+  return 0;
+}
+
+struct RegionArgs {
+  std::string map_id;
+  std::string box;
+  uint32_t lod = 0;
+  float min_reflectance = 0.f;
+  uint32_t max_cells = 0;
+  bool json = false;
+  std::string ply;
+};
+
+int RunRegion(const GlobalOptions& global, const RegionArgs& args) {
+  const std::vector<double> b = *ParseNumberList(args.box, 6);  // checked by the parser
+  mapserver::RegionQuery query;
+  query.map_id = args.map_id;
+  query.box_map = {b[0], b[1], b[2], b[3], b[4], b[5]};
+  query.lod = args.lod;
+  query.min_reflectance = args.min_reflectance;
+  query.max_cells = args.max_cells;
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("region", client.status());
+  auto region = client->GetRegion(query);
+  if (!region.ok()) return Fail("region", region.status());
+  if (!args.ply.empty()) {
+    const Status written = mapserver::mapctl::WriteRegionPly(*region, args.ply);
+    if (!written.ok()) return Fail("region", written);
+  }
+  if (args.json) {
+    PrintJson(mapserver::mapctl::ToJson(*region));
+  } else {
+    std::printf("cells %zu cell_size_m %g map_version %llu truncated %s\n", region->cells.size(),
+                region->cell_size_m, static_cast<unsigned long long>(region->map_version),
+                region->truncated ? "true" : "false");
+  }
+  return 0;
+}
+
+struct CostmapArgs {
+  std::string map_id;
+  std::string box;
+  std::string z = "-1000,1000";
+  double resolution_m = 0.0;
+  std::string out;
+  bool json = false;
+};
+
+int RunCostmap(const GlobalOptions& global, const CostmapArgs& args) {
+  if (args.out.empty() && !args.json) {
+    std::fprintf(stderr, "mapctl costmap: give --out FILE.pgm|FILE.png or --json\n");
+    return kExitUsage;
+  }
+  if (!args.out.empty() && !args.out.ends_with(".pgm") && !args.out.ends_with(".png")) {
+    std::fprintf(stderr, "mapctl costmap: --out %s: expected a .pgm or .png file name\n",
+                 args.out.c_str());
+    return kExitUsage;
+  }
+  const std::vector<double> b = *ParseNumberList(args.box, 4);
+  const std::vector<double> z = *ParseNumberList(args.z, 2);
+  mapserver::CostmapQuery query;
+  query.map_id = args.map_id;
+  query.min_x_m = b[0];
+  query.min_y_m = b[1];
+  query.max_x_m = b[2];
+  query.max_y_m = b[3];
+  query.z_min_m = z[0];
+  query.z_max_m = z[1];
+  query.resolution_m = args.resolution_m;
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("costmap", client.status());
+  auto costmap = client->GetCostmap(query);
+  if (!costmap.ok()) return Fail("costmap", costmap.status());
+  if (!args.out.empty()) {
+    const Status written = mapserver::mapctl::WriteCostmapImage(*costmap, args.out);
+    if (!written.ok()) return Fail("costmap", written);
+  }
+  if (args.json) PrintJson(mapserver::mapctl::ToJson(*costmap));
+  return 0;
+}
+
+int RunExport(const GlobalOptions& global, const std::string& map_id, const std::string& format,
+              const std::string& out) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("export", client.status());
+  auto result = client->ExportMap(map_id, *mapserver::ParseExportFormat(format), out);
+  if (!result.ok()) return Fail("export", result.status());
+  std::printf("wrote %llu bytes (map_version %llu) to %s\n",
+              static_cast<unsigned long long>(result->bytes_written),
+              static_cast<unsigned long long>(result->map_version), out.c_str());
+  return 0;
+}
+
+// ---- maps and robots ----
+
+struct MapsArgs {
+  std::string map_id;
+  std::string origin = "0,0,0";
+  double voxel_size_m = 0.0;
+  double max_range_m = 0.0;
+  std::string osm_path;
+};
+
+int RunMapsList(const GlobalOptions& global) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("maps list", client.status());
+  auto maps = client->ListMaps();
+  if (!maps.ok()) return Fail("maps list", maps.status());
+  nlohmann::json out = nlohmann::json::array();
+  for (const mapserver::MapInfo& info : *maps) out.push_back(mapserver::mapctl::ToJson(info));
+  PrintJson(out);
+  return 0;
+}
+
+int RunMapsCreate(const GlobalOptions& global, const MapsArgs& args) {
+  const std::vector<double> origin = *ParseNumberList(args.origin, 3);
+  mapserver::MapSpec spec;
+  spec.map_id = args.map_id;
+  spec.origin = {origin[0], origin[1], origin[2]};
+  spec.voxel_size_m = args.voxel_size_m;
+  spec.max_range_m = args.max_range_m;
+  spec.osm_path = args.osm_path;
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("maps create", client.status());
+  auto info = client->CreateMap(spec);
+  if (!info.ok()) return Fail("maps create", info.status());
+  PrintJson(mapserver::mapctl::ToJson(*info));
+  return 0;
+}
+
+int RunMapsDelete(const GlobalOptions& global, const std::string& map_id) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("maps delete", client.status());
+  const Status deleted = client->DeleteMap(map_id);
+  if (!deleted.ok()) return Fail("maps delete", deleted);
+  std::printf("deleted %s\n", map_id.c_str());
+  return 0;
+}
+
+int RunRobotsList(const GlobalOptions& global, const std::string& map_id) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("robots list", client.status());
+  auto robots = client->ListRobots(map_id);
+  if (!robots.ok()) return Fail("robots list", robots.status());
+  nlohmann::json out = nlohmann::json::array();
+  for (const mapserver::RobotInfo& info : *robots) out.push_back(mapserver::mapctl::ToJson(info));
+  PrintJson(out);
+  return 0;
+}
+
+int RunRobotsRegister(const GlobalOptions& global, const std::string& robot_id,
+                      const std::string& map_id, const std::string& role) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("robots register", client.status());
+  auto token = client->RegisterRobot(robot_id, map_id, *mapserver::ParseRobotRole(role));
+  if (!token.ok()) return Fail("robots register", token.status());
+  std::printf("%s\n", token->c_str());
+  return 0;
+}
+
+// ---- command line ----
+
+void AddGlobalOptions(CLI::App* app, GlobalOptions* global) {
+  app->add_option("--server", global->server, "Server gRPC address host:port")
       ->type_name("HOST:PORT")
       ->capture_default_str();
-  app.add_option("--token", global.token,
-                 "Bearer token sent with every call (from AdminService.RegisterRobot); also "
-                 "read from $MAPSERVER_TOKEN, which keeps it out of the process list")
+  app->add_option("--token", global->token,
+                  "Bearer token sent with every call (from AdminService.RegisterRobot); also "
+                  "read from $MAPSERVER_TOKEN, which keeps it out of the process list")
       ->type_name("TOKEN")
       ->envname("MAPSERVER_TOKEN");
-  app.add_option("--timeout-s", global.timeout_s, "Deadline of each call in seconds")
+  app->add_option("--timeout-s", global->timeout_s, "Deadline of each call in seconds")
       ->type_name("SECONDS")
       ->check(
           [](const std::string& text) -> std::string {
@@ -87,6 +409,58 @@ int Run(int argc, char** argv) {
           },
           "POSITIVE")
       ->capture_default_str();
+}
+
+CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
+  CLI::App* replay = app->add_subcommand(
+      "replay",
+      "Stream a recorded sequence to the server: a KITTI tracking folder (pcd/ + oxts*/), a "
+      "KITTI odometry folder (velodyne/*.bin + poses.txt + calib.txt) or a folder of .pcd[.xz]");
+  replay->add_option("source", args->source, "The sequence folder")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  replay->add_option("--robot", args->robot_id, "Robot id (as registered)")->required();
+  replay->add_option("--map", args->map_id, "Map id")->required();
+  replay
+      ->add_option("--poses", args->poses,
+                   "provided: send the source's ground-truth poses as t_map_sensor; odometry: "
+                   "odometry and calibration only; auto: provided when the source has poses")
+      ->check(CLI::IsMember({"auto", "provided", "odometry"}))
+      ->capture_default_str();
+  replay
+      ->add_option("--rate", args->rate,
+                   "Real-time factor (1 = recorded speed); 0 sends as fast as the server acks")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  replay->add_option("--first", args->first, "Position of the first frame to send (0-based)")
+      ->check(CLI::NonNegativeNumber);
+  replay->add_option("--count", args->count, "Number of frames to send (default: all)")
+      ->check(CLI::PositiveNumber);
+  replay->add_flag("--resume", args->resume,
+                   "Continue an earlier replay of this source: frame i has seq i + 1, frames the "
+                   "server already has are skipped. Without it the replay is a new trajectory "
+                   "whose seqs follow the robot's last durable one");
+  replay->add_option("--window", args->window, "Most frames in flight (unacknowledged)")
+      ->check(CLI::Range(1, 1024))
+      ->capture_default_str();
+  replay->add_option("--max-reconnects", args->max_reconnects,
+                     "Reconnect attempts after the stream breaks")
+      ->check(CLI::Range(0, 1000))
+      ->capture_default_str();
+  replay->add_flag("--quiet", args->quiet, "No progress bar on stderr");
+  return replay;
+}
+
+int Run(int argc, char** argv) {
+  CLI::App app{"mapctl: command line client of the fleet map server (gRPC)."};
+  app.footer(
+      "Exit codes: 0 success, 1 the server answered otherwise or could not be reached, "
+      "2 bad command line, 3 the server rejected a replayed frame.");
+  app.require_subcommand(1);
+  // Global options are accepted before and after the subcommand.
+  app.fallthrough();
+  GlobalOptions global;
+  AddGlobalOptions(&app, &global);
 
   std::string service;
   CLI::App* health = app.add_subcommand(
@@ -99,6 +473,84 @@ int Run(int argc, char** argv) {
                    "empty (the default) asks about the server as a whole")
       ->type_name("NAME");
 
+  ReplayArgs replay_args;
+  CLI::App* replay = AddReplay(&app, &replay_args);
+
+  std::string pose_robot;
+  std::optional<double> pose_time_s;
+  CLI::App* pose = app.add_subcommand("pose", "Print a robot's pose in the map frame as JSON");
+  pose->add_option("--robot", pose_robot, "Robot id")->required();
+  pose->add_option("--time", pose_time_s, "Time stamp [s]; default: the latest pose");
+
+  RegionArgs region_args;
+  CLI::App* region = app.add_subcommand("region", "Read the cells of a box of a map");
+  region->add_option("--map", region_args.map_id, "Map id")->required();
+  region->add_option("--box", region_args.box, "Box in the map frame [m]")
+      ->required()
+      ->check(NumberListCheck(6, "minx,miny,minz,maxx,maxy,maxz", true));
+  region->add_option("--lod", region_args.lod, "Level of detail (0 = full resolution)")
+      ->check(CLI::Range(0, 8));
+  region->add_option("--min-reflectance", region_args.min_reflectance, "Only cells at least this")
+      ->check(CLI::Range(0.0, 1.0));
+  region->add_option("--max-cells", region_args.max_cells, "At most this many cells (0: server)");
+  region->add_flag("--json", region_args.json, "Print the cells as JSON on stdout");
+  region->add_option("--ply", region_args.ply, "Write the cells as binary PLY")->type_name("FILE");
+
+  CostmapArgs costmap_args;
+  CLI::App* costmap = app.add_subcommand("costmap", "Read a 2D occupancy grid of a map");
+  costmap->add_option("--map", costmap_args.map_id, "Map id")->required();
+  costmap->add_option("--box", costmap_args.box, "Rectangle in the map frame [m]")
+      ->required()
+      ->check(NumberListCheck(4, "minx,miny,maxx,maxy", true));
+  costmap->add_option("--z", costmap_args.z, "Height band of the counted cells [m]")
+      ->check(NumberListCheck(2, "zmin,zmax", true))
+      ->capture_default_str();
+  costmap->add_option("--resolution-m", costmap_args.resolution_m, "Cell size (0: the map's)")
+      ->check(CLI::NonNegativeNumber);
+  costmap->add_option("--out", costmap_args.out, "Write a .pgm or .png image")->type_name("FILE");
+  costmap->add_flag("--json", costmap_args.json, "Print the grid as JSON on stdout");
+
+  std::string export_map, export_format, export_out;
+  CLI::App* export_cmd = app.add_subcommand("export", "Export a whole map to a file");
+  export_cmd->add_option("--map", export_map, "Map id")->required();
+  export_cmd->add_option("--format", export_format, "bt, ot (OctoMap) or ply")
+      ->required()
+      ->check(CLI::IsMember({"bt", "ot", "ply"}));
+  export_cmd->add_option("--out", export_out, "Output file")->required();
+
+  MapsArgs maps_args;
+  CLI::App* maps = app.add_subcommand("maps", "List, create or delete maps");
+  maps->require_subcommand(1);
+  maps->fallthrough();
+  CLI::App* maps_list = maps->add_subcommand("list", "Print every map as JSON");
+  CLI::App* maps_create = maps->add_subcommand("create", "Create an empty map");
+  maps_create->add_option("map_id", maps_args.map_id, "New map id")->required();
+  maps_create->add_option("--origin", maps_args.origin, "Geodetic origin lat_deg,lon_deg,alt_m")
+      ->check(NumberListCheck(3, "lat_deg,lon_deg,alt_m", false))
+      ->capture_default_str();
+  maps_create->add_option("--voxel-size-m", maps_args.voxel_size_m, "Cell size (0: default)")
+      ->check(CLI::NonNegativeNumber);
+  maps_create->add_option("--max-range-m", maps_args.max_range_m, "Range clip (0: default)")
+      ->check(CLI::NonNegativeNumber);
+  maps_create->add_option("--osm", maps_args.osm_path, "OSM road network file on the server");
+  std::string delete_id;
+  CLI::App* maps_delete = maps->add_subcommand("delete", "Delete a map and all its data");
+  maps_delete->add_option("map_id", delete_id, "Map id")->required();
+
+  std::string robots_map, register_robot, register_map, register_role = "mapper";
+  CLI::App* robots = app.add_subcommand("robots", "List or register robots");
+  robots->require_subcommand(1);
+  robots->fallthrough();
+  CLI::App* robots_list = robots->add_subcommand("list", "Print robots as JSON");
+  robots_list->add_option("--map", robots_map, "Only robots of this map");
+  CLI::App* robots_register =
+      robots->add_subcommand("register", "Register a robot for a map; prints its token");
+  robots_register->add_option("robot_id", register_robot, "Robot id")->required();
+  robots_register->add_option("--map", register_map, "Map id")->required();
+  robots_register->add_option("--role", register_role, "mapper, localize-only or viewer")
+      ->check(CLI::IsMember({"mapper", "localize-only", "viewer"}))
+      ->capture_default_str();
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -107,6 +559,18 @@ int Run(int argc, char** argv) {
   }
 
   if (health->parsed()) return RunHealth(global, service);
+  if (replay->parsed()) return RunReplay(global, replay_args);
+  if (pose->parsed()) return RunPose(global, pose_robot, pose_time_s);
+  if (region->parsed()) return RunRegion(global, region_args);
+  if (costmap->parsed()) return RunCostmap(global, costmap_args);
+  if (export_cmd->parsed()) return RunExport(global, export_map, export_format, export_out);
+  if (maps_list->parsed()) return RunMapsList(global);
+  if (maps_create->parsed()) return RunMapsCreate(global, maps_args);
+  if (maps_delete->parsed()) return RunMapsDelete(global, delete_id);
+  if (robots_list->parsed()) return RunRobotsList(global, robots_map);
+  if (robots_register->parsed()) {
+    return RunRobotsRegister(global, register_robot, register_map, register_role);
+  }
   return kExitUsage;  // unreachable: require_subcommand(1)
 }
 

@@ -1,0 +1,445 @@
+#include "client/ingest_session.h"
+
+#include <grpcpp/client_context.h>
+
+#include <algorithm>
+#include <bit>
+#include <chrono>
+#include <cstring>
+#include <cmath>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <thread>
+#include <utility>
+
+#include "client/grpc_status.h"
+#include "client/map_client_impl.h"
+
+namespace mapserver {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using Stream = grpc::ClientReaderWriter<v1::IngestRequest, v1::IngestResponse>;
+
+std::chrono::steady_clock::duration Seconds(double seconds) {
+  return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+}
+
+void ToProto(const Transform3d& T, v1::Transform* out) {
+  const Eigen::Quaterniond q(T.linear());
+  out->mutable_translation_m()->set_x(T.translation().x());
+  out->mutable_translation_m()->set_y(T.translation().y());
+  out->mutable_translation_m()->set_z(T.translation().z());
+  out->mutable_rotation()->set_w(q.w());
+  out->mutable_rotation()->set_x(q.x());
+  out->mutable_rotation()->set_y(q.y());
+  out->mutable_rotation()->set_z(q.z());
+}
+
+// ScanFrame.points: 16 bytes per point, little-endian float32 x, y, z, intensity.
+std::string PackPoints(const std::vector<PointXYZI>& points_sensor) {
+  std::string bytes(points_sensor.size() * sizeof(PointXYZI), '\0');
+  if constexpr (std::endian::native == std::endian::little) {
+    if (!bytes.empty()) std::memcpy(bytes.data(), points_sensor.data(), bytes.size());
+  } else {
+    for (size_t i = 0; i < points_sensor.size(); ++i) {
+      const PointXYZI& p = points_sensor[i];
+      const float values[4] = {p.x, p.y, p.z, p.intensity};
+      for (int k = 0; k < 4; ++k) {
+        const uint32_t bits = std::bit_cast<uint32_t>(values[k]);
+        for (int b = 0; b < 4; ++b) {
+          bytes[i * 16 + static_cast<size_t>(k * 4 + b)] =
+              static_cast<char>((bits >> (8 * b)) & 0xffu);
+        }
+      }
+    }
+  }
+  return bytes;
+}
+
+// ScanFrame.rings: little-endian uint16 per point.
+std::string PackRings(const std::vector<uint16_t>& ring) {
+  std::string bytes;
+  bytes.reserve(ring.size() * 2);
+  for (uint16_t r : ring) {
+    bytes.push_back(static_cast<char>(r & 0xffu));
+    bytes.push_back(static_cast<char>(r >> 8));
+  }
+  return bytes;
+}
+
+std::shared_ptr<const v1::IngestRequest> EncodeFrame(const IngestFrame& frame) {
+  auto request = std::make_shared<v1::IngestRequest>();
+  v1::ScanFrame* out = request->mutable_frame();
+  out->set_seq(frame.seq);
+  out->set_timestamp_s(frame.scan.timestamp_s);
+  out->set_point_count(static_cast<uint32_t>(frame.scan.points_sensor.size()));
+  out->set_points(PackPoints(frame.scan.points_sensor));
+  if (frame.scan.has_ring()) out->set_rings(PackRings(frame.scan.ring));
+  ToProto(frame.T_odom_base, out->mutable_t_odom_base());
+  ToProto(frame.T_base_sensor, out->mutable_t_base_sensor());
+  if (frame.T_map_sensor) ToProto(*frame.T_map_sensor, out->mutable_t_map_sensor());
+  if (frame.gnss) {
+    out->mutable_gnss()->set_lat_deg(frame.gnss->position.lat_deg);
+    out->mutable_gnss()->set_lon_deg(frame.gnss->position.lon_deg);
+    out->mutable_gnss()->set_alt_m(frame.gnss->position.alt_m);
+    out->mutable_gnss()->set_horizontal_stddev_m(frame.gnss->horizontal_stddev_m);
+  }
+  out->set_sensor_id(frame.scan.sensor_id);
+  return request;
+}
+
+// Failures after which the same request may succeed on a new stream. Everything else (bad
+// token, unknown robot, protocol errors, too large messages) would fail again.
+bool IsRetryable(StatusCode code) {
+  return code == StatusCode::kUnavailable || code == StatusCode::kAborted ||
+         code == StatusCode::kDeadlineExceeded || code == StatusCode::kInternal ||
+         code == StatusCode::kUnknown;
+}
+
+struct PendingFrame {
+  uint64_t seq = 0;
+  uint32_t point_count = 0;
+  std::shared_ptr<const v1::IngestRequest> request;
+};
+
+}  // namespace
+
+struct IngestSession::State {
+  const MapClient::Impl* client = nullptr;
+  IngestOptions options;
+
+  // The current stream. Replaced only by the sending thread while no reader runs.
+  std::unique_ptr<grpc::ClientContext> context;
+  std::unique_ptr<Stream> stream;
+  std::thread reader;
+  bool stream_finished = false;  // Finish() called on `stream`
+  bool finished = false;         // IngestSession::Finish ran
+  Status failed;                 // set when the session gave up; every later call returns it
+
+  uint64_t last_durable_at_open = 0;
+  uint32_t max_points_per_frame = 0;
+  uint64_t last_seq_sent = 0;
+
+  mutable std::mutex mutex;
+  std::condition_variable changed;
+  // All fields below are guarded by mutex.
+  std::deque<PendingFrame> unacked;  // in seq order
+  bool accepted = false;
+  uint64_t accepted_last_durable = 0;
+  bool stream_ended = false;  // the reader saw the end of the stream
+  Clock::time_point last_ack_time = Clock::now();
+  IngestProgress progress;
+  std::vector<FrameRejection> rejections;
+  std::optional<Pose> latest_pose;
+
+  // ---- reader thread ----
+
+  void ReadLoop() {
+    v1::IngestResponse response;
+    while (stream->Read(&response)) {
+      if (response.has_pose()) {
+        Pose pose = PoseFromProto(response.pose());
+        {
+          std::lock_guard lock(mutex);
+          latest_pose = pose;
+        }
+        if (options.on_pose) options.on_pose(pose);
+        continue;
+      }
+      std::lock_guard lock(mutex);
+      if (response.has_session_accepted()) {
+        accepted = true;
+        accepted_last_durable = response.session_accepted().last_durable_seq();
+        max_points_per_frame = response.session_accepted().max_points_per_frame();
+      } else if (response.has_ack()) {
+        HandleAckLocked(response.ack());
+      }
+      changed.notify_all();
+    }
+    std::lock_guard lock(mutex);
+    stream_ended = true;
+    changed.notify_all();
+  }
+
+  void HandleAckLocked(const v1::Ack& ack) {
+    const auto it = std::find_if(unacked.begin(), unacked.end(),
+                                 [&](const PendingFrame& f) { return f.seq == ack.seq(); });
+    // An ack of a frame no longer waiting (already covered by last_durable_seq) changes nothing.
+    if (it == unacked.end()) return;
+    last_ack_time = Clock::now();
+    if (ack.durable()) {
+      ++progress.frames_acked;
+      progress.points_acked += it->point_count;
+      if (ack.duplicate()) ++progress.frames_duplicate;
+      progress.last_durable_seq = std::max(progress.last_durable_seq, ack.seq());
+    } else {
+      ++progress.frames_rejected;
+      rejections.push_back({ack.seq(), ack.rejection()});
+    }
+    unacked.erase(it);
+  }
+
+  // ---- sending thread ----
+
+  // Opens a new stream and waits for SessionAccepted; then drops the kept frames it covers
+  // and resends the others.
+  Status StartStream(bool resume) {
+    context = std::make_unique<grpc::ClientContext>();
+    client->AddToken(context.get());
+    stream = client->ingest->Ingest(context.get());
+    stream_finished = false;
+    {
+      std::lock_guard lock(mutex);
+      accepted = false;
+      stream_ended = false;
+    }
+    v1::IngestRequest start;
+    start.mutable_session_start()->set_robot_id(options.robot_id);
+    start.mutable_session_start()->set_map_id(options.map_id);
+    start.mutable_session_start()->set_resume(resume);
+    const bool start_written = stream->Write(start);
+    reader = std::thread([this] { ReadLoop(); });
+    if (!start_written) return CloseStream("sending session_start");
+
+    std::unique_lock lock(mutex);
+    const bool answered = changed.wait_for(lock, Seconds(client->options.timeout_s),
+                                           [&] { return accepted || stream_ended; });
+    if (!accepted) {
+      lock.unlock();
+      if (!answered) {
+        context->TryCancel();
+        (void)CloseStream("");
+        return {StatusCode::kDeadlineExceeded,
+                "ingest: no session_accepted within " + std::to_string(client->options.timeout_s) +
+                    " s"};
+      }
+      return CloseStream("waiting for session_accepted");
+    }
+    return ResendAfterLocked(accepted_last_durable, &lock);
+  }
+
+  Status ResendAfterLocked(uint64_t last_durable, std::unique_lock<std::mutex>* lock) {
+    progress.last_durable_seq = std::max(progress.last_durable_seq, last_durable);
+    while (!unacked.empty() && unacked.front().seq <= last_durable) {
+      ++progress.frames_acked;
+      progress.points_acked += unacked.front().point_count;
+      unacked.pop_front();
+    }
+    last_ack_time = Clock::now();
+    std::vector<std::shared_ptr<const v1::IngestRequest>> resend;
+    for (const PendingFrame& f : unacked) resend.push_back(f.request);
+    progress.frames_sent += resend.size();
+    progress.frames_resent += resend.size();
+    changed.notify_all();
+    lock->unlock();
+    for (const auto& request : resend) {
+      if (!stream->Write(*request)) return CloseStream("resending frames");
+    }
+    return Status::Ok();
+  }
+
+  // Ends the current stream (the reader must see its end: the server closed it, or we
+  // cancelled it) and returns why it ended; `doing` names what failed for the message.
+  Status CloseStream(const std::string& doing) {
+    if (reader.joinable()) reader.join();
+    const grpc::Status status = stream->Finish();
+    stream_finished = true;
+    Status result = FromGrpcStatus(status);
+    if (result.ok()) {
+      result = UnavailableError("ingest: the server closed the stream" +
+                                (doing.empty() ? std::string() : " while " + doing));
+    }
+    return result;
+  }
+
+  // The stream broke (or stalled): reconnect with resume and resend, or give up.
+  Status Recover() {
+    failed = RecoverOnce();
+    return failed;
+  }
+
+  Status RecoverOnce() {
+    context->TryCancel();
+    Status cause = CloseStream("");
+    if (!IsRetryable(cause.code()) || options.max_reconnects <= 0) return cause;
+    for (int attempt = 1; attempt <= options.max_reconnects; ++attempt) {
+      std::this_thread::sleep_for(Seconds(options.reconnect_delay_s * attempt));
+      Status started = StartStream(/*resume=*/true);
+      if (started.ok()) {
+        std::lock_guard lock(mutex);
+        ++progress.reconnects;
+        return started;
+      }
+      if (!IsRetryable(started.code())) return started;
+      cause = started;
+    }
+    return {cause.code(), "ingest: gave up after " + std::to_string(options.max_reconnects) +
+                              " reconnect attempts; last error: " + cause.message()};
+  }
+
+  Status RejectionErrorLocked() const {
+    if (!options.stop_on_rejection || rejections.empty()) return Status::Ok();
+    const FrameRejection& first = rejections.front();
+    return FailedPreconditionError("frame seq " + std::to_string(first.seq) +
+                                   " rejected by the server: " + first.reason);
+  }
+
+  // Waits until `ready` holds, the stream ended, or no ack came for ack_timeout_s. Returns
+  // OK when ready; recovers (reconnect + resend) otherwise and tells the caller to wait again
+  // through `retry`.
+  Status WaitFor(const std::function<bool()>& ready, Clock::time_point deadline, bool* retry) {
+    *retry = false;
+    std::unique_lock lock(mutex);
+    while (true) {
+      MAPSERVER_RETURN_IF_ERROR(RejectionErrorLocked());
+      if (ready()) return Status::Ok();
+      const Clock::time_point stall_at = last_ack_time + Seconds(options.ack_timeout_s);
+      if (stream_ended || Clock::now() >= stall_at) break;
+      if (Clock::now() >= deadline) {
+        return {StatusCode::kDeadlineExceeded,
+                "ingest: " + std::to_string(unacked.size()) + " frames unacknowledged (first seq " +
+                    std::to_string(unacked.empty() ? 0 : unacked.front().seq) + ")"};
+      }
+      changed.wait_until(lock, std::min(stall_at, deadline));
+    }
+    lock.unlock();
+    *retry = true;
+    return Recover();
+  }
+};
+
+IngestSession::IngestSession(std::unique_ptr<State> state) : state_(std::move(state)) {}
+
+IngestSession::~IngestSession() {
+  if (state_->stream == nullptr || state_->stream_finished) return;
+  state_->context->TryCancel();
+  if (state_->reader.joinable()) state_->reader.join();
+  (void)state_->stream->Finish();
+}
+
+StatusOr<std::unique_ptr<IngestSession>> IngestSession::Open(const MapClient& client,
+                                                             const IngestOptions& options) {
+  if (options.robot_id.empty()) return InvalidArgumentError("robot_id: must not be empty");
+  if (options.map_id.empty()) return InvalidArgumentError("map_id: must not be empty");
+  if (options.max_in_flight < 1) return InvalidArgumentError("max_in_flight: must be >= 1");
+  if (!std::isfinite(options.ack_timeout_s) || options.ack_timeout_s <= 0.0 ||
+      options.ack_timeout_s > 1e6) {
+    return InvalidArgumentError("ack_timeout_s: expected a number in (0, 1e6]");
+  }
+  if (!std::isfinite(options.reconnect_delay_s) || options.reconnect_delay_s < 0.0 ||
+      options.reconnect_delay_s > 3600.0) {
+    return InvalidArgumentError("reconnect_delay_s: expected a number in [0, 3600]");
+  }
+  auto state = std::make_unique<State>();
+  state->client = client.impl_.get();
+  state->options = options;
+  MAPSERVER_RETURN_IF_ERROR(state->StartStream(options.resume));
+  {
+    std::lock_guard lock(state->mutex);
+    state->last_durable_at_open = state->accepted_last_durable;
+    state->last_seq_sent = state->accepted_last_durable;
+  }
+  return std::unique_ptr<IngestSession>(new IngestSession(std::move(state)));
+}
+
+uint64_t IngestSession::last_durable_seq_at_open() const { return state_->last_durable_at_open; }
+
+uint32_t IngestSession::max_points_per_frame() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->max_points_per_frame;
+}
+
+Status IngestSession::Send(IngestFrame frame) {
+  State& s = *state_;
+  if (s.finished) return FailedPreconditionError("ingest: Send after Finish");
+  if (!s.failed.ok()) return s.failed;
+  if (frame.seq == 0) return InvalidArgumentError("seq: must be >= 1");
+  if (frame.seq <= s.last_durable_at_open) {
+    std::lock_guard lock(s.mutex);
+    ++s.progress.frames_skipped;
+    return Status::Ok();
+  }
+  if (frame.seq <= s.last_seq_sent) {
+    return InvalidArgumentError("seq: " + std::to_string(frame.seq) +
+                                " is not above the previous frame's " +
+                                std::to_string(s.last_seq_sent));
+  }
+  const uint32_t max_points = max_points_per_frame();
+  if (max_points > 0 && frame.scan.points_sensor.size() > max_points) {
+    return InvalidArgumentError("frame seq " + std::to_string(frame.seq) + ": " +
+                                std::to_string(frame.scan.points_sensor.size()) +
+                                " points, the server accepts at most " +
+                                std::to_string(max_points));
+  }
+  PendingFrame pending{frame.seq, static_cast<uint32_t>(frame.scan.points_sensor.size()),
+                       EncodeFrame(frame)};
+  const Clock::time_point no_deadline = Clock::time_point::max();
+  bool retry = true;
+  while (retry) {
+    MAPSERVER_RETURN_IF_ERROR(s.WaitFor(
+        [&] { return s.unacked.size() < s.options.max_in_flight; }, no_deadline, &retry));
+  }
+  {
+    std::lock_guard lock(s.mutex);
+    s.unacked.push_back(pending);
+    ++s.progress.frames_sent;
+    s.progress.max_in_flight_seen =
+        std::max(s.progress.max_in_flight_seen, static_cast<uint32_t>(s.unacked.size()));
+    if (s.unacked.size() == 1) s.last_ack_time = Clock::now();
+  }
+  s.last_seq_sent = frame.seq;
+  // A failed write means the stream broke; the frame is kept and resent by Recover.
+  if (!s.stream->Write(*pending.request)) MAPSERVER_RETURN_IF_ERROR(s.Recover());
+  return Status::Ok();
+}
+
+Status IngestSession::Finish(double timeout_s) {
+  State& s = *state_;
+  if (s.finished) return FailedPreconditionError("ingest: Finish called twice");
+  if (!s.failed.ok()) return s.failed;
+  const Clock::time_point deadline = Clock::now() + Seconds(std::clamp(timeout_s, 0.0, 1e6));
+  bool retry = true;
+  while (retry) {
+    MAPSERVER_RETURN_IF_ERROR(s.WaitFor([&] { return s.unacked.empty(); }, deadline, &retry));
+  }
+  s.finished = true;
+  s.stream->WritesDone();
+  {
+    // The server ends the stream after our half-close; do not wait for ever if it does not.
+    std::unique_lock lock(s.mutex);
+    if (!s.changed.wait_until(lock, std::min(deadline, Clock::now() + Seconds(5.0)),
+                              [&] { return s.stream_ended; })) {
+      s.context->TryCancel();
+    }
+  }
+  if (s.reader.joinable()) s.reader.join();
+  const grpc::Status status = s.stream->Finish();
+  s.stream_finished = true;
+  std::lock_guard lock(s.mutex);
+  MAPSERVER_RETURN_IF_ERROR(s.RejectionErrorLocked());
+  // Every frame is acknowledged; how the server ended the stream after that changes nothing
+  // for the frames, but a real error is still worth reporting.
+  if (!status.ok() && status.error_code() != grpc::StatusCode::CANCELLED) {
+    return FromGrpcStatus(status);
+  }
+  return Status::Ok();
+}
+
+IngestProgress IngestSession::progress() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->progress;
+}
+
+std::vector<FrameRejection> IngestSession::rejections() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->rejections;
+}
+
+std::optional<Pose> IngestSession::latest_pose() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->latest_pose;
+}
+
+}  // namespace mapserver

@@ -1,0 +1,123 @@
+// One robot's scan stream to the server (IngestService.Ingest), with flow control and resume.
+//
+// - Flow control: at most `max_in_flight` frames are sent and not yet acknowledged; Send()
+//   blocks while the window is full, so a slow server slows the sender down.
+// - Idempotency (DESIGN.md §8): (robot, seq) identifies a frame. Unacknowledged frames are kept;
+//   when the stream breaks (UNAVAILABLE and the like) the session reconnects with
+//   SessionStart.resume = true, drops the kept frames up to SessionAccepted.last_durable_seq and
+//   resends only those after it, so the server never gets a durable frame twice.
+// - Rejections: a rejecting Ack is recorded; with `stop_on_rejection` the next Send() or Finish()
+//   returns FAILED_PRECONDITION naming the frame and the server's reason.
+//
+// Thread-safety: Send() and Finish() belong to one thread; progress(), rejections() and
+// latest_pose() may be called from any thread. The MapClient must outlive the session.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "client/map_client.h"
+#include "server/core/pose.h"
+#include "server/core/scan.h"
+#include "server/core/status.h"
+
+namespace mapserver {
+
+// A satellite fix of the robot body (ScanFrame.gnss).
+struct GnssFix {
+  Geodetic position;
+  double horizontal_stddev_m = 1.0;  // must be > 0
+};
+
+// One ScanFrame before encoding.
+struct IngestFrame {
+  uint64_t seq = 0;  // >= 1, strictly increasing within and across sessions
+  // points_sensor, ring (optional), timestamp_s, sensor_id.
+  Scan scan;
+  Transform3d T_odom_base = Transform3d::Identity();
+  Transform3d T_base_sensor = Transform3d::Identity();
+  std::optional<Transform3d> T_map_sensor;  // sent only when set (PoseSource PROVIDED)
+  std::optional<GnssFix> gnss;
+};
+
+struct IngestOptions {
+  std::string robot_id;
+  std::string map_id;
+  // SessionStart.resume of the first stream (reconnects inside the session always resume).
+  bool resume = false;
+  // Most frames sent and not yet acknowledged; >= 1.
+  uint32_t max_in_flight = 8;
+  // Reconnect attempts after one stream failure before giving up; 0 disables reconnecting.
+  int max_reconnects = 5;
+  // Wait before reconnect attempt k is k * reconnect_delay_s [s].
+  double reconnect_delay_s = 0.2;
+  // A stream on which frames wait and no ack came for this long is treated as broken [s].
+  double ack_timeout_s = 60.0;
+  bool stop_on_rejection = true;
+  // Called (from the session's reader thread) for every PoseEstimate; may be empty.
+  std::function<void(const Pose&)> on_pose;
+};
+
+// Counters since Open.
+struct IngestProgress {
+  uint64_t frames_sent = 0;        // written to a stream (resends included)
+  uint64_t frames_resent = 0;      // written again after a reconnect
+  uint64_t frames_acked = 0;       // durable: acked, or covered by last_durable_seq on resume
+  uint64_t frames_duplicate = 0;   // acked with Ack.duplicate
+  uint64_t frames_rejected = 0;
+  uint64_t frames_skipped = 0;     // not sent: seq <= last_durable_seq at Open
+  uint64_t points_acked = 0;
+  uint64_t reconnects = 0;
+  uint64_t last_durable_seq = 0;   // highest seq known durable
+  uint32_t max_in_flight_seen = 0;
+};
+
+struct FrameRejection {
+  uint64_t seq = 0;
+  std::string reason;  // Ack.rejection
+};
+
+class IngestSession {
+ public:
+  // Opens a stream, sends SessionStart and waits (timeout_s of the client) for SessionAccepted.
+  // Errors: INVALID_ARGUMENT for bad options; the server's (NOT_FOUND, UNAUTHENTICATED, ...);
+  // UNAVAILABLE / DEADLINE_EXCEEDED when it cannot be reached or does not answer.
+  static StatusOr<std::unique_ptr<IngestSession>> Open(const MapClient& client,
+                                                       const IngestOptions& options);
+
+  IngestSession(const IngestSession&) = delete;
+  IngestSession& operator=(const IngestSession&) = delete;
+  // Cancels the stream if Finish() was not called (unacknowledged frames are then lost).
+  ~IngestSession();
+
+  // SessionAccepted of the first stream: frames up to this seq are already durable.
+  uint64_t last_durable_seq_at_open() const;
+  uint32_t max_points_per_frame() const;
+
+  // Sends one frame, blocking while max_in_flight frames are unacknowledged, reconnecting when
+  // the stream broke. A frame with seq <= last_durable_seq_at_open() is skipped (OK).
+  // Errors: INVALID_ARGUMENT for a seq not above the previous one or too many points;
+  // FAILED_PRECONDITION after a rejection (stop_on_rejection); the stream's error when it broke
+  // for good (e.g. UNAVAILABLE after max_reconnects attempts).
+  Status Send(IngestFrame frame);
+
+  // Waits until every sent frame is acknowledged (reconnecting as needed) at most `timeout_s`,
+  // then closes the stream. Errors: those of Send; DEADLINE_EXCEEDED naming the frames still
+  // unacknowledged.
+  Status Finish(double timeout_s = 60.0);
+
+  IngestProgress progress() const;
+  std::vector<FrameRejection> rejections() const;
+  std::optional<Pose> latest_pose() const;
+
+ private:
+  struct State;
+  explicit IngestSession(std::unique_ptr<State> state);
+  std::unique_ptr<State> state_;
+};
+
+}  // namespace mapserver
