@@ -75,6 +75,7 @@ std::optional<DynamicsScore::PrPoint> DynamicsScore::EqualErrorPoint() const {
     const PrPoint& a = curve[i - 1];
     const PrPoint& b = curve[i];
     const double da = a.precision - a.recall, db = b.precision - b.recall;
+    if (a.precision == 0.0 && a.recall == 0.0) continue;  // only false positives so far: no information
     if (a.defined && b.defined && da >= 0.0 && db <= 0.0) {
       const double t = da - db > 0.0 ? da / (da - db) : 0.0;
       PrPoint p;
@@ -119,7 +120,13 @@ Status WritePrCurvePng(const std::string& path, const std::string& title, const 
   cv::putText(img, title, cv::Point(kLeft, 25), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1);
   cv::putText(img, "recall", cv::Point(kLeft + pw / 2 - 20, kH - 12), cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
   cv::putText(img, "precision", cv::Point(2, kTop - 8), cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
-  const cv::Scalar colours[] = {{200, 60, 20}, {30, 140, 30}, {20, 20, 210}, {160, 40, 160}, {0, 140, 200}, {90, 90, 90}};
+  // BGR: blue, green, red, purple, orange, grey, cyan, brown.
+  const cv::Scalar colours[] = {{200, 60, 20}, {30, 140, 30},  {20, 20, 210},  {160, 40, 160},
+                                {0, 140, 230}, {90, 90, 90},   {200, 190, 0},  {40, 80, 140}};
+  // Legend in the lower left, where PR curves rarely run, on a white box.
+  const int legend_rows = static_cast<int>(series.size());
+  cv::rectangle(img, cv::Point(kLeft + 8, kTop + ph - 12 - 20 * legend_rows), cv::Point(kLeft + 200, kTop + ph - 6),
+                cv::Scalar(255, 255, 255), cv::FILLED);
   for (size_t s = 0; s < series.size(); ++s) {
     const cv::Scalar colour = colours[s % std::size(colours)];
     std::vector<cv::Point> pts;
@@ -127,7 +134,7 @@ Status WritePrCurvePng(const std::string& path, const std::string& title, const 
       if (p.recall > 0.0) pts.push_back(to_px(p.recall, p.precision));
     }
     if (pts.size() >= 2) cv::polylines(img, pts, false, colour, 2, cv::LINE_AA);
-    const cv::Point legend(kLeft + pw - 190, kTop + 20 + 20 * static_cast<int>(s));
+    const cv::Point legend(kLeft + 14, kTop + ph - 20 * legend_rows + 20 * static_cast<int>(s) - 4);
     cv::line(img, legend, legend + cv::Point(25, 0), colour, 2);
     cv::putText(img, series[s].name, legend + cv::Point(32, 5), cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
   }
