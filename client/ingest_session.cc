@@ -261,8 +261,22 @@ struct IngestSession::State {
   }
 
   Status RecoverOnce() {
-    context->TryCancel();
-    Status cause = CloseStream("");
+    bool ended = false;
+    {
+      // After a failed write the reader sees the end (and the server's reason) a moment later.
+      std::unique_lock lock(mutex);
+      ended = changed.wait_for(lock, std::chrono::seconds(1), [&] { return stream_ended; });
+    }
+    Status cause;
+    if (ended) {
+      cause = CloseStream("");  // the server's reason
+    } else {
+      // Stalled (no ack for ack_timeout_s) or a failed write: end it ourselves.
+      context->TryCancel();
+      (void)CloseStream("");
+      cause = UnavailableError("ingest: no ack for " + std::to_string(options.ack_timeout_s) +
+                               " s or the stream failed");
+    }
     if (!IsRetryable(cause.code()) || options.max_reconnects <= 0) return cause;
     for (int attempt = 1; attempt <= options.max_reconnects; ++attempt) {
       std::this_thread::sleep_for(Seconds(options.reconnect_delay_s * attempt));

@@ -11,6 +11,7 @@
 #include <CLI/CLI.hpp>
 #pragma GCC diagnostic pop
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -164,8 +165,12 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   auto source = mapserver::OpenReplaySource(args.source, ParsePoses(args.poses));
   if (!source.ok()) {
     std::fprintf(stderr, "mapctl replay: %s\n", source.status().ToString().c_str());
-    return source.status().code() == mapserver::StatusCode::kInvalidArgument ? kExitUsage
-                                                                             : kExitFailure;
+    // A folder that is no source, or poses it cannot give, is a command-line mistake.
+    const mapserver::StatusCode code = source.status().code();
+    return code == mapserver::StatusCode::kInvalidArgument ||
+                   code == mapserver::StatusCode::kNotFound
+               ? kExitUsage
+               : kExitFailure;
   }
   if (args.first >= (*source)->size()) {
     std::fprintf(stderr, "mapctl replay: --first %zu: the source has only %zu frames\n",
@@ -197,9 +202,10 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   replay.on_progress = [&bar](const mapserver::IngestProgress& progress, size_t total) {
     bar.Update(progress, total, false);
   };
+  const size_t selected = std::min(args.count, (*source)->size() - args.first);
   auto result = mapserver::Replay(**source, session->get(), replay);
   const mapserver::IngestProgress progress = (*session)->progress();
-  bar.Update(progress, result.ok() ? result->frames_total : 0, true);
+  bar.Update(progress, selected, true);
   if (!result.ok()) {
     Fail("replay", result.status());
     return result.status().code() == mapserver::StatusCode::kFailedPrecondition &&

@@ -1,0 +1,10 @@
+# Client library and mapctl tests against an in-process fake server over loopback gRPC.
+mapserver_library(mapserver_fake_map_server SOURCES fake_map_server.cc)
+target_link_libraries(mapserver_fake_map_server PUBLIC mapserver_core mapserver_proto gRPC::grpc++)
+
+mapserver_test(client_test
+  SOURCES map_client_test.cc ingest_session_test.cc mapctl_client_test.cc
+  LIBS mapserver_fake_map_server mapserver_client mapserver_readers mapserver_proto
+       mapserver_integration_util nlohmann_json::nlohmann_json gRPC::grpc++)
+# The mapctl tests run the binary: building the test builds it.
+add_dependencies(client_test mapctl)
