@@ -1,11 +1,19 @@
-# The server process: configuration, the runtime that owns gRPC and HTTP, and `main`.
-# (Pipeline, sessions and auth join this library in later issues.)
+# The server process: configuration, the map runtime, the server that owns gRPC and HTTP, and
+# `main`. (Pipeline, sessions and auth join in later issues.)
+
+# Every map as a live MultiClassMap on the embedded storage, robot registrations, recovery and
+# flushing. No gRPC: the services in server/api work on it.
+mapserver_library(mapserver_runtime SOURCES map_runtime.cc)
+target_link_libraries(mapserver_runtime
+  PUBLIC mapserver_core mapserver_mapping mapserver_storage
+  PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json)
+
 mapserver_library(mapserver_server SOURCES
   config.cc
   server.cc
 )
 target_link_libraries(mapserver_server
-  PUBLIC mapserver_core mapserver_dynamics_estimators
+  PUBLIC mapserver_core mapserver_dynamics_estimators mapserver_runtime
   PRIVATE mapserver_api gRPC::grpc++ gRPC::grpc++_reflection PkgConfig::HTTPLIB
           spdlog::spdlog nlohmann_json::nlohmann_json)
 

@@ -191,6 +191,8 @@ std::vector<Field> Schema(ServerConfig* c) {
       Section("pipeline", {IntField("workers", &c->pipeline.workers, 1, 256)}),
       Section("limits",
               {IntField("max_points_per_frame", &c->limits.max_points_per_frame, 1, 10000000)}),
+      Section("storage",
+              {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0)}),
       Section("dynamics",
               {
                   ChoiceField("estimator", &c->dynamics.estimator, dynamics::DynamicsEstimatorNames()),

@@ -58,6 +58,12 @@ struct LimitsConfig {
   int max_points_per_frame = 500000;
 };
 
+struct StorageConfig {
+  // Period of the background flush of changed map blocks to storage [s]; the scan log is
+  // trimmed after each flush, and recovery replays at most this much of it.
+  double flush_interval_s = 5.0;
+};
+
 struct ServerConfig {
   // Where maps, scan logs and registrations are stored; created when missing.
   std::string data_dir = "./var";
@@ -66,6 +72,7 @@ struct ServerConfig {
   LogConfig log;
   PipelineConfig pipeline;
   LimitsConfig limits;
+  StorageConfig storage;
   // Per-point dynamic-object probabilities of every ingested scan (estimator and models).
   dynamics::DynamicsConfig dynamics;
 };

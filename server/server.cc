@@ -21,6 +21,7 @@
 #include "server/api/localization_service.h"
 #include "server/api/map_service.h"
 #include "server/api/planning_service.h"
+#include "server/map_runtime.h"
 
 namespace mapserver {
 namespace {
@@ -85,10 +86,22 @@ StatusOr<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config
   }
 
   std::unique_ptr<MapServer> server(new MapServer(config));
+  MAPSERVER_RETURN_IF_ERROR(server->OpenRuntime());
   MAPSERVER_RETURN_IF_ERROR(server->StartGrpc());
   MAPSERVER_RETURN_IF_ERROR(server->StartHttp());
   server->ready_ = true;
   return server;
+}
+
+Status MapServer::OpenRuntime() {
+  MapRuntime::Options options;
+  options.data_dir = config_.data_dir;
+  options.flush_interval_s = config_.storage.flush_interval_s;
+  auto runtime = MapRuntime::Open(options);
+  if (!runtime.ok()) return runtime.status();
+  runtime_ = std::move(*runtime);
+  // The ingest pipeline plugs its replay in here; until then logged frames wait.
+  return runtime_->ReplayScanLogs(nullptr);
 }
 
 Status MapServer::StartGrpc() {
@@ -98,10 +111,11 @@ Status MapServer::StartGrpc() {
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
 
   services_.push_back(std::make_unique<api::IngestServiceImpl>());
-  services_.push_back(std::make_unique<api::MapServiceImpl>());
+  services_.push_back(std::make_unique<api::MapServiceImpl>(
+      runtime_.get(), static_cast<size_t>(config_.grpc.max_message_bytes)));
   services_.push_back(std::make_unique<api::LocalizationServiceImpl>());
   services_.push_back(std::make_unique<api::PlanningServiceImpl>());
-  services_.push_back(std::make_unique<api::AdminServiceImpl>());
+  services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get()));
 
   const std::string address = JoinHostPort(config_.grpc.listen_address, config_.grpc.port);
   grpc::ServerBuilder builder;
@@ -185,6 +199,8 @@ void MapServer::Shutdown() {
   if (shut_down_) return;
   shut_down_ = true;
   ready_ = false;
+  // Change streams end now rather than at the end of the grace period.
+  if (runtime_ != nullptr) runtime_->BeginShutdown();
   if (grpc_server_ != nullptr) {
     if (grpc::HealthCheckServiceInterface* health = grpc_server_->GetHealthCheckService()) {
       health->SetServingStatus(false);
@@ -203,6 +219,12 @@ void MapServer::Shutdown() {
     }
     if (http_thread_.joinable()) http_thread_.join();
     spdlog::info("HTTP stopped");
+  }
+  if (runtime_ != nullptr) {
+    const Status closed = runtime_->Close();
+    if (!closed.ok()) spdlog::error("final map flush failed: {}", closed.ToString());
+    runtime_.reset();
+    spdlog::info("maps flushed, storage closed");
   }
 }
 

@@ -1,5 +1,6 @@
-// The running server: the five mapserver.v1 gRPC services (plus gRPC health and reflection)
-// and the HTTP endpoint, started together and stopped together.
+// The running server: the map runtime (maps, storage, recovery, flushing), the five
+// mapserver.v1 gRPC services on it (plus gRPC health and reflection) and the HTTP endpoint. The
+// runtime is opened before the services start and closed (final flush) after they stopped.
 //
 // Thread-safety: Start, Shutdown and the destructor are called from one thread (main); the
 // accessors are safe from any thread. gRPC and HTTP run their own threads.
@@ -25,13 +26,16 @@ class Server;
 
 namespace mapserver {
 
+class MapRuntime;
+
 // "host:port", with an IPv6 host in brackets ("[::1]:50051").
 std::string JoinHostPort(const std::string& host, int port);
 
 class MapServer {
  public:
   // Validates `config` (INVALID_ARGUMENT naming the key), creates `data_dir` when missing
-  // (FAILED_PRECONDITION when it cannot), starts gRPC and HTTP listening (UNAVAILABLE when an
+  // (FAILED_PRECONDITION when it cannot), opens the map runtime on it (its storage errors, e.g.
+  // UNAVAILABLE when another server holds the data folder) and replays the scan logs, starts gRPC and HTTP listening (UNAVAILABLE when an
   // address cannot be bound, e.g. a port in use; SO_REUSEPORT is off for gRPC and HTTP so that a
   // second server cannot silently share a port). On success every service reports SERVING.
   static StatusOr<std::unique_ptr<MapServer>> Start(const ServerConfig& config);
@@ -48,18 +52,23 @@ class MapServer {
   std::string grpc_endpoint() const;
   std::string http_endpoint() const;
 
-  // Reports NOT_SERVING (gRPC health, /readyz 503), stops accepting calls, lets running ones
-  // finish within grpc.shutdown_grace_s and cancels the rest, stops HTTP and joins its thread.
-  // Idempotent.
+  // The maps (for in-process tests and tools); valid until Shutdown.
+  MapRuntime& runtime() { return *runtime_; }
+
+  // Reports NOT_SERVING (gRPC health, /readyz 503), ends the change streams, stops accepting
+  // calls, lets running ones finish within grpc.shutdown_grace_s and cancels the rest, stops
+  // HTTP and joins its thread, then flushes every map and closes the storage. Idempotent.
   void Shutdown();
 
  private:
   explicit MapServer(ServerConfig config);
 
+  Status OpenRuntime();
   Status StartGrpc();
   Status StartHttp();
 
   const ServerConfig config_;
+  std::unique_ptr<MapRuntime> runtime_;
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> grpc_server_;
   std::unique_ptr<httplib::Server> http_server_;

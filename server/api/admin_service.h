@@ -1,17 +1,24 @@
-// gRPC service mapserver.v1.AdminService (administration of maps and robot registrations).
-// The first draft answers every method with UNIMPLEMENTED; later issues fill them in here,
-// converting between proto and core types at this edge.
-// Thread-safety: the service object is shared by all calls and has no mutable state.
+// gRPC service mapserver.v1.AdminService: maps and robot registrations, on the MapRuntime.
+// Converts between proto and runtime types at this edge; validation messages name the request
+// fields (the runtime's own messages already do).
+// Thread-safety: the service object is shared by all calls; the runtime synchronises.
 #pragma once
 
 #include "mapserver/v1/admin.grpc.pb.h"
+#include "server/map_runtime.h"
 
 namespace mapserver::api {
 
 namespace v1 = ::mapserver::v1;
 
+// The proto form of a map's settings and state (map_version read now).
+void ToProto(const MapHandle& map, v1::MapInfo* out);
+
 class AdminServiceImpl final : public v1::AdminService::CallbackService {
  public:
+  // `runtime` must outlive the service.
+  explicit AdminServiceImpl(MapRuntime* runtime) : runtime_(runtime) {}
+
   grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* context,
                                       const v1::CreateMapRequest* request,
                                       v1::MapInfo* response) override;
@@ -27,6 +34,9 @@ class AdminServiceImpl final : public v1::AdminService::CallbackService {
   grpc::ServerUnaryReactor* ListRobots(grpc::CallbackServerContext* context,
                                        const v1::ListRobotsRequest* request,
                                        v1::ListRobotsResponse* response) override;
+
+ private:
+  MapRuntime* const runtime_;
 };
 
 }  // namespace mapserver::api

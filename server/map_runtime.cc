@@ -1,0 +1,664 @@
+#include "server/map_runtime.h"
+
+#include <fcntl.h>
+#include <spdlog/spdlog.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <sstream>
+#include <utility>
+
+namespace mapserver {
+namespace {
+
+using json = nlohmann::json;
+
+constexpr size_t kMaxEntityIdChars = 64;
+constexpr char kRobotsFileName[] = "robots.json";
+constexpr char kDatabaseFolder[] = "db";
+
+double NowS() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+bool IsIdChar(char c) {
+  return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' ||
+         c == '.' || c == '-';
+}
+
+std::string Quoted(std::string_view text) {
+  std::string quoted;
+  quoted.reserve(text.size() + 2);
+  quoted.push_back('"');
+  quoted.append(text);
+  quoted.push_back('"');
+  return quoted;
+}
+
+// --- Map records: MapInfo as the JSON `metadata` of a storage::MapRecord. ---
+
+std::string EncodeMapMetadata(const MapInfo& info) {
+  json j;
+  j["origin"] = {{"lat_deg", info.origin.lat_deg},
+                 {"lon_deg", info.origin.lon_deg},
+                 {"alt_m", info.origin.alt_m}};
+  j["voxel_size_m"] = info.voxel_size_m;
+  j["max_range_m"] = info.max_range_m;
+  j["osm_path"] = info.osm_path;
+  j["created_timestamp_s"] = info.created_timestamp_s;
+  return j.dump();
+}
+
+StatusOr<MapInfo> DecodeMapMetadata(const storage::MapRecord& record) {
+  MapInfo info;
+  info.map_id = record.id;
+  try {
+    const json j = json::parse(record.metadata);
+    info.origin.lat_deg = j.at("origin").at("lat_deg").get<double>();
+    info.origin.lon_deg = j.at("origin").at("lon_deg").get<double>();
+    info.origin.alt_m = j.at("origin").at("alt_m").get<double>();
+    info.voxel_size_m = j.at("voxel_size_m").get<double>();
+    info.max_range_m = j.at("max_range_m").get<double>();
+    info.osm_path = j.at("osm_path").get<std::string>();
+    info.created_timestamp_s = j.at("created_timestamp_s").get<double>();
+  } catch (const json::exception& e) {
+    return DataLossError("map " + Quoted(record.id) + ": corrupt map record: " + e.what());
+  }
+  return info;
+}
+
+mapping::MapConfig MapConfigOf(const MapInfo& info) {
+  mapping::MapConfig config;
+  config.voxel_size_m = info.voxel_size_m;
+  config.max_range_m = info.max_range_m;
+  return config;
+}
+
+Status ValidateNewMap(const NewMap& request) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("map_id", request.map_id));
+  const GeodeticOrigin& o = request.origin;
+  if (!std::isfinite(o.lat_deg) || o.lat_deg < -90.0 || o.lat_deg > 90.0) {
+    return InvalidArgumentError("origin.lat_deg: must lie in [-90, 90], got " +
+                                std::to_string(o.lat_deg));
+  }
+  if (!std::isfinite(o.lon_deg) || o.lon_deg < -180.0 || o.lon_deg > 180.0) {
+    return InvalidArgumentError("origin.lon_deg: must lie in [-180, 180], got " +
+                                std::to_string(o.lon_deg));
+  }
+  if (!std::isfinite(o.alt_m)) return InvalidArgumentError("origin.alt_m: must be finite");
+  const double voxel = request.voxel_size_m;
+  if (voxel != 0.0 && (!std::isfinite(voxel) || voxel < kMinVoxelSizeM || voxel > kMaxVoxelSizeM)) {
+    return InvalidArgumentError("voxel_size_m: must be 0 (default 0.2) or lie in [0.05, 2], got " +
+                                std::to_string(voxel));
+  }
+  const double range = request.max_range_m;
+  if (range != 0.0 && (!std::isfinite(range) || range < 0.0 || range > kMaxMaxRangeM)) {
+    return InvalidArgumentError("max_range_m: must be 0 (default 80) or lie in (0, 1000], got " +
+                                std::to_string(range));
+  }
+  if (!request.osm_path.empty()) {
+    std::ifstream osm(request.osm_path, std::ios::binary);
+    if (!osm) {
+      return NotFoundError("osm_path: cannot read " + request.osm_path + ": " +
+                           std::strerror(errno));
+    }
+  }
+  return Status::Ok();
+}
+
+// Every stored block of the map into `map`.
+Status RestoreStoredBlocks(storage::MapStore& store, const std::string& map_id,
+                           mapping::MultiClassMap& map) {
+  const storage::BlockBox everything{
+      {-storage::kBlockPosLimit, -storage::kBlockPosLimit, -storage::kBlockPosLimit},
+      {storage::kBlockPosLimit - 1, storage::kBlockPosLimit - 1, storage::kBlockPosLimit - 1}};
+  Status restore_error = Status::Ok();
+  const Status scan = store.ScanRegion(map_id, everything, [&](const storage::StoredBlock& block) {
+    restore_error = map.RestoreBlock({block.pos.x, block.pos.y, block.pos.z}, block.bytes);
+    return restore_error.ok();
+  });
+  MAPSERVER_RETURN_IF_ERROR(scan);
+  if (!restore_error.ok()) {
+    return DataLossError("map " + Quoted(map_id) + ": " + restore_error.message());
+  }
+  return Status::Ok();
+}
+
+// --- Robots: <data_dir>/robots.json. ---
+
+std::string_view RoleName(RobotRole role) {
+  switch (role) {
+    case RobotRole::kMapper:
+      return "mapper";
+    case RobotRole::kLocalizeOnly:
+      return "localize-only";
+    case RobotRole::kViewer:
+      return "viewer";
+  }
+  return "mapper";
+}
+
+std::optional<RobotRole> RoleFromName(std::string_view name) {
+  for (RobotRole role : {RobotRole::kMapper, RobotRole::kLocalizeOnly, RobotRole::kViewer}) {
+    if (RoleName(role) == name) return role;
+  }
+  return std::nullopt;
+}
+
+std::string NewToken() {
+  std::random_device device;
+  static constexpr char kHex[] = "0123456789abcdef";
+  std::string token;
+  for (int i = 0; i < 4; ++i) {
+    uint32_t word = device();
+    for (int nibble = 0; nibble < 8; ++nibble) {
+      token.push_back(kHex[word & 0xfu]);
+      word >>= 4;
+    }
+  }
+  return token;
+}
+
+// Writes `content` to `path` atomically and durably: a temporary file, fsync, rename, fsync of
+// the folder.
+Status WriteFileDurably(const std::string& path, std::string_view content) {
+  const std::string temp = path + ".tmp";
+  const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+  if (fd < 0) return UnavailableError(temp + ": cannot create: " + std::strerror(errno));
+  size_t written = 0;
+  while (written < content.size()) {
+    const ssize_t n = ::write(fd, content.data() + written, content.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const std::string error = std::strerror(errno);
+      ::close(fd);
+      return UnavailableError(temp + ": cannot write: " + error);
+    }
+    written += static_cast<size_t>(n);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+    return UnavailableError(temp + ": cannot sync: " + std::strerror(errno));
+  }
+  if (std::rename(temp.c_str(), path.c_str()) != 0) {
+    return UnavailableError(path + ": cannot replace: " + std::strerror(errno));
+  }
+  const std::string folder = std::filesystem::path(path).parent_path().string();
+  const int dir_fd = ::open(folder.empty() ? "." : folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dir_fd >= 0) {
+    ::fsync(dir_fd);
+    ::close(dir_fd);
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status ValidateEntityId(std::string_view field, std::string_view id) {
+  if (id.empty()) return InvalidArgumentError(std::string(field) + ": required");
+  if (id.size() > kMaxEntityIdChars) {
+    return InvalidArgumentError(std::string(field) + ": at most 64 characters, got " +
+                                std::to_string(id.size()));
+  }
+  for (size_t i = 0; i < id.size(); ++i) {
+    if (!IsIdChar(id[i])) {
+      return InvalidArgumentError(std::string(field) + ": character " + std::to_string(i) +
+                                  " is not one of [A-Za-z0-9_.-]");
+    }
+  }
+  return Status::Ok();
+}
+
+// --- MapHandle ---
+
+uint64_t MapHandle::WaitForVersionAbove(uint64_t version, std::chrono::milliseconds timeout,
+                                        const std::atomic<bool>& stop) {
+  std::unique_lock lock(wait_mutex_);
+  changed_.wait_for(lock, timeout,
+                    [&] { return map_->version() > version || deleted() || stop.load(); });
+  return map_->version();
+}
+
+void MapHandle::NotifyChanged() {
+  { std::lock_guard lock(wait_mutex_); }
+  changed_.notify_all();
+}
+
+// --- MapRuntime: opening and recovery ---
+
+MapRuntime::MapRuntime(Options options, std::unique_ptr<storage::RocksDbStorage> storage)
+    : options_(std::move(options)), storage_(std::move(storage)) {}
+
+MapRuntime::~MapRuntime() {
+  const Status status = Close();
+  if (!status.ok()) spdlog::error("map runtime: final flush failed: {}", status.ToString());
+}
+
+StatusOr<std::unique_ptr<MapRuntime>> MapRuntime::Open(const Options& options) {
+  const std::string db_dir = (std::filesystem::path(options.data_dir) / kDatabaseFolder).string();
+  auto storage = storage::RocksDbStorage::Open(db_dir);
+  if (!storage.ok()) return storage.status();
+  std::unique_ptr<MapRuntime> runtime(new MapRuntime(options, std::move(*storage)));
+  MAPSERVER_RETURN_IF_ERROR(runtime->LoadMaps());
+  MAPSERVER_RETURN_IF_ERROR(runtime->LoadRobots());
+  if (options.flush_interval_s > 0.0) {
+    runtime->flusher_ = std::thread([r = runtime.get()] { r->FlushLoop(); });
+  }
+  return runtime;
+}
+
+Status MapRuntime::LoadMaps() {
+  auto records = map_store().ListMaps();
+  if (!records.ok()) return records.status();
+  for (const storage::MapRecord& record : *records) {
+    auto info = DecodeMapMetadata(record);
+    if (!info.ok()) return info.status();
+    auto map = mapping::MultiClassMap::Create(MapConfigOf(*info));
+    if (!map.ok()) {
+      return DataLossError("map " + Quoted(record.id) + ": bad stored settings: " +
+                           map.status().message());
+    }
+    MAPSERVER_RETURN_IF_ERROR(RestoreStoredBlocks(map_store(), record.id, **map));
+    auto counters = map_store().GetCounters(record.id);
+    if (!counters.ok()) return counters.status();
+    (*map)->RestoreCounters(counters->scans, counters->version);
+    auto handle = std::make_shared<MapHandle>(*info, std::move(*map));
+    handle->flushed_scans_ = counters->scans;
+    handle->flushed_applied_ = counters->applied;
+    handle->flushed_version_ = counters->version;
+    spdlog::info("map {}: restored {} blocks, {} scans, version {}, applied log position {}",
+                 record.id, handle->map().Stats().blocks, counters->scans, counters->version,
+                 counters->applied);
+    maps_.emplace(record.id, std::move(handle));
+  }
+  return Status::Ok();
+}
+
+Status MapRuntime::LoadRobots() {
+  const std::string path = (std::filesystem::path(options_.data_dir) / kRobotsFileName).string();
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return Status::Ok();  // no robot registered yet
+  std::ostringstream text;
+  text << file.rdbuf();
+  try {
+    const json j = json::parse(text.str());
+    for (const json& entry : j.at("robots")) {
+      RobotRegistration robot;
+      robot.robot_id = entry.at("robot_id").get<std::string>();
+      robot.map_id = entry.at("map_id").get<std::string>();
+      const auto role = RoleFromName(entry.at("role").get<std::string>());
+      if (!role) return DataLossError(path + ": unknown role of robot " + Quoted(robot.robot_id));
+      robot.role = *role;
+      robot.token = entry.at("token").get<std::string>();
+      robot.registered_timestamp_s = entry.at("registered_timestamp_s").get<double>();
+      if (maps_.count(robot.map_id) == 0) continue;  // its map was deleted before the rewrite
+      robots_[{robot.map_id, robot.robot_id}] = std::move(robot);
+    }
+  } catch (const json::exception& e) {
+    return DataLossError(path + ": corrupt: " + e.what());
+  }
+  return Status::Ok();
+}
+
+Status MapRuntime::SaveRobotsLocked() const {
+  json list = json::array();
+  for (const auto& [key, robot] : robots_) {
+    list.push_back({{"robot_id", robot.robot_id},
+                    {"map_id", robot.map_id},
+                    {"role", std::string(RoleName(robot.role))},
+                    {"token", robot.token},
+                    {"registered_timestamp_s", robot.registered_timestamp_s}});
+  }
+  const json document = {{"robots", list}};
+  return WriteFileDurably((std::filesystem::path(options_.data_dir) / kRobotsFileName).string(),
+                          document.dump(1));
+}
+
+Status MapRuntime::ReplayScanLogs(const ReplayFrame& replay) {
+  std::vector<std::shared_ptr<MapHandle>> handles;
+  {
+    std::shared_lock lock(maps_mutex_);
+    for (const auto& [id, handle] : maps_) handles.push_back(handle);
+  }
+  for (const auto& handle : handles) {
+    storage::LogPosition from = 0;
+    {
+      std::lock_guard lock(handle->bookkeeping_mutex_);
+      from = handle->flushed_applied_ + 1;
+    }
+    size_t frames = 0, failed = 0;
+    const Status status = scan_log().Replay(
+        handle->info().map_id, from, [&](const storage::LogRecord& record) {
+          ++frames;
+          if (!replay) return true;
+          const Status frame_status = replay(*handle, record);
+          if (!frame_status.ok()) {
+            ++failed;
+            spdlog::error("map {}: replay of log position {} (robot {} seq {}) failed: {}",
+                          handle->info().map_id, record.position, record.frame.robot_id,
+                          record.frame.seq, frame_status.ToString());
+          }
+          return true;
+        });
+    MAPSERVER_RETURN_IF_ERROR(status);
+    if (frames == 0) continue;
+    if (!replay) {
+      spdlog::warn("map {}: {} logged frames from position {} on are not replayed (no pipeline)",
+                   handle->info().map_id, frames, from);
+    } else {
+      spdlog::info("map {}: replayed {} logged frames from position {} ({} failed)",
+                   handle->info().map_id, frames, from, failed);
+    }
+  }
+  return Status::Ok();
+}
+
+// --- Shutdown and flushing ---
+
+void MapRuntime::BeginShutdown() {
+  shutting_down_ = true;
+  std::shared_lock lock(maps_mutex_);
+  for (const auto& [id, handle] : maps_) handle->NotifyChanged();
+}
+
+Status MapRuntime::Close() {
+  if (closed_) return Status::Ok();
+  closed_ = true;
+  BeginShutdown();
+  {
+    std::lock_guard lock(flusher_mutex_);
+    flusher_stop_ = true;
+  }
+  flusher_wake_.notify_all();
+  if (flusher_.joinable()) flusher_.join();
+  return Flush();
+}
+
+void MapRuntime::FlushLoop() {
+  const auto interval = std::chrono::duration_cast<std::chrono::milliseconds>(
+      std::chrono::duration<double>(options_.flush_interval_s));
+  std::unique_lock lock(flusher_mutex_);
+  while (!flusher_stop_) {
+    flusher_wake_.wait_for(lock, interval, [this] { return flusher_stop_; });
+    if (flusher_stop_) break;
+    lock.unlock();
+    const Status status = Flush();
+    if (!status.ok()) spdlog::error("map flush failed (retried later): {}", status.ToString());
+    lock.lock();
+  }
+}
+
+Status MapRuntime::Flush() {
+  std::lock_guard flush_lock(flush_mutex_);
+  std::vector<std::shared_ptr<MapHandle>> handles;
+  {
+    std::shared_lock lock(maps_mutex_);
+    for (const auto& [id, handle] : maps_) handles.push_back(handle);
+  }
+  Status first_error = Status::Ok();
+  for (const auto& handle : handles) {
+    const Status status = FlushMapLocked(*handle);
+    if (!status.ok() && first_error.ok()) first_error = status;
+  }
+  return first_error;
+}
+
+Status MapRuntime::FlushMap(MapHandle& handle) {
+  std::lock_guard flush_lock(flush_mutex_);
+  return FlushMapLocked(handle);
+}
+
+Status MapRuntime::FlushMapLocked(MapHandle& handle) {
+  if (handle.deleted()) return Status::Ok();
+  mapping::MultiClassMap& map = handle.map();
+  const std::string& map_id = handle.info().map_id;
+  mapping::DirtySnapshot snapshot = map.TakeDirtyBlocks();
+
+  std::vector<storage::BlockWrite> writes;
+  std::vector<mapping::BlockCoord> coords;
+  storage::MapCounters counters;
+  storage::LogPosition previous_applied = 0;
+  {
+    std::lock_guard lock(handle.bookkeeping_mutex_);
+    if (snapshot.blocks.empty() && snapshot.scans == handle.flushed_scans_ &&
+        snapshot.version == handle.flushed_version_) {
+      return Status::Ok();
+    }
+    for (const mapping::DirtyBlock& block : snapshot.blocks) coords.push_back(block.coord);
+    // Every scan the counters will claim must have its log position reported.
+    const auto first = handle.scan_positions_.upper_bound(handle.flushed_scans_);
+    const auto last = handle.scan_positions_.upper_bound(snapshot.scans);
+    const auto reported = static_cast<uint32_t>(std::distance(first, last));
+    if (reported < snapshot.scans - handle.flushed_scans_) {
+      map.MarkDirty(coords);
+      spdlog::debug("map {}: flush deferred, {} of {} scans reported", map_id, reported,
+                    snapshot.scans - handle.flushed_scans_);
+      return Status::Ok();
+    }
+    previous_applied = handle.flushed_applied_;
+    storage::LogPosition applied = handle.flushed_applied_;
+    for (auto it = first; it != last; ++it) applied = std::max(applied, it->second);
+    counters = {snapshot.scans, snapshot.version, applied};
+    writes.reserve(snapshot.blocks.size());
+    for (mapping::DirtyBlock& block : snapshot.blocks) {
+      // The block's own applied position: that of its last scan when reported (it may hold a
+      // scan after the snapshot's), else the snapshot's.
+      const auto position = handle.scan_positions_.find(block.last_scan);
+      storage::BlockWrite write;
+      write.pos = {block.coord.x, block.coord.y, block.coord.z};
+      write.version = block.version;
+      write.applied = position != handle.scan_positions_.end()
+                          ? std::max(position->second, applied)
+                          : applied;
+      write.bytes = std::move(block.encoded);
+      writes.push_back(std::move(write));
+    }
+  }
+  const Status put = map_store().PutBatch(map_id, writes, counters);
+  if (!put.ok()) {
+    map.MarkDirty(coords);
+    return put;
+  }
+  {
+    std::lock_guard lock(handle.bookkeeping_mutex_);
+    handle.scan_positions_.erase(handle.scan_positions_.begin(),
+                                 handle.scan_positions_.upper_bound(counters.scans));
+    handle.flushed_scans_ = counters.scans;
+    handle.flushed_applied_ = counters.applied;
+    handle.flushed_version_ = counters.version;
+  }
+  if (counters.applied > previous_applied) {
+    const Status release = scan_log().Release(map_id, counters.applied);
+    if (!release.ok()) {
+      spdlog::warn("map {}: scan log release up to {} failed (redone next flush): {}", map_id,
+                   counters.applied, release.ToString());
+    }
+  }
+  spdlog::debug("map {}: flushed {} blocks at version {}, applied {}", map_id, writes.size(),
+                counters.version, counters.applied);
+  return Status::Ok();
+}
+
+// --- Maps ---
+
+StatusOr<MapInfo> MapRuntime::CreateMap(const NewMap& request) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateNewMap(request));
+  MapInfo info;
+  info.map_id = request.map_id;
+  info.origin = request.origin;
+  info.voxel_size_m = request.voxel_size_m == 0.0 ? kDefaultVoxelSizeM : request.voxel_size_m;
+  info.max_range_m = request.max_range_m == 0.0 ? kDefaultMaxRangeM : request.max_range_m;
+  info.osm_path = request.osm_path;
+  info.created_timestamp_s = NowS();
+
+  auto map = mapping::MultiClassMap::Create(MapConfigOf(info));
+  if (!map.ok()) return InvalidArgumentError("map settings: " + map.status().message());
+
+  std::lock_guard flush_lock(flush_mutex_);
+  {
+    std::shared_lock lock(maps_mutex_);
+    if (maps_.count(info.map_id) > 0) {
+      return AlreadyExistsError("map_id: map " + Quoted(info.map_id) + " already exists");
+    }
+  }
+  storage::MapRecord record{info.map_id, info.map_id, EncodeMapMetadata(info)};
+  const Status created = map_store().CreateMap(record);
+  if (created.code() == StatusCode::kAlreadyExists) {
+    return AlreadyExistsError("map_id: map " + Quoted(info.map_id) + " already exists");
+  }
+  MAPSERVER_RETURN_IF_ERROR(created);
+  auto handle = std::make_shared<MapHandle>(info, std::move(*map));
+  {
+    std::unique_lock lock(maps_mutex_);
+    maps_.emplace(info.map_id, std::move(handle));
+  }
+  spdlog::info("map {} created (voxel {} m, range {} m)", info.map_id, info.voxel_size_m,
+               info.max_range_m);
+  return info;
+}
+
+std::vector<MapInfo> MapRuntime::ListMaps() const {
+  std::vector<MapInfo> out;
+  std::shared_lock lock(maps_mutex_);
+  for (const auto& [id, handle] : maps_) out.push_back(handle->info());
+  return out;
+}
+
+StatusOr<std::shared_ptr<MapHandle>> MapRuntime::FindMap(std::string_view map_id) const {
+  MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("map_id", map_id));
+  std::shared_lock lock(maps_mutex_);
+  const auto it = maps_.find(map_id);
+  if (it == maps_.end()) return NotFoundError("map_id: unknown map " + Quoted(map_id));
+  return it->second;
+}
+
+Status MapRuntime::DeleteMap(std::string_view map_id) {
+  auto handle = FindMap(map_id);
+  if (!handle.ok()) return handle.status();
+  const std::string id(map_id);
+  std::lock_guard flush_lock(flush_mutex_);
+  MAPSERVER_RETURN_IF_ERROR(map_store().DeleteMap(id));
+  {
+    std::unique_lock lock(maps_mutex_);
+    maps_.erase(id);
+  }
+  (*handle)->deleted_ = true;
+  (*handle)->NotifyChanged();
+  auto last = scan_log().LastPosition(id);
+  if (last.ok() && *last > 0) {
+    const Status release = scan_log().Release(id, *last);
+    if (!release.ok()) spdlog::warn("map {}: scan log release failed: {}", id, release.ToString());
+  }
+  std::lock_guard robots_lock(robots_mutex_);
+  bool removed = false;
+  for (auto it = robots_.begin(); it != robots_.end();) {
+    if (it->first.first == id) {
+      it = robots_.erase(it);
+      removed = true;
+    } else {
+      ++it;
+    }
+  }
+  // Registrations of a deleted map are also ignored when loading, so a failed rewrite is safe.
+  if (removed) {
+    const Status saved = SaveRobotsLocked();
+    if (!saved.ok()) spdlog::warn("robots file not rewritten: {}", saved.ToString());
+  }
+  spdlog::info("map {} deleted", id);
+  return Status::Ok();
+}
+
+// --- Robots ---
+
+StatusOr<RobotRegistration> MapRuntime::RegisterRobot(std::string_view robot_id,
+                                                      std::string_view map_id, RobotRole role) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("robot_id", robot_id));
+  auto handle = FindMap(map_id);
+  if (!handle.ok()) return handle.status();
+  RobotRegistration robot{std::string(robot_id), std::string(map_id), role, NewToken(), NowS()};
+  std::lock_guard lock(robots_mutex_);
+  const auto key = std::make_pair(robot.map_id, robot.robot_id);
+  std::optional<RobotRegistration> previous;
+  if (auto it = robots_.find(key); it != robots_.end()) previous = it->second;
+  robots_[key] = robot;
+  const Status saved = SaveRobotsLocked();
+  if (!saved.ok()) {
+    if (previous) {
+      robots_[key] = *previous;
+    } else {
+      robots_.erase(key);
+    }
+    return saved;
+  }
+  return robot;
+}
+
+StatusOr<std::vector<RobotStatus>> MapRuntime::ListRobots(std::string_view map_id) const {
+  if (!map_id.empty()) {
+    auto handle = FindMap(map_id);
+    if (!handle.ok()) return handle.status();
+  }
+  std::vector<RobotRegistration> robots;
+  std::map<std::pair<std::string, std::string>, bool> connected;
+  {
+    std::lock_guard lock(robots_mutex_);
+    for (const auto& [key, robot] : robots_) {
+      if (map_id.empty() || key.first == map_id) robots.push_back(robot);
+    }
+    connected = connected_;
+  }
+  std::vector<RobotStatus> out;
+  for (RobotRegistration& robot : robots) {
+    RobotStatus status;
+    auto last = storage_->scan_log().LastFor(robot.map_id, robot.robot_id);
+    if (!last.ok()) return last.status();
+    status.last_durable_seq = last->value_or(0);
+    const auto it = connected.find({robot.map_id, robot.robot_id});
+    status.connected = it != connected.end() && it->second;
+    status.registration = std::move(robot);
+    out.push_back(std::move(status));
+  }
+  return out;
+}
+
+StatusOr<RobotRegistration> MapRuntime::FindRobot(std::string_view map_id,
+                                                  std::string_view robot_id) const {
+  std::lock_guard lock(robots_mutex_);
+  const auto it = robots_.find({std::string(map_id), std::string(robot_id)});
+  if (it == robots_.end()) {
+    return NotFoundError("robot_id: robot " + Quoted(robot_id) + " is not registered for map " +
+                         Quoted(map_id));
+  }
+  return it->second;
+}
+
+void MapRuntime::SetRobotConnected(std::string_view map_id, std::string_view robot_id,
+                                   bool connected) {
+  std::lock_guard lock(robots_mutex_);
+  connected_[{std::string(map_id), std::string(robot_id)}] = connected;
+}
+
+void MapRuntime::OnIntegrated(std::string_view map_id, uint32_t scan_index,
+                              storage::LogPosition log_position) {
+  std::shared_ptr<MapHandle> handle;
+  {
+    std::shared_lock lock(maps_mutex_);
+    const auto it = maps_.find(map_id);
+    if (it == maps_.end()) return;
+    handle = it->second;
+  }
+  {
+    std::lock_guard lock(handle->bookkeeping_mutex_);
+    handle->scan_positions_[scan_index] = log_position;
+  }
+  handle->NotifyChanged();
+}
+
+}  // namespace mapserver

@@ -1,0 +1,240 @@
+// The server's map runtime: every map of the data folder as a live MultiClassMap, backed by the
+// embedded RocksDB storage (`<data_dir>/db`), plus the robot registrations
+// (`<data_dir>/robots.json`). The gRPC services and the ingest pipeline work on it; it knows
+// nothing of gRPC.
+//
+// Persistence (DESIGN §7):
+// - map records: MapStore map record, `metadata` = JSON of MapInfo (origin, voxel size, range,
+//   OSM path, creation time);
+// - cells: MapStore blocks (mapping::EncodeBlock), written by Flush together with the map
+//   counters {scans, version, applied log position} in one atomic PutBatch; the scan log is then
+//   released up to `applied`;
+// - robots: `<data_dir>/robots.json` (written to a temporary file, fsynced, renamed; mode 0600,
+//   it holds the bearer tokens).
+//
+// Recovery: Open restores every map's blocks and counters from the store. ReplayScanLogs then
+// hands every logged frame after a map's applied position to a ReplayFrame hook (the ingest
+// pipeline's: it integrates the frame and reports it with OnIntegrated). A block restored with a
+// version at or above a replayed scan's already holds it (MultiClassMap::Commit skips it), so
+// every frame is applied to every block exactly once, provided scans are committed in log order.
+//
+// Applied-position bookkeeping: whoever integrates a logged frame reports
+// OnIntegrated(map, scan index, log position) after its commit (position 0 for a scan that has
+// no log record, e.g. in tests). A flush stores the map only when every scan up to the snapshot's
+// scan count has been reported; otherwise it gives the blocks back and tries again next time
+// (storing counters ahead of an unreported scan would make replay apply that scan twice).
+//
+// Thread-safety: every public method may be called concurrently, except Open/Close (one owner).
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <shared_mutex>
+#include <string>
+#include <string_view>
+#include <thread>
+#include <vector>
+
+#include "server/core/mapping/multi_class_map.h"
+#include "server/core/status.h"
+#include "storage/rocksdb_storage.h"
+
+namespace mapserver {
+
+// A point on the WGS84 ellipsoid: the origin of a map's local ENU frame.
+struct GeodeticOrigin {
+  double lat_deg = 0.0;
+  double lon_deg = 0.0;
+  double alt_m = 0.0;  // above the ellipsoid
+};
+
+struct MapInfo {
+  std::string map_id;
+  GeodeticOrigin origin;
+  double voxel_size_m = 0.2;
+  double max_range_m = 80.0;
+  std::string osm_path;  // "" for none
+  double created_timestamp_s = 0.0;
+};
+
+// What CreateMap takes; zero voxel size / range use the defaults.
+struct NewMap {
+  std::string map_id;
+  GeodeticOrigin origin;
+  double voxel_size_m = 0.0;
+  double max_range_m = 0.0;
+  std::string osm_path;
+};
+
+inline constexpr double kDefaultVoxelSizeM = 0.2;
+inline constexpr double kMinVoxelSizeM = 0.05;
+inline constexpr double kMaxVoxelSizeM = 2.0;
+inline constexpr double kDefaultMaxRangeM = 80.0;
+inline constexpr double kMaxMaxRangeM = 1000.0;
+
+enum class RobotRole : uint8_t { kMapper = 1, kLocalizeOnly = 2, kViewer = 3 };
+
+struct RobotRegistration {
+  std::string robot_id;
+  std::string map_id;
+  RobotRole role = RobotRole::kMapper;
+  std::string token;  // bearer token (32 hex digits)
+  double registered_timestamp_s = 0.0;
+};
+
+struct RobotStatus {
+  RobotRegistration registration;
+  uint64_t last_durable_seq = 0;  // from the scan log; 0 if none
+  bool connected = false;         // as reported by SetRobotConnected
+};
+
+// INVALID_ARGUMENT naming `field` unless `id` has 1 to 64 characters of [A-Za-z0-9_.-].
+Status ValidateEntityId(std::string_view field, std::string_view id);
+
+// One live map. Shared by the runtime and the calls reading it (a deleted map stays readable
+// by calls that already hold it; `deleted()` tells them).
+class MapHandle {
+ public:
+  MapHandle(MapInfo info, std::unique_ptr<mapping::MultiClassMap> map)
+      : info_(std::move(info)), map_(std::move(map)) {}
+
+  const MapInfo& info() const { return info_; }
+  mapping::MultiClassMap& map() { return *map_; }
+  const mapping::MultiClassMap& map() const { return *map_; }
+  bool deleted() const { return deleted_.load(); }
+
+  // Blocks until the map's version exceeds `version`, the map is deleted, `stop` turns true,
+  // or `timeout` passes; returns the map's version then. Woken by OnIntegrated and deletion;
+  // also polls, so commits that are not reported are seen within `timeout`.
+  uint64_t WaitForVersionAbove(uint64_t version, std::chrono::milliseconds timeout,
+                               const std::atomic<bool>& stop);
+
+ private:
+  friend class MapRuntime;
+  void NotifyChanged();
+
+  const MapInfo info_;
+  const std::unique_ptr<mapping::MultiClassMap> map_;
+  std::atomic<bool> deleted_{false};
+  std::mutex wait_mutex_;
+  std::condition_variable changed_;
+
+  // Flush bookkeeping, guarded by bookkeeping_mutex_.
+  std::mutex bookkeeping_mutex_;
+  std::map<uint32_t, storage::LogPosition> scan_positions_;  // reported, not yet flushed
+  uint32_t flushed_scans_ = 0;                  // scans held by the stored counters
+  storage::LogPosition flushed_applied_ = 0;    // applied position of the stored counters
+  uint64_t flushed_version_ = 0;
+};
+
+class MapRuntime {
+ public:
+  // Integrates one logged frame during recovery (see the file comment). An error is logged and
+  // the frame skipped.
+  using ReplayFrame =
+      std::function<Status(MapHandle& map, const storage::LogRecord& record)>;
+
+  struct Options {
+    std::string data_dir;
+    // Period of the background flush [s]; <= 0 disables the thread (Flush by hand).
+    double flush_interval_s = 5.0;
+  };
+
+  // Opens `<data_dir>/db` (created when missing), loads the robot registrations and every map
+  // with its stored blocks and counters, and starts the flush thread. Errors: those of the
+  // storage (e.g. UNAVAILABLE when another process holds the database), DATA_LOSS for a
+  // corrupt map record, block or robots file.
+  static StatusOr<std::unique_ptr<MapRuntime>> Open(const Options& options);
+  // Close()s.
+  ~MapRuntime();
+  MapRuntime(const MapRuntime&) = delete;
+  MapRuntime& operator=(const MapRuntime&) = delete;
+
+  // Replays every map's scan log after its applied position through `replay` (nullptr: a
+  // default that only logs how many frames wait). Call once after Open, before serving.
+  Status ReplayScanLogs(const ReplayFrame& replay);
+
+  // Wakes every waiter (change streams end) and refuses new waits; Close does it too.
+  void BeginShutdown();
+  bool shutting_down() const { return shutting_down_.load(); }
+  const std::atomic<bool>& shutdown_flag() const { return shutting_down_; }
+
+  // Stops the flush thread and flushes every map one last time. Idempotent; the first error.
+  Status Close();
+
+  // --- Maps. Messages name the API fields (map_id, origin.lat_deg, voxel_size_m, ...). ---
+  // INVALID_ARGUMENT for a bad id, origin, voxel size (0.05..2 m) or range (0..1000 m];
+  // NOT_FOUND for an unreadable osm_path; ALREADY_EXISTS for a taken id.
+  StatusOr<MapInfo> CreateMap(const NewMap& request);
+  // Ordered by id.
+  std::vector<MapInfo> ListMaps() const;
+  // The map, its blocks, its scan log records and its robot registrations. NOT_FOUND if unknown.
+  Status DeleteMap(std::string_view map_id);
+  // NOT_FOUND "map_id: unknown map \"x\"" (INVALID_ARGUMENT for a malformed id).
+  StatusOr<std::shared_ptr<MapHandle>> FindMap(std::string_view map_id) const;
+
+  // --- Robots. ---
+  // Registers (or re-registers, with a new token) a robot for an existing map.
+  // INVALID_ARGUMENT for a bad robot_id; NOT_FOUND for an unknown map.
+  StatusOr<RobotRegistration> RegisterRobot(std::string_view robot_id, std::string_view map_id,
+                                            RobotRole role);
+  // The robots of `map_id` ("" for every map), ordered by (map, robot). NOT_FOUND for an
+  // unknown map.
+  StatusOr<std::vector<RobotStatus>> ListRobots(std::string_view map_id) const;
+  // The registration of the robot on the map; NOT_FOUND if not registered.
+  StatusOr<RobotRegistration> FindRobot(std::string_view map_id, std::string_view robot_id) const;
+  // Set by the ingest sessions; shown by ListRobots.
+  void SetRobotConnected(std::string_view map_id, std::string_view robot_id, bool connected);
+
+  // --- Integration bookkeeping and flushing. ---
+  // Scan `scan_index` of the map was committed from the log record at `log_position` (0: none).
+  // Wakes the map's change-stream waiters. Unknown maps are ignored.
+  void OnIntegrated(std::string_view map_id, uint32_t scan_index, storage::LogPosition log_position);
+  // Stores the dirty blocks and counters of every map, then releases their logs. The first
+  // error (the other maps are still flushed; failed blocks stay dirty).
+  Status Flush();
+  // The same for one map. Returns OK without writing when scans are still unreported.
+  Status FlushMap(MapHandle& handle);
+
+  storage::ScanLog& scan_log() { return storage_->scan_log(); }
+  storage::MapStore& map_store() { return storage_->map_store(); }
+
+ private:
+  MapRuntime(Options options, std::unique_ptr<storage::RocksDbStorage> storage);
+
+  Status LoadMaps();
+  Status LoadRobots();
+  Status SaveRobotsLocked() const;  // robots_mutex_ held
+  void FlushLoop();
+  Status FlushMapLocked(MapHandle& handle);  // flush_mutex_ held
+
+  const Options options_;
+  std::unique_ptr<storage::RocksDbStorage> storage_;
+
+  mutable std::shared_mutex maps_mutex_;
+  std::map<std::string, std::shared_ptr<MapHandle>, std::less<>> maps_;  // guarded by maps_mutex_
+  // Serialises flushes with each other and with create/delete (so a flush never writes the
+  // blocks of a map being deleted).
+  std::mutex flush_mutex_;
+
+  mutable std::mutex robots_mutex_;
+  // (map id, robot id) -> registration; guarded by robots_mutex_.
+  std::map<std::pair<std::string, std::string>, RobotRegistration> robots_;
+  std::map<std::pair<std::string, std::string>, bool> connected_;  // guarded by robots_mutex_
+
+  std::atomic<bool> shutting_down_{false};
+  std::mutex flusher_mutex_;
+  std::condition_variable flusher_wake_;
+  bool flusher_stop_ = false;  // guarded by flusher_mutex_
+  std::thread flusher_;
+  bool closed_ = false;
+};
+
+}  // namespace mapserver

@@ -1,0 +1,9 @@
+# Tests of the server's map runtime (recovery, flushing, robots) and of the admin and map
+# services over a real loopback gRPC channel (the server started in-process on free ports).
+mapserver_test(map_runtime_test SOURCES map_runtime_test.cc
+  LIBS mapserver_runtime mapserver_readers)
+
+mapserver_test(map_services_test SOURCES map_services_test.cc
+  LIBS mapserver_server mapserver_runtime mapserver_proto mapserver_readers gRPC::grpc++
+       octomap octomath)
+target_include_directories(map_services_test SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})

@@ -1,0 +1,260 @@
+// The map runtime without gRPC: maps and robots survive a restart, flushed cells come back
+// bit-exactly, a flush never claims a scan whose log position is unreported, recovery hands the
+// replay hook exactly the logged frames after the applied position, and deleting a map drops its
+// blocks, log and robots.
+#include "server/map_runtime.h"
+
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "server/core/mapping/block_codec.h"
+#include "tests/server/server_test_util.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver {
+namespace {
+
+using testing::AllCells;
+using testing::IntegrateReported;
+using testing::WallScan;
+
+MapRuntime::Options OptionsFor(const testdata::TempDir& dir) {
+  MapRuntime::Options options;
+  options.data_dir = dir.path();
+  options.flush_interval_s = 0;  // flushed by hand
+  return options;
+}
+
+std::unique_ptr<MapRuntime> OpenOrDie(const testdata::TempDir& dir) {
+  auto runtime = MapRuntime::Open(OptionsFor(dir));
+  EXPECT_TRUE(runtime.ok()) << runtime.status().ToString();
+  return runtime.ok() ? std::move(*runtime) : nullptr;
+}
+
+NewMap SimpleMap(const std::string& id) {
+  NewMap map;
+  map.map_id = id;
+  map.origin = {49.0, 8.4, 110.0};
+  return map;
+}
+
+void ExpectSameCells(const std::vector<mapping::CellReading>& a,
+                     const std::vector<mapping::CellReading>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_TRUE(a[i].cell == b[i].cell) << i;
+    EXPECT_EQ(a[i].estimate.reflectance, b[i].estimate.reflectance) << i;
+    EXPECT_EQ(a[i].estimate.types.p_static, b[i].estimate.types.p_static) << i;
+    EXPECT_EQ(a[i].estimate.types.p_moving, b[i].estimate.types.p_moving) << i;
+    EXPECT_EQ(a[i].estimate.last_break_scan, b[i].estimate.last_break_scan) << i;
+    EXPECT_EQ(a[i].estimate.hits, b[i].estimate.hits) << i;
+    EXPECT_EQ(a[i].estimate.misses, b[i].estimate.misses) << i;
+  }
+}
+
+TEST(MapRuntimeTest, RealScansFlushedBeforeShutdownComeBackAfterRestart) {
+  testdata::TempDir dir;
+  const auto frames = testing::KittiFrames(3);
+  ASSERT_EQ(frames.size(), 3u);
+  std::vector<mapping::CellReading> before;
+  uint64_t version_before = 0;
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    ASSERT_TRUE(runtime->CreateMap(SimpleMap("kitti00")).ok());
+    for (const auto& frame : frames) IntegrateReported(*runtime, "kitti00", testing::InputOf(frame));
+    auto handle = runtime->FindMap("kitti00");
+    ASSERT_TRUE(handle.ok());
+    before = AllCells((*handle)->map());
+    version_before = (*handle)->map().version();
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  ASSERT_GT(before.size(), 10000u);
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  auto handle = runtime->FindMap("kitti00");
+  ASSERT_TRUE(handle.ok()) << handle.status().ToString();
+  EXPECT_EQ((*handle)->map().scan_count(), 3u);
+  EXPECT_EQ((*handle)->map().version(), version_before);
+  EXPECT_DOUBLE_EQ((*handle)->info().origin.lat_deg, 49.0);
+  EXPECT_DOUBLE_EQ((*handle)->info().voxel_size_m, kDefaultVoxelSizeM);
+  ExpectSameCells(AllCells((*handle)->map()), before);
+}
+
+TEST(MapRuntimeTest, AFlushWaitsUntilEveryScanIsReported) {
+  testdata::TempDir dir;
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  ASSERT_TRUE(runtime->CreateMap(SimpleMap("m")).ok());
+  auto handle = runtime->FindMap("m");
+  ASSERT_TRUE(handle.ok());
+  const auto scan = WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kStatic);
+  const mapping::IntegrationStats stats = (*handle)->map().Integrate(scan.Input());
+  ASSERT_TRUE(runtime->Flush().ok());
+  auto counters = runtime->map_store().GetCounters("m");
+  ASSERT_TRUE(counters.ok());
+  EXPECT_EQ(counters->scans, 0u) << "counters claimed an unreported scan";
+
+  runtime->OnIntegrated("m", stats.scan, 7);
+  ASSERT_TRUE(runtime->Flush().ok());
+  counters = runtime->map_store().GetCounters("m");
+  ASSERT_TRUE(counters.ok());
+  EXPECT_EQ(counters->scans, 1u);
+  EXPECT_EQ(counters->version, stats.version);
+  EXPECT_EQ(counters->applied, 7u);
+  // The blocks given back by the deferred flush were stored by the second one.
+  size_t stored = 0;
+  ASSERT_TRUE(runtime->map_store()
+                  .Changes("m", 0, [&](const storage::StoredBlock& block) {
+                    ++stored;
+                    EXPECT_EQ(block.applied, 7u);
+                    return true;
+                  })
+                  .ok());
+  EXPECT_EQ(stored, (*handle)->map().Stats().blocks);
+}
+
+TEST(MapRuntimeTest, RecoveryReplaysExactlyTheLoggedFramesAfterTheAppliedPosition) {
+  testdata::TempDir dir;
+  const auto scan = WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kMoving);
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    ASSERT_TRUE(runtime->CreateMap(SimpleMap("m")).ok());
+    std::vector<storage::LogPosition> positions;
+    for (uint64_t seq = 1; seq <= 3; ++seq) {
+      auto appended = storage::AppendAndWait(runtime->scan_log(), "m", {"robot-1", seq},
+                                             "frame " + std::to_string(seq));
+      ASSERT_TRUE(appended.ok()) << appended.status().ToString();
+      positions.push_back(appended->position);
+    }
+    // The "pipeline" integrated frames 1 and 2; frame 3 was acknowledged but not integrated.
+    auto handle = runtime->FindMap("m");
+    ASSERT_TRUE(handle.ok());
+    for (int i = 0; i < 2; ++i) {
+      const auto stats = (*handle)->map().Integrate(scan.Input());
+      runtime->OnIntegrated("m", stats.scan, positions[static_cast<size_t>(i)]);
+    }
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  std::vector<std::string> replayed;
+  const Status replay = runtime->ReplayScanLogs(
+      [&](MapHandle& map, const storage::LogRecord& record) -> Status {
+        replayed.push_back(std::string(record.bytes));
+        EXPECT_EQ(record.frame.robot_id, "robot-1");
+        const auto stats = map.map().Integrate(scan.Input());
+        runtime->OnIntegrated(map.info().map_id, stats.scan, record.position);
+        return Status::Ok();
+      });
+  ASSERT_TRUE(replay.ok()) << replay.ToString();
+  EXPECT_EQ(replayed, std::vector<std::string>{"frame 3"});
+  auto handle = runtime->FindMap("m");
+  ASSERT_TRUE(handle.ok());
+  EXPECT_EQ((*handle)->map().scan_count(), 3u);
+  // After the next flush nothing is left to replay.
+  ASSERT_TRUE(runtime->Flush().ok());
+  size_t left = 0;
+  ASSERT_TRUE(runtime->scan_log()
+                  .Replay("m", 1, [&](const storage::LogRecord&) { return ++left, true; })
+                  .ok());
+  EXPECT_EQ(left, 0u);
+  auto last = runtime->scan_log().LastFor("m", "robot-1");
+  ASSERT_TRUE(last.ok());
+  EXPECT_EQ(last->value_or(0), 3u);
+}
+
+TEST(MapRuntimeTest, RobotsPersistAndDeletingAMapDropsItsBlocksLogAndRobots) {
+  testdata::TempDir dir;
+  std::string token;
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    ASSERT_TRUE(runtime->CreateMap(SimpleMap("a")).ok());
+    ASSERT_TRUE(runtime->CreateMap(SimpleMap("b")).ok());
+    auto robot = runtime->RegisterRobot("r1", "a", RobotRole::kMapper);
+    ASSERT_TRUE(robot.ok()) << robot.status().ToString();
+    EXPECT_EQ(robot->token.size(), 32u);
+    token = robot->token;
+    ASSERT_TRUE(runtime->RegisterRobot("viewer", "b", RobotRole::kViewer).ok());
+    IntegrateReported(*runtime, "a", WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kStatic).Input());
+    ASSERT_TRUE(storage::AppendAndWait(runtime->scan_log(), "a", {"r1", 1}, "x").ok());
+  }
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  auto robots = runtime->ListRobots("");
+  ASSERT_TRUE(robots.ok());
+  ASSERT_EQ(robots->size(), 2u);
+  EXPECT_EQ((*robots)[0].registration.robot_id, "r1");
+  EXPECT_EQ((*robots)[0].registration.token, token);
+  EXPECT_EQ((*robots)[0].last_durable_seq, 1u);
+  EXPECT_EQ((*robots)[1].registration.role, RobotRole::kViewer);
+
+  ASSERT_TRUE(runtime->DeleteMap("a").ok());
+  EXPECT_EQ(runtime->FindMap("a").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(runtime->map_store().GetMap("a").status().code(), StatusCode::kNotFound);
+  robots = runtime->ListRobots("");
+  ASSERT_TRUE(robots.ok());
+  ASSERT_EQ(robots->size(), 1u);
+  EXPECT_EQ((*robots)[0].registration.map_id, "b");
+  size_t left = 0;
+  ASSERT_TRUE(runtime->scan_log()
+                  .Replay("a", 1, [&](const storage::LogRecord&) { return ++left, true; })
+                  .ok());
+  EXPECT_EQ(left, 0u);
+  // The id is free again, for an empty map.
+  ASSERT_TRUE(runtime->CreateMap(SimpleMap("a")).ok());
+  auto handle = runtime->FindMap("a");
+  ASSERT_TRUE(handle.ok());
+  EXPECT_EQ((*handle)->map().Stats().blocks, 0u);
+}
+
+TEST(MapRuntimeTest, CreateMapValidatesEveryField) {
+  testdata::TempDir dir;
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  const auto error_of = [&](const NewMap& map) {
+    auto created = runtime->CreateMap(map);
+    return created.ok() ? std::string("ok") : created.status().message();
+  };
+  NewMap map = SimpleMap("");
+  EXPECT_EQ(error_of(map), "map_id: required");
+  map.map_id = std::string(65, 'a');
+  EXPECT_EQ(error_of(map), "map_id: at most 64 characters, got 65");
+  map.map_id = "bad/id";
+  EXPECT_EQ(error_of(map), "map_id: character 3 is not one of [A-Za-z0-9_.-]");
+  map = SimpleMap("m");
+  map.origin.lat_deg = 91;
+  EXPECT_EQ(error_of(map).rfind("origin.lat_deg: must lie in [-90, 90]", 0), 0u);
+  map = SimpleMap("m");
+  map.origin.lon_deg = -181;
+  EXPECT_EQ(error_of(map).rfind("origin.lon_deg:", 0), 0u);
+  map = SimpleMap("m");
+  map.voxel_size_m = 0.01;
+  EXPECT_EQ(error_of(map).rfind("voxel_size_m:", 0), 0u);
+  map.voxel_size_m = 3;
+  EXPECT_EQ(error_of(map).rfind("voxel_size_m:", 0), 0u);
+  map = SimpleMap("m");
+  map.max_range_m = -1;
+  EXPECT_EQ(error_of(map).rfind("max_range_m:", 0), 0u);
+  map = SimpleMap("m");
+  map.osm_path = dir.File("missing.osm");
+  auto missing = runtime->CreateMap(map);
+  EXPECT_EQ(missing.status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(missing.status().message().rfind("osm_path: cannot read", 0), 0u);
+  map = SimpleMap("m.1_x-Y");
+  map.voxel_size_m = 0.5;
+  auto created = runtime->CreateMap(map);
+  ASSERT_TRUE(created.ok()) << created.status().ToString();
+  EXPECT_DOUBLE_EQ(created->voxel_size_m, 0.5);
+  EXPECT_DOUBLE_EQ(created->max_range_m, kDefaultMaxRangeM);
+  auto again = runtime->CreateMap(map);
+  EXPECT_EQ(again.status().code(), StatusCode::kAlreadyExists);
+  EXPECT_EQ(again.status().message(), "map_id: map \"m.1_x-Y\" already exists");
+}
+
+}  // namespace
+}  // namespace mapserver
