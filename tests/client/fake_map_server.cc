@@ -93,8 +93,10 @@ class Acker {
       if (response.has_ack() && delay_ms_ > 0) {
         std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms_));
       }
-      if (!stream_->Write(response)) return;
+      // Counted before the write: once it is on the wire the client may send the next frame
+      // before Write returns, and that frame must not look like one too many in flight.
       if (response.has_ack()) ++acks_written_;
+      if (!stream_->Write(response)) return;
     }
   }
 
