@@ -30,3 +30,7 @@ mapserver_proto_target(mapserver_proto PROTOS
 # grpc.health.v1 for clients only: the server uses gRPC's built-in health service, and linking
 # this into it would register the same descriptor twice.
 mapserver_proto_target(mapserver_health_proto PROTOS grpc/health/v1/health.proto)
+
+# Message <-> core type conversions with the API's validation, shared by server and client.
+mapserver_library(mapserver_proto_convert SOURCES convert.cc)
+target_link_libraries(mapserver_proto_convert PUBLIC mapserver_proto mapserver_core Eigen3::Eigen)

@@ -33,50 +33,90 @@ void MotionPrior::Reset() {
 
 size_t MotionPrior::references() const { return keyframes_.size() + (has_previous_ ? 1 : 0); }
 
-void MotionPrior::AccumulateEvidence(const DynamicsFrame& frame, const Reference& ref) {
+namespace {
+
+// Per pixel the closest non-empty range in the (2 half_rows + 1) x (2 half_cols + 1)
+// neighbourhood (columns wrap around), or 0 where it holds fewer than 2 returns. Separable: a
+// horizontal pass, then a vertical one.
+std::vector<float> NeighbourhoodNearest(const std::vector<float>& range_m, int h, int w, int half_rows,
+                                        int half_cols) {
+  const size_t n = static_cast<size_t>(h) * static_cast<size_t>(w);
+  std::vector<float> row_min(n, 0.f);
+  std::vector<uint8_t> row_count(n, 0);
+  for (int r = 0; r < h; ++r) {
+    const float* in = range_m.data() + static_cast<size_t>(r) * static_cast<size_t>(w);
+    float* out_min = row_min.data() + static_cast<size_t>(r) * static_cast<size_t>(w);
+    uint8_t* out_count = row_count.data() + static_cast<size_t>(r) * static_cast<size_t>(w);
+    for (int c = 0; c < w; ++c) {
+      float m = 0.f;
+      int k = 0;
+      for (int dc = -half_cols; dc <= half_cols; ++dc) {
+        int cc = c + dc;
+        if (cc < 0) cc += w;
+        if (cc >= w) cc -= w;
+        const float v = in[cc];
+        if (v <= 0.f) continue;
+        if (k == 0 || v < m) m = v;
+        ++k;
+      }
+      out_min[c] = m;
+      out_count[c] = static_cast<uint8_t>(k);
+    }
+  }
+  std::vector<float> nearest(n, 0.f);
+  for (int r = 0; r < h; ++r) {
+    for (int c = 0; c < w; ++c) {
+      float m = 0.f;
+      int k = 0;
+      for (int dr = -half_rows; dr <= half_rows; ++dr) {
+        const int rr = r + dr;
+        if (rr < 0 || rr >= h) continue;
+        const size_t q = static_cast<size_t>(rr) * static_cast<size_t>(w) + static_cast<size_t>(c);
+        if (row_count[q] == 0) continue;
+        if (k == 0 || row_min[q] < m) m = row_min[q];
+        k += row_count[q];
+      }
+      nearest[static_cast<size_t>(r) * static_cast<size_t>(w) + static_cast<size_t>(c)] = k >= 2 ? m : 0.f;
+    }
+  }
+  return nearest;
+}
+
+}  // namespace
+
+void MotionPrior::AccumulateEvidence(const DynamicsFrame& frame, const RangeImage& image, const Reference& ref,
+                                     std::vector<float>* pixel_scores) const {
   const RangeImageProjector projector(image_config_);
   const Transform3d T_ref_cur = ref.T_map_sensor.inverse() * frame.T_map_sensor;
   const Eigen::Matrix3d R = T_ref_cur.linear();
   const Eigen::Vector3d t = T_ref_cur.translation();
-  const int h = image_config_.height, w = image_config_.width;
   const MotionPriorOptions& o = options_;
-  for (size_t i = 0; i < frame.points_sensor.size(); ++i) {
-    const PointXYZI& p = frame.points_sensor[i];
-    const double own_range = std::sqrt(static_cast<double>(p.x * p.x + p.y * p.y + p.z * p.z));
-    if (!(own_range > 0.0) || own_range > o.max_range_m) continue;
+  const size_t pixels = image.pixels();
+  // Only the point owning each pixel is tested: the pixel's score is its owner's, and every
+  // consumer (the CNN channel, the 3-class forest's feature) reads per-pixel scores.
+  for (size_t px_cur = 0; px_cur < pixels; ++px_cur) {
+    const int32_t owner = image.point_of_pixel[px_cur];
+    if (owner < 0) continue;
+    const float own_range = image.range_m[px_cur];
+    if (static_cast<double>(own_range) > o.max_range_m) continue;
+    const PointXYZI& p = frame.points_sensor[static_cast<size_t>(owner)];
     const Eigen::Vector3d q = R * Eigen::Vector3d(p.x, p.y, p.z) + t;
     double r = 0.0;
     const int32_t px = projector.Pixel(q.x(), q.y(), q.z(), &r);
     if (px < 0) continue;
-    const int row = px / w, col = px % w;
-    // The closest reference return in the neighbourhood: every one of them must lie
-    // clearly beyond the point, which keeps edges and grazing ground quiet.
-    float nearest = 0.f;
-    int observed = 0;
-    for (int dr = -o.neighbourhood_half_rows; dr <= o.neighbourhood_half_rows; ++dr) {
-      const int rr = row + dr;
-      if (rr < 0 || rr >= h) continue;
-      for (int dc = -o.neighbourhood_half_cols; dc <= o.neighbourhood_half_cols; ++dc) {
-        const int cc = (col + dc + w) % w;
-        const float v = ref.range_m[static_cast<size_t>(rr) * static_cast<size_t>(w) + static_cast<size_t>(cc)];
-        if (v <= 0.f) continue;
-        if (observed == 0 || v < nearest) nearest = v;
-        ++observed;
-      }
-    }
-    if (observed < 2) continue;
+    const float nearest = ref.nearest_range_m[static_cast<size_t>(px)];
+    if (nearest <= 0.f) continue;  // fewer than 2 reference returns around
     const double margin = o.margin_m + o.margin_per_m * r;
     const double beyond = static_cast<double>(nearest) - r - margin;
     if (beyond <= 0.0) continue;
     const float evidence = static_cast<float>(std::min(1.0, beyond / o.full_score_m));
-    point_scores_[i] = std::max(point_scores_[i], evidence);
+    float& s = (*pixel_scores)[px_cur];
+    s = std::max(s, evidence);
   }
 }
 
-
 std::vector<float> MotionPrior::ScorePixels(const DynamicsFrame& frame, const RangeImage& image) {
   std::vector<float> score(image.pixels(), 0.f);
-  point_scores_.assign(frame.points_sensor.size(), 0.f);
   if (!frame.has_pose) {
     Reset();
     return score;
@@ -85,18 +125,16 @@ std::vector<float> MotionPrior::ScorePixels(const DynamicsFrame& frame, const Ra
       image.pixel_of_point.size() != frame.points_sensor.size()) {
     return score;  // not this frame's image in this configuration: no evidence, history kept
   }
-  if (has_previous_) AccumulateEvidence(frame, previous_);
+  if (has_previous_) AccumulateEvidence(frame, image, previous_, &score);
   for (const Reference& k : keyframes_) {
     if (has_previous_ && k.timestamp_s == previous_.timestamp_s) continue;  // the same scan
-    AccumulateEvidence(frame, k);
-  }
-  for (size_t px = 0; px < score.size(); ++px) {
-    const int32_t owner = image.point_of_pixel[px];
-    if (owner >= 0 && static_cast<size_t>(owner) < point_scores_.size()) score[px] = point_scores_[static_cast<size_t>(owner)];
+    AccumulateEvidence(frame, image, k, &score);
   }
 
   // Remember this frame: its own ranges are the image's (same configuration).
-  Reference current{frame.T_map_sensor, frame.timestamp_s, image.range_m};
+  Reference current{frame.T_map_sensor, frame.timestamp_s,
+                    NeighbourhoodNearest(image.range_m, image.height, image.width, options_.neighbourhood_half_rows,
+                                         options_.neighbourhood_half_cols)};
   bool keyframe_due = options_.max_keyframes > 0;
   if (keyframe_due && !keyframes_.empty()) {
     const Reference& last = keyframes_.back();

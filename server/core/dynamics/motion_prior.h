@@ -3,12 +3,13 @@
 // The current scan is compared, on range-image level and through the poses, with the previous
 // scan and with older keyframes. Each reference keeps its own range image (ranges only, in its
 // own sensor frame); every current point is transformed into the reference's frame and looked up
-// there. A point whose pixel neighbourhood (3 x 9 by default) in the reference shows free space clearly beyond
-// it (every reference range there exceeds the point's range by a margin growing with range) stood where
-// the reference's rays passed through: evidence of motion. Testing along the reference's own rays
+// there. A point whose pixel neighbourhood (3 x 9 by default) in the reference shows free space
+// clearly beyond it (every reference range there exceeds the point's range by a margin growing
+// with range) stood where the reference's rays passed through: evidence of motion. Testing along the reference's own rays
 // (not the current ones) keeps sparse reference rings on the ground from looking like free space
 // after the robot moved several metres. A point's score in [0, 1] is its strongest evidence over
-// the references; a pixel's score is the score of the point owning it.
+// the references. Only the point owning a pixel (the closest) is tested, and the pixel's score is
+// its score; points sharing the pixel get the same (PerPoint).
 //
 // Thread-safety: keeps history; one instance per sensor stream, frames in time order.
 #pragma once
@@ -53,8 +54,6 @@ class MotionPrior {
 
   // Per point: the score of its pixel (points without a pixel: 0).
   static std::vector<float> PerPoint(const RangeImage& image, std::span<const float> pixel_scores);
-  // The per-point scores of the last ScorePixels call (each point its own evidence).
-  const std::vector<float>& last_point_scores() const { return point_scores_; }
 
   void Reset();
   size_t references() const;  // previous scan + keyframes held now
@@ -63,15 +62,17 @@ class MotionPrior {
   struct Reference {
     Transform3d T_map_sensor;
     double timestamp_s = 0.0;
-    std::vector<float> range_m;  // its own range image (closest range per pixel, 0 = empty)
+    // Per pixel of its own range image the closest range in the search neighbourhood (0: fewer
+    // than 2 returns there), computed once when the scan is remembered.
+    std::vector<float> nearest_range_m;
   };
-  void AccumulateEvidence(const DynamicsFrame& frame, const Reference& ref);
+  void AccumulateEvidence(const DynamicsFrame& frame, const RangeImage& image, const Reference& ref,
+                          std::vector<float>* pixel_scores) const;
   MotionPriorOptions options_;
   RangeImageConfig image_config_;
   std::deque<Reference> keyframes_;  // oldest first
   bool has_previous_ = false;
   Reference previous_;
-  std::vector<float> point_scores_;
 };
 
 }  // namespace mapserver::dynamics

@@ -1,0 +1,95 @@
+#include "server/pipeline/ingest_frame.h"
+
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <string>
+
+#include "proto/convert.h"
+
+namespace mapserver::pipeline {
+namespace {
+
+Status Bad(const std::string& field, const std::string& what) {
+  return InvalidArgumentError("frame." + field + ": " + what);
+}
+
+// Little-endian float32 at `p` (the wire format; this build is little-endian).
+float LoadFloat(const char* p) {
+  static_assert(std::endian::native == std::endian::little, "the wire format is little-endian");
+  float v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+StatusOr<std::vector<PointXYZI>> DecodePoints(const v1::ScanFrame& f, const FrameLimits& limits) {
+  const uint32_t n = f.point_count();
+  if (n == 0) return Bad("point_count", "must be > 0");
+  if (n > limits.max_points_per_frame) {
+    return Bad("point_count", std::to_string(n) + " exceeds the limit of " +
+                                  std::to_string(limits.max_points_per_frame) + " points per frame");
+  }
+  const size_t expected = static_cast<size_t>(n) * 16;
+  if (f.points().size() != expected) {
+    return Bad("points", "expected " + std::to_string(expected) + " bytes (16 per point for point_count " +
+                             std::to_string(n) + "), got " + std::to_string(f.points().size()));
+  }
+  if (!f.rings().empty() && f.rings().size() != static_cast<size_t>(n) * 2) {
+    return Bad("rings", "expected empty or " + std::to_string(static_cast<size_t>(n) * 2) + " bytes, got " +
+                            std::to_string(f.rings().size()));
+  }
+  std::vector<PointXYZI> points(n);
+  const char* data = f.points().data();
+  for (size_t i = 0; i < n; ++i) {
+    const char* rec = data + i * 16;
+    PointXYZI& p = points[i];
+    p.x = LoadFloat(rec);
+    p.y = LoadFloat(rec + 4);
+    p.z = LoadFloat(rec + 8);
+    p.intensity = LoadFloat(rec + 12);
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z) || !std::isfinite(p.intensity)) {
+      return Bad("points[" + std::to_string(i) + "]", "non-finite value (NaN or Inf)");
+    }
+  }
+  return points;
+}
+
+}  // namespace
+
+StatusOr<IngestFrame> DecodeScanFrame(const v1::ScanFrame& f, const FrameLimits& limits) {
+  IngestFrame out;
+  if (f.seq() == 0) return Bad("seq", "must be >= 1");
+  out.seq = f.seq();
+  if (!std::isfinite(f.timestamp_s())) return Bad("timestamp_s", "must be finite");
+  out.timestamp_s = f.timestamp_s();
+  StatusOr<std::vector<PointXYZI>> points = DecodePoints(f, limits);
+  if (!points.ok()) return points.status();
+  out.points_sensor = std::move(*points);
+  if (!f.has_t_odom_base()) return Bad("t_odom_base", "required");
+  StatusOr<Transform3d> odom = proto::TransformFromProto(f.t_odom_base(), "frame.t_odom_base");
+  if (!odom.ok()) return odom.status();
+  out.T_odom_base = *odom;
+  if (!f.has_t_base_sensor()) return Bad("t_base_sensor", "required");
+  StatusOr<Transform3d> calib = proto::TransformFromProto(f.t_base_sensor(), "frame.t_base_sensor");
+  if (!calib.ok()) return calib.status();
+  out.T_base_sensor = *calib;
+  if (f.has_t_map_sensor()) {
+    StatusOr<Transform3d> pose = proto::TransformFromProto(f.t_map_sensor(), "frame.t_map_sensor");
+    if (!pose.ok()) return pose.status();
+    out.T_map_sensor = *pose;
+  }
+  if (f.has_gnss()) {
+    const v1::GnssFix& g = f.gnss();
+    if (!(std::abs(g.lat_deg()) <= 90.0)) return Bad("gnss.lat_deg", "expected -90..90");
+    if (!(std::abs(g.lon_deg()) <= 180.0)) return Bad("gnss.lon_deg", "expected -180..180");
+    if (!std::isfinite(g.alt_m())) return Bad("gnss.alt_m", "must be finite");
+    if (!(g.horizontal_stddev_m() > 0.0) || !std::isfinite(g.horizontal_stddev_m())) {
+      return Bad("gnss.horizontal_stddev_m", "must be finite and > 0");
+    }
+    out.gnss = GnssFix{g.lat_deg(), g.lon_deg(), g.alt_m(), g.horizontal_stddev_m()};
+  }
+  out.sensor_id = f.sensor_id();
+  return out;
+}
+
+}  // namespace mapserver::pipeline

@@ -1,0 +1,47 @@
+// One ScanFrame of the ingest stream, decoded and validated (DESIGN §7: bad input gets a precise
+// INVALID_ARGUMENT naming the field and never reaches the pipeline).
+// Thread-safety: pure functions on values.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "mapserver/v1/ingest.pb.h"
+#include "server/core/pose.h"
+#include "server/core/scan.h"
+#include "server/core/status.h"
+
+namespace mapserver::pipeline {
+
+struct GnssFix {
+  double lat_deg = 0.0;
+  double lon_deg = 0.0;
+  double alt_m = 0.0;
+  double horizontal_stddev_m = 0.0;
+};
+
+struct IngestFrame {
+  uint64_t seq = 0;
+  double timestamp_s = 0.0;
+  std::vector<PointXYZI> points_sensor;
+  Transform3d T_odom_base = Transform3d::Identity();
+  Transform3d T_base_sensor = Transform3d::Identity();
+  std::optional<Transform3d> T_map_sensor;  // provided by the robot
+  std::optional<GnssFix> gnss;
+  std::string sensor_id;
+};
+
+struct FrameLimits {
+  uint32_t max_points_per_frame = 500000;
+};
+
+// Decodes `frame`. INVALID_ARGUMENT naming the field for: seq 0; a non-finite timestamp;
+// point_count 0 or above the limit; `points` not exactly 16 bytes per point; a non-finite
+// coordinate or intensity (names the point index); rings present but not 2 bytes per point;
+// missing or invalid t_odom_base / t_base_sensor; an invalid t_map_sensor; a GNSS fix out of
+// range or with a non-positive stddev.
+StatusOr<IngestFrame> DecodeScanFrame(const v1::ScanFrame& frame, const FrameLimits& limits);
+
+}  // namespace mapserver::pipeline

@@ -1,0 +1,93 @@
+#include "server/pipeline/ingest_frame.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+#include "proto/convert.h"
+
+namespace mapserver::pipeline {
+namespace {
+
+v1::ScanFrame ValidFrame(size_t n) {
+  v1::ScanFrame f;
+  f.set_seq(7);
+  f.set_timestamp_s(12.5);
+  f.set_point_count(static_cast<uint32_t>(n));
+  std::string bytes(n * 16, '\0');
+  for (size_t i = 0; i < n; ++i) {
+    const float v[4] = {static_cast<float>(i), 2.f, -1.f, 0.5f};
+    std::memcpy(bytes.data() + i * 16, v, 16);
+  }
+  f.set_points(bytes);
+  Transform3d odom = Transform3d::Identity();
+  odom.translation() = Eigen::Vector3d(1, 2, 3);
+  *f.mutable_t_odom_base() = proto::TransformToProto(odom);
+  *f.mutable_t_base_sensor() = proto::TransformToProto(Transform3d::Identity());
+  return f;
+}
+
+std::string ErrorOf(const v1::ScanFrame& f, uint32_t max_points = 1000) {
+  StatusOr<IngestFrame> d = DecodeScanFrame(f, FrameLimits{max_points});
+  if (d.ok()) return "";
+  EXPECT_EQ(d.status().code(), StatusCode::kInvalidArgument);
+  return d.status().message();
+}
+
+TEST(IngestFrameTest, DecodesPointsAndTransforms) {
+  v1::ScanFrame f = ValidFrame(3);
+  Transform3d pose = Transform3d::Identity();
+  pose.linear() = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  *f.mutable_t_map_sensor() = proto::TransformToProto(pose);
+  StatusOr<IngestFrame> d = DecodeScanFrame(f, FrameLimits{});
+  ASSERT_TRUE(d.ok()) << d.status().message();
+  EXPECT_EQ(d->seq, 7u);
+  ASSERT_EQ(d->points_sensor.size(), 3u);
+  EXPECT_EQ(d->points_sensor[2].x, 2.f);
+  EXPECT_EQ(d->points_sensor[1].intensity, 0.5f);
+  EXPECT_TRUE(d->T_odom_base.translation().isApprox(Eigen::Vector3d(1, 2, 3)));
+  ASSERT_TRUE(d->T_map_sensor.has_value());
+  EXPECT_TRUE(d->T_map_sensor->linear().isApprox(pose.linear(), 1e-12));
+}
+
+TEST(IngestFrameTest, BadFieldsAreNamed) {
+  v1::ScanFrame f = ValidFrame(3);
+  f.set_seq(0);
+  EXPECT_NE(ErrorOf(f).find("frame.seq"), std::string::npos);
+  f = ValidFrame(3);
+  f.set_point_count(4);
+  EXPECT_NE(ErrorOf(f).find("frame.points: expected 64 bytes"), std::string::npos);
+  f = ValidFrame(3);
+  EXPECT_NE(ErrorOf(f, 2).find("frame.point_count: 3 exceeds the limit of 2"), std::string::npos);
+  f = ValidFrame(3);
+  std::string bytes = f.points();
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(bytes.data() + 16 + 4, &nan, 4);
+  f.set_points(bytes);
+  EXPECT_NE(ErrorOf(f).find("frame.points[1]: non-finite"), std::string::npos);
+  f = ValidFrame(3);
+  f.clear_t_odom_base();
+  EXPECT_NE(ErrorOf(f).find("frame.t_odom_base: required"), std::string::npos);
+  f = ValidFrame(3);
+  f.mutable_t_base_sensor()->mutable_rotation()->set_w(0.0);  // all-zero quaternion
+  EXPECT_NE(ErrorOf(f).find("frame.t_base_sensor.rotation: expected a unit quaternion"), std::string::npos);
+  f = ValidFrame(3);
+  f.set_rings("abc");
+  EXPECT_NE(ErrorOf(f).find("frame.rings"), std::string::npos);
+  f = ValidFrame(3);
+  f.mutable_gnss()->set_lat_deg(91);
+  f.mutable_gnss()->set_horizontal_stddev_m(1);
+  EXPECT_NE(ErrorOf(f).find("frame.gnss.lat_deg"), std::string::npos);
+  f = ValidFrame(3);
+  f.set_timestamp_s(std::numeric_limits<double>::infinity());
+  EXPECT_NE(ErrorOf(f).find("frame.timestamp_s"), std::string::npos);
+  f = ValidFrame(3);
+  f.set_point_count(0);
+  f.set_points("");
+  EXPECT_NE(ErrorOf(f).find("frame.point_count: must be > 0"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mapserver::pipeline

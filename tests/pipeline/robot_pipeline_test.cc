@@ -1,0 +1,99 @@
+#include "server/pipeline/robot_pipeline.h"
+
+#include <gtest/gtest.h>
+
+#include "readers/labelled_scans.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver::pipeline {
+namespace {
+
+IngestFrame FrameOf(const readers::LabelledScan& s, uint64_t seq, bool with_pose, const Transform3d& T_base_sensor) {
+  IngestFrame f;
+  f.seq = seq;
+  f.timestamp_s = s.timestamp_s;
+  f.points_sensor = s.points_sensor;
+  f.T_base_sensor = T_base_sensor;
+  // Odometry that is exact: the base pose in an odometry frame rotated and shifted from the map.
+  Transform3d T_odom_map = Transform3d::Identity();
+  T_odom_map.linear() = Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T_odom_map.translation() = Eigen::Vector3d(5, -3, 0.2);
+  f.T_odom_base = T_odom_map * s.T_map_sensor * T_base_sensor.inverse();
+  if (with_pose) f.T_map_sensor = s.T_map_sensor;
+  return f;
+}
+
+TEST(PoseTrackerTest, ProvidedPosesThenExactOdometryKeepsThePose) {
+  readers::KittiLoadOptions o;
+  o.num_scans = 8;
+  o.remove_ground = false;
+  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  ASSERT_TRUE(scans.ok());
+  Transform3d T_base_sensor = Transform3d::Identity();
+  T_base_sensor.translation() = Eigen::Vector3d(0.8, 0, 1.7);
+  PoseTracker tracker;
+  for (size_t k = 0; k < scans->size(); ++k) {
+    const bool provided = k < 3;
+    const FramePose p = tracker.Resolve(FrameOf((*scans)[k], k + 1, provided, T_base_sensor));
+    EXPECT_EQ(p.source, provided ? PoseSource::kProvided : PoseSource::kOdometry);
+    // KITTI calibration rotations are not exactly orthonormal (rounded in the file), so the
+    // isometry inverse is exact only to ~1e-6.
+    EXPECT_LT((p.T_map_sensor.matrix() - (*scans)[k].T_map_sensor.matrix()).cwiseAbs().maxCoeff(), 1e-5) << "frame " << k;
+  }
+}
+
+TEST(PoseTrackerTest, WithoutAnyPoseTheMapIsTheOdometryFrame) {
+  PoseTracker tracker;
+  IngestFrame f;
+  f.T_odom_base.translation() = Eigen::Vector3d(3, 4, 0);
+  f.T_base_sensor.translation() = Eigen::Vector3d(0, 0, 2);
+  const FramePose p = tracker.Resolve(f);
+  EXPECT_EQ(p.source, PoseSource::kOdometry);
+  EXPECT_TRUE(p.T_map_sensor.translation().isApprox(Eigen::Vector3d(3, 4, 2)));
+}
+
+// The pipeline's map equals integrating the same frames directly with the same estimator.
+TEST(RobotPipelineTest, IntegratesLikeTheEngineWithTheConfiguredEstimator) {
+  readers::KittiLoadOptions o;
+  o.first_scan = 70;
+  o.num_scans = 5;
+  o.remove_ground = false;
+  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  ASSERT_TRUE(scans.ok());
+  dynamics::DynamicsConfig dyn;
+  dyn.estimator = dynamics::kDiffSeqEstimator;
+  auto robot = RobotPipeline::Create("r1", dyn);
+  ASSERT_TRUE(robot.ok());
+  auto reference_estimator = dynamics::MakeDynamicsEstimator(dyn);
+  ASSERT_TRUE(reference_estimator.ok());
+  auto map = mapping::MultiClassMap::Create(mapping::MapConfig{});
+  auto reference = mapping::MultiClassMap::Create(mapping::MapConfig{});
+  ASSERT_TRUE(map.ok() && reference.ok());
+  size_t moving_points = 0;
+  for (size_t k = 0; k < scans->size(); ++k) {
+    const readers::LabelledScan& s = (*scans)[k];
+    auto result = (*robot)->Process(FrameOf(s, k + 1, true, Transform3d::Identity()), **map);
+    ASSERT_TRUE(result.ok()) << result.status().message();
+    EXPECT_EQ(result->integration.scan, k + 1);
+    auto probs = (*reference_estimator)->Estimate({s.points_sensor, s.T_map_sensor, true, s.timestamp_s});
+    ASSERT_TRUE(probs.ok());
+    for (const DynamicProbabilities& p : *probs) moving_points += p.p_moving > 0.5f;
+    (*reference)->Integrate({s.points_sensor, *probs, s.T_map_sensor});
+  }
+  EXPECT_GT(moving_points, 100u);  // the estimator did contribute
+  const Eigen::AlignedBox3d everything(Eigen::Vector3d::Constant(-1e4), Eigen::Vector3d::Constant(1e4));
+  mapping::RegionFilter all;
+  all.min_reflectance = -1.f;
+  const std::vector<mapping::CellReading> cells = (*reference)->ReadRegion(everything, all);
+  for (const mapping::CellReading& c : cells) {
+    const auto got = (*map)->ReadCell(c.cell);
+    ASSERT_TRUE(got.has_value());
+    ASSERT_EQ(got->reflectance, c.estimate.reflectance);
+    ASSERT_EQ(got->types.p_moving, c.estimate.types.p_moving);
+  }
+  EXPECT_EQ((*map)->Stats().known_cells, cells.size());
+  EXPECT_GT(cells.size(), 100000u);
+}
+
+}  // namespace
+}  // namespace mapserver::pipeline
