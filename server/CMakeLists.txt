@@ -1,5 +1,5 @@
 # The server process: configuration, the map runtime, the server that owns gRPC and HTTP, and
-# `main`. (Pipeline, sessions and auth join in later issues.)
+# `main`. (Auth joins in a later step.)
 
 # Every map as a live MultiClassMap on the embedded storage, robot registrations, recovery and
 # flushing. No gRPC: the services in server/api work on it.
@@ -8,12 +8,18 @@ target_link_libraries(mapserver_runtime
   PUBLIC mapserver_core mapserver_mapping mapserver_storage
   PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json)
 
+# Between the ingest sessions and the maps: per-map integrators in scan-log order, robot poses.
+mapserver_library(mapserver_ingest SOURCES ingest_hub.cc)
+target_link_libraries(mapserver_ingest
+  PUBLIC mapserver_runtime mapserver_pipeline
+  PRIVATE spdlog::spdlog)
+
 mapserver_library(mapserver_server SOURCES
   config.cc
   server.cc
 )
 target_link_libraries(mapserver_server
-  PUBLIC mapserver_core mapserver_dynamics_estimators mapserver_runtime
+  PUBLIC mapserver_core mapserver_dynamics_estimators mapserver_runtime mapserver_ingest
   PRIVATE mapserver_api gRPC::grpc++ gRPC::grpc++_reflection PkgConfig::HTTPLIB
           spdlog::spdlog nlohmann_json::nlohmann_json)
 

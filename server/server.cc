@@ -21,6 +21,7 @@
 #include "server/api/localization_service.h"
 #include "server/api/map_service.h"
 #include "server/api/planning_service.h"
+#include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
 namespace mapserver {
@@ -100,8 +101,15 @@ Status MapServer::OpenRuntime() {
   auto runtime = MapRuntime::Open(options);
   if (!runtime.ok()) return runtime.status();
   runtime_ = std::move(*runtime);
-  // The ingest pipeline plugs its replay in here; until then logged frames wait.
-  return runtime_->ReplayScanLogs(nullptr);
+  IngestHubOptions hub_options;
+  hub_options.dynamics = config_.dynamics;
+  hub_options.limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
+  hub_options.commit_threads = config_.pipeline.workers;
+  hub_ = std::make_unique<IngestHub>(*runtime_, hub_options);
+  // Frames that were durable but not flushed before the last stop are integrated again, in log
+  // order, before anything is served.
+  return runtime_->ReplayScanLogs(
+      [this](MapHandle& map, const storage::LogRecord& record) { return hub_->ReplayRecord(map, record); });
 }
 
 Status MapServer::StartGrpc() {
@@ -110,10 +118,11 @@ Status MapServer::StartGrpc() {
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
 
-  services_.push_back(std::make_unique<api::IngestServiceImpl>());
+  services_.push_back(std::make_unique<api::IngestServiceImpl>(
+      runtime_.get(), hub_.get(), static_cast<uint32_t>(config_.limits.max_points_per_frame)));
   services_.push_back(std::make_unique<api::MapServiceImpl>(
       runtime_.get(), static_cast<size_t>(config_.grpc.max_message_bytes)));
-  services_.push_back(std::make_unique<api::LocalizationServiceImpl>());
+  services_.push_back(std::make_unique<api::LocalizationServiceImpl>(hub_.get()));
   services_.push_back(std::make_unique<api::PlanningServiceImpl>());
   services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get()));
 
@@ -219,6 +228,11 @@ void MapServer::Shutdown() {
     }
     if (http_thread_.joinable()) http_thread_.join();
     spdlog::info("HTTP stopped");
+  }
+  if (hub_ != nullptr) {
+    hub_->Stop();  // frames still queued are in the scan log and replayed at the next start
+    hub_.reset();
+    spdlog::info("integrators stopped");
   }
   if (runtime_ != nullptr) {
     const Status closed = runtime_->Close();

@@ -27,6 +27,7 @@ class Server;
 namespace mapserver {
 
 class MapRuntime;
+class IngestHub;
 
 // "host:port", with an IPv6 host in brackets ("[::1]:50051").
 std::string JoinHostPort(const std::string& host, int port);
@@ -69,6 +70,7 @@ class MapServer {
 
   const ServerConfig config_;
   std::unique_ptr<MapRuntime> runtime_;
+  std::unique_ptr<IngestHub> hub_;  // integrates the durable frames; stopped before the runtime
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> grpc_server_;
   std::unique_ptr<httplib::Server> http_server_;

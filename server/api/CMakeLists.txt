@@ -11,5 +11,5 @@ mapserver_library(mapserver_api SOURCES
   http_health.cc
 )
 target_link_libraries(mapserver_api
-  PUBLIC mapserver_core mapserver_proto mapserver_runtime gRPC::grpc++
+  PUBLIC mapserver_core mapserver_proto mapserver_runtime mapserver_ingest mapserver_pipeline gRPC::grpc++
   PRIVATE mapserver_map_export PkgConfig::HTTPLIB)

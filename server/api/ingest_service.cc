@@ -1,21 +1,169 @@
 #include "server/api/ingest_service.h"
 
-#include <string>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <thread>
 
-#include "server/api/unimplemented.h"
+#include "server/api/grpc_status.h"
+#include "server/pipeline/ingest_frame.h"
 
 namespace mapserver::api {
 namespace {
 
-std::string Method(const char* name) {
-  return std::string(v1::IngestService::service_full_name()) + "/" + name;
+using Stream = grpc::ServerReaderWriter<v1::IngestResponse, v1::IngestRequest>;
+
+// The stream's writes, from one writer thread: acknowledgements come from the scan log's
+// callback thread and poses from the integrators, neither of which may block on a slow client.
+class ResponseWriter {
+ public:
+  explicit ResponseWriter(Stream* stream) : stream_(stream), thread_([this] { Run(); }) {}
+  ~ResponseWriter() { Close(); }
+
+  void Push(v1::IngestResponse response) {
+    {
+      std::lock_guard lock(mutex_);
+      if (closed_) return;
+      queue_.push_back(std::move(response));
+    }
+    wake_.notify_all();
+  }
+  // Writes what is queued, then stops.
+  void Close() {
+    {
+      std::lock_guard lock(mutex_);
+      if (closed_) return;
+      closed_ = true;
+    }
+    wake_.notify_all();
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  void Run() {
+    std::unique_lock lock(mutex_);
+    while (true) {
+      wake_.wait(lock, [&] { return closed_ || !queue_.empty(); });
+      if (queue_.empty() && closed_) return;
+      v1::IngestResponse next = std::move(queue_.front());
+      queue_.pop_front();
+      lock.unlock();
+      if (!broken_ && !stream_->Write(next)) broken_ = true;  // the client went away
+      lock.lock();
+    }
+  }
+
+  Stream* stream_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  std::deque<v1::IngestResponse> queue_;
+  bool closed_ = false;
+  bool broken_ = false;  // writer thread only
+  std::thread thread_;
+};
+
+v1::IngestResponse AckOf(uint64_t seq, bool durable, bool duplicate, const std::string& rejection) {
+  v1::IngestResponse r;
+  v1::Ack* ack = r.mutable_ack();
+  ack->set_seq(seq);
+  ack->set_durable(durable);
+  ack->set_duplicate(duplicate);
+  ack->set_rejection(rejection);
+  return r;
 }
+
+// Appends in flight; the session returns only when every callback has run.
+struct Outstanding {
+  std::mutex mutex;
+  std::condition_variable done;
+  size_t count = 0;
+  void Add() {
+    std::lock_guard lock(mutex);
+    ++count;
+  }
+  void Finish() {
+    {
+      std::lock_guard lock(mutex);
+      --count;
+    }
+    done.notify_all();
+  }
+  void WaitForZero() {
+    std::unique_lock lock(mutex);
+    done.wait(lock, [&] { return count == 0; });
+  }
+};
 
 }  // namespace
 
-grpc::ServerBidiReactor<v1::IngestRequest, v1::IngestResponse>* IngestServiceImpl::Ingest(
-    grpc::CallbackServerContext* /*context*/) {
-  return FinishBidiNotImplemented<v1::IngestRequest, v1::IngestResponse>(Method("Ingest"));
+grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* stream) {
+  v1::IngestRequest request;
+  if (!stream->Read(&request)) return grpc::Status::OK;  // the client closed at once
+  if (!request.has_session_start()) {
+    return ToGrpcStatus(InvalidArgumentError("session_start: the first message of a stream must be a SessionStart"));
+  }
+  const std::string robot_id = request.session_start().robot_id();
+  const std::string map_id = request.session_start().map_id();
+  if (Status s = ValidateEntityId("session_start.robot_id", robot_id); !s.ok()) return ToGrpcStatus(s);
+  StatusOr<std::shared_ptr<MapHandle>> map = runtime_->FindMap(map_id);
+  if (!map.ok()) return ToGrpcStatus(map.status());
+  if (StatusOr<RobotRegistration> robot = runtime_->FindRobot(map_id, robot_id); !robot.ok()) {
+    return ToGrpcStatus(NotFoundError("session_start.robot_id: robot \"" + robot_id + "\" is not registered on map \"" +
+                                      map_id + "\" (AdminService.RegisterRobot)"));
+  }
+  StatusOr<std::optional<uint64_t>> last = runtime_->scan_log().LastFor(map_id, robot_id);
+  if (!last.ok()) return ToGrpcStatus(last.status());
+  if (Status s = hub_->PrepareMap(*map); !s.ok()) return ToGrpcStatus(s);
+
+  // Shared with the pose listener, which an integrator may still be calling after removal.
+  auto writer = std::make_shared<ResponseWriter>(stream);
+  v1::IngestResponse accepted;
+  accepted.mutable_session_accepted()->set_last_durable_seq(last->value_or(0));
+  accepted.mutable_session_accepted()->set_max_points_per_frame(max_points_per_frame_);
+  writer->Push(std::move(accepted));
+  runtime_->SetRobotConnected(map_id, robot_id, true);
+  const uint64_t listener = hub_->AddPoseListener([writer, robot_id, map_id](const RobotPose& pose) {
+    if (pose.robot_id != robot_id || pose.map_id != map_id) return;
+    v1::IngestResponse r;
+    *r.mutable_pose() = PoseToProto(pose);
+    writer->Push(std::move(r));
+  });
+
+  Outstanding outstanding;
+  const pipeline::FrameLimits limits{max_points_per_frame_};
+  while (!context->IsCancelled() && !runtime_->shutting_down()) {
+    // Flow control: a slow map slows the stream.
+    hub_->WaitForRoom(map_id, [&] { return context->IsCancelled() || runtime_->shutting_down(); });
+    if (!stream->Read(&request)) break;
+    if (!request.has_frame()) {
+      writer->Push(AckOf(0, false, false, "frame: expected a ScanFrame after the SessionStart"));
+      continue;
+    }
+    const uint64_t seq = request.frame().seq();
+    if (StatusOr<pipeline::IngestFrame> valid = pipeline::DecodeScanFrame(request.frame(), limits); !valid.ok()) {
+      writer->Push(AckOf(seq, false, false, valid.status().message()));
+      continue;
+    }
+    auto frame = std::make_shared<v1::ScanFrame>(std::move(*request.mutable_frame()));
+    std::string bytes = frame->SerializeAsString();
+    outstanding.Add();
+    runtime_->scan_log().Append(
+        map_id, storage::FrameId{robot_id, seq}, std::move(bytes),
+        [writer, &outstanding, hub = hub_, handle = *map, robot_id, frame, seq](StatusOr<storage::AppendResult> r) {
+          if (r.ok()) {
+            if (!r->duplicate) hub->Enqueue(handle, r->position, robot_id, frame);
+            writer->Push(AckOf(seq, true, r->duplicate, ""));
+          } else {
+            writer->Push(AckOf(seq, false, false, "not stored: " + r.status().ToString()));
+          }
+          outstanding.Finish();
+        });
+  }
+  outstanding.WaitForZero();  // every append answered (the callbacks use this frame's objects)
+  hub_->RemovePoseListener(listener);
+  writer->Close();
+  runtime_->SetRobotConnected(map_id, robot_id, false);
+  return grpc::Status::OK;
 }
 
 }  // namespace mapserver::api

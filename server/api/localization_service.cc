@@ -2,6 +2,7 @@
 
 #include <string>
 
+#include "server/api/grpc_status.h"
 #include "server/api/unimplemented.h"
 
 namespace mapserver::api {
@@ -14,9 +15,23 @@ std::string Method(const char* name) {
 }  // namespace
 
 grpc::ServerUnaryReactor* LocalizationServiceImpl::GetPose(grpc::CallbackServerContext* context,
-                                                           const v1::GetPoseRequest* /*request*/,
-                                                           v1::PoseEstimate* /*response*/) {
-  return FinishUnaryNotImplemented(context, Method("GetPose"));
+                                                           const v1::GetPoseRequest* request,
+                                                           v1::PoseEstimate* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  if (request->robot_id().empty()) {
+    reactor->Finish(ToGrpcStatus(InvalidArgumentError("robot_id: required")));
+    return reactor;
+  }
+  std::optional<double> at;
+  if (request->has_timestamp_s()) at = request->timestamp_s();
+  StatusOr<RobotPose> pose = hub_->GetPose(request->robot_id(), at);
+  if (!pose.ok()) {
+    reactor->Finish(ToGrpcStatus(pose.status()));
+    return reactor;
+  }
+  *response = PoseToProto(*pose);
+  reactor->Finish(grpc::Status::OK);
+  return reactor;
 }
 
 grpc::ServerWriteReactor<v1::PoseEstimate>* LocalizationServiceImpl::StreamPoses(

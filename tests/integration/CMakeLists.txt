@@ -33,3 +33,8 @@ mapserver_test(server_config_test SOURCES config_test.cc
   LIBS mapserver_server nlohmann_json::nlohmann_json)
 target_compile_definitions(server_config_test PRIVATE
   MAPSERVER_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# The ingest path end to end with the real binaries and the real tracking scans (slow: ~1 min).
+mapserver_test(ingest_integration_test SOURCES ingest_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_proto_convert mapserver_readers mapserver_mapping)
+add_dependencies(ingest_integration_test mapserver mapctl)

@@ -1,0 +1,202 @@
+#include "server/ingest_hub.h"
+
+#include <spdlog/spdlog.h>
+
+#include "proto/convert.h"
+
+namespace mapserver {
+
+v1::PoseEstimate PoseToProto(const RobotPose& p) {
+  v1::PoseEstimate out;
+  out.set_robot_id(p.robot_id);
+  out.set_map_id(p.map_id);
+  out.set_timestamp_s(p.timestamp_s);
+  out.set_seq(p.seq);
+  *out.mutable_t_map_base() = proto::TransformToProto(p.pose.T_map_base);
+  *out.mutable_t_map_sensor() = proto::TransformToProto(p.pose.T_map_sensor);
+  switch (p.pose.source) {
+    case pipeline::PoseSource::kProvided:
+      out.set_source(v1::POSE_SOURCE_PROVIDED);
+      break;
+    case pipeline::PoseSource::kLocalized:
+      out.set_source(v1::POSE_SOURCE_LOCALIZED);
+      break;
+    case pipeline::PoseSource::kOdometry:
+      out.set_source(v1::POSE_SOURCE_ODOMETRY);
+      break;
+  }
+  out.set_converged(p.pose.source != pipeline::PoseSource::kOdometry);
+  return out;
+}
+
+IngestHub::IngestHub(MapRuntime& runtime, IngestHubOptions options) : runtime_(runtime), options_(std::move(options)) {}
+
+IngestHub::~IngestHub() { Stop(); }
+
+void IngestHub::Stop() {
+  std::vector<std::thread> workers;
+  {
+    std::lock_guard lock(mutex_);
+    if (stopping_) return;
+    stopping_ = true;
+    for (auto& [id, q] : maps_) {
+      if (q->worker.joinable()) workers.push_back(std::move(q->worker));
+    }
+  }
+  changed_.notify_all();
+  for (std::thread& t : workers) t.join();
+}
+
+StatusOr<IngestHub::MapQueue*> IngestHub::QueueFor(const std::shared_ptr<MapHandle>& map) {
+  auto it = maps_.find(map->info().map_id);
+  if (it != maps_.end()) return it->second.get();
+  StatusOr<storage::LogPosition> last = runtime_.scan_log().LastPosition(map->info().map_id);
+  if (!last.ok()) return last.status();
+  auto q = std::make_unique<MapQueue>();
+  q->map = map;
+  q->next_position = *last + 1;
+  MapQueue* raw = q.get();
+  maps_.emplace(map->info().map_id, std::move(q));
+  return raw;
+}
+
+Status IngestHub::PrepareMap(const std::shared_ptr<MapHandle>& map) {
+  std::lock_guard lock(mutex_);
+  if (stopping_) return UnavailableError("the server is shutting down");
+  StatusOr<MapQueue*> q = QueueFor(map);
+  if (!q.ok()) return q.status();
+  if (!(*q)->worker.joinable()) (*q)->worker = std::thread([this, raw = *q] { RunWorker(raw); });
+  return Status::Ok();
+}
+
+Status IngestHub::ReplayRecord(MapHandle& handle, const storage::LogRecord& record) {
+  v1::ScanFrame frame;
+  if (!frame.ParseFromArray(record.bytes.data(), static_cast<int>(record.bytes.size()))) {
+    return DataLossError("scan log of map " + handle.info().map_id + ": record " + std::to_string(record.position) +
+                         " is not a ScanFrame");
+  }
+  StatusOr<std::shared_ptr<MapHandle>> shared = runtime_.FindMap(handle.info().map_id);
+  if (!shared.ok()) return shared.status();
+  MapQueue* q = nullptr;
+  {
+    std::lock_guard lock(mutex_);
+    StatusOr<MapQueue*> found = QueueFor(*shared);
+    if (!found.ok()) return found.status();
+    q = *found;
+    q->next_position = std::max(q->next_position, record.position + 1);
+  }
+  return Integrate(*q, record.position, record.frame.robot_id, frame);
+}
+
+void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
+                        std::shared_ptr<const v1::ScanFrame> frame) {
+  {
+    std::lock_guard lock(mutex_);
+    StatusOr<MapQueue*> q = QueueFor(map);
+    if (!q.ok()) {
+      spdlog::error("map {}: frame at log position {} not queued ({}); it is replayed at the next start",
+                    map->info().map_id, position, q.status().ToString());
+      return;
+    }
+    (*q)->queue.emplace(position, Pending{position, std::move(robot_id), std::move(frame)});
+  }
+  changed_.notify_all();
+}
+
+size_t IngestHub::pending(const std::string& map_id) const {
+  std::lock_guard lock(mutex_);
+  auto it = maps_.find(map_id);
+  return it == maps_.end() ? 0 : it->second->queue.size();
+}
+
+void IngestHub::WaitForRoom(const std::string& map_id, const std::function<bool()>& give_up) {
+  std::unique_lock lock(mutex_);
+  const auto room = [&] {
+    if (stopping_) return true;
+    auto it = maps_.find(map_id);
+    return it == maps_.end() || it->second->queue.size() < options_.max_pending_frames;
+  };
+  while (!room()) {
+    if (give_up()) return;
+    changed_.wait_for(lock, std::chrono::milliseconds(100));
+  }
+}
+
+void IngestHub::RunWorker(MapQueue* q) {
+  std::unique_lock lock(mutex_);
+  while (true) {
+    changed_.wait(lock, [&] {
+      return stopping_ || (!q->queue.empty() && q->queue.begin()->first <= q->next_position);
+    });
+    if (stopping_) return;
+    Pending next = std::move(q->queue.begin()->second);
+    q->queue.erase(q->queue.begin());
+    const bool in_order = next.position == q->next_position;
+    if (in_order) q->next_position = next.position + 1;  // advanced even if the frame fails
+    lock.unlock();
+    changed_.notify_all();  // room for the sessions
+    if (in_order) {
+      if (Status s = Integrate(*q, next.position, next.robot_id, *next.frame); !s.ok()) {
+        spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
+                      next.robot_id, next.frame->seq(), next.position, s.ToString());
+      }
+    }
+    lock.lock();
+  }
+}
+
+Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
+                            const v1::ScanFrame& frame) {
+  StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(frame, options_.limits);
+  if (!decoded.ok()) return decoded.status();
+  auto& robot = q.robots[robot_id];
+  if (!robot) {
+    StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made = pipeline::RobotPipeline::Create(robot_id, options_.dynamics);
+    if (!made.ok()) return made.status();
+    robot = std::move(*made);
+  }
+  StatusOr<pipeline::FrameResult> result = robot->Process(*decoded, q.map->map(), options_.commit_threads);
+  if (!result.ok()) return result.status();
+  runtime_.OnIntegrated(q.map->info().map_id, result->integration.scan, position);
+  PublishPose(RobotPose{robot_id, q.map->info().map_id, decoded->seq, decoded->timestamp_s, result->pose});
+  return Status::Ok();
+}
+
+void IngestHub::PublishPose(const RobotPose& pose) {
+  std::vector<PoseListener> listeners;
+  {
+    std::lock_guard lock(poses_mutex_);
+    std::deque<RobotPose>& history = poses_[pose.robot_id];
+    history.push_back(pose);
+    while (history.size() > options_.pose_history) history.pop_front();
+    for (const auto& [id, l] : listeners_) listeners.push_back(l);
+  }
+  for (const PoseListener& l : listeners) l(pose);
+}
+
+StatusOr<RobotPose> IngestHub::GetPose(const std::string& robot_id, std::optional<double> timestamp_s) const {
+  std::lock_guard lock(poses_mutex_);
+  auto it = poses_.find(robot_id);
+  if (it == poses_.end() || it->second.empty()) {
+    return NotFoundError("robot_id: no pose of robot \"" + robot_id + "\" yet");
+  }
+  if (!timestamp_s) return it->second.back();
+  for (auto p = it->second.rbegin(); p != it->second.rend(); ++p) {
+    if (p->timestamp_s <= *timestamp_s) return *p;
+  }
+  return NotFoundError("timestamp_s: older than the kept pose history of robot \"" + robot_id + "\"");
+}
+
+uint64_t IngestHub::AddPoseListener(PoseListener listener) {
+  std::lock_guard lock(poses_mutex_);
+  const uint64_t id = next_listener_++;
+  listeners_.emplace(id, std::move(listener));
+  return id;
+}
+
+void IngestHub::RemovePoseListener(uint64_t id) {
+  std::lock_guard lock(poses_mutex_);
+  listeners_.erase(id);
+}
+
+}  // namespace mapserver

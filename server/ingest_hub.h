@@ -1,0 +1,122 @@
+// Between the ingest sessions and the maps (DESIGN §2): every durable frame of a map is
+// integrated in scan-log order by that map's integrator thread (dynamics estimator -> pose ->
+// MultiClassMap), so recovery by replaying the log rebuilds exactly the same map; the latest
+// poses of every robot are kept for GetPose / StreamPoses and the sessions.
+//
+// Flow control: each map holds at most `max_pending_frames` durable but not yet integrated
+// frames; sessions wait (WaitForRoom) before reading the next frame, so a slow pipeline slows
+// the robots' streams down through gRPC flow control. Nothing durable is ever dropped: frames
+// not integrated at shutdown are replayed from the log at the next start.
+//
+// Thread-safety: every public method may be called from any thread.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "mapserver/v1/common.pb.h"
+#include "mapserver/v1/ingest.pb.h"
+#include "server/map_runtime.h"
+#include "server/pipeline/robot_pipeline.h"
+
+namespace mapserver {
+
+struct IngestHubOptions {
+  dynamics::DynamicsConfig dynamics;
+  pipeline::FrameLimits limits;
+  size_t max_pending_frames = 16;  // per map
+  int commit_threads = 1;
+  size_t pose_history = 600;       // per robot, for GetPose at a time
+};
+
+// A pose of a robot after one of its frames was integrated.
+struct RobotPose {
+  std::string robot_id;
+  std::string map_id;
+  uint64_t seq = 0;
+  double timestamp_s = 0.0;
+  pipeline::FramePose pose;
+};
+
+v1::PoseEstimate PoseToProto(const RobotPose& p);
+
+class IngestHub {
+ public:
+  using PoseListener = std::function<void(const RobotPose&)>;
+
+  IngestHub(MapRuntime& runtime, IngestHubOptions options);
+  ~IngestHub();  // Stop()s
+  IngestHub(const IngestHub&) = delete;
+  IngestHub& operator=(const IngestHub&) = delete;
+
+  // The runtime's replay hook: integrates one logged frame synchronously (recovery, before
+  // serving).
+  Status ReplayRecord(MapHandle& map, const storage::LogRecord& record);
+
+  // Prepares the map's integrator before a session appends to its log (the integrator starts at
+  // the log's next position). Idempotent.
+  Status PrepareMap(const std::shared_ptr<MapHandle>& map);
+  // Called from the scan log's `done` callback of a durable, new frame: queues it for its map's
+  // integrator. Never blocks.
+  void Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
+               std::shared_ptr<const v1::ScanFrame> frame);
+  // Blocks while the map has max_pending_frames queued, until `give_up()` (checked every 100 ms)
+  // or Stop.
+  void WaitForRoom(const std::string& map_id, const std::function<bool()>& give_up);
+  size_t pending(const std::string& map_id) const;
+
+  // Poses. Latest (or the latest at or before `timestamp_s`) of a robot; NOT_FOUND naming the
+  // robot when none.
+  StatusOr<RobotPose> GetPose(const std::string& robot_id, std::optional<double> timestamp_s) const;
+  // Every new pose of every robot is passed to `listener` (from an integrator thread) until the
+  // returned id is removed.
+  uint64_t AddPoseListener(PoseListener listener);
+  void RemovePoseListener(uint64_t id);
+
+  // Stops the integrator threads (queued frames stay in the log). Idempotent.
+  void Stop();
+
+ private:
+  struct Pending {
+    storage::LogPosition position;
+    std::string robot_id;
+    std::shared_ptr<const v1::ScanFrame> frame;
+  };
+  struct MapQueue {
+    std::shared_ptr<MapHandle> map;
+    std::map<storage::LogPosition, Pending> queue;  // by log position
+    std::map<std::string, std::unique_ptr<pipeline::RobotPipeline>> robots;
+    storage::LogPosition next_position = 1;  // integrated strictly in log order
+    std::thread worker;
+  };
+
+  Status Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
+                   const v1::ScanFrame& frame);
+  void RunWorker(MapQueue* q);
+  StatusOr<MapQueue*> QueueFor(const std::shared_ptr<MapHandle>& map);  // mutex_ held
+  void PublishPose(const RobotPose& pose);
+
+  MapRuntime& runtime_;
+  const IngestHubOptions options_;
+
+  mutable std::mutex mutex_;
+  std::condition_variable changed_;  // queue content or room changed
+  std::map<std::string, std::unique_ptr<MapQueue>> maps_;
+  bool stopping_ = false;
+
+  mutable std::mutex poses_mutex_;
+  std::map<std::string, std::deque<RobotPose>> poses_;  // by robot id, oldest first
+  std::map<uint64_t, PoseListener> listeners_;
+  uint64_t next_listener_ = 1;
+};
+
+}  // namespace mapserver

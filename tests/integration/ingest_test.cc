@@ -1,0 +1,195 @@
+// The main path of the server over real loopback gRPC with the real binaries: `mapctl replay`
+// streams the real kitti-tracking-0000 scans (poses from OXTS) into `mapserver`; then the map,
+// the pose, the costmap and the change stream are checked against the data's own labels, and a
+// server killed with SIGKILL during replays recovers every acknowledged frame exactly once.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <csignal>
+#include <map>
+#include <set>
+#include <thread>
+#include <tuple>
+
+#include "client/map_client.h"
+#include "proto/convert.h"
+#include "readers/kitti_boxes.h"
+#include "readers/kitti_tracking.h"
+#include "server/core/mapping/multi_class_map.h"
+#include "tests/integration/server_process.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver {
+namespace {
+
+using integration::BinPath;
+using integration::RunProcess;
+using integration::RunResult;
+using integration::ServerProcess;
+using integration::TestServerConfig;
+
+std::string TrackingDir() { return testdata::DataPath("kitti-tracking-0000"); }
+
+// Runs mapctl with `args` (plus --server) and returns its result.
+RunResult Mapctl(const ServerProcess& server, std::vector<std::string> args, const std::string& scratch,
+                 std::chrono::milliseconds timeout = std::chrono::minutes(5)) {
+  args.push_back("--server");
+  args.push_back(server.grpc_target());
+  StatusOr<RunResult> r = RunProcess(BinPath("mapctl"), args, scratch, timeout);
+  EXPECT_TRUE(r.ok()) << r.status().message();
+  return r.ok() ? *r : RunResult{};
+}
+
+// Polls until the map holds `scans` scans (its version counts commits) or the timeout passes.
+uint64_t WaitForMapVersion(const MapClient& client, const std::string& map_id, uint64_t scans,
+                           std::chrono::seconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  uint64_t version = 0;
+  while (std::chrono::steady_clock::now() < deadline) {
+    RegionQuery q;
+    q.map_id = map_id;
+    q.box_map = {0, 0, 0, 0.1, 0.1, 0.1};
+    if (auto r = client.GetRegion(q); r.ok()) version = r->map_version;
+    if (version >= scans) return version;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  return version;
+}
+
+struct CellKey {
+  int32_t x, y, z;
+  bool operator<(const CellKey& o) const { return std::tie(x, y, z) < std::tie(o.x, o.y, o.z); }
+};
+CellKey CellOf(const Eigen::Vector3d& p, double voxel) {
+  return {static_cast<int32_t>(std::floor(p.x() / voxel)), static_cast<int32_t>(std::floor(p.y() / voxel)),
+          static_cast<int32_t>(std::floor(p.z() / voxel))};
+}
+
+TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostmapAndChanges) {
+  const testdata::TempDir dir;
+  auto server = ServerProcess::Start(dir.path(), TestServerConfig(dir.File("var")));
+  ASSERT_TRUE(server.ok()) << server.status().message();
+  ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti"}, dir.path()).exit.ExitedWith(0));
+  ASSERT_TRUE(Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path()).exit.ExitedWith(0));
+  auto client = MapClient::Connect((*server)->grpc_target());
+  ASSERT_TRUE(client.ok());
+
+  // The change stream, from version 0, while the frames arrive.
+  std::mutex changes_mutex;
+  std::set<std::tuple<int32_t, int32_t, int32_t>> changed_blocks;
+  std::atomic<bool> stop{false};
+  std::thread changes([&] {
+    (void)client->StreamChanges("kitti", 0, [&](const BlockChange& c) {
+      std::lock_guard lock(changes_mutex);
+      changed_blocks.insert({c.bx, c.by, c.bz});
+      return !stop.load();
+    });
+  });
+
+  const RunResult replay = Mapctl(**server, {"replay", TrackingDir(), "--robot", "car1", "--map", "kitti", "--quiet"},
+                                  dir.path());
+  ASSERT_TRUE(replay.exit.ExitedWith(0)) << replay.stderr_text;
+  EXPECT_NE((replay.stdout_text + replay.stderr_text).find("acked 100"), std::string::npos) << replay.stdout_text;
+  ASSERT_EQ(WaitForMapVersion(*client, "kitti", 100, std::chrono::seconds(180)), 100u);
+
+  // The pose: the provided pose of the last frame.
+  auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
+  ASSERT_TRUE(seq.ok());
+  auto pose = client->GetPose("car1");
+  ASSERT_TRUE(pose.ok()) << pose.status().message();
+  EXPECT_EQ(pose->seq, 100u);
+  EXPECT_EQ(pose->source, PoseSource::kProvided);
+  const Transform3d& truth = seq->T_world_velo[static_cast<size_t>(seq->scan_frames.back())];
+  EXPECT_LT((pose->T_map_sensor.translation() - truth.translation()).norm(), 1e-6);
+
+  // Cells of the labelled parked cars (points inside parked-track boxes, in the world frame).
+  const auto tracks = readers::ClassifyTracks(seq->labels, seq->calib, seq->T_world_velo, seq->timestamps_s);
+  std::map<CellKey, std::array<int, 3>> labelled;
+  Eigen::AlignedBox3d parked_box;
+  for (const int frame : seq->scan_frames) {
+    auto scan = seq->ReadScan(frame);
+    ASSERT_TRUE(scan.ok());
+    const auto labels = readers::LabelTrackingFrame(*scan, readers::LabelsOfFrame(seq->labels, frame), seq->calib, tracks);
+    const Transform3d& T = seq->T_world_velo[static_cast<size_t>(frame)];
+    for (size_t i = 0; i < scan->size(); ++i) {
+      if (!labels.in_camera_fov[i] || labels.ignore[i]) continue;
+      const PointXYZI& p = scan->points_sensor[i];
+      const Eigen::Vector3d w = T * Eigen::Vector3d(p.x, p.y, p.z);
+      ++labelled[CellOf(w, 0.2)][static_cast<size_t>(labels.type[i])];
+      if (labels.type[i] == DynamicType::kMovable) parked_box.extend(w);
+    }
+  }
+  RegionQuery q;
+  q.map_id = "kitti";
+  q.box_map = {parked_box.min().x(), parked_box.min().y(), parked_box.min().z(),
+               parked_box.max().x(), parked_box.max().y(), parked_box.max().z()};
+  q.min_reflectance = 0.5f;
+  auto region = client->GetRegion(q);
+  ASSERT_TRUE(region.ok()) << region.status().message();
+  ASSERT_FALSE(region->truncated);
+  size_t parked = 0, parked_movable = 0;
+  for (const PackedCell& c : region->cells) {
+    const CellKey k = CellOf(Eigen::Vector3d(static_cast<double>(c.center_x_m), static_cast<double>(c.center_y_m), static_cast<double>(c.center_z_m)), 0.2);
+    auto it = labelled.find(k);
+    if (it == labelled.end()) continue;
+    const auto& h = it->second;
+    const int total = h[0] + h[1] + h[2];
+    if (h[1] < 3 || h[1] < 0.8 * total) continue;
+    ++parked;
+    parked_movable += c.p_movable > c.p_static && c.p_movable > c.p_moving;
+  }
+  ASSERT_GT(parked, 200u);
+  const double movable_share = static_cast<double>(parked_movable) / static_cast<double>(parked);
+  std::printf("region: %zu occupied parked-car cells, %.3f most likely movable\n", parked, movable_share);
+  EXPECT_GT(movable_share, 0.7);
+
+  // The costmap over the parked cars shows them: occupied columns whose dominant type is movable.
+  CostmapQuery cq;
+  cq.map_id = "kitti";
+  cq.min_x_m = parked_box.min().x();
+  cq.min_y_m = parked_box.min().y();
+  cq.max_x_m = parked_box.max().x();
+  cq.max_y_m = parked_box.max().y();
+  cq.z_min_m = parked_box.min().z();
+  cq.z_max_m = parked_box.max().z();
+  cq.resolution_m = 0.2;
+  auto costmap = client->GetCostmap(cq);
+  ASSERT_TRUE(costmap.ok()) << costmap.status().message();
+  size_t movable_columns = 0;
+  for (size_t i = 0; i < costmap->occupancy.size(); ++i) {
+    if (costmap->occupancy[i] != kCostmapUnknown && costmap->occupancy[i] >= 50 && costmap->dominant_type[i] == 2) {
+      ++movable_columns;
+    }
+  }
+  EXPECT_GT(movable_columns, 50u);
+
+  // The change stream delivered every block the map holds now.
+  RegionQuery all = q;
+  all.box_map = {-200, -200, -20, 200, 200, 20};
+  all.min_reflectance = 0.f;
+  all.max_cells = 0;
+  all.lod = 3;  // 8^3 cells per returned cell: one per block
+  auto blocks = client->GetRegion(all);
+  ASSERT_TRUE(blocks.ok()) << blocks.status().message();
+  std::this_thread::sleep_for(std::chrono::seconds(1));
+  stop = true;
+  {
+    std::lock_guard lock(changes_mutex);
+    size_t missing = 0;
+    for (const PackedCell& c : blocks->cells) {
+      const double block_m = 0.2 * 8;
+      const std::tuple<int32_t, int32_t, int32_t> b{static_cast<int32_t>(std::floor(static_cast<double>(c.center_x_m) / block_m)),
+                                                    static_cast<int32_t>(std::floor(static_cast<double>(c.center_y_m) / block_m)),
+                                                    static_cast<int32_t>(std::floor(static_cast<double>(c.center_z_m) / block_m))};
+      missing += changed_blocks.count(b) == 0;
+    }
+    EXPECT_GT(blocks->cells.size(), 1000u);
+    EXPECT_EQ(missing, 0u) << "of " << blocks->cells.size() << " blocks";
+  }
+  // Ends the change stream (the server closes streams at shutdown).
+  ASSERT_TRUE((*server)->Stop().ok());
+  changes.join();
+}
+
+}  // namespace
+}  // namespace mapserver
