@@ -7,6 +7,7 @@
 #include <atomic>
 #include <csignal>
 #include <map>
+#include <random>
 #include <set>
 #include <thread>
 #include <tuple>
@@ -189,6 +190,106 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   // Ends the change stream (the server closes streams at shutdown).
   ASSERT_TRUE((*server)->Stop().ok());
   changes.join();
+}
+
+// SIGKILL the server at random moments while mapctl replays (20 times), restart it and resume:
+// every acknowledged frame ends up in the map exactly once, and the recovered map equals a map
+// built in-process from the same frames, cell by cell. The estimator is all-static so that the
+// reference does not depend on motion history across restarts (the guarantee is the storage's).
+TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnce) {
+  constexpr int kScans = 100;
+  const int kKills = std::getenv("MAPSERVER_CRASH_KILLS") ? std::atoi(std::getenv("MAPSERVER_CRASH_KILLS")) : 20;
+  const testdata::TempDir dir;
+  const std::string config = TestServerConfig(
+      dir.File("var"), R"("dynamics": {"estimator": "all-static"}, "storage": {"flush_interval_s": 0.3})");
+  std::mt19937 rng(20261215);
+  std::uniform_int_distribution<int> delay_ms(100, 900);
+  {
+    auto server = ServerProcess::Start(dir.path(), config);
+    ASSERT_TRUE(server.ok()) << server.status().message();
+    ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti"}, dir.path()).exit.ExitedWith(0));
+    ASSERT_TRUE(Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path()).exit.ExitedWith(0));
+    ASSERT_TRUE((*server)->Stop().ok());
+  }
+  const std::vector<std::string> replay_args{"replay", TrackingDir(), "--robot", "car1", "--map", "kitti",
+                                             "--count", std::to_string(kScans), "--resume", "--quiet",
+                                             "--max-reconnects", "0"};
+  int kills_during_replay = 0;
+  for (int k = 0; k < kKills; ++k) {
+    auto server = ServerProcess::Start(dir.path(), config);
+    ASSERT_TRUE(server.ok()) << "restart " << k << ": " << server.status().message();
+    std::vector<std::string> args = replay_args;
+    args.push_back("--server");
+    args.push_back((*server)->grpc_target());
+    auto replay = integration::ChildProcess::Start(BinPath("mapctl"), args, dir.File("replay.err"));
+    ASSERT_TRUE(replay.ok());
+    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
+    const bool still_replaying = !(*replay)->Wait(std::chrono::milliseconds(1)).ok();
+    kills_during_replay += still_replaying;
+    (*server)->process().Kill();  // SIGKILL: no flush, no clean shutdown
+    (void)(*replay)->Wait(std::chrono::seconds(20));
+  }
+  std::printf("crash test: %d of %d kills hit a running replay\n", kills_during_replay, kKills);
+  EXPECT_GE(kills_during_replay, kKills * 3 / 4);
+
+  auto server = ServerProcess::Start(dir.path(), config);
+  ASSERT_TRUE(server.ok()) << server.status().message();
+  const RunResult last = Mapctl(**server, {"replay", TrackingDir(), "--robot", "car1", "--map", "kitti", "--count",
+                                           std::to_string(kScans), "--resume", "--quiet"},
+                                dir.path());
+  ASSERT_TRUE(last.exit.ExitedWith(0)) << last.stderr_text;
+  auto client = MapClient::Connect((*server)->grpc_target());
+  ASSERT_TRUE(client.ok());
+  // Exactly once: the map's version counts commits, one per integrated frame.
+  EXPECT_EQ(WaitForMapVersion(*client, "kitti", kScans, std::chrono::seconds(60)), static_cast<uint64_t>(kScans));
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  RegionQuery probe;
+  probe.map_id = "kitti";
+  probe.box_map = {0, 0, 0, 0.1, 0.1, 0.1};
+  ASSERT_EQ(client->GetRegion(probe)->map_version, static_cast<uint64_t>(kScans));
+
+  // The reference: the same frames, the same poses (through the wire format), in-process.
+  auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
+  ASSERT_TRUE(seq.ok());
+  auto reference = mapping::MultiClassMap::Create(mapping::MapConfig{});
+  ASSERT_TRUE(reference.ok());
+  for (int i = 0; i < kScans; ++i) {
+    const int frame = seq->scan_frames[static_cast<size_t>(i)];
+    auto scan = seq->ReadScan(frame);
+    ASSERT_TRUE(scan.ok());
+    auto T = proto::TransformFromProto(proto::TransformToProto(seq->T_world_velo[static_cast<size_t>(frame)]), "t");
+    ASSERT_TRUE(T.ok());
+    const std::vector<DynamicProbabilities> all_static(scan->size(), DynamicProbabilities::Certain(DynamicType::kStatic));
+    (*reference)->Integrate({scan->points_sensor, all_static, *T});
+  }
+  RegionQuery q;
+  q.map_id = "kitti";
+  q.box_map = {-10, -25, -3, 40, 25, 3};
+  q.min_reflectance = 0.f;
+  auto region = client->GetRegion(q);
+  ASSERT_TRUE(region.ok()) << region.status().message();
+  ASSERT_FALSE(region->truncated);
+  mapping::RegionFilter all;
+  all.min_reflectance = 0.f;
+  const Eigen::AlignedBox3d box(Eigen::Vector3d(-10, -25, -3), Eigen::Vector3d(40, 25, 3));
+  size_t expected_cells = 0;  // GetRegion returns the cells whose centre lies in the box
+  for (const auto& c : (*reference)->ReadRegion(box, all)) expected_cells += box.contains(c.center_m.cast<double>());
+  ASSERT_EQ(region->cells.size(), expected_cells);
+  const size_t expected_size = expected_cells;
+  ASSERT_GT(expected_size, 100000u);
+  size_t differing = 0;
+  for (const PackedCell& c : region->cells) {
+    const auto cell = (*reference)->CellOfPoint(Eigen::Vector3d(static_cast<double>(c.center_x_m),
+                                                                static_cast<double>(c.center_y_m),
+                                                                static_cast<double>(c.center_z_m)));
+    const auto e = (*reference)->ReadCell(cell);
+    if (!e || e->reflectance != c.reflectance || e->types.p_static != c.p_static ||
+        e->last_break_scan != c.last_break_scan) {
+      ++differing;
+    }
+  }
+  EXPECT_EQ(differing, 0u) << "of " << region->cells.size() << " cells";
+  ASSERT_TRUE((*server)->Stop().ok());
 }
 
 }  // namespace
