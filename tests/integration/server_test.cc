@@ -6,7 +6,6 @@
 #include <grpcpp/create_channel.h>
 #include <grpcpp/security/credentials.h>
 #include <gtest/gtest.h>
-#include <httplib.h>
 
 #include <chrono>
 #include <csignal>
@@ -18,6 +17,8 @@
 #include <vector>
 
 #include "client/map_client.h"
+// After Eigen (via map_client.h): httplib pulls in resolv.h, whose _res macro breaks Eigen.
+#include <httplib.h>
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mapserver/v1/admin.grpc.pb.h"
 #include "mapserver/v1/ingest.grpc.pb.h"
@@ -186,31 +187,7 @@ TEST_F(RunningServerTest, HttpHealthzAndReadyzAnswer200) {
   EXPECT_EQ(missing->status, 404);
 }
 
-TEST_F(RunningServerTest, UnaryRpcsAnswerUnimplemented) {
-  {
-    auto stub = v1::MapService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::GetRegionResponse response;
-    ExpectNotImplementedYet(stub->GetRegion(&context, {}, &response),
-                            "mapserver.v1.MapService/GetRegion");
-  }
-  {
-    auto stub = v1::MapService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::GetCostmapResponse response;
-    ExpectNotImplementedYet(stub->GetCostmap(&context, {}, &response),
-                            "mapserver.v1.MapService/GetCostmap");
-  }
-  {
-    auto stub = v1::LocalizationService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::PoseEstimate response;
-    ExpectNotImplementedYet(stub->GetPose(&context, {}, &response),
-                            "mapserver.v1.LocalizationService/GetPose");
-  }
+TEST_F(RunningServerTest, RpcsNotBuiltYetAnswerUnimplemented) {
   {
     auto stub = v1::PlanningService::NewStub(channel_);
     grpc::ClientContext context;
@@ -218,79 +195,6 @@ TEST_F(RunningServerTest, UnaryRpcsAnswerUnimplemented) {
     v1::PlanRouteResponse response;
     ExpectNotImplementedYet(stub->PlanRoute(&context, {}, &response),
                             "mapserver.v1.PlanningService/PlanRoute");
-  }
-  auto admin = v1::AdminService::NewStub(channel_);
-  {
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::CreateMapRequest request;
-    request.set_map_id("kitti00");
-    v1::MapInfo response;
-    ExpectNotImplementedYet(admin->CreateMap(&context, request, &response),
-                            "mapserver.v1.AdminService/CreateMap");
-  }
-  {
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::ListMapsResponse response;
-    ExpectNotImplementedYet(admin->ListMaps(&context, {}, &response),
-                            "mapserver.v1.AdminService/ListMaps");
-  }
-  {
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::DeleteMapResponse response;
-    ExpectNotImplementedYet(admin->DeleteMap(&context, {}, &response),
-                            "mapserver.v1.AdminService/DeleteMap");
-  }
-  {
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::RegisterRobotResponse response;
-    ExpectNotImplementedYet(admin->RegisterRobot(&context, {}, &response),
-                            "mapserver.v1.AdminService/RegisterRobot");
-  }
-  {
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::ListRobotsResponse response;
-    ExpectNotImplementedYet(admin->ListRobots(&context, {}, &response),
-                            "mapserver.v1.AdminService/ListRobots");
-  }
-}
-
-TEST_F(RunningServerTest, StreamingRpcsAnswerUnimplemented) {
-  {
-    auto stub = v1::IngestService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    auto stream = stub->Ingest(&context);
-    v1::IngestRequest request;
-    request.mutable_session_start()->set_robot_id("robot1");
-    request.mutable_session_start()->set_map_id("kitti00");
-    stream->Write(request);  // may fail once the server has finished the call; Finish tells
-    stream->WritesDone();
-    v1::IngestResponse response;
-    EXPECT_FALSE(stream->Read(&response));
-    ExpectNotImplementedYet(stream->Finish(), "mapserver.v1.IngestService/Ingest");
-  }
-  {
-    auto stub = v1::MapService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    auto reader = stub->StreamChanges(&context, {});
-    v1::BlockChange change;
-    EXPECT_FALSE(reader->Read(&change));
-    ExpectNotImplementedYet(reader->Finish(), "mapserver.v1.MapService/StreamChanges");
-  }
-  {
-    auto stub = v1::MapService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    auto reader = stub->ExportMap(&context, {});
-    v1::ExportChunk chunk;
-    EXPECT_FALSE(reader->Read(&chunk));
-    ExpectNotImplementedYet(reader->Finish(), "mapserver.v1.MapService/ExportMap");
   }
   {
     auto stub = v1::LocalizationService::NewStub(channel_);
@@ -301,6 +205,72 @@ TEST_F(RunningServerTest, StreamingRpcsAnswerUnimplemented) {
     EXPECT_FALSE(reader->Read(&pose));
     ExpectNotImplementedYet(reader->Finish(), "mapserver.v1.LocalizationService/StreamPoses");
   }
+}
+
+// The implemented RPCs answer bad requests with a status naming the field, and the server stays up.
+TEST_F(RunningServerTest, BadRequestsGetStatusesNamingTheField) {
+  const auto expect = [](const grpc::Status& status, grpc::StatusCode code, const std::string& text) {
+    EXPECT_EQ(status.error_code(), code) << status.error_message();
+    EXPECT_NE(status.error_message().find(text), std::string::npos) << status.error_message();
+  };
+  {
+    auto stub = v1::MapService::NewStub(channel_);
+    grpc::ClientContext context;
+    SetDeadline(&context);
+    v1::GetRegionResponse response;
+    expect(stub->GetRegion(&context, {}, &response), grpc::StatusCode::INVALID_ARGUMENT, "map_id");
+  }
+  {
+    auto stub = v1::LocalizationService::NewStub(channel_);
+    grpc::ClientContext context;
+    SetDeadline(&context);
+    v1::PoseEstimate response;
+    expect(stub->GetPose(&context, {}, &response), grpc::StatusCode::INVALID_ARGUMENT, "robot_id");
+  }
+  {
+    auto stub = v1::IngestService::NewStub(channel_);
+    grpc::ClientContext context;
+    SetDeadline(&context);
+    auto stream = stub->Ingest(&context);
+    v1::IngestRequest request;
+    request.mutable_session_start()->set_robot_id("robot1");
+    request.mutable_session_start()->set_map_id("nosuchmap");
+    stream->Write(request);  // may fail once the server has finished the call; Finish tells
+    stream->WritesDone();
+    v1::IngestResponse response;
+    EXPECT_FALSE(stream->Read(&response));
+    expect(stream->Finish(), grpc::StatusCode::NOT_FOUND, "nosuchmap");
+  }
+  {
+    auto stub = v1::IngestService::NewStub(channel_);
+    grpc::ClientContext context;
+    SetDeadline(&context);
+    auto stream = stub->Ingest(&context);
+    v1::IngestRequest request;
+    request.mutable_frame()->set_seq(1);  // no SessionStart first
+    stream->Write(request);
+    stream->WritesDone();
+    v1::IngestResponse response;
+    EXPECT_FALSE(stream->Read(&response));
+    expect(stream->Finish(), grpc::StatusCode::INVALID_ARGUMENT, "session_start");
+  }
+  {
+    auto stub = v1::MapService::NewStub(channel_);
+    grpc::ClientContext context;
+    SetDeadline(&context);
+    v1::StreamChangesRequest request;
+    request.set_map_id("nosuchmap");
+    auto reader = stub->StreamChanges(&context, request);
+    v1::BlockChange change;
+    EXPECT_FALSE(reader->Read(&change));
+    expect(reader->Finish(), grpc::StatusCode::NOT_FOUND, "nosuchmap");
+  }
+  // Still serving.
+  auto admin = v1::AdminService::NewStub(channel_);
+  grpc::ClientContext context;
+  SetDeadline(&context);
+  v1::ListMapsResponse maps;
+  EXPECT_TRUE(admin->ListMaps(&context, {}, &maps).ok());
 }
 
 TEST_F(RunningServerTest, SigtermExitsZeroAndLogsTheShutdown) {
