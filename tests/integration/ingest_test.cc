@@ -213,7 +213,10 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
   }
   const std::vector<std::string> replay_args{"replay", TrackingDir(), "--robot", "car1", "--map", "kitti",
                                              "--count", std::to_string(kScans), "--resume", "--quiet",
-                                             "--max-reconnects", "0"};
+                                             "--max-reconnects", "0",
+                                             // Half real time (5 Hz): the 100 frames span more than the
+                                             // kills' total run time on any machine.
+                                             "--rate", "0.5"};
   int kills_during_replay = 0;
   for (int k = 0; k < kKills; ++k) {
     auto server = ServerProcess::Start(dir.path(), config);
