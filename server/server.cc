@@ -16,6 +16,7 @@
 #include <utility>
 
 #include "server/api/admin_service.h"
+#include "server/api/http_api.h"
 #include "server/api/http_health.h"
 #include "server/api/ingest_service.h"
 #include "server/api/localization_service.h"
@@ -164,6 +165,9 @@ Status MapServer::StartHttp() {
     setsockopt(socket, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
   });
   api::AddHealthRoutes(*http_server_, [this] { return ready_.load(); });
+  api::HttpApiOptions api_options;
+  api_options.max_message_bytes = static_cast<size_t>(config_.grpc.max_message_bytes);
+  api::AddApiRoutes(*http_server_, runtime_.get(), hub_.get(), api_options);
 
   const std::string& host = config_.http.listen_address;
   if (config_.http.port == 0) {

@@ -9,7 +9,8 @@ mapserver_library(mapserver_api SOURCES
   planning_service.cc
   admin_service.cc
   http_health.cc
+  http_api.cc
 )
 target_link_libraries(mapserver_api
   PUBLIC mapserver_core mapserver_proto mapserver_runtime mapserver_ingest mapserver_pipeline gRPC::grpc++
-  PRIVATE mapserver_map_export PkgConfig::HTTPLIB)
+  PRIVATE mapserver_map_export PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
