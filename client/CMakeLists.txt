@@ -7,7 +7,7 @@ mapserver_library(mapserver_client SOURCES
 )
 target_link_libraries(mapserver_client
   PUBLIC mapserver_core mapserver_readers
-  PRIVATE mapserver_health_proto mapserver_proto gRPC::grpc++)
+  PRIVATE mapserver_health_proto mapserver_proto mapserver_proto_convert gRPC::grpc++)
 
 mapserver_executable(mapctl SOURCES mapctl.cc mapctl_output.cc)
 target_link_libraries(mapctl PRIVATE mapserver_client nlohmann_json::nlohmann_json CLI11::CLI11)

@@ -1,3 +1,4 @@
+#include "proto/convert.h"
 #include "client/ingest_session.h"
 
 #include <grpcpp/client_context.h>
@@ -24,17 +25,6 @@ using Stream = grpc::ClientReaderWriter<v1::IngestRequest, v1::IngestResponse>;
 
 std::chrono::steady_clock::duration Seconds(double seconds) {
   return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
-}
-
-void ToProto(const Transform3d& T, v1::Transform* out) {
-  const Eigen::Quaterniond q(T.linear());
-  out->mutable_translation_m()->set_x(T.translation().x());
-  out->mutable_translation_m()->set_y(T.translation().y());
-  out->mutable_translation_m()->set_z(T.translation().z());
-  out->mutable_rotation()->set_w(q.w());
-  out->mutable_rotation()->set_x(q.x());
-  out->mutable_rotation()->set_y(q.y());
-  out->mutable_rotation()->set_z(q.z());
 }
 
 // ScanFrame.points: 16 bytes per point, little-endian float32 x, y, z, intensity.
@@ -77,9 +67,9 @@ std::shared_ptr<const v1::IngestRequest> EncodeFrame(const IngestFrame& frame) {
   out->set_point_count(static_cast<uint32_t>(frame.scan.points_sensor.size()));
   out->set_points(PackPoints(frame.scan.points_sensor));
   if (frame.scan.has_ring()) out->set_rings(PackRings(frame.scan.ring));
-  ToProto(frame.T_odom_base, out->mutable_t_odom_base());
-  ToProto(frame.T_base_sensor, out->mutable_t_base_sensor());
-  if (frame.T_map_sensor) ToProto(*frame.T_map_sensor, out->mutable_t_map_sensor());
+  *out->mutable_t_odom_base() = proto::TransformToProto(frame.T_odom_base);
+  *out->mutable_t_base_sensor() = proto::TransformToProto(frame.T_base_sensor);
+  if (frame.T_map_sensor) *out->mutable_t_map_sensor() = proto::TransformToProto(*frame.T_map_sensor);
   if (frame.gnss) {
     out->mutable_gnss()->set_lat_deg(frame.gnss->position.lat_deg);
     out->mutable_gnss()->set_lon_deg(frame.gnss->position.lon_deg);

@@ -85,11 +85,13 @@ Status IngestHub::ReplayRecord(MapHandle& handle, const storage::LogRecord& reco
     q = *found;
     q->next_position = std::max(q->next_position, record.position + 1);
   }
-  return Integrate(*q, record.position, record.frame.robot_id, frame);
+  StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(frame, options_.limits);
+  if (!decoded.ok()) return decoded.status();
+  return Integrate(*q, record.position, record.frame.robot_id, *decoded);
 }
 
 void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
-                        std::shared_ptr<const v1::ScanFrame> frame) {
+                        std::shared_ptr<const pipeline::IngestFrame> frame) {
   {
     std::lock_guard lock(mutex_);
     StatusOr<MapQueue*> q = QueueFor(map);
@@ -138,7 +140,7 @@ void IngestHub::RunWorker(MapQueue* q) {
     if (in_order) {
       if (Status s = Integrate(*q, next.position, next.robot_id, *next.frame); !s.ok()) {
         spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
-                      next.robot_id, next.frame->seq(), next.position, s.ToString());
+                      next.robot_id, next.frame->seq, next.position, s.ToString());
       }
     }
     lock.lock();
@@ -146,19 +148,17 @@ void IngestHub::RunWorker(MapQueue* q) {
 }
 
 Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
-                            const v1::ScanFrame& frame) {
-  StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(frame, options_.limits);
-  if (!decoded.ok()) return decoded.status();
+                            const pipeline::IngestFrame& frame) {
   auto& robot = q.robots[robot_id];
   if (!robot) {
     StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made = pipeline::RobotPipeline::Create(robot_id, options_.dynamics);
     if (!made.ok()) return made.status();
     robot = std::move(*made);
   }
-  StatusOr<pipeline::FrameResult> result = robot->Process(*decoded, q.map->map(), options_.commit_threads);
+  StatusOr<pipeline::FrameResult> result = robot->Process(frame, q.map->map(), options_.commit_threads);
   if (!result.ok()) return result.status();
   runtime_.OnIntegrated(q.map->info().map_id, result->integration.scan, position);
-  PublishPose(RobotPose{robot_id, q.map->info().map_id, decoded->seq, decoded->timestamp_s, result->pose});
+  PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result->pose});
   return Status::Ok();
 }
 

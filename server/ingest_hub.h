@@ -68,7 +68,7 @@ class IngestHub {
   // Called from the scan log's `done` callback of a durable, new frame: queues it for its map's
   // integrator. Never blocks.
   void Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
-               std::shared_ptr<const v1::ScanFrame> frame);
+               std::shared_ptr<const pipeline::IngestFrame> frame);
   // Blocks while the map has max_pending_frames queued, until `give_up()` (checked every 100 ms)
   // or Stop.
   void WaitForRoom(const std::string& map_id, const std::function<bool()>& give_up);
@@ -89,7 +89,7 @@ class IngestHub {
   struct Pending {
     storage::LogPosition position;
     std::string robot_id;
-    std::shared_ptr<const v1::ScanFrame> frame;
+    std::shared_ptr<const pipeline::IngestFrame> frame;
   };
   struct MapQueue {
     std::shared_ptr<MapHandle> map;
@@ -100,7 +100,7 @@ class IngestHub {
   };
 
   Status Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
-                   const v1::ScanFrame& frame);
+                   const pipeline::IngestFrame& frame);
   void RunWorker(MapQueue* q);
   StatusOr<MapQueue*> QueueFor(const std::shared_ptr<MapHandle>& map);  // mutex_ held
   void PublishPose(const RobotPose& pose);

@@ -140,12 +140,14 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
       continue;
     }
     const uint64_t seq = request.frame().seq();
-    if (StatusOr<pipeline::IngestFrame> valid = pipeline::DecodeScanFrame(request.frame(), limits); !valid.ok()) {
-      writer->Push(AckOf(seq, false, false, valid.status().message()));
+    StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(request.frame(), limits);
+    if (!decoded.ok()) {
+      writer->Push(AckOf(seq, false, false, decoded.status().message()));
       continue;
     }
-    auto frame = std::make_shared<v1::ScanFrame>(std::move(*request.mutable_frame()));
-    std::string bytes = frame->SerializeAsString();
+    // The log keeps the wire bytes; the integrator gets the frame decoded once, here.
+    std::string bytes = request.frame().SerializeAsString();
+    auto frame = std::make_shared<const pipeline::IngestFrame>(std::move(*decoded));
     outstanding.Add();
     runtime_->scan_log().Append(
         map_id, storage::FrameId{robot_id, seq}, std::move(bytes),

@@ -7,6 +7,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "tests/testdata/testdata.h"
+
 namespace {
 
 using nlohmann::json;
@@ -18,17 +20,7 @@ std::string MapevalPath() {
 
 // stdout of `command`, and its exit status.
 std::string RunCommand(const std::string& command, int* status) {
-  std::string out;
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) {
-    *status = -1;
-    return out;
-  }
-  std::array<char, 4096> buffer{};
-  size_t n;
-  while ((n = fread(buffer.data(), 1, buffer.size(), pipe)) > 0) out.append(buffer.data(), n);
-  *status = pclose(pipe);
-  return out;
+  return mapserver::testdata::RunShellCommand(command, status);
 }
 
 void ExpectTable(const json& t, const std::string& what) {

@@ -2,6 +2,8 @@
 
 #include <stdlib.h>
 
+#include <array>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <system_error>
@@ -70,6 +72,20 @@ StatusOr<std::string> ReadFile(const std::string& path) { return readers::ReadFi
 
 Status WriteFile(const std::string& path, std::string_view content) {
   return readers::WriteStringToFile(path, content);
+}
+
+std::string RunShellCommand(const std::string& command, int* status) {
+  std::string out;
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) {
+    *status = -1;
+    return out;
+  }
+  std::array<char, 4096> buffer{};
+  size_t n;
+  while ((n = fread(buffer.data(), 1, buffer.size(), pipe)) > 0) out.append(buffer.data(), n);
+  *status = pclose(pipe);
+  return out;
 }
 
 }  // namespace mapserver::testdata

@@ -47,4 +47,8 @@ Status WriteTruncatedCopy(const std::string& src, const std::string& dst, uint64
 StatusOr<std::string> ReadFile(const std::string& path);
 Status WriteFile(const std::string& path, std::string_view content);
 
+// Runs `command` through the shell and returns its stdout; *status is pclose's wait status
+// (0 for a clean exit, -1 when the shell could not start). Append " 2>&1" to capture stderr.
+std::string RunShellCommand(const std::string& command, int* status);
+
 }  // namespace mapserver::testdata

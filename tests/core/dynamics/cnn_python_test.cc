@@ -32,13 +32,9 @@ std::string KittiTracking() { return testdata::DataPath("kitti-tracking-0000"); 
 
 // Runs `command` (stderr folded into stdout); returns the exit status and fills *output.
 int RunCommand(const std::string& command, std::string* output) {
-  output->clear();
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) return -1;
-  std::array<char, 4096> buffer{};
-  size_t n;
-  while ((n = fread(buffer.data(), 1, buffer.size(), pipe)) > 0) output->append(buffer.data(), n);
-  return pclose(pipe);
+  int status = 0;
+  *output = testdata::RunShellCommand(command + " 2>&1", &status);
+  return status;
 }
 
 // The scans [first, first + count) of kitti-tracking-0000 with the motion prior over them in time

@@ -20,17 +20,7 @@ std::string ToolPath() {
 }
 
 std::string RunCommand(const std::string& command, int* status) {
-  std::string out;
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) {
-    *status = -1;
-    return out;
-  }
-  std::array<char, 4096> buffer{};
-  size_t n;
-  while ((n = fread(buffer.data(), 1, buffer.size(), pipe)) > 0) out.append(buffer.data(), n);
-  *status = pclose(pipe);
-  return out;
+  return testdata::RunShellCommand(command, status);
 }
 
 TEST(TrainDynamicsForestSmokeTest, TwoScansThreeTreesWriteLoadableModels) {
