@@ -6,3 +6,5 @@ mapserver_library(mapserver_core SOURCES
 target_link_libraries(mapserver_core PUBLIC Eigen3::Eigen)
 add_subdirectory(mapping)
 add_subdirectory(dynamics)
+add_subdirectory(localization)
+add_subdirectory(planning)

@@ -2,3 +2,5 @@ mapserver_test(core_types_test SOURCES status_test.cc dynamic_probabilities_test
 add_subdirectory(geometry)
 add_subdirectory(mapping)
 add_subdirectory(dynamics)
+add_subdirectory(localization)
+add_subdirectory(planning)
