@@ -19,8 +19,13 @@ packages=(
   libopencv-dev
   # CNN training (PyTorch CPU, exported to ONNX; never needed at run time)
   python3-torch python3-numpy
+  # OSM localization and routing: libosmium (header-only; XML via expat, PBF via protozero/zlib),
+  # GeographicLib (LocalCartesian projection)
+  libosmium2-dev libprotozero-dev libexpat1-dev zlib1g-dev libbz2-dev libgeographiclib-dev
   # tests (GoogleTest; GTest's CMake config also expects GoogleMock)
   libgtest-dev libgmock-dev
+  # web viewer: build (node, npm from the registry mirror) and browser tests (headless chromium)
+  nodejs chromium  # nodejs (NodeSource 20 on this image) ships npm; Debian's npm package conflicts with it
 )
 
 missing=()
@@ -30,8 +35,14 @@ for p in "${packages[@]}"; do
   fi
 done
 
+install_web_deps() {
+  # The web viewer's npm packages, locked by web/package-lock.json.
+  if [ -f "$(dirname "$0")/install-web-deps.sh" ]; then bash "$(dirname "$0")/install-web-deps.sh"; fi
+}
+
 if [ ${#missing[@]} -eq 0 ]; then
   echo "install-deps: all ${#packages[@]} packages present"
+  install_web_deps
   exit 0
 fi
 
@@ -41,3 +52,4 @@ echo "install-deps: installing ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -q
 $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
+install_web_deps
