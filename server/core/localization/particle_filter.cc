@@ -1,0 +1,361 @@
+#include "server/core/localization/particle_filter.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <string>
+
+namespace mapserver::localization {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+double WrapAngle(double a) {
+  a = std::fmod(a + kPi, 2.0 * kPi);
+  if (a < 0.0) a += 2.0 * kPi;
+  return a - kPi;
+}
+
+bool Finite(const Pose2d& p) { return std::isfinite(p.x_m) && std::isfinite(p.y_m) && std::isfinite(p.yaw_rad); }
+
+// Composes a pose with a motion in its own frame.
+Pose2d Compose(const Pose2d& a, double dx, double dy, double dyaw) {
+  const double c = std::cos(a.yaw_rad), s = std::sin(a.yaw_rad);
+  return {a.x_m + c * dx - s * dy, a.y_m + s * dx + c * dy, WrapAngle(a.yaw_rad + dyaw)};
+}
+
+}  // namespace
+
+std::string_view LocalizerMethodName(LocalizerMethod method) {
+  switch (method) {
+    case LocalizerMethod::kRoadClassification: return "ours";
+    case LocalizerMethod::kDist2Street: return "dist2street";
+    case LocalizerMethod::kChamferPath: return "chamfer";
+  }
+  return "unknown";
+}
+
+StatusOr<LocalizerMethod> ParseLocalizerMethod(std::string_view name) {
+  if (name == "ours") return LocalizerMethod::kRoadClassification;
+  if (name == "dist2street") return LocalizerMethod::kDist2Street;
+  if (name == "chamfer") return LocalizerMethod::kChamferPath;
+  return InvalidArgumentError("method: expected ours, dist2street or chamfer, got " + std::string(name));
+}
+
+double EffectiveParticles(std::span<const double> weights) {
+  double sum_sq = 0.0;
+  for (double w : weights) sum_sq += w * w;
+  return sum_sq > 0.0 ? 1.0 / sum_sq : 0.0;
+}
+
+std::vector<uint32_t> StochasticUniversalSample(std::span<const double> weights, size_t n, double u0) {
+  std::vector<uint32_t> out;
+  if (weights.empty() || n == 0) return out;
+  out.reserve(n);
+  const double step = 1.0 / static_cast<double>(n);
+  double cumulative = weights[0];
+  size_t i = 0;
+  for (size_t k = 0; k < n; ++k) {
+    const double pointer = u0 + static_cast<double>(k) * step;
+    while (pointer > cumulative && i + 1 < weights.size()) cumulative += weights[++i];
+    out.push_back(static_cast<uint32_t>(i));
+  }
+  return out;
+}
+
+PreparedScan RoadSensorModel::Prepare(const ClassifiedGrid& grid, std::mt19937_64* rng) const {
+  PreparedScan s;
+  const size_t total = grid.cells.size();
+  std::vector<uint32_t> use(total);
+  std::iota(use.begin(), use.end(), 0u);
+  if (params_.max_cells > 0 && total > params_.max_cells) {
+    // Partial Fisher-Yates: a uniform random subset of max_cells cells.
+    for (size_t k = 0; k < params_.max_cells; ++k) {
+      std::uniform_int_distribution<size_t> pick(k, total - 1);
+      std::swap(use[k], use[pick(*rng)]);
+    }
+    use.resize(params_.max_cells);
+    s.scale = static_cast<double>(total) / static_cast<double>(params_.max_cells);
+  }
+  const double inv_res = 1.0 / field_->resolution_m();
+  for (uint32_t i : use) {
+    const RoadCell& c = grid.cells[i];
+    const float u = static_cast<float>(c.center_base.x() * inv_res);
+    const float v = static_cast<float>(c.center_base.y() * inv_res);
+    if (c.is_road()) {
+      s.road_u.push_back(u);
+      s.road_v.push_back(v);
+    } else {
+      s.nonroad_u.push_back(u);
+      s.nonroad_v.push_back(v);
+    }
+  }
+  return s;
+}
+
+double RoadSensorModel::LogLikelihood(const Pose2d& T_map_base, const PreparedScan& scan) const {
+  const float* dist = field_->data();
+  const int w = field_->width(), h = field_->height();
+  const float inv_res = static_cast<float>(1.0 / field_->resolution_m());
+  const float d = static_cast<float>(params_.max_dist_m);
+  const float gx = static_cast<float>((T_map_base.x_m - field_->origin_map().x())) * inv_res;
+  const float gy = static_cast<float>((T_map_base.y_m - field_->origin_map().y())) * inv_res;
+  const float c = static_cast<float>(std::cos(T_map_base.yaw_rad));
+  const float s = static_cast<float>(std::sin(T_map_base.yaw_rad));
+  const float wf = static_cast<float>(w), hf = static_cast<float>(h);
+  // min(d, dist) of one cell; cells outside the raster count as far from every road.
+  auto clamped = [&](float u, float v) {
+    const float fx = gx + c * u - s * v;
+    const float fy = gy + s * u + c * v;
+    if (!(fx >= 0.f && fy >= 0.f && fx < wf && fy < hf)) return d;
+    const float dd = dist[static_cast<size_t>(static_cast<int>(fy)) * static_cast<size_t>(w) +
+                          static_cast<size_t>(static_cast<int>(fx))];
+    return std::min(d, dd);
+  };
+  float road = 0.f;
+  for (size_t i = 0; i < scan.road_u.size(); ++i) {
+    const float e = clamped(scan.road_u[i], scan.road_v[i]);  // eq. 3.5
+    road += e * e;
+  }
+  float nonroad = 0.f;
+  for (size_t i = 0; i < scan.nonroad_u.size(); ++i) {
+    const float e = d - clamped(scan.nonroad_u[i], scan.nonroad_v[i]);  // eq. 3.6
+    nonroad += e * e;
+  }
+  // eq. 3.7
+  return -scan.scale * (params_.road_coeff * static_cast<double>(road) +
+                        params_.nonroad_coeff * static_cast<double>(nonroad));
+}
+
+ParticleFilter::ParticleFilter(LocalizerMethod method, std::shared_ptr<const DistanceField> field,
+                               const ParticleFilterOptions& o)
+    : method_(method), field_(std::move(field)), options_(o), sensor_(field_.get(), o.sensor) {}
+
+StatusOr<std::unique_ptr<ParticleFilter>> ParticleFilter::Create(LocalizerMethod method,
+                                                                 std::shared_ptr<const DistanceField> field,
+                                                                 const ParticleFilterOptions& o) {
+  if (field == nullptr || field->empty()) return InvalidArgumentError("field: a built distance field is required");
+  if (!(o.sensor.max_dist_m > 0.0)) return InvalidArgumentError("sensor.max_dist_m: must be > 0");
+  if (!(o.sensor.road_coeff >= 0.0) || !(o.sensor.nonroad_coeff >= 0.0)) {
+    return InvalidArgumentError("sensor.road_coeff / nonroad_coeff: must be >= 0");
+  }
+  if (!(o.dist2street_sigma_m > 0.0)) return InvalidArgumentError("dist2street_sigma_m: must be > 0");
+  if (!(o.chamfer_sigma_m > 0.0)) return InvalidArgumentError("chamfer_sigma_m: must be > 0");
+  if (!(o.chamfer_spacing_m > 0.0) || !(o.chamfer_window_m >= o.chamfer_spacing_m)) {
+    return InvalidArgumentError("chamfer_spacing_m / chamfer_window_m: need 0 < spacing <= window");
+  }
+  if (o.tracking_particles == 0 || o.global_particles == 0) {
+    return InvalidArgumentError("tracking_particles / global_particles: must be > 0");
+  }
+  if (!(o.resample_neff_fraction > 0.0 && o.resample_neff_fraction <= 1.0)) {
+    return InvalidArgumentError("resample_neff_fraction: must be in (0, 1]");
+  }
+  const MotionNoise& m = o.motion;
+  for (double v : {m.forward_per_m, m.lateral_per_m, m.yaw_per_rad, m.yaw_per_m, m.min_xy_m, m.min_yaw_rad}) {
+    if (!(v >= 0.0)) return InvalidArgumentError("motion: noise parameters must be >= 0");
+  }
+  return std::unique_ptr<ParticleFilter>(new ParticleFilter(method, std::move(field), o));
+}
+
+StatusOr<std::unique_ptr<Localizer>> MakeLocalizer(LocalizerMethod method, std::shared_ptr<const DistanceField> field,
+                                                   const ParticleFilterOptions& options) {
+  StatusOr<std::unique_ptr<ParticleFilter>> pf = ParticleFilter::Create(method, std::move(field), options);
+  if (!pf.ok()) return pf.status();
+  return std::unique_ptr<Localizer>(std::move(*pf));
+}
+
+Status ParticleFilter::Init(const LocalizerInit& init) {
+  if (!Finite(init.pose)) return InvalidArgumentError("pose: must be finite");
+  const bool global = init.mode == InitMode::kGlobal;
+  const size_t n = init.num_particles > 0 ? init.num_particles
+                                          : (global ? options_.global_particles : options_.tracking_particles);
+  const double sigma_xy = init.sigma_xy_m >= 0.0 ? init.sigma_xy_m : options_.tracking_sigma_xy_m;
+  const double sigma_yaw = init.sigma_yaw_rad >= 0.0 ? init.sigma_yaw_rad : options_.tracking_sigma_yaw_rad;
+  const double radius = init.radius_m >= 0.0 ? init.radius_m : options_.global_radius_m;
+  if (!std::isfinite(sigma_xy) || !std::isfinite(sigma_yaw) || !std::isfinite(radius)) {
+    return InvalidArgumentError("sigma_xy_m / sigma_yaw_rad / radius_m: must be finite");
+  }
+  rng_.seed(init.seed);
+  x_.resize(n);
+  y_.resize(n);
+  yaw_.resize(n);
+  log_w_.assign(n, 0.0);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  std::uniform_real_distribution<double> uniform(0.0, 1.0);
+  for (size_t i = 0; i < n; ++i) {
+    if (global) {
+      // Uniform over the disc: radius ∝ sqrt(u).
+      const double r = radius * std::sqrt(uniform(rng_));
+      const double a = 2.0 * kPi * uniform(rng_);
+      x_[i] = init.pose.x_m + r * std::cos(a);
+      y_[i] = init.pose.y_m + r * std::sin(a);
+      yaw_[i] = WrapAngle(2.0 * kPi * uniform(rng_));
+    } else {
+      x_[i] = init.pose.x_m + sigma_xy * normal(rng_);
+      y_[i] = init.pose.y_m + sigma_xy * normal(rng_);
+      yaw_[i] = WrapAngle(init.pose.yaw_rad + sigma_yaw * normal(rng_));
+    }
+  }
+  path_odom_.clear();
+  path_odom_.push_back(Eigen::Vector2d::Zero());
+  T_odom_base_ = Pose2d{};
+  since_path_point_m_ = 0.0;
+  resample_count_ = 0;
+  initialized_ = true;
+  return Status::Ok();
+}
+
+Status ParticleFilter::Predict(const OdometryDelta& u) {
+  if (!initialized_) return FailedPreconditionError("Predict before Init");
+  if (!std::isfinite(u.dx_m) || !std::isfinite(u.dy_m) || !std::isfinite(u.dyaw_rad)) {
+    return InvalidArgumentError("odometry: dx_m, dy_m, dyaw_rad must be finite");
+  }
+  const MotionNoise& m = options_.motion;
+  const double dist = std::hypot(u.dx_m, u.dy_m);
+  const double s_fwd = std::max(m.min_xy_m, m.forward_per_m * dist);
+  const double s_lat = std::max(m.min_xy_m, m.lateral_per_m * dist);
+  const double s_yaw = std::max(m.min_yaw_rad, m.yaw_per_rad * std::abs(u.dyaw_rad) + m.yaw_per_m * dist);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  for (size_t i = 0; i < x_.size(); ++i) {
+    const double dx = u.dx_m + s_fwd * normal(rng_);
+    const double dy = u.dy_m + s_lat * normal(rng_);
+    // Half the rotation before the translation, half after (midpoint integration).
+    const double dyaw = u.dyaw_rad + s_yaw * normal(rng_);
+    const double mid = yaw_[i] + 0.5 * dyaw;
+    const double c = std::cos(mid), s = std::sin(mid);
+    x_[i] += c * dx - s * dy;
+    y_[i] += s * dx + c * dy;
+    yaw_[i] = WrapAngle(yaw_[i] + dyaw);
+  }
+  T_odom_base_ = Compose(T_odom_base_, u.dx_m, u.dy_m, u.dyaw_rad);
+  since_path_point_m_ += dist;
+  if (since_path_point_m_ >= options_.chamfer_spacing_m) {
+    path_odom_.emplace_back(T_odom_base_.x_m, T_odom_base_.y_m);
+    since_path_point_m_ = 0.0;
+    const size_t keep = static_cast<size_t>(options_.chamfer_window_m / options_.chamfer_spacing_m) + 1;
+    if (path_odom_.size() > keep) path_odom_.erase(path_odom_.begin(), path_odom_.end() - static_cast<std::ptrdiff_t>(keep));
+  }
+  return Status::Ok();
+}
+
+Status ParticleFilter::Update(const ClassifiedGrid& grid) {
+  if (!initialized_) return FailedPreconditionError("Update before Init");
+  const size_t n = x_.size();
+  switch (method_) {
+    case LocalizerMethod::kRoadClassification: {
+      if (!(grid.cell_size_m > 0.0)) return InvalidArgumentError("grid.cell_size_m: must be > 0");
+      for (const RoadCell& c : grid.cells) {
+        if (!c.center_base.allFinite() || !std::isfinite(c.p_road)) {
+          return InvalidArgumentError("grid.cells: center_base and p_road must be finite");
+        }
+      }
+      if (grid.cells.empty()) return Status::Ok();  // nothing observed: no information
+      const PreparedScan scan = sensor_.Prepare(grid, &rng_);
+      for (size_t i = 0; i < n; ++i) log_w_[i] += sensor_.LogLikelihood({x_[i], y_[i], yaw_[i]}, scan);
+      break;
+    }
+    case LocalizerMethod::kDist2Street: {
+      const double inv_sigma = 1.0 / options_.dist2street_sigma_m;
+      for (size_t i = 0; i < n; ++i) {
+        log_w_[i] -= inv_sigma * static_cast<double>(field_->NearestM({x_[i], y_[i]}));
+      }
+      break;
+    }
+    case LocalizerMethod::kChamferPath: {
+      // Path points relative to the current odometry pose (base frame), then per particle.
+      const double c0 = std::cos(T_odom_base_.yaw_rad), s0 = std::sin(T_odom_base_.yaw_rad);
+      std::vector<Eigen::Vector2d> path_base;
+      path_base.reserve(path_odom_.size() + 1);
+      path_base.emplace_back(0.0, 0.0);
+      for (const Eigen::Vector2d& p : path_odom_) {
+        const double dx = p.x() - T_odom_base_.x_m, dy = p.y() - T_odom_base_.y_m;
+        path_base.emplace_back(c0 * dx + s0 * dy, -s0 * dx + c0 * dy);
+      }
+      const double inv = 1.0 / (options_.chamfer_sigma_m * static_cast<double>(path_base.size()));
+      for (size_t i = 0; i < n; ++i) {
+        const double c = std::cos(yaw_[i]), s = std::sin(yaw_[i]);
+        double sum = 0.0;
+        for (const Eigen::Vector2d& q : path_base) {
+          sum += static_cast<double>(
+              field_->NearestM({x_[i] + c * q.x() - s * q.y(), y_[i] + s * q.x() + c * q.y()}));
+        }
+        log_w_[i] -= sum * inv;
+      }
+      break;
+    }
+  }
+  NormalizeLogWeights();
+  const std::vector<double> w = NormalizedWeights();
+  if (EffectiveParticles(w) < options_.resample_neff_fraction * static_cast<double>(n)) {
+    const size_t target = options_.shrink_when_converged && n > options_.tracking_particles && ConvergedSpread()
+                              ? options_.tracking_particles
+                              : n;
+    Resample(target);
+  }
+  return Status::Ok();
+}
+
+void ParticleFilter::NormalizeLogWeights() {
+  const double mx = *std::max_element(log_w_.begin(), log_w_.end());
+  for (double& l : log_w_) l -= mx;
+}
+
+std::vector<double> ParticleFilter::NormalizedWeights() const {
+  std::vector<double> w(log_w_.size());
+  double sum = 0.0;
+  const double mx = log_w_.empty() ? 0.0 : *std::max_element(log_w_.begin(), log_w_.end());
+  for (size_t i = 0; i < w.size(); ++i) sum += (w[i] = std::exp(log_w_[i] - mx));
+  for (double& v : w) v /= sum;
+  return w;
+}
+
+void ParticleFilter::Resample(size_t n) {
+  const std::vector<double> w = NormalizedWeights();
+  std::uniform_real_distribution<double> u(0.0, 1.0 / static_cast<double>(n));
+  const std::vector<uint32_t> idx = StochasticUniversalSample(w, n, u(rng_));
+  std::vector<double> nx(n), ny(n), nyaw(n);
+  for (size_t k = 0; k < n; ++k) {
+    nx[k] = x_[idx[k]];
+    ny[k] = y_[idx[k]];
+    nyaw[k] = yaw_[idx[k]];
+  }
+  x_ = std::move(nx);
+  y_ = std::move(ny);
+  yaw_ = std::move(nyaw);
+  log_w_.assign(n, 0.0);
+  ++resample_count_;
+}
+
+bool ParticleFilter::ConvergedSpread() const {
+  StatusOr<PoseEstimate> e = Estimate();
+  return e.ok() && e->converged;
+}
+
+StatusOr<PoseEstimate> ParticleFilter::Estimate() const {
+  if (!initialized_) return FailedPreconditionError("Estimate before Init");
+  const std::vector<double> w = NormalizedWeights();
+  PoseEstimate e;
+  double mx = 0.0, my = 0.0, sc = 0.0, ss = 0.0;
+  for (size_t i = 0; i < w.size(); ++i) {
+    mx += w[i] * x_[i];
+    my += w[i] * y_[i];
+    sc += w[i] * std::cos(yaw_[i]);
+    ss += w[i] * std::sin(yaw_[i]);
+  }
+  const double myaw = std::atan2(ss, sc);
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (size_t i = 0; i < w.size(); ++i) {
+    const Eigen::Vector3d d(x_[i] - mx, y_[i] - my, WrapAngle(yaw_[i] - myaw));
+    cov += w[i] * d * d.transpose();
+  }
+  e.T_map_base = {mx, my, myaw};
+  e.covariance = cov;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(cov.topLeftCorner<2, 2>());
+  e.converged = std::sqrt(std::max(0.0, eig.eigenvalues().maxCoeff())) < options_.converged_std_m;
+  e.num_particles = w.size();
+  e.n_eff = EffectiveParticles(w);
+  return e;
+}
+
+}  // namespace mapserver::localization

@@ -1,0 +1,158 @@
+// Monte Carlo localization on a road network (thesis ch. 3.3): particles (x, y, yaw) in the map
+// frame, an odometry motion model, resampling only when N_eff < N·fraction (eq. 3.1, fraction 1/2)
+// by stochastic universal sampling, and one of three weightings:
+//   kRoadClassification ("ours", eq. 3.3–3.7): classified cells against the distance field;
+//   kDist2Street (ch. 3.5.1): w = exp(−dist(particle, road) / σ);
+//   kChamferPath ("OpenSlamLike", ch. 3.5.2): the recent odometry path, ending at the particle,
+//       scored by its mean distance to the roads (a chamfer match).
+// Speed: the grid's cell offsets are computed once per update in raster units and looked up in
+// the distance field raster directly (nearest cell); a grid with more than
+// SensorModelParams::max_cells cells is randomly subsampled per update and its log-likelihood
+// scaled by cells/used, so the weighting keeps its magnitude.
+// Thread-safety: a ParticleFilter is not thread-safe (one per robot); the DistanceField it holds
+// is shared read-only.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <span>
+#include <string_view>
+#include <vector>
+
+#include "server/core/localization/classified_grid.h"
+#include "server/core/localization/distance_field.h"
+#include "server/core/localization/localizer.h"
+#include "server/core/status.h"
+
+namespace mapserver::localization {
+
+// Odometry motion model: per step the measured delta plus zero-mean Gaussian noise with these
+// standard deviations (proportional to the travelled distance / rotation, plus a floor).
+struct MotionNoise {
+  double forward_per_m = 0.10;     // σ of the forward motion per metre travelled
+  double lateral_per_m = 0.05;     // σ of the sideways motion per metre travelled
+  double yaw_per_rad = 0.05;       // σ of the rotation per radian turned
+  double yaw_per_m = 0.005;        // σ of the rotation per metre travelled [rad/m]
+  double min_xy_m = 0.05;          // floors per step
+  double min_yaw_rad = 0.005;
+};
+
+// Sensor model of eq. 3.3–3.7. The log-likelihood of a scan at a pose is
+//   −road_coeff · Σ_road min(d, dist)² − nonroad_coeff · Σ_nonroad (d − min(d, dist))²,
+// i.e. road_coeff = 1/σ1², nonroad_coeff = 1/σ2² of eq. 3.7.
+// Note: the thesis prints 1/σ1 = 0.0003 and 1/σ2 = 0.00015 (ch. 3.5.3) and says that larger σ
+// make the distribution more peaked, i.e. its σ multiplies the squared error; we read its numbers
+// as these coefficients of the squared error (eq. 3.7 with 1/σ² = 0.0003 would be ~1e-7).
+struct SensorModelParams {
+  double max_dist_m = 10.0;     // d
+  double road_coeff = 0.003;     // 1/σ1² [1/m²]
+  double nonroad_coeff = 0.0015; // 1/σ2² [1/m²]
+  size_t max_cells = 256;       // subsample larger grids per update (0: use every cell)
+};
+
+struct ParticleFilterOptions {
+  MotionNoise motion;
+  SensorModelParams sensor;
+  double dist2street_sigma_m = 10.0;  // Dist2Street: w = exp(−dist / σ) per update
+  double chamfer_sigma_m = 5.0;       // chamfer: w = exp(−mean path distance / σ) per update
+  double chamfer_window_m = 100.0;    // odometry path kept for the chamfer match
+  double chamfer_spacing_m = 2.0;     // path point spacing
+  size_t tracking_particles = 2000;
+  size_t global_particles = 20000;
+  double tracking_sigma_xy_m = 20.0;
+  double tracking_sigma_yaw_rad = 0.15;
+  double global_radius_m = 250.0;
+  double resample_neff_fraction = 0.5;  // resample when N_eff < N · this (eq. 3.1: 1/2)
+  double converged_std_m = 3.0;         // PoseEstimate::converged bound
+  // Once converged, resampling draws only tracking_particles (a global start shrinks to the
+  // tracking size instead of paying for 20000 particles all the way).
+  bool shrink_when_converged = true;
+};
+
+enum class LocalizerMethod { kRoadClassification, kDist2Street, kChamferPath };
+
+// "ours", "dist2street", "chamfer".
+std::string_view LocalizerMethodName(LocalizerMethod method);
+StatusOr<LocalizerMethod> ParseLocalizerMethod(std::string_view name);
+
+// N_eff = 1 / Σ w² (eq. 3.1) of normalised weights.
+double EffectiveParticles(std::span<const double> weights);
+
+// Stochastic universal sampling: n indices drawn from the normalised `weights` with one random
+// offset u0 ∈ [0, 1/n) and n equally spaced pointers. Every particle with weight ≥ 1/n is drawn
+// at least once (floor(n·w) or more times).
+std::vector<uint32_t> StochasticUniversalSample(std::span<const double> weights, size_t n, double u0);
+
+// A classified grid prepared for many poses: offsets in raster units, split by class.
+struct PreparedScan {
+  std::vector<float> road_u, road_v;        // cell centres in the base frame / resolution
+  std::vector<float> nonroad_u, nonroad_v;
+  double scale = 1.0;                       // cells / used (subsampling)
+};
+
+class RoadSensorModel {
+ public:
+  // `field` must outlive the model.
+  RoadSensorModel(const DistanceField* field, const SensorModelParams& params) : field_(field), params_(params) {}
+
+  // Uses every cell when max_cells is 0 or the grid is small; otherwise max_cells random ones.
+  PreparedScan Prepare(const ClassifiedGrid& grid, std::mt19937_64* rng) const;
+  // Log-likelihood of eq. 3.7 (up to a constant) of the scan at T_map_base.
+  double LogLikelihood(const Pose2d& T_map_base, const PreparedScan& scan) const;
+
+ private:
+  const DistanceField* field_;
+  SensorModelParams params_;
+};
+
+class ParticleFilter final : public Localizer {
+ public:
+  // Errors: INVALID_ARGUMENT for a missing/empty field or non-positive options.
+  static StatusOr<std::unique_ptr<ParticleFilter>> Create(LocalizerMethod method,
+                                                          std::shared_ptr<const DistanceField> field,
+                                                          const ParticleFilterOptions& options = {});
+
+  Status Init(const LocalizerInit& init) override;
+  Status Predict(const OdometryDelta& odometry) override;
+  Status Update(const ClassifiedGrid& grid) override;
+  StatusOr<PoseEstimate> Estimate() const override;
+  std::string_view Name() const override { return LocalizerMethodName(method_); }
+
+  // Read-only views for tests and visualisation.
+  size_t size() const { return x_.size(); }
+  std::span<const double> x_m() const { return x_; }
+  std::span<const double> y_m() const { return y_; }
+  std::span<const double> yaw_rad() const { return yaw_; }
+  std::vector<double> NormalizedWeights() const;
+  size_t resample_count() const { return resample_count_; }
+
+ private:
+  ParticleFilter(LocalizerMethod method, std::shared_ptr<const DistanceField> field, const ParticleFilterOptions& o);
+
+  void Resample(size_t n);
+  void NormalizeLogWeights();
+  bool ConvergedSpread() const;
+
+  LocalizerMethod method_;
+  std::shared_ptr<const DistanceField> field_;
+  ParticleFilterOptions options_;
+  RoadSensorModel sensor_;
+  std::mt19937_64 rng_;
+  bool initialized_ = false;
+  // Particles (structure of arrays) and their log-weights (max normalised to 0).
+  std::vector<double> x_, y_, yaw_, log_w_;
+  size_t resample_count_ = 0;
+  // Odometry path for the chamfer match: points in the odom frame, newest last, and the current
+  // odometry pose T_odom_base.
+  std::vector<Eigen::Vector2d> path_odom_;
+  Pose2d T_odom_base_;
+  double since_path_point_m_ = 0.0;
+};
+
+// The Localizer of `method` (see ParticleFilter::Create).
+StatusOr<std::unique_ptr<Localizer>> MakeLocalizer(LocalizerMethod method, std::shared_ptr<const DistanceField> field,
+                                                   const ParticleFilterOptions& options = {});
+
+}  // namespace mapserver::localization
