@@ -1,3 +1,4 @@
 # Training tools for the dynamics estimators; models/ holds the trained defaults.
 add_subdirectory(forest)
 add_subdirectory(cnn)
+add_subdirectory(road)
