@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
+#include <system_error>
 #include <utility>
 
 namespace mapserver::localization {
@@ -156,6 +158,9 @@ Status RoadClassifier::Save(const std::string& path) const {
 StatusOr<RoadClassifier> RoadClassifier::Load(const std::string& path) {
   const std::string where = "road model '" + path + "'";
   auto impl = std::make_unique<Impl>();
+  std::error_code ec;
+  // Checked first so that OpenCV does not log its own error for a missing file.
+  if (!std::filesystem::is_regular_file(path, ec)) return NotFoundError(where + ": no such file");
   try {
     cv::FileStorage fs;
     if (!fs.open(path, cv::FileStorage::READ)) return NotFoundError(where + ": cannot be opened");
