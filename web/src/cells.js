@@ -1,15 +1,18 @@
 // Cells of a map as instanced boxes, loaded by tile and level of detail as the camera moves.
 //
-// The map's XY plane is cut into square tiles of kTileCells x kTileCells cells (25.6 m at
-// 0.2 m). Each tile in the view frustum is fetched from the region API in the packed binary
-// format (client/packed_cells.h: 32 bytes per cell) at a level of detail chosen by its
-// distance from the camera (lod L merges 2^L cells per axis), and drawn as one InstancedMesh:
-// no object per cell, instance matrices and colours written straight into typed arrays.
-// Tiles outside the view are hidden and kept as a cache up to a cell budget.
+// Tiles form a quadtree over the map's XY plane: a tile of level L is kTileCells x kTileCells
+// cells of lod L (2^L map cells per axis merged by the server), so its edge is
+// kTileCells * voxel * 2^L (25.6 m at level 0 with 0.2 m cells, 819 m at level 5). Tiles in the
+// view frustum are split while their distance asks for a finer lod; the leaves are fetched from
+// the region API in the packed binary format (client/packed_cells.h, 32 bytes per cell) and
+// each is drawn as one InstancedMesh: no object per cell, instance matrices and colours
+// written straight into typed arrays. A leaf not loaded yet is covered by the loaded tiles it
+// overlaps (its old parent or children) until it arrives; tiles out of view are hidden and kept
+// as a cache up to a cell budget.
 //
-// Live updates: a block change (from the change stream) marks the tile holding the block dirty,
-// and on the first change of a new map version every loaded tile within reach of that scan is
-// marked too; dirty tiles are fetched again (visible ones first) and their mesh is replaced
+// Live updates: a block change (from the change stream) marks the tiles holding the block
+// dirty, and on the first change of a new map version every loaded tile within reach of that
+// scan is marked too; dirty leaves are fetched again (nearest first) and their mesh is replaced
 // when the answer arrives, so what is drawn is always one region answer per tile.
 
 import * as THREE from 'three';
@@ -20,7 +23,7 @@ export const kMaxLod = 5;
 const kFloatsPerCell = 8;           // 32 bytes
 const kMaxConcurrentFetches = 4;
 const kCellBudget = 4_000_000;      // cells kept in memory over all tiles (visible or cached)
-const kMaxTilesConsidered = 900;
+const kMaxTilesConsidered = 600;   // quadtree nodes visited per view update
 const kZRangeM = [-60, 80];         // height of every tile's box (the server clamps to the map)
 
 export const Types = ['static', 'movable', 'moving'];
@@ -68,26 +71,27 @@ export function ramp(t, out) {
 export const kBreakAgeMaxScans = 1000;  // the break-age ramp's far end (log scale)
 
 class Tile {
-  constructor(tx, ty) {
+  constructor(level, tx, ty) {
+    this.level = level;       // = the lod it is fetched at
     this.tx = tx;
     this.ty = ty;
-    this.key = `${tx},${ty}`;
-    this.lod = -1;            // lod of what is drawn (-1: nothing yet)
+    this.key = `${level}/${tx},${ty}`;
     this.version = -1;        // map version of the region answer drawn
     this.dirtyVersion = -1;   // a change at this version is not drawn yet
     this.cells = null;        // {count, f32, u32}
     this.types = null;        // Uint8Array, most likely type per drawn cell
     this.counts = [0, 0, 0];
     this.mesh = null;
-    this.inView = false;
-    this.wantLod = 0;
+    this.leaf = false;        // one of the tiles the current view wants
+    this.shown = false;       // drawn now (a loaded leaf, or a stand-in for unloaded ones)
     this.distance = 0;
-    this.fetch = null;        // {lod, controller, dirty}
+    this.fetch = null;        // {controller, filterKey}
     this.lastSeen = 0;
-    this.zMin = -3;
-    this.zMax = 6;
+    this.zMin = Infinity;
+    this.zMax = -Infinity;
     this.truncated = false;
     this.filterKey = '';
+    this.retryAt = 0;
   }
 }
 
@@ -118,9 +122,11 @@ export class CellLayer {
     this.projView = new THREE.Matrix4();
     this.box = new THREE.Box3();
     this.lastCamera = null;
-    this.frameCounter = 0;
+    this.zMin = Infinity;     // height range of everything loaded (for the frustum tests)
+    this.zMax = -Infinity;
   }
 
+  // Edge of a level-0 tile [m].
   get tileEdgeM() {
     return this.voxelM * kTileCells;
   }
@@ -131,6 +137,8 @@ export class CellLayer {
 
   setMap(info) {
     this.clear();
+    this.zMin = Infinity;
+    this.zMax = -Infinity;
     this.mapId = info.map_id;
     this.voxelM = info.voxel_size_m || 0.2;
     this.maxRangeM = info.max_range_m || 80;
@@ -164,25 +172,33 @@ export class CellLayer {
     this.onChange();
   }
 
+  tileEdge(level) {
+    return this.tileEdgeM * 2 ** level;
+  }
+
+  tileBox(tile) {
+    const edge = this.tileEdge(tile.level);
+    return [tile.tx * edge, tile.ty * edge, kZRangeM[0], (tile.tx + 1) * edge, (tile.ty + 1) * edge, kZRangeM[1]];
+  }
+
   // --- Live changes ---
 
   // A block (block coordinates: 8 cells per axis) changed at map version `version`.
   blockChanged(bx, by, bz, version) {
-    const blocksPerTile = kTileCells / kBlockCells;
-    const tx = Math.floor(bx / blocksPerTile), ty = Math.floor(by / blocksPerTile);
-    if (version > this.latestVersion) {
-      // A new scan: everything it touched lies within max range of its sensor, which lies
-      // within max range of this block.
-      this.latestVersion = version;
-      const reach = Math.ceil((2 * this.maxRangeM) / this.tileEdgeM) + 1;
-      for (const tile of this.tiles.values()) {
-        if (Math.abs(tile.tx - tx) <= reach && Math.abs(tile.ty - ty) <= reach && tile.version < version) {
-          tile.dirtyVersion = Math.max(tile.dirtyVersion, version);
-        }
-      }
+    const blockEdge = this.voxelM * kBlockCells;
+    const x = (bx + 0.5) * blockEdge, y = (by + 0.5) * blockEdge;
+    const fresh = version > this.latestVersion;
+    if (fresh) this.latestVersion = version;
+    // A new scan touched only cells within max range of its sensor, which lies within max
+    // range of this block: every tile near enough may have changed.
+    const reach = fresh ? 2 * this.maxRangeM : 0;
+    for (const tile of this.tiles.values()) {
+      if (tile.version >= version) continue;
+      const edge = this.tileEdge(tile.level);
+      const dx = Math.max(tile.tx * edge - x, 0, x - (tile.tx + 1) * edge);
+      const dy = Math.max(tile.ty * edge - y, 0, y - (tile.ty + 1) * edge);
+      if (Math.hypot(dx, dy) <= reach) tile.dirtyVersion = Math.max(tile.dirtyVersion, version);
     }
-    const tile = this.tiles.get(`${tx},${ty}`);
-    if (tile && tile.version < version) tile.dirtyVersion = Math.max(tile.dirtyVersion, version);
     this.schedule();
   }
 
@@ -194,58 +210,6 @@ export class CellLayer {
     return Math.max(0, Math.min(kMaxLod, lod));
   }
 
-  // Decides which tiles are in view and at which lod, and starts the fetches that are needed.
-  update(camera) {
-    if (!this.mapId) return;
-    this.lastCamera = camera;
-    this.frameCounter += 1;
-    camera.updateMatrixWorld();
-    this.projView.multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse);
-    this.frustum.setFromProjectionMatrix(this.projView);
-    const edge = this.tileEdgeM;
-    // Tiles around the point under the view's centre, out to a radius that grows with height.
-    const position = camera.position;
-    const target = camera.userData.target || new THREE.Vector3();
-    const spanM = camera.isOrthographicCamera
-      ? Math.max(camera.right - camera.left, camera.top - camera.bottom) / camera.zoom
-      : Math.max(200, position.distanceTo(target) * 4);
-    let radius = Math.ceil(Math.min(spanM, 3000) / edge);
-    while ((2 * radius + 1) ** 2 > kMaxTilesConsidered) radius -= 1;
-    const cx = Math.floor(target.x / edge), cy = Math.floor(target.y / edge);
-    const now = performance.now();
-    const seen = new Set();
-    for (let ty = cy - radius; ty <= cy + radius; ++ty) {
-      for (let tx = cx - radius; tx <= cx + radius; ++tx) {
-        const key = `${tx},${ty}`;
-        let tile = this.tiles.get(key);
-        const zMin = tile ? tile.zMin : -3, zMax = tile ? tile.zMax : 6;
-        this.box.min.set(tx * edge, ty * edge, zMin);
-        this.box.max.set((tx + 1) * edge, (ty + 1) * edge, zMax);
-        if (!this.frustum.intersectsBox(this.box)) continue;
-        if (!tile) {
-          tile = new Tile(tx, ty);
-          this.tiles.set(key, tile);
-        }
-        seen.add(key);
-        // Distance to the nearest point of the tile, so the tile under the camera is lod 0.
-        tile.distance = camera.isOrthographicCamera
-          ? (edge * (camera.right - camera.left)) / camera.zoom / 600
-          : this.box.distanceToPoint(position);
-        tile.wantLod = camera.isOrthographicCamera
-          ? this.desiredLodOrtho(camera)
-          : this.desiredLod(tile.distance);
-        tile.inView = true;
-        tile.lastSeen = now;
-      }
-    }
-    for (const tile of this.tiles.values()) {
-      if (!seen.has(tile.key)) tile.inView = false;
-      if (tile.mesh) tile.mesh.visible = tile.inView;
-    }
-    this.evict();
-    this.schedule();
-  }
-
   // In the top-down view the lod follows the size of a screen pixel in metres.
   desiredLodOrtho(camera) {
     if (this.forcedLod !== null) return this.forcedLod;
@@ -254,10 +218,86 @@ export class CellLayer {
     return Math.max(0, Math.min(kMaxLod, lod));
   }
 
+  // Decides which tiles the view wants (the quadtree's leaves in the frustum), and starts the
+  // fetches that are needed.
+  update(camera) {
+    if (!this.mapId) return;
+    this.lastCamera = camera;
+    camera.updateMatrixWorld();
+    this.projView.multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse);
+    this.frustum.setFromProjectionMatrix(this.projView);
+    const position = camera.position;
+    const target = camera.userData.target || new THREE.Vector3();
+    const ortho = camera.isOrthographicCamera;
+    const orthoLod = ortho ? this.desiredLodOrtho(camera) : 0;
+    // Nothing beyond a few times the viewing distance (the horizon of a tilted view).
+    const maxDistance = ortho ? Infinity : Math.max(150, 3 * position.distanceTo(target));
+    const zMin = Number.isFinite(this.zMin) ? this.zMin : -3, zMax = Number.isFinite(this.zMax) ? this.zMax : 6;
+    const now = performance.now();
+    const leaves = new Set();
+    let visited = 0;
+    const visit = (level, tx, ty) => {
+      visited += 1;
+      const edge = this.tileEdge(level);
+      this.box.min.set(tx * edge, ty * edge, zMin);
+      this.box.max.set((tx + 1) * edge, (ty + 1) * edge, zMax);
+      if (!this.frustum.intersectsBox(this.box)) return;
+      // Distance to the nearest point of the tile, so the tile under the camera is finest.
+      const distance = ortho ? 0 : this.box.distanceToPoint(position);
+      if (distance > maxDistance) return;
+      const want = ortho ? orthoLod : this.desiredLod(distance);
+      if (want < level && visited < kMaxTilesConsidered) {
+        for (let j = 0; j < 2; ++j) for (let i = 0; i < 2; ++i) visit(level - 1, 2 * tx + i, 2 * ty + j);
+        return;
+      }
+      const key = `${level}/${tx},${ty}`;
+      let tile = this.tiles.get(key);
+      if (!tile) {
+        tile = new Tile(level, tx, ty);
+        this.tiles.set(key, tile);
+      }
+      tile.distance = distance;
+      tile.lastSeen = now;
+      leaves.add(tile);
+    };
+    // Roots: the top level's tiles around the point under the view's centre.
+    const rootEdge = this.tileEdge(kMaxLod);
+    const spanM = ortho
+      ? Math.max(camera.right - camera.left, camera.top - camera.bottom) / camera.zoom
+      : Math.min(maxDistance, 6000);
+    const r = Math.min(3, Math.ceil(spanM / rootEdge));
+    const cx = Math.floor(target.x / rootEdge), cy = Math.floor(target.y / rootEdge);
+    for (let ty = cy - r; ty <= cy + r; ++ty) for (let tx = cx - r; tx <= cx + r; ++tx) visit(kMaxLod, tx, ty);
+    for (const tile of this.tiles.values()) tile.leaf = leaves.has(tile);
+    this.updateShown();
+    this.evict();
+    this.schedule();
+  }
+
+  // Loaded leaves are drawn; a leaf not loaded yet is stood in for by the loaded tiles that
+  // overlap it (the parent or children of an earlier view), so that moving never opens holes.
+  updateShown() {
+    const missing = [...this.tiles.values()].filter((t) => t.leaf && !t.cells);
+    for (const tile of this.tiles.values()) {
+      let shown = tile.leaf && tile.cells !== null;
+      if (!tile.leaf && tile.cells && missing.length > 0) {
+        shown = missing.some((m) => this.overlaps(tile, m));
+      }
+      tile.shown = shown;
+      if (tile.mesh) tile.mesh.visible = shown;
+    }
+  }
+
+  overlaps(a, b) {
+    const ea = this.tileEdge(a.level), eb = this.tileEdge(b.level);
+    return a.tx * ea < (b.tx + 1) * eb && b.tx * eb < (a.tx + 1) * ea &&
+      a.ty * ea < (b.ty + 1) * eb && b.ty * eb < (a.ty + 1) * ea;
+  }
+
   needsFetch(tile) {
-    if (tile.fetch) return false;
+    if (!tile.leaf || tile.fetch) return false;
     if (tile.retryAt && performance.now() < tile.retryAt) return false;
-    if (tile.lod !== tile.wantLod) return true;
+    if (!tile.cells) return true;
     if (tile.filterKey !== this.filterKey()) return true;
     return tile.dirtyVersion > tile.version;
   }
@@ -274,17 +314,11 @@ export class CellLayer {
   startFetches() {
     const candidates = [];
     for (const tile of this.tiles.values()) {
-      if (!tile.inView) continue;
-      if (tile.fetch && (tile.fetch.lod !== tile.wantLod || tile.fetch.filterKey !== this.filterKey())) {
-        tile.fetch.controller.abort();
-      }
+      if (tile.fetch && (!tile.leaf || tile.fetch.filterKey !== this.filterKey())) tile.fetch.controller.abort();
       if (this.needsFetch(tile)) candidates.push(tile);
     }
     // Tiles with nothing drawn yet first, nearest first.
-    candidates.sort((a, b) => {
-      const ea = a.lod < 0 ? 0 : 1, eb = b.lod < 0 ? 0 : 1;
-      return ea - eb || a.distance - b.distance;
-    });
+    candidates.sort((a, b) => (a.cells ? 1 : 0) - (b.cells ? 1 : 0) || a.distance - b.distance);
     for (const tile of candidates) {
       if (this.fetchesInFlight >= kMaxConcurrentFetches) break;
       this.fetchTile(tile);
@@ -292,33 +326,31 @@ export class CellLayer {
   }
 
   async fetchTile(tile) {
-    const edge = this.tileEdgeM;
-    const lod = tile.wantLod;
     const filterKey = this.filterKey();
     const controller = new AbortController();
     const mapId = this.mapId;
-    tile.fetch = { lod, controller, filterKey };
+    tile.fetch = { controller, filterKey };
     this.fetchesInFlight += 1;
     this.fetchCount += 1;
-    // Half-open in effect: cell centres never lie on tile edges (they are at odd multiples of
-    // half a cell), so neighbouring tiles never share a cell.
-    const box = [tile.tx * edge, tile.ty * edge, kZRangeM[0], (tile.tx + 1) * edge, (tile.ty + 1) * edge, kZRangeM[1]];
+    // Cell centres never lie on tile edges (they are at odd multiples of half a cell), so
+    // neighbouring tiles never share a cell although the server's box is closed.
     try {
-      const answer = await this.api.region(mapId, box, {
-        lod,
+      const answer = await this.api.region(mapId, this.tileBox(tile), {
+        lod: tile.level,
         minReflectance: this.filter.minReflectance,
         types: this.filter.types,
         signal: controller.signal,
       });
       if (mapId !== this.mapId || this.tiles.get(tile.key) !== tile) return;
       tile.cells = decodePackedCells(answer.buffer);
-      tile.lod = lod;
       tile.version = answer.mapVersion;
       tile.filterKey = filterKey;
       tile.truncated = answer.truncated;
-      tile.cellSizeM = answer.cellSizeM || this.voxelM * 2 ** lod;
+      tile.cellSizeM = answer.cellSizeM || this.voxelM * 2 ** tile.level;
+      tile.retryAt = 0;
       if (answer.mapVersion > this.latestVersion) this.latestVersion = answer.mapVersion;
       this.buildMesh(tile);
+      this.updateShown();
     } catch (error) {
       if (error && error.name === 'AbortError') return;
       this.errors += 1;
@@ -375,16 +407,17 @@ export class CellLayer {
     tile.types = types;
     tile.counts = counts;
     if (count > 0) {
-      tile.zMin = zMin - tile.cellSizeM;
-      tile.zMax = zMax + tile.cellSizeM;
+      tile.zMin = zMin - tile.cellSizeM / 2;
+      tile.zMax = zMax + tile.cellSizeM / 2;
+      this.zMin = Math.min(this.zMin, tile.zMin);
+      this.zMax = Math.max(this.zMax, tile.zMax);
     }
     // Bounds from the tile's box: cheaper than three.js walking a million instances.
-    const edge = this.tileEdgeM;
-    const box = new THREE.Box3(new THREE.Vector3(tile.tx * edge, tile.ty * edge, tile.zMin),
-      new THREE.Vector3((tile.tx + 1) * edge, (tile.ty + 1) * edge, tile.zMax));
+    const edge = this.tileEdge(tile.level);
+    const box = new THREE.Box3(new THREE.Vector3(tile.tx * edge, tile.ty * edge, Math.min(tile.zMin, 0)),
+      new THREE.Vector3((tile.tx + 1) * edge, (tile.ty + 1) * edge, Math.max(tile.zMax, 0)));
     mesh.boundingBox = box;
     mesh.boundingSphere = box.getBoundingSphere(new THREE.Sphere());
-    mesh.visible = tile.inView;
     this.writeColors(tile);
   }
 
@@ -420,14 +453,12 @@ export class CellLayer {
   evict() {
     let total = 0;
     for (const tile of this.tiles.values()) total += tile.cells ? tile.cells.count : 0;
-    if (total <= kCellBudget) {
-      // Forget never-loaded tiles that left the view.
-      for (const [key, tile] of this.tiles) {
-        if (!tile.inView && !tile.cells && !tile.fetch) this.tiles.delete(key);
-      }
-      return;
+    // Forget never-loaded tiles the view does not want any more.
+    for (const [key, tile] of this.tiles) {
+      if (!tile.leaf && !tile.cells && !tile.fetch) this.tiles.delete(key);
     }
-    const hidden = [...this.tiles.values()].filter((t) => !t.inView).sort((a, b) => a.lastSeen - b.lastSeen);
+    if (total <= kCellBudget) return;
+    const hidden = [...this.tiles.values()].filter((t) => !t.leaf && !t.shown).sort((a, b) => a.lastSeen - b.lastSeen);
     for (const tile of hidden) {
       if (total <= kCellBudget) break;
       total -= tile.cells ? tile.cells.count : 0;
@@ -442,40 +473,69 @@ export class CellLayer {
     const counts = { static: 0, movable: 0, moving: 0 };
     const tiles = [];
     let pending = 0;
-    const edge = this.tileEdgeM;
+    let instances = 0;
+    let standIns = 0;
     for (const tile of this.tiles.values()) {
-      if (!tile.inView) continue;
-      if (tile.fetch || this.needsFetch(tile)) pending += 1;
-      if (!tile.mesh || !tile.cells) continue;
+      if (tile.leaf && (tile.fetch || this.needsFetch(tile) || !tile.cells)) pending += 1;
+      if (!tile.shown || !tile.mesh || !tile.cells) continue;
+      if (!tile.leaf) standIns += 1;
+      instances += tile.mesh.visible ? tile.mesh.count : 0;
       counts.static += tile.counts[0];
       counts.movable += tile.counts[1];
       counts.moving += tile.counts[2];
       tiles.push({
         key: tile.key,
-        lod: tile.lod,
+        lod: tile.level,
         version: tile.version,
-        box: [tile.tx * edge, tile.ty * edge, kZRangeM[0], (tile.tx + 1) * edge, (tile.ty + 1) * edge, kZRangeM[1]],
+        box: this.tileBox(tile),
         counts: { static: tile.counts[0], movable: tile.counts[1], moving: tile.counts[2] },
         truncated: tile.truncated,
+        leaf: tile.leaf,
       });
     }
     return {
       mapId: this.mapId,
       drawn: counts,
       total: counts.static + counts.movable + counts.moving,
+      instances,
       tiles,
       pending,
+      standIns,
       fetches: this.fetchCount,
       latestVersion: this.latestVersion,
       filter: { types: [...this.filter.types], minReflectance: this.filter.minReflectance },
-      ready: pending === 0 && this.fetchesInFlight === 0,
+      ready: pending === 0 && standIns === 0 && this.fetchesInFlight === 0,
     };
   }
 
-  // Lowest z of what is drawn (roads and the route are drawn just under it).
+  // The height of the ground under what is drawn: the most crowded 0.25 m layer of the lower
+  // half of the cells (roads, the costmap and the route are drawn there).
   groundZ() {
-    let z = Infinity;
-    for (const tile of this.tiles.values()) if (tile.inView && tile.cells && tile.cells.count > 0) z = Math.min(z, tile.zMin);
-    return Number.isFinite(z) ? z : 0;
+    if (this.groundCache !== undefined && this.groundCacheAt === this.fetchCount) return this.groundCache;
+    const bins = new Map();
+    let zLow = Infinity, zHigh = -Infinity;
+    for (const tile of this.tiles.values()) {
+      if (!tile.shown || !tile.cells) continue;
+      const { count, f32 } = tile.cells;
+      const step = Math.max(1, Math.floor(count / 4000));
+      for (let i = 0; i < count; i += step) {
+        const z = f32[i * kFloatsPerCell + 2];
+        const bin = Math.floor(z / 0.25);
+        bins.set(bin, (bins.get(bin) || 0) + 1);
+        zLow = Math.min(zLow, z);
+        zHigh = Math.max(zHigh, z);
+      }
+    }
+    let best = null, bestCount = 0;
+    const middle = (zLow + zHigh) / 2;
+    for (const [bin, n] of bins) {
+      if (bin * 0.25 <= middle && n > bestCount) {
+        best = bin;
+        bestCount = n;
+      }
+    }
+    this.groundCache = best === null ? 0 : best * 0.25;
+    this.groundCacheAt = this.fetchCount;
+    return this.groundCache;
   }
 }

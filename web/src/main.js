@@ -18,8 +18,21 @@ const state = readHash(window.location.hash);
 // --- Scene ---
 
 const canvas = $('view');
-const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
-renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+// Software WebGL (SwiftShader, llvmpipe: headless browsers, machines without a GPU) renders
+// without multisampling at one pixel per CSS pixel; it is slow enough for that to matter.
+const softwareGl = (() => {
+  try {
+    const gl = document.createElement('canvas').getContext('webgl2');
+    const info = gl && gl.getExtension('WEBGL_debug_renderer_info');
+    const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : '';
+    gl?.getExtension('WEBGL_lose_context')?.loseContext();
+    return /swiftshader|llvmpipe|software/i.test(String(name));
+  } catch {
+    return false;
+  }
+})();
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: !softwareGl });
+renderer.setPixelRatio(softwareGl ? 1 : Math.min(window.devicePixelRatio || 1, 2));
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0xeef1f4);
 scene.add(new THREE.HemisphereLight(0xffffff, 0x556070, 1.6));
@@ -57,10 +70,6 @@ cells.forcedLod = state.lod;
 let mapInfo = null;
 let needsRender = true;
 const notes = new Map();  // key -> text of a visible note (missing endpoints and the like)
-
-function requestRender() {
-  needsRender = true;
-}
 
 // --- Messages ---
 
@@ -131,6 +140,7 @@ function applyCamera(cam) {
   perspective.position.set(cam[0], cam[1], cam[2]);
   controls.target.set(cam[3], cam[4], cam[5]);
   controls.update();
+  if (camera === ortho) syncOrthoFromPerspective();
 }
 
 function syncOrthoFromPerspective() {
@@ -154,7 +164,9 @@ function syncPerspectiveFromOrtho() {
 }
 
 let hashTimer = 0;
+let cameraPlaced = false;  // the camera shows the map (from the URL or fitted): worth saving
 function saveUrl() {
+  if (!cameraPlaced) return;
   clearTimeout(hashTimer);
   hashTimer = setTimeout(() => {
     const t = controls.target, p = perspective.position;
@@ -445,6 +457,7 @@ async function openRobots(mapId) {
   poseSource.addEventListener('pose', (event) => {
     try {
       const pose = JSON.parse(event.data);
+      if (!pose.robot_id) return;
       const known = robots.robots.has(pose.robot_id);
       robots.setPose(pose.robot_id, pose);
       if (!known) updateLegend();
@@ -566,9 +579,11 @@ async function openMap(mapId) {
   $('map-info').textContent = `${info.voxel_size_m} m cells`;
   // Changes after the version the tiles will be fetched at (or later) arrive live.
   openChanges(mapId, info.map_version);
+  cameraPlaced = false;
   if (state.cam) applyCamera(state.cam);
   else await fitCamera(mapId);
   if (generation !== openGeneration) return;
+  cameraPlaced = true;
   setMode(state.mode);
   loadRoads(mapId);
   openRobots(mapId);
@@ -598,6 +613,27 @@ async function fitCamera(mapId) {
   const size = Math.max(max[0] - min[0], max[1] - min[1], 20);
   applyCamera([c[0], c[1] - size * 0.55, c[2] + size * 0.6, c[0], c[1], c[2]]);
 }
+
+// A hash edited by hand or by a link: follow its map and camera.
+window.addEventListener('hashchange', () => {
+  const next = readHash(window.location.hash);
+  if (next.map && next.map !== state.map) {
+    Object.assign(state, next);
+    $('map-picker').value = next.map;
+    openMap(next.map);
+    return;
+  }
+  if (next.cam) {
+    state.cam = next.cam;
+    applyCamera(next.cam);
+  }
+  if (next.mode !== state.mode) setMode(next.mode);
+  if (next.lod !== state.lod) {
+    state.lod = next.lod;
+    cells.forcedLod = next.lod;
+  }
+  onCameraChange();
+});
 
 // --- Start ---
 
@@ -632,7 +668,6 @@ $('mode').value = state.mode;
 // --- Render loop: draws only when something changed (an idle viewer costs no CPU) ---
 
 let frames = 0;
-let lastStatus = 0;
 cells.onChange = () => requestRender();
 cells.onError = (error) => {
   if (error.kind === 'http' || error.kind === 'missing') setNote('cells', `Cells: ${error.message}`);
@@ -643,26 +678,40 @@ function statusLine() {
   $('status').textContent = `${s.total.toLocaleString()} cells drawn (static ${s.drawn.static.toLocaleString()}, movable ${s.drawn.movable.toLocaleString()}, moving ${s.drawn.moving.toLocaleString()}) · ${s.tiles.length} tiles · map version ${s.latestVersion}${s.pending ? ` · loading ${s.pending}` : ''}`;
 }
 
-function loop(now) {
-  requestAnimationFrame(loop);
-  if (needsRender) {
-    needsRender = false;
-    roads.setZ(cells.groundZ() - 0.1);
-    renderer.render(scene, camera);
-    frames += 1;
-  }
-  if (now - lastStatus > 250) {
-    lastStatus = now;
-    statusLine();
-  }
+let nextRenderAt = 0;
+const kSoftwareFrameMs = 400;
+let frameRequested = false;
+
+// Draws one frame when something changed; an idle viewer asks for no frames at all.
+function requestRender() {
+  needsRender = true;
+  if (frameRequested) return;
+  frameRequested = true;
+  const wait = Math.max(0, nextRenderAt - performance.now());
+  setTimeout(() => requestAnimationFrame(drawFrame), wait);
 }
+
+function drawFrame() {
+  frameRequested = false;
+  if (!needsRender) return;
+  needsRender = false;
+  roads.setZ(cells.groundZ() - 0.1);
+  const begin = performance.now();
+  renderer.render(scene, camera);
+  const took = performance.now() - begin;
+  // A frame that took T ms is followed by at least T ms without one; software GL draws on the
+  // CPU the page also needs, so it gets at most a few frames a second.
+  nextRenderAt = performance.now() + Math.max(took > 8 ? took : 0, softwareGl ? kSoftwareFrameMs : 0);
+  frames += 1;
+}
+setInterval(statusLine, 500);
+
 // Periodic re-evaluation: retries after errors and lod changes that need no camera move.
 setInterval(() => {
   if (mapInfo) cells.update(camera);
 }, 1000);
 
 resize();
-requestAnimationFrame(loop);
 start();
 
 // --- Hooks for the browser test and for scripting (read-only views of the state) ---
@@ -690,6 +739,9 @@ window.__viewer = {
     return { x: rect.left + ((v.x + 1) / 2) * rect.width, y: rect.top + ((1 - v.y) / 2) * rect.height };
   },
   groundZ: () => cells.groundZ(),
+  // The 3D camera's position and target [m], as in the URL's `cam`.
+  camera: () => [perspective.position.x, perspective.position.y, perspective.position.z,
+    controls.target.x, controls.target.y, controls.target.z],
   render: () => {
     renderer.render(scene, camera);
   },

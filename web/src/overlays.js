@@ -87,6 +87,26 @@ function widthOfHighway(highway) {
 
 // --- Robots ---
 
+// A pose of the robots/poses/trajectory endpoints as {t_s, x, y, z, yaw_rad, source, lat, lon}.
+// Accepts that flat form and the PoseEstimate form of /robots/{id}/pose (t_map_base with
+// translation_m and rotation_wxyz, timestamp_s, base_geodetic); null when neither.
+export function normalizePose(p) {
+  if (!p || typeof p !== 'object') return null;
+  if (Number.isFinite(p.x) && Number.isFinite(p.y)) {
+    return { ...p, z: Number.isFinite(p.z) ? p.z : 0, yaw_rad: Number.isFinite(p.yaw_rad) ? p.yaw_rad : 0 };
+  }
+  const T = p.t_map_base || p.t_map_sensor;
+  if (!T || !Array.isArray(T.translation_m)) return null;
+  const [x, y, z] = T.translation_m;
+  const [w, qx, qy, qz] = Array.isArray(T.rotation_wxyz) ? T.rotation_wxyz : [1, 0, 0, 0];
+  const yaw = Math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz));
+  const geo = p.base_geodetic || {};
+  return {
+    robot_id: p.robot_id, t_s: p.t_s ?? p.timestamp_s, x, y, z, yaw_rad: yaw, source: p.source,
+    lat: p.lat ?? geo.lat_deg, lon: p.lon ?? geo.lon_deg,
+  };
+}
+
 const kTrajectoryMaxPoints = 4000;
 
 export class RobotLayer {
@@ -132,8 +152,9 @@ export class RobotLayer {
   }
 
   // `pose`: {t_s, x, y, z, yaw_rad, source, lat, lon} (the server's robots/poses contract).
-  setPose(id, pose) {
-    if (!pose || !Number.isFinite(pose.x) || !Number.isFinite(pose.y)) return;
+  setPose(id, raw) {
+    const pose = normalizePose(raw);
+    if (!pose) return;
     const robot = this.robot(id);
     robot.pose = pose;
     const z = Number.isFinite(pose.z) ? pose.z : 0;
@@ -146,10 +167,9 @@ export class RobotLayer {
     const robot = this.robot(id);
     robot.n = 0;
     robot.lastT = -Infinity;
-    for (const pose of poses) {
-      if (Number.isFinite(pose.x) && Number.isFinite(pose.y)) {
-        this.appendTrail(robot, pose.x, pose.y, Number.isFinite(pose.z) ? pose.z : 0, pose.t_s);
-      }
+    for (const raw of poses) {
+      const pose = normalizePose(raw);
+      if (pose) this.appendTrail(robot, pose.x, pose.y, pose.z, pose.t_s);
     }
     if (poses.length > 0 && !robot.pose) this.setPose(id, poses[poses.length - 1]);
   }
