@@ -191,7 +191,13 @@ StatusOr<MapClient> MapClient::Connect(const std::string& target, const ClientOp
   // limit only for large queries; the server bounds what it sends, so the client accepts it.
   args.SetMaxReceiveMessageSize(-1);
   args.SetMaxSendMessageSize(-1);
-  impl->channel = grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+  std::shared_ptr<grpc::ChannelCredentials> credentials = grpc::InsecureChannelCredentials();
+  if (options.tls) {
+    grpc::SslCredentialsOptions ssl;
+    ssl.pem_root_certs = options.tls_root_certs_pem;
+    credentials = grpc::SslCredentials(ssl);
+  }
+  impl->channel = grpc::CreateCustomChannel(target, credentials, args);
   impl->health = health_v1::Health::NewStub(impl->channel);
   impl->admin = v1::AdminService::NewStub(impl->channel);
   impl->map = v1::MapService::NewStub(impl->channel);
@@ -453,6 +459,32 @@ StatusOr<Pose> MapClient::GetPose(const std::string& robot_id,
   const grpc::Status status = impl_->localization->GetPose(&context, request, &response);
   if (!status.ok()) return FromGrpcStatus(status);
   return FromProto(response);
+}
+
+Status MapClient::StreamPoses(const std::vector<std::string>& robot_ids,
+                              const std::function<bool(const Pose&)>& on_pose) const {
+  grpc::ClientContext context;
+  impl_->AddToken(&context);
+  v1::StreamPosesRequest request;
+  for (const std::string& id : robot_ids) request.add_robot_ids(id);
+  std::unique_ptr<grpc::ClientReader<v1::PoseEstimate>> reader =
+      impl_->localization->StreamPoses(&context, request);
+  v1::PoseEstimate message;
+  bool stopped = false;
+  while (reader->Read(&message)) {
+    if (!on_pose(FromProto(message))) {
+      stopped = true;
+      context.TryCancel();
+      break;
+    }
+  }
+  if (stopped) {
+    while (reader->Read(&message)) {
+    }
+  }
+  const grpc::Status status = reader->Finish();
+  if (stopped) return Status::Ok();
+  return FromGrpcStatus(status);
 }
 
 }  // namespace mapserver

@@ -26,6 +26,9 @@ struct ClientOptions {
   std::string token;
   // Deadline of each call [s]; must be finite and > 0.
   double timeout_s = 10.0;
+  // TLS: verify the server against these PEM root certificates (empty with `tls`: the system's).
+  bool tls = false;
+  std::string tls_root_certs_pem;
 };
 
 // The answer of a health check (grpc.health.v1).
@@ -200,6 +203,12 @@ class MapClient {
   // LocalizationService. `timestamp_s` absent: the latest pose.
   StatusOr<Pose> GetPose(const std::string& robot_id,
                          std::optional<double> timestamp_s = std::nullopt) const;
+
+  // Calls `on_pose` with the latest pose of each followed robot (`robot_ids`, empty: all), then
+  // with every new one, until it returns false or the stream ends. No deadline. OK when the
+  // callback stopped it or the server ended it cleanly.
+  Status StreamPoses(const std::vector<std::string>& robot_ids,
+                     const std::function<bool(const Pose&)>& on_pose) const;
 
   const std::string& target() const;
   const ClientOptions& options() const;

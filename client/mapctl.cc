@@ -13,12 +13,15 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
+#include <fstream>
 #include <limits>
 #include <optional>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -39,12 +42,37 @@ constexpr int kExitRejected = 3;
 struct GlobalOptions {
   std::string server = "127.0.0.1:50051";
   std::string token;
+  std::string token_file;
+  std::string tls_ca;
+  bool tls = false;
   double timeout_s = 10.0;
 };
+
+// The whole of a small text file, trailing whitespace removed; NOT_FOUND naming `option`.
+StatusOr<std::string> ReadSmallFile(const std::string& option, const std::string& path) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return mapserver::NotFoundError(option + ": cannot read " + path);
+  std::ostringstream text;
+  text << file.rdbuf();
+  std::string content = text.str();
+  while (!content.empty() && std::isspace(static_cast<unsigned char>(content.back()))) content.pop_back();
+  return content;
+}
 
 StatusOr<mapserver::MapClient> Connect(const GlobalOptions& global) {
   mapserver::ClientOptions options;
   options.token = global.token;
+  if (options.token.empty() && !global.token_file.empty()) {
+    auto token = ReadSmallFile("--token-file", global.token_file);
+    if (!token.ok()) return token.status();
+    options.token = *token;
+  }
+  options.tls = global.tls || !global.tls_ca.empty();
+  if (!global.tls_ca.empty()) {
+    auto pem = ReadSmallFile("--tls-ca", global.tls_ca);
+    if (!pem.ok()) return pem.status();
+    options.tls_root_certs_pem = *pem + "\n";
+  }
   options.timeout_s = global.timeout_s;
   return mapserver::MapClient::Connect(global.server, options);
 }
@@ -402,6 +430,13 @@ void AddGlobalOptions(CLI::App* app, GlobalOptions* global) {
                   "read from $MAPSERVER_TOKEN, which keeps it out of the process list")
       ->type_name("TOKEN")
       ->envname("MAPSERVER_TOKEN");
+  app->add_option("--token-file", global->token_file,
+                  "File holding the bearer token (e.g. the server's <data_dir>/admin.token); used "
+                  "when --token and $MAPSERVER_TOKEN are not given")
+      ->type_name("PATH");
+  app->add_flag("--tls", global->tls, "Connect with TLS, verifying the server against the system's roots");
+  app->add_option("--tls-ca", global->tls_ca, "Connect with TLS, verifying the server against this PEM CA file")
+      ->type_name("PATH");
   app->add_option("--timeout-s", global->timeout_s, "Deadline of each call in seconds")
       ->type_name("SECONDS")
       ->check(

@@ -1,5 +1,5 @@
 # The server process: configuration, the map runtime, the server that owns gRPC and HTTP, and
-# `main`. (Auth joins in a later step.)
+# `main`. Auth lives at the transport edge (server/api/auth.h).
 
 # Every map as a live MultiClassMap on the embedded storage, robot registrations, recovery and
 # flushing. No gRPC: the services in server/api work on it.
@@ -22,6 +22,9 @@ target_link_libraries(mapserver_server
   PUBLIC mapserver_core mapserver_dynamics_estimators mapserver_runtime mapserver_ingest
   PRIVATE mapserver_api gRPC::grpc++ gRPC::grpc++_reflection PkgConfig::HTTPLIB
           spdlog::spdlog nlohmann_json::nlohmann_json)
+
+# The web viewer's built files (web/dist), served at / unless http.web_dir names another folder.
+target_compile_definitions(mapserver_server PRIVATE MAPSERVER_DEFAULT_WEB_DIR="${PROJECT_SOURCE_DIR}/web/dist")
 
 mapserver_executable(mapserver SOURCES main.cc)
 target_link_libraries(mapserver PRIVATE mapserver_server spdlog::spdlog CLI11::CLI11 Threads::Threads)

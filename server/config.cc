@@ -28,6 +28,9 @@ constexpr std::array<std::pair<LogLevel, std::string_view>, 7> kLogLevelNames = 
     {LogLevel::kOff, "off"},
 }};
 
+// Shorter tokens are too easy to guess.
+constexpr size_t kMinTokenChars = 16;
+
 // The schema: one entry per key, bound to the field of a ServerConfig it reads and writes.
 // Parsing, validation, dumping and the key list all walk this one table, so they cannot drift.
 struct Field {
@@ -162,6 +165,58 @@ Field LogLevelField(std::string name, LogLevel* target) {
   return field;
 }
 
+Field BoolField(std::string name, bool* target) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target](const json& value, const std::string& key) -> Status {
+    if (!value.is_boolean()) return KeyError(key, "expected true or false, got " + Describe(value));
+    *target = value.get<bool>();
+    return Status::Ok();
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
+// An array of non-empty strings of at least `min_chars` characters each.
+Field StringListField(std::string name, std::vector<std::string>* target, size_t min_chars) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target, min_chars](const json& value, const std::string& key) -> Status {
+    if (!value.is_array()) return KeyError(key, "expected array of strings, got " + Describe(value));
+    std::vector<std::string> out;
+    for (size_t i = 0; i < value.size(); ++i) {
+      const json& item = value[i];
+      if (!item.is_string() || item.get_ref<const std::string&>().size() < min_chars) {
+        return KeyError(key + "[" + std::to_string(i) + "]",
+                        "expected string of at least " + std::to_string(min_chars) +
+                            " characters, got " + Describe(item));
+      }
+      out.push_back(item.get<std::string>());
+    }
+    *target = std::move(out);
+    return Status::Ok();
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
+// "" or a string of at least `min_chars` characters.
+Field OptionalSecretField(std::string name, std::string* target, size_t min_chars) {
+  Field field;
+  field.name = std::move(name);
+  field.set = [target, min_chars](const json& value, const std::string& key) -> Status {
+    if (!value.is_string() ||
+        (!value.get_ref<const std::string&>().empty() && value.get_ref<const std::string&>().size() < min_chars)) {
+      return KeyError(key, "expected \"\" or a string of at least " + std::to_string(min_chars) +
+                               " characters");  // never echo a secret
+    }
+    *target = value.get<std::string>();
+    return Status::Ok();
+  };
+  field.get = [target] { return json(*target); };
+  return field;
+}
+
 Field Section(std::string name, std::vector<Field> children) {
   Field field;
   field.name = std::move(name);
@@ -186,13 +241,29 @@ std::vector<Field> Schema(ServerConfig* c) {
                   NonEmptyStringField("listen_address", &c->http.listen_address),
                   IntField("port", &c->http.port, 0, 65535),
                   IntField("threads", &c->http.threads, 1, 256),
+                  IntField("max_body_bytes", &c->http.max_body_bytes, 1024, 1 << 30),
+                  StringField("web_dir", &c->http.web_dir),
               }),
       Section("log", {LogLevelField("level", &c->log.level)}),
       Section("pipeline", {IntField("workers", &c->pipeline.workers, 1, 256)}),
       Section("limits",
-              {IntField("max_points_per_frame", &c->limits.max_points_per_frame, 1, 10000000)}),
+              {
+                  IntField("max_points_per_frame", &c->limits.max_points_per_frame, 1, 10000000),
+                  DoubleField("max_frames_per_s", &c->limits.max_frames_per_s, 0.1, 10000.0),
+              }),
       Section("storage",
               {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0)}),
+      Section("auth",
+              {
+                  BoolField("enabled", &c->auth.enabled),
+                  OptionalSecretField("admin_token", &c->auth.admin_token, kMinTokenChars),
+                  StringListField("viewer_tokens", &c->auth.viewer_tokens, kMinTokenChars),
+              }),
+      Section("tls",
+              {
+                  StringField("cert_file", &c->tls.cert_file),
+                  StringField("key_file", &c->tls.key_file),
+              }),
       Section("dynamics",
               {
                   ChoiceField("estimator", &c->dynamics.estimator, dynamics::DynamicsEstimatorNames()),
@@ -362,6 +433,10 @@ Status ValidateServerConfig(const ServerConfig& config) {
                         " to carry a frame of limits.max_points_per_frame = " +
                         std::to_string(config.limits.max_points_per_frame) + " points, got " +
                         std::to_string(config.grpc.max_message_bytes));
+  }
+  if (config.tls.cert_file.empty() != config.tls.key_file.empty()) {
+    return KeyError(config.tls.cert_file.empty() ? "tls.cert_file" : "tls.key_file",
+                    "tls.cert_file and tls.key_file must be given together");
   }
   return Status::Ok();
 }

@@ -42,6 +42,29 @@ struct HttpConfig {
   int port = 8080;
   // Worker threads answering HTTP requests.
   int threads = 4;
+  // Larger request bodies (POST) are refused with 413 before they are read [bytes].
+  int max_body_bytes = 1 << 20;
+  // Folder of the web viewer's built files, served at `/`; "" = the viewer built with the
+  // server (web/dist of the source tree). A missing folder only disables the viewer.
+  std::string web_dir;
+};
+
+// Who may do what (server/api/auth.h). Tokens are compared in constant time.
+struct AuthConfig {
+  // Off: every call is allowed (for closed test rigs only; the server warns at start-up).
+  bool enabled = true;
+  // The operator's token (everything, incl. AdminService); "" = the one in
+  // <data_dir>/admin.token, generated at the first start.
+  std::string admin_token;
+  // Read-only tokens (viewers, planners): queries only. The one in <data_dir>/viewer.token
+  // (generated at the first start) is always valid too.
+  std::vector<std::string> viewer_tokens;
+};
+
+// TLS for gRPC and HTTP; both files empty = plaintext.
+struct TlsConfig {
+  std::string cert_file;  // PEM certificate chain
+  std::string key_file;   // PEM private key
 };
 
 struct LogConfig {
@@ -56,6 +79,10 @@ struct PipelineConfig {
 struct LimitsConfig {
   // Larger ScanFrames are rejected (INVALID_ARGUMENT naming `point_count`).
   int max_points_per_frame = 500000;
+  // Frames per second one robot stream may send; faster streams are slowed down (the session
+  // stops reading until the rate is back under the limit), never dropped. Bursts of up to one
+  // second's worth pass at once.
+  double max_frames_per_s = 30.0;
 };
 
 struct StorageConfig {
@@ -73,6 +100,8 @@ struct ServerConfig {
   PipelineConfig pipeline;
   LimitsConfig limits;
   StorageConfig storage;
+  AuthConfig auth;
+  TlsConfig tls;
   // Per-point dynamic-object probabilities of every ingested scan (estimator and models).
   dynamics::DynamicsConfig dynamics;
 };

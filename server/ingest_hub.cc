@@ -1,5 +1,7 @@
 #include "server/ingest_hub.h"
 
+#include <algorithm>
+
 #include <spdlog/spdlog.h>
 
 #include "proto/convert.h"
@@ -185,6 +187,14 @@ StatusOr<RobotPose> IngestHub::GetPose(const std::string& robot_id, std::optiona
     if (p->timestamp_s <= *timestamp_s) return *p;
   }
   return NotFoundError("timestamp_s: older than the kept pose history of robot \"" + robot_id + "\"");
+}
+
+std::vector<RobotPose> IngestHub::PoseHistory(const std::string& robot_id, size_t max_poses) const {
+  std::lock_guard lock(poses_mutex_);
+  auto it = poses_.find(robot_id);
+  if (it == poses_.end()) return {};
+  const size_t n = std::min(max_poses, it->second.size());
+  return {it->second.end() - static_cast<std::ptrdiff_t>(n), it->second.end()};
 }
 
 uint64_t IngestHub::AddPoseListener(PoseListener listener) {

@@ -77,6 +77,8 @@ class IngestHub {
   // Poses. Latest (or the latest at or before `timestamp_s`) of a robot; NOT_FOUND naming the
   // robot when none.
   StatusOr<RobotPose> GetPose(const std::string& robot_id, std::optional<double> timestamp_s) const;
+  // The last `max_poses` poses of a robot, oldest first (empty when none).
+  std::vector<RobotPose> PoseHistory(const std::string& robot_id, size_t max_poses) const;
   // Every new pose of every robot is passed to `listener` (from an integrator thread) until the
   // returned id is removed.
   uint64_t AddPoseListener(PoseListener listener);

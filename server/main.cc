@@ -126,7 +126,13 @@ int Run(int argc, char** argv) {
     return kExitBadConfig;
   }
   spdlog::set_level(ToSpdlogLevel(config->log.level));
-  spdlog::info("configuration: {}", mapserver::ServerConfigToJson(*config));
+  {
+    // Never log secrets: tokens are shown as whether they are set.
+    mapserver::ServerConfig shown = *config;
+    if (!shown.auth.admin_token.empty()) shown.auth.admin_token = "(set)";
+    for (std::string& token : shown.auth.viewer_tokens) token = "(set)";
+    spdlog::info("configuration: {}", mapserver::ServerConfigToJson(shown));
+  }
 
   auto server = mapserver::MapServer::Start(*config);
   if (!server.ok()) {

@@ -153,7 +153,7 @@ std::optional<RobotRole> RoleFromName(std::string_view name) {
   return std::nullopt;
 }
 
-std::string NewToken() {
+std::string NewTokenImpl() {
   std::random_device device;
   static constexpr char kHex[] = "0123456789abcdef";
   std::string token;
@@ -166,6 +166,8 @@ std::string NewToken() {
   }
   return token;
 }
+
+}  // namespace
 
 // Writes `content` to `path` atomically and durably: a temporary file, fsync, rename, fsync of
 // the folder.
@@ -198,8 +200,6 @@ Status WriteFileDurably(const std::string& path, std::string_view content) {
   }
   return Status::Ok();
 }
-
-}  // namespace
 
 Status ValidateEntityId(std::string_view field, std::string_view id) {
   if (id.empty()) return InvalidArgumentError(std::string(field) + ": required");
@@ -582,7 +582,7 @@ StatusOr<RobotRegistration> MapRuntime::RegisterRobot(std::string_view robot_id,
   MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("robot_id", robot_id));
   auto handle = FindMap(map_id);
   if (!handle.ok()) return handle.status();
-  RobotRegistration robot{std::string(robot_id), std::string(map_id), role, NewToken(), NowS()};
+  RobotRegistration robot{std::string(robot_id), std::string(map_id), role, NewTokenImpl(), NowS()};
   std::lock_guard lock(robots_mutex_);
   const auto key = std::make_pair(robot.map_id, robot.robot_id);
   std::optional<RobotRegistration> previous;
@@ -626,6 +626,31 @@ StatusOr<std::vector<RobotStatus>> MapRuntime::ListRobots(std::string_view map_i
     out.push_back(std::move(status));
   }
   return out;
+}
+
+std::string NewSecretToken() { return NewTokenImpl(); }
+
+std::optional<RobotRegistration> MapRuntime::FindRobotByToken(std::string_view token) const {
+  if (token.empty()) return std::nullopt;
+  std::lock_guard lock(robots_mutex_);
+  std::optional<RobotRegistration> found;
+  // Every registration is compared (constant time per token), so the time taken does not tell
+  // how much of a token matched.
+  for (const auto& [key, robot] : robots_) {
+    if (ConstantTimeEquals(robot.token, token)) found = robot;
+  }
+  return found;
+}
+
+bool ConstantTimeEquals(std::string_view a, std::string_view b) {
+  unsigned diff = a.size() == b.size() ? 0u : 1u;
+  const size_t n = std::max(a.size(), b.size());
+  for (size_t i = 0; i < n; ++i) {
+    const auto x = static_cast<unsigned char>(i < a.size() ? a[i] : 0);
+    const auto y = static_cast<unsigned char>(i < b.size() ? b[i] : 0);
+    diff |= static_cast<unsigned>(x ^ y);
+  }
+  return diff == 0;
 }
 
 StatusOr<RobotRegistration> MapRuntime::FindRobot(std::string_view map_id,

@@ -95,6 +95,15 @@ struct RobotStatus {
   bool connected = false;         // as reported by SetRobotConnected
 };
 
+// Writes `content` to `path` atomically and durably (temporary file with mode 0600, fsync,
+// rename, fsync of the folder). UNAVAILABLE naming the file on failure.
+Status WriteFileDurably(const std::string& path, std::string_view content);
+
+// 32 random hex digits (std::random_device) for bearer tokens.
+std::string NewSecretToken();
+// Compares in time that depends only on the lengths (for secrets).
+bool ConstantTimeEquals(std::string_view a, std::string_view b);
+
 // INVALID_ARGUMENT naming `field` unless `id` has 1 to 64 characters of [A-Za-z0-9_.-].
 Status ValidateEntityId(std::string_view field, std::string_view id);
 
@@ -190,6 +199,8 @@ class MapRuntime {
   StatusOr<std::vector<RobotStatus>> ListRobots(std::string_view map_id) const;
   // The registration of the robot on the map; NOT_FOUND if not registered.
   StatusOr<RobotRegistration> FindRobot(std::string_view map_id, std::string_view robot_id) const;
+  // The registration whose token is `token`, if any (constant-time comparisons).
+  std::optional<RobotRegistration> FindRobotByToken(std::string_view token) const;
   // Set by the ingest sessions; shown by ListRobots.
   void SetRobotConnected(std::string_view map_id, std::string_view robot_id, bool connected);
 

@@ -12,10 +12,13 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <system_error>
 #include <utility>
 
 #include "server/api/admin_service.h"
+#include "server/api/auth.h"
 #include "server/api/http_api.h"
 #include "server/api/http_health.h"
 #include "server/api/ingest_service.h"
@@ -89,6 +92,7 @@ StatusOr<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config
 
   std::unique_ptr<MapServer> server(new MapServer(config));
   MAPSERVER_RETURN_IF_ERROR(server->OpenRuntime());
+  MAPSERVER_RETURN_IF_ERROR(server->SetUpAuth());
   MAPSERVER_RETURN_IF_ERROR(server->StartGrpc());
   MAPSERVER_RETURN_IF_ERROR(server->StartHttp());
   server->ready_ = true;
@@ -113,26 +117,80 @@ Status MapServer::OpenRuntime() {
       [this](MapHandle& map, const storage::LogRecord& record) { return hub_->ReplayRecord(map, record); });
 }
 
+Status MapServer::SetUpAuth() {
+  if (!config_.auth.enabled) {
+    spdlog::warn("auth.enabled is false: every caller may ingest, query and administer");
+    return Status::Ok();
+  }
+  api::AuthOptions options;
+  const std::filesystem::path dir(config_.data_dir);
+  if (config_.auth.admin_token.empty()) {
+    const std::string path = (dir / "admin.token").string();
+    auto token = api::LoadOrCreateTokenFile(path);
+    if (!token.ok()) return token.status();
+    options.admin_tokens.push_back(*token);
+    spdlog::info("admin token: {}", path);
+  } else {
+    options.admin_tokens.push_back(config_.auth.admin_token);
+  }
+  const std::string viewer_path = (dir / "viewer.token").string();
+  auto viewer = api::LoadOrCreateTokenFile(viewer_path);
+  if (!viewer.ok()) return viewer.status();
+  options.viewer_tokens = config_.auth.viewer_tokens;
+  options.viewer_tokens.push_back(*viewer);
+  spdlog::info("read-only viewer token: {}", viewer_path);
+  auth_ = std::make_unique<api::Authenticator>(std::move(options), runtime_.get());
+  return Status::Ok();
+}
+
+namespace {
+
+// The contents of a PEM file named by `key`; FAILED_PRECONDITION naming key and file.
+StatusOr<std::string> ReadPemFile(const std::string& key, const std::string& path) {
+  std::ifstream file(path, std::ios::binary);
+  std::ostringstream text;
+  if (file) text << file.rdbuf();
+  if (!file || text.str().empty()) {
+    return FailedPreconditionError(key + ": cannot read " + path);
+  }
+  return text.str();
+}
+
+}  // namespace
+
 Status MapServer::StartGrpc() {
   MAPSERVER_RETURN_IF_ERROR(CheckServiceDescriptors());
   // Both are process-wide switches that a ServerBuilder reads when it is constructed.
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
 
-  services_.push_back(std::make_unique<api::IngestServiceImpl>(
-      runtime_.get(), hub_.get(), static_cast<uint32_t>(config_.limits.max_points_per_frame)));
+  api::IngestServiceImpl::Limits limits;
+  limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
+  limits.max_frames_per_s = config_.limits.max_frames_per_s;
+  const api::Authenticator* auth = auth_.get();
+  services_.push_back(std::make_unique<api::IngestServiceImpl>(runtime_.get(), hub_.get(), limits, auth));
   services_.push_back(std::make_unique<api::MapServiceImpl>(
-      runtime_.get(), static_cast<size_t>(config_.grpc.max_message_bytes)));
-  services_.push_back(std::make_unique<api::LocalizationServiceImpl>(hub_.get()));
+      runtime_.get(), static_cast<size_t>(config_.grpc.max_message_bytes), auth));
+  services_.push_back(std::make_unique<api::LocalizationServiceImpl>(runtime_.get(), hub_.get(), auth));
   services_.push_back(std::make_unique<api::PlanningServiceImpl>());
-  services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get()));
+  services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get(), auth));
 
   const std::string address = JoinHostPort(config_.grpc.listen_address, config_.grpc.port);
   grpc::ServerBuilder builder;
   // gRPC sets SO_REUSEPORT by default: a second server on the same port would bind too and
   // silently share the traffic.
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
-  builder.AddListeningPort(address, grpc::InsecureServerCredentials(), &grpc_port_);
+  std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
+  if (!config_.tls.cert_file.empty()) {
+    auto cert = ReadPemFile("tls.cert_file", config_.tls.cert_file);
+    if (!cert.ok()) return cert.status();
+    auto key = ReadPemFile("tls.key_file", config_.tls.key_file);
+    if (!key.ok()) return key.status();
+    grpc::SslServerCredentialsOptions ssl;
+    ssl.pem_key_cert_pairs.push_back({*key, *cert});
+    credentials = grpc::SslServerCredentials(ssl);
+  }
+  builder.AddListeningPort(address, credentials, &grpc_port_);
   builder.SetMaxReceiveMessageSize(config_.grpc.max_message_bytes);
   builder.SetMaxSendMessageSize(config_.grpc.max_message_bytes);
   for (const auto& service : services_) builder.RegisterService(service.get());
@@ -154,7 +212,16 @@ Status MapServer::StartGrpc() {
 }
 
 Status MapServer::StartHttp() {
-  http_server_ = std::make_unique<httplib::Server>();
+  if (config_.tls.cert_file.empty()) {
+    http_server_ = std::make_unique<httplib::Server>();
+  } else {
+    auto ssl = std::make_unique<httplib::SSLServer>(config_.tls.cert_file.c_str(), config_.tls.key_file.c_str());
+    if (!ssl->is_valid()) {
+      return FailedPreconditionError("tls.cert_file / tls.key_file: not a valid PEM certificate and key (" +
+                                     config_.tls.cert_file + ", " + config_.tls.key_file + ")");
+    }
+    http_server_ = std::move(ssl);
+  }
   const auto threads = static_cast<size_t>(config_.http.threads);
   http_server_->new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
   http_server_->set_keep_alive_timeout(kHttpKeepAliveTimeoutS);
@@ -167,6 +234,9 @@ Status MapServer::StartHttp() {
   api::AddHealthRoutes(*http_server_, [this] { return ready_.load(); });
   api::HttpApiOptions api_options;
   api_options.max_message_bytes = static_cast<size_t>(config_.grpc.max_message_bytes);
+  api_options.auth = auth_.get();
+  api_options.max_body_bytes = static_cast<size_t>(config_.http.max_body_bytes);
+  api_options.web_dir = config_.http.web_dir.empty() ? std::string(MAPSERVER_DEFAULT_WEB_DIR) : config_.http.web_dir;
   api::AddApiRoutes(*http_server_, runtime_.get(), hub_.get(), api_options);
 
   const std::string& host = config_.http.listen_address;

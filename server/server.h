@@ -28,6 +28,9 @@ namespace mapserver {
 
 class MapRuntime;
 class IngestHub;
+namespace api {
+class Authenticator;
+}
 
 // "host:port", with an IPv6 host in brackets ("[::1]:50051").
 std::string JoinHostPort(const std::string& host, int port);
@@ -65,12 +68,14 @@ class MapServer {
   explicit MapServer(ServerConfig config);
 
   Status OpenRuntime();
+  Status SetUpAuth();
   Status StartGrpc();
   Status StartHttp();
 
   const ServerConfig config_;
   std::unique_ptr<MapRuntime> runtime_;
   std::unique_ptr<IngestHub> hub_;  // integrates the durable frames; stopped before the runtime
+  std::unique_ptr<api::Authenticator> auth_;  // null when auth.enabled is false
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> grpc_server_;
   std::unique_ptr<httplib::Server> http_server_;

@@ -2,6 +2,7 @@
 # proto and core types; the only place that maps our Status to grpc::Status.
 mapserver_library(mapserver_api SOURCES
   grpc_status.cc
+  auth.cc
   unimplemented.cc
   ingest_service.cc
   map_service.cc
@@ -13,4 +14,4 @@ mapserver_library(mapserver_api SOURCES
 )
 target_link_libraries(mapserver_api
   PUBLIC mapserver_core mapserver_proto mapserver_runtime mapserver_ingest mapserver_pipeline gRPC::grpc++
-  PRIVATE mapserver_map_export PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+  PRIVATE mapserver_map_export PkgConfig::HTTPLIB nlohmann_json::nlohmann_json spdlog::spdlog)

@@ -72,6 +72,7 @@ void ToProto(const MapHandle& map, v1::MapInfo* out) {
 grpc::ServerUnaryReactor* AdminServiceImpl::CreateMap(grpc::CallbackServerContext* context,
                                                       const v1::CreateMapRequest* request,
                                                       v1::MapInfo* response) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kAdmin); !allowed.ok()) return FinishUnary(context, allowed);
   if (!request->has_origin()) {
     return FinishUnary(context, InvalidArgumentError("origin: required (lat_deg, lon_deg, alt_m)"));
   }
@@ -86,6 +87,7 @@ grpc::ServerUnaryReactor* AdminServiceImpl::CreateMap(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* AdminServiceImpl::ListMaps(grpc::CallbackServerContext* context,
                                                      const v1::ListMapsRequest* /*request*/,
                                                      v1::ListMapsResponse* response) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) return FinishUnary(context, allowed);
   for (const MapInfo& info : runtime_->ListMaps()) {
     auto handle = runtime_->FindMap(info.map_id);
     if (handle.ok()) ToProto(**handle, response->add_maps());
@@ -96,12 +98,14 @@ grpc::ServerUnaryReactor* AdminServiceImpl::ListMaps(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* AdminServiceImpl::DeleteMap(grpc::CallbackServerContext* context,
                                                       const v1::DeleteMapRequest* request,
                                                       v1::DeleteMapResponse* /*response*/) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kAdmin); !allowed.ok()) return FinishUnary(context, allowed);
   return FinishUnary(context, runtime_->DeleteMap(request->map_id()));
 }
 
 grpc::ServerUnaryReactor* AdminServiceImpl::RegisterRobot(
     grpc::CallbackServerContext* context, const v1::RegisterRobotRequest* request,
     v1::RegisterRobotResponse* response) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kAdmin); !allowed.ok()) return FinishUnary(context, allowed);
   if (Status id = ValidateEntityId("robot_id", request->robot_id()); !id.ok()) {
     return FinishUnary(context, id);
   }
@@ -119,6 +123,7 @@ grpc::ServerUnaryReactor* AdminServiceImpl::RegisterRobot(
 grpc::ServerUnaryReactor* AdminServiceImpl::ListRobots(grpc::CallbackServerContext* context,
                                                        const v1::ListRobotsRequest* request,
                                                        v1::ListRobotsResponse* response) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) return FinishUnary(context, allowed);
   auto robots = runtime_->ListRobots(request->map_id());
   if (!robots.ok()) return FinishUnary(context, robots.status());
   for (const RobotStatus& robot : *robots) {

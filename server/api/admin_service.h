@@ -5,6 +5,7 @@
 #pragma once
 
 #include "mapserver/v1/admin.grpc.pb.h"
+#include "server/api/auth.h"
 #include "server/map_runtime.h"
 
 namespace mapserver::api {
@@ -17,7 +18,9 @@ void ToProto(const MapHandle& map, v1::MapInfo* out);
 class AdminServiceImpl final : public v1::AdminService::CallbackService {
  public:
   // `runtime` must outlive the service.
-  explicit AdminServiceImpl(MapRuntime* runtime) : runtime_(runtime) {}
+  // `runtime` and `auth` (null: every call allowed) must outlive the service.
+  explicit AdminServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr)
+      : runtime_(runtime), auth_(auth) {}
 
   grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* context,
                                       const v1::CreateMapRequest* request,
@@ -37,6 +40,7 @@ class AdminServiceImpl final : public v1::AdminService::CallbackService {
 
  private:
   MapRuntime* const runtime_;
+  const Authenticator* const auth_;
 };
 
 }  // namespace mapserver::api

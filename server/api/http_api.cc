@@ -6,17 +6,21 @@
 #include "mapserver/v1/admin.pb.h"
 #include "mapserver/v1/map.pb.h"
 #include "server/api/admin_service.h"
+#include "server/api/auth.h"
 #include "server/api/map_service.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
 #include <httplib.h>
 #include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
 
 #include <atomic>
 #include <charconv>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
+#include <deque>
 #include <cstdint>
 #include <limits>
 #include <map>
@@ -41,10 +45,14 @@ constexpr const char* kOctetStream = "application/octet-stream";
 // answered by the runtime's validation.
 constexpr const char* kIdPattern = "([^/]+)";
 
+// The query parameter that carries a bearer token where headers cannot (EventSource).
+constexpr const char* kAccessTokenParam = "access_token";
+
 // --- Errors ---
 
 void SetError(const Status& status, httplib::Response& response) {
   response.status = HttpStatusOf(status.code());
+  if (status.code() == StatusCode::kUnauthenticated) response.set_header("WWW-Authenticate", "Bearer");
   const json body = {{"error", {{"code", StatusCodeName(status.code())}, {"message", status.message()}}}};
   response.set_content(body.dump(), kJson);
 }
@@ -60,6 +68,7 @@ void SetJson(const json& body, httplib::Response& response) {
 // given twice.
 Status CheckParams(const httplib::Request& request, const std::set<std::string_view>& known) {
   for (auto it = request.params.begin(); it != request.params.end(); ++it) {
+    if (it->first == kAccessTokenParam) continue;  // checked by the auth wrapper
     if (known.count(it->first) == 0) {
       std::string names;
       for (std::string_view name : known) names += (names.empty() ? "" : ", ") + std::string(name);
@@ -186,6 +195,12 @@ json ToJson(const v1::Transform& t) {
   };
 }
 
+// Heading (rotation about z) of a transform message [rad].
+double YawOf(const v1::Transform& t) {
+  const auto& q = t.rotation();
+  return std::atan2(2.0 * (q.w() * q.z() + q.x() * q.y()), 1.0 - 2.0 * (q.y() * q.y() + q.z() * q.z()));
+}
+
 json ToJson(const v1::PoseEstimate& pose) {
   json out = {
       {"robot_id", pose.robot_id()},
@@ -198,6 +213,11 @@ json ToJson(const v1::PoseEstimate& pose) {
                                                       pose.covariance_x_y_yaw().end()))},
       {"source", v1::PoseSource_Name(pose.source())},
       {"converged", pose.converged()},
+      // Flat planar fields for viewers: the base's position and heading in the map frame.
+      {"x", pose.t_map_base().translation_m().x()},
+      {"y", pose.t_map_base().translation_m().y()},
+      {"z", pose.t_map_base().translation_m().z()},
+      {"yaw_rad", YawOf(pose.t_map_base())},
   };
   if (pose.has_base_geodetic()) {
     out["base_geodetic"] = {{"lat_deg", pose.base_geodetic().lat_deg()},
@@ -341,7 +361,7 @@ class RequestCounter {
 
 struct ApiState {
   MapRuntime* runtime;
-  const IngestHub* hub;
+  IngestHub* hub;
   HttpApiOptions options;
   RequestCounter requests;
 };
@@ -640,6 +660,32 @@ json OpenApi() {
        QueryParam("timestamp_s", "Time [s]; absent: the latest pose", {{"type", "number"}})},
       Merge({{"200", JsonResponse("The pose in the map frame", "PoseEstimate")}},
             ErrorResponses({"400", "404", "503"})));
+  paths["/api/v1/maps"]["post"] = Operation(
+      "Create a map (admin token): JSON body {map_id, origin: {lat_deg, lon_deg, alt_m}, "
+      "voxel_size_m, max_range_m, osm_path}; the last three optional",
+      json::array(),
+      Merge({{"201", JsonResponse("The new map", "MapInfo")}},
+            ErrorResponses({"400", "401", "403", "409", "413"})));
+  paths["/api/v1/maps/{map_id}/robots"]["get"] = Operation(
+      "The robots registered on the map, each with its latest pose (null when none yet)", {map_id},
+      Merge({{"200", {{"description", "{robots: [{robot_id, connected, last_durable_seq, pose}]}"},
+                      {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}},
+            ErrorResponses({"400", "404"})));
+  paths["/api/v1/maps/{map_id}/poses"]["get"] = Operation(
+      "Server-sent events: one `pose` event (data = PoseEstimate) per integrated frame of a robot "
+      "of the map, opened by each robot's latest pose",
+      {map_id},
+      Merge({{"200", {{"description", "An endless event stream"},
+                      {"content", {{"text/event-stream", {{"schema", {{"type", "string"}}}}}}}}}},
+            ErrorResponses({"400", "404", "503"})));
+  paths["/api/v1/robots/{robot_id}/trajectory"]["get"] = Operation(
+      "A robot's recent poses, oldest first",
+      {PathParam("robot_id", "Id of the robot"),
+       QueryParam("max_poses", "At most this many (default 600, at most 100000)",
+                  {{"type", "integer"}, {"minimum", 0}, {"maximum", 100000}})},
+      Merge({{"200", {{"description", "{robot_id, poses: [PoseEstimate]}"},
+                      {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}},
+            ErrorResponses({"400", "503"})));
   paths["/api/v1/openapi.json"]["get"] =
       Operation("This document", json::array(),
                 {{"200", {{"description", "OpenAPI 3.0 document"},
@@ -662,7 +708,13 @@ json OpenApi() {
       {"info", {{"title", "mapserver HTTP API"}, {"version", "v1"},
                 {"description", "JSON mirrors of the mapserver.v1 gRPC queries"}}},
       {"paths", std::move(paths)},
-      {"components", {{"schemas", schemas}}},
+      // Every /api/v1 path but this document, and /metrics, need a token (401 without).
+      {"security", json::array({{{"bearer", json::array()}}})},
+      {"components", {{"schemas", schemas},
+                      {"securitySchemes",
+                       {{"bearer", {{"type", "http"}, {"scheme", "bearer"},
+                                    {"description", "Admin, read-only viewer or robot token; browsers' "
+                                                    "EventSource may send it as ?access_token="}}}}}}},
   };
 }
 
@@ -670,11 +722,33 @@ json OpenApi() {
 
 using Handler = std::function<void(const httplib::Request&, httplib::Response&)>;
 
-// Counts the answer of `handler` under `route`.
-Handler Counted(const std::shared_ptr<ApiState>& state, std::string route, Handler handler) {
-  return [state, route = std::move(route), handler = std::move(handler)](
+// The bearer token of an HTTP request: the Authorization header, else `access_token=`.
+std::optional<std::string> BearerTokenOfRequest(const httplib::Request& request) {
+  if (request.has_header("Authorization")) {
+    return BearerTokenOf(std::optional<std::string>(request.get_header_value("Authorization")));
+  }
+  if (request.has_param(kAccessTokenParam)) return request.get_param_value(kAccessTokenParam);
+  return std::nullopt;
+}
+
+// Checks the caller may do `access`, then answers with `handler`; counts the answer under
+// `route`.
+// `access` nullopt: no token needed (public documents).
+Handler Counted(const std::shared_ptr<ApiState>& state, std::string route, Handler handler,
+                std::optional<Access> access = Access::kRead) {
+  return [state, route = std::move(route), handler = std::move(handler), access](
              const httplib::Request& request, httplib::Response& response) {
-    handler(request, response);
+    if (state->options.auth != nullptr && access.has_value()) {
+      if (request.get_param_value_count(kAccessTokenParam) > 1) {
+        SetError(InvalidArgumentError(std::string(kAccessTokenParam) + ": given more than once"), response);
+      } else if (auto who = state->options.auth->Check(BearerTokenOfRequest(request), *access); !who.ok()) {
+        SetError(who.status(), response);
+      } else {
+        handler(request, response);
+      }
+    } else {
+      handler(request, response);
+    }
     state->requests.Count(route, response.status);
   };
 }
@@ -782,6 +856,173 @@ void AnswerPose(ApiState& state, const httplib::Request& request, httplib::Respo
   SetJson(ToJson(PoseToProto(*pose)), response);
 }
 
+// POST /api/v1/maps: {"map_id", "origin": {"lat_deg", "lon_deg", "alt_m"}, "voxel_size_m",
+// "max_range_m", "osm_path"} (the last three optional), as AdminService.CreateMap.
+StatusOr<NewMap> NewMapOfBody(const std::string& body) {
+  json document;
+  try {
+    document = json::parse(body);
+  } catch (const json::exception& e) {
+    return InvalidArgumentError(std::string("body: invalid JSON: ") + e.what());
+  }
+  if (!document.is_object()) return InvalidArgumentError("body: expected a JSON object");
+  static const std::set<std::string> kKnown = {"map_id", "origin", "voxel_size_m", "max_range_m", "osm_path"};
+  for (const auto& [key, value] : document.items()) {
+    if (kKnown.count(key) == 0) return InvalidArgumentError(key + ": unknown field");
+  }
+  NewMap map;
+  if (!document.contains("map_id") || !document["map_id"].is_string()) {
+    return InvalidArgumentError("map_id: required string");
+  }
+  map.map_id = document["map_id"].get<std::string>();
+  if (!document.contains("origin") || !document["origin"].is_object()) {
+    return InvalidArgumentError("origin: required object {lat_deg, lon_deg, alt_m}");
+  }
+  const json& origin = document["origin"];
+  for (const auto& [key, value] : origin.items()) {
+    if (key != "lat_deg" && key != "lon_deg" && key != "alt_m") {
+      return InvalidArgumentError("origin." + key + ": unknown field");
+    }
+  }
+  auto number = [](const json& object, const std::string& key, const std::string& field,
+                   bool required, double* out) -> Status {
+    if (!object.contains(key)) {
+      return required ? InvalidArgumentError(field + ": required number") : Status::Ok();
+    }
+    if (!object[key].is_number()) return InvalidArgumentError(field + ": expected a number");
+    *out = object[key].get<double>();
+    return Status::Ok();
+  };
+  MAPSERVER_RETURN_IF_ERROR(number(origin, "lat_deg", "origin.lat_deg", true, &map.origin.lat_deg));
+  MAPSERVER_RETURN_IF_ERROR(number(origin, "lon_deg", "origin.lon_deg", true, &map.origin.lon_deg));
+  MAPSERVER_RETURN_IF_ERROR(number(origin, "alt_m", "origin.alt_m", false, &map.origin.alt_m));
+  MAPSERVER_RETURN_IF_ERROR(number(document, "voxel_size_m", "voxel_size_m", false, &map.voxel_size_m));
+  MAPSERVER_RETURN_IF_ERROR(number(document, "max_range_m", "max_range_m", false, &map.max_range_m));
+  if (document.contains("osm_path")) {
+    if (!document["osm_path"].is_string()) return InvalidArgumentError("osm_path: expected a string");
+    map.osm_path = document["osm_path"].get<std::string>();
+  }
+  return map;
+}
+
+void AnswerCreateMap(ApiState& state, const httplib::Request& request, httplib::Response& response) {
+  if (Status s = CheckParams(request, {}); !s.ok()) return SetError(s, response);
+  auto new_map = NewMapOfBody(request.body);
+  if (!new_map.ok()) return SetError(new_map.status(), response);
+  auto created = state.runtime->CreateMap(*new_map);
+  if (!created.ok()) return SetError(created.status(), response);
+  auto handle = state.runtime->FindMap(created->map_id);
+  if (!handle.ok()) return SetError(handle.status(), response);
+  v1::MapInfo proto;
+  ToProto(**handle, &proto);
+  SetJson(ToJson(proto), response);
+  response.status = 201;
+}
+
+void AnswerRobots(ApiState& state, const httplib::Request& request, httplib::Response& response) {
+  const std::string map_id = request.matches[1];
+  if (Status s = CheckParams(request, {}); !s.ok()) return SetError(s, response);
+  auto robots = state.runtime->ListRobots(map_id);
+  if (!robots.ok()) return SetError(robots.status(), response);
+  json out = json::array();
+  for (const RobotStatus& robot : *robots) {
+    json entry = {{"robot_id", robot.registration.robot_id},
+                  {"connected", robot.connected},
+                  {"last_durable_seq", robot.last_durable_seq},
+                  {"pose", nullptr}};
+    if (state.hub != nullptr) {
+      if (auto pose = state.hub->GetPose(robot.registration.robot_id, std::nullopt); pose.ok()) {
+        entry["pose"] = ToJson(PoseToProto(*pose));
+      }
+    }
+    out.push_back(std::move(entry));
+  }
+  SetJson({{"robots", std::move(out)}}, response);
+}
+
+void AnswerTrajectory(ApiState& state, const httplib::Request& request, httplib::Response& response) {
+  const std::string robot_id = request.matches[1];
+  if (Status s = CheckParams(request, {"max_poses"}); !s.ok()) return SetError(s, response);
+  if (Status s = ValidateEntityId("robot_id", robot_id); !s.ok()) return SetError(s, response);
+  uint64_t max_poses = 600;
+  if (const auto text = Param(request, "max_poses")) {
+    auto value = ParseUnsignedParam("max_poses", *text, 100000);
+    if (!value.ok()) return SetError(value.status(), response);
+    max_poses = *value;
+  }
+  if (state.hub == nullptr) return SetError(UnavailableError("poses are not available"), response);
+  json poses = json::array();
+  for (const RobotPose& pose : state.hub->PoseHistory(robot_id, static_cast<size_t>(max_poses))) {
+    poses.push_back(ToJson(PoseToProto(pose)));
+  }
+  SetJson({{"robot_id", robot_id}, {"poses", std::move(poses)}}, response);
+}
+
+// The poses of one map's robots for an SSE stream, queued by the hub's listener.
+struct PoseFeed {
+  std::mutex mutex;
+  std::condition_variable wake;
+  std::deque<RobotPose> queue;  // guarded by mutex
+};
+
+void AnswerPoses(const std::shared_ptr<ApiState>& state, const httplib::Request& request,
+                 httplib::Response& response) {
+  const std::string map_id = request.matches[1];
+  if (Status s = CheckParams(request, {}); !s.ok()) return SetError(s, response);
+  auto map = state->runtime->FindMap(map_id);
+  if (!map.ok()) return SetError(map.status(), response);
+  if (state->hub == nullptr) return SetError(UnavailableError("poses are not available"), response);
+  if (state->runtime->shutting_down()) return SetError(UnavailableError("the server is shutting down"), response);
+  response.set_header("Cache-Control", "no-cache");
+  response.set_chunked_content_provider(
+      "text/event-stream", [state, handle = *map](size_t /*offset*/, httplib::DataSink& sink) {
+        auto write = [&sink](const std::string& text) { return sink.write(text.data(), text.size()); };
+        auto feed = std::make_shared<PoseFeed>();
+        const std::string& stream_map_id = handle->info().map_id;
+        const uint64_t listener = state->hub->AddPoseListener([feed, stream_map_id](const RobotPose& pose) {
+          if (pose.map_id != stream_map_id) return;
+          {
+            std::lock_guard lock(feed->mutex);
+            if (feed->queue.size() >= 1024) feed->queue.pop_front();  // a live view: drop the oldest
+            feed->queue.push_back(pose);
+          }
+          feed->wake.notify_all();
+        });
+        bool ok = write(": stream open\n\n");
+        // The latest pose of each robot of the map opens the stream.
+        if (auto robots = state->runtime->ListRobots(stream_map_id); ok && robots.ok()) {
+          for (const RobotStatus& robot : *robots) {
+            auto pose = state->hub->GetPose(robot.registration.robot_id, std::nullopt);
+            if (pose.ok() && pose->map_id == stream_map_id) {
+              ok = write(SseEvent("pose", ToJson(PoseToProto(*pose)).dump(), std::nullopt));
+              if (!ok) break;
+            }
+          }
+        }
+        auto last_write = std::chrono::steady_clock::now();
+        while (ok && !state->runtime->shutting_down() && !handle->deleted() && sink.is_writable()) {
+          std::deque<RobotPose> batch;
+          {
+            std::unique_lock lock(feed->mutex);
+            feed->wake.wait_for(lock, std::chrono::milliseconds(kChangePollMs), [&] { return !feed->queue.empty(); });
+            batch.swap(feed->queue);
+          }
+          for (const RobotPose& pose : batch) {
+            ok = write(SseEvent("pose", ToJson(PoseToProto(pose)).dump(), std::nullopt));
+            if (!ok) break;
+            last_write = std::chrono::steady_clock::now();
+          }
+          if (ok && std::chrono::steady_clock::now() - last_write > std::chrono::duration<double>(kSseKeepAliveS)) {
+            ok = write(": keep-alive\n\n");
+            last_write = std::chrono::steady_clock::now();
+          }
+        }
+        state->hub->RemovePoseListener(listener);
+        if (ok) sink.done();
+        return ok;
+      });
+}
+
 }  // namespace
 
 int HttpStatusOf(StatusCode code) {
@@ -789,6 +1030,8 @@ int HttpStatusOf(StatusCode code) {
     case StatusCode::kOk: return 200;
     case StatusCode::kInvalidArgument: return 400;
     case StatusCode::kNotFound: return 404;
+    case StatusCode::kUnauthenticated: return 401;
+    case StatusCode::kPermissionDenied: return 403;
     case StatusCode::kAlreadyExists: return 409;
     case StatusCode::kUnavailable: return 503;
     default: return 500;
@@ -804,7 +1047,7 @@ std::vector<std::string> ApiPaths() {
 
 std::string OpenApiDocument() { return OpenApi().dump(2); }
 
-void AddApiRoutes(httplib::Server& server, MapRuntime* runtime, const IngestHub* hub,
+void AddApiRoutes(httplib::Server& server, MapRuntime* runtime, IngestHub* hub,
                   const HttpApiOptions& options) {
   auto state = std::make_shared<ApiState>();
   state->runtime = runtime;
@@ -850,6 +1093,26 @@ void AddApiRoutes(httplib::Server& server, MapRuntime* runtime, const IngestHub*
                      [state](const httplib::Request& request, httplib::Response& response) {
                        AnswerChanges(state, request, response);
                      }));
+  server.Post("/api/v1/maps", Counted(state, "POST /api/v1/maps",
+                                      [state](const httplib::Request& request, httplib::Response& response) {
+                                        AnswerCreateMap(*state, request, response);
+                                      },
+                                      Access::kAdmin));
+  server.Get("/api/v1/maps/" + id + "/robots",
+             Counted(state, "/api/v1/maps/{map_id}/robots",
+                     [state](const httplib::Request& request, httplib::Response& response) {
+                       AnswerRobots(*state, request, response);
+                     }));
+  server.Get("/api/v1/maps/" + id + "/poses",
+             Counted(state, "/api/v1/maps/{map_id}/poses",
+                     [state](const httplib::Request& request, httplib::Response& response) {
+                       AnswerPoses(state, request, response);
+                     }));
+  server.Get("/api/v1/robots/" + id + "/trajectory",
+             Counted(state, "/api/v1/robots/{robot_id}/trajectory",
+                     [state](const httplib::Request& request, httplib::Response& response) {
+                       AnswerTrajectory(*state, request, response);
+                     }));
   server.Get("/api/v1/robots/" + id + "/pose",
              Counted(state, "/api/v1/robots/{robot_id}/pose",
                      [state](const httplib::Request& request, httplib::Response& response) {
@@ -861,16 +1124,24 @@ void AddApiRoutes(httplib::Server& server, MapRuntime* runtime, const IngestHub*
                      [document = OpenApiDocument()](const httplib::Request& /*request*/,
                                                     httplib::Response& response) {
                        response.set_content(document, kJson);
-                     }));
+                     },
+                     std::nullopt));
   server.Get("/metrics", Counted(state, "/metrics", [state](const httplib::Request& /*request*/,
                                                             httplib::Response& response) {
     response.set_content(Metrics(*state), "text/plain; version=0.0.4; charset=utf-8");
   }));
   // Registered last: httplib tries the routes in order.
-  server.Get("/api/v1/(.*)", Counted(state, "unknown", [](const httplib::Request& request,
-                                                         httplib::Response& response) {
-    SetError(NotFoundError("path: no such endpoint: " + request.path), response);
-  }));
+  const Handler unknown = [](const httplib::Request& request, httplib::Response& response) {
+    SetError(NotFoundError("path: no such endpoint: " + request.method + " " + request.path), response);
+  };
+  server.Get("/api/v1/(.*)", Counted(state, "unknown", unknown));
+  server.Post("/api/v1/(.*)", Counted(state, "unknown", unknown));
+  // Request bodies (POST) above the bound are refused with 413 before they are read.
+  server.set_payload_max_length(options.max_body_bytes);
+  // The web viewer's built files; a folder that does not exist only leaves the viewer out.
+  if (!options.web_dir.empty() && !server.set_mount_point("/", options.web_dir)) {
+    spdlog::warn("http.web_dir {}: not a folder; the web viewer is not served", options.web_dir);
+  }
 }
 
 }  // namespace mapserver::api

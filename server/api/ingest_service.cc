@@ -1,5 +1,6 @@
 #include "server/api/ingest_service.h"
 
+#include <algorithm>
 #include <condition_variable>
 #include <deque>
 #include <mutex>
@@ -96,6 +97,27 @@ struct Outstanding {
 
 }  // namespace
 
+FrameRateLimiter::FrameRateLimiter(double frames_per_s)
+    : frames_per_s_(frames_per_s), tokens_(std::max(1.0, frames_per_s)), last_(Clock::now()) {}
+
+bool FrameRateLimiter::WaitForToken(const std::function<bool()>& give_up) {
+  const double burst = std::max(1.0, frames_per_s_);
+  bool waited = false;
+  while (true) {
+    const Clock::time_point now = Clock::now();
+    tokens_ = std::min(burst, tokens_ + std::chrono::duration<double>(now - last_).count() * frames_per_s_);
+    last_ = now;
+    if (tokens_ >= 1.0) {
+      tokens_ -= 1.0;
+      return waited;
+    }
+    if (give_up()) return waited;
+    waited = true;
+    const double wait_s = std::min(0.1, (1.0 - tokens_) / frames_per_s_);
+    std::this_thread::sleep_for(std::chrono::duration<double>(wait_s));
+  }
+}
+
 grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* stream) {
   v1::IngestRequest request;
   if (!stream->Read(&request)) return grpc::Status::OK;  // the client closed at once
@@ -104,6 +126,9 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   }
   const std::string robot_id = request.session_start().robot_id();
   const std::string map_id = request.session_start().map_id();
+  if (Status allowed = CheckCall(auth_, *context, Access::kIngest, map_id, robot_id); !allowed.ok()) {
+    return ToGrpcStatus(allowed);
+  }
   if (Status s = ValidateEntityId("session_start.robot_id", robot_id); !s.ok()) return ToGrpcStatus(s);
   StatusOr<std::shared_ptr<MapHandle>> map = runtime_->FindMap(map_id);
   if (!map.ok()) return ToGrpcStatus(map.status());
@@ -119,7 +144,7 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   auto writer = std::make_shared<ResponseWriter>(stream);
   v1::IngestResponse accepted;
   accepted.mutable_session_accepted()->set_last_durable_seq(last->value_or(0));
-  accepted.mutable_session_accepted()->set_max_points_per_frame(max_points_per_frame_);
+  accepted.mutable_session_accepted()->set_max_points_per_frame(limits_.max_points_per_frame);
   writer->Push(std::move(accepted));
   runtime_->SetRobotConnected(map_id, robot_id, true);
   const uint64_t listener = hub_->AddPoseListener([writer, robot_id, map_id](const RobotPose& pose) {
@@ -130,10 +155,13 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   });
 
   Outstanding outstanding;
-  const pipeline::FrameLimits limits{max_points_per_frame_};
-  while (!context->IsCancelled() && !runtime_->shutting_down()) {
-    // Flow control: a slow map slows the stream.
-    hub_->WaitForRoom(map_id, [&] { return context->IsCancelled() || runtime_->shutting_down(); });
+  const pipeline::FrameLimits limits{limits_.max_points_per_frame};
+  FrameRateLimiter rate(limits_.max_frames_per_s);
+  const auto give_up = [&] { return context->IsCancelled() || runtime_->shutting_down(); };
+  while (!give_up()) {
+    // Flow control: a slow map or a robot above its frame rate slows the stream.
+    hub_->WaitForRoom(map_id, give_up);
+    rate.WaitForToken(give_up);
     if (!stream->Read(&request)) break;
     if (!request.has_frame()) {
       writer->Push(AckOf(0, false, false, "frame: expected a ScanFrame after the SessionStart"));

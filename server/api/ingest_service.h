@@ -4,12 +4,19 @@
 // new frames go to the map's integrator (IngestHub), whose poses come back on the stream.
 // Duplicates ((robot, seq) already durable) are acknowledged with Ack.duplicate and not stored
 // twice. Invalid frames get an Ack with `rejection` naming the field and the stream goes on.
-// Flow control: the session reads the next frame only when the map has room (IngestHub).
+// Flow control: the session reads the next frame only when the map has room (IngestHub) and the
+// robot is under limits.max_frames_per_s (a token bucket of one second's worth of frames).
+// Auth: the SessionStart's robot must be the caller's (robot token) or the caller the admin;
+// viewer tokens get PERMISSION_DENIED, missing or unknown ones UNAUTHENTICATED (auth.h).
 // Thread-safety: one thread per stream (sync API) plus the scan log's callback thread; the
 // stream's writes are serialised by a per-session mutex.
 #pragma once
 
+#include <chrono>
+#include <functional>
+
 #include "mapserver/v1/ingest.grpc.pb.h"
+#include "server/api/auth.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
@@ -17,17 +24,39 @@ namespace mapserver::api {
 
 namespace v1 = ::mapserver::v1;
 
+// A token bucket: `frames_per_s` tokens per second, at most one second's worth (>= 1) saved.
+// Thread-safety: one session thread.
+class FrameRateLimiter {
+ public:
+  explicit FrameRateLimiter(double frames_per_s);
+  // Takes a token, sleeping until there is one (or `give_up()`, checked at least every 100 ms).
+  // True when it had to wait.
+  bool WaitForToken(const std::function<bool()>& give_up);
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  const double frames_per_s_;
+  double tokens_;
+  Clock::time_point last_;
+};
+
 class IngestServiceImpl final : public v1::IngestService::Service {
  public:
-  IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, uint32_t max_points_per_frame)
-      : runtime_(runtime), hub_(hub), max_points_per_frame_(max_points_per_frame) {}
+  struct Limits {
+    uint32_t max_points_per_frame = 500000;
+    double max_frames_per_s = 30.0;
+  };
+  // `runtime`, `hub` and `auth` (null: every call allowed) must outlive the service.
+  IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, Limits limits, const Authenticator* auth = nullptr)
+      : runtime_(runtime), hub_(hub), limits_(limits), auth_(auth) {}
   grpc::Status Ingest(grpc::ServerContext* context,
                       grpc::ServerReaderWriter<v1::IngestResponse, v1::IngestRequest>* stream) override;
 
  private:
   MapRuntime* runtime_;
   IngestHub* hub_;
-  uint32_t max_points_per_frame_;
+  const Limits limits_;
+  const Authenticator* const auth_;
 };
 
 }  // namespace mapserver::api

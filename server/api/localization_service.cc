@@ -1,16 +1,56 @@
 #include "server/api/localization_service.h"
 
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <set>
 #include <string>
 
 #include "server/api/grpc_status.h"
-#include "server/api/unimplemented.h"
+#include "server/api/write_reactor.h"
 
 namespace mapserver::api {
 namespace {
 
-std::string Method(const char* name) {
-  return std::string(v1::LocalizationService::service_full_name()) + "/" + name;
-}
+// How often an idle pose stream checks for cancellation and shutdown [ms].
+constexpr int kPosePollMs = 100;
+// Poses a slow StreamPoses client may fall behind before the oldest are dropped (a pose stream
+// is a live view; GetPose at a time serves history).
+constexpr size_t kMaxQueuedPoses = 1024;
+
+// The poses the hub publishes for the followed robots, queued for one stream's worker.
+class PoseQueue {
+ public:
+  explicit PoseQueue(std::set<std::string> robots) : robots_(std::move(robots)) {}
+
+  bool Follows(const std::string& robot_id) const { return robots_.empty() || robots_.count(robot_id) > 0; }
+
+  void Push(const RobotPose& pose) {
+    if (!Follows(pose.robot_id)) return;
+    {
+      std::lock_guard lock(mutex_);
+      if (queue_.size() >= kMaxQueuedPoses) queue_.pop_front();
+      queue_.push_back(pose);
+    }
+    wake_.notify_all();
+  }
+
+  // The next pose, or nullopt after `timeout`.
+  std::optional<RobotPose> Pop(std::chrono::milliseconds timeout) {
+    std::unique_lock lock(mutex_);
+    if (!wake_.wait_for(lock, timeout, [&] { return !queue_.empty(); })) return std::nullopt;
+    RobotPose pose = std::move(queue_.front());
+    queue_.pop_front();
+    return pose;
+  }
+
+ private:
+  const std::set<std::string> robots_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  std::deque<RobotPose> queue_;
+};
 
 }  // namespace
 
@@ -18,6 +58,10 @@ grpc::ServerUnaryReactor* LocalizationServiceImpl::GetPose(grpc::CallbackServerC
                                                            const v1::GetPoseRequest* request,
                                                            v1::PoseEstimate* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
+    reactor->Finish(ToGrpcStatus(allowed));
+    return reactor;
+  }
   if (request->robot_id().empty()) {
     reactor->Finish(ToGrpcStatus(InvalidArgumentError("robot_id: required")));
     return reactor;
@@ -35,8 +79,46 @@ grpc::ServerUnaryReactor* LocalizationServiceImpl::GetPose(grpc::CallbackServerC
 }
 
 grpc::ServerWriteReactor<v1::PoseEstimate>* LocalizationServiceImpl::StreamPoses(
-    grpc::CallbackServerContext* /*context*/, const v1::StreamPosesRequest* /*request*/) {
-  return FinishWriteNotImplemented<v1::PoseEstimate>(Method("StreamPoses"));
+    grpc::CallbackServerContext* context, const v1::StreamPosesRequest* request) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
+    return FinishedWriter<v1::PoseEstimate>(allowed);
+  }
+  std::set<std::string> robots;
+  for (int i = 0; i < request->robot_ids_size(); ++i) {
+    const std::string& id = request->robot_ids(i);
+    if (Status valid = ValidateEntityId("robot_ids[" + std::to_string(i) + "]", id); !valid.ok()) {
+      return FinishedWriter<v1::PoseEstimate>(valid);
+    }
+    robots.insert(id);
+  }
+  // The robots whose latest pose opens the stream: the named ones, else every registered one.
+  std::set<std::string> initial = robots;
+  if (initial.empty()) {
+    if (auto all = runtime_->ListRobots(""); all.ok()) {
+      for (const RobotStatus& robot : *all) initial.insert(robot.registration.robot_id);
+    }
+  }
+  IngestHub* hub = hub_;
+  const MapRuntime* runtime = runtime_;
+  return new WorkerWriteReactor<v1::PoseEstimate>(
+      [hub, runtime, robots = std::move(robots), initial = std::move(initial)](
+          WorkerWriteReactor<v1::PoseEstimate>& writer) -> Status {
+        auto queue = std::make_shared<PoseQueue>(robots);
+        // Listening starts before the latest poses are read, so none falls in between (a pose
+        // may come twice: once as latest and once live).
+        const uint64_t listener = hub->AddPoseListener([queue](const RobotPose& pose) { queue->Push(pose); });
+        Status result = Status::Ok();
+        for (const std::string& id : initial) {
+          StatusOr<RobotPose> latest = hub->GetPose(id, std::nullopt);
+          if (latest.ok() && !writer.Write(PoseToProto(*latest))) break;
+        }
+        while (!writer.cancelled() && !runtime->shutting_down()) {
+          std::optional<RobotPose> next = queue->Pop(std::chrono::milliseconds(kPosePollMs));
+          if (next && !writer.Write(PoseToProto(*next))) break;
+        }
+        hub->RemovePoseListener(listener);
+        return result;
+      });
 }
 
 }  // namespace mapserver::api

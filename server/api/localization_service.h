@@ -1,10 +1,12 @@
 // gRPC service mapserver.v1.LocalizationService (robot poses in the map frame).
 // GetPose answers the latest pose of a robot (or the latest at or before a time) from the ingest
-// pipeline; StreamPoses is not implemented yet (UNIMPLEMENTED).
+// pipeline; StreamPoses sends the latest pose of each followed robot that has one, then every
+// new pose as its frame is integrated, until the client cancels or the server shuts down.
 // Thread-safety: the service object is shared by all calls and has no mutable state.
 #pragma once
 
 #include "mapserver/v1/localization.grpc.pb.h"
+#include "server/api/auth.h"
 #include "server/ingest_hub.h"
 
 namespace mapserver::api {
@@ -13,7 +15,9 @@ namespace v1 = ::mapserver::v1;
 
 class LocalizationServiceImpl final : public v1::LocalizationService::CallbackService {
  public:
-  explicit LocalizationServiceImpl(const IngestHub* hub) : hub_(hub) {}
+  // `runtime`, `hub` and `auth` (null: every call allowed) must outlive the service.
+  LocalizationServiceImpl(const MapRuntime* runtime, IngestHub* hub, const Authenticator* auth = nullptr)
+      : runtime_(runtime), hub_(hub), auth_(auth) {}
   grpc::ServerUnaryReactor* GetPose(grpc::CallbackServerContext* context,
                                     const v1::GetPoseRequest* request,
                                     v1::PoseEstimate* response) override;
@@ -21,7 +25,9 @@ class LocalizationServiceImpl final : public v1::LocalizationService::CallbackSe
       grpc::CallbackServerContext* context, const v1::StreamPosesRequest* request) override;
 
  private:
-  const IngestHub* hub_;
+  const MapRuntime* runtime_;
+  IngestHub* hub_;
+  const Authenticator* auth_;
 };
 
 }  // namespace mapserver::api

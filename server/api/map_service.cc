@@ -18,6 +18,7 @@
 #include "server/api/unimplemented.h"
 #include "server/core/mapping/export.h"
 #include "server/core/mapping/keys.h"
+#include "server/api/write_reactor.h"
 
 namespace mapserver::api {
 namespace {
@@ -203,81 +204,6 @@ double GridCells(double min, double max, double resolution_m) {
 }
 
 // --- Streaming: a writer thread per call ---
-
-// A server-streaming reactor whose messages are produced by `body` on a thread of its own:
-// Write blocks until the message is sent (false once the call is cancelled or broken), and the
-// call finishes with the body's status. Keeps long waits (live changes) and slow work (exports)
-// off gRPC's callback threads.
-template <typename Response>
-class WorkerWriteReactor final : public grpc::ServerWriteReactor<Response> {
- public:
-  using Body = std::function<Status(WorkerWriteReactor&)>;
-
-  explicit WorkerWriteReactor(Body body) {
-    // The worker waits for `worker_` to be assigned: OnDone reads it.
-    std::lock_guard lock(mutex_);
-    worker_ = std::thread([this, run = std::move(body)] {
-      { std::lock_guard started(mutex_); }
-      const Status status = run(*this);
-      // Nothing of `this` is touched after Finish: OnDone may delete it at once.
-      this->Finish(cancelled() ? grpc::Status::CANCELLED : ToGrpcStatus(status));
-    });
-  }
-
-  bool Write(const Response& message) {
-    std::unique_lock lock(mutex_);
-    if (cancelled_ || broken_) return false;
-    pending_ = message;
-    writing_ = true;
-    lock.unlock();
-    this->StartWrite(&pending_);
-    lock.lock();
-    write_done_.wait(lock, [this] { return !writing_; });
-    return !cancelled_ && !broken_;
-  }
-
-  bool cancelled() const {
-    std::lock_guard lock(mutex_);
-    return cancelled_;
-  }
-
-  void OnWriteDone(bool ok) override {
-    {
-      std::lock_guard lock(mutex_);
-      writing_ = false;
-      if (!ok) broken_ = true;
-    }
-    write_done_.notify_all();
-  }
-
-  void OnCancel() override {
-    std::lock_guard lock(mutex_);
-    cancelled_ = true;
-  }
-
-  void OnDone() override {
-    if (worker_.get_id() == std::this_thread::get_id()) {
-      worker_.detach();
-    } else if (worker_.joinable()) {
-      worker_.join();
-    }
-    delete this;
-  }
-
- private:
-  mutable std::mutex mutex_;
-  std::condition_variable write_done_;
-  Response pending_;
-  bool writing_ = false;    // guarded by mutex_
-  bool cancelled_ = false;  // guarded by mutex_
-  bool broken_ = false;     // guarded by mutex_
-  std::thread worker_;
-};
-
-template <typename Response>
-grpc::ServerWriteReactor<Response>* FinishedWriter(const Status& status) {
-  return new internal::FinishedWriteReactor<Response>(ToGrpcStatus(status));
-}
 
 // The catch-up and then the live part of a change stream (see map.proto BlockChange).
 Status StreamBlockChanges(const std::shared_ptr<MapHandle>& map, uint64_t since_version,
@@ -467,6 +393,7 @@ v1::BlockChange ReadBlockChange(const MapHandle& map, const mapping::BlockCoord&
 grpc::ServerUnaryReactor* MapServiceImpl::GetRegion(grpc::CallbackServerContext* context,
                                                     const v1::GetRegionRequest* request,
                                                     v1::GetRegionResponse* response) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) return FinishUnary(context, allowed);
   auto map = runtime_->FindMap(request->map_id());
   if (!map.ok()) return FinishUnary(context, map.status());
   return FinishUnary(context, AnswerGetRegion(**map, *request, max_message_bytes_, response));
@@ -475,13 +402,17 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetRegion(grpc::CallbackServerContext*
 grpc::ServerUnaryReactor* MapServiceImpl::GetCostmap(grpc::CallbackServerContext* context,
                                                      const v1::GetCostmapRequest* request,
                                                      v1::GetCostmapResponse* response) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) return FinishUnary(context, allowed);
   auto map = runtime_->FindMap(request->map_id());
   if (!map.ok()) return FinishUnary(context, map.status());
   return FinishUnary(context, AnswerGetCostmap(**map, *request, max_message_bytes_, response));
 }
 
 grpc::ServerWriteReactor<v1::BlockChange>* MapServiceImpl::StreamChanges(
-    grpc::CallbackServerContext* /*context*/, const v1::StreamChangesRequest* request) {
+    grpc::CallbackServerContext* context, const v1::StreamChangesRequest* request) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
+    return FinishedWriter<v1::BlockChange>(allowed);
+  }
   auto map = runtime_->FindMap(request->map_id());
   if (!map.ok()) return FinishedWriter<v1::BlockChange>(map.status());
   const uint64_t since_version = request->since_version();
@@ -493,7 +424,10 @@ grpc::ServerWriteReactor<v1::BlockChange>* MapServiceImpl::StreamChanges(
 }
 
 grpc::ServerWriteReactor<v1::ExportChunk>* MapServiceImpl::ExportMap(
-    grpc::CallbackServerContext* /*context*/, const v1::ExportMapRequest* request) {
+    grpc::CallbackServerContext* context, const v1::ExportMapRequest* request) {
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
+    return FinishedWriter<v1::ExportChunk>(allowed);
+  }
   auto map = runtime_->FindMap(request->map_id());
   if (!map.ok()) return FinishedWriter<v1::ExportChunk>(map.status());
   auto format = ExportFormatFromProto(request->format());

@@ -24,6 +24,7 @@
 
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/core/status.h"
+#include "server/api/auth.h"
 #include "server/map_runtime.h"
 
 namespace mapserver::api {
@@ -51,8 +52,9 @@ v1::BlockChange ReadBlockChange(const MapHandle& map, const mapping::BlockCoord&
 class MapServiceImpl final : public v1::MapService::CallbackService {
  public:
   // `runtime` must outlive the service; answers are bounded by `max_message_bytes`.
-  MapServiceImpl(MapRuntime* runtime, size_t max_message_bytes)
-      : runtime_(runtime), max_message_bytes_(max_message_bytes) {}
+  // `runtime` and `auth` (null: every call allowed) must outlive the service.
+  MapServiceImpl(MapRuntime* runtime, size_t max_message_bytes, const Authenticator* auth = nullptr)
+      : runtime_(runtime), max_message_bytes_(max_message_bytes), auth_(auth) {}
 
   grpc::ServerUnaryReactor* GetRegion(grpc::CallbackServerContext* context,
                                       const v1::GetRegionRequest* request,
@@ -70,6 +72,7 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
  private:
   MapRuntime* const runtime_;
   const size_t max_message_bytes_;
+  const Authenticator* const auth_;
 };
 
 }  // namespace mapserver::api

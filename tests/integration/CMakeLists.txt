@@ -16,7 +16,7 @@ target_link_libraries(mapserver_test_reflection_proto PUBLIC protobuf::libprotob
 
 # Child-process helpers, reusable by later crash and restart tests.
 mapserver_library(mapserver_integration_util SOURCES server_process.cc)
-target_link_libraries(mapserver_integration_util PUBLIC mapserver_core)
+target_link_libraries(mapserver_integration_util PUBLIC mapserver_core mapserver_client)
 target_compile_definitions(mapserver_integration_util PRIVATE
   MAPSERVER_DEFAULT_BIN_DIR="$<TARGET_FILE_DIR:mapserver>")
 
@@ -36,5 +36,17 @@ target_compile_definitions(server_config_test PRIVATE
 
 # The ingest path end to end with the real binaries and the real tracking scans (slow: ~1 min).
 mapserver_test(ingest_integration_test SOURCES ingest_test.cc
-  LIBS mapserver_integration_util mapserver_client mapserver_proto_convert mapserver_readers mapserver_mapping)
+  LIBS mapserver_integration_util mapserver_client mapserver_proto_convert mapserver_readers mapserver_mapping
+       PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 add_dependencies(ingest_integration_test mapserver mapctl)
+
+# Tokens, TLS, limits and bad input against the real binaries (gRPC and HTTP over loopback).
+mapserver_test(security_integration_test SOURCES security_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_proto PkgConfig::HTTPLIB gRPC::grpc++)
+add_dependencies(security_integration_test mapserver mapctl)
+
+# The README's run command without the real data (the synthetic scene), end to end.
+mapserver_test(demo_integration_test SOURCES demo_test.cc
+  LIBS mapserver_integration_util PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+target_compile_definitions(demo_integration_test PRIVATE MAPSERVER_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(demo_integration_test mapserver mapctl mapeval)

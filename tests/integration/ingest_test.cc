@@ -20,6 +20,10 @@
 #include "tests/integration/server_process.h"
 #include "tests/testdata/testdata.h"
 
+// After the Eigen-using headers (resolv.h's `_res` macro).
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+
 namespace mapserver {
 namespace {
 
@@ -31,11 +35,16 @@ using integration::TestServerConfig;
 
 std::string TrackingDir() { return testdata::DataPath("kitti-tracking-0000"); }
 
-// Runs mapctl with `args` (plus --server) and returns its result.
+// Runs mapctl with `args` (plus --server and, unless args has one, the admin token) and returns
+// its result.
 RunResult Mapctl(const ServerProcess& server, std::vector<std::string> args, const std::string& scratch,
                  std::chrono::milliseconds timeout = std::chrono::minutes(5)) {
   args.push_back("--server");
   args.push_back(server.grpc_target());
+  if (std::find(args.begin(), args.end(), "--token") == args.end()) {
+    args.push_back("--token");
+    args.push_back(integration::kTestAdminToken);
+  }
   StatusOr<RunResult> r = RunProcess(BinPath("mapctl"), args, scratch, timeout);
   EXPECT_TRUE(r.ok()) << r.status().message();
   return r.ok() ? *r : RunResult{};
@@ -71,8 +80,13 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   auto server = ServerProcess::Start(dir.path(), TestServerConfig(dir.File("var")));
   ASSERT_TRUE(server.ok()) << server.status().message();
   ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti"}, dir.path()).exit.ExitedWith(0));
-  ASSERT_TRUE(Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path()).exit.ExitedWith(0));
-  auto client = MapClient::Connect((*server)->grpc_target());
+  const RunResult registered = Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path());
+  ASSERT_TRUE(registered.exit.ExitedWith(0));
+  // The robot streams with its own token (printed by `robots register`); queries use a viewer's.
+  std::string robot_token = registered.stdout_text;
+  while (!robot_token.empty() && std::isspace(static_cast<unsigned char>(robot_token.back()))) robot_token.pop_back();
+  ASSERT_EQ(robot_token.size(), 32u) << registered.stdout_text;
+  auto client = MapClient::Connect((*server)->grpc_target(), integration::WithToken(integration::kTestViewerToken));
   ASSERT_TRUE(client.ok());
 
   // The change stream, from version 0, while the frames arrive.
@@ -87,8 +101,20 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
     });
   });
 
-  const RunResult replay = Mapctl(**server, {"replay", TrackingDir(), "--robot", "car1", "--map", "kitti", "--quiet"},
-                                  dir.path());
+  // The pose stream, while the frames arrive: one live pose per integrated frame.
+  std::mutex poses_mutex;
+  std::set<uint64_t> streamed_seqs;
+  std::thread poses([&] {
+    (void)client->StreamPoses({"car1"}, [&](const Pose& p) {
+      std::lock_guard lock(poses_mutex);
+      streamed_seqs.insert(p.seq);
+      return !stop.load() && p.seq < 100;
+    });
+  });
+
+  const RunResult replay = Mapctl(
+      **server, {"replay", TrackingDir(), "--robot", "car1", "--map", "kitti", "--quiet", "--token", robot_token},
+      dir.path());
   ASSERT_TRUE(replay.exit.ExitedWith(0)) << replay.stderr_text;
   EXPECT_NE((replay.stdout_text + replay.stderr_text).find("acked 100"), std::string::npos) << replay.stdout_text;
   ASSERT_EQ(WaitForMapVersion(*client, "kitti", 100, std::chrono::seconds(180)), 100u);
@@ -102,6 +128,29 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   EXPECT_EQ(pose->source, PoseSource::kProvided);
   const Transform3d& truth = seq->T_world_velo[static_cast<size_t>(seq->scan_frames.back())];
   EXPECT_LT((pose->T_map_sensor.translation() - truth.translation()).norm(), 1e-6);
+  poses.join();  // ends at the pose of frame 100
+  {
+    std::lock_guard lock(poses_mutex);
+    EXPECT_EQ(streamed_seqs.size(), 100u);
+    EXPECT_EQ(*streamed_seqs.begin(), 1u);
+    EXPECT_EQ(*streamed_seqs.rbegin(), 100u);
+  }
+  // The same over HTTP with a viewer token: the map's robots with their latest pose, the trajectory.
+  {
+    httplib::Client http("127.0.0.1", (*server)->http_port());
+    const httplib::Headers viewer = {{"Authorization", std::string("Bearer ") + integration::kTestViewerToken}};
+    auto robots = http.Get("/api/v1/maps/kitti/robots", viewer);
+    ASSERT_TRUE(robots && robots->status == 200) << (robots ? robots->body : "no answer");
+    const nlohmann::json listed = nlohmann::json::parse(robots->body);
+    ASSERT_EQ(listed["robots"].size(), 1u);
+    EXPECT_EQ(listed["robots"][0]["pose"]["seq"].get<uint64_t>(), 100u);
+    EXPECT_NEAR(listed["robots"][0]["pose"]["x"].get<double>(), pose->T_map_base.translation().x(), 1e-6);
+    auto trajectory = http.Get("/api/v1/robots/car1/trajectory?max_poses=1000", viewer);
+    ASSERT_TRUE(trajectory && trajectory->status == 200);
+    const nlohmann::json track = nlohmann::json::parse(trajectory->body);
+    ASSERT_EQ(track["poses"].size(), 100u);
+    EXPECT_EQ(track["poses"][0]["seq"].get<uint64_t>(), 1u);
+  }
 
   // Cells of the labelled parked cars (points inside parked-track boxes, in the world frame).
   const auto tracks = readers::ClassifyTracks(seq->labels, seq->calib, seq->T_world_velo, seq->timestamps_s);
@@ -224,6 +273,8 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
     std::vector<std::string> args = replay_args;
     args.push_back("--server");
     args.push_back((*server)->grpc_target());
+    args.push_back("--token");
+    args.push_back(integration::kTestAdminToken);
     auto replay = integration::ChildProcess::Start(BinPath("mapctl"), args, dir.File("replay.err"));
     ASSERT_TRUE(replay.ok());
     std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
@@ -241,7 +292,7 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
                                            std::to_string(kScans), "--resume", "--quiet"},
                                 dir.path());
   ASSERT_TRUE(last.exit.ExitedWith(0)) << last.stderr_text;
-  auto client = MapClient::Connect((*server)->grpc_target());
+  auto client = MapClient::Connect((*server)->grpc_target(), integration::WithToken(integration::kTestAdminToken));
   ASSERT_TRUE(client.ok());
   // Exactly once: the map's version counts commits, one per integrated frame.
   EXPECT_EQ(WaitForMapVersion(*client, "kitti", kScans, std::chrono::seconds(60)), static_cast<uint64_t>(kScans));

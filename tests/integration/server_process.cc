@@ -240,6 +240,10 @@ std::string TestServerConfig(const std::string& data_dir, std::string_view extra
       "\"shutdown_grace_s\": 2.0},\n";
   config += "  \"http\": {\"listen_address\": \"127.0.0.1\", \"port\": 0},\n";
   config += "  \"log\": {\"level\": \"debug\"}";
+  if (extra_top_level.find("\"auth\"") == std::string_view::npos) {
+    config += std::string(",\n  \"auth\": {\"admin_token\": \"") + kTestAdminToken +
+              "\", \"viewer_tokens\": [\"" + kTestViewerToken + "\"]}";
+  }
   if (!extra_top_level.empty()) config += ",\n  " + std::string(extra_top_level);
   config += "\n}\n";
   return config;

@@ -17,6 +17,7 @@
 #include <string_view>
 #include <vector>
 
+#include "client/map_client.h"
 #include "server/core/status.h"
 
 namespace mapserver::integration {
@@ -98,8 +99,20 @@ StatusOr<RunResult> RunProcess(const std::string& path, const std::vector<std::s
                                const std::string& scratch_dir,
                                std::chrono::milliseconds timeout = kExitTimeout);
 
+// The tokens of TestServerConfig (auth on, as in production).
+inline constexpr const char* kTestAdminToken = "test-admin-token-0123456789";
+inline constexpr const char* kTestViewerToken = "test-viewer-token-0123456789";
+
+// Client options with `token` and a 10 s deadline per call.
+inline ClientOptions WithToken(const std::string& token) {
+  ClientOptions options;
+  options.token = token;
+  return options;
+}
+
 // A config for tests: gRPC and HTTP on 127.0.0.1 with port 0 (free ports), the given data dir,
-// a short shutdown grace and debug logging. `extra_top_level` is spliced into the top-level
+// a short shutdown grace, debug logging and auth with kTestAdminToken / kTestViewerToken
+// (unless `extra_top_level` has its own "auth" section). `extra_top_level` is spliced into the top-level
 // object as more members (e.g. R"("pipeline": {"workers": 1})"), empty for none.
 std::string TestServerConfig(const std::string& data_dir, std::string_view extra_top_level = "");
 

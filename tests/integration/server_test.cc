@@ -45,8 +45,10 @@ const std::vector<std::string>& MapserverServices() {
   return kServices;
 }
 
+// A deadline and the admin token.
 void SetDeadline(grpc::ClientContext* context) {
   context->set_deadline(std::chrono::system_clock::now() + kCallTimeout);
+  context->AddMetadata("authorization", std::string("Bearer ") + kTestAdminToken);
 }
 
 // UNIMPLEMENTED with a message that names the method and says it is not there yet.
@@ -114,7 +116,7 @@ TEST_F(RunningServerTest, HealthCheckOfUnknownServiceIsNotFound) {
 }
 
 TEST_F(RunningServerTest, MapClientReportsServing) {
-  auto client = MapClient::Connect(server_->grpc_target(), ClientOptions{"some-token", 10.0});
+  auto client = MapClient::Connect(server_->grpc_target(), WithToken(kTestAdminToken));
   ASSERT_TRUE(client.ok()) << client.status().ToString();
   auto overall = client->Health();
   ASSERT_TRUE(overall.ok()) << overall.status().ToString();
@@ -195,15 +197,6 @@ TEST_F(RunningServerTest, RpcsNotBuiltYetAnswerUnimplemented) {
     v1::PlanRouteResponse response;
     ExpectNotImplementedYet(stub->PlanRoute(&context, {}, &response),
                             "mapserver.v1.PlanningService/PlanRoute");
-  }
-  {
-    auto stub = v1::LocalizationService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    auto reader = stub->StreamPoses(&context, {});
-    v1::PoseEstimate pose;
-    EXPECT_FALSE(reader->Read(&pose));
-    ExpectNotImplementedYet(reader->Finish(), "mapserver.v1.LocalizationService/StreamPoses");
   }
 }
 
@@ -331,7 +324,7 @@ TEST_F(RunningServerTest, ASecondServerOnTheSamePortsFailsToStart) {
     EXPECT_NE(message.find(std::string(what) + " cannot listen"), std::string::npos) << message;
   }
   // The first server is unharmed.
-  auto client = MapClient::Connect(server_->grpc_target());
+  auto client = MapClient::Connect(server_->grpc_target(), WithToken(kTestAdminToken));
   ASSERT_TRUE(client.ok());
   auto state = client->Health();
   ASSERT_TRUE(state.ok()) << state.status().ToString();

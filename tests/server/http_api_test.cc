@@ -53,6 +53,8 @@ ServerConfig TestConfig(const std::string& data_dir) {
   config.http.port = 0;
   config.grpc.shutdown_grace_s = 1.0;
   config.log.level = LogLevel::kWarn;
+  // The query semantics are tested here; tokens in tests/integration/security_test.cc.
+  config.auth.enabled = false;
   return config;
 }
 
@@ -376,7 +378,8 @@ TEST_F(HttpApiTest, OpenApiDocumentIsValidJsonListingEveryPath) {
   const std::set<std::string> expected = {
       "/api/v1/maps", "/api/v1/maps/{map_id}", "/api/v1/maps/{map_id}/region",
       "/api/v1/maps/{map_id}/costmap", "/api/v1/maps/{map_id}/changes",
-      "/api/v1/robots/{robot_id}/pose", "/api/v1/openapi.json", "/metrics", "/healthz", "/readyz"};
+      "/api/v1/maps/{map_id}/robots", "/api/v1/maps/{map_id}/poses", "/api/v1/robots/{robot_id}/pose",
+      "/api/v1/robots/{robot_id}/trajectory", "/api/v1/openapi.json", "/metrics", "/healthz", "/readyz"};
   EXPECT_EQ(paths, expected);
   const auto listed = api::ApiPaths();
   EXPECT_EQ(std::set<std::string>(listed.begin(), listed.end()), expected);

@@ -44,6 +44,8 @@ ServerConfig TestConfig(const std::string& data_dir) {
   config.http.port = 0;
   config.grpc.shutdown_grace_s = 1.0;
   config.log.level = LogLevel::kWarn;
+  // The query semantics are tested here; tokens in tests/integration/security_test.cc.
+  config.auth.enabled = false;
   return config;
 }
 
