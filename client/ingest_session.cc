@@ -169,6 +169,7 @@ struct IngestSession::State {
       rejections.push_back({ack.seq(), ack.rejection()});
     }
     unacked.erase(it);
+    if (options.on_ack) options.on_ack(ack.seq(), ack.durable());
   }
 
   // ---- sending thread ----

@@ -60,6 +60,9 @@ struct IngestOptions {
   bool stop_on_rejection = true;
   // Called (from the session's reader thread) for every PoseEstimate; may be empty.
   std::function<void(const Pose&)> on_pose;
+  // Called (from the reader thread, session lock held: keep it short) for every Ack of a
+  // waiting frame: its seq and whether it is durable (false: rejected). May be empty.
+  std::function<void(uint64_t seq, bool durable)> on_ack;
 };
 
 // Counters since Open.

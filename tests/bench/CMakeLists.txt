@@ -1,5 +1,5 @@
-mapserver_executable(mapbench SOURCES mapbench.cc)
-target_link_libraries(mapbench PRIVATE mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
+mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc)
+target_link_libraries(mapbench PRIVATE mapserver_server mapserver_client spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(mapbench PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
@@ -15,3 +15,10 @@ add_test(NAME mapbench_dynamics_smoke COMMAND mapbench dynamics --repeat 1 --jso
 set_tests_properties(mapbench_dynamics_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"range_image_and_modalities\"")
+
+# Fleet smoke test: 1 robot, 10 real frames at 5x real time through the whole server; checks the
+# JSON has its figures (no timing asserted).
+add_test(NAME mapbench_fleet_smoke COMMAND mapbench fleet --robots 1 --frames 10 --rate 5 --json)
+set_tests_properties(mapbench_fleet_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"sustained_frames_per_s\"")

@@ -13,6 +13,8 @@
 #include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
+
+#include "tests/bench/fleet_bench.h"
 #include <string>
 #include <vector>
 
@@ -330,7 +332,21 @@ int main(int argc, char** argv) {
   dyn->add_option("--repeat", dyn_repeat, "Timed runs (median)")->check(CLI::PositiveNumber)->capture_default_str();
   dyn->add_option("--data-dir", dyn_data, "Shared data folder")->capture_default_str();
 
+  auto* fleet = app.add_subcommand("fleet", "N robots replaying real frames concurrently over loopback gRPC");
+  mapserver::bench::FleetBenchOptions fleet_options;
+  fleet_options.data_dir = data;
+  fleet->add_option("--robots", fleet_options.robots, "Robot counts to run")->delimiter(',')->capture_default_str();
+  fleet->add_option("--frames", fleet_options.frames_per_robot, "Frames per robot (the sequence loops)")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  fleet->add_option("--rate", fleet_options.rate, "Replay speed: 1 = real time (10 Hz)")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  fleet->add_option("--estimator", fleet_options.estimator, "dynamics.estimator of the server")->capture_default_str();
+  fleet->add_option("--workers", fleet_options.workers, "pipeline.workers of the server")
+      ->check(CLI::Range(1, 64))->capture_default_str();
+  fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
+  if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);
   if (*dyn) return mapserver::Dynamics(dyn_data, dyn_repeat, as_json);
   if (*integ) {
     return mapserver::Integrate(scan_path, labels_path, resolutions, max_range, repeat,

@@ -1,0 +1,280 @@
+#include "tests/bench/fleet_bench.h"
+
+#include <spdlog/spdlog.h>
+#include <stdlib.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <thread>
+#include <vector>
+
+#include "client/ingest_session.h"
+#include "client/map_client.h"
+#include "client/replay_source.h"
+#include "server/config.h"
+#include "server/server.h"
+
+namespace mapserver::bench {
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+constexpr const char* kAdminToken = "fleet-bench-admin-token-000000";
+constexpr double kSensorPeriodS = 0.1;  // HDL-64 at 10 Hz
+
+double Percentile(std::vector<double> values, double q) {
+  if (values.empty()) return std::nan("");
+  std::sort(values.begin(), values.end());
+  const double rank = q * static_cast<double>(values.size() - 1);
+  const auto lo = static_cast<size_t>(std::floor(rank));
+  const auto hi = static_cast<size_t>(std::ceil(rank));
+  return values[lo] + (values[hi] - values[lo]) * (rank - static_cast<double>(lo));
+}
+
+double SecondsSince(Clock::time_point start, Clock::time_point t) {
+  return std::chrono::duration<double>(t - start).count();
+}
+
+struct RobotResult {
+  Status status;
+  std::vector<double> ack_latency_ms;
+  uint64_t frames_acked = 0;
+  uint64_t points_acked = 0;
+  Clock::time_point last_send;
+};
+
+// One robot: opens its session with its own token and sends `frames` frames on the real-time
+// schedule (frame i at start + i * period); records send -> ack latency per frame.
+RobotResult RunRobot(const std::string& target, const std::string& token, const std::string& robot_id,
+                     const std::vector<ReplayFrame>& source, int frames, double period_s, Clock::time_point start) {
+  RobotResult result;
+  ClientOptions client_options;
+  client_options.token = token;
+  auto client = MapClient::Connect(target, client_options);
+  if (!client.ok()) {
+    result.status = client.status();
+    return result;
+  }
+  std::mutex mutex;
+  std::vector<Clock::time_point> sent(static_cast<size_t>(frames) + 1);
+  IngestOptions options;
+  options.robot_id = robot_id;
+  options.map_id = "fleet";
+  options.max_in_flight = 8;
+  options.on_ack = [&](uint64_t seq, bool durable) {
+    if (!durable || seq == 0 || seq > static_cast<uint64_t>(frames)) return;
+    std::lock_guard lock(mutex);
+    result.ack_latency_ms.push_back(1000.0 * std::chrono::duration<double>(Clock::now() - sent[seq]).count());
+  };
+  auto session = IngestSession::Open(*client, options);
+  if (!session.ok()) {
+    result.status = session.status();
+    return result;
+  }
+  for (int i = 0; i < frames; ++i) {
+    std::this_thread::sleep_until(start + std::chrono::duration_cast<Clock::duration>(
+                                              std::chrono::duration<double>(period_s * i)));
+    const ReplayFrame& f = source[static_cast<size_t>(i) % source.size()];
+    IngestFrame frame;
+    frame.seq = static_cast<uint64_t>(i) + 1;
+    frame.scan = f.scan;
+    frame.scan.timestamp_s = period_s * i;
+    frame.T_odom_base = f.T_odom_base;
+    frame.T_base_sensor = f.T_base_sensor;
+    frame.T_map_sensor = f.T_map_sensor;
+    {
+      std::lock_guard lock(mutex);
+      sent[frame.seq] = Clock::now();
+    }
+    if (Status s = (*session)->Send(std::move(frame)); !s.ok()) {
+      result.status = s;
+      return result;
+    }
+  }
+  result.last_send = Clock::now();
+  result.status = (*session)->Finish(120.0);
+  const IngestProgress progress = (*session)->progress();
+  result.frames_acked = progress.frames_acked;
+  result.points_acked = progress.points_acked;
+  return result;
+}
+
+StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<ReplayFrame>& source, int robots) {
+  char pattern[] = "/tmp/mapbench-fleet-XXXXXX";
+  if (mkdtemp(pattern) == nullptr) return UnavailableError("cannot create a temporary data folder");
+  const std::string data_dir = pattern;
+  ServerConfig config;
+  config.data_dir = data_dir;
+  config.grpc.port = 0;
+  config.http.port = 0;
+  config.grpc.shutdown_grace_s = 1.0;
+  config.auth.admin_token = kAdminToken;
+  config.dynamics.estimator = options.estimator;
+  config.pipeline.workers = options.workers;
+  auto server = MapServer::Start(config);
+  if (!server.ok()) return server.status();
+  const std::string target = (*server)->grpc_endpoint();
+
+  ClientOptions admin_options;
+  admin_options.token = kAdminToken;
+  auto admin = MapClient::Connect(target, admin_options);
+  if (!admin.ok()) return admin.status();
+  MapSpec spec;
+  spec.map_id = "fleet";
+  spec.origin = {49.0, 8.4, 110.0};
+  if (auto created = admin->CreateMap(spec); !created.ok()) return created.status();
+  std::vector<std::string> tokens;
+  for (int r = 0; r < robots; ++r) {
+    auto token = admin->RegisterRobot("robot" + std::to_string(r), "fleet", RobotRole::kMapper);
+    if (!token.ok()) return token.status();
+    tokens.push_back(*token);
+  }
+
+  // The planner: a 40 m x 40 m x 8 m box around the start of the drive, every query_period_s.
+  Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  if (source.front().T_map_sensor) center = source.front().T_map_sensor->translation();
+  std::atomic<bool> stop{false};
+  std::vector<double> query_ms;
+  size_t cells_last = 0;
+  std::thread planner([&] {
+    RegionQuery q;
+    q.map_id = "fleet";
+    q.box_map = {center.x() - 20, center.y() - 20, center.z() - 4, center.x() + 20, center.y() + 20, center.z() + 4};
+    q.min_reflectance = 0.5f;
+    auto next = Clock::now();
+    while (!stop.load()) {
+      const auto t0 = Clock::now();
+      auto region = admin->GetRegion(q);
+      if (region.ok()) {
+        query_ms.push_back(1000.0 * std::chrono::duration<double>(Clock::now() - t0).count());
+        cells_last = region->cells.size();
+      }
+      next += std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options.query_period_s));
+      std::this_thread::sleep_until(next);
+    }
+  });
+
+  const double period_s = kSensorPeriodS / options.rate;
+  const Clock::time_point start = Clock::now() + std::chrono::milliseconds(200);
+  std::vector<RobotResult> results(static_cast<size_t>(robots));
+  std::vector<std::thread> threads;
+  for (int r = 0; r < robots; ++r) {
+    threads.emplace_back([&, r] {
+      results[static_cast<size_t>(r)] = RunRobot(target, tokens[static_cast<size_t>(r)], "robot" + std::to_string(r),
+                                                 source, options.frames_per_robot, period_s, start);
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  Clock::time_point last_send = start;
+  for (const RobotResult& r : results) last_send = std::max(last_send, r.last_send);
+  // Integration: every frame of every robot committed (the map version counts commits).
+  const uint64_t total = static_cast<uint64_t>(robots) * static_cast<uint64_t>(options.frames_per_robot);
+  uint64_t version = 0;
+  const auto give_up = Clock::now() + std::chrono::minutes(10);
+  while (version < total && Clock::now() < give_up) {
+    RegionQuery probe;
+    probe.map_id = "fleet";
+    probe.box_map = {0, 0, 0, 0.1, 0.1, 0.1};
+    if (auto r = admin->GetRegion(probe); r.ok()) version = r->map_version;
+    if (version < total) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  const Clock::time_point integrated = Clock::now();
+  stop = true;
+  planner.join();
+  (*server)->Shutdown();
+  std::error_code ignored;
+  std::filesystem::remove_all(data_dir, ignored);
+
+  std::vector<double> ack_ms;
+  uint64_t frames_acked = 0, points_acked = 0;
+  for (const RobotResult& r : results) {
+    if (!r.status.ok()) return r.status;
+    ack_ms.insert(ack_ms.end(), r.ack_latency_ms.begin(), r.ack_latency_ms.end());
+    frames_acked += r.frames_acked;
+    points_acked += r.points_acked;
+  }
+  if (version < total) {
+    return Status(StatusCode::kDeadlineExceeded, "integration did not finish: map version " + std::to_string(version) + " of " +
+                                 std::to_string(total));
+  }
+  const double sent_s = SecondsSince(start, last_send);
+  const double integrated_s = SecondsSince(start, integrated);
+  const double offered_fps = robots / period_s;
+  const double sustained_fps = static_cast<double>(total) / integrated_s;
+  return json{
+      {"robots", robots},
+      {"frames_per_robot", options.frames_per_robot},
+      {"offered_frames_per_s", offered_fps},
+      {"frames_acked", frames_acked},
+      {"points_acked", points_acked},
+      {"send_span_s", sent_s},
+      {"integrated_span_s", integrated_s},
+      {"acked_frames_per_s", static_cast<double>(frames_acked) / sent_s},
+      {"sustained_frames_per_s", sustained_fps},
+      {"sustained_points_per_s", static_cast<double>(points_acked) / integrated_s},
+      {"integration_lag_after_last_frame_s", SecondsSince(last_send, integrated)},
+      {"real_time", sustained_fps >= 0.95 * offered_fps},
+      {"ack_latency_ms", {{"p50", Percentile(ack_ms, 0.5)}, {"p99", Percentile(ack_ms, 0.99)},
+                          {"max", Percentile(ack_ms, 1.0)}, {"count", ack_ms.size()}}},
+      {"region_query_ms", {{"p50", Percentile(query_ms, 0.5)}, {"p99", Percentile(query_ms, 0.99)},
+                           {"count", query_ms.size()}, {"cells_last", cells_last}}},
+  };
+}
+
+}  // namespace
+
+int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
+  spdlog::set_level(spdlog::level::warn);
+  const std::string folder = options.data_dir + "/kitti-tracking-0000";
+  auto source = OpenReplaySource(folder, ReplayPoses::kProvided);
+  if (!source.ok()) {
+    std::fprintf(stderr, "mapbench fleet: %s\n", source.status().ToString().c_str());
+    return 1;
+  }
+  std::vector<ReplayFrame> frames;
+  const size_t n = std::min<size_t>((*source)->size(), static_cast<size_t>(options.frames_per_robot));
+  for (size_t i = 0; i < n; ++i) {
+    auto frame = (*source)->Read(i);
+    if (!frame.ok()) {
+      std::fprintf(stderr, "mapbench fleet: %s\n", frame.status().ToString().c_str());
+      return 1;
+    }
+    frames.push_back(std::move(*frame));
+  }
+  json out = {{"benchmark", "fleet"},
+              {"data", "kitti-tracking-0000 (real HDL-64 scans, OXTS poses provided)"},
+              {"transport", "gRPC over loopback, one IngestSession per robot with its own token"},
+              {"estimator", options.estimator},
+              {"pipeline_workers", options.workers},
+              {"rate", options.rate},
+              {"hardware_threads", std::thread::hardware_concurrency()},
+              {"runs", json::array()}};
+  for (int robots : options.robots) {
+    auto run = RunOnce(options, frames, robots);
+    if (!run.ok()) {
+      std::fprintf(stderr, "mapbench fleet: %d robots: %s\n", robots, run.status().ToString().c_str());
+      return 1;
+    }
+    if (!as_json) {
+      std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), ack p50 %.1f ms p99 %.1f ms, "
+                  "region p50 %.1f ms p99 %.1f ms, lag %.2f s\n",
+                  robots, (*run)["sustained_frames_per_s"].get<double>(), (*run)["offered_frames_per_s"].get<double>(),
+                  (*run)["ack_latency_ms"]["p50"].get<double>(), (*run)["ack_latency_ms"]["p99"].get<double>(),
+                  (*run)["region_query_ms"]["p50"].get<double>(), (*run)["region_query_ms"]["p99"].get<double>(),
+                  (*run)["integration_lag_after_last_frame_s"].get<double>());
+    }
+    out["runs"].push_back(std::move(*run));
+  }
+  if (as_json) std::cout << out.dump(2) << "\n";
+  return 0;
+}
+
+}  // namespace mapserver::bench

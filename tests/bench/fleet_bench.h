@@ -1,0 +1,29 @@
+// `mapbench fleet`: N robots (1, 2, 4 by default) replay the real kitti-tracking-0000 frames
+// concurrently into one map of a mapserver started in this process, over real loopback gRPC with
+// their own tokens, each at the sensor's real rate (10 Hz, scaled by --rate), while a planner
+// thread asks GetRegion every 100 ms. Reported per N: sustained frames/s and points/s (acked and
+// integrated), ack latency (send -> durable ack) p50/p99, region-query latency p50/p99 under that
+// load, and how far integration lagged behind the last frame.
+// Thread-safety: one call at a time (it starts its own server and threads).
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace mapserver::bench {
+
+struct FleetBenchOptions {
+  std::string data_dir;             // the shared data folder (kitti-tracking-0000 inside)
+  std::vector<int> robots = {1, 2, 4};
+  int frames_per_robot = 100;       // the sequence has 100 scans; more loop over it
+  double rate = 1.0;                // 1 = real time (10 Hz)
+  std::string estimator = "cnn";    // the server's dynamics.estimator (the full pipeline by default)
+  int workers = 2;                  // pipeline.workers
+  double query_period_s = 0.1;      // GetRegion cadence of the planner thread
+};
+
+// Runs every robot count; prints JSON (as_json) or a table. Returns the process exit code
+// (0 ok, 1 on a failure such as the data missing or a robot's stream failing).
+int RunFleetBench(const FleetBenchOptions& options, bool as_json);
+
+}  // namespace mapserver::bench
