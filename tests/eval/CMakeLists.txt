@@ -12,8 +12,14 @@ target_link_libraries(mapserver_eval PUBLIC mapserver_mapping mapserver_readers 
   nlohmann_json::nlohmann_json Threads::Threads PRIVATE ${OpenCV_LIBS})
 target_include_directories(mapserver_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
+# mapeval osm (thesis ch. 3.5): OSM localization on the real KITTI drive with synthetic scans.
+mapserver_library(mapserver_osm_eval SOURCES osm_eval.cc osm_command.cc)
+target_link_libraries(mapserver_osm_eval PUBLIC mapserver_localization mapserver_readers
+  nlohmann_json::nlohmann_json Threads::Threads PRIVATE ${OpenCV_LIBS})
+target_include_directories(mapserver_osm_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+
 mapserver_executable(mapeval SOURCES mapeval.cc)
-target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_mapping mapserver_readers
+target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_osm_eval mapserver_mapping mapserver_readers
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(mapeval PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
 
@@ -25,3 +31,6 @@ mapserver_test(mapeval_smoke_test SOURCES mapeval_smoke_test.cc LIBS nlohmann_js
 target_compile_definitions(mapeval_smoke_test PRIVATE MAPSERVER_DEFAULT_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
 add_dependencies(mapeval_smoke_test mapeval)
 mapserver_test(dynamics_eval_test SOURCES dynamics_eval_test.cc LIBS mapserver_eval)
+mapserver_test(osm_smoke_test SOURCES osm_smoke_test.cc LIBS nlohmann_json::nlohmann_json)
+target_compile_definitions(osm_smoke_test PRIVATE MAPSERVER_DEFAULT_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
+add_dependencies(osm_smoke_test mapeval)

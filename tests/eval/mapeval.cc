@@ -4,6 +4,8 @@
 //       ch. 7.4.3: break point protocol on pools of real labelled kitti-tracking-0000 points
 //   mapeval dynamics [--quick] [--methods ...] [--compare DIR] [--png-dir DIR] --json
 //       the dynamics estimators on held-out real labelled scans: IoU, confusion, PR / EER, ms per scan
+//   mapeval osm [--quick] [--runs N] [--png-dir DIR] --json
+//       ch. 3.5: OSM localization (ours, Dist2Street, chamfer) on the real KITTI drive 0028
 //   mapeval actuality [--scene kitti|synthetic] [--scans N] [--p0 P] [--remove-ground auto|on|off] --json
 //       ch. 7.4.5.1 actuality, ch. 7.4.5.2 / Fig. 7.14 static map, ch. 6.4 dynamic cells removed;
 //       on the synthetic street also the break delays of the cars that park / leave
@@ -25,6 +27,7 @@
 #include "tests/eval/dynamics_command.h"
 #include "tests/eval/dynamics_source.h"
 #include "tests/eval/eval_scans.h"
+#include "tests/eval/osm_command.h"
 #include "tests/eval/synthetic_scene.h"
 
 namespace mapserver::eval {
@@ -395,8 +398,33 @@ int main(int argc, char** argv) {
   dy->add_option("--methods", dyn.methods, "Estimators (default: all whose models exist)");
   dy->add_flag("--quick", dyn.quick, "Tracking test scans 70..79 only");
 
+  OsmCommandOptions osm;
+  osm.data_dir = DefaultDataDir();
+  auto* os = app.add_subcommand("osm", "ch. 3.5: OSM localization on the real KITTI drive 0028 (synthetic scans)");
+  os->add_option("--data-dir", osm.data_dir, "Shared data folder")->capture_default_str();
+  os->add_option("--png-dir", osm.png_dir, "Where the error-over-time PNGs are written")->capture_default_str();
+  os->add_option("--runs", osm.runs, "Runs per method and setting")->check(CLI::PositiveNumber)->capture_default_str();
+  os->add_option("--threads", osm.threads, "Worker threads")->check(CLI::Range(1, 64))->capture_default_str();
+  os->add_option("--max-frames", osm.max_frames, "Use the first N frames (0: all)")->capture_default_str();
+  os->add_option("--update-stride", osm.update_stride, "Sensor update every n-th frame")->check(CLI::PositiveNumber);
+  os->add_option("--road-coeff", osm.road_coeff, "Sensor model 1/sigma1^2 (default: the filter's)");
+  os->add_option("--nonroad-coeff", osm.nonroad_coeff, "Sensor model 1/sigma2^2 (default: the filter's)");
+  os->add_option("--max-cells", osm.max_cells, "Cells per update (0: all; default: the filter's)");
+  os->add_option("--global-radius", osm.global_radius_m, "Global start radius [m] (default 250)");
+  os->add_option("--global-particles", osm.global_particles, "Global start particles (default 20000)");
+  os->add_option("--temper", osm.temper, "Likelihood scale while not converged (default: the filter's)");
+  os->add_option("--shrink", osm.shrink, "1/0: shrink a converged global filter to the tracking size");
+  os->add_flag("!--no-tracking", osm.tracking, "Skip the tracking runs");
+  os->add_flag("!--no-offroad", osm.offroad, "Skip the off-road variant");
+  os->add_option("--methods", osm.methods, "Methods: ours, dist2street, chamfer")->capture_default_str();
+  os->add_option("--error-rates", osm.error_rates, "Classification error rates of the synthetic scans")
+      ->capture_default_str();
+  os->add_flag("!--no-global", osm.global, "Skip the global localization runs");
+  os->add_flag("--quick", osm.quick, "2 runs, 1000 frames, error rates 0 and 0.2 (CI smoke test)");
+
   CLI11_PARSE(app, argc, argv);
   if (*dy) return RunDynamicsCommand(dyn, as_json);
+  if (*os) return RunOsmCommand(osm, as_json);
   if (*bp) return Breakpoints(bp_common, quick, mode, bo, as_json);
   ao.threads = ac_common.threads;
   ao.fig714_labelled_only = !all_points_fig714;

@@ -145,6 +145,9 @@ StatusOr<std::unique_ptr<ParticleFilter>> ParticleFilter::Create(LocalizerMethod
   if (!(o.chamfer_spacing_m > 0.0) || !(o.chamfer_window_m >= o.chamfer_spacing_m)) {
     return InvalidArgumentError("chamfer_spacing_m / chamfer_window_m: need 0 < spacing <= window");
   }
+  if (!(o.unconverged_likelihood_scale > 0.0 && o.unconverged_likelihood_scale <= 1.0)) {
+    return InvalidArgumentError("unconverged_likelihood_scale: must be in (0, 1]");
+  }
   if (o.tracking_particles == 0 || o.global_particles == 0) {
     return InvalidArgumentError("tracking_particles / global_particles: must be > 0");
   }
@@ -202,6 +205,7 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
   T_odom_base_ = Pose2d{};
   since_path_point_m_ = 0.0;
   resample_count_ = 0;
+  converged_ = SpreadBelow(std::vector<double>(n, 1.0 / static_cast<double>(n)), options_.converged_std_m);
   initialized_ = true;
   return Status::Ok();
 }
@@ -242,6 +246,11 @@ Status ParticleFilter::Predict(const OdometryDelta& u) {
 Status ParticleFilter::Update(const ClassifiedGrid& grid) {
   if (!initialized_) return FailedPreconditionError("Update before Init");
   const size_t n = x_.size();
+  // Tempering of the scan likelihood while not converged (see
+  // ParticleFilterOptions::unconverged_likelihood_scale); the baselines keep their own σ.
+  const double k = method_ != LocalizerMethod::kRoadClassification || converged_
+                       ? 1.0
+                       : options_.unconverged_likelihood_scale;
   switch (method_) {
     case LocalizerMethod::kRoadClassification: {
       if (!(grid.cell_size_m > 0.0)) return InvalidArgumentError("grid.cell_size_m: must be > 0");
@@ -252,7 +261,7 @@ Status ParticleFilter::Update(const ClassifiedGrid& grid) {
       }
       if (grid.cells.empty()) return Status::Ok();  // nothing observed: no information
       const PreparedScan scan = sensor_.Prepare(grid, &rng_);
-      for (size_t i = 0; i < n; ++i) log_w_[i] += sensor_.LogLikelihood({x_[i], y_[i], yaw_[i]}, scan);
+      for (size_t i = 0; i < n; ++i) log_w_[i] += k * sensor_.LogLikelihood({x_[i], y_[i], yaw_[i]}, scan);
       break;
     }
     case LocalizerMethod::kDist2Street: {
@@ -287,13 +296,32 @@ Status ParticleFilter::Update(const ClassifiedGrid& grid) {
   }
   NormalizeLogWeights();
   const std::vector<double> w = NormalizedWeights();
+  converged_ = SpreadBelow(w, options_.converged_std_m);
   if (EffectiveParticles(w) < options_.resample_neff_fraction * static_cast<double>(n)) {
-    const size_t target = options_.shrink_when_converged && n > options_.tracking_particles && ConvergedSpread()
+    const size_t target = options_.shrink_when_converged && n > options_.tracking_particles && converged_
                               ? options_.tracking_particles
                               : n;
     Resample(target);
   }
   return Status::Ok();
+}
+
+bool ParticleFilter::SpreadBelow(const std::vector<double>& w, double std_m) const {
+  double mx = 0.0, my = 0.0;
+  for (size_t i = 0; i < w.size(); ++i) {
+    mx += w[i] * x_[i];
+    my += w[i] * y_[i];
+  }
+  double a = 0.0, b = 0.0, c = 0.0;
+  for (size_t i = 0; i < w.size(); ++i) {
+    const double dx = x_[i] - mx, dy = y_[i] - my;
+    a += w[i] * dx * dx;
+    b += w[i] * dx * dy;
+    c += w[i] * dy * dy;
+  }
+  // Largest eigenvalue of [[a, b], [b, c]].
+  const double max_var = 0.5 * (a + c) + std::sqrt(0.25 * (a - c) * (a - c) + b * b);
+  return std::sqrt(std::max(0.0, max_var)) < std_m;
 }
 
 void ParticleFilter::NormalizeLogWeights() {
@@ -325,11 +353,6 @@ void ParticleFilter::Resample(size_t n) {
   yaw_ = std::move(nyaw);
   log_w_.assign(n, 0.0);
   ++resample_count_;
-}
-
-bool ParticleFilter::ConvergedSpread() const {
-  StatusOr<PoseEstimate> e = Estimate();
-  return e.ok() && e->converged;
 }
 
 StatusOr<PoseEstimate> ParticleFilter::Estimate() const {

@@ -66,6 +66,12 @@ struct ParticleFilterOptions {
   double global_radius_m = 250.0;
   double resample_neff_fraction = 0.5;  // resample when N_eff < N · this (eq. 3.1: 1/2)
   double converged_std_m = 3.0;         // PoseEstimate::converged bound
+  // kRoadClassification only: while the particles have not converged (PoseEstimate::converged
+  // false) the scan log-likelihood of every update is multiplied by this factor (tempering).
+  // Consecutive scans at 10 Hz overlap almost completely and are not independent; counting each
+  // at full strength made a global start (20000 particles in 250 m) commit to a wrong mode within
+  // ~50 m of travel on the real KITTI drive (0 of 2 runs converged; 0.003: 6 of 6, `mapeval osm`).
+  double unconverged_likelihood_scale = 0.003;
   // Once converged, resampling draws only tracking_particles (a global start shrinks to the
   // tracking size instead of paying for 20000 particles all the way).
   bool shrink_when_converged = true;
@@ -133,7 +139,8 @@ class ParticleFilter final : public Localizer {
 
   void Resample(size_t n);
   void NormalizeLogWeights();
-  bool ConvergedSpread() const;
+  // Whether the weighted position spread (largest standard deviation) is below std_m.
+  bool SpreadBelow(const std::vector<double>& normalized_weights, double std_m) const;
 
   LocalizerMethod method_;
   std::shared_ptr<const DistanceField> field_;
@@ -144,6 +151,7 @@ class ParticleFilter final : public Localizer {
   // Particles (structure of arrays) and their log-weights (max normalised to 0).
   std::vector<double> x_, y_, yaw_, log_w_;
   size_t resample_count_ = 0;
+  bool converged_ = false;  // spread after the last Update (or Init)
   // Odometry path for the chamfer match: points in the odom frame, newest last, and the current
   // odometry pose T_odom_base.
   std::vector<Eigen::Vector2d> path_odom_;

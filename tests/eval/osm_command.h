@@ -1,0 +1,42 @@
+// `mapeval osm`: OSM localization (thesis ch. 3.5) on the real Karlsruhe extract with the real
+// KITTI drive 2011_09_30_drive_0028 (OXTS GPS as ground truth) and SYNTHETIC classified scans:
+// ours vs Dist2Street vs chamfer (OpenSlamLike), tracking and global localization, classification
+// error rates (Fig. 3.6) and an off-road variant (ch. 3.5.5); error-over-time PNGs (Fig. 3.5).
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace mapserver::eval {
+
+struct OsmCommandOptions {
+  std::string data_dir;
+  std::string osm_file;   // empty: <data_dir>/osm/OSM_2011_09_30_drive_0028_small.xml
+  std::string oxts_dir;   // empty: <data_dir>/gps/kitti_raw_oxts/2011_09_30_drive_0028_oxts
+  std::string png_dir = ".";
+  int runs = 10;
+  int threads = 2;
+  size_t max_frames = 0;  // 0: the whole drive
+  std::vector<double> error_rates = {0.0, 0.1, 0.2, 0.3};
+  double offroad_offset_m = 8.0;
+  bool global = true;
+  int update_stride = 1;
+  double field_resolution_m = 0.5;
+  bool quick = false;     // 2 runs, the first 1000 frames, error rates 0 and 0.2
+  bool tracking = true;
+  std::vector<std::string> methods = {"ours", "dist2street", "chamfer"};
+  bool offroad = true;
+  // Sensor model overrides (< 0: the ParticleFilterOptions defaults).
+  double road_coeff = -1.0;
+  double nonroad_coeff = -1.0;
+  int max_cells = -1;
+  double global_radius_m = -1.0;
+  int global_particles = -1;
+  int shrink = -1;
+  double temper = -1.0;  // ParticleFilterOptions::unconverged_likelihood_scale  // 0/1: override ParticleFilterOptions::shrink_when_converged
+};
+
+// Prints the report (JSON with as_json); returns the process exit code.
+int RunOsmCommand(OsmCommandOptions options, bool as_json);
+
+}  // namespace mapserver::eval

@@ -1,0 +1,222 @@
+#include "tests/eval/osm_eval.h"
+
+#include <time.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "readers/kitti_oxts.h"
+
+namespace mapserver::eval {
+namespace {
+
+using localization::ClassifiedGrid;
+using localization::OdometryDelta;
+using localization::Pose2d;
+
+double ThreadCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+}  // namespace
+
+StatusOr<OsmEvalDrive> LoadOxtsDrive(const std::string& dir, const localization::GeoProjection& projection,
+                                     size_t max_frames) {
+  StatusOr<std::vector<readers::OxtsRecord>> records = readers::ReadKittiOxtsDir(dir);
+  if (!records.ok()) return records.status();
+  if (records->size() < 2) return InvalidArgumentError(dir + ": fewer than two OXTS records");
+  const size_t n = max_frames > 0 ? std::min(max_frames, records->size()) : records->size();
+  OsmEvalDrive d;
+  d.name = dir.substr(dir.find_last_of('/') + 1);
+  const double t0 = (*records)[0].timestamp_s;
+  for (size_t i = 0; i < n; ++i) {
+    const readers::OxtsRecord& r = (*records)[i];
+    const Eigen::Vector2d p = projection.ToMap2d(r.lat_deg, r.lon_deg);
+    d.t_s.push_back(r.timestamp_s - t0);
+    // OXTS yaw: 0 = east, counter-clockwise, i.e. the ENU yaw (meridian convergence over the
+    // drive's ~1 km is below 0.001 rad).
+    d.truth_map.push_back({p.x(), p.y(), r.yaw_rad});
+    d.vf_mps.push_back(r.vf_mps);
+    d.wz_radps.push_back(r.wz_radps);
+  }
+  return d;
+}
+
+OsmEvalDrive OffroadVariant(const OsmEvalDrive& drive, double offset_left_m) {
+  OsmEvalDrive d = drive;
+  d.name = drive.name + " shifted " + std::to_string(offset_left_m) + " m left (SYNTHETIC off-road)";
+  for (size_t i = 0; i < d.truth_map.size(); ++i) {
+    Pose2d& p = d.truth_map[i];
+    p.x_m -= offset_left_m * std::sin(p.yaw_rad);
+    p.y_m += offset_left_m * std::cos(p.yaw_rad);
+    d.vf_mps[i] = drive.vf_mps[i] - offset_left_m * drive.wz_radps[i];
+  }
+  return d;
+}
+
+std::vector<OdometryDelta> SimulateOdometry(const OsmEvalDrive& drive, const OdometryNoise& noise, uint64_t seed) {
+  std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + 17);
+  std::normal_distribution<double> n(0.0, 1.0);
+  std::vector<OdometryDelta> out;
+  for (size_t k = 1; k < drive.t_s.size(); ++k) {
+    const double dt = drive.t_s[k] - drive.t_s[k - 1];
+    const double v = 0.5 * (drive.vf_mps[k] + drive.vf_mps[k - 1]);
+    const double w = 0.5 * (drive.wz_radps[k] + drive.wz_radps[k - 1]);
+    const double ds = v * dt * (1.0 + noise.forward_fraction * n(rng));
+    const double dyaw = (w + noise.yaw_bias_radps + noise.yaw_rate_sigma_radps * n(rng)) * dt;
+    // Arc of constant curvature: the chord is at half the rotation.
+    out.push_back({ds * std::cos(0.5 * dyaw), ds * std::sin(0.5 * dyaw), dyaw});
+  }
+  return out;
+}
+
+ClassifiedGrid SimulateClassifiedScan(const localization::DistanceField& roads, const Pose2d& T_map_base,
+                                      const ScanSimOptions& o, std::mt19937_64* rng) {
+  ClassifiedGrid g;
+  g.cell_size_m = o.cell_size_m;
+  const double c = std::cos(T_map_base.yaw_rad), s = std::sin(T_map_base.yaw_rad);
+  const int r = static_cast<int>(std::floor(o.radius_m / o.cell_size_m));
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int iy = -r; iy <= r; ++iy) {
+    for (int ix = -r; ix <= r; ++ix) {
+      const Eigen::Vector2d b(ix * o.cell_size_m, iy * o.cell_size_m);
+      if (b.norm() > o.radius_m) continue;
+      const Eigen::Vector2d m(T_map_base.x_m + c * b.x() - s * b.y(), T_map_base.y_m + s * b.x() + c * b.y());
+      bool road = static_cast<double>(roads.BilinearM(m)) <= o.road_half_width_m;
+      if (o.error_rate > 0.0 && u(*rng) < o.error_rate) road = !road;
+      g.cells.push_back({b, road ? 1.f : 0.f});
+    }
+  }
+  return g;
+}
+
+StatusOr<OsmRunResult> RunOsmLocalization(const OsmEvalDrive& drive,
+                                          std::shared_ptr<const localization::DistanceField> field,
+                                          const OsmRunSpec& spec, const OsmRunOptions& options) {
+  if (drive.truth_map.size() < 2) return InvalidArgumentError("drive: fewer than two frames");
+  const std::vector<OdometryDelta> odometry = SimulateOdometry(drive, options.odometry, spec.seed);
+  StatusOr<std::unique_ptr<localization::Localizer>> made =
+      localization::MakeLocalizer(spec.method, field, options.filter);
+  if (!made.ok()) return made.status();
+  localization::Localizer& loc = **made;
+  const bool needs_scan = spec.method == localization::LocalizerMethod::kRoadClassification;
+  ScanSimOptions scan = options.scan;
+  scan.error_rate = spec.error_rate;
+  std::mt19937_64 scan_rng(spec.seed * 7919 + 3);
+
+  OsmRunResult r;
+  r.drive_s = drive.duration_s();
+  localization::LocalizerInit init;
+  init.mode = spec.mode;
+  init.pose = drive.truth_map[0];
+  init.seed = spec.seed * 104729 + 11;
+  double t0 = ThreadCpuSeconds();
+  MAPSERVER_RETURN_IF_ERROR(loc.Init(init));
+  r.compute_s += ThreadCpuSeconds() - t0;
+  auto record = [&](size_t k) -> Status {
+    const double ts = ThreadCpuSeconds();
+    StatusOr<localization::PoseEstimate> e = loc.Estimate();
+    r.compute_s += ThreadCpuSeconds() - ts;
+    if (!e.ok()) return e.status();
+    r.error_m.push_back(std::hypot(e->T_map_base.x_m - drive.truth_map[k].x_m,
+                                   e->T_map_base.y_m - drive.truth_map[k].y_m));
+    r.final_particles = e->num_particles;
+    return Status::Ok();
+  };
+  MAPSERVER_RETURN_IF_ERROR(record(0));
+  for (size_t k = 1; k < drive.truth_map.size(); ++k) {
+    ClassifiedGrid grid;
+    const bool update = (k % static_cast<size_t>(std::max(1, options.update_stride))) == 0;
+    if (update && needs_scan) grid = SimulateClassifiedScan(*field, drive.truth_map[k], scan, &scan_rng);
+    const double ts = ThreadCpuSeconds();
+    MAPSERVER_RETURN_IF_ERROR(loc.Predict(odometry[k - 1]));
+    if (update) {
+      MAPSERVER_RETURN_IF_ERROR(loc.Update(grid));
+      ++r.updates;
+    }
+    r.compute_s += ThreadCpuSeconds() - ts;
+    MAPSERVER_RETURN_IF_ERROR(record(k));
+  }
+  for (size_t k = 0; k < r.error_m.size(); ++k) {
+    if (r.error_m[k] < options.converge_m) {
+      r.first_below_s = drive.t_s[k];
+      break;
+    }
+  }
+  // Converged from the first frame after the last one at or above the bound.
+  size_t last_bad = r.error_m.size();
+  for (size_t k = r.error_m.size(); k-- > 0;) {
+    if (r.error_m[k] >= options.converge_m) {
+      last_bad = k;
+      break;
+    }
+  }
+  if (last_bad == r.error_m.size()) {
+    r.converge_s = 0.0;
+  } else if (last_bad + 1 < r.error_m.size()) {
+    r.converge_s = drive.t_s[last_bad + 1];
+  }
+  return r;
+}
+
+Status WriteErrorPlotPng(const std::string& path, const std::string& title, const std::vector<ErrorCurve>& curves) {
+  constexpr int kW = 900, kH = 480, kLeft = 70, kRight = 20, kTop = 40, kBottom = 50;
+  cv::Mat img(kH, kW, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int pw = kW - kLeft - kRight, ph = kH - kTop - kBottom;
+  double t_max = 1.0;
+  for (const ErrorCurve& c : curves) {
+    if (!c.t_s.empty()) t_max = std::max(t_max, c.t_s.back());
+  }
+  constexpr double kLogMin = -1.0, kLogMax = 3.0;  // 0.1 m … 1000 m
+  const auto to_px = [&](double t, double err) {
+    const double l = std::clamp(std::log10(std::max(err, 1e-3)), kLogMin, kLogMax);
+    return cv::Point(kLeft + static_cast<int>(std::lround(t / t_max * pw)),
+                     kTop + static_cast<int>(std::lround((kLogMax - l) / (kLogMax - kLogMin) * ph)));
+  };
+  for (int e = static_cast<int>(kLogMin); e <= static_cast<int>(kLogMax); ++e) {
+    for (int m = 1; m <= 9 && (e < kLogMax || m == 1); ++m) {
+      const double v = m * std::pow(10.0, e);
+      cv::line(img, to_px(0, v), to_px(t_max, v), m == 1 ? cv::Scalar(200, 200, 200) : cv::Scalar(238, 238, 238), 1);
+    }
+    char label[16];
+    std::snprintf(label, sizeof label, "%g m", std::pow(10.0, e));
+    cv::putText(img, label, to_px(0, std::pow(10.0, e)) + cv::Point(-62, 4), cv::FONT_HERSHEY_SIMPLEX, 0.4,
+                cv::Scalar(0, 0, 0), 1);
+  }
+  const double t_step = t_max > 400 ? 100.0 : (t_max > 100 ? 50.0 : 10.0);
+  for (double t = 0.0; t <= t_max + 1e-9; t += t_step) {
+    char label[16];
+    std::snprintf(label, sizeof label, "%.0f", t);
+    cv::putText(img, label, to_px(t, 0.1) + cv::Point(-10, 18), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
+  }
+  cv::rectangle(img, to_px(0, 1000.0), to_px(t_max, 0.1), cv::Scalar(0, 0, 0), 1);
+  cv::line(img, to_px(0, 5.0), to_px(t_max, 5.0), cv::Scalar(120, 120, 120), 1, cv::LINE_4);  // convergence bound
+  cv::putText(img, title, cv::Point(kLeft, 25), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1);
+  cv::putText(img, "time [s]", cv::Point(kLeft + pw / 2 - 20, kH - 12), cv::FONT_HERSHEY_SIMPLEX, 0.45,
+              cv::Scalar(0, 0, 0), 1);
+  const cv::Scalar colours[] = {{20, 20, 210}, {30, 140, 30}, {200, 60, 20}, {160, 40, 160},
+                                {0, 140, 230}, {90, 90, 90},  {200, 190, 0}, {40, 80, 140}};
+  for (size_t s = 0; s < curves.size(); ++s) {
+    const cv::Scalar colour = colours[s % std::size(colours)];
+    std::vector<cv::Point> pts;
+    for (size_t k = 0; k < curves[s].t_s.size(); ++k) pts.push_back(to_px(curves[s].t_s[k], curves[s].mean_m[k]));
+    if (pts.size() >= 2) cv::polylines(img, pts, false, colour, 2, cv::LINE_AA);
+    const cv::Point legend(kW - kRight - 260, kTop + 16 + 18 * static_cast<int>(s));
+    cv::line(img, legend, legend + cv::Point(25, 0), colour, 2);
+    cv::putText(img, curves[s].name, legend + cv::Point(32, 5), cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(0, 0, 0), 1);
+  }
+  try {
+    if (!cv::imwrite(path, img)) return InternalError(path + ": could not write the PNG");
+  } catch (const cv::Exception& e) {
+    return InternalError(path + ": " + e.what());
+  }
+  return Status::Ok();
+}
+
+}  // namespace mapserver::eval

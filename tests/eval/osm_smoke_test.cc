@@ -1,0 +1,65 @@
+// Runs `mapeval osm --quick --json` (binary from MAPSERVER_BIN_DIR) on the real Karlsruhe extract
+// and the real KITTI drive with synthetic scans, and checks its JSON.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "tests/testdata/testdata.h"
+
+namespace {
+
+using nlohmann::json;
+
+std::string MapevalPath() {
+  const char* dir = std::getenv("MAPSERVER_BIN_DIR");
+  return std::string(dir != nullptr && *dir != '\0' ? dir : MAPSERVER_DEFAULT_BIN_DIR) + "/mapeval";
+}
+
+void ExpectGroup(const json& g, const std::string& what) {
+  for (const char* f : {"mean_error_m", "median_error_m", "p95_error_m", "realtime_factor", "ms_per_update"}) {
+    ASSERT_TRUE(g.contains(f) && g[f].is_number()) << what << " " << f;
+    EXPECT_GE(g[f].get<double>(), 0.0) << what << " " << f;
+  }
+  EXPECT_EQ(g["runs"].get<int>(), 2) << what;
+  EXPECT_TRUE(g.contains("converged_runs")) << what;
+  EXPECT_TRUE(g.contains("time_to_converge_s")) << what;
+  EXPECT_LE(g["median_error_m"].get<double>(), g["p95_error_m"].get<double>()) << what;
+}
+
+TEST(OsmSmokeTest, QuickRunReportsEveryMethodTaskAndSetting) {
+  mapserver::testdata::TempDir dir;
+  int status = 0;
+  const std::string out = mapserver::testdata::RunShellCommand(
+      MapevalPath() + " osm --quick --json --png-dir " + dir.path(), &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  EXPECT_EQ(j["command"], "osm");
+  EXPECT_TRUE(j["quick"].get<bool>());
+  EXPECT_EQ(j["data"]["frames"].get<int>(), 1000);
+  EXPECT_NE(j["synthetic"]["scans"].get<std::string>().find("SYNTHETIC"), std::string::npos);
+  for (const char* task : {"tracking", "global"}) {
+    for (const char* setting : {"err0", "offroad"}) {
+      for (const char* method : {"ours", "dist2street", "chamfer"}) {
+        ExpectGroup(j["results"][task][setting][method], std::string(task) + "/" + setting + "/" + method);
+      }
+    }
+    ExpectGroup(j["results"][task]["err20"]["ours"], std::string(task) + "/err20/ours");
+  }
+  // With a perfect classification, tracking on the real drive stays within a few metres (the
+  // issue's target is 3 m over the whole drive; the quick run includes the 20 m start spread).
+  EXPECT_LT(j["results"]["tracking"]["err0"]["ours"]["mean_error_m"].get<double>(), 5.0);
+  EXPECT_LT(j["results"]["tracking"]["err0"]["ours"]["median_error_m"].get<double>(), 3.0);
+  for (const char* t : {"tracking_mean_error_m", "ours_beats_both_baselines", "realtime_factor_2000_particles",
+                        "global_converged_runs"}) {
+    EXPECT_TRUE(j["targets"].contains(t)) << t;
+  }
+  ASSERT_TRUE(j["pngs"].is_array());
+  EXPECT_EQ(j["pngs"].size(), 6u);
+  for (const json& p : j["pngs"]) EXPECT_TRUE(std::filesystem::exists(p.get<std::string>())) << p;
+}
+
+}  // namespace
