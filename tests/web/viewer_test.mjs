@@ -281,6 +281,11 @@ async function waitReady(page, what, timeoutMs = 60_000, extra = () => true) {
   }
 }
 
+async function enterToken(page) {
+  await page.fill('#token-input', kViewerToken);
+  await page.click('#token-form button[type=submit]');
+}
+
 async function screenshot(page, name) {
   const file = path.join(artifactDir, name);
   await page.evaluate(() => window.__viewer.render());
@@ -367,8 +372,7 @@ async function main() {
     await page.waitForSelector('#token-dialog:not([hidden])', { timeout: 20_000 });
     const message = await page.textContent('#message');
     check(/401/.test(message) && /token/i.test(message), `without a token the page says the token is refused: "${message}"`);
-    await page.fill('#token-input', kViewerToken);
-    await page.click('#token-form button[type=submit]');
+    await enterToken(page);
   }
   let stats = await waitReady(page, 'the first view', 90_000);
   check(stats.total > 1000, `the page draws cells (${stats.total} in ${stats.tiles.length} tiles, ${JSON.stringify(stats.drawn)})`);
@@ -385,8 +389,13 @@ async function main() {
   const url = page.url();
   check(/map=viewer-test/.test(url) && /cam=/.test(url), `the URL holds the map and camera (${url.split('#')[1]})`);
   {
+    // sessionStorage belongs to one tab: a new tab asks for the token once more.
     const second = await context.newPage();
     await second.goto(url);
+    if (auth) {
+      await second.waitForSelector('#token-dialog:not([hidden])', { timeout: 20_000 });
+      await enterToken(second);
+    }
     const s2 = await waitReady(second, 'the view from the URL', 60_000);
     const camA = await page.evaluate(() => window.__viewer.camera());
     const camB = await second.evaluate(() => window.__viewer.camera());
@@ -431,25 +440,64 @@ async function main() {
     check(s.notes.some((n) => /robots/.test(n)), 'without the robots endpoint the page says so');
   }
 
-  // 6. Live: frame 5 replayed now shows up through the change stream.
-  const before = await pageStats(page);
+  // 6. Live: frame 5 replayed now shows up through the change stream. "Shows up": every tile
+  // the page draws holds what the region API answers after the server integrated frame 5.
+  const before = await waitReady(page, 'the view before frame 5', 60_000);
+  const tileCounts = async (tiles) => {
+    const out = new Map();
+    await Promise.all(tiles.map(async (t) => {
+      out.set(t.key, (await regionCounts(t.box, t.lod, before.filter.minReflectance, before.filter.types)).counts);
+    }));
+    return out;
+  };
+  const same = (a, b) => a.static === b.static && a.movable === b.movable && a.moving === b.moving;
+  const atVersion5 = await tileCounts(before.tiles);
   const replay = mapctl(server, ['replay', scansDir, '--robot', kRobot, '--map', kMap, '--first', '5', '--count', '1', '--rate', '0', '--quiet'], auth ? robotToken : '');
   const tIntegrated = await waitFor('map version 6', async () => ((await apiJson(`/maps/${kMap}`)).map_version >= 6 ? Date.now() : 0), 60_000, 10);
-  const shown = await waitFor('frame 5 on the page', async () => {
-    const s = await pageStats(page);
-    return s.ready && s.tiles.length > 0 && s.tiles.every((t) => t.version >= 6) ? { s, t: Date.now() } : null;
-  }, 30_000, 25);
   await replay;
-  const latencyMs = shown.t - tIntegrated;
-  check(latencyMs <= kLiveDeadlineMs, `frame 5 is drawn ${latencyMs} ms after the server integrated it (limit ${kLiveDeadlineMs} ms)`);
-  check(shown.s.changeEvents > before.changeEvents, `it came through the change stream (${shown.s.changeEvents - before.changeEvents} block events)`);
-  check(JSON.stringify(shown.s.drawn) !== JSON.stringify(before.drawn), `the drawn cells changed (${JSON.stringify(before.drawn)} -> ${JSON.stringify(shown.s.drawn)})`);
+  // The page reacts first (the test's own region requests would compete with its fetches).
+  await waitFor('the page to take in a change', async () => {
+    const st = await pageStats(page);
+    return st.changeEvents > before.changeEvents && st.ready;
+  }, 30_000, 250).catch(() => null);
+  const atVersion6 = await tileCounts(before.tiles);
+  const changed = before.tiles.filter((t) => !same(atVersion5.get(t.key), atVersion6.get(t.key))).map((t) => t.key);
+  check(changed.length > 0, `frame 5 changed ${changed.length} of the ${before.tiles.length} tiles in view (region API before and after)`);
+  const matches = (st) => st && st.ready && st.tiles.length === before.tiles.length &&
+    st.tiles.every((t) => atVersion6.has(t.key) && same(t.counts, atVersion6.get(t.key)));
+  let last = null;
+  const done = await waitFor('frame 5 on the page', async () => {
+    last = await pageStats(page);
+    return matches(last) && last.frameTimes.length > 0 ? last : null;
+  }, 30_000, 250).catch(() => null);
+  if (!check(done !== null, `the page shows frame 5 (per-tile counts equal the API's after it); last state: change events ${last.changeEvents}, versions ${[...new Set(last.tiles.map((t) => t.version))].join(',')}`)) {
+    throw new Error('frame 5 never showed up on the page');
+  }
+  // When: the first frame drawn after the last changed tile arrived (the page's own clock,
+  // which is this machine's).
+  const arrived = Math.max(...done.tiles.filter((t) => changed.includes(t.key)).map((t) => t.updatedAt));
+  let frameAt = done.frameTimes.find((t) => t >= arrived);
+  if (frameAt === undefined) {
+    await sleep(1500);
+    frameAt = (await pageStats(page)).frameTimes.find((t) => t >= arrived);
+  }
+  const latencyMs = (frameAt ?? Infinity) - tIntegrated;
+  const requests = await page.evaluate((since) => performance.getEntriesByType('resource')
+    .filter((e) => e.name.includes('/region') && performance.timeOrigin + e.startTime >= since)
+    .map((e) => [Math.round(performance.timeOrigin + e.startTime - since), Math.round(e.responseStart - e.startTime), Math.round(e.duration)]), done.lastChangeAt);
+  if (latencyMs > kLiveDeadlineMs) {
+    log(`  change event ${done.lastChangeAt - tIntegrated} ms after integration; region requests after it [start, first byte, total ms]: ${JSON.stringify(requests)}`);
+  }
+  check(latencyMs <= kLiveDeadlineMs, `frame 5 is drawn ${latencyMs} ms after the server integrated it (changed tiles in ${arrived - tIntegrated} ms; limit ${kLiveDeadlineMs} ms)`);
+  const shown = { s: done };
+  check(shown.s.changeEvents > before.changeEvents, `it came through the change stream (${shown.s.changeEvents - before.changeEvents} block events by then)`);
+  check(shown.s.fetches > before.fetches, `the changed tiles were fetched again (${shown.s.fetches - before.fetches} region requests)`);
   await compareWithApi(shown.s, 'after frame 5');
   await screenshot(page, 'viewer-3d-after-frame5.png');
   if (robotsEndpoint) {
     const s = await waitFor('the robot moved', async () => {
       const x = await pageStats(page);
-      return x.robots[0] && x.robots[0].trajectoryPoints >= 6 ? x : null;
+      return x.robots[0] && x.robots[0].trajectoryPoints > before.robots[0].trajectoryPoints ? x : null;
     }, 5_000).catch(() => null);
     check(s !== null, 'the robot pose of frame 5 arrived live (its trajectory grew)');
   }

@@ -1,7 +1,8 @@
 // The viewer's only door to the server: the HTTP API under /api/v1 (see /api/v1/openapi.json).
 //
-// Every request carries the session's read-only token as `Authorization: Bearer <token>`;
-// EventSource cannot set headers, so change and pose streams carry it as `?access_token=`.
+// Every request carries the session's read-only token as `Authorization: Bearer <token>`,
+// the event streams (changes, poses) too: they are read with fetch, not EventSource (which
+// cannot set headers and would need the token in the URL as ?access_token=).
 // Failures come back as ApiError with a `kind` the UI turns into a message:
 //   'unreachable'  fetch itself failed (server down, network, CORS)
 //   'auth'         401 (missing or bad token) or 403 (the token's role may not do this)
@@ -190,13 +191,108 @@ export class Api {
     return this.json(`/robots/${encodeURIComponent(robotId)}/trajectory`, null, { quietKinds: ['missing'] });
   }
 
-  // An EventSource on `path`; the token goes as ?access_token= (only when there is one, so a
-  // server without auth never sees the parameter).
-  eventSource(path, params) {
-    const all = { ...(params || {}) };
-    const token = currentToken();
-    if (token) all.access_token = token;
-    return new EventSource(this.url(path, all));
+  // A server-sent event stream read with fetch, so that the token goes in the Authorization
+  // header and a refused token or a missing endpoint comes back as its HTTP status (an
+  // EventSource only says "error"). Handlers: onOpen(), onEvent(type, data, id), onClose(error)
+  // (error null when the server ended the stream). `tailOnly`: event types whose data only
+  // matters by its last bytes (the change stream's block events carry every cell of the block,
+  // tens of kB, of which the viewer needs the key and version at the end): their data is not
+  // decoded, only its last kTailBytes. Returns {close()}.
+  stream(path, params, { onOpen = () => {}, onEvent = () => {}, onClose = () => {}, tailOnly = [] } = {}) {
+    const controller = new AbortController();
+    let closed = false;
+    const run = async () => {
+      const response = await this.request(path, params, { accept: 'text/event-stream', signal: controller.signal });
+      if (!response.body || !response.body.getReader) throw new ApiError('http', `${path}: no readable body`);
+      onOpen();
+      const reader = response.body.getReader();
+      const parser = new SseParser(onEvent, new Set(tailOnly));
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        parser.feed(value);
+      }
+    };
+    run().then(() => {
+      if (!closed) onClose(null);
+    }, (error) => {
+      if (!closed) onClose(error);
+    });
+    return {
+      close() {
+        closed = true;
+        controller.abort();
+      },
+    };
+  }
+}
+
+const kTailBytes = 256;
+const kNewline = 10;
+const utf8 = new TextDecoder();
+
+// The text/event-stream format (HTML, server-sent events) over byte chunks. Lines are found with
+// Uint8Array.indexOf, so long data lines are skipped over natively, not walked in JavaScript.
+class SseParser {
+  constructor(onEvent, tailOnly) {
+    this.onEvent = onEvent;
+    this.tailOnly = tailOnly;
+    this.rest = new Uint8Array(0);
+    this.reset();
+  }
+
+  reset() {
+    this.type = '';
+    this.id = null;
+    this.data = [];
+  }
+
+  feed(chunk) {
+    let bytes = chunk;
+    if (this.rest.length > 0) {
+      bytes = new Uint8Array(this.rest.length + chunk.length);
+      bytes.set(this.rest, 0);
+      bytes.set(chunk, this.rest.length);
+    }
+    let pos = 0;
+    for (;;) {
+      const newline = bytes.indexOf(kNewline, pos);
+      if (newline < 0) break;
+      let end = newline;
+      if (end > pos && bytes[end - 1] === 13) end -= 1;
+      if (end === pos) this.dispatch();
+      else this.line(bytes, pos, end);
+      pos = newline + 1;
+    }
+    this.rest = bytes.slice(pos);
+  }
+
+  line(bytes, start, end) {
+    if (bytes[start] === 58) return;  // ':' comment (keep-alive)
+    // The field name ends at the first ':' (event, id, data, retry are short).
+    let colon = -1;
+    for (let i = start; i < Math.min(end, start + 8); ++i) {
+      if (bytes[i] === 58) {
+        colon = i;
+        break;
+      }
+    }
+    const field = utf8.decode(bytes.subarray(start, colon < 0 ? end : colon));
+    let valueStart = colon < 0 ? end : colon + 1;
+    if (valueStart < end && bytes[valueStart] === 32) valueStart += 1;
+    if (field === 'data') {
+      const from = this.tailOnly.has(this.type) ? Math.max(valueStart, end - kTailBytes) : valueStart;
+      this.data.push(utf8.decode(bytes.subarray(from, end)));
+    } else if (field === 'event') {
+      this.type = utf8.decode(bytes.subarray(valueStart, end));
+    } else if (field === 'id') {
+      this.id = utf8.decode(bytes.subarray(valueStart, end));
+    }
+  }
+
+  dispatch() {
+    if (this.data.length > 0) this.onEvent(this.type || 'message', this.data.join('\n'), this.id);
+    this.reset();
   }
 }
 

@@ -10,10 +10,10 @@
 // overlaps (its old parent or children) until it arrives; tiles out of view are hidden and kept
 // as a cache up to a cell budget.
 //
-// Live updates: a block change (from the change stream) marks the tiles holding the block
-// dirty, and on the first change of a new map version every loaded tile within reach of that
-// scan is marked too; dirty leaves are fetched again (nearest first) and their mesh is replaced
-// when the answer arrives, so what is drawn is always one region answer per tile.
+// Live updates: the first changed block of a new map version (from the change stream) marks
+// every loaded tile within reach of that scan dirty; dirty leaves are fetched again (nearest
+// first) and their mesh is replaced when the answer arrives, so what is drawn is always one
+// region answer per tile.
 
 import * as THREE from 'three';
 
@@ -102,8 +102,15 @@ export class CellLayer {
     this.group = new THREE.Group();
     this.group.name = 'cells';
     scene.add(this.group);
+    // Unlit boxes with a fixed shade per face (top light, sides darker), multiplied by the
+    // instance colour: reads as 3D without any per-pixel lighting, which keeps a million
+    // cells cheap to draw (and software GL usable).
     this.geometry = new THREE.BoxGeometry(1, 1, 1);
-    this.material = new THREE.MeshLambertMaterial({ color: 0xffffff });
+    const faceShades = [0.78, 0.78, 0.66, 0.66, 1.0, 0.5];  // +x, -x, +y, -y, +z, -z (4 vertices each)
+    const shade = new Float32Array(24 * 3);
+    for (let v = 0; v < 24; ++v) shade.fill(faceShades[Math.floor(v / 4)], v * 3, v * 3 + 3);
+    this.geometry.setAttribute('color', new THREE.BufferAttribute(shade, 3));
+    this.material = new THREE.MeshBasicMaterial({ color: 0xffffff, vertexColors: true });
     this.tiles = new Map();
     this.mapId = '';
     this.voxelM = 0.2;
@@ -161,8 +168,8 @@ export class CellLayer {
 
   setFilter(filter) {
     this.filter = { types: [...filter.types], minReflectance: filter.minReflectance };
-    // Every tile is fetched again with the new filter (the server applies it per cell).
-    for (const tile of this.tiles.values()) tile.dirtyVersion = Math.max(tile.dirtyVersion, tile.version + 1);
+    // Every tile is fetched again with the new filter (the server applies it per cell): its
+    // filterKey no longer matches.
     if (this.lastCamera) this.update(this.lastCamera);
   }
 
@@ -183,15 +190,15 @@ export class CellLayer {
 
   // --- Live changes ---
 
-  // A block (block coordinates: 8 cells per axis) changed at map version `version`.
-  blockChanged(bx, by, bz, version) {
+  // A block (block coordinates: 8 cells per axis) changed at map version `version`: the scan
+  // of that version touched only cells within max range of its sensor, which lies within max
+  // range of this block, so every loaded tile near enough is fetched again. `everywhere`: the
+  // change stream skipped versions whose places are unknown; every tile is fetched again.
+  scanChanged(bx, by, version, everywhere = false) {
     const blockEdge = this.voxelM * kBlockCells;
     const x = (bx + 0.5) * blockEdge, y = (by + 0.5) * blockEdge;
-    const fresh = version > this.latestVersion;
-    if (fresh) this.latestVersion = version;
-    // A new scan touched only cells within max range of its sensor, which lies within max
-    // range of this block: every tile near enough may have changed.
-    const reach = fresh ? 2 * this.maxRangeM : 0;
+    if (version > this.latestVersion) this.latestVersion = version;
+    const reach = everywhere ? Infinity : 2 * this.maxRangeM;
     for (const tile of this.tiles.values()) {
       if (tile.version >= version) continue;
       const edge = this.tileEdge(tile.level);
@@ -350,6 +357,7 @@ export class CellLayer {
       tile.retryAt = 0;
       if (answer.mapVersion > this.latestVersion) this.latestVersion = answer.mapVersion;
       this.buildMesh(tile);
+      tile.updatedAt = Date.now();
       this.updateShown();
     } catch (error) {
       if (error && error.name === 'AbortError') return;
@@ -491,6 +499,7 @@ export class CellLayer {
         counts: { static: tile.counts[0], movable: tile.counts[1], moving: tile.counts[2] },
         truncated: tile.truncated,
         leaf: tile.leaf,
+        updatedAt: tile.updatedAt,  // epoch ms of the answer drawn
       });
     }
     return {

@@ -372,15 +372,16 @@ let changeSource = null;
 let poseSource = null;
 let liveRetry = 0;
 let changeEvents = 0;
+let lastChangeAt = 0;  // epoch ms of the latest change event
 const kBlockKey = /"key":\{"bx":(-?\d+),"by":(-?\d+),"bz":(-?\d+)\},"version":(\d+)\}\s*$/;
 
 function blockOf(data) {
   // Events carry every cell of the block; only its key and version are needed here (the
-  // tiles are fetched again in the packed format), so the key is read off the end.
-  const m = kBlockKey.exec(data.slice(-160));
-  if (m) return [Number(m[1]), Number(m[2]), Number(m[3]), Number(m[4])];
-  const parsed = JSON.parse(data);
-  return [parsed.key.bx, parsed.key.by, parsed.key.bz, parsed.version];
+  // tiles are fetched again in the packed format), so the stream hands over only the end of
+  // the data, where the key and version are.
+  const m = kBlockKey.exec(data);
+  if (!m) throw new Error(`no block key in "…${data.slice(-80)}"`);
+  return [Number(m[1]), Number(m[2]), Number(m[3]), Number(m[4])];
 }
 
 function closeLive() {
@@ -391,41 +392,60 @@ function closeLive() {
   clearTimeout(liveRetry);
 }
 
+function setLive(state, text) {
+  $('live').dataset.state = state;
+  $('live').textContent = text;
+}
+
+// The change stream says where the map changed. Its block events carry every cell of the block
+// (a KITTI scan changes ~5000 blocks, ~250 MB of JSON), more than a browser reads in time, and
+// the tiles are fetched again in the packed format anyway. So the first block of a new version
+// is enough: it locates the scan (CellLayer.scanChanged), and the stream is reopened from that
+// version, which skips the rest of the scan's blocks and waits for the next scan.
 function openChanges(mapId, sinceVersion) {
   if (changeSource) changeSource.close();
-  const source = api.eventSource(`/maps/${encodeURIComponent(mapId)}/changes`, { since_version: sinceVersion });
-  changeSource = source;
-  source.addEventListener('open', () => {
-    $('live').dataset.state = 'live';
-    $('live').textContent = 'live';
-  });
-  source.addEventListener('block', (event) => {
-    try {
-      const [bx, by, bz, version] = blockOf(event.data);
-      changeEvents += 1;
-      cells.blockChanged(bx, by, bz, version);
-      if (camera === ortho) scheduleCostmap(400);
-    } catch (error) {
-      setNote('changes', `Change stream: unreadable event (${error.message})`);
-    }
-  });
-  source.addEventListener('error', () => {
-    if (source !== changeSource) return;
-    // Reopen ourselves from the newest version seen (EventSource would resend the original
-    // since_version and replay everything after it).
-    source.close();
-    changeSource = null;
-    $('live').dataset.state = 'down';
-    $('live').textContent = 'reconnecting';
-    liveRetry = setTimeout(async () => {
-      try {
-        await api.map(mapId);  // tells unreachable / token refused apart
-        if (mapInfo && mapInfo.map_id === mapId) openChanges(mapId, cells.latestVersion);
-      } catch {
-        if (mapInfo && mapInfo.map_id === mapId) openChanges(mapId, cells.latestVersion);
+  const source = api.stream(`/maps/${encodeURIComponent(mapId)}/changes`, { since_version: sinceVersion }, {
+    tailOnly: ['block'],
+    onOpen: () => setLive('live', 'live'),
+    onEvent: (type, data) => {
+      if (source !== changeSource) return;
+      if (type === 'error') {
+        setNote('changes', `Change stream: ${data}`);
+        return;
       }
-    }, 1500);
+      if (type !== 'block') return;
+      let block;
+      try {
+        block = blockOf(data);
+      } catch (error) {
+        setNote('changes', `Change stream: unreadable event (${error.message})`);
+        return;
+      }
+      const [bx, by, , version] = block;
+      if (version <= sinceVersion) return;
+      changeEvents += 1;
+      lastChangeAt = Date.now();
+      // Versions between sinceVersion and this one (several scans committed before the server
+      // read its blocks) happened at places this event does not tell.
+      cells.scanChanged(bx, by, version, version > sinceVersion + 1);
+      if (camera === ortho) scheduleCostmap(400);
+      openChanges(mapId, version);
+    },
+    onClose: (error) => {
+      if (source !== changeSource) return;
+      changeSource = null;
+      setLive('down', error && error.kind === 'auth' ? 'token refused' : 'reconnecting');
+      if (error && error.kind === 'missing') {
+        setNote('changes', `Change stream: ${error.message}`);
+        return;
+      }
+      // Reopened from the newest version seen, after a pause.
+      liveRetry = setTimeout(() => {
+        if (mapInfo && mapInfo.map_id === mapId) openChanges(mapId, Math.max(sinceVersion, cells.latestVersion));
+      }, 2000);
+    },
   });
+  changeSource = source;
 }
 
 async function openRobots(mapId) {
@@ -453,19 +473,37 @@ async function openRobots(mapId) {
   }
   updateLegend();
   requestRender();
-  poseSource = api.eventSource(`/maps/${encodeURIComponent(mapId)}/poses`);
-  poseSource.addEventListener('pose', (event) => {
-    try {
-      const pose = JSON.parse(event.data);
-      if (!pose.robot_id) return;
-      const known = robots.robots.has(pose.robot_id);
-      robots.setPose(pose.robot_id, pose);
-      if (!known) updateLegend();
-      requestRender();
-    } catch (error) {
-      setNote('poses', `Pose stream: unreadable event (${error.message})`);
-    }
+  openPoses(mapId);
+}
+
+function openPoses(mapId) {
+  const source = api.stream(`/maps/${encodeURIComponent(mapId)}/poses`, null, {
+    onEvent: (type, data) => {
+      if (type !== 'pose') return;
+      try {
+        const pose = JSON.parse(data);
+        if (!pose.robot_id) return;
+        const known = robots.robots.has(pose.robot_id);
+        robots.setPose(pose.robot_id, pose);
+        if (!known) updateLegend();
+        requestRender();
+      } catch (error) {
+        setNote('poses', `Pose stream: unreadable event (${error.message})`);
+      }
+    },
+    onClose: (error) => {
+      if (source !== poseSource) return;
+      poseSource = null;
+      if (error && error.kind === 'missing') {
+        setNote('poses', 'Live poses: this server has no /api/v1/maps/{map}/poses stream yet.');
+        return;
+      }
+      setTimeout(() => {
+        if (mapInfo && mapInfo.map_id === mapId && !poseSource) openPoses(mapId);
+      }, 2000);
+    },
   });
+  poseSource = source;
 }
 
 // --- Roads ---
@@ -668,6 +706,7 @@ $('mode').value = state.mode;
 // --- Render loop: draws only when something changed (an idle viewer costs no CPU) ---
 
 let frames = 0;
+const frameTimes = [];  // epoch ms of the latest frames (for the browser test's latencies)
 cells.onChange = () => requestRender();
 cells.onError = (error) => {
   if (error.kind === 'http' || error.kind === 'missing') setNote('cells', `Cells: ${error.message}`);
@@ -680,6 +719,8 @@ function statusLine() {
 
 let nextRenderAt = 0;
 const kSoftwareFrameMs = 400;
+const kSoftwareLoadingFrameMs = 3000;
+const kSoftwareBatchMs = 250;
 let frameRequested = false;
 
 // Draws one frame when something changed; an idle viewer asks for no frames at all.
@@ -687,13 +728,22 @@ function requestRender() {
   needsRender = true;
   if (frameRequested) return;
   frameRequested = true;
-  const wait = Math.max(0, nextRenderAt - performance.now());
+  // Software GL: changes that come together (a pose, then the tiles it moved) share a frame.
+  const wait = Math.max(softwareGl ? kSoftwareBatchMs : 0, nextRenderAt - performance.now());
   setTimeout(() => requestAnimationFrame(drawFrame), wait);
 }
 
+let lastFrameAt = 0;
 function drawFrame() {
   frameRequested = false;
   if (!needsRender) return;
+  // Software GL blocks the page while it draws: no frames while tiles are arriving (at most
+  // one every kSoftwareLoadingFrameMs), so that they arrive quickly, then one with all of them.
+  if (softwareGl && cells.fetchesInFlight > 0 && performance.now() - lastFrameAt < kSoftwareLoadingFrameMs) {
+    needsRender = false;
+    setTimeout(requestRender, 100);
+    return;
+  }
   needsRender = false;
   roads.setZ(cells.groundZ() - 0.1);
   const begin = performance.now();
@@ -703,6 +753,9 @@ function drawFrame() {
   // CPU the page also needs, so it gets at most a few frames a second.
   nextRenderAt = performance.now() + Math.max(took > 8 ? took : 0, softwareGl ? kSoftwareFrameMs : 0);
   frames += 1;
+  lastFrameAt = performance.now();
+  frameTimes.push(Date.now());
+  if (frameTimes.length > 64) frameTimes.shift();
 }
 setInterval(statusLine, 500);
 
@@ -722,8 +775,10 @@ window.__viewer = {
     mode: state.mode,
     colorMode: cells.colorMode,
     changeEvents,
+    lastChangeAt,
     started,
     frames,
+    frameTimes: [...frameTimes],
     robots: robots.summary(),
     route: { ...routeState },
     roads: roads.featureCount,
