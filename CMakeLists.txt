@@ -57,3 +57,6 @@ if(MAPSERVER_BUILD_TESTS)
   find_package(GTest REQUIRED)
   add_subdirectory(tests)
 endif()
+
+# The browser viewer (web/dist, built by vite; see web/CMakeLists.txt).
+add_subdirectory(web)

@@ -23,3 +23,6 @@ if(MAPSERVER_BUILD_SERVER)
   add_subdirectory(server)
   add_subdirectory(client)
 endif()
+
+# The web viewer in headless Chromium against the real server.
+add_subdirectory(web)

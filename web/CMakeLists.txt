@@ -25,7 +25,7 @@ set(web_stamp ${CMAKE_CURRENT_BINARY_DIR}/web_dist.stamp)
 add_custom_command(
   OUTPUT ${web_stamp}
   COMMAND bash -c "test -x node_modules/.bin/vite || { echo 'web: web/node_modules is missing or stale: run deploy/install-web-deps.sh' >&2; exit 1; }"
-  COMMAND ${MAPSERVER_NPM} run build --silent
+  COMMAND ${MAPSERVER_NPM} run build --silent -- --logLevel warn
   COMMAND ${CMAKE_COMMAND} -E touch ${web_stamp}
   WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}
   DEPENDS ${web_sources}
