@@ -59,10 +59,10 @@ export class CostmapLayer {
       if (p >= 0.5) occupied += 1;
       const tint = typeRgb[type] || new THREE.Color(0x303840);
       // Free space light, occupied space dark in its dominant type's colour.
-      pixels[k] = Math.round(255 * (0.93 * (1 - p) + tint.r * 0.85 * p));
-      pixels[k + 1] = Math.round(255 * (0.95 * (1 - p) + tint.g * 0.85 * p));
-      pixels[k + 2] = Math.round(255 * (0.97 * (1 - p) + tint.b * 0.85 * p));
-      pixels[k + 3] = 235;
+      pixels[k] = Math.round(255 * (0.965 * (1 - p) + tint.r * 0.85 * p));
+      pixels[k + 1] = Math.round(255 * (0.973 * (1 - p) + tint.g * 0.85 * p));
+      pixels[k + 2] = Math.round(255 * (0.98 * (1 - p) + tint.b * 0.85 * p));
+      pixels[k + 3] = 255;
     }
     if (this.texture) this.texture.dispose();
     this.texture = new THREE.DataTexture(pixels, width, height, THREE.RGBAFormat);

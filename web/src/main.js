@@ -217,6 +217,8 @@ window.addEventListener('resize', resize);
 function setMode(mode) {
   state.mode = mode;
   $('mode').value = mode;
+  // Top-down, what was never observed shows as the grey background, free space as white.
+  scene.background.set(mode === '2d' ? 0xc3c9d0 : 0xeef1f4);
   if (mode === '2d') {
     syncOrthoFromPerspective();
     camera = ortho;
@@ -282,9 +284,9 @@ function updateLegend() {
   }).join(',')})`;
   if (state.mode === '2d') {
     rows.push('<div class="title">Costmap</div>');
-    rows.push(swatch('#eef2f7', 'free'));
+    rows.push(swatch('#f6f8fa', 'free'));
     for (const t of Types) rows.push(swatch(TypeColors[t], `occupied, mostly ${t}`));
-    rows.push(swatch('transparent', 'unknown (not observed)'));
+    rows.push(swatch('#c3c9d0', 'unknown (not observed)'));
   }
   if (state.mode !== '2d' || $('cells-in-2d').checked) {
     if (cells.colorMode === 'type') {
@@ -714,7 +716,9 @@ cells.onError = (error) => {
 
 function statusLine() {
   const s = cells.stats();
-  $('status').textContent = `${s.total.toLocaleString()} cells drawn (static ${s.drawn.static.toLocaleString()}, movable ${s.drawn.movable.toLocaleString()}, moving ${s.drawn.moving.toLocaleString()}) · ${s.tiles.length} tiles · map version ${s.latestVersion}${s.pending ? ` · loading ${s.pending}` : ''}`;
+  const grid = state.mode === '2d' && costmapInfo ? `costmap ${costmapInfo.width}×${costmapInfo.height} at ${costmapInfo.resolution_m} m · ` : '';
+  const hidden = state.mode === '2d' && !$('cells-in-2d').checked;
+  $('status').textContent = `${grid}${s.total.toLocaleString()} cells ${hidden ? 'loaded (hidden)' : 'drawn'} (static ${s.drawn.static.toLocaleString()}, movable ${s.drawn.movable.toLocaleString()}, moving ${s.drawn.moving.toLocaleString()}) · ${s.tiles.length} tiles · map version ${s.latestVersion}${s.pending ? ` · loading ${s.pending}` : ''}`;
 }
 
 let nextRenderAt = 0;
