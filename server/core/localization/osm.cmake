@@ -13,6 +13,7 @@ mapserver_library(mapserver_localization SOURCES
   ${CMAKE_CURRENT_LIST_DIR}/osm_import.cc
   ${CMAKE_CURRENT_LIST_DIR}/distance_field.cc
   ${CMAKE_CURRENT_LIST_DIR}/particle_filter.cc
+  ${CMAKE_CURRENT_LIST_DIR}/osm_map.cc
 )
 target_include_directories(mapserver_localization SYSTEM PRIVATE
   ${OSMIUM_INCLUDE_DIR} ${PROTOZERO_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS} ${GeographicLib_INCLUDE_DIRS})

@@ -1,6 +1,7 @@
 // OSM import: a constructed file (exact graph), its gzip-compressed copy, the real Karlsruhe
 // extract of the KITTI drive 2011_09_30_drive_0028 and the real Monaco PBF.
 #include "server/core/localization/osm_import.h"
+#include "server/core/localization/osm_map.h"
 
 #include <gtest/gtest.h>
 #include <zlib.h>
@@ -110,6 +111,25 @@ TEST(OsmImportTest, BuildsTheGraphOfAConstructedFileAndItsGzipCopy) {
   ASSERT_TRUE(veh.ok());
   EXPECT_EQ(veh->graph.edges.size(), 3u);
   for (const auto& e : veh->graph.edges) EXPECT_EQ(e.layers & kFootLayer, 0);
+}
+
+TEST(OsmImportTest, LoadOsmMapBuildsTheProjectionGraphAndBothFields) {
+  testdata::TempDir dir;
+  ASSERT_TRUE(testdata::WriteFile(dir.File("small.osm"), kSmallOsm).ok());
+  OsmMapOptions o;
+  o.margin_m = 20.0;
+  StatusOr<OsmMap> map = LoadOsmMap(dir.File("small.osm"), {49.0, 8.4, 0.0}, o);
+  ASSERT_TRUE(map.ok()) << map.status().ToString();
+  ExpectSmallGraph(map->network);
+  ASSERT_NE(map->vehicle_field, nullptr);
+  ASSERT_NE(map->vehicle_foot_field, nullptr);
+  // The middle of the footway 3-6 (~50 m south of node 3): on the foot layer, 50 m from vehicle roads.
+  const Eigen::Vector2d mid = map->projection.ToMap2d(48.99955, 8.4028);
+  EXPECT_NEAR(map->vehicle_foot_field->BilinearM(mid), 0.0, 0.5);
+  EXPECT_NEAR(map->vehicle_field->BilinearM(mid), 50.0, 1.0);
+  EXPECT_EQ(map->vehicle_field->layers(), kVehicleLayer);
+  EXPECT_EQ(LoadOsmMap(dir.File("small.osm"), {95.0, 8.4, 0.0}).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(LoadOsmMap(dir.File("none.osm"), {49.0, 8.4, 0.0}).status().code(), StatusCode::kNotFound);
 }
 
 TEST(OsmImportTest, ReportsMissingAndBrokenFiles) {
