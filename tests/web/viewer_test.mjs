@@ -539,27 +539,32 @@ async function main() {
       }
     }
     const probe = await api(`/maps/${kMap}/route?start=${start.join(',')}&goal=${goal.join(',')}&mode=vehicle`);
-    const probeText = probe.body.toString();
-    if (probe.status === 404 && /no such endpoint/.test(probeText)) {
+    const missing = probe.status === 404 && /no such endpoint/.test(probe.body.toString());
+    const mid = [(start[0] + goal[0]) / 2, (start[1] + goal[1]) / 2];
+    const span = Math.max(40, Math.hypot(goal[0] - start[0], goal[1] - start[1]) * 1.6);
+    await page.evaluate((h) => { window.location.hash = h; }, `map=${kMap}&mode=3d&cam=${mid[0]},${mid[1] - 0.3 * span},${span},${mid[0]},${mid[1]},-1.7`);
+    await waitReady(page, 'the route view', 60_000);
+    await page.click('#route-button');
+    for (const p of [start, goal]) {
+      const xy = await page.evaluate(([x, y]) => window.__viewer.project(x, y), p);
+      await page.mouse.click(xy.x, xy.y);
+    }
+    const s = await waitFor('the route', async () => {
+      const x = await pageStats(page);
+      return x.route.state === 'drawn' || x.route.state === 'error' ? x : null;
+    }, 20_000);
+    const clicked = s.route.start && s.route.goal &&
+      Math.hypot(s.route.start[0] - start[0], s.route.start[1] - start[1]) < 1.5 &&
+      Math.hypot(s.route.goal[0] - goal[0], s.route.goal[1] - goal[1]) < 1.5;
+    check(clicked, `the two clicks land on the map where they were aimed (start ${JSON.stringify(s.route.start)}, goal ${JSON.stringify(s.route.goal)})`);
+    if (missing) {
+      check(/no route endpoint/.test(await page.textContent('#route-status')), 'the page says the server has no route endpoint');
       check(false, 'route: the server has no /api/v1/maps/{map}/route endpoint (404 "no such endpoint"); a route request cannot draw a path');
     } else {
-      const mid = [(start[0] + goal[0]) / 2, (start[1] + goal[1]) / 2];
-      const span = Math.max(40, Math.hypot(goal[0] - start[0], goal[1] - start[1]) * 1.6);
-      await page.evaluate((h) => { window.location.hash = h; }, `map=${kMap}&mode=3d&cam=${mid[0]},${mid[1] - 0.3 * span},${span},${mid[0]},${mid[1]},-1.7`);
-      await waitReady(page, 'the route view', 60_000);
-      await page.click('#route-button');
-      for (const p of [start, goal]) {
-        const xy = await page.evaluate(([x, y]) => window.__viewer.project(x, y), p);
-        await page.mouse.click(xy.x, xy.y);
-      }
-      const s = await waitFor('the route', async () => {
-        const x = await pageStats(page);
-        return x.route.state === 'drawn' || x.route.state === 'error' ? x : null;
-      }, 20_000);
       check(s.route.state === 'drawn' && s.route.points >= 2,
         `a route requested by two clicks is drawn (${s.route.state}: ${s.route.points} points, ${s.route.lengthM} m${s.route.error ? `, ${s.route.error}` : ''}; direct API answer ${probe.status})`);
-      await screenshot(page, 'viewer-route.png');
     }
+    await screenshot(page, 'viewer-route.png');
   }
 
   // 9. 2D costmap mode.

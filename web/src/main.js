@@ -530,7 +530,7 @@ async function loadRoads(mapId) {
 // --- Route by clicking start and goal ---
 
 const raycaster = new THREE.Raycaster();
-const routeState = { state: 'idle', points: 0, lengthM: null, error: '' };
+const routeState = { state: 'idle', points: 0, lengthM: null, error: '', start: null, goal: null };
 
 function groundPointAt(clientX, clientY) {
   const rect = canvas.getBoundingClientRect();
@@ -560,6 +560,8 @@ $('route-button').addEventListener('click', () => {
 async function requestRoute(start, goal) {
   const mode = $('route-mode').value;
   routeState.state = 'requesting';
+  routeState.start = start;
+  routeState.goal = goal;
   setRouteStatus('Planning…');
   try {
     const answer = await api.route(mapInfo.map_id, start, goal, mode);
@@ -738,15 +740,21 @@ function requestRender() {
 }
 
 let lastFrameAt = 0;
+let loadingSince = 0;  // start of the current burst of tile fetches (software GL pacing)
 function drawFrame() {
   frameRequested = false;
   if (!needsRender) return;
   // Software GL blocks the page while it draws: no frames while tiles are arriving (at most
   // one every kSoftwareLoadingFrameMs), so that they arrive quickly, then one with all of them.
-  if (softwareGl && cells.fetchesInFlight > 0 && performance.now() - lastFrameAt < kSoftwareLoadingFrameMs) {
-    needsRender = false;
-    setTimeout(requestRender, 100);
-    return;
+  if (softwareGl && cells.fetchesInFlight > 0) {
+    if (!loadingSince) loadingSince = performance.now();
+    if (performance.now() - Math.max(loadingSince, lastFrameAt) < kSoftwareLoadingFrameMs) {
+      needsRender = false;
+      setTimeout(requestRender, 100);
+      return;
+    }
+  } else {
+    loadingSince = 0;
   }
   needsRender = false;
   roads.setZ(cells.groundZ() - 0.1);
