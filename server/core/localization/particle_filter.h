@@ -44,7 +44,9 @@ struct MotionNoise {
 // i.e. road_coeff = 1/σ1², nonroad_coeff = 1/σ2² of eq. 3.7.
 // Note: the thesis prints 1/σ1 = 0.0003 and 1/σ2 = 0.00015 (ch. 3.5.3) and says that larger σ
 // make the distribution more peaked, i.e. its σ multiplies the squared error; we read its numbers
-// as these coefficients of the squared error (eq. 3.7 with 1/σ² = 0.0003 would be ~1e-7).
+// as these coefficients of the squared error (eq. 3.7 with 1/σ² = 0.0003 would be ~1e-7). Our
+// defaults keep the thesis's ratio 2:1 at ten times its scale; while the filter has not converged
+// they are tempered (ParticleFilterOptions::unconverged_likelihood_scale).
 struct SensorModelParams {
   double max_dist_m = 10.0;     // d
   double road_coeff = 0.003;     // 1/σ1² [1/m²]

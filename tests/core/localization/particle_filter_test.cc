@@ -219,8 +219,10 @@ std::vector<Pose2d> SyntheticDrive() {
   return poses;
 }
 
-// Mean position error after the first 100 steps when tracking the synthetic drive.
-double TrackSyntheticDrive(LocalizerMethod method, double* dead_reckoning_error) {
+// Mean position error after the first 100 steps when tracking the synthetic drive (global: from
+// a disc of `global_radius_m` around the start instead of a rough pose); *final_error the last one.
+double TrackSyntheticDrive(LocalizerMethod method, double* dead_reckoning_error, double global_radius_m = 0.0,
+                           double* final_error = nullptr) {
   const Roads roads = SyntheticCity();
   auto made = MakeLocalizer(method, Field(roads));
   EXPECT_TRUE(made.ok());
@@ -229,6 +231,12 @@ double TrackSyntheticDrive(LocalizerMethod method, double* dead_reckoning_error)
   LocalizerInit init;
   init.pose = {truth[0].x_m + 8.0, truth[0].y_m - 6.0, truth[0].yaw_rad + 0.1};  // rough start
   init.seed = 7;
+  if (global_radius_m > 0.0) {
+    init.mode = InitMode::kGlobal;
+    init.pose = truth[0];
+    init.radius_m = global_radius_m;
+    init.num_particles = 8000;
+  }
   EXPECT_TRUE(loc.Init(init).ok());
   std::mt19937_64 rng(11);
   std::normal_distribution<double> n(0.0, 1.0);
@@ -252,6 +260,7 @@ double TrackSyntheticDrive(LocalizerMethod method, double* dead_reckoning_error)
     StatusOr<PoseEstimate> e = loc.Estimate();
     EXPECT_TRUE(e.ok());
     sum += std::hypot(e->T_map_base.x_m - b.x_m, e->T_map_base.y_m - b.y_m);
+    if (final_error != nullptr) *final_error = std::hypot(e->T_map_base.x_m - b.x_m, e->T_map_base.y_m - b.y_m);
     dr_sum += std::hypot(dr.x_m - b.x_m, dr.y_m - b.y_m);
     ++count;
   }
@@ -272,6 +281,14 @@ TEST(ParticleFilterTest, TracksASyntheticDrive) {
   EXPECT_LT(chamfer, 50.0);
   EXPECT_LT(ours, dist2street);
   EXPECT_LT(ours, chamfer);
+}
+
+TEST(ParticleFilterTest, GlobalStartConvergesOnASyntheticDrive) {
+  // 8000 particles uniform within 100 m and any yaw; the tempered scan likelihood keeps the
+  // hypotheses alive until the drive's turns and the diagonal single out the true one.
+  double final_error = 1e9;
+  TrackSyntheticDrive(LocalizerMethod::kRoadClassification, nullptr, 100.0, &final_error);
+  EXPECT_LT(final_error, 3.0);
 }
 
 }  // namespace
