@@ -3,9 +3,9 @@
 
 # Every map as a live MultiClassMap on the embedded storage, robot registrations, recovery and
 # flushing. No gRPC: the services in server/api work on it.
-mapserver_library(mapserver_runtime SOURCES map_runtime.cc)
+mapserver_library(mapserver_runtime SOURCES map_runtime.cc map_roads.cc)
 target_link_libraries(mapserver_runtime
-  PUBLIC mapserver_core mapserver_mapping mapserver_storage
+  PUBLIC mapserver_core mapserver_mapping mapserver_storage mapserver_localization mapserver_planning
   PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json)
 
 # Between the ingest sessions and the maps: per-map integrators in scan-log order, robot poses.
@@ -24,7 +24,8 @@ target_link_libraries(mapserver_server
           spdlog::spdlog nlohmann_json::nlohmann_json)
 
 # The web viewer's built files (web/dist), served at / unless http.web_dir names another folder.
-target_compile_definitions(mapserver_server PRIVATE MAPSERVER_DEFAULT_WEB_DIR="${PROJECT_SOURCE_DIR}/web/dist")
+target_compile_definitions(mapserver_server PRIVATE MAPSERVER_DEFAULT_WEB_DIR="${PROJECT_SOURCE_DIR}/web/dist"
+  MAPSERVER_DEFAULT_ROAD_MODEL="${MAPSERVER_MODEL_DIR}/road/road_boost.yml.gz")
 
 mapserver_executable(mapserver SOURCES main.cc)
 target_link_libraries(mapserver PRIVATE mapserver_server spdlog::spdlog CLI11::CLI11 Threads::Threads)

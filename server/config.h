@@ -41,12 +41,19 @@ struct HttpConfig {
   // TCP port; 0 picks a free one.
   int port = 8080;
   // Worker threads answering HTTP requests.
-  int threads = 4;
+  int threads = 16;
   // Larger request bodies (POST) are refused with 413 before they are read [bytes].
   int max_body_bytes = 1 << 20;
   // Folder of the web viewer's built files, served at `/`; "" = the viewer built with the
   // server (web/dist of the source tree). A missing folder only disables the viewer.
   std::string web_dir;
+};
+
+// Localization of frames without a pose on maps with an OSM road network (thesis ch. 3).
+struct LocalizationConfig {
+  // The road / non-road classifier of scans (OpenCV boosting, training/road); "" = the model
+  // shipped with the server (models/road/road_boost.yml.gz of the source tree).
+  std::string road_model;
 };
 
 // Who may do what (server/api/auth.h). Tokens are compared in constant time.
@@ -100,6 +107,7 @@ struct ServerConfig {
   PipelineConfig pipeline;
   LimitsConfig limits;
   StorageConfig storage;
+  LocalizationConfig localization;
   AuthConfig auth;
   TlsConfig tls;
   // Per-point dynamic-object probabilities of every ingested scan (estimator and models).

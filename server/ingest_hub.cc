@@ -27,7 +27,16 @@ v1::PoseEstimate PoseToProto(const RobotPose& p) {
       out.set_source(v1::POSE_SOURCE_ODOMETRY);
       break;
   }
-  out.set_converged(p.pose.source != pipeline::PoseSource::kOdometry);
+  out.set_converged(p.pose.source == pipeline::PoseSource::kProvided ||
+                    (p.pose.source == pipeline::PoseSource::kLocalized && p.pose.converged));
+  if (p.pose.covariance_x_y_yaw) {
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) out.add_covariance_x_y_yaw((*p.pose.covariance_x_y_yaw)(r, c));
+    }
+  }
+  out.mutable_base_geodetic()->set_lat_deg(p.base_geodetic.lat_deg);
+  out.mutable_base_geodetic()->set_lon_deg(p.base_geodetic.lon_deg);
+  out.mutable_base_geodetic()->set_alt_m(p.base_geodetic.alt_m);
   return out;
 }
 
@@ -153,15 +162,46 @@ Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const st
                             const pipeline::IngestFrame& frame) {
   auto& robot = q.robots[robot_id];
   if (!robot) {
-    StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made = pipeline::RobotPipeline::Create(robot_id, options_.dynamics);
+    pipeline::RoadLocalization roads;
+    if (const auto& map_roads = q.map->roads(); map_roads != nullptr) {
+      std::shared_ptr<const localization::RoadClassifier> classifier;
+      {
+        std::lock_guard lock(mutex_);
+        classifier = RoadClassifierLocked();
+      }
+      if (classifier != nullptr) {
+        roads.field = map_roads->osm.vehicle_field;
+        roads.classifier = std::move(classifier);
+        roads.projection = q.map->projection();
+      }
+    }
+    StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made =
+        pipeline::RobotPipeline::Create(robot_id, options_.dynamics, std::move(roads));
     if (!made.ok()) return made.status();
     robot = std::move(*made);
   }
   StatusOr<pipeline::FrameResult> result = robot->Process(frame, q.map->map(), options_.commit_threads);
   if (!result.ok()) return result.status();
-  runtime_.OnIntegrated(q.map->info().map_id, result->integration.scan, position);
-  PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result->pose});
+  // A localized frame whose filter has not converged is not in the map: nothing to report.
+  if (result->integrated) runtime_.OnIntegrated(q.map->info().map_id, result->integration.scan, position);
+  const localization::GeoPoint geodetic = q.map->projection().ToGeodetic(result->pose.T_map_base.translation());
+  PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result->pose, geodetic});
   return Status::Ok();
+}
+
+std::shared_ptr<const localization::RoadClassifier> IngestHub::RoadClassifierLocked() {
+  if (!road_classifier_tried_) {
+    road_classifier_tried_ = true;
+    if (options_.road_model_path.empty()) {
+      spdlog::warn("no road classifier configured: frames without a pose are placed by odometry");
+    } else if (auto loaded = localization::RoadClassifier::Load(options_.road_model_path); loaded.ok()) {
+      road_classifier_ = std::make_shared<const localization::RoadClassifier>(std::move(*loaded));
+    } else {
+      spdlog::error("road classifier {}: {}; frames without a pose are placed by odometry",
+                    options_.road_model_path, loaded.status().ToString());
+    }
+  }
+  return road_classifier_;
 }
 
 void IngestHub::PublishPose(const RobotPose& pose) {

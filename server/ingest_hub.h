@@ -36,6 +36,9 @@ struct IngestHubOptions {
   size_t max_pending_frames = 16;  // per map
   int commit_threads = 1;
   size_t pose_history = 600;       // per robot, for GetPose at a time
+  // The road / non-road classifier of scans for localization on maps with a road network
+  // ("" = none: frames without a pose on such maps fall back to odometry).
+  std::string road_model_path;
 };
 
 // A pose of a robot after one of its frames was integrated.
@@ -45,6 +48,8 @@ struct RobotPose {
   uint64_t seq = 0;
   double timestamp_s = 0.0;
   pipeline::FramePose pose;
+  // Latitude/longitude of the base (the map's projection).
+  localization::GeoPoint base_geodetic;
 };
 
 v1::PoseEstimate PoseToProto(const RobotPose& p);
@@ -107,8 +112,13 @@ class IngestHub {
   StatusOr<MapQueue*> QueueFor(const std::shared_ptr<MapHandle>& map);  // mutex_ held
   void PublishPose(const RobotPose& pose);
 
+  // The road classifier, loaded at the first map with a road network (null when it cannot be).
+  std::shared_ptr<const localization::RoadClassifier> RoadClassifierLocked();  // mutex_ held
+
   MapRuntime& runtime_;
   const IngestHubOptions options_;
+  std::shared_ptr<const localization::RoadClassifier> road_classifier_;
+  bool road_classifier_tried_ = false;
 
   mutable std::mutex mutex_;
   std::condition_variable changed_;  // queue content or room changed

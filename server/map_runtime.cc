@@ -169,6 +169,27 @@ std::string NewTokenImpl() {
 
 }  // namespace
 
+namespace {
+
+localization::GeoPoint GeoPointOf(const GeodeticOrigin& origin) {
+  return {origin.lat_deg, origin.lon_deg, origin.alt_m};
+}
+
+// The road network of a map with an osm_path.
+StatusOr<std::shared_ptr<const MapRoads>> LoadRoadsOf(const MapInfo& info) {
+  return LoadMapRoads(info.osm_path, GeoPointOf(info.origin));
+}
+
+}  // namespace
+
+MapHandle::MapHandle(MapInfo info, std::unique_ptr<mapping::MultiClassMap> map, std::shared_ptr<const MapRoads> roads)
+    : info_(std::move(info)), map_(std::move(map)), roads_(std::move(roads)) {
+  auto projection = localization::GeoProjection::Create(GeoPointOf(info_.origin));
+  // The origin was validated when the map was created; a stored one that is not valid anymore
+  // falls back to (0, 0) rather than leaving the map without a projection.
+  projection_ = projection.ok() ? std::move(*projection) : *localization::GeoProjection::Create({});
+}
+
 // Writes `content` to `path` atomically and durably: a temporary file, fsync, rename, fsync of
 // the folder.
 Status WriteFileDurably(const std::string& path, std::string_view content) {
@@ -269,7 +290,17 @@ Status MapRuntime::LoadMaps() {
     auto counters = map_store().GetCounters(record.id);
     if (!counters.ok()) return counters.status();
     (*map)->RestoreCounters(counters->scans, counters->version);
-    auto handle = std::make_shared<MapHandle>(*info, std::move(*map));
+    std::shared_ptr<const MapRoads> roads;
+    if (!info->osm_path.empty()) {
+      auto loaded = LoadRoadsOf(*info);
+      if (loaded.ok()) {
+        roads = *loaded;
+      } else {
+        // The map still serves; frames without a pose fall back to odometry.
+        spdlog::error("map {}: road network not loaded: {}", record.id, loaded.status().ToString());
+      }
+    }
+    auto handle = std::make_shared<MapHandle>(*info, std::move(*map), std::move(roads));
     handle->flushed_scans_ = counters->scans;
     handle->flushed_applied_ = counters->applied;
     handle->flushed_version_ = counters->version;
@@ -500,6 +531,12 @@ StatusOr<MapInfo> MapRuntime::CreateMap(const NewMap& request) {
 
   auto map = mapping::MultiClassMap::Create(MapConfigOf(info));
   if (!map.ok()) return InvalidArgumentError("map settings: " + map.status().message());
+  std::shared_ptr<const MapRoads> roads;
+  if (!info.osm_path.empty()) {
+    auto loaded = LoadRoadsOf(info);
+    if (!loaded.ok()) return loaded.status();
+    roads = *loaded;
+  }
 
   std::lock_guard flush_lock(flush_mutex_);
   {
@@ -514,7 +551,7 @@ StatusOr<MapInfo> MapRuntime::CreateMap(const NewMap& request) {
     return AlreadyExistsError("map_id: map " + Quoted(info.map_id) + " already exists");
   }
   MAPSERVER_RETURN_IF_ERROR(created);
-  auto handle = std::make_shared<MapHandle>(info, std::move(*map));
+  auto handle = std::make_shared<MapHandle>(info, std::move(*map), std::move(roads));
   {
     std::unique_lock lock(maps_mutex_);
     maps_.emplace(info.map_id, std::move(handle));

@@ -43,6 +43,7 @@
 #include <vector>
 
 #include "server/core/mapping/multi_class_map.h"
+#include "server/map_roads.h"
 #include "server/core/status.h"
 #include "storage/rocksdb_storage.h"
 
@@ -111,10 +112,15 @@ Status ValidateEntityId(std::string_view field, std::string_view id);
 // by calls that already hold it; `deleted()` tells them).
 class MapHandle {
  public:
-  MapHandle(MapInfo info, std::unique_ptr<mapping::MultiClassMap> map)
-      : info_(std::move(info)), map_(std::move(map)) {}
+  // `roads`: the map's road network, null when it has none.
+  MapHandle(MapInfo info, std::unique_ptr<mapping::MultiClassMap> map,
+            std::shared_ptr<const MapRoads> roads = nullptr);
 
   const MapInfo& info() const { return info_; }
+  // Map frame <-> latitude/longitude (LocalCartesian at the origin).
+  const localization::GeoProjection& projection() const { return *projection_; }
+  // The road network (OSM) or null.
+  const std::shared_ptr<const MapRoads>& roads() const { return roads_; }
   mapping::MultiClassMap& map() { return *map_; }
   const mapping::MultiClassMap& map() const { return *map_; }
   bool deleted() const { return deleted_.load(); }
@@ -131,6 +137,8 @@ class MapHandle {
 
   const MapInfo info_;
   const std::unique_ptr<mapping::MultiClassMap> map_;
+  std::optional<localization::GeoProjection> projection_;
+  const std::shared_ptr<const MapRoads> roads_;
   std::atomic<bool> deleted_{false};
   std::mutex wait_mutex_;
   std::condition_variable changed_;
@@ -180,7 +188,8 @@ class MapRuntime {
 
   // --- Maps. Messages name the API fields (map_id, origin.lat_deg, voxel_size_m, ...). ---
   // INVALID_ARGUMENT for a bad id, origin, voxel size (0.05..2 m) or range (0..1000 m];
-  // NOT_FOUND for an unreadable osm_path; ALREADY_EXISTS for a taken id.
+  // NOT_FOUND for an unreadable osm_path, INVALID_ARGUMENT / DATA_LOSS for one that is not an
+  // OSM file with vehicle roads (the road network is loaded here); ALREADY_EXISTS for a taken id.
   StatusOr<MapInfo> CreateMap(const NewMap& request);
   // Ordered by id.
   std::vector<MapInfo> ListMaps() const;

@@ -110,6 +110,8 @@ Status MapServer::OpenRuntime() {
   hub_options.dynamics = config_.dynamics;
   hub_options.limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
   hub_options.commit_threads = config_.pipeline.workers;
+  hub_options.road_model_path =
+      config_.localization.road_model.empty() ? std::string(MAPSERVER_DEFAULT_ROAD_MODEL) : config_.localization.road_model;
   hub_ = std::make_unique<IngestHub>(*runtime_, hub_options);
   // Frames that were durable but not flushed before the last stop are integrated again, in log
   // order, before anything is served.
@@ -172,7 +174,7 @@ Status MapServer::StartGrpc() {
   services_.push_back(std::make_unique<api::MapServiceImpl>(
       runtime_.get(), static_cast<size_t>(config_.grpc.max_message_bytes), auth));
   services_.push_back(std::make_unique<api::LocalizationServiceImpl>(runtime_.get(), hub_.get(), auth));
-  services_.push_back(std::make_unique<api::PlanningServiceImpl>());
+  services_.push_back(std::make_unique<api::PlanningServiceImpl>(runtime_.get(), auth));
   services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get(), auth));
 
   const std::string address = JoinHostPort(config_.grpc.listen_address, config_.grpc.port);

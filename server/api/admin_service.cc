@@ -63,8 +63,7 @@ void ToProto(const MapHandle& map, v1::MapInfo* out) {
   out->set_voxel_size_m(info.voxel_size_m);
   out->set_max_range_m(info.max_range_m);
   out->set_block_size_cells(static_cast<uint32_t>(mapping::kBlockSide));
-  // The road network is loaded by the localization issue; until then no map has one.
-  out->set_has_road_network(false);
+  out->set_has_road_network(map.roads() != nullptr);
   out->set_map_version(map.map().version());
   out->set_created_timestamp_s(info.created_timestamp_s);
 }

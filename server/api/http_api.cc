@@ -8,6 +8,7 @@
 #include "server/api/admin_service.h"
 #include "server/api/auth.h"
 #include "server/api/map_service.h"
+#include "server/api/planning_service.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
@@ -666,6 +667,24 @@ json OpenApi() {
       json::array(),
       Merge({{"201", JsonResponse("The new map", "MapInfo")}},
             ErrorResponses({"400", "401", "403", "409", "413"})));
+  paths["/api/v1/maps/{map_id}/route"]["get"] = Operation(
+      "A route on the map's road network (PlanRoute): A* from start to goal, both snapped to the "
+      "closest way of the mode",
+      {map_id, QueryParam("start", "x,y in the map frame [m]", {{"type", "string"}}, true),
+       QueryParam("goal", "x,y in the map frame [m]", {{"type", "string"}}, true),
+       QueryParam("mode", "vehicle (respects oneway) or foot", {{"type", "string"}, {"enum", {"vehicle", "foot"}},
+                                                                {"default", "vehicle"}})},
+      Merge({{"200", {{"description", "{map_id, mode, length_m, polyline_map: [[x, y]], polyline_latlon: [[lat, lon]]}"},
+                      {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}},
+            ErrorResponses({"400", "404"})));
+  paths["/api/v1/maps/{map_id}/roads.geojson"]["get"] = Operation(
+      "The map's OSM road network as GeoJSON LineStrings (properties highway, name, layer, foot, "
+      "oneway, osm_way_id); © OpenStreetMap contributors (ODbL)",
+      {map_id, QueryParam("frame", "wgs84 ([lon, lat], default) or map ([x, y] in the map frame [m])",
+                          {{"type", "string"}, {"enum", {"wgs84", "map"}}, {"default", "wgs84"}})},
+      Merge({{"200", {{"description", "A FeatureCollection"},
+                      {"content", {{"application/geo+json", {{"schema", {{"type", "object"}}}}}}}}}},
+            ErrorResponses({"400", "404"})));
   paths["/api/v1/maps/{map_id}/robots"]["get"] = Operation(
       "The robots registered on the map, each with its latest pose (null when none yet)", {map_id},
       Merge({{"200", {{"description", "{robots: [{robot_id, connected, last_durable_seq, pose}]}"},
@@ -958,6 +977,91 @@ void AnswerTrajectory(ApiState& state, const httplib::Request& request, httplib:
   SetJson({{"robot_id", robot_id}, {"poses", std::move(poses)}}, response);
 }
 
+// GET /api/v1/maps/{map}/route?start=X,Y&goal=X,Y&mode=vehicle|foot (map frame [m]).
+void AnswerRoute(ApiState& state, const httplib::Request& request, httplib::Response& response) {
+  const std::string map_id = request.matches[1];
+  if (Status s = CheckParams(request, {"start", "goal", "mode"}); !s.ok()) return SetError(s, response);
+  v1::PlanRouteRequest proto;
+  proto.set_map_id(map_id);
+  for (const char* field : {"start", "goal"}) {
+    const auto text = Param(request, field);
+    if (!text) return SetError(InvalidArgumentError(std::string(field) + ": required (x,y in the map frame [m])"), response);
+    auto xy = ParseNumbers(field, *text, 2, "x,y");
+    if (!xy.ok()) return SetError(xy.status(), response);
+    v1::Waypoint* waypoint = std::string(field) == "start" ? proto.mutable_start() : proto.mutable_goal();
+    waypoint->mutable_position_map_m()->set_x((*xy)[0]);
+    waypoint->mutable_position_map_m()->set_y((*xy)[1]);
+  }
+  const std::string mode = Param(request, "mode").value_or("vehicle");
+  if (mode == "vehicle") {
+    proto.set_mode(v1::TRAVEL_MODE_VEHICLE);
+  } else if (mode == "foot" || mode == "pedestrian") {
+    proto.set_mode(v1::TRAVEL_MODE_PEDESTRIAN);
+  } else {
+    return SetError(InvalidArgumentError("mode: must be vehicle or foot, got \"" + mode + "\""), response);
+  }
+  auto map = state.runtime->FindMap(map_id);
+  if (!map.ok()) return SetError(map.status(), response);
+  v1::PlanRouteResponse answer;
+  if (Status s = AnswerPlanRoute(**map, proto, &answer); !s.ok()) return SetError(s, response);
+  json polyline_map = json::array();
+  json polyline_latlon = json::array();
+  for (int i = 0; i < answer.polyline_map_m_size(); ++i) {
+    polyline_map.push_back({answer.polyline_map_m(i).x(), answer.polyline_map_m(i).y()});
+    polyline_latlon.push_back({answer.polyline_geodetic(i).lat_deg(), answer.polyline_geodetic(i).lon_deg()});
+  }
+  SetJson({{"map_id", map_id}, {"mode", mode == "pedestrian" ? "foot" : mode}, {"length_m", answer.length_m()},
+           {"polyline_map", std::move(polyline_map)}, {"polyline_latlon", std::move(polyline_latlon)}},
+          response);
+}
+
+// GET /api/v1/maps/{map}/roads.geojson[?frame=map]: the road network as a GeoJSON
+// FeatureCollection of LineStrings ([lon, lat], or [x, y] map-frame metres with frame=map).
+void AnswerRoads(ApiState& state, const httplib::Request& request, httplib::Response& response) {
+  const std::string map_id = request.matches[1];
+  if (Status s = CheckParams(request, {"frame"}); !s.ok()) return SetError(s, response);
+  const std::string frame = Param(request, "frame").value_or("wgs84");
+  if (frame != "wgs84" && frame != "map") {
+    return SetError(InvalidArgumentError("frame: must be wgs84 or map, got \"" + frame + "\""), response);
+  }
+  auto map = state.runtime->FindMap(map_id);
+  if (!map.ok()) return SetError(map.status(), response);
+  const auto& roads = (*map)->roads();
+  if (roads == nullptr) {
+    return SetError(NotFoundError("map_id: map \"" + map_id + "\" has no road network"), response);
+  }
+  json features = json::array();
+  for (const planning::RoadEdge& edge : roads->graph->edges) {
+    json coordinates = json::array();
+    for (const Eigen::Vector2d& p : edge.shape_map) {
+      if (frame == "map") {
+        coordinates.push_back({p.x(), p.y()});
+      } else {
+        const localization::GeoPoint g = (*map)->projection().ToGeodetic(Eigen::Vector3d(p.x(), p.y(), 0.0));
+        coordinates.push_back({g.lon_deg, g.lat_deg});
+      }
+    }
+    const bool vehicle = (edge.layers & planning::kVehicleLayer) != 0;
+    features.push_back({{"type", "Feature"},
+                        {"geometry", {{"type", "LineString"}, {"coordinates", std::move(coordinates)}}},
+                        {"properties",
+                         {{"highway", edge.highway},
+                          {"name", edge.name},
+                          {"layer", vehicle ? "vehicle" : "foot"},
+                          {"foot", (edge.layers & planning::kFootLayer) != 0},
+                          {"oneway", edge.oneway_vehicle},
+                          {"osm_way_id", edge.osm_way_id}}}});
+  }
+  response.set_header("Cache-Control", "max-age=3600");
+  response.status = 200;
+  response.set_content(json{{"type", "FeatureCollection"},
+                            {"frame", frame},
+                            {"attribution", "© OpenStreetMap contributors"},
+                            {"features", std::move(features)}}
+                           .dump(),
+                       "application/geo+json");
+}
+
 // The poses of one map's robots for an SSE stream, queued by the hub's listener.
 struct PoseFeed {
   std::mutex mutex;
@@ -1030,6 +1134,7 @@ int HttpStatusOf(StatusCode code) {
     case StatusCode::kOk: return 200;
     case StatusCode::kInvalidArgument: return 400;
     case StatusCode::kNotFound: return 404;
+    case StatusCode::kFailedPrecondition: return 400;
     case StatusCode::kUnauthenticated: return 401;
     case StatusCode::kPermissionDenied: return 403;
     case StatusCode::kAlreadyExists: return 409;
@@ -1098,6 +1203,16 @@ void AddApiRoutes(httplib::Server& server, MapRuntime* runtime, IngestHub* hub,
                                         AnswerCreateMap(*state, request, response);
                                       },
                                       Access::kAdmin));
+  server.Get("/api/v1/maps/" + id + "/route",
+             Counted(state, "/api/v1/maps/{map_id}/route",
+                     [state](const httplib::Request& request, httplib::Response& response) {
+                       AnswerRoute(*state, request, response);
+                     }));
+  server.Get("/api/v1/maps/" + id + "/roads\\.geojson",
+             Counted(state, "/api/v1/maps/{map_id}/roads.geojson",
+                     [state](const httplib::Request& request, httplib::Response& response) {
+                       AnswerRoads(*state, request, response);
+                     }));
   server.Get("/api/v1/maps/" + id + "/robots",
              Counted(state, "/api/v1/maps/{map_id}/robots",
                      [state](const httplib::Request& request, httplib::Response& response) {

@@ -1,22 +1,86 @@
 #include "server/api/planning_service.h"
 
+#include <cmath>
 #include <string>
 
-#include "server/api/unimplemented.h"
+#include "server/api/grpc_status.h"
 
 namespace mapserver::api {
 namespace {
 
-std::string Method(const char* name) {
-  return std::string(v1::PlanningService::service_full_name()) + "/" + name;
+StatusOr<Eigen::Vector2d> WaypointInMap(const MapHandle& map, const v1::Waypoint& waypoint, const std::string& field) {
+  switch (waypoint.location_case()) {
+    case v1::Waypoint::kPositionMapM: {
+      const v1::Vector2& p = waypoint.position_map_m();
+      if (!std::isfinite(p.x()) || !std::isfinite(p.y())) {
+        return InvalidArgumentError(field + ".position_map_m: must be finite");
+      }
+      return Eigen::Vector2d(p.x(), p.y());
+    }
+    case v1::Waypoint::kGeodetic: {
+      const v1::GeodeticPoint& g = waypoint.geodetic();
+      if (!(std::abs(g.lat_deg()) <= 90.0)) return InvalidArgumentError(field + ".geodetic.lat_deg: expected -90..90");
+      if (!(std::abs(g.lon_deg()) <= 180.0)) return InvalidArgumentError(field + ".geodetic.lon_deg: expected -180..180");
+      return map.projection().ToMap2d(g.lat_deg(), g.lon_deg());
+    }
+    case v1::Waypoint::LOCATION_NOT_SET:
+      break;
+  }
+  return InvalidArgumentError(field + ": required (position_map_m or geodetic)");
 }
 
 }  // namespace
 
+Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request, v1::PlanRouteResponse* response) {
+  planning::RouteOptions options;
+  switch (request.mode()) {
+    case v1::TRAVEL_MODE_VEHICLE:
+      options.mode = planning::TravelMode::kVehicle;
+      break;
+    case v1::TRAVEL_MODE_PEDESTRIAN:
+      options.mode = planning::TravelMode::kFoot;
+      break;
+    default:
+      return InvalidArgumentError("mode: required (TRAVEL_MODE_VEHICLE or TRAVEL_MODE_PEDESTRIAN)");
+  }
+  if (!request.has_start()) return InvalidArgumentError("start: required");
+  if (!request.has_goal()) return InvalidArgumentError("goal: required");
+  auto start = WaypointInMap(map, request.start(), "start");
+  if (!start.ok()) return start.status();
+  auto goal = WaypointInMap(map, request.goal(), "goal");
+  if (!goal.ok()) return goal.status();
+  if (map.roads() == nullptr) {
+    return Status(StatusCode::kFailedPrecondition,
+                  "map_id: map \"" + map.info().map_id + "\" has no road network (create it with an osm_path)");
+  }
+  auto route = map.roads()->planner->Plan(*start, *goal, options);
+  if (!route.ok()) return route.status();
+  const double alt_m = map.info().origin.alt_m;
+  for (const Eigen::Vector2d& p : route->polyline_map) {
+    v1::Vector2* out = response->add_polyline_map_m();
+    out->set_x(p.x());
+    out->set_y(p.y());
+    const localization::GeoPoint g = map.projection().ToGeodetic(Eigen::Vector3d(p.x(), p.y(), 0.0));
+    v1::GeodeticPoint* geo = response->add_polyline_geodetic();
+    geo->set_lat_deg(g.lat_deg);
+    geo->set_lon_deg(g.lon_deg);
+    geo->set_alt_m(alt_m);
+  }
+  response->set_length_m(route->length_m);
+  return Status::Ok();
+}
+
 grpc::ServerUnaryReactor* PlanningServiceImpl::PlanRoute(grpc::CallbackServerContext* context,
-                                                         const v1::PlanRouteRequest* /*request*/,
-                                                         v1::PlanRouteResponse* /*response*/) {
-  return FinishUnaryNotImplemented(context, Method("PlanRoute"));
+                                                         const v1::PlanRouteRequest* request,
+                                                         v1::PlanRouteResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  Status status = CheckCall(auth_, *context, Access::kRead);
+  if (status.ok()) {
+    auto map = runtime_->FindMap(request->map_id());
+    status = map.ok() ? AnswerPlanRoute(**map, *request, response) : map.status();
+  }
+  reactor->Finish(ToGrpcStatus(status));
+  return reactor;
 }
 
 }  // namespace mapserver::api

@@ -2,4 +2,4 @@
 # pose tracking, map integration. No transport, no storage.
 mapserver_library(mapserver_pipeline SOURCES ingest_frame.cc robot_pipeline.cc)
 target_link_libraries(mapserver_pipeline PUBLIC mapserver_proto mapserver_proto_convert mapserver_mapping
-  mapserver_dynamics_estimators)
+  mapserver_dynamics_estimators mapserver_localization mapserver_road_classifier)

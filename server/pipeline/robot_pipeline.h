@@ -11,6 +11,10 @@
 #include <string>
 
 #include "server/core/dynamics/estimators.h"
+#include "server/core/localization/distance_field.h"
+#include "server/core/localization/geo_projection.h"
+#include "server/core/localization/particle_filter.h"
+#include "server/core/localization/road_classifier.h"
 #include "server/core/mapping/multi_class_map.h"
 #include "server/pipeline/ingest_frame.h"
 
@@ -22,25 +26,64 @@ struct FramePose {
   Transform3d T_map_base = Transform3d::Identity();
   Transform3d T_map_sensor = Transform3d::Identity();
   PoseSource source = PoseSource::kOdometry;
+  // kLocalized: covariance of (x, y, yaw) of T_map_base, and whether the filter has converged.
+  std::optional<Eigen::Matrix3d> covariance_x_y_yaw;
+  bool converged = true;
 };
 
-// The map pose of each frame: the provided T_map_sensor when the frame has one; otherwise the
-// odometry chained from the last known map pose through the odometry frame's pose in the map,
-// T_map_odom = T_map_base(last known) * inv(T_odom_base(last known)). A robot that never gave a
-// pose maps in its odometry frame (T_map_odom = identity). The localizer (a later issue) plugs in
-// as a third source.
+// What a robot needs to be localized on its map's road network (thesis ch. 3): the vehicle
+// distance field and the road / non-road classifier of scans. Both null: no localization.
+struct RoadLocalization {
+  std::shared_ptr<const localization::DistanceField> field;
+  std::shared_ptr<const localization::RoadClassifier> classifier;
+  // The map's projection, for GNSS fixes.
+  std::optional<localization::GeoProjection> projection;
+  localization::ParticleFilterOptions filter;
+  // A robot that gave map poses before and stops: the filter starts around the odometry-chained
+  // pose with this spread.
+  double handover_sigma_xy_m = 2.0;
+  double handover_sigma_yaw_rad = 0.05;
+  // A GNSS fix starts the filter in a circle of max(this, 3 sigma of the fix) around it.
+  double gnss_min_radius_m = 20.0;
+};
+
+// The map pose of each frame:
+// 1. the provided T_map_sensor when the frame has one;
+// 2. on a map with a road network: the particle filter of thesis ch. 3 (road-classified scan
+//    against the OSM distance field, odometry as motion model). It starts around the last known
+//    pose chained by odometry when the robot gave poses before, else in a circle around the
+//    frame's GNSS fix, else globally around the map origin (20000 particles within 250 m). The
+//    pose's x, y, yaw come from the filter, z, roll and pitch from the odometry chain;
+//    PoseSource kLocalized with covariance and the converged flag;
+// 3. otherwise the odometry chained from the last known map pose through the odometry frame's
+//    pose in the map, T_map_odom = T_map_base(last known) * inv(T_odom_base(last known)). A robot
+//    that never gave a pose maps in its odometry frame (T_map_odom = identity).
+// Deterministic (seeded by the first localized frame's seq), so recovery replays the same poses
+// as long as the replay starts at the same frame.
 class PoseTracker {
  public:
-  FramePose Resolve(const IngestFrame& frame);
+  explicit PoseTracker(RoadLocalization roads = {}) : roads_(std::move(roads)) {}
+  // Errors: those of the localizer and the road classifier (INVALID_ARGUMENT naming the field).
+  StatusOr<FramePose> Resolve(const IngestFrame& frame);
   const std::optional<FramePose>& last() const { return last_; }
+  bool localizes() const { return roads_.field != nullptr && roads_.classifier != nullptr; }
 
  private:
+  StatusOr<FramePose> Localize(const IngestFrame& frame, const Transform3d& T_map_base_odometry);
+
+  RoadLocalization roads_;
   Transform3d T_map_odom_ = Transform3d::Identity();
+  bool had_map_pose_ = false;
   std::optional<FramePose> last_;
+  std::unique_ptr<localization::Localizer> localizer_;  // started at the first frame without a pose
+  std::optional<Transform3d> last_T_odom_base_;         // odometry of the previous localized frame
 };
 
 struct FrameResult {
   FramePose pose;
+  // False for a localized frame whose filter has not converged: it is not put into the map (a
+  // wrong pose would smear it), only its pose is reported.
+  bool integrated = true;
   mapping::IntegrationStats integration;
   dynamics::DynamicsStageTimes dynamics_times;
 };
@@ -48,7 +91,8 @@ struct FrameResult {
 class RobotPipeline {
  public:
   // Builds the robot's estimator. Errors: those of MakeDynamicsEstimator.
-  static StatusOr<std::unique_ptr<RobotPipeline>> Create(std::string robot_id, const dynamics::DynamicsConfig& config);
+  static StatusOr<std::unique_ptr<RobotPipeline>> Create(std::string robot_id, const dynamics::DynamicsConfig& config,
+                                                         RoadLocalization roads = {});
 
   // Estimates the per-point probabilities, resolves the pose and integrates the frame into `map`
   // (the commit uses `commit_threads`). Errors: INTERNAL from the estimator.
@@ -58,8 +102,9 @@ class RobotPipeline {
   const PoseTracker& poses() const { return poses_; }
 
  private:
-  RobotPipeline(std::string robot_id, std::unique_ptr<dynamics::DynamicsEstimator> estimator)
-      : robot_id_(std::move(robot_id)), estimator_(std::move(estimator)) {}
+  RobotPipeline(std::string robot_id, std::unique_ptr<dynamics::DynamicsEstimator> estimator,
+                RoadLocalization roads)
+      : robot_id_(std::move(robot_id)), estimator_(std::move(estimator)), poses_(std::move(roads)) {}
   std::string robot_id_;
   std::unique_ptr<dynamics::DynamicsEstimator> estimator_;
   PoseTracker poses_;

@@ -3,6 +3,7 @@ mapserver_library(mapserver_eval SOURCES
   dynamics_source.cc
   eval_scans.cc
   synthetic_scene.cc
+  synthetic_export.cc
   breakpoint_protocol.cc
   actuality.cc
   dynamics_eval.cc

@@ -26,6 +26,7 @@
 #include "tests/eval/breakpoint_protocol.h"
 #include "tests/eval/dynamics_command.h"
 #include "tests/eval/dynamics_source.h"
+#include "tests/eval/synthetic_export.h"
 #include "tests/eval/eval_scans.h"
 #include "tests/eval/osm_command.h"
 #include "tests/eval/synthetic_scene.h"
@@ -422,7 +423,25 @@ int main(int argc, char** argv) {
   os->add_flag("!--no-global", osm.global, "Skip the global localization runs");
   os->add_flag("--quick", osm.quick, "2 runs, 1000 frames, error rates 0 and 0.2 (CI smoke test)");
 
+  std::string synthetic_out;
+  int synthetic_scans = 60;
+  auto* sy = app.add_subcommand("synthetic-scene",
+                                "write the SYNTHETIC street scene as a KITTI odometry folder (for replays and demos)");
+  sy->add_option("--out", synthetic_out, "Folder to write (velodyne/, poses.txt, calib.txt, README.txt)")->required();
+  sy->add_option("--scans", synthetic_scans, "Number of scans")->check(CLI::Range(1, 1000))->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
+  if (*sy) {
+    SyntheticSceneOptions options;
+    options.num_scans = synthetic_scans;
+    const mapserver::Status written = WriteSyntheticStreetAsKittiOdometry(SyntheticStreet(options), synthetic_out);
+    if (!written.ok()) {
+      std::fprintf(stderr, "mapeval synthetic-scene: %s\n", written.ToString().c_str());
+      return 1;
+    }
+    std::printf("mapeval synthetic-scene: %d SYNTHETIC scans written to %s\n", synthetic_scans, synthetic_out.c_str());
+    return 0;
+  }
   if (*dy) return RunDynamicsCommand(dyn, as_json);
   if (*os) return RunOsmCommand(osm, as_json);
   if (*bp) return Breakpoints(bp_common, quick, mode, bo, as_json);

@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "readers/kitti_velodyne.h"
 
@@ -19,15 +20,14 @@ Status WriteText(const std::string& path, const std::string& text) {
 
 // One poses.txt line: the row-major 3x4 [R|t] of `T`.
 std::string PoseLine(const Transform3d& T) {
-  std::string line;
-  char number[32];
+  std::ostringstream line;
+  line.precision(9);
+  line << std::scientific;
   for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 4; ++c) {
-      std::snprintf(number, sizeof(number), "%.9e", T.matrix()(r, c));
-      line += (line.empty() ? "" : " ") + std::string(number);
-    }
+    for (int c = 0; c < 4; ++c) line << (r == 0 && c == 0 ? "" : " ") << T.matrix()(r, c);
   }
-  return line + "\n";
+  line << "\n";
+  return line.str();
 }
 
 }  // namespace

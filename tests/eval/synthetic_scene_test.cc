@@ -5,6 +5,13 @@
 #include <cmath>
 
 #include "tests/eval/actuality.h"
+#include "readers/kitti_odometry.h"
+#include "readers/kitti_velodyne.h"
+#include "tests/eval/synthetic_export.h"
+#include "tests/testdata/testdata.h"
+
+#include <cstdio>
+#include <fstream>
 
 namespace mapserver::eval {
 namespace {
@@ -141,6 +148,44 @@ TEST(SyntheticStreetTest, ProbabilisticMapDetectsTheCarThatLeft) {
   const auto& all_free = r->json["actuality"]["methods"]["all_data"]["free"];
   const auto& prob_free = r->json["actuality"]["methods"]["probabilistic"]["free"];
   EXPECT_GT(prob_free.back().get<double>(), all_free.back().get<double>());
+}
+
+}  // namespace
+}  // namespace mapserver::eval
+
+namespace mapserver::eval {
+namespace {
+
+TEST(SyntheticExportTest, TheKittiOdometryFolderReadsBackAsTheSameScansAndPoses) {
+  const testdata::TempDir dir;
+  SyntheticSceneOptions options;
+  options.num_scans = 3;
+  options.sensor.beams = 16;
+  options.sensor.azimuth_steps = 256;
+  const SyntheticStreet street(options);
+  ASSERT_TRUE(WriteSyntheticStreetAsKittiOdometry(street, dir.path()).ok());
+  auto poses = readers::ReadKittiOdometryPoses(dir.File("poses.txt"));
+  ASSERT_TRUE(poses.ok()) << poses.status().ToString();
+  ASSERT_EQ(poses->size(), 3u);
+  auto calib = readers::ReadKittiOdometryCalib(dir.File("calib.txt"));
+  ASSERT_TRUE(calib.ok()) << calib.status().ToString();
+  EXPECT_TRUE(calib->T_cam0_velo.isApprox(Transform3d::Identity()));
+  for (int scan = 1; scan <= 3; ++scan) {
+    EXPECT_LT(((*poses)[static_cast<size_t>(scan - 1)].matrix() - street.SensorPose(scan).matrix()).norm(), 1e-6);
+    char name[32];
+    std::snprintf(name, sizeof(name), "velodyne/%06d.bin", scan - 1);
+    auto read = readers::ReadKittiVelodyneBin(dir.File(name));
+    ASSERT_TRUE(read.ok()) << read.status().ToString();
+    const LabelledScan expected = street.MakeScan(scan);
+    ASSERT_EQ(read->points_sensor.size(), expected.points_sensor.size());
+    ASSERT_GT(read->points_sensor.size(), 100u);
+    EXPECT_EQ(read->points_sensor[7].x, expected.points_sensor[7].x);
+    EXPECT_EQ(read->points_sensor.back().z, expected.points_sensor.back().z);
+  }
+  std::ifstream readme(dir.File("README.txt"));
+  std::string first_word;
+  readme >> first_word;
+  EXPECT_EQ(first_word, "SYNTHETIC");
 }
 
 }  // namespace

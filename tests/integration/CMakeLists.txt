@@ -50,3 +50,9 @@ mapserver_test(demo_integration_test SOURCES demo_test.cc
   LIBS mapserver_integration_util PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 target_compile_definitions(demo_integration_test PRIVATE MAPSERVER_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(demo_integration_test mapserver mapctl mapeval)
+
+# The OSM road network in the server: routes (gRPC and HTTP), GeoJSON, localization of real scans.
+mapserver_test(osm_server_integration_test SOURCES osm_server_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_proto mapserver_readers PkgConfig::HTTPLIB
+       nlohmann_json::nlohmann_json gRPC::grpc++)
+add_dependencies(osm_server_integration_test mapserver)

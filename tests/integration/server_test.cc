@@ -51,12 +51,6 @@ void SetDeadline(grpc::ClientContext* context) {
   context->AddMetadata("authorization", std::string("Bearer ") + kTestAdminToken);
 }
 
-// UNIMPLEMENTED with a message that names the method and says it is not there yet.
-void ExpectNotImplementedYet(const grpc::Status& status, const std::string& method) {
-  EXPECT_EQ(status.error_code(), grpc::StatusCode::UNIMPLEMENTED) << status.error_message();
-  EXPECT_EQ(status.error_message(), method + " is not implemented yet");
-}
-
 class RunningServerTest : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -187,17 +181,6 @@ TEST_F(RunningServerTest, HttpHealthzAndReadyzAnswer200) {
   auto missing = http.Get("/no-such-page");
   ASSERT_TRUE(missing) << httplib::to_string(missing.error());
   EXPECT_EQ(missing->status, 404);
-}
-
-TEST_F(RunningServerTest, RpcsNotBuiltYetAnswerUnimplemented) {
-  {
-    auto stub = v1::PlanningService::NewStub(channel_);
-    grpc::ClientContext context;
-    SetDeadline(&context);
-    v1::PlanRouteResponse response;
-    ExpectNotImplementedYet(stub->PlanRoute(&context, {}, &response),
-                            "mapserver.v1.PlanningService/PlanRoute");
-  }
 }
 
 // The implemented RPCs answer bad requests with a status naming the field, and the server stays up.

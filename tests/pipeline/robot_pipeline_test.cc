@@ -34,7 +34,9 @@ TEST(PoseTrackerTest, ProvidedPosesThenExactOdometryKeepsThePose) {
   PoseTracker tracker;
   for (size_t k = 0; k < scans->size(); ++k) {
     const bool provided = k < 3;
-    const FramePose p = tracker.Resolve(FrameOf((*scans)[k], k + 1, provided, T_base_sensor));
+    const StatusOr<FramePose> resolved = tracker.Resolve(FrameOf((*scans)[k], k + 1, provided, T_base_sensor));
+    ASSERT_TRUE(resolved.ok());
+    const FramePose& p = *resolved;
     EXPECT_EQ(p.source, provided ? PoseSource::kProvided : PoseSource::kOdometry);
     // KITTI calibration rotations are not exactly orthonormal (rounded in the file), so the
     // isometry inverse is exact only to ~1e-6.
@@ -47,7 +49,9 @@ TEST(PoseTrackerTest, WithoutAnyPoseTheMapIsTheOdometryFrame) {
   IngestFrame f;
   f.T_odom_base.translation() = Eigen::Vector3d(3, 4, 0);
   f.T_base_sensor.translation() = Eigen::Vector3d(0, 0, 2);
-  const FramePose p = tracker.Resolve(f);
+  const StatusOr<FramePose> resolved = tracker.Resolve(f);
+  ASSERT_TRUE(resolved.ok());
+  const FramePose& p = *resolved;
   EXPECT_EQ(p.source, PoseSource::kOdometry);
   EXPECT_TRUE(p.T_map_sensor.translation().isApprox(Eigen::Vector3d(3, 4, 2)));
 }

@@ -378,7 +378,8 @@ TEST_F(HttpApiTest, OpenApiDocumentIsValidJsonListingEveryPath) {
   const std::set<std::string> expected = {
       "/api/v1/maps", "/api/v1/maps/{map_id}", "/api/v1/maps/{map_id}/region",
       "/api/v1/maps/{map_id}/costmap", "/api/v1/maps/{map_id}/changes",
-      "/api/v1/maps/{map_id}/robots", "/api/v1/maps/{map_id}/poses", "/api/v1/robots/{robot_id}/pose",
+      "/api/v1/maps/{map_id}/robots", "/api/v1/maps/{map_id}/poses", "/api/v1/maps/{map_id}/route",
+      "/api/v1/maps/{map_id}/roads.geojson", "/api/v1/robots/{robot_id}/pose",
       "/api/v1/robots/{robot_id}/trajectory", "/api/v1/openapi.json", "/metrics", "/healthz", "/readyz"};
   EXPECT_EQ(paths, expected);
   const auto listed = api::ApiPaths();
