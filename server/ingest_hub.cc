@@ -52,6 +52,7 @@ void IngestHub::Stop() {
     stopping_ = true;
     for (auto& [id, q] : maps_) {
       if (q->worker.joinable()) workers.push_back(std::move(q->worker));
+      if (q->committer.joinable()) workers.push_back(std::move(q->committer));
     }
   }
   changed_.notify_all();
@@ -77,6 +78,7 @@ Status IngestHub::PrepareMap(const std::shared_ptr<MapHandle>& map) {
   StatusOr<MapQueue*> q = QueueFor(map);
   if (!q.ok()) return q.status();
   if (!(*q)->worker.joinable()) (*q)->worker = std::thread([this, raw = *q] { RunWorker(raw); });
+  if (!(*q)->committer.joinable()) (*q)->committer = std::thread([this, raw = *q] { RunCommitter(raw); });
   return Status::Ok();
 }
 
@@ -149,17 +151,42 @@ void IngestHub::RunWorker(MapQueue* q) {
     lock.unlock();
     changed_.notify_all();  // room for the sessions
     if (in_order) {
-      if (Status s = Integrate(*q, next.position, next.robot_id, *next.frame); !s.ok()) {
+      StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, next.robot_id);
+      StatusOr<pipeline::PreparedFrame> prepared =
+          robot.ok() ? (*robot)->Prepare(*next.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
+      lock.lock();
+      if (!prepared.ok()) {
         spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
-                      next.robot_id, next.frame->seq, next.position, s.ToString());
+                      next.robot_id, next.frame->seq, next.position, prepared.status().ToString());
+        continue;
       }
+      changed_.wait(lock, [&] { return stopping_ || q->prepared.size() < kMaxPrepared; });
+      if (stopping_) return;  // the frame is in the log and replayed at the next start
+      q->prepared.push_back(Prepared{next.position, next.robot_id, next.frame, std::move(*prepared)});
+      changed_.notify_all();
+      continue;
     }
     lock.lock();
   }
 }
 
-Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
-                            const pipeline::IngestFrame& frame) {
+void IngestHub::RunCommitter(MapQueue* q) {
+  std::unique_lock lock(mutex_);
+  while (true) {
+    changed_.wait(lock, [&] { return stopping_ || !q->prepared.empty(); });
+    if (stopping_) return;
+    Prepared next = std::move(q->prepared.front());
+    q->prepared.pop_front();
+    lock.unlock();
+    changed_.notify_all();  // room for the worker
+    const pipeline::FrameResult result =
+        pipeline::CommitPreparedFrame(std::move(next.prepared), *next.frame, q->map->map(), options_.commit_threads);
+    Finish(*q, next.position, next.robot_id, *next.frame, result);
+    lock.lock();
+  }
+}
+
+StatusOr<pipeline::RobotPipeline*> IngestHub::PipelineFor(MapQueue& q, const std::string& robot_id) {
   auto& robot = q.robots[robot_id];
   if (!robot) {
     pipeline::RoadLocalization roads;
@@ -177,15 +204,30 @@ Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const st
     }
     StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made =
         pipeline::RobotPipeline::Create(robot_id, options_.dynamics, std::move(roads));
-    if (!made.ok()) return made.status();
+    if (!made.ok()) {
+      q.robots.erase(robot_id);
+      return made.status();
+    }
     robot = std::move(*made);
   }
-  StatusOr<pipeline::FrameResult> result = robot->Process(frame, q.map->map(), options_.commit_threads);
-  if (!result.ok()) return result.status();
+  return robot.get();
+}
+
+void IngestHub::Finish(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
+                       const pipeline::IngestFrame& frame, const pipeline::FrameResult& result) {
   // A localized frame whose filter has not converged is not in the map: nothing to report.
-  if (result->integrated) runtime_.OnIntegrated(q.map->info().map_id, result->integration.scan, position);
-  const localization::GeoPoint geodetic = q.map->projection().ToGeodetic(result->pose.T_map_base.translation());
-  PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result->pose, geodetic});
+  if (result.integrated) runtime_.OnIntegrated(q.map->info().map_id, result.integration.scan, position);
+  const localization::GeoPoint geodetic = q.map->projection().ToGeodetic(result.pose.T_map_base.translation());
+  PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result.pose, geodetic});
+}
+
+Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
+                            const pipeline::IngestFrame& frame) {
+  StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(q, robot_id);
+  if (!robot.ok()) return robot.status();
+  StatusOr<pipeline::FrameResult> result = (*robot)->Process(frame, q.map->map(), options_.commit_threads);
+  if (!result.ok()) return result.status();
+  Finish(q, position, robot_id, frame, *result);
   return Status::Ok();
 }
 

@@ -98,17 +98,36 @@ class IngestHub {
     std::string robot_id;
     std::shared_ptr<const pipeline::IngestFrame> frame;
   };
+  // A frame past estimation, waiting for its map commit.
+  struct Prepared {
+    storage::LogPosition position;
+    std::string robot_id;
+    std::shared_ptr<const pipeline::IngestFrame> frame;
+    pipeline::PreparedFrame prepared;
+  };
+  // Two stages per map, each in log order: `worker` resolves poses and estimates the dynamics
+  // (per robot), `committer` integrates into the map, reports and publishes the pose; frame k+1
+  // is estimated while frame k is integrated. At most kMaxPrepared frames wait between them.
   struct MapQueue {
     std::shared_ptr<MapHandle> map;
     std::map<storage::LogPosition, Pending> queue;  // by log position
     std::map<std::string, std::unique_ptr<pipeline::RobotPipeline>> robots;
     storage::LogPosition next_position = 1;  // integrated strictly in log order
+    std::deque<Prepared> prepared;           // guarded by mutex_
     std::thread worker;
+    std::thread committer;
   };
+  static constexpr size_t kMaxPrepared = 2;
 
   Status Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
                    const pipeline::IngestFrame& frame);
   void RunWorker(MapQueue* q);
+  void RunCommitter(MapQueue* q);
+  // The robot's pipeline (created at its first frame). Only the map's worker (or recovery) calls it.
+  StatusOr<pipeline::RobotPipeline*> PipelineFor(MapQueue& q, const std::string& robot_id);
+  // Reports an integrated frame and publishes its pose.
+  void Finish(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
+              const pipeline::IngestFrame& frame, const pipeline::FrameResult& result);
   StatusOr<MapQueue*> QueueFor(const std::shared_ptr<MapHandle>& map);  // mutex_ held
   void PublishPose(const RobotPose& pose);
 

@@ -97,26 +97,39 @@ StatusOr<std::unique_ptr<RobotPipeline>> RobotPipeline::Create(std::string robot
       new RobotPipeline(std::move(robot_id), std::move(*estimator), std::move(roads)));
 }
 
-StatusOr<FrameResult> RobotPipeline::Process(const IngestFrame& frame, mapping::MultiClassMap& map,
-                                             int commit_threads) {
-  FrameResult result;
+StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
+  PreparedFrame prepared;
+  FrameResult& result = prepared.result;
   StatusOr<FramePose> pose = poses_.Resolve(frame);
   if (!pose.ok()) return pose.status();
   result.pose = *pose;
   dynamics::DynamicsFrame dyn{frame.points_sensor, result.pose.T_map_sensor, true, frame.timestamp_s};
   StatusOr<DynamicProbabilitiesPerPoint> probabilities = estimator_->Estimate(dyn);
   if (!probabilities.ok()) return probabilities.status();
+  prepared.probabilities = std::move(*probabilities);
   result.dynamics_times = estimator_->last_stage_times();
+  // The estimator saw an unconverged localized scan (its motion history) but the map does not.
+  result.integrated = !(result.pose.source == PoseSource::kLocalized && !result.pose.converged);
+  return prepared;
+}
+
+FrameResult CommitPreparedFrame(PreparedFrame prepared, const IngestFrame& frame, mapping::MultiClassMap& map,
+                                int commit_threads) {
+  FrameResult result = std::move(prepared.result);
+  if (!result.integrated) return result;
   mapping::ScanInput input;
   input.points_sensor = frame.points_sensor;
-  input.probabilities = *probabilities;
+  input.probabilities = prepared.probabilities;
   input.T_map_sensor = result.pose.T_map_sensor;
-  if (result.pose.source == PoseSource::kLocalized && !result.pose.converged) {
-    result.integrated = false;  // the estimator still saw the scan (its motion history)
-    return result;
-  }
   result.integration = map.Integrate(input, commit_threads);
   return result;
+}
+
+StatusOr<FrameResult> RobotPipeline::Process(const IngestFrame& frame, mapping::MultiClassMap& map,
+                                             int commit_threads) {
+  StatusOr<PreparedFrame> prepared = Prepare(frame);
+  if (!prepared.ok()) return prepared.status();
+  return CommitPreparedFrame(std::move(*prepared), frame, map, commit_threads);
 }
 
 }  // namespace mapserver::pipeline

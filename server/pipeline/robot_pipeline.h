@@ -88,6 +88,18 @@ struct FrameResult {
   dynamics::DynamicsStageTimes dynamics_times;
 };
 
+// A frame whose pose and per-point probabilities are known, waiting to be put into the map (the
+// two halves of Process, so that the next frame's estimation overlaps this one's integration).
+struct PreparedFrame {
+  FrameResult result;  // pose, dynamics times, integrated = whether Commit will integrate it
+  DynamicProbabilitiesPerPoint probabilities;
+};
+
+// The second half of RobotPipeline::Process: integrates `prepared` (of `frame`) into `map` when
+// it is to be integrated; returns its result.
+FrameResult CommitPreparedFrame(PreparedFrame prepared, const IngestFrame& frame, mapping::MultiClassMap& map,
+                                int commit_threads = 1);
+
 class RobotPipeline {
  public:
   // Builds the robot's estimator. Errors: those of MakeDynamicsEstimator.
@@ -97,6 +109,9 @@ class RobotPipeline {
   // Estimates the per-point probabilities, resolves the pose and integrates the frame into `map`
   // (the commit uses `commit_threads`). Errors: INTERNAL from the estimator.
   StatusOr<FrameResult> Process(const IngestFrame& frame, mapping::MultiClassMap& map, int commit_threads = 1);
+  // The first half: resolves the pose and estimates the probabilities (in frame order per robot;
+  // does not touch the map).
+  StatusOr<PreparedFrame> Prepare(const IngestFrame& frame);
 
   const std::string& robot_id() const { return robot_id_; }
   const PoseTracker& poses() const { return poses_; }
