@@ -1062,13 +1062,6 @@ void AnswerRoads(ApiState& state, const httplib::Request& request, httplib::Resp
                        "application/geo+json");
 }
 
-// The poses of one map's robots for an SSE stream, queued by the hub's listener.
-struct PoseFeed {
-  std::mutex mutex;
-  std::condition_variable wake;
-  std::deque<RobotPose> queue;  // guarded by mutex
-};
-
 void AnswerPoses(const std::shared_ptr<ApiState>& state, const httplib::Request& request,
                  httplib::Response& response) {
   const std::string map_id = request.matches[1];
@@ -1081,17 +1074,8 @@ void AnswerPoses(const std::shared_ptr<ApiState>& state, const httplib::Request&
   response.set_chunked_content_provider(
       "text/event-stream", [state, handle = *map](size_t /*offset*/, httplib::DataSink& sink) {
         auto write = [&sink](const std::string& text) { return sink.write(text.data(), text.size()); };
-        auto feed = std::make_shared<PoseFeed>();
         const std::string& stream_map_id = handle->info().map_id;
-        const uint64_t listener = state->hub->AddPoseListener([feed, stream_map_id](const RobotPose& pose) {
-          if (pose.map_id != stream_map_id) return;
-          {
-            std::lock_guard lock(feed->mutex);
-            if (feed->queue.size() >= 1024) feed->queue.pop_front();  // a live view: drop the oldest
-            feed->queue.push_back(pose);
-          }
-          feed->wake.notify_all();
-        });
+        PoseSubscription live(*state->hub, [stream_map_id](const RobotPose& pose) { return pose.map_id == stream_map_id; });
         bool ok = write(": stream open\n\n");
         // The latest pose of each robot of the map opens the stream.
         if (auto robots = state->runtime->ListRobots(stream_map_id); ok && robots.ok()) {
@@ -1105,12 +1089,7 @@ void AnswerPoses(const std::shared_ptr<ApiState>& state, const httplib::Request&
         }
         auto last_write = std::chrono::steady_clock::now();
         while (ok && !state->runtime->shutting_down() && !handle->deleted() && sink.is_writable()) {
-          std::deque<RobotPose> batch;
-          {
-            std::unique_lock lock(feed->mutex);
-            feed->wake.wait_for(lock, std::chrono::milliseconds(kChangePollMs), [&] { return !feed->queue.empty(); });
-            batch.swap(feed->queue);
-          }
+          const std::deque<RobotPose> batch = live.Wait(std::chrono::milliseconds(kChangePollMs));
           for (const RobotPose& pose : batch) {
             ok = write(SseEvent("pose", ToJson(PoseToProto(pose)).dump(), std::nullopt));
             if (!ok) break;
@@ -1121,7 +1100,6 @@ void AnswerPoses(const std::shared_ptr<ApiState>& state, const httplib::Request&
             last_write = std::chrono::steady_clock::now();
           }
         }
-        state->hub->RemovePoseListener(listener);
         if (ok) sink.done();
         return ok;
       });

@@ -15,43 +15,6 @@ namespace {
 
 // How often an idle pose stream checks for cancellation and shutdown [ms].
 constexpr int kPosePollMs = 100;
-// Poses a slow StreamPoses client may fall behind before the oldest are dropped (a pose stream
-// is a live view; GetPose at a time serves history).
-constexpr size_t kMaxQueuedPoses = 1024;
-
-// The poses the hub publishes for the followed robots, queued for one stream's worker.
-class PoseQueue {
- public:
-  explicit PoseQueue(std::set<std::string> robots) : robots_(std::move(robots)) {}
-
-  bool Follows(const std::string& robot_id) const { return robots_.empty() || robots_.count(robot_id) > 0; }
-
-  void Push(const RobotPose& pose) {
-    if (!Follows(pose.robot_id)) return;
-    {
-      std::lock_guard lock(mutex_);
-      if (queue_.size() >= kMaxQueuedPoses) queue_.pop_front();
-      queue_.push_back(pose);
-    }
-    wake_.notify_all();
-  }
-
-  // The next pose, or nullopt after `timeout`.
-  std::optional<RobotPose> Pop(std::chrono::milliseconds timeout) {
-    std::unique_lock lock(mutex_);
-    if (!wake_.wait_for(lock, timeout, [&] { return !queue_.empty(); })) return std::nullopt;
-    RobotPose pose = std::move(queue_.front());
-    queue_.pop_front();
-    return pose;
-  }
-
- private:
-  const std::set<std::string> robots_;
-  std::mutex mutex_;
-  std::condition_variable wake_;
-  std::deque<RobotPose> queue_;
-};
-
 }  // namespace
 
 grpc::ServerUnaryReactor* LocalizationServiceImpl::GetPose(grpc::CallbackServerContext* context,
@@ -103,20 +66,28 @@ grpc::ServerWriteReactor<v1::PoseEstimate>* LocalizationServiceImpl::StreamPoses
   return new WorkerWriteReactor<v1::PoseEstimate>(
       [hub, runtime, robots = std::move(robots), initial = std::move(initial)](
           WorkerWriteReactor<v1::PoseEstimate>& writer) -> Status {
-        auto queue = std::make_shared<PoseQueue>(robots);
         // Listening starts before the latest poses are read, so none falls in between (a pose
         // may come twice: once as latest and once live).
-        const uint64_t listener = hub->AddPoseListener([queue](const RobotPose& pose) { queue->Push(pose); });
+        PoseSubscription live(*hub, [robots](const RobotPose& pose) {
+          return robots.empty() || robots.count(pose.robot_id) > 0;
+        });
         Status result = Status::Ok();
+        bool open = true;
         for (const std::string& id : initial) {
           StatusOr<RobotPose> latest = hub->GetPose(id, std::nullopt);
-          if (latest.ok() && !writer.Write(PoseToProto(*latest))) break;
+          if (latest.ok() && !writer.Write(PoseToProto(*latest))) {
+            open = false;
+            break;
+          }
         }
-        while (!writer.cancelled() && !runtime->shutting_down()) {
-          std::optional<RobotPose> next = queue->Pop(std::chrono::milliseconds(kPosePollMs));
-          if (next && !writer.Write(PoseToProto(*next))) break;
+        while (open && !writer.cancelled() && !runtime->shutting_down()) {
+          for (const RobotPose& pose : live.Wait(std::chrono::milliseconds(kPosePollMs))) {
+            if (!writer.Write(PoseToProto(pose))) {
+              open = false;
+              break;
+            }
+          }
         }
-        hub->RemovePoseListener(listener);
         return result;
       });
 }
