@@ -81,6 +81,11 @@ struct LogConfig {
 struct PipelineConfig {
   // Threads that run the per-frame pipeline (range image, dynamics, localization, mapping).
   int workers = 2;
+  // Threads OpenCV uses inside one dynamics model evaluation (process-wide). Under a steady
+  // stream every core is already busy with the pipeline's stages (one map's estimation overlaps
+  // its integration), and splitting one inference over threads only adds overhead; more helps
+  // the latency of a lightly loaded server.
+  int inference_threads = 1;
 };
 
 struct LimitsConfig {

@@ -25,6 +25,7 @@
 #include "server/api/localization_service.h"
 #include "server/api/map_service.h"
 #include "server/api/planning_service.h"
+#include "server/core/dynamics/estimators.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
@@ -110,6 +111,7 @@ Status MapServer::OpenRuntime() {
   hub_options.dynamics = config_.dynamics;
   hub_options.limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
   hub_options.commit_threads = config_.pipeline.workers;
+  dynamics::SetInferenceThreads(config_.pipeline.inference_threads);
   hub_options.road_model_path =
       config_.localization.road_model.empty() ? std::string(MAPSERVER_DEFAULT_ROAD_MODEL) : config_.localization.road_model;
   hub_ = std::make_unique<IngestHub>(*runtime_, hub_options);

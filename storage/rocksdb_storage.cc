@@ -39,8 +39,13 @@ class Db {
     options.create_if_missing = true;
     options.create_missing_column_families = true;
     const rocksdb::ColumnFamilyOptions cf;
+    // Logged frames (~2 MB of packed float32 points each, at the sensor rate) live only until their
+    // blocks are flushed (seconds): compressing them would cost CPU on the ingest path for bytes
+    // that are deleted soon after.
+    rocksdb::ColumnFamilyOptions log_cf;
+    log_cf.compression = rocksdb::kNoCompression;
     std::vector<rocksdb::ColumnFamilyDescriptor> families = {
-        {rocksdb::kDefaultColumnFamilyName, cf}, {"log", cf}, {"log_index", cf},
+        {rocksdb::kDefaultColumnFamilyName, cf}, {"log", log_cf}, {"log_index", cf},
         {"blocks", cf}, {"versions", cf}, {"meta", cf}};
     rocksdb::DB* raw = nullptr;
     MAPSERVER_RETURN_IF_ERROR(Map(rocksdb::DB::Open(options, dir, families, &handles_, &raw), "open"));

@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 #include <stdlib.h>
+#include <sys/resource.h>
 
 #include <algorithm>
 #include <atomic>
@@ -37,6 +38,14 @@ double Percentile(std::vector<double> values, double q) {
   const auto lo = static_cast<size_t>(std::floor(rank));
   const auto hi = static_cast<size_t>(std::ceil(rank));
   return values[lo] + (values[hi] - values[lo]) * (rank - static_cast<double>(lo));
+}
+
+// CPU time of this process so far (every thread: server, robots and planner) [s].
+double ProcessCpuSeconds() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  const auto seconds = [](const timeval& t) { return static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_usec); };
+  return seconds(usage.ru_utime) + seconds(usage.ru_stime);
 }
 
 double SecondsSince(Clock::time_point start, Clock::time_point t) {
@@ -164,6 +173,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
 
   const double period_s = kSensorPeriodS / options.rate;
   const Clock::time_point start = Clock::now() + std::chrono::milliseconds(200);
+  const double cpu_start_s = ProcessCpuSeconds();
   std::vector<RobotResult> results(static_cast<size_t>(robots));
   std::vector<std::thread> threads;
   for (int r = 0; r < robots; ++r) {
@@ -187,6 +197,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
     if (version < total) std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   const Clock::time_point integrated = Clock::now();
+  const double cpu_s = ProcessCpuSeconds() - cpu_start_s;
   stop = true;
   planner.join();
   (*server)->Shutdown();
@@ -222,6 +233,11 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
       {"sustained_points_per_s", static_cast<double>(points_acked) / integrated_s},
       {"integration_lag_after_last_frame_s", SecondsSince(last_send, integrated)},
       {"real_time", sustained_fps >= 0.95 * offered_fps},
+      // Everything in this process (server pipeline, storage, robots' clients, planner) while the
+      // frames were sent and integrated, per frame, and as cores busy on average: real time on
+      // H cores needs cpu_ms_per_frame below about 1000 * H / offered fps.
+      {"cpu_ms_per_frame", 1000.0 * cpu_s / static_cast<double>(total)},
+      {"cores_busy", cpu_s / integrated_s},
       {"ack_latency_ms", {{"p50", Percentile(ack_ms, 0.5)}, {"p99", Percentile(ack_ms, 0.99)},
                           {"max", Percentile(ack_ms, 1.0)}, {"count", ack_ms.size()}}},
       {"region_query_ms", {{"p50", Percentile(query_ms, 0.5)}, {"p99", Percentile(query_ms, 0.99)},
@@ -264,9 +280,10 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
       return 1;
     }
     if (!as_json) {
-      std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), ack p50 %.1f ms p99 %.1f ms, "
+      std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), %.0f CPU ms/frame (%.2f cores busy), ack p50 %.1f ms p99 %.1f ms, "
                   "region p50 %.1f ms p99 %.1f ms, lag %.2f s\n",
                   robots, (*run)["sustained_frames_per_s"].get<double>(), (*run)["offered_frames_per_s"].get<double>(),
+                  (*run)["cpu_ms_per_frame"].get<double>(), (*run)["cores_busy"].get<double>(),
                   (*run)["ack_latency_ms"]["p50"].get<double>(), (*run)["ack_latency_ms"]["p99"].get<double>(),
                   (*run)["region_query_ms"]["p50"].get<double>(), (*run)["region_query_ms"]["p99"].get<double>(),
                   (*run)["integration_lag_after_last_frame_s"].get<double>());

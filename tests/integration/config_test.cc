@@ -45,6 +45,7 @@ TEST(ServerConfigTest, DefaultsAreValidAndAsDocumented) {
   EXPECT_EQ(config.http.port, 8080);
   EXPECT_EQ(config.log.level, LogLevel::kInfo);
   EXPECT_EQ(config.pipeline.workers, 2);
+  EXPECT_EQ(config.pipeline.inference_threads, 1);
   EXPECT_EQ(config.limits.max_points_per_frame, 500000);
   EXPECT_TRUE(ValidateServerConfig(config).ok());
   auto loaded = LoadServerConfig(std::nullopt, {});
@@ -62,7 +63,7 @@ TEST(ServerConfigTest, AppliesEveryKeyAndAllowsComments) {
                "shutdown_grace_s": 1.5},
       "http": {"listen_address": "::", "port": 9000, "threads": 8},
       "log": {"level": "debug"},
-      "pipeline": {"workers": 4},
+      "pipeline": {"workers": 4, "inference_threads": 2},
       "limits": {"max_points_per_frame": 200000}
     })",
                                         &config);
@@ -77,6 +78,7 @@ TEST(ServerConfigTest, AppliesEveryKeyAndAllowsComments) {
   EXPECT_EQ(config.http.threads, 8);
   EXPECT_EQ(config.log.level, LogLevel::kDebug);
   EXPECT_EQ(config.pipeline.workers, 4);
+  EXPECT_EQ(config.pipeline.inference_threads, 2);
   EXPECT_EQ(config.limits.max_points_per_frame, 200000);
 }
 
@@ -120,6 +122,8 @@ TEST(ServerConfigTest, OutOfRangeValuesAreErrorsNamingTheKey) {
   EXPECT_NE(ErrorOf(R"({"pipeline": {"workers": -2}})").find("pipeline.workers: expected integer"),
             std::string::npos);
   EXPECT_NE(ErrorOf(R"({"pipeline": {"workers": 0}})").find("pipeline.workers"), std::string::npos);
+  EXPECT_NE(ErrorOf(R"({"pipeline": {"inference_threads": 0}})").find("pipeline.inference_threads"),
+            std::string::npos);
   EXPECT_NE(ErrorOf(R"({"grpc": {"shutdown_grace_s": -0.5}})").find("grpc.shutdown_grace_s"),
             std::string::npos);
   EXPECT_NE(

@@ -142,6 +142,20 @@ uint32_t Crc32(std::string_view bytes) {
   }
   return c ^ 0xFFFFFFFFu;
 }
+// The stored checksum is the standard CRC-32 of the bytes before it (blocks written by any
+// version of the codec stay readable).
+TEST_F(BlockCodecTest, ChecksumIsTheStandardCrc32OfTheBody) {
+  EXPECT_EQ(Crc32("123456789"), 0xCBF43926u);  // the CRC-32 check value
+  size_t checked = 0;
+  for (const std::string& bytes : SomeEncodedBlocks(*map_, 50)) {
+    uint32_t stored = 0;
+    for (size_t i = 0; i < 4; ++i) stored |= uint32_t{static_cast<uint8_t>(bytes[bytes.size() - 4 + i])} << (8 * i);
+    EXPECT_EQ(stored, Crc32(std::string_view(bytes).substr(0, bytes.size() - 4)));
+    ++checked;
+  }
+  EXPECT_EQ(checked, 50u);
+}
+
 void ResealChecksum(std::string& bytes) {
   const uint32_t crc = Crc32(std::string_view(bytes).substr(0, bytes.size() - 4));
   for (size_t i = 0; i < 4; ++i) bytes[bytes.size() - 4 + i] = static_cast<char>((crc >> (8 * i)) & 0xFFu);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <optional>
+#include <opencv2/core.hpp>
 
 #include "server/core/dynamics/cnn_model.h"
 #include "server/core/dynamics/point_classifier.h"
@@ -12,6 +13,10 @@
 #endif
 
 namespace mapserver::dynamics {
+
+void SetInferenceThreads(int threads) { cv::setNumThreads(std::max(1, threads)); }
+int InferenceThreads() { return cv::getNumThreads(); }
+
 namespace {
 
 using Clock = std::chrono::steady_clock;

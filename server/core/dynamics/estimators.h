@@ -52,6 +52,11 @@ struct DynamicsConfig {
 
 std::vector<std::string> DynamicsEstimatorNames();
 
+// Threads OpenCV may use inside one model evaluation (CNN inference, forests). Process-wide
+// (cv::setNumThreads); values below 1 are taken as 1.
+void SetInferenceThreads(int threads);
+int InferenceThreads();
+
 class PointClassifier;
 // A feature-based estimator around any trained classifier (forest, boosting or SVM; Fig. 4.9
 // comparisons): 2 classes on the 34 features, 3 classes on the 34 features + motion prior, chosen

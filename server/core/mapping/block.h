@@ -12,6 +12,7 @@
 #include <cstring>
 #include <shared_mutex>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include "server/core/mapping/cell.h"
@@ -66,13 +67,25 @@ class Block {
   // Calls f(local_index, estimate) for every known cell, in local index order.
   template <typename F>
   void ForEachCell(const MapConfig& config, F&& f) const {
+    ForEachCellIf(config, true, [](uint32_t) { return true; }, std::forward<F>(f));
+  }
+  // Calls f(local_index, estimate) for the known cells for which accept(local_index) is true, in
+  // local index order, leaving out compact (miss-only) cells unless `with_compact`. The estimate
+  // is computed only for the cells passed to f: a region read skips most of the work this way,
+  // since nearly all cells of a LiDAR map are compact.
+  template <typename Accept, typename F>
+  void ForEachCellIf(const MapConfig& config, bool with_compact, Accept&& accept, F&& f) const {
     size_t rank = 0;
     for (size_t w = 0; w < kBitmapWords; ++w) {
       uint64_t bits = known_[w];
       while (bits != 0) {
         const int b = std::countr_zero(bits);
         bits &= bits - 1;
-        f(static_cast<uint32_t>(w * 64 + static_cast<size_t>(b)), EstimateSlot(slots_[rank++], config));
+        const Slot& slot = slots_[rank++];
+        if (!with_compact && !slot.is_rich()) continue;
+        const auto local = static_cast<uint32_t>(w * 64 + static_cast<size_t>(b));
+        if (!accept(local)) continue;
+        f(local, EstimateSlot(slot, config));
       }
     }
   }

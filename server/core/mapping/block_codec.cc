@@ -38,30 +38,45 @@ constexpr uint16_t kRichMarker = 0xFFFF;  // Block's slot marker; never a compac
 constexpr size_t kHeaderBytes = 1 + 3 * 4 + 8 + 4 + kBitmapWords * 8 + 4;
 constexpr size_t kChecksumBytes = 4;
 
-// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320).
-constexpr std::array<uint32_t, 256> MakeCrcTable() {
-  std::array<uint32_t, 256> t{};
+// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320), table-driven eight bytes at a time
+// (slicing-by-8: kCrcTables[k][b] is the CRC of byte b followed by k zero bytes).
+constexpr std::array<std::array<uint32_t, 256>, 8> MakeCrcTables() {
+  std::array<std::array<uint32_t, 256>, 8> t{};
   for (uint32_t i = 0; i < 256; ++i) {
     uint32_t c = i;
     for (int k = 0; k < 8; ++k) c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    t[i] = c;
+    t[0][i] = c;
+  }
+  for (uint32_t i = 0; i < 256; ++i) {
+    for (size_t k = 1; k < 8; ++k) t[k][i] = t[0][t[k - 1][i] & 0xFFu] ^ (t[k - 1][i] >> 8);
   }
   return t;
 }
-constexpr std::array<uint32_t, 256> kCrcTable = MakeCrcTable();
+constexpr std::array<std::array<uint32_t, 256>, 8> kCrcTables = MakeCrcTables();
 
 uint32_t Crc32(std::string_view bytes) {
   uint32_t c = 0xFFFFFFFFu;
-  for (char ch : bytes) c = kCrcTable[(c ^ static_cast<uint8_t>(ch)) & 0xFFu] ^ (c >> 8);
+  const auto* p = reinterpret_cast<const uint8_t*>(bytes.data());
+  size_t n = bytes.size();
+  for (; n >= 8; n -= 8, p += 8) {
+    const uint32_t lo = c ^ (uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 | uint32_t{p[3]} << 24);
+    c = kCrcTables[7][lo & 0xFFu] ^ kCrcTables[6][(lo >> 8) & 0xFFu] ^ kCrcTables[5][(lo >> 16) & 0xFFu] ^
+        kCrcTables[4][lo >> 24] ^ kCrcTables[3][p[4]] ^ kCrcTables[2][p[5]] ^ kCrcTables[1][p[6]] ^
+        kCrcTables[0][p[7]];
+  }
+  for (; n > 0; --n, ++p) c = kCrcTables[0][(c ^ *p) & 0xFFu] ^ (c >> 8);
   return c ^ 0xFFFFFFFFu;
 }
 
+// Little-endian writes, a whole value at a time.
 class Writer {
  public:
   explicit Writer(std::string& out) : out_(out) {}
   template <typename U>
   void Unsigned(U v) {
-    for (size_t i = 0; i < sizeof(U); ++i) out_.push_back(static_cast<char>((v >> (8 * i)) & 0xFFu));
+    char bytes[sizeof(U)];
+    for (size_t i = 0; i < sizeof(U); ++i) bytes[i] = static_cast<char>((v >> (8 * i)) & 0xFFu);
+    out_.append(bytes, sizeof(U));
   }
   void I32(int32_t v) { Unsigned(static_cast<uint32_t>(v)); }
   void F32(float v) { Unsigned(std::bit_cast<uint32_t>(v)); }

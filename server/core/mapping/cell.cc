@@ -30,6 +30,7 @@ RichCell RichCell::FromCompact(const CompactCell& c, const MeasurementModel& mod
   }
   r.totals_.misses = c.misses;
   r.totals_.length_m = c.length_m;
+  r.UpdateMean();
   return r;
 }
 
@@ -48,6 +49,7 @@ RichCell RichCell::Restore(const OlderSummary& older, const CellTotals& totals,
                 n * sizeof(ScanSide));
   }
   r.size_ = static_cast<uint8_t>(n);
+  r.UpdateMean();
   return r;
 }
 
@@ -121,7 +123,10 @@ bool RichCell::Push(const ScanCellUpdate& u, uint32_t scan, const MapConfig& con
   totals_.length_m += side.length_m;
 
   const BreakParams params = config.EffectiveBreaks();
-  if (params.method == BreakMethod::kNone) return false;
+  if (params.method == BreakMethod::kNone) {
+    UpdateMean();
+    return false;
+  }
   bool any = false;
   while (segment_count() > 1) {
     const std::optional<size_t> b = FindBreak(older_, window(), params);
@@ -135,6 +140,7 @@ bool RichCell::Push(const ScanCellUpdate& u, uint32_t scan, const MapConfig& con
     last_break_scan_ = reinterpret_cast<const ScanSide*>(buffer_.get() + capacity_ * sizeof(MergedMeasurement))->scan;
     any = true;
   }
+  UpdateMean();
   return any;
 }
 
@@ -142,16 +148,15 @@ CompactCell RichCell::ToCompact() const {
   return CompactCell::Saturating(totals_.misses, segment_count(), totals_.length_m);
 }
 
-Histogram4 RichCell::MeanHistogram() const {
+void RichCell::UpdateMean() {
   std::array<double, 4> sum = older_.sum_z;
   for (const MergedMeasurement& m : window()) {
     for (size_t i = 0; i < 4; ++i) sum[i] += static_cast<double>(m.z[i]);
   }
   const double n = segment_count();
-  Histogram4 h{};
-  if (n <= 0) return h;
-  for (size_t i = 0; i < 4; ++i) h[i] = static_cast<float>(sum[i] / n);
-  return h;
+  mean_ = {};
+  if (n <= 0) return;
+  for (size_t i = 0; i < 4; ++i) mean_[i] = static_cast<float>(sum[i] / n);
 }
 
 size_t RichCell::HeapBytes() const {

@@ -92,8 +92,9 @@ class RichCell {
   const CellTotals& totals() const { return totals_; }
   uint32_t last_break_scan() const { return last_break_scan_; }
   uint32_t segment_count() const { return older_.count + size_; }
-  // Mean merged histogram since the last break (eq. 7.10).
-  Histogram4 MeanHistogram() const;
+  // Mean merged histogram since the last break (eq. 7.10), kept up to date by every change of
+  // the segment, so that readers (region queries, many cells each) need not walk the window.
+  const Histogram4& MeanHistogram() const { return mean_; }
   std::span<const MergedMeasurement> window() const;
   std::span<const ScanSide> window_side() const;
   const OlderSummary& older() const { return older_; }
@@ -103,9 +104,11 @@ class RichCell {
   void Reserve(uint32_t capacity);
   void DropFront(uint32_t n);  // drops the first n window entries (after a break)
   void RecomputeTotals();
+  void UpdateMean();  // mean_ from older_ and the window
 
   OlderSummary older_;
   CellTotals totals_;
+  Histogram4 mean_{};
   // One allocation: capacity_ MergedMeasurement followed by capacity_ ScanSide.
   std::unique_ptr<std::byte[]> buffer_;
   uint32_t last_break_scan_ = 0;

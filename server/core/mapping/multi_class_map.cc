@@ -134,15 +134,31 @@ std::vector<CellReading> MultiClassMap::ReadRegion(const Eigen::AlignedBox3d& bo
       }
     }
   }
+  const auto passes = [&](const CellEstimate& e) {
+    return e.reflectance >= filter.min_reflectance && ((filter.type_mask >> static_cast<int>(e.most_likely)) & 1u) != 0;
+  };
+  // Every compact (miss-only) cell has the same reflectance and most likely type, whatever its
+  // counts (EstimateCompact; asserted in multi_class_map_test), so one probe decides for all.
+  const bool with_compact = passes(EstimateCompact(CompactCell{}, config_));
   for (const Block* b : hits) {
+    const BlockCoord bc = b->coord();
+    const CellIndex first = CellOfLocal(bc, 0);
+    const CellIndex last = CellOfLocal(bc, kBlockCells - 1);
+    const bool inside = first.x >= lo.x && first.y >= lo.y && first.z >= lo.z && last.x <= hi.x && last.y <= hi.y &&
+                        last.z <= hi.z;
     std::shared_lock lock(b->mutex());
-    b->ForEachCell(config_, [&](uint32_t local, const CellEstimate& e) {
-      if (e.reflectance < filter.min_reflectance) return;
-      if (((filter.type_mask >> static_cast<int>(e.most_likely)) & 1u) == 0) return;
-      const CellIndex c = CellOfLocal(b->coord(), local);
-      if (c.x < lo.x || c.x > hi.x || c.y < lo.y || c.y > hi.y || c.z < lo.z || c.z > hi.z) return;
-      out.push_back({c, CellCenter(c), e});
-    });
+    b->ForEachCellIf(
+        config_, with_compact,
+        [&](uint32_t local) {
+          if (inside) return true;
+          const CellIndex c = CellOfLocal(bc, local);
+          return c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z;
+        },
+        [&](uint32_t local, const CellEstimate& e) {
+          if (!passes(e)) return;
+          const CellIndex c = CellOfLocal(bc, local);
+          out.push_back({c, CellCenter(c), e});
+        });
   }
   return out;
 }

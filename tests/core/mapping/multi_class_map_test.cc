@@ -7,6 +7,8 @@
 #include <atomic>
 #include <cmath>
 #include <random>
+#include <set>
+#include <tuple>
 #include <thread>
 
 namespace mapserver::mapping {
@@ -341,6 +343,74 @@ TEST(MultiClassMapTest, RegionFilterSelectsByReflectanceTypeAndBox) {
   RegionFilter free_too;
   free_too.min_reflectance = -1.f;
   EXPECT_EQ(map->ReadRegion(all, free_too).size(), 21u);  // 2 rays of 10 cells + 2 hits, origin shared
+}
+
+// ReadRegion skips compact (miss-only) cells with one probe estimate; that is only right if every
+// compact cell has the same reflectance and most likely type whatever its counts.
+TEST(MultiClassMapTest, CompactCellsShareReflectanceAndTypeWhateverTheirCounts) {
+  for (ReflectanceMethod method : {ReflectanceMethod::kReflection, ReflectanceMethod::kDecayRate,
+                                   ReflectanceMethod::kHistogram, ReflectanceMethod::kStaticReflection}) {
+    for (MapMode mode : {MapMode::kMultiClass, MapMode::kStaticOnly}) {
+      MapConfig c = SmallConfig(0.2);
+      c.reflectance = method;
+      c.mode = mode;
+      const CellEstimate probe = EstimateCompact(CompactCell{}, c);
+      for (const CompactCell& cell : {CompactCell{0.1f, 1, 1}, CompactCell{3.7f, 40, 12}, CompactCell{900.f, 65534, 65534}}) {
+        const CellEstimate e = EstimateCompact(cell, c);
+        EXPECT_EQ(e.reflectance, probe.reflectance) << static_cast<int>(method);
+        EXPECT_EQ(e.most_likely, probe.most_likely) << static_cast<int>(method);
+      }
+    }
+  }
+}
+
+// The region read (which skips compact cells and box checks where it can) equals filtering every
+// cell of every block by hand, on random scans with random types, for boxes cutting blocks.
+TEST(MultiClassMapTest, RegionReadEqualsFilteringEveryCell) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> coord(-8.f, 8.f), unit(0.f, 1.f);
+  for (ReflectanceMethod method : {ReflectanceMethod::kReflection, ReflectanceMethod::kHistogram}) {
+    MapConfig c = SmallConfig(0.2);
+    c.reflectance = method;
+    auto map = MakeMap(c);
+    for (int s = 0; s < 4; ++s) {
+      std::vector<PointXYZI> pts;
+      std::vector<DynamicProbabilities> probs;
+      for (int i = 0; i < 3000; ++i) {
+        pts.push_back({coord(rng), coord(rng), coord(rng) * 0.2f, 0.f});
+        const float a = unit(rng), b = unit(rng) * (1.f - a);
+        probs.push_back({a, b, 1.f - a - b});
+      }
+      Transform3d T = Transform3d::Identity();
+      T.translation() = Eigen::Vector3d(0.3 * s, -0.2 * s, 0.05);
+      map->Integrate(Input(pts, probs, T));
+    }
+    for (float min_reflectance : {-1.f, 0.f, 0.3f, 0.5f, 0.9f}) {
+      for (uint8_t mask : {uint8_t{0b111}, uint8_t{0b010}, uint8_t{0b101}}) {
+        RegionFilter f;
+        f.min_reflectance = min_reflectance;
+        f.type_mask = mask;
+        const Eigen::AlignedBox3d box(Eigen::Vector3d(-3.33, -5.05, -0.71), Eigen::Vector3d(4.17, 2.93, 0.87));
+        const CellIndex lo = map->CellOfPoint(box.min()), hi = map->CellOfPoint(box.max());
+        std::set<std::tuple<int32_t, int32_t, int32_t>> expected;
+        map->ForEachBlock([&](const Block& b) {
+          b.ForEachCell(c, [&](uint32_t local, const CellEstimate& e) {
+            const CellIndex ci = CellOfLocal(b.coord(), local);
+            if (ci.x < lo.x || ci.x > hi.x || ci.y < lo.y || ci.y > hi.y || ci.z < lo.z || ci.z > hi.z) return;
+            if (e.reflectance < f.min_reflectance || ((f.type_mask >> static_cast<int>(e.most_likely)) & 1u) == 0) return;
+            expected.insert({ci.x, ci.y, ci.z});
+          });
+        });
+        std::set<std::tuple<int32_t, int32_t, int32_t>> got;
+        for (const CellReading& r : map->ReadRegion(box, f)) got.insert({r.cell.x, r.cell.y, r.cell.z});
+        EXPECT_EQ(got, expected) << "method " << static_cast<int>(method) << " min " << min_reflectance << " mask "
+                                 << int{mask};
+        if (min_reflectance < 0.f && mask == 0b111) {
+          EXPECT_GT(expected.size(), 1000u);  // the random scans reach into the box
+        }
+      }
+    }
+  }
 }
 
 }  // namespace
