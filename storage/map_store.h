@@ -4,7 +4,7 @@
 //
 // A block's bytes are opaque here (mapping::EncodeBlock). Each stored block carries its version
 // (map version of its last change) and the log position it has applied; PutBatch writes many
-// blocks and the map's counters in one atomic, durable step, which is what recovery starts from.
+// blocks and then the map's counters, durably, which is what recovery starts from.
 // Thread-safety: every method may be called concurrently; writes of one map are serialised and
 // their CAS checks see every earlier write.
 #pragma once
@@ -45,9 +45,14 @@ class MapStore {
       std::string_view map_id, std::span<const BlockPos> positions) = 0;
   // One block, compare-and-set (BlockWrite in types.h), durable on return.
   virtual Status Put(std::string_view map_id, const BlockWrite& write) = 0;
-  // All `writes` and the map's counters, atomically: every CAS is checked first and nothing is
-  // written when one fails (its error is returned). INVALID_ARGUMENT for a block listed twice;
-  // FAILED_PRECONDITION when `counters` are behind the stored ones. Durable on return.
+  // All `writes` and then the map's counters: every CAS is checked first and nothing is written
+  // when one fails (its error is returned). INVALID_ARGUMENT for a block listed twice;
+  // FAILED_PRECONDITION when `counters` are behind the stored ones. Durable on return. The
+  // counters are written last, with or after the blocks: an implementation may write a large
+  // batch in parts (RocksDB does, so that the scan log's appends are not held up), so a crash
+  // during PutBatch can leave some blocks newer than the stored counters; each such block is a
+  // whole write, and recovery's version rule (a block skips the replayed scans it already holds)
+  // makes that safe.
   virtual Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
                           const MapCounters& counters) = 0;
   // The stored blocks inside `box` (corners included), in key (Morton) order.

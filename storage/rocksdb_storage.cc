@@ -11,6 +11,8 @@
 #include <mutex>
 #include <set>
 #include <thread>
+#include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include "storage/keys.h"
@@ -502,6 +504,7 @@ class RocksMapStore final : public MapStore {
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.versions, prefix, end), "delete map"));
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.meta, MetaKey(kMetaMap, map_id)), "delete map"));
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.meta, MetaKey(kMetaCounters, map_id)), "delete map"));
+    stored_versions_.erase(std::string(map_id));
     return db_.Write(batch, true, "delete map");
   }
 
@@ -541,9 +544,11 @@ class RocksMapStore final : public MapStore {
   Status Put(std::string_view map_id, const BlockWrite& write) override {
     std::lock_guard lock(write_mutex_);
     MAPSERVER_RETURN_IF_ERROR(CheckMap(map_id));
+    const std::span<const BlockWrite> writes(&write, 1);
+    MAPSERVER_RETURN_IF_ERROR(CheckWrites(map_id, writes));
     rocksdb::WriteBatch batch;
-    MAPSERVER_RETURN_IF_ERROR(AddWrites(map_id, std::span<const BlockWrite>(&write, 1), batch));
-    return db_.Write(batch, true, "put block");
+    MAPSERVER_RETURN_IF_ERROR(AddWrites(map_id, writes, batch));
+    return WriteAndRemember(map_id, batch, writes, true, "put block");
   }
 
   Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes, const MapCounters& counters) override {
@@ -552,10 +557,28 @@ class RocksMapStore final : public MapStore {
     StatusOr<MapCounters> stored = ReadCounters(map_id);
     if (!stored.ok()) return stored.status();
     MAPSERVER_RETURN_IF_ERROR(CheckCounters(map_id, counters, *stored));
-    rocksdb::WriteBatch batch;
-    MAPSERVER_RETURN_IF_ERROR(AddWrites(map_id, writes, batch));
-    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, MetaKey(kMetaCounters, map_id), EncodeCounters(counters)), "put batch"));
-    return db_.Write(batch, true, "put batch");
+    MAPSERVER_RETURN_IF_ERROR(CheckWrites(map_id, writes));
+    // The blocks go in chunks of about kChunkBytes, not synced, and the counters with the last
+    // chunk, synced (which makes every earlier chunk durable too): a flush of tens of megabytes
+    // in one write would hold up the scan log's appends (the robots' acks) behind it.
+    size_t begin = 0;
+    while (true) {
+      size_t end = begin, bytes = 0;
+      while (end < writes.size() && (end == begin || bytes + writes[end].bytes.size() <= kChunkBytes)) {
+        bytes += writes[end].bytes.size();
+        ++end;
+      }
+      const bool last = end == writes.size();
+      const std::span<const BlockWrite> chunk = writes.subspan(begin, end - begin);
+      rocksdb::WriteBatch batch;
+      MAPSERVER_RETURN_IF_ERROR(AddWrites(map_id, chunk, batch));
+      if (last) {
+        MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, MetaKey(kMetaCounters, map_id), EncodeCounters(counters)), "put batch"));
+      }
+      MAPSERVER_RETURN_IF_ERROR(WriteAndRemember(map_id, batch, chunk, last, "put batch"));
+      if (last) return Status::Ok();
+      begin = end;
+    }
   }
 
   Status ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) override {
@@ -638,34 +661,80 @@ class RocksMapStore final : public MapStore {
     return b;
   }
 
-  // Checks every CAS, then adds the writes to `batch`. Needs write_mutex_.
-  Status AddWrites(std::string_view map_id, std::span<const BlockWrite> writes, rocksdb::WriteBatch& batch) {
-    std::set<uint64_t> seen;
-    std::vector<std::optional<uint64_t>> stored(writes.size());
-    for (size_t i = 0; i < writes.size(); ++i) {
-      const BlockWrite& w = writes[i];
+  // The stored version of a block (nullopt: never stored), from the cache of what this store
+  // wrote or read, else from the block's value header. Needs write_mutex_.
+  StatusOr<std::optional<uint64_t>> StoredVersion(std::string_view map_id, uint64_t morton) {
+    auto& known = stored_versions_[std::string(map_id)];
+    if (auto it = known.find(morton); it != known.end()) {
+      return it->second == kNeverStored ? std::optional<uint64_t>{} : std::optional<uint64_t>{it->second};
+    }
+    rocksdb::PinnableSlice value;
+    const rocksdb::Status s = db_.db().Get(rocksdb::ReadOptions(), db_.blocks, BlockKeyOf(map_id, morton), &value);
+    if (s.IsNotFound()) {
+      known[morton] = kNeverStored;
+      return std::optional<uint64_t>{};
+    }
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(s, "get block version"));
+    const std::optional<uint64_t> version = ReadBigEndian64(value.ToStringView(), 0);
+    if (!version) return DataLossError("rocksdb: malformed block " + ToString(PosOfMorton(morton)) + " of map '" + std::string(map_id) + "'");
+    known[morton] = *version;
+    return std::optional<uint64_t>{*version};
+  }
+
+  // Checks every write of one Put / PutBatch before anything is written: each block once, each
+  // CAS against the stored version. Needs write_mutex_.
+  Status CheckWrites(std::string_view map_id, std::span<const BlockWrite> writes) {
+    std::unordered_set<uint64_t> seen;
+    seen.reserve(writes.size());
+    for (const BlockWrite& w : writes) {
       MAPSERVER_RETURN_IF_ERROR(ValidateBlockPos(w.pos));
       const uint64_t code = MortonOf(w.pos);
       if (!seen.insert(code).second) {
         return InvalidArgumentError("map '" + std::string(map_id) + "': block " + ToString(w.pos) + " listed twice in one batch");
       }
-      StatusOr<std::optional<StoredBlock>> b = ReadBlock(map_id, code, nullptr);
-      if (!b.ok()) return b.status();
-      if (b->has_value()) stored[i] = (*b)->version;
-      MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, stored[i]));
+      StatusOr<std::optional<uint64_t>> stored = StoredVersion(map_id, code);
+      if (!stored.ok()) return stored.status();
+      MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, *stored));
     }
-    for (size_t i = 0; i < writes.size(); ++i) {
-      const BlockWrite& w = writes[i];
+    return Status::Ok();
+  }
+
+  // Adds checked writes to `batch` (the block, its version index entry, the old entry removed).
+  // Needs write_mutex_.
+  Status AddWrites(std::string_view map_id, std::span<const BlockWrite> writes, rocksdb::WriteBatch& batch) {
+    for (const BlockWrite& w : writes) {
       const uint64_t code = MortonOf(w.pos);
-      if (stored[i]) MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.versions, VersionKey(map_id, *stored[i], code)), "put block"));
+      StatusOr<std::optional<uint64_t>> stored = StoredVersion(map_id, code);
+      if (!stored.ok()) return stored.status();
+      if (*stored) MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.versions, VersionKey(map_id, **stored, code)), "put block"));
       MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.blocks, BlockKeyOf(map_id, code), EncodeBlockValue(w)), "put block"));
       MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.versions, VersionKey(map_id, w.version, code), ""), "put block"));
     }
     return Status::Ok();
   }
 
+  // Writes `batch` and, once written, remembers the versions of `writes`; on failure forgets what
+  // it knew of the map (the next check reads the stored versions again). Needs write_mutex_.
+  Status WriteAndRemember(std::string_view map_id, rocksdb::WriteBatch& batch, std::span<const BlockWrite> writes,
+                          bool sync, std::string_view op) {
+    const Status written = db_.Write(batch, sync, op);
+    if (!written.ok()) {
+      stored_versions_.erase(std::string(map_id));
+      return written;
+    }
+    auto& known = stored_versions_[std::string(map_id)];
+    for (const BlockWrite& w : writes) known[MortonOf(w.pos)] = w.version;
+    return Status::Ok();
+  }
+
+  static constexpr size_t kChunkBytes = size_t{4} << 20;
+  static constexpr uint64_t kNeverStored = UINT64_MAX;
+
   Db& db_;
-  std::mutex write_mutex_;  // serialises writes: CAS checks and their batch are one step
+  std::mutex write_mutex_;  // serialises writes: CAS checks and their batches are one step
+  // Per map, per block (Morton code): its stored version, or kNeverStored. This store is the
+  // only writer of its database, so the cache stays exact; guarded by write_mutex_.
+  std::unordered_map<std::string, std::unordered_map<uint64_t, uint64_t>> stored_versions_;
 };
 
 }  // namespace

@@ -60,8 +60,8 @@ struct MapRecord {
   bool operator==(const MapRecord&) const = default;
 };
 
-// The map-wide counters stored atomically with a batch of blocks: every logged frame up to
-// `applied` is in the stored blocks.
+// The map-wide counters stored after a batch of blocks (MapStore::PutBatch): every logged frame
+// up to `applied` is in the stored blocks.
 struct MapCounters {
   uint32_t scans = 0;
   uint64_t version = 0;

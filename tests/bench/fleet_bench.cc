@@ -128,6 +128,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.auth.admin_token = kAdminToken;
   config.dynamics.estimator = options.estimator;
   config.pipeline.workers = options.workers;
+  config.storage.flush_interval_s = options.flush_interval_s;
   auto server = MapServer::Start(config);
   if (!server.ok()) return server.status();
   const std::string target = (*server)->grpc_endpoint();
@@ -270,6 +271,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"transport", "gRPC over loopback, one IngestSession per robot with its own token"},
               {"estimator", options.estimator},
               {"pipeline_workers", options.workers},
+              {"flush_interval_s", options.flush_interval_s},
               {"rate", options.rate},
               {"hardware_threads", std::thread::hardware_concurrency()},
               {"runs", json::array()}};

@@ -19,6 +19,7 @@ struct FleetBenchOptions {
   double rate = 1.0;                // 1 = real time (10 Hz)
   std::string estimator = "cnn";    // the server's dynamics.estimator (the full pipeline by default)
   int workers = 2;                  // pipeline.workers
+  double flush_interval_s = 5.0;    // storage.flush_interval_s
   double query_period_s = 0.1;      // GetRegion cadence of the planner thread
 };
 

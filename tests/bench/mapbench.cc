@@ -341,6 +341,9 @@ int main(int argc, char** argv) {
   fleet->add_option("--rate", fleet_options.rate, "Replay speed: 1 = real time (10 Hz)")
       ->check(CLI::PositiveNumber)->capture_default_str();
   fleet->add_option("--estimator", fleet_options.estimator, "dynamics.estimator of the server")->capture_default_str();
+  fleet->add_option("--flush-interval", fleet_options.flush_interval_s, "storage.flush_interval_s of the server [s]")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   fleet->add_option("--workers", fleet_options.workers, "pipeline.workers of the server")
       ->check(CLI::Range(1, 64))->capture_default_str();
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();

@@ -373,6 +373,47 @@ TEST(RocksDbStorageTest, EverythingIsThereAfterReopen) {
   EXPECT_EQ((*b)->version, 7u);
 }
 
+// A flush larger than RocksDB's write chunks (~4 MB): a CAS failure in the last chunk still writes
+// nothing; a good batch is whole after reopening; CAS after reopen sees the stored versions.
+TEST(RocksDbStorageTest, LargeBatchesAreWrittenInChunksAndCheckedFirst) {
+  testdata::TempDir dir;
+  constexpr int kBlocks = 40;  // 40 x 300 kB = 12 MB
+  const auto bytes_of = [](int i, uint64_t v) { return std::string(300000, static_cast<char>('a' + i % 26)) + std::to_string(v); };
+  {
+    auto db = RocksDbStorage::Open(dir.File("db"));
+    ASSERT_TRUE(db.ok()) << db.status().ToString();
+    MapStore& s = (*db)->map_store();
+    ASSERT_TRUE(s.CreateMap({"m", "M", ""}).ok());
+    std::vector<BlockWrite> first;
+    for (int i = 0; i < kBlocks; ++i) first.push_back({{i, 0, 0}, 0, 1, 5, bytes_of(i, 1)});
+    ASSERT_TRUE(s.PutBatch("m", first, {1, 1, 5}).ok());
+    std::vector<BlockWrite> bad;
+    for (int i = 0; i < kBlocks; ++i) bad.push_back({{i, 0, 0}, uint64_t{1}, 2, 9, bytes_of(i, 2)});
+    bad.back().expected_version = 7;  // the last block's CAS fails
+    EXPECT_EQ(s.PutBatch("m", bad, {2, 2, 9}).code(), StatusCode::kAborted);
+    for (int i = 0; i < kBlocks; ++i) EXPECT_EQ((*s.Get("m", {i, 0, 0}))->version, 1u) << i;
+    EXPECT_EQ(*s.GetCounters("m"), (MapCounters{1, 1, 5}));
+    bad.back().expected_version = 1;
+    ASSERT_TRUE(s.PutBatch("m", bad, {2, 2, 9}).ok());
+  }
+  auto db = RocksDbStorage::Open(dir.File("db"));
+  ASSERT_TRUE(db.ok()) << db.status().ToString();
+  MapStore& s = (*db)->map_store();
+  EXPECT_EQ(*s.GetCounters("m"), (MapCounters{2, 2, 9}));
+  for (int i = 0; i < kBlocks; ++i) {
+    auto b = s.Get("m", {i, 0, 0});
+    ASSERT_TRUE(b.ok() && b->has_value()) << i;
+    EXPECT_EQ((*b)->version, 2u);
+    EXPECT_EQ((*b)->bytes, bytes_of(i, 2));
+  }
+  size_t changed = 0;
+  ASSERT_TRUE(s.Changes("m", 1, [&](const StoredBlock& b) { changed += b.version == 2; return true; }).ok());
+  EXPECT_EQ(changed, static_cast<size_t>(kBlocks));
+  EXPECT_EQ(s.Put("m", {{3, 0, 0}, uint64_t{1}, 3, 10, "x"}).code(), StatusCode::kAborted);  // stored is 2
+  EXPECT_TRUE(s.Put("m", {{3, 0, 0}, uint64_t{2}, 3, 10, "x"}).ok());
+  EXPECT_EQ(s.Put("m", {{3, 0, 0}, uint64_t{2}, 4, 11, "y"}).code(), StatusCode::kAborted);   // now 3
+}
+
 TEST(RocksDbStorageTest, SecondOpenOfTheSameFolderFailsNamingIt) {
   testdata::TempDir dir;
   auto first = RocksDbStorage::Open(dir.File("db"));
