@@ -113,7 +113,7 @@ void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosit
                     map->info().map_id, position, q.status().ToString());
       return;
     }
-    (*q)->queue.emplace(position, Pending{position, std::move(robot_id), std::move(frame)});
+    (*q)->queue.emplace(position, Pending{position, std::move(robot_id), std::move(frame), Clock::now()});
   }
   changed_.notify_all();
 }
@@ -123,6 +123,21 @@ size_t IngestHub::pending(const std::string& map_id) const {
   auto it = maps_.find(map_id);
   return it == maps_.end() ? 0 : it->second->queue.size();
 }
+
+std::optional<PipelineMetricsSnapshot> IngestHub::Metrics(const std::string& map_id) const {
+  std::lock_guard lock(mutex_);
+  auto it = maps_.find(map_id);
+  if (it == maps_.end()) return std::nullopt;
+  return ReadPipelineMetrics(*it->second->metrics);
+}
+
+namespace {
+
+double SecondsBetween(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
+}  // namespace
 
 void IngestHub::WaitForRoom(const std::string& map_id, const std::function<bool()>& give_up) {
   std::unique_lock lock(mutex_);
@@ -152,8 +167,10 @@ void IngestHub::RunWorker(MapQueue* q) {
     changed_.notify_all();  // room for the sessions
     if (in_order) {
       StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, next.robot_id);
+      const Clock::time_point started = Clock::now();
       StatusOr<pipeline::PreparedFrame> prepared =
           robot.ok() ? (*robot)->Prepare(*next.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
+      if (prepared.ok()) q->metrics->estimate.Observe(SecondsBetween(started, Clock::now()));
       lock.lock();
       if (!prepared.ok()) {
         spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
@@ -162,7 +179,7 @@ void IngestHub::RunWorker(MapQueue* q) {
       }
       changed_.wait(lock, [&] { return stopping_ || q->prepared.size() < kMaxPrepared; });
       if (stopping_) return;  // the frame is in the log and replayed at the next start
-      q->prepared.push_back(Prepared{next.position, next.robot_id, next.frame, std::move(*prepared)});
+      q->prepared.push_back(Prepared{next.position, next.robot_id, next.frame, std::move(*prepared), next.durable_at});
       changed_.notify_all();
       continue;
     }
@@ -179,9 +196,12 @@ void IngestHub::RunCommitter(MapQueue* q) {
     q->prepared.pop_front();
     lock.unlock();
     changed_.notify_all();  // room for the worker
+    const Clock::time_point started = Clock::now();
     const pipeline::FrameResult result =
         pipeline::CommitPreparedFrame(std::move(next.prepared), *next.frame, q->map->map(), options_.commit_threads);
+    if (result.integrated) q->metrics->integrate.Observe(SecondsBetween(started, Clock::now()));
     Finish(*q, next.position, next.robot_id, *next.frame, result);
+    q->metrics->durable_to_integrated.Observe(SecondsBetween(next.durable_at, Clock::now()));
     lock.lock();
   }
 }
@@ -216,7 +236,10 @@ StatusOr<pipeline::RobotPipeline*> IngestHub::PipelineFor(MapQueue& q, const std
 void IngestHub::Finish(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
                        const pipeline::IngestFrame& frame, const pipeline::FrameResult& result) {
   // A localized frame whose filter has not converged is not in the map: nothing to report.
-  if (result.integrated) runtime_.OnIntegrated(q.map->info().map_id, result.integration.scan, position);
+  if (result.integrated) {
+    runtime_.OnIntegrated(q.map->info().map_id, result.integration.scan, position);
+    q.metrics->CountIntegrated(frame.points_sensor.size());
+  }
   const localization::GeoPoint geodetic = q.map->projection().ToGeodetic(result.pose.T_map_base.translation());
   PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result.pose, geodetic});
 }
@@ -225,9 +248,15 @@ Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const st
                             const pipeline::IngestFrame& frame) {
   StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(q, robot_id);
   if (!robot.ok()) return robot.status();
-  StatusOr<pipeline::FrameResult> result = (*robot)->Process(frame, q.map->map(), options_.commit_threads);
-  if (!result.ok()) return result.status();
-  Finish(q, position, robot_id, frame, *result);
+  const Clock::time_point started = Clock::now();
+  StatusOr<pipeline::PreparedFrame> prepared = (*robot)->Prepare(frame);
+  if (!prepared.ok()) return prepared.status();
+  const Clock::time_point estimated = Clock::now();
+  q.metrics->estimate.Observe(SecondsBetween(started, estimated));
+  const pipeline::FrameResult result =
+      pipeline::CommitPreparedFrame(std::move(*prepared), frame, q.map->map(), options_.commit_threads);
+  if (result.integrated) q.metrics->integrate.Observe(SecondsBetween(estimated, Clock::now()));
+  Finish(q, position, robot_id, frame, result);
   return Status::Ok();
 }
 

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <deque>
 #include <functional>
@@ -26,6 +27,7 @@
 #include "mapserver/v1/common.pb.h"
 #include "mapserver/v1/ingest.pb.h"
 #include "server/map_runtime.h"
+#include "server/pipeline_metrics.h"
 #include "server/pipeline/robot_pipeline.h"
 
 namespace mapserver {
@@ -99,6 +101,9 @@ class IngestHub {
   // or Stop.
   void WaitForRoom(const std::string& map_id, const std::function<bool()>& give_up);
   size_t pending(const std::string& map_id) const;
+  // The map's pipeline latencies and counters since this hub started (nullopt for a map it has
+  // not seen a frame of).
+  std::optional<PipelineMetricsSnapshot> Metrics(const std::string& map_id) const;
 
   // Poses. Latest (or the latest at or before `timestamp_s`) of a robot; NOT_FOUND naming the
   // robot when none.
@@ -114,10 +119,12 @@ class IngestHub {
   void Stop();
 
  private:
+  using Clock = std::chrono::steady_clock;
   struct Pending {
     storage::LogPosition position;
     std::string robot_id;
     std::shared_ptr<const pipeline::IngestFrame> frame;
+    Clock::time_point durable_at;
   };
   // A frame past estimation, waiting for its map commit.
   struct Prepared {
@@ -125,6 +132,7 @@ class IngestHub {
     std::string robot_id;
     std::shared_ptr<const pipeline::IngestFrame> frame;
     pipeline::PreparedFrame prepared;
+    Clock::time_point durable_at;
   };
   // Two stages per map, each in log order: `worker` resolves poses and estimates the dynamics
   // (per robot), `committer` integrates into the map, reports and publishes the pose; frame k+1
@@ -135,6 +143,7 @@ class IngestHub {
     std::map<std::string, std::unique_ptr<pipeline::RobotPipeline>> robots;
     storage::LogPosition next_position = 1;  // integrated strictly in log order
     std::deque<Prepared> prepared;           // guarded by mutex_
+    std::unique_ptr<PipelineMetrics> metrics = std::make_unique<PipelineMetrics>();
     std::thread worker;
     std::thread committer;
   };

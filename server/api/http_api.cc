@@ -21,6 +21,7 @@
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <cstdio>
 #include <deque>
 #include <cstdint>
 #include <limits>
@@ -337,6 +338,24 @@ class MetricsWriter {
   void Sample(const std::string& name, const std::string& labels, uint64_t value) {
     text_ << name << (labels.empty() ? "" : "{" + labels + "}") << ' ' << value << '\n';
   }
+  // The _bucket (cumulative, le in seconds, +Inf last), _sum and _count lines of one histogram.
+  void Histogram(const std::string& name, const std::string& labels, const LatencyHistogram::Snapshot& h) {
+    uint64_t cumulative = 0;
+    for (size_t i = 0; i < h.counts.size(); ++i) {
+      cumulative += h.counts[i];
+      char le[32];
+      if (i < LatencyHistogram::kBoundsS.size()) {
+        std::snprintf(le, sizeof(le), "%g", LatencyHistogram::kBoundsS[i]);
+      } else {
+        std::snprintf(le, sizeof(le), "+Inf");
+      }
+      Sample(name + "_bucket", labels + ",le=\"" + le + "\"", cumulative);
+    }
+    char sum[64];
+    std::snprintf(sum, sizeof(sum), "%.6f", h.sum_s);
+    text_ << name << "_sum{" << labels << "} " << sum << '\n';
+    Sample(name + "_count", labels, h.count);
+  }
   std::string str() const { return text_.str(); }
 
  private:
@@ -372,13 +391,17 @@ std::string Metrics(ApiState& state) {
     std::string label;
     mapping::MapStats stats;
     std::optional<size_t> pending;
+    std::optional<PipelineMetricsSnapshot> pipeline;
   };
   std::vector<MapSample> maps;
   for (const MapInfo& info : state.runtime->ListMaps()) {
     auto handle = state.runtime->FindMap(info.map_id);
     if (!handle.ok()) continue;  // deleted meanwhile
-    MapSample sample{"map=\"" + LabelValue(info.map_id) + "\"", (*handle)->map().Stats(), std::nullopt};
-    if (state.hub != nullptr) sample.pending = state.hub->pending(info.map_id);
+    MapSample sample{"map=\"" + LabelValue(info.map_id) + "\"", (*handle)->map().Stats(), std::nullopt, std::nullopt};
+    if (state.hub != nullptr) {
+      sample.pending = state.hub->pending(info.map_id);
+      sample.pipeline = state.hub->Metrics(info.map_id);
+    }
     maps.push_back(std::move(sample));
   }
   std::map<std::string, std::pair<uint64_t, uint64_t>> robots;  // map -> (registered, connected)
@@ -408,6 +431,27 @@ std::string Metrics(ApiState& state) {
     out.Family("mapserver_ingest_pending_frames", "gauge",
                "Durable frames of the map waiting for its integrator.");
     for (const MapSample& m : maps) out.Sample("mapserver_ingest_pending_frames", m.label, *m.pending);
+    out.Family("mapserver_ingest_frames_integrated_total", "counter",
+               "Frames put into the map by its pipeline since the server started.");
+    for (const MapSample& m : maps) {
+      out.Sample("mapserver_ingest_frames_integrated_total", m.label, m.pipeline ? m.pipeline->frames_integrated : 0);
+    }
+    out.Family("mapserver_ingest_points_integrated_total", "counter",
+               "Points of the frames put into the map since the server started.");
+    for (const MapSample& m : maps) {
+      out.Sample("mapserver_ingest_points_integrated_total", m.label, m.pipeline ? m.pipeline->points_integrated : 0);
+    }
+    out.Family("mapserver_pipeline_stage_seconds", "histogram",
+               "Wall time per frame of each pipeline stage: estimate (pose + per-point dynamics), integrate "
+               "(map integration), durable_to_integrated (durable ack to pose published, queueing included).");
+    for (const MapSample& m : maps) {
+      const PipelineMetricsSnapshot empty;
+      const PipelineMetricsSnapshot& p = m.pipeline ? *m.pipeline : empty;
+      out.Histogram("mapserver_pipeline_stage_seconds", m.label + ",stage=\"estimate\"", p.estimate);
+      out.Histogram("mapserver_pipeline_stage_seconds", m.label + ",stage=\"integrate\"", p.integrate);
+      out.Histogram("mapserver_pipeline_stage_seconds", m.label + ",stage=\"durable_to_integrated\"",
+                    p.durable_to_integrated);
+    }
   }
   out.Family("mapserver_robots_registered", "gauge", "Robots registered for the map.");
   for (const auto& [map_id, counts] : robots) {

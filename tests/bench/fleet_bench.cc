@@ -11,8 +11,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <thread>
 #include <vector>
 
@@ -21,6 +23,8 @@
 #include "client/replay_source.h"
 #include "server/config.h"
 #include "server/server.h"
+
+#include <httplib.h>
 
 namespace mapserver::bench {
 namespace {
@@ -46,6 +50,28 @@ double ProcessCpuSeconds() {
   getrusage(RUSAGE_SELF, &usage);
   const auto seconds = [](const timeval& t) { return static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_usec); };
   return seconds(usage.ru_utime) + seconds(usage.ru_stime);
+}
+
+// Mean wall time per frame of each pipeline stage of map "fleet" [ms], read from the server's
+// /metrics (the Prometheus histograms' _sum / _count).
+json StageMeansFromMetrics(int http_port, const std::string& token) {
+  httplib::Client http("127.0.0.1", http_port);
+  auto response = http.Get("/metrics", {{"Authorization", "Bearer " + token}});
+  json out = json::object();
+  if (!response || response->status != 200) return out;
+  std::map<std::string, double> values;
+  std::istringstream lines(response->body);
+  for (std::string line; std::getline(lines, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    const size_t space = line.rfind(' ');
+    values[line.substr(0, space)] = std::atof(line.c_str() + space + 1);
+  }
+  for (const char* stage : {"estimate", "integrate", "durable_to_integrated"}) {
+    const std::string labels = std::string("{map=\"fleet\",stage=\"") + stage + "\"}";
+    const double count = values["mapserver_pipeline_stage_seconds_count" + labels];
+    if (count > 0) out[stage] = 1000.0 * values["mapserver_pipeline_stage_seconds_sum" + labels] / count;
+  }
+  return out;
 }
 
 double SecondsSince(Clock::time_point start, Clock::time_point t) {
@@ -201,6 +227,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   const double cpu_s = ProcessCpuSeconds() - cpu_start_s;
   stop = true;
   planner.join();
+  const json stage_mean_ms = StageMeansFromMetrics((*server)->http_port(), kAdminToken);
   (*server)->Shutdown();
   std::error_code ignored;
   std::filesystem::remove_all(data_dir, ignored);
@@ -239,6 +266,9 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
       // H cores needs cpu_ms_per_frame below about 1000 * H / offered fps.
       {"cpu_ms_per_frame", 1000.0 * cpu_s / static_cast<double>(total)},
       {"cores_busy", cpu_s / integrated_s},
+      // Wall time per frame of the map's pipeline stages (server /metrics): estimate and
+      // integrate overlap (two stages per map), so real time needs each below 1000 / offered fps.
+      {"stage_mean_ms", stage_mean_ms},
       {"ack_latency_ms", {{"p50", Percentile(ack_ms, 0.5)}, {"p99", Percentile(ack_ms, 0.99)},
                           {"max", Percentile(ack_ms, 1.0)}, {"count", ack_ms.size()}}},
       {"region_query_ms", {{"p50", Percentile(query_ms, 0.5)}, {"p99", Percentile(query_ms, 0.99)},
@@ -282,10 +312,14 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
       return 1;
     }
     if (!as_json) {
-      std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), %.0f CPU ms/frame (%.2f cores busy), ack p50 %.1f ms p99 %.1f ms, "
+      const json& stages = (*run)["stage_mean_ms"];
+      const auto stage = [&](const char* name) { return stages.contains(name) ? stages[name].get<double>() : std::nan(""); };
+      std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), %.0f CPU ms/frame (%.2f cores busy), "
+                  "stages estimate %.0f / integrate %.0f ms, ack p50 %.1f ms p99 %.1f ms, "
                   "region p50 %.1f ms p99 %.1f ms, lag %.2f s\n",
                   robots, (*run)["sustained_frames_per_s"].get<double>(), (*run)["offered_frames_per_s"].get<double>(),
-                  (*run)["cpu_ms_per_frame"].get<double>(), (*run)["cores_busy"].get<double>(),
+                  (*run)["cpu_ms_per_frame"].get<double>(), (*run)["cores_busy"].get<double>(), stage("estimate"),
+                  stage("integrate"),
                   (*run)["ack_latency_ms"]["p50"].get<double>(), (*run)["ack_latency_ms"]["p99"].get<double>(),
                   (*run)["region_query_ms"]["p50"].get<double>(), (*run)["region_query_ms"]["p99"].get<double>(),
                   (*run)["integration_lag_after_last_frame_s"].get<double>());

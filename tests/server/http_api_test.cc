@@ -8,6 +8,8 @@
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 #include "client/packed_cells.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/api/http_api.h"
@@ -325,7 +327,7 @@ TEST_F(HttpApiTest, MetricsAreValidPrometheusTextWithTheMapsCounters) {
   ASSERT_EQ(result->status, 200);
   EXPECT_EQ(result->get_header_value("Content-Type").rfind("text/plain; version=0.0.4", 0), 0u);
   const std::regex help(R"(^# HELP ([a-zA-Z_:][a-zA-Z0-9_:]*) .+$)");
-  const std::regex type(R"(^# TYPE ([a-zA-Z_:][a-zA-Z0-9_:]*) (counter|gauge)$)");
+  const std::regex type(R"(^# TYPE ([a-zA-Z_:][a-zA-Z0-9_:]*) (counter|gauge|histogram)$)");
   const std::regex sample(
       R"(^([a-zA-Z_:][a-zA-Z0-9_:]*)(\{[a-zA-Z_][a-zA-Z0-9_]*="[^"\\]*"(,[a-zA-Z_][a-zA-Z0-9_]*="[^"\\]*")*\})? ([0-9]+(\.[0-9]+)?)$)");
   std::istringstream lines(result->body);
@@ -341,7 +343,9 @@ TEST_F(HttpApiTest, MetricsAreValidPrometheusTextWithTheMapsCounters) {
       EXPECT_EQ(m[1], family) << "TYPE after its HELP: " << line;
       EXPECT_TRUE(typed.insert(m[1]).second) << "TYPE twice: " << line;
     } else if (std::regex_match(line, m, sample)) {
-      EXPECT_EQ(m[1], family) << "sample inside its family: " << line;
+      const std::string name = m[1];
+      const bool histogram_part = name == family + "_bucket" || name == family + "_sum" || name == family + "_count";
+      EXPECT_TRUE(name == family || histogram_part) << "sample inside its family: " << line;
       samples[std::string(m[1]) + std::string(m[2])] = std::stod(m[4]);
     } else {
       ADD_FAILURE() << "not Prometheus text: \"" << line << "\"";
@@ -600,6 +604,7 @@ TEST(HttpApiPoseTest, PoseOfAnIntegratedFrameIsServedAsJson) {
   httplib::Client client("127.0.0.1", port);
   auto result = client.Get("/api/v1/robots/car-1/pose");
   auto old = client.Get("/api/v1/robots/car-1/pose?timestamp_s=99");
+  auto metrics = client.Get("/metrics");
   server.stop();
   loop.join();
 
@@ -624,6 +629,38 @@ TEST(HttpApiPoseTest, PoseOfAnIntegratedFrameIsServedAsJson) {
   ASSERT_TRUE(old);
   EXPECT_EQ(old->status, 404);
   EXPECT_NE(old->body.find("timestamp_s:"), std::string::npos) << old->body;
+
+  // The replayed frame in the pipeline metrics: counted once, one observation per stage it went
+  // through (replay has no durable ack, so none for durable_to_integrated), buckets cumulative.
+  ASSERT_TRUE(metrics);
+  ASSERT_EQ(metrics->status, 200);
+  std::map<std::string, double> values;
+  std::istringstream lines(metrics->body);
+  for (std::string line; std::getline(lines, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    const size_t space = line.rfind(' ');
+    values[line.substr(0, space)] = std::stod(line.substr(space + 1));
+  }
+  EXPECT_EQ(values["mapserver_ingest_frames_integrated_total{map=\"m\"}"], 1.0);
+  EXPECT_EQ(values["mapserver_ingest_points_integrated_total{map=\"m\"}"], static_cast<double>(frames[0].points_sensor.size()));
+  for (const char* stage : {"estimate", "integrate", "durable_to_integrated"}) {
+    const std::string labels = std::string("map=\"m\",stage=\"") + stage + "\"";
+    const double expected_count = std::string(stage) == "durable_to_integrated" ? 0.0 : 1.0;
+    EXPECT_EQ(values["mapserver_pipeline_stage_seconds_count{" + labels + "}"], expected_count) << stage;
+    EXPECT_EQ(values["mapserver_pipeline_stage_seconds_bucket{" + labels + ",le=\"+Inf\"}"], expected_count) << stage;
+    double previous = 0.0;
+    for (double bound : LatencyHistogram::kBoundsS) {
+      char le[32];
+      std::snprintf(le, sizeof(le), "%g", bound);
+      const std::string key = "mapserver_pipeline_stage_seconds_bucket{" + labels + ",le=\"" + le + "\"}";
+      ASSERT_EQ(values.count(key), 1u) << key;
+      EXPECT_GE(values[key], previous) << key;
+      previous = values[key];
+    }
+    if (expected_count > 0) {
+      EXPECT_GT(values["mapserver_pipeline_stage_seconds_sum{" + labels + "}"], 0.0) << stage;
+    }
+  }
   hub.Stop();
   ASSERT_TRUE((*runtime)->Close().ok());
 }
