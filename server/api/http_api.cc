@@ -492,10 +492,18 @@ StatusOr<std::string> BlockEvent(const v1::BlockChange& change) {
   return SseEvent("block", data.dump(), change.version());
 }
 
+// A block event without its cells (`cells=false`): which block changed and its version, for
+// clients that fetch what they show another way (the viewer's packed tiles). ~60 bytes instead of
+// ~50 kB for a typical block of a KITTI scan.
+std::string BlockKeyEvent(const mapping::BlockCoord& coord, uint64_t version) {
+  const json data = {{"key", {{"bx", coord.x}, {"by", coord.y}, {"bz", coord.z}}}, {"version", version}};
+  return SseEvent("block", data.dump(), version);
+}
+
 // Writes the catch-up, then the live changes, until the client goes, the map is deleted or the
 // runtime shuts down (the same cursor logic as the gRPC StreamChanges). Returns false when the
 // client went: httplib would otherwise call the provider again (and restart the stream).
-bool StreamChanges(const std::shared_ptr<MapHandle>& map, uint64_t since_version,
+bool StreamChanges(const std::shared_ptr<MapHandle>& map, uint64_t since_version, bool with_cells,
                    const MapRuntime& runtime, httplib::DataSink& sink) {
   auto write = [&sink](const std::string& text) { return sink.write(text.data(), text.size()); };
   uint64_t cursor = since_version;
@@ -507,6 +515,10 @@ bool StreamChanges(const std::shared_ptr<MapHandle>& map, uint64_t since_version
   while (true) {
     if (covered > cursor) {
       for (const auto& [coord, version] : map->map().BlocksChangedSince(cursor)) {
+        if (!with_cells) {
+          if (!write(BlockKeyEvent(coord, version))) return false;
+          continue;
+        }
         auto event = BlockEvent(ReadBlockChange(*map, coord));
         if (!event.ok()) {
           write(SseEvent("error", json{{"error", {{"code", StatusCodeName(event.status().code())},
@@ -695,7 +707,9 @@ json OpenApi() {
       {map_id,
        QueryParam("since_version", "Only blocks changed after this map version (default: the "
                   "Last-Event-ID header, else 0 = the whole map)",
-                  {{"type", "integer"}, {"minimum", 0}})},
+                  {{"type", "integer"}, {"minimum", 0}}),
+       QueryParam("cells", "false: block events carry only {key, version}, not the cells",
+                  {{"type", "boolean"}, {"default", true}})},
       Merge({{"200", {{"description", "An endless event stream"},
                       {"content", {{"text/event-stream", {{"schema", {{"type", "string"}}}}}}}}}},
             ErrorResponses({"400", "404"})));
@@ -876,7 +890,14 @@ void AnswerCostmap(ApiState& state, const httplib::Request& request, httplib::Re
 void AnswerChanges(const std::shared_ptr<ApiState>& state, const httplib::Request& request,
                    httplib::Response& response) {
   const std::string map_id = request.matches[1];
-  if (Status s = CheckParams(request, {"since_version"}); !s.ok()) return SetError(s, response);
+  if (Status s = CheckParams(request, {"since_version", "cells"}); !s.ok()) return SetError(s, response);
+  bool with_cells = true;
+  if (const auto cells = Param(request, "cells")) {
+    if (*cells != "true" && *cells != "false") {
+      return SetError(InvalidArgumentError("cells: expected true or false, got '" + *cells + "'"), response);
+    }
+    with_cells = *cells == "true";
+  }
   uint64_t since_version = 0;
   if (const auto since = Param(request, "since_version")) {
     auto value = ParseUnsignedParam("since_version", *since, std::numeric_limits<uint64_t>::max());
@@ -896,8 +917,8 @@ void AnswerChanges(const std::shared_ptr<ApiState>& state, const httplib::Reques
   response.set_header("Cache-Control", "no-cache");
   response.set_chunked_content_provider(
       "text/event-stream",
-      [state, handle = *map, since_version](size_t /*offset*/, httplib::DataSink& sink) {
-        return StreamChanges(handle, since_version, *state->runtime, sink);
+      [state, handle = *map, since_version, with_cells](size_t /*offset*/, httplib::DataSink& sink) {
+        return StreamChanges(handle, since_version, with_cells, *state->runtime, sink);
       });
 }
 

@@ -289,6 +289,7 @@ TEST_F(HttpApiTest, BadParametersGive400NamingTheField) {
   ExpectError(costmap + "?box=0,0,1,1&z=0,1&resolution=0.01", 400, "INVALID_ARGUMENT", "resolution_m:");
   ExpectError(costmap + "?box=0,0,1,1&z=0,1&resolution=-1", 400, "INVALID_ARGUMENT", "resolution:");
   ExpectError("/api/v1/maps/kitti00/changes?since_version=x", 400, "INVALID_ARGUMENT", "since_version:");
+  ExpectError("/api/v1/maps/kitti00/changes?cells=maybe", 400, "INVALID_ARGUMENT", "cells: expected true or false");
   ExpectError("/api/v1/robots/car/pose?timestamp_s=soon", 400, "INVALID_ARGUMENT", "timestamp_s:");
   ExpectError("/api/v1/maps/bad%20id", 400, "INVALID_ARGUMENT", "map_id:");
 }
@@ -518,6 +519,42 @@ TEST_F(HttpApiTest, ChangeStreamDeliversTheBlocksOfANewlyIntegratedScan) {
     EXPECT_EQ(CellsOf(data["cells"]), Decode(now.cells().data(), now.cells().count()));
     EXPECT_EQ(data["count"].get<uint32_t>(), now.cells().count());
   }
+}
+
+// cells=false: the same blocks and versions, each event only {key, version}.
+TEST_F(HttpApiTest, ChangeStreamWithoutCellsListsTheSameBlocks) {
+  const auto handle = Handle();
+  ASSERT_NE(handle, nullptr);
+  BlockKeys expected;
+  for (const auto& [coord, version] : handle->map().BlocksChangedSince(0)) expected[{coord.x, coord.y, coord.z}] = version;
+  ASSERT_GT(expected.size(), 100u);
+  SseParser parser;
+  std::atomic<bool> stop{false};
+  std::atomic<size_t> bytes{0};
+  httplib::Client client("127.0.0.1", server_->http_port());
+  client.set_read_timeout(20, 0);
+  std::thread reader([&] {
+    client.Get("/api/v1/maps/kitti00/changes?since_version=0&cells=false", httplib::Headers{},
+               [&](const char* data, size_t size) {
+                 bytes += size;
+                 parser.Feed(data, size);
+                 return !stop.load();
+               });
+  });
+  const auto deadline = std::chrono::steady_clock::now() + kCallTimeout;
+  while (parser.count() < expected.size() && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  stop = true;
+  reader.join();
+  const auto events = parser.events();
+  EXPECT_EQ(BlocksOf(events), expected);
+  for (const auto& [type, data] : events) {
+    EXPECT_EQ(type, "block");
+    EXPECT_EQ(data.size(), 2u) << data.dump();  // key and version only
+    EXPECT_FALSE(data.contains("cells"));
+  }
+  EXPECT_LT(bytes.load(), 120 * events.size() + 64);
 }
 
 TEST_F(HttpApiTest, ChangeStreamEndsWhenTheServerShutsDown) {

@@ -378,9 +378,9 @@ let lastChangeAt = 0;  // epoch ms of the latest change event
 const kBlockKey = /"key":\{"bx":(-?\d+),"by":(-?\d+),"bz":(-?\d+)\},"version":(\d+)\}\s*$/;
 
 function blockOf(data) {
-  // Events carry every cell of the block; only its key and version are needed here (the
-  // tiles are fetched again in the packed format), so the stream hands over only the end of
-  // the data, where the key and version are.
+  // Only the key and version are needed here (the tiles are fetched again in the packed
+  // format); they end the event's data, with or without the cells, so the stream hands over
+  // only the end of the data.
   const m = kBlockKey.exec(data);
   if (!m) throw new Error(`no block key in "…${data.slice(-80)}"`);
   return [Number(m[1]), Number(m[2]), Number(m[3]), Number(m[4])];
@@ -399,14 +399,14 @@ function setLive(state, text) {
   $('live').textContent = text;
 }
 
-// The change stream says where the map changed. Its block events carry every cell of the block
-// (a KITTI scan changes ~5000 blocks, ~250 MB of JSON), more than a browser reads in time, and
-// the tiles are fetched again in the packed format anyway. So the first block of a new version
-// is enough: it locates the scan (CellLayer.scanChanged), and the stream is reopened from that
-// version, which skips the rest of the scan's blocks and waits for the next scan.
+// The change stream says where the map changed. The tiles are fetched again in the packed
+// format, so the stream is asked for block keys only (cells=false: ~60 bytes per block instead of
+// every cell, ~250 MB of JSON per KITTI scan). The first block of a new version is enough: it
+// locates the scan (CellLayer.scanChanged), and the stream is reopened from that version, which
+// skips the rest of the scan's blocks and waits for the next scan.
 function openChanges(mapId, sinceVersion) {
   if (changeSource) changeSource.close();
-  const source = api.stream(`/maps/${encodeURIComponent(mapId)}/changes`, { since_version: sinceVersion }, {
+  const source = api.stream(`/maps/${encodeURIComponent(mapId)}/changes`, { since_version: sinceVersion, cells: false }, {
     tailOnly: ['block'],
     onOpen: () => setLive('live', 'live'),
     onEvent: (type, data) => {
