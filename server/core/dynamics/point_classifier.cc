@@ -227,7 +227,11 @@ cv::Mat PointClassifier::Impl::Standardised(std::span<const float> features, int
 
 std::vector<double> PointClassifier::Impl::RawOutputs(size_t model, const cv::Mat& samples) const {
   cv::Mat raw;
-  models[model]->predict(samples, raw, cv::ml::StatModel::RAW_OUTPUT);
+  // The calibrated score: the SVM's decision value (RAW_OUTPUT); for boosting the sum of the weak
+  // trees' votes (PREDICT_SUM; RAW_OUTPUT would give the class index, 0 or 1).
+  const int flags = kind == ClassifierKind::kBoosting ? static_cast<int>(cv::ml::DTrees::PREDICT_SUM)
+                                                      : static_cast<int>(cv::ml::StatModel::RAW_OUTPUT);
+  models[model]->predict(samples, raw, flags);
   std::vector<double> out(static_cast<size_t>(samples.rows));
   for (int r = 0; r < samples.rows; ++r) out[static_cast<size_t>(r)] = static_cast<double>(raw.at<float>(r, 0));
   return out;

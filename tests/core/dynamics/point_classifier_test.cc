@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <random>
+#include <set>
 
 #include "server/core/dynamics/features.h"
 #include "tests/testdata/testdata.h"
@@ -127,6 +128,26 @@ TEST(PointClassifierTest, ForestProbabilitiesAreVoteShares) {
     const float votes = v * 8.f;
     ASSERT_NEAR(votes, std::round(votes), 1e-4f);
   }
+}
+
+// Boosting's probability comes from the calibrated sum of its weak trees: graded, not the two
+// levels a class index would give. Overlapping blobs, so the sums spread.
+TEST(PointClassifierTest, BoostingProbabilitiesAreGraded) {
+  Synthetic train = Blobs(2, 2, 600, 11), test = Blobs(2, 2, 300, 12);
+  for (float& f : train.features) f *= 0.3f;  // centres 1.2 apart, noise 0.09: overlap
+  for (float& f : test.features) f *= 0.3f;
+  for (Synthetic* s : {&train, &test}) {
+    std::mt19937_64 rng(5);
+    std::normal_distribution<float> extra(0.f, 0.5f);
+    for (float& f : s->features) f += extra(rng);
+  }
+  auto model = PointClassifier::Train(train.features, train.dims, train.labels, 2, Small(ClassifierKind::kBoosting));
+  ASSERT_TRUE(model.ok()) << model.status().ToString();
+  const auto p = model->PredictProbabilities(test.features, static_cast<int>(test.labels.size()));
+  std::set<float> levels;
+  for (size_t r = 0; r < test.labels.size(); ++r) levels.insert(p[r * 2 + 1]);
+  EXPECT_GT(levels.size(), 10u);
+  EXPECT_GT(Accuracy(*model, test), 0.6);
 }
 
 TEST(PointClassifierTest, BadInputsAreInvalidArgumentsNamingTheField) {
