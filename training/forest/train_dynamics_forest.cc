@@ -265,8 +265,10 @@ int main(int argc, char** argv) {
   app.add_option("--classes", o.classes, "2 (static/dynamic), 3 (static/movable/moving + motion prior) or both")
       ->capture_default_str();
   app.add_option("--kind", o.kind, "forest, boosting or svm")->capture_default_str();
-  app.add_option("--trees", o.train.num_trees, "forest trees / boosting weak learners")->capture_default_str();
-  app.add_option("--depth", o.train.max_depth, "maximum tree depth")->capture_default_str();
+  auto* trees = app.add_option("--trees", o.train.num_trees, "forest trees / boosting weak learners (boosting: 100 unless given)")
+                   ->capture_default_str();
+  auto* depth = app.add_option("--depth", o.train.max_depth, "maximum tree depth (boosting: 2 unless given)")
+                    ->capture_default_str();
   app.add_option("--min-samples", o.train.min_samples_per_leaf, "rows below which a node is not split")
       ->capture_default_str();
   app.add_option("--samples-per-class", o.train.samples_per_class, "class-balanced sample size")->capture_default_str();
@@ -274,6 +276,12 @@ int main(int argc, char** argv) {
   app.add_option("--out", o.out_dir, "output folder")->capture_default_str();
   app.add_option("--loader-threads", o.loader_threads, "threads reading the scans")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  // Boosting wants many shallow learners: with the forest's deep trees its vote sums saturate
+  // (nearly every point gets probability ~0 or ~1) and the PR curve collapses to one point.
+  if (o.kind == "boosting") {
+    if (trees->count() == 0) o.train.num_trees = 100;
+    if (depth->count() == 0) o.train.max_depth = 2;
+  }
   const mapserver::Status status = mapserver::training::Run(o);
   if (!status.ok()) {
     std::fprintf(stderr, "train_dynamics_forest: %s\n", status.ToString().c_str());
