@@ -155,6 +155,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.dynamics.estimator = options.estimator;
   config.pipeline.workers = options.workers;
   config.storage.flush_interval_s = options.flush_interval_s;
+  if (!options.model_dir.empty()) config.dynamics.model_dir = options.model_dir;
   auto server = MapServer::Start(config);
   if (!server.ok()) return server.status();
   const std::string target = (*server)->grpc_endpoint();
@@ -302,6 +303,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"estimator", options.estimator},
               {"pipeline_workers", options.workers},
               {"flush_interval_s", options.flush_interval_s},
+              {"model_dir", options.model_dir.empty() ? std::string("committed models/dynamics") : options.model_dir},
               {"rate", options.rate},
               {"hardware_threads", std::thread::hardware_concurrency()},
               {"runs", json::array()}};

@@ -20,6 +20,7 @@ struct FleetBenchOptions {
   std::string estimator = "cnn";    // the server's dynamics.estimator (the full pipeline by default)
   int workers = 2;                  // pipeline.workers
   double flush_interval_s = 5.0;    // storage.flush_interval_s
+  std::string model_dir;            // dynamics.model_dir ("" = the committed models)
   double query_period_s = 0.1;      // GetRegion cadence of the planner thread
 };
 

@@ -341,6 +341,7 @@ int main(int argc, char** argv) {
   fleet->add_option("--rate", fleet_options.rate, "Replay speed: 1 = real time (10 Hz)")
       ->check(CLI::PositiveNumber)->capture_default_str();
   fleet->add_option("--estimator", fleet_options.estimator, "dynamics.estimator of the server")->capture_default_str();
+  fleet->add_option("--model-dir", fleet_options.model_dir, "dynamics.model_dir of the server (default: the committed models)");
   fleet->add_option("--flush-interval", fleet_options.flush_interval_s, "storage.flush_interval_s of the server [s]")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
