@@ -296,7 +296,7 @@ TEST(TruncationTest, RandomCorruptionsNeverCrash) {
           case 1: data.erase(at, 1 + rng() % 8); break;
           default: data.insert(at, 1, "0123456789 \n-.e"[rng() % 16]); break;
         }
-        if (data.empty()) data = "x";
+        if (data.empty()) data.push_back('x');  // not `= "x"`: GCC 12 -O3 warns falsely (-Wrestrict, bug 105329)
       }
       if (k < 3) check(ParsePcd(data, "f.pcd").status(), "f.pcd");
       else if (k < inputs.size()) check(ParsePly(data, "f.ply").status(), "f.ply");
