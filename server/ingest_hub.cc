@@ -167,10 +167,8 @@ void IngestHub::RunWorker(MapQueue* q) {
     changed_.notify_all();  // room for the sessions
     if (in_order) {
       StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, next.robot_id);
-      const Clock::time_point started = Clock::now();
       StatusOr<pipeline::PreparedFrame> prepared =
-          robot.ok() ? (*robot)->Prepare(*next.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
-      if (prepared.ok()) q->metrics->estimate.Observe(SecondsBetween(started, Clock::now()));
+          robot.ok() ? TimedPrepare(*q, **robot, *next.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
       lock.lock();
       if (!prepared.ok()) {
         spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
@@ -196,10 +194,7 @@ void IngestHub::RunCommitter(MapQueue* q) {
     q->prepared.pop_front();
     lock.unlock();
     changed_.notify_all();  // room for the worker
-    const Clock::time_point started = Clock::now();
-    const pipeline::FrameResult result =
-        pipeline::CommitPreparedFrame(std::move(next.prepared), *next.frame, q->map->map(), options_.commit_threads);
-    if (result.integrated) q->metrics->integrate.Observe(SecondsBetween(started, Clock::now()));
+    const pipeline::FrameResult result = TimedCommit(*q, std::move(next.prepared), *next.frame);
     Finish(*q, next.position, next.robot_id, *next.frame, result);
     q->metrics->durable_to_integrated.Observe(SecondsBetween(next.durable_at, Clock::now()));
     lock.lock();
@@ -248,16 +243,27 @@ Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const st
                             const pipeline::IngestFrame& frame) {
   StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(q, robot_id);
   if (!robot.ok()) return robot.status();
-  const Clock::time_point started = Clock::now();
-  StatusOr<pipeline::PreparedFrame> prepared = (*robot)->Prepare(frame);
+  StatusOr<pipeline::PreparedFrame> prepared = TimedPrepare(q, **robot, frame);
   if (!prepared.ok()) return prepared.status();
-  const Clock::time_point estimated = Clock::now();
-  q.metrics->estimate.Observe(SecondsBetween(started, estimated));
-  const pipeline::FrameResult result =
-      pipeline::CommitPreparedFrame(std::move(*prepared), frame, q.map->map(), options_.commit_threads);
-  if (result.integrated) q.metrics->integrate.Observe(SecondsBetween(estimated, Clock::now()));
-  Finish(q, position, robot_id, frame, result);
+  Finish(q, position, robot_id, frame, TimedCommit(q, std::move(*prepared), frame));
   return Status::Ok();
+}
+
+StatusOr<pipeline::PreparedFrame> IngestHub::TimedPrepare(MapQueue& q, pipeline::RobotPipeline& robot,
+                                                          const pipeline::IngestFrame& frame) {
+  const Clock::time_point started = Clock::now();
+  StatusOr<pipeline::PreparedFrame> prepared = robot.Prepare(frame);
+  if (prepared.ok()) q.metrics->estimate.Observe(SecondsBetween(started, Clock::now()));
+  return prepared;
+}
+
+pipeline::FrameResult IngestHub::TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared,
+                                             const pipeline::IngestFrame& frame) {
+  const Clock::time_point started = Clock::now();
+  pipeline::FrameResult result =
+      pipeline::CommitPreparedFrame(std::move(prepared), frame, q.map->map(), options_.commit_threads);
+  if (result.integrated) q.metrics->integrate.Observe(SecondsBetween(started, Clock::now()));
+  return result;
 }
 
 std::shared_ptr<const localization::RoadClassifier> IngestHub::RoadClassifierLocked() {

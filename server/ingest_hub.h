@@ -151,6 +151,11 @@ class IngestHub {
 
   Status Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
                    const pipeline::IngestFrame& frame);
+  // The two stages of a frame, each timed into the map's metrics (every path that integrates
+  // goes through them: the two stage threads and recovery).
+  StatusOr<pipeline::PreparedFrame> TimedPrepare(MapQueue& q, pipeline::RobotPipeline& robot,
+                                                 const pipeline::IngestFrame& frame);
+  pipeline::FrameResult TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared, const pipeline::IngestFrame& frame);
   void RunWorker(MapQueue* q);
   void RunCommitter(MapQueue* q);
   // The robot's pipeline (created at its first frame). Only the map's worker (or recovery) calls it.

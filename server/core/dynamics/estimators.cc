@@ -15,7 +15,6 @@
 namespace mapserver::dynamics {
 
 void SetInferenceThreads(int threads) { cv::setNumThreads(std::max(1, threads)); }
-int InferenceThreads() { return cv::getNumThreads(); }
 
 namespace {
 

@@ -55,7 +55,6 @@ std::vector<std::string> DynamicsEstimatorNames();
 // Threads OpenCV may use inside one model evaluation (CNN inference, forests). Process-wide
 // (cv::setNumThreads); values below 1 are taken as 1.
 void SetInferenceThreads(int threads);
-int InferenceThreads();
 
 class PointClassifier;
 // A feature-based estimator around any trained classifier (forest, boosting or SVM; Fig. 4.9
