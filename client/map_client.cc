@@ -43,6 +43,7 @@ MapInfo FromProto(const v1::MapInfo& info) {
   out.has_road_network = info.has_road_network();
   out.map_version = info.map_version();
   out.created_timestamp_s = info.created_timestamp_s();
+  out.ray_tracing = info.ray_tracing();
   return out;
 }
 
@@ -240,6 +241,7 @@ StatusOr<MapInfo> MapClient::CreateMap(const MapSpec& spec) const {
   request.set_voxel_size_m(spec.voxel_size_m);
   request.set_max_range_m(spec.max_range_m);
   request.set_osm_path(spec.osm_path);
+  request.set_ray_tracing(spec.ray_tracing);
   v1::MapInfo response;
   const grpc::Status status = impl_->admin->CreateMap(&context, request, &response);
   if (!status.ok()) return FromGrpcStatus(status);

@@ -51,6 +51,7 @@ struct MapSpec {
   double voxel_size_m = 0.0;
   double max_range_m = 0.0;
   std::string osm_path;  // on the server; empty for none
+  std::string ray_tracing;  // "every_ray" or "end_cell"; empty: the server's default
 };
 
 struct MapInfo {
@@ -62,6 +63,7 @@ struct MapInfo {
   bool has_road_network = false;
   uint64_t map_version = 0;
   double created_timestamp_s = 0.0;
+  std::string ray_tracing;
 };
 
 enum class RobotRole { kUnspecified = 0, kMapper = 1, kLocalizeOnly = 2, kViewer = 3 };

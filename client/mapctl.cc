@@ -360,6 +360,7 @@ struct MapsArgs {
   double voxel_size_m = 0.0;
   double max_range_m = 0.0;
   std::string osm_path;
+  std::string ray_tracing;
 };
 
 int RunMapsList(const GlobalOptions& global) {
@@ -381,6 +382,7 @@ int RunMapsCreate(const GlobalOptions& global, const MapsArgs& args) {
   spec.voxel_size_m = args.voxel_size_m;
   spec.max_range_m = args.max_range_m;
   spec.osm_path = args.osm_path;
+  spec.ray_tracing = args.ray_tracing;
   auto client = Connect(global);
   if (!client.ok()) return Fail("maps create", client.status());
   auto info = client->CreateMap(spec);
@@ -574,6 +576,9 @@ int Run(int argc, char** argv) {
   maps_create->add_option("--max-range-m", maps_args.max_range_m, "Range clip (0: default)")
       ->check(CLI::NonNegativeNumber);
   maps_create->add_option("--osm", maps_args.osm_path, "OSM road network file on the server");
+  maps_create->add_option("--ray-tracing", maps_args.ray_tracing,
+                          "every_ray or end_cell (default: the server's maps.ray_tracing)")
+      ->check(CLI::IsMember({"every_ray", "end_cell"}));
   std::string delete_id;
   CLI::App* maps_delete = maps->add_subcommand("delete", "Delete a map and all its data");
   maps_delete->add_option("map_id", delete_id, "Map id")->required();

@@ -92,7 +92,8 @@ nlohmann::json ToJson(const MapInfo& info) {
           {"block_size_cells", info.block_size_cells},
           {"has_road_network", info.has_road_network},
           {"map_version", info.map_version},
-          {"created_timestamp_s", info.created_timestamp_s}};
+          {"created_timestamp_s", info.created_timestamp_s},
+          {"ray_tracing", info.ray_tracing}};
 }
 
 nlohmann::json ToJson(const RobotInfo& info) {

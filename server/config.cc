@@ -254,6 +254,7 @@ std::vector<Field> Schema(ServerConfig* c) {
               }),
       Section("storage",
               {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0)}),
+      Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, {"every_ray", "end_cell"})}),
       Section("localization", {StringField("road_model", &c->localization.road_model)}),
       Section("auth",
               {

@@ -52,6 +52,7 @@ std::string EncodeMapMetadata(const MapInfo& info) {
                  {"alt_m", info.origin.alt_m}};
   j["voxel_size_m"] = info.voxel_size_m;
   j["max_range_m"] = info.max_range_m;
+  j["ray_tracing"] = mapping::RayTracingName(info.ray_tracing);
   j["osm_path"] = info.osm_path;
   j["created_timestamp_s"] = info.created_timestamp_s;
   return j.dump();
@@ -67,6 +68,13 @@ StatusOr<MapInfo> DecodeMapMetadata(const storage::MapRecord& record) {
     info.origin.alt_m = j.at("origin").at("alt_m").get<double>();
     info.voxel_size_m = j.at("voxel_size_m").get<double>();
     info.max_range_m = j.at("max_range_m").get<double>();
+    if (j.contains("ray_tracing")) {
+      auto tracing = mapping::ParseRayTracing(j.at("ray_tracing").get<std::string>());
+      if (!tracing.ok()) {
+        return DataLossError("map " + Quoted(record.id) + ": corrupt map record: " + tracing.status().message());
+      }
+      info.ray_tracing = *tracing;
+    }
     info.osm_path = j.at("osm_path").get<std::string>();
     info.created_timestamp_s = j.at("created_timestamp_s").get<double>();
   } catch (const json::exception& e) {
@@ -79,6 +87,7 @@ mapping::MapConfig MapConfigOf(const MapInfo& info) {
   mapping::MapConfig config;
   config.voxel_size_m = info.voxel_size_m;
   config.max_range_m = info.max_range_m;
+  config.ray_tracing = info.ray_tracing;
   return config;
 }
 
@@ -103,6 +112,9 @@ Status ValidateNewMap(const NewMap& request) {
   if (range != 0.0 && (!std::isfinite(range) || range < 0.0 || range > kMaxMaxRangeM)) {
     return InvalidArgumentError("max_range_m: must be 0 (default 80) or lie in (0, 1000], got " +
                                 std::to_string(range));
+  }
+  if (!request.ray_tracing.empty()) {
+    MAPSERVER_RETURN_IF_ERROR(mapping::ParseRayTracing(request.ray_tracing).status());
   }
   if (!request.osm_path.empty()) {
     std::ifstream osm(request.osm_path, std::ios::binary);
@@ -526,6 +538,8 @@ StatusOr<MapInfo> MapRuntime::CreateMap(const NewMap& request) {
   info.origin = request.origin;
   info.voxel_size_m = request.voxel_size_m == 0.0 ? kDefaultVoxelSizeM : request.voxel_size_m;
   info.max_range_m = request.max_range_m == 0.0 ? kDefaultMaxRangeM : request.max_range_m;
+  info.ray_tracing = request.ray_tracing.empty() ? options_.default_ray_tracing
+                                                 : *mapping::ParseRayTracing(request.ray_tracing);
   info.osm_path = request.osm_path;
   info.created_timestamp_s = NowS();
 
@@ -556,8 +570,8 @@ StatusOr<MapInfo> MapRuntime::CreateMap(const NewMap& request) {
     std::unique_lock lock(maps_mutex_);
     maps_.emplace(info.map_id, std::move(handle));
   }
-  spdlog::info("map {} created (voxel {} m, range {} m)", info.map_id, info.voxel_size_m,
-               info.max_range_m);
+  spdlog::info("map {} created (voxel {} m, range {} m, ray tracing {})", info.map_id,
+               info.voxel_size_m, info.max_range_m, mapping::RayTracingName(info.ray_tracing));
   return info;
 }
 

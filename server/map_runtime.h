@@ -61,6 +61,8 @@ struct MapInfo {
   GeodeticOrigin origin;
   double voxel_size_m = 0.2;
   double max_range_m = 80.0;
+  // Maps stored before this setting existed trace every ray.
+  mapping::RayTracing ray_tracing = mapping::RayTracing::kEveryRay;
   std::string osm_path;  // "" for none
   double created_timestamp_s = 0.0;
 };
@@ -71,6 +73,8 @@ struct NewMap {
   GeodeticOrigin origin;
   double voxel_size_m = 0.0;
   double max_range_m = 0.0;
+  // "every_ray" or "end_cell"; "" uses the server's maps.ray_tracing.
+  std::string ray_tracing;
   std::string osm_path;
 };
 
@@ -162,6 +166,8 @@ class MapRuntime {
     std::string data_dir;
     // Period of the background flush [s]; <= 0 disables the thread (Flush by hand).
     double flush_interval_s = 5.0;
+    // How maps created without a ray_tracing setting trace rays.
+    mapping::RayTracing default_ray_tracing = mapping::RayTracing::kEndCell;
   };
 
   // Opens `<data_dir>/db` (created when missing), loads the robot registrations and every map

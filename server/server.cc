@@ -104,6 +104,7 @@ Status MapServer::OpenRuntime() {
   MapRuntime::Options options;
   options.data_dir = config_.data_dir;
   options.flush_interval_s = config_.storage.flush_interval_s;
+  options.default_ray_tracing = *mapping::ParseRayTracing(config_.maps.ray_tracing);  // validated by the config
   auto runtime = MapRuntime::Open(options);
   if (!runtime.ok()) return runtime.status();
   runtime_ = std::move(*runtime);

@@ -21,6 +21,7 @@ NewMap FromProto(const v1::CreateMapRequest& request) {
   map.voxel_size_m = request.voxel_size_m();
   map.max_range_m = request.max_range_m();
   map.osm_path = request.osm_path();
+  map.ray_tracing = request.ray_tracing();
   return map;
 }
 
@@ -66,6 +67,7 @@ void ToProto(const MapHandle& map, v1::MapInfo* out) {
   out->set_has_road_network(map.roads() != nullptr);
   out->set_map_version(map.map().version());
   out->set_created_timestamp_s(info.created_timestamp_s);
+  out->set_ray_tracing(mapping::RayTracingName(info.ray_tracing));
 }
 
 grpc::ServerUnaryReactor* AdminServiceImpl::CreateMap(grpc::CallbackServerContext* context,

@@ -166,6 +166,7 @@ json ToJson(const v1::MapInfo& info) {
       {"has_road_network", info.has_road_network()},
       {"map_version", info.map_version()},
       {"created_timestamp_s", info.created_timestamp_s()},
+      {"ray_tracing", info.ray_tracing()},
   };
 }
 
@@ -721,7 +722,8 @@ json OpenApi() {
             ErrorResponses({"400", "404", "503"})));
   paths["/api/v1/maps"]["post"] = Operation(
       "Create a map (admin token): JSON body {map_id, origin: {lat_deg, lon_deg, alt_m}, "
-      "voxel_size_m, max_range_m, osm_path}; the last three optional",
+      "voxel_size_m, max_range_m, osm_path, ray_tracing (every_ray or end_cell)}; the last four "
+      "optional",
       json::array(),
       Merge({{"201", JsonResponse("The new map", "MapInfo")}},
             ErrorResponses({"400", "401", "403", "409", "413"})));
@@ -941,7 +943,7 @@ void AnswerPose(ApiState& state, const httplib::Request& request, httplib::Respo
 }
 
 // POST /api/v1/maps: {"map_id", "origin": {"lat_deg", "lon_deg", "alt_m"}, "voxel_size_m",
-// "max_range_m", "osm_path"} (the last three optional), as AdminService.CreateMap.
+// "max_range_m", "osm_path", "ray_tracing"} (the last four optional), as AdminService.CreateMap.
 StatusOr<NewMap> NewMapOfBody(const std::string& body) {
   json document;
   try {
@@ -950,7 +952,8 @@ StatusOr<NewMap> NewMapOfBody(const std::string& body) {
     return InvalidArgumentError(std::string("body: invalid JSON: ") + e.what());
   }
   if (!document.is_object()) return InvalidArgumentError("body: expected a JSON object");
-  static const std::set<std::string> kKnown = {"map_id", "origin", "voxel_size_m", "max_range_m", "osm_path"};
+  static const std::set<std::string> kKnown = {"map_id",      "origin",   "voxel_size_m",
+                                               "max_range_m", "osm_path", "ray_tracing"};
   for (const auto& [key, value] : document.items()) {
     if (kKnown.count(key) == 0) return InvalidArgumentError(key + ": unknown field");
   }
@@ -985,6 +988,10 @@ StatusOr<NewMap> NewMapOfBody(const std::string& body) {
   if (document.contains("osm_path")) {
     if (!document["osm_path"].is_string()) return InvalidArgumentError("osm_path: expected a string");
     map.osm_path = document["osm_path"].get<std::string>();
+  }
+  if (document.contains("ray_tracing")) {
+    if (!document["ray_tracing"].is_string()) return InvalidArgumentError("ray_tracing: expected a string");
+    map.ray_tracing = document["ray_tracing"].get<std::string>();
   }
   return map;
 }

@@ -155,6 +155,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.dynamics.estimator = options.estimator;
   config.pipeline.workers = options.workers;
   config.storage.flush_interval_s = options.flush_interval_s;
+  config.maps.ray_tracing = options.ray_tracing;
   if (!options.model_dir.empty()) config.dynamics.model_dir = options.model_dir;
   auto server = MapServer::Start(config);
   if (!server.ok()) return server.status();
@@ -303,6 +304,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"estimator", options.estimator},
               {"pipeline_workers", options.workers},
               {"flush_interval_s", options.flush_interval_s},
+              {"ray_tracing", options.ray_tracing},
               {"model_dir", options.model_dir.empty() ? std::string("committed models/dynamics") : options.model_dir},
               {"rate", options.rate},
               {"hardware_threads", std::thread::hardware_concurrency()},

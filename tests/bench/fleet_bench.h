@@ -21,6 +21,7 @@ struct FleetBenchOptions {
   int workers = 2;                  // pipeline.workers
   double flush_interval_s = 5.0;    // storage.flush_interval_s
   std::string model_dir;            // dynamics.model_dir ("" = the committed models)
+  std::string ray_tracing = "end_cell";  // maps.ray_tracing (the server's default)
   double query_period_s = 0.1;      // GetRegion cadence of the planner thread
 };
 

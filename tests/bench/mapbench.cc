@@ -162,7 +162,8 @@ int Integrate(const std::string& scan_path, const std::string& labels_path,
 }
 
 // Integrates the real frames of kitti00-semantic-mini (with their poses) over and over.
-int Soak(const std::string& data_dir, int scans, double resolution, bool as_json) {
+int Soak(const std::string& data_dir, int scans, double resolution, mapping::RayTracing ray_tracing,
+         bool as_json) {
   const std::string root = data_dir + "/kitti00-semantic-mini";
   auto poses = readers::ReadKittiOdometryPoses(root + "/poses.txt");
   if (!poses.ok()) return Fail(poses.status());
@@ -182,17 +183,22 @@ int Soak(const std::string& data_dir, int scans, double resolution, bool as_json
   }
   mapping::MapConfig config;
   config.voxel_size_m = resolution;
+  config.ray_tracing = ray_tracing;
   auto map = std::move(*mapping::MultiClassMap::Create(config));
   json checkpoints = json::array();
   const auto t0 = Clock::now();
   int next = 10;
+  size_t rays = 0, traced = 0, steps = 0;
   for (int k = 1; k <= scans; ++k) {
     const size_t f = static_cast<size_t>(k - 1) % frames.size();
     mapping::ScanInput in;
     in.points_sensor = frames[f].points_sensor;
     in.probabilities = probs[f];
     in.T_map_sensor = lidar[f];
-    map->Integrate(in, 1);
+    const mapping::IntegrationStats is = map->Integrate(in, 1);
+    rays += is.rays.rays;
+    traced += is.rays.traced;
+    steps += is.rays.steps;
     if (k == next || k == scans) {
       const mapping::MapStats st = map->Stats();
       checkpoints.push_back({{"scans", k},
@@ -200,14 +206,18 @@ int Soak(const std::string& data_dir, int scans, double resolution, bool as_json
                              {"known_cells", st.known_cells},
                              {"rich_cells", st.rich_cells},
                              {"bytes_per_known_cell", static_cast<double>(st.memory_bytes) / st.known_cells},
-                             {"elapsed_s", MsSince(t0) / 1000.0}});
+                             {"elapsed_s", MsSince(t0) / 1000.0},
+                             {"rays_per_scan", static_cast<double>(rays) / k},
+                             {"traced_per_scan", static_cast<double>(traced) / k},
+                             {"cell_steps_per_scan", static_cast<double>(steps) / k}});
       if (!as_json) std::cout << checkpoints.back().dump() << "\n";
       if (k == next) next *= 10;
     }
   }
   if (as_json) {
     std::cout << json{{"benchmark", "soak"}, {"frames", frames.size()}, {"voxel_size_m", resolution},
-                      {"break_window", config.break_window}, {"checkpoints", checkpoints}}.dump(2)
+                      {"break_window", config.break_window},
+                      {"ray_tracing", mapping::RayTracingName(ray_tracing)}, {"checkpoints", checkpoints}}.dump(2)
               << "\n";
   }
   return 0;
@@ -325,6 +335,9 @@ int main(int argc, char** argv) {
   soak->add_option("--resolution", soak_res, "Voxel size [m]")->capture_default_str();
   std::string data_dir = data;
   soak->add_option("--data-dir", data_dir, "Shared data folder")->capture_default_str();
+  std::string soak_tracing = "every_ray";
+  soak->add_option("--ray-tracing", soak_tracing, "every_ray or end_cell (map_config.h)")
+      ->check(CLI::IsMember({"every_ray", "end_cell"}))->capture_default_str();
 
   auto* dyn = app.add_subcommand("dynamics", "ms per scan by stage of every dynamics estimator on a real scan");
   int dyn_repeat = 5;
@@ -348,6 +361,9 @@ int main(int argc, char** argv) {
   fleet->add_option("--workers", fleet_options.workers, "pipeline.workers of the server")
       ->check(CLI::Range(1, 64))->capture_default_str();
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
+  fleet->add_option("--ray-tracing", fleet_options.ray_tracing, "maps.ray_tracing of the server")
+      ->check(CLI::IsMember({"every_ray", "end_cell"}))
+      ->capture_default_str();
 
   CLI11_PARSE(app, argc, argv);
   if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);
@@ -356,5 +372,6 @@ int main(int argc, char** argv) {
     return mapserver::Integrate(scan_path, labels_path, resolutions, max_range, repeat,
                                 octomap_repeat, as_json);
   }
-  return mapserver::Soak(data_dir, scans, soak_res, as_json);
+  return mapserver::Soak(data_dir, scans, soak_res, *mapserver::mapping::ParseRayTracing(soak_tracing),
+                         as_json);
 }

@@ -163,6 +163,9 @@ StatusOr<std::vector<std::unique_ptr<MethodMap>>> MakeMethodMaps(const Actuality
     MapConfig c = o.map;
     c.mode = mapping::MapMode::kMultiClass;
     c.breaks = {s.method, o.p0};
+    // The ground truth map (last_scan) is always traced ray by ray, so that --ray-tracing end_cell
+    // measures what bundling does to the other maps.
+    if (s.last_k == 1) c.ray_tracing = mapping::RayTracing::kEveryRay;
     StatusOr<std::unique_ptr<MethodMap>> m = MethodMap::Create(s.name, c, s.last_k);
     if (!m.ok()) return m.status();
     maps.push_back(std::move(*m));

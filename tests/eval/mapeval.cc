@@ -292,6 +292,7 @@ int Actuality(CommonOptions c, int num_scans, std::optional<double> p0_arg, Actu
                           {"eps_hit", ao.map.measurement.eps_hit},
                           {"eps_miss", ao.map.measurement.eps_miss},
                           {"break_window", ao.map.break_window},
+                          {"ray_tracing", mapping::RayTracingName(ao.map.ray_tracing)},
                           {"entropy_reading", ao.entropy_method == mapping::BreakMethod::kEntropyOfMean
                                                   ? "entropy of the mean (default)"
                                                   : "mean of entropies (eq. 7.6 as printed)"},
@@ -386,6 +387,11 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   ac->add_option("--voxel", ao.map.voxel_size_m, "Voxel size [m]")->capture_default_str();
   ac->add_option("--max-range", ao.map.max_range_m, "Max range [m]")->capture_default_str();
+  std::string ray_tracing = "every_ray";
+  ac->add_option("--ray-tracing", ray_tracing,
+                 "every_ray or end_cell (map_config.h); the ground truth map is always every_ray")
+      ->check(CLI::IsMember({"every_ray", "end_cell"}))
+      ->capture_default_str();
   ac->add_flag("--fig714-all-points", all_points_fig714, "Fig. 7.14 against the maps of all points (default: maps of the labelled points, as the thesis)");
   ac->add_flag("--progress", ao.progress, "A line per scan on stderr");
 
@@ -447,5 +453,6 @@ int main(int argc, char** argv) {
   if (*bp) return Breakpoints(bp_common, quick, mode, bo, as_json);
   ao.threads = ac_common.threads;
   ao.fig714_labelled_only = !all_points_fig714;
+  ao.map.ray_tracing = *mapserver::mapping::ParseRayTracing(ray_tracing);
   return Actuality(ac_common, scans, p0 >= 0.0 ? std::optional<double>(p0) : std::nullopt, ao, as_json);
 }

@@ -47,6 +47,7 @@ TEST(ServerConfigTest, DefaultsAreValidAndAsDocumented) {
   EXPECT_EQ(config.pipeline.workers, 2);
   EXPECT_EQ(config.pipeline.inference_threads, 1);
   EXPECT_EQ(config.limits.max_points_per_frame, 500000);
+  EXPECT_EQ(config.maps.ray_tracing, "end_cell");
   EXPECT_TRUE(ValidateServerConfig(config).ok());
   auto loaded = LoadServerConfig(std::nullopt, {});
   ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
@@ -108,6 +109,14 @@ TEST(ServerConfigTest, DynamicsEstimatorIsChosenByNameAndChecked) {
   EXPECT_NE(ErrorOf(R"({"dynamics": {"estimator": "magic"}})").find("dynamics.estimator: expected one of all-static"),
             std::string::npos);
   EXPECT_NE(ErrorOf(R"({"dynamics": {"motion_prior": {"max_keyframes": 99}}})").find("dynamics.motion_prior.max_keyframes"),
+            std::string::npos);
+}
+
+TEST(ServerConfigTest, MapRayTracingIsChosenByNameAndChecked) {
+  ServerConfig config;
+  ASSERT_TRUE(ApplyConfigJson(R"({"maps": {"ray_tracing": "every_ray"}})", &config).ok());
+  EXPECT_EQ(config.maps.ray_tracing, "every_ray");
+  EXPECT_NE(ErrorOf(R"({"maps": {"ray_tracing": "bundled"}})").find("maps.ray_tracing: expected one of every_ray, end_cell"),
             std::string::npos);
 }
 

@@ -441,9 +441,23 @@ TEST_F(SecurityTest, HttpNeedsATokenAndRefusesTruncatedOrOversizedBodies) {
   ASSERT_TRUE(huge);
   EXPECT_EQ(huge->status, 413);
 
+  auto bad_tracing = http.Post("/api/v1/maps", admin,
+                               R"({"map_id": "web", "origin": {"lat_deg": 49.0, "lon_deg": 8.4}, "ray_tracing": "all"})",
+                               "application/json");
+  ASSERT_TRUE(bad_tracing);
+  EXPECT_EQ(bad_tracing->status, 400);
+  EXPECT_NE(bad_tracing->body.find("ray_tracing"), std::string::npos) << bad_tracing->body;
+
   auto created = http.Post("/api/v1/maps", admin, body, "application/json");
   ASSERT_TRUE(created);
   EXPECT_EQ(created->status, 201) << created->body;
+  EXPECT_NE(created->body.find(R"("ray_tracing":"end_cell")"), std::string::npos) << created->body;
+  auto exact = http.Post("/api/v1/maps", admin,
+                         R"({"map_id": "web-exact", "origin": {"lat_deg": 49.0, "lon_deg": 8.4}, "ray_tracing": "every_ray"})",
+                         "application/json");
+  ASSERT_TRUE(exact);
+  EXPECT_EQ(exact->status, 201) << exact->body;
+  EXPECT_NE(exact->body.find(R"("ray_tracing":"every_ray")"), std::string::npos) << exact->body;
   ExpectStillServing();
 }
 

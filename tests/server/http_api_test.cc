@@ -307,6 +307,7 @@ TEST_F(HttpApiTest, MapsAreListedAndShown) {
   NewMap second;
   second.map_id = "b-second";
   second.voxel_size_m = 0.5;
+  second.ray_tracing = "every_ray";
   ASSERT_TRUE(server_->runtime().CreateMap(second).ok());
   const json list = GetJson("/api/v1/maps");
   ASSERT_EQ(list["maps"].size(), 2u);
@@ -319,6 +320,8 @@ TEST_F(HttpApiTest, MapsAreListedAndShown) {
   EXPECT_EQ(map["origin"]["lat_deg"].get<double>(), 49.01);
   EXPECT_EQ(map["block_size_cells"].get<uint32_t>(), static_cast<uint32_t>(mapping::kBlockSide));
   EXPECT_EQ(list["maps"][0]["voxel_size_m"].get<double>(), 0.5);
+  EXPECT_EQ(map["ray_tracing"], "end_cell");  // the server's maps.ray_tracing
+  EXPECT_EQ(list["maps"][0]["ray_tracing"], "every_ray");
 }
 
 TEST_F(HttpApiTest, MetricsAreValidPrometheusTextWithTheMapsCounters) {

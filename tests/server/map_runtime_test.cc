@@ -256,5 +256,44 @@ TEST(MapRuntimeTest, CreateMapValidatesEveryField) {
   EXPECT_EQ(again.status().message(), "map_id: map \"m.1_x-Y\" already exists");
 }
 
+TEST(MapRuntimeTest, RayTracingIsStoredWithEachMapAndOlderRecordsTraceEveryRay) {
+  testdata::TempDir dir;
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    auto by_default = runtime->CreateMap(SimpleMap("default"));
+    ASSERT_TRUE(by_default.ok()) << by_default.status().ToString();
+    EXPECT_EQ(by_default->ray_tracing, mapping::RayTracing::kEndCell);  // Options' default
+    NewMap exact = SimpleMap("exact");
+    exact.ray_tracing = "every_ray";
+    ASSERT_TRUE(runtime->CreateMap(exact).ok());
+    NewMap bad = SimpleMap("bad");
+    bad.ray_tracing = "bundle";
+    auto refused = runtime->CreateMap(bad);
+    EXPECT_EQ(refused.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_EQ(refused.status().message().rfind("ray_tracing:", 0), 0u) << refused.status().message();
+    // A record written before the setting existed (no "ray_tracing" in its metadata).
+    const storage::MapRecord older{"older", "older",
+                                   R"({"origin": {"lat_deg": 49.0, "lon_deg": 8.4, "alt_m": 0.0},
+                                       "voxel_size_m": 0.2, "max_range_m": 80.0, "osm_path": "",
+                                       "created_timestamp_s": 1.0})"};
+    ASSERT_TRUE(runtime->map_store().CreateMap(older).ok());
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  const std::pair<const char*, mapping::RayTracing> expected[] = {
+      {"default", mapping::RayTracing::kEndCell},
+      {"exact", mapping::RayTracing::kEveryRay},
+      {"older", mapping::RayTracing::kEveryRay}};
+  for (const auto& [id, tracing] : expected) {
+    auto handle = runtime->FindMap(id);
+    ASSERT_TRUE(handle.ok()) << id << ": " << handle.status().ToString();
+    EXPECT_EQ((*handle)->info().ray_tracing, tracing) << id;
+    EXPECT_EQ((*handle)->map().config().ray_tracing, tracing) << id;
+  }
+  EXPECT_FALSE(runtime->FindMap("bad").ok());
+}
+
 }  // namespace
 }  // namespace mapserver

@@ -15,3 +15,9 @@ target_link_libraries(mapserver_mapping PUBLIC mapserver_core Threads::Threads)
 mapserver_library(mapserver_map_export SOURCES export.cc)
 target_link_libraries(mapserver_map_export PUBLIC mapserver_mapping PRIVATE octomap octomath)
 target_include_directories(mapserver_map_export SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})
+
+# Cell bitmaps are ranked with popcount on every cell update; without the instruction GCC calls
+# libgcc's __popcountdi2 (1 % of `mapbench soak`). Every x86-64 server since 2008 has it.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  target_compile_options(mapserver_mapping PRIVATE -mpopcnt)
+endif()

@@ -5,6 +5,17 @@
 
 namespace mapserver::mapping {
 
+const char* RayTracingName(RayTracing tracing) {
+  return tracing == RayTracing::kEndCell ? "end_cell" : "every_ray";
+}
+
+StatusOr<RayTracing> ParseRayTracing(std::string_view name) {
+  if (name == "every_ray") return RayTracing::kEveryRay;
+  if (name == "end_cell") return RayTracing::kEndCell;
+  return InvalidArgumentError("ray_tracing: expected \"every_ray\" or \"end_cell\", got \"" +
+                              std::string(name) + "\"");
+}
+
 Status MapConfig::Validate() const {
   if (!(std::isfinite(voxel_size_m) && voxel_size_m >= 0.01 && voxel_size_m <= 10.0)) {
     return InvalidArgumentError("voxel_size_m: expected a value in [0.01, 10], got " +

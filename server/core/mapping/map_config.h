@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string_view>
 
 #include "server/core/mapping/break_points.h"
 #include "server/core/status.h"
@@ -16,6 +17,20 @@ enum class ReflectanceMethod : uint8_t {
   kHistogram,         // eq. 7.14: 1 - p(miss) of the merged histograms since the last break
   kStaticReflection,  // ch. 6.3: alpha = sum(1 - p_dyn), beta = misses + sum(p_dyn)
 };
+
+// How the rays of one scan are traced (ch. 7.3.3.1).
+// kEveryRay: each point's ray on its own, as the thesis.
+// kEndCell: the rays of one scan that end in the same cell (hits there, or misses clipped at max
+//   range there) are traced once, from the sensor to the mean of their end points, and every cell
+//   on that path counts all of them as misses (and their summed length). Hits still enter the end
+//   cell point by point with their own probabilities, so hits and the number of misses per scan
+//   are kept; what changes is that the misses of rays whose paths part (by at most one cell's
+//   width at the end) go to the representative's cells. A bundle of one ray is traced exactly.
+//   A KITTI HDL-64 scan at 0.2 m: 123k rays become 32k bundles, 11.5 M cell steps 5.1 M.
+enum class RayTracing : uint8_t { kEveryRay, kEndCell };
+// "every_ray" / "end_cell" (config files, map records, tools).
+const char* RayTracingName(RayTracing tracing);
+StatusOr<RayTracing> ParseRayTracing(std::string_view name);
 
 // kMultiClass: ch. 7, dynamic measurements are hits of their type, break points reset cells.
 // kStaticOnly: ch. 6, dynamic measurements count as misses, all data is kept (no breaks).
@@ -32,6 +47,7 @@ struct MapConfig {
   // Merged per-scan histograms a cell keeps explicitly; older ones live in running sums.
   uint32_t break_window = static_cast<uint32_t>(kDefaultBreakWindow);
   ReflectanceMethod reflectance = ReflectanceMethod::kHistogram;
+  RayTracing ray_tracing = RayTracing::kEveryRay;
 
   // Effective break parameters (static-only mode never breaks).
   BreakParams EffectiveBreaks() const {

@@ -1,6 +1,7 @@
 #include "server/core/mapping/scan_scratch.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -9,10 +10,14 @@
 namespace mapserver::mapping {
 namespace {
 
+// One ray to trace: a point's ray, or (RayTracing::kEndCell) a bundle of the rays of one scan that
+// end in the same cell, traced to the mean of their end points.
 struct PreparedRay {
   Eigen::Vector3d end_m;
-  uint32_t point;
-  bool hit;
+  // kEveryRay: the point's index. kEndCell: where the bundle's points start in `members`.
+  uint32_t first = 0;
+  uint32_t count = 1;  // rays in the bundle
+  bool hit = false;
 };
 
 // Transforms the points into the map frame and clips rays at max range.
@@ -37,12 +42,145 @@ void PrepareRays(const MapConfig& config, const ScanInput& input, std::vector<Pr
     ++counts.rays;
     if (range > config.max_range_m) {
       ++counts.clipped;
-      rays.push_back({origin + R * d * (config.max_range_m / range), static_cast<uint32_t>(i), false});
+      rays.push_back({origin + R * d * (config.max_range_m / range), static_cast<uint32_t>(i), 1, false});
     } else {
       ++counts.hits;
-      rays.push_back({origin + R * d, static_cast<uint32_t>(i), true});
+      rays.push_back({origin + R * d, static_cast<uint32_t>(i), 1, true});
     }
   }
+}
+
+// Open-addressing table from (end cell, hit) to a bundle index, for one scan. Keys pack 21 bits of
+// each cell index: cells of one scan lie within max range (at most 1000 m, voxels of at least
+// 0.01 m, so within 2^17 cells) of the sensor, hence no two of them share a key. The slot keeps
+// the 4 x 4 x 4 cells of a sub-block side by side, so that the end cells of neighbouring rays
+// share cache lines: the table is far larger than the caches and this lookup is what bundling
+// costs.
+class EndCellTable {
+ public:
+  static constexpr uint32_t kEmpty = 0xFFFFFFFFu;
+
+  explicit EndCellTable(size_t expected) { Resize(std::bit_ceil(std::max<size_t>(256, 2 * expected))); }
+
+  // The bundle of (cell, hit), or kEmpty after inserting `next` for it.
+  uint32_t FindOrInsert(const CellIndex& c, bool hit, uint32_t next) {
+    const uint64_t key = Key(c, hit);
+    for (size_t slot = SlotOfKey(key);; slot = (slot + 1) & mask_) {
+      if (values_[slot] == kEmpty) {
+        keys_[slot] = key;
+        values_[slot] = next;
+        if (++size_ * 2 > keys_.size()) Grow();
+        return kEmpty;
+      }
+      if (keys_[slot] == key) return values_[slot];
+    }
+  }
+
+ private:
+  static uint64_t Key(const CellIndex& c, bool hit) {
+    constexpr uint64_t m = (uint64_t{1} << 21) - 1;
+    return (static_cast<uint64_t>(hit) << 63) | ((static_cast<uint64_t>(c.x) & m) << 42) |
+           ((static_cast<uint64_t>(c.y) & m) << 21) | (static_cast<uint64_t>(c.z) & m);
+  }
+  // From the key alone (so that Grow can re-place entries): 21-bit indices, sign-extended.
+  size_t SlotOfKey(uint64_t key) const {
+    constexpr uint64_t m = (uint64_t{1} << 21) - 1;
+    const auto sext = [](uint64_t v) { return static_cast<int32_t>(static_cast<uint32_t>(v << 11)) >> 11; };
+    const CellIndex c{sext((key >> 42) & m), sext((key >> 21) & m), sext(key & m)};
+    uint64_t h = static_cast<uint64_t>(static_cast<uint32_t>(c.x >> 2)) * 0x9E3779B97F4A7C15ull;
+    h ^= static_cast<uint64_t>(static_cast<uint32_t>(c.y >> 2)) * 0xC2B2AE3D27D4EB4Full;
+    h ^= static_cast<uint64_t>(static_cast<uint32_t>(c.z >> 2)) * 0x165667B19E3779F9ull;
+    h ^= h >> 32;
+    const auto local = static_cast<uint64_t>((c.x & 3) | ((c.y & 3) << 2) | ((c.z & 3) << 4));
+    return static_cast<size_t>((h << 6) | local) & mask_;
+  }
+  void Resize(size_t capacity) {
+    keys_.assign(capacity, 0);
+    values_.assign(capacity, kEmpty);
+    mask_ = capacity - 1;
+  }
+  void Grow() {
+    std::vector<uint64_t> keys = std::move(keys_);
+    std::vector<uint32_t> values = std::move(values_);
+    Resize(2 * keys.size());
+    for (size_t i = 0; i < keys.size(); ++i) {
+      if (values[i] == kEmpty) continue;
+      size_t slot = SlotOfKey(keys[i]);
+      while (values_[slot] != kEmpty) slot = (slot + 1) & mask_;
+      keys_[slot] = keys[i];
+      values_[slot] = values[i];
+    }
+  }
+
+  std::vector<uint64_t> keys_;
+  std::vector<uint32_t> values_;
+  size_t mask_ = 0;
+  size_t size_ = 0;
+};
+
+// Groups `rays` by (end cell, hit) into bundles, in the order each bundle's first ray comes.
+void BundleByEndCell(double inv_cell, std::vector<PreparedRay>& rays, std::vector<uint32_t>& members) {
+  constexpr uint32_t kNone = EndCellTable::kEmpty;
+  struct Bundle {
+    Eigen::Vector3d sum_m = Eigen::Vector3d::Zero();
+    Eigen::Vector3d first_end_m = Eigen::Vector3d::Zero();
+    CellIndex cell;
+    uint32_t count = 0;
+    uint32_t first = 0;
+    bool hit = false;
+  };
+  const size_t n = rays.size();
+  EndCellTable table(n / 4);
+  std::vector<Bundle> bundles;
+  bundles.reserve(n / 2 + 1);
+  std::vector<uint32_t> bundle_of(n);
+  // Neighbouring points of a scan (one ring, next azimuth) often end in the same cell: the last
+  // bundle is checked before the table.
+  CellIndex last_cell;
+  bool last_hit = false;
+  uint32_t last = kNone;
+  for (size_t i = 0; i < n; ++i) {
+    const PreparedRay& r = rays[i];
+    const CellIndex c = geometry::CellOf(r.end_m, inv_cell);
+    if (last == kNone || c != last_cell || r.hit != last_hit) {
+      const auto next = static_cast<uint32_t>(bundles.size());
+      last = table.FindOrInsert(c, r.hit, next);
+      if (last == kNone) {
+        last = next;
+        bundles.push_back({Eigen::Vector3d::Zero(), r.end_m, c, 0, 0, r.hit});
+      }
+      last_cell = c;
+      last_hit = r.hit;
+    }
+    Bundle& b = bundles[last];
+    b.sum_m += r.end_m;
+    ++b.count;
+    bundle_of[i] = last;
+  }
+  uint32_t next = 0;
+  for (Bundle& b : bundles) {
+    b.first = next;
+    next += b.count;
+  }
+  members.resize(n);
+  std::vector<uint32_t> filled(bundles.size(), 0);
+  for (size_t i = 0; i < n; ++i) {
+    const uint32_t g = bundle_of[i];
+    members[bundles[g].first + filled[g]++] = rays[i].first;
+  }
+  std::vector<PreparedRay> out(bundles.size());
+  for (size_t g = 0; g < bundles.size(); ++g) {
+    const Bundle& b = bundles[g];
+    // The mean of points in one (convex) cell lies in it, but for rounding at the cell's border,
+    // where the first end point stands in. A bundle of one is its ray exactly.
+    Eigen::Vector3d end_m = b.first_end_m;
+    if (b.count > 1) {
+      const Eigen::Vector3d mean_m = b.sum_m / static_cast<double>(b.count);
+      if (geometry::CellOf(mean_m, inv_cell) == b.cell) end_m = mean_m;
+    }
+    out[g] = {end_m, b.first, b.count, b.hit};
+  }
+  rays = std::move(out);
 }
 
 void BoundsOf(const Eigen::Vector3d& origin, std::span<const PreparedRay> rays, double inv_cell,
@@ -107,8 +245,11 @@ size_t ScanScratch::MemoryBytes() const {
 // visits exactly the cells of geometry::TraceRay (tested in scan_scratch_test.cc).
 class ScanTracer {
  public:
-  ScanTracer(const MapConfig& config, const ScanInput& input, ScanScratch& scratch)
+  // `members`: the point indices of the bundles (empty when every ray is traced on its own).
+  ScanTracer(const MapConfig& config, const ScanInput& input, std::span<const uint32_t> members,
+             ScanScratch& scratch)
       : input_(input),
+        members_(members),
         scratch_(scratch),
         cell_m_(config.voxel_size_m),
         inv_cell_(1.0 / config.voxel_size_m),
@@ -127,6 +268,9 @@ class ScanTracer {
     const Eigen::Vector3d line_m = ray.end_m - origin_m_;
     const double length_m = line_m.norm();
     const Eigen::Vector3d end_u = ray.end_m * inv_cell_;
+    // Every cell before the end counts each ray of the bundle as a miss with the same length.
+    const double weight = static_cast<double>(ray.count);
+    const auto weight_f = static_cast<float>(ray.count);
     int32_t cell[3], remaining[3], step[3];
     double t_max[3], t_delta[3];
     int32_t total = 0;
@@ -170,8 +314,8 @@ class ScanTracer {
       const double len = t_exit - t_entry;
       if (len > tie_m) {
         MissAccumulator& m = cells[lx | (ly << kBlockShift) | (lz << (2 * kBlockShift))];
-        m.misses += 1.f;
-        m.length_m += static_cast<float>(len);
+        m.misses += weight_f;
+        m.length_m += static_cast<float>(len * weight);
       }
       t_entry = t_exit;
     };
@@ -184,8 +328,8 @@ class ScanTracer {
     if (total > 0) {
       const double t_exit = std::min(std::min(std::min(tx, ty), tz), length_m);
       MissAccumulator& m0 = cells[lx | (ly << kBlockShift) | (lz << (2 * kBlockShift))];
-      m0.misses += 1.f;
-      m0.length_m += static_cast<float>(t_exit);
+      m0.misses += weight_f;
+      m0.length_m += static_cast<float>(t_exit * weight);
       t_entry = t_exit;
     }
     while (total > 0) {
@@ -224,8 +368,8 @@ class ScanTracer {
     }
     const size_t l = static_cast<size_t>(lx | (ly << kBlockShift) | (lz << (2 * kBlockShift)));
     if (!ray.hit) {
-      cells[l].misses += 1.f;
-      cells[l].length_m += static_cast<float>(length_m - t_entry);
+      cells[l].misses += weight_f;
+      cells[l].length_m += static_cast<float>((length_m - t_entry) * weight);
       return;
     }
     uint16_t& slot = blk->hit_slot[l];
@@ -234,8 +378,16 @@ class ScanTracer {
       blk->hits.emplace_back();
     }
     ScanAccumulator& acc = blk->hits[slot];
+    if (members_.empty()) {
+      AddHit(acc, ray.first);
+    } else {
+      for (uint32_t k = 0; k < ray.count; ++k) AddHit(acc, members_[ray.first + k]);
+    }
+  }
+
+  void AddHit(ScanAccumulator& acc, uint32_t point) const {
     const DynamicProbabilities p =
-        input_.probabilities.empty() ? DynamicProbabilities{} : input_.probabilities[ray.point];
+        input_.probabilities.empty() ? DynamicProbabilities{} : input_.probabilities[point];
     acc.hits += 1;
     acc.sum_p[0] += p.p_static;
     acc.sum_p[1] += p.p_movable;
@@ -248,6 +400,7 @@ class ScanTracer {
   }
 
   const ScanInput& input_;
+  const std::span<const uint32_t> members_;
   ScanScratch& scratch_;
   const double cell_m_;
   const double inv_cell_;
@@ -284,6 +437,7 @@ void ScanScratch::MergeFrom(const ScanScratch& other) {
   counts_.hits += other.counts_.hits;
   counts_.clipped += other.counts_.clipped;
   counts_.skipped += other.counts_.skipped;
+  counts_.traced += other.counts_.traced;
   counts_.steps += other.counts_.steps;
 }
 
@@ -297,6 +451,11 @@ void TraceScanParallel(const MapConfig& config, const ScanInput& input,
   std::vector<PreparedRay> rays;
   TraceCounts counts;
   PrepareRays(config, input, rays, counts);
+  std::vector<uint32_t> members;
+  if (config.ray_tracing == RayTracing::kEndCell) {
+    BundleByEndCell(1.0 / config.voxel_size_m, rays, members);
+  }
+  counts.traced = rays.size();
   BlockCoord lo, hi;
   BoundsOf(input.T_map_sensor.translation(), rays, 1.0 / config.voxel_size_m, lo, hi);
   for (size_t t = 0; t < threads; ++t) scratches[t].Reset(lo, hi);
@@ -304,7 +463,7 @@ void TraceScanParallel(const MapConfig& config, const ScanInput& input,
   const std::span<const PreparedRay> all(rays);
   const auto run = [&](size_t t) {
     const size_t begin = all.size() * t / threads, end = all.size() * (t + 1) / threads;
-    ScanTracer(config, input, scratches[t]).Trace(all.subspan(begin, end - begin));
+    ScanTracer(config, input, members, scratches[t]).Trace(all.subspan(begin, end - begin));
   };
   std::vector<std::thread> workers;
   for (size_t t = 1; t < threads; ++t) workers.emplace_back(run, t);

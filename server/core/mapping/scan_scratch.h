@@ -32,7 +32,8 @@ struct TraceCounts {
   size_t hits = 0;     // rays that ended in a hit
   size_t clipped = 0;  // rays longer than max range: misses only
   size_t skipped = 0;  // non-finite points or points closer than min range
-  size_t steps = 0;    // cell visits along all rays
+  size_t traced = 0;   // paths traced: rays, or bundles of rays (RayTracing::kEndCell)
+  size_t steps = 0;    // cell visits along all traced paths
 };
 
 class ScanScratch {
@@ -88,7 +89,8 @@ class ScanScratch {
 
 // Traces every point of `input` from the sensor origin (Algorithm 1, ch. 7.3.3.1), accumulating a
 // miss and the travelled length in every cell before the endpoint and a hit in the endpoint cell;
-// rays beyond max range are clipped there and give misses only (DESIGN §5.1).
+// rays beyond max range are clipped there and give misses only (DESIGN §5.1). With
+// RayTracing::kEndCell the rays ending in one cell are traced as one bundle (map_config.h).
 void TraceScan(const MapConfig& config, const ScanInput& input, ScanScratch& scratch);
 // The same with one thread per scratch (scratches.size() threads); the result is in scratches[0].
 void TraceScanParallel(const MapConfig& config, const ScanInput& input,
