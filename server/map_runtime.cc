@@ -43,9 +43,9 @@ std::string Quoted(std::string_view text) {
   return quoted;
 }
 
-// --- Map records: MapInfo as the JSON `metadata` of a storage::MapRecord. ---
+// --- Map records: MapSettings as the JSON `metadata` of a storage::MapRecord. ---
 
-std::string EncodeMapMetadata(const MapInfo& info) {
+std::string EncodeMapMetadata(const MapSettings& info) {
   json j;
   j["origin"] = {{"lat_deg", info.origin.lat_deg},
                  {"lon_deg", info.origin.lon_deg},
@@ -58,8 +58,8 @@ std::string EncodeMapMetadata(const MapInfo& info) {
   return j.dump();
 }
 
-StatusOr<MapInfo> DecodeMapMetadata(const storage::MapRecord& record) {
-  MapInfo info;
+StatusOr<MapSettings> DecodeMapMetadata(const storage::MapRecord& record) {
+  MapSettings info;
   info.map_id = record.id;
   try {
     const json j = json::parse(record.metadata);
@@ -83,7 +83,7 @@ StatusOr<MapInfo> DecodeMapMetadata(const storage::MapRecord& record) {
   return info;
 }
 
-mapping::MapConfig MapConfigOf(const MapInfo& info) {
+mapping::MapConfig MapConfigOf(const MapSettings& info) {
   mapping::MapConfig config;
   config.voxel_size_m = info.voxel_size_m;
   config.max_range_m = info.max_range_m;
@@ -188,13 +188,13 @@ localization::GeoPoint GeoPointOf(const GeodeticOrigin& origin) {
 }
 
 // The road network of a map with an osm_path.
-StatusOr<std::shared_ptr<const MapRoads>> LoadRoadsOf(const MapInfo& info) {
+StatusOr<std::shared_ptr<const MapRoads>> LoadRoadsOf(const MapSettings& info) {
   return LoadMapRoads(info.osm_path, GeoPointOf(info.origin));
 }
 
 }  // namespace
 
-MapHandle::MapHandle(MapInfo info, std::unique_ptr<mapping::MultiClassMap> map, std::shared_ptr<const MapRoads> roads)
+MapHandle::MapHandle(MapSettings info, std::unique_ptr<mapping::MultiClassMap> map, std::shared_ptr<const MapRoads> roads)
     : info_(std::move(info)), map_(std::move(map)), roads_(std::move(roads)) {
   auto projection = localization::GeoProjection::Create(GeoPointOf(info_.origin));
   // The origin was validated when the map was created; a stored one that is not valid anymore
@@ -531,9 +531,9 @@ Status MapRuntime::FlushMapLocked(MapHandle& handle) {
 
 // --- Maps ---
 
-StatusOr<MapInfo> MapRuntime::CreateMap(const NewMap& request) {
+StatusOr<MapSettings> MapRuntime::CreateMap(const NewMap& request) {
   MAPSERVER_RETURN_IF_ERROR(ValidateNewMap(request));
-  MapInfo info;
+  MapSettings info;
   info.map_id = request.map_id;
   info.origin = request.origin;
   info.voxel_size_m = request.voxel_size_m == 0.0 ? kDefaultVoxelSizeM : request.voxel_size_m;
@@ -575,8 +575,8 @@ StatusOr<MapInfo> MapRuntime::CreateMap(const NewMap& request) {
   return info;
 }
 
-std::vector<MapInfo> MapRuntime::ListMaps() const {
-  std::vector<MapInfo> out;
+std::vector<MapSettings> MapRuntime::ListMaps() const {
+  std::vector<MapSettings> out;
   std::shared_lock lock(maps_mutex_);
   for (const auto& [id, handle] : maps_) out.push_back(handle->info());
   return out;

@@ -4,8 +4,8 @@
 // nothing of gRPC.
 //
 // Persistence (DESIGN §7):
-// - map records: MapStore map record, `metadata` = JSON of MapInfo (origin, voxel size, range,
-//   OSM path, creation time);
+// - map records: MapStore map record, `metadata` = JSON of MapSettings (origin, voxel size, range,
+//   ray tracing, OSM path, creation time);
 // - cells: MapStore blocks (mapping::EncodeBlock), written by Flush together with the map
 //   counters {scans, version, applied log position} in one atomic PutBatch; the scan log is then
 //   released up to `applied`;
@@ -56,7 +56,9 @@ struct GeodeticOrigin {
   double alt_m = 0.0;  // above the ellipsoid
 };
 
-struct MapInfo {
+// A map's settings as the server keeps them (the client library's MapInfo is what callers see;
+// the two share the namespace, so they must not share a name).
+struct MapSettings {
   std::string map_id;
   GeodeticOrigin origin;
   double voxel_size_m = 0.2;
@@ -117,10 +119,10 @@ Status ValidateEntityId(std::string_view field, std::string_view id);
 class MapHandle {
  public:
   // `roads`: the map's road network, null when it has none.
-  MapHandle(MapInfo info, std::unique_ptr<mapping::MultiClassMap> map,
+  MapHandle(MapSettings info, std::unique_ptr<mapping::MultiClassMap> map,
             std::shared_ptr<const MapRoads> roads = nullptr);
 
-  const MapInfo& info() const { return info_; }
+  const MapSettings& info() const { return info_; }
   // Map frame <-> latitude/longitude (LocalCartesian at the origin).
   const localization::GeoProjection& projection() const { return *projection_; }
   // The road network (OSM) or null.
@@ -139,7 +141,7 @@ class MapHandle {
   friend class MapRuntime;
   void NotifyChanged();
 
-  const MapInfo info_;
+  const MapSettings info_;
   const std::unique_ptr<mapping::MultiClassMap> map_;
   std::optional<localization::GeoProjection> projection_;
   const std::shared_ptr<const MapRoads> roads_;
@@ -196,9 +198,9 @@ class MapRuntime {
   // INVALID_ARGUMENT for a bad id, origin, voxel size (0.05..2 m) or range (0..1000 m];
   // NOT_FOUND for an unreadable osm_path, INVALID_ARGUMENT / DATA_LOSS for one that is not an
   // OSM file with vehicle roads (the road network is loaded here); ALREADY_EXISTS for a taken id.
-  StatusOr<MapInfo> CreateMap(const NewMap& request);
+  StatusOr<MapSettings> CreateMap(const NewMap& request);
   // Ordered by id.
-  std::vector<MapInfo> ListMaps() const;
+  std::vector<MapSettings> ListMaps() const;
   // The map, its blocks, its scan log records and its robot registrations. NOT_FOUND if unknown.
   Status DeleteMap(std::string_view map_id);
   // NOT_FOUND "map_id: unknown map \"x\"" (INVALID_ARGUMENT for a malformed id).

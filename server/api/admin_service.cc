@@ -56,7 +56,7 @@ v1::RobotRole ToProto(RobotRole role) {
 }  // namespace
 
 void ToProto(const MapHandle& map, v1::MapInfo* out) {
-  const MapInfo& info = map.info();
+  const MapSettings& info = map.info();
   out->set_map_id(info.map_id);
   out->mutable_origin()->set_lat_deg(info.origin.lat_deg);
   out->mutable_origin()->set_lon_deg(info.origin.lon_deg);
@@ -89,7 +89,7 @@ grpc::ServerUnaryReactor* AdminServiceImpl::ListMaps(grpc::CallbackServerContext
                                                      const v1::ListMapsRequest* /*request*/,
                                                      v1::ListMapsResponse* response) {
   if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) return FinishUnary(context, allowed);
-  for (const MapInfo& info : runtime_->ListMaps()) {
+  for (const MapSettings& info : runtime_->ListMaps()) {
     auto handle = runtime_->FindMap(info.map_id);
     if (handle.ok()) ToProto(**handle, response->add_maps());
   }

@@ -395,7 +395,7 @@ std::string Metrics(ApiState& state) {
     std::optional<PipelineMetricsSnapshot> pipeline;
   };
   std::vector<MapSample> maps;
-  for (const MapInfo& info : state.runtime->ListMaps()) {
+  for (const MapSettings& info : state.runtime->ListMaps()) {
     auto handle = state.runtime->FindMap(info.map_id);
     if (!handle.ok()) continue;  // deleted meanwhile
     MapSample sample{"map=\"" + LabelValue(info.map_id) + "\"", (*handle)->map().Stats(), std::nullopt, std::nullopt};
@@ -1214,7 +1214,7 @@ void AddApiRoutes(httplib::Server& server, MapRuntime* runtime, IngestHub* hub,
                                                                      httplib::Response& response) {
     if (Status s = CheckParams(request, {}); !s.ok()) return SetError(s, response);
     json maps = json::array();
-    for (const MapInfo& info : state->runtime->ListMaps()) {
+    for (const MapSettings& info : state->runtime->ListMaps()) {
       auto handle = state->runtime->FindMap(info.map_id);
       if (!handle.ok()) continue;  // deleted meanwhile
       v1::MapInfo proto;

@@ -305,7 +305,15 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
   // The reference: the same frames, the same poses (through the wire format), in-process.
   auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
   ASSERT_TRUE(seq.ok());
-  auto reference = mapping::MultiClassMap::Create(mapping::MapConfig{});
+  // Built as the server's map: with its ray tracing (the server's maps.ray_tracing).
+  mapping::MapConfig reference_config;
+  auto maps = client->ListMaps();
+  ASSERT_TRUE(maps.ok());
+  ASSERT_EQ(maps->size(), 1u);
+  auto tracing = mapping::ParseRayTracing((*maps)[0].ray_tracing);
+  ASSERT_TRUE(tracing.ok()) << tracing.status().message();
+  reference_config.ray_tracing = *tracing;
+  auto reference = mapping::MultiClassMap::Create(reference_config);
   ASSERT_TRUE(reference.ok());
   for (int i = 0; i < kScans; ++i) {
     const int frame = seq->scan_frames[static_cast<size_t>(i)];
