@@ -146,20 +146,20 @@ Status RestoreStoredBlocks(storage::MapStore& store, const std::string& map_id,
 
 // --- Robots: <data_dir>/robots.json. ---
 
-std::string_view RoleName(RobotRole role) {
+std::string_view RoleName(RegisteredRobotRole role) {
   switch (role) {
-    case RobotRole::kMapper:
+    case RegisteredRobotRole::kMapper:
       return "mapper";
-    case RobotRole::kLocalizeOnly:
+    case RegisteredRobotRole::kLocalizeOnly:
       return "localize-only";
-    case RobotRole::kViewer:
+    case RegisteredRobotRole::kViewer:
       return "viewer";
   }
   return "mapper";
 }
 
-std::optional<RobotRole> RoleFromName(std::string_view name) {
-  for (RobotRole role : {RobotRole::kMapper, RobotRole::kLocalizeOnly, RobotRole::kViewer}) {
+std::optional<RegisteredRobotRole> RoleFromName(std::string_view name) {
+  for (RegisteredRobotRole role : {RegisteredRobotRole::kMapper, RegisteredRobotRole::kLocalizeOnly, RegisteredRobotRole::kViewer}) {
     if (RoleName(role) == name) return role;
   }
   return std::nullopt;
@@ -629,7 +629,7 @@ Status MapRuntime::DeleteMap(std::string_view map_id) {
 // --- Robots ---
 
 StatusOr<RobotRegistration> MapRuntime::RegisterRobot(std::string_view robot_id,
-                                                      std::string_view map_id, RobotRole role) {
+                                                      std::string_view map_id, RegisteredRobotRole role) {
   MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("robot_id", robot_id));
   auto handle = FindMap(map_id);
   if (!handle.ok()) return handle.status();

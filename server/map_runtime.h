@@ -86,12 +86,13 @@ inline constexpr double kMaxVoxelSizeM = 2.0;
 inline constexpr double kDefaultMaxRangeM = 80.0;
 inline constexpr double kMaxMaxRangeM = 1000.0;
 
-enum class RobotRole : uint8_t { kMapper = 1, kLocalizeOnly = 2, kViewer = 3 };
+// What a registered robot may do (the client library has its own RobotRole in this namespace).
+enum class RegisteredRobotRole : uint8_t { kMapper = 1, kLocalizeOnly = 2, kViewer = 3 };
 
 struct RobotRegistration {
   std::string robot_id;
   std::string map_id;
-  RobotRole role = RobotRole::kMapper;
+  RegisteredRobotRole role = RegisteredRobotRole::kMapper;
   std::string token;  // bearer token (32 hex digits)
   double registered_timestamp_s = 0.0;
 };
@@ -210,7 +211,7 @@ class MapRuntime {
   // Registers (or re-registers, with a new token) a robot for an existing map.
   // INVALID_ARGUMENT for a bad robot_id; NOT_FOUND for an unknown map.
   StatusOr<RobotRegistration> RegisterRobot(std::string_view robot_id, std::string_view map_id,
-                                            RobotRole role);
+                                            RegisteredRobotRole role);
   // The robots of `map_id` ("" for every map), ordered by (map, robot). NOT_FOUND for an
   // unknown map.
   StatusOr<std::vector<RobotStatus>> ListRobots(std::string_view map_id) const;

@@ -25,14 +25,14 @@ NewMap FromProto(const v1::CreateMapRequest& request) {
   return map;
 }
 
-StatusOr<RobotRole> RoleFromProto(v1::RobotRole role) {
+StatusOr<RegisteredRobotRole> RoleFromProto(v1::RobotRole role) {
   switch (role) {
     case v1::ROBOT_ROLE_MAPPER:
-      return RobotRole::kMapper;
+      return RegisteredRobotRole::kMapper;
     case v1::ROBOT_ROLE_LOCALIZE_ONLY:
-      return RobotRole::kLocalizeOnly;
+      return RegisteredRobotRole::kLocalizeOnly;
     case v1::ROBOT_ROLE_VIEWER:
-      return RobotRole::kViewer;
+      return RegisteredRobotRole::kViewer;
     default:
       break;
   }
@@ -41,13 +41,13 @@ StatusOr<RobotRole> RoleFromProto(v1::RobotRole role) {
                               std::to_string(static_cast<int>(role)) + ")");
 }
 
-v1::RobotRole ToProto(RobotRole role) {
+v1::RobotRole ToProto(RegisteredRobotRole role) {
   switch (role) {
-    case RobotRole::kMapper:
+    case RegisteredRobotRole::kMapper:
       return v1::ROBOT_ROLE_MAPPER;
-    case RobotRole::kLocalizeOnly:
+    case RegisteredRobotRole::kLocalizeOnly:
       return v1::ROBOT_ROLE_LOCALIZE_ONLY;
-    case RobotRole::kViewer:
+    case RegisteredRobotRole::kViewer:
       return v1::ROBOT_ROLE_VIEWER;
   }
   return v1::ROBOT_ROLE_UNSPECIFIED;

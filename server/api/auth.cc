@@ -88,7 +88,7 @@ Status Authenticator::Authorize(const Principal& who, Access access, std::string
       break;
     case Principal::Kind::kRobot:
       if (access == Access::kRead) return Status::Ok();
-      if (access == Access::kIngest && who.robot->role != RobotRole::kViewer) {
+      if (access == Access::kIngest && who.robot->role != RegisteredRobotRole::kViewer) {
         if (who.robot->map_id == map_id && who.robot->robot_id == robot_id) return Status::Ok();
         return Status(StatusCode::kPermissionDenied,
                       "authorization: " + who.Describe() + " may not ingest as robot \"" +

@@ -175,11 +175,11 @@ TEST(MapRuntimeTest, RobotsPersistAndDeletingAMapDropsItsBlocksLogAndRobots) {
     ASSERT_NE(runtime, nullptr);
     ASSERT_TRUE(runtime->CreateMap(SimpleMap("a")).ok());
     ASSERT_TRUE(runtime->CreateMap(SimpleMap("b")).ok());
-    auto robot = runtime->RegisterRobot("r1", "a", RobotRole::kMapper);
+    auto robot = runtime->RegisterRobot("r1", "a", RegisteredRobotRole::kMapper);
     ASSERT_TRUE(robot.ok()) << robot.status().ToString();
     EXPECT_EQ(robot->token.size(), 32u);
     token = robot->token;
-    ASSERT_TRUE(runtime->RegisterRobot("viewer", "b", RobotRole::kViewer).ok());
+    ASSERT_TRUE(runtime->RegisterRobot("viewer", "b", RegisteredRobotRole::kViewer).ok());
     IntegrateReported(*runtime, "a", WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kStatic).Input());
     ASSERT_TRUE(storage::AppendAndWait(runtime->scan_log(), "a", {"r1", 1}, "x").ok());
   }
@@ -191,7 +191,7 @@ TEST(MapRuntimeTest, RobotsPersistAndDeletingAMapDropsItsBlocksLogAndRobots) {
   EXPECT_EQ((*robots)[0].registration.robot_id, "r1");
   EXPECT_EQ((*robots)[0].registration.token, token);
   EXPECT_EQ((*robots)[0].last_durable_seq, 1u);
-  EXPECT_EQ((*robots)[1].registration.role, RobotRole::kViewer);
+  EXPECT_EQ((*robots)[1].registration.role, RegisteredRobotRole::kViewer);
 
   ASSERT_TRUE(runtime->DeleteMap("a").ok());
   EXPECT_EQ(runtime->FindMap("a").status().code(), StatusCode::kNotFound);
