@@ -90,6 +90,7 @@ json RunOurs(const mapping::MapConfig& config, const mapping::ScanInput& input, 
           {"rays", last.rays.rays},
           {"hits", last.rays.hits},
           {"clipped", last.rays.clipped},
+          {"traced", last.rays.traced},
           {"cell_steps", last.rays.steps},
           {"cells_touched", last.cells_touched},
           {"cells_with_breaks", last.cells_with_breaks}};
@@ -116,7 +117,7 @@ json RunOctomap(const Scan& scan, double resolution, double max_range, int repea
 
 int Integrate(const std::string& scan_path, const std::string& labels_path,
               const std::vector<double>& resolutions, double max_range, int repeat,
-              int octomap_repeat, bool as_json) {
+              int octomap_repeat, mapping::RayTracing ray_tracing, bool as_json) {
   auto scan = readers::ReadKittiVelodyneBin(scan_path);
   if (!scan.ok()) return Fail(scan.status());
   const auto probs = ProbabilitiesFromLabels(labels_path, scan->size());
@@ -128,12 +129,14 @@ int Integrate(const std::string& scan_path, const std::string& labels_path,
               {"points", scan->size()},
               {"probabilities", probs.empty() ? "all static" : "SemanticKITTI labels (certain)"},
               {"max_range_m", max_range},
+              {"ray_tracing", mapping::RayTracingName(ray_tracing)},
               {"peer", "octomap::OcTree::insertPointCloud (liboctomap 1.9), same scan, resolution, range"},
               {"results", json::array()}};
   for (double res : resolutions) {
     mapping::MapConfig config;
     config.voxel_size_m = res;
     config.max_range_m = max_range;
+    config.ray_tracing = ray_tracing;
     const json one = RunOurs(config, input, 1, repeat);
     const json two = RunOurs(config, input, 2, repeat);
     const json om = RunOctomap(*scan, res, max_range, octomap_repeat);
@@ -327,6 +330,9 @@ int main(int argc, char** argv) {
   integ->add_option("--max-range", max_range, "Max range [m]")->capture_default_str();
   integ->add_option("--repeat", repeat, "Runs of ours per setting (median)")->check(CLI::PositiveNumber)->capture_default_str();
   integ->add_option("--octomap-repeat", octomap_repeat, "Runs of OctoMap per setting (median)")->check(CLI::PositiveNumber)->capture_default_str();
+  std::string integ_tracing = "every_ray";
+  integ->add_option("--ray-tracing", integ_tracing, "every_ray or end_cell (map_config.h)")
+      ->check(CLI::IsMember({"every_ray", "end_cell"}))->capture_default_str();
 
   auto* soak = app.add_subcommand("soak", "bytes per cell while the real frames are integrated thousands of times");
   int scans = 10000;
@@ -369,8 +375,8 @@ int main(int argc, char** argv) {
   if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);
   if (*dyn) return mapserver::Dynamics(dyn_data, dyn_repeat, as_json);
   if (*integ) {
-    return mapserver::Integrate(scan_path, labels_path, resolutions, max_range, repeat,
-                                octomap_repeat, as_json);
+    return mapserver::Integrate(scan_path, labels_path, resolutions, max_range, repeat, octomap_repeat,
+                                *mapserver::mapping::ParseRayTracing(integ_tracing), as_json);
   }
   return mapserver::Soak(data_dir, scans, soak_res, *mapserver::mapping::ParseRayTracing(soak_tracing),
                          as_json);
