@@ -67,14 +67,18 @@ class Block {
   // Calls f(local_index, estimate) for every known cell, in local index order.
   template <typename F>
   void ForEachCell(const MapConfig& config, F&& f) const {
-    ForEachCellIf(config, true, [](uint32_t) { return true; }, std::forward<F>(f));
+    ForEachCellIf(
+        config, true, [](uint32_t) { return true; }, [](const RichCell&) { return true; },
+        std::forward<F>(f));
   }
   // Calls f(local_index, estimate) for the known cells for which accept(local_index) is true, in
-  // local index order, leaving out compact (miss-only) cells unless `with_compact`. The estimate
-  // is computed only for the cells passed to f: a region read skips most of the work this way,
-  // since nearly all cells of a LiDAR map are compact.
-  template <typename Accept, typename F>
-  void ForEachCellIf(const MapConfig& config, bool with_compact, Accept&& accept, F&& f) const {
+  // local index order, leaving out compact (miss-only) cells unless `with_compact` and rich cells
+  // for which accept_rich(cell) is false. The estimate is computed only for the cells passed to f:
+  // a region read skips most of the work this way, since nearly all cells of a LiDAR map are
+  // compact and most rich ones fail its filter (RichPassesFilter).
+  template <typename Accept, typename AcceptRich, typename F>
+  void ForEachCellIf(const MapConfig& config, bool with_compact, Accept&& accept,
+                     AcceptRich&& accept_rich, F&& f) const {
     size_t rank = 0;
     for (size_t w = 0; w < kBitmapWords; ++w) {
       uint64_t bits = known_[w];
@@ -85,6 +89,7 @@ class Block {
         if (!with_compact && !slot.is_rich()) continue;
         const auto local = static_cast<uint32_t>(w * 64 + static_cast<size_t>(b));
         if (!accept(local)) continue;
+        if (slot.is_rich() && !accept_rich(rich_[slot.rich_index()])) continue;
         f(local, EstimateSlot(slot, config));
       }
     }

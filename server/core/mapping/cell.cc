@@ -165,31 +165,54 @@ size_t RichCell::HeapBytes() const {
 
 namespace {
 
+float ReflectionOf(const CellTotals& t) {  // eq. 7.11
+  const float hm = t.hits + t.misses;
+  return hm > 0.f ? t.hits / hm : 0.f;
+}
+
+// eq. 7.12-7.13: lambda = H / R is a rate per metre. The thesis prints exp(-lambda / c); we use
+// the dimensionless exp(-lambda * c), the probability that a ray is stopped within one cell length
+// c, which agrees with the reflection estimate in the limit of many rays.
+float DecayRateOf(const CellTotals& t, double voxel_size_m) {
+  if (!(t.hits > 0.f)) return 0.f;
+  if (!(t.length_m > 0.f)) return 1.f;
+  const double lambda = static_cast<double>(t.hits) / static_cast<double>(t.length_m);
+  return static_cast<float>(1.0 - std::exp(-lambda * voxel_size_m));
+}
+
+float HistogramReflectanceOf(const Histogram4& hist) { return std::clamp(1.f - hist[3], 0.f, 1.f); }  // eq. 7.14
+
+// ch. 6.3: alpha += 1 - p_dyn at the endpoint, beta += p_dyn there and += 1 per traversal.
+float StaticReflectanceOf(const CellTotals& t) {
+  const float alpha = t.static_weight;
+  const float beta = t.misses + (t.hits - t.static_weight);
+  return alpha + beta > 0.f ? alpha / (alpha + beta) : 0.f;
+}
+
+ReflectanceMethod MethodOf(const MapConfig& config) {
+  return config.mode == MapMode::kStaticOnly ? ReflectanceMethod::kStaticReflection : config.reflectance;
+}
+
+float ConfiguredReflectanceOf(const CellTotals& t, const Histogram4& hist, const MapConfig& config) {
+  switch (MethodOf(config)) {
+    case ReflectanceMethod::kReflection: return ReflectionOf(t);
+    case ReflectanceMethod::kDecayRate: return DecayRateOf(t, config.voxel_size_m);
+    case ReflectanceMethod::kHistogram: return HistogramReflectanceOf(hist);
+    case ReflectanceMethod::kStaticReflection: return StaticReflectanceOf(t);
+  }
+  return 0.f;
+}
+
 CellEstimate EstimateFrom(const CellTotals& t, const Histogram4& hist, const MapConfig& config) {
   CellEstimate e;
   e.hits = t.hits;
   e.misses = t.misses;
   e.histogram = hist;
-  const float hm = t.hits + t.misses;
-  e.reflectance_reflection = hm > 0.f ? t.hits / hm : 0.f;  // eq. 7.11
-  // eq. 7.12-7.13: lambda = H / R is a rate per metre. The thesis prints exp(-lambda / c);
-  // we use the dimensionless exp(-lambda * c), the probability that a ray is stopped within one
-  // cell length c, which agrees with the reflection estimate in the limit of many rays.
-  if (t.hits > 0.f) {
-    if (t.length_m > 0.f) {
-      const double lambda = static_cast<double>(t.hits) / static_cast<double>(t.length_m);
-      e.reflectance_decay = static_cast<float>(1.0 - std::exp(-lambda * config.voxel_size_m));
-    } else {
-      e.reflectance_decay = 1.f;
-    }
-  }
-  e.reflectance_histogram = std::clamp(1.f - hist[3], 0.f, 1.f);  // eq. 7.14
-  // ch. 6.3: alpha += 1 - p_dyn at the endpoint, beta += p_dyn there and += 1 per traversal.
-  const float alpha = t.static_weight;
-  const float beta = t.misses + (t.hits - t.static_weight);
-  e.reflectance_static = alpha + beta > 0.f ? alpha / (alpha + beta) : 0.f;
-  switch (config.mode == MapMode::kStaticOnly ? ReflectanceMethod::kStaticReflection
-                                              : config.reflectance) {
+  e.reflectance_reflection = ReflectionOf(t);
+  e.reflectance_decay = DecayRateOf(t, config.voxel_size_m);
+  e.reflectance_histogram = HistogramReflectanceOf(hist);
+  e.reflectance_static = StaticReflectanceOf(t);
+  switch (MethodOf(config)) {
     case ReflectanceMethod::kReflection: e.reflectance = e.reflectance_reflection; break;
     case ReflectanceMethod::kDecayRate: e.reflectance = e.reflectance_decay; break;
     case ReflectanceMethod::kHistogram: e.reflectance = e.reflectance_histogram; break;
@@ -206,6 +229,12 @@ CellEstimate EstimateRich(const RichCell& c, const MapConfig& config) {
   CellEstimate e = EstimateFrom(c.totals(), c.MeanHistogram(), config);
   e.last_break_scan = c.last_break_scan();
   return e;
+}
+
+bool RichPassesFilter(const RichCell& c, const MapConfig& config, float min_reflectance,
+                      uint8_t type_mask) {
+  if (!(ConfiguredReflectanceOf(c.totals(), c.MeanHistogram(), config) >= min_reflectance)) return false;
+  return ((type_mask >> static_cast<int>(TypesOf(c.MeanHistogram()).MostLikely())) & 1u) != 0;
 }
 
 CellEstimate EstimateCompact(const CompactCell& c, const MapConfig& config) {

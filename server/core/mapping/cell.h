@@ -132,6 +132,10 @@ struct CellEstimate {
 };
 
 CellEstimate EstimateRich(const RichCell& c, const MapConfig& config);
+// Whether EstimateRich(c, config) has reflectance >= min_reflectance and a most likely type in
+// type_mask (bit i: DynamicType(i)), computing only those two (the same code as EstimateRich).
+bool RichPassesFilter(const RichCell& c, const MapConfig& config, float min_reflectance,
+                      uint8_t type_mask);
 CellEstimate EstimateCompact(const CompactCell& c, const MapConfig& config);
 
 // The merged histogram of a miss-only scan, eta(eps_h, eps_h, eps_h, 1).

@@ -154,6 +154,7 @@ std::vector<CellReading> MultiClassMap::ReadRegion(const Eigen::AlignedBox3d& bo
           const CellIndex c = CellOfLocal(bc, local);
           return c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z;
         },
+        [&](const RichCell& r) { return RichPassesFilter(r, config_, filter.min_reflectance, filter.type_mask); },
         [&](uint32_t local, const CellEstimate& e) {
           if (!passes(e)) return;
           const CellIndex c = CellOfLocal(bc, local);
