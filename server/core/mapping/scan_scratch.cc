@@ -1,11 +1,16 @@
 #include "server/core/mapping/scan_scratch.h"
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstring>
 #include <limits>
 #include <thread>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace mapserver::mapping {
 namespace {
@@ -219,17 +224,48 @@ ScanScratch::Block3* ScanScratch::NewBlockAtGrid(size_t gi, const BlockCoord& b)
   return blk;
 }
 
+// Cells with misses (misses > 0) or a hit. Runs over every cell of every touched block, after the
+// tracing: SSE2 (every x86-64) takes 8 cells per step, the same test as the portable loop.
+std::array<uint64_t, kBitmapWords> ScanScratch::TouchedCells(const Block3& b) {
+  std::array<uint64_t, kBitmapWords> touched{};
+#if defined(__SSE2__)
+  static_assert(sizeof(MissAccumulator) == 2 * sizeof(float));
+  const auto* cells = reinterpret_cast<const float*>(b.cells.data());  // misses, length, ...
+  const __m128 zero = _mm_setzero_ps();
+  const __m128i no_hit = _mm_set1_epi16(static_cast<int16_t>(ScanBlockUpdate::kNoHit));
+  for (size_t w = 0; w < kBitmapWords; ++w) {
+    uint64_t bits = 0;
+    for (size_t j = 0; j < 64; j += 8) {
+      const size_t l = w * 64 + j;
+      const float* c = cells + 2 * l;
+      const __m128 m03 = _mm_shuffle_ps(_mm_loadu_ps(c), _mm_loadu_ps(c + 4), _MM_SHUFFLE(2, 0, 2, 0));
+      const __m128 m47 = _mm_shuffle_ps(_mm_loadu_ps(c + 8), _mm_loadu_ps(c + 12), _MM_SHUFFLE(2, 0, 2, 0));
+      const auto missed = static_cast<uint32_t>(_mm_movemask_ps(_mm_cmpgt_ps(m03, zero)) |
+                                                (_mm_movemask_ps(_mm_cmpgt_ps(m47, zero)) << 4));
+      const __m128i slots = _mm_loadu_si128(reinterpret_cast<const __m128i*>(b.hit_slot.data() + l));
+      const __m128i empty = _mm_packs_epi16(_mm_cmpeq_epi16(slots, no_hit), _mm_setzero_si128());
+      const auto hit = ~static_cast<uint32_t>(_mm_movemask_epi8(empty)) & 0xFFu;
+      bits |= static_cast<uint64_t>(missed | hit) << j;
+    }
+    touched[w] = bits;
+  }
+#else
+  for (size_t l = 0; l < static_cast<size_t>(kBlockCells); ++l) {
+    if (b.cells[l].misses > 0.f || b.hit_slot[l] != ScanBlockUpdate::kNoHit) {
+      touched[l >> 6] |= uint64_t{1} << (l & 63);
+    }
+  }
+#endif
+  return touched;
+}
+
 ScanBlockUpdate ScanScratch::UpdateOfBlock(size_t i) const {
   const Block3& b = *blocks_[i];
   ScanBlockUpdate u;
   u.cells = b.cells.data();
   u.hit_slot = b.hit_slot.data();
   u.hits = b.hits;
-  for (size_t l = 0; l < static_cast<size_t>(kBlockCells); ++l) {
-    if (b.cells[l].misses > 0.f || b.hit_slot[l] != ScanBlockUpdate::kNoHit) {
-      u.touched[l >> 6] |= uint64_t{1} << (l & 63);
-    }
-  }
+  u.touched = TouchedCells(b);
   return u;
 }
 

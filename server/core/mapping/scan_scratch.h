@@ -64,6 +64,7 @@ class ScanScratch {
     std::vector<ScanAccumulator> hits;
   };
 
+  static std::array<uint64_t, kBitmapWords> TouchedCells(const Block3& b);
   void Reset(const BlockCoord& lo, const BlockCoord& hi);
   size_t GridIndex(const BlockCoord& b) const {
     return static_cast<size_t>(b.x - grid_lo_.x) +
