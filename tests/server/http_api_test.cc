@@ -399,6 +399,13 @@ TEST_F(HttpApiTest, OpenApiDocumentIsValidJsonListingEveryPath) {
   }
   EXPECT_EQ(region_params, (std::set<std::string>{"map_id", "box", "lod", "min_reflectance", "types",
                                                   "max_cells", "format"}));
+  // The MapInfo schema names exactly the fields a map's JSON has.
+  std::set<std::string> schema_fields, map_fields;
+  for (const auto& [key, value] : document["components"]["schemas"]["MapInfo"]["properties"].items()) {
+    schema_fields.insert(key);
+  }
+  for (const auto& [key, value] : GetJson("/api/v1/maps/kitti00").items()) map_fields.insert(key);
+  EXPECT_EQ(schema_fields, map_fields);
   // Every $ref resolves.
   const std::string text = document.dump();
   const std::regex ref(R"re("\$ref":"#/components/schemas/([A-Za-z]+)")re");
