@@ -404,7 +404,8 @@ TEST_F(HttpApiTest, OpenApiDocumentIsValidJsonListingEveryPath) {
   for (const auto& [key, value] : document["components"]["schemas"]["MapInfo"]["properties"].items()) {
     schema_fields.insert(key);
   }
-  for (const auto& [key, value] : GetJson("/api/v1/maps/kitti00").items()) map_fields.insert(key);
+  const json map = GetJson("/api/v1/maps/kitti00");
+  for (const auto& [key, value] : map.items()) map_fields.insert(key);
   EXPECT_EQ(schema_fields, map_fields);
   // Every $ref resolves.
   const std::string text = document.dump();
