@@ -47,18 +47,26 @@ std::map<Key, Expected> Reference(const MapConfig& c, const std::vector<PointXYZ
   return out;
 }
 
-std::map<Key, Expected> FromScratch(const ScanScratch& s) {
-  std::map<Key, Expected> out;
+// Calls f(key, update, local) for every cell of every block the scratch touched.
+template <typename F>
+void ForEachScratchCell(const ScanScratch& s, F&& f) {
   for (size_t i = 0; i < s.block_count(); ++i) {
     const BlockCoord b = s.CoordOfBlock(i);
     const ScanBlockUpdate u = s.UpdateOfBlock(i);
     for (uint32_t l = 0; l < static_cast<uint32_t>(kBlockCells); ++l) {
-      if (((u.touched[l >> 6] >> (l & 63)) & 1u) == 0) continue;
       const CellIndex c = CellOfLocal(b, l);
-      const ScanCellUpdate cu = u.CellUpdate(l);
-      out[{c.x, c.y, c.z}] = {static_cast<float>(cu.acc.misses), cu.length_m, cu.acc.hits};
+      f(Key{c.x, c.y, c.z}, u, l);
     }
   }
+}
+
+std::map<Key, Expected> FromScratch(const ScanScratch& s) {
+  std::map<Key, Expected> out;
+  ForEachScratchCell(s, [&](const Key& key, const ScanBlockUpdate& u, uint32_t l) {
+    if (((u.touched[l >> 6] >> (l & 63)) & 1u) == 0) return;
+    const ScanCellUpdate cu = u.CellUpdate(l);
+    out[key] = {static_cast<float>(cu.acc.misses), cu.length_m, cu.acc.hits};
+  });
   return out;
 }
 
@@ -144,16 +152,11 @@ struct HitSums {
 
 std::map<Key, HitSums> HitsOf(const ScanScratch& s) {
   std::map<Key, HitSums> out;
-  for (size_t i = 0; i < s.block_count(); ++i) {
-    const BlockCoord b = s.CoordOfBlock(i);
-    const ScanBlockUpdate u = s.UpdateOfBlock(i);
-    for (uint32_t l = 0; l < static_cast<uint32_t>(kBlockCells); ++l) {
-      if (u.hit_slot[l] == ScanBlockUpdate::kNoHit) continue;
-      const CellIndex c = CellOfLocal(b, l);
-      const ScanAccumulator& a = u.hits[u.hit_slot[l]];
-      out[{c.x, c.y, c.z}] = {a.hits, {a.sum_p[0], a.sum_p[1], a.sum_p[2]}};
-    }
-  }
+  ForEachScratchCell(s, [&](const Key& key, const ScanBlockUpdate& u, uint32_t l) {
+    if (u.hit_slot[l] == ScanBlockUpdate::kNoHit) return;
+    const ScanAccumulator& a = u.hits[u.hit_slot[l]];
+    out[key] = {a.hits, {a.sum_p[0], a.sum_p[1], a.sum_p[2]}};
+  });
   return out;
 }
 
