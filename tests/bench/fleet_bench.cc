@@ -34,6 +34,7 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kAdminToken = "fleet-bench-admin-token-000000";
 constexpr double kSensorPeriodS = 0.1;  // HDL-64 at 10 Hz
+constexpr double kRealTimeMaxLagS = 1.0;  // see real_time below
 
 double Percentile(std::vector<double> values, double q) {
   if (values.empty()) return std::nan("");
@@ -250,6 +251,11 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   const double integrated_s = SecondsSince(start, integrated);
   const double offered_fps = robots / period_s;
   const double sustained_fps = static_cast<double>(total) / integrated_s;
+  const double lag_s = SecondsSince(last_send, integrated);
+  const double ack_p99_ms = Percentile(ack_ms, 0.99);
+  // Kept pace: integration sustained the offered rate and ended at most a second (10 frames at
+  // 10 Hz) behind the last frame; a longer run of a pipeline that falls behind only falls further.
+  const bool real_time = sustained_fps >= 0.95 * offered_fps && lag_s <= kRealTimeMaxLagS;
   return json{
       {"robots", robots},
       {"frames_per_robot", options.frames_per_robot},
@@ -261,8 +267,10 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
       {"acked_frames_per_s", static_cast<double>(frames_acked) / sent_s},
       {"sustained_frames_per_s", sustained_fps},
       {"sustained_points_per_s", static_cast<double>(points_acked) / integrated_s},
-      {"integration_lag_after_last_frame_s", SecondsSince(last_send, integrated)},
-      {"real_time", sustained_fps >= 0.95 * offered_fps},
+      {"integration_lag_after_last_frame_s", lag_s},
+      {"real_time", real_time},
+      // Issue 5's target: one robot at 10 Hz (or faster) in real time with ack p99 under 200 ms.
+      {"meets_fleet_target", robots == 1 && offered_fps >= 10.0 - 1e-9 && real_time && ack_p99_ms < 200.0},
       // Everything in this process (server pipeline, storage, robots' clients, planner) while the
       // frames were sent and integrated, per frame, and as cores busy on average: real time on
       // H cores needs cpu_ms_per_frame below about 1000 * H / offered fps.
@@ -271,7 +279,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
       // Wall time per frame of the map's pipeline stages (server /metrics): estimate and
       // integrate overlap (two stages per map), so real time needs each below 1000 / offered fps.
       {"stage_mean_ms", stage_mean_ms},
-      {"ack_latency_ms", {{"p50", Percentile(ack_ms, 0.5)}, {"p99", Percentile(ack_ms, 0.99)},
+      {"ack_latency_ms", {{"p50", Percentile(ack_ms, 0.5)}, {"p99", ack_p99_ms},
                           {"max", Percentile(ack_ms, 1.0)}, {"count", ack_ms.size()}}},
       {"region_query_ms", {{"p50", Percentile(query_ms, 0.5)}, {"p99", Percentile(query_ms, 0.99)},
                            {"count", query_ms.size()}, {"cells_last", cells_last}}},
