@@ -13,6 +13,8 @@
 #include <sstream>
 #include <utility>
 
+#include "server/core/mapping/map_config.h"
+
 namespace mapserver {
 namespace {
 
@@ -254,7 +256,7 @@ std::vector<Field> Schema(ServerConfig* c) {
               }),
       Section("storage",
               {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0)}),
-      Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, {"every_ray", "end_cell"})}),
+      Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, mapping::RayTracingNames())}),
       Section("localization", {StringField("road_model", &c->localization.road_model)}),
       Section("auth",
               {

@@ -622,7 +622,7 @@ json OpenApi() {
           {"has_road_network", {{"type", "boolean"}}},
           {"map_version", {{"type", "integer"}}},
           {"created_timestamp_s", number},
-          {"ray_tracing", {{"type", "string"}, {"enum", {"every_ray", "end_cell"}}}}}}}},
+          {"ray_tracing", {{"type", "string"}, {"enum", mapping::RayTracingNames()}}}}}}},
       {"MapList",
        {{"type", "object"},
         {"properties", {{"maps", {{"type", "array"}, {"items", {{"$ref", "#/components/schemas/MapInfo"}}}}}}}}},
@@ -986,14 +986,14 @@ StatusOr<NewMap> NewMapOfBody(const std::string& body) {
   MAPSERVER_RETURN_IF_ERROR(number(origin, "alt_m", "origin.alt_m", false, &map.origin.alt_m));
   MAPSERVER_RETURN_IF_ERROR(number(document, "voxel_size_m", "voxel_size_m", false, &map.voxel_size_m));
   MAPSERVER_RETURN_IF_ERROR(number(document, "max_range_m", "max_range_m", false, &map.max_range_m));
-  if (document.contains("osm_path")) {
-    if (!document["osm_path"].is_string()) return InvalidArgumentError("osm_path: expected a string");
-    map.osm_path = document["osm_path"].get<std::string>();
-  }
-  if (document.contains("ray_tracing")) {
-    if (!document["ray_tracing"].is_string()) return InvalidArgumentError("ray_tracing: expected a string");
-    map.ray_tracing = document["ray_tracing"].get<std::string>();
-  }
+  auto optional_string = [&document](const std::string& key, std::string* out) -> Status {
+    if (!document.contains(key)) return Status::Ok();
+    if (!document[key].is_string()) return InvalidArgumentError(key + ": expected a string");
+    *out = document[key].get<std::string>();
+    return Status::Ok();
+  };
+  MAPSERVER_RETURN_IF_ERROR(optional_string("osm_path", &map.osm_path));
+  MAPSERVER_RETURN_IF_ERROR(optional_string("ray_tracing", &map.ray_tracing));
   return map;
 }
 

@@ -14,7 +14,6 @@
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
-#include <sstream>
 #include <thread>
 #include <vector>
 
@@ -23,6 +22,7 @@
 #include "client/replay_source.h"
 #include "server/config.h"
 #include "server/server.h"
+#include "tests/testdata/prometheus_text.h"
 
 #include <httplib.h>
 
@@ -60,13 +60,7 @@ json StageMeansFromMetrics(int http_port, const std::string& token) {
   auto response = http.Get("/metrics", {{"Authorization", "Bearer " + token}});
   json out = json::object();
   if (!response || response->status != 200) return out;
-  std::map<std::string, double> values;
-  std::istringstream lines(response->body);
-  for (std::string line; std::getline(lines, line);) {
-    if (line.empty() || line[0] == '#') continue;
-    const size_t space = line.rfind(' ');
-    values[line.substr(0, space)] = std::atof(line.c_str() + space + 1);
-  }
+  std::map<std::string, double> values = testdata::PrometheusSamples(response->body);
   for (const char* stage : {"estimate", "integrate", "durable_to_integrated"}) {
     const std::string labels = std::string("{map=\"fleet\",stage=\"") + stage + "\"}";
     const double count = values["mapserver_pipeline_stage_seconds_count" + labels];

@@ -310,6 +310,17 @@ int Dynamics(const std::string& data_dir, int repeat, bool as_json) {
 }  // namespace
 }  // namespace mapserver
 
+namespace {
+
+// --ray-tracing of a subcommand: one of mapping::RayTracingNames().
+void AddRayTracingOption(CLI::App* command, std::string* value, const std::string& help) {
+  command->add_option("--ray-tracing", *value, help)
+      ->check(CLI::IsMember(mapserver::mapping::RayTracingNames()))
+      ->capture_default_str();
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   CLI::App app{"mapbench: benchmarks of the map server's engine against peers run in the same process"};
   app.require_subcommand(1);
@@ -331,8 +342,7 @@ int main(int argc, char** argv) {
   integ->add_option("--repeat", repeat, "Runs of ours per setting (median)")->check(CLI::PositiveNumber)->capture_default_str();
   integ->add_option("--octomap-repeat", octomap_repeat, "Runs of OctoMap per setting (median)")->check(CLI::PositiveNumber)->capture_default_str();
   std::string integ_tracing = "every_ray";
-  integ->add_option("--ray-tracing", integ_tracing, "every_ray or end_cell (map_config.h)")
-      ->check(CLI::IsMember({"every_ray", "end_cell"}))->capture_default_str();
+  AddRayTracingOption(integ, &integ_tracing, "every_ray or end_cell (map_config.h)");
 
   auto* soak = app.add_subcommand("soak", "bytes per cell while the real frames are integrated thousands of times");
   int scans = 10000;
@@ -342,8 +352,7 @@ int main(int argc, char** argv) {
   std::string data_dir = data;
   soak->add_option("--data-dir", data_dir, "Shared data folder")->capture_default_str();
   std::string soak_tracing = "every_ray";
-  soak->add_option("--ray-tracing", soak_tracing, "every_ray or end_cell (map_config.h)")
-      ->check(CLI::IsMember({"every_ray", "end_cell"}))->capture_default_str();
+  AddRayTracingOption(soak, &soak_tracing, "every_ray or end_cell (map_config.h)");
 
   auto* dyn = app.add_subcommand("dynamics", "ms per scan by stage of every dynamics estimator on a real scan");
   int dyn_repeat = 5;
@@ -367,9 +376,7 @@ int main(int argc, char** argv) {
   fleet->add_option("--workers", fleet_options.workers, "pipeline.workers of the server")
       ->check(CLI::Range(1, 64))->capture_default_str();
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
-  fleet->add_option("--ray-tracing", fleet_options.ray_tracing, "maps.ray_tracing of the server")
-      ->check(CLI::IsMember({"every_ray", "end_cell"}))
-      ->capture_default_str();
+  AddRayTracingOption(fleet, &fleet_options.ray_tracing, "maps.ray_tracing of the server");
 
   CLI11_PARSE(app, argc, argv);
   if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);

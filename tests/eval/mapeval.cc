@@ -390,7 +390,7 @@ int main(int argc, char** argv) {
   std::string ray_tracing = "every_ray";
   ac->add_option("--ray-tracing", ray_tracing,
                  "every_ray or end_cell (map_config.h); the ground truth map is always every_ray")
-      ->check(CLI::IsMember({"every_ray", "end_cell"}))
+      ->check(CLI::IsMember(mapserver::mapping::RayTracingNames()))
       ->capture_default_str();
   ac->add_flag("--fig714-all-points", all_points_fig714, "Fig. 7.14 against the maps of all points (default: maps of the labelled points, as the thesis)");
   ac->add_flag("--progress", ao.progress, "A line per scan on stderr");

@@ -21,6 +21,7 @@
 #include "server/server.h"
 #include "tests/server/server_test_util.h"
 #include "tests/testdata/testdata.h"
+#include "tests/testdata/prometheus_text.h"
 
 #include <httplib.h>
 #include <nlohmann/json.hpp>
@@ -682,13 +683,7 @@ TEST(HttpApiPoseTest, PoseOfAnIntegratedFrameIsServedAsJson) {
   // through (replay has no durable ack, so none for durable_to_integrated), buckets cumulative.
   ASSERT_TRUE(metrics);
   ASSERT_EQ(metrics->status, 200);
-  std::map<std::string, double> values;
-  std::istringstream lines(metrics->body);
-  for (std::string line; std::getline(lines, line);) {
-    if (line.empty() || line[0] == '#') continue;
-    const size_t space = line.rfind(' ');
-    values[line.substr(0, space)] = std::stod(line.substr(space + 1));
-  }
+  std::map<std::string, double> values = testdata::PrometheusSamples(metrics->body);
   EXPECT_EQ(values["mapserver_ingest_frames_integrated_total{map=\"m\"}"], 1.0);
   EXPECT_EQ(values["mapserver_ingest_points_integrated_total{map=\"m\"}"], static_cast<double>(frames[0].points_sensor.size()));
   for (const char* stage : {"estimate", "integrate", "durable_to_integrated"}) {

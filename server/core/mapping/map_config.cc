@@ -9,6 +9,10 @@ const char* RayTracingName(RayTracing tracing) {
   return tracing == RayTracing::kEndCell ? "end_cell" : "every_ray";
 }
 
+std::vector<std::string> RayTracingNames() {
+  return {RayTracingName(RayTracing::kEveryRay), RayTracingName(RayTracing::kEndCell)};
+}
+
 StatusOr<RayTracing> ParseRayTracing(std::string_view name) {
   if (name == "every_ray") return RayTracing::kEveryRay;
   if (name == "end_cell") return RayTracing::kEndCell;

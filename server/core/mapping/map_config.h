@@ -3,7 +3,9 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <string_view>
+#include <vector>
 
 #include "server/core/mapping/break_points.h"
 #include "server/core/status.h"
@@ -26,10 +28,13 @@ enum class ReflectanceMethod : uint8_t {
 //   cell point by point with their own probabilities, so hits and the number of misses per scan
 //   are kept; what changes is that the misses of rays whose paths part (by at most one cell's
 //   width at the end) go to the representative's cells. A bundle of one ray is traced exactly.
-//   A KITTI HDL-64 scan at 0.2 m: 123k rays become 32k bundles, 11.5 M cell steps 5.1 M.
+//   A KITTI HDL-64 scan at 0.2 m: 124.7k rays become 31.8k bundles, 11.7 M cell steps 4.8 M
+//   (`mapbench integrate --ray-tracing end_cell`).
 enum class RayTracing : uint8_t { kEveryRay, kEndCell };
 // "every_ray" / "end_cell" (config files, map records, tools).
 const char* RayTracingName(RayTracing tracing);
+// Every name, in enum order.
+std::vector<std::string> RayTracingNames();
 StatusOr<RayTracing> ParseRayTracing(std::string_view name);
 
 // kMultiClass: ch. 7, dynamic measurements are hits of their type, break points reset cells.
