@@ -151,6 +151,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.pipeline.workers = options.workers;
   config.storage.flush_interval_s = options.flush_interval_s;
   config.maps.ray_tracing = options.ray_tracing;
+  config.dynamics.cnn_output_block_in_cpp = options.cnn_output_block_in_cpp;
   if (!options.model_dir.empty()) config.dynamics.model_dir = options.model_dir;
   auto server = MapServer::Start(config);
   if (!server.ok()) return server.status();
@@ -307,6 +308,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"pipeline_workers", options.workers},
               {"flush_interval_s", options.flush_interval_s},
               {"ray_tracing", options.ray_tracing},
+              {"cnn_output_block_in_cpp", options.cnn_output_block_in_cpp},
               {"model_dir", options.model_dir.empty() ? std::string("committed models/dynamics") : options.model_dir},
               {"rate", options.rate},
               {"hardware_threads", std::thread::hardware_concurrency()},

@@ -22,6 +22,7 @@ struct FleetBenchOptions {
   double flush_interval_s = 5.0;    // storage.flush_interval_s
   std::string model_dir;            // dynamics.model_dir ("" = the committed models)
   std::string ray_tracing = "end_cell";  // maps.ray_tracing (the server's default)
+  bool cnn_output_block_in_cpp = true;   // dynamics.cnn_output_block_in_cpp (the server's default)
   double query_period_s = 0.1;      // GetRegion cadence of the planner thread
 };
 

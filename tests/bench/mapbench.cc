@@ -370,6 +370,9 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber)->capture_default_str();
   fleet->add_option("--estimator", fleet_options.estimator, "dynamics.estimator of the server")->capture_default_str();
   fleet->add_option("--model-dir", fleet_options.model_dir, "dynamics.model_dir of the server (default: the committed models)");
+  fleet->add_option("--cnn-output-block-in-cpp", fleet_options.cnn_output_block_in_cpp,
+                    "dynamics.cnn_output_block_in_cpp of the server (false: every CNN layer in OpenCV)")
+      ->capture_default_str();
   fleet->add_option("--flush-interval", fleet_options.flush_interval_s, "storage.flush_interval_s of the server [s]")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();

@@ -106,6 +106,12 @@ TEST(ServerConfigTest, DynamicsEstimatorIsChosenByNameAndChecked) {
   ASSERT_TRUE(ApplyConfigJson(R"({"dynamics": {"estimator": "forest-3class", "model_dir": "/models"}})", &config).ok());
   EXPECT_EQ(config.dynamics.estimator, "forest-3class");
   EXPECT_EQ(config.dynamics.model_dir, "/models");
+  EXPECT_TRUE(config.dynamics.cnn_output_block_in_cpp);
+  ASSERT_TRUE(ApplyConfigJson(R"({"dynamics": {"cnn_output_block_in_cpp": false}})", &config).ok());
+  EXPECT_FALSE(config.dynamics.cnn_output_block_in_cpp);
+  const Status not_bool = ApplyConfigJson(R"({"dynamics": {"cnn_output_block_in_cpp": "yes"}})", &config);
+  EXPECT_EQ(not_bool.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(not_bool.message().find("dynamics.cnn_output_block_in_cpp"), std::string::npos) << not_bool.message();
   EXPECT_NE(ErrorOf(R"({"dynamics": {"estimator": "magic"}})").find("dynamics.estimator: expected one of all-static"),
             std::string::npos);
   EXPECT_NE(ErrorOf(R"({"dynamics": {"motion_prior": {"max_keyframes": 99}}})").find("dynamics.motion_prior.max_keyframes"),

@@ -6,10 +6,14 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <optional>
 #include <string>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/dnn.hpp>
+#include <opencv2/dnn/all_layers.hpp>
+
+#include "server/core/dynamics/cnn_output_tail.h"
 
 namespace mapserver::dynamics {
 namespace {
@@ -124,6 +128,101 @@ StatusOr<std::string> ReadText(const std::string& path) {
   return text;
 }
 
+// The network's output block (cnn_output_tail.h) found in the graph: its weights and the names of
+// the two layers whose outputs feed it.
+struct TailInGraph {
+  OutputTailLayers layers;
+  std::string y_layer;     // input of the transposed convolution
+  std::string skip_layer;  // second input of the concatenation
+};
+
+std::vector<float> BlobValues(const cv::Mat& blob) {
+  const cv::Mat flat = blob.isContinuous() ? blob : blob.clone();
+  const auto* p = flat.ptr<float>();
+  return {p, p + flat.total()};
+}
+
+bool IsPlainConv(const cv::Ptr<cv::dnn::Layer>& layer, const char* type, size_t kernel, size_t stride) {
+  if (layer->type != type || layer->blobs.empty() || layer->blobs[0].dims != 4 || layer->blobs[0].type() != CV_32F) return false;
+  auto conv = layer.dynamicCast<cv::dnn::BaseConvolutionLayer>();
+  if (!conv || conv->kernel_size.size() != 2 || conv->strides.size() != 2) return false;
+  for (size_t d = 0; d < 2; ++d) {
+    if (conv->kernel_size[d] != kernel || conv->strides[d] != stride || conv->dilations[d] != 1 || conv->pads_begin[d] != 0 ||
+        conv->pads_end[d] != 0) {
+      return false;
+    }
+  }
+  for (size_t adjust : conv->adjust_pads) {
+    if (adjust != 0) return false;
+  }
+  return true;
+}
+
+std::vector<float> BiasOrZeros(const cv::Ptr<cv::dnn::Layer>& layer, int channels) {
+  if (layer->blobs.size() >= 2 && layer->blobs[1].total() == static_cast<size_t>(channels)) return BlobValues(layer->blobs[1]);
+  return std::vector<float>(static_cast<size_t>(channels), 0.f);
+}
+
+// Walks back from the network's last layer: [Identity | Permute]* with one Softmax, the 1x1 head
+// conv, ReLU, the 1x1 fuse conv, a two-input Concat whose first input is a 2x2 stride-2
+// transposed conv. Shapes are checked here; that the semantics match (concat and softmax over
+// channels, input order) is checked numerically by the caller.
+std::optional<TailInGraph> FindOutputTail(cv::dnn::Net& net) {
+  const std::vector<cv::String> names = net.getLayerNames();
+  if (names.empty()) return std::nullopt;
+  auto single_input = [&](int id) -> int {
+    const auto inputs = net.getLayerInputs(id);
+    return inputs.size() == 1 ? net.getLayerId(inputs[0]->name) : -1;
+  };
+  int id = net.getLayerId(names.back());
+  int softmaxes = 0;
+  while (id > 0) {
+    const std::string type = net.getLayer(id)->type;
+    if (type != "Identity" && type != "Permute" && type != "Softmax") break;
+    softmaxes += type == "Softmax";
+    id = single_input(id);
+  }
+  if (id <= 0 || softmaxes != 1) return std::nullopt;
+  const cv::Ptr<cv::dnn::Layer> head = net.getLayer(id);
+  if (!IsPlainConv(head, "Convolution", 1, 1)) return std::nullopt;
+  const int relu_id = single_input(id);
+  if (relu_id <= 0) return std::nullopt;
+  auto relu = net.getLayer(relu_id).dynamicCast<cv::dnn::ReLULayer>();
+  if (!relu || relu->type != "ReLU" || relu->negativeSlope != 0.f) return std::nullopt;
+  const int fuse_id = single_input(relu_id);
+  if (fuse_id <= 0) return std::nullopt;
+  const cv::Ptr<cv::dnn::Layer> fuse = net.getLayer(fuse_id);
+  if (!IsPlainConv(fuse, "Convolution", 1, 1)) return std::nullopt;
+  const int concat_id = single_input(fuse_id);
+  if (concat_id <= 0 || net.getLayer(concat_id)->type != "Concat") return std::nullopt;
+  const auto concat_inputs = net.getLayerInputs(concat_id);
+  if (concat_inputs.size() != 2 || !IsPlainConv(concat_inputs[0], "Deconvolution", 2, 2)) return std::nullopt;
+  const cv::Ptr<cv::dnn::Layer> up = concat_inputs[0];
+  const auto up_inputs = net.getLayerInputs(net.getLayerId(up->name));
+  if (up_inputs.size() != 1) return std::nullopt;
+
+  TailInGraph t;
+  OutputTailLayers& l = t.layers;
+  const cv::Mat& up_w = up->blobs[0];      // Cy x Ct x 2 x 2
+  const cv::Mat& fuse_w = fuse->blobs[0];  // Cf x (Ct + Cs) x 1 x 1
+  const cv::Mat& head_w = head->blobs[0];  // K x Cf x 1 x 1
+  l.y_channels = up_w.size[0];
+  l.up_channels = up_w.size[1];
+  l.fuse_channels = fuse_w.size[0];
+  l.skip_channels = fuse_w.size[1] - l.up_channels;
+  l.classes = head_w.size[0];
+  if (l.skip_channels <= 0 || head_w.size[1] != l.fuse_channels) return std::nullopt;
+  l.up_weights = BlobValues(up_w);
+  l.up_bias = BiasOrZeros(up, l.up_channels);
+  l.fuse_weights = BlobValues(fuse_w);
+  l.fuse_bias = BiasOrZeros(fuse, l.fuse_channels);
+  l.head_weights = BlobValues(head_w);
+  l.head_bias = BiasOrZeros(head, l.classes);
+  t.y_layer = up_inputs[0]->name;
+  t.skip_layer = concat_inputs[1]->name;
+  return t;
+}
+
 }  // namespace
 
 bool CnnModelInfo::uses_motion_prior() const {
@@ -134,7 +233,52 @@ struct CnnModel::Impl {
   CnnModelInfo info;
   cv::dnn::Net net;
   std::vector<float> input;  // reused between calls
+  // Set when the output block runs in C++: OpenCV then stops at these two layers (y, skip).
+  std::optional<OutputTail> tail;
+  std::vector<cv::String> tail_inputs;
+
+  // 1 x classes x H x W probabilities of the whole network in OpenCV, or with the C++ tail
+  // (pixel-major into `pixel_major`).
+  Status Forward(const cv::Mat& blob, int height, int width, std::vector<float>& pixel_major);
+  // Uses `found` for inference when it gives the whole network's probabilities on a random input
+  // (max abs difference 1e-4); otherwise every layer keeps running in OpenCV.
+  void AdoptOutputTailIfEqual(TailInGraph found);
 };
+
+Status CnnModel::Impl::Forward(const cv::Mat& blob, int height, int width, std::vector<float>& pixel_major) {
+  const auto classes = static_cast<size_t>(info.num_classes);
+  const size_t pixels = static_cast<size_t>(height) * width;
+  pixel_major.resize(pixels * classes);
+  try {
+    net.setInput(blob);
+    if (tail) {
+      std::vector<cv::Mat> outs;
+      net.forward(outs, tail_inputs);
+      const cv::Mat& y = outs[0];
+      const cv::Mat& skip = outs[1];
+      if (y.dims != 4 || y.size[1] != tail->y_channels() || y.size[2] * 2 != height || y.size[3] * 2 != width ||
+          !y.isContinuous() || skip.dims != 4 || skip.size[1] != tail->skip_channels() || skip.size[2] != height ||
+          skip.size[3] != width || !skip.isContinuous()) {
+        return InternalError("cnn model: the output block's inputs do not have the shapes it needs");
+      }
+      return tail->Apply(y.ptr<float>(), skip.ptr<float>(), height, width, pixel_major);
+    }
+    const cv::Mat out = net.forward();
+    if (out.dims != 4 || out.size[0] != 1 || out.size[1] != info.num_classes || out.size[2] != height ||
+        out.size[3] != width || out.type() != CV_32F || !out.isContinuous()) {
+      return InternalError("cnn model: network output is not 1 x num_classes x H x W float");
+    }
+    const auto* scores = out.ptr<float>();
+    // Class-major (C x H x W) -> pixel-major.
+    for (size_t k = 0; k < classes; ++k) {
+      const float* plane = scores + k * pixels;
+      for (size_t i = 0; i < pixels; ++i) pixel_major[i * classes + k] = plane[i];
+    }
+  } catch (const cv::Exception& e) {
+    return InternalError(std::string("cnn model: inference failed: ") + e.what());
+  }
+  return Status::Ok();
+}
 
 CnnModel::CnnModel(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 CnnModel::~CnnModel() = default;
@@ -142,8 +286,32 @@ CnnModel::CnnModel(CnnModel&&) noexcept = default;
 CnnModel& CnnModel::operator=(CnnModel&&) noexcept = default;
 
 const CnnModelInfo& CnnModel::info() const { return impl_->info; }
+bool CnnModel::fused_output_tail() const { return impl_->tail.has_value(); }
 
-StatusOr<CnnModel> CnnModel::Load(const std::string& onnx_path) {
+void CnnModel::Impl::AdoptOutputTailIfEqual(TailInGraph found) {
+  Impl& impl = *this;
+  auto folded = OutputTail::Fold(found.layers);
+  if (!folded.ok() || folded->classes() != impl.info.num_classes) return;
+  const int height = impl.info.image.height;
+  const int width = impl.info.image.width;
+  const int sizes[] = {1, static_cast<int>(impl.info.channels.size()), height, width};
+  cv::Mat blob(4, sizes, CV_32F);
+  cv::RNG rng(20261218);
+  rng.fill(blob, cv::RNG::NORMAL, 0.0, 1.0);
+  std::vector<float> whole, fused;
+  if (!impl.Forward(blob, height, width, whole).ok()) return;
+  impl.tail = std::move(folded).value();
+  impl.tail_inputs = {found.y_layer, found.skip_layer};
+  float max_diff = 0.f;
+  const bool ran = impl.Forward(blob, height, width, fused).ok();
+  for (size_t i = 0; ran && i < whole.size(); ++i) max_diff = std::max(max_diff, std::fabs(whole[i] - fused[i]));
+  if (!ran || !(max_diff <= 1e-4f)) {
+    impl.tail.reset();
+    impl.tail_inputs.clear();
+  }
+}
+
+StatusOr<CnnModel> CnnModel::Load(const std::string& onnx_path, const Options& options) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(onnx_path, ec)) return NotFoundError("cnn model: no file " + onnx_path);
   const std::string json_path = std::filesystem::path(onnx_path).replace_extension(".json").string();
@@ -162,6 +330,15 @@ StatusOr<CnnModel> CnnModel::Load(const std::string& onnx_path) {
     return InternalError("cnn model: OpenCV rejects " + onnx_path + ": " + e.what());
   }
   if (impl->net.empty()) return InternalError("cnn model: OpenCV read an empty network from " + onnx_path);
+  if (options.fuse_output_tail) {
+    std::optional<TailInGraph> found;
+    try {
+      found = FindOutputTail(impl->net);
+    } catch (const cv::Exception&) {
+      found.reset();  // a graph OpenCV cannot describe runs as it is
+    }
+    if (found) impl->AdoptOutputTailIfEqual(std::move(found).value());
+  }
   CnnModel model(std::move(impl));
   // One inference on an all-empty image: the network must take the json's channels and image
   // size and give num_classes outputs per pixel, or the json does not belong to it.
@@ -216,27 +393,10 @@ StatusOr<std::vector<float>> CnnModel::PredictPixels(const RangeImage& image, st
                                 " values, expected " + std::to_string(pixels) + " (one per pixel) or none");
   }
   impl_->input = BuildInput(image, motion_pixels);
-  const int channels = static_cast<int>(info.channels.size());
-  const auto classes = static_cast<size_t>(info.num_classes);
-  std::vector<float> probabilities(pixels * classes);
-  try {
-    const int sizes[] = {1, channels, image.height, image.width};
-    const cv::Mat blob(4, sizes, CV_32F, impl_->input.data());
-    impl_->net.setInput(blob);
-    const cv::Mat out = impl_->net.forward();
-    if (out.dims != 4 || out.size[0] != 1 || out.size[1] != info.num_classes || out.size[2] != image.height ||
-        out.size[3] != image.width || out.type() != CV_32F || !out.isContinuous()) {
-      return InternalError("cnn model: network output is not 1 x num_classes x H x W float");
-    }
-    const auto* scores = out.ptr<float>();
-    // Class-major (C x H x W) -> pixel-major.
-    for (size_t k = 0; k < classes; ++k) {
-      const float* plane = scores + k * pixels;
-      for (size_t i = 0; i < pixels; ++i) probabilities[i * classes + k] = plane[i];
-    }
-  } catch (const cv::Exception& e) {
-    return InternalError(std::string("cnn model: inference failed: ") + e.what());
-  }
+  const int sizes[] = {1, static_cast<int>(info.channels.size()), image.height, image.width};
+  const cv::Mat blob(4, sizes, CV_32F, impl_->input.data());
+  std::vector<float> probabilities;
+  MAPSERVER_RETURN_IF_ERROR(impl_->Forward(blob, image.height, image.width, probabilities));
   return probabilities;
 }
 

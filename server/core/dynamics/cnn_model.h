@@ -6,6 +6,12 @@
 // divided before inference, class count (3: static, movable, moving), image size it expects.
 // Outputs are the softmax probabilities per pixel.
 //
+// When the network ends in the block of training/cnn/cnn_net.py (2x2 stride-2 transposed conv,
+// concat with a skip, 1x1 conv + ReLU, 1x1 head, softmax over classes), OpenCV runs it only up to
+// that block's two inputs and `OutputTail` (cnn_output_tail.h) computes the rest with the same
+// weights: ~20 of ~60 ms less per 64 x 2048 image. Load checks the two agree (max abs difference
+// 1e-4 on a random input) and runs the whole network in OpenCV otherwise.
+//
 // Thread-safety: PredictPixels mutates the network state; one CnnModel per thread / stream.
 #pragma once
 
@@ -37,10 +43,18 @@ class CnnModel {
   CnnModel(CnnModel&&) noexcept;
   CnnModel& operator=(CnnModel&&) noexcept;
 
+  struct Options {
+    // Compute the network's output block in C++ when it has the known shape (see above).
+    bool fuse_output_tail = true;
+  };
+
   // Reads `onnx_path` and the `.json` beside it. Errors: NOT_FOUND, INVALID_ARGUMENT naming the
   // bad JSON field, INTERNAL when OpenCV rejects the network.
-  static StatusOr<CnnModel> Load(const std::string& onnx_path);
+  static StatusOr<CnnModel> Load(const std::string& onnx_path, const Options& options);
+  static StatusOr<CnnModel> Load(const std::string& onnx_path) { return Load(onnx_path, Options{}); }
   const CnnModelInfo& info() const;
+  // True when inference ends in OutputTail instead of OpenCV's last layers.
+  bool fused_output_tail() const;
 
   // The 1 x C x H x W input tensor (normalised), C-order. `motion_pixels` (one per pixel) is
   // required when the model uses the motion prior; empty means "no motion evidence" (zeros).

@@ -288,7 +288,9 @@ StatusOr<std::unique_ptr<DynamicsEstimator>> MakeDynamicsEstimator(const Dynamic
   if (c.estimator == kAllStaticEstimator) return std::unique_ptr<DynamicsEstimator>(std::make_unique<AllStatic>());
   if (c.estimator == kDiffSeqEstimator) return std::unique_ptr<DynamicsEstimator>(std::make_unique<DiffSeq>(c));
   if (c.estimator == kCnnEstimator) {
-    StatusOr<CnnModel> model = CnnModel::Load(dir + "/" + kCnnModelFile);
+    CnnModel::Options options;
+    options.fuse_output_tail = c.cnn_output_block_in_cpp;
+    StatusOr<CnnModel> model = CnnModel::Load(dir + "/" + kCnnModelFile, options);
     if (!model.ok()) return model.status();
     return std::unique_ptr<DynamicsEstimator>(std::make_unique<Cnn>(std::move(*model), c));
   }

@@ -149,6 +149,33 @@ TEST(CnnModelTest, ProbabilitiesOnARealHeldOutFrameSumToOneAndFollowTheTruth) {
   }
 }
 
+TEST(CnnModelTest, OutputBlockInCppEqualsEveryLayerInOpenCvOnARealFrame) {
+  CnnModel fused = LoadCommitted();
+  EXPECT_TRUE(fused.fused_output_tail()) << "the committed network ends in cnn_net.py's output block";
+  CnnModel::Options whole;
+  whole.fuse_output_tail = false;
+  auto opencv_only = CnnModel::Load(ModelPath(), whole);
+  ASSERT_TRUE(opencv_only.ok()) << opencv_only.status().ToString();
+  EXPECT_FALSE(opencv_only->fused_output_tail());
+  const HeldOutFrame& f = Frame();
+  // Twice each, alternating: the second call of each runs on buffers the other did not touch.
+  for (int round = 0; round < 2; ++round) {
+    auto a = fused.PredictPixels(f.sample.image, f.sample.motion_pixels);
+    auto b = opencv_only->PredictPixels(f.sample.image, f.sample.motion_pixels);
+    ASSERT_TRUE(a.ok() && b.ok());
+    ASSERT_EQ(a->size(), b->size());
+    float max_diff = 0.f;
+    size_t argmax_differs = 0;
+    for (size_t i = 0; i < a->size(); i += 3) {
+      for (size_t k = 0; k < 3; ++k) max_diff = std::max(max_diff, std::abs((*a)[i + k] - (*b)[i + k]));
+      argmax_differs += std::max_element(a->begin() + i, a->begin() + i + 3) - (a->begin() + i) !=
+                        std::max_element(b->begin() + i, b->begin() + i + 3) - (b->begin() + i);
+    }
+    EXPECT_LT(max_diff, 1e-5f) << "round " << round;
+    EXPECT_LE(argmax_differs, 2u) << "round " << round;
+  }
+}
+
 TEST(CnnModelTest, WrongImageSizeIsInvalidArgument) {
   CnnModel model = LoadCommitted();
   RangeImage small;

@@ -8,6 +8,8 @@ mapserver_test(cnn_model_test SOURCES cnn_model_test.cc
   LIBS mapserver_dynamics_cnn mapserver_cnn_dataset mapserver_readers nlohmann_json::nlohmann_json)
 target_compile_definitions(cnn_model_test PRIVATE ${_cnn_test_defs})
 
+mapserver_test(cnn_output_tail_test SOURCES cnn_output_tail_test.cc LIBS mapserver_dynamics_cnn)
+
 mapserver_test(cnn_dataset_test SOURCES cnn_dataset_test.cc LIBS mapserver_cnn_dataset mapserver_cnn_npy)
 
 if(MAPSERVER_TORCH_PYTHON)
