@@ -252,10 +252,12 @@ Status CnnModel::Impl::Forward(const cv::Mat& blob, int height, int width, std::
   try {
     net.setInput(blob);
     if (tail) {
-      std::vector<cv::Mat> outs;
+      // The vector-of-vectors overload hands out OpenCV's own blobs; the flat one copies them.
+      std::vector<std::vector<cv::Mat>> outs;
       net.forward(outs, tail_inputs);
-      const cv::Mat& y = outs[0];
-      const cv::Mat& skip = outs[1];
+      if (outs.size() != 2 || outs[0].empty() || outs[1].empty()) return InternalError("cnn model: the output block's inputs are missing");
+      const cv::Mat& y = outs[0][0];
+      const cv::Mat& skip = outs[1][0];
       if (y.dims != 4 || y.size[1] != tail->y_channels() || y.size[2] * 2 != height || y.size[3] * 2 != width ||
           !y.isContinuous() || skip.dims != 4 || skip.size[1] != tail->skip_channels() || skip.size[2] != height ||
           skip.size[3] != width || !skip.isContinuous()) {
