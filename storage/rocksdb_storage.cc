@@ -327,7 +327,11 @@ class RocksScanLog final : public ScanLog {
 
   void CommitGroup(std::vector<Pending>& group) {
     Group g;
-    rocksdb::WriteBatch batch;
+    // Room for the frames up front: the batch's buffer grown by doubling would copy every frame
+    // again for each frame added.
+    size_t frame_bytes = 0;
+    for (const Pending& p : group) frame_bytes += p.bytes.size() + 256;
+    rocksdb::WriteBatch batch(frame_bytes + 1024);
     std::vector<std::optional<StatusOr<AppendResult>>> results(group.size());
     std::vector<bool> needs_write(group.size(), false);
     for (size_t i = 0; i < group.size(); ++i) {
@@ -354,12 +358,14 @@ class RocksScanLog final : public ScanLog {
         continue;
       }
       const LogPosition position = *last + 1;
-      std::string value;
-      AppendId(value, p.frame.robot_id);
-      AppendBigEndian64(value, p.frame.seq);
-      value.append(p.bytes);
+      // The value is the frame's id and its bytes, handed to the batch in two parts (one copy).
+      std::string header;
+      AppendId(header, p.frame.robot_id);
+      AppendBigEndian64(header, p.frame.seq);
+      const std::string key = LogKey(p.map_id, position);
+      const rocksdb::Slice key_part(key), value_parts[] = {rocksdb::Slice(header), rocksdb::Slice(p.bytes)};
       const std::string index_key = IndexKey(p.map_id, p.frame.robot_id, p.frame.seq);
-      Status s = db_.Map(batch.Put(db_.log, LogKey(p.map_id, position), value), "append");
+      Status s = db_.Map(batch.Put(db_.log, rocksdb::SliceParts(&key_part, 1), rocksdb::SliceParts(value_parts, 2)), "append");
       if (s.ok()) s = db_.Map(batch.Put(db_.log_index, index_key, BE64(position)), "append");
       if (!s.ok()) {
         results[i] = s;
@@ -446,7 +452,9 @@ std::string VersionKey(std::string_view map_id, uint64_t version, uint64_t morto
   AppendBigEndian64(k, morton);
   return k;
 }
-std::string EncodeBlockValue(const BlockWrite& w) { return BE64(w.version) + BE64(w.applied) + w.bytes; }
+// A stored block is BE64(version) BE64(applied) and the encoded block: the header alone here, so
+// that the batch copies the block's bytes once (AddWrites).
+std::string BlockValueHeader(const BlockWrite& w) { return BE64(w.version) + BE64(w.applied); }
 std::optional<StoredBlock> DecodeBlockValue(uint64_t morton, std::string_view v) {
   const auto version = ReadBigEndian64(v, 0), applied = ReadBigEndian64(v, 8);
   if (!version || !applied) return std::nullopt;
@@ -569,7 +577,7 @@ class RocksMapStore final : public MapStore {
       }
       const bool last = end == writes.size();
       const std::span<const BlockWrite> chunk = writes.subspan(begin, end - begin);
-      rocksdb::WriteBatch batch;
+      rocksdb::WriteBatch batch(bytes + 128 * chunk.size() + 1024);  // no regrowth copies
       MAPSERVER_RETURN_IF_ERROR(AddWrites(map_id, chunk, batch));
       if (last) {
         MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, MetaKey(kMetaCounters, map_id), EncodeCounters(counters)), "put batch"));
@@ -706,7 +714,9 @@ class RocksMapStore final : public MapStore {
       StatusOr<std::optional<uint64_t>> stored = StoredVersion(map_id, code);
       if (!stored.ok()) return stored.status();
       if (*stored) MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.versions, VersionKey(map_id, **stored, code)), "put block"));
-      MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.blocks, BlockKeyOf(map_id, code), EncodeBlockValue(w)), "put block"));
+      const std::string key = BlockKeyOf(map_id, code), header = BlockValueHeader(w);
+      const rocksdb::Slice key_part(key), value_parts[] = {rocksdb::Slice(header), rocksdb::Slice(w.bytes)};
+      MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.blocks, rocksdb::SliceParts(&key_part, 1), rocksdb::SliceParts(value_parts, 2)), "put block"));
       MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.versions, VersionKey(map_id, w.version, code), ""), "put block"));
     }
     return Status::Ok();
