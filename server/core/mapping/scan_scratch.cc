@@ -65,7 +65,15 @@ class EndCellTable {
  public:
   static constexpr uint32_t kEmpty = 0xFFFFFFFFu;
 
-  explicit EndCellTable(size_t expected) { Resize(std::bit_ceil(std::max<size_t>(256, 2 * expected))); }
+  explicit EndCellTable(size_t expected) { Reset(expected); }
+
+  size_t MemoryBytes() const { return keys_.capacity() * sizeof(uint64_t) + values_.capacity() * sizeof(uint32_t); }
+
+  // Empty, sized for `expected` entries (the memory of earlier scans reused).
+  void Reset(size_t expected) {
+    Resize(std::bit_ceil(std::max<size_t>(256, 2 * expected)));
+    size_ = 0;
+  }
 
   // The bundle of (cell, hit), or kEmpty after inserting `next` for it.
   uint32_t FindOrInsert(const CellIndex& c, bool hit, uint32_t next) {
@@ -123,22 +131,51 @@ class EndCellTable {
   size_t size_ = 0;
 };
 
-// Groups `rays` by (end cell, hit) into bundles, in the order each bundle's first ray comes.
-void BundleByEndCell(double inv_cell, std::vector<PreparedRay>& rays, std::vector<uint32_t>& members) {
-  constexpr uint32_t kNone = EndCellTable::kEmpty;
-  struct Bundle {
-    Eigen::Vector3d sum_m = Eigen::Vector3d::Zero();
-    Eigen::Vector3d first_end_m = Eigen::Vector3d::Zero();
-    CellIndex cell;
-    uint32_t count = 0;
-    uint32_t first = 0;
-    bool hit = false;
-  };
-  const size_t n = rays.size();
-  EndCellTable table(n / 4);
+struct Bundle {
+  Eigen::Vector3d sum_m = Eigen::Vector3d::Zero();
+  Eigen::Vector3d first_end_m = Eigen::Vector3d::Zero();
+  CellIndex cell;
+  uint32_t count = 0;
+  uint32_t first = 0;
+  bool hit = false;
+};
+
+}  // namespace
+
+struct ScanScratch::TraceBuffers {
+  std::vector<PreparedRay> rays, bundled;
+  std::vector<uint32_t> members, bundle_of, filled;
   std::vector<Bundle> bundles;
+  EndCellTable table{0};
+
+  size_t MemoryBytes() const {
+    return sizeof(*this) + (rays.capacity() + bundled.capacity()) * sizeof(PreparedRay) +
+           (members.capacity() + bundle_of.capacity() + filled.capacity()) * sizeof(uint32_t) +
+           bundles.capacity() * sizeof(Bundle) + table.MemoryBytes();
+  }
+};
+
+ScanScratch::ScanScratch() = default;
+ScanScratch::~ScanScratch() = default;
+ScanScratch::ScanScratch(ScanScratch&&) noexcept = default;
+ScanScratch& ScanScratch::operator=(ScanScratch&&) noexcept = default;
+
+namespace {
+
+// Groups `buffers.rays` by (end cell, hit) into bundles, in the order each bundle's first ray
+// comes; afterwards `buffers.rays` holds the bundles and `buffers.members` their points.
+void BundleByEndCell(double inv_cell, ScanScratch::TraceBuffers& buffers) {
+  constexpr uint32_t kNone = EndCellTable::kEmpty;
+  std::vector<PreparedRay>& rays = buffers.rays;
+  std::vector<uint32_t>& members = buffers.members;
+  const size_t n = rays.size();
+  EndCellTable& table = buffers.table;
+  table.Reset(n / 4);
+  std::vector<Bundle>& bundles = buffers.bundles;
+  bundles.clear();
   bundles.reserve(n / 2 + 1);
-  std::vector<uint32_t> bundle_of(n);
+  std::vector<uint32_t>& bundle_of = buffers.bundle_of;
+  bundle_of.resize(n);
   // Neighbouring points of a scan (one ring, next azimuth) often end in the same cell: the last
   // bundle is checked before the table.
   CellIndex last_cell;
@@ -168,12 +205,14 @@ void BundleByEndCell(double inv_cell, std::vector<PreparedRay>& rays, std::vecto
     next += b.count;
   }
   members.resize(n);
-  std::vector<uint32_t> filled(bundles.size(), 0);
+  std::vector<uint32_t>& filled = buffers.filled;
+  filled.assign(bundles.size(), 0);
   for (size_t i = 0; i < n; ++i) {
     const uint32_t g = bundle_of[i];
     members[bundles[g].first + filled[g]++] = rays[i].first;
   }
-  std::vector<PreparedRay> out(bundles.size());
+  std::vector<PreparedRay>& out = buffers.bundled;
+  out.resize(bundles.size());
   for (size_t g = 0; g < bundles.size(); ++g) {
     const Bundle& b = bundles[g];
     // The mean of points in one (convex) cell lies in it, but for rounding at the cell's border,
@@ -185,7 +224,7 @@ void BundleByEndCell(double inv_cell, std::vector<PreparedRay>& rays, std::vecto
     }
     out[g] = {end_m, b.first, b.count, b.hit};
   }
-  rays = std::move(out);
+  std::swap(rays, out);  // both keep their capacity for the next scan
 }
 
 void BoundsOf(const Eigen::Vector3d& origin, std::span<const PreparedRay> rays, double inv_cell,
@@ -272,6 +311,7 @@ ScanBlockUpdate ScanScratch::UpdateOfBlock(size_t i) const {
 size_t ScanScratch::MemoryBytes() const {
   size_t bytes = sizeof(*this) + grid_.capacity() * sizeof(uint32_t);
   for (const auto& b : blocks_) bytes += sizeof(Block3) + b->hits.capacity() * sizeof(ScanAccumulator);
+  if (trace_buffers_) bytes += trace_buffers_->MemoryBytes();
   return bytes;
 }
 
@@ -484,13 +524,14 @@ void TraceScan(const MapConfig& config, const ScanInput& input, ScanScratch& scr
 void TraceScanParallel(const MapConfig& config, const ScanInput& input,
                        std::span<ScanScratch> scratches) {
   const size_t threads = std::max<size_t>(1, scratches.size());
-  std::vector<PreparedRay> rays;
+  std::unique_ptr<ScanScratch::TraceBuffers>& buffers = scratches[0].trace_buffers_;
+  if (!buffers) buffers = std::make_unique<ScanScratch::TraceBuffers>();
+  std::vector<PreparedRay>& rays = buffers->rays;
+  std::vector<uint32_t>& members = buffers->members;
   TraceCounts counts;
   PrepareRays(config, input, rays, counts);
-  std::vector<uint32_t> members;
-  if (config.ray_tracing == RayTracing::kEndCell) {
-    BundleByEndCell(1.0 / config.voxel_size_m, rays, members);
-  }
+  members.clear();
+  if (config.ray_tracing == RayTracing::kEndCell) BundleByEndCell(1.0 / config.voxel_size_m, *buffers);
   counts.traced = rays.size();
   BlockCoord lo, hi;
   BoundsOf(input.T_map_sensor.translation(), rays, 1.0 / config.voxel_size_m, lo, hi);

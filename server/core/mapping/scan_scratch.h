@@ -38,11 +38,12 @@ struct TraceCounts {
 
 class ScanScratch {
  public:
-  ScanScratch() = default;
+  ScanScratch();
+  ~ScanScratch();
   ScanScratch(const ScanScratch&) = delete;
   ScanScratch& operator=(const ScanScratch&) = delete;
-  ScanScratch(ScanScratch&&) = default;
-  ScanScratch& operator=(ScanScratch&&) = default;
+  ScanScratch(ScanScratch&&) noexcept;
+  ScanScratch& operator=(ScanScratch&&) noexcept;
 
   // Blocks touched by the traced scan, in the order they were first touched.
   size_t block_count() const { return used_; }
@@ -52,6 +53,11 @@ class ScanScratch {
   ScanBlockUpdate UpdateOfBlock(size_t i) const;
   // Bytes held for reuse (transient, not part of any map).
   size_t MemoryBytes() const;
+
+  // The tracing's own buffers (prepared rays, bundles, the end-cell table; scan_scratch.cc), kept
+  // in the first scratch of TraceScanParallel for the next scan: allocated per scan, their ~10 MB
+  // were page-faulted in anew every time.
+  struct TraceBuffers;
 
  private:
   friend class ScanTracer;
@@ -86,6 +92,7 @@ class ScanScratch {
   BlockCoord grid_lo_;
   std::array<size_t, 3> grid_stride_{};
   TraceCounts counts_;
+  std::unique_ptr<TraceBuffers> trace_buffers_;
 };
 
 // Traces every point of `input` from the sensor origin (Algorithm 1, ch. 7.3.3.1), accumulating a
