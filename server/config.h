@@ -79,7 +79,10 @@ struct LogConfig {
 };
 
 struct PipelineConfig {
-  // Threads that run the per-frame pipeline (range image, dynamics, localization, mapping).
+  // At most this many threads integrate one frame into its map (ray tracing and the cell
+  // updates); fewer while other frames are being estimated or integrated, so that the stages do
+  // not compete for the same cores (CommitThreadsFor in ingest_hub.h). Each map estimates its
+  // frames on one thread and integrates them on another, overlapping.
   int workers = 2;
   // Threads OpenCV uses inside one dynamics model evaluation (process-wide). Under a steady
   // stream every core is already busy with the pipeline's stages (one map's estimation overlaps

@@ -249,8 +249,29 @@ Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const st
   return Status::Ok();
 }
 
+int CommitThreadsFor(int configured, int hardware_threads, int busy_stages) {
+  return std::max(1, std::min(configured, hardware_threads - std::max(0, busy_stages)));
+}
+
+namespace {
+
+// Counts a running stage for its lifetime.
+class BusyStage {
+ public:
+  explicit BusyStage(std::atomic<int>& busy) : busy_(busy) { busy_.fetch_add(1); }
+  ~BusyStage() { busy_.fetch_sub(1); }
+  BusyStage(const BusyStage&) = delete;
+  BusyStage& operator=(const BusyStage&) = delete;
+
+ private:
+  std::atomic<int>& busy_;
+};
+
+}  // namespace
+
 StatusOr<pipeline::PreparedFrame> IngestHub::TimedPrepare(MapQueue& q, pipeline::RobotPipeline& robot,
                                                           const pipeline::IngestFrame& frame) {
+  const BusyStage busy(busy_stages_);
   const Clock::time_point started = Clock::now();
   StatusOr<pipeline::PreparedFrame> prepared = robot.Prepare(frame);
   if (prepared.ok()) q.metrics->estimate.Observe(SecondsBetween(started, Clock::now()));
@@ -259,9 +280,13 @@ StatusOr<pipeline::PreparedFrame> IngestHub::TimedPrepare(MapQueue& q, pipeline:
 
 pipeline::FrameResult IngestHub::TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared,
                                              const pipeline::IngestFrame& frame) {
+  static const int kHardwareThreads = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  const int threads = CommitThreadsFor(options_.commit_threads,
+                                       options_.hardware_threads > 0 ? options_.hardware_threads : kHardwareThreads,
+                                       busy_stages_.load());
+  const BusyStage busy(busy_stages_);
   const Clock::time_point started = Clock::now();
-  pipeline::FrameResult result =
-      pipeline::CommitPreparedFrame(std::move(prepared), frame, q.map->map(), options_.commit_threads);
+  pipeline::FrameResult result = pipeline::CommitPreparedFrame(std::move(prepared), frame, q.map->map(), threads);
   if (result.integrated) q.metrics->integrate.Observe(SecondsBetween(started, Clock::now()));
   return result;
 }

@@ -8,6 +8,8 @@ mapserver_test(map_services_test SOURCES map_services_test.cc
        octomap octomath)
 target_include_directories(map_services_test SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})
 
+mapserver_test(ingest_hub_test SOURCES ingest_hub_test.cc LIBS mapserver_ingest)
+
 # The HTTP mirror of the queries over a real loopback HTTP connection, against the gRPC answers.
 mapserver_test(http_api_test SOURCES http_api_test.cc
   LIBS mapserver_server mapserver_api mapserver_runtime mapserver_ingest mapserver_proto
