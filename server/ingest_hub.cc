@@ -281,9 +281,7 @@ StatusOr<pipeline::PreparedFrame> IngestHub::TimedPrepare(MapQueue& q, pipeline:
 pipeline::FrameResult IngestHub::TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared,
                                              const pipeline::IngestFrame& frame) {
   static const int kHardwareThreads = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-  const int threads = CommitThreadsFor(options_.commit_threads,
-                                       options_.hardware_threads > 0 ? options_.hardware_threads : kHardwareThreads,
-                                       busy_stages_.load());
+  const int threads = CommitThreadsFor(options_.commit_threads, kHardwareThreads, busy_stages_.load());
   const BusyStage busy(busy_stages_);
   const Clock::time_point started = Clock::now();
   pipeline::FrameResult result = pipeline::CommitPreparedFrame(std::move(prepared), frame, q.map->map(), threads);

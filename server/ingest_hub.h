@@ -38,8 +38,6 @@ struct IngestHubOptions {
   size_t max_pending_frames = 16;  // per map
   // At most this many threads integrate one frame (CommitThreadsFor says how many it gets).
   int commit_threads = 1;
-  // Cores the stages share; 0 = std::thread::hardware_concurrency().
-  int hardware_threads = 0;
   size_t pose_history = 600;       // per robot, for GetPose at a time
   // The road / non-road classifier of scans for localization on maps with a road network
   // ("" = none: frames without a pose on such maps fall back to odometry).
@@ -65,7 +63,7 @@ class IngestHub;
 // `busy_stages` other running stages (estimations and integrations of any map) leave free, and at
 // least 1. On 2 cores a map whose next frame is being estimated integrates on one thread: the
 // second would only compete with the estimation (mapbench fleet, 1 robot: 9.3-9.5 vs 8.7-9.0
-// frames/s, CPU per frame 196 vs 208-213 ms, two interleaved pairs).
+// frames/s, CPU per frame 196-197 vs 208-213 ms, two interleaved pairs).
 int CommitThreadsFor(int configured, int hardware_threads, int busy_stages);
 
 // The poses the hub publishes that pass `filter`, queued for one reader (a stream). A live view:

@@ -130,6 +130,14 @@ std::string IndexKey(std::string_view map_id, std::string_view robot_id, uint64_
   AppendBigEndian64(k, seq);
   return k;
 }
+// Puts key -> header + body into `batch` without first joining them (the batch copies the body
+// once; a joined string would copy it twice).
+rocksdb::Status PutHeaderAndBody(rocksdb::WriteBatch& batch, rocksdb::ColumnFamilyHandle* cf, const std::string& key,
+                                 const std::string& header, std::string_view body) {
+  const rocksdb::Slice key_part(key), value_parts[] = {rocksdb::Slice(header), rocksdb::Slice(body.data(), body.size())};
+  return batch.Put(cf, rocksdb::SliceParts(&key_part, 1), rocksdb::SliceParts(value_parts, 2));
+}
+
 std::string BE64(uint64_t v) {
   std::string s;
   AppendBigEndian64(s, v);
@@ -358,14 +366,12 @@ class RocksScanLog final : public ScanLog {
         continue;
       }
       const LogPosition position = *last + 1;
-      // The value is the frame's id and its bytes, handed to the batch in two parts (one copy).
+      // The value is the frame's id and its bytes.
       std::string header;
       AppendId(header, p.frame.robot_id);
       AppendBigEndian64(header, p.frame.seq);
-      const std::string key = LogKey(p.map_id, position);
-      const rocksdb::Slice key_part(key), value_parts[] = {rocksdb::Slice(header), rocksdb::Slice(p.bytes)};
       const std::string index_key = IndexKey(p.map_id, p.frame.robot_id, p.frame.seq);
-      Status s = db_.Map(batch.Put(db_.log, rocksdb::SliceParts(&key_part, 1), rocksdb::SliceParts(value_parts, 2)), "append");
+      Status s = db_.Map(PutHeaderAndBody(batch, db_.log, LogKey(p.map_id, position), header, p.bytes), "append");
       if (s.ok()) s = db_.Map(batch.Put(db_.log_index, index_key, BE64(position)), "append");
       if (!s.ok()) {
         results[i] = s;
@@ -452,8 +458,7 @@ std::string VersionKey(std::string_view map_id, uint64_t version, uint64_t morto
   AppendBigEndian64(k, morton);
   return k;
 }
-// A stored block is BE64(version) BE64(applied) and the encoded block: the header alone here, so
-// that the batch copies the block's bytes once (AddWrites).
+// A stored block is BE64(version) BE64(applied) and the encoded block (PutHeaderAndBody).
 std::string BlockValueHeader(const BlockWrite& w) { return BE64(w.version) + BE64(w.applied); }
 std::optional<StoredBlock> DecodeBlockValue(uint64_t morton, std::string_view v) {
   const auto version = ReadBigEndian64(v, 0), applied = ReadBigEndian64(v, 8);
@@ -714,9 +719,7 @@ class RocksMapStore final : public MapStore {
       StatusOr<std::optional<uint64_t>> stored = StoredVersion(map_id, code);
       if (!stored.ok()) return stored.status();
       if (*stored) MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.versions, VersionKey(map_id, **stored, code)), "put block"));
-      const std::string key = BlockKeyOf(map_id, code), header = BlockValueHeader(w);
-      const rocksdb::Slice key_part(key), value_parts[] = {rocksdb::Slice(header), rocksdb::Slice(w.bytes)};
-      MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.blocks, rocksdb::SliceParts(&key_part, 1), rocksdb::SliceParts(value_parts, 2)), "put block"));
+      MAPSERVER_RETURN_IF_ERROR(db_.Map(PutHeaderAndBody(batch, db_.blocks, BlockKeyOf(map_id, code), BlockValueHeader(w), w.bytes), "put block"));
       MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.versions, VersionKey(map_id, w.version, code), ""), "put block"));
     }
     return Status::Ok();

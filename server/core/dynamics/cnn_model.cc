@@ -237,15 +237,17 @@ struct CnnModel::Impl {
   std::optional<OutputTail> tail;
   std::vector<cv::String> tail_inputs;
 
-  // 1 x classes x H x W probabilities of the whole network in OpenCV, or with the C++ tail
-  // (pixel-major into `pixel_major`).
-  Status Forward(const cv::Mat& blob, int height, int width, std::vector<float>& pixel_major);
+  // The probabilities of `blob` (1 x channels x the model's image size), pixel-major, from every
+  // layer in OpenCV or from OpenCV's trunk and the C++ tail.
+  Status Forward(const cv::Mat& blob, std::vector<float>& pixel_major);
   // Uses `found` for inference when it gives the whole network's probabilities on a random input
   // (max abs difference 1e-4); otherwise every layer keeps running in OpenCV.
   void AdoptOutputTailIfEqual(TailInGraph found);
 };
 
-Status CnnModel::Impl::Forward(const cv::Mat& blob, int height, int width, std::vector<float>& pixel_major) {
+Status CnnModel::Impl::Forward(const cv::Mat& blob, std::vector<float>& pixel_major) {
+  const int height = info.image.height;
+  const int width = info.image.width;
   const auto classes = static_cast<size_t>(info.num_classes);
   const size_t pixels = static_cast<size_t>(height) * width;
   pixel_major.resize(pixels * classes);
@@ -259,8 +261,8 @@ Status CnnModel::Impl::Forward(const cv::Mat& blob, int height, int width, std::
       const cv::Mat& y = outs[0][0];
       const cv::Mat& skip = outs[1][0];
       if (y.dims != 4 || y.size[1] != tail->y_channels() || y.size[2] * 2 != height || y.size[3] * 2 != width ||
-          !y.isContinuous() || skip.dims != 4 || skip.size[1] != tail->skip_channels() || skip.size[2] != height ||
-          skip.size[3] != width || !skip.isContinuous()) {
+          !y.isContinuous() || y.type() != CV_32F || skip.dims != 4 || skip.size[1] != tail->skip_channels() || skip.size[2] != height ||
+          skip.size[3] != width || !skip.isContinuous() || skip.type() != CV_32F) {
         return InternalError("cnn model: the output block's inputs do not have the shapes it needs");
       }
       return tail->Apply(y.ptr<float>(), skip.ptr<float>(), height, width, pixel_major);
@@ -291,25 +293,22 @@ const CnnModelInfo& CnnModel::info() const { return impl_->info; }
 bool CnnModel::fused_output_tail() const { return impl_->tail.has_value(); }
 
 void CnnModel::Impl::AdoptOutputTailIfEqual(TailInGraph found) {
-  Impl& impl = *this;
   auto folded = OutputTail::Fold(found.layers);
-  if (!folded.ok() || folded->classes() != impl.info.num_classes) return;
-  const int height = impl.info.image.height;
-  const int width = impl.info.image.width;
-  const int sizes[] = {1, static_cast<int>(impl.info.channels.size()), height, width};
+  if (!folded.ok() || folded->classes() != info.num_classes) return;
+  const int sizes[] = {1, static_cast<int>(info.channels.size()), info.image.height, info.image.width};
   cv::Mat blob(4, sizes, CV_32F);
   cv::RNG rng(20261218);
   rng.fill(blob, cv::RNG::NORMAL, 0.0, 1.0);
   std::vector<float> whole, fused;
-  if (!impl.Forward(blob, height, width, whole).ok()) return;
-  impl.tail = std::move(folded).value();
-  impl.tail_inputs = {found.y_layer, found.skip_layer};
+  if (!Forward(blob, whole).ok()) return;
+  tail = std::move(folded).value();
+  tail_inputs = {found.y_layer, found.skip_layer};
   float max_diff = 0.f;
-  const bool ran = impl.Forward(blob, height, width, fused).ok();
+  const bool ran = Forward(blob, fused).ok();
   for (size_t i = 0; ran && i < whole.size(); ++i) max_diff = std::max(max_diff, std::fabs(whole[i] - fused[i]));
   if (!ran || !(max_diff <= 1e-4f)) {
-    impl.tail.reset();
-    impl.tail_inputs.clear();
+    tail.reset();
+    tail_inputs.clear();
   }
 }
 
@@ -337,7 +336,7 @@ StatusOr<CnnModel> CnnModel::Load(const std::string& onnx_path, const Options& o
     try {
       found = FindOutputTail(impl->net);
     } catch (const cv::Exception&) {
-      found.reset();  // a graph OpenCV cannot describe runs as it is
+      // a graph OpenCV cannot describe runs as it is (found stays empty)
     }
     if (found) impl->AdoptOutputTailIfEqual(std::move(found).value());
   }
@@ -398,7 +397,7 @@ StatusOr<std::vector<float>> CnnModel::PredictPixels(const RangeImage& image, st
   const int sizes[] = {1, static_cast<int>(info.channels.size()), image.height, image.width};
   const cv::Mat blob(4, sizes, CV_32F, impl_->input.data());
   std::vector<float> probabilities;
-  MAPSERVER_RETURN_IF_ERROR(impl_->Forward(blob, image.height, image.width, probabilities));
+  MAPSERVER_RETURN_IF_ERROR(impl_->Forward(blob, probabilities));
   return probabilities;
 }
 

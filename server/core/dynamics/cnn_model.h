@@ -9,8 +9,9 @@
 // When the network ends in the block of training/cnn/cnn_net.py (2x2 stride-2 transposed conv,
 // concat with a skip, 1x1 conv + ReLU, 1x1 head, softmax over classes), OpenCV runs it only up to
 // that block's two inputs and `OutputTail` (cnn_output_tail.h) computes the rest with the same
-// weights: ~20 of ~60 ms less per 64 x 2048 image. Load checks the two agree (max abs difference
-// 1e-4 on a random input) and runs the whole network in OpenCV otherwise.
+// weights: 13-16 of 55-56 ms less per 64 x 2048 image (cnn_inference_bench, one thread). Load
+// checks the two agree (max abs difference 1e-4 on a random input) and runs the whole network in
+// OpenCV otherwise.
 //
 // Thread-safety: PredictPixels mutates the network state; one CnnModel per thread / stream.
 #pragma once

@@ -11,7 +11,8 @@
 // writes four full-resolution tensors. The transposed convolution and the fuse convolution's
 // first Ct inputs are both linear, so they fold into one weight per output phase (row parity a,
 // column parity b): f = ReLU(U[a][b] y(i, j) + S skip(p) + bias'). One pass per image row then
-// reads y and skip once and writes the pixel-major probabilities (~5 ms, AVX2 where the CPU has it).
+// reads y and skip once and writes the pixel-major probabilities (a prototype of this loop: 5.3
+// ms with AVX2, 10 ms with SSE2 only; the AVX2 clone is taken where the CPU has it).
 //
 // Weights are plain arrays so the folding is tested against the unfolded layers without OpenCV
 // (cnn_output_tail_test); CnnModel reads them out of the ONNX graph and checks the whole at load.

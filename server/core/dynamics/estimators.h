@@ -43,7 +43,7 @@ struct DynamicsConfig {
   // Folder of the trained models; empty = the project's committed defaults (models/dynamics).
   std::string model_dir;
   // The CNN's output block computed in C++ (CnnModel::Options::fuse_output_tail); false runs
-  // every layer in OpenCV (same probabilities to ~1e-7, ~15 ms slower per scan).
+  // every layer in OpenCV (same probabilities to ~1e-7, 13-16 ms slower per scan).
   bool cnn_output_block_in_cpp = true;
   RangeImageConfig image;
   MotionPriorOptions motion;
