@@ -12,6 +12,8 @@ packages=(
   libeigen3-dev liboctomap-dev
   # logging, CLI, JSON
   libspdlog-dev libfmt-dev libcli11-dev nlohmann-json3-dev libcpp-httplib-dev
+  # the HTTP front (Boost.Beast / Asio, event-driven) and OpenSSL (TLS, salted token hashes)
+  libboost-dev libssl-dev
   # compressed data sets (.pcd.xz), decompressed in process
   liblzma-dev
   librocksdb-dev  # storage: the embedded map store and scan log
@@ -24,6 +26,8 @@ packages=(
   libosmium2-dev libprotozero-dev libexpat1-dev zlib1g-dev libbz2-dev libgeographiclib-dev
   # tests (GoogleTest; GTest's CMake config also expects GoogleMock)
   libgtest-dev libgmock-dev
+  # fuzzing: clang's libFuzzer and sanitizer runtimes (tests/fuzz, built in a second tree)
+  clang libclang-rt-14-dev
   # web viewer: build (node, npm from the registry mirror) and browser tests (headless chromium)
   nodejs chromium  # nodejs (NodeSource 20 on this image) ships npm; Debian's npm package conflicts with it
 )
