@@ -318,6 +318,7 @@ StatusOr<Region> MapClient::GetRegion(const RegionQuery& query) const {
     request.mutable_filter()->add_types(static_cast<v1::DynamicType>(static_cast<int>(type) + 1));
   }
   request.set_max_cells(query.max_cells);
+  request.set_page_token(query.page_token);
   v1::GetRegionResponse response;
   const grpc::Status status = impl_->map->GetRegion(&context, request, &response);
   if (!status.ok()) return FromGrpcStatus(status);
@@ -328,12 +329,39 @@ StatusOr<Region> MapClient::GetRegion(const RegionQuery& query) const {
   region.cell_size_m = response.cells().cell_size_m();
   region.cells = std::move(*cells);
   region.truncated = response.truncated();
+  region.next_page_token = response.next_page_token();
   return region;
 }
 
+Status MapClient::ForEachRegionPage(const RegionQuery& query,
+                                    const std::function<bool(const Region& page)>& page) const {
+  RegionQuery next = query;
+  while (true) {
+    StatusOr<Region> region = GetRegion(next);
+    if (!region.ok()) return region.status();
+    if (!page(*region) || !region->truncated) return Status::Ok();
+    if (region->next_page_token.empty()) return InternalError("region: a truncated answer without a next_page_token");
+    next.page_token = region->next_page_token;
+  }
+}
+
+StatusOr<Region> MapClient::GetWholeRegion(const RegionQuery& query) const {
+  Region whole;
+  bool first = true;
+  const Status status = ForEachRegionPage(query, [&](const Region& page) {
+    if (first) {
+      whole.map_version = page.map_version;
+      whole.cell_size_m = page.cell_size_m;
+      first = false;
+    }
+    whole.cells.insert(whole.cells.end(), page.cells.begin(), page.cells.end());
+    return true;
+  });
+  if (!status.ok()) return status;
+  return whole;
+}
+
 StatusOr<Costmap> MapClient::GetCostmap(const CostmapQuery& query) const {
-  grpc::ClientContext context;
-  impl_->Prepare(&context);
   v1::GetCostmapRequest request;
   request.set_map_id(query.map_id);
   request.mutable_box_map()->mutable_min_m()->set_x(query.min_x_m);
@@ -343,26 +371,37 @@ StatusOr<Costmap> MapClient::GetCostmap(const CostmapQuery& query) const {
   request.set_z_min_m(query.z_min_m);
   request.set_z_max_m(query.z_max_m);
   request.set_resolution_m(query.resolution_m);
-  v1::GetCostmapResponse response;
-  const grpc::Status status = impl_->map->GetCostmap(&context, request, &response);
-  if (!status.ok()) return FromGrpcStatus(status);
-  const uint64_t cells = uint64_t{response.width()} * response.height();
-  if (response.occupancy().size() != cells || response.dominant_type().size() != cells) {
-    return InternalError("costmap: expected width * height = " + std::to_string(cells) +
-                         " bytes of occupancy and dominant_type, got " +
-                         std::to_string(response.occupancy().size()) + " and " +
-                         std::to_string(response.dominant_type().size()));
-  }
   Costmap costmap;
-  costmap.map_version = response.map_version();
-  costmap.origin_x_m = response.origin_map_m().x();
-  costmap.origin_y_m = response.origin_map_m().y();
-  costmap.resolution_m = response.resolution_m();
-  costmap.width = response.width();
-  costmap.height = response.height();
-  costmap.occupancy.assign(response.occupancy().begin(), response.occupancy().end());
-  costmap.dominant_type.assign(response.dominant_type().begin(), response.dominant_type().end());
-  return costmap;
+  // The server answers a large grid in bands of whole rows; they stack in y.
+  while (true) {
+    grpc::ClientContext context;
+    impl_->Prepare(&context);
+    v1::GetCostmapResponse response;
+    const grpc::Status status = impl_->map->GetCostmap(&context, request, &response);
+    if (!status.ok()) return FromGrpcStatus(status);
+    const uint64_t cells = uint64_t{response.width()} * response.height();
+    if (response.occupancy().size() != cells || response.dominant_type().size() != cells) {
+      return InternalError("costmap: expected width * height = " + std::to_string(cells) +
+                           " bytes of occupancy and dominant_type, got " + std::to_string(response.occupancy().size()) +
+                           " and " + std::to_string(response.dominant_type().size()));
+    }
+    if (response.first_row() == 0) {
+      costmap.map_version = response.map_version();
+      costmap.origin_x_m = response.origin_map_m().x();
+      costmap.origin_y_m = response.origin_map_m().y();
+      costmap.resolution_m = response.resolution_m();
+      costmap.width = response.width();
+    } else if (response.width() != costmap.width || response.first_row() != costmap.height) {
+      return InternalError("costmap: band at row " + std::to_string(response.first_row()) + " does not continue the " +
+                           std::to_string(costmap.height) + " rows of width " + std::to_string(costmap.width) + " so far");
+    }
+    costmap.height += response.height();
+    costmap.occupancy.insert(costmap.occupancy.end(), response.occupancy().begin(), response.occupancy().end());
+    costmap.dominant_type.insert(costmap.dominant_type.end(), response.dominant_type().begin(),
+                                 response.dominant_type().end());
+    if (!response.truncated()) return costmap;
+    request.set_page_token(response.next_page_token());
+  }
 }
 
 Status MapClient::StreamChanges(const std::string& map_id, uint64_t since_version,

@@ -91,15 +91,17 @@ struct RegionQuery {
   BoxMap box_map;
   uint32_t lod = 0;              // 0 = full resolution; at most 8
   float min_reflectance = 0.f;   // in [0, 1]
-  std::vector<DynamicType> types;  // empty: every type
-  uint32_t max_cells = 0;        // 0: the server chooses
+  std::vector<DynamicType> types;  // empty: every type (only cells with hits when given)
+  uint32_t max_cells = 0;        // per answer; 0: the server's limit
+  std::string page_token;        // empty: the first page; else a Region::next_page_token
 };
 
 struct Region {
   uint64_t map_version = 0;
   double cell_size_m = 0.0;
   std::vector<PackedCell> cells;
-  bool truncated = false;
+  bool truncated = false;        // more cells follow: ask again with next_page_token
+  std::string next_page_token;   // set when truncated
 };
 
 struct CostmapQuery {
@@ -187,9 +189,16 @@ class MapClient {
   // `map_id` empty lists the robots of every map.
   StatusOr<std::vector<RobotInfo>> ListRobots(const std::string& map_id = "") const;
 
-  // MapService. GetRegion decodes the packed cells (DATA_LOSS when their size is inconsistent).
+  // MapService. GetRegion is one answer (at most the server's cell limit; `truncated` and a
+  // token for the rest) and decodes the packed cells (DATA_LOSS when their size is
+  // inconsistent). ForEachRegionPage follows the tokens, calling `page` per answer until it
+  // returns false or the box is done; GetWholeRegion gathers every page into one Region (its
+  // map_version is the first page's).
   StatusOr<Region> GetRegion(const RegionQuery& query) const;
-  // INTERNAL when the grids' sizes do not match width * height.
+  Status ForEachRegionPage(const RegionQuery& query, const std::function<bool(const Region& page)>& page) const;
+  StatusOr<Region> GetWholeRegion(const RegionQuery& query) const;
+  // The whole grid: the bands of rows the server answers in are stacked into one. INTERNAL when
+  // the grids' sizes do not match width * height or the bands do not stack.
   StatusOr<Costmap> GetCostmap(const CostmapQuery& query) const;
   // Calls `on_change` for each BlockChange (first those after `since_version`, then live ones)
   // until it returns false, the server ends the stream or the stream fails. No deadline: it

@@ -20,7 +20,7 @@ mapserver_library(mapserver_server SOURCES
 )
 target_link_libraries(mapserver_server
   PUBLIC mapserver_core mapserver_dynamics_estimators mapserver_runtime mapserver_ingest
-  PRIVATE mapserver_api gRPC::grpc++ gRPC::grpc++_reflection PkgConfig::HTTPLIB
+  PRIVATE mapserver_api mapserver_http gRPC::grpc++ gRPC::grpc++_reflection
           spdlog::spdlog nlohmann_json::nlohmann_json)
 
 # The web viewer's built files (web/dist), served at / unless http.web_dir names another folder.

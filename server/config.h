@@ -36,14 +36,37 @@ struct GrpcConfig {
   double shutdown_grace_s = 5.0;
 };
 
+// The HTTP front is event-driven (server/http/http_server.h): connections cost no thread; the
+// limits below keep idle, slow or hostile clients from exhausting it.
 struct HttpConfig {
   std::string listen_address = "127.0.0.1";
   // TCP port; 0 picks a free one.
   int port = 8080;
-  // Worker threads answering HTTP requests.
-  int threads = 16;
+  // Worker threads answering API requests (queries run there; health probes do not wait).
+  int threads = 8;
+  // Threads running the connections' I/O.
+  int io_threads = 2;
+  // Requests waiting for a worker beyond this are answered 503 at once.
+  int max_queued_requests = 1024;
+  // A request's header must arrive within this of the connection's start [s]; its body within
+  // body_timeout_s; an idle kept-alive connection is closed after keep_alive_timeout_s; an
+  // answer the client does not read within write_timeout_s ends the connection.
+  double header_timeout_s = 10.0;
+  double body_timeout_s = 30.0;
+  double keep_alive_timeout_s = 15.0;
+  double write_timeout_s = 30.0;
+  // Larger request headers get 431 [bytes].
+  int max_header_bytes = 16 * 1024;
   // Larger request bodies (POST) are refused with 413 before they are read [bytes].
   int max_body_bytes = 1 << 20;
+  // Open connections in all, from one client address, and that have not yet sent a request
+  // with a valid token (at that limit the oldest idle one is closed for a newcomer).
+  int max_connections = 10000;
+  int max_connections_per_address = 1000;
+  int max_unauthenticated_connections = 1000;
+  // Event streams (/changes, /poses) open at once, in all and per bearer token (429 beyond).
+  int max_streams = 1000;
+  int max_streams_per_token = 64;
   // Folder of the web viewer's built files, served at `/`; "" = the viewer built with the
   // server (web/dist of the source tree). A missing folder only disables the viewer.
   std::string web_dir;
@@ -98,6 +121,11 @@ struct LimitsConfig {
   // stops reading until the rate is back under the limit), never dropped. Bursts of up to one
   // second's worth pass at once.
   double max_frames_per_s = 30.0;
+  // Cells in one region answer at most (gRPC and HTTP); a larger answer is cut with a page
+  // token for the rest. 2^18 cells: 8 MiB packed, ~40 MB JSON (written as it is read).
+  int max_region_cells = 1 << 18;
+  // Grid cells in one costmap answer at most; larger grids come in bands of whole rows.
+  int max_costmap_cells = 1 << 20;
 };
 
 // Settings of maps created without them.

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -246,6 +247,11 @@ Status ValidateEntityId(std::string_view field, std::string_view id) {
                                   " is not one of [A-Za-z0-9_.-]");
     }
   }
+  // Ids name folders, files and URL path segments: "." and "..", hidden names and option-like
+  // names are not ids.
+  if (!std::isalnum(static_cast<unsigned char>(id.front()))) {
+    return InvalidArgumentError(std::string(field) + ": must start with a letter or a digit");
+  }
   return Status::Ok();
 }
 
@@ -262,6 +268,24 @@ uint64_t MapHandle::WaitForVersionAbove(uint64_t version, std::chrono::milliseco
 void MapHandle::NotifyChanged() {
   { std::lock_guard lock(wait_mutex_); }
   changed_.notify_all();
+  std::vector<std::function<void()>> listeners;
+  {
+    std::lock_guard lock(listeners_mutex_);
+    for (const auto& [id, listener] : listeners_) listeners.push_back(listener);
+  }
+  for (const auto& listener : listeners) listener();
+}
+
+uint64_t MapHandle::AddChangeListener(std::function<void()> listener) {
+  std::lock_guard lock(listeners_mutex_);
+  const uint64_t id = next_listener_++;
+  listeners_.emplace(id, std::move(listener));
+  return id;
+}
+
+void MapHandle::RemoveChangeListener(uint64_t id) {
+  std::lock_guard lock(listeners_mutex_);
+  listeners_.erase(id);
 }
 
 // --- MapRuntime: opening and recovery ---

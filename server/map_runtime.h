@@ -112,7 +112,8 @@ std::string NewSecretToken();
 // Compares in time that depends only on the lengths (for secrets).
 bool ConstantTimeEquals(std::string_view a, std::string_view b);
 
-// INVALID_ARGUMENT naming `field` unless `id` has 1 to 64 characters of [A-Za-z0-9_.-].
+// INVALID_ARGUMENT naming `field` unless `id` has 1 to 64 characters of [A-Za-z0-9_.-], the
+// first a letter or a digit (so "." and ".." are not ids).
 Status ValidateEntityId(std::string_view field, std::string_view id);
 
 // One live map. Shared by the runtime and the calls reading it (a deleted map stays readable
@@ -138,6 +139,13 @@ class MapHandle {
   uint64_t WaitForVersionAbove(uint64_t version, std::chrono::milliseconds timeout,
                                const std::atomic<bool>& stop);
 
+  // Calls `listener` after every change notification (an integrated scan reported by
+  // OnIntegrated, the map's deletion, the runtime's shutdown) until RemoveChangeListener, from
+  // the thread that notified: it must be short and must not block (event streams post a
+  // wake-up). Returns the id to remove it with.
+  uint64_t AddChangeListener(std::function<void()> listener);
+  void RemoveChangeListener(uint64_t id);
+
  private:
   friend class MapRuntime;
   void NotifyChanged();
@@ -149,6 +157,9 @@ class MapHandle {
   std::atomic<bool> deleted_{false};
   std::mutex wait_mutex_;
   std::condition_variable changed_;
+  std::mutex listeners_mutex_;
+  std::map<uint64_t, std::function<void()>> listeners_;  // guarded by listeners_mutex_
+  uint64_t next_listener_ = 1;                            // guarded by listeners_mutex_
 
   // Flush bookkeeping, guarded by bookkeeping_mutex_.
   std::mutex bookkeeping_mutex_;

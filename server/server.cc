@@ -6,9 +6,7 @@
 #include <grpcpp/security/server_credentials.h>
 #include <grpcpp/server.h>
 #include <grpcpp/server_builder.h>
-#include <httplib.h>
 #include <spdlog/spdlog.h>
-#include <sys/socket.h>
 
 #include <chrono>
 #include <filesystem>
@@ -20,23 +18,18 @@
 #include "server/api/admin_service.h"
 #include "server/api/auth.h"
 #include "server/api/http_api.h"
-#include "server/api/http_health.h"
 #include "server/api/ingest_service.h"
 #include "server/api/localization_service.h"
 #include "server/api/map_service.h"
 #include "server/api/planning_service.h"
 #include "server/core/dynamics/estimators.h"
+#include "server/http/http_server.h"
+#include "server/http/tls_files.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
 namespace mapserver {
 namespace {
-
-// How long Start waits for the HTTP accept loop to come up before giving up.
-constexpr auto kHttpStartTimeout = std::chrono::seconds(5);
-// Idle keep-alive HTTP connections are closed after this long; it also bounds how long
-// stopping HTTP can take.
-constexpr time_t kHttpKeepAliveTimeoutS = 2;
 
 // The fully qualified names of the services health reports on (besides "" for the server).
 std::vector<std::string> ServiceNames() {
@@ -68,6 +61,14 @@ Status CheckServiceDescriptors() {
     }
   }
   return Status::Ok();
+}
+
+api::AnswerLimits AnswerLimitsOf(const ServerConfig& config) {
+  api::AnswerLimits limits;
+  limits.max_message_bytes = static_cast<size_t>(config.grpc.max_message_bytes);
+  limits.max_region_cells = static_cast<size_t>(config.limits.max_region_cells);
+  limits.max_costmap_cells = static_cast<size_t>(config.limits.max_costmap_cells);
+  return limits;
 }
 
 }  // namespace
@@ -148,21 +149,6 @@ Status MapServer::SetUpAuth() {
   return Status::Ok();
 }
 
-namespace {
-
-// The contents of a PEM file named by `key`; FAILED_PRECONDITION naming key and file.
-StatusOr<std::string> ReadPemFile(const std::string& key, const std::string& path) {
-  std::ifstream file(path, std::ios::binary);
-  std::ostringstream text;
-  if (file) text << file.rdbuf();
-  if (!file || text.str().empty()) {
-    return FailedPreconditionError(key + ": cannot read " + path);
-  }
-  return text.str();
-}
-
-}  // namespace
-
 Status MapServer::StartGrpc() {
   MAPSERVER_RETURN_IF_ERROR(CheckServiceDescriptors());
   // Both are process-wide switches that a ServerBuilder reads when it is constructed.
@@ -174,8 +160,7 @@ Status MapServer::StartGrpc() {
   limits.max_frames_per_s = config_.limits.max_frames_per_s;
   const api::Authenticator* auth = auth_.get();
   services_.push_back(std::make_unique<api::IngestServiceImpl>(runtime_.get(), hub_.get(), limits, auth));
-  services_.push_back(std::make_unique<api::MapServiceImpl>(
-      runtime_.get(), static_cast<size_t>(config_.grpc.max_message_bytes), auth));
+  services_.push_back(std::make_unique<api::MapServiceImpl>(runtime_.get(), AnswerLimitsOf(config_), auth));
   services_.push_back(std::make_unique<api::LocalizationServiceImpl>(runtime_.get(), hub_.get(), auth));
   services_.push_back(std::make_unique<api::PlanningServiceImpl>(runtime_.get(), auth));
   services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get(), auth));
@@ -186,13 +171,12 @@ Status MapServer::StartGrpc() {
   // silently share the traffic.
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
-  if (!config_.tls.cert_file.empty()) {
-    auto cert = ReadPemFile("tls.cert_file", config_.tls.cert_file);
-    if (!cert.ok()) return cert.status();
-    auto key = ReadPemFile("tls.key_file", config_.tls.key_file);
-    if (!key.ok()) return key.status();
+  if (!config_.tls.cert_file.empty() || !config_.tls.key_file.empty()) {
+    // Checked here with OpenSSL: gRPC itself would only fail to listen, without the reason.
+    auto files = http::LoadTlsFiles(config_.tls.cert_file, config_.tls.key_file);
+    if (!files.ok()) return files.status();
     grpc::SslServerCredentialsOptions ssl;
-    ssl.pem_key_cert_pairs.push_back({*key, *cert});
+    ssl.pem_key_cert_pairs.push_back({files->key_pem, files->cert_pem});
     credentials = grpc::SslServerCredentials(ssl);
   }
   builder.AddListeningPort(address, credentials, &grpc_port_);
@@ -217,60 +201,42 @@ Status MapServer::StartGrpc() {
 }
 
 Status MapServer::StartHttp() {
-  if (config_.tls.cert_file.empty()) {
-    http_server_ = std::make_unique<httplib::Server>();
-  } else {
-    auto ssl = std::make_unique<httplib::SSLServer>(config_.tls.cert_file.c_str(), config_.tls.key_file.c_str());
-    if (!ssl->is_valid()) {
-      return FailedPreconditionError("tls.cert_file / tls.key_file: not a valid PEM certificate and key (" +
-                                     config_.tls.cert_file + ", " + config_.tls.key_file + ")");
-    }
-    http_server_ = std::move(ssl);
-  }
-  const auto threads = static_cast<size_t>(config_.http.threads);
-  http_server_->new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
-  http_server_->set_keep_alive_timeout(kHttpKeepAliveTimeoutS);
-  // httplib's default sets SO_REUSEPORT, which would let a second server bind the same port
-  // and silently take half the requests. SO_REUSEADDR alone still allows a quick restart.
-  http_server_->set_socket_options([](socket_t socket) {
-    const int yes = 1;
-    setsockopt(socket, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
-  });
-  api::AddHealthRoutes(*http_server_, [this] { return ready_.load(); });
   api::HttpApiOptions api_options;
-  api_options.max_message_bytes = static_cast<size_t>(config_.grpc.max_message_bytes);
+  api_options.limits = AnswerLimitsOf(config_);
   api_options.auth = auth_.get();
-  api_options.max_body_bytes = static_cast<size_t>(config_.http.max_body_bytes);
   api_options.web_dir = config_.http.web_dir.empty() ? std::string(MAPSERVER_DEFAULT_WEB_DIR) : config_.http.web_dir;
-  api::AddApiRoutes(*http_server_, runtime_.get(), hub_.get(), api_options);
+  api_options.health.ready = [this] { return ready_.load(); };
+  api_options.transport_stats = [this] {
+    const http::Server* front = http_front_.load();
+    return front != nullptr ? front->stats() : http::ServerStats{};
+  };
+  api_options.max_streams = static_cast<size_t>(config_.http.max_streams);
+  api_options.max_streams_per_token = static_cast<size_t>(config_.http.max_streams_per_token);
+  http_router_ = api::MakeApiRouter(runtime_.get(), hub_.get(), api_options);
 
-  const std::string& host = config_.http.listen_address;
-  if (config_.http.port == 0) {
-    http_port_ = http_server_->bind_to_any_port(host);
-  } else {
-    http_port_ = http_server_->bind_to_port(host, config_.http.port) ? config_.http.port : -1;
-  }
-  if (http_port_ <= 0) {
-    http_port_ = 0;
-    http_server_.reset();
-    return UnavailableError("http: cannot listen on " + JoinHostPort(host, config_.http.port) +
-                            " (address in use or not local?)");
-  }
-
-  http_thread_ = std::thread([this] {
-    if (!http_server_->listen_after_bind()) spdlog::error("http: accept loop failed");
-    http_loop_done_ = true;
-  });
-  // httplib's stop() is a no-op until the accept loop runs, so wait for it: a Shutdown right
-  // after Start must not leave the loop running forever.
-  const auto deadline = std::chrono::steady_clock::now() + kHttpStartTimeout;
-  while (!http_server_->is_running() && !http_loop_done_) {
-    if (std::chrono::steady_clock::now() > deadline) {
-      return InternalError("http: accept loop did not start within 5 s");
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  }
-  if (http_loop_done_) return InternalError("http: accept loop ended at start");
+  const HttpConfig& c = config_.http;
+  http::ServerOptions options;
+  options.listen_address = c.listen_address;
+  options.port = c.port;
+  options.io_threads = c.io_threads;
+  options.workers = c.threads;
+  options.max_queued_requests = static_cast<size_t>(c.max_queued_requests);
+  options.header_timeout_s = c.header_timeout_s;
+  options.body_timeout_s = c.body_timeout_s;
+  options.keep_alive_timeout_s = c.keep_alive_timeout_s;
+  options.write_timeout_s = c.write_timeout_s;
+  options.max_header_bytes = static_cast<size_t>(c.max_header_bytes);
+  options.max_body_bytes = static_cast<size_t>(c.max_body_bytes);
+  options.max_connections = static_cast<size_t>(c.max_connections);
+  options.max_connections_per_address = static_cast<size_t>(c.max_connections_per_address);
+  options.max_unauthenticated_connections = static_cast<size_t>(c.max_unauthenticated_connections);
+  options.tls_cert_file = config_.tls.cert_file;
+  options.tls_key_file = config_.tls.key_file;
+  auto server = http::Server::Start(options, http_router_.get());
+  if (!server.ok()) return server.status();
+  http_server_ = std::move(*server);
+  http_front_ = http_server_.get();
+  http_port_ = http_server_->port();
   spdlog::info("HTTP listening on {}", http_endpoint());
   return Status::Ok();
 }
@@ -300,12 +266,9 @@ void MapServer::Shutdown() {
     spdlog::info("gRPC stopped");
   }
   if (http_server_ != nullptr) {
-    // Poll until the loop has really gone: a stop() that raced its start would be lost.
-    while (http_thread_.joinable() && !http_loop_done_) {
-      http_server_->stop();
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    }
-    if (http_thread_.joinable()) http_thread_.join();
+    http_front_ = nullptr;
+    http_server_->Stop();
+    http_server_.reset();
     spdlog::info("HTTP stopped");
   }
   if (hub_ != nullptr) {

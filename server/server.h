@@ -9,7 +9,6 @@
 #include <atomic>
 #include <memory>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "server/config.h"
@@ -20,9 +19,10 @@ class Server;
 class Service;
 }  // namespace grpc
 
-namespace httplib {
+namespace mapserver::http {
+class Router;
 class Server;
-}  // namespace httplib
+}  // namespace mapserver::http
 
 namespace mapserver {
 
@@ -78,10 +78,10 @@ class MapServer {
   std::unique_ptr<api::Authenticator> auth_;  // null when auth.enabled is false
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> grpc_server_;
-  std::unique_ptr<httplib::Server> http_server_;
-  std::thread http_thread_;
-  // Set by the HTTP thread when its accept loop has returned.
-  std::atomic<bool> http_loop_done_{false};
+  std::unique_ptr<http::Router> http_router_;  // outlives http_server_
+  std::unique_ptr<http::Server> http_server_;
+  // What /metrics reads of the HTTP front; set once it runs (requests may come before).
+  std::atomic<const http::Server*> http_front_{nullptr};
   // What /readyz answers: true between a complete start and the start of Shutdown.
   std::atomic<bool> ready_{false};
   int grpc_port_ = 0;

@@ -9,9 +9,15 @@ mapserver_library(mapserver_api SOURCES
   localization_service.cc
   planning_service.cc
   admin_service.cc
-  http_health.cc
+  http_params.cc
+  http_json.cc
+  http_metrics.cc
+  http_openapi.cc
+  http_static.cc
+  http_streams.cc
   http_api.cc
 )
 target_link_libraries(mapserver_api
-  PUBLIC mapserver_core mapserver_proto mapserver_runtime mapserver_ingest mapserver_pipeline gRPC::grpc++
-  PRIVATE mapserver_map_export PkgConfig::HTTPLIB nlohmann_json::nlohmann_json spdlog::spdlog)
+  PUBLIC mapserver_core mapserver_proto mapserver_runtime mapserver_ingest mapserver_pipeline mapserver_http
+         gRPC::grpc++ nlohmann_json::nlohmann_json
+  PRIVATE mapserver_map_export spdlog::spdlog)

@@ -8,38 +8,38 @@
 //   GET /api/v1/maps/{map_id}/costmap         GetCostmap as JSON
 //   GET /api/v1/maps/{map_id}/changes         StreamChanges as server-sent events
 //   POST /api/v1/maps                         CreateMap from a JSON body (admin)
+//   GET /api/v1/maps/{map_id}/route           PlanRoute
+//   GET /api/v1/maps/{map_id}/roads.geojson   the road network (© OpenStreetMap contributors)
 //   GET /api/v1/maps/{map_id}/robots          the map's robots with their latest poses
 //   GET /api/v1/maps/{map_id}/poses           StreamPoses of the map's robots as server-sent events
 //   GET /api/v1/robots/{robot_id}/pose        GetPose as JSON
 //   GET /api/v1/robots/{robot_id}/trajectory  the robot's recent poses (max_poses, default 600)
 //   GET /api/v1/openapi.json                  the OpenAPI 3.0 document of all of these
 //   GET /metrics                              Prometheus text exposition
+//   GET /healthz, /readyz, and the web viewer's files at /   (no token)
 //
 // The answers are those of the gRPC queries (api::AnswerGetRegion, AnswerGetCostmap,
 // ReadBlockChange, IngestHub::GetPose), so both transports agree cell by cell. Query parameters
-// are validated before anything is read; unknown parameters are rejected. Errors are
-// {"error": {"code": "INVALID_ARGUMENT", "message": "..."}} with the message naming the field,
-// and HTTP 400 (INVALID_ARGUMENT), 404 (NOT_FOUND, also for unknown /api/v1 paths),
-// 401 (UNAUTHENTICATED, with WWW-Authenticate: Bearer), 403 (PERMISSION_DENIED),
-// 409 (ALREADY_EXISTS), 413 (a body above max_message_bytes), 503 (UNAVAILABLE), 500 otherwise.
-// Tokens: `Authorization: Bearer TOKEN`, or `access_token=TOKEN` in the query (EventSource).
-// The static files of the web viewer (options.web_dir) are served at `/` without a token. This is the one place that maps our
-// Status to HTTP codes.
+// are validated before anything is read (http_params.h); unknown parameters are rejected. Errors
+// as http_json.h says, the message naming the field. Tokens: `Authorization: Bearer TOKEN`, or
+// `access_token=TOKEN` in the query (EventSource). Event streams hold no thread while they wait
+// (http_streams.h) and are bounded in all and per token.
 //
-// Thread-safety: the handlers run on httplib's worker threads; the runtime and the hub
-// synchronise. A change stream holds one worker thread until the client disconnects, the map is
-// deleted or the runtime shuts down (MapRuntime::BeginShutdown ends it within kChangePollMs).
+// Thread-safety: the handlers run on the HTTP front's workers; the runtime and the hub
+// synchronise.
 #pragma once
 
 #include <cstddef>
+#include <functional>
+#include <memory>
 #include <string>
-#include <vector>
 
-#include "server/core/status.h"
-
-namespace httplib {
-class Server;
-}
+#include "server/api/http_json.h"
+#include "server/api/http_openapi.h"
+#include "server/api/http_static.h"
+#include "server/api/map_service.h"
+#include "server/http/http_server.h"
+#include "server/http/http_types.h"
 
 namespace mapserver {
 class MapRuntime;
@@ -51,34 +51,24 @@ namespace mapserver::api {
 class Authenticator;
 
 struct HttpApiOptions {
-  // Bounds region and costmap answers like the gRPC ones (grpc.max_message_bytes), so that
-  // both transports truncate at the same cell.
-  size_t max_message_bytes = size_t{64} << 20;
+  // Bounds region and costmap answers like the gRPC ones, so that both transports truncate at
+  // the same cell.
+  AnswerLimits limits;
   // Checks the bearer token of every /api/v1 and /metrics request (null: all allowed); must
-  // outlive the server. 401 for a missing or unknown token, 403 for one that may not do it.
+  // outlive the router. 401 for a missing or unknown token, 403 for one that may not do it.
   const Authenticator* auth = nullptr;
-  // Larger request bodies get 413 (http.max_body_bytes).
-  size_t max_body_bytes = size_t{1} << 20;
   // Served at `/` (index.html for `/`) when non-empty and the folder exists.
   std::string web_dir;
+  HealthProbes health;
+  // The HTTP front's counters for /metrics (empty: none).
+  std::function<http::ServerStats()> transport_stats;
+  // Event streams open at once, in all and per bearer token (http.max_streams*).
+  size_t max_streams = 1000;
+  size_t max_streams_per_token = 64;
 };
 
-// How often an idle change stream sends an SSE comment, which also detects a gone client [s].
-inline constexpr double kSseKeepAliveS = 1.0;
-
-// Registers the routes above on `server`. `runtime` and `hub` must outlive the server's
-// accept loop; `hub` is only read (poses, pending frames) and may be null (pose: UNAVAILABLE,
-// no pending-frame metric).
-void AddApiRoutes(httplib::Server& server, MapRuntime* runtime, IngestHub* hub,
-                  const HttpApiOptions& options);
-
-// The HTTP status of an error code (see the file comment).
-int HttpStatusOf(StatusCode code);
-
-// The paths (OpenAPI templates, e.g. "/api/v1/maps/{map_id}") that AddApiRoutes serves.
-std::vector<std::string> ApiPaths();
-
-// The OpenAPI 3.0 document served at /api/v1/openapi.json.
-std::string OpenApiDocument();
+// The router of every route above. `runtime` and `hub` must outlive it; `hub` is only read
+// (poses, pending frames) and may be null (poses: UNAVAILABLE, no pipeline metrics).
+std::unique_ptr<http::Router> MakeApiRouter(MapRuntime* runtime, IngestHub* hub, const HttpApiOptions& options);
 
 }  // namespace mapserver::api

@@ -174,9 +174,8 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   q.box_map = {parked_box.min().x(), parked_box.min().y(), parked_box.min().z(),
                parked_box.max().x(), parked_box.max().y(), parked_box.max().z()};
   q.min_reflectance = 0.5f;
-  auto region = client->GetRegion(q);
+  auto region = client->GetWholeRegion(q);
   ASSERT_TRUE(region.ok()) << region.status().message();
-  ASSERT_FALSE(region->truncated);
   size_t parked = 0, parked_movable = 0;
   for (const PackedCell& c : region->cells) {
     const CellKey k = CellOf(Eigen::Vector3d(static_cast<double>(c.center_x_m), static_cast<double>(c.center_y_m), static_cast<double>(c.center_z_m)), 0.2);
@@ -219,7 +218,7 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   all.min_reflectance = 0.f;
   all.max_cells = 0;
   all.lod = 3;  // 8^3 cells per returned cell: one per block
-  auto blocks = client->GetRegion(all);
+  auto blocks = client->GetWholeRegion(all);
   ASSERT_TRUE(blocks.ok()) << blocks.status().message();
   std::this_thread::sleep_for(std::chrono::seconds(1));
   stop = true;
@@ -328,9 +327,9 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
   q.map_id = "kitti";
   q.box_map = {-10, -25, -3, 40, 25, 3};
   q.min_reflectance = 0.f;
-  auto region = client->GetRegion(q);
+  // Every cell of the box, page by page (more than one answer's limit).
+  auto region = client->GetWholeRegion(q);
   ASSERT_TRUE(region.ok()) << region.status().message();
-  ASSERT_FALSE(region->truncated);
   mapping::RegionFilter all;
   all.min_reflectance = 0.f;
   const Eigen::AlignedBox3d box(Eigen::Vector3d(-10, -25, -3), Eigen::Vector3d(40, 25, 3));

@@ -14,3 +14,6 @@ mapserver_test(ingest_hub_test SOURCES ingest_hub_test.cc LIBS mapserver_ingest)
 mapserver_test(http_api_test SOURCES http_api_test.cc
   LIBS mapserver_server mapserver_api mapserver_runtime mapserver_ingest mapserver_proto
        mapserver_readers gRPC::grpc++ PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+
+# The event-driven HTTP front itself over raw loopback sockets (timeouts, limits, streams).
+mapserver_test(http_server_test SOURCES http_server_test.cc LIBS mapserver_http PkgConfig::HTTPLIB)

@@ -13,6 +13,7 @@
 #include "client/packed_cells.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/api/http_api.h"
+#include "server/http/http_server.h"
 #include "server/api/map_service.h"
 #include "server/config.h"
 #include "server/core/mapping/keys.h"
@@ -644,18 +645,14 @@ TEST(HttpApiPoseTest, PoseOfAnIntegratedFrameIsServedAsJson) {
   ASSERT_TRUE(expected.ok());
   const v1::PoseEstimate proto = PoseToProto(*expected);
 
-  httplib::Server server;
-  api::AddApiRoutes(server, runtime->get(), &hub, api::HttpApiOptions{});
-  const int port = server.bind_to_any_port("127.0.0.1");
-  ASSERT_GT(port, 0);
-  std::thread loop([&] { server.listen_after_bind(); });
-  while (!server.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  httplib::Client client("127.0.0.1", port);
+  const std::unique_ptr<http::Router> router = api::MakeApiRouter(runtime->get(), &hub, api::HttpApiOptions{});
+  auto server = http::Server::Start(http::ServerOptions{}, router.get());
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  httplib::Client client("127.0.0.1", (*server)->port());
   auto result = client.Get("/api/v1/robots/car-1/pose");
   auto old = client.Get("/api/v1/robots/car-1/pose?timestamp_s=99");
   auto metrics = client.Get("/metrics");
-  server.stop();
-  loop.join();
+  (*server)->Stop();
 
   ASSERT_TRUE(result);
   ASSERT_EQ(result->status, 200) << result->body;

@@ -365,6 +365,91 @@ TEST_F(MapServicesTest, GetRegionReturnsExactlyTheFilteredCellsInTheBox) {
   EXPECT_EQ(exact.cells().count(), expected.size());
 }
 
+// Pages: every cell of the box exactly once, in the answer's order, across pages of any size;
+// a page token belongs to its request only.
+TEST_F(MapServicesTest, GetRegionPagesThroughABoxWithTokens) {
+  ASSERT_NO_FATAL_FAILURE(BuildWallMap());
+  for (uint32_t lod : {0u, 2u, 4u}) {
+    SCOPED_TRACE(lod);
+    v1::GetRegionRequest request;
+    request.set_map_id("wall");
+    *request.mutable_box_map() = Box(-1e9, -1e9, -1e9, 1e9, 1e9, 1e9);
+    request.set_lod(lod);
+    v1::GetRegionResponse whole;
+    ASSERT_TRUE(GetRegion(request, &whole).ok());
+    ASSERT_FALSE(whole.truncated());
+    EXPECT_TRUE(whole.next_page_token().empty());
+    const std::vector<PackedCell> expected = Decode(whole.cells());
+    ASSERT_GT(expected.size(), 5u);
+    for (uint32_t page_cells : {1u, 7u, 500u}) {
+      SCOPED_TRACE(page_cells);
+      request.set_max_cells(page_cells);
+      request.clear_page_token();
+      std::vector<PackedCell> paged;
+      size_t pages = 0;
+      while (true) {
+        v1::GetRegionResponse page;
+        ASSERT_TRUE(GetRegion(request, &page).ok());
+        ++pages;
+        const std::vector<PackedCell> cells = Decode(page.cells());
+        EXPECT_LE(cells.size(), page_cells);
+        paged.insert(paged.end(), cells.begin(), cells.end());
+        EXPECT_EQ(page.truncated(), !page.next_page_token().empty());
+        if (!page.truncated()) break;
+        ASSERT_LT(pages, expected.size() + 2);
+        request.set_page_token(page.next_page_token());
+      }
+      EXPECT_EQ(paged, expected);
+      EXPECT_EQ(pages, (expected.size() + page_cells - 1) / page_cells);
+    }
+  }
+  // A token of one request does not continue another.
+  v1::GetRegionRequest request;
+  request.set_map_id("wall");
+  *request.mutable_box_map() = Box(-10, -10, -10, 10, 10, 10);
+  request.set_max_cells(3);
+  v1::GetRegionResponse first;
+  ASSERT_TRUE(GetRegion(request, &first).ok());
+  ASSERT_TRUE(first.truncated());
+  request.set_page_token(first.next_page_token());
+  request.set_lod(1);
+  v1::GetRegionResponse refused;
+  ExpectErrorPrefix(GetRegion(request, &refused), grpc::StatusCode::INVALID_ARGUMENT,
+                    "page_token: belongs to another request");
+  request.set_lod(0);
+  request.set_page_token("garbage");
+  ExpectErrorPrefix(GetRegion(request, &refused), grpc::StatusCode::INVALID_ARGUMENT, "page_token:");
+}
+
+// A type filter returns only cells with hits: free space (cells rays only passed through) has no
+// dynamic type, however its uniform histogram ranks the types.
+TEST_F(MapServicesTest, TypeFiltersReturnOnlyCellsWithHits) {
+  ASSERT_NO_FATAL_FAILURE(BuildWallMap());
+  const auto handle = Handle("wall");
+  ASSERT_NE(handle, nullptr);
+  v1::GetRegionRequest request;
+  request.set_map_id("wall");
+  *request.mutable_box_map() = Box(-100, -100, -100, 100, 100, 100);
+  v1::GetRegionResponse all;
+  ASSERT_TRUE(GetRegion(request, &all).ok());
+  for (int t = v1::DYNAMIC_TYPE_STATIC; t <= v1::DYNAMIC_TYPE_MOVING; ++t) request.mutable_filter()->add_types(static_cast<v1::DynamicType>(t));
+  v1::GetRegionResponse typed;
+  ASSERT_TRUE(GetRegion(request, &typed).ok());
+  size_t hit_cells = 0, free_cells = 0;
+  for (const mapping::CellReading& r : AllCells(handle->map())) {
+    if (r.estimate.hits > 0.f) {
+      ++hit_cells;
+    } else {
+      ++free_cells;
+    }
+  }
+  ASSERT_GT(free_cells, 100u);
+  ASSERT_GT(hit_cells, 50u);
+  // Without a type filter: every observed cell; with all three types: exactly the hit ones.
+  EXPECT_EQ(all.cells().count(), hit_cells + free_cells);
+  EXPECT_EQ(typed.cells().count(), hit_cells);
+}
+
 TEST_F(MapServicesTest, GetRegionLodMergesCellsByMaxReflectanceAndSummedTypes) {
   ASSERT_NO_FATAL_FAILURE(BuildWallMap());
   const auto handle = Handle("wall");
@@ -384,9 +469,11 @@ TEST_F(MapServicesTest, GetRegionLodMergesCellsByMaxReflectanceAndSummedTypes) {
       std::array<double, 3> sums{};
       uint32_t last_break = 0;
     };
-    std::map<std::tuple<int, int, int>, Group> groups;
+    // Keyed in the answer's order (testing::RegionOrderKey), with the group's (z, y, x) last.
+    std::map<std::tuple<int32_t, int32_t, int32_t, int32_t, int32_t, int32_t>, Group> groups;
     for (const mapping::CellReading& r : AllCells(handle->map())) {
-      Group& g = groups[{r.cell.z >> lod, r.cell.y >> lod, r.cell.x >> lod}];
+      const mapping::CellIndex group{r.cell.x >> lod, r.cell.y >> lod, r.cell.z >> lod};
+      Group& g = groups[testing::RegionOrderKey(group, lod)];
       g.reflectance = std::max(g.reflectance, r.estimate.reflectance);
       g.sums[0] += static_cast<double>(r.estimate.types.p_static);
       g.sums[1] += static_cast<double>(r.estimate.types.p_movable);
@@ -397,7 +484,7 @@ TEST_F(MapServicesTest, GetRegionLodMergesCellsByMaxReflectanceAndSummedTypes) {
     ASSERT_EQ(got.size(), groups.size());
     size_t i = 0;
     for (const auto& [key, g] : groups) {
-      const auto& [z, y, x] = key;
+      const int32_t z = std::get<3>(key), y = std::get<4>(key), x = std::get<5>(key);
       const PackedCell& cell = got[i++];
       EXPECT_NEAR(cell.center_x_m, (x + 0.5) * edge_m, 1e-4);
       EXPECT_NEAR(cell.center_y_m, (y + 0.5) * edge_m, 1e-4);
@@ -450,6 +537,60 @@ TEST_F(MapServicesTest, GetRegionRejectsBadRequestsNamingTheField) {
 }
 
 // --- GetCostmap ---
+
+// A grid above limits.max_costmap_cells (2^20 by default) comes in bands of whole rows that
+// stack into the grid: each band is a costmap of its own rows, the last one not truncated.
+TEST_F(MapServicesTest, GetCostmapAnswersALargeGridInBandsOfRows) {
+  ASSERT_NO_FATAL_FAILURE(BuildWallMap());
+  v1::GetCostmapRequest small;
+  small.set_map_id("wall");
+  small.mutable_box_map()->mutable_min_m()->set_x(-20);
+  small.mutable_box_map()->mutable_min_m()->set_y(-20);
+  small.mutable_box_map()->mutable_max_m()->set_x(20);
+  small.mutable_box_map()->mutable_max_m()->set_y(20);
+  small.set_z_min_m(-2);
+  small.set_z_max_m(2);
+  v1::GetCostmapResponse reference;
+  ASSERT_TRUE(GetCostmap(small, &reference).ok());
+  ASSERT_EQ(reference.width(), 200u);
+  ASSERT_EQ(reference.height(), 200u);
+  EXPECT_FALSE(reference.truncated());
+  // The same rows, 6000 columns wide: 1.2 M cells, two bands of at most 2^20.
+  v1::GetCostmapRequest wide = small;
+  wide.mutable_box_map()->mutable_min_m()->set_x(-600);
+  wide.mutable_box_map()->mutable_max_m()->set_x(600);
+  std::string occupancy, dominant;
+  uint32_t rows = 0, bands = 0;
+  while (true) {
+    v1::GetCostmapResponse band;
+    ASSERT_TRUE(GetCostmap(wide, &band).ok());
+    ++bands;
+    ASSERT_EQ(band.width(), 6000u);
+    EXPECT_EQ(band.total_height(), 200u);
+    EXPECT_EQ(band.first_row(), rows);
+    EXPECT_LE(static_cast<size_t>(band.width()) * band.height(), size_t{1} << 20);
+    EXPECT_DOUBLE_EQ(band.origin_map_m().y(), -20.0 + 0.2 * rows);
+    occupancy += band.occupancy();
+    dominant += band.dominant_type();
+    rows += band.height();
+    if (!band.truncated()) break;
+    ASSERT_LT(bands, 10u);
+    wide.set_page_token(band.next_page_token());
+  }
+  EXPECT_EQ(bands, 2u);
+  ASSERT_EQ(rows, 200u);
+  // Columns 2900..3099 of the wide grid are the 200 columns of the reference.
+  for (uint32_t j = 0; j < 200; ++j) {
+    EXPECT_EQ(occupancy.substr(j * 6000 + 2900, 200), reference.occupancy().substr(j * 200, 200)) << "row " << j;
+    EXPECT_EQ(dominant.substr(j * 6000 + 2900, 200), reference.dominant_type().substr(j * 200, 200)) << "row " << j;
+  }
+  // A row wider than the limit cannot be banded: refused, naming the box.
+  v1::GetCostmapRequest too_wide = small;
+  too_wide.mutable_box_map()->mutable_min_m()->set_x(-1e6);
+  too_wide.mutable_box_map()->mutable_max_m()->set_x(1e6);
+  v1::GetCostmapResponse refused;
+  ExpectErrorPrefix(GetCostmap(too_wide, &refused), grpc::StatusCode::INVALID_ARGUMENT, "box_map: a row of");
+}
 
 TEST_F(MapServicesTest, GetCostmapMatchesABruteForceGrid) {
   ASSERT_NO_FATAL_FAILURE(BuildWallMap());
@@ -534,8 +675,9 @@ TEST_F(MapServicesTest, GetCostmapMatchesABruteForceGrid) {
   ExpectError(GetCostmap(request, &response), grpc::StatusCode::INVALID_ARGUMENT, "box_map: required");
   request.mutable_box_map()->mutable_max_m()->set_x(1e6);
   request.mutable_box_map()->mutable_max_m()->set_y(1e6);
+  // A grid that large comes in bands of rows, but not even one row of it fits an answer.
   ExpectErrorPrefix(GetCostmap(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
-                    "box_map: a grid of");
+                    "box_map: a row of");
   request.set_map_id("none");
   ExpectError(GetCostmap(request, &response), grpc::StatusCode::NOT_FOUND, "map_id: unknown map \"none\"");
 }

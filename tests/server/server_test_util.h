@@ -77,6 +77,14 @@ inline mapping::ScanInput InputOf(const readers::LabelledScan& scan) {
 }
 
 // Every known cell of `map` (reflectance filter off), in (z, y, x) order.
+// The order of region answers (map.proto GetRegionResponse.cells): blocks in (z, y, x) order of
+// their keys, cells (or merged cells, `group` = cell >> lod) in (z, y, x) order inside a block.
+inline std::tuple<int32_t, int32_t, int32_t, int32_t, int32_t, int32_t> RegionOrderKey(const mapping::CellIndex& group,
+                                                                                     uint32_t lod) {
+  const int unit_shift = lod >= static_cast<uint32_t>(mapping::kBlockShift) ? 0 : mapping::kBlockShift - static_cast<int>(lod);
+  return {group.z >> unit_shift, group.y >> unit_shift, group.x >> unit_shift, group.z, group.y, group.x};
+}
+
 inline std::vector<mapping::CellReading> AllCells(const mapping::MultiClassMap& map) {
   mapping::RegionFilter everything;
   everything.min_reflectance = 0.f;
@@ -84,9 +92,8 @@ inline std::vector<mapping::CellReading> AllCells(const mapping::MultiClassMap& 
   std::vector<mapping::CellReading> cells = map.ReadRegion(
       Eigen::AlignedBox3d(Eigen::Vector3d::Constant(-big), Eigen::Vector3d::Constant(big)),
       everything);
-  std::sort(cells.begin(), cells.end(), [](const auto& a, const auto& b) {
-    return std::tie(a.cell.z, a.cell.y, a.cell.x) < std::tie(b.cell.z, b.cell.y, b.cell.x);
-  });
+  std::sort(cells.begin(), cells.end(),
+            [](const auto& a, const auto& b) { return RegionOrderKey(a.cell, 0) < RegionOrderKey(b.cell, 0); });
   return cells;
 }
 

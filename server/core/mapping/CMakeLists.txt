@@ -8,6 +8,7 @@ mapserver_library(mapserver_mapping SOURCES
   block_codec.cc
   scan_scratch.cc
   multi_class_map.cc
+  region_pages.cc
   baselines.cc
 )
 target_link_libraries(mapserver_mapping PUBLIC mapserver_core Threads::Threads)

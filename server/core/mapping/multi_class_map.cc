@@ -108,58 +108,67 @@ CellIndex MultiClassMap::CellOfPoint(const Eigen::Vector3d& p_map) const {
   return geometry::CellOf(p_map, 1.0 / config_.voxel_size_m);
 }
 
+std::vector<BlockCoord> MultiClassMap::BlocksOverlapping(const CellIndex& lo, const CellIndex& hi) const {
+  const BlockCoord blo = BlockOfCell(lo), bhi = BlockOfCell(hi);
+  std::vector<BlockCoord> out;
+  std::shared_lock lock(blocks_mutex_);
+  const double span = (static_cast<double>(bhi.x) - blo.x + 1) * (static_cast<double>(bhi.y) - blo.y + 1) *
+                      (static_cast<double>(bhi.z) - blo.z + 1);
+  if (span < static_cast<double>(blocks_.size())) {
+    for (int32_t z = blo.z; z <= bhi.z; ++z)
+      for (int32_t y = blo.y; y <= bhi.y; ++y)
+        for (int32_t x = blo.x; x <= bhi.x; ++x) {
+          if (blocks_.count(PackBlockKey({x, y, z})) != 0) out.push_back({x, y, z});
+        }
+  } else {
+    for (const auto& [key, block] : blocks_) {
+      const BlockCoord c = block->coord();
+      if (c.x >= blo.x && c.x <= bhi.x && c.y >= blo.y && c.y <= bhi.y && c.z >= blo.z && c.z <= bhi.z) {
+        out.push_back(c);
+      }
+    }
+  }
+  return out;
+}
+
+void MultiClassMap::ReadBlockCells(const BlockCoord& bc, const CellIndex& lo, const CellIndex& hi,
+                                   const RegionFilter& filter, const std::function<void(const CellReading&)>& f) const {
+  const Block* b = FindBlock(bc);
+  if (b == nullptr) return;
+  const auto passes = [&](const CellEstimate& e) {
+    return e.reflectance >= filter.min_reflectance && ((filter.type_mask >> static_cast<int>(e.most_likely)) & 1u) != 0;
+  };
+  // Every compact (miss-only) cell has the same reflectance and most likely type, whatever its
+  // counts (EstimateCompact; asserted in multi_class_map_test), so one probe decides for all.
+  const bool with_compact = !filter.hits_only && passes(EstimateCompact(CompactCell{}, config_));
+  const CellIndex first = CellOfLocal(bc, 0);
+  const CellIndex last = CellOfLocal(bc, kBlockCells - 1);
+  const bool inside =
+      first.x >= lo.x && first.y >= lo.y && first.z >= lo.z && last.x <= hi.x && last.y <= hi.y && last.z <= hi.z;
+  std::shared_lock lock(b->mutex());
+  b->ForEachCellIf(
+      config_, with_compact,
+      [&](uint32_t local) {
+        if (inside) return true;
+        const CellIndex c = CellOfLocal(bc, local);
+        return c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z;
+      },
+      [&](const RichCell& r) { return RichPassesFilter(r, config_, filter.min_reflectance, filter.type_mask); },
+      [&](uint32_t local, const CellEstimate& e) {
+        if (!passes(e)) return;
+        const CellIndex c = CellOfLocal(bc, local);
+        f({c, CellCenter(c), e});
+      });
+}
+
 std::vector<CellReading> MultiClassMap::ReadRegion(const Eigen::AlignedBox3d& box_map,
                                                    const RegionFilter& filter) const {
   std::vector<CellReading> out;
   if (box_map.isEmpty()) return out;
   const CellIndex lo = CellOfPoint(box_map.min());
   const CellIndex hi = CellOfPoint(box_map.max());
-  const BlockCoord blo = BlockOfCell(lo), bhi = BlockOfCell(hi);
-  std::vector<const Block*> hits;
-  {
-    std::shared_lock lock(blocks_mutex_);
-    const double span = static_cast<double>(bhi.x - blo.x + 1) * (bhi.y - blo.y + 1) * (bhi.z - blo.z + 1);
-    if (span < static_cast<double>(blocks_.size())) {
-      for (int32_t z = blo.z; z <= bhi.z; ++z)
-        for (int32_t y = blo.y; y <= bhi.y; ++y)
-          for (int32_t x = blo.x; x <= bhi.x; ++x) {
-            auto it = blocks_.find(PackBlockKey({x, y, z}));
-            if (it != blocks_.end()) hits.push_back(it->second.get());
-          }
-    } else {
-      for (const auto& [key, block] : blocks_) {
-        const BlockCoord c = block->coord();
-        if (c.x >= blo.x && c.x <= bhi.x && c.y >= blo.y && c.y <= bhi.y && c.z >= blo.z && c.z <= bhi.z)
-          hits.push_back(block.get());
-      }
-    }
-  }
-  const auto passes = [&](const CellEstimate& e) {
-    return e.reflectance >= filter.min_reflectance && ((filter.type_mask >> static_cast<int>(e.most_likely)) & 1u) != 0;
-  };
-  // Every compact (miss-only) cell has the same reflectance and most likely type, whatever its
-  // counts (EstimateCompact; asserted in multi_class_map_test), so one probe decides for all.
-  const bool with_compact = passes(EstimateCompact(CompactCell{}, config_));
-  for (const Block* b : hits) {
-    const BlockCoord bc = b->coord();
-    const CellIndex first = CellOfLocal(bc, 0);
-    const CellIndex last = CellOfLocal(bc, kBlockCells - 1);
-    const bool inside = first.x >= lo.x && first.y >= lo.y && first.z >= lo.z && last.x <= hi.x && last.y <= hi.y &&
-                        last.z <= hi.z;
-    std::shared_lock lock(b->mutex());
-    b->ForEachCellIf(
-        config_, with_compact,
-        [&](uint32_t local) {
-          if (inside) return true;
-          const CellIndex c = CellOfLocal(bc, local);
-          return c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z;
-        },
-        [&](const RichCell& r) { return RichPassesFilter(r, config_, filter.min_reflectance, filter.type_mask); },
-        [&](uint32_t local, const CellEstimate& e) {
-          if (!passes(e)) return;
-          const CellIndex c = CellOfLocal(bc, local);
-          out.push_back({c, CellCenter(c), e});
-        });
+  for (const BlockCoord& coord : BlocksOverlapping(lo, hi)) {
+    ReadBlockCells(coord, lo, hi, filter, [&](const CellReading& r) { out.push_back(r); });
   }
   return out;
 }

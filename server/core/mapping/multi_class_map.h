@@ -48,6 +48,10 @@ struct RegionFilter {
   float min_reflectance = 0.5f;
   // Bit i set: keep cells whose most likely type is DynamicType(i).
   uint8_t type_mask = 0b111;
+  // Only cells with hit evidence since their last break point (rich cells): a cell that rays
+  // only passed through has no dynamic type to speak of, whatever its (uniform) histogram's
+  // most likely entry is. Set whenever a caller filters by type.
+  bool hits_only = false;
 };
 
 struct MapStats {
@@ -94,6 +98,13 @@ class MultiClassMap {
   // Known cells inside `box_map` passing `filter`, in block order.
   std::vector<CellReading> ReadRegion(const Eigen::AlignedBox3d& box_map,
                                       const RegionFilter& filter) const;
+  // The coordinates of the allocated blocks that hold cells of [lo, hi] (both included), in
+  // unspecified order.
+  std::vector<BlockCoord> BlocksOverlapping(const CellIndex& lo, const CellIndex& hi) const;
+  // Calls f(reading) for the known cells of block `coord` inside [lo, hi] passing `filter`, in
+  // the block's (z, y, x) order, under the block's shared lock (f must not call into the map).
+  void ReadBlockCells(const BlockCoord& coord, const CellIndex& lo, const CellIndex& hi, const RegionFilter& filter,
+                      const std::function<void(const CellReading&)>& f) const;
   std::optional<CellEstimate> ReadCell(const CellIndex& cell) const;
   // Calls f(block) for every block under the block's shared lock, in unspecified order.
   void ForEachBlock(const std::function<void(const Block&)>& f) const;

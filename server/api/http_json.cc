@@ -1,0 +1,139 @@
+#include "server/api/http_json.h"
+
+#include <cmath>
+#include <vector>
+
+namespace mapserver::api {
+
+using nlohmann::json;
+
+int HttpStatusOf(StatusCode code) {
+  switch (code) {
+    case StatusCode::kOk: return 200;
+    case StatusCode::kInvalidArgument: return 400;
+    case StatusCode::kFailedPrecondition: return 400;
+    case StatusCode::kNotFound: return 404;
+    case StatusCode::kUnauthenticated: return 401;
+    case StatusCode::kPermissionDenied: return 403;
+    case StatusCode::kAlreadyExists: return 409;
+    case StatusCode::kResourceExhausted: return 429;
+    case StatusCode::kOutOfRange: return 416;
+    case StatusCode::kUnavailable: return 503;
+    default: return 500;
+  }
+}
+
+std::string JsonText(const json& value) { return value.dump(-1, ' ', false, json::error_handler_t::replace); }
+
+http::Response JsonResponse(const json& body, int status) {
+  http::Response response;
+  response.status = status;
+  response.content_type = kJsonType;
+  response.body = JsonText(body);
+  return response;
+}
+
+std::string ErrorJsonText(const Status& status) {
+  return JsonText({{"error", {{"code", StatusCodeName(status.code())}, {"message", status.message()}}}});
+}
+
+http::Response ErrorResponse(const Status& status) {
+  http::Response response;
+  response.status = HttpStatusOf(status.code());
+  response.content_type = kJsonType;
+  response.body = ErrorJsonText(status);
+  if (status.code() == StatusCode::kUnauthenticated) response.SetHeader("WWW-Authenticate", "Bearer");
+  return response;
+}
+
+json ToJson(const v1::MapInfo& info) {
+  json out = {
+      {"map_id", info.map_id()},
+      {"has_origin", info.has_origin()},
+      {"origin", nullptr},
+      {"voxel_size_m", info.voxel_size_m()},
+      {"max_range_m", info.max_range_m()},
+      {"block_size_cells", info.block_size_cells()},
+      {"has_road_network", info.has_road_network()},
+      {"map_version", info.map_version()},
+      {"created_timestamp_s", info.created_timestamp_s()},
+      {"ray_tracing", info.ray_tracing()},
+  };
+  if (info.has_origin()) {
+    out["origin"] = {{"lat_deg", info.origin().lat_deg()}, {"lon_deg", info.origin().lon_deg()},
+                     {"alt_m", info.origin().alt_m()}};
+  }
+  return out;
+}
+
+json ToJson(const PackedCell& cell) {
+  // Floats widen exactly to double; a reader that narrows back gets the same float.
+  return {
+      {"center_m", {static_cast<double>(cell.center_x_m), static_cast<double>(cell.center_y_m),
+                    static_cast<double>(cell.center_z_m)}},
+      {"reflectance", static_cast<double>(cell.reflectance)},
+      {"p_static", static_cast<double>(cell.p_static)},
+      {"p_movable", static_cast<double>(cell.p_movable)},
+      {"p_moving", static_cast<double>(cell.p_moving)},
+      {"last_break_scan", cell.last_break_scan},
+  };
+}
+
+StatusOr<json> CellsToJson(const v1::PackedCells& packed) {
+  auto cells = DecodePackedCells(packed.data(), packed.count());
+  if (!cells.ok()) return cells.status();
+  json out = json::array();
+  for (const PackedCell& cell : *cells) out.push_back(ToJson(cell));
+  return out;
+}
+
+json ToJson(const v1::Transform& t) {
+  return {
+      {"translation_m", {t.translation_m().x(), t.translation_m().y(), t.translation_m().z()}},
+      {"rotation_wxyz", {t.rotation().w(), t.rotation().x(), t.rotation().y(), t.rotation().z()}},
+  };
+}
+
+namespace {
+
+// Heading (rotation about z) of a transform message [rad].
+double YawOf(const v1::Transform& t) {
+  const auto& q = t.rotation();
+  return std::atan2(2.0 * (q.w() * q.z() + q.x() * q.y()), 1.0 - 2.0 * (q.y() * q.y() + q.z() * q.z()));
+}
+
+}  // namespace
+
+json ToJson(const v1::PoseEstimate& pose) {
+  json out = {
+      {"robot_id", pose.robot_id()},
+      {"map_id", pose.map_id()},
+      {"timestamp_s", pose.timestamp_s()},
+      {"seq", pose.seq()},
+      {"t_map_base", ToJson(pose.t_map_base())},
+      {"t_map_sensor", ToJson(pose.t_map_sensor())},
+      {"covariance_x_y_yaw",
+       json(std::vector<double>(pose.covariance_x_y_yaw().begin(), pose.covariance_x_y_yaw().end()))},
+      {"source", v1::PoseSource_Name(pose.source())},
+      {"converged", pose.converged()},
+      // Flat planar fields for viewers: the base's position and heading in the map frame.
+      {"x", pose.t_map_base().translation_m().x()},
+      {"y", pose.t_map_base().translation_m().y()},
+      {"z", pose.t_map_base().translation_m().z()},
+      {"yaw_rad", YawOf(pose.t_map_base())},
+  };
+  if (pose.has_base_geodetic()) {
+    out["base_geodetic"] = {{"lat_deg", pose.base_geodetic().lat_deg()},
+                            {"lon_deg", pose.base_geodetic().lon_deg()},
+                            {"alt_m", pose.base_geodetic().alt_m()}};
+  }
+  return out;
+}
+
+std::string SseEvent(const char* event, const std::string& data, std::optional<uint64_t> id) {
+  std::string out = std::string("event: ") + event + "\n";
+  if (id) out += "id: " + std::to_string(*id) + "\n";
+  return out + "data: " + data + "\n\n";
+}
+
+}  // namespace mapserver::api
