@@ -1,21 +1,26 @@
 #include "proto/convert.h"
 #include "client/ingest_session.h"
 
+#include <grpcpp/channel.h>
 #include <grpcpp/client_context.h>
 
 #include <algorithm>
 #include <bit>
 #include <chrono>
-#include <cstring>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <condition_variable>
 #include <deque>
+#include <limits>
 #include <mutex>
+#include <random>
 #include <thread>
 #include <utility>
 
 #include "client/grpc_status.h"
 #include "client/map_client_impl.h"
+#include "client/reconnect_backoff.h"
 
 namespace mapserver {
 namespace {
@@ -80,12 +85,29 @@ std::shared_ptr<const v1::IngestRequest> EncodeFrame(const IngestFrame& frame) {
   return request;
 }
 
-// Failures after which the same request may succeed on a new stream. Everything else (bad
-// token, unknown robot, protocol errors, too large messages) would fail again.
+// Failures after which the same request may succeed on a new stream: the server went away
+// (UNAVAILABLE, or CANCELLED when it cancelled our call while shutting down), stalled, or broke
+// in transit. Everything else (bad token, unknown robot or map, protocol errors, lost frames,
+// too large messages) would fail again, so the session ends at once.
 bool IsRetryable(StatusCode code) {
   return code == StatusCode::kUnavailable || code == StatusCode::kAborted ||
          code == StatusCode::kDeadlineExceeded || code == StatusCode::kInternal ||
-         code == StatusCode::kUnknown;
+         code == StatusCode::kUnknown || code == StatusCode::kCancelled;
+}
+
+ReconnectPolicy PolicyOf(const IngestOptions& options) {
+  ReconnectPolicy policy;
+  policy.first_delay_s = options.reconnect_delay_s;
+  policy.max_delay_s = options.reconnect_max_delay_s;
+  policy.jitter = options.reconnect_jitter;
+  policy.total_s = options.reconnect_total_s;
+  return policy;
+}
+
+std::string FormatSeconds(double seconds) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%.1f", seconds);
+  return text;
 }
 
 struct PendingFrame {
@@ -109,7 +131,6 @@ struct IngestSession::State {
   Status failed;                 // set when the session gave up; every later call returns it
 
   uint64_t last_durable_at_open = 0;
-  uint32_t max_points_per_frame = 0;
   uint64_t last_seq_sent = 0;
 
   mutable std::mutex mutex;
@@ -118,6 +139,11 @@ struct IngestSession::State {
   std::deque<PendingFrame> unacked;  // in seq order
   bool accepted = false;
   uint64_t accepted_last_durable = 0;
+  // From the latest SessionAccepted.
+  uint32_t max_points_per_frame = 0;
+  uint64_t max_message_bytes = 0;
+  double max_frames_per_s = 0.0;
+  std::optional<Geodetic> map_origin;
   bool stream_ended = false;  // the reader saw the end of the stream
   Clock::time_point last_ack_time = Clock::now();
   IngestProgress progress;
@@ -140,9 +166,17 @@ struct IngestSession::State {
       }
       std::lock_guard lock(mutex);
       if (response.has_session_accepted()) {
+        const v1::SessionAccepted& session = response.session_accepted();
         accepted = true;
-        accepted_last_durable = response.session_accepted().last_durable_seq();
-        max_points_per_frame = response.session_accepted().max_points_per_frame();
+        accepted_last_durable = session.last_durable_seq();
+        max_points_per_frame = session.max_points_per_frame();
+        max_message_bytes = session.max_message_bytes();
+        max_frames_per_s = session.max_frames_per_s();
+        map_origin.reset();
+        if (session.has_map_origin()) {
+          map_origin = Geodetic{session.map_origin().lat_deg(), session.map_origin().lon_deg(),
+                                session.map_origin().alt_m()};
+        }
       } else if (response.has_ack()) {
         HandleAckLocked(response.ack());
       }
@@ -177,6 +211,10 @@ struct IngestSession::State {
   // Opens a new stream and waits for SessionAccepted; then drops the kept frames it covers
   // and resends the others.
   Status StartStream(bool resume) {
+    // A channel whose connection failed may, depending on the gRPC version, wait out its own
+    // backoff (1 s growing to 2 minutes) before it connects again and fail calls meanwhile; the
+    // session's backoff is what decides when to try (a no-op while connected).
+    grpc::experimental::ChannelResetConnectionBackoff(client->channel.get());
     context = std::make_unique<grpc::ClientContext>();
     client->AddToken(context.get());
     stream = client->ingest->Ingest(context.get());
@@ -268,9 +306,19 @@ struct IngestSession::State {
       cause = UnavailableError("ingest: no ack for " + std::to_string(options.ack_timeout_s) +
                                " s or the stream failed");
     }
-    if (!IsRetryable(cause.code()) || options.max_reconnects <= 0) return cause;
-    for (int attempt = 1; attempt <= options.max_reconnects; ++attempt) {
-      std::this_thread::sleep_for(Seconds(options.reconnect_delay_s * attempt));
+    const int max_attempts = options.max_reconnects.value_or(std::numeric_limits<int>::max());
+    if (!IsRetryable(cause.code()) || max_attempts <= 0 || options.reconnect_total_s <= 0.0) {
+      return cause;
+    }
+    const Clock::time_point broke_at = Clock::now();
+    const auto since_break_s = [&] {
+      return std::chrono::duration<double>(Clock::now() - broke_at).count();
+    };
+    ReconnectBackoff backoff(PolicyOf(options), std::random_device{}());
+    while (backoff.attempts() < max_attempts) {
+      const std::optional<double> delay_s = backoff.NextDelayS(since_break_s());
+      if (!delay_s) break;
+      std::this_thread::sleep_for(Seconds(*delay_s));
       Status started = StartStream(/*resume=*/true);
       if (started.ok()) {
         std::lock_guard lock(mutex);
@@ -280,8 +328,10 @@ struct IngestSession::State {
       if (!IsRetryable(started.code())) return started;
       cause = started;
     }
-    return {cause.code(), "ingest: gave up after " + std::to_string(options.max_reconnects) +
-                              " reconnect attempts; last error: " + cause.message()};
+    return {cause.code(), "ingest: gave up after " + std::to_string(backoff.attempts()) +
+                              " reconnect attempts in " + FormatSeconds(since_break_s()) +
+                              " s (reconnect_total_s " + FormatSeconds(options.reconnect_total_s) +
+                              "); last error: " + cause.message()};
   }
 
   Status RejectionErrorLocked() const {
@@ -293,8 +343,9 @@ struct IngestSession::State {
 
   // Waits until `ready` holds, the stream ended, or no ack came for ack_timeout_s. Returns
   // OK when ready; recovers (reconnect + resend) otherwise and tells the caller to wait again
-  // through `retry`.
-  Status WaitFor(const std::function<bool()>& ready, Clock::time_point deadline, bool* retry) {
+  // through `retry`. The time spent reconnecting (bounded by reconnect_total_s) moves
+  // `*deadline` on: it bounds the wait for acks of a live server, not an outage.
+  Status WaitFor(const std::function<bool()>& ready, Clock::time_point* deadline, bool* retry) {
     *retry = false;
     std::unique_lock lock(mutex);
     while (true) {
@@ -302,16 +353,19 @@ struct IngestSession::State {
       if (ready()) return Status::Ok();
       const Clock::time_point stall_at = last_ack_time + Seconds(options.ack_timeout_s);
       if (stream_ended || Clock::now() >= stall_at) break;
-      if (Clock::now() >= deadline) {
+      if (Clock::now() >= *deadline) {
         return {StatusCode::kDeadlineExceeded,
                 "ingest: " + std::to_string(unacked.size()) + " frames unacknowledged (first seq " +
                     std::to_string(unacked.empty() ? 0 : unacked.front().seq) + ")"};
       }
-      changed.wait_until(lock, std::min(stall_at, deadline));
+      changed.wait_until(lock, std::min(stall_at, *deadline));
     }
     lock.unlock();
     *retry = true;
-    return Recover();
+    const Clock::time_point recovering_since = Clock::now();
+    Status recovered = Recover();
+    if (*deadline != Clock::time_point::max()) *deadline += Clock::now() - recovering_since;
+    return recovered;
   }
 };
 
@@ -333,9 +387,10 @@ StatusOr<std::unique_ptr<IngestSession>> IngestSession::Open(const MapClient& cl
       options.ack_timeout_s > 1e6) {
     return InvalidArgumentError("ack_timeout_s: expected a number in (0, 1e6]");
   }
-  if (!std::isfinite(options.reconnect_delay_s) || options.reconnect_delay_s < 0.0 ||
-      options.reconnect_delay_s > 3600.0) {
-    return InvalidArgumentError("reconnect_delay_s: expected a number in [0, 3600]");
+  MAPSERVER_RETURN_IF_ERROR(ValidateReconnectPolicy(PolicyOf(options)));
+  if (options.max_reconnects && *options.max_reconnects < 0) {
+    return InvalidArgumentError("max_reconnects: expected a number >= 0 (or unset), got " +
+                                std::to_string(*options.max_reconnects));
   }
   auto state = std::make_unique<State>();
   state->client = client.impl_.get();
@@ -354,6 +409,21 @@ uint64_t IngestSession::last_durable_seq_at_open() const { return state_->last_d
 uint32_t IngestSession::max_points_per_frame() const {
   std::lock_guard lock(state_->mutex);
   return state_->max_points_per_frame;
+}
+
+uint64_t IngestSession::max_message_bytes() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->max_message_bytes;
+}
+
+double IngestSession::max_frames_per_s() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->max_frames_per_s;
+}
+
+std::optional<Geodetic> IngestSession::map_origin() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->map_origin;
 }
 
 Status IngestSession::Send(IngestFrame frame) {
@@ -380,11 +450,20 @@ Status IngestSession::Send(IngestFrame frame) {
   }
   PendingFrame pending{frame.seq, static_cast<uint32_t>(frame.scan.points_sensor.size()),
                        EncodeFrame(frame)};
-  const Clock::time_point no_deadline = Clock::time_point::max();
+  // The server would end the whole stream, and the session with it, with RESOURCE_EXHAUSTED:
+  // refuse this one frame instead, naming the sizes.
+  const uint64_t max_bytes = max_message_bytes();
+  if (max_bytes > 0 && pending.request->ByteSizeLong() > max_bytes) {
+    return InvalidArgumentError("frame seq " + std::to_string(frame.seq) + ": " +
+                                std::to_string(pending.request->ByteSizeLong()) +
+                                " bytes encoded, the server reads at most " +
+                                std::to_string(max_bytes) + " (max_message_bytes)");
+  }
+  Clock::time_point no_deadline = Clock::time_point::max();
   bool retry = true;
   while (retry) {
     MAPSERVER_RETURN_IF_ERROR(s.WaitFor(
-        [&] { return s.unacked.size() < s.options.max_in_flight; }, no_deadline, &retry));
+        [&] { return s.unacked.size() < s.options.max_in_flight; }, &no_deadline, &retry));
   }
   {
     std::lock_guard lock(s.mutex);
@@ -404,10 +483,10 @@ Status IngestSession::Finish(double timeout_s) {
   State& s = *state_;
   if (s.finished) return FailedPreconditionError("ingest: Finish called twice");
   if (!s.failed.ok()) return s.failed;
-  const Clock::time_point deadline = Clock::now() + Seconds(std::clamp(timeout_s, 0.0, 1e6));
+  Clock::time_point deadline = Clock::now() + Seconds(std::clamp(timeout_s, 0.0, 1e6));
   bool retry = true;
   while (retry) {
-    MAPSERVER_RETURN_IF_ERROR(s.WaitFor([&] { return s.unacked.empty(); }, deadline, &retry));
+    MAPSERVER_RETURN_IF_ERROR(s.WaitFor([&] { return s.unacked.empty(); }, &deadline, &retry));
   }
   s.finished = true;
   s.stream->WritesDone();

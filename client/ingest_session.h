@@ -6,6 +6,11 @@
 //   when the stream breaks (UNAVAILABLE and the like) the session reconnects with
 //   SessionStart.resume = true, drops the kept frames up to SessionAccepted.last_durable_seq and
 //   resends only those after it, so the server never gets a durable frame twice.
+// - Reconnecting outlasts a server restart: attempts back off exponentially (with jitter, capped)
+//   and go on for `reconnect_total_s` (default 5 minutes) after the break; an error that would
+//   come again on a new stream (UNAUTHENTICATED, PERMISSION_DENIED, NOT_FOUND, INVALID_ARGUMENT,
+//   DATA_LOSS, FAILED_PRECONDITION, RESOURCE_EXHAUSTED, ...) ends the session at once. Open()
+//   itself does not retry: a robot that starts while its server is down sees UNAVAILABLE.
 // - Rejections: a rejecting Ack is recorded; with `stop_on_rejection` the next Send() or Finish()
 //   returns FAILED_PRECONDITION naming the frame and the server's reason.
 //
@@ -51,10 +56,19 @@ struct IngestOptions {
   bool resume = false;
   // Most frames sent and not yet acknowledged; >= 1.
   uint32_t max_in_flight = 8;
-  // Reconnect attempts after one stream failure before giving up; 0 disables reconnecting.
-  int max_reconnects = 5;
-  // Wait before reconnect attempt k is k * reconnect_delay_s [s].
+  // Reconnecting after the stream broke (see the top of the file): attempt k waits
+  // min(reconnect_delay_s * 2^(k-1), reconnect_max_delay_s), scaled by a random factor in
+  // [1 - reconnect_jitter, 1 + reconnect_jitter]; no attempt starts later than reconnect_total_s
+  // after the break (the last one is moved up to it), then the session gives up with the last
+  // attempt's error. reconnect_total_s = 0 disables reconnecting. Ranges: delays [0, 3600] s
+  // (max >= first), jitter [0, 0.5], total [0, 1e6] s.
+  double reconnect_total_s = 300.0;
   double reconnect_delay_s = 0.2;
+  double reconnect_max_delay_s = 10.0;
+  double reconnect_jitter = 0.1;
+  // Optional cap on the attempts after one break (0 disables reconnecting, like
+  // reconnect_total_s = 0); unset: only reconnect_total_s bounds them.
+  std::optional<int> max_reconnects;
   // A stream on which frames wait and no ack came for this long is treated as broken [s].
   double ack_timeout_s = 60.0;
   bool stop_on_rejection = true;
@@ -99,18 +113,29 @@ class IngestSession {
 
   // SessionAccepted of the first stream: frames up to this seq are already durable.
   uint64_t last_durable_seq_at_open() const;
+  // The server's limits and the map's origin, from the latest SessionAccepted (a reconnect may
+  // bring new ones, e.g. the origin a map without one took from a GNSS fix meanwhile).
   uint32_t max_points_per_frame() const;
+  // The largest IngestRequest the server reads [bytes]; 0 when the server does not say (an older
+  // server). Send() refuses larger frames before sending them.
+  uint64_t max_message_bytes() const;
+  // Frames per second the server reads from one stream; 0 when the server does not say.
+  double max_frames_per_s() const;
+  // The map's geodetic origin: the map frame is ENU there (common.proto, map_frame.h). nullopt
+  // while the map has none (it then takes the first GNSS fix it receives).
+  std::optional<Geodetic> map_origin() const;
 
   // Sends one frame, blocking while max_in_flight frames are unacknowledged, reconnecting when
   // the stream broke. A frame with seq <= last_durable_seq_at_open() is skipped (OK).
-  // Errors: INVALID_ARGUMENT for a seq not above the previous one or too many points;
-  // FAILED_PRECONDITION after a rejection (stop_on_rejection); the stream's error when it broke
-  // for good (e.g. UNAVAILABLE after max_reconnects attempts).
+  // Errors: INVALID_ARGUMENT for a seq not above the previous one, too many points or a frame
+  // larger than max_message_bytes(); FAILED_PRECONDITION after a rejection (stop_on_rejection);
+  // the stream's error when it broke for good (e.g. UNAVAILABLE when no reconnect succeeded
+  // within reconnect_total_s).
   Status Send(IngestFrame frame);
 
-  // Waits until every sent frame is acknowledged (reconnecting as needed) at most `timeout_s`,
-  // then closes the stream. Errors: those of Send; DEADLINE_EXCEEDED naming the frames still
-  // unacknowledged.
+  // Waits until every sent frame is acknowledged (reconnecting as needed) at most `timeout_s`
+  // (time spent reconnecting, itself bounded by reconnect_total_s, does not count), then closes
+  // the stream. Errors: those of Send; DEADLINE_EXCEEDED naming the frames still unacknowledged.
   Status Finish(double timeout_s = 60.0);
 
   IngestProgress progress() const;

@@ -146,7 +146,10 @@ struct ReplayArgs {
   size_t count = std::numeric_limits<size_t>::max();
   bool resume = false;
   uint32_t window = 8;
-  int max_reconnects = 5;
+  // IngestOptions::reconnect_total_s: long enough to outlast server restarts (~6 s) and short
+  // outages; a robot that has to wait longer keeps its frames and runs the replay again.
+  double reconnect_for_s = 300.0;
+  std::optional<int> max_reconnects;
   bool quiet = false;
 };
 
@@ -212,6 +215,7 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   options.map_id = args.map_id;
   options.resume = args.resume;
   options.max_in_flight = args.window;
+  options.reconnect_total_s = args.reconnect_for_s;
   options.max_reconnects = args.max_reconnects;
   auto session = mapserver::IngestSession::Open(*client, options);
   if (!session.ok()) return Fail("replay", session.status());
@@ -221,12 +225,19 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
                  static_cast<unsigned long long>((*session)->last_durable_seq_at_open()));
   }
 
-  ProgressBar bar(!args.quiet);
   mapserver::ReplayOptions replay;
   replay.first = args.first;
   replay.count = args.count;
   replay.rate = args.rate;
   replay.continue_sequence = args.resume;
+  // Which frame the poses go in is part of the result (a map built in another frame than the
+  // API's ENU one does not line up with roads or lat/lon), so it is printed even with --quiet.
+  auto map_frame = mapserver::ChooseReplayMapFrame(**source, **session, replay);
+  if (!map_frame.ok()) return Fail("replay", map_frame.status());
+  std::printf("map frame: %s\n", map_frame->description.c_str());
+  std::fflush(stdout);
+
+  ProgressBar bar(!args.quiet);
   replay.on_progress = [&bar](const mapserver::IngestProgress& progress, size_t total) {
     bar.Update(progress, total, false);
   };
@@ -282,7 +293,8 @@ int RunRegion(const GlobalOptions& global, const RegionArgs& args) {
   query.max_cells = args.max_cells;
   auto client = Connect(global);
   if (!client.ok()) return Fail("region", client.status());
-  auto region = client->GetRegion(query);
+  // 0: every cell of the box, page by page (each answer is bounded by the server's limit).
+  auto region = args.max_cells == 0 ? client->GetWholeRegion(query) : client->GetRegion(query);
   if (!region.ok()) return Fail("region", region.status());
   if (!args.ply.empty()) {
     const Status written = mapserver::mapctl::WriteRegionPly(*region, args.ply);
@@ -486,10 +498,19 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
   replay->add_option("--window", args->window, "Most frames in flight (unacknowledged)")
       ->check(CLI::Range(1, 1024))
       ->capture_default_str();
-  replay->add_option("--max-reconnects", args->max_reconnects,
-                     "Reconnect attempts after the stream breaks")
-      ->check(CLI::Range(0, 1000))
+  replay
+      ->add_option("--reconnect-for", args->reconnect_for_s,
+                   "When the stream breaks (e.g. the server restarts), keep reconnecting for this "
+                   "many seconds, waiting 0.2 s and then twice as long each time up to 10 s; the "
+                   "frames not yet acknowledged are kept and resent. 0 disables reconnecting")
+      ->type_name("SECONDS")
+      ->check(CLI::Range(0.0, 1e6))
       ->capture_default_str();
+  replay
+      ->add_option("--max-reconnects", args->max_reconnects,
+                   "Also stop after this many reconnect attempts per break (0 disables "
+                   "reconnecting); default: no cap, --reconnect-for bounds them")
+      ->check(CLI::Range(0, 1000000));
   replay->add_flag("--quiet", args->quiet, "No progress bar on stderr");
   return replay;
 }
@@ -535,7 +556,8 @@ int Run(int argc, char** argv) {
       ->check(CLI::Range(0, 8));
   region->add_option("--min-reflectance", region_args.min_reflectance, "Only cells at least this")
       ->check(CLI::Range(0.0, 1.0));
-  region->add_option("--max-cells", region_args.max_cells, "At most this many cells (0: server)");
+  region->add_option("--max-cells", region_args.max_cells,
+                    "At most this many cells, in one answer (0: every cell, fetched page by page)");
   region->add_flag("--json", region_args.json, "Print the cells as JSON on stdout");
   region->add_option("--ply", region_args.ply, "Write the cells as binary PLY")->type_name("FILE");
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <thread>
@@ -22,6 +23,11 @@ namespace fs = std::filesystem;
 
 // Seconds between frames where a source has no time stamps (KITTI records at 10 Hz).
 constexpr double kDefaultFramePeriodS = 0.1;
+
+// What a KITTI odometry replay's provided poses are: no GNSS, so not the map's ENU frame.
+constexpr const char* kOdometryFrameNote =
+    "poses in the sequence's own frame (the Velodyne at its first frame, from the camera-0 "
+    "poses.txt), not ENU (no GNSS)";
 
 Status OutOfRange(size_t index, size_t size) {
   return OutOfRangeError("frame " + std::to_string(index) + ": the source has " +
@@ -47,44 +53,107 @@ std::vector<std::string> ListFiles(const std::string& dir,
   return files;
 }
 
+// The GNSS/INS pose of one OXTS record: OXTS angles are those of the IMU in the local ENU frame
+// (yaw 0 = east, counter-clockwise), as InsPose expects.
+InsPose InsPoseOf(const readers::OxtsRecord& r) {
+  return {{r.lat_deg, r.lon_deg, r.alt_m}, r.roll_rad, r.pitch_rad, r.yaw_rad};
+}
+
 class TrackingSource : public ReplaySource {
  public:
+  // Errors: those of EnuMapFrame::AtOrigin for a bad first fix.
+  static StatusOr<std::unique_ptr<ReplaySource>> Create(readers::KittiTrackingSequence sequence,
+                                                        bool provided) {
+    std::unique_ptr<TrackingSource> source(new TrackingSource(std::move(sequence), provided));
+    if (source->size() > 0) {
+      const std::optional<Geodetic> first_fix = source->FixOf(0);
+      if (!first_fix) return source->MissingOxts(0);
+      StatusOr<EnuMapFrame> frame = EnuMapFrame::AtOrigin(*first_fix, "oxts.position");
+      if (!frame.ok()) return frame.status();
+      source->default_map_frame_ = std::move(*frame);
+    }
+    return std::unique_ptr<ReplaySource>(std::move(source));
+  }
+
+  size_t size() const override { return sequence_.scan_frames.size(); }
+
+  ReplayPoseFrame pose_frame() const override {
+    return provided_ ? ReplayPoseFrame::kMapEnu : ReplayPoseFrame::kNone;
+  }
+
+  std::optional<Geodetic> FixOf(size_t index) const override {
+    const readers::OxtsRecord* record = OxtsOf(index);
+    if (record == nullptr) return std::nullopt;
+    return Geodetic{record->lat_deg, record->lon_deg, record->alt_m};
+  }
+
+  StatusOr<ReplayFrame> ReadInMap(size_t index, const EnuMapFrame* map_frame) const override {
+    if (index >= size()) return OutOfRange(index, size());
+    const readers::OxtsRecord* oxts = OxtsOf(index);
+    if (oxts == nullptr) return MissingOxts(index);
+    const int frame = sequence_.scan_frames[index];
+    const std::string field = "frame " + std::to_string(frame) + " oxts";
+    if (!std::isfinite(oxts->pos_accuracy_m) || oxts->pos_accuracy_m <= 0.0) {
+      // The fix goes out as ScanFrame.gnss, whose horizontal_stddev_m must be > 0; an unknown
+      // accuracy is not replaced by a guess.
+      return InvalidArgumentError(field + ".pos_accuracy: expected a finite number > 0 (sent as "
+                                  "gnss.horizontal_stddev_m), got " +
+                                  std::to_string(oxts->pos_accuracy_m));
+    }
+    ReplayFrame out;
+    if (provided_) {
+      const EnuMapFrame* map = map_frame != nullptr ? map_frame : &*default_map_frame_;
+      StatusOr<Transform3d> T_map_imu = map->T_map_base(InsPoseOf(*oxts), field);
+      if (!T_map_imu.ok()) return T_map_imu.status();
+      // The same T_imu_velo as T_base_sensor, so that the server's T_map_base
+      // (T_map_sensor · inv(T_base_sensor)) is T_map_imu and its base_geodetic the fix.
+      out.T_map_sensor = *T_map_imu * T_imu_velo_;
+    }
+    StatusOr<Scan> scan = sequence_.ReadScan(frame);
+    if (!scan.ok()) return scan.status();
+    out.scan = std::move(*scan);
+    out.T_odom_base = T_imu0_imu_[static_cast<size_t>(frame)];
+    out.T_base_sensor = T_imu_velo_;
+    out.gnss = GnssFix{{oxts->lat_deg, oxts->lon_deg, oxts->alt_m}, oxts->pos_accuracy_m};
+    return out;
+  }
+
+  std::string Describe() const override {
+    return "KITTI tracking sequence " + sequence_.sequence + " (" + std::to_string(size()) +
+           " scans), " +
+           (provided_ ? "poses provided (OXTS, converted into the map's ENU frame)"
+                      : "odometry only (OXTS)") +
+           ", GNSS fixes (OXTS)";
+  }
+
+ private:
   TrackingSource(readers::KittiTrackingSequence sequence, bool provided)
       : sequence_(std::move(sequence)), provided_(provided) {
     T_imu0_imu_ = readers::OxtsToPoses(sequence_.oxts).T_imu0_imu;
     T_imu_velo_ = sequence_.calib.T_velo_imu->inverse();
   }
 
-  size_t size() const override { return sequence_.scan_frames.size(); }
+  // The OXTS record of position `index`, or null (out of range, or the drive has no record for
+  // the scan's frame).
+  const readers::OxtsRecord* OxtsOf(size_t index) const {
+    if (index >= size()) return nullptr;
+    const auto pose_index = static_cast<size_t>(sequence_.scan_frames[index]);
+    if (pose_index >= sequence_.oxts.size() || pose_index >= T_imu0_imu_.size()) return nullptr;
+    return &sequence_.oxts[pose_index];
+  }
 
-  StatusOr<ReplayFrame> Read(size_t index) const override {
-    if (index >= size()) return OutOfRange(index, size());
+  Status MissingOxts(size_t index) const {
     const int frame = sequence_.scan_frames[index];
-    const auto pose_index = static_cast<size_t>(frame);
-    if (pose_index >= T_imu0_imu_.size()) {
-      return NotFoundError(sequence_.ScanPath(frame) + ": no OXTS record for frame " +
-                           std::to_string(frame));
-    }
-    StatusOr<Scan> scan = sequence_.ReadScan(frame);
-    if (!scan.ok()) return scan.status();
-    ReplayFrame out;
-    out.scan = std::move(*scan);
-    out.T_odom_base = T_imu0_imu_[pose_index];
-    out.T_base_sensor = T_imu_velo_;
-    if (provided_) out.T_map_sensor = sequence_.T_world_velo[pose_index];
-    return out;
+    return NotFoundError(sequence_.ScanPath(frame) + ": no OXTS record for frame " +
+                         std::to_string(frame));
   }
 
-  std::string Describe() const override {
-    return "KITTI tracking sequence " + sequence_.sequence + " (" + std::to_string(size()) +
-           " scans), " + (provided_ ? "poses provided (OXTS)" : "odometry only (OXTS)");
-  }
-
- private:
   readers::KittiTrackingSequence sequence_;
   bool provided_;
   std::vector<Transform3d> T_imu0_imu_;
   Transform3d T_imu_velo_;
+  // ENU at the fix of position 0: Read()'s frame when no map frame is given.
+  std::optional<EnuMapFrame> default_map_frame_;
 };
 
 class VelodyneSource : public ReplaySource {
@@ -99,7 +168,13 @@ class VelodyneSource : public ReplaySource {
 
   size_t size() const override { return files_.size(); }
 
-  StatusOr<ReplayFrame> Read(size_t index) const override {
+  ReplayPoseFrame pose_frame() const override {
+    return provided_ ? ReplayPoseFrame::kSourceFrame : ReplayPoseFrame::kNone;
+  }
+
+  std::optional<Geodetic> FixOf(size_t /*index*/) const override { return std::nullopt; }
+
+  StatusOr<ReplayFrame> ReadInMap(size_t index, const EnuMapFrame* /*map_frame*/) const override {
     if (index >= size()) return OutOfRange(index, size());
     const auto frame = static_cast<size_t>(frames_[index]);
     StatusOr<Scan> scan = readers::ReadKittiVelodyneBin(files_[index]);
@@ -121,7 +196,7 @@ class VelodyneSource : public ReplaySource {
 
   std::string Describe() const override {
     return "KITTI odometry sequence (" + std::to_string(size()) + " velodyne scans), " +
-           (provided_ ? "poses provided (poses.txt)"
+           (provided_ ? "poses provided (poses.txt): " + std::string(kOdometryFrameNote)
                       : (T_velo0_velo_.empty() ? "no poses (identity odometry)"
                                                : "odometry only (poses.txt)"));
   }
@@ -140,7 +215,11 @@ class PcdFolderSource : public ReplaySource {
 
   size_t size() const override { return files_.size(); }
 
-  StatusOr<ReplayFrame> Read(size_t index) const override {
+  ReplayPoseFrame pose_frame() const override { return ReplayPoseFrame::kNone; }
+
+  std::optional<Geodetic> FixOf(size_t /*index*/) const override { return std::nullopt; }
+
+  StatusOr<ReplayFrame> ReadInMap(size_t index, const EnuMapFrame* /*map_frame*/) const override {
     if (index >= size()) return OutOfRange(index, size());
     StatusOr<Scan> scan = readers::ReadPcd(files_[index]);
     if (!scan.ok()) return scan.status();
@@ -236,8 +315,7 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& fold
     StatusOr<readers::KittiTrackingSequence> sequence =
         readers::OpenKittiTrackingSequence(folder, TrackingSequenceName(folder));
     if (!sequence.ok()) return sequence.status();
-    return std::unique_ptr<ReplaySource>(
-        std::make_unique<TrackingSource>(std::move(*sequence), poses != ReplayPoses::kOdometry));
+    return TrackingSource::Create(std::move(*sequence), poses != ReplayPoses::kOdometry);
   }
   if (fs::is_directory(folder + "/velodyne", ec)) return OpenVelodyneFolder(folder, poses);
   std::vector<std::string> pcds = ListFiles(folder, {".pcd", ".pcd.xz"});
@@ -253,8 +331,9 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& fold
                        "oxts*/), a KITTI odometry folder (velodyne/*.bin) or .pcd[.xz] files");
 }
 
-StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session,
-                              const ReplayOptions& options) {
+namespace {
+
+Status CheckSelection(const ReplaySource& source, const ReplayOptions& options) {
   if (!std::isfinite(options.rate) || options.rate < 0.0) {
     return InvalidArgumentError("rate: expected a finite number >= 0, got " +
                                 std::to_string(options.rate));
@@ -264,16 +343,101 @@ StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session
                                 " is beyond the source's " + std::to_string(source.size()) +
                                 " frames");
   }
+  return Status::Ok();
+}
+
+// Frames of the selection and the seq of its first one.
+struct Selection {
+  size_t frames = 0;
+  uint64_t seq_base = 0;
+};
+
+Selection SelectionOf(const ReplaySource& source, const IngestSession& session,
+                      const ReplayOptions& options) {
+  Selection selection;
+  selection.frames = std::min(options.count, source.size() - options.first);
+  selection.seq_base = options.continue_sequence ? uint64_t{1} + options.first
+                                                 : session.last_durable_seq_at_open() + 1;
+  return selection;
+}
+
+// Position in the source of the first frame the replay sends (frames whose seq is already
+// durable are skipped), or nullopt when it sends none.
+std::optional<size_t> FirstSentPosition(const Selection& selection, const IngestSession& session,
+                                        const ReplayOptions& options) {
+  const uint64_t durable = session.last_durable_seq_at_open();
+  const uint64_t skipped = durable >= selection.seq_base ? durable - selection.seq_base + 1 : 0;
+  if (skipped >= selection.frames) return std::nullopt;
+  return options.first + static_cast<size_t>(skipped);
+}
+
+std::string DescribeOrigin(const Geodetic& g) {
+  char text[96];
+  std::snprintf(text, sizeof(text), "(%.7f, %.7f, %.2f m)", g.lat_deg, g.lon_deg, g.alt_m);
+  return text;
+}
+
+}  // namespace
+
+StatusOr<ReplayMapFrame> ChooseReplayMapFrame(const ReplaySource& source,
+                                              const IngestSession& session,
+                                              const ReplayOptions& options) {
+  MAPSERVER_RETURN_IF_ERROR(CheckSelection(source, options));
+  ReplayMapFrame out;
+  switch (source.pose_frame()) {
+    case ReplayPoseFrame::kNone:
+      out.description = "no poses sent: the server localizes or chains odometry";
+      return out;
+    case ReplayPoseFrame::kSourceFrame:
+      out.description = kOdometryFrameNote;
+      return out;
+    case ReplayPoseFrame::kMapEnu:
+      break;
+  }
+  const std::optional<size_t> first_sent =
+      FirstSentPosition(SelectionOf(source, session, options), session, options);
+  if (!first_sent) {
+    out.description = "nothing to send: every frame of the selection is durable already";
+    return out;
+  }
+  const std::optional<Geodetic> first_fix = source.FixOf(*first_sent);
+  if (!first_fix) {
+    return NotFoundError("frame " + std::to_string(*first_sent) + ": the source has no GNSS fix");
+  }
+  const std::optional<Geodetic> map_origin = session.map_origin();
+  StatusOr<EnuMapFrame> enu = SessionMapFrame(session, *first_fix);
+  if (!enu.ok()) return enu.status();
+  // A map whose origin is far from the data would get every pose hundreds of km away: say so
+  // before anything is sent.
+  if (StatusOr<Eigen::Vector3d> p_map = enu->ToMap(*first_fix, "the first frame's GNSS fix");
+      !p_map.ok()) {
+    return p_map.status();
+  }
+  out.origin_from_first_fix = !map_origin.has_value();
+  out.description =
+      map_origin ? "poses in the map's ENU frame at its origin " + DescribeOrigin(*map_origin)
+                 : "the map has no origin yet: poses in the ENU frame at the first sent frame's "
+                   "GNSS fix " +
+                       DescribeOrigin(*first_fix) +
+                       ", which the server takes as the map's origin";
+  out.enu = std::move(*enu);
+  return out;
+}
+
+StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session,
+                              const ReplayOptions& options) {
+  StatusOr<ReplayMapFrame> map_frame = ChooseReplayMapFrame(source, *session, options);
+  if (!map_frame.ok()) return map_frame.status();
   ReplayResult result;
-  result.frames_total = std::min(options.count, source.size() - options.first);
-  const uint64_t seq_base = options.continue_sequence
-                                ? uint64_t{1} + options.first
-                                : session->last_durable_seq_at_open() + 1;
+  result.map_frame = std::move(*map_frame);
+  const Selection selection = SelectionOf(source, *session, options);
+  result.frames_total = selection.frames;
+  const EnuMapFrame* enu = result.map_frame.enu ? &*result.map_frame.enu : nullptr;
   using Clock = std::chrono::steady_clock;
   const Clock::time_point start = Clock::now();
   std::optional<double> first_timestamp_s;
   for (size_t k = 0; k < result.frames_total; ++k) {
-    const uint64_t seq = seq_base + k;
+    const uint64_t seq = selection.seq_base + k;
     if (seq <= session->last_durable_seq_at_open()) {
       // Already durable on the server: Send skips it; do not even read it.
       IngestFrame skipped;
@@ -281,7 +445,7 @@ StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session
       MAPSERVER_RETURN_IF_ERROR(session->Send(std::move(skipped)));
       continue;
     }
-    StatusOr<ReplayFrame> frame = source.Read(options.first + k);
+    StatusOr<ReplayFrame> frame = source.ReadInMap(options.first + k, enu);
     if (!frame.ok()) return frame.status();
     if (options.rate > 0.0) {
       if (!first_timestamp_s) first_timestamp_s = frame->scan.timestamp_s;
@@ -297,6 +461,7 @@ StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session
     out.T_odom_base = frame->T_odom_base;
     out.T_base_sensor = frame->T_base_sensor;
     out.T_map_sensor = frame->T_map_sensor;
+    out.gnss = frame->gnss;
     MAPSERVER_RETURN_IF_ERROR(session->Send(std::move(out)));
     if (options.on_progress) options.on_progress(session->progress(), result.frames_total);
   }

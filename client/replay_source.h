@@ -2,12 +2,16 @@
 //
 // Sources (recognised by their layout):
 // - KITTI tracking sequence (`pcd/`, `calib/SSSS.txt`, `oxts*/`; readers/kitti_tracking.h):
-//   base = the OXTS IMU, odom = the IMU frame of the first OXTS record. T_odom_base from OXTS,
-//   T_base_sensor = inverse of calib Tr_imu_to_velo, and with poses provided T_map_sensor =
-//   T_world_velo of the reader (map = odom for a replay).
+//   base = the OXTS IMU, odom = the IMU frame of the first OXTS record (T_odom_base from the
+//   devkit's OXTS poses; odometry is arbitrary), T_base_sensor = inverse of calib Tr_imu_to_velo,
+//   every frame's OXTS fix as ScanFrame.gnss (horizontal_stddev_m = OXTS pos_accuracy), and with
+//   poses provided T_map_sensor in the MAP's ENU frame (map_frame.h): the OXTS position and
+//   Rz(yaw)·Ry(pitch)·Rx(roll) converted with LocalCartesian at the map's origin, times
+//   T_imu_velo. The server's base_geodetic of such a frame is its OXTS fix.
 // - KITTI odometry sequence (`velodyne/*.bin`, optional `poses.txt` + `calib.txt`, optional
 //   `times.txt`): base = sensor = the Velodyne; T_odom_base = T_velo0_velo from the camera poses.
-//   Without times.txt a frame's time is 0.1 s times its number.
+//   No GNSS: provided poses stay in the sequence's own frame (the Velodyne at its first frame,
+//   from the camera-0 poses), not ENU. Without times.txt a frame's time is 0.1 s times its number.
 // - A folder of `.pcd` / `.pcd.xz` files, in name order: no poses (identity odometry), time
 //   0.1 s times the position when the file has none.
 //
@@ -22,6 +26,7 @@
 #include <string>
 
 #include "client/ingest_session.h"
+#include "client/map_frame.h"
 #include "server/core/pose.h"
 #include "server/core/scan.h"
 #include "server/core/status.h"
@@ -41,6 +46,14 @@ struct ReplayFrame {
   Transform3d T_odom_base = Transform3d::Identity();
   Transform3d T_base_sensor = Transform3d::Identity();
   std::optional<Transform3d> T_map_sensor;
+  std::optional<GnssFix> gnss;  // sources with GNSS (OXTS)
+};
+
+// The frame of a source's provided poses (T_map_sensor).
+enum class ReplayPoseFrame {
+  kNone,         // no T_map_sensor (odometry only)
+  kMapEnu,       // converted from GNSS/INS into the map's ENU frame (ReadInMap's `map_frame`)
+  kSourceFrame,  // the source's own frame, not ENU (no GNSS): a map used only by such replays
 };
 
 class ReplaySource {
@@ -48,9 +61,18 @@ class ReplaySource {
   virtual ~ReplaySource() = default;
   // Number of frames.
   virtual size_t size() const = 0;
-  // Frame `index` (0-based position in the source). Errors: OUT_OF_RANGE; the readers'.
-  virtual StatusOr<ReplayFrame> Read(size_t index) const = 0;
-  // One line, e.g. "KITTI tracking sequence 0000 (101 scans), poses provided (OXTS)".
+  virtual ReplayPoseFrame pose_frame() const = 0;
+  // The GNSS fix of frame `index` for sources with GNSS; nullopt for others (and out of range).
+  virtual std::optional<Geodetic> FixOf(size_t index) const = 0;
+  // Frame `index` (0-based position in the source) with T_map_sensor, for kMapEnu sources, in
+  // `map_frame` (null: ENU at FixOf(0), for tools without a map); other sources ignore it.
+  // Errors: OUT_OF_RANGE; the readers'; those of EnuMapFrame::T_map_base (FAILED_PRECONDITION
+  // naming `map_origin` for a fix too far from the origin).
+  virtual StatusOr<ReplayFrame> ReadInMap(size_t index, const EnuMapFrame* map_frame) const = 0;
+  // ReadInMap(index, nullptr).
+  StatusOr<ReplayFrame> Read(size_t index) const { return ReadInMap(index, nullptr); }
+  // One line, e.g. "KITTI tracking sequence 0000 (100 scans), poses provided (OXTS, converted
+  // into the map's ENU frame), GNSS fixes (OXTS)".
   virtual std::string Describe() const = 0;
 };
 
@@ -74,13 +96,38 @@ struct ReplayOptions {
   std::function<void(const IngestProgress& progress, size_t frames_total)> on_progress;
 };
 
+// The frame a replay sends its poses in.
+struct ReplayMapFrame {
+  // kMapEnu sources: the map's ENU frame; nullopt for other sources or when every frame of the
+  // selection is already durable (nothing to send).
+  std::optional<EnuMapFrame> enu;
+  // true: the map has no origin yet, so `enu` is at the fix of the first frame the replay sends,
+  // which the server takes as the map's origin.
+  bool origin_from_first_fix = false;
+  // One line for people, e.g. "poses in the map's ENU frame at its origin (49.0110849,
+  // 8.4230495, 112.94 m)" or "poses in the sequence's own frame ..., not ENU (no GNSS)".
+  std::string description;
+};
+
+// The map frame a replay of `source` through `session` uses: for kMapEnu sources ENU at the map's
+// origin (SessionAccepted.map_origin), or, when the map has none, at the fix of the first frame
+// that the selection sends. Errors: INVALID_ARGUMENT for a bad selection; FAILED_PRECONDITION
+// naming `map_origin` when that first fix lies farther than kMaxDistanceFromMapOriginM from the
+// map's origin (a map created with the wrong origin: nothing is sent).
+StatusOr<ReplayMapFrame> ChooseReplayMapFrame(const ReplaySource& source,
+                                              const IngestSession& session,
+                                              const ReplayOptions& options);
+
 struct ReplayResult {
   size_t frames_total = 0;  // frames of the selection
+  ReplayMapFrame map_frame;
   IngestProgress progress;
 };
 
-// Sends the selected frames of `source` through `session`, then Finish()es it.
-// Errors: INVALID_ARGUMENT for a bad selection or rate; the source's and the session's.
+// Sends the selected frames of `source` through `session` (poses in ChooseReplayMapFrame's frame,
+// GNSS fixes where the source has them), then Finish()es it.
+// Errors: INVALID_ARGUMENT for a bad selection or rate; those of ChooseReplayMapFrame; the
+// source's and the session's.
 StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session,
                               const ReplayOptions& options);
 

@@ -158,6 +158,7 @@ Status MapServer::StartGrpc() {
   api::IngestServiceImpl::Limits limits;
   limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
   limits.max_frames_per_s = config_.limits.max_frames_per_s;
+  limits.max_message_bytes = static_cast<uint64_t>(config_.grpc.max_message_bytes);
   const api::Authenticator* auth = auth_.get();
   services_.push_back(std::make_unique<api::IngestServiceImpl>(runtime_.get(), hub_.get(), limits, auth));
   services_.push_back(std::make_unique<api::MapServiceImpl>(runtime_.get(), AnswerLimitsOf(config_), auth));

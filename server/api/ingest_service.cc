@@ -95,6 +95,16 @@ struct Outstanding {
   }
 };
 
+// SessionAccepted.map_origin: the robot sends GNSS/INS poses converted into ENU there. Every map
+// has an origin today; a map without one must leave the field unset (skip this call), so that
+// the robot takes its first GNSS fix as the map will.
+void SetMapOrigin(const GeodeticOrigin& origin, v1::SessionAccepted* session) {
+  v1::GeodeticPoint* out = session->mutable_map_origin();
+  out->set_lat_deg(origin.lat_deg);
+  out->set_lon_deg(origin.lon_deg);
+  out->set_alt_m(origin.alt_m);
+}
+
 }  // namespace
 
 FrameRateLimiter::FrameRateLimiter(double frames_per_s)
@@ -143,8 +153,12 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   // Shared with the pose listener, which an integrator may still be calling after removal.
   auto writer = std::make_shared<ResponseWriter>(stream);
   v1::IngestResponse accepted;
-  accepted.mutable_session_accepted()->set_last_durable_seq(last->value_or(0));
-  accepted.mutable_session_accepted()->set_max_points_per_frame(limits_.max_points_per_frame);
+  v1::SessionAccepted* session = accepted.mutable_session_accepted();
+  session->set_last_durable_seq(last->value_or(0));
+  session->set_max_points_per_frame(limits_.max_points_per_frame);
+  session->set_max_message_bytes(limits_.max_message_bytes);
+  session->set_max_frames_per_s(limits_.max_frames_per_s);
+  SetMapOrigin((*map)->info().origin, session);
   writer->Push(std::move(accepted));
   runtime_->SetRobotConnected(map_id, robot_id, true);
   const uint64_t listener = hub_->AddPoseListener([writer, robot_id, map_id](const RobotPose& pose) {

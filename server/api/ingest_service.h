@@ -42,9 +42,13 @@ class FrameRateLimiter {
 
 class IngestServiceImpl final : public v1::IngestService::Service {
  public:
+  // What the server enforces, also told to the robot in SessionAccepted.
   struct Limits {
     uint32_t max_points_per_frame = 500000;
     double max_frames_per_s = 30.0;
+    // The gRPC server's receive limit (config grpc.max_message_bytes; the default is the
+    // config's), told to robots so that they refuse a too large frame before sending it.
+    uint64_t max_message_bytes = uint64_t{64} * 1024 * 1024;
   };
   // `runtime`, `hub` and `auth` (null: every call allowed) must outlive the service.
   IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, Limits limits, const Authenticator* auth = nullptr)

@@ -137,7 +137,9 @@ RobotResult RunRobot(const std::string& target, const std::string& token, const 
   return result;
 }
 
-StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<ReplayFrame>& source, int robots) {
+// `origin`: the map's origin, the fix the frames' poses were converted at (ENU there).
+StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<ReplayFrame>& source, const Geodetic& origin,
+                       int robots) {
   char pattern[] = "/tmp/mapbench-fleet-XXXXXX";
   if (mkdtemp(pattern) == nullptr) return UnavailableError("cannot create a temporary data folder");
   const std::string data_dir = pattern;
@@ -163,7 +165,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   if (!admin.ok()) return admin.status();
   MapSpec spec;
   spec.map_id = "fleet";
-  spec.origin = {49.0, 8.4, 110.0};
+  spec.origin = origin;
   if (auto created = admin->CreateMap(spec); !created.ok()) return created.status();
   std::vector<std::string> tokens;
   for (int r = 0; r < robots; ++r) {
@@ -291,6 +293,13 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     std::fprintf(stderr, "mapbench fleet: %s\n", source.status().ToString().c_str());
     return 1;
   }
+  // Read() converts the OXTS poses into ENU at the first frame's fix: the map's origin.
+  const std::optional<Geodetic> first_fix = (*source)->FixOf(0);
+  if (!first_fix) {
+    std::fprintf(stderr, "mapbench fleet: %s has no GNSS fix for its first frame\n", folder.c_str());
+    return 1;
+  }
+  const Geodetic origin = *first_fix;
   std::vector<ReplayFrame> frames;
   const size_t n = std::min<size_t>((*source)->size(), static_cast<size_t>(options.frames_per_robot));
   for (size_t i = 0; i < n; ++i) {
@@ -314,7 +323,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"hardware_threads", std::thread::hardware_concurrency()},
               {"runs", json::array()}};
   for (int robots : options.robots) {
-    auto run = RunOnce(options, frames, robots);
+    auto run = RunOnce(options, frames, origin, robots);
     if (!run.ok()) {
       std::fprintf(stderr, "mapbench fleet: %d robots: %s\n", robots, run.status().ToString().c_str());
       return 1;

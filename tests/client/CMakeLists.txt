@@ -1,10 +1,15 @@
-# Client library and mapctl tests against an in-process fake server over loopback gRPC.
+# Client library and mapctl tests against an in-process fake server over loopback gRPC, and the
+# ENU map frame against GeographicLib's geodesics.
+find_package(GeographicLib REQUIRED)
+
 mapserver_library(mapserver_fake_map_server SOURCES fake_map_server.cc)
 target_link_libraries(mapserver_fake_map_server PUBLIC mapserver_core mapserver_proto gRPC::grpc++)
 
 mapserver_test(client_test
-  SOURCES map_client_test.cc ingest_session_test.cc mapctl_client_test.cc
+  SOURCES map_client_test.cc ingest_session_test.cc mapctl_client_test.cc map_frame_test.cc
   LIBS mapserver_fake_map_server mapserver_client mapserver_readers mapserver_proto
-       mapserver_integration_util nlohmann_json::nlohmann_json gRPC::grpc++)
+       mapserver_integration_util nlohmann_json::nlohmann_json gRPC::grpc++
+       ${GeographicLib_LIBRARIES})
+target_include_directories(client_test SYSTEM PRIVATE ${GeographicLib_INCLUDE_DIRS})
 # The mapctl tests run the binary: building the test builds it.
 add_dependencies(client_test mapctl)

@@ -24,6 +24,9 @@ struct FakeMapServer::State {
   uint64_t duplicates = 0;
   uint64_t max_in_flight = 0;
   bool dropped = false;
+  std::chrono::steady_clock::time_point dropped_at;
+  std::vector<std::chrono::steady_clock::time_point> ingest_calls;
+  int refused = 0;
   std::vector<FakeSessionStart> starts;
   v1::GetRegionResponse region;
   v1::GetCostmapResponse costmap;
@@ -126,6 +129,17 @@ struct FakeMapServer::Services {
     std::shared_ptr<State> state;
 
     grpc::Status Ingest(grpc::ServerContext* context, IngestStream* stream) override {
+      {
+        std::lock_guard lock(state->mutex);
+        const auto now = std::chrono::steady_clock::now();
+        state->ingest_calls.push_back(now);
+        if (state->dropped && now - state->dropped_at <
+                                  std::chrono::duration<double>(
+                                      state->options.refuse_sessions_after_drop_s)) {
+          ++state->refused;
+          return {grpc::StatusCode::UNAVAILABLE, "fake: restarting"};
+        }
+      }
       if (grpc::Status token = state->CheckToken(context); !token.ok()) return token;
       v1::IngestRequest request;
       if (!stream->Read(&request)) return grpc::Status::OK;
@@ -139,8 +153,11 @@ struct FakeMapServer::Services {
         state->starts.push_back({robot, request.session_start().map_id(),
                                  request.session_start().resume()});
         accepted.mutable_session_accepted()->set_last_durable_seq(state->last_durable[robot]);
-        accepted.mutable_session_accepted()->set_max_points_per_frame(
-            state->options.max_points_per_frame);
+        v1::SessionAccepted* session = accepted.mutable_session_accepted();
+        session->set_max_points_per_frame(state->options.max_points_per_frame);
+        if (state->options.map_origin) *session->mutable_map_origin() = *state->options.map_origin;
+        session->set_max_message_bytes(state->options.max_message_bytes);
+        session->set_max_frames_per_s(state->options.max_frames_per_s);
       }
       if (!stream->Write(accepted)) return grpc::Status::OK;
       Acker acker(stream, state->options.ack_delay_ms);
@@ -177,6 +194,7 @@ struct FakeMapServer::Services {
             }
             if (may_drop && stored >= o.drop_after_stored) {
               state->dropped = true;
+              state->dropped_at = std::chrono::steady_clock::now();
               drop_now = true;
             }
             v1::PoseEstimate& estimate = state->poses[robot];
@@ -192,7 +210,7 @@ struct FakeMapServer::Services {
         if (pose.has_pose()) acker.Push(std::move(pose));
         if (drop_now) {
           acker.Stop();
-          return {grpc::StatusCode::UNAVAILABLE, "fake: stream dropped"};
+          return {state->options.drop_code, "fake: stream dropped"};
         }
       }
       acker.Stop();
@@ -353,23 +371,45 @@ StatusOr<std::unique_ptr<FakeMapServer>> FakeMapServer::Start(const FakeServerOp
   std::unique_ptr<FakeMapServer> server(new FakeMapServer());
   server->state_ = std::make_shared<State>();
   server->state_->options = options;
-  server->services_ = std::make_unique<Services>();
-  server->services_->ingest.state = server->state_;
-  server->services_->map.state = server->state_;
-  server->services_->admin.state = server->state_;
-  server->services_->localization.state = server->state_;
-  grpc::ServerBuilder builder;
-  builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &server->port_);
-  builder.SetMaxReceiveMessageSize(256 << 20);
-  builder.RegisterService(&server->services_->ingest);
-  builder.RegisterService(&server->services_->map);
-  builder.RegisterService(&server->services_->admin);
-  builder.RegisterService(&server->services_->localization);
-  server->server_ = builder.BuildAndStart();
-  if (server->server_ == nullptr || server->port_ == 0) {
-    return UnavailableError("fake server: cannot listen on 127.0.0.1:0");
-  }
+  MAPSERVER_RETURN_IF_ERROR(server->Listen());
   return server;
+}
+
+Status FakeMapServer::Listen() {
+  // New service objects per server: a service is registered with one server for its life.
+  services_ = std::make_unique<Services>();
+  services_->ingest.state = state_;
+  services_->map.state = state_;
+  services_->admin.state = state_;
+  services_->localization.state = state_;
+  const std::string address = "127.0.0.1:" + std::to_string(port_);
+  int bound_port = 0;
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(address, grpc::InsecureServerCredentials(), &bound_port);
+  builder.SetMaxReceiveMessageSize(256 << 20);
+  builder.RegisterService(&services_->ingest);
+  builder.RegisterService(&services_->map);
+  builder.RegisterService(&services_->admin);
+  builder.RegisterService(&services_->localization);
+  server_ = builder.BuildAndStart();
+  if (server_ == nullptr || bound_port == 0) {
+    return UnavailableError("fake server: cannot listen on " + address);
+  }
+  port_ = bound_port;
+  return Status::Ok();
+}
+
+void FakeMapServer::Stop() {
+  if (server_ == nullptr) return;
+  // No grace: open streams end at once, as when a server dies.
+  server_->Shutdown(std::chrono::system_clock::now());
+  server_->Wait();
+  server_.reset();
+}
+
+Status FakeMapServer::Restart() {
+  Stop();
+  return Listen();
 }
 
 FakeMapServer::~FakeMapServer() {
@@ -401,6 +441,22 @@ uint64_t FakeMapServer::max_in_flight() const {
 std::vector<FakeSessionStart> FakeMapServer::session_starts() const {
   std::lock_guard lock(state_->mutex);
   return state_->starts;
+}
+
+std::vector<std::chrono::steady_clock::time_point> FakeMapServer::ingest_call_times() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->ingest_calls;
+}
+
+int FakeMapServer::sessions_refused() const {
+  std::lock_guard lock(state_->mutex);
+  return state_->refused;
+}
+
+std::optional<std::chrono::steady_clock::time_point> FakeMapServer::drop_time() const {
+  std::lock_guard lock(state_->mutex);
+  if (!state_->dropped) return std::nullopt;
+  return state_->dropped_at;
 }
 
 void FakeMapServer::SetLastDurableSeq(const std::string& robot_id, uint64_t seq) {

@@ -4,7 +4,9 @@
 //   for its robot is acked as duplicate and not stored again; SessionAccepted carries the
 //   robot's last durable seq. Options slow the acks down, reject frames, or drop the stream
 //   after K stored frames (optionally withholding the acks of the last few stored frames, the
-//   "durable but not yet acknowledged" crash case).
+//   "durable but not yet acknowledged" crash case), refuse new sessions for a while after the
+//   drop (a server that is restarting), or stop listening altogether and come back on the same
+//   port (Stop / Restart: the in-memory state, durable seqs included, survives).
 // - MapService: answers configured responses and records the requests.
 // - AdminService: maps and robots in memory (ALREADY_EXISTS / NOT_FOUND like the real one).
 // - LocalizationService: the t_map_sensor of the latest stored frame of the robot.
@@ -13,9 +15,11 @@
 
 #include <cstdint>
 #include <functional>
+#include <chrono>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -30,14 +34,22 @@ namespace mapserver::clienttest {
 struct FakeServerOptions {
   // Sleep before each ack [ms] (flow-control tests).
   int ack_delay_ms = 0;
-  // After this many stored frames (over all sessions), the stream is ended with UNAVAILABLE,
+  // After this many stored frames (over all sessions), the stream is ended with `drop_code`,
   // once; 0 never.
   uint64_t drop_after_stored = 0;
+  grpc::StatusCode drop_code = grpc::StatusCode::UNAVAILABLE;
   // With a drop: the acks of the last this many stored frames before the drop are never sent.
   uint64_t withhold_acks_before_drop = 0;
   // Frames with this seq are rejected (ack durable = false); 0 none.
   uint64_t reject_seq = 0;
+  // For this long after the drop, new ingest sessions end at once with UNAVAILABLE [s]
+  // (a server that is restarting); 0 none.
+  double refuse_sessions_after_drop_s = 0.0;
   uint32_t max_points_per_frame = 200000;
+  // SessionAccepted's other fields; map_origin unset: the map has none.
+  std::optional<v1::GeodeticPoint> map_origin;
+  uint64_t max_message_bytes = 0;
+  double max_frames_per_s = 0.0;
   // When non-empty, every call must carry `authorization: Bearer <required_token>`.
   std::string required_token;
 };
@@ -54,6 +66,11 @@ class FakeMapServer {
   static StatusOr<std::unique_ptr<FakeMapServer>> Start(const FakeServerOptions& options = {});
   ~FakeMapServer();
 
+  // Stops listening (open streams end as in a crash: the client sees UNAVAILABLE); the state
+  // stays. Restart listens again on the same port with the same state.
+  void Stop();
+  Status Restart();
+
   // "127.0.0.1:<port>".
   std::string target() const;
 
@@ -66,6 +83,11 @@ class FakeMapServer {
   // Largest (frames received - acks sent) seen within one session.
   uint64_t max_in_flight() const;
   std::vector<FakeSessionStart> session_starts() const;
+  // When each Ingest call arrived (refused ones included), and how many were refused.
+  std::vector<std::chrono::steady_clock::time_point> ingest_call_times() const;
+  int sessions_refused() const;
+  // When the stream was dropped (drop_after_stored); nullopt before.
+  std::optional<std::chrono::steady_clock::time_point> drop_time() const;
   // Sets the last durable seq of a robot (as if an earlier run stored frames up to it).
   void SetLastDurableSeq(const std::string& robot_id, uint64_t seq);
 
@@ -83,6 +105,8 @@ class FakeMapServer {
 
  private:
   FakeMapServer() = default;
+  // Builds and starts a gRPC server on port_ (0: a free one, stored in port_).
+  Status Listen();
   std::shared_ptr<State> state_;
   struct Services;
   std::unique_ptr<Services> services_;

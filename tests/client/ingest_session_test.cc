@@ -1,5 +1,7 @@
 // IngestSession against the fake server over loopback: flow control, resume without
-// duplicates, rejections, skipping durable frames, argument and connection errors.
+// duplicates, rejections, skipping durable frames, argument and connection errors, the
+// reconnect schedule (capped exponential backoff bounded by a total time) and outlasting a
+// server that is down for longer than the old five attempts, SessionAccepted's limits and origin.
 
 #include "client/ingest_session.h"
 
@@ -8,9 +10,14 @@
 #include <chrono>
 #include <cstring>
 #include <memory>
+#include <optional>
 #include <set>
 #include <string>
+#include <thread>
+#include <utility>
+#include <vector>
 
+#include "client/reconnect_backoff.h"
 #include "tests/client/fake_map_server.h"
 
 namespace mapserver {
@@ -261,6 +268,291 @@ TEST(IngestSessionTest, BadOptionsAreInvalidArguments) {
   EXPECT_EQ(IngestSession::Open(client, no_robot).status().code(), StatusCode::kInvalidArgument);
   IngestOptions no_window = SessionOptions(0);
   EXPECT_EQ(IngestSession::Open(client, no_window).status().code(), StatusCode::kInvalidArgument);
+}
+
+double SecondsBetween(std::chrono::steady_clock::time_point a,
+                      std::chrono::steady_clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
+// Sends frames 1..n (stopping at the first error) and finishes; the first error or Finish's.
+Status SendAll(IngestSession* session, uint64_t n, double finish_timeout_s = 30.0) {
+  for (uint64_t seq = 1; seq <= n; ++seq) {
+    if (Status sent = session->Send(SyntheticFrame(seq)); !sent.ok()) return sent;
+  }
+  return session->Finish(finish_timeout_s);
+}
+
+TEST(ReconnectBackoffTest, DelaysDoubleUpToTheCapAndTheLastAttemptComesAtTheTotal) {
+  ReconnectPolicy policy;
+  policy.first_delay_s = 0.2;
+  policy.max_delay_s = 10.0;
+  policy.jitter = 0.0;
+  policy.total_s = 30.0;
+  ReconnectBackoff backoff(policy, 1);
+  // 0.2 0.4 0.8 1.6 3.2 6.4 10 (cap): attempts at 0.2 0.6 1.4 3.0 6.2 12.6 22.6 s, then the
+  // budget has 7.4 s left: the last attempt waits only that long, at exactly 30 s.
+  const std::vector<double> expected = {0.2, 0.4, 0.8, 1.6, 3.2, 6.4, 10.0, 7.4};
+  double elapsed_s = 0.0;
+  for (size_t k = 0; k < expected.size(); ++k) {
+    const std::optional<double> delay_s = backoff.NextDelayS(elapsed_s);
+    ASSERT_TRUE(delay_s.has_value()) << "attempt " << k + 1;
+    EXPECT_NEAR(*delay_s, expected[k], 1e-9) << "attempt " << k + 1;
+    elapsed_s += *delay_s;
+  }
+  EXPECT_NEAR(elapsed_s, 30.0, 1e-9);
+  EXPECT_FALSE(backoff.NextDelayS(elapsed_s).has_value());
+  EXPECT_EQ(backoff.attempts(), 8);
+}
+
+TEST(ReconnectBackoffTest, JitterStaysWithinItsBandAndVaries) {
+  ReconnectPolicy policy;
+  policy.first_delay_s = 1.0;
+  policy.max_delay_s = 1.0;
+  policy.jitter = 0.1;
+  policy.total_s = 1e6;
+  ReconnectBackoff backoff(policy, 42);
+  std::set<double> seen;
+  for (int k = 0; k < 200; ++k) {
+    const std::optional<double> delay_s = backoff.NextDelayS(0.0);
+    ASSERT_TRUE(delay_s.has_value());
+    EXPECT_GE(*delay_s, 0.9);
+    EXPECT_LE(*delay_s, 1.1);
+    seen.insert(*delay_s);
+  }
+  EXPECT_GT(seen.size(), 150u);  // not one fixed factor
+}
+
+TEST(ReconnectBackoffTest, ZeroTotalMeansNoAttemptAndBadPoliciesNameTheirField) {
+  ReconnectPolicy none;
+  none.total_s = 0.0;
+  ReconnectBackoff backoff(none, 1);
+  EXPECT_FALSE(backoff.NextDelayS(0.0).has_value());
+  ReconnectPolicy bad;
+  bad.max_delay_s = 0.1;  // below first_delay_s 0.2
+  EXPECT_NE(ValidateReconnectPolicy(bad).message().find("reconnect_max_delay_s"), std::string::npos);
+  bad = ReconnectPolicy{};
+  bad.jitter = 0.7;
+  EXPECT_NE(ValidateReconnectPolicy(bad).message().find("reconnect_jitter"), std::string::npos);
+  bad = ReconnectPolicy{};
+  bad.total_s = -1.0;
+  EXPECT_NE(ValidateReconnectPolicy(bad).message().find("reconnect_total_s"), std::string::npos);
+  EXPECT_TRUE(ValidateReconnectPolicy(ReconnectPolicy{}).ok());
+}
+
+// A server that stays away: the attempts follow the schedule and stop at the total, with the
+// server's last error and how long it tried.
+TEST(IngestSessionTest, ReconnectAttemptsFollowTheBackoffAndStopAtTheTotal) {
+  FakeServerOptions options;
+  options.drop_after_stored = 2;
+  options.refuse_sessions_after_drop_s = 1e6;
+  auto fake = StartFake(options);
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  IngestOptions session_options = SessionOptions(1);
+  session_options.reconnect_delay_s = 0.1;
+  session_options.reconnect_max_delay_s = 0.4;
+  session_options.reconnect_jitter = 0.0;
+  session_options.reconnect_total_s = 1.5;
+  auto session = IngestSession::Open(client, session_options);
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  const Status status = SendAll(session->get(), 5);
+  const auto gave_up = std::chrono::steady_clock::now();
+  EXPECT_EQ(status.code(), StatusCode::kUnavailable) << status.ToString();
+  // Attempts 0.1, 0.3, 0.7, 1.1 s after the break, and the last one moved up to 1.5 s.
+  EXPECT_NE(status.message().find("gave up after 5 reconnect attempts"), std::string::npos)
+      << status.ToString();
+  EXPECT_NE(status.message().find("fake: restarting"), std::string::npos) << status.ToString();
+  const auto calls = fake->ingest_call_times();
+  ASSERT_EQ(calls.size(), 6u);  // the first session and five attempts
+  EXPECT_EQ(fake->sessions_refused(), 5);
+  const auto dropped = fake->drop_time();
+  ASSERT_TRUE(dropped.has_value());
+  const std::vector<double> after_drop_s = {0.1, 0.3, 0.7, 1.1, 1.5};
+  for (size_t k = 0; k < after_drop_s.size(); ++k) {
+    const double at_s = SecondsBetween(*dropped, calls[k + 1]);
+    // Each failed attempt takes a few ms and the machine may be busy: late, never early.
+    EXPECT_GE(at_s, after_drop_s[k] - 0.01) << "attempt " << k + 1;
+    EXPECT_LE(at_s, after_drop_s[k] + 0.25) << "attempt " << k + 1;
+  }
+  const double tried_s = SecondsBetween(*dropped, gave_up);
+  EXPECT_GE(tried_s, 1.5);
+  EXPECT_LT(tried_s, 1.5 + 0.8);
+}
+
+TEST(IngestSessionTest, AnAttemptCapStopsEarlier) {
+  FakeServerOptions options;
+  options.drop_after_stored = 1;
+  options.refuse_sessions_after_drop_s = 1e6;
+  auto fake = StartFake(options);
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  IngestOptions session_options = SessionOptions(1);
+  session_options.reconnect_jitter = 0.0;
+  session_options.max_reconnects = 2;
+  auto session = IngestSession::Open(client, session_options);
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  const Status status = SendAll(session->get(), 3);
+  EXPECT_EQ(status.code(), StatusCode::kUnavailable) << status.ToString();
+  EXPECT_NE(status.message().find("gave up after 2 reconnect attempts"), std::string::npos)
+      << status.ToString();
+  EXPECT_EQ(fake->sessions_refused(), 2);
+}
+
+// The old client gave up after 5 attempts within 0.2 * (1 + ... + 5) = 3 s; a server that is
+// away for 4 s is now outlasted, and the frames still arrive exactly once.
+TEST(IngestSessionTest, OutlastsAnOutageLongerThanTheOldFiveAttempts) {
+  FakeServerOptions options;
+  options.drop_after_stored = 4;
+  options.withhold_acks_before_drop = 2;
+  options.refuse_sessions_after_drop_s = 4.0;
+  auto fake = StartFake(options);
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  IngestOptions session_options = SessionOptions(3);
+  session_options.reconnect_delay_s = 0.2;  // the old first delay, and the default
+  auto session = IngestSession::Open(client, session_options);
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  const Status status = SendAll(session->get(), 12);
+  ASSERT_TRUE(status.ok()) << status.ToString();
+  EXPECT_EQ(StoredSeqs(*fake), Range(1, 12));
+  EXPECT_EQ(fake->duplicates_received(), 0u);
+  for (const auto& [seq, count] : fake->received_counts()) EXPECT_EQ(count, 1) << "seq " << seq;
+  // The attempts at 0.2, 0.6, 1.4 and 3.0 s after the drop are refused, the one at 6.2 s is
+  // accepted (the old client's fifth and last attempt came at 3.0 s).
+  EXPECT_GE(fake->sessions_refused(), 4);
+  EXPECT_EQ((*session)->progress().reconnects, 1u);
+  const auto calls = fake->ingest_call_times();
+  const auto dropped = fake->drop_time();
+  ASSERT_TRUE(dropped.has_value());
+  EXPECT_GT(SecondsBetween(*dropped, calls.back()), 4.0);
+}
+
+// A real stop of the listening server (connections refused, as while a server restarts) and a
+// restart on the same port: the session reconnects on its own schedule and resumes.
+TEST(IngestSessionTest, OutlastsAServerThatStopsAndRestartsOnTheSamePort) {
+  FakeServerOptions options;
+  options.ack_delay_ms = 20;
+  auto fake = StartFake(options);
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  IngestOptions session_options = SessionOptions(2);
+  session_options.reconnect_delay_s = 0.2;
+  session_options.reconnect_max_delay_s = 0.5;
+  session_options.reconnect_jitter = 0.0;
+  auto session = IngestSession::Open(client, session_options);
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  constexpr uint64_t kFrames = 30;
+  std::chrono::steady_clock::time_point restarted_at;
+  std::thread outage([&] {
+    while (fake->stored_frames().size() < 10) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    fake->Stop();
+    std::this_thread::sleep_for(std::chrono::milliseconds(3500));
+    EXPECT_TRUE(fake->Restart().ok());
+    restarted_at = std::chrono::steady_clock::now();
+  });
+  const Status status = SendAll(session->get(), kFrames, 60.0);
+  outage.join();
+  ASSERT_TRUE(status.ok()) << status.ToString();
+  // Attempts at 0.2, 0.6, 1.1, 1.6, ... 3.1, 3.6 s after the stop: the one at 3.6 s reaches the
+  // server that is back since 3.5 s; nothing (e.g. gRPC's own connection backoff) holds it up.
+  std::optional<double> first_call_after_restart_s;
+  for (const auto& call : fake->ingest_call_times()) {
+    if (call >= restarted_at) {
+      first_call_after_restart_s = SecondsBetween(restarted_at, call);
+      break;
+    }
+  }
+  ASSERT_TRUE(first_call_after_restart_s.has_value());
+  EXPECT_LT(*first_call_after_restart_s, 0.7);
+  EXPECT_EQ(StoredSeqs(*fake), Range(1, kFrames));
+  EXPECT_EQ(fake->duplicates_received(), 0u);
+  EXPECT_GE((*session)->progress().reconnects, 1u);
+  EXPECT_EQ((*session)->progress().frames_acked, kFrames);
+}
+
+// Errors that a new stream would get again end the session at once: no reconnect attempt.
+TEST(IngestSessionTest, NonRetryableErrorsEndAtOnceWithoutReconnecting) {
+  const std::vector<std::pair<grpc::StatusCode, StatusCode>> codes = {
+      {grpc::StatusCode::UNAUTHENTICATED, StatusCode::kUnauthenticated},
+      {grpc::StatusCode::PERMISSION_DENIED, StatusCode::kPermissionDenied},
+      {grpc::StatusCode::NOT_FOUND, StatusCode::kNotFound},
+      {grpc::StatusCode::INVALID_ARGUMENT, StatusCode::kInvalidArgument},
+      {grpc::StatusCode::DATA_LOSS, StatusCode::kDataLoss},
+      {grpc::StatusCode::FAILED_PRECONDITION, StatusCode::kFailedPrecondition},
+  };
+  for (const auto& [grpc_code, code] : codes) {
+    FakeServerOptions options;
+    options.drop_after_stored = 2;
+    options.drop_code = grpc_code;
+    auto fake = StartFake(options);
+    ASSERT_NE(fake, nullptr);
+    MapClient client = ConnectTo(*fake);
+    auto session = IngestSession::Open(client, SessionOptions(1));
+    ASSERT_TRUE(session.ok()) << session.status().ToString();
+    const auto start = std::chrono::steady_clock::now();
+    const Status status = SendAll(session->get(), 5);
+    EXPECT_EQ(status.code(), code) << status.ToString();
+    EXPECT_NE(status.message().find("fake: stream dropped"), std::string::npos) << status.ToString();
+    EXPECT_EQ(fake->ingest_call_times().size(), 1u) << status.ToString();
+    EXPECT_EQ((*session)->progress().reconnects, 0u);
+    EXPECT_LT(SecondsBetween(start, std::chrono::steady_clock::now()), 2.0);
+  }
+}
+
+TEST(IngestSessionTest, SessionAcceptedLimitsAndOriginAreExposedAndTooLargeFramesRefused) {
+  FakeServerOptions options;
+  v1::GeodeticPoint origin;
+  origin.set_lat_deg(49.011);
+  origin.set_lon_deg(8.423);
+  origin.set_alt_m(112.5);
+  options.map_origin = origin;
+  options.max_message_bytes = 4000;
+  options.max_frames_per_s = 12.5;
+  auto fake = StartFake(options);
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  auto session = IngestSession::Open(client, SessionOptions(2));
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  ASSERT_TRUE((*session)->map_origin().has_value());
+  EXPECT_DOUBLE_EQ((*session)->map_origin()->lat_deg, 49.011);
+  EXPECT_DOUBLE_EQ((*session)->map_origin()->lon_deg, 8.423);
+  EXPECT_DOUBLE_EQ((*session)->map_origin()->alt_m, 112.5);
+  EXPECT_EQ((*session)->max_message_bytes(), 4000u);
+  EXPECT_DOUBLE_EQ((*session)->max_frames_per_s(), 12.5);
+  // 300 points are 4800 bytes of points alone: refused before sending, naming the limit.
+  const Status too_large = (*session)->Send(SyntheticFrame(1, 300));
+  EXPECT_EQ(too_large.code(), StatusCode::kInvalidArgument) << too_large.ToString();
+  EXPECT_NE(too_large.message().find("max_message_bytes"), std::string::npos) << too_large.ToString();
+  ASSERT_TRUE((*session)->Send(SyntheticFrame(2, 100)).ok());
+  ASSERT_TRUE((*session)->Finish(10.0).ok());
+  EXPECT_EQ(StoredSeqs(*fake), Range(2, 2));
+
+  // A map without an origin: none is reported.
+  auto plain = StartFake();
+  ASSERT_NE(plain, nullptr);
+  MapClient plain_client = ConnectTo(*plain);
+  auto plain_session = IngestSession::Open(plain_client, SessionOptions(2));
+  ASSERT_TRUE(plain_session.ok());
+  EXPECT_FALSE((*plain_session)->map_origin().has_value());
+  EXPECT_EQ((*plain_session)->max_message_bytes(), 0u);
+  ASSERT_TRUE((*plain_session)->Finish(5.0).ok());
+}
+
+TEST(IngestSessionTest, BadReconnectOptionsAreInvalidArguments) {
+  auto fake = StartFake();
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  IngestOptions negative_total = SessionOptions(2);
+  negative_total.reconnect_total_s = -1.0;
+  auto opened = IngestSession::Open(client, negative_total);
+  ASSERT_FALSE(opened.ok());
+  EXPECT_NE(opened.status().message().find("reconnect_total_s"), std::string::npos);
+  IngestOptions negative_cap = SessionOptions(2);
+  negative_cap.max_reconnects = -3;
+  opened = IngestSession::Open(client, negative_cap);
+  ASSERT_FALSE(opened.ok());
+  EXPECT_NE(opened.status().message().find("max_reconnects"), std::string::npos);
 }
 
 }  // namespace

@@ -1,6 +1,8 @@
 // The real `mapctl` binary against the in-process fake server: replay of the real KITTI data
-// (frames byte-equal to the readers'), resume, rejections, queries, and command-line errors.
+// (frames byte-equal to the readers', OXTS poses in the map's ENU frame), resume, rejections,
+// queries, and command-line errors.
 
+#include <GeographicLib/LocalCartesian.hpp>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -80,6 +82,36 @@ std::vector<uint64_t> Range(uint64_t first, uint64_t last) {
   return seqs;
 }
 
+// T_map_sensor of a tracking frame in the ENU frame at `origin`, computed here straight from
+// GeographicLib (not through client/map_frame.h): position from LocalCartesian::Forward, the
+// OXTS orientation Rz(yaw) Ry(pitch) Rx(roll) in the fix's own ENU frame turned into the
+// origin's by Forward's matrix, then the calibration.
+Transform3d ExpectedEnuVeloPose(const readers::OxtsRecord& origin, const readers::OxtsRecord& r,
+                                const Transform3d& T_imu_velo) {
+  const GeographicLib::LocalCartesian local(origin.lat_deg, origin.lon_deg, origin.alt_m);
+  Eigen::Vector3d p;
+  std::vector<double> m(9);
+  local.Forward(r.lat_deg, r.lon_deg, r.alt_m, p.x(), p.y(), p.z(), m);
+  const Eigen::Matrix3d M = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(m.data());
+  Transform3d T_map_imu = Transform3d::Identity();
+  T_map_imu.linear() = M * (Eigen::AngleAxisd(r.yaw_rad, Eigen::Vector3d::UnitZ()) *
+                            Eigen::AngleAxisd(r.pitch_rad, Eigen::Vector3d::UnitY()) *
+                            Eigen::AngleAxisd(r.roll_rad, Eigen::Vector3d::UnitX()))
+                               .toRotationMatrix();
+  T_map_imu.translation() = p;
+  return T_map_imu * T_imu_velo;
+}
+
+v1::GeodeticPoint PointOf(const readers::OxtsRecord& r) {
+  v1::GeodeticPoint point;
+  point.set_lat_deg(r.lat_deg);
+  point.set_lon_deg(r.lon_deg);
+  point.set_alt_m(r.alt_m);
+  return point;
+}
+
+// The fake map has no origin: the poses go in the ENU frame at the first sent frame's fix
+// (the one the server adopts), and mapctl says so.
 TEST(MapctlReplayTest, KittiTrackingSendsExactlyTheReaderFramesAndOxtsPoses) {
   const std::string root = testdata::DataPath("kitti-tracking-0000");
   auto sequence = readers::OpenKittiTrackingSequence(root);
@@ -92,11 +124,19 @@ TEST(MapctlReplayTest, KittiTrackingSendsExactlyTheReaderFramesAndOxtsPoses) {
                                   temp, kReplayTimeout);
   ASSERT_TRUE(result.exit.ExitedWith(0)) << result.exit.ToString() << result.stderr_text;
   EXPECT_NE(result.stderr_text.find("frames acked"), std::string::npos) << result.stderr_text;
+  EXPECT_NE(result.stdout_text.find("map frame: the map has no origin yet: poses in the ENU frame "
+                                    "at the first sent frame's GNSS fix (49.0110849, 8.4230495"),
+            std::string::npos)
+      << result.stdout_text;
+  EXPECT_NE(result.stderr_text.find("converted into the map's ENU frame"), std::string::npos)
+      << result.stderr_text;
 
   const auto frames = fake->stored_frames();
   ASSERT_EQ(frames.size(), sequence->scan_frames.size());
   EXPECT_EQ(fake->duplicates_received(), 0u);
   const auto imu_poses = readers::OxtsToPoses(sequence->oxts).T_imu0_imu;
+  const Transform3d T_imu_velo = sequence->calib.T_velo_imu->inverse();
+  const readers::OxtsRecord& first = sequence->oxts[static_cast<size_t>(sequence->scan_frames[0])];
   for (size_t i = 0; i < frames.size(); ++i) {
     const int frame_number = sequence->scan_frames[i];
     const auto pose_index = static_cast<size_t>(frame_number);
@@ -109,9 +149,91 @@ TEST(MapctlReplayTest, KittiTrackingSendsExactlyTheReaderFramesAndOxtsPoses) {
     EXPECT_TRUE(sent.points() == PointBytes(*scan)) << what << ": points differ";
     EXPECT_EQ(sent.timestamp_s(), scan->timestamp_s) << what;
     ASSERT_TRUE(sent.has_t_map_sensor()) << what;
-    ExpectPoseEqual(sent.t_map_sensor(), sequence->T_world_velo[pose_index], 1e-9, what);
+    const readers::OxtsRecord& oxts = sequence->oxts[pose_index];
+    ExpectPoseEqual(sent.t_map_sensor(), ExpectedEnuVeloPose(first, oxts, T_imu_velo), 1e-9, what);
+    // Odometry stays in the devkit's frame of the first OXTS record (odom is arbitrary).
     ExpectPoseEqual(sent.t_odom_base(), imu_poses[pose_index], 1e-9, what);
+    ExpectPoseEqual(sent.t_base_sensor(), T_imu_velo, 1e-12, what);
+    ASSERT_TRUE(sent.has_gnss()) << what;
+    EXPECT_EQ(sent.gnss().lat_deg(), oxts.lat_deg) << what;
+    EXPECT_EQ(sent.gnss().lon_deg(), oxts.lon_deg) << what;
+    EXPECT_EQ(sent.gnss().alt_m(), oxts.alt_m) << what;
+    EXPECT_EQ(sent.gnss().horizontal_stddev_m(), oxts.pos_accuracy_m) << what;
   }
+  // The unconverted poses (the devkit frame of OXTS record 0) are far off these: the frame
+  // matters. Frame 153 lies ~45 m from frame 54 in both frames, but in different directions.
+  const Transform3d& old_last = sequence->T_world_velo[static_cast<size_t>(sequence->scan_frames.back())];
+  const v1::Vector3& sent_last = frames.back().t_map_sensor().translation_m();
+  EXPECT_GT((old_last.translation() - Eigen::Vector3d(sent_last.x(), sent_last.y(), sent_last.z())).norm(),
+            10.0);
+}
+
+// A map with an origin (the fix of frame 100, not the first sent frame's): the poses go in ENU
+// there, and frame 100's sensor pose is the calibration turned by its heading, at the origin.
+TEST(MapctlReplayTest, TrackingPosesGoInTheMapsEnuFrameAtItsOrigin) {
+  const std::string root = testdata::DataPath("kitti-tracking-0000");
+  auto sequence = readers::OpenKittiTrackingSequence(root);
+  ASSERT_TRUE(sequence.ok()) << sequence.status().ToString();
+  const readers::OxtsRecord& origin = sequence->oxts[100];
+  FakeServerOptions options;
+  options.map_origin = PointOf(origin);
+  auto fake = StartFake(options);
+  ASSERT_NE(fake, nullptr);
+  testdata::TempDir temp;
+  // Frames 40..49 of the folder are drive frames 94..103.
+  const RunResult result = Mapctl({"replay", root, "--robot", "car", "--map", "m", "--first",
+                                   "40", "--count", "10", "--quiet", "--server", fake->target()},
+                                  temp, kReplayTimeout);
+  ASSERT_TRUE(result.exit.ExitedWith(0)) << result.exit.ToString() << result.stderr_text;
+  EXPECT_NE(result.stdout_text.find("map frame: poses in the map's ENU frame at its origin "
+                                    "(49.0109975, 8.4232598, 112.75 m)"),
+            std::string::npos)
+      << result.stdout_text;
+  const auto frames = fake->stored_frames();
+  ASSERT_EQ(frames.size(), 10u);
+  const Transform3d T_imu_velo = sequence->calib.T_velo_imu->inverse();
+  for (size_t k = 0; k < frames.size(); ++k) {
+    const auto pose_index = static_cast<size_t>(sequence->scan_frames[40 + k]);
+    ExpectPoseEqual(frames[k].t_map_sensor(),
+                    ExpectedEnuVeloPose(origin, sequence->oxts[pose_index], T_imu_velo), 1e-9,
+                    "frame " + std::to_string(pose_index));
+  }
+  ASSERT_EQ(sequence->scan_frames[46], 100);
+  const v1::Vector3& at_origin = frames[6].t_map_sensor().translation_m();
+  // At the origin the local ENU frame is the map's: the OXTS rotation alone turns the lever arm.
+  const Eigen::Vector3d expected = (Eigen::AngleAxisd(origin.yaw_rad, Eigen::Vector3d::UnitZ()) *
+                                    Eigen::AngleAxisd(origin.pitch_rad, Eigen::Vector3d::UnitY()) *
+                                    Eigen::AngleAxisd(origin.roll_rad, Eigen::Vector3d::UnitX())) *
+                                   T_imu_velo.translation();
+  EXPECT_NEAR(at_origin.x(), expected.x(), 1e-6);
+  EXPECT_NEAR(at_origin.y(), expected.y(), 1e-6);
+  EXPECT_NEAR(at_origin.z(), expected.z(), 1e-6);
+}
+
+// A map whose origin is thousands of km from the data (the 0,0,0 of a map created without
+// --origin) gets nothing: mapctl stops before sending, naming map_origin.
+TEST(MapctlReplayTest, AMapOriginFarFromTheDataStopsTheReplayBeforeSending) {
+  FakeServerOptions options;
+  options.map_origin = v1::GeodeticPoint();
+  auto fake = StartFake(options);
+  ASSERT_NE(fake, nullptr);
+  testdata::TempDir temp;
+  const RunResult result =
+      Mapctl({"replay", testdata::DataPath("kitti-tracking-0000"), "--robot", "car", "--map", "m",
+              "--count", "3", "--quiet", "--server", fake->target()},
+             temp, kReplayTimeout);
+  EXPECT_TRUE(result.exit.ExitedWith(1)) << result.exit.ToString() << result.stderr_text;
+  EXPECT_NE(result.stderr_text.find("FAILED_PRECONDITION"), std::string::npos) << result.stderr_text;
+  EXPECT_NE(result.stderr_text.find("map_origin"), std::string::npos) << result.stderr_text;
+  EXPECT_NE(result.stderr_text.find("--origin"), std::string::npos) << result.stderr_text;
+  EXPECT_TRUE(fake->stored_frames().empty());
+  // Odometry-only replays send no map pose, so the origin does not matter to them.
+  const RunResult odometry =
+      Mapctl({"replay", testdata::DataPath("kitti-tracking-0000"), "--robot", "car", "--map", "m",
+              "--poses", "odometry", "--count", "2", "--quiet", "--server", fake->target()},
+             temp, kReplayTimeout);
+  EXPECT_TRUE(odometry.exit.ExitedWith(0)) << odometry.stderr_text;
+  EXPECT_EQ(fake->stored_frames().size(), 2u);
 }
 
 TEST(MapctlReplayTest, OdometryPosesSendNoMapPose) {
@@ -134,6 +256,9 @@ TEST(MapctlReplayTest, OdometryPosesSendNoMapPose) {
     const auto pose_index = static_cast<size_t>(sequence->scan_frames[10 + k]);
     EXPECT_EQ(frames[k].seq(), k + 1);  // a new trajectory of a fresh robot starts at 1
     EXPECT_FALSE(frames[k].has_t_map_sensor());
+    // The GNSS fix still goes along (the server's localizer starts from it).
+    ASSERT_TRUE(frames[k].has_gnss());
+    EXPECT_EQ(frames[k].gnss().lat_deg(), sequence->oxts[pose_index].lat_deg);
     ExpectPoseEqual(frames[k].t_odom_base(), imu_poses[pose_index], 1e-9, "odom");
     ExpectPoseEqual(frames[k].t_base_sensor(), T_imu_velo, 1e-9, "calib");
   }
@@ -152,6 +277,10 @@ TEST(MapctlReplayTest, KittiOdometryFolderWithLidarPoses) {
       {"replay", root, "--robot", "car", "--map", "m", "--quiet", "--server", fake->target()},
       temp, kReplayTimeout);
   ASSERT_TRUE(result.exit.ExitedWith(0)) << result.exit.ToString() << result.stderr_text;
+  // No GNSS: the poses keep the sequence's frame, and mapctl says that this is not ENU.
+  EXPECT_NE(result.stdout_text.find("map frame: poses in the sequence's own frame"), std::string::npos)
+      << result.stdout_text;
+  EXPECT_NE(result.stdout_text.find("not ENU (no GNSS)"), std::string::npos) << result.stdout_text;
   const auto frames = fake->stored_frames();
   ASSERT_EQ(frames.size(), 6u);
   for (size_t i = 0; i < frames.size(); ++i) {
@@ -281,6 +410,8 @@ TEST(MapctlArgumentsTest, BadArgumentsExitTwoWithAClearMessage) {
       {{"replay", data, "--robot", "r", "--map", "m", "--rate", "-1"}, "--rate"},
       {{"replay", data, "--robot", "r", "--map", "m", "--first", "6"}, "only 6 frames"},
       {{"replay", data, "--robot", "r", "--map", "m", "--window", "0"}, "--window"},
+      {{"replay", data, "--robot", "r", "--map", "m", "--reconnect-for", "-1"}, "--reconnect-for"},
+      {{"replay", data, "--robot", "r", "--map", "m", "--max-reconnects", "-2"}, "--max-reconnects"},
       {{"region", "--map", "m", "--box", "1,2,3,4,5"}, "minx,miny,minz,maxx,maxy,maxz"},
       {{"region", "--map", "m", "--box", "0,0,0,1,-1,1"}, "min must not exceed max"},
       {{"region", "--map", "m", "--box", "0,0,0,1,1,x"}, "--box"},
@@ -299,6 +430,15 @@ TEST(MapctlArgumentsTest, BadArgumentsExitTwoWithAClearMessage) {
     EXPECT_NE(result.stderr_text.find(c.expected_in_stderr), std::string::npos)
         << joined << ": " << result.stderr_text;
   }
+}
+
+TEST(MapctlArgumentsTest, ReplayHelpNamesTheReconnectOptionsAndTheDefault) {
+  testdata::TempDir temp;
+  const RunResult help = Mapctl({"replay", "--help"}, temp);
+  ASSERT_TRUE(help.exit.ExitedWith(0)) << help.exit.ToString();
+  EXPECT_NE(help.stdout_text.find("--reconnect-for SECONDS"), std::string::npos) << help.stdout_text;
+  EXPECT_NE(help.stdout_text.find("=300"), std::string::npos) << help.stdout_text;
+  EXPECT_NE(help.stdout_text.find("--max-reconnects"), std::string::npos) << help.stdout_text;
 }
 
 TEST(MapctlQueryTest, RegionPrintsJsonAndWritesPly) {

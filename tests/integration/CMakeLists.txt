@@ -56,3 +56,18 @@ mapserver_test(osm_server_integration_test SOURCES osm_server_test.cc
   LIBS mapserver_integration_util mapserver_client mapserver_proto mapserver_readers PkgConfig::HTTPLIB
        nlohmann_json::nlohmann_json gRPC::grpc++)
 add_dependencies(osm_server_integration_test mapserver)
+
+# The map frame is ENU at the map origin, end to end: real tracking frames replayed by mapctl
+# (base_geodetic against each OXTS fix) and the real OXTS of drive 0028 with synthetic scans on
+# the real OSM roads (~30 s).
+find_package(GeographicLib REQUIRED)
+mapserver_test(map_frame_integration_test SOURCES map_frame_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_readers PkgConfig::HTTPLIB
+       nlohmann_json::nlohmann_json ${GeographicLib_LIBRARIES})
+target_include_directories(map_frame_integration_test SYSTEM PRIVATE ${GeographicLib_INCLUDE_DIRS})
+add_dependencies(map_frame_integration_test mapserver mapctl)
+
+# A replay outlasts a server killed and restarted on the same ports (~30 s).
+mapserver_test(restart_integration_test SOURCES restart_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_readers)
+add_dependencies(restart_integration_test mapserver mapctl)

@@ -13,6 +13,7 @@
 #include <tuple>
 
 #include "client/map_client.h"
+#include "client/map_frame.h"
 #include "proto/convert.h"
 #include "readers/kitti_boxes.h"
 #include "readers/kitti_tracking.h"
@@ -34,6 +35,32 @@ using integration::ServerProcess;
 using integration::TestServerConfig;
 
 std::string TrackingDir() { return testdata::DataPath("kitti-tracking-0000"); }
+
+// The map origin of these tests: the OXTS fix of the first scan (drive frame 54), as
+// `mapctl maps create --origin`.
+std::string OriginArg(const readers::KittiTrackingSequence& seq) {
+  const readers::OxtsRecord& r = seq.oxts.at(static_cast<size_t>(seq.scan_frames.front()));
+  char text[96];
+  // %.17g: the server parses back the very doubles that MapVeloPoses converts at.
+  std::snprintf(text, sizeof(text), "%.17g,%.17g,%.17g", r.lat_deg, r.lon_deg, r.alt_m);
+  return text;
+}
+
+// The Velodyne poses `mapctl replay` sends, per drive frame: the OXTS poses converted into the
+// map's ENU frame at OriginArg's fix (client/map_frame.h), times T_imu_velo.
+std::vector<Transform3d> MapVeloPoses(const readers::KittiTrackingSequence& seq) {
+  const readers::OxtsRecord& o = seq.oxts.at(static_cast<size_t>(seq.scan_frames.front()));
+  auto map_frame = EnuMapFrame::AtOrigin({o.lat_deg, o.lon_deg, o.alt_m});
+  EXPECT_TRUE(map_frame.ok());
+  const Transform3d T_imu_velo = seq.calib.T_velo_imu->inverse();
+  std::vector<Transform3d> T_map_velo;
+  for (const readers::OxtsRecord& r : seq.oxts) {
+    auto T_map_imu = map_frame->T_map_base({{r.lat_deg, r.lon_deg, r.alt_m}, r.roll_rad, r.pitch_rad, r.yaw_rad});
+    EXPECT_TRUE(T_map_imu.ok());
+    T_map_velo.push_back(*T_map_imu * T_imu_velo);
+  }
+  return T_map_velo;
+}
 
 // Runs mapctl with `args` (plus --server and, unless args has one, the admin token) and returns
 // its result.
@@ -77,9 +104,12 @@ CellKey CellOf(const Eigen::Vector3d& p, double voxel) {
 
 TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostmapAndChanges) {
   const testdata::TempDir dir;
+  auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
+  ASSERT_TRUE(seq.ok());
+  const std::vector<Transform3d> T_map_velo = MapVeloPoses(*seq);
   auto server = ServerProcess::Start(dir.path(), TestServerConfig(dir.File("var")));
   ASSERT_TRUE(server.ok()) << server.status().message();
-  ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti"}, dir.path()).exit.ExitedWith(0));
+  ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti", "--origin", OriginArg(*seq)}, dir.path()).exit.ExitedWith(0));
   const RunResult registered = Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path());
   ASSERT_TRUE(registered.exit.ExitedWith(0));
   // The robot streams with its own token (printed by `robots register`); queries use a viewer's.
@@ -120,13 +150,11 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   ASSERT_EQ(WaitForMapVersion(*client, "kitti", 100, std::chrono::seconds(180)), 100u);
 
   // The pose: the provided pose of the last frame.
-  auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
-  ASSERT_TRUE(seq.ok());
   auto pose = client->GetPose("car1");
   ASSERT_TRUE(pose.ok()) << pose.status().message();
   EXPECT_EQ(pose->seq, 100u);
   EXPECT_EQ(pose->source, PoseSource::kProvided);
-  const Transform3d& truth = seq->T_world_velo[static_cast<size_t>(seq->scan_frames.back())];
+  const Transform3d& truth = T_map_velo[static_cast<size_t>(seq->scan_frames.back())];
   EXPECT_LT((pose->T_map_sensor.translation() - truth.translation()).norm(), 1e-6);
   poses.join();  // ends at the pose of frame 100
   {
@@ -152,15 +180,15 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
     EXPECT_EQ(track["poses"][0]["seq"].get<uint64_t>(), 1u);
   }
 
-  // Cells of the labelled parked cars (points inside parked-track boxes, in the world frame).
-  const auto tracks = readers::ClassifyTracks(seq->labels, seq->calib, seq->T_world_velo, seq->timestamps_s);
+  // Cells of the labelled parked cars (points inside parked-track boxes, in the map frame).
+  const auto tracks = readers::ClassifyTracks(seq->labels, seq->calib, T_map_velo, seq->timestamps_s);
   std::map<CellKey, std::array<int, 3>> labelled;
   Eigen::AlignedBox3d parked_box;
   for (const int frame : seq->scan_frames) {
     auto scan = seq->ReadScan(frame);
     ASSERT_TRUE(scan.ok());
     const auto labels = readers::LabelTrackingFrame(*scan, readers::LabelsOfFrame(seq->labels, frame), seq->calib, tracks);
-    const Transform3d& T = seq->T_world_velo[static_cast<size_t>(frame)];
+    const Transform3d& T = T_map_velo[static_cast<size_t>(frame)];
     for (size_t i = 0; i < scan->size(); ++i) {
       if (!labels.in_camera_fov[i] || labels.ignore[i]) continue;
       const PointXYZI& p = scan->points_sensor[i];
@@ -252,10 +280,13 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
       dir.File("var"), R"("dynamics": {"estimator": "all-static"}, "storage": {"flush_interval_s": 0.3})");
   std::mt19937 rng(20261215);
   std::uniform_int_distribution<int> delay_ms(100, 900);
+  auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
+  ASSERT_TRUE(seq.ok());
+  const std::vector<Transform3d> T_map_velo = MapVeloPoses(*seq);
   {
     auto server = ServerProcess::Start(dir.path(), config);
     ASSERT_TRUE(server.ok()) << server.status().message();
-    ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti"}, dir.path()).exit.ExitedWith(0));
+    ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti", "--origin", OriginArg(*seq)}, dir.path()).exit.ExitedWith(0));
     ASSERT_TRUE(Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path()).exit.ExitedWith(0));
     ASSERT_TRUE((*server)->Stop().ok());
   }
@@ -302,8 +333,6 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
   ASSERT_EQ(client->GetRegion(probe)->map_version, static_cast<uint64_t>(kScans));
 
   // The reference: the same frames, the same poses (through the wire format), in-process.
-  auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
-  ASSERT_TRUE(seq.ok());
   // Built as the server's map: with its ray tracing (the server's maps.ray_tracing).
   mapping::MapConfig reference_config;
   auto maps = client->ListMaps();
@@ -318,21 +347,23 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
     const int frame = seq->scan_frames[static_cast<size_t>(i)];
     auto scan = seq->ReadScan(frame);
     ASSERT_TRUE(scan.ok());
-    auto T = proto::TransformFromProto(proto::TransformToProto(seq->T_world_velo[static_cast<size_t>(frame)]), "t");
+    auto T = proto::TransformFromProto(proto::TransformToProto(T_map_velo[static_cast<size_t>(frame)]), "t");
     ASSERT_TRUE(T.ok());
     const std::vector<DynamicProbabilities> all_static(scan->size(), DynamicProbabilities::Certain(DynamicType::kStatic));
     (*reference)->Integrate({scan->points_sensor, all_static, *T});
   }
   RegionQuery q;
   q.map_id = "kitti";
-  q.box_map = {-10, -25, -3, 40, 25, 3};
+  // The area the box of the old frame (the IMU at drive frame 0) covered: the 50 m around the
+  // start of the scans and behind it, here in the ENU frame at frame 54.
+  q.box_map = {-31, -22, -3, 19, 28, 3};
   q.min_reflectance = 0.f;
   // Every cell of the box, page by page (more than one answer's limit).
   auto region = client->GetWholeRegion(q);
   ASSERT_TRUE(region.ok()) << region.status().message();
   mapping::RegionFilter all;
   all.min_reflectance = 0.f;
-  const Eigen::AlignedBox3d box(Eigen::Vector3d(-10, -25, -3), Eigen::Vector3d(40, 25, 3));
+  const Eigen::AlignedBox3d box(Eigen::Vector3d(-31, -22, -3), Eigen::Vector3d(19, 28, 3));
   size_t expected_cells = 0;  // GetRegion returns the cells whose centre lies in the box
   for (const auto& c : (*reference)->ReadRegion(box, all)) expected_cells += box.contains(c.center_m.cast<double>());
   ASSERT_EQ(region->cells.size(), expected_cells);
