@@ -36,7 +36,7 @@ void ToProto(const Geodetic& point, v1::GeodeticPoint* out) {
 MapInfo FromProto(const v1::MapInfo& info) {
   MapInfo out;
   out.map_id = info.map_id();
-  out.origin = FromProto(info.origin());
+  if (info.has_origin()) out.origin = FromProto(info.origin());
   out.voxel_size_m = info.voxel_size_m();
   out.max_range_m = info.max_range_m();
   out.block_size_cells = info.block_size_cells();
@@ -237,7 +237,7 @@ StatusOr<MapInfo> MapClient::CreateMap(const MapSpec& spec) const {
   impl_->Prepare(&context);
   v1::CreateMapRequest request;
   request.set_map_id(spec.map_id);
-  ToProto(spec.origin, request.mutable_origin());
+  if (spec.origin) ToProto(*spec.origin, request.mutable_origin());
   request.set_voxel_size_m(spec.voxel_size_m);
   request.set_max_range_m(spec.max_range_m);
   request.set_osm_path(spec.osm_path);

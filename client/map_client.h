@@ -47,7 +47,8 @@ struct Geodetic {
 // AdminService.CreateMap arguments; 0 values let the server use its defaults.
 struct MapSpec {
   std::string map_id;
-  Geodetic origin;
+  // Absent: the map takes the first GNSS fix a robot sends (required with osm_path).
+  std::optional<Geodetic> origin;
   double voxel_size_m = 0.0;
   double max_range_m = 0.0;
   std::string osm_path;  // on the server; empty for none
@@ -56,7 +57,7 @@ struct MapSpec {
 
 struct MapInfo {
   std::string map_id;
-  Geodetic origin;
+  std::optional<Geodetic> origin;  // absent while the map has none
   double voxel_size_m = 0.0;
   double max_range_m = 0.0;
   uint32_t block_size_cells = 0;

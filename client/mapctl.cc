@@ -368,7 +368,7 @@ int RunExport(const GlobalOptions& global, const std::string& map_id, const std:
 
 struct MapsArgs {
   std::string map_id;
-  std::string origin = "0,0,0";
+  std::string origin;  // "": none (the map takes the first GNSS fix)
   double voxel_size_m = 0.0;
   double max_range_m = 0.0;
   std::string osm_path;
@@ -387,10 +387,12 @@ int RunMapsList(const GlobalOptions& global) {
 }
 
 int RunMapsCreate(const GlobalOptions& global, const MapsArgs& args) {
-  const std::vector<double> origin = *ParseNumberList(args.origin, 3);
   mapserver::MapSpec spec;
   spec.map_id = args.map_id;
-  spec.origin = {origin[0], origin[1], origin[2]};
+  if (!args.origin.empty()) {
+    const std::vector<double> origin = *ParseNumberList(args.origin, 3);  // checked by the parser
+    spec.origin = mapserver::Geodetic{origin[0], origin[1], origin[2]};
+  }
   spec.voxel_size_m = args.voxel_size_m;
   spec.max_range_m = args.max_range_m;
   spec.osm_path = args.osm_path;
@@ -590,9 +592,10 @@ int Run(int argc, char** argv) {
   CLI::App* maps_list = maps->add_subcommand("list", "Print every map as JSON");
   CLI::App* maps_create = maps->add_subcommand("create", "Create an empty map");
   maps_create->add_option("map_id", maps_args.map_id, "New map id")->required();
-  maps_create->add_option("--origin", maps_args.origin, "Geodetic origin lat_deg,lon_deg,alt_m")
-      ->check(NumberListCheck(3, "lat_deg,lon_deg,alt_m", false))
-      ->capture_default_str();
+  maps_create->add_option("--origin", maps_args.origin,
+                          "Geodetic origin lat_deg,lon_deg,alt_m of the map's ENU frame (default: none, the map "
+                          "takes the first GNSS fix a robot sends; required with --osm)")
+      ->check(NumberListCheck(3, "lat_deg,lon_deg,alt_m", false));
   maps_create->add_option("--voxel-size-m", maps_args.voxel_size_m, "Cell size (0: default)")
       ->check(CLI::NonNegativeNumber);
   maps_create->add_option("--max-range-m", maps_args.max_range_m, "Range clip (0: default)")

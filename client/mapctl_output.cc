@@ -86,7 +86,7 @@ std::string ZlibStored(const std::string& raw) {
 
 nlohmann::json ToJson(const MapInfo& info) {
   return {{"map_id", info.map_id},
-          {"origin", ToJson(info.origin)},
+          {"origin", info.origin ? ToJson(*info.origin) : nlohmann::json(nullptr)},
           {"voxel_size_m", info.voxel_size_m},
           {"max_range_m", info.max_range_m},
           {"block_size_cells", info.block_size_cells},

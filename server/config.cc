@@ -271,6 +271,7 @@ std::vector<Field> Schema(ServerConfig* c) {
       Section("storage",
               {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0)}),
       Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, mapping::RayTracingNames())}),
+      Section("routes", {DoubleField("max_snap_distance_m", &c->routes.max_snap_distance_m, 0.0, 1e7)}),
       Section("localization", {StringField("road_model", &c->localization.road_model)}),
       Section("auth",
               {

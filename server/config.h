@@ -137,6 +137,12 @@ struct MapDefaultsConfig {
   std::string ray_tracing = "end_cell";
 };
 
+struct RoutesConfig {
+  // A route's start or goal farther than this from the nearest way of its mode is refused
+  // (OUT_OF_RANGE naming start or goal) [m]; a request may ask for less.
+  double max_snap_distance_m = 200.0;
+};
+
 struct StorageConfig {
   // Period of the background flush of changed map blocks to storage [s]; the scan log is
   // trimmed after each flush, and recovery replays at most this much of it.
@@ -153,6 +159,7 @@ struct ServerConfig {
   LimitsConfig limits;
   StorageConfig storage;
   MapDefaultsConfig maps;
+  RoutesConfig routes;
   LocalizationConfig localization;
   AuthConfig auth;
   TlsConfig tls;

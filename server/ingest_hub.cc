@@ -34,9 +34,11 @@ v1::PoseEstimate PoseToProto(const RobotPose& p) {
       for (int c = 0; c < 3; ++c) out.add_covariance_x_y_yaw((*p.pose.covariance_x_y_yaw)(r, c));
     }
   }
-  out.mutable_base_geodetic()->set_lat_deg(p.base_geodetic.lat_deg);
-  out.mutable_base_geodetic()->set_lon_deg(p.base_geodetic.lon_deg);
-  out.mutable_base_geodetic()->set_alt_m(p.base_geodetic.alt_m);
+  if (p.base_geodetic) {
+    out.mutable_base_geodetic()->set_lat_deg(p.base_geodetic->lat_deg);
+    out.mutable_base_geodetic()->set_lon_deg(p.base_geodetic->lon_deg);
+    out.mutable_base_geodetic()->set_alt_m(p.base_geodetic->alt_m);
+  }
   return out;
 }
 
@@ -214,7 +216,7 @@ StatusOr<pipeline::RobotPipeline*> IngestHub::PipelineFor(MapQueue& q, const std
       if (classifier != nullptr) {
         roads.field = map_roads->osm.vehicle_field;
         roads.classifier = std::move(classifier);
-        roads.projection = q.map->projection();
+        if (const auto projection = q.map->projection()) roads.projection = *projection;
       }
     }
     StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made =
@@ -235,7 +237,8 @@ void IngestHub::Finish(MapQueue& q, storage::LogPosition position, const std::st
     runtime_.OnIntegrated(q.map->info().map_id, result.integration.scan, position);
     q.metrics->CountIntegrated(frame.points_sensor.size());
   }
-  const localization::GeoPoint geodetic = q.map->projection().ToGeodetic(result.pose.T_map_base.translation());
+  std::optional<localization::GeoPoint> geodetic;
+  if (const auto projection = q.map->projection()) geodetic = projection->ToGeodetic(result.pose.T_map_base.translation());
   PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result.pose, geodetic});
 }
 

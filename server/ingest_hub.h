@@ -51,8 +51,8 @@ struct RobotPose {
   uint64_t seq = 0;
   double timestamp_s = 0.0;
   pipeline::FramePose pose;
-  // Latitude/longitude of the base (the map's projection).
-  localization::GeoPoint base_geodetic;
+  // Latitude/longitude of the base (the map's projection); nullopt while the map has no origin.
+  std::optional<localization::GeoPoint> base_geodetic;
 };
 
 v1::PoseEstimate PoseToProto(const RobotPose& p);

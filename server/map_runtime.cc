@@ -48,9 +48,10 @@ std::string Quoted(std::string_view text) {
 
 std::string EncodeMapMetadata(const MapSettings& info) {
   json j;
-  j["origin"] = {{"lat_deg", info.origin.lat_deg},
-                 {"lon_deg", info.origin.lon_deg},
-                 {"alt_m", info.origin.alt_m}};
+  j["origin"] = nullptr;
+  if (info.origin) {
+    j["origin"] = {{"lat_deg", info.origin->lat_deg}, {"lon_deg", info.origin->lon_deg}, {"alt_m", info.origin->alt_m}};
+  }
   j["voxel_size_m"] = info.voxel_size_m;
   j["max_range_m"] = info.max_range_m;
   j["ray_tracing"] = mapping::RayTracingName(info.ray_tracing);
@@ -64,9 +65,15 @@ StatusOr<MapSettings> DecodeMapMetadata(const storage::MapRecord& record) {
   info.map_id = record.id;
   try {
     const json j = json::parse(record.metadata);
-    info.origin.lat_deg = j.at("origin").at("lat_deg").get<double>();
-    info.origin.lon_deg = j.at("origin").at("lon_deg").get<double>();
-    info.origin.alt_m = j.at("origin").at("alt_m").get<double>();
+    if (!j.at("origin").is_null()) {
+      GeodeticOrigin origin;
+      origin.lat_deg = j.at("origin").at("lat_deg").get<double>();
+      origin.lon_deg = j.at("origin").at("lon_deg").get<double>();
+      origin.alt_m = j.at("origin").at("alt_m").get<double>();
+      // Maps stored before origins were optional got 0, 0, 0 when created without one (a point
+      // in the Gulf of Guinea that no map of this server has ever been near): read as none.
+      if (origin.lat_deg != 0.0 || origin.lon_deg != 0.0 || origin.alt_m != 0.0) info.origin = origin;
+    }
     info.voxel_size_m = j.at("voxel_size_m").get<double>();
     info.max_range_m = j.at("max_range_m").get<double>();
     if (j.contains("ray_tracing")) {
@@ -92,18 +99,24 @@ mapping::MapConfig MapConfigOf(const MapSettings& info) {
   return config;
 }
 
-Status ValidateNewMap(const NewMap& request) {
-  MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("map_id", request.map_id));
-  const GeodeticOrigin& o = request.origin;
+// INVALID_ARGUMENT naming `<field>.lat_deg` etc. unless `o` is a point of the ellipsoid's ranges.
+Status ValidateGeodetic(const std::string& field, const GeodeticOrigin& o) {
   if (!std::isfinite(o.lat_deg) || o.lat_deg < -90.0 || o.lat_deg > 90.0) {
-    return InvalidArgumentError("origin.lat_deg: must lie in [-90, 90], got " +
-                                std::to_string(o.lat_deg));
+    return InvalidArgumentError(field + ".lat_deg: must lie in [-90, 90], got " + std::to_string(o.lat_deg));
   }
   if (!std::isfinite(o.lon_deg) || o.lon_deg < -180.0 || o.lon_deg > 180.0) {
-    return InvalidArgumentError("origin.lon_deg: must lie in [-180, 180], got " +
-                                std::to_string(o.lon_deg));
+    return InvalidArgumentError(field + ".lon_deg: must lie in [-180, 180], got " + std::to_string(o.lon_deg));
   }
-  if (!std::isfinite(o.alt_m)) return InvalidArgumentError("origin.alt_m: must be finite");
+  if (!std::isfinite(o.alt_m)) return InvalidArgumentError(field + ".alt_m: must be finite");
+  return Status::Ok();
+}
+
+Status ValidateNewMap(const NewMap& request) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("map_id", request.map_id));
+  if (request.origin) MAPSERVER_RETURN_IF_ERROR(ValidateGeodetic("origin", *request.origin));
+  if (!request.osm_path.empty() && !request.origin) {
+    return InvalidArgumentError("origin: required with osm_path (the roads are projected at the map's origin)");
+  }
   const double voxel = request.voxel_size_m;
   if (voxel != 0.0 && (!std::isfinite(voxel) || voxel < kMinVoxelSizeM || voxel > kMaxVoxelSizeM)) {
     return InvalidArgumentError("voxel_size_m: must be 0 (default 0.2) or lie in [0.05, 2], got " +
@@ -188,19 +201,48 @@ localization::GeoPoint GeoPointOf(const GeodeticOrigin& origin) {
   return {origin.lat_deg, origin.lon_deg, origin.alt_m};
 }
 
-// The road network of a map with an osm_path.
+// The road network of a map with an osm_path (and so an origin).
 StatusOr<std::shared_ptr<const MapRoads>> LoadRoadsOf(const MapSettings& info) {
-  return LoadMapRoads(info.osm_path, GeoPointOf(info.origin));
+  if (!info.origin) return FailedPreconditionError("origin: the map has an osm_path but no origin");
+  return LoadMapRoads(info.osm_path, GeoPointOf(*info.origin));
+}
+
+std::shared_ptr<const localization::GeoProjection> ProjectionAt(const GeodeticOrigin& origin) {
+  auto projection = localization::GeoProjection::Create(GeoPointOf(origin));
+  if (!projection.ok()) return nullptr;
+  return std::make_shared<const localization::GeoProjection>(std::move(*projection));
 }
 
 }  // namespace
 
 MapHandle::MapHandle(MapSettings info, std::unique_ptr<mapping::MultiClassMap> map, std::shared_ptr<const MapRoads> roads)
     : info_(std::move(info)), map_(std::move(map)), roads_(std::move(roads)) {
-  auto projection = localization::GeoProjection::Create(GeoPointOf(info_.origin));
-  // The origin was validated when the map was created; a stored one that is not valid anymore
-  // falls back to (0, 0) rather than leaving the map without a projection.
-  projection_ = projection.ok() ? std::move(*projection) : *localization::GeoProjection::Create({});
+  // The origin was validated when the map was created; one that is not valid anymore leaves
+  // the map without a projection rather than with a wrong one.
+  if (info_.origin) {
+    projection_ = ProjectionAt(*info_.origin);
+    if (projection_ != nullptr) origin_ = info_.origin;
+  }
+}
+
+std::optional<GeodeticOrigin> MapHandle::origin() const {
+  std::lock_guard lock(origin_mutex_);
+  return origin_;
+}
+
+std::shared_ptr<const localization::GeoProjection> MapHandle::projection() const {
+  std::lock_guard lock(origin_mutex_);
+  return projection_;
+}
+
+bool MapHandle::SetOriginIfNone(const GeodeticOrigin& origin) {
+  std::lock_guard lock(origin_mutex_);
+  if (origin_) return false;
+  auto projection = ProjectionAt(origin);
+  if (projection == nullptr) return false;
+  origin_ = origin;
+  projection_ = std::move(projection);
+  return true;
 }
 
 // Writes `content` to `path` atomically and durably: a temporary file, fsync, rename, fsync of
@@ -602,8 +644,28 @@ StatusOr<MapSettings> MapRuntime::CreateMap(const NewMap& request) {
 std::vector<MapSettings> MapRuntime::ListMaps() const {
   std::vector<MapSettings> out;
   std::shared_lock lock(maps_mutex_);
-  for (const auto& [id, handle] : maps_) out.push_back(handle->info());
+  for (const auto& [id, handle] : maps_) {
+    out.push_back(handle->info());
+    out.back().origin = handle->origin();
+  }
   return out;
+}
+
+StatusOr<GeodeticOrigin> MapRuntime::AdoptOrigin(MapHandle& map, const GeodeticOrigin& origin) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateGeodetic("gnss", origin));
+  // Serialised with create / delete / flush (which also write map records).
+  std::lock_guard flush_lock(flush_mutex_);
+  if (auto current = map.origin()) return *current;
+  if (map.deleted()) return NotFoundError("map_id: map " + Quoted(map.info().map_id) + " was deleted");
+  MapSettings stored = map.info();
+  stored.origin = origin;
+  // Stored first: an origin the map used must survive a crash.
+  MAPSERVER_RETURN_IF_ERROR(
+      map_store().UpdateMap(storage::MapRecord{stored.map_id, stored.map_id, EncodeMapMetadata(stored)}));
+  map.SetOriginIfNone(origin);
+  spdlog::info("map {}: origin set from the first GNSS fix: {:.9f}, {:.9f}, {:.3f} m", stored.map_id, origin.lat_deg,
+               origin.lon_deg, origin.alt_m);
+  return *map.origin();
 }
 
 StatusOr<std::shared_ptr<MapHandle>> MapRuntime::FindMap(std::string_view map_id) const {

@@ -4,8 +4,9 @@
 // nothing of gRPC.
 //
 // Persistence (DESIGN §7):
-// - map records: MapStore map record, `metadata` = JSON of MapSettings (origin, voxel size, range,
-//   ray tracing, OSM path, creation time);
+// - map records: MapStore map record, `metadata` = JSON of MapSettings (origin or null, voxel
+//   size, range, ray tracing, OSM path, creation time); rewritten once when a map without an
+//   origin adopts the first GNSS fix;
 // - cells: MapStore blocks (mapping::EncodeBlock), written by Flush together with the map
 //   counters {scans, version, applied log position} in one atomic PutBatch; the scan log is then
 //   released up to `applied`;
@@ -60,7 +61,9 @@ struct GeodeticOrigin {
 // the two share the namespace, so they must not share a name).
 struct MapSettings {
   std::string map_id;
-  GeodeticOrigin origin;
+  // Absent while the map has none: it then takes the first GNSS fix a robot sends
+  // (MapRuntime::AdoptOrigin). A MapHandle keeps the current origin itself (MapHandle::origin).
+  std::optional<GeodeticOrigin> origin;
   double voxel_size_m = 0.2;
   double max_range_m = 80.0;
   // Maps stored before this setting existed trace every ray.
@@ -72,7 +75,7 @@ struct MapSettings {
 // What CreateMap takes; zero voxel size / range use the defaults.
 struct NewMap {
   std::string map_id;
-  GeodeticOrigin origin;
+  std::optional<GeodeticOrigin> origin;  // required with osm_path
   double voxel_size_m = 0.0;
   double max_range_m = 0.0;
   // "every_ray" or "end_cell"; "" uses the server's maps.ray_tracing.
@@ -124,9 +127,13 @@ class MapHandle {
   MapHandle(MapSettings info, std::unique_ptr<mapping::MultiClassMap> map,
             std::shared_ptr<const MapRoads> roads = nullptr);
 
+  // The map's settings; their `origin` is the one at creation or load (see origin()).
   const MapSettings& info() const { return info_; }
-  // Map frame <-> latitude/longitude (LocalCartesian at the origin).
-  const localization::GeoProjection& projection() const { return *projection_; }
+  // The geodetic origin of the map frame now; nullopt until the map has one.
+  std::optional<GeodeticOrigin> origin() const;
+  // Map frame <-> latitude/longitude (LocalCartesian at the origin); null while the map has no
+  // origin (geodetic answers are then FAILED_PRECONDITION or left out).
+  std::shared_ptr<const localization::GeoProjection> projection() const;
   // The road network (OSM) or null.
   const std::shared_ptr<const MapRoads>& roads() const { return roads_; }
   mapping::MultiClassMap& map() { return *map_; }
@@ -150,9 +157,14 @@ class MapHandle {
   friend class MapRuntime;
   void NotifyChanged();
 
+  // Sets the origin when the map has none (AdoptOrigin); false when it had one already.
+  bool SetOriginIfNone(const GeodeticOrigin& origin);
+
   const MapSettings info_;
   const std::unique_ptr<mapping::MultiClassMap> map_;
-  std::optional<localization::GeoProjection> projection_;
+  mutable std::mutex origin_mutex_;
+  std::optional<GeodeticOrigin> origin_;                               // guarded by origin_mutex_
+  std::shared_ptr<const localization::GeoProjection> projection_;  // guarded by origin_mutex_
   const std::shared_ptr<const MapRoads> roads_;
   std::atomic<bool> deleted_{false};
   std::mutex wait_mutex_;
@@ -217,6 +229,11 @@ class MapRuntime {
   Status DeleteMap(std::string_view map_id);
   // NOT_FOUND "map_id: unknown map \"x\"" (INVALID_ARGUMENT for a malformed id).
   StatusOr<std::shared_ptr<MapHandle>> FindMap(std::string_view map_id) const;
+  // Gives a map without an origin `origin` (the first GNSS fix a robot sent), stored with the
+  // map record before it is used. Returns the map's origin afterwards (an earlier one stays).
+  // Errors: INVALID_ARGUMENT naming `gnss.lat_deg` etc. for a fix outside the ellipsoid's
+  // ranges; the storage's.
+  StatusOr<GeodeticOrigin> AdoptOrigin(MapHandle& map, const GeodeticOrigin& origin);
 
   // --- Robots. ---
   // Registers (or re-registers, with a new token) a robot for an existing map.

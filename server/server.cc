@@ -163,7 +163,7 @@ Status MapServer::StartGrpc() {
   services_.push_back(std::make_unique<api::IngestServiceImpl>(runtime_.get(), hub_.get(), limits, auth));
   services_.push_back(std::make_unique<api::MapServiceImpl>(runtime_.get(), AnswerLimitsOf(config_), auth));
   services_.push_back(std::make_unique<api::LocalizationServiceImpl>(runtime_.get(), hub_.get(), auth));
-  services_.push_back(std::make_unique<api::PlanningServiceImpl>(runtime_.get(), auth));
+  services_.push_back(std::make_unique<api::PlanningServiceImpl>(runtime_.get(), auth, config_.routes.max_snap_distance_m));
   services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get(), auth));
 
   const std::string address = JoinHostPort(config_.grpc.listen_address, config_.grpc.port);
@@ -211,6 +211,7 @@ Status MapServer::StartHttp() {
     const http::Server* front = http_front_.load();
     return front != nullptr ? front->stats() : http::ServerStats{};
   };
+  api_options.max_snap_distance_m = config_.routes.max_snap_distance_m;
   api_options.max_streams = static_cast<size_t>(config_.http.max_streams);
   api_options.max_streams_per_token = static_cast<size_t>(config_.http.max_streams_per_token);
   http_router_ = api::MakeApiRouter(runtime_.get(), hub_.get(), api_options);

@@ -31,6 +31,8 @@ class MapStore {
   // ALREADY_EXISTS when the id is taken. A new map has zero counters and no blocks.
   virtual Status CreateMap(const MapRecord& record) = 0;
   virtual StatusOr<MapRecord> GetMap(std::string_view map_id) = 0;
+  // Replaces the record of an existing map (same id), durably. NOT_FOUND for an unknown map.
+  virtual Status UpdateMap(const MapRecord& record) = 0;
   // All maps, ordered by the id's key (its length first, then its bytes).
   virtual StatusOr<std::vector<MapRecord>> ListMaps() = 0;
   // Removes the record, the counters and every block of the map.

@@ -109,6 +109,14 @@ Status InMemoryMapStore::CreateMap(const MapRecord& record) {
   return Status::Ok();
 }
 
+Status InMemoryMapStore::UpdateMap(const MapRecord& record) {
+  std::lock_guard lock(mutex_);
+  StatusOr<MapState*> m = FindLocked(record.id);
+  if (!m.ok()) return m.status();
+  (*m)->record = record;
+  return Status::Ok();
+}
+
 StatusOr<MapRecord> InMemoryMapStore::GetMap(std::string_view map_id) {
   std::lock_guard lock(mutex_);
   StatusOr<MapState*> m = FindLocked(map_id);

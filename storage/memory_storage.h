@@ -42,6 +42,7 @@ class InMemoryMapStore final : public MapStore {
  public:
   Status CreateMap(const MapRecord& record) override;
   StatusOr<MapRecord> GetMap(std::string_view map_id) override;
+  Status UpdateMap(const MapRecord& record) override;
   StatusOr<std::vector<MapRecord>> ListMaps() override;
   Status DeleteMap(std::string_view map_id) override;
   StatusOr<MapCounters> GetCounters(std::string_view map_id) override;

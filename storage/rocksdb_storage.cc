@@ -482,6 +482,14 @@ class RocksMapStore final : public MapStore {
     return db_.Write(batch, true, "create map");
   }
 
+  Status UpdateMap(const MapRecord& record) override {
+    std::lock_guard lock(write_mutex_);
+    MAPSERVER_RETURN_IF_ERROR(CheckMap(record.id));
+    rocksdb::WriteBatch batch;
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, MetaKey(kMetaMap, record.id), EncodeRecord(record)), "update map"));
+    return db_.Write(batch, true, "update map");
+  }
+
   StatusOr<MapRecord> GetMap(std::string_view map_id) override {
     MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
     StatusOr<std::optional<std::string>> v = db_.Get(db_.meta, MetaKey(kMetaMap, map_id));

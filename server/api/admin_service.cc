@@ -17,7 +17,9 @@ grpc::ServerUnaryReactor* FinishUnary(grpc::CallbackServerContext* context, cons
 NewMap FromProto(const v1::CreateMapRequest& request) {
   NewMap map;
   map.map_id = request.map_id();
-  map.origin = {request.origin().lat_deg(), request.origin().lon_deg(), request.origin().alt_m()};
+  if (request.has_origin()) {
+    map.origin = GeodeticOrigin{request.origin().lat_deg(), request.origin().lon_deg(), request.origin().alt_m()};
+  }
   map.voxel_size_m = request.voxel_size_m();
   map.max_range_m = request.max_range_m();
   map.osm_path = request.osm_path();
@@ -58,9 +60,11 @@ v1::RobotRole ToProto(RegisteredRobotRole role) {
 void ToProto(const MapHandle& map, v1::MapInfo* out) {
   const MapSettings& info = map.info();
   out->set_map_id(info.map_id);
-  out->mutable_origin()->set_lat_deg(info.origin.lat_deg);
-  out->mutable_origin()->set_lon_deg(info.origin.lon_deg);
-  out->mutable_origin()->set_alt_m(info.origin.alt_m);
+  if (const std::optional<GeodeticOrigin> origin = map.origin()) {
+    out->mutable_origin()->set_lat_deg(origin->lat_deg);
+    out->mutable_origin()->set_lon_deg(origin->lon_deg);
+    out->mutable_origin()->set_alt_m(origin->alt_m);
+  }
   out->set_voxel_size_m(info.voxel_size_m);
   out->set_max_range_m(info.max_range_m);
   out->set_block_size_cells(static_cast<uint32_t>(mapping::kBlockSide));
@@ -74,9 +78,6 @@ grpc::ServerUnaryReactor* AdminServiceImpl::CreateMap(grpc::CallbackServerContex
                                                       const v1::CreateMapRequest* request,
                                                       v1::MapInfo* response) {
   if (Status allowed = CheckCall(auth_, *context, Access::kAdmin); !allowed.ok()) return FinishUnary(context, allowed);
-  if (!request->has_origin()) {
-    return FinishUnary(context, InvalidArgumentError("origin: required (lat_deg, lon_deg, alt_m)"));
-  }
   auto created = runtime_->CreateMap(FromProto(*request));
   if (!created.ok()) return FinishUnary(context, created.status());
   auto handle = runtime_->FindMap(created->map_id);

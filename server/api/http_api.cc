@@ -274,7 +274,7 @@ http::Response AnswerPose(const ApiState& state, const http::Request& request) {
 }
 
 // POST /api/v1/maps: {"map_id", "origin": {"lat_deg", "lon_deg", "alt_m"}, "voxel_size_m",
-// "max_range_m", "osm_path", "ray_tracing"} (the last four optional), as AdminService.CreateMap.
+// "max_range_m", "osm_path", "ray_tracing"} (all but map_id optional), as AdminService.CreateMap.
 StatusOr<NewMap> NewMapOfBody(const std::string& body) {
   json document = json::parse(body, nullptr, /*allow_exceptions=*/false);
   if (document.is_discarded()) return InvalidArgumentError("body: not valid JSON");
@@ -289,15 +289,6 @@ StatusOr<NewMap> NewMapOfBody(const std::string& body) {
     return InvalidArgumentError("map_id: required string");
   }
   map.map_id = document["map_id"].get<std::string>();
-  if (!document.contains("origin") || !document["origin"].is_object()) {
-    return InvalidArgumentError("origin: required object {lat_deg, lon_deg, alt_m}");
-  }
-  const json& origin = document["origin"];
-  for (const auto& [key, value] : origin.items()) {
-    if (key != "lat_deg" && key != "lon_deg" && key != "alt_m") {
-      return InvalidArgumentError("origin." + key + ": unknown field");
-    }
-  }
   auto number = [](const json& object, const std::string& key, const std::string& field, bool required,
                    double* out) -> Status {
     if (!object.contains(key)) return required ? InvalidArgumentError(field + ": required number") : Status::Ok();
@@ -305,9 +296,21 @@ StatusOr<NewMap> NewMapOfBody(const std::string& body) {
     *out = object[key].get<double>();
     return Status::Ok();
   };
-  MAPSERVER_RETURN_IF_ERROR(number(origin, "lat_deg", "origin.lat_deg", true, &map.origin.lat_deg));
-  MAPSERVER_RETURN_IF_ERROR(number(origin, "lon_deg", "origin.lon_deg", true, &map.origin.lon_deg));
-  MAPSERVER_RETURN_IF_ERROR(number(origin, "alt_m", "origin.alt_m", false, &map.origin.alt_m));
+  // Optional: a map without one takes the first GNSS fix a robot sends.
+  if (document.contains("origin") && !document["origin"].is_null()) {
+    const json& origin = document["origin"];
+    if (!origin.is_object()) return InvalidArgumentError("origin: expected an object {lat_deg, lon_deg, alt_m} or null");
+    for (const auto& [key, value] : origin.items()) {
+      if (key != "lat_deg" && key != "lon_deg" && key != "alt_m") {
+        return InvalidArgumentError("origin." + key + ": unknown field");
+      }
+    }
+    GeodeticOrigin o;
+    MAPSERVER_RETURN_IF_ERROR(number(origin, "lat_deg", "origin.lat_deg", true, &o.lat_deg));
+    MAPSERVER_RETURN_IF_ERROR(number(origin, "lon_deg", "origin.lon_deg", true, &o.lon_deg));
+    MAPSERVER_RETURN_IF_ERROR(number(origin, "alt_m", "origin.alt_m", false, &o.alt_m));
+    map.origin = o;
+  }
   MAPSERVER_RETURN_IF_ERROR(number(document, "voxel_size_m", "voxel_size_m", false, &map.voxel_size_m));
   MAPSERVER_RETURN_IF_ERROR(number(document, "max_range_m", "max_range_m", false, &map.max_range_m));
   auto optional_string = [&document](const std::string& key, std::string* out) -> Status {
@@ -376,7 +379,9 @@ http::Response AnswerTrajectory(const ApiState& state, const http::Request& requ
 // GET /api/v1/maps/{map}/route?start=X,Y&goal=X,Y&mode=vehicle|foot (map frame [m]).
 http::Response AnswerRoute(const ApiState& state, const http::Request& request) {
   const std::string& map_id = request.PathParam("map_id");
-  if (Status s = CheckParams(request.params, {"start", "goal", "mode"}); !s.ok()) return ErrorResponse(s);
+  if (Status s = CheckParams(request.params, {"start", "goal", "mode", "max_snap_distance_m"}); !s.ok()) {
+    return ErrorResponse(s);
+  }
   v1::PlanRouteRequest proto;
   proto.set_map_id(map_id);
   for (const char* field : {"start", "goal"}) {
@@ -387,6 +392,13 @@ http::Response AnswerRoute(const ApiState& state, const http::Request& request) 
     v1::Waypoint* waypoint = std::string(field) == "start" ? proto.mutable_start() : proto.mutable_goal();
     waypoint->mutable_position_map_m()->set_x((*xy)[0]);
     waypoint->mutable_position_map_m()->set_y((*xy)[1]);
+  }
+  if (const auto snap = request.params.Get("max_snap_distance_m")) {
+    const std::optional<double> value = ParseDouble(*snap);
+    if (!value || *value < 0.0) {
+      return ErrorResponse(InvalidArgumentError("max_snap_distance_m: expected a number >= 0 [m], got \"" + *snap + "\""));
+    }
+    proto.set_max_snap_distance_m(*value);
   }
   const std::string mode = request.params.Get("mode").value_or("vehicle");
   if (mode == "vehicle") {
@@ -399,7 +411,7 @@ http::Response AnswerRoute(const ApiState& state, const http::Request& request) 
   auto map = state.runtime->FindMap(map_id);
   if (!map.ok()) return ErrorResponse(map.status());
   v1::PlanRouteResponse answer;
-  if (Status s = AnswerPlanRoute(**map, proto, &answer); !s.ok()) return ErrorResponse(s);
+  if (Status s = AnswerPlanRoute(**map, proto, state.options.max_snap_distance_m, &answer); !s.ok()) return ErrorResponse(s);
   json polyline_map = json::array();
   json polyline_latlon = json::array();
   for (int i = 0; i < answer.polyline_map_m_size(); ++i) {
@@ -428,6 +440,10 @@ http::Response AnswerRoads(const ApiState& state, const http::Request& request) 
   if (!map.ok()) return ErrorResponse(map.status());
   const auto& roads = (*map)->roads();
   if (roads == nullptr) return ErrorResponse(NotFoundError("map_id: map \"" + map_id + "\" has no road network"));
+  const auto projection = (*map)->projection();  // a road network implies an origin
+  if (projection == nullptr && frame != "map") {
+    return ErrorResponse(FailedPreconditionError("frame: map \"" + map_id + "\" has no origin; ask for frame=map"));
+  }
   json features = json::array();
   for (const planning::RoadEdge& edge : roads->graph->edges) {
     json coordinates = json::array();
@@ -435,7 +451,7 @@ http::Response AnswerRoads(const ApiState& state, const http::Request& request) 
       if (frame == "map") {
         coordinates.push_back({p.x(), p.y()});
       } else {
-        const localization::GeoPoint g = (*map)->projection().ToGeodetic(Eigen::Vector3d(p.x(), p.y(), 0.0));
+        const localization::GeoPoint g = projection->ToGeodetic(Eigen::Vector3d(p.x(), p.y(), 0.0));
         coordinates.push_back({g.lon_deg, g.lat_deg});
       }
     }

@@ -62,6 +62,8 @@ struct HttpApiOptions {
   HealthProbes health;
   // The HTTP front's counters for /metrics (empty: none).
   std::function<http::ServerStats()> transport_stats;
+  // Routes: the farthest a start or goal may lie from a way (routes.max_snap_distance_m).
+  double max_snap_distance_m = 200.0;
   // Event streams open at once, in all and per bearer token (http.max_streams*).
   size_t max_streams = 1000;
   size_t max_streams_per_token = 64;

@@ -185,8 +185,8 @@ json OpenApi() {
             ErrorResponses({"400", "404", "503"})));
   paths["/api/v1/maps"]["post"] = Operation(
       "Create a map (admin token): JSON body {map_id, origin: {lat_deg, lon_deg, alt_m}, "
-      "voxel_size_m, max_range_m, osm_path, ray_tracing (every_ray or end_cell)}; the last four "
-      "optional",
+      "voxel_size_m, max_range_m, osm_path, ray_tracing (every_ray or end_cell)}; all but map_id "
+      "optional (without an origin the map takes the first GNSS fix a robot sends; osm_path needs one)",
       json::array(),
       Merge({{"201", JsonResponse("The new map", "MapInfo")}},
             ErrorResponses({"400", "401", "403", "409", "413"})));
@@ -196,10 +196,14 @@ json OpenApi() {
       {map_id, QueryParam("start", "x,y in the map frame [m]", {{"type", "string"}}, true),
        QueryParam("goal", "x,y in the map frame [m]", {{"type", "string"}}, true),
        QueryParam("mode", "vehicle (respects oneway) or foot", {{"type", "string"}, {"enum", {"vehicle", "foot"}},
-                                                                {"default", "vehicle"}})},
+                                                                {"default", "vehicle"}}),
+       QueryParam("max_snap_distance_m",
+                  "Farthest start or goal from a way of the mode [m]; 0 or absent: the server's "
+                  "routes.max_snap_distance_m (a larger value is capped at it); beyond: 416 OUT_OF_RANGE",
+                  {{"type", "number"}, {"minimum", 0}})},
       Merge({{"200", {{"description", "{map_id, mode, length_m, polyline_map: [[x, y]], polyline_latlon: [[lat, lon]]}"},
                       {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}},
-            ErrorResponses({"400", "404"})));
+            ErrorResponses({"400", "404", "416"})));
   paths["/api/v1/maps/{map_id}/roads.geojson"]["get"] = Operation(
       "The map's OSM road network as GeoJSON LineStrings (properties highway, name, layer, foot, "
       "oneway, osm_way_id); © OpenStreetMap contributors (ODbL)",

@@ -95,9 +95,9 @@ struct Outstanding {
   }
 };
 
-// SessionAccepted.map_origin: the robot sends GNSS/INS poses converted into ENU there. Every map
-// has an origin today; a map without one must leave the field unset (skip this call), so that
-// the robot takes its first GNSS fix as the map will.
+// SessionAccepted.map_origin: the robot sends GNSS/INS poses converted into ENU there. A map
+// without one leaves the field unset, so that the robot converts at its first GNSS fix, which
+// the map then adopts.
 void SetMapOrigin(const GeodeticOrigin& origin, v1::SessionAccepted* session) {
   v1::GeodeticPoint* out = session->mutable_map_origin();
   out->set_lat_deg(origin.lat_deg);
@@ -158,7 +158,7 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   session->set_max_points_per_frame(limits_.max_points_per_frame);
   session->set_max_message_bytes(limits_.max_message_bytes);
   session->set_max_frames_per_s(limits_.max_frames_per_s);
-  SetMapOrigin((*map)->info().origin, session);
+  if (const std::optional<GeodeticOrigin> origin = (*map)->origin()) SetMapOrigin(*origin, session);
   writer->Push(std::move(accepted));
   runtime_->SetRobotConnected(map_id, robot_id, true);
   const uint64_t listener = hub_->AddPoseListener([writer, robot_id, map_id](const RobotPose& pose) {
@@ -186,6 +186,14 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
     if (!decoded.ok()) {
       writer->Push(AckOf(seq, false, false, decoded.status().message()));
       continue;
+    }
+    // A map without an origin takes the first GNSS fix (stored before the frame is acked).
+    if (decoded->gnss && !(*map)->origin()) {
+      const pipeline::GnssFix& fix = *decoded->gnss;
+      if (auto adopted = runtime_->AdoptOrigin(**map, {fix.lat_deg, fix.lon_deg, fix.alt_m}); !adopted.ok()) {
+        writer->Push(AckOf(seq, false, false, "not stored: " + adopted.status().ToString()));
+        continue;
+      }
     }
     // The log keeps the wire bytes; the integrator gets the frame decoded once, here.
     std::string bytes = request.frame().SerializeAsString();

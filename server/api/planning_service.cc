@@ -1,6 +1,8 @@
 #include "server/api/planning_service.h"
 
+#include <algorithm>
 #include <cmath>
+#include <optional>
 #include <string>
 
 #include "server/api/grpc_status.h"
@@ -21,7 +23,12 @@ StatusOr<Eigen::Vector2d> WaypointInMap(const MapHandle& map, const v1::Waypoint
       const v1::GeodeticPoint& g = waypoint.geodetic();
       if (!(std::abs(g.lat_deg()) <= 90.0)) return InvalidArgumentError(field + ".geodetic.lat_deg: expected -90..90");
       if (!(std::abs(g.lon_deg()) <= 180.0)) return InvalidArgumentError(field + ".geodetic.lon_deg: expected -180..180");
-      return map.projection().ToMap2d(g.lat_deg(), g.lon_deg());
+      const auto projection = map.projection();
+      if (projection == nullptr) {
+        return FailedPreconditionError(field + ".geodetic: map \"" + map.info().map_id +
+                                       "\" has no origin yet (it takes the first GNSS fix a robot sends)");
+      }
+      return projection->ToMap2d(g.lat_deg(), g.lon_deg());
     }
     case v1::Waypoint::LOCATION_NOT_SET:
       break;
@@ -31,8 +38,14 @@ StatusOr<Eigen::Vector2d> WaypointInMap(const MapHandle& map, const v1::Waypoint
 
 }  // namespace
 
-Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request, v1::PlanRouteResponse* response) {
+Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request, double max_snap_distance_m,
+                       v1::PlanRouteResponse* response) {
   planning::RouteOptions options;
+  const double asked_m = request.max_snap_distance_m();
+  if (!std::isfinite(asked_m) || asked_m < 0.0) {
+    return InvalidArgumentError("max_snap_distance_m: must be a finite number >= 0 (0: the server's limit)");
+  }
+  options.max_snap_distance_m = asked_m == 0.0 ? max_snap_distance_m : std::min(asked_m, max_snap_distance_m);
   switch (request.mode()) {
     case v1::TRAVEL_MODE_VEHICLE:
       options.mode = planning::TravelMode::kVehicle;
@@ -55,16 +68,18 @@ Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request
   }
   auto route = map.roads()->planner->Plan(*start, *goal, options);
   if (!route.ok()) return route.status();
-  const double alt_m = map.info().origin.alt_m;
+  const std::optional<GeodeticOrigin> origin = map.origin();
+  const auto projection = map.projection();
   for (const Eigen::Vector2d& p : route->polyline_map) {
     v1::Vector2* out = response->add_polyline_map_m();
     out->set_x(p.x());
     out->set_y(p.y());
-    const localization::GeoPoint g = map.projection().ToGeodetic(Eigen::Vector3d(p.x(), p.y(), 0.0));
+    if (projection == nullptr || !origin) continue;  // a road network implies an origin
+    const localization::GeoPoint g = projection->ToGeodetic(Eigen::Vector3d(p.x(), p.y(), 0.0));
     v1::GeodeticPoint* geo = response->add_polyline_geodetic();
     geo->set_lat_deg(g.lat_deg);
     geo->set_lon_deg(g.lon_deg);
-    geo->set_alt_m(alt_m);
+    geo->set_alt_m(origin->alt_m);
   }
   response->set_length_m(route->length_m);
   return Status::Ok();
@@ -77,7 +92,7 @@ grpc::ServerUnaryReactor* PlanningServiceImpl::PlanRoute(grpc::CallbackServerCon
   Status status = CheckCall(auth_, *context, Access::kRead);
   if (status.ok()) {
     auto map = runtime_->FindMap(request->map_id());
-    status = map.ok() ? AnswerPlanRoute(**map, *request, response) : map.status();
+    status = map.ok() ? AnswerPlanRoute(**map, *request, max_snap_distance_m_, response) : map.status();
   }
   reactor->Finish(ToGrpcStatus(status));
   return reactor;

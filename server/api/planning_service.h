@@ -14,16 +14,23 @@ namespace mapserver::api {
 
 namespace v1 = ::mapserver::v1;
 
+// The server's farthest snap of a start or goal onto a way (config routes.max_snap_distance_m).
+inline constexpr double kDefaultMaxSnapDistanceM = 200.0;
+
 // The route of `request` on `map`. INVALID_ARGUMENT naming the field (mode, start, goal, their
-// coordinates); FAILED_PRECONDITION when the map has no road network; NOT_FOUND when no way of
-// the mode connects start and goal.
-Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request, v1::PlanRouteResponse* response);
+// coordinates, max_snap_distance_m); FAILED_PRECONDITION when the map has no road network (or,
+// for a geodetic waypoint, no origin); OUT_OF_RANGE naming start or goal when it lies farther
+// from the mode's ways than min(request.max_snap_distance_m or the limit, `max_snap_distance_m`);
+// NOT_FOUND when no way of the mode connects start and goal.
+Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request, double max_snap_distance_m,
+                       v1::PlanRouteResponse* response);
 
 class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
  public:
   // `runtime` and `auth` (null: every call allowed) must outlive the service.
-  explicit PlanningServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr)
-      : runtime_(runtime), auth_(auth) {}
+  explicit PlanningServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr,
+                               double max_snap_distance_m = kDefaultMaxSnapDistanceM)
+      : runtime_(runtime), auth_(auth), max_snap_distance_m_(max_snap_distance_m) {}
   grpc::ServerUnaryReactor* PlanRoute(grpc::CallbackServerContext* context,
                                       const v1::PlanRouteRequest* request,
                                       v1::PlanRouteResponse* response) override;
@@ -31,6 +38,7 @@ class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
  private:
   MapRuntime* const runtime_;
   const Authenticator* const auth_;
+  const double max_snap_distance_m_;
 };
 
 }  // namespace mapserver::api

@@ -172,12 +172,12 @@ TEST(MapClientTest, AdminCallsRoundTrip) {
   Fixture f = Start();
   MapSpec spec;
   spec.map_id = "city";
-  spec.origin = {48.1, 11.5, 520.0};
+  spec.origin = Geodetic{48.1, 11.5, 520.0};
   spec.voxel_size_m = 0.1;
   auto created = f.client->CreateMap(spec);
   ASSERT_TRUE(created.ok()) << created.status().ToString();
   EXPECT_EQ(created->map_id, "city");
-  EXPECT_DOUBLE_EQ(created->origin.lat_deg, 48.1);
+  EXPECT_DOUBLE_EQ(created->origin->lat_deg, 48.1);
   EXPECT_DOUBLE_EQ(created->voxel_size_m, 0.1);
   EXPECT_DOUBLE_EQ(created->max_range_m, 80.0);
   EXPECT_EQ(f.client->CreateMap(spec).status().code(), StatusCode::kAlreadyExists);

@@ -100,7 +100,7 @@ TEST(MapFrameTest, ReplayedTrackingFramesHaveTheirOxtsFixAsBaseGeodetic) {
   const readers::OxtsRecord& origin = sequence->oxts[100];
   MapSpec spec;
   spec.map_id = "karlsruhe";
-  spec.origin = {origin.lat_deg, origin.lon_deg, origin.alt_m};
+  spec.origin = Geodetic{origin.lat_deg, origin.lon_deg, origin.alt_m};
   ASSERT_TRUE(admin->CreateMap(spec).ok());
   auto token = admin->RegisterRobot("car", "karlsruhe", RobotRole::kMapper);
   ASSERT_TRUE(token.ok()) << token.status().ToString();
@@ -152,6 +152,66 @@ TEST(MapFrameTest, ReplayedTrackingFramesHaveTheirOxtsFixAsBaseGeodetic) {
   // The old frame would have failed this test by far (the issue measured 16-29 m).
   EXPECT_GT(max_old_error_m, 10.0);
   ASSERT_TRUE((*server)->Stop().ok());
+}
+
+// A map created without an origin takes the first GNSS fix the replay sends (that of its first
+// frame, at which the replay converts): afterwards it has that origin, and the poses' geodetic
+// positions are the frames' fixes as in (a).
+TEST(MapFrameTest, AMapWithoutAnOriginTakesTheFirstFixAndTheFramesLandOnTheirFixes) {
+  const std::string root = testdata::DataPath("kitti-tracking-0000");
+  auto sequence = readers::OpenKittiTrackingSequence(root);
+  ASSERT_TRUE(sequence.ok()) << sequence.status().ToString();
+  const testdata::TempDir dir;
+  auto server = ServerProcess::Start(dir.path(), TestServerConfig(dir.File("var"), kConfigExtra));
+  ASSERT_TRUE(server.ok()) << server.status().message();
+  auto admin = MapClient::Connect((*server)->grpc_target(), WithToken(kTestAdminToken));
+  ASSERT_TRUE(admin.ok());
+  MapSpec spec;
+  spec.map_id = "bare";
+  auto created = admin->CreateMap(spec);
+  ASSERT_TRUE(created.ok()) << created.status().ToString();
+  EXPECT_FALSE(created->origin.has_value());
+  auto token = admin->RegisterRobot("car", "bare", RobotRole::kMapper);
+  ASSERT_TRUE(token.ok());
+  constexpr size_t kFrames = 10;
+  auto replay = RunProcess(BinPath("mapctl"),
+                           {"replay", root, "--robot", "car", "--map", "bare", "--quiet", "--count",
+                            std::to_string(kFrames), "--server", (*server)->grpc_target(), "--token", *token},
+                           dir.path(), std::chrono::minutes(2));
+  ASSERT_TRUE(replay.ok()) << replay.status().ToString();
+  ASSERT_TRUE(replay->exit.ExitedWith(0)) << replay->exit.ToString() << replay->stderr_text;
+  EXPECT_NE(replay->stdout_text.find("map frame: the map has no origin yet"), std::string::npos) << replay->stdout_text;
+
+  const readers::OxtsRecord& first = sequence->oxts[static_cast<size_t>(sequence->scan_frames.front())];
+  auto maps = admin->ListMaps();
+  ASSERT_TRUE(maps.ok());
+  ASSERT_EQ(maps->size(), 1u);
+  ASSERT_TRUE(maps->front().origin.has_value());
+  EXPECT_DOUBLE_EQ(maps->front().origin->lat_deg, first.lat_deg);
+  EXPECT_DOUBLE_EQ(maps->front().origin->lon_deg, first.lon_deg);
+  EXPECT_DOUBLE_EQ(maps->front().origin->alt_m, first.alt_m);
+  const std::map<uint64_t, json> poses = WaitForTrajectory((*server)->http_port(), "car", kFrames);
+  ASSERT_EQ(poses.size(), kFrames);
+  for (size_t i = 0; i < kFrames; ++i) {
+    const readers::OxtsRecord& fix = sequence->oxts[static_cast<size_t>(sequence->scan_frames[i])];
+    const json& pose = poses.at(i + 1);
+    ASSERT_TRUE(pose.contains("base_geodetic")) << pose.dump();
+    EXPECT_LT(GeodesicDistanceM(pose["base_geodetic"]["lat_deg"].get<double>(),
+                                pose["base_geodetic"]["lon_deg"].get<double>(), fix.lat_deg, fix.lon_deg),
+              0.5)
+        << "seq " << i + 1;
+  }
+  // The origin survives a restart (it is stored with the map record).
+  ASSERT_TRUE((*server)->Stop().ok());
+  auto again = ServerProcess::Start(dir.path(), TestServerConfig(dir.File("var"), kConfigExtra));
+  ASSERT_TRUE(again.ok()) << again.status().message();
+  auto admin_again = MapClient::Connect((*again)->grpc_target(), WithToken(kTestAdminToken));
+  ASSERT_TRUE(admin_again.ok());
+  auto maps_again = admin_again->ListMaps();
+  ASSERT_TRUE(maps_again.ok());
+  ASSERT_TRUE(maps_again->front().origin.has_value());
+  EXPECT_DOUBLE_EQ(maps_again->front().origin->lat_deg, first.lat_deg);
+  ASSERT_TRUE((*again)->Stop().ok());
 }
 
 // (b) ---------------------------------------------------------------------------------------
@@ -208,7 +268,7 @@ TEST(MapFrameTest, SyntheticScansWithRealOxtsPosesDriveOnTheOsmRoads) {
   ASSERT_TRUE(admin.ok());
   MapSpec spec;
   spec.map_id = "weiherfeld";
-  spec.origin = {fixes[0].lat_deg, fixes[0].lon_deg, fixes[0].alt_m};
+  spec.origin = Geodetic{fixes[0].lat_deg, fixes[0].lon_deg, fixes[0].alt_m};
   spec.osm_path = testdata::DataPath("osm/OSM_2011_09_30_drive_0028_small.xml");
   auto created = admin->CreateMap(spec);
   ASSERT_TRUE(created.ok()) << created.status().ToString();

@@ -56,7 +56,7 @@ class OsmServerTest : public ::testing::Test {
     admin_ = std::make_unique<MapClient>(std::move(*admin));
     MapSpec spec;
     spec.map_id = "karlsruhe";
-    spec.origin = {oxts_[0].lat_deg, oxts_[0].lon_deg, oxts_[0].alt_m};
+    spec.origin = Geodetic{oxts_[0].lat_deg, oxts_[0].lon_deg, oxts_[0].alt_m};
     spec.osm_path = OsmPath();
     auto created = admin_->CreateMap(spec);
     ASSERT_TRUE(created.ok()) << created.status().ToString();
@@ -175,6 +175,27 @@ TEST_F(OsmServerTest, RoutesOverGrpcAndHttpAgreeAndFollowTheRoads) {
   v1::PlanRouteResponse on_foot;
   ASSERT_TRUE(PlanRoute(request, &on_foot).ok());
   EXPECT_LE(on_foot.length_m(), response.length_m() + 1e-6);
+
+  // A goal far off the network is refused (routes.max_snap_distance_m, default 200 m), not
+  // joined to the nearest way by a straight line thousands of kilometres long.
+  {
+    v1::PlanRouteRequest far = request;
+    far.mutable_goal()->mutable_position_map_m()->set_x(1e7);
+    v1::PlanRouteResponse refused;
+    const grpc::Status status = PlanRoute(far, &refused);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::OUT_OF_RANGE) << status.error_message();
+    EXPECT_EQ(status.error_message().rfind("goal", 0), 0u) << status.error_message();
+    EXPECT_NE(status.error_message().find("max_snap_distance_m"), std::string::npos) << status.error_message();
+    // A request may ask for less than the server's limit, not more.
+    v1::PlanRouteRequest tight = request;
+    tight.mutable_start()->mutable_position_map_m()->set_x(a[0] + 0.0);
+    tight.set_max_snap_distance_m(1e9);
+    EXPECT_TRUE(PlanRoute(tight, &refused).ok());
+    char far_query[256];
+    std::snprintf(far_query, sizeof(far_query), "/api/v1/maps/karlsruhe/route?start=%.6f,%.6f&goal=1e7,0", a[0], a[1]);
+    const json far_http = GetJson(far_query, 416);
+    EXPECT_EQ(far_http["error"]["code"], "OUT_OF_RANGE");
+  }
 
   // Bad requests name the field; a map without OSM says so.
   request.set_mode(v1::TRAVEL_MODE_UNSPECIFIED);

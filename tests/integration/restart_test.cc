@@ -59,7 +59,7 @@ TEST(RestartIntegrationTest, ReplayOutlastsAServerKilledAndRestartedSevenSeconds
   const readers::OxtsRecord& origin = sequence->oxts[static_cast<size_t>(sequence->scan_frames[0])];
   MapSpec spec;
   spec.map_id = "kitti";
-  spec.origin = {origin.lat_deg, origin.lon_deg, origin.alt_m};
+  spec.origin = Geodetic{origin.lat_deg, origin.lon_deg, origin.alt_m};
   ASSERT_TRUE(admin->CreateMap(spec).ok());
   auto token = admin->RegisterRobot("car1", "kitti", RobotRole::kMapper);
   ASSERT_TRUE(token.ok()) << token.status().ToString();

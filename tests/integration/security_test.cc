@@ -131,7 +131,7 @@ class SecurityTest : public ::testing::Test {
     ASSERT_TRUE(admin.ok());
     MapSpec spec;
     spec.map_id = "street";
-    spec.origin = {49.0, 8.4, 110.0};
+    spec.origin = Geodetic{49.0, 8.4, 110.0};
     ASSERT_TRUE(admin->CreateMap(spec).ok());
     auto token = admin->RegisterRobot("car1", "street", RobotRole::kMapper);
     ASSERT_TRUE(token.ok()) << token.status().ToString();
@@ -495,7 +495,7 @@ TEST(SecurityTokenFilesTest, TokensAreGeneratedIntoTheDataDirWithOwnerOnlyAccess
   ASSERT_TRUE(client.ok());
   MapSpec spec;
   spec.map_id = "m";
-  spec.origin = {49.0, 8.4, 0.0};
+  spec.origin = Geodetic{49.0, 8.4, 0.0};
   EXPECT_TRUE(client->CreateMap(spec).ok());
   // The log names the token files but never prints a token.
   (*server)->process().Kill();
@@ -533,7 +533,7 @@ TEST(SecurityTlsTest, GrpcAndHttpServeOverTlsWithTheConfiguredCertificate) {
   EXPECT_EQ(*health, HealthState::kServing);
   MapSpec spec;
   spec.map_id = "secure";
-  spec.origin = {49.0, 8.4, 0.0};
+  spec.origin = Geodetic{49.0, 8.4, 0.0};
   EXPECT_TRUE(client->CreateMap(spec).ok());
 
   ClientOptions plain = WithToken(kTestAdminToken);

@@ -36,7 +36,7 @@ std::unique_ptr<MapRuntime> OpenOrDie(const testdata::TempDir& dir) {
 NewMap SimpleMap(const std::string& id) {
   NewMap map;
   map.map_id = id;
-  map.origin = {49.0, 8.4, 110.0};
+  map.origin = GeodeticOrigin{49.0, 8.4, 110.0};
   return map;
 }
 
@@ -78,7 +78,7 @@ TEST(MapRuntimeTest, RealScansFlushedBeforeShutdownComeBackAfterRestart) {
   ASSERT_TRUE(handle.ok()) << handle.status().ToString();
   EXPECT_EQ((*handle)->map().scan_count(), 3u);
   EXPECT_EQ((*handle)->map().version(), version_before);
-  EXPECT_DOUBLE_EQ((*handle)->info().origin.lat_deg, 49.0);
+  EXPECT_DOUBLE_EQ((*handle)->origin()->lat_deg, 49.0);
   EXPECT_DOUBLE_EQ((*handle)->info().voxel_size_m, kDefaultVoxelSizeM);
   ExpectSameCells(AllCells((*handle)->map()), before);
 }
@@ -227,10 +227,10 @@ TEST(MapRuntimeTest, CreateMapValidatesEveryField) {
   map.map_id = "bad/id";
   EXPECT_EQ(error_of(map), "map_id: character 3 is not one of [A-Za-z0-9_.-]");
   map = SimpleMap("m");
-  map.origin.lat_deg = 91;
+  map.origin->lat_deg = 91;
   EXPECT_EQ(error_of(map).rfind("origin.lat_deg: must lie in [-90, 90]", 0), 0u);
   map = SimpleMap("m");
-  map.origin.lon_deg = -181;
+  map.origin->lon_deg = -181;
   EXPECT_EQ(error_of(map).rfind("origin.lon_deg:", 0), 0u);
   map = SimpleMap("m");
   map.voxel_size_m = 0.01;
@@ -245,6 +245,14 @@ TEST(MapRuntimeTest, CreateMapValidatesEveryField) {
   auto missing = runtime->CreateMap(map);
   EXPECT_EQ(missing.status().code(), StatusCode::kNotFound);
   EXPECT_EQ(missing.status().message().rfind("osm_path: cannot read", 0), 0u);
+  for (const char* not_an_id : {".", "..", ".hidden", "-rf", "_x"}) {
+    map = SimpleMap(not_an_id);
+    EXPECT_EQ(error_of(map), "map_id: must start with a letter or a digit") << not_an_id;
+  }
+  map = SimpleMap("m");
+  map.origin.reset();
+  map.osm_path = dir.File("any.osm");
+  EXPECT_EQ(error_of(map).rfind("origin: required with osm_path", 0), 0u);
   map = SimpleMap("m.1_x-Y");
   map.voxel_size_m = 0.5;
   auto created = runtime->CreateMap(map);
@@ -254,6 +262,46 @@ TEST(MapRuntimeTest, CreateMapValidatesEveryField) {
   auto again = runtime->CreateMap(map);
   EXPECT_EQ(again.status().code(), StatusCode::kAlreadyExists);
   EXPECT_EQ(again.status().message(), "map_id: map \"m.1_x-Y\" already exists");
+}
+
+// A map created without an origin has no projection until it adopts one (the first GNSS fix),
+// which is stored: a restart keeps it, and a second fix does not move it.
+TEST(MapRuntimeTest, AMapWithoutAnOriginAdoptsTheFirstFixAndKeepsItAcrossARestart) {
+  testdata::TempDir dir;
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    NewMap map = SimpleMap("bare");
+    map.origin.reset();
+    ASSERT_TRUE(runtime->CreateMap(map).ok());
+    auto handle = runtime->FindMap("bare");
+    ASSERT_TRUE(handle.ok());
+    EXPECT_FALSE((*handle)->origin().has_value());
+    EXPECT_EQ((*handle)->projection(), nullptr);
+    EXPECT_FALSE(runtime->ListMaps().front().origin.has_value());
+    auto bad = runtime->AdoptOrigin(**handle, {95.0, 8.0, 0.0});
+    EXPECT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_EQ(bad.status().message().rfind("gnss.lat_deg:", 0), 0u) << bad.status().message();
+    auto adopted = runtime->AdoptOrigin(**handle, {49.01, 8.42, 115.0});
+    ASSERT_TRUE(adopted.ok()) << adopted.status().ToString();
+    EXPECT_DOUBLE_EQ(adopted->lat_deg, 49.01);
+    auto second = runtime->AdoptOrigin(**handle, {50.0, 9.0, 0.0});
+    ASSERT_TRUE(second.ok());
+    EXPECT_DOUBLE_EQ(second->lat_deg, 49.01);  // the first fix stays
+    ASSERT_NE((*handle)->projection(), nullptr);
+    EXPECT_DOUBLE_EQ(runtime->ListMaps().front().origin->lon_deg, 8.42);
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  auto handle = runtime->FindMap("bare");
+  ASSERT_TRUE(handle.ok());
+  ASSERT_TRUE((*handle)->origin().has_value());
+  EXPECT_DOUBLE_EQ((*handle)->origin()->lat_deg, 49.01);
+  EXPECT_DOUBLE_EQ((*handle)->origin()->alt_m, 115.0);
+  ASSERT_NE((*handle)->projection(), nullptr);
+  const localization::GeoPoint at_origin = (*handle)->projection()->ToGeodetic(Eigen::Vector3d::Zero());
+  EXPECT_NEAR(at_origin.lat_deg, 49.01, 1e-12);
 }
 
 TEST(MapRuntimeTest, RayTracingIsStoredWithEachMapAndOlderRecordsTraceEveryRay) {

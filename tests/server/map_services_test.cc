@@ -181,8 +181,10 @@ TEST_F(MapServicesTest, MapsAreCreatedListedAndDeletedWithPreciseErrors) {
   {
     v1::CreateMapRequest request;
     request.set_map_id("no-origin");
-    ExpectError(CreateMapWith(request), grpc::StatusCode::INVALID_ARGUMENT,
-                "origin: required (lat_deg, lon_deg, alt_m)");
+    // Without an origin a map may exist (it takes the first GNSS fix), but not with roads.
+    request.set_osm_path(dir_.File("nothing.osm"));
+    ExpectErrorPrefix(CreateMapWith(request), grpc::StatusCode::INVALID_ARGUMENT, "origin: required with osm_path");
+    request.clear_osm_path();
     request.mutable_origin()->set_lat_deg(-95);
     ExpectErrorPrefix(CreateMapWith(request), grpc::StatusCode::INVALID_ARGUMENT,
                       "origin.lat_deg: must lie in [-90, 90]");
@@ -198,6 +200,21 @@ TEST_F(MapServicesTest, MapsAreCreatedListedAndDeletedWithPreciseErrors) {
     ExpectErrorPrefix(CreateMapWith(request), grpc::StatusCode::NOT_FOUND, "osm_path: cannot read");
   }
 
+  {
+    v1::CreateMapRequest bare;
+    bare.set_map_id("bare");
+    grpc::ClientContext context;
+    SetDeadline(&context);
+    v1::MapInfo bare_info;
+    ASSERT_TRUE(admin_->CreateMap(&context, bare, &bare_info).ok());
+    EXPECT_FALSE(bare_info.has_origin());
+    grpc::ClientContext delete_context;
+    SetDeadline(&delete_context);
+    v1::DeleteMapRequest request;
+    request.set_map_id("bare");
+    v1::DeleteMapResponse deleted;
+    ASSERT_TRUE(admin_->DeleteMap(&delete_context, request, &deleted).ok());
+  }
   {
     grpc::ClientContext context;
     SetDeadline(&context);

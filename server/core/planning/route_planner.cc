@@ -175,12 +175,12 @@ StatusOr<Route> RoutePlanner::Search(const Eigen::Vector2d& start_map, const Eig
   StatusOr<RoadProjection> goal_p = Project(goal_map, mode);
   if (!goal_p.ok()) return goal_p.status();
   if (start_p->distance_m > options.max_snap_distance_m) {
-    return NotFoundError("start " + Xy(start_map) + ": the closest " + mode_name + " road is " +
+    return OutOfRangeError("start " + Xy(start_map) + ": the closest " + mode_name + " road is " +
                          std::to_string(start_p->distance_m) + " m away (max_snap_distance_m " +
                          std::to_string(options.max_snap_distance_m) + ")");
   }
   if (goal_p->distance_m > options.max_snap_distance_m) {
-    return NotFoundError("goal " + Xy(goal_map) + ": the closest " + mode_name + " road is " +
+    return OutOfRangeError("goal " + Xy(goal_map) + ": the closest " + mode_name + " road is " +
                          std::to_string(goal_p->distance_m) + " m away (max_snap_distance_m " +
                          std::to_string(options.max_snap_distance_m) + ")");
   }

@@ -31,7 +31,7 @@ const char* TravelModeName(TravelMode mode);  // "vehicle", "foot"
 
 struct RouteOptions {
   TravelMode mode = TravelMode::kVehicle;
-  // Start or goal farther than this from every road of the mode's layer: NOT_FOUND.
+  // Start or goal farther than this from every road of the mode's layer: OUT_OF_RANGE.
   double max_snap_distance_m = std::numeric_limits<double>::infinity();
 };
 
@@ -71,8 +71,8 @@ class RoutePlanner {
   StatusOr<RoadProjection> Project(const Eigen::Vector2d& point_map, TravelMode mode) const;
 
   // The shortest route by A* (straight-line heuristic). Errors: INVALID_ARGUMENT for a non-finite
-  // start/goal or a bad max_snap_distance_m (named); NOT_FOUND when the mode's layer has no edge,
-  // start or goal is beyond max_snap_distance_m, or the projected goal cannot be reached from the
+  // start/goal or a bad max_snap_distance_m (named); OUT_OF_RANGE naming start or goal when it is
+  // beyond max_snap_distance_m; NOT_FOUND when the mode's layer has no edge, or the projected goal cannot be reached from the
   // projected start (the message says so, and for vehicles that oneway restrictions apply).
   StatusOr<Route> Plan(const Eigen::Vector2d& start_map, const Eigen::Vector2d& goal_map,
                        const RouteOptions& options = {}) const;

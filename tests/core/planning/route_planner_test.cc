@@ -397,8 +397,9 @@ TEST(RoutePlannerTest, ErrorsSayWhy) {
   RouteOptions near;
   near.max_snap_distance_m = 20.0;
   const auto far = planner.Plan({5, 50}, {6, 1}, near);
-  EXPECT_EQ(far.status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(far.status().code(), StatusCode::kOutOfRange);
   EXPECT_NE(far.status().message().find("max_snap_distance_m"), std::string::npos);
+  EXPECT_EQ(far.status().message().rfind("start", 0), 0u) << far.status().message();
   EXPECT_TRUE(planner.Plan({5, 15}, {6, 1}, near).ok());
 
   // Invalid graphs are refused at Create, naming the edge.
