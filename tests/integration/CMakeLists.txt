@@ -71,3 +71,17 @@ add_dependencies(map_frame_integration_test mapserver mapctl)
 mapserver_test(restart_integration_test SOURCES restart_test.cc
   LIBS mapserver_integration_util mapserver_client mapserver_readers)
 add_dependencies(restart_integration_test mapserver mapctl)
+
+# The hardening probe: 200 idle, 50 streaming and 20 trickling HTTP connections beside fast
+# /healthz and region answers, then the header timeout closing the idle and trickling ones but
+# not the streams (~12 s).
+mapserver_test(http_probe_integration_test SOURCES http_probe_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_readers PkgConfig::HTTPLIB)
+add_dependencies(http_probe_integration_test mapserver mapctl)
+
+# Region and costmap answers stay bounded over +-1e9 m: capped pages that hold every cell once,
+# the server's RSS under concurrent huge reads, costmap bands of rows (real frames, ~50 s).
+mapserver_test(bounded_answers_integration_test SOURCES bounded_answers_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_readers PkgConfig::HTTPLIB
+       nlohmann_json::nlohmann_json)
+add_dependencies(bounded_answers_integration_test mapserver mapctl)
