@@ -1,5 +1,7 @@
 #include "server/config.h"
 
+#include "storage/wal_recovery.h"
+
 #include <array>
 #include <cerrno>
 #include <cmath>
@@ -269,7 +271,9 @@ std::vector<Field> Schema(ServerConfig* c) {
                   IntField("max_costmap_cells", &c->limits.max_costmap_cells, 1, 1 << 28),
               }),
       Section("storage",
-              {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0)}),
+              {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0),
+               ChoiceField("wal_recovery", &c->storage.wal_recovery, storage::WalRecoveryNames()),
+               ChoiceField("on_lost_frames", &c->storage.on_lost_frames, {"report", "refuse"})}),
       Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, mapping::RayTracingNames())}),
       Section("routes", {DoubleField("max_snap_distance_m", &c->routes.max_snap_distance_m, 0.0, 1e7)}),
       Section("localization", {StringField("road_model", &c->localization.road_model)}),

@@ -147,6 +147,14 @@ struct StorageConfig {
   // Period of the background flush of changed map blocks to storage [s]; the scan log is
   // trimmed after each flush, and recovery replays at most this much of it.
   double flush_interval_s = 5.0;
+  // What the database does with a damaged write-ahead log at start (storage::WalRecovery):
+  // "point_in_time" replays up to the damage and drops the rest (the acknowledged-frames
+  // ledger then says which acknowledged frames were lost), "absolute_consistency" refuses to
+  // open, "tolerate_corrupted_tail" drops only a torn last record.
+  std::string wal_recovery = "point_in_time";
+  // Acknowledged frames found missing at start: "report" (log, /readyz detail, metric,
+  // DATA_LOSS to the robot's next session, then serve) or "refuse" (do not start).
+  std::string on_lost_frames = "report";
 };
 
 struct ServerConfig {

@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include "storage/ack_ledger.h"
 #include <random>
 #include <sstream>
 #include <utility>
@@ -25,6 +26,7 @@ using json = nlohmann::json;
 constexpr size_t kMaxEntityIdChars = 64;
 constexpr char kRobotsFileName[] = "robots.json";
 constexpr char kDatabaseFolder[] = "db";
+constexpr char kAckLedgerFileName[] = "acked.ledger";
 
 double NowS() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -340,13 +342,35 @@ MapRuntime::~MapRuntime() {
   if (!status.ok()) spdlog::error("map runtime: final flush failed: {}", status.ToString());
 }
 
+std::string MapRuntime::LostFrames::Describe() const {
+  return "map " + Quoted(map_id) + " robot " + Quoted(robot_id) + ": seqs " + std::to_string(durable_seq + 1) + ".." +
+         std::to_string(acknowledged_seq) + " (" + std::to_string(count()) +
+         " frames acknowledged as durable) are missing from the scan log";
+}
+
 StatusOr<std::unique_ptr<MapRuntime>> MapRuntime::Open(const Options& options) {
-  const std::string db_dir = (std::filesystem::path(options.data_dir) / kDatabaseFolder).string();
-  auto storage = storage::RocksDbStorage::Open(db_dir);
+  const std::filesystem::path data_dir(options.data_dir);
+  const std::string db_dir = (data_dir / kDatabaseFolder).string();
+  std::error_code error;
+  const bool had_database = std::filesystem::exists(db_dir, error);
+  const bool had_robots = std::filesystem::exists(data_dir / kRobotsFileName, error);
+  // A data folder whose robots are registered but whose database is gone lost everything the
+  // robots were told was durable: refuse rather than start empty without a word.
+  if (!had_database && had_robots) {
+    return FailedPreconditionError("data_dir " + options.data_dir + ": the map database " + db_dir +
+                                   " is missing but " + kRobotsFileName +
+                                   " registers robots: restore the database, or remove " + kRobotsFileName + " and " +
+                                   kAckLedgerFileName + " to start an empty server");
+  }
+  storage::RocksDbOptions storage_options;
+  storage_options.wal_recovery = options.wal_recovery;
+  storage_options.ack_ledger_path = (data_dir / kAckLedgerFileName).string();
+  auto storage = storage::RocksDbStorage::Open(db_dir, storage_options);
   if (!storage.ok()) return storage.status();
   std::unique_ptr<MapRuntime> runtime(new MapRuntime(options, std::move(*storage)));
   MAPSERVER_RETURN_IF_ERROR(runtime->LoadMaps());
   MAPSERVER_RETURN_IF_ERROR(runtime->LoadRobots());
+  MAPSERVER_RETURN_IF_ERROR(runtime->FindLostFrames());
   if (options.flush_interval_s > 0.0) {
     runtime->flusher_ = std::thread([r = runtime.get()] { r->FlushLoop(); });
   }
@@ -388,6 +412,66 @@ Status MapRuntime::LoadMaps() {
     maps_.emplace(record.id, std::move(handle));
   }
   return Status::Ok();
+}
+
+Status MapRuntime::FindLostFrames() {
+  storage::AckLedger* ledger = storage_->ack_ledger();
+  if (ledger == nullptr) return Status::Ok();
+  if (ledger->dropped_tail_bytes() > 0) {
+    spdlog::warn("{}: dropped a torn tail of {} bytes (a write cut by a crash, never acknowledged)", ledger->path(),
+                 ledger->dropped_tail_bytes());
+  }
+  std::vector<LostFrames> lost;
+  for (const auto& [key, acknowledged] : ledger->Snapshot()) {
+    const auto& [map_id, robot_id] = key;
+    if (maps_.count(map_id) == 0) continue;  // a deleted map's robots
+    auto durable = scan_log().LastFor(map_id, robot_id);
+    if (!durable.ok()) return durable.status();
+    const uint64_t durable_seq = durable->value_or(0);
+    if (acknowledged <= durable_seq) continue;
+    lost.push_back({map_id, robot_id, durable_seq, acknowledged});
+  }
+  uint64_t total = 0;
+  std::string text;
+  for (const LostFrames& l : lost) {
+    total += l.count();
+    text += (text.empty() ? "" : "; ") + l.Describe();
+    spdlog::error("DATA LOSS: {} (the database's write-ahead log was damaged or cut; storage.wal_recovery {})",
+                  l.Describe(), storage::WalRecoveryName(options_.wal_recovery));
+  }
+  if (total > 0 && options_.refuse_lost_frames) {
+    return DataLossError(std::to_string(total) + " acknowledged frames are lost: " + text +
+                         " (storage.on_lost_frames is refuse; set it to report to start anyway)");
+  }
+  std::lock_guard lock(lost_mutex_);
+  lost_ = std::move(lost);
+  lost_frames_total_ = total;
+  return Status::Ok();
+}
+
+std::vector<MapRuntime::LostFrames> MapRuntime::lost_frames() const {
+  std::lock_guard lock(lost_mutex_);
+  return lost_;
+}
+
+std::optional<MapRuntime::LostFrames> MapRuntime::TakeLostFrames(std::string_view map_id, std::string_view robot_id) {
+  std::optional<LostFrames> found;
+  {
+    std::lock_guard lock(lost_mutex_);
+    for (auto it = lost_.begin(); it != lost_.end(); ++it) {
+      if (it->map_id == map_id && it->robot_id == robot_id) {
+        found = *it;
+        lost_.erase(it);
+        break;
+      }
+    }
+  }
+  if (found && storage_->ack_ledger() != nullptr) {
+    // From now on the log's last seq is what this robot was told.
+    const Status reconciled = storage_->ack_ledger()->Record({{found->map_id, found->robot_id, found->durable_seq}});
+    if (!reconciled.ok()) spdlog::error("ack ledger not reconciled (reported again at the next start): {}", reconciled.ToString());
+  }
+  return found;
 }
 
 Status MapRuntime::LoadRobots() {
@@ -688,6 +772,9 @@ Status MapRuntime::DeleteMap(std::string_view map_id) {
   }
   (*handle)->deleted_ = true;
   (*handle)->NotifyChanged();
+  if (storage::AckLedger* ledger = storage_->ack_ledger()) {
+    if (Status forgot = ledger->ForgetMap(id); !forgot.ok()) spdlog::warn("map {}: {}", id, forgot.ToString());
+  }
   auto last = scan_log().LastPosition(id);
   if (last.ok() && *last > 0) {
     const Status release = scan_log().Release(id, *last);

@@ -194,13 +194,42 @@ class MapRuntime {
     double flush_interval_s = 5.0;
     // How maps created without a ray_tracing setting trace rays.
     mapping::RayTracing default_ray_tracing = mapping::RayTracing::kEndCell;
+    // How the database treats a damaged write-ahead log (storage.wal_recovery).
+    storage::WalRecovery wal_recovery = storage::WalRecovery::kPointInTime;
+    // A start that finds acknowledged frames missing fails (DATA_LOSS) instead of serving
+    // (storage.on_lost_frames = "refuse").
+    bool refuse_lost_frames = false;
+  };
+
+  // Acknowledged frames a start found missing: the ledger (<data_dir>/acked.ledger) said
+  // `acknowledged_seq`, the scan log holds only up to `durable_seq`.
+  struct LostFrames {
+    std::string map_id;
+    std::string robot_id;
+    uint64_t durable_seq = 0;
+    uint64_t acknowledged_seq = 0;
+    uint64_t count() const { return acknowledged_seq - durable_seq; }
+    // "map m robot r: seqs 11..20 (10 acknowledged frames) are lost".
+    std::string Describe() const;
   };
 
   // Opens `<data_dir>/db` (created when missing), loads the robot registrations and every map
-  // with its stored blocks and counters, and starts the flush thread. Errors: those of the
-  // storage (e.g. UNAVAILABLE when another process holds the database), DATA_LOSS for a
-  // corrupt map record, block or robots file.
+  // with its stored blocks and counters, compares the scan logs with the acknowledged-frames
+  // ledger, and starts the flush thread. Errors: those of the storage (e.g. UNAVAILABLE when
+  // another process holds the database, DATA_LOSS for a damaged log with
+  // wal_recovery = absolute_consistency), DATA_LOSS for a corrupt map record, block or robots
+  // file, for acknowledged frames missing with refuse_lost_frames, and FAILED_PRECONDITION for
+  // a missing database of a data folder that has registered robots.
   static StatusOr<std::unique_ptr<MapRuntime>> Open(const Options& options);
+
+  // Frames found lost at Open and not yet reported to their robot (see TakeLostFrames).
+  std::vector<LostFrames> lost_frames() const;
+  // All lost acknowledged frames found at Open (for /metrics), reported or not.
+  uint64_t lost_frames_total() const { return lost_frames_total_; }
+  // The robot's loss, once: the caller (its next ingest session) reports it with DATA_LOSS;
+  // the ledger is then reconciled with the log, so the robot's next session is accepted and
+  // a restart does not report it again.
+  std::optional<LostFrames> TakeLostFrames(std::string_view map_id, std::string_view robot_id);
   // Close()s.
   ~MapRuntime();
   MapRuntime(const MapRuntime&) = delete;
@@ -268,6 +297,7 @@ class MapRuntime {
 
   Status LoadMaps();
   Status LoadRobots();
+  Status FindLostFrames();
   Status SaveRobotsLocked() const;  // robots_mutex_ held
   void FlushLoop();
   Status FlushMapLocked(MapHandle& handle);  // flush_mutex_ held
@@ -285,6 +315,10 @@ class MapRuntime {
   // (map id, robot id) -> registration; guarded by robots_mutex_.
   std::map<std::pair<std::string, std::string>, RobotRegistration> robots_;
   std::map<std::pair<std::string, std::string>, bool> connected_;  // guarded by robots_mutex_
+
+  mutable std::mutex lost_mutex_;
+  std::vector<LostFrames> lost_;  // guarded by lost_mutex_
+  uint64_t lost_frames_total_ = 0;
 
   std::atomic<bool> shutting_down_{false};
   std::mutex flusher_mutex_;

@@ -106,6 +106,8 @@ Status MapServer::OpenRuntime() {
   options.data_dir = config_.data_dir;
   options.flush_interval_s = config_.storage.flush_interval_s;
   options.default_ray_tracing = *mapping::ParseRayTracing(config_.maps.ray_tracing);  // validated by the config
+  options.wal_recovery = *storage::ParseWalRecovery(config_.storage.wal_recovery);       // likewise
+  options.refuse_lost_frames = config_.storage.on_lost_frames == "refuse";
   auto runtime = MapRuntime::Open(options);
   if (!runtime.ok()) return runtime.status();
   runtime_ = std::move(*runtime);
@@ -207,6 +209,13 @@ Status MapServer::StartHttp() {
   api_options.auth = auth_.get();
   api_options.web_dir = config_.http.web_dir.empty() ? std::string(MAPSERVER_DEFAULT_WEB_DIR) : config_.http.web_dir;
   api_options.health.ready = [this] { return ready_.load(); };
+  api_options.health.detail = [this] {
+    std::string detail;
+    for (const MapRuntime::LostFrames& lost : runtime_->lost_frames()) {
+      detail += "DATA LOSS: " + lost.Describe() + " (the robot is told at its next session)\n";
+    }
+    return detail;
+  };
   api_options.transport_stats = [this] {
     const http::Server* front = http_front_.load();
     return front != nullptr ? front->stats() : http::ServerStats{};

@@ -1,6 +1,7 @@
 # Storage: the ScanLog and MapStore interfaces, an in-memory implementation (tests) and the
 # RocksDB one (the embedded default). Plain bytes and structs: no proto, no gRPC, no mapping.
 mapserver_library(mapserver_storage SOURCES
+  ack_ledger.cc
   keys.cc
   scan_log.cc
   memory_storage.cc

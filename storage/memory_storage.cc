@@ -1,5 +1,6 @@
 #include "storage/memory_storage.h"
 
+#include <iterator>
 #include <set>
 
 #include "storage/keys.h"
@@ -17,8 +18,14 @@ StatusOr<AppendResult> InMemoryScanLog::AppendLocked(std::string_view map_id, co
   Robot& robot = robot_it->second;
   if (frame.seq <= robot.last_seq) {
     auto original = robot.positions.find(frame.seq);
-    return AppendResult{original == robot.positions.end() ? 0 : original->second, true};
+    if (original != robot.positions.end()) return AppendResult{original->second, true};
+    auto gap = robot.gaps.upper_bound(frame.seq);
+    if (gap != robot.gaps.begin() && frame.seq <= std::prev(gap)->second) {
+      return InvalidArgumentError(SkippedSeqMessage(frame.seq, robot.last_seq));
+    }
+    return AppendResult{0, true};
   }
+  if (frame.seq > robot.last_seq + 1) robot.gaps.emplace(robot.last_seq + 1, frame.seq - 1);
   const LogPosition position = ++log.last_position;
   log.records.emplace(position, std::make_pair(frame, std::move(bytes)));
   robot.last_seq = frame.seq;

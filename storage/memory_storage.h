@@ -26,6 +26,7 @@ class InMemoryScanLog final : public ScanLog {
   struct Robot {
     uint64_t last_seq = 0;
     std::map<uint64_t, LogPosition> positions;  // seq -> position, for records still held
+    std::map<uint64_t, uint64_t> gaps;          // first -> last seq of each range it skipped
   };
   struct MapLog {
     LogPosition last_position = 0;

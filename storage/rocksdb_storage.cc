@@ -14,6 +14,7 @@
 #include <unordered_set>
 #include <vector>
 
+#include "storage/ack_ledger.h"
 #include "storage/keys.h"
 
 namespace mapserver::storage {
@@ -23,6 +24,9 @@ constexpr char kMetaMap = 'M';
 constexpr char kMetaCounters = 'C';
 constexpr char kMetaLastPosition = 'N';
 constexpr char kMetaRobot = 'R';
+// 'G' map prefix + robot id + BE64 first seq -> BE64 last seq: a range of seqs the robot skipped
+// (never stored, and never storable: seqs increase), so that a late one is told so.
+constexpr char kMetaGap = 'G';
 
 // ---------------------------------------------------------------------------------------------
 // The database and its column families.
@@ -34,11 +38,22 @@ class Db {
     if (db_) (void)db_->Close();
   }
 
-  Status Open(const std::string& dir) {
+  Status Open(const std::string& dir, WalRecovery recovery) {
     dir_ = dir;
     rocksdb::DBOptions options;
     options.create_if_missing = true;
     options.create_missing_column_families = true;
+    switch (recovery) {
+      case WalRecovery::kPointInTime:
+        options.wal_recovery_mode = rocksdb::WALRecoveryMode::kPointInTimeRecovery;
+        break;
+      case WalRecovery::kAbsoluteConsistency:
+        options.wal_recovery_mode = rocksdb::WALRecoveryMode::kAbsoluteConsistency;
+        break;
+      case WalRecovery::kTolerateCorruptedTail:
+        options.wal_recovery_mode = rocksdb::WALRecoveryMode::kTolerateCorruptedTailRecords;
+        break;
+    }
     const rocksdb::ColumnFamilyOptions cf;
     // Logged frames (~2 MB of packed float32 points each, at the sensor rate) live only until their
     // blocks are flushed (seconds): compressing them would cost CPU on the ingest path for bytes
@@ -119,6 +134,12 @@ std::string RobotKey(std::string_view map_id, std::string_view robot_id) {
   AppendId(k, robot_id);
   return k;
 }
+std::string GapKey(std::string_view map_id, std::string_view robot_id, uint64_t first_seq) {
+  std::string k = MetaKey(kMetaGap, map_id);
+  AppendId(k, robot_id);
+  AppendBigEndian64(k, first_seq);
+  return k;
+}
 std::string LogKey(std::string_view map_id, LogPosition position) {
   std::string k = MapPrefix(map_id);
   AppendBigEndian64(k, position);
@@ -170,7 +191,8 @@ Status CorruptRecord(std::string_view what, const rocksdb::Slice& key) {
 
 class RocksScanLog final : public ScanLog {
  public:
-  RocksScanLog(Db& db, const RocksDbOptions& options) : db_(db), options_(options) {
+  RocksScanLog(Db& db, const RocksDbOptions& options, AckLedger* ledger)
+      : db_(db), options_(options), ledger_(ledger) {
     writer_ = std::thread([this] { WriterLoop(); });
   }
   ~RocksScanLog() override {
@@ -273,7 +295,24 @@ class RocksScanLog final : public ScanLog {
     std::map<std::string, LogPosition> last_position;  // by map id
     std::map<std::pair<std::string, std::string>, RobotState> robots;
     std::map<std::string, LogPosition> index;  // IndexKey -> position, of this group's records
+    std::map<std::string, uint64_t> gaps;      // GapKey -> last seq of the gap, of this group
   };
+
+  // Whether `seq` of the robot lies in a range it skipped (this group's or a stored one).
+  StatusOr<bool> InGap(const Pending& p, const Group& g) {
+    const std::string key = GapKey(p.map_id, p.frame.robot_id, p.frame.seq);
+    const std::string prefix = key.substr(0, key.size() - 8);
+    for (const auto& [gap_key, last] : g.gaps) {
+      if (gap_key.compare(0, prefix.size(), prefix) == 0 && gap_key <= key && p.frame.seq <= last) return true;
+    }
+    std::unique_ptr<rocksdb::Iterator> it(db_.db().NewIterator(rocksdb::ReadOptions(), db_.meta));
+    it->SeekForPrev(key);
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(it->status(), "gap lookup"));
+    if (!it->Valid() || !StartsWith(it->key(), prefix)) return false;
+    const std::optional<uint64_t> last = ReadBigEndian64(it->value().ToStringView(), 0);
+    if (!last) return DataLossError("rocksdb: malformed gap record of map '" + p.map_id + "'");
+    return p.frame.seq <= *last;
+  }
 
   void WriterLoop() {
     for (;;) {
@@ -356,6 +395,18 @@ class RocksScanLog final : public ScanLog {
           results[i] = original.status();
           continue;
         }
+        if (*original == 0) {
+          // Not held: released after its flush (a duplicate), or never stored (skipped).
+          StatusOr<bool> skipped = InGap(p, g);
+          if (!skipped.ok()) {
+            results[i] = skipped.status();
+            continue;
+          }
+          if (*skipped) {
+            results[i] = InvalidArgumentError(SkippedSeqMessage(p.frame.seq, robot->seq));
+            continue;
+          }
+        }
         results[i] = AppendResult{*original, true};
         needs_write[i] = in_group;  // acknowledged only if the original's write succeeds
         continue;
@@ -377,6 +428,15 @@ class RocksScanLog final : public ScanLog {
         results[i] = s;
         continue;
       }
+      if (p.frame.seq > robot->seq + 1) {
+        const std::string gap_key = GapKey(p.map_id, p.frame.robot_id, robot->seq + 1);
+        Status gap = db_.Map(batch.Put(db_.meta, gap_key, BE64(p.frame.seq - 1)), "append");
+        if (!gap.ok()) {
+          results[i] = gap;
+          continue;
+        }
+        g.gaps[gap_key] = p.frame.seq - 1;
+      }
       g.last_position[p.map_id] = position;
       g.robots[{p.map_id, p.frame.robot_id}] = {p.frame.seq, position};
       g.index[index_key] = position;
@@ -393,6 +453,13 @@ class RocksScanLog final : public ScanLog {
       }
       if (written.ok()) written = db_.Write(batch, options_.sync, "append");
       writes_.fetch_add(1);
+      // The ledger witnesses what is acknowledged, apart from the database's own log.
+      if (written.ok() && ledger_ != nullptr) {
+        std::vector<AckLedger::Entry> entries;
+        entries.reserve(g.robots.size());
+        for (const auto& [key, r] : g.robots) entries.push_back({key.first, key.second, r.seq});
+        written = ledger_->Record(entries);
+      }
     }
     if (written.ok()) {
       for (auto& [map_id, position] : g.last_position) last_position_[map_id] = position;
@@ -413,6 +480,7 @@ class RocksScanLog final : public ScanLog {
 
   Db& db_;
   const RocksDbOptions options_;
+  AckLedger* const ledger_;  // may be null
   std::mutex queue_mutex_;
   std::condition_variable queue_cv_;
   std::deque<Pending> queue_;  // guarded by queue_mutex_
@@ -760,6 +828,7 @@ class RocksMapStore final : public MapStore {
 }  // namespace
 
 struct RocksDbStorage::Impl {
+  std::unique_ptr<AckLedger> ledger;  // outlives the log, which records into it
   Db db;
   std::unique_ptr<RocksScanLog> log;
   std::unique_ptr<RocksMapStore> store;
@@ -776,13 +845,19 @@ StatusOr<std::unique_ptr<RocksDbStorage>> RocksDbStorage::Open(const std::string
                                                                const RocksDbOptions& options) {
   if (options.max_batch_records == 0) return InvalidArgumentError("max_batch_records: must be >= 1");
   auto impl = std::make_unique<Impl>();
-  MAPSERVER_RETURN_IF_ERROR(impl->db.Open(dir));
-  impl->log = std::make_unique<RocksScanLog>(impl->db, options);
+  if (!options.ack_ledger_path.empty()) {
+    auto ledger = AckLedger::Open(options.ack_ledger_path);
+    if (!ledger.ok()) return ledger.status();
+    impl->ledger = std::move(*ledger);
+  }
+  MAPSERVER_RETURN_IF_ERROR(impl->db.Open(dir, options.wal_recovery));
+  impl->log = std::make_unique<RocksScanLog>(impl->db, options, impl->ledger.get());
   impl->store = std::make_unique<RocksMapStore>(impl->db);
   return std::unique_ptr<RocksDbStorage>(new RocksDbStorage(std::move(impl)));
 }
 
 ScanLog& RocksDbStorage::scan_log() { return *impl_->log; }
+AckLedger* RocksDbStorage::ack_ledger() { return impl_->ledger.get(); }
 MapStore& RocksDbStorage::map_store() { return *impl_->store; }
 uint64_t RocksDbStorage::log_writes() const { return impl_->log->writes(); }
 

@@ -22,16 +22,25 @@
 #include <cstddef>
 #include <memory>
 #include <string>
+#include <string_view>
+#include <vector>
 
 #include "server/core/status.h"
 #include "storage/map_store.h"
 #include "storage/scan_log.h"
+#include "storage/wal_recovery.h"
 
 namespace mapserver::storage {
+
+class AckLedger;
 
 struct RocksDbOptions {
   // fsync the WAL before acknowledging (off only for benchmarks of the non-durable path).
   bool sync = true;
+  WalRecovery wal_recovery = WalRecovery::kPointInTime;
+  // The acknowledged-frames ledger (ack_ledger.h) the scan log records every group in before it
+  // acknowledges; "" for none (tests, tools).
+  std::string ack_ledger_path;
   // Group commit limits: records and bytes per synced log write.
   size_t max_batch_records = 512;
   size_t max_batch_bytes = size_t{64} << 20;
@@ -49,6 +58,8 @@ class RocksDbStorage {
 
   ScanLog& scan_log();
   MapStore& map_store();
+  // Null without an ack_ledger_path.
+  AckLedger* ack_ledger();
   // Synced log writes done so far (each covers one group of appends).
   uint64_t log_writes() const;
 

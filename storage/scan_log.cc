@@ -4,6 +4,11 @@
 
 namespace mapserver::storage {
 
+std::string SkippedSeqMessage(uint64_t seq, uint64_t last_durable_seq) {
+  return "seq: " + std::to_string(seq) + " was skipped (never stored) and is below the robot's last durable seq " +
+         std::to_string(last_durable_seq) + "; seqs must increase: send the frame again with a seq above it";
+}
+
 StatusOr<AppendResult> AppendAndWait(ScanLog& log, std::string_view map_id, const FrameId& frame,
                                      std::string bytes) {
   std::promise<StatusOr<AppendResult>> promise;

@@ -4,7 +4,9 @@
 // Per map the log is a sequence of records at increasing positions (types.h). A frame id
 // (robot, seq) is an idempotency key: appending a frame whose seq is already durable stores
 // nothing and reports the original position with `duplicate` set. Seqs of one robot must
-// increase; a seq at or below the robot's last durable seq is always treated as a duplicate.
+// increase: the seqs a robot skipped are remembered, and a skipped seq sent late (below the last
+// durable one, never stored) is refused with INVALID_ARGUMENT naming `seq`, never acknowledged.
+// Any other seq at or below the robot's last durable seq is a duplicate.
 //
 // Thread-safety: every method may be called concurrently. `done` callbacks may run on an
 // internal thread; they must not block for long and must not wait for another Append.
@@ -31,7 +33,7 @@ class ScanLog {
   // Appends one frame's bytes to the log of `map_id`. `done` is called exactly once: with the
   // record's position when it is durable (or with the original's, for a duplicate), or with an
   // error, after which nothing was stored. Errors: INVALID_ARGUMENT for an empty or over-long
-  // map or robot id or seq 0; UNAVAILABLE (or the mapped storage error) when the write failed.
+  // map or robot id, seq 0, or a skipped seq sent late (see above); UNAVAILABLE (or the mapped storage error) when the write failed.
   virtual void Append(std::string_view map_id, const FrameId& frame, std::string bytes,
                       AppendDone done) = 0;
 
@@ -51,6 +53,9 @@ class ScanLog {
   // Positions are never reused and LastFor keeps answering for the robots of dropped records.
   virtual Status Release(std::string_view map_id, LogPosition upto_position) = 0;
 };
+
+// The rejection of a skipped seq sent late (both implementations word it alike).
+std::string SkippedSeqMessage(uint64_t seq, uint64_t last_durable_seq);
 
 // Append and wait for `done` (for tests and tools).
 StatusOr<AppendResult> AppendAndWait(ScanLog& log, std::string_view map_id, const FrameId& frame,

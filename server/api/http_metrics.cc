@@ -166,6 +166,10 @@ std::string MetricsText(const MetricsSources& sources) {
   for (const auto& [map_id, counts] : robots) {
     out.Sample("mapserver_robots_connected", "map=\"" + LabelValue(map_id) + "\"", counts.second);
   }
+  out.Family("mapserver_lost_acknowledged_frames", "gauge",
+             "Frames acknowledged as durable that the start found missing from the scan log (a damaged or cut "
+             "write-ahead log).");
+  out.Sample("mapserver_lost_acknowledged_frames", "", sources.runtime->lost_frames_total());
   if (sources.transport) TransportMetrics(sources.transport(), out);
   out.Family("mapserver_http_api_requests_total", "counter",
              "Requests answered by the /api/v1 and /metrics routes, by route and HTTP status.");

@@ -146,6 +146,12 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
     return ToGrpcStatus(NotFoundError("session_start.robot_id: robot \"" + robot_id + "\" is not registered on map \"" +
                                       map_id + "\" (AdminService.RegisterRobot)"));
   }
+  // Frames this robot was told were durable and that a damaged log lost: it hears so once.
+  if (std::optional<MapRuntime::LostFrames> lost = runtime_->TakeLostFrames(map_id, robot_id)) {
+    return ToGrpcStatus(DataLossError(
+        lost->Describe() + ": the server's log was damaged before its last start; send them again if you still "
+        "hold them: the next session is accepted with last_durable_seq " + std::to_string(lost->durable_seq)));
+  }
   StatusOr<std::optional<uint64_t>> last = runtime_->scan_log().LastFor(map_id, robot_id);
   if (!last.ok()) return ToGrpcStatus(last.status());
   if (Status s = hub_->PrepareMap(*map); !s.ok()) return ToGrpcStatus(s);
@@ -205,6 +211,8 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
           if (r.ok()) {
             if (!r->duplicate) hub->Enqueue(handle, r->position, robot_id, frame);
             writer->Push(AckOf(seq, true, r->duplicate, ""));
+          } else if (r.status().code() == StatusCode::kInvalidArgument) {
+            writer->Push(AckOf(seq, false, false, r.status().message()));  // names the field (seq)
           } else {
             writer->Push(AckOf(seq, false, false, "not stored: " + r.status().ToString()));
           }

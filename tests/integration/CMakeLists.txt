@@ -85,3 +85,9 @@ mapserver_test(bounded_answers_integration_test SOURCES bounded_answers_test.cc
   LIBS mapserver_integration_util mapserver_client mapserver_readers PkgConfig::HTTPLIB
        nlohmann_json::nlohmann_json)
 add_dependencies(bounded_answers_integration_test mapserver mapctl)
+
+# A damaged write-ahead log under the real server: lost acknowledged frames are reported (log,
+# /readyz, metric, DATA_LOSS to the robot), or refused by config; a deleted database is refused.
+mapserver_test(corruption_integration_test SOURCES corruption_test.cc
+  LIBS mapserver_integration_util PkgConfig::HTTPLIB)
+add_dependencies(corruption_integration_test mapserver mapctl)

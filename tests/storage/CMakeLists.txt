@@ -4,3 +4,5 @@ mapserver_test(block_codec_test SOURCES block_codec_test.cc LIBS mapserver_mappi
 mapserver_test(map_hooks_test SOURCES map_hooks_test.cc LIBS mapserver_mapping mapserver_readers)
 mapserver_test(storage_test SOURCES keys_test.cc storage_test.cc LIBS mapserver_storage)
 mapserver_test(recovery_test SOURCES recovery_test.cc LIBS mapserver_storage mapserver_mapping mapserver_readers)
+# The acknowledged-frames ledger, and real write-ahead logs damaged under it.
+mapserver_test(ack_ledger_test SOURCES ack_ledger_test.cc LIBS mapserver_storage)

@@ -136,6 +136,33 @@ TYPED_TEST(StorageTest, LastForTracksEachRobotAndSurvivesRelease) {
   EXPECT_EQ(resent.position, 0u);
 }
 
+// A seq the robot skipped and sends late was never stored: it is refused, never acknowledged as
+// durable (the probe's case: up to N, then N+10, then N+5) - before and after a release, and for
+// a first seq above 1.
+TYPED_TEST(StorageTest, ASkippedSeqSentLateIsRefusedNotAcknowledged) {
+  for (uint64_t s = 1; s <= 5; ++s) this->MustAppend("m", "r", s, std::to_string(s));
+  this->MustAppend("m", "r", 15, "15");
+  this->MustAppend("late-start", "r", 7, "7");
+  for (int round = 0; round < 2; ++round) {
+    SCOPED_TRACE(round);
+    const StatusOr<AppendResult> skipped = AppendAndWait(this->log(), "m", {"r", 10}, "10");
+    ASSERT_FALSE(skipped.ok());
+    EXPECT_EQ(skipped.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_EQ(skipped.status().message().rfind("seq: 10 was skipped", 0), 0u) << skipped.status().message();
+    for (uint64_t edge : {6u, 14u}) {
+      EXPECT_FALSE(AppendAndWait(this->log(), "m", {"r", edge}, "x").ok()) << edge;
+    }
+    EXPECT_FALSE(AppendAndWait(this->log(), "late-start", {"r", 3}, "3").ok());
+    // Frames it did send are duplicates, whether still held or released.
+    EXPECT_TRUE(this->MustAppend("m", "r", 5, "5").duplicate);
+    EXPECT_TRUE(this->MustAppend("m", "r", 15, "15").duplicate);
+    ASSERT_TRUE(this->log().Release("m", 100).ok());
+  }
+  EXPECT_EQ(this->log().LastFor("m", "r")->value(), 15u);
+  // Another robot's seqs are its own.
+  EXPECT_FALSE(this->MustAppend("m", "other", 10, "10").duplicate);
+}
+
 TYPED_TEST(StorageTest, ReleaseTrimsUpToThePositionAndPositionsContinue) {
   for (uint64_t s = 1; s <= 5; ++s) this->MustAppend("m", "r", s, std::to_string(s));
   this->MustAppend("keep", "r", 1, "other map");
