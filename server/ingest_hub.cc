@@ -1,6 +1,8 @@
 #include "server/ingest_hub.h"
 
 #include <algorithm>
+#include <bit>
+#include <string_view>
 
 #include <spdlog/spdlog.h>
 
@@ -171,6 +173,7 @@ void IngestHub::RunWorker(MapQueue* q) {
       StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, next.robot_id);
       StatusOr<pipeline::PreparedFrame> prepared =
           robot.ok() ? TimedPrepare(*q, **robot, *next.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
+      if (prepared.ok()) KeepCheckpoint(*q, next.position, next.robot_id, *next.frame, (*robot)->State());
       lock.lock();
       if (!prepared.ok()) {
         spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
@@ -237,6 +240,20 @@ void IngestHub::Finish(MapQueue& q, storage::LogPosition position, const std::st
     runtime_.OnIntegrated(q.map->info().map_id, result.integration.scan, position);
     q.metrics->CountIntegrated(frame.points_sensor.size());
   }
+  {
+    // A later flush stores the map as of a position at or above every one reported so far:
+    // the robot's checkpoints before its latest one at or below that are not needed any more
+    // (unless a flush is choosing its position right now).
+    std::lock_guard lock(q.checkpoints_mutex);
+    if (result.integrated) q.last_reported = std::max(q.last_reported, position);
+    auto it = q.checkpoints.find(robot_id);
+    if (it != q.checkpoints.end() && q.flush_pins == 0) {
+      std::deque<Checkpoint>& recent = it->second.recent;
+      size_t keep_from = 0;
+      for (size_t i = 0; i < recent.size() && recent[i].position <= q.last_reported; ++i) keep_from = i;
+      recent.erase(recent.begin(), recent.begin() + static_cast<std::ptrdiff_t>(keep_from));
+    }
+  }
   std::optional<localization::GeoPoint> geodetic;
   if (const auto projection = q.map->projection()) geodetic = projection->ToGeodetic(result.pose.T_map_base.translation());
   PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result.pose, geodetic});
@@ -248,8 +265,152 @@ Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const st
   if (!robot.ok()) return robot.status();
   StatusOr<pipeline::PreparedFrame> prepared = TimedPrepare(q, **robot, frame);
   if (!prepared.ok()) return prepared.status();
+  KeepCheckpoint(q, position, robot_id, frame, (*robot)->State());
   Finish(q, position, robot_id, frame, TimedCommit(q, std::move(*prepared), frame));
   return Status::Ok();
+}
+
+// --- Checkpoints ---
+
+namespace {
+
+constexpr char kCheckpointMagic[] = "RC1";
+
+std::string EncodeCheckpoint(uint64_t seq, double timestamp_s, const pipeline::PipelineState& state) {
+  std::string out = kCheckpointMagic;
+  for (int i = 0; i < 8; ++i) out.push_back(static_cast<char>((seq >> (8 * i)) & 0xffu));
+  const uint64_t time_bits = std::bit_cast<uint64_t>(timestamp_s);
+  for (int i = 0; i < 8; ++i) out.push_back(static_cast<char>((time_bits >> (8 * i)) & 0xffu));
+  return out + pipeline::EncodePipelineState(state);
+}
+
+struct DecodedCheckpoint {
+  uint64_t seq = 0;
+  double timestamp_s = 0.0;
+  pipeline::PipelineState state;
+};
+
+StatusOr<DecodedCheckpoint> DecodeCheckpoint(std::string_view bytes) {
+  const size_t header = sizeof(kCheckpointMagic) - 1 + 16;
+  if (bytes.size() < header || bytes.substr(0, 3) != kCheckpointMagic) {
+    return DataLossError("robot checkpoint: not a checkpoint of this version");
+  }
+  DecodedCheckpoint out;
+  uint64_t time_bits = 0;
+  for (size_t i = 0; i < 8; ++i) {
+    out.seq |= static_cast<uint64_t>(static_cast<unsigned char>(bytes[3 + i])) << (8 * i);
+    time_bits |= static_cast<uint64_t>(static_cast<unsigned char>(bytes[11 + i])) << (8 * i);
+  }
+  out.timestamp_s = std::bit_cast<double>(time_bits);
+  auto state = pipeline::DecodePipelineState(bytes.substr(header));
+  if (!state.ok()) return state.status();
+  out.state = std::move(*state);
+  return out;
+}
+
+}  // namespace
+
+IngestHub::MapQueue* IngestHub::FindQueue(const std::string& map_id) {
+  auto it = maps_.find(map_id);
+  return it == maps_.end() ? nullptr : it->second.get();
+}
+
+void IngestHub::KeepCheckpoint(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
+                               const pipeline::IngestFrame& frame, pipeline::PipelineState state) {
+  std::lock_guard lock(q.checkpoints_mutex);
+  q.checkpoints[robot_id].recent.push_back(Checkpoint{position, frame.seq, frame.timestamp_s, std::move(state)});
+}
+
+void IngestHub::BeginFlush(const std::string& map_id) {
+  MapQueue* q = nullptr;
+  {
+    std::lock_guard lock(mutex_);
+    q = FindQueue(map_id);
+  }
+  if (q == nullptr) return;
+  std::lock_guard lock(q->checkpoints_mutex);
+  ++q->flush_pins;
+}
+
+void IngestHub::EndFlush(const std::string& map_id) {
+  MapQueue* q = nullptr;
+  {
+    std::lock_guard lock(mutex_);
+    q = FindQueue(map_id);
+  }
+  if (q == nullptr) return;
+  std::lock_guard lock(q->checkpoints_mutex);
+  q->flush_pins = std::max(0, q->flush_pins - 1);
+}
+
+std::vector<std::pair<storage::LogPosition, storage::RobotCheckpoint>> IngestHub::CheckpointsAt(
+    const std::string& map_id, storage::LogPosition applied) {
+  std::vector<std::pair<storage::LogPosition, storage::RobotCheckpoint>> out;
+  MapQueue* q = nullptr;
+  {
+    std::lock_guard lock(mutex_);
+    q = FindQueue(map_id);
+  }
+  if (q == nullptr) return out;
+  std::lock_guard lock(q->checkpoints_mutex);
+  for (const auto& [robot_id, robot] : q->checkpoints) {
+    const Checkpoint* at = nullptr;
+    for (const Checkpoint& c : robot.recent) {
+      if (c.position > applied) break;
+      at = &c;
+    }
+    if (at == nullptr || at->position <= robot.stored) continue;
+    out.push_back({at->position, storage::RobotCheckpoint{robot_id, EncodeCheckpoint(at->seq, at->timestamp_s, at->state)}});
+  }
+  return out;
+}
+
+void IngestHub::CheckpointsStored(const std::string& map_id,
+                                  const std::vector<std::pair<storage::LogPosition, std::string>>& robots) {
+  MapQueue* q = nullptr;
+  {
+    std::lock_guard lock(mutex_);
+    q = FindQueue(map_id);
+  }
+  if (q == nullptr) return;
+  std::lock_guard lock(q->checkpoints_mutex);
+  for (const auto& [position, robot_id] : robots) {
+    RobotCheckpoints& robot = q->checkpoints[robot_id];
+    robot.stored = std::max(robot.stored, position);
+  }
+}
+
+void IngestHub::RestoreCheckpoints(const std::shared_ptr<MapHandle>& map,
+                                   const std::vector<storage::RobotCheckpoint>& stored) {
+  MapQueue* q = nullptr;
+  {
+    std::lock_guard lock(mutex_);
+    StatusOr<MapQueue*> found = QueueFor(map);
+    if (!found.ok()) {
+      spdlog::error("map {}: checkpoints not restored: {}", map->info().map_id, found.status().ToString());
+      return;
+    }
+    q = *found;
+  }
+  for (const storage::RobotCheckpoint& checkpoint : stored) {
+    auto decoded = DecodeCheckpoint(checkpoint.bytes);
+    StatusOr<pipeline::RobotPipeline*> robot =
+        decoded.ok() ? PipelineFor(*q, checkpoint.robot_id) : StatusOr<pipeline::RobotPipeline*>(decoded.status());
+    if (!robot.ok()) {
+      spdlog::error("map {} robot {}: checkpoint not restored (the robot's pipeline starts afresh): {}",
+                    map->info().map_id, checkpoint.robot_id, robot.status().ToString());
+      continue;
+    }
+    if (decoded->state.poses.last) {
+      std::optional<localization::GeoPoint> geodetic;
+      if (const auto projection = map->projection()) {
+        geodetic = projection->ToGeodetic(decoded->state.poses.last->T_map_base.translation());
+      }
+      PublishPose(RobotPose{checkpoint.robot_id, map->info().map_id, decoded->seq, decoded->timestamp_s,
+                            *decoded->state.poses.last, geodetic});
+    }
+    (*robot)->Restore(std::move(decoded->state));
+  }
 }
 
 int CommitThreadsFor(int configured, int hardware_threads, int busy_stages) {

@@ -85,7 +85,14 @@ class PoseSubscription {
   uint64_t listener_ = 0;
 };
 
-class IngestHub {
+// Exact recovery: after each frame's estimation the hub keeps the robot's pipeline state
+// (RobotPipeline::State, cheap: the estimator history shares its parts) with the frame's log
+// position and pose; a flush stores, with the map's counters, each robot's state as of the
+// applied position (CheckpointSource), and a restart restores it (RestoreCheckpoints) before
+// replaying the log after that position, so the replayed frames are estimated with the history
+// they had live: the recovered map equals a clean run cell by cell, with any estimator. The
+// latest pose of each robot comes back the same way (GetPose answers after a restart).
+class IngestHub : public CheckpointSource {
  public:
   using PoseListener = std::function<void(const RobotPose&)>;
 
@@ -123,8 +130,22 @@ class IngestHub {
   uint64_t AddPoseListener(PoseListener listener);
   void RemovePoseListener(uint64_t id);
 
-  // Stops the integrator threads (queued frames stay in the log). Idempotent.
+  // Stops the integrator threads (queued frames stay in the log). Idempotent. The checkpoints
+  // stay: the runtime's last flush still asks for them.
   void Stop();
+
+  // Restores the map's robots from their stored checkpoints (MapStore::Checkpoints) before the
+  // log is replayed: their pipelines continue from there and their latest poses are served.
+  // A checkpoint that does not decode is skipped with an error log (that robot starts afresh).
+  void RestoreCheckpoints(const std::shared_ptr<MapHandle>& map, const std::vector<storage::RobotCheckpoint>& stored);
+
+  // CheckpointSource.
+  void BeginFlush(const std::string& map_id) override;
+  void EndFlush(const std::string& map_id) override;
+  std::vector<std::pair<storage::LogPosition, storage::RobotCheckpoint>> CheckpointsAt(
+      const std::string& map_id, storage::LogPosition applied) override;
+  void CheckpointsStored(const std::string& map_id,
+                         const std::vector<std::pair<storage::LogPosition, std::string>>& robots) override;
 
  private:
   using Clock = std::chrono::steady_clock;
@@ -145,8 +166,24 @@ class IngestHub {
   // Two stages per map, each in log order: `worker` resolves poses and estimates the dynamics
   // (per robot), `committer` integrates into the map, reports and publishes the pose; frame k+1
   // is estimated while frame k is integrated. At most kMaxPrepared frames wait between them.
+  // A robot's pipeline state after the frame at `position`, with that frame's pose.
+  struct Checkpoint {
+    storage::LogPosition position = 0;
+    uint64_t seq = 0;
+    double timestamp_s = 0.0;
+    pipeline::PipelineState state;
+  };
+  struct RobotCheckpoints {
+    std::deque<Checkpoint> recent;        // by position
+    storage::LogPosition stored = 0;      // position of the stored one (0: none or from before)
+  };
   struct MapQueue {
     std::shared_ptr<MapHandle> map;
+    // Guarded by checkpoints_mutex: the worker adds, the committer prunes, the flusher reads.
+    std::mutex checkpoints_mutex;
+    std::map<std::string, RobotCheckpoints> checkpoints;
+    int flush_pins = 0;
+    storage::LogPosition last_reported = 0;  // the highest position reported to the runtime
     std::map<storage::LogPosition, Pending> queue;  // by log position
     std::map<std::string, std::unique_ptr<pipeline::RobotPipeline>> robots;
     storage::LogPosition next_position = 1;  // integrated strictly in log order
@@ -171,6 +208,10 @@ class IngestHub {
   // Reports an integrated frame and publishes its pose.
   void Finish(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
               const pipeline::IngestFrame& frame, const pipeline::FrameResult& result);
+  // After a frame's estimation (worker or recovery): its robot's state.
+  void KeepCheckpoint(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
+                      const pipeline::IngestFrame& frame, pipeline::PipelineState state);
+  MapQueue* FindQueue(const std::string& map_id);  // mutex_ held
   StatusOr<MapQueue*> QueueFor(const std::shared_ptr<MapHandle>& map);  // mutex_ held
   void PublishPose(const RobotPose& pose);
 

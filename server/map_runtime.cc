@@ -608,10 +608,23 @@ Status MapRuntime::FlushMap(MapHandle& handle) {
   return FlushMapLocked(handle);
 }
 
+void MapRuntime::SetCheckpointSource(CheckpointSource* source) { checkpoints_ = source; }
+
 Status MapRuntime::FlushMapLocked(MapHandle& handle) {
   if (handle.deleted()) return Status::Ok();
   mapping::MultiClassMap& map = handle.map();
   const std::string& map_id = handle.info().map_id;
+  CheckpointSource* source = checkpoints_.load();
+  // Pinned before the snapshot: the applied position chosen below is at least every position
+  // reported so far, so the source keeps what it may be asked for.
+  struct Pin {
+    CheckpointSource* source;
+    const std::string& map_id;
+    ~Pin() {
+      if (source != nullptr) source->EndFlush(map_id);
+    }
+  } pin{source, map_id};
+  if (source != nullptr) source->BeginFlush(map_id);
   mapping::DirtySnapshot snapshot = map.TakeDirtyBlocks();
 
   std::vector<storage::BlockWrite> writes;
@@ -654,10 +667,20 @@ Status MapRuntime::FlushMapLocked(MapHandle& handle) {
       writes.push_back(std::move(write));
     }
   }
-  const Status put = map_store().PutBatch(map_id, writes, counters);
+  std::vector<std::pair<storage::LogPosition, storage::RobotCheckpoint>> checkpoints;
+  if (source != nullptr) checkpoints = source->CheckpointsAt(map_id, counters.applied);
+  std::vector<storage::RobotCheckpoint> checkpoint_writes;
+  checkpoint_writes.reserve(checkpoints.size());
+  for (auto& [position, checkpoint] : checkpoints) checkpoint_writes.push_back(std::move(checkpoint));
+  const Status put = map_store().PutBatch(map_id, writes, counters, checkpoint_writes);
   if (!put.ok()) {
     map.MarkDirty(coords);
     return put;
+  }
+  if (source != nullptr && !checkpoints.empty()) {
+    std::vector<std::pair<storage::LogPosition, std::string>> stored;
+    for (size_t i = 0; i < checkpoints.size(); ++i) stored.emplace_back(checkpoints[i].first, checkpoint_writes[i].robot_id);
+    source->CheckpointsStored(map_id, stored);
   }
   {
     std::lock_guard lock(handle.bookkeeping_mutex_);

@@ -181,6 +181,26 @@ class MapHandle {
   uint64_t flushed_version_ = 0;
 };
 
+// Where a flush gets the robots' checkpoints (the ingest pipeline's state as of the applied
+// log position, storage::RobotCheckpoint) to store with the counters, so that recovery resumes
+// each robot's pipeline exactly where the stored map is. Implemented by the IngestHub.
+// Thread-safety: called from the flushing thread; implementations synchronise.
+class CheckpointSource {
+ public:
+  virtual ~CheckpointSource() = default;
+  // Between BeginFlush and EndFlush the source keeps every checkpoint the flush may ask for
+  // (the applied position is chosen in between).
+  virtual void BeginFlush(const std::string& map_id) = 0;
+  virtual void EndFlush(const std::string& map_id) = 0;
+  // The checkpoint of each robot of the map as of `applied` (after its last frame at or before
+  // that log position), for the robots whose stored one is older; with their positions.
+  virtual std::vector<std::pair<storage::LogPosition, storage::RobotCheckpoint>> CheckpointsAt(
+      const std::string& map_id, storage::LogPosition applied) = 0;
+  // Those checkpoints were stored.
+  virtual void CheckpointsStored(const std::string& map_id,
+                                 const std::vector<std::pair<storage::LogPosition, std::string>>& robots) = 0;
+};
+
 class MapRuntime {
  public:
   // Integrates one logged frame during recovery (see the file comment). An error is logged and
@@ -283,8 +303,11 @@ class MapRuntime {
   // Scan `scan_index` of the map was committed from the log record at `log_position` (0: none).
   // Wakes the map's change-stream waiters. Unknown maps are ignored.
   void OnIntegrated(std::string_view map_id, uint32_t scan_index, storage::LogPosition log_position);
-  // Stores the dirty blocks and counters of every map, then releases their logs. The first
-  // error (the other maps are still flushed; failed blocks stay dirty).
+  // Stores the dirty blocks, counters and robot checkpoints (`source`, see CheckpointSource;
+  // null: none) of every map, then releases their logs. The first error (the other maps are
+  // still flushed; failed blocks stay dirty). `source` must stay valid until it is replaced or
+  // the runtime is closed.
+  void SetCheckpointSource(CheckpointSource* source);
   Status Flush();
   // The same for one map. Returns OK without writing when scans are still unreported.
   Status FlushMap(MapHandle& handle);
@@ -304,6 +327,7 @@ class MapRuntime {
 
   const Options options_;
   std::unique_ptr<storage::RocksDbStorage> storage_;
+  std::atomic<CheckpointSource*> checkpoints_{nullptr};
 
   mutable std::shared_mutex maps_mutex_;
   std::map<std::string, std::shared_ptr<MapHandle>, std::less<>> maps_;  // guarded by maps_mutex_

@@ -119,8 +119,17 @@ Status MapServer::OpenRuntime() {
   hub_options.road_model_path =
       config_.localization.road_model.empty() ? std::string(MAPSERVER_DEFAULT_ROAD_MODEL) : config_.localization.road_model;
   hub_ = std::make_unique<IngestHub>(*runtime_, hub_options);
-  // Frames that were durable but not flushed before the last stop are integrated again, in log
-  // order, before anything is served.
+  runtime_->SetCheckpointSource(hub_.get());
+  // Each robot's pipeline continues from its state as of the stored map (exact recovery), then
+  // the frames that were durable but not flushed before the last stop are integrated again, in
+  // log order, before anything is served.
+  for (const MapSettings& settings : runtime_->ListMaps()) {
+    auto map = runtime_->FindMap(settings.map_id);
+    if (!map.ok()) return map.status();
+    auto checkpoints = runtime_->map_store().Checkpoints(settings.map_id);
+    if (!checkpoints.ok()) return checkpoints.status();
+    hub_->RestoreCheckpoints(*map, *checkpoints);
+  }
   return runtime_->ReplayScanLogs(
       [this](MapHandle& map, const storage::LogRecord& record) { return hub_->ReplayRecord(map, record); });
 }
@@ -284,15 +293,17 @@ void MapServer::Shutdown() {
   }
   if (hub_ != nullptr) {
     hub_->Stop();  // frames still queued are in the scan log and replayed at the next start
-    hub_.reset();
     spdlog::info("integrators stopped");
   }
   if (runtime_ != nullptr) {
+    // The last flush stores the robots' checkpoints too: the hub outlives it.
     const Status closed = runtime_->Close();
     if (!closed.ok()) spdlog::error("final map flush failed: {}", closed.ToString());
+    runtime_->SetCheckpointSource(nullptr);
     runtime_.reset();
     spdlog::info("maps flushed, storage closed");
   }
+  hub_.reset();
 }
 
 }  // namespace mapserver

@@ -55,8 +55,12 @@ class MapStore {
   // during PutBatch can leave some blocks newer than the stored counters; each such block is a
   // whole write, and recovery's version rule (a block skips the replayed scans it already holds)
   // makes that safe.
+  // `checkpoints` (one per robot, replacing the robot's earlier one) are written with the
+  // counters, atomically.
   virtual Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
-                          const MapCounters& counters) = 0;
+                          const MapCounters& counters, std::span<const RobotCheckpoint> checkpoints = {}) = 0;
+  // The map's robot checkpoints as the last PutBatch left them, ordered by robot id.
+  virtual StatusOr<std::vector<RobotCheckpoint>> Checkpoints(std::string_view map_id) = 0;
   // The stored blocks inside `box` (corners included), in key (Morton) order.
   virtual Status ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) = 0;
   // The blocks whose version is greater than `since_version`, ascending by version (ties by key).

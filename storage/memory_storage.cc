@@ -210,14 +210,25 @@ Status InMemoryMapStore::Put(std::string_view map_id, const BlockWrite& write) {
 }
 
 Status InMemoryMapStore::PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
-                                  const MapCounters& counters) {
+                                  const MapCounters& counters, std::span<const RobotCheckpoint> checkpoints) {
   std::lock_guard lock(mutex_);
   StatusOr<MapState*> m = FindLocked(map_id);
   if (!m.ok()) return m.status();
   MAPSERVER_RETURN_IF_ERROR(CheckCounters(map_id, counters, (*m)->counters));
+  for (const RobotCheckpoint& c : checkpoints) MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", c.robot_id));
   MAPSERVER_RETURN_IF_ERROR(WriteLocked(**m, writes, map_id));
   (*m)->counters = counters;
+  for (const RobotCheckpoint& c : checkpoints) (*m)->checkpoints[c.robot_id] = c.bytes;
   return Status::Ok();
+}
+
+StatusOr<std::vector<RobotCheckpoint>> InMemoryMapStore::Checkpoints(std::string_view map_id) {
+  std::lock_guard lock(mutex_);
+  StatusOr<MapState*> m = FindLocked(map_id);
+  if (!m.ok()) return m.status();
+  std::vector<RobotCheckpoint> out;
+  for (const auto& [robot, bytes] : (*m)->checkpoints) out.push_back({robot, bytes});
+  return out;
 }
 
 Status InMemoryMapStore::ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) {

@@ -51,8 +51,9 @@ class InMemoryMapStore final : public MapStore {
   StatusOr<std::vector<std::optional<StoredBlock>>> MultiGet(std::string_view map_id,
                                                              std::span<const BlockPos> positions) override;
   Status Put(std::string_view map_id, const BlockWrite& write) override;
-  Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
-                  const MapCounters& counters) override;
+  Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes, const MapCounters& counters,
+                  std::span<const RobotCheckpoint> checkpoints = {}) override;
+  StatusOr<std::vector<RobotCheckpoint>> Checkpoints(std::string_view map_id) override;
   Status ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) override;
   Status Changes(std::string_view map_id, uint64_t since_version, const BlockVisitor& visit) override;
 
@@ -62,6 +63,7 @@ class InMemoryMapStore final : public MapStore {
     MapCounters counters;
     std::map<uint64_t, StoredBlock> blocks;                // Morton code -> block
     std::map<std::pair<uint64_t, uint64_t>, bool> by_version;  // (version, Morton) -> present
+    std::map<std::string, std::string> checkpoints;            // robot id -> bytes
   };
   // The state of a map, or NOT_FOUND / INVALID_ARGUMENT. Needs mutex_.
   StatusOr<MapState*> FindLocked(std::string_view map_id);

@@ -27,6 +27,9 @@ constexpr char kMetaRobot = 'R';
 // 'G' map prefix + robot id + BE64 first seq -> BE64 last seq: a range of seqs the robot skipped
 // (never stored, and never storable: seqs increase), so that a late one is told so.
 constexpr char kMetaGap = 'G';
+// 'S' map prefix + robot id -> a robot checkpoint (RobotCheckpoint::bytes), written with the
+// counters.
+constexpr char kMetaCheckpoint = 'S';
 
 // ---------------------------------------------------------------------------------------------
 // The database and its column families.
@@ -138,6 +141,11 @@ std::string GapKey(std::string_view map_id, std::string_view robot_id, uint64_t 
   std::string k = MetaKey(kMetaGap, map_id);
   AppendId(k, robot_id);
   AppendBigEndian64(k, first_seq);
+  return k;
+}
+std::string CheckpointKey(std::string_view map_id, std::string_view robot_id) {
+  std::string k = MetaKey(kMetaCheckpoint, map_id);
+  AppendId(k, robot_id);
   return k;
 }
 std::string LogKey(std::string_view map_id, LogPosition position) {
@@ -592,6 +600,8 @@ class RocksMapStore final : public MapStore {
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.versions, prefix, end), "delete map"));
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.meta, MetaKey(kMetaMap, map_id)), "delete map"));
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.meta, MetaKey(kMetaCounters, map_id)), "delete map"));
+    const std::string checkpoints = MetaKey(kMetaCheckpoint, map_id);
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.meta, checkpoints, PrefixSuccessor(checkpoints)), "delete map"));
     stored_versions_.erase(std::string(map_id));
     return db_.Write(batch, true, "delete map");
   }
@@ -599,6 +609,22 @@ class RocksMapStore final : public MapStore {
   StatusOr<MapCounters> GetCounters(std::string_view map_id) override {
     MAPSERVER_RETURN_IF_ERROR(CheckMap(map_id));
     return ReadCounters(map_id);
+  }
+
+  StatusOr<std::vector<RobotCheckpoint>> Checkpoints(std::string_view map_id) override {
+    MAPSERVER_RETURN_IF_ERROR(CheckMap(map_id));
+    const std::string prefix = MetaKey(kMetaCheckpoint, map_id);
+    std::vector<RobotCheckpoint> out;
+    std::unique_ptr<rocksdb::Iterator> it(db_.db().NewIterator(rocksdb::ReadOptions(), db_.meta));
+    for (it->Seek(prefix); it->Valid() && StartsWith(it->key(), prefix); it->Next()) {
+      const std::string_view key = it->key().ToStringView();
+      if (key.size() < prefix.size() + 2 || key.size() != prefix.size() + 1 + static_cast<uint8_t>(key[prefix.size()])) {
+        return CorruptRecord("checkpoint key", it->key());
+      }
+      out.push_back({std::string(key.substr(prefix.size() + 1)), it->value().ToString()});
+    }
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(it->status(), "checkpoints"));
+    return out;
   }
 
   StatusOr<std::optional<StoredBlock>> Get(std::string_view map_id, const BlockPos& pos) override {
@@ -639,13 +665,15 @@ class RocksMapStore final : public MapStore {
     return WriteAndRemember(map_id, batch, writes, true, "put block");
   }
 
-  Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes, const MapCounters& counters) override {
+  Status PutBatch(std::string_view map_id, std::span<const BlockWrite> writes, const MapCounters& counters,
+                  std::span<const RobotCheckpoint> checkpoints) override {
     std::lock_guard lock(write_mutex_);
     MAPSERVER_RETURN_IF_ERROR(CheckMap(map_id));
     StatusOr<MapCounters> stored = ReadCounters(map_id);
     if (!stored.ok()) return stored.status();
     MAPSERVER_RETURN_IF_ERROR(CheckCounters(map_id, counters, *stored));
     MAPSERVER_RETURN_IF_ERROR(CheckWrites(map_id, writes));
+    for (const RobotCheckpoint& c : checkpoints) MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", c.robot_id));
     // The blocks go in chunks of about kChunkBytes, not synced, and the counters with the last
     // chunk, synced (which makes every earlier chunk durable too): a flush of tens of megabytes
     // in one write would hold up the scan log's appends (the robots' acks) behind it.
@@ -661,6 +689,10 @@ class RocksMapStore final : public MapStore {
       rocksdb::WriteBatch batch(bytes + 128 * chunk.size() + 1024);  // no regrowth copies
       MAPSERVER_RETURN_IF_ERROR(AddWrites(map_id, chunk, batch));
       if (last) {
+        // The checkpoints belong to the counters' applied position: the same synced write.
+        for (const RobotCheckpoint& c : checkpoints) {
+          MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, CheckpointKey(map_id, c.robot_id), c.bytes), "put batch"));
+        }
         MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, MetaKey(kMetaCounters, map_id), EncodeCounters(counters)), "put batch"));
       }
       MAPSERVER_RETURN_IF_ERROR(WriteAndRemember(map_id, batch, chunk, last, "put batch"));

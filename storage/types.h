@@ -69,6 +69,15 @@ struct MapCounters {
   bool operator==(const MapCounters&) const = default;
 };
 
+// What a robot's pipeline needs to continue after the map's applied log position (its
+// estimator history, pose tracker, latest pose): opaque bytes stored with the map's counters, so
+// that recovery resumes exactly where the stored map is (server/ingest_hub.h).
+struct RobotCheckpoint {
+  std::string robot_id;
+  std::string bytes;
+  bool operator==(const RobotCheckpoint&) const = default;
+};
+
 struct StoredBlock {
   BlockPos pos;
   uint64_t version = 0;      // map version of the block's last change

@@ -1,5 +1,9 @@
 #include "server/pipeline/robot_pipeline.h"
 
+#include <bit>
+#include <string>
+#include <string_view>
+
 namespace mapserver::pipeline {
 
 namespace {
@@ -86,6 +90,150 @@ StatusOr<FramePose> PoseTracker::Localize(const IngestFrame& frame, const Transf
   pose.covariance_x_y_yaw = estimate->covariance;
   pose.converged = estimate->converged;
   return pose;
+}
+
+void PoseTracker::Restore(const PoseTrackerState& state) {
+  T_map_odom_ = state.T_map_odom;
+  had_map_pose_ = state.had_map_pose;
+  last_ = state.last;
+  last_T_odom_base_ = state.last_T_odom_base;
+  localizer_.reset();
+}
+
+void RobotPipeline::Restore(PipelineState state) {
+  estimator_->RestoreHistory(std::move(state.history));
+  poses_.Restore(state.poses);
+}
+
+namespace {
+
+constexpr char kStateMagic[] = "PS1";
+
+void PutU64(uint64_t v, std::string* out) {
+  for (int i = 0; i < 8; ++i) out->push_back(static_cast<char>((v >> (8 * i)) & 0xffu));
+}
+void PutF64(double v, std::string* out) { PutU64(std::bit_cast<uint64_t>(v), out); }
+void PutTransform(const Transform3d& T, std::string* out) {
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 4; ++col) PutF64(T.matrix()(row, col), out);
+  }
+}
+
+class StateReader {
+ public:
+  explicit StateReader(std::string_view bytes) : bytes_(bytes) {}
+  bool U64(uint64_t* v) {
+    if (at_ + 8 > bytes_.size()) return false;
+    *v = 0;
+    for (size_t i = 0; i < 8; ++i) *v |= static_cast<uint64_t>(static_cast<unsigned char>(bytes_[at_ + i])) << (8 * i);
+    at_ += 8;
+    return true;
+  }
+  bool F64(double* v) {
+    uint64_t bits = 0;
+    if (!U64(&bits)) return false;
+    *v = std::bit_cast<double>(bits);
+    return true;
+  }
+  bool Transform(Transform3d* T) {
+    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+    for (int row = 0; row < 3; ++row) {
+      for (int col = 0; col < 4; ++col) {
+        if (!F64(&m(row, col))) return false;
+      }
+    }
+    T->matrix() = m;
+    return true;
+  }
+  bool Bytes(size_t n, std::string_view* out) {
+    if (n > bytes_.size() - at_) return false;
+    *out = bytes_.substr(at_, n);
+    at_ += n;
+    return true;
+  }
+  bool Magic(std::string_view magic) {
+    if (bytes_.substr(at_, magic.size()) != magic) return false;
+    at_ += magic.size();
+    return true;
+  }
+  bool done() const { return at_ == bytes_.size(); }
+
+ private:
+  std::string_view bytes_;
+  size_t at_ = 0;
+};
+
+}  // namespace
+
+std::string EncodePipelineState(const PipelineState& state) {
+  std::string out = kStateMagic;
+  const std::string history = dynamics::EncodeEstimatorHistory(state.history);
+  PutU64(history.size(), &out);
+  out += history;
+  const PoseTrackerState& p = state.poses;
+  PutTransform(p.T_map_odom, &out);
+  PutU64(p.had_map_pose ? 1 : 0, &out);
+  PutU64(p.last.has_value() ? 1 : 0, &out);
+  if (p.last) {
+    PutTransform(p.last->T_map_base, &out);
+    PutTransform(p.last->T_map_sensor, &out);
+    PutU64(static_cast<uint64_t>(p.last->source), &out);
+    PutU64(p.last->covariance_x_y_yaw.has_value() ? 1 : 0, &out);
+    if (p.last->covariance_x_y_yaw) {
+      for (int i = 0; i < 9; ++i) PutF64((*p.last->covariance_x_y_yaw)(i / 3, i % 3), &out);
+    }
+    PutU64(p.last->converged ? 1 : 0, &out);
+  }
+  PutU64(p.last_T_odom_base.has_value() ? 1 : 0, &out);
+  if (p.last_T_odom_base) PutTransform(*p.last_T_odom_base, &out);
+  return out;
+}
+
+StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
+  const auto malformed = [](const char* what) {
+    return DataLossError(std::string("pipeline state: malformed ") + what);
+  };
+  StateReader in(bytes);
+  if (!in.Magic(kStateMagic)) return malformed("header (not a state of this version)");
+  PipelineState state;
+  uint64_t history_bytes = 0;
+  std::string_view history;
+  if (!in.U64(&history_bytes) || !in.Bytes(static_cast<size_t>(history_bytes), &history)) return malformed("history");
+  auto decoded = dynamics::DecodeEstimatorHistory(history);
+  if (!decoded.ok()) return decoded.status();
+  state.history = std::move(*decoded);
+  PoseTrackerState& p = state.poses;
+  uint64_t flag = 0;
+  if (!in.Transform(&p.T_map_odom) || !in.U64(&flag) || flag > 1) return malformed("odometry frame");
+  p.had_map_pose = flag == 1;
+  if (!in.U64(&flag) || flag > 1) return malformed("last pose flag");
+  if (flag == 1) {
+    FramePose pose;
+    uint64_t source = 0, has_covariance = 0, converged = 0;
+    if (!in.Transform(&pose.T_map_base) || !in.Transform(&pose.T_map_sensor) || !in.U64(&source) || source > 2 ||
+        !in.U64(&has_covariance) || has_covariance > 1) {
+      return malformed("last pose");
+    }
+    pose.source = static_cast<PoseSource>(source);
+    if (has_covariance == 1) {
+      Eigen::Matrix3d c;
+      for (int i = 0; i < 9; ++i) {
+        if (!in.F64(&c(i / 3, i % 3))) return malformed("last pose covariance");
+      }
+      pose.covariance_x_y_yaw = c;
+    }
+    if (!in.U64(&converged) || converged > 1) return malformed("last pose");
+    pose.converged = converged == 1;
+    p.last = pose;
+  }
+  if (!in.U64(&flag) || flag > 1) return malformed("odometry flag");
+  if (flag == 1) {
+    Transform3d T;
+    if (!in.Transform(&T)) return malformed("last odometry");
+    p.last_T_odom_base = T;
+  }
+  if (!in.done()) return malformed("end (trailing bytes)");
+  return state;
 }
 
 StatusOr<std::unique_ptr<RobotPipeline>> RobotPipeline::Create(std::string robot_id,

@@ -60,9 +60,22 @@ struct RoadLocalization {
 //    that never gave a pose maps in its odometry frame (T_map_odom = identity).
 // Deterministic (seeded by the first localized frame's seq), so recovery replays the same poses
 // as long as the replay starts at the same frame.
+// What a PoseTracker carries from frame to frame, but its particle filter.
+struct PoseTrackerState {
+  Transform3d T_map_odom = Transform3d::Identity();
+  bool had_map_pose = false;
+  std::optional<FramePose> last;
+  std::optional<Transform3d> last_T_odom_base;
+};
+
 class PoseTracker {
  public:
   explicit PoseTracker(RoadLocalization roads = {}) : roads_(std::move(roads)) {}
+  PoseTrackerState State() const { return {T_map_odom_, had_map_pose_, last_, last_T_odom_base_}; }
+  // Continues from `state`. The particle filter is not part of it: a robot localized on the
+  // road network starts a new filter at its next frame without a pose, around the restored
+  // pose chained by odometry (as after a provided pose).
+  void Restore(const PoseTrackerState& state);
   // Errors: those of the localizer and the road classifier (INVALID_ARGUMENT naming the field).
   StatusOr<FramePose> Resolve(const IngestFrame& frame);
   const std::optional<FramePose>& last() const { return last_; }
@@ -100,6 +113,16 @@ struct PreparedFrame {
 FrameResult CommitPreparedFrame(PreparedFrame prepared, const IngestFrame& frame, mapping::MultiClassMap& map,
                                 int commit_threads = 1);
 
+// What a robot's pipeline carries from frame to frame: the estimator's history and the pose
+// tracker's state. Cheap to copy (the history shares its parts).
+struct PipelineState {
+  dynamics::EstimatorHistory history;
+  PoseTrackerState poses;
+};
+// A versioned binary form, and back (DATA_LOSS naming what is malformed).
+std::string EncodePipelineState(const PipelineState& state);
+StatusOr<PipelineState> DecodePipelineState(std::string_view bytes);
+
 class RobotPipeline {
  public:
   // Builds the robot's estimator. Errors: those of MakeDynamicsEstimator.
@@ -115,6 +138,10 @@ class RobotPipeline {
 
   const std::string& robot_id() const { return robot_id_; }
   const PoseTracker& poses() const { return poses_; }
+  // The state after the frames prepared so far, and back (exact recovery: a pipeline restored
+  // from another's State() prepares the next frames as that one would).
+  PipelineState State() const { return {estimator_->History(), poses_.State()}; }
+  void Restore(PipelineState state);
 
  private:
   RobotPipeline(std::string robot_id, std::unique_ptr<dynamics::DynamicsEstimator> estimator,

@@ -272,24 +272,50 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
 // every acknowledged frame ends up in the map exactly once, and the recovered map equals a map
 // built in-process from the same frames, cell by cell. The estimator is all-static so that the
 // reference does not depend on motion history across restarts (the guarantee is the storage's).
+// The map of a replay into `server` until it holds `scans`: every cell of the area the frames
+// cover, page by page.
+std::vector<PackedCell> WholeMap(const ServerProcess& server, int scans) {
+  auto client = MapClient::Connect(server.grpc_target(), integration::WithToken(integration::kTestAdminToken));
+  EXPECT_TRUE(client.ok());
+  if (!client.ok()) return {};
+  EXPECT_EQ(WaitForMapVersion(*client, "kitti", static_cast<uint64_t>(scans), std::chrono::seconds(180)),
+            static_cast<uint64_t>(scans));
+  RegionQuery q;
+  q.map_id = "kitti";
+  q.box_map = {-1e4, -1e4, -1e3, 1e4, 1e4, 1e3};
+  q.min_reflectance = 0.f;
+  auto region = client->GetWholeRegion(q);
+  EXPECT_TRUE(region.ok()) << region.status().message();
+  EXPECT_EQ(region.ok() ? region->map_version : 0u, static_cast<uint64_t>(scans));
+  return region.ok() ? region->cells : std::vector<PackedCell>{};
+}
+
+// Exactly once and exact with the default estimator (the CNN, whose motion prior remembers
+// earlier scans): a server SIGKILLed 20 times during `mapctl replay --resume` ends with the map
+// of a clean replay of the same frames into another server, cell by cell and bit for bit. That
+// takes each robot's pipeline state (estimator history, pose tracker) stored with the map's
+// counters and restored before the log is replayed; without it 5 % of the cells differed (the
+// outside probe's 34,248 of 645,556). pipeline.workers 1: integration on one thread both times
+// (two threads sum floats in another order).
 TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnce) {
   constexpr int kScans = 100;
   const int kKills = std::getenv("MAPSERVER_CRASH_KILLS") ? std::atoi(std::getenv("MAPSERVER_CRASH_KILLS")) : 20;
   const testdata::TempDir dir;
-  const std::string config = TestServerConfig(
-      dir.File("var"), R"("dynamics": {"estimator": "all-static"}, "storage": {"flush_interval_s": 0.3})");
+  const auto config_of = [](const std::string& data_dir) {
+    return TestServerConfig(data_dir, R"("pipeline": {"workers": 1}, "storage": {"flush_interval_s": 0.3})");
+  };
   std::mt19937 rng(20261215);
-  std::uniform_int_distribution<int> delay_ms(100, 900);
+  std::uniform_int_distribution<int> delay_ms(300, 1500);
   auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
   ASSERT_TRUE(seq.ok());
-  const std::vector<Transform3d> T_map_velo = MapVeloPoses(*seq);
-  {
-    auto server = ServerProcess::Start(dir.path(), config);
+  const auto create = [&](const std::string& data_dir) {
+    auto server = ServerProcess::Start(dir.path(), config_of(data_dir));
     ASSERT_TRUE(server.ok()) << server.status().message();
     ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti", "--origin", OriginArg(*seq)}, dir.path()).exit.ExitedWith(0));
     ASSERT_TRUE(Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path()).exit.ExitedWith(0));
     ASSERT_TRUE((*server)->Stop().ok());
-  }
+  };
+  ASSERT_NO_FATAL_FAILURE(create(dir.File("var")));
   const std::vector<std::string> replay_args{"replay", TrackingDir(), "--robot", "car1", "--map", "kitti",
                                              "--count", std::to_string(kScans), "--resume", "--quiet",
                                              "--max-reconnects", "0",
@@ -298,7 +324,7 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
                                              "--rate", "0.5"};
   int kills_during_replay = 0;
   for (int k = 0; k < kKills; ++k) {
-    auto server = ServerProcess::Start(dir.path(), config);
+    auto server = ServerProcess::Start(dir.path(), config_of(dir.File("var")));
     ASSERT_TRUE(server.ok()) << "restart " << k << ": " << server.status().message();
     std::vector<std::string> args = replay_args;
     args.push_back("--server");
@@ -316,72 +342,39 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
   std::printf("crash test: %d of %d kills hit a running replay\n", kills_during_replay, kKills);
   EXPECT_GE(kills_during_replay, kKills * 3 / 4);
 
-  auto server = ServerProcess::Start(dir.path(), config);
+  auto server = ServerProcess::Start(dir.path(), config_of(dir.File("var")));
   ASSERT_TRUE(server.ok()) << server.status().message();
+  // The latest pose is back before any new frame (it is stored with the map).
+  auto client = MapClient::Connect((*server)->grpc_target(), integration::WithToken(integration::kTestAdminToken));
+  ASSERT_TRUE(client.ok());
+  auto pose_after_restart = client->GetPose("car1");
+  EXPECT_TRUE(pose_after_restart.ok()) << pose_after_restart.status().message();
   const RunResult last = Mapctl(**server, {"replay", TrackingDir(), "--robot", "car1", "--map", "kitti", "--count",
                                            std::to_string(kScans), "--resume", "--quiet"},
                                 dir.path());
   ASSERT_TRUE(last.exit.ExitedWith(0)) << last.stderr_text;
-  auto client = MapClient::Connect((*server)->grpc_target(), integration::WithToken(integration::kTestAdminToken));
-  ASSERT_TRUE(client.ok());
   // Exactly once: the map's version counts commits, one per integrated frame.
-  EXPECT_EQ(WaitForMapVersion(*client, "kitti", kScans, std::chrono::seconds(60)), static_cast<uint64_t>(kScans));
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
-  RegionQuery probe;
-  probe.map_id = "kitti";
-  probe.box_map = {0, 0, 0, 0.1, 0.1, 0.1};
-  ASSERT_EQ(client->GetRegion(probe)->map_version, static_cast<uint64_t>(kScans));
-
-  // The reference: the same frames, the same poses (through the wire format), in-process.
-  // Built as the server's map: with its ray tracing (the server's maps.ray_tracing).
-  mapping::MapConfig reference_config;
-  auto maps = client->ListMaps();
-  ASSERT_TRUE(maps.ok());
-  ASSERT_EQ(maps->size(), 1u);
-  auto tracing = mapping::ParseRayTracing((*maps)[0].ray_tracing);
-  ASSERT_TRUE(tracing.ok()) << tracing.status().message();
-  reference_config.ray_tracing = *tracing;
-  auto reference = mapping::MultiClassMap::Create(reference_config);
-  ASSERT_TRUE(reference.ok());
-  for (int i = 0; i < kScans; ++i) {
-    const int frame = seq->scan_frames[static_cast<size_t>(i)];
-    auto scan = seq->ReadScan(frame);
-    ASSERT_TRUE(scan.ok());
-    auto T = proto::TransformFromProto(proto::TransformToProto(T_map_velo[static_cast<size_t>(frame)]), "t");
-    ASSERT_TRUE(T.ok());
-    const std::vector<DynamicProbabilities> all_static(scan->size(), DynamicProbabilities::Certain(DynamicType::kStatic));
-    (*reference)->Integrate({scan->points_sensor, all_static, *T});
-  }
-  RegionQuery q;
-  q.map_id = "kitti";
-  // The area the box of the old frame (the IMU at drive frame 0) covered: the 50 m around the
-  // start of the scans and behind it, here in the ENU frame at frame 54.
-  q.box_map = {-31, -22, -3, 19, 28, 3};
-  q.min_reflectance = 0.f;
-  // Every cell of the box, page by page (more than one answer's limit).
-  auto region = client->GetWholeRegion(q);
-  ASSERT_TRUE(region.ok()) << region.status().message();
-  mapping::RegionFilter all;
-  all.min_reflectance = 0.f;
-  const Eigen::AlignedBox3d box(Eigen::Vector3d(-31, -22, -3), Eigen::Vector3d(19, 28, 3));
-  size_t expected_cells = 0;  // GetRegion returns the cells whose centre lies in the box
-  for (const auto& c : (*reference)->ReadRegion(box, all)) expected_cells += box.contains(c.center_m.cast<double>());
-  ASSERT_EQ(region->cells.size(), expected_cells);
-  const size_t expected_size = expected_cells;
-  ASSERT_GT(expected_size, 100000u);
-  size_t differing = 0;
-  for (const PackedCell& c : region->cells) {
-    const auto cell = (*reference)->CellOfPoint(Eigen::Vector3d(static_cast<double>(c.center_x_m),
-                                                                static_cast<double>(c.center_y_m),
-                                                                static_cast<double>(c.center_z_m)));
-    const auto e = (*reference)->ReadCell(cell);
-    if (!e || e->reflectance != c.reflectance || e->types.p_static != c.p_static ||
-        e->last_break_scan != c.last_break_scan) {
-      ++differing;
-    }
-  }
-  EXPECT_EQ(differing, 0u) << "of " << region->cells.size() << " cells";
+  const std::vector<PackedCell> recovered = WholeMap(**server, kScans);
   ASSERT_TRUE((*server)->Stop().ok());
+
+  // The reference: the same frames, replayed once into a server that is never killed.
+  ASSERT_NO_FATAL_FAILURE(create(dir.File("clean")));
+  auto clean = ServerProcess::Start(dir.path(), config_of(dir.File("clean")));
+  ASSERT_TRUE(clean.ok()) << clean.status().message();
+  const RunResult reference_replay = Mapctl(**clean, {"replay", TrackingDir(), "--robot", "car1", "--map", "kitti",
+                                                      "--count", std::to_string(kScans), "--quiet"},
+                                            dir.path());
+  ASSERT_TRUE(reference_replay.exit.ExitedWith(0)) << reference_replay.stderr_text;
+  const std::vector<PackedCell> reference = WholeMap(**clean, kScans);
+  ASSERT_TRUE((*clean)->Stop().ok());
+
+  ASSERT_GT(reference.size(), 500000u);
+  ASSERT_EQ(recovered.size(), reference.size());
+  size_t differing = 0;
+  for (size_t i = 0; i < reference.size(); ++i) differing += !(recovered[i] == reference[i]);
+  std::printf("crash test: %zu of %zu cells differ from the clean replay (default estimator)\n", differing,
+              reference.size());
+  EXPECT_EQ(differing, 0u) << "of " << reference.size() << " cells";
 }
 
 }  // namespace

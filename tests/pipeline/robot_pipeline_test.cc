@@ -101,3 +101,73 @@ TEST(RobotPipelineTest, IntegratesLikeTheEngineWithTheConfiguredEstimator) {
 
 }  // namespace
 }  // namespace mapserver::pipeline
+
+namespace mapserver::pipeline {
+namespace {
+
+// Exact recovery's building block: a pipeline restored from another's encoded State() (its
+// motion prior's references, its pose tracker) estimates the next real frames bit for bit as the
+// original does, while a fresh pipeline (the history lost, as a restart without it) does not.
+TEST(RobotPipelineTest, ARestoredStateEstimatesTheNextFramesExactlyAsTheOriginal) {
+  readers::KittiLoadOptions o;
+  o.first_scan = 40;
+  o.num_scans = 10;
+  o.remove_ground = false;
+  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  ASSERT_TRUE(scans.ok());
+  dynamics::DynamicsConfig dyn;
+  dyn.estimator = dynamics::kDiffSeqEstimator;  // the motion prior alone: cheap, history-bound
+  auto original = RobotPipeline::Create("r1", dyn);
+  ASSERT_TRUE(original.ok());
+  for (size_t k = 0; k < 6; ++k) {
+    ASSERT_TRUE((*original)->Prepare(FrameOf((*scans)[k], k + 1, k < 4, Transform3d::Identity())).ok());
+  }
+  const PipelineState state = (*original)->State();
+  ASSERT_NE(state.history.previous, nullptr);
+  ASSERT_FALSE(state.history.keyframes.empty());
+  ASSERT_TRUE(state.poses.last.has_value());
+  const std::string bytes = EncodePipelineState(state);
+  auto decoded = DecodePipelineState(bytes);
+  ASSERT_TRUE(decoded.ok()) << decoded.status().ToString();
+  EXPECT_EQ(decoded->history, state.history);
+  EXPECT_EQ(decoded->poses.T_map_odom.matrix(), state.poses.T_map_odom.matrix());
+  EXPECT_EQ(decoded->poses.had_map_pose, state.poses.had_map_pose);
+  EXPECT_EQ(decoded->poses.last->T_map_sensor.matrix(), state.poses.last->T_map_sensor.matrix());
+  EXPECT_EQ(EncodePipelineState(*decoded), bytes);
+
+  auto restored = RobotPipeline::Create("r1", dyn);
+  auto fresh = RobotPipeline::Create("r1", dyn);
+  ASSERT_TRUE(restored.ok() && fresh.ok());
+  (*restored)->Restore(std::move(*decoded));
+  size_t fresh_differs = 0;
+  for (size_t k = 6; k < scans->size(); ++k) {
+    const IngestFrame frame = FrameOf((*scans)[k], k + 1, false, Transform3d::Identity());  // odometry poses
+    auto a = (*original)->Prepare(frame);
+    auto b = (*restored)->Prepare(frame);
+    auto c = (*fresh)->Prepare(frame);
+    ASSERT_TRUE(a.ok() && b.ok() && c.ok());
+    EXPECT_EQ(b->result.pose.T_map_sensor.matrix(), a->result.pose.T_map_sensor.matrix()) << "frame " << k;
+    ASSERT_EQ(b->probabilities.size(), a->probabilities.size());
+    for (size_t i = 0; i < a->probabilities.size(); ++i) {
+      ASSERT_EQ(b->probabilities[i].p_moving, a->probabilities[i].p_moving) << "frame " << k << " point " << i;
+    }
+    for (size_t i = 0; i < a->probabilities.size(); ++i) {
+      fresh_differs += c->probabilities[i].p_moving != a->probabilities[i].p_moving;
+    }
+  }
+  EXPECT_GT(fresh_differs, 1000u);  // the history matters: without it the estimates differ
+}
+
+TEST(RobotPipelineTest, AMalformedStateIsDataLossNotACrash) {
+  EXPECT_EQ(DecodePipelineState("").status().code(), StatusCode::kDataLoss);
+  EXPECT_EQ(DecodePipelineState("PS1\x05").status().code(), StatusCode::kDataLoss);
+  PipelineState state;
+  std::string bytes = EncodePipelineState(state);
+  EXPECT_TRUE(DecodePipelineState(bytes).ok());
+  EXPECT_EQ(DecodePipelineState(bytes + "x").status().code(), StatusCode::kDataLoss);
+  EXPECT_EQ(DecodePipelineState(bytes.substr(0, bytes.size() - 1)).status().code(), StatusCode::kDataLoss);
+  EXPECT_EQ(dynamics::DecodeEstimatorHistory("EH1").status().code(), StatusCode::kDataLoss);
+}
+
+}  // namespace
+}  // namespace mapserver::pipeline

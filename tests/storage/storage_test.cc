@@ -292,6 +292,28 @@ TYPED_TEST(StorageTest, PutBatchIsAllOrNothingWithTheCounters) {
   EXPECT_FALSE(s.Get("m", {5, 5, 5})->has_value());
 }
 
+// Robot checkpoints go with the counters of a PutBatch: the last one of a robot wins, other
+// robots' stay, and deleting the map drops them.
+TYPED_TEST(StorageTest, RobotCheckpointsAreStoredWithTheCountersAndDroppedWithTheMap) {
+  this->CreateMap("m");
+  this->CreateMap("mm");  // a map id that the other's prefix must not reach
+  std::vector<RobotCheckpoint> first = {{"r1", "state 1 of r1"}, {"r2", std::string(3 << 20, 'x')}};
+  ASSERT_TRUE(this->store().PutBatch("m", {}, {1, 1, 5}, first).ok());
+  ASSERT_TRUE(this->store().PutBatch("mm", {}, {1, 1, 1}, std::vector<RobotCheckpoint>{{"r1", "other map"}}).ok());
+  ASSERT_TRUE(this->store().PutBatch("m", {}, {2, 2, 9}, std::vector<RobotCheckpoint>{{"r1", "state 2 of r1"}}).ok());
+  auto stored = this->store().Checkpoints("m");
+  ASSERT_TRUE(stored.ok()) << stored.status().ToString();
+  EXPECT_EQ(*stored, (std::vector<RobotCheckpoint>{{"r1", "state 2 of r1"}, first[1]}));
+  // Written with the counters only: a batch refused for its counters changes no checkpoint.
+  EXPECT_FALSE(this->store().PutBatch("m", {}, {1, 1, 1}, std::vector<RobotCheckpoint>{{"r1", "stale"}}).ok());
+  EXPECT_EQ(this->store().Checkpoints("m")->at(0).bytes, "state 2 of r1");
+  ASSERT_TRUE(this->store().DeleteMap("m").ok());
+  this->CreateMap("m");
+  EXPECT_TRUE(this->store().Checkpoints("m")->empty());
+  EXPECT_EQ(this->store().Checkpoints("mm")->size(), 1u);
+  EXPECT_EQ(this->store().Checkpoints("unknown").status().code(), StatusCode::kNotFound);
+}
+
 TYPED_TEST(StorageTest, MultiGetKeepsTheOrderAndReportsMissingBlocks) {
   this->CreateMap("m");
   ASSERT_TRUE(this->store().Put("m", this->Write({-1, -1, -1}, 2)).ok());

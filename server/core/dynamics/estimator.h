@@ -11,8 +11,11 @@
 // prior) and is NOT thread-safe; use one instance per robot stream, frames in time order.
 #pragma once
 
+#include <memory>
 #include <span>
 #include <string>
+#include <string_view>
+#include <vector>
 
 #include "server/core/dynamic_probabilities.h"
 #include "server/core/pose.h"
@@ -46,6 +49,29 @@ struct DynamicsStageTimes {
   }
 };
 
+// One earlier scan a motion prior compares later scans with (motion_prior.h): its sensor pose,
+// time and, per pixel of its own range image, the closest range around.
+struct MotionReference {
+  Transform3d T_map_sensor = Transform3d::Identity();
+  double timestamp_s = 0.0;
+  std::vector<float> nearest_range_m;
+};
+
+// What an estimator remembers of earlier scans: the motion prior's previous scan and
+// keyframes. Its parts are immutable and shared, so copying a history is cheap; a pipeline keeps
+// one per frame and stores the one its map has applied, so that a restarted server continues
+// with exactly the history the frames were estimated with (exact recovery).
+struct EstimatorHistory {
+  std::shared_ptr<const MotionReference> previous;                 // null: none
+  std::vector<std::shared_ptr<const MotionReference>> keyframes;  // oldest first
+  bool operator==(const EstimatorHistory& other) const;
+};
+
+// A versioned binary form of a history (little-endian), and back. DATA_LOSS naming what is
+// malformed.
+std::string EncodeEstimatorHistory(const EstimatorHistory& history);
+StatusOr<EstimatorHistory> DecodeEstimatorHistory(std::string_view bytes);
+
 class DynamicsEstimator {
  public:
   virtual ~DynamicsEstimator() = default;
@@ -57,6 +83,11 @@ class DynamicsEstimator {
   virtual StatusOr<DynamicProbabilitiesPerPoint> Estimate(const DynamicsFrame& frame) = 0;
   // Forgets the history (a new sequence or a jump in the pose).
   virtual void Reset() {}
+  // The history the next frames' estimates depend on (empty for estimators without one), and
+  // its restoration: after RestoreHistory(History()) of another instance of the same estimator,
+  // both give the same probabilities for the same frames.
+  virtual EstimatorHistory History() const { return {}; }
+  virtual void RestoreHistory(EstimatorHistory history) { (void)history; }
   const DynamicsStageTimes& last_stage_times() const { return times_; }
 
  protected:

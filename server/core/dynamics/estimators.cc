@@ -73,6 +73,8 @@ class DiffSeq final : public DynamicsEstimator {
   explicit DiffSeq(const DynamicsConfig& c) : image_config_(c.image), prior_(c.motion, c.image) {}
   std::string Name() const override { return kDiffSeqEstimator; }
   void Reset() override { prior_.Reset(); }
+  EstimatorHistory History() const override { return prior_.History(); }
+  void RestoreHistory(EstimatorHistory history) override { prior_.Restore(std::move(history)); }
   StatusOr<DynamicProbabilitiesPerPoint> Estimate(const DynamicsFrame& frame) override {
     times_ = {};
     StatusOr<RangeImage> image = TimedProjection(frame, image_config_, &times_);
@@ -161,6 +163,8 @@ class Forest final : public DynamicsEstimator {
     return three_class_ ? kForest3ClassEstimator : kForestEstimator;
   }
   void Reset() override { prior_.Reset(); }
+  EstimatorHistory History() const override { return prior_.History(); }
+  void RestoreHistory(EstimatorHistory history) override { prior_.Restore(std::move(history)); }
   StatusOr<DynamicProbabilitiesPerPoint> Estimate(const DynamicsFrame& frame) override {
     times_ = {};
     StatusOr<RangeImage> image = TimedProjection(frame, image_config_, &times_);
@@ -192,6 +196,8 @@ class Combined final : public DynamicsEstimator {
       : image_config_(c.image), core_(std::move(classifier), c, false), prior_(c.motion, c.image) {}
   std::string Name() const override { return kCombinedEstimator; }
   void Reset() override { prior_.Reset(); }
+  EstimatorHistory History() const override { return prior_.History(); }
+  void RestoreHistory(EstimatorHistory history) override { prior_.Restore(std::move(history)); }
   StatusOr<DynamicProbabilitiesPerPoint> Estimate(const DynamicsFrame& frame) override {
     times_ = {};
     StatusOr<RangeImage> image = TimedProjection(frame, image_config_, &times_);
@@ -223,6 +229,8 @@ class Cnn final : public DynamicsEstimator {
       : model_(std::move(model)), image_config_(model_.info().image), prior_(c.motion, model_.info().image) {}
   std::string Name() const override { return kCnnEstimator; }
   void Reset() override { prior_.Reset(); }
+  EstimatorHistory History() const override { return prior_.History(); }
+  void RestoreHistory(EstimatorHistory history) override { prior_.Restore(std::move(history)); }
   StatusOr<DynamicProbabilitiesPerPoint> Estimate(const DynamicsFrame& frame) override {
     times_ = {};
     StatusOr<RangeImage> image = TimedProjection(frame, image_config_, &times_);

@@ -1,6 +1,7 @@
 #include "server/core/dynamics/motion_prior.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <string>
 
@@ -27,11 +28,22 @@ MotionPrior::MotionPrior(const MotionPriorOptions& options, const RangeImageConf
 
 void MotionPrior::Reset() {
   keyframes_.clear();
-  has_previous_ = false;
-  previous_ = Reference{};
+  previous_.reset();
 }
 
-size_t MotionPrior::references() const { return keyframes_.size() + (has_previous_ ? 1 : 0); }
+size_t MotionPrior::references() const { return keyframes_.size() + (previous_ != nullptr ? 1 : 0); }
+
+EstimatorHistory MotionPrior::History() const {
+  EstimatorHistory history;
+  history.previous = previous_;
+  history.keyframes.assign(keyframes_.begin(), keyframes_.end());
+  return history;
+}
+
+void MotionPrior::Restore(EstimatorHistory history) {
+  previous_ = std::move(history.previous);
+  keyframes_.assign(history.keyframes.begin(), history.keyframes.end());
+}
 
 namespace {
 
@@ -125,19 +137,21 @@ std::vector<float> MotionPrior::ScorePixels(const DynamicsFrame& frame, const Ra
       image.pixel_of_point.size() != frame.points_sensor.size()) {
     return score;  // not this frame's image in this configuration: no evidence, history kept
   }
-  if (has_previous_) AccumulateEvidence(frame, image, previous_, &score);
-  for (const Reference& k : keyframes_) {
-    if (has_previous_ && k.timestamp_s == previous_.timestamp_s) continue;  // the same scan
-    AccumulateEvidence(frame, image, k, &score);
+  if (previous_ != nullptr) AccumulateEvidence(frame, image, *previous_, &score);
+  for (const auto& k : keyframes_) {
+    if (previous_ != nullptr && k->timestamp_s == previous_->timestamp_s) continue;  // the same scan
+    AccumulateEvidence(frame, image, *k, &score);
   }
 
-  // Remember this frame: its own ranges are the image's (same configuration).
-  Reference current{frame.T_map_sensor, frame.timestamp_s,
-                    NeighbourhoodNearest(image.range_m, image.height, image.width, options_.neighbourhood_half_rows,
-                                         options_.neighbourhood_half_cols)};
+  // Remember this frame: its own ranges are the image's (same configuration). Immutable from
+  // here on, so a history snapshot can share it.
+  auto current = std::make_shared<const Reference>(
+      Reference{frame.T_map_sensor, frame.timestamp_s,
+                NeighbourhoodNearest(image.range_m, image.height, image.width, options_.neighbourhood_half_rows,
+                                     options_.neighbourhood_half_cols)});
   bool keyframe_due = options_.max_keyframes > 0;
   if (keyframe_due && !keyframes_.empty()) {
-    const Reference& last = keyframes_.back();
+    const Reference& last = *keyframes_.back();
     const double moved = (frame.T_map_sensor.translation() - last.T_map_sensor.translation()).norm();
     keyframe_due = moved >= options_.keyframe_distance_m ||
                    frame.timestamp_s - last.timestamp_s >= options_.keyframe_interval_s;
@@ -147,12 +161,144 @@ std::vector<float> MotionPrior::ScorePixels(const DynamicsFrame& frame, const Ra
     while (keyframes_.size() > static_cast<size_t>(options_.max_keyframes)) keyframes_.pop_front();
   }
   previous_ = std::move(current);
-  has_previous_ = true;
   return score;
 }
 
 std::vector<float> MotionPrior::PerPoint(const RangeImage& image, std::span<const float> pixel_scores) {
   return BackProject<float>(image, pixel_scores, 0.f);
+}
+
+namespace {
+
+constexpr char kHistoryMagic[] = "EH1";
+
+void PutU64(uint64_t v, std::string* out) {
+  for (int i = 0; i < 8; ++i) out->push_back(static_cast<char>((v >> (8 * i)) & 0xffu));
+}
+void PutF64(double v, std::string* out) { PutU64(std::bit_cast<uint64_t>(v), out); }
+
+class Reader {
+ public:
+  explicit Reader(std::string_view bytes) : bytes_(bytes) {}
+  bool U64(uint64_t* v) {
+    if (at_ + 8 > bytes_.size()) return false;
+    *v = 0;
+    for (size_t i = 0; i < 8; ++i) *v |= static_cast<uint64_t>(static_cast<unsigned char>(bytes_[at_ + i])) << (8 * i);
+    at_ += 8;
+    return true;
+  }
+  bool F64(double* v) {
+    uint64_t bits = 0;
+    if (!U64(&bits)) return false;
+    *v = std::bit_cast<double>(bits);
+    return true;
+  }
+  bool Floats(size_t n, std::vector<float>* out) {
+    if (n > (bytes_.size() - at_) / 4) return false;
+    out->resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      uint32_t bits = 0;
+      for (size_t b = 0; b < 4; ++b) bits |= static_cast<uint32_t>(static_cast<unsigned char>(bytes_[at_ + b])) << (8 * b);
+      (*out)[i] = std::bit_cast<float>(bits);
+      at_ += 4;
+    }
+    return true;
+  }
+  bool Magic(std::string_view magic) {
+    if (bytes_.substr(at_, magic.size()) != magic) return false;
+    at_ += magic.size();
+    return true;
+  }
+  bool done() const { return at_ == bytes_.size(); }
+
+ private:
+  std::string_view bytes_;
+  size_t at_ = 0;
+};
+
+void PutReference(const MotionReference& r, std::string* out) {
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 4; ++col) PutF64(r.T_map_sensor.matrix()(row, col), out);
+  }
+  PutF64(r.timestamp_s, out);
+  PutU64(r.nearest_range_m.size(), out);
+  for (float v : r.nearest_range_m) {
+    const uint32_t bits = std::bit_cast<uint32_t>(v);
+    for (int b = 0; b < 4; ++b) out->push_back(static_cast<char>((bits >> (8 * b)) & 0xffu));
+  }
+}
+
+bool ReadReference(Reader& in, std::shared_ptr<const MotionReference>* out) {
+  MotionReference r;
+  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 4; ++col) {
+      if (!in.F64(&m(row, col))) return false;
+    }
+  }
+  r.T_map_sensor.matrix() = m;
+  uint64_t n = 0;
+  if (!in.F64(&r.timestamp_s) || !in.U64(&n) || !in.Floats(static_cast<size_t>(n), &r.nearest_range_m)) return false;
+  *out = std::make_shared<const MotionReference>(std::move(r));
+  return true;
+}
+
+bool SameReference(const std::shared_ptr<const MotionReference>& a, const std::shared_ptr<const MotionReference>& b) {
+  if (a == nullptr || b == nullptr) return a == b;
+  return a->T_map_sensor.matrix() == b->T_map_sensor.matrix() && a->timestamp_s == b->timestamp_s &&
+         a->nearest_range_m == b->nearest_range_m;
+}
+
+}  // namespace
+
+bool EstimatorHistory::operator==(const EstimatorHistory& other) const {
+  if (!SameReference(previous, other.previous) || keyframes.size() != other.keyframes.size()) return false;
+  for (size_t i = 0; i < keyframes.size(); ++i) {
+    if (!SameReference(keyframes[i], other.keyframes[i])) return false;
+  }
+  return true;
+}
+
+std::string EncodeEstimatorHistory(const EstimatorHistory& history) {
+  std::string out = kHistoryMagic;
+  PutU64(history.previous != nullptr ? 1 : 0, &out);
+  if (history.previous != nullptr) PutReference(*history.previous, &out);
+  PutU64(history.keyframes.size(), &out);
+  for (const auto& k : history.keyframes) {
+    // A keyframe that is also the previous scan is written once (its index marks it).
+    const bool is_previous = k == history.previous;
+    PutU64(is_previous ? 1 : 0, &out);
+    if (!is_previous) PutReference(*k, &out);
+  }
+  return out;
+}
+
+StatusOr<EstimatorHistory> DecodeEstimatorHistory(std::string_view bytes) {
+  const auto malformed = [](const char* what) {
+    return DataLossError(std::string("estimator history: malformed ") + what);
+  };
+  Reader in(bytes);
+  if (!in.Magic(kHistoryMagic)) return malformed("header (not a history of this version)");
+  EstimatorHistory history;
+  uint64_t has_previous = 0;
+  if (!in.U64(&has_previous) || has_previous > 1) return malformed("previous flag");
+  if (has_previous == 1 && !ReadReference(in, &history.previous)) return malformed("previous scan");
+  uint64_t keyframes = 0;
+  if (!in.U64(&keyframes) || keyframes > 64) return malformed("keyframe count");
+  for (uint64_t i = 0; i < keyframes; ++i) {
+    uint64_t is_previous = 0;
+    if (!in.U64(&is_previous) || is_previous > 1) return malformed("keyframe flag");
+    if (is_previous == 1) {
+      if (history.previous == nullptr) return malformed("keyframe (names a missing previous scan)");
+      history.keyframes.push_back(history.previous);
+      continue;
+    }
+    std::shared_ptr<const MotionReference> k;
+    if (!ReadReference(in, &k)) return malformed("keyframe");
+    history.keyframes.push_back(std::move(k));
+  }
+  if (!in.done()) return malformed("end (trailing bytes)");
+  return history;
 }
 
 }  // namespace mapserver::dynamics

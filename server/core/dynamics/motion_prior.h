@@ -15,6 +15,7 @@
 #pragma once
 
 #include <deque>
+#include <memory>
 #include <span>
 #include <vector>
 
@@ -58,21 +59,21 @@ class MotionPrior {
   void Reset();
   size_t references() const;  // previous scan + keyframes held now
 
+  // The references as an EstimatorHistory (shared, immutable), and back.
+  EstimatorHistory History() const;
+  void Restore(EstimatorHistory history);
+
  private:
-  struct Reference {
-    Transform3d T_map_sensor;
-    double timestamp_s = 0.0;
-    // Per pixel of its own range image the closest range in the search neighbourhood (0: fewer
-    // than 2 returns there), computed once when the scan is remembered.
-    std::vector<float> nearest_range_m;
-  };
+  // A MotionReference's nearest_range_m: per pixel of its own range image the closest range in
+  // the search neighbourhood (0: fewer than 2 returns there), computed once when the scan is
+  // remembered.
+  using Reference = MotionReference;
   void AccumulateEvidence(const DynamicsFrame& frame, const RangeImage& image, const Reference& ref,
                           std::vector<float>* pixel_scores) const;
   MotionPriorOptions options_;
   RangeImageConfig image_config_;
-  std::deque<Reference> keyframes_;  // oldest first
-  bool has_previous_ = false;
-  Reference previous_;
+  std::deque<std::shared_ptr<const Reference>> keyframes_;  // oldest first
+  std::shared_ptr<const Reference> previous_;               // null: none
 };
 
 }  // namespace mapserver::dynamics
