@@ -282,6 +282,28 @@ StatusOr<std::string> MapClient::RegisterRobot(const std::string& robot_id,
   return response.token();
 }
 
+StatusOr<std::string> MapClient::RotateRobotToken(const std::string& robot_id, const std::string& map_id) const {
+  grpc::ClientContext context;
+  impl_->Prepare(&context);
+  v1::RotateRobotTokenRequest request;
+  request.set_robot_id(robot_id);
+  request.set_map_id(map_id);
+  v1::RegisterRobotResponse response;
+  const grpc::Status status = impl_->admin->RotateRobotToken(&context, request, &response);
+  if (!status.ok()) return FromGrpcStatus(status);
+  return response.token();
+}
+
+Status MapClient::RevokeRobot(const std::string& robot_id, const std::string& map_id) const {
+  grpc::ClientContext context;
+  impl_->Prepare(&context);
+  v1::RevokeRobotRequest request;
+  request.set_robot_id(robot_id);
+  request.set_map_id(map_id);
+  v1::RevokeRobotResponse response;
+  return FromGrpcStatus(impl_->admin->RevokeRobot(&context, request, &response));
+}
+
 StatusOr<std::vector<RobotInfo>> MapClient::ListRobots(const std::string& map_id) const {
   grpc::ClientContext context;
   impl_->Prepare(&context);

@@ -187,6 +187,12 @@ class MapClient {
   // The robot's bearer token.
   StatusOr<std::string> RegisterRobot(const std::string& robot_id, const std::string& map_id,
                                       RobotRole role) const;
+  // A new bearer token for the robot; its old token stops working and its open ingest session
+  // ends (UNAUTHENTICATED at its next frame, or CANCELLED when idle and UNAUTHENTICATED when it
+  // reconnects with the old token).
+  StatusOr<std::string> RotateRobotToken(const std::string& robot_id, const std::string& map_id) const;
+  // Ends the robot's registration: its token stops working; what it sent stays in the map.
+  Status RevokeRobot(const std::string& robot_id, const std::string& map_id) const;
   // `map_id` empty lists the robots of every map.
   StatusOr<std::vector<RobotInfo>> ListRobots(const std::string& map_id = "") const;
 

@@ -435,6 +435,24 @@ int RunRobotsRegister(const GlobalOptions& global, const std::string& robot_id,
   return 0;
 }
 
+int RunRobotsRotate(const GlobalOptions& global, const std::string& robot_id, const std::string& map_id) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("robots rotate", client.status());
+  auto token = client->RotateRobotToken(robot_id, map_id);
+  if (!token.ok()) return Fail("robots rotate", token.status());
+  std::printf("%s\n", token->c_str());
+  return 0;
+}
+
+int RunRobotsRevoke(const GlobalOptions& global, const std::string& robot_id, const std::string& map_id) {
+  auto client = Connect(global);
+  if (!client.ok()) return Fail("robots revoke", client.status());
+  const Status revoked = client->RevokeRobot(robot_id, map_id);
+  if (!revoked.ok()) return Fail("robots revoke", revoked);
+  std::printf("revoked %s\n", robot_id.c_str());
+  return 0;
+}
+
 // ---- command line ----
 
 void AddGlobalOptions(CLI::App* app, GlobalOptions* global) {
@@ -609,7 +627,7 @@ int Run(int argc, char** argv) {
   maps_delete->add_option("map_id", delete_id, "Map id")->required();
 
   std::string robots_map, register_robot, register_map, register_role = "mapper";
-  CLI::App* robots = app.add_subcommand("robots", "List or register robots");
+  CLI::App* robots = app.add_subcommand("robots", "List, register, rotate the token of, or revoke robots");
   robots->require_subcommand(1);
   robots->fallthrough();
   CLI::App* robots_list = robots->add_subcommand("list", "Print robots as JSON");
@@ -621,6 +639,15 @@ int Run(int argc, char** argv) {
   robots_register->add_option("--role", register_role, "mapper, localize-only or viewer")
       ->check(CLI::IsMember({"mapper", "localize-only", "viewer"}))
       ->capture_default_str();
+  std::string rotate_robot, rotate_map, revoke_robot, revoke_map;
+  CLI::App* robots_rotate = robots->add_subcommand(
+      "rotate", "Give a robot a new token (prints it); the old one stops working, its session ends");
+  robots_rotate->add_option("robot_id", rotate_robot, "Robot id")->required();
+  robots_rotate->add_option("--map", rotate_map, "Map id")->required();
+  CLI::App* robots_revoke =
+      robots->add_subcommand("revoke", "End a robot's registration; its token stops working");
+  robots_revoke->add_option("robot_id", revoke_robot, "Robot id")->required();
+  robots_revoke->add_option("--map", revoke_map, "Map id")->required();
 
   try {
     app.parse(argc, argv);
@@ -642,6 +669,8 @@ int Run(int argc, char** argv) {
   if (robots_register->parsed()) {
     return RunRobotsRegister(global, register_robot, register_map, register_role);
   }
+  if (robots_rotate->parsed()) return RunRobotsRotate(global, rotate_robot, rotate_map);
+  if (robots_revoke->parsed()) return RunRobotsRevoke(global, revoke_robot, revoke_map);
   return kExitUsage;  // unreachable: require_subcommand(1)
 }
 

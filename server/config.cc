@@ -16,6 +16,7 @@
 #include <utility>
 
 #include "server/core/mapping/map_config.h"
+#include "server/strict_json.h"
 
 namespace mapserver {
 namespace {
@@ -282,6 +283,7 @@ std::vector<Field> Schema(ServerConfig* c) {
                   BoolField("enabled", &c->auth.enabled),
                   OptionalSecretField("admin_token", &c->auth.admin_token, kMinTokenChars),
                   StringListField("viewer_tokens", &c->auth.viewer_tokens, kMinTokenChars),
+                  BoolField("robot_tokens_read_all_maps", &c->auth.robot_tokens_read_all_maps),
               }),
       Section("tls",
               {
@@ -345,59 +347,6 @@ void CollectKeys(const std::vector<Field>& fields, const std::string& prefix,
   }
 }
 
-// nlohmann::json keeps the last of duplicate keys silently; this parser callback notices them.
-class DuplicateKeyDetector {
- public:
-  bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
-    switch (event) {
-      case json::parse_event_t::object_start:
-        frames_.push_back({true, {}, {}});
-        break;
-      case json::parse_event_t::array_start:
-        frames_.push_back({false, {}, {}});
-        break;
-      case json::parse_event_t::object_end:
-      case json::parse_event_t::array_end:
-        if (!frames_.empty()) frames_.pop_back();
-        break;
-      case json::parse_event_t::key: {
-        if (frames_.empty()) break;
-        Frame& frame = frames_.back();
-        frame.current_key = parsed.get<std::string>();
-        if (!frame.keys.insert(frame.current_key).second && duplicate_.empty()) {
-          duplicate_ = CurrentPath();
-        }
-        break;
-      }
-      case json::parse_event_t::value:
-        break;
-    }
-    return true;
-  }
-
-  // The full path of the first duplicate key, or "" if there was none.
-  const std::string& duplicate() const { return duplicate_; }
-
- private:
-  struct Frame {
-    bool is_object;
-    std::set<std::string> keys;
-    std::string current_key;
-  };
-
-  std::string CurrentPath() const {
-    std::string path;
-    for (const Frame& frame : frames_) {
-      if (!frame.is_object) continue;
-      path += (path.empty() ? "" : ".") + frame.current_key;
-    }
-    return path;
-  }
-
-  std::vector<Frame> frames_;
-  std::string duplicate_;
-};
-
 }  // namespace
 
 std::string_view LogLevelName(LogLevel level) {
@@ -408,24 +357,9 @@ std::string_view LogLevelName(LogLevel level) {
 }
 
 Status ApplyConfigJson(std::string_view json_text, ServerConfig* config) {
-  json document;
-  // The detector is copied into the parser; share its state through a pointer.
-  auto detector = std::make_shared<DuplicateKeyDetector>();
-  try {
-    document = json::parse(
-        json_text,
-        [detector](int depth, json::parse_event_t event, json& parsed) {
-          return (*detector)(depth, event, parsed);
-        },
-        /*allow_exceptions=*/true, /*ignore_comments=*/true);
-  } catch (const json::exception& e) {
-    // e.what() names the line and column of the syntax error.
-    return InvalidArgumentError(std::string("invalid JSON: ") + e.what());
-  }
-  if (!detector->duplicate().empty()) {
-    return KeyError(detector->duplicate(), "duplicate key");
-  }
-  return ApplyObject(document, "", Schema(config));
+  StatusOr<json> document = ParseJsonRefusingDuplicateKeys(json_text, /*ignore_comments=*/true);
+  if (!document.ok()) return document.status();
+  return ApplyObject(*document, "", Schema(config));
 }
 
 Status ApplyConfigOverrides(const ConfigOverrides& overrides, ServerConfig* config) {

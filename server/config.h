@@ -89,6 +89,9 @@ struct AuthConfig {
   // Read-only tokens (viewers, planners): queries only. The one in <data_dir>/viewer.token
   // (generated at the first start) is always valid too.
   std::vector<std::string> viewer_tokens;
+  // A robot's token reads its own map only (poses, regions, routes of that map); true lets it
+  // read every map, as read-only viewer tokens do. It never ingests into or administers others.
+  bool robot_tokens_read_all_maps = false;
 };
 
 // TLS for gRPC and HTTP; both files empty = plaintext.

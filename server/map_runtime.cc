@@ -160,41 +160,6 @@ Status RestoreStoredBlocks(storage::MapStore& store, const std::string& map_id,
   return Status::Ok();
 }
 
-// --- Robots: <data_dir>/robots.json. ---
-
-std::string_view RoleName(RegisteredRobotRole role) {
-  switch (role) {
-    case RegisteredRobotRole::kMapper:
-      return "mapper";
-    case RegisteredRobotRole::kLocalizeOnly:
-      return "localize-only";
-    case RegisteredRobotRole::kViewer:
-      return "viewer";
-  }
-  return "mapper";
-}
-
-std::optional<RegisteredRobotRole> RoleFromName(std::string_view name) {
-  for (RegisteredRobotRole role : {RegisteredRobotRole::kMapper, RegisteredRobotRole::kLocalizeOnly, RegisteredRobotRole::kViewer}) {
-    if (RoleName(role) == name) return role;
-  }
-  return std::nullopt;
-}
-
-std::string NewTokenImpl() {
-  std::random_device device;
-  static constexpr char kHex[] = "0123456789abcdef";
-  std::string token;
-  for (int i = 0; i < 4; ++i) {
-    uint32_t word = device();
-    for (int nibble = 0; nibble < 8; ++nibble) {
-      token.push_back(kHex[word & 0xfu]);
-      word >>= 4;
-    }
-  }
-  return token;
-}
-
 }  // namespace
 
 namespace {
@@ -245,38 +210,6 @@ bool MapHandle::SetOriginIfNone(const GeodeticOrigin& origin) {
   origin_ = origin;
   projection_ = std::move(projection);
   return true;
-}
-
-// Writes `content` to `path` atomically and durably: a temporary file, fsync, rename, fsync of
-// the folder.
-Status WriteFileDurably(const std::string& path, std::string_view content) {
-  const std::string temp = path + ".tmp";
-  const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
-  if (fd < 0) return UnavailableError(temp + ": cannot create: " + std::strerror(errno));
-  size_t written = 0;
-  while (written < content.size()) {
-    const ssize_t n = ::write(fd, content.data() + written, content.size() - written);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      const std::string error = std::strerror(errno);
-      ::close(fd);
-      return UnavailableError(temp + ": cannot write: " + error);
-    }
-    written += static_cast<size_t>(n);
-  }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    return UnavailableError(temp + ": cannot sync: " + std::strerror(errno));
-  }
-  if (std::rename(temp.c_str(), path.c_str()) != 0) {
-    return UnavailableError(path + ": cannot replace: " + std::strerror(errno));
-  }
-  const std::string folder = std::filesystem::path(path).parent_path().string();
-  const int dir_fd = ::open(folder.empty() ? "." : folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dir_fd >= 0) {
-    ::fsync(dir_fd);
-    ::close(dir_fd);
-  }
-  return Status::Ok();
 }
 
 Status ValidateEntityId(std::string_view field, std::string_view id) {
@@ -352,13 +285,15 @@ StatusOr<std::unique_ptr<MapRuntime>> MapRuntime::Open(const Options& options) {
   const std::filesystem::path data_dir(options.data_dir);
   const std::string db_dir = (data_dir / kDatabaseFolder).string();
   std::error_code error;
-  const bool had_database = std::filesystem::exists(db_dir, error);
+  // RocksDB's CURRENT names the live MANIFEST: without it (the folder deleted or emptied) the
+  // open below creates a new, empty database.
+  const bool had_database = std::filesystem::exists(std::filesystem::path(db_dir) / "CURRENT", error);
   const bool had_robots = std::filesystem::exists(data_dir / kRobotsFileName, error);
   // A data folder whose robots are registered but whose database is gone lost everything the
   // robots were told was durable: refuse rather than start empty without a word.
   if (!had_database && had_robots) {
     return FailedPreconditionError("data_dir " + options.data_dir + ": the map database " + db_dir +
-                                   " is missing but " + kRobotsFileName +
+                                   " is missing or empty but " + kRobotsFileName +
                                    " registers robots: restore the database, or remove " + kRobotsFileName + " and " +
                                    kAckLedgerFileName + " to start an empty server");
   }
@@ -475,43 +410,11 @@ std::optional<MapRuntime::LostFrames> MapRuntime::TakeLostFrames(std::string_vie
 }
 
 Status MapRuntime::LoadRobots() {
-  const std::string path = (std::filesystem::path(options_.data_dir) / kRobotsFileName).string();
-  std::ifstream file(path, std::ios::binary);
-  if (!file) return Status::Ok();  // no robot registered yet
-  std::ostringstream text;
-  text << file.rdbuf();
-  try {
-    const json j = json::parse(text.str());
-    for (const json& entry : j.at("robots")) {
-      RobotRegistration robot;
-      robot.robot_id = entry.at("robot_id").get<std::string>();
-      robot.map_id = entry.at("map_id").get<std::string>();
-      const auto role = RoleFromName(entry.at("role").get<std::string>());
-      if (!role) return DataLossError(path + ": unknown role of robot " + Quoted(robot.robot_id));
-      robot.role = *role;
-      robot.token = entry.at("token").get<std::string>();
-      robot.registered_timestamp_s = entry.at("registered_timestamp_s").get<double>();
-      if (maps_.count(robot.map_id) == 0) continue;  // its map was deleted before the rewrite
-      robots_[{robot.map_id, robot.robot_id}] = std::move(robot);
-    }
-  } catch (const json::exception& e) {
-    return DataLossError(path + ": corrupt: " + e.what());
-  }
+  auto registry = RobotRegistry::Open((std::filesystem::path(options_.data_dir) / kRobotsFileName).string(),
+                                      [this](std::string_view map_id) { return maps_.count(map_id) > 0; });
+  if (!registry.ok()) return registry.status();
+  robots_ = std::move(*registry);
   return Status::Ok();
-}
-
-Status MapRuntime::SaveRobotsLocked() const {
-  json list = json::array();
-  for (const auto& [key, robot] : robots_) {
-    list.push_back({{"robot_id", robot.robot_id},
-                    {"map_id", robot.map_id},
-                    {"role", std::string(RoleName(robot.role))},
-                    {"token", robot.token},
-                    {"registered_timestamp_s", robot.registered_timestamp_s}});
-  }
-  const json document = {{"robots", list}};
-  return WriteFileDurably((std::filesystem::path(options_.data_dir) / kRobotsFileName).string(),
-                          document.dump(1));
 }
 
 Status MapRuntime::ReplayScanLogs(const ReplayFrame& replay) {
@@ -721,6 +624,11 @@ StatusOr<MapSettings> MapRuntime::CreateMap(const NewMap& request) {
   std::shared_ptr<const MapRoads> roads;
   if (!info.osm_path.empty()) {
     auto loaded = LoadRoadsOf(info);
+    // At creation the file is the caller's input: one that is not a road network is a bad
+    // argument, not lost data (on a restart, the same failure is DATA_LOSS).
+    if (loaded.status().code() == StatusCode::kDataLoss) {
+      return InvalidArgumentError("osm_path: " + loaded.status().message());
+    }
     if (!loaded.ok()) return loaded.status();
     roads = *loaded;
   }
@@ -803,48 +711,33 @@ Status MapRuntime::DeleteMap(std::string_view map_id) {
     const Status release = scan_log().Release(id, *last);
     if (!release.ok()) spdlog::warn("map {}: scan log release failed: {}", id, release.ToString());
   }
-  std::lock_guard robots_lock(robots_mutex_);
-  bool removed = false;
-  for (auto it = robots_.begin(); it != robots_.end();) {
-    if (it->first.first == id) {
-      it = robots_.erase(it);
-      removed = true;
-    } else {
-      ++it;
-    }
-  }
-  // Registrations of a deleted map are also ignored when loading, so a failed rewrite is safe.
-  if (removed) {
-    const Status saved = SaveRobotsLocked();
-    if (!saved.ok()) spdlog::warn("robots file not rewritten: {}", saved.ToString());
-  }
+  robots_->ForgetMap(id);
   spdlog::info("map {} deleted", id);
   return Status::Ok();
 }
 
 // --- Robots ---
 
-StatusOr<RobotRegistration> MapRuntime::RegisterRobot(std::string_view robot_id,
-                                                      std::string_view map_id, RegisteredRobotRole role) {
+StatusOr<NewRobotToken> MapRuntime::RegisterRobot(std::string_view robot_id, std::string_view map_id,
+                                                  RegisteredRobotRole role) {
   MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("robot_id", robot_id));
   auto handle = FindMap(map_id);
   if (!handle.ok()) return handle.status();
-  RobotRegistration robot{std::string(robot_id), std::string(map_id), role, NewTokenImpl(), NowS()};
-  std::lock_guard lock(robots_mutex_);
-  const auto key = std::make_pair(robot.map_id, robot.robot_id);
-  std::optional<RobotRegistration> previous;
-  if (auto it = robots_.find(key); it != robots_.end()) previous = it->second;
-  robots_[key] = robot;
-  const Status saved = SaveRobotsLocked();
-  if (!saved.ok()) {
-    if (previous) {
-      robots_[key] = *previous;
-    } else {
-      robots_.erase(key);
-    }
-    return saved;
-  }
-  return robot;
+  return robots_->Register(robot_id, map_id, role, NowS());
+}
+
+StatusOr<NewRobotToken> MapRuntime::RotateRobotToken(std::string_view map_id, std::string_view robot_id) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("robot_id", robot_id));
+  auto handle = FindMap(map_id);
+  if (!handle.ok()) return handle.status();
+  return robots_->Rotate(map_id, robot_id);
+}
+
+Status MapRuntime::RevokeRobot(std::string_view map_id, std::string_view robot_id) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateEntityId("robot_id", robot_id));
+  auto handle = FindMap(map_id);
+  if (!handle.ok()) return handle.status();
+  return robots_->Revoke(map_id, robot_id);
 }
 
 StatusOr<std::vector<RobotStatus>> MapRuntime::ListRobots(std::string_view map_id) const {
@@ -852,17 +745,13 @@ StatusOr<std::vector<RobotStatus>> MapRuntime::ListRobots(std::string_view map_i
     auto handle = FindMap(map_id);
     if (!handle.ok()) return handle.status();
   }
-  std::vector<RobotRegistration> robots;
   std::map<std::pair<std::string, std::string>, bool> connected;
   {
-    std::lock_guard lock(robots_mutex_);
-    for (const auto& [key, robot] : robots_) {
-      if (map_id.empty() || key.first == map_id) robots.push_back(robot);
-    }
+    std::lock_guard lock(connected_mutex_);
     connected = connected_;
   }
   std::vector<RobotStatus> out;
-  for (RobotRegistration& robot : robots) {
+  for (RobotRegistration& robot : robots_->List(map_id)) {
     RobotStatus status;
     auto last = storage_->scan_log().LastFor(robot.map_id, robot.robot_id);
     if (!last.ok()) return last.status();
@@ -875,47 +764,24 @@ StatusOr<std::vector<RobotStatus>> MapRuntime::ListRobots(std::string_view map_i
   return out;
 }
 
-std::string NewSecretToken() { return NewTokenImpl(); }
-
 std::optional<RobotRegistration> MapRuntime::FindRobotByToken(std::string_view token) const {
-  if (token.empty()) return std::nullopt;
-  std::lock_guard lock(robots_mutex_);
-  std::optional<RobotRegistration> found;
-  // Every registration is compared (constant time per token), so the time taken does not tell
-  // how much of a token matched.
-  for (const auto& [key, robot] : robots_) {
-    if (ConstantTimeEquals(robot.token, token)) found = robot;
-  }
-  return found;
+  return robots_->FindByToken(token);
 }
 
-bool ConstantTimeEquals(std::string_view a, std::string_view b) {
-  unsigned diff = a.size() == b.size() ? 0u : 1u;
-  const size_t n = std::max(a.size(), b.size());
-  for (size_t i = 0; i < n; ++i) {
-    const auto x = static_cast<unsigned char>(i < a.size() ? a[i] : 0);
-    const auto y = static_cast<unsigned char>(i < b.size() ? b[i] : 0);
-    diff |= static_cast<unsigned>(x ^ y);
-  }
-  return diff == 0;
+StatusOr<RobotRegistration> MapRuntime::FindRobot(std::string_view map_id, std::string_view robot_id) const {
+  return robots_->Find(map_id, robot_id);
 }
 
-StatusOr<RobotRegistration> MapRuntime::FindRobot(std::string_view map_id,
-                                                  std::string_view robot_id) const {
-  std::lock_guard lock(robots_mutex_);
-  const auto it = robots_.find({std::string(map_id), std::string(robot_id)});
-  if (it == robots_.end()) {
-    return NotFoundError("robot_id: robot " + Quoted(robot_id) + " is not registered for map " +
-                         Quoted(map_id));
-  }
-  return it->second;
-}
-
-void MapRuntime::SetRobotConnected(std::string_view map_id, std::string_view robot_id,
-                                   bool connected) {
-  std::lock_guard lock(robots_mutex_);
+void MapRuntime::SetRobotConnected(std::string_view map_id, std::string_view robot_id, bool connected) {
+  std::lock_guard lock(connected_mutex_);
   connected_[{std::string(map_id), std::string(robot_id)}] = connected;
 }
+
+uint64_t MapRuntime::AddSessionEnder(std::string_view map_id, std::string_view robot_id, std::function<void()> end) {
+  return robots_->AddSessionEnder(map_id, robot_id, std::move(end));
+}
+
+void MapRuntime::RemoveSessionEnder(uint64_t id) { robots_->RemoveSessionEnder(id); }
 
 void MapRuntime::OnIntegrated(std::string_view map_id, uint32_t scan_index,
                               storage::LogPosition log_position) {

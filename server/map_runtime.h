@@ -10,8 +10,8 @@
 // - cells: MapStore blocks (mapping::EncodeBlock), written by Flush together with the map
 //   counters {scans, version, applied log position} in one atomic PutBatch; the scan log is then
 //   released up to `applied`;
-// - robots: `<data_dir>/robots.json` (written to a temporary file, fsynced, renamed; mode 0600,
-//   it holds the bearer tokens).
+// - robots: `<data_dir>/robots.json` (server/robot_registry.h: salted token hashes, never the
+//   tokens).
 //
 // Recovery: Open restores every map's blocks and counters from the store. ReplayScanLogs then
 // hands every logged frame after a map's applied position to a ReplayFrame hook (the ingest
@@ -45,6 +45,8 @@
 
 #include "server/core/mapping/multi_class_map.h"
 #include "server/map_roads.h"
+#include "server/robot_registry.h"
+#include "server/secrets.h"
 #include "server/core/status.h"
 #include "storage/rocksdb_storage.h"
 
@@ -89,31 +91,11 @@ inline constexpr double kMaxVoxelSizeM = 2.0;
 inline constexpr double kDefaultMaxRangeM = 80.0;
 inline constexpr double kMaxMaxRangeM = 1000.0;
 
-// What a registered robot may do (the client library has its own RobotRole in this namespace).
-enum class RegisteredRobotRole : uint8_t { kMapper = 1, kLocalizeOnly = 2, kViewer = 3 };
-
-struct RobotRegistration {
-  std::string robot_id;
-  std::string map_id;
-  RegisteredRobotRole role = RegisteredRobotRole::kMapper;
-  std::string token;  // bearer token (32 hex digits)
-  double registered_timestamp_s = 0.0;
-};
-
 struct RobotStatus {
   RobotRegistration registration;
   uint64_t last_durable_seq = 0;  // from the scan log; 0 if none
   bool connected = false;         // as reported by SetRobotConnected
 };
-
-// Writes `content` to `path` atomically and durably (temporary file with mode 0600, fsync,
-// rename, fsync of the folder). UNAVAILABLE naming the file on failure.
-Status WriteFileDurably(const std::string& path, std::string_view content);
-
-// 32 random hex digits (std::random_device) for bearer tokens.
-std::string NewSecretToken();
-// Compares in time that depends only on the lengths (for secrets).
-bool ConstantTimeEquals(std::string_view a, std::string_view b);
 
 // INVALID_ARGUMENT naming `field` unless `id` has 1 to 64 characters of [A-Za-z0-9_.-], the
 // first a letter or a digit (so "." and ".." are not ids).
@@ -285,10 +267,18 @@ class MapRuntime {
   StatusOr<GeodeticOrigin> AdoptOrigin(MapHandle& map, const GeodeticOrigin& origin);
 
   // --- Robots. ---
-  // Registers (or re-registers, with a new token) a robot for an existing map.
-  // INVALID_ARGUMENT for a bad robot_id; NOT_FOUND for an unknown map.
-  StatusOr<RobotRegistration> RegisterRobot(std::string_view robot_id, std::string_view map_id,
-                                            RegisteredRobotRole role);
+  // Registers (or re-registers, with a new token) a robot for an existing map; the token is
+  // returned here only (robot_registry.h keeps a salted hash). INVALID_ARGUMENT for a bad
+  // robot_id; NOT_FOUND for an unknown map.
+  StatusOr<NewRobotToken> RegisterRobot(std::string_view robot_id, std::string_view map_id,
+                                        RegisteredRobotRole role);
+  // A new token for a registered robot, or its registration removed; the robot's open sessions
+  // end (AddSessionEnder). NOT_FOUND naming map_id or robot_id.
+  StatusOr<NewRobotToken> RotateRobotToken(std::string_view map_id, std::string_view robot_id);
+  Status RevokeRobot(std::string_view map_id, std::string_view robot_id);
+  // `end` is called when the robot is re-registered, rotated or revoked, until removed.
+  uint64_t AddSessionEnder(std::string_view map_id, std::string_view robot_id, std::function<void()> end);
+  void RemoveSessionEnder(uint64_t id);
   // The robots of `map_id` ("" for every map), ordered by (map, robot). NOT_FOUND for an
   // unknown map.
   StatusOr<std::vector<RobotStatus>> ListRobots(std::string_view map_id) const;
@@ -321,7 +311,6 @@ class MapRuntime {
   Status LoadMaps();
   Status LoadRobots();
   Status FindLostFrames();
-  Status SaveRobotsLocked() const;  // robots_mutex_ held
   void FlushLoop();
   Status FlushMapLocked(MapHandle& handle);  // flush_mutex_ held
 
@@ -335,10 +324,9 @@ class MapRuntime {
   // blocks of a map being deleted).
   std::mutex flush_mutex_;
 
-  mutable std::mutex robots_mutex_;
-  // (map id, robot id) -> registration; guarded by robots_mutex_.
-  std::map<std::pair<std::string, std::string>, RobotRegistration> robots_;
-  std::map<std::pair<std::string, std::string>, bool> connected_;  // guarded by robots_mutex_
+  std::unique_ptr<RobotRegistry> robots_;
+  mutable std::mutex connected_mutex_;
+  std::map<std::pair<std::string, std::string>, bool> connected_;  // guarded by connected_mutex_
 
   mutable std::mutex lost_mutex_;
   std::vector<LostFrames> lost_;  // guarded by lost_mutex_

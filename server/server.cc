@@ -155,6 +155,7 @@ Status MapServer::SetUpAuth() {
   if (!viewer.ok()) return viewer.status();
   options.viewer_tokens = config_.auth.viewer_tokens;
   options.viewer_tokens.push_back(*viewer);
+  options.robots_read_all_maps = config_.auth.robot_tokens_read_all_maps;
   spdlog::info("read-only viewer token: {}", viewer_path);
   auth_ = std::make_unique<api::Authenticator>(std::move(options), runtime_.get());
   return Status::Ok();

@@ -4,6 +4,7 @@ mapserver_library(mapserver_api SOURCES
   grpc_status.cc
   auth.cc
   unimplemented.cc
+  raw_calls.cc
   ingest_service.cc
   map_service.cc
   localization_service.cc

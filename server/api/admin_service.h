@@ -15,30 +15,53 @@ namespace v1 = ::mapserver::v1;
 // The proto form of a map's settings and state (map_version read now).
 void ToProto(const MapHandle& map, v1::MapInfo* out);
 
-class AdminServiceImpl final : public v1::AdminService::CallbackService {
+// Every method raw: the service parses its requests (raw_calls.h).
+using AdminServiceBase = v1::AdminService::WithRawCallbackMethod_CreateMap<v1::AdminService::WithRawCallbackMethod_ListMaps<v1::AdminService::WithRawCallbackMethod_DeleteMap<v1::AdminService::WithRawCallbackMethod_RegisterRobot<v1::AdminService::WithRawCallbackMethod_RotateRobotToken<v1::AdminService::WithRawCallbackMethod_RevokeRobot<v1::AdminService::WithRawCallbackMethod_ListRobots<v1::AdminService::Service>>>>>>>;
+
+class AdminServiceImpl final : public AdminServiceBase {
  public:
-  // `runtime` must outlive the service.
   // `runtime` and `auth` (null: every call allowed) must outlive the service.
   explicit AdminServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr)
       : runtime_(runtime), auth_(auth) {}
 
-  grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* context,
-                                      const v1::CreateMapRequest* request,
-                                      v1::MapInfo* response) override;
-  grpc::ServerUnaryReactor* ListMaps(grpc::CallbackServerContext* context,
-                                     const v1::ListMapsRequest* request,
-                                     v1::ListMapsResponse* response) override;
-  grpc::ServerUnaryReactor* DeleteMap(grpc::CallbackServerContext* context,
-                                      const v1::DeleteMapRequest* request,
-                                      v1::DeleteMapResponse* response) override;
-  grpc::ServerUnaryReactor* RegisterRobot(grpc::CallbackServerContext* context,
-                                          const v1::RegisterRobotRequest* request,
-                                          v1::RegisterRobotResponse* response) override;
-  grpc::ServerUnaryReactor* ListRobots(grpc::CallbackServerContext* context,
-                                       const v1::ListRobotsRequest* request,
-                                       v1::ListRobotsResponse* response) override;
+  using AdminServiceBase::CreateMap;
+  using AdminServiceBase::ListMaps;
+  using AdminServiceBase::DeleteMap;
+  using AdminServiceBase::RegisterRobot;
+  using AdminServiceBase::RotateRobotToken;
+  using AdminServiceBase::RevokeRobot;
+  using AdminServiceBase::ListRobots;
+  grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                 grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* ListMaps(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                 grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* DeleteMap(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                 grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* RegisterRobot(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                 grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* RotateRobotToken(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                 grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* RevokeRobot(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                 grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* ListRobots(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                 grpc::ByteBuffer* response) override;
 
  private:
+  Status Answer(const grpc::CallbackServerContext& context, const v1::CreateMapRequest& request,
+                v1::MapInfo* response) const;
+  Status Answer(const grpc::CallbackServerContext& context, const v1::ListMapsRequest& request,
+                v1::ListMapsResponse* response) const;
+  Status Answer(const grpc::CallbackServerContext& context, const v1::DeleteMapRequest& request,
+                v1::DeleteMapResponse* response) const;
+  Status Answer(const grpc::CallbackServerContext& context, const v1::RegisterRobotRequest& request,
+                v1::RegisterRobotResponse* response) const;
+  Status Answer(const grpc::CallbackServerContext& context, const v1::RotateRobotTokenRequest& request,
+                v1::RegisterRobotResponse* response) const;
+  Status Answer(const grpc::CallbackServerContext& context, const v1::RevokeRobotRequest& request,
+                v1::RevokeRobotResponse* response) const;
+  Status Answer(const grpc::CallbackServerContext& context, const v1::ListRobotsRequest& request,
+                v1::ListRobotsResponse* response) const;
+
   MapRuntime* const runtime_;
   const Authenticator* const auth_;
 };

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "server/secrets.h"
 
 namespace mapserver::api {
 namespace {
@@ -77,8 +78,13 @@ StatusOr<Principal> Authenticator::Authenticate(const std::optional<std::string>
   return Status(StatusCode::kUnauthenticated, "authorization: unknown or malformed bearer token");
 }
 
+bool Authenticator::MayRead(const Principal& who, std::string_view map_id) const {
+  if (who.kind != Principal::Kind::kRobot || options_.robots_read_all_maps) return true;
+  return who.robot->map_id == map_id;
+}
+
 Status Authenticator::Authorize(const Principal& who, Access access, std::string_view map_id,
-                                std::string_view robot_id) {
+                                std::string_view robot_id) const {
   switch (who.kind) {
     case Principal::Kind::kAnonymous:
     case Principal::Kind::kAdmin:
@@ -87,7 +93,12 @@ Status Authenticator::Authorize(const Principal& who, Access access, std::string
       if (access == Access::kRead) return Status::Ok();
       break;
     case Principal::Kind::kRobot:
-      if (access == Access::kRead) return Status::Ok();
+      if (access == Access::kRead) {
+        if (map_id.empty() || MayRead(who, map_id)) return Status::Ok();
+        return Status(StatusCode::kPermissionDenied,
+                      "authorization: " + who.Describe() + " may read only its own map, not \"" + std::string(map_id) +
+                          "\" (auth.robot_tokens_read_all_maps)");
+      }
       if (access == Access::kIngest && who.robot->role != RegisteredRobotRole::kViewer) {
         if (who.robot->map_id == map_id && who.robot->robot_id == robot_id) return Status::Ok();
         return Status(StatusCode::kPermissionDenied,
@@ -133,14 +144,25 @@ std::optional<std::string> BearerTokenOf(const grpc::ServerContextBase& context)
 
 Status CheckCall(const Authenticator* auth, const grpc::ServerContextBase& context, Access access,
                  std::string_view map_id, std::string_view robot_id) {
-  if (auth == nullptr) return Status::Ok();
-  StatusOr<Principal> who = auth->Check(BearerTokenOf(context), access, map_id, robot_id);
-  return who.ok() ? Status::Ok() : who.status();
+  return CallerOf(auth, context, access, map_id, robot_id).status();
+}
+
+StatusOr<Principal> CallerOf(const Authenticator* auth, const grpc::ServerContextBase& context, Access access,
+                             std::string_view map_id, std::string_view robot_id) {
+  if (auth == nullptr) return Principal{};
+  return auth->Check(BearerTokenOf(context), access, map_id, robot_id);
+}
+
+bool MayRead(const Authenticator* auth, const Principal& who, std::string_view map_id) {
+  return auth == nullptr || auth->MayRead(who, map_id);
 }
 
 StatusOr<std::string> LoadOrCreateTokenFile(const std::string& path) {
   std::error_code error;
   if (std::filesystem::exists(path, error)) {
+    if (!std::filesystem::is_regular_file(path, error)) {
+      return DataLossError(path + ": not a regular file (a token file holds one line)");
+    }
     std::ifstream file(path, std::ios::binary);
     if (!file) return UnavailableError(path + ": cannot open: " + std::strerror(errno));
     std::ostringstream text;

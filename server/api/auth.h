@@ -7,7 +7,9 @@
 //                                                          ingest as any registered robot
 //   viewer  (auth.viewer_tokens, <data_dir>/viewer.token)  queries only (read)
 //   robot   (the token RegisterRobot returned)             ingest as itself (role mapper or
-//                                                          localize-only) into its map, and read;
+//                                                          localize-only) into its map, and read
+//                                                          its own map only (every map with
+//                                                          auth.robot_tokens_read_all_maps);
 //                                                          a robot registered as viewer: read only
 // A missing or unknown token is UNAUTHENTICATED ("authorization: ..."); a known token that may not
 // do the call is PERMISSION_DENIED naming what it tried. With auth.enabled = false every call is
@@ -48,6 +50,8 @@ struct AuthOptions {
   bool enabled = true;
   std::vector<std::string> admin_tokens;
   std::vector<std::string> viewer_tokens;
+  // Robot tokens may read other maps than their own (auth.robot_tokens_read_all_maps).
+  bool robots_read_all_maps = false;
 };
 
 class Authenticator {
@@ -61,10 +65,13 @@ class Authenticator {
   // token was sent. UNAUTHENTICATED naming `authorization` for a missing or unknown token.
   StatusOr<Principal> Authenticate(const std::optional<std::string>& bearer_token) const;
 
-  // OK when `who` may do `access`; for kIngest `map_id`/`robot_id` name the stream's robot.
-  // PERMISSION_DENIED naming the principal and the access otherwise.
-  static Status Authorize(const Principal& who, Access access, std::string_view map_id = "",
-                          std::string_view robot_id = "");
+  // OK when `who` may do `access`; for kIngest `map_id`/`robot_id` name the stream's robot, for
+  // kRead `map_id` the map read ("" for calls not about one map: their answers are filtered with
+  // MayRead). PERMISSION_DENIED naming the principal and the access otherwise.
+  Status Authorize(const Principal& who, Access access, std::string_view map_id = "",
+                   std::string_view robot_id = "") const;
+  // Whether `who` may read map `map_id` (lists show only those).
+  bool MayRead(const Principal& who, std::string_view map_id) const;
 
   // Authenticate + Authorize.
   StatusOr<Principal> Check(const std::optional<std::string>& bearer_token, Access access,
@@ -86,6 +93,11 @@ std::optional<std::string> BearerTokenOf(const grpc::ServerContextBase& context)
 // Check() on a gRPC call: OK when allowed. `auth` null allows every call.
 Status CheckCall(const Authenticator* auth, const grpc::ServerContextBase& context, Access access,
                  std::string_view map_id = "", std::string_view robot_id = "");
+// The same, with the caller (anonymous when `auth` is null) for calls that filter by it.
+StatusOr<Principal> CallerOf(const Authenticator* auth, const grpc::ServerContextBase& context, Access access,
+                             std::string_view map_id = "", std::string_view robot_id = "");
+// MayRead with a null `auth` (everything readable).
+bool MayRead(const Authenticator* auth, const Principal& who, std::string_view map_id);
 
 // The token in `path`, or a new one (NewSecretToken) written there with mode 0600 when the
 // file does not exist. UNAVAILABLE / DATA_LOSS naming the file.

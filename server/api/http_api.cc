@@ -22,6 +22,7 @@
 #include "server/api/planning_service.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
+#include "server/strict_json.h"
 
 namespace mapserver::api {
 namespace {
@@ -40,6 +41,10 @@ struct ApiState {
 struct Caller {
   // The bearer token as sent ("" without one); the key of the per-token stream quota.
   std::string token;
+  Principal principal;  // anonymous without auth
+  const Authenticator* auth = nullptr;
+  // Whether the caller may read map `map_id` (a robot token: its own map only, by default).
+  bool MayRead(std::string_view map_id) const { return api::MayRead(auth, principal, map_id); }
 };
 
 using ApiHandler = std::function<http::Response(const http::Request&, const Caller&)>;
@@ -65,12 +70,16 @@ http::Handler Route(const std::shared_ptr<ApiState>& state, std::string route, A
     http::Response response;
     Caller caller;
     caller.token = BearerTokenOfRequest(request).value_or("");
+    caller.auth = state->options.auth;
     if (state->options.auth != nullptr && access.has_value()) {
       if (request.params.Count(kAccessTokenParam) > 1) {
         response = ErrorResponse(InvalidArgumentError(std::string(kAccessTokenParam) + ": given more than once"));
-      } else if (auto who = state->options.auth->Check(BearerTokenOfRequest(request), *access); !who.ok()) {
+      } else if (auto who = state->options.auth->Check(BearerTokenOfRequest(request), *access,
+                                                       request.PathParam("map_id"));
+                 !who.ok()) {
         response = ErrorResponse(who.status());
       } else {
+        caller.principal = *who;
         response = handler(request, caller);
         response.authenticated = true;
       }
@@ -88,10 +97,11 @@ bool WantsBinary(const http::Request& request) {
   return accept.find(kOctetStreamType) != std::string::npos;
 }
 
-http::Response AnswerMaps(const ApiState& state, const http::Request& request) {
+http::Response AnswerMaps(const ApiState& state, const http::Request& request, const Caller& caller) {
   if (Status s = CheckParams(request.params, {}); !s.ok()) return ErrorResponse(s);
   json maps = json::array();
   for (const MapSettings& info : state.runtime->ListMaps()) {
+    if (!caller.MayRead(info.map_id)) continue;  // a robot token sees its own map
     auto handle = state.runtime->FindMap(info.map_id);
     if (!handle.ok()) continue;  // deleted meanwhile
     v1::MapInfo proto;
@@ -258,7 +268,12 @@ http::Response AnswerPoses(const ApiState& state, const http::Request& request, 
   return EventStreamResponse(MakePoseEvents(*map, *state.runtime, *state.hub, std::move(*ticket)));
 }
 
-http::Response AnswerPose(const ApiState& state, const http::Request& request) {
+Status OtherMapsRobot(const Caller& caller, const std::string& robot_id) {
+  return Status(StatusCode::kPermissionDenied, "authorization: " + caller.principal.Describe() +
+                                                   " may not read robot \"" + robot_id + "\" of another map");
+}
+
+http::Response AnswerPose(const ApiState& state, const http::Request& request, const Caller& caller) {
   const std::string& robot_id = request.PathParam("robot_id");
   if (Status s = CheckParams(request.params, {"timestamp_s"}); !s.ok()) return ErrorResponse(s);
   if (Status s = ValidateEntityId("robot_id", robot_id); !s.ok()) return ErrorResponse(s);
@@ -270,14 +285,16 @@ http::Response AnswerPose(const ApiState& state, const http::Request& request) {
   if (state.hub == nullptr) return ErrorResponse(UnavailableError("poses are not available"));
   StatusOr<RobotPose> pose = state.hub->GetPose(robot_id, at);
   if (!pose.ok()) return ErrorResponse(pose.status());
+  if (!caller.MayRead(pose->map_id)) return ErrorResponse(OtherMapsRobot(caller, robot_id));
   return JsonResponse(ToJson(PoseToProto(*pose)));
 }
 
 // POST /api/v1/maps: {"map_id", "origin": {"lat_deg", "lon_deg", "alt_m"}, "voxel_size_m",
 // "max_range_m", "osm_path", "ray_tracing"} (all but map_id optional), as AdminService.CreateMap.
 StatusOr<NewMap> NewMapOfBody(const std::string& body) {
-  json document = json::parse(body, nullptr, /*allow_exceptions=*/false);
-  if (document.is_discarded()) return InvalidArgumentError("body: not valid JSON");
+  StatusOr<json> parsed = ParseJsonRefusingDuplicateKeys(body, /*ignore_comments=*/false);
+  if (!parsed.ok()) return InvalidArgumentError("body: " + parsed.status().message());
+  json& document = *parsed;
   if (!document.is_object()) return InvalidArgumentError("body: expected a JSON object");
   static const std::set<std::string> kKnown = {"map_id", "origin", "voxel_size_m", "max_range_m", "osm_path",
                                                "ray_tracing"};
@@ -337,6 +354,27 @@ http::Response AnswerCreateMap(const ApiState& state, const http::Request& reque
   return JsonResponse(ToJson(proto), 201);
 }
 
+// POST /api/v1/maps/{map}/robots/{robot}/token: a new token (RotateRobotToken), shown once.
+http::Response AnswerRotateToken(const ApiState& state, const http::Request& request) {
+  if (Status s = CheckParams(request.params, {}); !s.ok()) return ErrorResponse(s);
+  auto rotated = state.runtime->RotateRobotToken(request.PathParam("map_id"), request.PathParam("robot_id"));
+  if (!rotated.ok()) return ErrorResponse(rotated.status());
+  return JsonResponse({{"robot_id", rotated->registration.robot_id},
+                       {"map_id", rotated->registration.map_id},
+                       {"token", rotated->token}});
+}
+
+// DELETE /api/v1/maps/{map}/robots/{robot}: RevokeRobot.
+http::Response AnswerRevoke(const ApiState& state, const http::Request& request) {
+  if (Status s = CheckParams(request.params, {}); !s.ok()) return ErrorResponse(s);
+  if (Status s = state.runtime->RevokeRobot(request.PathParam("map_id"), request.PathParam("robot_id")); !s.ok()) {
+    return ErrorResponse(s);
+  }
+  http::Response response;
+  response.status = 204;
+  return response;
+}
+
 http::Response AnswerRobots(const ApiState& state, const http::Request& request) {
   const std::string& map_id = request.PathParam("map_id");
   if (Status s = CheckParams(request.params, {}); !s.ok()) return ErrorResponse(s);
@@ -358,7 +396,7 @@ http::Response AnswerRobots(const ApiState& state, const http::Request& request)
   return JsonResponse({{"robots", std::move(out)}});
 }
 
-http::Response AnswerTrajectory(const ApiState& state, const http::Request& request) {
+http::Response AnswerTrajectory(const ApiState& state, const http::Request& request, const Caller& caller) {
   const std::string& robot_id = request.PathParam("robot_id");
   if (Status s = CheckParams(request.params, {"max_poses"}); !s.ok()) return ErrorResponse(s);
   if (Status s = ValidateEntityId("robot_id", robot_id); !s.ok()) return ErrorResponse(s);
@@ -371,6 +409,7 @@ http::Response AnswerTrajectory(const ApiState& state, const http::Request& requ
   if (state.hub == nullptr) return ErrorResponse(UnavailableError("poses are not available"));
   json poses = json::array();
   for (const RobotPose& pose : state.hub->PoseHistory(robot_id, static_cast<size_t>(max_poses))) {
+    if (!caller.MayRead(pose.map_id)) return ErrorResponse(OtherMapsRobot(caller, robot_id));
     poses.push_back(ToJson(PoseToProto(pose)));
   }
   return JsonResponse({{"robot_id", robot_id}, {"poses", std::move(poses)}});
@@ -501,7 +540,7 @@ std::unique_ptr<http::Router> MakeApiRouter(MapRuntime* runtime, IngestHub* hub,
   const auto get = [&](const char* pattern, ApiHandler handler, std::optional<Access> access = Access::kRead) {
     r.Add("GET", pattern, Route(state, pattern, std::move(handler), access));
   };
-  get("/api/v1/maps", Plain(state, AnswerMaps));
+  get("/api/v1/maps", WithCaller(state, AnswerMaps));
   get("/api/v1/maps/{map_id}", Plain(state, AnswerMap));
   get("/api/v1/maps/{map_id}/region", Plain(state, AnswerRegion));
   get("/api/v1/maps/{map_id}/costmap", Plain(state, AnswerCostmap));
@@ -510,9 +549,14 @@ std::unique_ptr<http::Router> MakeApiRouter(MapRuntime* runtime, IngestHub* hub,
   get("/api/v1/maps/{map_id}/roads.geojson", Plain(state, AnswerRoads));
   get("/api/v1/maps/{map_id}/robots", Plain(state, AnswerRobots));
   get("/api/v1/maps/{map_id}/poses", WithCaller(state, AnswerPoses));
-  get("/api/v1/robots/{robot_id}/trajectory", Plain(state, AnswerTrajectory));
-  get("/api/v1/robots/{robot_id}/pose", Plain(state, AnswerPose));
+  get("/api/v1/robots/{robot_id}/trajectory", WithCaller(state, AnswerTrajectory));
+  get("/api/v1/robots/{robot_id}/pose", WithCaller(state, AnswerPose));
   r.Add("POST", "/api/v1/maps", Route(state, "POST /api/v1/maps", Plain(state, AnswerCreateMap), Access::kAdmin));
+  r.Add("POST", "/api/v1/maps/{map_id}/robots/{robot_id}/token",
+        Route(state, "POST /api/v1/maps/{map_id}/robots/{robot_id}/token", Plain(state, AnswerRotateToken),
+              Access::kAdmin));
+  r.Add("DELETE", "/api/v1/maps/{map_id}/robots/{robot_id}",
+        Route(state, "DELETE /api/v1/maps/{map_id}/robots/{robot_id}", Plain(state, AnswerRevoke), Access::kAdmin));
   // Built once: it never changes while the server runs.
   get("/api/v1/openapi.json",
       [document = OpenApiDocument()](const http::Request&, const Caller&) {

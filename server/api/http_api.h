@@ -8,6 +8,8 @@
 //   GET /api/v1/maps/{map_id}/costmap         GetCostmap as JSON
 //   GET /api/v1/maps/{map_id}/changes         StreamChanges as server-sent events
 //   POST /api/v1/maps                         CreateMap from a JSON body (admin)
+//   POST /api/v1/maps/{map_id}/robots/{robot_id}/token   RotateRobotToken (admin): {token}
+//   DELETE /api/v1/maps/{map_id}/robots/{robot_id}       RevokeRobot (admin): 204
 //   GET /api/v1/maps/{map_id}/route           PlanRoute
 //   GET /api/v1/maps/{map_id}/roads.geojson   the road network (© OpenStreetMap contributors)
 //   GET /api/v1/maps/{map_id}/robots          the map's robots with their latest poses

@@ -96,6 +96,7 @@ json OpenApi() {
           {"cell_size_m", number},
           {"truncated", {{"type", "boolean"}}},
           {"count", {{"type", "integer"}}},
+          {"next_page_token", {{"type", "string"}, {"description", "Present while truncated: pass as page_token for the next page"}}},
           {"cells", {{"type", "array"}, {"items", {{"$ref", "#/components/schemas/Cell"}}}}}}}}},
       {"Costmap",
        {{"type", "object"},
@@ -106,7 +107,11 @@ json OpenApi() {
           {"width", {{"type", "integer"}}},
           {"height", {{"type", "integer"}}},
           {"occupancy", bytes_grid},
-          {"dominant_type", bytes_grid}}}}},
+          {"dominant_type", bytes_grid},
+          {"truncated", {{"type", "boolean"}, {"description", "More rows follow this band"}}},
+          {"first_row", {{"type", "integer"}, {"description", "Row of the whole grid this band starts at"}}},
+          {"total_height", {{"type", "integer"}, {"description", "Rows of the whole grid"}}},
+          {"next_page_token", {{"type", "string"}, {"description", "Present while truncated: pass as page_token for the next band"}}}}}}},
       {"Transform", transform},
       {"PoseEstimate",
        {{"type", "object"},
@@ -124,6 +129,9 @@ json OpenApi() {
           {"converged", {{"type", "boolean"}}}}}}},
   };
   const json map_id = PathParam("map_id", "Id of the map");
+  const json page_token = QueryParam(
+      "page_token", "next_page_token of the previous page of the same query (hex); absent: the first page",
+      {{"type", "string"}, {"pattern", "^[0-9a-f]*$"}});
   json paths = json::object();
   paths["/api/v1/maps"]["get"] =
       Operation("List the maps, ordered by id", json::array(),
@@ -144,13 +152,15 @@ json OpenApi() {
        QueryParam("max_cells", "At most this many cells (0: as many as fit the message limit)",
                   {{"type", "integer"}, {"minimum", 0}, {"default", 0}}),
        QueryParam("format", "json, or binary for the packed 32-byte cells (also with Accept: application/octet-stream)",
-                  {{"type", "string"}, {"enum", {"json", "binary"}}, {"default", "json"}})},
+                  {{"type", "string"}, {"enum", {"json", "binary"}}, {"default", "json"}}),
+       page_token},
       Merge({{"200",
               {{"description",
                 "The cells in (z, y, x) order. Binary: count records of 32 bytes, little-endian "
                 "(float32 center_x_m, center_y_m, center_z_m, reflectance, p_static, p_movable, "
                 "p_moving; uint32 last_break_scan), with headers X-Map-Version, X-Cell-Size-M, "
-                "X-Cell-Count, X-Truncated"},
+                "X-Cell-Count, X-Truncated, X-Next-Page-Token. At most limits.max_region_cells cells a "
+                "page; a truncated page names the next one"},
                {"content",
                 {{kJson, {{"schema", {{"$ref", "#/components/schemas/Region"}}}}},
                  {kOctetStream, {{"schema", {{"type", "string"}, {"format", "binary"}}}}}}}}}},
@@ -161,9 +171,11 @@ json OpenApi() {
        QueryParam("box", "minx,miny,maxx,maxy in the map frame [m]", {{"type", "string"}}, true),
        QueryParam("z", "zmin,zmax: the heights of the cells that count [m]", {{"type", "string"}}, true),
        QueryParam("resolution", "Grid cell edge [m]; 0 or absent: the map's voxel size",
-                  {{"type", "number"}, {"minimum", 0}, {"default", 0}})},
+                  {{"type", "number"}, {"minimum", 0}, {"default", 0}}),
+       page_token},
       Merge({{"200", JsonResponse("occupancy in percent (255: unknown); dominant_type 0 none, 1 "
-                                  "static, 2 movable, 3 moving", "Costmap")}},
+                                  "static, 2 movable, 3 moving. A grid over limits.max_costmap_cells "
+                                  "comes in bands of whole rows", "Costmap")}},
             ErrorResponses({"400", "404"})));
   paths["/api/v1/maps/{map_id}/changes"]["get"] = Operation(
       "Server-sent events: one `block` event (id = block version, data = {key, version, "
@@ -217,6 +229,19 @@ json OpenApi() {
       Merge({{"200", {{"description", "{robots: [{robot_id, connected, last_durable_seq, pose}]}"},
                       {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}},
             ErrorResponses({"400", "404"})));
+  const json robot_of_map = PathParam("robot_id", "Id of a robot registered on the map");
+  paths["/api/v1/maps/{map_id}/robots/{robot_id}/token"]["post"] = Operation(
+      "Rotate a robot's token (admin token): the old token stops working at once and the robot's "
+      "open ingest session ends; the new token is in this answer only",
+      {map_id, robot_of_map},
+      Merge({{"200", {{"description", "{robot_id, map_id, token}"},
+                      {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}},
+            ErrorResponses({"400", "401", "403", "404"})));
+  paths["/api/v1/maps/{map_id}/robots/{robot_id}"]["delete"] = Operation(
+      "Revoke a robot (admin token): its token stops working and its open ingest session ends; "
+      "what it sent stays in the map",
+      {map_id, robot_of_map},
+      Merge({{"204", {{"description", "Revoked"}}}}, ErrorResponses({"400", "401", "403", "404"})));
   paths["/api/v1/maps/{map_id}/poses"]["get"] = Operation(
       "Server-sent events: one `pose` event (data = PoseEstimate) per integrated frame of a robot "
       "of the map, opened by each robot's latest pose",

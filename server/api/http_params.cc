@@ -4,7 +4,7 @@
 #include <cmath>
 #include <limits>
 
-#include "server/api/map_service.h"
+#include "server/core/mapping/region_pages.h"
 
 namespace mapserver::api {
 namespace {
@@ -117,7 +117,7 @@ StatusOr<v1::GetRegionRequest> RegionRequestOf(const http::QueryParams& params, 
   b->mutable_max_m()->set_y((*values)[4]);
   b->mutable_max_m()->set_z((*values)[5]);
   if (const auto lod = params.Get("lod")) {
-    auto value = ParseUnsignedParam("lod", *lod, kMaxLod);
+    auto value = ParseUnsignedParam("lod", *lod, mapping::kMaxRegionLod);
     if (!value.ok()) return value.status();
     out.set_lod(static_cast<uint32_t>(*value));
   }

@@ -1,18 +1,33 @@
 #include "server/api/ingest_service.h"
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <memory>
 #include <condition_variable>
 #include <deque>
 #include <mutex>
 #include <thread>
 
 #include "server/api/grpc_status.h"
+#include "server/api/raw_calls.h"
 #include "server/pipeline/ingest_frame.h"
 
 namespace mapserver::api {
 namespace {
 
-using Stream = grpc::ServerReaderWriter<v1::IngestResponse, v1::IngestRequest>;
+using Stream = grpc::ServerReaderWriter<grpc::ByteBuffer, grpc::ByteBuffer>;
+
+// A rotated or revoked robot that sends nothing for this long is cancelled (Serve).
+constexpr auto kIdleSessionEndDelay = std::chrono::seconds(2);
+
+enum class ReadOutcome { kMessage, kEnd, kNotAMessage };
+
+ReadOutcome ReadRequest(Stream* stream, v1::IngestRequest* request) {
+  grpc::ByteBuffer bytes;
+  if (!stream->Read(&bytes)) return ReadOutcome::kEnd;
+  return ParseMessage(bytes, request) ? ReadOutcome::kMessage : ReadOutcome::kNotAMessage;
+}
 
 // The stream's writes, from one writer thread: acknowledgements come from the scan log's
 // callback thread and poses from the integrators, neither of which may block on a slow client.
@@ -49,7 +64,8 @@ class ResponseWriter {
       v1::IngestResponse next = std::move(queue_.front());
       queue_.pop_front();
       lock.unlock();
-      if (!broken_ && !stream_->Write(next)) broken_ = true;  // the client went away
+      grpc::ByteBuffer bytes;
+      if (!broken_ && (!SerializeMessage(next, &bytes).ok() || !stream_->Write(bytes))) broken_ = true;  // gone
       lock.lock();
     }
   }
@@ -128,11 +144,29 @@ bool FrameRateLimiter::WaitForToken(const std::function<bool()>& give_up) {
   }
 }
 
-grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* stream) {
+IngestServiceImpl::IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, Limits limits, const Authenticator* auth)
+    : runtime_(runtime), hub_(hub), limits_(limits), auth_(auth) {
+  // Ingest is the service's only method (index 0).
+  MarkMethodStreamed(0, new grpc::internal::BidiStreamingHandler<IngestServiceImpl, grpc::ByteBuffer, grpc::ByteBuffer>(
+                            [](IngestServiceImpl* service, grpc::ServerContext* context, Stream* stream) {
+                              return service->Serve(context, stream);
+                            },
+                            this));
+}
+
+grpc::Status IngestServiceImpl::Serve(grpc::ServerContext* context, Stream* stream) {
   v1::IngestRequest request;
-  if (!stream->Read(&request)) return grpc::Status::OK;  // the client closed at once
+  switch (ReadRequest(stream, &request)) {
+    case ReadOutcome::kEnd:
+      return grpc::Status::OK;  // the client closed at once
+    case ReadOutcome::kNotAMessage:
+      return ToGrpcStatus(NotAMessageError("request", request));
+    case ReadOutcome::kMessage:
+      break;
+  }
   if (!request.has_session_start()) {
-    return ToGrpcStatus(InvalidArgumentError("session_start: the first message of a stream must be a SessionStart"));
+    return ToGrpcStatus(Status(StatusCode::kFailedPrecondition,
+                               "session_start: the first message of a stream must be a SessionStart"));
   }
   const std::string robot_id = request.session_start().robot_id();
   const std::string map_id = request.session_start().map_id();
@@ -167,6 +201,27 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   if (const std::optional<GeodeticOrigin> origin = (*map)->origin()) SetMapOrigin(*origin, session);
   writer->Push(std::move(accepted));
   runtime_->SetRobotConnected(map_id, robot_id, true);
+  // A rotated token, a revocation or a new registration ends the session (the robot must come
+  // back with its new token, if any): its next frame is not taken and the stream ends with
+  // UNAUTHENTICATED. A robot that sends nothing within kIdleSessionEndDelay is cancelled (it
+  // hears CANCELLED, then UNAUTHENTICATED when it reconnects with the old token). The ender
+  // runs on the rotating caller's thread and may race the session's end: it holds the state,
+  // not this frame.
+  struct Ender {
+    std::mutex mutex;
+    grpc::ServerContext* context = nullptr;  // guarded by mutex; null once the session ended
+    std::atomic<bool> ended{false};
+  };
+  auto ender = std::make_shared<Ender>();
+  ender->context = context;
+  const uint64_t ender_id = runtime_->AddSessionEnder(map_id, robot_id, [ender] {
+    ender->ended = true;
+    std::thread([ender] {
+      std::this_thread::sleep_for(kIdleSessionEndDelay);
+      std::lock_guard lock(ender->mutex);
+      if (ender->context != nullptr) ender->context->TryCancel();
+    }).detach();
+  });
   const uint64_t listener = hub_->AddPoseListener([writer, robot_id, map_id](const RobotPose& pose) {
     if (pose.robot_id != robot_id || pose.map_id != map_id) return;
     v1::IngestResponse r;
@@ -175,17 +230,27 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   });
 
   Outstanding outstanding;
+  Status protocol_error = Status::Ok();  // ends the stream, after every frame before it is answered
   const pipeline::FrameLimits limits{limits_.max_points_per_frame};
   FrameRateLimiter rate(limits_.max_frames_per_s);
-  const auto give_up = [&] { return context->IsCancelled() || runtime_->shutting_down(); };
+  const auto give_up = [&] { return context->IsCancelled() || runtime_->shutting_down() || ender->ended.load(); };
   while (!give_up()) {
     // Flow control: a slow map or a robot above its frame rate slows the stream.
     hub_->WaitForRoom(map_id, give_up);
     rate.WaitForToken(give_up);
-    if (!stream->Read(&request)) break;
+    const ReadOutcome read = ReadRequest(stream, &request);
+    if (read == ReadOutcome::kEnd) break;
+    if (ender->ended) break;  // not taken: the robot sends it again with its new token
+    if (read == ReadOutcome::kNotAMessage) {
+      protocol_error = NotAMessageError("request", request);
+      break;
+    }
     if (!request.has_frame()) {
-      writer->Push(AckOf(0, false, false, "frame: expected a ScanFrame after the SessionStart"));
-      continue;
+      protocol_error = Status(StatusCode::kFailedPrecondition,
+                              request.has_session_start()
+                                  ? "session_start: a stream has one SessionStart; open a new stream for another session"
+                                  : "frame: expected a ScanFrame after the SessionStart");
+      break;
     }
     const uint64_t seq = request.frame().seq();
     StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(request.frame(), limits);
@@ -221,8 +286,19 @@ grpc::Status IngestServiceImpl::Ingest(grpc::ServerContext* context, Stream* str
   }
   outstanding.WaitForZero();  // every append answered (the callbacks use this frame's objects)
   hub_->RemovePoseListener(listener);
+  runtime_->RemoveSessionEnder(ender_id);
+  {
+    std::lock_guard lock(ender->mutex);
+    ender->context = nullptr;
+  }
   writer->Close();
   runtime_->SetRobotConnected(map_id, robot_id, false);
+  if (!protocol_error.ok()) return ToGrpcStatus(protocol_error);
+  if (ender->ended) {
+    return ToGrpcStatus(Status(StatusCode::kUnauthenticated,
+                               "authorization: the token of robot \"" + robot_id +
+                                   "\" was rotated or revoked while it streamed"));
+  }
   return grpc::Status::OK;
 }
 

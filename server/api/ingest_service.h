@@ -4,6 +4,11 @@
 // new frames go to the map's integrator (IngestHub), whose poses come back on the stream.
 // Duplicates ((robot, seq) already durable) are acknowledged with Ack.duplicate and not stored
 // twice. Invalid frames get an Ack with `rejection` naming the field and the stream goes on.
+// Protocol errors end the stream, after every frame before them is answered: a first message
+// that is not a SessionStart, a second SessionStart or an empty message (FAILED_PRECONDITION),
+// bytes that are not an IngestRequest (INVALID_ARGUMENT; the stream is registered raw and parses
+// its messages itself, raw_calls.h). A rotated or revoked token ends the session (UNAUTHENTICATED
+// at the next frame; an idle stream is cancelled after two seconds).
 // Flow control: the session reads the next frame only when the map has room (IngestHub) and the
 // robot is under limits.max_frames_per_s (a token bucket of one second's worth of frames).
 // Auth: the SessionStart's robot must be the caller's (robot token) or the caller the admin;
@@ -51,12 +56,14 @@ class IngestServiceImpl final : public v1::IngestService::Service {
     uint64_t max_message_bytes = uint64_t{64} * 1024 * 1024;
   };
   // `runtime`, `hub` and `auth` (null: every call allowed) must outlive the service.
-  IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, Limits limits, const Authenticator* auth = nullptr)
-      : runtime_(runtime), hub_(hub), limits_(limits), auth_(auth) {}
-  grpc::Status Ingest(grpc::ServerContext* context,
-                      grpc::ServerReaderWriter<v1::IngestResponse, v1::IngestRequest>* stream) override;
+  IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, Limits limits, const Authenticator* auth = nullptr);
 
  private:
+  // Raw: the stream's messages are parsed here, so that bytes which are not an IngestRequest
+  // end the stream with INVALID_ARGUMENT (raw_calls.h).
+  using RawStream = grpc::ServerReaderWriter<grpc::ByteBuffer, grpc::ByteBuffer>;
+  grpc::Status Serve(grpc::ServerContext* context, RawStream* stream);
+
   MapRuntime* runtime_;
   IngestHub* hub_;
   const Limits limits_;

@@ -1,8 +1,10 @@
 #include "server/api/localization_service.h"
 
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
 #include <deque>
+#include <functional>
 #include <mutex>
 #include <set>
 #include <string>
@@ -17,40 +19,51 @@ namespace {
 constexpr int kPosePollMs = 100;
 }  // namespace
 
-grpc::ServerUnaryReactor* LocalizationServiceImpl::GetPose(grpc::CallbackServerContext* context,
-                                                           const v1::GetPoseRequest* request,
-                                                           v1::PoseEstimate* response) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
-    reactor->Finish(ToGrpcStatus(allowed));
-    return reactor;
-  }
-  if (request->robot_id().empty()) {
-    reactor->Finish(ToGrpcStatus(InvalidArgumentError("robot_id: required")));
-    return reactor;
-  }
+Status LocalizationServiceImpl::Answer(const grpc::CallbackServerContext& context, const v1::GetPoseRequest& request,
+                                       v1::PoseEstimate* response) const {
+  StatusOr<Principal> caller = CallerOf(auth_, context, Access::kRead);
+  if (!caller.ok()) return caller.status();
+  if (Status valid = ValidateEntityId("robot_id", request.robot_id()); !valid.ok()) return valid;
   std::optional<double> at;
-  if (request->has_timestamp_s()) at = request->timestamp_s();
-  StatusOr<RobotPose> pose = hub_->GetPose(request->robot_id(), at);
-  if (!pose.ok()) {
-    reactor->Finish(ToGrpcStatus(pose.status()));
-    return reactor;
+  if (request.has_timestamp_s()) {
+    if (!std::isfinite(request.timestamp_s())) return InvalidArgumentError("timestamp_s: not a finite number");
+    at = request.timestamp_s();
+  }
+  StatusOr<RobotPose> pose = hub_->GetPose(request.robot_id(), at);
+  if (!pose.ok()) return pose.status();
+  if (!MayRead(auth_, *caller, pose->map_id)) {
+    return Status(StatusCode::kPermissionDenied, "authorization: " + caller->Describe() +
+                                                     " may not read the pose of robot \"" + request.robot_id() +
+                                                     "\" of another map");
   }
   *response = PoseToProto(*pose);
-  reactor->Finish(grpc::Status::OK);
-  return reactor;
+  return Status::Ok();
 }
 
-grpc::ServerWriteReactor<v1::PoseEstimate>* LocalizationServiceImpl::StreamPoses(
-    grpc::CallbackServerContext* context, const v1::StreamPosesRequest* request) {
-  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
-    return FinishedWriter<v1::PoseEstimate>(allowed);
-  }
+grpc::ServerUnaryReactor* LocalizationServiceImpl::GetPose(grpc::CallbackServerContext* context,
+                                                           const grpc::ByteBuffer* request, grpc::ByteBuffer* response) {
+  return AnswerUnaryCall<v1::GetPoseRequest, v1::PoseEstimate>(
+      context, request, response,
+      [&](const v1::GetPoseRequest& r, v1::PoseEstimate* out) { return Answer(*context, r, out); });
+}
+
+grpc::ServerWriteReactor<grpc::ByteBuffer>* LocalizationServiceImpl::StreamPoses(
+    grpc::CallbackServerContext* context, const grpc::ByteBuffer* request_bytes) {
+  auto parsed = ParseStreamRequest<v1::StreamPosesRequest>(request_bytes);
+  if (!parsed.ok()) return FinishedWriter(parsed.status());
+  const v1::StreamPosesRequest* request = &*parsed;
+  StatusOr<Principal> caller = CallerOf(auth_, *context, Access::kRead);
+  if (!caller.ok()) return FinishedWriter(caller.status());
+  // A robot token follows only the robots of maps it may read.
+  const Authenticator* auth = auth_;
+  const std::function<bool(const std::string&)> readable = [auth, who = *caller](const std::string& map_id) {
+    return MayRead(auth, who, map_id);
+  };
   std::set<std::string> robots;
   for (int i = 0; i < request->robot_ids_size(); ++i) {
     const std::string& id = request->robot_ids(i);
     if (Status valid = ValidateEntityId("robot_ids[" + std::to_string(i) + "]", id); !valid.ok()) {
-      return FinishedWriter<v1::PoseEstimate>(valid);
+      return FinishedWriter(valid);
     }
     robots.insert(id);
   }
@@ -58,24 +71,26 @@ grpc::ServerWriteReactor<v1::PoseEstimate>* LocalizationServiceImpl::StreamPoses
   std::set<std::string> initial = robots;
   if (initial.empty()) {
     if (auto all = runtime_->ListRobots(""); all.ok()) {
-      for (const RobotStatus& robot : *all) initial.insert(robot.registration.robot_id);
+      for (const RobotStatus& robot : *all) {
+        if (readable(robot.registration.map_id)) initial.insert(robot.registration.robot_id);
+      }
     }
   }
   IngestHub* hub = hub_;
   const MapRuntime* runtime = runtime_;
   return new WorkerWriteReactor<v1::PoseEstimate>(
-      [hub, runtime, robots = std::move(robots), initial = std::move(initial)](
+      [hub, runtime, robots = std::move(robots), initial = std::move(initial), readable](
           WorkerWriteReactor<v1::PoseEstimate>& writer) -> Status {
         // Listening starts before the latest poses are read, so none falls in between (a pose
         // may come twice: once as latest and once live).
-        PoseSubscription live(*hub, [robots](const RobotPose& pose) {
-          return robots.empty() || robots.count(pose.robot_id) > 0;
+        PoseSubscription live(*hub, [robots, readable](const RobotPose& pose) {
+          return (robots.empty() || robots.count(pose.robot_id) > 0) && readable(pose.map_id);
         });
         Status result = Status::Ok();
         bool open = true;
         for (const std::string& id : initial) {
           StatusOr<RobotPose> latest = hub->GetPose(id, std::nullopt);
-          if (latest.ok() && !writer.Write(PoseToProto(*latest))) {
+          if (latest.ok() && readable(latest->map_id) && !writer.Write(PoseToProto(*latest))) {
             open = false;
             break;
           }

@@ -13,18 +13,26 @@ namespace mapserver::api {
 
 namespace v1 = ::mapserver::v1;
 
-class LocalizationServiceImpl final : public v1::LocalizationService::CallbackService {
+// Every method raw: the service parses its requests (raw_calls.h).
+using LocalizationServiceBase = v1::LocalizationService::WithRawCallbackMethod_GetPose<
+    v1::LocalizationService::WithRawCallbackMethod_StreamPoses<v1::LocalizationService::Service>>;
+
+class LocalizationServiceImpl final : public LocalizationServiceBase {
  public:
   // `runtime`, `hub` and `auth` (null: every call allowed) must outlive the service.
   LocalizationServiceImpl(const MapRuntime* runtime, IngestHub* hub, const Authenticator* auth = nullptr)
       : runtime_(runtime), hub_(hub), auth_(auth) {}
-  grpc::ServerUnaryReactor* GetPose(grpc::CallbackServerContext* context,
-                                    const v1::GetPoseRequest* request,
-                                    v1::PoseEstimate* response) override;
-  grpc::ServerWriteReactor<v1::PoseEstimate>* StreamPoses(
-      grpc::CallbackServerContext* context, const v1::StreamPosesRequest* request) override;
+  using LocalizationServiceBase::GetPose;
+  using LocalizationServiceBase::StreamPoses;
+  grpc::ServerUnaryReactor* GetPose(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                    grpc::ByteBuffer* response) override;
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* StreamPoses(grpc::CallbackServerContext* context,
+                                                          const grpc::ByteBuffer* request) override;
 
  private:
+  Status Answer(const grpc::CallbackServerContext& context, const v1::GetPoseRequest& request,
+                v1::PoseEstimate* response) const;
+
   const MapRuntime* runtime_;
   IngestHub* hub_;
   const Authenticator* auth_;

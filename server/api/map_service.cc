@@ -30,12 +30,6 @@ namespace {
 // Room for a response's fields besides its bulk bytes.
 constexpr size_t kResponseOverheadBytes = 4096;
 
-grpc::ServerUnaryReactor* FinishUnary(grpc::CallbackServerContext* context, const Status& status) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  reactor->Finish(ToGrpcStatus(status));
-  return reactor;
-}
-
 std::string Number(double value) {
   std::string text = std::to_string(value);
   while (text.size() > 1 && text.back() == '0') text.pop_back();
@@ -488,31 +482,45 @@ v1::BlockChange ReadBlockChange(const MapHandle& map, const mapping::BlockCoord&
   return change;
 }
 
+Status MapServiceImpl::Answer(const grpc::CallbackServerContext& context, const v1::GetRegionRequest& request,
+                              v1::GetRegionResponse* response) const {
+  MAPSERVER_RETURN_IF_ERROR(CheckCall(auth_, context, Access::kRead, request.map_id()));
+  auto map = runtime_->FindMap(request.map_id());
+  if (!map.ok()) return map.status();
+  return AnswerGetRegion(**map, request, limits_, response);
+}
+
+Status MapServiceImpl::Answer(const grpc::CallbackServerContext& context, const v1::GetCostmapRequest& request,
+                              v1::GetCostmapResponse* response) const {
+  MAPSERVER_RETURN_IF_ERROR(CheckCall(auth_, context, Access::kRead, request.map_id()));
+  auto map = runtime_->FindMap(request.map_id());
+  if (!map.ok()) return map.status();
+  return AnswerGetCostmap(**map, request, limits_, response);
+}
+
 grpc::ServerUnaryReactor* MapServiceImpl::GetRegion(grpc::CallbackServerContext* context,
-                                                    const v1::GetRegionRequest* request,
-                                                    v1::GetRegionResponse* response) {
-  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) return FinishUnary(context, allowed);
-  auto map = runtime_->FindMap(request->map_id());
-  if (!map.ok()) return FinishUnary(context, map.status());
-  return FinishUnary(context, AnswerGetRegion(**map, *request, limits_, response));
+                                                    const grpc::ByteBuffer* request, grpc::ByteBuffer* response) {
+  return AnswerUnaryCall<v1::GetRegionRequest, v1::GetRegionResponse>(
+      context, request, response,
+      [&](const v1::GetRegionRequest& r, v1::GetRegionResponse* out) { return Answer(*context, r, out); });
 }
 
 grpc::ServerUnaryReactor* MapServiceImpl::GetCostmap(grpc::CallbackServerContext* context,
-                                                     const v1::GetCostmapRequest* request,
-                                                     v1::GetCostmapResponse* response) {
-  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) return FinishUnary(context, allowed);
-  auto map = runtime_->FindMap(request->map_id());
-  if (!map.ok()) return FinishUnary(context, map.status());
-  return FinishUnary(context, AnswerGetCostmap(**map, *request, limits_, response));
+                                                     const grpc::ByteBuffer* request, grpc::ByteBuffer* response) {
+  return AnswerUnaryCall<v1::GetCostmapRequest, v1::GetCostmapResponse>(
+      context, request, response,
+      [&](const v1::GetCostmapRequest& r, v1::GetCostmapResponse* out) { return Answer(*context, r, out); });
 }
 
-grpc::ServerWriteReactor<v1::BlockChange>* MapServiceImpl::StreamChanges(
-    grpc::CallbackServerContext* context, const v1::StreamChangesRequest* request) {
-  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
-    return FinishedWriter<v1::BlockChange>(allowed);
+grpc::ServerWriteReactor<grpc::ByteBuffer>* MapServiceImpl::StreamChanges(grpc::CallbackServerContext* context,
+                                                                          const grpc::ByteBuffer* request_bytes) {
+  auto request = ParseStreamRequest<v1::StreamChangesRequest>(request_bytes);
+  if (!request.ok()) return FinishedWriter(request.status());
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead, request->map_id()); !allowed.ok()) {
+    return FinishedWriter(allowed);
   }
   auto map = runtime_->FindMap(request->map_id());
-  if (!map.ok()) return FinishedWriter<v1::BlockChange>(map.status());
+  if (!map.ok()) return FinishedWriter(map.status());
   const uint64_t since_version = request->since_version();
   MapRuntime* runtime = runtime_;
   return new WorkerWriteReactor<v1::BlockChange>(
@@ -521,15 +529,17 @@ grpc::ServerWriteReactor<v1::BlockChange>* MapServiceImpl::StreamChanges(
       });
 }
 
-grpc::ServerWriteReactor<v1::ExportChunk>* MapServiceImpl::ExportMap(
-    grpc::CallbackServerContext* context, const v1::ExportMapRequest* request) {
-  if (Status allowed = CheckCall(auth_, *context, Access::kRead); !allowed.ok()) {
-    return FinishedWriter<v1::ExportChunk>(allowed);
+grpc::ServerWriteReactor<grpc::ByteBuffer>* MapServiceImpl::ExportMap(grpc::CallbackServerContext* context,
+                                                                      const grpc::ByteBuffer* request_bytes) {
+  auto request = ParseStreamRequest<v1::ExportMapRequest>(request_bytes);
+  if (!request.ok()) return FinishedWriter(request.status());
+  if (Status allowed = CheckCall(auth_, *context, Access::kRead, request->map_id()); !allowed.ok()) {
+    return FinishedWriter(allowed);
   }
   auto map = runtime_->FindMap(request->map_id());
-  if (!map.ok()) return FinishedWriter<v1::ExportChunk>(map.status());
+  if (!map.ok()) return FinishedWriter(map.status());
   auto format = ExportFormatFromProto(request->format());
-  if (!format.ok()) return FinishedWriter<v1::ExportChunk>(format.status());
+  if (!format.ok()) return FinishedWriter(format.status());
   return new WorkerWriteReactor<v1::ExportChunk>(
       [handle = *map, f = *format](WorkerWriteReactor<v1::ExportChunk>& writer) {
         return StreamExport(handle, f, writer);

@@ -71,27 +71,39 @@ Status AnswerGetCostmap(const MapHandle& map, const v1::GetCostmapRequest& reque
 // at least that new).
 v1::BlockChange ReadBlockChange(const MapHandle& map, const mapping::BlockCoord& key);
 
-class MapServiceImpl final : public v1::MapService::CallbackService {
+// Every method raw: the service parses its requests (raw_calls.h).
+using MapServiceBase = v1::MapService::WithRawCallbackMethod_GetRegion<
+    v1::MapService::WithRawCallbackMethod_GetCostmap<v1::MapService::WithRawCallbackMethod_StreamChanges<
+        v1::MapService::WithRawCallbackMethod_ExportMap<v1::MapService::Service>>>>;
+
+class MapServiceImpl final : public MapServiceBase {
  public:
   // `runtime` and `auth` (null: every call allowed) must outlive the service; answers are
   // bounded by `limits`.
   MapServiceImpl(MapRuntime* runtime, AnswerLimits limits, const Authenticator* auth = nullptr)
       : runtime_(runtime), limits_(limits), auth_(auth) {}
 
-  grpc::ServerUnaryReactor* GetRegion(grpc::CallbackServerContext* context,
-                                      const v1::GetRegionRequest* request,
-                                      v1::GetRegionResponse* response) override;
-  grpc::ServerUnaryReactor* GetCostmap(grpc::CallbackServerContext* context,
-                                       const v1::GetCostmapRequest* request,
-                                       v1::GetCostmapResponse* response) override;
+  using MapServiceBase::ExportMap;
+  using MapServiceBase::GetCostmap;
+  using MapServiceBase::GetRegion;
+  using MapServiceBase::StreamChanges;
+  grpc::ServerUnaryReactor* GetRegion(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                      grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* GetCostmap(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                       grpc::ByteBuffer* response) override;
   // Ends OK when the server shuts down, NOT_FOUND when the map is deleted, CANCELLED when the
   // client cancels.
-  grpc::ServerWriteReactor<v1::BlockChange>* StreamChanges(
-      grpc::CallbackServerContext* context, const v1::StreamChangesRequest* request) override;
-  grpc::ServerWriteReactor<v1::ExportChunk>* ExportMap(
-      grpc::CallbackServerContext* context, const v1::ExportMapRequest* request) override;
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* StreamChanges(grpc::CallbackServerContext* context,
+                                                            const grpc::ByteBuffer* request) override;
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* ExportMap(grpc::CallbackServerContext* context,
+                                                        const grpc::ByteBuffer* request) override;
 
  private:
+  Status Answer(const grpc::CallbackServerContext& context, const v1::GetRegionRequest& request,
+                v1::GetRegionResponse* response) const;
+  Status Answer(const grpc::CallbackServerContext& context, const v1::GetCostmapRequest& request,
+                v1::GetCostmapResponse* response) const;
+
   MapRuntime* const runtime_;
   const AnswerLimits limits_;
   const Authenticator* const auth_;

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "server/api/grpc_status.h"
+#include "server/api/raw_calls.h"
 
 namespace mapserver::api {
 namespace {
@@ -86,16 +87,14 @@ Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request
 }
 
 grpc::ServerUnaryReactor* PlanningServiceImpl::PlanRoute(grpc::CallbackServerContext* context,
-                                                         const v1::PlanRouteRequest* request,
-                                                         v1::PlanRouteResponse* response) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  Status status = CheckCall(auth_, *context, Access::kRead);
-  if (status.ok()) {
-    auto map = runtime_->FindMap(request->map_id());
-    status = map.ok() ? AnswerPlanRoute(**map, *request, max_snap_distance_m_, response) : map.status();
-  }
-  reactor->Finish(ToGrpcStatus(status));
-  return reactor;
+                                                         const grpc::ByteBuffer* request, grpc::ByteBuffer* response) {
+  return AnswerUnaryCall<v1::PlanRouteRequest, v1::PlanRouteResponse>(
+      context, request, response, [&](const v1::PlanRouteRequest& r, v1::PlanRouteResponse* out) -> Status {
+        MAPSERVER_RETURN_IF_ERROR(CheckCall(auth_, *context, Access::kRead, r.map_id()));
+        auto map = runtime_->FindMap(r.map_id());
+        if (!map.ok()) return map.status();
+        return AnswerPlanRoute(**map, r, max_snap_distance_m_, out);
+      });
 }
 
 }  // namespace mapserver::api

@@ -25,15 +25,18 @@ inline constexpr double kDefaultMaxSnapDistanceM = 200.0;
 Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request, double max_snap_distance_m,
                        v1::PlanRouteResponse* response);
 
-class PlanningServiceImpl final : public v1::PlanningService::CallbackService {
+// Raw: the service parses its requests (raw_calls.h).
+using PlanningServiceBase = v1::PlanningService::WithRawCallbackMethod_PlanRoute<v1::PlanningService::Service>;
+
+class PlanningServiceImpl final : public PlanningServiceBase {
  public:
   // `runtime` and `auth` (null: every call allowed) must outlive the service.
   explicit PlanningServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr,
                                double max_snap_distance_m = kDefaultMaxSnapDistanceM)
       : runtime_(runtime), auth_(auth), max_snap_distance_m_(max_snap_distance_m) {}
-  grpc::ServerUnaryReactor* PlanRoute(grpc::CallbackServerContext* context,
-                                      const v1::PlanRouteRequest* request,
-                                      v1::PlanRouteResponse* response) override;
+  using PlanningServiceBase::PlanRoute;
+  grpc::ServerUnaryReactor* PlanRoute(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                      grpc::ByteBuffer* response) override;
 
  private:
   MapRuntime* const runtime_;

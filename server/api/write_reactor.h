@@ -1,5 +1,6 @@
 // Server-streaming reactors shared by the services: one whose messages come from a worker
-// thread of its own, and one that finishes at once with a status.
+// thread of its own, and one that finishes at once with a status. Both are raw (ByteBuffer)
+// reactors, as every method of ours is registered raw (raw_calls.h).
 // Thread-safety: see WorkerWriteReactor.
 #pragma once
 
@@ -9,8 +10,10 @@
 #include <functional>
 #include <mutex>
 #include <thread>
+#include <utility>
 
 #include "server/api/grpc_status.h"
+#include "server/api/raw_calls.h"
 #include "server/api/unimplemented.h"
 #include "server/core/status.h"
 
@@ -19,9 +22,9 @@ namespace mapserver::api {
 // A server-streaming reactor whose messages are produced by `body` on a thread of its own:
 // Write blocks until the message is sent (false once the call is cancelled or broken), and the
 // call finishes with the body's status. Keeps long waits (live changes) and slow work (exports)
-// off gRPC's callback threads.
+// off gRPC's callback threads. Messages are encoded on the worker.
 template <typename Response>
-class WorkerWriteReactor final : public grpc::ServerWriteReactor<Response> {
+class WorkerWriteReactor final : public grpc::ServerWriteReactor<grpc::ByteBuffer> {
  public:
   using Body = std::function<Status(WorkerWriteReactor&)>;
 
@@ -37,9 +40,11 @@ class WorkerWriteReactor final : public grpc::ServerWriteReactor<Response> {
   }
 
   bool Write(const Response& message) {
+    grpc::ByteBuffer bytes;
+    if (!SerializeMessage(message, &bytes).ok()) return false;
     std::unique_lock lock(mutex_);
     if (cancelled_ || broken_) return false;
-    pending_ = message;
+    pending_ = std::move(bytes);
     writing_ = true;
     lock.unlock();
     this->StartWrite(&pending_);
@@ -79,16 +84,15 @@ class WorkerWriteReactor final : public grpc::ServerWriteReactor<Response> {
  private:
   mutable std::mutex mutex_;
   std::condition_variable write_done_;
-  Response pending_;
+  grpc::ByteBuffer pending_;
   bool writing_ = false;    // guarded by mutex_
   bool cancelled_ = false;  // guarded by mutex_
   bool broken_ = false;     // guarded by mutex_
   std::thread worker_;
 };
 
-template <typename Response>
-grpc::ServerWriteReactor<Response>* FinishedWriter(const Status& status) {
-  return new internal::FinishedWriteReactor<Response>(ToGrpcStatus(status));
+inline grpc::ServerWriteReactor<grpc::ByteBuffer>* FinishedWriter(const Status& status) {
+  return new internal::FinishedWriteReactor<grpc::ByteBuffer>(ToGrpcStatus(status));
 }
 
 }  // namespace mapserver::api

@@ -115,7 +115,8 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   // The robot streams with its own token (printed by `robots register`); queries use a viewer's.
   std::string robot_token = registered.stdout_text;
   while (!robot_token.empty() && std::isspace(static_cast<unsigned char>(robot_token.back()))) robot_token.pop_back();
-  ASSERT_EQ(robot_token.size(), 32u) << registered.stdout_text;
+  ASSERT_EQ(robot_token.size(), 4u + 64u) << registered.stdout_text;  // "ms1_" + 256 random bits in hex
+  EXPECT_EQ(robot_token.rfind("ms1_", 0), 0u) << robot_token;
   auto client = MapClient::Connect((*server)->grpc_target(), integration::WithToken(integration::kTestViewerToken));
   ASSERT_TRUE(client.ok());
 

@@ -21,6 +21,8 @@
 #include <thread>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "client/map_client.h"
 #include "mapserver/v1/admin.grpc.pb.h"
 #include "mapserver/v1/ingest.grpc.pb.h"
@@ -255,6 +257,130 @@ TEST_F(SecurityTest, OnlyTheRobotItselfOrTheAdminMayIngestAsIt) {
   ExpectStillServing();
 }
 
+TEST_F(SecurityTest, RobotTokensReadOnlyTheirMapAndAreStoredAsSaltedHashes) {
+  auto admin = MapClient::Connect(server_->grpc_target(), WithToken(kTestAdminToken));
+  ASSERT_TRUE(admin.ok());
+  MapSpec other;
+  other.map_id = "yard";
+  other.origin = Geodetic{49.1, 8.5, 110.0};
+  ASSERT_TRUE(admin->CreateMap(other).ok());
+  auto robot = MapClient::Connect(server_->grpc_target(), WithToken(robot_token_));
+  ASSERT_TRUE(robot.ok());
+  RegionQuery own;
+  own.map_id = "street";
+  own.box_map = {-1, -1, -1, 1, 1, 1};
+  EXPECT_TRUE(robot->GetRegion(own).ok());
+  RegionQuery foreign = own;
+  foreign.map_id = "yard";
+  const auto denied = robot->GetRegion(foreign);
+  ASSERT_FALSE(denied.ok());
+  EXPECT_EQ(denied.status().code(), StatusCode::kPermissionDenied) << denied.status().ToString();
+  EXPECT_NE(denied.status().message().find("yard"), std::string::npos) << denied.status().ToString();
+  // ListMaps shows a robot its own map only; viewers see every map.
+  auto robot_maps = robot->ListMaps();
+  ASSERT_TRUE(robot_maps.ok());
+  ASSERT_EQ(robot_maps->size(), 1u);
+  EXPECT_EQ((*robot_maps)[0].map_id, "street");
+  auto viewer = MapClient::Connect(server_->grpc_target(), WithToken(kTestViewerToken));
+  ASSERT_TRUE(viewer.ok());
+  EXPECT_TRUE(viewer->GetRegion(foreign).ok());
+  EXPECT_EQ(viewer->ListMaps()->size(), 2u);
+  // The same over HTTP: 403 naming the map.
+  httplib::Client http = Http();
+  const httplib::Headers robot_auth = {{"Authorization", "Bearer " + robot_token_}};
+  auto forbidden = http.Get("/api/v1/maps/yard/region?box=-1,-1,-1,1,1,1", robot_auth);
+  ASSERT_TRUE(forbidden);
+  EXPECT_EQ(forbidden->status, 403) << forbidden->body;
+  EXPECT_NE(forbidden->body.find("yard"), std::string::npos) << forbidden->body;
+  auto allowed = http.Get("/api/v1/maps/street/region?box=-1,-1,-1,1,1,1", robot_auth);
+  ASSERT_TRUE(allowed);
+  EXPECT_EQ(allowed->status, 200) << allowed->body;
+  // The registry on disk holds no token, only salted hashes.
+  auto registry = testdata::ReadFile(temp_.File("data") + "/robots.json");
+  ASSERT_TRUE(registry.ok()) << registry.status().ToString();
+  EXPECT_NE(registry->find("car1"), std::string::npos);
+  for (const std::string& token : {robot_token_, viewer_robot_token_}) {
+    EXPECT_EQ(registry->find(token), std::string::npos);
+    EXPECT_EQ(registry->find(token.substr(4, 16)), std::string::npos);  // not even a part of it
+  }
+  ExpectStillServing();
+}
+
+TEST_F(SecurityTest, RotatingATokenEndsTheOpenSessionAndRevokingEndsTheRobot) {
+  auto stub = v1::IngestService::NewStub(channel_);
+  grpc::ClientContext context;
+  Prepare(&context, robot_token_);
+  auto stream = stub->Ingest(&context);
+  v1::IngestRequest start;
+  start.mutable_session_start()->set_robot_id("car1");
+  start.mutable_session_start()->set_map_id("street");
+  ASSERT_TRUE(stream->Write(start));
+  v1::IngestRequest frame;
+  *frame.mutable_frame() = SyntheticFrame(1);
+  ASSERT_TRUE(stream->Write(frame));
+  v1::IngestResponse response;
+  bool acked = false;
+  while (!acked && stream->Read(&response)) acked = response.has_ack() && response.ack().durable();
+  ASSERT_TRUE(acked);
+
+  auto admin = MapClient::Connect(server_->grpc_target(), WithToken(kTestAdminToken));
+  ASSERT_TRUE(admin.ok());
+  auto rotated = admin->RotateRobotToken("car1", "street");
+  ASSERT_TRUE(rotated.ok()) << rotated.status().ToString();
+  EXPECT_NE(*rotated, robot_token_);
+  // The open session ends: its next frame is not taken and the stream ends UNAUTHENTICATED.
+  *frame.mutable_frame() = SyntheticFrame(2);
+  stream->Write(frame);
+  while (stream->Read(&response)) EXPECT_FALSE(response.has_ack() && response.ack().seq() == 2);
+  ExpectStatus(stream->Finish(), grpc::StatusCode::UNAUTHENTICATED, "robot \"car1\" was rotated or revoked");
+  // The old token is unknown now; the new one ingests and reads.
+  IngestOutcome old_token = RunIngest(channel_, robot_token_, "street", "car1", {SyntheticFrame(2)});
+  ExpectStatus(old_token.status, grpc::StatusCode::UNAUTHENTICATED, "authorization: unknown");
+  IngestOutcome new_token = RunIngest(channel_, *rotated, "street", "car1", {SyntheticFrame(2)});
+  EXPECT_TRUE(new_token.status.ok()) << new_token.status.error_message();
+  ASSERT_EQ(new_token.acks.size(), 1u);
+  EXPECT_TRUE(new_token.acks[0].durable());
+
+  // Only the admin rotates or revokes; over HTTP too.
+  httplib::Client http = Http();
+  const httplib::Headers viewer_auth = {{"Authorization", std::string("Bearer ") + kTestViewerToken}};
+  const httplib::Headers admin_auth = {{"Authorization", std::string("Bearer ") + kTestAdminToken}};
+  auto refused = http.Delete("/api/v1/maps/street/robots/car2", viewer_auth);
+  ASSERT_TRUE(refused);
+  EXPECT_EQ(refused->status, 403) << refused->body;
+  auto by_robot = admin->RevokeRobot("car2", "street");
+  ASSERT_TRUE(by_robot.ok()) << by_robot.ToString();
+  auto again = http.Delete("/api/v1/maps/street/robots/car2", admin_auth);
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->status, 404) << again->body;
+  EXPECT_NE(again->body.find("car2"), std::string::npos) << again->body;
+  auto http_rotate = http.Post("/api/v1/maps/street/robots/car1/token", admin_auth, "", "application/json");
+  ASSERT_TRUE(http_rotate);
+  ASSERT_EQ(http_rotate->status, 200) << http_rotate->body;
+  const auto body = nlohmann::json::parse(http_rotate->body);
+  const std::string third = body.at("token").get<std::string>();
+  EXPECT_EQ(third.rfind("ms1_", 0), 0u) << third;
+  EXPECT_EQ(third.size(), 4u + 64u);
+  // car1's second token is dead, the third works; car2 is gone from the list.
+  auto with_second = http.Get("/api/v1/maps/street", {{"Authorization", "Bearer " + *rotated}});
+  ASSERT_TRUE(with_second);
+  EXPECT_EQ(with_second->status, 401);
+  auto with_third = http.Get("/api/v1/maps/street", {{"Authorization", "Bearer " + third}});
+  ASSERT_TRUE(with_third);
+  EXPECT_EQ(with_third->status, 200) << with_third->body;
+  auto robots = admin->ListRobots("street");
+  ASSERT_TRUE(robots.ok());
+  bool car1_listed = false;
+  for (const RobotInfo& info : *robots) {
+    EXPECT_NE(info.robot_id, "car2");
+    if (info.robot_id != "car1") continue;
+    car1_listed = true;
+    EXPECT_EQ(info.last_durable_seq, 2u);  // what it sent stays: frame 1, and frame 2 with its new token
+  }
+  EXPECT_TRUE(car1_listed);
+  ExpectStillServing();
+}
+
 TEST_F(SecurityTest, BadFramesAreRejectedNamingTheFieldAndGoodOnesStillLand) {
   std::vector<v1::ScanFrame> frames;
   v1::ScanFrame nan_point = SyntheticFrame(1, 100);
@@ -339,9 +465,104 @@ TEST_F(SecurityTest, MalformedProtobufBytesAreRefusedAndTheServerGoesOn) {
     });
     std::unique_lock lock(mutex);
     ASSERT_TRUE(cv.wait_for(lock, kCallTimeout, [&] { return done; })) << method;
-    EXPECT_FALSE(status.ok()) << method;
-    EXPECT_NE(status.error_code(), grpc::StatusCode::UNAVAILABLE) << method << ": " << status.error_message();
+    ExpectStatus(status, grpc::StatusCode::INVALID_ARGUMENT, "request: the bytes are not a mapserver.v1.");
   }
+  ExpectStillServing();
+}
+
+// A generic call of `method` sending `messages` as raw bytes: the status it ends with.
+grpc::Status RawStreamCall(const std::shared_ptr<grpc::Channel>& channel, const std::string& method,
+                           const std::vector<std::string>& messages, const std::string& token) {
+  grpc::GenericStub generic(channel);
+  grpc::ClientContext context;
+  Prepare(&context, token);
+  grpc::CompletionQueue cq;
+  void* tag = nullptr;
+  bool ok = false;
+  auto call = generic.PrepareCall(&context, method, &cq);
+  call->StartCall(reinterpret_cast<void*>(1));
+  EXPECT_TRUE(cq.Next(&tag, &ok) && ok);
+  for (const std::string& message : messages) {
+    grpc::Slice slice(message);
+    grpc::ByteBuffer bytes(&slice, 1);
+    call->Write(bytes, reinterpret_cast<void*>(2));
+    if (!cq.Next(&tag, &ok) || !ok) break;
+  }
+  call->WritesDone(reinterpret_cast<void*>(3));
+  cq.Next(&tag, &ok);
+  grpc::ByteBuffer response;
+  while (true) {  // drain the answers, if any
+    call->Read(&response, reinterpret_cast<void*>(4));
+    if (!cq.Next(&tag, &ok) || !ok) break;
+  }
+  grpc::Status status;
+  call->Finish(&status, reinterpret_cast<void*>(5));
+  cq.Next(&tag, &ok);
+  cq.Shutdown();
+  while (cq.Next(&tag, &ok)) {
+  }
+  return status;
+}
+
+TEST_F(SecurityTest, MalformedBytesOnStreamsEndThemWithInvalidArgument) {
+  const std::string garbage = "\x0a\xff\xff\xff\x0f" "abc";
+  for (const char* method : {"/mapserver.v1.MapService/StreamChanges", "/mapserver.v1.MapService/ExportMap",
+                             "/mapserver.v1.LocalizationService/StreamPoses"}) {
+    ExpectStatus(RawStreamCall(channel_, method, {garbage}, kTestAdminToken), grpc::StatusCode::INVALID_ARGUMENT,
+                 "request: the bytes are not a mapserver.v1.");
+  }
+  // Ingest: garbage as the first message, and after a good SessionStart.
+  ExpectStatus(RawStreamCall(channel_, "/mapserver.v1.IngestService/Ingest", {garbage}, robot_token_),
+               grpc::StatusCode::INVALID_ARGUMENT, "the bytes are not a mapserver.v1.IngestRequest");
+  v1::IngestRequest start;
+  start.mutable_session_start()->set_robot_id("car1");
+  start.mutable_session_start()->set_map_id("street");
+  v1::IngestRequest frame;
+  *frame.mutable_frame() = SyntheticFrame(1);
+  ExpectStatus(RawStreamCall(channel_, "/mapserver.v1.IngestService/Ingest",
+                             {start.SerializeAsString(), frame.SerializeAsString(), garbage}, robot_token_),
+               grpc::StatusCode::INVALID_ARGUMENT, "the bytes are not a mapserver.v1.IngestRequest");
+  // The frame before the garbage was stored.
+  auto admin = MapClient::Connect(server_->grpc_target(), WithToken(kTestAdminToken));
+  auto robots = admin->ListRobots("street");
+  ASSERT_TRUE(robots.ok());
+  for (const RobotInfo& info : *robots) {
+    if (info.robot_id == "car1") {
+      EXPECT_EQ(info.last_durable_seq, 1u);
+    }
+  }
+  ExpectStillServing();
+}
+
+TEST_F(SecurityTest, IngestProtocolErrorsEndTheStreamAsTheProtoSays) {
+  v1::IngestRequest start;
+  start.mutable_session_start()->set_robot_id("car1");
+  start.mutable_session_start()->set_map_id("street");
+  v1::IngestRequest frame;
+  *frame.mutable_frame() = SyntheticFrame(1);
+  const std::string method = "/mapserver.v1.IngestService/Ingest";
+  ExpectStatus(RawStreamCall(channel_, method, {frame.SerializeAsString()}, robot_token_),
+               grpc::StatusCode::FAILED_PRECONDITION, "session_start: the first message");
+  ExpectStatus(RawStreamCall(channel_, method, {start.SerializeAsString(), start.SerializeAsString()}, robot_token_),
+               grpc::StatusCode::FAILED_PRECONDITION, "session_start: a stream has one SessionStart");
+  v1::IngestRequest empty;  // neither a frame nor a SessionStart
+  ExpectStatus(RawStreamCall(channel_, method, {start.SerializeAsString(), empty.SerializeAsString()}, robot_token_),
+               grpc::StatusCode::FAILED_PRECONDITION, "frame: expected a ScanFrame");
+
+  // Skipped seqs: up to 3, then 13, then 8 (never stored, below the last durable one): refused,
+  // naming seq, and never acked durable.
+  std::vector<v1::ScanFrame> frames = {SyntheticFrame(1), SyntheticFrame(2), SyntheticFrame(3), SyntheticFrame(13),
+                                       SyntheticFrame(8), SyntheticFrame(3)};
+  IngestOutcome out = RunIngest(channel_, robot_token_, "street", "car1", frames);
+  EXPECT_TRUE(out.status.ok()) << out.status.error_message();
+  ASSERT_EQ(out.acks.size(), frames.size());
+  for (size_t i = 0; i < 4; ++i) EXPECT_TRUE(out.acks[i].durable()) << i;
+  EXPECT_EQ(out.acks[4].seq(), 8u);
+  EXPECT_FALSE(out.acks[4].durable());
+  EXPECT_FALSE(out.acks[4].duplicate());
+  EXPECT_EQ(out.acks[4].rejection().rfind("seq:", 0), 0u) << out.acks[4].rejection();
+  EXPECT_TRUE(out.acks[5].durable());  // 3 was stored: a true duplicate
+  EXPECT_TRUE(out.acks[5].duplicate());
   ExpectStillServing();
 }
 

@@ -223,12 +223,12 @@ TEST_F(RunningServerTest, BadRequestsGetStatusesNamingTheField) {
     SetDeadline(&context);
     auto stream = stub->Ingest(&context);
     v1::IngestRequest request;
-    request.mutable_frame()->set_seq(1);  // no SessionStart first
+    request.mutable_frame()->set_seq(1);  // no SessionStart first: FAILED_PRECONDITION, as ingest.proto says
     stream->Write(request);
     stream->WritesDone();
     v1::IngestResponse response;
     EXPECT_FALSE(stream->Read(&response));
-    expect(stream->Finish(), grpc::StatusCode::INVALID_ARGUMENT, "session_start");
+    expect(stream->Finish(), grpc::StatusCode::FAILED_PRECONDITION, "session_start");
   }
   {
     auto stub = v1::MapService::NewStub(channel_);

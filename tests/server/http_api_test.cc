@@ -375,20 +375,24 @@ TEST_F(HttpApiTest, OpenApiDocumentIsValidJsonListingEveryPath) {
   std::set<std::string> paths;
   for (const auto& [path, item] : document["paths"].items()) {
     paths.insert(path);
-    ASSERT_TRUE(item.contains("get")) << path;
-    EXPECT_TRUE(item["get"].contains("responses")) << path;
-    // Every path template parameter is declared.
-    for (const char* name : {"map_id", "robot_id"}) {
-      if (path.find(std::string("{") + name + "}") == std::string::npos) continue;
-      bool declared = false;
-      for (const json& p : item["get"]["parameters"]) declared |= p["name"] == name && p["in"] == "path";
-      EXPECT_TRUE(declared) << path << " " << name;
+    ASSERT_FALSE(item.empty()) << path;
+    for (const auto& [method, operation] : item.items()) {
+      EXPECT_TRUE(method == "get" || method == "post" || method == "delete") << path << " " << method;
+      EXPECT_TRUE(operation.contains("responses")) << path << " " << method;
+      // Every path template parameter is declared.
+      for (const char* name : {"map_id", "robot_id"}) {
+        if (path.find(std::string("{") + name + "}") == std::string::npos) continue;
+        bool declared = false;
+        for (const json& p : operation["parameters"]) declared |= p["name"] == name && p["in"] == "path";
+        EXPECT_TRUE(declared) << path << " " << method << " " << name;
+      }
     }
   }
   const std::set<std::string> expected = {
       "/api/v1/maps", "/api/v1/maps/{map_id}", "/api/v1/maps/{map_id}/region",
       "/api/v1/maps/{map_id}/costmap", "/api/v1/maps/{map_id}/changes",
-      "/api/v1/maps/{map_id}/robots", "/api/v1/maps/{map_id}/poses", "/api/v1/maps/{map_id}/route",
+      "/api/v1/maps/{map_id}/robots", "/api/v1/maps/{map_id}/robots/{robot_id}/token",
+      "/api/v1/maps/{map_id}/robots/{robot_id}", "/api/v1/maps/{map_id}/poses", "/api/v1/maps/{map_id}/route",
       "/api/v1/maps/{map_id}/roads.geojson", "/api/v1/robots/{robot_id}/pose",
       "/api/v1/robots/{robot_id}/trajectory", "/api/v1/openapi.json", "/metrics", "/healthz", "/readyz"};
   EXPECT_EQ(paths, expected);
@@ -400,7 +404,12 @@ TEST_F(HttpApiTest, OpenApiDocumentIsValidJsonListingEveryPath) {
     region_params.insert(p["name"]);
   }
   EXPECT_EQ(region_params, (std::set<std::string>{"map_id", "box", "lod", "min_reflectance", "types",
-                                                  "max_cells", "format"}));
+                                                  "max_cells", "format", "page_token"}));
+  std::set<std::string> costmap_params;
+  for (const json& p : document["paths"]["/api/v1/maps/{map_id}/costmap"]["get"]["parameters"]) {
+    costmap_params.insert(p["name"]);
+  }
+  EXPECT_EQ(costmap_params, (std::set<std::string>{"map_id", "box", "z", "resolution", "page_token"}));
   // The MapInfo schema names exactly the fields a map's JSON has.
   std::set<std::string> schema_fields, map_fields;
   for (const auto& [key, value] : document["components"]["schemas"]["MapInfo"]["properties"].items()) {

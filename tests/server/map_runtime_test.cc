@@ -6,6 +6,8 @@
 
 #include <gtest/gtest.h>
 
+#include <fstream>
+
 #include <string>
 #include <vector>
 
@@ -177,7 +179,8 @@ TEST(MapRuntimeTest, RobotsPersistAndDeletingAMapDropsItsBlocksLogAndRobots) {
     ASSERT_TRUE(runtime->CreateMap(SimpleMap("b")).ok());
     auto robot = runtime->RegisterRobot("r1", "a", RegisteredRobotRole::kMapper);
     ASSERT_TRUE(robot.ok()) << robot.status().ToString();
-    EXPECT_EQ(robot->token.size(), 32u);
+    EXPECT_EQ(robot->token.size(), 4u + 64u);  // "ms1_" + 256 random bits in hex
+    EXPECT_EQ(robot->token.rfind("ms1_", 0), 0u);
     token = robot->token;
     ASSERT_TRUE(runtime->RegisterRobot("viewer", "b", RegisteredRobotRole::kViewer).ok());
     IntegrateReported(*runtime, "a", WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kStatic).Input());
@@ -189,7 +192,10 @@ TEST(MapRuntimeTest, RobotsPersistAndDeletingAMapDropsItsBlocksLogAndRobots) {
   ASSERT_TRUE(robots.ok());
   ASSERT_EQ(robots->size(), 2u);
   EXPECT_EQ((*robots)[0].registration.robot_id, "r1");
-  EXPECT_EQ((*robots)[0].registration.token, token);
+  // The token still identifies the robot after a restart, though the file holds only its hash.
+  ASSERT_TRUE(runtime->FindRobotByToken(token).has_value());
+  EXPECT_EQ(runtime->FindRobotByToken(token)->robot_id, "r1");
+  EXPECT_FALSE(runtime->FindRobotByToken(token + "x").has_value());
   EXPECT_EQ((*robots)[0].last_durable_seq, 1u);
   EXPECT_EQ((*robots)[1].registration.role, RegisteredRobotRole::kViewer);
 
@@ -266,6 +272,57 @@ TEST(MapRuntimeTest, CreateMapValidatesEveryField) {
 
 // A map created without an origin has no projection until it adopts one (the first GNSS fix),
 // which is stored: a restart keeps it, and a second fix does not move it.
+// Tokens at rest: robots.json holds salted hashes, never a token; a file of the older format
+// (raw tokens) is migrated at start and its robots keep their tokens; a rotated token replaces
+// the old one, a revoked robot's token stops working; both end the robot's open sessions.
+TEST(MapRuntimeTest, RobotTokensAreStoredAsSaltedHashesAndCanBeRotatedAndRevoked) {
+  testdata::TempDir dir;
+  std::string token;
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    ASSERT_TRUE(runtime->CreateMap(SimpleMap("a")).ok());
+    auto robot = runtime->RegisterRobot("r1", "a", RegisteredRobotRole::kMapper);
+    ASSERT_TRUE(robot.ok());
+    token = robot->token;
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  const std::string robots_file = dir.File("robots.json");
+  auto text = testdata::ReadFile(robots_file);
+  ASSERT_TRUE(text.ok()) << text.status().ToString();
+  EXPECT_EQ(text->find(token), std::string::npos) << *text;
+  EXPECT_EQ(text->find(token.substr(4, 16)), std::string::npos);
+  EXPECT_NE(text->find("token_sha256"), std::string::npos);
+
+  // The older format: the raw token in the file.
+  {
+    std::ofstream old(robots_file);
+    old << R"({"robots": [{"robot_id": "legacy", "map_id": "a", "role": "mapper",)"
+           R"( "token": "0123456789abcdef0123456789abcdef", "registered_timestamp_s": 1.0}]})";
+  }
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  ASSERT_TRUE(runtime->FindRobotByToken("0123456789abcdef0123456789abcdef").has_value());
+  text = testdata::ReadFile(robots_file);
+  ASSERT_TRUE(text.ok());
+  EXPECT_EQ(text->find("0123456789abcdef0123456789abcdef"), std::string::npos) << *text;
+
+  int ended = 0;
+  const uint64_t ender = runtime->AddSessionEnder("a", "legacy", [&] { ++ended; });
+  auto rotated = runtime->RotateRobotToken("a", "legacy");
+  ASSERT_TRUE(rotated.ok()) << rotated.status().ToString();
+  EXPECT_EQ(ended, 1);
+  EXPECT_FALSE(runtime->FindRobotByToken("0123456789abcdef0123456789abcdef").has_value());
+  ASSERT_TRUE(runtime->FindRobotByToken(rotated->token).has_value());
+  ASSERT_TRUE(runtime->RevokeRobot("a", "legacy").ok());
+  EXPECT_EQ(ended, 2);
+  EXPECT_FALSE(runtime->FindRobotByToken(rotated->token).has_value());
+  EXPECT_EQ(runtime->RevokeRobot("a", "legacy").code(), StatusCode::kNotFound);
+  EXPECT_EQ(runtime->RotateRobotToken("a", "nobody").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(runtime->RotateRobotToken("nomap", "legacy").status().code(), StatusCode::kNotFound);
+  runtime->RemoveSessionEnder(ender);
+}
+
 TEST(MapRuntimeTest, AMapWithoutAnOriginAdoptsTheFirstFixAndKeepsItAcrossARestart) {
   testdata::TempDir dir;
   {

@@ -274,7 +274,7 @@ TEST_F(MapServicesTest, RobotsAreRegisteredAndListedWithPreciseErrors) {
   ASSERT_TRUE(register_robot("planner", "b", v1::ROBOT_ROLE_VIEWER).ok());
   // Registering again replaces role and token.
   ASSERT_TRUE(register_robot("car-1", "a", v1::ROBOT_ROLE_LOCALIZE_ONLY, &second_token).ok());
-  EXPECT_EQ(first_token.size(), 32u);
+  EXPECT_EQ(first_token.size(), 4u + 64u);  // "ms1_" + 256 random bits in hex
   EXPECT_NE(first_token, second_token);
 
   ExpectError(register_robot("", "a", v1::ROBOT_ROLE_MAPPER), grpc::StatusCode::INVALID_ARGUMENT,
