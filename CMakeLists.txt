@@ -12,8 +12,16 @@ list(APPEND CMAKE_MODULE_PATH ${CMAKE_SOURCE_DIR}/cmake /usr/share/cmake/geograp
 option(MAPSERVER_BUILD_TESTS "Build the unit and integration tests" ON)
 option(MAPSERVER_BUILD_SERVER "Build the API, server and client (off: core, readers and their tests only)" ON)
 option(MAPSERVER_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(MAPSERVER_FUZZ "Build only the libFuzzer targets of tests/fuzz and the libraries they link (clang; preset fuzz)" OFF)
 
 include(MapserverTargets)
+
+# The fuzz tree (build-fuzz, docs/fuzzing.md) is a tree of its own: it sets up its dependencies,
+# sanitizers and subfolders itself and builds nothing else.
+if(MAPSERVER_FUZZ)
+  include(${CMAKE_SOURCE_DIR}/tests/fuzz/fuzz_tree.cmake)
+  return()
+endif()
 
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)

@@ -180,7 +180,7 @@ std::vector<int> LabelPointsWithBoxes(const Scan& scan, const std::vector<KittiO
   if (testers.empty()) return index;
   for (size_t i = 0; i < scan.size(); ++i) {
     const PointXYZI& p = scan.points_sensor[i];
-    const Eigen::Vector3d point(p.x, p.y, p.z);
+    const Eigen::Vector3d point(static_cast<double>(p.x), static_cast<double>(p.y), static_cast<double>(p.z));
     for (const auto& [b, tester] : testers) {
       if (tester.Contains(point)) {
         index[i] = b;
@@ -299,7 +299,8 @@ FrameDynamicLabels LabelTrackingFrame(const Scan& scan,
   for (size_t i = 0; i < scan.size(); ++i) {
     if (out.box_index[i] >= 0) out.type[i] = box_type[static_cast<size_t>(out.box_index[i])];
     const PointXYZI& p = scan.points_sensor[i];
-    const Eigen::Vector3d p_rect = T_rect_velo * Eigen::Vector3d(p.x, p.y, p.z);
+    const Eigen::Vector3d p_rect =
+        T_rect_velo * Eigen::Vector3d(static_cast<double>(p.x), static_cast<double>(p.y), static_cast<double>(p.z));
     if (!(p_rect.z() > 0.0)) continue;
     const Eigen::Vector3d uvw = calib.P[2] * p_rect.homogeneous();
     if (!(uvw.z() > 0.0)) continue;

@@ -195,7 +195,7 @@ StatusOr<std::vector<LabelledScan>> LoadKittiObject(const std::string& root, dou
     out.labelled.reserve(scan->size());
     for (size_t i = 0; i < scan->size(); ++i) {
       const PointXYZI& p = scan->points_sensor[i];
-      const Eigen::Vector3d v(p.x, p.y, p.z);
+      const Eigen::Vector3d v(static_cast<double>(p.x), static_cast<double>(p.y), static_cast<double>(p.z));
       const int b = box_of_point[i];
       const bool dynamic = b >= 0 && IsMovableKittiType((*boxes)[static_cast<size_t>(b)].type);
       out.truth.push_back(dynamic ? DynamicType::kMovable : DynamicType::kStatic);

@@ -318,7 +318,13 @@ StatusOr<PcdHeader> ParsePcdHeader(std::string_view data, const std::string& nam
     if (counts.empty()) counts.assign(field_names.size(), 1);
     if (counts.size() != field_names.size()) return fail("COUNT and FIELDS differ in length");
     if (!have_width) return fail("no WIDTH");
-    const uint64_t wh = h.width * h.height;  // both below 2^36: no overflow
+    // Each is at most 2^36, their product is not: WIDTH 2^36 x HEIGHT 2^28 wrapped to 0 points
+    // (seen while writing tests/fuzz/pcd_fuzzer; the sanitizers do not flag unsigned wrap-around).
+    if (h.height != 0 && h.width > kMaxPoints / h.height) {
+      return fail("WIDTH x HEIGHT = " + std::to_string(h.width) + " x " + std::to_string(h.height) +
+                  " exceeds " + std::to_string(kMaxPoints) + " points");
+    }
+    const uint64_t wh = h.width * h.height;  // checked above: at most 2^36
     if (!have_points) h.points = wh;
     if (wh != h.points) {
       return fail("WIDTH x HEIGHT = " + std::to_string(wh) + " differs from POINTS = " +

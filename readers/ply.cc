@@ -1,6 +1,7 @@
 #include "readers/ply.h"
 
 #include <algorithm>
+#include <cmath>
 #include <optional>
 #include <type_traits>
 #include <variant>
@@ -70,6 +71,8 @@ struct PlyElement {
   std::string name;
   uint64_t count = 0;
   std::vector<PlyProperty> properties;
+  size_t line = 0;      // of the `element` line
+  uint64_t offset = 0;  // of its keyword
 };
 
 struct PlyHeader {
@@ -121,7 +124,7 @@ StatusOr<PlyHeader> ParseHeader(std::string_view data, const std::string& name) 
       if (t.size() != 3) return bad(line.number, t[0].offset, "element needs a name and a count");
       const std::optional<uint64_t> count = ParseUint64(t[2].text);
       if (!count || *count > kMaxElementCount) return bad(line.number, t[2].offset, "bad element count");
-      h.elements.push_back({std::string(t[1].text), *count, {}});
+      h.elements.push_back({std::string(t[1].text), *count, {}, line.number, t[0].offset});
     } else if (key == "property") {
       if (h.elements.empty()) return bad(line.number, t[0].offset, "property before any element");
       PlyProperty prop;
@@ -145,6 +148,14 @@ StatusOr<PlyHeader> ParseHeader(std::string_view data, const std::string& name) 
       h.elements.back().properties.push_back(prop);
     } else if (key == "end_header") {
       if (!have_format) return bad(line.number, t[0].offset, "no format line");
+      // Elements without properties take no bytes, so no file length bounds their count; the
+      // body parsers would spin through up to 2^36 of them (found by tests/fuzz/ply_fuzzer).
+      for (const PlyElement& e : h.elements) {
+        if (e.count > 0 && e.properties.empty()) {
+          return bad(e.line, e.offset, "element '" + e.name.substr(0, 40) + "' declares " +
+                                           std::to_string(e.count) + " elements but no properties");
+        }
+      }
       h.body_offset = pos;
       h.body_line = line.number;
       return h;
@@ -289,7 +300,9 @@ Status ParseAsciiBody(std::string_view data, const PlyHeader& h, const std::stri
           if (is_vertex) out->columns[column++].push_back(*v);
           continue;
         }
-        if (*v < 0 || *v != static_cast<double>(static_cast<int64_t>(*v)) || *v > static_cast<double>(body_bytes)) {
+        // Range first: casting a count beyond int64_t (1.1e114 in the input tests/fuzz/ply_fuzzer
+        // found) or NaN is undefined; within [0, body_bytes] the cast is exact.
+        if (!(*v >= 0.0 && *v <= static_cast<double>(body_bytes)) || *v != std::floor(*v)) {
           return ErrorAtLine(StatusCode::kInvalidArgument, name, cursor.last_line(), cursor.last_offset(),
                              "bad count of list '" + p.name + "'");
         }

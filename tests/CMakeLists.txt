@@ -24,5 +24,9 @@ if(MAPSERVER_BUILD_SERVER)
   add_subdirectory(client)
 endif()
 
+# libFuzzer targets: the ctest tests (label `fuzz`) build the clang fuzz tree (build-fuzz) and
+# run each target briefly; the targets themselves are built only there (docs/fuzzing.md).
+add_subdirectory(fuzz)
+
 # The web viewer in headless Chromium against the real server.
 add_subdirectory(web)

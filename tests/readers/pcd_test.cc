@@ -229,6 +229,23 @@ TEST(PcdTest, MalformedHeadersAreInvalidArgumentWithLine) {
   EXPECT_TRUE(IsErrorNaming(ParsePcd(huge, "huge.pcd").status(), StatusCode::kDataLoss, "huge.pcd", "offset"));
 }
 
+// Seen while writing tests/fuzz/pcd_fuzzer (docs/fuzzing.md), not by the fuzzer: WIDTH and
+// HEIGHT are each capped at 2^36, but their product wrapped around 2^64, so WIDTH 2^36 with
+// HEIGHT 2^28 and POINTS 0 was accepted as an empty cloud. (Unsigned wrap-around is defined, so
+// no sanitizer reports it.)
+TEST(PcdTest, WidthTimesHeightBeyondTheCapIsInvalidNamingBoth) {
+  const std::string pcd = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 68719476736\n"
+                          "HEIGHT 268435456\nPOINTS 0\nDATA ascii\n";
+  const Status status = ParsePcd(pcd, "wrap.pcd").status();
+  EXPECT_TRUE(IsErrorNaming(status, StatusCode::kInvalidArgument, "wrap.pcd", "line 8"));
+  EXPECT_NE(status.message().find("WIDTH x HEIGHT = 68719476736 x 268435456 exceeds"), std::string::npos)
+      << status.message();
+  // At the cap itself the header is fine (and the missing body is what fails).
+  const std::string at_cap = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 68719476736\n"
+                             "HEIGHT 1\nDATA binary\n";
+  EXPECT_TRUE(IsErrorNaming(ParsePcd(at_cap, "cap.pcd").status(), StatusCode::kDataLoss, "cap.pcd", "offset"));
+}
+
 TEST(LzfTest, HandMadeStreamWithOverlappingBackReference) {
   // Literal "ab", then a back reference of length 6 at distance 2: "abababab".
   const std::string stream("\x01" "ab" "\x80\x01", 5);

@@ -180,5 +180,48 @@ TEST(PlyTest, WriteReadRoundTripOfNamedColumns) {
   EXPECT_EQ(WritePlyBinary(tmp.File("bad.ply"), columns).code(), StatusCode::kInvalidArgument);
 }
 
+// Found by tests/fuzz/ply_fuzzer (docs/fuzzing.md): an element with a count but no properties
+// takes no bytes, so no file length bounded its count and the body parsers looped through up to
+// 2^36 empty elements (the fuzzer's input, 40029299999 of them, ran into its 10 s timeout).
+TEST(PlyTest, FuzzElementWithACountButNoPropertiesIsInvalidNamingIt) {
+  for (const std::string format : {"ascii", "binary_little_endian"}) {
+    for (const std::string count : {"3", "040029299999"}) {
+      SCOPED_TRACE(format + ", " + count);
+      const std::string ply = "ply\nformat " + format + " 1.0\nelement vertex " + count +
+                              "\nelement other 1\nproperty float x\nend_header\n";
+      const Status status = ParsePlyVertices(ply, "empty.ply").status();
+      EXPECT_TRUE(IsErrorNaming(status, StatusCode::kInvalidArgument, "empty.ply", "line 3"));
+      EXPECT_NE(status.message().find("element 'vertex' declares " + std::to_string(std::stoull(count)) +
+                                      " elements but no properties"),
+                std::string::npos)
+          << status.message();
+    }
+  }
+  // Declared but absent elements without properties stay valid (some writers emit `element face 0`).
+  const std::string no_faces = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+                               "property float z\nelement face 0\nend_header\n1 2 3\n";
+  StatusOr<Scan> scan = ParsePly(no_faces, "faces.ply");
+  ASSERT_TRUE(scan.ok()) << scan.status().ToString();
+  EXPECT_EQ(scan->points_sensor[0].z, 3.f);
+}
+
+// Found by tests/fuzz/ply_fuzzer (docs/fuzzing.md): an ascii list count was cast to int64_t
+// before its range was checked, undefined for 1.1e114 (the fuzzer's value) or NaN. GCC builds
+// happened to reject these anyway, so this test pins the error; run_fuzz.sh replays the same
+// input under UBSan, where the old order aborted.
+TEST(PlyTest, FuzzAsciiListCountOutOfRangeIsInvalidNamingTheList) {
+  for (const std::string count : {"1.1e114", "nan", "-1", "2.5", "1e4"}) {
+    SCOPED_TRACE(count);
+    const std::string ply = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+                            "property float z\nproperty list uchar int ids\nend_header\n1 2 3 " + count + " 7\n";
+    const Status status = ParsePlyVertices(ply, "list.ply").status();
+    EXPECT_TRUE(IsErrorNaming(status, StatusCode::kInvalidArgument, "list.ply", "line 9"));
+    EXPECT_NE(status.message().find("bad count of list 'ids'"), std::string::npos) << status.message();
+  }
+  const std::string one = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+                          "property float z\nproperty list uchar int ids\nend_header\n1 2 3 1 7\n";
+  EXPECT_TRUE(ParsePly(one, "list.ply").ok());
+}
+
 }  // namespace
 }  // namespace mapserver::readers

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <bit>
+#include <limits>
 #include <random>
 
 #include "tests/storage/storage_test_util.h"
@@ -225,6 +227,88 @@ TEST_F(BlockCodecTest, WindowLongerThanTheConfigIsRejected) {
     }
   });
   EXPECT_GT(rejected, 0u);
+}
+
+// Byte offsets in a format v1 block (block_codec.h) of the first rich cell's totals and of the
+// first compact cell's length_m; 0 when the block has no such cell.
+struct CellOffsets {
+  size_t rich_totals = 0;
+  size_t compact_length = 0;
+};
+CellOffsets FindCellOffsets(const std::string& bytes) {
+  constexpr size_t kCountAt = 1 + 12 + 8 + 4 + 64;
+  uint32_t count = 0;
+  for (size_t i = 0; i < 4; ++i) count |= uint32_t{static_cast<uint8_t>(bytes[kCountAt + i])} << (8 * i);
+  CellOffsets found;
+  size_t pos = kCountAt + 4;
+  for (uint32_t c = 0; c < count && pos < bytes.size(); ++c) {
+    if (bytes[pos] == 0) {  // compact: tag, f32 length_m, u16 misses, u16 scans
+      if (found.compact_length == 0) found.compact_length = pos + 1;
+      pos += 1 + 8;
+      continue;
+    }
+    // rich: tag, u32 older.count, f64 sum_z[4], f64 sum_entropy, f32 totals[4], u32, u8 n, ...
+    if (found.rich_totals == 0) found.rich_totals = pos + 1 + 4 + 32 + 8;
+    const auto n = static_cast<uint8_t>(bytes[pos + 1 + 4 + 32 + 8 + 16 + 4]);
+    pos += 1 + 4 + 32 + 8 + 16 + 4 + 1 + size_t{n} * 40;
+  }
+  return found;
+}
+
+void PutFloat(std::string& bytes, size_t at, float v) {
+  const auto u = std::bit_cast<uint32_t>(v);
+  for (size_t i = 0; i < 4; ++i) bytes[at + i] = static_cast<char>((u >> (8 * i)) & 0xFFu);
+}
+
+// Found by tests/fuzz/block_codec_fuzzer (docs/fuzzing.md): a rich cell whose stored miss total
+// was negative (-3.56262e+24 in the fuzzer's block, with a valid checksum) decoded fine; the
+// next scan whose rays only crossed the cell compacted it and cast the total to uint16_t
+// (undefined behaviour; an infinite total would never have stopped halving). Now every amount
+// that is never negative or non-finite when encoded makes the block DATA_LOSS at its byte.
+TEST_F(BlockCodecTest, FuzzNegativeOrNonFiniteCellValuesAreDataLossAtTheirByte) {
+  std::string rich_block, compact_block;
+  CellOffsets rich, compact;
+  map_->ForEachBlock([&](const Block& b) {
+    const std::string bytes = EncodeBlock(b);
+    const CellOffsets o = FindCellOffsets(bytes);
+    if (rich_block.empty() && o.rich_totals != 0) rich_block = bytes, rich = o;
+    if (compact_block.empty() && o.compact_length != 0) compact_block = bytes, compact = o;
+  });
+  ASSERT_FALSE(rich_block.empty() || compact_block.empty());
+  // The offsets are right: the untouched blocks decode, and a total is found where expected.
+  ASSERT_TRUE(DecodeBlock(rich_block, map_->config()).ok());
+  ASSERT_TRUE(DecodeBlock(compact_block, map_->config()).ok());
+
+  const float kBad[] = {-3.56262e24f, -1.f, std::numeric_limits<float>::infinity(),
+                        std::numeric_limits<float>::quiet_NaN()};
+  for (const float bad : kBad) {
+    SCOPED_TRACE(bad);
+    std::string bytes = rich_block;
+    const size_t misses_at = rich.rich_totals + 4;  // totals: hits, misses, static_weight, length_m
+    PutFloat(bytes, misses_at, bad);
+    ResealChecksum(bytes);
+    StatusOr<std::unique_ptr<Block>> r = DecodeBlock(bytes, map_->config());
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
+    EXPECT_NE(r.status().message().find("rich totals is "), std::string::npos) << r.status().message();
+    EXPECT_NE(r.status().message().find("at byte " + std::to_string(misses_at)), std::string::npos)
+        << r.status().message();
+    // Recovery gets the same error instead of a block that breaks the next scan.
+    auto map = MultiClassMap::Create(map_->config());
+    ASSERT_TRUE(map.ok());
+    StatusOr<BlockHeader> header = DecodeBlockHeader(bytes);
+    ASSERT_TRUE(header.ok());
+    EXPECT_EQ((*map)->RestoreBlock(header->coord, bytes).code(), StatusCode::kDataLoss);
+
+    bytes = compact_block;
+    PutFloat(bytes, compact.compact_length, bad);
+    ResealChecksum(bytes);
+    r = DecodeBlock(bytes, map_->config());
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.status().message().find("compact length_m is "), std::string::npos) << r.status().message();
+    EXPECT_NE(r.status().message().find("at byte " + std::to_string(compact.compact_length)), std::string::npos)
+        << r.status().message();
+  }
 }
 
 }  // namespace

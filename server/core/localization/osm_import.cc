@@ -4,6 +4,8 @@
 #include <cstring>
 #include <exception>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <osmium/handler.hpp>
 #include <osmium/handler/node_locations_for_ways.hpp>
 #include <osmium/index/map/flex_mem.hpp>
@@ -179,10 +181,24 @@ StatusOr<RoadNetwork> LoadOsmRoadNetwork(const std::string& path, const GeoProje
   if (!std::filesystem::is_regular_file(path, ec)) return NotFoundError(path + ": no such OSM file");
   RoadNetwork net;
   WayCollector collector(projection, options, &net.stats);
+  // Holds an uncompressed PBF while libosmium reads it (see below).
+  std::string pbf_bytes;
   try {
     osmium::io::File file(path);
     if (file.format() == osmium::io::file_format::unknown) {
       return InvalidArgumentError(path + ": unknown OSM file format (expected .osm, .osm.pbf, .osm.bz2, …)");
+    }
+    // libosmium 2.19 hands the descriptor of an uncompressed PBF to its parser thread, which
+    // closes it only after a clean parse: every broken PBF leaked one descriptor (found by
+    // tests/fuzz/osm_import_fuzzer, which ran out of them). From memory there is none to leak.
+    if (file.format() == osmium::io::file_format::pbf &&
+        file.compression() == osmium::io::file_compression::none) {
+      std::ifstream in(path, std::ios::binary);
+      pbf_bytes.resize(static_cast<size_t>(std::filesystem::file_size(path, ec)));
+      if (ec || !in.read(pbf_bytes.data(), static_cast<std::streamsize>(pbf_bytes.size()))) {
+        return DataLossError(path + ": cannot read OSM data: read error");
+      }
+      file = osmium::io::File(pbf_bytes.data(), pbf_bytes.size(), "pbf");
     }
     using Index = osmium::index::map::FlexMem<osmium::unsigned_object_id_type, osmium::Location>;
     Index index;

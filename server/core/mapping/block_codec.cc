@@ -2,6 +2,8 @@
 
 #include <array>
 #include <bit>
+#include <cmath>
+#include <cstdio>
 #include <vector>
 
 namespace mapserver::mapping {
@@ -165,19 +167,52 @@ void EncodeRich(Writer& w, const RichCell& r) {
   }
 }
 
+// The floats and doubles of a cell are counts, weights, lengths and probabilities, which the
+// encoder only ever writes finite and >= 0, and entropies, finite (a histogram bin rounded just
+// above 1 gives a slightly negative one). Anything else is corruption that the cell updates must
+// never see: a negative miss count reached a cast to uint16_t when the cell was compacted, and an
+// infinite one would never stop halving (found by tests/fuzz/block_codec_fuzzer).
+bool CheckValue(Reader& r, double v, bool non_negative, const char* what, size_t at) {
+  if (std::isfinite(v) && (!non_negative || v >= 0.0)) return true;
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", v);
+  return r.Corrupt(std::string(what) + " is " + text + ", expected a finite value" +
+                       (non_negative ? " >= 0" : ""),
+                   at);
+}
+bool CheckAmount(Reader& r, double v, const char* what, size_t at) { return CheckValue(r, v, true, what, at); }
+bool CheckEntropy(Reader& r, double v, const char* what, size_t at) { return CheckValue(r, v, false, what, at); }
+
+// CheckAmount for `n` consecutive floats starting at byte `at`.
+bool CheckAmounts(Reader& r, const float* v, size_t n, const char* what, size_t at) {
+  for (size_t i = 0; i < n; ++i) {
+    if (!CheckAmount(r, static_cast<double>(v[i]), what, at + 4 * i)) return false;
+  }
+  return true;
+}
+
 bool DecodeRich(Reader& r, const MapConfig& config, RichCell& out) {
   OlderSummary older;
   CellTotals t;
   uint32_t last_break = 0;
   uint8_t n = 0;
   bool ok = r.Unsigned(older.count, "rich older.count");
+  const size_t older_at = r.pos();
   for (double& s : older.sum_z) ok = ok && r.F64(s, "rich older.sum_z");
-  ok = ok && r.F64(older.sum_entropy, "rich older.sum_entropy") && r.F32(t.hits, "rich totals") &&
-       r.F32(t.misses, "rich totals") && r.F32(t.static_weight, "rich totals") &&
-       r.F32(t.length_m, "rich totals") && r.Unsigned(last_break, "rich last_break_scan");
+  ok = ok && r.F64(older.sum_entropy, "rich older.sum_entropy");
+  const size_t totals_at = r.pos();
+  ok = ok && r.F32(t.hits, "rich totals") && r.F32(t.misses, "rich totals") &&
+       r.F32(t.static_weight, "rich totals") && r.F32(t.length_m, "rich totals") &&
+       r.Unsigned(last_break, "rich last_break_scan");
   const size_t n_at = r.pos();
   ok = ok && r.Unsigned(n, "rich window size");
   if (!ok) return false;
+  for (size_t i = 0; i < older.sum_z.size(); ++i) {
+    if (!CheckAmount(r, older.sum_z[i], "rich older.sum_z", older_at + 8 * i)) return false;
+  }
+  if (!CheckEntropy(r, older.sum_entropy, "rich older.sum_entropy", older_at + 32)) return false;
+  const float totals[] = {t.hits, t.misses, t.static_weight, t.length_m};
+  if (!CheckAmounts(r, totals, 4, "rich totals", totals_at)) return false;
   if (n == 0) return r.Corrupt("rich cell with an empty window", n_at);
   if (n > config.break_window) {
     return r.Corrupt("rich window of " + std::to_string(n) + " exceeds break_window " +
@@ -186,16 +221,29 @@ bool DecodeRich(Reader& r, const MapConfig& config, RichCell& out) {
   }
   std::vector<MergedMeasurement> window(n);
   std::vector<ScanSide> side(n);
+  const size_t window_at = r.pos();
   for (MergedMeasurement& m : window) {
     for (float& z : m.z) ok = ok && r.F32(z, "rich window histogram");
     ok = ok && r.F32(m.entropy, "rich window entropy");
   }
+  const size_t side_at = r.pos();
   for (ScanSide& s : side) {
     ok = ok && r.F32(s.hits, "rich side") && r.F32(s.misses, "rich side") &&
          r.F32(s.static_weight, "rich side") && r.F32(s.length_m, "rich side") &&
          r.Unsigned(s.scan, "rich side scan");
   }
   if (!ok) return false;
+  constexpr size_t kEntryBytes = 5 * 4;  // four floats and a fifth value, window and side alike
+  for (size_t k = 0; k < n; ++k) {
+    const MergedMeasurement& m = window[k];
+    const ScanSide& s = side[k];
+    const float values[] = {s.hits, s.misses, s.static_weight, s.length_m};
+    if (!CheckAmounts(r, m.z.data(), m.z.size(), "rich window histogram", window_at + k * kEntryBytes) ||
+        !CheckEntropy(r, static_cast<double>(m.entropy), "rich window entropy", window_at + k * kEntryBytes + 16) ||
+        !CheckAmounts(r, values, 4, "rich side", side_at + k * kEntryBytes)) {
+      return false;
+    }
+  }
   out = RichCell::Restore(older, t, last_break, window, side);
   return true;
 }
@@ -301,6 +349,7 @@ StatusOr<std::unique_ptr<Block>> DecodeBlock(std::string_view bytes, const MapCo
         r.Corrupt("compact cell with the rich marker as its scan count", tag_at + 7);
         return r.status();
       }
+      if (!CheckAmount(r, static_cast<double>(c.length_m), "compact length_m", tag_at + 1)) return r.status();
       BlockCodecAccess::AppendCompact(*block, c);
     } else if (tag == kTagRich) {
       RichCell rich;

@@ -38,7 +38,8 @@ std::string EncodeBlock(const Block& block);
 // Rebuilds a block from EncodeBlock's bytes. Estimates of the result equal those of the encoded
 // block under the same `config`. Errors: DATA_LOSS for truncated or corrupted bytes (bad
 // checksum, unknown format or cell tag, inconsistent counts, a rich window longer than
-// `config.break_window`), naming the byte offset.
+// `config.break_window`, a non-finite value, or a negative count, weight, length or
+// probability), naming the byte offset.
 StatusOr<std::unique_ptr<Block>> DecodeBlock(std::string_view bytes, const MapConfig& config);
 
 // The header fields only (format, coordinates, version, last scan), checked against the

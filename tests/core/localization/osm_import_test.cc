@@ -7,6 +7,7 @@
 #include <zlib.h>
 
 #include <algorithm>
+#include <filesystem>
 #include <map>
 #include <numeric>
 #include <set>
@@ -140,6 +141,49 @@ TEST(OsmImportTest, ReportsMissingAndBrokenFiles) {
   EXPECT_EQ(LoadOsmRoadNetwork(dir.File("broken.osm"), proj).status().code(), StatusCode::kDataLoss);
   ASSERT_TRUE(testdata::WriteFile(dir.File("bad.osm.pbf"), "not a pbf file at all").ok());
   EXPECT_EQ(LoadOsmRoadNetwork(dir.File("bad.osm.pbf"), proj).status().code(), StatusCode::kDataLoss);
+}
+
+// Found by tests/fuzz/osm_import_fuzzer (docs/fuzzing.md), in libosmium 2.19 rather than in our
+// code: a PBF whose first BlobHeader has a datasize but no type makes libosmium call
+// strncmp(expected, NULL, 0), formally undefined (UBSan's nonnull-attribute) though nothing is
+// read. We cannot change libosmium, so the fuzz tree ignore-lists that one check in that one
+// header (tests/fuzz/sanitizer_ignorelist.txt); what the import must still do is refuse the
+// file with DATA_LOSS naming it. The bytes: the big-endian length 2 of the BlobHeader
+// {datasize = 5}, then 5 bytes that are no Blob.
+TEST(OsmImportTest, FuzzPbfBlobHeaderWithoutATypeIsDataLoss) {
+  const GeoProjection proj = Projection(49.0, 8.4);
+  testdata::TempDir dir;
+  const std::string path = dir.File("untyped.osm.pbf");
+  ASSERT_TRUE(testdata::WriteFile(path, std::string("\x00\x00\x00\x02\x18\x05\x01\x02\x03\x04\x05", 11)).ok());
+  const Status status = LoadOsmRoadNetwork(path, proj).status();
+  EXPECT_EQ(status.code(), StatusCode::kDataLoss) << status.ToString();
+  EXPECT_EQ(status.message().rfind(path + ": cannot read OSM data", 0), 0u) << status.message();
+}
+
+size_t OpenFileDescriptors() {
+  size_t n = 0;
+  for ([[maybe_unused]] const auto& entry : std::filesystem::directory_iterator("/proc/self/fd")) ++n;
+  return n;
+}
+
+// Found by tests/fuzz/osm_import_fuzzer (docs/fuzzing.md): libosmium 2.19 gives the descriptor
+// of an uncompressed PBF to its parser thread, which closes it only after a clean parse, so each
+// broken PBF leaked one (the fuzzer held 19993 of them when its scratch file could no longer be
+// written). The import now hands libosmium such files from memory. The broken file here is the
+// real Monaco PBF cut after 100 kB.
+TEST(OsmImportTest, FuzzBrokenPbfLeaksNoFileDescriptor) {
+  const GeoProjection proj = Projection(43.7384, 7.4246);
+  testdata::TempDir dir;
+  const std::string cut = dir.File("monaco-cut.osm.pbf");
+  ASSERT_TRUE(testdata::WriteTruncatedCopy(testdata::DataPath("osm/monaco.osm.pbf"), cut, 100000).ok());
+  ASSERT_EQ(LoadOsmRoadNetwork(cut, proj).status().code(), StatusCode::kDataLoss);  // warm-up: pools, caches
+  const size_t before = OpenFileDescriptors();
+  for (int i = 0; i < 20; ++i) {
+    const Status status = LoadOsmRoadNetwork(cut, proj).status();
+    ASSERT_EQ(status.code(), StatusCode::kDataLoss) << status.ToString();
+    EXPECT_EQ(status.message().rfind(cut + ": cannot read OSM data", 0), 0u) << status.message();
+  }
+  EXPECT_EQ(OpenFileDescriptors(), before);
 }
 
 TEST(OsmImportTest, HighwayLayers) {
