@@ -91,3 +91,10 @@ add_dependencies(bounded_answers_integration_test mapserver mapctl)
 mapserver_test(corruption_integration_test SOURCES corruption_test.cc
   LIBS mapserver_integration_util PkgConfig::HTTPLIB)
 add_dependencies(corruption_integration_test mapserver mapctl)
+
+# A table of bad inputs per interface (gRPC services, HTTP API, config file, data directory,
+# mapctl) against the real binaries: each asserts its status and the field it names; with
+# MAPSERVER_BAD_INPUTS_TABLE=FILE the answers are written as docs/bad-inputs.md's table (~1 min).
+mapserver_test(bad_inputs_integration_test SOURCES bad_inputs_test.cc
+  LIBS mapserver_integration_util mapserver_client mapserver_proto nlohmann_json::nlohmann_json gRPC::grpc++)
+add_dependencies(bad_inputs_integration_test mapserver mapctl)
