@@ -446,12 +446,13 @@ class SseParser {
       }
       if (name.empty()) continue;  // a comment (keep-alive)
       std::lock_guard lock(mutex_);
-      events_.push_back({name, json::parse(payload, nullptr, false)});
+      events_.push_back({name, std::move(payload)});
       count_ = events_.size();
     }
   }
   size_t count() const { return count_.load(); }
-  std::vector<std::pair<std::string, json>> events() const {
+  // (event name, data as sent): parsing every event's cells here would cost seconds per test.
+  std::vector<std::pair<std::string, std::string>> events() const {
     std::lock_guard lock(mutex_);
     return events_;
   }
@@ -459,16 +460,26 @@ class SseParser {
  private:
   std::string buffer_;
   mutable std::mutex mutex_;
-  std::vector<std::pair<std::string, json>> events_;
+  std::vector<std::pair<std::string, std::string>> events_;
   std::atomic<size_t> count_{0};
 };
 
 using BlockKeys = std::map<std::tuple<int, int, int>, uint64_t>;
 
-BlockKeys BlocksOf(const std::vector<std::pair<std::string, json>>& events, size_t from = 0) {
+// {"key", "version"} of a block event's data, without parsing its cells: nlohmann writes an
+// object's keys sorted, so both come after "cells" (no cell has a field named "key").
+json KeyAndVersionOf(const std::string& data) {
+  const size_t at = data.rfind("\"key\":");
+  if (at == std::string::npos) return json::parse(data, nullptr, false);
+  std::string tail(1, '{');
+  tail.append(data, at, std::string::npos);
+  return json::parse(tail, nullptr, false);
+}
+
+BlockKeys BlocksOf(const std::vector<std::pair<std::string, std::string>>& events, size_t from = 0) {
   BlockKeys keys;
   for (size_t i = from; i < events.size(); ++i) {
-    const json& data = events[i].second;
+    const json data = KeyAndVersionOf(events[i].second);
     keys[{data["key"]["bx"].get<int>(), data["key"]["by"].get<int>(), data["key"]["bz"].get<int>()}] =
         data["version"].get<uint64_t>();
   }
@@ -531,7 +542,7 @@ TEST_F(HttpApiTest, ChangeStreamDeliversTheBlocksOfANewlyIntegratedScan) {
   for (size_t i = caught_up.size(); i < events.size(); ++i) {
     EXPECT_EQ(events[i].first, "block");
     if ((i - caught_up.size()) % 20 != 0) continue;
-    const json& data = events[i].second;
+    const json data = json::parse(events[i].second, nullptr, false);
     mapping::BlockCoord key;
     key.x = data["key"]["bx"];
     key.y = data["key"]["by"];
@@ -571,8 +582,9 @@ TEST_F(HttpApiTest, ChangeStreamWithoutCellsListsTheSameBlocks) {
   reader.join();
   const auto events = parser.events();
   EXPECT_EQ(BlocksOf(events), expected);
-  for (const auto& [type, data] : events) {
+  for (const auto& [type, text] : events) {
     EXPECT_EQ(type, "block");
+    const json data = json::parse(text, nullptr, false);
     EXPECT_EQ(data.size(), 2u) << data.dump();  // key and version only
     EXPECT_FALSE(data.contains("cells"));
   }
