@@ -263,7 +263,8 @@ std::vector<Field> Schema(ServerConfig* c) {
               }),
       Section("log", {LogLevelField("level", &c->log.level)}),
       Section("pipeline", {IntField("workers", &c->pipeline.workers, 1, 256),
-                           IntField("inference_threads", &c->pipeline.inference_threads, 1, 256)}),
+                           IntField("inference_threads", &c->pipeline.inference_threads, 1, 256),
+                           IntField("nice", &c->pipeline.nice, 0, 19)}),
       Section("limits",
               {
                   IntField("max_points_per_frame", &c->limits.max_points_per_frame, 1, 10000000),

@@ -1,6 +1,12 @@
 #include "server/ingest_hub.h"
 
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <bit>
 #include <string_view>
 
@@ -141,6 +147,19 @@ double SecondsBetween(std::chrono::steady_clock::time_point a, std::chrono::stea
   return std::chrono::duration<double>(b - a).count();
 }
 
+// Adds `nice` to the calling thread's nice value (at most 19); the threads it starts later
+// inherit it. On Linux a nice value belongs to a thread: setpriority with a thread id changes
+// that thread only. Raising it needs no privilege.
+void AddToThisThreadNice(int nice) {
+  if (nice == 0) return;
+  const auto tid = static_cast<id_t>(syscall(SYS_gettid));
+  errno = 0;
+  const int current = getpriority(PRIO_PROCESS, tid);  // -1 is a valid value: check errno
+  if (errno != 0 || setpriority(PRIO_PROCESS, tid, std::min(19, current + nice)) != 0) {
+    spdlog::warn("pipeline thread: cannot add {} to its nice value: {}", nice, std::strerror(errno));
+  }
+}
+
 }  // namespace
 
 void IngestHub::WaitForRoom(const std::string& map_id, const std::function<bool()>& give_up) {
@@ -157,6 +176,7 @@ void IngestHub::WaitForRoom(const std::string& map_id, const std::function<bool(
 }
 
 void IngestHub::RunWorker(MapQueue* q) {
+  AddToThisThreadNice(options_.thread_nice);
   std::unique_lock lock(mutex_);
   while (true) {
     changed_.wait(lock, [&] {
@@ -191,6 +211,7 @@ void IngestHub::RunWorker(MapQueue* q) {
 }
 
 void IngestHub::RunCommitter(MapQueue* q) {
+  AddToThisThreadNice(options_.thread_nice);
   std::unique_lock lock(mutex_);
   while (true) {
     changed_.wait(lock, [&] { return stopping_ || !q->prepared.empty(); });

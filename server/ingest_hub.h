@@ -38,6 +38,9 @@ struct IngestHubOptions {
   size_t max_pending_frames = 16;  // per map
   // At most this many threads integrate one frame (CommitThreadsFor says how many it gets).
   int commit_threads = 1;
+  // Added to the nice value of the estimation and integration threads (0 = unchanged; see
+  // PipelineConfig::nice).
+  int thread_nice = 0;
   size_t pose_history = 600;       // per robot, for GetPose at a time
   // The road / non-road classifier of scans for localization on maps with a road network
   // ("" = none: frames without a pose on such maps fall back to odometry).

@@ -115,6 +115,7 @@ Status MapServer::OpenRuntime() {
   hub_options.dynamics = config_.dynamics;
   hub_options.limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
   hub_options.commit_threads = config_.pipeline.workers;
+  hub_options.thread_nice = config_.pipeline.nice;
   dynamics::SetInferenceThreads(config_.pipeline.inference_threads);
   hub_options.road_model_path =
       config_.localization.road_model.empty() ? std::string(MAPSERVER_DEFAULT_ROAD_MODEL) : config_.localization.road_model;

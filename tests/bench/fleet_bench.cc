@@ -13,6 +13,7 @@
 #include <iostream>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <thread>
 #include <vector>
@@ -46,6 +47,10 @@ double Percentile(std::vector<double> values, double q) {
 }
 
 // CPU time of this process so far (every thread: server, robots and planner) [s].
+json LatencySummary(const std::vector<double>& ms) {
+  return {{"p50", Percentile(ms, 0.5)}, {"p99", Percentile(ms, 0.99)}, {"count", ms.size()}};
+}
+
 double ProcessCpuSeconds() {
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
@@ -151,6 +156,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.auth.admin_token = kAdminToken;
   config.dynamics.estimator = options.estimator;
   config.pipeline.workers = options.workers;
+  config.pipeline.nice = options.pipeline_nice;
   config.storage.flush_interval_s = options.flush_interval_s;
   config.maps.ray_tracing = options.ray_tracing;
   config.dynamics.cnn_output_block_in_cpp = options.cnn_output_block_in_cpp;
@@ -174,26 +180,45 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
     tokens.push_back(*token);
   }
 
-  // The planner: a 40 m x 40 m x 8 m box around the start of the drive, every query_period_s.
   Eigen::Vector3d center = Eigen::Vector3d::Zero();
   if (source.front().T_map_sensor) center = source.front().T_map_sensor->translation();
-  std::atomic<bool> stop{false};
-  std::vector<double> query_ms;
+  // The planner: the same 40 m x 40 m x 8 m box around the start of the drive over gRPC and, half
+  // a period later, over HTTP (JSON), each every query_period_s, while the robots stream; then as
+  // many queries of each on the idle server (the same map, every frame integrated) as the peer.
+  RegionQuery q;
+  q.map_id = "fleet";
+  q.box_map = {center.x() - 20, center.y() - 20, center.z() - 4, center.x() + 20, center.y() + 20, center.z() + 4};
+  q.min_reflectance = 0.5f;
+  char http_box[256];
+  std::snprintf(http_box, sizeof(http_box), "/api/v1/maps/fleet/region?box=%.3f,%.3f,%.3f,%.3f,%.3f,%.3f&min_reflectance=0.5",
+                q.box_map.min_x_m, q.box_map.min_y_m, q.box_map.min_z_m, q.box_map.max_x_m, q.box_map.max_y_m, q.box_map.max_z_m);
+  httplib::Client http("127.0.0.1", (*server)->http_port());
+  http.set_read_timeout(120, 0);
+  const httplib::Headers http_auth = {{"Authorization", std::string("Bearer ") + kAdminToken}};
   size_t cells_last = 0;
+  const auto grpc_query_ms = [&]() -> std::optional<double> {
+    const auto t0 = Clock::now();
+    auto region = admin->GetRegion(q);
+    if (!region.ok()) return std::nullopt;
+    cells_last = region->cells.size();
+    return 1000.0 * std::chrono::duration<double>(Clock::now() - t0).count();
+  };
+  const auto http_query_ms = [&]() -> std::optional<double> {
+    const auto t0 = Clock::now();
+    auto response = http.Get(http_box, http_auth);
+    if (!response || response->status != 200) return std::nullopt;
+    return 1000.0 * std::chrono::duration<double>(Clock::now() - t0).count();
+  };
+  const auto half_period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(0.5 * options.query_period_s));
+  std::atomic<bool> stop{false};
+  std::vector<double> query_ms, http_query_ms_loaded;
   std::thread planner([&] {
-    RegionQuery q;
-    q.map_id = "fleet";
-    q.box_map = {center.x() - 20, center.y() - 20, center.z() - 4, center.x() + 20, center.y() + 20, center.z() + 4};
-    q.min_reflectance = 0.5f;
     auto next = Clock::now();
     while (!stop.load()) {
-      const auto t0 = Clock::now();
-      auto region = admin->GetRegion(q);
-      if (region.ok()) {
-        query_ms.push_back(1000.0 * std::chrono::duration<double>(Clock::now() - t0).count());
-        cells_last = region->cells.size();
-      }
-      next += std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options.query_period_s));
+      if (auto ms = grpc_query_ms()) query_ms.push_back(*ms);
+      std::this_thread::sleep_until(next + half_period);
+      if (auto ms = http_query_ms()) http_query_ms_loaded.push_back(*ms);
+      next += 2 * half_period;
       std::this_thread::sleep_until(next);
     }
   });
@@ -227,6 +252,11 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   const double cpu_s = ProcessCpuSeconds() - cpu_start_s;
   stop = true;
   planner.join();
+  std::vector<double> query_idle_ms, http_query_idle_ms;
+  for (size_t i = 0; i < std::max(query_ms.size(), http_query_ms_loaded.size()); ++i) {
+    if (auto ms = grpc_query_ms()) query_idle_ms.push_back(*ms);
+    if (auto ms = http_query_ms()) http_query_idle_ms.push_back(*ms);
+  }
   const json stage_mean_ms = StageMeansFromMetrics((*server)->http_port(), kAdminToken);
   (*server)->Shutdown();
   std::error_code ignored;
@@ -280,6 +310,14 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
                           {"max", Percentile(ack_ms, 1.0)}, {"count", ack_ms.size()}}},
       {"region_query_ms", {{"p50", Percentile(query_ms, 0.5)}, {"p99", Percentile(query_ms, 0.99)},
                            {"count", query_ms.size()}, {"cells_last", cells_last}}},
+      // The same queries on the idle server after the run, and over HTTP during and after it:
+      // reads are isolated from ingest when the loaded figures stay near the idle ones.
+      {"region_query_idle_ms", LatencySummary(query_idle_ms)},
+      {"http_region_query_ms", LatencySummary(http_query_ms_loaded)},
+      {"http_region_query_idle_ms", LatencySummary(http_query_idle_ms)},
+      {"region_p50_loaded_over_idle", Percentile(query_ms, 0.5) / Percentile(query_idle_ms, 0.5)},
+      {"http_region_p50_loaded_over_idle",
+       Percentile(http_query_ms_loaded, 0.5) / Percentile(http_query_idle_ms, 0.5)},
   };
 }
 
@@ -315,6 +353,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"transport", "gRPC over loopback, one IngestSession per robot with its own token"},
               {"estimator", options.estimator},
               {"pipeline_workers", options.workers},
+              {"pipeline_nice", options.pipeline_nice},
               {"flush_interval_s", options.flush_interval_s},
               {"ray_tracing", options.ray_tracing},
               {"cnn_output_block_in_cpp", options.cnn_output_block_in_cpp},
@@ -333,12 +372,17 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
       const auto stage = [&](const char* name) { return stages.contains(name) ? stages[name].get<double>() : std::nan(""); };
       std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), %.0f CPU ms/frame (%.2f cores busy), "
                   "stages estimate %.0f / integrate %.0f ms, ack p50 %.1f ms p99 %.1f ms, "
-                  "region p50 %.1f ms p99 %.1f ms, lag %.2f s\n",
+                  "region p50 %.1f ms p99 %.1f ms (idle %.1f / %.1f), HTTP region p50 %.1f ms p99 %.1f ms "
+                  "(idle %.1f / %.1f), lag %.2f s\n",
                   robots, (*run)["sustained_frames_per_s"].get<double>(), (*run)["offered_frames_per_s"].get<double>(),
                   (*run)["cpu_ms_per_frame"].get<double>(), (*run)["cores_busy"].get<double>(), stage("estimate"),
                   stage("integrate"),
                   (*run)["ack_latency_ms"]["p50"].get<double>(), (*run)["ack_latency_ms"]["p99"].get<double>(),
                   (*run)["region_query_ms"]["p50"].get<double>(), (*run)["region_query_ms"]["p99"].get<double>(),
+                  (*run)["region_query_idle_ms"]["p50"].get<double>(), (*run)["region_query_idle_ms"]["p99"].get<double>(),
+                  (*run)["http_region_query_ms"]["p50"].get<double>(), (*run)["http_region_query_ms"]["p99"].get<double>(),
+                  (*run)["http_region_query_idle_ms"]["p50"].get<double>(),
+                  (*run)["http_region_query_idle_ms"]["p99"].get<double>(),
                   (*run)["integration_lag_after_last_frame_s"].get<double>());
     }
     out["runs"].push_back(std::move(*run));

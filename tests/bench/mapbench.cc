@@ -378,6 +378,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   fleet->add_option("--workers", fleet_options.workers, "pipeline.workers of the server")
       ->check(CLI::Range(1, 64))->capture_default_str();
+  fleet->add_option("--pipeline-nice", fleet_options.pipeline_nice, "pipeline.nice of the server")
+      ->check(CLI::Range(0, 19))->capture_default_str();
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
   AddRayTracingOption(fleet, &fleet_options.ray_tracing, "maps.ray_tracing of the server");
 
