@@ -15,8 +15,8 @@ target_include_directories(mapserver_test_reflection_proto SYSTEM PUBLIC
 target_link_libraries(mapserver_test_reflection_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
 # Child-process helpers, reusable by later crash and restart tests.
-mapserver_library(mapserver_integration_util SOURCES server_process.cc)
-target_link_libraries(mapserver_integration_util PUBLIC mapserver_core mapserver_client)
+mapserver_library(mapserver_integration_util SOURCES server_process.cc raw_grpc.cc)
+target_link_libraries(mapserver_integration_util PUBLIC mapserver_core mapserver_client gRPC::grpc++)
 target_compile_definitions(mapserver_integration_util PRIVATE
   MAPSERVER_DEFAULT_BIN_DIR="$<TARGET_FILE_DIR:mapserver>")
 

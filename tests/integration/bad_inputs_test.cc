@@ -9,7 +9,6 @@
 // Frames are small synthetic walls (labelled synthetic): what matters is the refusal, not the
 // scene. A row marked `// FINDING:` keeps an answer that looks wrong as its expectation, so that
 // the table says what the server does today.
-#include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
@@ -17,7 +16,6 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
-#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -43,6 +41,7 @@
 #include "mapserver/v1/map.grpc.pb.h"
 #include "mapserver/v1/planning.grpc.pb.h"
 #include "server/core/scan.h"
+#include "tests/integration/raw_grpc.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/raw_http.h"
 #include "tests/testdata/testdata.h"
@@ -417,41 +416,14 @@ class BadInputsTest : public ::testing::Test {
 
   // --- gRPC ---
 
-  struct RawReply {
-    grpc::Status status;
-    std::string bytes;
-  };
-
   // A unary call of `method` with `request` as raw bytes and `metadata` (an authorization
   // header from `token` when not empty).
   RawReply RawUnary(const std::string& method, const std::string& request, const std::string& token,
                     const std::vector<std::pair<std::string, std::string>>& metadata = {}) {
-    grpc::GenericStub generic(channel_);
     grpc::ClientContext context;
     Prepare(&context, token);
     for (const auto& [key, value] : metadata) context.AddMetadata(key, value);
-    grpc::Slice slice(request);
-    grpc::ByteBuffer request_bytes(&slice, 1);
-    grpc::ByteBuffer response;
-    std::mutex mutex;
-    std::condition_variable cv;
-    bool done = false;
-    RawReply reply;
-    generic.UnaryCall(&context, method, grpc::StubOptions(), &request_bytes, &response, [&](grpc::Status s) {
-      std::lock_guard lock(mutex);
-      reply.status = std::move(s);
-      done = true;
-      cv.notify_all();
-    });
-    {
-      std::unique_lock lock(mutex);
-      cv.wait(lock, [&] { return done; });  // the deadline ends the call
-    }
-    std::vector<grpc::Slice> slices;
-    if (reply.status.ok() && response.Dump(&slices).ok()) {
-      for (const grpc::Slice& s : slices) reply.bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
-    }
-    return reply;
+    return RawUnaryCall(channel_, method, request, &context);
   }
 
   Answer Unary(const std::string& method, const google::protobuf::Message& request, const std::string& token,
@@ -467,35 +439,9 @@ class BadInputsTest : public ::testing::Test {
   // A streaming call of `method` sending `messages` as raw bytes: the status it ends with.
   grpc::Status RawStream(const std::string& method, const std::vector<std::string>& messages,
                          const std::string& token) {
-    grpc::GenericStub generic(channel_);
     grpc::ClientContext context;
     Prepare(&context, token);
-    grpc::CompletionQueue cq;
-    void* tag = nullptr;
-    bool ok = false;
-    auto call = generic.PrepareCall(&context, method, &cq);
-    call->StartCall(reinterpret_cast<void*>(1));
-    cq.Next(&tag, &ok);
-    for (const std::string& message : messages) {
-      grpc::Slice slice(message);
-      grpc::ByteBuffer bytes(&slice, 1);
-      call->Write(bytes, reinterpret_cast<void*>(2));
-      if (!cq.Next(&tag, &ok) || !ok) break;
-    }
-    call->WritesDone(reinterpret_cast<void*>(3));
-    cq.Next(&tag, &ok);
-    grpc::ByteBuffer response;
-    while (true) {  // drain the answers, if any
-      call->Read(&response, reinterpret_cast<void*>(4));
-      if (!cq.Next(&tag, &ok) || !ok) break;
-    }
-    grpc::Status status;
-    call->Finish(&status, reinterpret_cast<void*>(5));
-    cq.Next(&tag, &ok);
-    cq.Shutdown();
-    while (cq.Next(&tag, &ok)) {
-    }
-    return status;
+    return RawStreamCall(channel_, method, messages, &context);
   }
 
   Answer Stream(const std::string& method, const std::vector<std::string>& messages, const std::string& token) {

@@ -269,10 +269,6 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   changes.join();
 }
 
-// SIGKILL the server at random moments while mapctl replays (20 times), restart it and resume:
-// every acknowledged frame ends up in the map exactly once, and the recovered map equals a map
-// built in-process from the same frames, cell by cell. The estimator is all-static so that the
-// reference does not depend on motion history across restarts (the guarantee is the storage's).
 // The map of a replay into `server` until it holds `scans`: every cell of the area the frames
 // cover, page by page.
 std::vector<PackedCell> WholeMap(const ServerProcess& server, int scans) {

@@ -3,7 +3,6 @@
 // keeps every frame it acknowledged. Frames here are small synthetic walls (labelled synthetic):
 // what matters is the transport, not the scene.
 #include <arpa/inet.h>
-#include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
@@ -28,6 +27,7 @@
 #include "mapserver/v1/ingest.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/core/scan.h"
+#include "tests/integration/raw_grpc.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/testdata.h"
 
@@ -444,28 +444,13 @@ TEST_F(SecurityTest, BadFramesAreRejectedNamingTheFieldAndGoodOnesStillLand) {
 }
 
 TEST_F(SecurityTest, MalformedProtobufBytesAreRefusedAndTheServerGoesOn) {
-  grpc::GenericStub generic(channel_);
   // A length-delimited field whose length runs past the end of the message.
   const std::string garbage = "\x0a\xff\xff\xff\x0f" "abc";
   for (const char* method : {"/mapserver.v1.MapService/GetRegion", "/mapserver.v1.AdminService/CreateMap"}) {
     grpc::ClientContext context;
     Prepare(&context, kTestAdminToken);
-    grpc::Slice slice(garbage);
-    grpc::ByteBuffer request(&slice, 1);
-    grpc::ByteBuffer response;
-    std::mutex mutex;
-    std::condition_variable cv;
-    bool done = false;
-    grpc::Status status;
-    generic.UnaryCall(&context, method, grpc::StubOptions(), &request, &response, [&](grpc::Status s) {
-      std::lock_guard lock(mutex);
-      status = std::move(s);
-      done = true;
-      cv.notify_all();
-    });
-    std::unique_lock lock(mutex);
-    ASSERT_TRUE(cv.wait_for(lock, kCallTimeout, [&] { return done; })) << method;
-    ExpectStatus(status, grpc::StatusCode::INVALID_ARGUMENT, "request: the bytes are not a mapserver.v1.");
+    ExpectStatus(RawUnaryCall(channel_, method, garbage, &context).status, grpc::StatusCode::INVALID_ARGUMENT,
+                 "request: the bytes are not a mapserver.v1.");
   }
   ExpectStillServing();
 }
@@ -473,35 +458,9 @@ TEST_F(SecurityTest, MalformedProtobufBytesAreRefusedAndTheServerGoesOn) {
 // A generic call of `method` sending `messages` as raw bytes: the status it ends with.
 grpc::Status RawStreamCall(const std::shared_ptr<grpc::Channel>& channel, const std::string& method,
                            const std::vector<std::string>& messages, const std::string& token) {
-  grpc::GenericStub generic(channel);
   grpc::ClientContext context;
   Prepare(&context, token);
-  grpc::CompletionQueue cq;
-  void* tag = nullptr;
-  bool ok = false;
-  auto call = generic.PrepareCall(&context, method, &cq);
-  call->StartCall(reinterpret_cast<void*>(1));
-  EXPECT_TRUE(cq.Next(&tag, &ok) && ok);
-  for (const std::string& message : messages) {
-    grpc::Slice slice(message);
-    grpc::ByteBuffer bytes(&slice, 1);
-    call->Write(bytes, reinterpret_cast<void*>(2));
-    if (!cq.Next(&tag, &ok) || !ok) break;
-  }
-  call->WritesDone(reinterpret_cast<void*>(3));
-  cq.Next(&tag, &ok);
-  grpc::ByteBuffer response;
-  while (true) {  // drain the answers, if any
-    call->Read(&response, reinterpret_cast<void*>(4));
-    if (!cq.Next(&tag, &ok) || !ok) break;
-  }
-  grpc::Status status;
-  call->Finish(&status, reinterpret_cast<void*>(5));
-  cq.Next(&tag, &ok);
-  cq.Shutdown();
-  while (cq.Next(&tag, &ok)) {
-  }
-  return status;
+  return integration::RawStreamCall(channel, method, messages, &context);
 }
 
 TEST_F(SecurityTest, MalformedBytesOnStreamsEndThemWithInvalidArgument) {
