@@ -141,16 +141,7 @@ class RegionJsonBody final : public http::StreamBody {
     const mapping::RegionPage page = mapping::ReadRegionPage(map_->map(), sub);
     for (const mapping::RegionCell& cell : page.cells) {
       if (count_++ > 0) out->push_back(',');
-      PackedCell packed;
-      packed.center_x_m = cell.center_m.x();
-      packed.center_y_m = cell.center_m.y();
-      packed.center_z_m = cell.center_m.z();
-      packed.reflectance = cell.reflectance;
-      packed.p_static = cell.types.p_static;
-      packed.p_movable = cell.types.p_movable;
-      packed.p_moving = cell.types.p_moving;
-      packed.last_break_scan = cell.last_break_scan;
-      *out += JsonText(ToJson(packed));
+      *out += JsonText(ToJson(PackedCellOf(cell)));
     }
     query_.page.after = page.next;
     if (page.next && count_ < limit_) return Next::kMore;

@@ -177,18 +177,6 @@ StatusOr<uint32_t> DecodeCostmapToken(std::string_view token, uint64_t digest) {
   return ReadU32(token, 10);
 }
 
-PackedCell PackedOf(const mapping::RegionCell& c) {
-  PackedCell cell;
-  cell.center_x_m = c.center_m.x();
-  cell.center_y_m = c.center_m.y();
-  cell.center_z_m = c.center_m.z();
-  cell.reflectance = c.reflectance;
-  cell.p_static = c.types.p_static;
-  cell.p_movable = c.types.p_movable;
-  cell.p_moving = c.types.p_moving;
-  cell.last_break_scan = c.last_break_scan;
-  return cell;
-}
 
 StatusOr<mapping::RegionFilter> FilterFromProto(const v1::RegionFilter& filter) {
   mapping::RegionFilter out;
@@ -312,9 +300,22 @@ std::string RegionPageToken(uint64_t digest, const mapping::RegionCursor& cursor
   return token;
 }
 
+PackedCell PackedCellOf(const mapping::RegionCell& c) {
+  PackedCell cell;
+  cell.center_x_m = c.center_m.x();
+  cell.center_y_m = c.center_m.y();
+  cell.center_z_m = c.center_m.z();
+  cell.reflectance = c.reflectance;
+  cell.p_static = c.types.p_static;
+  cell.p_movable = c.types.p_movable;
+  cell.p_moving = c.types.p_moving;
+  cell.last_break_scan = c.last_break_scan;
+  return cell;
+}
+
 void AppendPackedRegionCells(const std::vector<mapping::RegionCell>& cells, std::string* out) {
   out->reserve(out->size() + cells.size() * kPackedCellBytes);
-  for (const mapping::RegionCell& cell : cells) AppendPackedCell(PackedOf(cell), out);
+  for (const mapping::RegionCell& cell : cells) AppendPackedCell(PackedCellOf(cell), out);
 }
 
 StatusOr<RegionQuery> RegionQueryOf(const MapHandle& map, const v1::GetRegionRequest& request,
@@ -473,7 +474,7 @@ v1::BlockChange ReadBlockChange(const MapHandle& map, const mapping::BlockCoord&
   uint32_t count = 0;
   // One block's cells come in its (z, y, x) order.
   map.map().ReadBlockCells(key, lo, hi, everything, [&](const mapping::CellReading& r) {
-    AppendPackedCell(PackedOf({r.center_m, r.estimate.reflectance, r.estimate.types, r.estimate.last_break_scan}),
+    AppendPackedCell(PackedCellOf({r.center_m, r.estimate.reflectance, r.estimate.types, r.estimate.last_break_scan}),
                      data);
     ++count;
   });
