@@ -9,6 +9,7 @@
 #include <sys/socket.h>
 
 #include <array>
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -35,6 +36,9 @@ namespace beast = boost::beast;
 namespace bhttp = boost::beast::http;
 using tcp = net::ip::tcp;
 using Clock = std::chrono::steady_clock;
+
+// How long Stop lets answers and event streams in progress finish before it closes them.
+constexpr auto kStopDrain = std::chrono::seconds(1);
 
 Clock::duration Seconds(double s) {
   return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
@@ -207,6 +211,20 @@ class Registry {
       if (auto c = entry.connection.lock()) out.push_back(std::move(c));
     }
     return out;
+  }
+  // Connections not answering a request right now.
+  std::vector<std::shared_ptr<ConnectionBase>> Idle() const {
+    std::lock_guard lock(mutex_);
+    std::vector<std::shared_ptr<ConnectionBase>> out;
+    for (const auto& [id, entry] : entries_) {
+      if (entry.busy) continue;
+      if (auto c = entry.connection.lock()) out.push_back(std::move(c));
+    }
+    return out;
+  }
+  size_t BusyCount() const {
+    std::lock_guard lock(mutex_);
+    return static_cast<size_t>(std::count_if(entries_.begin(), entries_.end(), [](const auto& e) { return e.second.busy; }));
   }
   std::pair<size_t, size_t> Counts() const {  // (open, unauthenticated)
     std::lock_guard lock(mutex_);
@@ -828,6 +846,14 @@ void Server::Stop() {
     beast::error_code ignored;
     impl.acceptor.close(ignored);
   });
+  // Answers and event streams in progress get a moment to end cleanly (the owner ends its
+  // streams before stopping us: they write their last chunk at their next wake), so that a
+  // client sees a complete response rather than a reset; idle connections close at once.
+  for (const auto& connection : impl.registry->Idle()) connection->Close();
+  const auto drain_until = Clock::now() + kStopDrain;
+  while (impl.registry->BusyCount() > 0 && Clock::now() < drain_until) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
   for (const auto& connection : impl.registry->All()) connection->Close();
   // Handlers still running finish; what they post lands on closed connections.
   impl.pool->Stop();
