@@ -222,13 +222,20 @@ http::Response EventStreamResponse(std::shared_ptr<http::StreamBody> body) {
 
 http::Response AnswerChanges(const ApiState& state, const http::Request& request, const Caller& caller) {
   const std::string& map_id = request.PathParam("map_id");
-  if (Status s = CheckParams(request.params, {"since_version", "cells"}); !s.ok()) return ErrorResponse(s);
+  if (Status s = CheckParams(request.params, {"since_version", "cells", "format"}); !s.ok()) return ErrorResponse(s);
   bool with_cells = true;
   if (const auto cells = request.params.Get("cells")) {
     auto value = ParseBoolParam("cells", *cells);
     if (!value.ok()) return ErrorResponse(value.status());
     with_cells = *value;
   }
+  const std::optional<std::string> format = request.params.Get("format");
+  if (format && *format != "json" && *format != "binary") {
+    return ErrorResponse(InvalidArgumentError("format: must be json or binary, got \"" + *format + "\""));
+  }
+  const ChangeEventForm form = !with_cells                     ? ChangeEventForm::kKeysOnly
+                               : format && *format == "binary" ? ChangeEventForm::kPackedCells
+                                                               : ChangeEventForm::kJsonCells;
   uint64_t since_version = 0;
   if (const auto since = request.params.Get("since_version")) {
     auto value = ParseUnsignedParam("since_version", *since, std::numeric_limits<uint64_t>::max());
@@ -244,7 +251,8 @@ http::Response AnswerChanges(const ApiState& state, const http::Request& request
   if (state.runtime->shutting_down()) return ErrorResponse(UnavailableError("the server is shutting down"));
   auto ticket = state.streams->Acquire(caller.token);
   if (!ticket.ok()) return ErrorResponse(ticket.status());
-  return EventStreamResponse(MakeChangeEvents(*map, since_version, with_cells, *state.runtime, std::move(*ticket)));
+  return EventStreamResponse(
+      MakeChangeEvents(service::ChangeFeed(*map, *state.runtime, since_version), form, std::move(*ticket)));
 }
 
 http::Response AnswerPoses(const ApiState& state, const http::Request& request, const Caller& caller) {

@@ -5,6 +5,29 @@
 
 namespace mapserver::api {
 
+std::string Base64Of(std::string_view bytes) {
+  static constexpr char kAlphabet[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  out.reserve((bytes.size() + 2) / 3 * 4);
+  size_t i = 0;
+  for (; i + 3 <= bytes.size(); i += 3) {
+    const uint32_t v = (static_cast<uint32_t>(static_cast<unsigned char>(bytes[i])) << 16) |
+                       (static_cast<uint32_t>(static_cast<unsigned char>(bytes[i + 1])) << 8) |
+                       static_cast<uint32_t>(static_cast<unsigned char>(bytes[i + 2]));
+    for (int shift = 18; shift >= 0; shift -= 6) out.push_back(kAlphabet[(v >> shift) & 63u]);
+  }
+  const size_t rest = bytes.size() - i;
+  if (rest > 0) {
+    uint32_t v = static_cast<uint32_t>(static_cast<unsigned char>(bytes[i])) << 16;
+    if (rest == 2) v |= static_cast<uint32_t>(static_cast<unsigned char>(bytes[i + 1])) << 8;
+    out.push_back(kAlphabet[(v >> 18) & 63u]);
+    out.push_back(kAlphabet[(v >> 12) & 63u]);
+    out.push_back(rest == 2 ? kAlphabet[(v >> 6) & 63u] : '=');
+    out.push_back('=');
+  }
+  return out;
+}
+
 using nlohmann::json;
 
 int HttpStatusOf(StatusCode code) {

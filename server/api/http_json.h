@@ -13,6 +13,7 @@
 
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include "client/packed_cells.h"
 #include "mapserver/v1/admin.pb.h"
@@ -21,6 +22,9 @@
 #include "server/http/http_types.h"
 
 namespace mapserver::api {
+
+// `bytes` in standard base64 (RFC 4648, with '=' padding).
+std::string Base64Of(std::string_view bytes);
 
 namespace v1 = ::mapserver::v1;
 

@@ -185,7 +185,10 @@ json OpenApi() {
                   "Last-Event-ID header, else 0 = the whole map)",
                   {{"type", "integer"}, {"minimum", 0}}),
        QueryParam("cells", "false: block events carry only {key, version}, not the cells",
-                  {{"type", "boolean"}, {"default", true}})},
+                  {{"type", "boolean"}, {"default", true}}),
+       QueryParam("format", "binary: the cells as cells_base64, the region answer's packed 32-byte "
+                  "records in base64, instead of a cells array of objects",
+                  {{"type", "string"}, {"enum", {"json", "binary"}}, {"default", "json"}})},
       Merge({{"200", {{"description", "An endless event stream"},
                       {"content", {{"text/event-stream", {{"schema", {{"type", "string"}}}}}}}}}},
             ErrorResponses({"400", "404"})));

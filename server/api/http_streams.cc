@@ -37,6 +37,19 @@ StatusOr<std::string> BlockEvent(const v1::BlockChange& change) {
   return SseEvent("block", JsonText(data), change.version());
 }
 
+// A block event with its cells as the region answer's packed 32-byte records, base64
+// (`format=binary`): about 43 bytes per cell instead of ~150 of JSON.
+std::string PackedBlockEvent(const v1::BlockChange& change) {
+  const json data = {
+      {"key", {{"bx", change.key().bx()}, {"by", change.key().by()}, {"bz", change.key().bz()}}},
+      {"version", change.version()},
+      {"cell_size_m", change.cells().cell_size_m()},
+      {"count", change.cells().count()},
+      {"cells_base64", Base64Of(change.cells().data())},
+  };
+  return SseEvent("block", JsonText(data), change.version());
+}
+
 // A block event without its cells (`cells=false`): which block changed and its version, for
 // clients that fetch what they show another way (the viewer's packed tiles). ~60 bytes instead of
 // ~50 kB for a typical block of a KITTI scan.
@@ -47,20 +60,19 @@ std::string BlockKeyEvent(const mapping::BlockCoord& coord, uint64_t version) {
 
 class ChangeEvents final : public http::StreamBody {
  public:
-  ChangeEvents(std::shared_ptr<MapHandle> map, uint64_t since_version, bool with_cells, const MapRuntime& runtime,
-               std::shared_ptr<void> ticket)
-      : map_(std::move(map)), cursor_(since_version), with_cells_(with_cells), runtime_(runtime), ticket_(std::move(ticket)) {}
+  ChangeEvents(service::ChangeFeed feed, ChangeEventForm form, std::shared_ptr<void> ticket)
+      : feed_(std::move(feed)), form_(form), ticket_(std::move(ticket)) {}
   ~ChangeEvents() override { Stop(); }
 
   void Start(std::function<void()> wake) override {
     std::lock_guard lock(mutex_);
-    if (!stopped_) listener_ = map_->AddChangeListener(std::move(wake));
+    if (!stopped_) listener_ = feed_.map()->AddChangeListener(std::move(wake));
   }
 
   void Stop() override {
     std::lock_guard lock(mutex_);
     stopped_ = true;
-    if (listener_ != 0) map_->RemoveChangeListener(listener_);
+    if (listener_ != 0) feed_.map()->RemoveChangeListener(listener_);
     listener_ = 0;
   }
 
@@ -73,30 +85,19 @@ class ChangeEvents final : public http::StreamBody {
       while (next_ < pending_.size()) {
         if (out->size() >= max_bytes) return Next::kMore;
         const auto [coord, version] = pending_[next_++];
-        if (!with_cells_) {
-          *out += BlockKeyEvent(coord, version);
-          continue;
-        }
-        auto event = BlockEvent(ReadBlockChange(*map_, coord));
-        if (!event.ok()) {
-          *out += SseEvent("error", ErrorJsonText(event.status()));
+        if (Status s = AppendEvent(coord, version, out); !s.ok()) {
+          *out += SseEvent("error", ErrorJsonText(s));
           return Next::kEnd;
         }
-        *out += *event;
       }
       pending_.clear();
       next_ = 0;
-      if (runtime_.shutting_down()) return Next::kEnd;
-      if (map_->deleted()) {
-        *out += SseEvent("error", ErrorJsonText(NotFoundError("map_id: map " + map_->info().map_id + " was deleted")));
-        return Next::kEnd;
+      if (Status ended = feed_.Ended(); !ended.ok()) {
+        if (ended.code() != StatusCode::kCancelled) *out += SseEvent("error", ErrorJsonText(ended));
+        return Next::kEnd;  // a shutdown ends the stream without an error event
       }
-      // Every commit up to `covered` has completed (the version is stored after the blocks),
-      // so the changes listed afterwards hold all of them.
-      const uint64_t covered = map_->map().version();
-      if (covered <= cursor_) return Next::kWait;
-      pending_ = map_->map().BlocksChangedSince(cursor_);
-      cursor_ = covered;
+      pending_ = feed_.TakeChanges();
+      if (pending_.empty()) return Next::kWait;
     }
   }
 
@@ -104,14 +105,29 @@ class ChangeEvents final : public http::StreamBody {
   double keep_alive_s() const override { return kKeepAliveS; }
 
  private:
-  const std::shared_ptr<MapHandle> map_;
-  uint64_t cursor_;
-  const bool with_cells_;
-  const MapRuntime& runtime_;
+  Status AppendEvent(const mapping::BlockCoord& coord, uint64_t version, std::string* out) const {
+    switch (form_) {
+      case ChangeEventForm::kKeysOnly:
+        *out += BlockKeyEvent(coord, version);
+        return Status::Ok();
+      case ChangeEventForm::kPackedCells:
+        *out += PackedBlockEvent(ReadBlockChange(*feed_.map(), coord));
+        return Status::Ok();
+      case ChangeEventForm::kJsonCells:
+        break;
+    }
+    auto event = BlockEvent(ReadBlockChange(*feed_.map(), coord));
+    if (!event.ok()) return event.status();
+    *out += *event;
+    return Status::Ok();
+  }
+
+  service::ChangeFeed feed_;
+  const ChangeEventForm form_;
   const std::shared_ptr<void> ticket_;
   // Produce only (one call at a time).
   bool opened_ = false;
-  std::vector<std::pair<mapping::BlockCoord, uint64_t>> pending_;
+  std::vector<service::BlockVersion> pending_;
   size_t next_ = 0;
   // Start / Stop.
   std::mutex mutex_;
@@ -223,10 +239,9 @@ void StreamQuota::Release(const std::string& token) {
   if (auto it = per_token_.find(token); it != per_token_.end() && --it->second == 0) per_token_.erase(it);
 }
 
-std::shared_ptr<http::StreamBody> MakeChangeEvents(std::shared_ptr<MapHandle> map, uint64_t since_version,
-                                                   bool with_cells, const MapRuntime& runtime,
+std::shared_ptr<http::StreamBody> MakeChangeEvents(service::ChangeFeed feed, ChangeEventForm form,
                                                    std::shared_ptr<void> ticket) {
-  return std::make_shared<ChangeEvents>(std::move(map), since_version, with_cells, runtime, std::move(ticket));
+  return std::make_shared<ChangeEvents>(std::move(feed), form, std::move(ticket));
 }
 
 std::shared_ptr<http::StreamBody> MakePoseEvents(std::shared_ptr<MapHandle> map, const MapRuntime& runtime,

@@ -20,6 +20,7 @@
 
 #include "server/core/status.h"
 #include "server/http/http_types.h"
+#include "server/service/change_feed.h"
 
 namespace mapserver {
 class MapHandle;
@@ -47,8 +48,11 @@ class StreamQuota : public std::enable_shared_from_this<StreamQuota> {
 };
 
 // `ticket` (from StreamQuota) is held for the stream's life.
-std::shared_ptr<http::StreamBody> MakeChangeEvents(std::shared_ptr<MapHandle> map, uint64_t since_version,
-                                                   bool with_cells, const MapRuntime& runtime,
+// How /changes writes a block: its cells as JSON objects (the default), its cells as the packed
+// records in base64 (`format=binary`), or only its key and version (`cells=false`).
+enum class ChangeEventForm { kJsonCells, kPackedCells, kKeysOnly };
+
+std::shared_ptr<http::StreamBody> MakeChangeEvents(service::ChangeFeed feed, ChangeEventForm form,
                                                    std::shared_ptr<void> ticket);
 std::shared_ptr<http::StreamBody> MakePoseEvents(std::shared_ptr<MapHandle> map, const MapRuntime& runtime,
                                                  IngestHub& hub, std::shared_ptr<void> ticket);

@@ -19,6 +19,7 @@
 #include "server/core/mapping/export.h"
 #include "server/core/mapping/keys.h"
 #include "server/api/write_reactor.h"
+#include "server/service/change_feed.h"
 
 #include <bit>
 #include <limits>
@@ -232,27 +233,34 @@ double GridCells(double min, double max, double resolution_m) {
 // --- Streaming: a writer thread per call ---
 
 // The catch-up and then the live part of a change stream (see map.proto BlockChange).
-Status StreamBlockChanges(const std::shared_ptr<MapHandle>& map, uint64_t since_version,
-                          const MapRuntime& runtime, WorkerWriteReactor<v1::BlockChange>& writer) {
-  // Every commit up to `covered` has completed (the map's version is stored after its blocks),
-  // so BlocksChangedSince(cursor) taken afterwards holds all its changes.
-  uint64_t cursor = since_version;
-  uint64_t covered = map->map().version();
+Status StreamBlockChanges(service::ChangeFeed feed, service::ChangeContent content,
+                          WorkerWriteReactor<v1::BlockChange>& writer) {
   while (true) {
-    if (covered > cursor) {
-      for (const auto& [coord, version] : map->map().BlocksChangedSince(cursor)) {
-        if (!writer.Write(ReadBlockChange(*map, coord))) return Status::Ok();
-      }
-      cursor = covered;
+    for (const auto& [coord, version] : feed.TakeChanges()) {
+      const v1::BlockChange change = content == service::ChangeContent::kCells ? ReadBlockChange(*feed.map(), coord)
+                                                                                 : BlockKeyChange(coord, version);
+      if (!writer.Write(change)) return Status::Ok();
     }
-    if (runtime.shutting_down()) return Status::Ok();
-    if (map->deleted()) {
-      return NotFoundError("map_id: map " + map->info().map_id + " was deleted");
+    if (Status ended = feed.Ended(); !ended.ok()) {
+      return ended.code() == StatusCode::kCancelled ? Status::Ok() : ended;  // a shutdown ends it cleanly
     }
     if (writer.cancelled()) return Status::Ok();
-    covered = map->WaitForVersionAbove(cursor, std::chrono::milliseconds(kChangePollMs),
-                                       runtime.shutdown_flag());
+    feed.WaitForChange(std::chrono::milliseconds(kChangePollMs));
   }
+}
+
+StatusOr<service::ChangeContent> ChangeContentFromProto(v1::ChangeContent content) {
+  switch (content) {
+    case v1::CHANGE_CONTENT_UNSPECIFIED:
+    case v1::CHANGE_CONTENT_CELLS:
+      return service::ChangeContent::kCells;
+    case v1::CHANGE_CONTENT_KEYS_ONLY:
+      return service::ChangeContent::kKeysOnly;
+    default:
+      break;
+  }
+  return InvalidArgumentError("content: one of CHANGE_CONTENT_CELLS, CHANGE_CONTENT_KEYS_ONLY (got " +
+                              std::to_string(static_cast<int>(content)) + ")");
 }
 
 StatusOr<mapping::ExportFormat> ExportFormatFromProto(v1::ExportFormat format) {
@@ -461,6 +469,15 @@ Status AnswerGetCostmap(const MapHandle& map, const v1::GetCostmapRequest& reque
   return Status::Ok();
 }
 
+v1::BlockChange BlockKeyChange(const mapping::BlockCoord& key, uint64_t version) {
+  v1::BlockChange change;
+  change.mutable_key()->set_bx(key.x);
+  change.mutable_key()->set_by(key.y);
+  change.mutable_key()->set_bz(key.z);
+  change.set_version(version);
+  return change;
+}
+
 v1::BlockChange ReadBlockChange(const MapHandle& map, const mapping::BlockCoord& key) {
   v1::BlockChange change;
   change.mutable_key()->set_bx(key.x);
@@ -522,11 +539,12 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* MapServiceImpl::StreamChanges(grpc::
   }
   auto map = runtime_->FindMap(request->map_id());
   if (!map.ok()) return FinishedWriter(map.status());
-  const uint64_t since_version = request->since_version();
-  MapRuntime* runtime = runtime_;
+  auto content = ChangeContentFromProto(request->content());
+  if (!content.ok()) return FinishedWriter(content.status());
   return new WorkerWriteReactor<v1::BlockChange>(
-      [handle = *map, since_version, runtime](WorkerWriteReactor<v1::BlockChange>& writer) {
-        return StreamBlockChanges(handle, since_version, *runtime, writer);
+      [feed = service::ChangeFeed(*map, *runtime_, request->since_version()),
+       content = *content](WorkerWriteReactor<v1::BlockChange>& writer) {
+        return StreamBlockChanges(feed, content, writer);
       });
 }
 

@@ -73,6 +73,8 @@ Status AnswerGetCostmap(const MapHandle& map, const v1::GetCostmapRequest& reque
 // The current content of block `key` of `map` (version read before the cells, so the cells are
 // at least that new).
 v1::BlockChange ReadBlockChange(const MapHandle& map, const mapping::BlockCoord& key);
+// A change of `key` at `version` without its cells (CHANGE_CONTENT_KEYS_ONLY).
+v1::BlockChange BlockKeyChange(const mapping::BlockCoord& key, uint64_t version);
 
 // Every method raw: the service parses its requests (raw_calls.h).
 using MapServiceBase = v1::MapService::WithRawCallbackMethod_GetRegion<

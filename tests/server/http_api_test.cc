@@ -13,6 +13,7 @@
 #include "client/packed_cells.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/api/http_api.h"
+#include "server/api/http_json.h"
 #include "server/http/http_server.h"
 #include "server/api/map_service.h"
 #include "server/config.h"
@@ -589,6 +590,60 @@ TEST_F(HttpApiTest, ChangeStreamWithoutCellsListsTheSameBlocks) {
     EXPECT_FALSE(data.contains("cells"));
   }
   EXPECT_LT(bytes.load(), 120 * events.size() + 64);
+}
+
+// format=binary: the same blocks, each with its cells as the packed records in base64, equal
+// to the block's cells; a bad format is 400 naming it.
+TEST_F(HttpApiTest, ChangeStreamInBinaryCarriesEachBlocksPackedCells) {
+  const auto handle = Handle();
+  ASSERT_NE(handle, nullptr);
+  BlockKeys expected;
+  for (const auto& [coord, version] : handle->map().BlocksChangedSince(0)) expected[{coord.x, coord.y, coord.z}] = version;
+  SseParser parser;
+  std::atomic<bool> stop{false};
+  httplib::Client client("127.0.0.1", server_->http_port());
+  client.set_read_timeout(20, 0);
+  std::thread reader([&] {
+    client.Get("/api/v1/maps/kitti00/changes?since_version=0&format=binary", httplib::Headers{},
+               [&](const char* data, size_t size) {
+                 parser.Feed(data, size);
+                 return !stop.load();
+               });
+  });
+  const auto deadline = std::chrono::steady_clock::now() + kCallTimeout;
+  while (parser.count() < expected.size() && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  stop = true;
+  reader.join();
+  const auto events = parser.events();
+  EXPECT_EQ(BlocksOf(events), expected);
+  for (size_t i = 0; i < events.size(); i += 20) {
+    const json data = json::parse(events[i].second, nullptr, false);
+    ASSERT_TRUE(data.contains("cells_base64")) << events[i].second.substr(0, 200);
+    EXPECT_FALSE(data.contains("cells"));
+    mapping::BlockCoord key;
+    key.x = data["key"]["bx"];
+    key.y = data["key"]["by"];
+    key.z = data["key"]["bz"];
+    const v1::BlockChange now = api::ReadBlockChange(*handle, key);
+    EXPECT_EQ(data["cells_base64"].get<std::string>(), api::Base64Of(now.cells().data()));
+    EXPECT_EQ(data["count"].get<uint32_t>(), now.cells().count());
+  }
+  httplib::Client bad("127.0.0.1", server_->http_port());
+  auto answer = bad.Get("/api/v1/maps/kitti00/changes?format=xml");
+  ASSERT_TRUE(answer);
+  EXPECT_EQ(answer->status, 400);
+  EXPECT_NE(answer->body.find("format: must be json or binary"), std::string::npos) << answer->body;
+}
+
+TEST(HttpJsonTest, Base64MatchesRfc4648) {
+  EXPECT_EQ(api::Base64Of(""), "");
+  EXPECT_EQ(api::Base64Of("f"), "Zg==");
+  EXPECT_EQ(api::Base64Of("fo"), "Zm8=");
+  EXPECT_EQ(api::Base64Of("foo"), "Zm9v");
+  EXPECT_EQ(api::Base64Of("foobar"), "Zm9vYmFy");
+  EXPECT_EQ(api::Base64Of(std::string("\xff\x00\xfe", 3)), "/wD+");
 }
 
 TEST_F(HttpApiTest, ChangeStreamEndsWhenTheServerShutsDown) {

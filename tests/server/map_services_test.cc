@@ -762,6 +762,44 @@ TEST_F(MapServicesTest, StreamChangesDeliversEveryBlockChangedSinceThenALiveChan
   EXPECT_EQ(reader->Finish().error_code(), grpc::StatusCode::CANCELLED);
 }
 
+// CHANGE_CONTENT_KEYS_ONLY: the same blocks and versions, without cells; an unknown content is
+// INVALID_ARGUMENT naming `content`.
+TEST_F(MapServicesTest, StreamChangesWithKeysOnlyListsTheSameBlocksWithoutCells) {
+  ASSERT_NO_FATAL_FAILURE(BuildWallMap());
+  const auto handle = Handle("wall");
+  ASSERT_NE(handle, nullptr);
+  std::map<std::tuple<int, int, int>, uint64_t> expected;
+  for (const auto& [coord, version] : handle->map().BlocksChangedSince(0)) {
+    expected[{coord.x, coord.y, coord.z}] = version;
+  }
+  ASSERT_FALSE(expected.empty());
+  grpc::ClientContext context;
+  SetDeadline(&context);
+  v1::StreamChangesRequest request;
+  request.set_map_id("wall");
+  request.set_content(v1::CHANGE_CONTENT_KEYS_ONLY);
+  auto reader = maps_->StreamChanges(&context, request);
+  std::map<std::tuple<int, int, int>, uint64_t> keys;
+  v1::BlockChange change;
+  while (keys.size() < expected.size() && reader->Read(&change)) {
+    EXPECT_FALSE(change.has_cells());
+    keys[{change.key().bx(), change.key().by(), change.key().bz()}] = change.version();
+  }
+  EXPECT_EQ(keys, expected);
+  context.TryCancel();
+  while (reader->Read(&change)) {
+  }
+  reader->Finish();
+
+  grpc::ClientContext bad_context;
+  SetDeadline(&bad_context);
+  request.set_content(static_cast<v1::ChangeContent>(7));
+  auto bad = maps_->StreamChanges(&bad_context, request);
+  EXPECT_FALSE(bad->Read(&change));
+  ExpectError(bad->Finish(), grpc::StatusCode::INVALID_ARGUMENT,
+              "content: one of CHANGE_CONTENT_CELLS, CHANGE_CONTENT_KEYS_ONLY (got 7)");
+}
+
 TEST_F(MapServicesTest, StreamChangesEndsAtShutdownAndRejectsUnknownMaps) {
   ASSERT_TRUE(CreateMap("m").ok());
   {
