@@ -1,5 +1,5 @@
-mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc)
-target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_server mapserver_client spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
+mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc)
+target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_server mapserver_client mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(mapbench PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
@@ -22,3 +22,10 @@ add_test(NAME mapbench_fleet_smoke COMMAND mapbench fleet --robots 1 --frames 10
 set_tests_properties(mapbench_fleet_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"sustained_frames_per_s\"")
+
+# Change-stream smoke test: 2 real frames, every form read after each; checks the JSON has its
+# figures (no size asserted).
+add_test(NAME mapbench_changes_smoke COMMAND mapbench changes --frames 2 --estimator all-static --json)
+set_tests_properties(mapbench_changes_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"grpc_keys_only\"")

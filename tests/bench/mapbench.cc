@@ -14,6 +14,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "tests/bench/changes_bench.h"
 #include "tests/bench/fleet_bench.h"
 #include <string>
 #include <vector>
@@ -383,8 +384,17 @@ int main(int argc, char** argv) {
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
   AddRayTracingOption(fleet, &fleet_options.ray_tracing, "maps.ray_tracing of the server");
 
+  auto* changes = app.add_subcommand("changes", "Bytes per scan of each change-stream form (HTTP and gRPC)");
+  mapserver::bench::ChangesBenchOptions changes_options;
+  changes_options.data_dir = data;
+  changes->add_option("--frames", changes_options.frames, "Real frames of kitti-tracking-0000 replayed")
+      ->check(CLI::Range(1, 100))->capture_default_str();
+  changes->add_option("--estimator", changes_options.estimator, "dynamics.estimator of the server")->capture_default_str();
+  changes->add_option("--data-dir", changes_options.data_dir, "Shared data folder")->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
   if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);
+  if (*changes) return mapserver::bench::RunChangesBench(changes_options, as_json);
   if (*dyn) return mapserver::Dynamics(dyn_data, dyn_repeat, as_json);
   if (*integ) {
     return mapserver::Integrate(scan_path, labels_path, resolutions, max_range, repeat, octomap_repeat,
