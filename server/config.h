@@ -116,9 +116,10 @@ struct PipelineConfig {
   // the latency of a lightly loaded server.
   int inference_threads = 1;
   // Added to the nice value of the pipeline's threads (estimation, integration and the threads
-  // they start; at most 19), in [0, 19]. Above 0, queries (regions, costmaps, poses, routes) get the cores first while
-  // ingest keeps them busy, so reads keep their latency when robots send more than the server
-  // integrates; acks are not delayed (frames are durable before they reach the pipeline).
+  // they start; at most 19), in [0, 19]. Above 0, queries (regions, costmaps, poses, routes)
+  // get the cores first while ingest keeps them busy, so reads keep their latency when robots
+  // send more than the server integrates. A frame is acked when durable, before the pipeline;
+  // an overloaded pipeline slows the robots through its 16-frame queue either way.
   int nice = 5;
 };
 
