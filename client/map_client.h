@@ -14,7 +14,7 @@
 #include <string_view>
 #include <vector>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "server/core/dynamic_probabilities.h"
 #include "server/core/pose.h"
 #include "server/core/status.h"

@@ -30,3 +30,8 @@ add_subdirectory(fuzz)
 
 # The web viewer in headless Chromium against the real server.
 add_subdirectory(web)
+
+# The include check: no file includes across the module boundaries of docs/architecture.md
+# (the server never includes client/, the client only server/core and common/).
+add_test(NAME include_boundaries
+  COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR} -P ${PROJECT_SOURCE_DIR}/cmake/CheckIncludes.cmake)

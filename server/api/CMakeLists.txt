@@ -19,6 +19,6 @@ mapserver_library(mapserver_api SOURCES
   http_api.cc
 )
 target_link_libraries(mapserver_api
-  PUBLIC mapserver_core mapserver_proto mapserver_runtime mapserver_service mapserver_ingest mapserver_pipeline mapserver_http
+  PUBLIC mapserver_core mapserver_common mapserver_proto mapserver_runtime mapserver_service mapserver_ingest mapserver_pipeline mapserver_http
          gRPC::grpc++ nlohmann_json::nlohmann_json
   PRIVATE mapserver_map_export spdlog::spdlog)

@@ -3,7 +3,7 @@
 //   GET /api/v1/maps                          the maps, as JSON
 //   GET /api/v1/maps/{map_id}                 one map
 //   GET /api/v1/maps/{map_id}/region          GetRegion: JSON cells, or the packed 32-byte cells
-//                                             (client/packed_cells.h) with format=binary or
+//                                             (common/packed_cells.h) with format=binary or
 //                                             Accept: application/octet-stream
 //   GET /api/v1/maps/{map_id}/costmap         GetCostmap as JSON
 //   GET /api/v1/maps/{map_id}/changes         StreamChanges as server-sent events

@@ -15,7 +15,7 @@
 #include <string>
 #include <string_view>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "mapserver/v1/admin.pb.h"
 #include "mapserver/v1/common.pb.h"
 #include "server/core/status.h"

@@ -13,7 +13,7 @@
 #include <utility>
 #include <vector>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "server/api/grpc_status.h"
 #include "server/api/unimplemented.h"
 #include "server/core/mapping/export.h"

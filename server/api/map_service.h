@@ -21,7 +21,7 @@
 
 #include <cstddef>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/core/mapping/region_pages.h"
 #include "server/core/status.h"
@@ -59,9 +59,9 @@ StatusOr<RegionQuery> RegionQueryOf(const MapHandle& map, const v1::GetRegionReq
                                     const AnswerLimits& limits);
 // The page token that continues a query of `digest` at `cursor`.
 std::string RegionPageToken(uint64_t digest, const mapping::RegionCursor& cursor);
-// The packed record (client/packed_cells.h) of one region cell.
+// The packed record (common/packed_cells.h) of one region cell.
 PackedCell PackedCellOf(const mapping::RegionCell& cell);
-// Appends the packed 32-byte records (client/packed_cells.h) of `cells` to `out`.
+// Appends the packed 32-byte records (common/packed_cells.h) of `cells` to `out`.
 void AppendPackedRegionCells(const std::vector<mapping::RegionCell>& cells, std::string* out);
 
 // Validates `request` (INVALID_ARGUMENT naming the field) and answers it from `map`, bounded by

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "tests/client/fake_map_server.h"
 #include "tests/testdata/testdata.h"
 

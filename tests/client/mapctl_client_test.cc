@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "readers/kitti_odometry.h"
 #include "readers/kitti_oxts.h"
 #include "readers/kitti_tracking.h"

@@ -22,7 +22,7 @@
 #include <vector>
 
 #include "client/map_client.h"
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "readers/kitti_tracking.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/prometheus_text.h"

@@ -10,7 +10,7 @@
 
 #include <cstdio>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/api/http_api.h"
 #include "server/api/http_json.h"

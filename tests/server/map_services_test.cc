@@ -18,7 +18,7 @@
 #include <tuple>
 #include <vector>
 
-#include "client/packed_cells.h"
+#include "common/packed_cells.h"
 #include "mapserver/v1/admin.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/config.h"

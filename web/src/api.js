@@ -141,7 +141,7 @@ export class Api {
     return this.json(`/maps/${encodeURIComponent(mapId)}`);
   }
 
-  // The packed 32-byte cells of a box (client/packed_cells.h), with the answer's headers.
+  // The packed 32-byte cells of a box (common/packed_cells.h), with the answer's headers.
   async region(mapId, box, { lod = 0, minReflectance = 0, types = null, signal } = {}) {
     const params = {
       box: box.map((v) => +v.toFixed(4)).join(','),

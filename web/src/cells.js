@@ -4,7 +4,7 @@
 // cells of lod L (2^L map cells per axis merged by the server), so its edge is
 // kTileCells * voxel * 2^L (25.6 m at level 0 with 0.2 m cells, 819 m at level 5). Tiles in the
 // view frustum are split while their distance asks for a finer lod; the leaves are fetched from
-// the region API in the packed binary format (client/packed_cells.h, 32 bytes per cell) and
+// the region API in the packed binary format (common/packed_cells.h, 32 bytes per cell) and
 // each is drawn as one InstancedMesh: no object per cell, instance matrices and colours
 // written straight into typed arrays. A leaf not loaded yet is covered by the loaded tiles it
 // overlaps (its old parent or children) until it arrives; tiles out of view are hidden and kept

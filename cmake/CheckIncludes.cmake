@@ -1,0 +1,42 @@
+# The include check (ctest include_boundaries): fails when a file includes across a boundary
+# the module table of docs/architecture.md forbids. Run as
+#   cmake -DROOT=<source dir> -P cmake/CheckIncludes.cmake
+# Rules (folder of the including file -> include prefixes it may not use):
+#   server/, storage/, proto/, readers/, training/ -> client/  (the server never sees the client)
+#   client/ -> server/api/, server/http/, server/pipeline/, server/service/, storage/, and the
+#              server's own files directly under server/ (the client knows the wire and
+#              server/core's value types only, until those move to common/)
+#   common/ -> client/, server/ other than server/core/status.h
+if(NOT DEFINED ROOT)
+  message(FATAL_ERROR "CheckIncludes.cmake: -DROOT=<source dir> is required")
+endif()
+
+set(violations "")
+function(check_folder folder forbidden_regex)
+  file(GLOB_RECURSE files RELATIVE ${ROOT} ${ROOT}/${folder}/*.h ${ROOT}/${folder}/*.cc)
+  foreach(file IN LISTS files)
+    file(STRINGS ${ROOT}/${file} lines REGEX "^[ \t]*#[ \t]*include[ \t]*\"")
+    set(number 0)
+    foreach(line IN LISTS lines)
+      string(REGEX REPLACE "^[ \t]*#[ \t]*include[ \t]*\"([^\"]*)\".*" "\\1" included "${line}")
+      if(included MATCHES "${forbidden_regex}")
+        set(violations "${violations}\n  ${file}: #include \"${included}\"")
+      endif()
+    endforeach()
+  endforeach()
+  set(violations "${violations}" PARENT_SCOPE)
+endfunction()
+
+foreach(folder server storage proto readers training)
+  check_folder(${folder} "^client/")
+endforeach()
+check_folder(client "^(server/(api|http|pipeline|service)/|storage/|server/[^/]+\\.h$)")
+check_folder(common "^(client/|server/)")
+
+# common/ may use Status until it moves there.
+string(REGEX REPLACE "\n  common/[^\n]*\"server/core/status\\.h\"" "" violations "${violations}")
+
+if(NOT violations STREQUAL "")
+  message(FATAL_ERROR "includes across module boundaries (docs/architecture.md):${violations}")
+endif()
+message(STATUS "include boundaries hold")
