@@ -130,9 +130,10 @@ int RunChangesBench(const ChangesBenchOptions& options, bool as_json) {
              [&](const char* data, size_t size) {
                bytes += size;
                std::string window = tail + std::string(data, size);
+               // The tail is one byte shorter than the marker: no match lies wholly in it.
                for (size_t at = window.find("event: block"); at != std::string::npos;
                     at = window.find("event: block", at + 1)) {
-                 if (at + 12 > tail.size()) ++blocks;  // not counted with the previous piece
+                 ++blocks;
                }
                tail = window.size() > 11 ? window.substr(window.size() - 11) : window;
                return blocks < count;

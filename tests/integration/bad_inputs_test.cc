@@ -41,6 +41,7 @@
 #include "mapserver/v1/map.grpc.pb.h"
 #include "mapserver/v1/planning.grpc.pb.h"
 #include "server/core/scan.h"
+#include "tests/integration/expect_serving.h"
 #include "tests/integration/raw_grpc.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/raw_http.h"
@@ -267,10 +268,7 @@ void SetFloat(v1::ScanFrame* frame, size_t offset, float value) {
   frame->set_points(bytes);
 }
 
-void Prepare(grpc::ClientContext* context, const std::string& token) {
-  context->set_deadline(std::chrono::system_clock::now() + kCallTimeout);
-  if (!token.empty()) context->AddMetadata("authorization", "Bearer " + token);
-}
+void Prepare(grpc::ClientContext* context, const std::string& token) { PrepareContext(context, token, kCallTimeout); }
 
 // `body` of a chunked HTTP answer without its chunk framing.
 std::string Dechunked(const std::string& body) {
@@ -401,16 +399,7 @@ class BadInputsTest : public ::testing::Test {
   void ExpectStillServing(const std::string& group) {
     SCOPED_TRACE("after the group " + group);
     EXPECT_FALSE(server_->process().Wait(std::chrono::milliseconds(1)).ok()) << "the server exited";
-    auto client = MapClient::Connect(server_->grpc_target(), WithToken(kTestViewerToken));
-    ASSERT_TRUE(client.ok());
-    auto health = client->Health();
-    ASSERT_TRUE(health.ok()) << health.status().ToString();
-    EXPECT_EQ(*health, HealthState::kServing);
-    RegionQuery q;
-    q.map_id = "street";
-    q.box_map = {-10, -10, -10, 10, 10, 10};
-    auto region = client->GetRegion(q);
-    EXPECT_TRUE(region.ok()) << region.status().ToString();
+    ExpectServing(server_->grpc_target(), kTestViewerToken, "street");
     EXPECT_EQ(Http("GET", "/healthz", "").status, 200);
   }
 

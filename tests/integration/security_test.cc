@@ -27,6 +27,7 @@
 #include "mapserver/v1/ingest.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/core/scan.h"
+#include "tests/integration/expect_serving.h"
 #include "tests/integration/raw_grpc.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/testdata.h"
@@ -40,10 +41,7 @@ namespace {
 namespace v1 = ::mapserver::v1;
 constexpr auto kCallTimeout = std::chrono::seconds(20);
 
-void Prepare(grpc::ClientContext* context, const std::string& token) {
-  context->set_deadline(std::chrono::system_clock::now() + kCallTimeout);
-  if (!token.empty()) context->AddMetadata("authorization", "Bearer " + token);
-}
+void Prepare(grpc::ClientContext* context, const std::string& token) { PrepareContext(context, token, kCallTimeout); }
 
 void SetIdentity(v1::Transform* t) {
   t->mutable_translation_m();
@@ -146,17 +144,7 @@ class SecurityTest : public ::testing::Test {
   }
 
   // The server still answers health checks and an authorised query.
-  void ExpectStillServing() {
-    auto client = MapClient::Connect(server_->grpc_target(), WithToken(kTestViewerToken));
-    ASSERT_TRUE(client.ok());
-    auto health = client->Health();
-    ASSERT_TRUE(health.ok()) << health.status().ToString();
-    EXPECT_EQ(*health, HealthState::kServing);
-    RegionQuery q;
-    q.map_id = "street";
-    q.box_map = {-10, -10, -10, 10, 10, 10};
-    EXPECT_TRUE(client->GetRegion(q).ok());
-  }
+  void ExpectStillServing() { ExpectServing(server_->grpc_target(), kTestViewerToken, "street"); }
 
   uint64_t MapVersion() {
     auto client = MapClient::Connect(server_->grpc_target(), WithToken(kTestViewerToken));

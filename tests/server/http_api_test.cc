@@ -487,13 +487,45 @@ BlockKeys BlocksOf(const std::vector<std::pair<std::string, std::string>>& event
   return keys;
 }
 
+// The events of the change stream at `path` once `count` have come (or kCallTimeout passed),
+// and the body bytes received until then.
+struct ChangeEventsRead {
+  std::vector<std::pair<std::string, std::string>> events;
+  size_t bytes = 0;
+};
+ChangeEventsRead ReadChangeEvents(int port, const std::string& path, size_t count) {
+  SseParser parser;
+  std::atomic<bool> stop{false};
+  std::atomic<size_t> bytes{0};
+  httplib::Client client("127.0.0.1", port);
+  client.set_read_timeout(20, 0);
+  std::thread reader([&] {
+    client.Get(path, httplib::Headers{}, [&](const char* data, size_t size) {
+      bytes += size;
+      parser.Feed(data, size);
+      return !stop.load();
+    });
+  });
+  const auto deadline = std::chrono::steady_clock::now() + kCallTimeout;
+  while (parser.count() < count && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  stop = true;
+  reader.join();
+  return {parser.events(), bytes.load()};
+}
+
+// The blocks changed after `since` in `map`, with their versions.
+BlockKeys ChangedBlocks(const MapHandle& map, uint64_t since) {
+  BlockKeys keys;
+  for (const auto& [coord, version] : map.map().BlocksChangedSince(since)) keys[{coord.x, coord.y, coord.z}] = version;
+  return keys;
+}
+
 TEST_F(HttpApiTest, ChangeStreamDeliversTheBlocksOfANewlyIntegratedScan) {
   const auto handle = Handle();
   ASSERT_NE(handle, nullptr);
-  BlockKeys catch_up_expected;
-  for (const auto& [coord, version] : handle->map().BlocksChangedSince(1)) {
-    catch_up_expected[{coord.x, coord.y, coord.z}] = version;
-  }
+  const BlockKeys catch_up_expected = ChangedBlocks(*handle, 1);
   ASSERT_FALSE(catch_up_expected.empty());
 
   SseParser parser;
@@ -527,10 +559,7 @@ TEST_F(HttpApiTest, ChangeStreamDeliversTheBlocksOfANewlyIntegratedScan) {
   // A new real scan: its changed blocks arrive live, each with the block's current cells.
   const auto stats = testing::IntegrateReported(server_->runtime(), kMap, testing::InputOf((*frames_)[2]));
   ASSERT_EQ(stats.version, 3u);
-  BlockKeys live_expected;
-  for (const auto& [coord, version] : handle->map().BlocksChangedSince(2)) {
-    live_expected[{coord.x, coord.y, coord.z}] = version;
-  }
+  const BlockKeys live_expected = ChangedBlocks(*handle, 2);
   ASSERT_FALSE(live_expected.empty());
   wait_for(caught_up.size() + live_expected.size());
   const auto events = parser.events();
@@ -559,29 +588,11 @@ TEST_F(HttpApiTest, ChangeStreamDeliversTheBlocksOfANewlyIntegratedScan) {
 TEST_F(HttpApiTest, ChangeStreamWithoutCellsListsTheSameBlocks) {
   const auto handle = Handle();
   ASSERT_NE(handle, nullptr);
-  BlockKeys expected;
-  for (const auto& [coord, version] : handle->map().BlocksChangedSince(0)) expected[{coord.x, coord.y, coord.z}] = version;
+  const BlockKeys expected = ChangedBlocks(*handle, 0);
   ASSERT_GT(expected.size(), 100u);
-  SseParser parser;
-  std::atomic<bool> stop{false};
-  std::atomic<size_t> bytes{0};
-  httplib::Client client("127.0.0.1", server_->http_port());
-  client.set_read_timeout(20, 0);
-  std::thread reader([&] {
-    client.Get("/api/v1/maps/kitti00/changes?since_version=0&cells=false", httplib::Headers{},
-               [&](const char* data, size_t size) {
-                 bytes += size;
-                 parser.Feed(data, size);
-                 return !stop.load();
-               });
-  });
-  const auto deadline = std::chrono::steady_clock::now() + kCallTimeout;
-  while (parser.count() < expected.size() && std::chrono::steady_clock::now() < deadline) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  stop = true;
-  reader.join();
-  const auto events = parser.events();
+  const ChangeEventsRead read =
+      ReadChangeEvents(server_->http_port(), "/api/v1/maps/kitti00/changes?since_version=0&cells=false", expected.size());
+  const auto& events = read.events;
   EXPECT_EQ(BlocksOf(events), expected);
   for (const auto& [type, text] : events) {
     EXPECT_EQ(type, "block");
@@ -589,7 +600,7 @@ TEST_F(HttpApiTest, ChangeStreamWithoutCellsListsTheSameBlocks) {
     EXPECT_EQ(data.size(), 2u) << data.dump();  // key and version only
     EXPECT_FALSE(data.contains("cells"));
   }
-  EXPECT_LT(bytes.load(), 120 * events.size() + 64);
+  EXPECT_LT(read.bytes, 120 * events.size() + 64);
 }
 
 // format=binary: the same blocks, each with its cells as the packed records in base64, equal
@@ -597,26 +608,10 @@ TEST_F(HttpApiTest, ChangeStreamWithoutCellsListsTheSameBlocks) {
 TEST_F(HttpApiTest, ChangeStreamInBinaryCarriesEachBlocksPackedCells) {
   const auto handle = Handle();
   ASSERT_NE(handle, nullptr);
-  BlockKeys expected;
-  for (const auto& [coord, version] : handle->map().BlocksChangedSince(0)) expected[{coord.x, coord.y, coord.z}] = version;
-  SseParser parser;
-  std::atomic<bool> stop{false};
-  httplib::Client client("127.0.0.1", server_->http_port());
-  client.set_read_timeout(20, 0);
-  std::thread reader([&] {
-    client.Get("/api/v1/maps/kitti00/changes?since_version=0&format=binary", httplib::Headers{},
-               [&](const char* data, size_t size) {
-                 parser.Feed(data, size);
-                 return !stop.load();
-               });
-  });
-  const auto deadline = std::chrono::steady_clock::now() + kCallTimeout;
-  while (parser.count() < expected.size() && std::chrono::steady_clock::now() < deadline) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  stop = true;
-  reader.join();
-  const auto events = parser.events();
+  const BlockKeys expected = ChangedBlocks(*handle, 0);
+  const auto events =
+      ReadChangeEvents(server_->http_port(), "/api/v1/maps/kitti00/changes?since_version=0&format=binary", expected.size())
+          .events;
   EXPECT_EQ(BlocksOf(events), expected);
   for (size_t i = 0; i < events.size(); i += 20) {
     const json data = json::parse(events[i].second, nullptr, false);

@@ -701,15 +701,19 @@ TEST_F(MapServicesTest, GetCostmapMatchesABruteForceGrid) {
 
 // --- StreamChanges ---
 
+// The blocks changed after `since` in `map`, with their versions.
+std::map<std::tuple<int, int, int>, uint64_t> ChangedBlocks(const MapHandle& map, uint64_t since) {
+  std::map<std::tuple<int, int, int>, uint64_t> keys;
+  for (const auto& [coord, version] : map.map().BlocksChangedSince(since)) keys[{coord.x, coord.y, coord.z}] = version;
+  return keys;
+}
+
 TEST_F(MapServicesTest, StreamChangesDeliversEveryBlockChangedSinceThenALiveChange) {
   ASSERT_NO_FATAL_FAILURE(BuildWallMap());
   const auto handle = Handle("wall");
   ASSERT_NE(handle, nullptr);
   const uint64_t since = 1;
-  std::map<std::tuple<int, int, int>, uint64_t> expected;
-  for (const auto& [coord, version] : handle->map().BlocksChangedSince(since)) {
-    expected[{coord.x, coord.y, coord.z}] = version;
-  }
+  const std::map<std::tuple<int, int, int>, uint64_t> expected = ChangedBlocks(*handle, since);
   ASSERT_FALSE(expected.empty());
 
   grpc::ClientContext context;
@@ -768,10 +772,7 @@ TEST_F(MapServicesTest, StreamChangesWithKeysOnlyListsTheSameBlocksWithoutCells)
   ASSERT_NO_FATAL_FAILURE(BuildWallMap());
   const auto handle = Handle("wall");
   ASSERT_NE(handle, nullptr);
-  std::map<std::tuple<int, int, int>, uint64_t> expected;
-  for (const auto& [coord, version] : handle->map().BlocksChangedSince(0)) {
-    expected[{coord.x, coord.y, coord.z}] = version;
-  }
+  const std::map<std::tuple<int, int, int>, uint64_t> expected = ChangedBlocks(*handle, 0);
   ASSERT_FALSE(expected.empty());
   grpc::ClientContext context;
   SetDeadline(&context);
