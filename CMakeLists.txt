@@ -51,8 +51,8 @@ set(MAPSERVER_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Folder o
 # Where the trained default models live (committed, small).
 set(MAPSERVER_MODEL_DIR "${CMAKE_SOURCE_DIR}/models" CACHE PATH "Folder of the trained models")
 
-add_subdirectory(server/core)
 add_subdirectory(common)
+add_subdirectory(server/core)
 add_subdirectory(readers)
 add_subdirectory(training)
 add_subdirectory(storage)

@@ -4,12 +4,12 @@
 
 #include <grpcpp/support/status.h>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
-namespace mapserver {
+namespace mapserver::client {
 
 // Same code (our codes mirror the canonical gRPC codes) and message; a code gRPC does not
 // define becomes UNKNOWN.
 Status FromGrpcStatus(const grpc::Status& status);
 
-}  // namespace mapserver
+}  // namespace mapserver::client

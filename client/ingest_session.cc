@@ -22,7 +22,7 @@
 #include "client/map_client_impl.h"
 #include "client/reconnect_backoff.h"
 
-namespace mapserver {
+namespace mapserver::client {
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -526,4 +526,4 @@ std::optional<Pose> IngestSession::latest_pose() const {
   return state_->latest_pose;
 }
 
-}  // namespace mapserver
+}  // namespace mapserver::client

@@ -26,11 +26,11 @@
 #include <vector>
 
 #include "client/map_client.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
-namespace mapserver {
+namespace mapserver::client {
 
 // A satellite fix of the robot body (ScanFrame.gnss).
 struct GnssFix {
@@ -148,4 +148,4 @@ class IngestSession {
   std::unique_ptr<State> state_;
 };
 
-}  // namespace mapserver
+}  // namespace mapserver::client

@@ -15,7 +15,7 @@
 #include "client/grpc_status.h"
 #include "client/map_client_impl.h"
 
-namespace mapserver {
+namespace mapserver::client {
 namespace {
 
 namespace health_v1 = ::grpc::health::v1;
@@ -550,4 +550,4 @@ Status MapClient::StreamPoses(const std::vector<std::string>& robot_ids,
   return FromGrpcStatus(status);
 }
 
-}  // namespace mapserver
+}  // namespace mapserver::client

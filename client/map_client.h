@@ -15,11 +15,11 @@
 #include <vector>
 
 #include "common/packed_cells.h"
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/pose.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/pose.h"
+#include "common/status.h"
 
-namespace mapserver {
+namespace mapserver::client {
 
 struct ClientOptions {
   // Bearer token sent with every call (`authorization: Bearer <token>`); empty sends none.
@@ -238,4 +238,4 @@ class MapClient {
   std::unique_ptr<Impl> impl_;
 };
 
-}  // namespace mapserver
+}  // namespace mapserver::client

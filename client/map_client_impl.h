@@ -17,7 +17,7 @@
 #include "mapserver/v1/localization.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
 
-namespace mapserver {
+namespace mapserver::client {
 
 struct MapClient::Impl {
   std::string target;
@@ -45,4 +45,4 @@ struct MapClient::Impl {
 // The client-side Pose of a server estimate (a zero quaternion becomes the identity rotation).
 Pose PoseFromProto(const v1::PoseEstimate& estimate);
 
-}  // namespace mapserver
+}  // namespace mapserver::client

@@ -8,7 +8,7 @@
 #include <utility>
 #include <vector>
 
-namespace mapserver {
+namespace mapserver::client {
 namespace {
 
 Status CheckGeodetic(const Geodetic& p, const std::string& field) {
@@ -121,4 +121,4 @@ Status SetPoseFromIns(const EnuMapFrame& map, const InsPose& pose, double horizo
   return Status::Ok();
 }
 
-}  // namespace mapserver
+}  // namespace mapserver::client

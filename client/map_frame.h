@@ -15,10 +15,10 @@
 
 #include "client/ingest_session.h"
 #include "client/map_client.h"
-#include "server/core/pose.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/status.h"
 
-namespace mapserver {
+namespace mapserver::client {
 
 // A GNSS/INS pose of the robot body (e.g. one KITTI OXTS record): where it is and how it is
 // oriented in the ENU frame at that place, R_enu_local_base = Rz(yaw) · Ry(pitch) · Rx(roll).
@@ -87,4 +87,4 @@ StatusOr<EnuMapFrame> SessionMapFrame(const IngestSession& session, const Geodet
 Status SetPoseFromIns(const EnuMapFrame& map, const InsPose& pose, double horizontal_stddev_m,
                       IngestFrame* frame);
 
-}  // namespace mapserver
+}  // namespace mapserver::client

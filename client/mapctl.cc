@@ -59,8 +59,8 @@ StatusOr<std::string> ReadSmallFile(const std::string& option, const std::string
   return content;
 }
 
-StatusOr<mapserver::MapClient> Connect(const GlobalOptions& global) {
-  mapserver::ClientOptions options;
+StatusOr<mapserver::client::MapClient> Connect(const GlobalOptions& global) {
+  mapserver::client::ClientOptions options;
   options.token = global.token;
   if (options.token.empty() && !global.token_file.empty()) {
     auto token = ReadSmallFile("--token-file", global.token_file);
@@ -74,7 +74,7 @@ StatusOr<mapserver::MapClient> Connect(const GlobalOptions& global) {
     options.tls_root_certs_pem = *pem + "\n";
   }
   options.timeout_s = global.timeout_s;
-  return mapserver::MapClient::Connect(global.server, options);
+  return mapserver::client::MapClient::Connect(global.server, options);
 }
 
 int Fail(const char* command, const Status& status) {
@@ -130,8 +130,8 @@ int RunHealth(const GlobalOptions& global, const std::string& service) {
   if (!client.ok()) return Fail("health", client.status());
   const auto state = client->Health(service);
   if (!state.ok()) return Fail("health", state.status());
-  std::printf("%s\n", std::string(mapserver::HealthStateName(*state)).c_str());
-  return *state == mapserver::HealthState::kServing ? 0 : kExitFailure;
+  std::printf("%s\n", std::string(mapserver::client::HealthStateName(*state)).c_str());
+  return *state == mapserver::client::HealthState::kServing ? 0 : kExitFailure;
 }
 
 // ---- replay ----
@@ -158,7 +158,7 @@ class ProgressBar {
  public:
   explicit ProgressBar(bool enabled) : enabled_(enabled) {}
 
-  void Update(const mapserver::IngestProgress& progress, size_t total, bool final_update) {
+  void Update(const mapserver::client::IngestProgress& progress, size_t total, bool final_update) {
     if (!enabled_) return;
     const auto now = std::chrono::steady_clock::now();
     if (!final_update && now - last_draw_ < std::chrono::milliseconds(100)) return;
@@ -186,14 +186,14 @@ class ProgressBar {
   std::chrono::steady_clock::time_point last_draw_{};
 };
 
-mapserver::ReplayPoses ParsePoses(const std::string& text) {
-  if (text == "provided") return mapserver::ReplayPoses::kProvided;
-  if (text == "odometry") return mapserver::ReplayPoses::kOdometry;
-  return mapserver::ReplayPoses::kAuto;
+mapserver::client::ReplayPoses ParsePoses(const std::string& text) {
+  if (text == "provided") return mapserver::client::ReplayPoses::kProvided;
+  if (text == "odometry") return mapserver::client::ReplayPoses::kOdometry;
+  return mapserver::client::ReplayPoses::kAuto;
 }
 
 int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
-  auto source = mapserver::OpenReplaySource(args.source, ParsePoses(args.poses));
+  auto source = mapserver::client::OpenReplaySource(args.source, ParsePoses(args.poses));
   if (!source.ok()) {
     std::fprintf(stderr, "mapctl replay: %s\n", source.status().ToString().c_str());
     // A folder that is no source, or poses it cannot give, is a command-line mistake.
@@ -210,14 +210,14 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   }
   auto client = Connect(global);
   if (!client.ok()) return Fail("replay", client.status());
-  mapserver::IngestOptions options;
+  mapserver::client::IngestOptions options;
   options.robot_id = args.robot_id;
   options.map_id = args.map_id;
   options.resume = args.resume;
   options.max_in_flight = args.window;
   options.reconnect_total_s = args.reconnect_for_s;
   options.max_reconnects = args.max_reconnects;
-  auto session = mapserver::IngestSession::Open(*client, options);
+  auto session = mapserver::client::IngestSession::Open(*client, options);
   if (!session.ok()) return Fail("replay", session.status());
   if (!args.quiet) {
     std::fprintf(stderr, "mapctl replay: %s; server has seq <= %llu durable\n",
@@ -225,25 +225,25 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
                  static_cast<unsigned long long>((*session)->last_durable_seq_at_open()));
   }
 
-  mapserver::ReplayOptions replay;
+  mapserver::client::ReplayOptions replay;
   replay.first = args.first;
   replay.count = args.count;
   replay.rate = args.rate;
   replay.continue_sequence = args.resume;
   // Which frame the poses go in is part of the result (a map built in another frame than the
   // API's ENU one does not line up with roads or lat/lon), so it is printed even with --quiet.
-  auto map_frame = mapserver::ChooseReplayMapFrame(**source, **session, replay);
+  auto map_frame = mapserver::client::ChooseReplayMapFrame(**source, **session, replay);
   if (!map_frame.ok()) return Fail("replay", map_frame.status());
   std::printf("map frame: %s\n", map_frame->description.c_str());
   std::fflush(stdout);
 
   ProgressBar bar(!args.quiet);
-  replay.on_progress = [&bar](const mapserver::IngestProgress& progress, size_t total) {
+  replay.on_progress = [&bar](const mapserver::client::IngestProgress& progress, size_t total) {
     bar.Update(progress, total, false);
   };
   const size_t selected = std::min(args.count, (*source)->size() - args.first);
-  auto result = mapserver::Replay(**source, session->get(), replay);
-  const mapserver::IngestProgress progress = (*session)->progress();
+  auto result = mapserver::client::Replay(**source, session->get(), replay);
+  const mapserver::client::IngestProgress progress = (*session)->progress();
   bar.Update(progress, selected, true);
   if (!result.ok()) {
     Fail("replay", result.status());
@@ -269,7 +269,7 @@ int RunPose(const GlobalOptions& global, const std::string& robot_id,
   if (!client.ok()) return Fail("pose", client.status());
   auto pose = client->GetPose(robot_id, timestamp_s);
   if (!pose.ok()) return Fail("pose", pose.status());
-  PrintJson(mapserver::mapctl::ToJson(*pose));
+  PrintJson(mapserver::client::mapctl::ToJson(*pose));
   return 0;
 }
 
@@ -285,7 +285,7 @@ struct RegionArgs {
 
 int RunRegion(const GlobalOptions& global, const RegionArgs& args) {
   const std::vector<double> b = *ParseNumberList(args.box, 6);  // checked by the parser
-  mapserver::RegionQuery query;
+  mapserver::client::RegionQuery query;
   query.map_id = args.map_id;
   query.box_map = {b[0], b[1], b[2], b[3], b[4], b[5]};
   query.lod = args.lod;
@@ -297,11 +297,11 @@ int RunRegion(const GlobalOptions& global, const RegionArgs& args) {
   auto region = args.max_cells == 0 ? client->GetWholeRegion(query) : client->GetRegion(query);
   if (!region.ok()) return Fail("region", region.status());
   if (!args.ply.empty()) {
-    const Status written = mapserver::mapctl::WriteRegionPly(*region, args.ply);
+    const Status written = mapserver::client::mapctl::WriteRegionPly(*region, args.ply);
     if (!written.ok()) return Fail("region", written);
   }
   if (args.json) {
-    PrintJson(mapserver::mapctl::ToJson(*region));
+    PrintJson(mapserver::client::mapctl::ToJson(*region));
   } else {
     std::printf("cells %zu cell_size_m %g map_version %llu truncated %s\n", region->cells.size(),
                 region->cell_size_m, static_cast<unsigned long long>(region->map_version),
@@ -331,7 +331,7 @@ int RunCostmap(const GlobalOptions& global, const CostmapArgs& args) {
   }
   const std::vector<double> b = *ParseNumberList(args.box, 4);
   const std::vector<double> z = *ParseNumberList(args.z, 2);
-  mapserver::CostmapQuery query;
+  mapserver::client::CostmapQuery query;
   query.map_id = args.map_id;
   query.min_x_m = b[0];
   query.min_y_m = b[1];
@@ -345,10 +345,10 @@ int RunCostmap(const GlobalOptions& global, const CostmapArgs& args) {
   auto costmap = client->GetCostmap(query);
   if (!costmap.ok()) return Fail("costmap", costmap.status());
   if (!args.out.empty()) {
-    const Status written = mapserver::mapctl::WriteCostmapImage(*costmap, args.out);
+    const Status written = mapserver::client::mapctl::WriteCostmapImage(*costmap, args.out);
     if (!written.ok()) return Fail("costmap", written);
   }
-  if (args.json) PrintJson(mapserver::mapctl::ToJson(*costmap));
+  if (args.json) PrintJson(mapserver::client::mapctl::ToJson(*costmap));
   return 0;
 }
 
@@ -356,7 +356,7 @@ int RunExport(const GlobalOptions& global, const std::string& map_id, const std:
               const std::string& out) {
   auto client = Connect(global);
   if (!client.ok()) return Fail("export", client.status());
-  auto result = client->ExportMap(map_id, *mapserver::ParseExportFormat(format), out);
+  auto result = client->ExportMap(map_id, *mapserver::client::ParseExportFormat(format), out);
   if (!result.ok()) return Fail("export", result.status());
   std::printf("wrote %llu bytes (map_version %llu) to %s\n",
               static_cast<unsigned long long>(result->bytes_written),
@@ -381,17 +381,17 @@ int RunMapsList(const GlobalOptions& global) {
   auto maps = client->ListMaps();
   if (!maps.ok()) return Fail("maps list", maps.status());
   nlohmann::json out = nlohmann::json::array();
-  for (const mapserver::MapInfo& info : *maps) out.push_back(mapserver::mapctl::ToJson(info));
+  for (const mapserver::client::MapInfo& info : *maps) out.push_back(mapserver::client::mapctl::ToJson(info));
   PrintJson(out);
   return 0;
 }
 
 int RunMapsCreate(const GlobalOptions& global, const MapsArgs& args) {
-  mapserver::MapSpec spec;
+  mapserver::client::MapSpec spec;
   spec.map_id = args.map_id;
   if (!args.origin.empty()) {
     const std::vector<double> origin = *ParseNumberList(args.origin, 3);  // checked by the parser
-    spec.origin = mapserver::Geodetic{origin[0], origin[1], origin[2]};
+    spec.origin = mapserver::client::Geodetic{origin[0], origin[1], origin[2]};
   }
   spec.voxel_size_m = args.voxel_size_m;
   spec.max_range_m = args.max_range_m;
@@ -401,7 +401,7 @@ int RunMapsCreate(const GlobalOptions& global, const MapsArgs& args) {
   if (!client.ok()) return Fail("maps create", client.status());
   auto info = client->CreateMap(spec);
   if (!info.ok()) return Fail("maps create", info.status());
-  PrintJson(mapserver::mapctl::ToJson(*info));
+  PrintJson(mapserver::client::mapctl::ToJson(*info));
   return 0;
 }
 
@@ -420,7 +420,7 @@ int RunRobotsList(const GlobalOptions& global, const std::string& map_id) {
   auto robots = client->ListRobots(map_id);
   if (!robots.ok()) return Fail("robots list", robots.status());
   nlohmann::json out = nlohmann::json::array();
-  for (const mapserver::RobotInfo& info : *robots) out.push_back(mapserver::mapctl::ToJson(info));
+  for (const mapserver::client::RobotInfo& info : *robots) out.push_back(mapserver::client::mapctl::ToJson(info));
   PrintJson(out);
   return 0;
 }
@@ -429,7 +429,7 @@ int RunRobotsRegister(const GlobalOptions& global, const std::string& robot_id,
                       const std::string& map_id, const std::string& role) {
   auto client = Connect(global);
   if (!client.ok()) return Fail("robots register", client.status());
-  auto token = client->RegisterRobot(robot_id, map_id, *mapserver::ParseRobotRole(role));
+  auto token = client->RegisterRobot(robot_id, map_id, *mapserver::client::ParseRobotRole(role));
   if (!token.ok()) return Fail("robots register", token.status());
   std::printf("%s\n", token->c_str());
   return 0;

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <fstream>
 
-namespace mapserver::mapctl {
+namespace mapserver::client::mapctl {
 namespace {
 
 constexpr uint8_t kGreyUnknown = 205;
@@ -211,4 +211,4 @@ Status WriteCostmapImage(const Costmap& costmap, const std::string& path) {
   return InvalidArgumentError("--out: " + path + ": expected a .pgm or .png file name");
 }
 
-}  // namespace mapserver::mapctl
+}  // namespace mapserver::client::mapctl

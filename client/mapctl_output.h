@@ -10,9 +10,9 @@
 #include <vector>
 
 #include "client/map_client.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
-namespace mapserver::mapctl {
+namespace mapserver::client::mapctl {
 
 nlohmann::json ToJson(const MapInfo& info);
 nlohmann::json ToJson(const RobotInfo& info);
@@ -41,4 +41,4 @@ Status WriteCostmapImage(const Costmap& costmap, const std::string& path);
 // PNG file bytes of a grey 8-bit image (exposed for tests).
 std::string EncodeGreyPng(const std::vector<uint8_t>& pixels, uint32_t width, uint32_t height);
 
-}  // namespace mapserver::mapctl
+}  // namespace mapserver::client::mapctl

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <string>
 
-namespace mapserver {
+namespace mapserver::client {
 namespace {
 
 bool InRange(double value, double low, double high) {
@@ -57,4 +57,4 @@ std::optional<double> ReconnectBackoff::NextDelayS(double elapsed_s) {
   return delay_s;
 }
 
-}  // namespace mapserver
+}  // namespace mapserver::client

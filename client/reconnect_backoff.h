@@ -8,9 +8,9 @@
 #include <optional>
 #include <random>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
-namespace mapserver {
+namespace mapserver::client {
 
 struct ReconnectPolicy {
   // Delay before the first attempt [s]; each further delay doubles it.
@@ -50,4 +50,4 @@ class ReconnectBackoff {
   bool budget_spent_ = false;  // the attempt at the end of total_s was handed out
 };
 
-}  // namespace mapserver
+}  // namespace mapserver::client

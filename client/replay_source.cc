@@ -16,7 +16,7 @@
 #include "readers/kitti_velodyne.h"
 #include "readers/pcd.h"
 
-namespace mapserver {
+namespace mapserver::client {
 namespace {
 
 namespace fs = std::filesystem;
@@ -471,4 +471,4 @@ StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session
   return result;
 }
 
-}  // namespace mapserver
+}  // namespace mapserver::client

@@ -27,11 +27,11 @@
 
 #include "client/ingest_session.h"
 #include "client/map_frame.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
-namespace mapserver {
+namespace mapserver::client {
 
 // Which poses a replay sends.
 enum class ReplayPoses {
@@ -131,4 +131,4 @@ struct ReplayResult {
 StatusOr<ReplayResult> Replay(const ReplaySource& source, IngestSession* session,
                               const ReplayOptions& options);
 
-}  // namespace mapserver
+}  // namespace mapserver::client

@@ -3,10 +3,8 @@
 #   cmake -DROOT=<source dir> -P cmake/CheckIncludes.cmake
 # Rules (folder of the including file -> include prefixes it may not use):
 #   server/, storage/, proto/, readers/, training/ -> client/  (the server never sees the client)
-#   client/ -> server/api/, server/http/, server/pipeline/, server/service/, storage/, and the
-#              server's own files directly under server/ (the client knows the wire and
-#              server/core's value types only, until those move to common/)
-#   common/ -> client/, server/ other than server/core/status.h
+#   client/ -> server/, storage/  (the client knows the wire (proto/) and common/ only)
+#   common/ -> client/, server/, storage/, proto/, readers/  (common/ is below everything)
 if(NOT DEFINED ROOT)
   message(FATAL_ERROR "CheckIncludes.cmake: -DROOT=<source dir> is required")
 endif()
@@ -30,11 +28,8 @@ endfunction()
 foreach(folder server storage proto readers training)
   check_folder(${folder} "^client/")
 endforeach()
-check_folder(client "^(server/(api|http|pipeline|service)/|storage/|server/[^/]+\\.h$)")
-check_folder(common "^(client/|server/)")
-
-# common/ may use Status until it moves there.
-string(REGEX REPLACE "\n  common/[^\n]*\"server/core/status\\.h\"" "" violations "${violations}")
+check_folder(client "^(server/|storage/)")
+check_folder(common "^(client/|server/|storage/|proto/|readers/)")
 
 if(NOT violations STREQUAL "")
   message(FATAL_ERROR "includes across module boundaries (docs/architecture.md):${violations}")

@@ -33,4 +33,4 @@ mapserver_proto_target(mapserver_health_proto PROTOS grpc/health/v1/health.proto
 
 # Message <-> core type conversions with the API's validation, shared by server and client.
 mapserver_library(mapserver_proto_convert SOURCES convert.cc)
-target_link_libraries(mapserver_proto_convert PUBLIC mapserver_proto mapserver_core Eigen3::Eigen)
+target_link_libraries(mapserver_proto_convert PUBLIC mapserver_proto mapserver_common Eigen3::Eigen)

@@ -6,8 +6,8 @@
 #include <string_view>
 
 #include "mapserver/v1/common.pb.h"
-#include "server/core/pose.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/status.h"
 
 namespace mapserver::proto {
 

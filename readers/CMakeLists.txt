@@ -16,4 +16,4 @@ mapserver_library(mapserver_readers SOURCES
   squeezeseg_npy.cc
   labelled_scans.cc
 )
-target_link_libraries(mapserver_readers PUBLIC mapserver_core Eigen3::Eigen PRIVATE LibLZMA::LibLZMA)
+target_link_libraries(mapserver_readers PUBLIC mapserver_common Eigen3::Eigen PRIVATE LibLZMA::LibLZMA)

@@ -16,10 +16,10 @@
 #include <vector>
 
 #include "readers/kitti_calib.h"
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

@@ -9,8 +9,8 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/pose.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

@@ -16,9 +16,9 @@
 #include "readers/kitti_boxes.h"
 #include "readers/kitti_calib.h"
 #include "readers/kitti_oxts.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

@@ -6,8 +6,8 @@
 #include <string>
 #include <string_view>
 
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

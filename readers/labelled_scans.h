@@ -18,10 +18,10 @@
 #include <string>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

@@ -6,7 +6,7 @@
 #include <string>
 #include <string_view>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

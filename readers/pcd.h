@@ -16,8 +16,8 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

@@ -12,8 +12,8 @@
 #include <variant>
 #include <vector>
 
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

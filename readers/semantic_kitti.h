@@ -9,8 +9,8 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

@@ -8,7 +8,7 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "server/core/dynamics/estimators.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver {
 

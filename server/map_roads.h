@@ -10,7 +10,7 @@
 
 #include "server/core/localization/osm_map.h"
 #include "server/core/planning/route_planner.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver {
 

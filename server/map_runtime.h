@@ -47,7 +47,7 @@
 #include "server/map_roads.h"
 #include "server/robot_registry.h"
 #include "server/secrets.h"
-#include "server/core/status.h"
+#include "common/status.h"
 #include "storage/rocksdb_storage.h"
 
 namespace mapserver {

@@ -25,7 +25,7 @@
 #include <utility>
 #include <vector>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver {
 

@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "server/config.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace grpc {
 class Server;

@@ -11,7 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver {
 

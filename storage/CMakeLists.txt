@@ -7,4 +7,4 @@ mapserver_library(mapserver_storage SOURCES
   memory_storage.cc
   rocksdb_storage.cc
 )
-target_link_libraries(mapserver_storage PUBLIC mapserver_core Threads::Threads PRIVATE RocksDB::rocksdb-shared)
+target_link_libraries(mapserver_storage PUBLIC mapserver_common Threads::Threads PRIVATE RocksDB::rocksdb-shared)

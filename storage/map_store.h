@@ -15,7 +15,7 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/status.h"
+#include "common/status.h"
 #include "storage/types.h"
 
 namespace mapserver::storage {

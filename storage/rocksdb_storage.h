@@ -25,7 +25,7 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/status.h"
+#include "common/status.h"
 #include "storage/map_store.h"
 #include "storage/scan_log.h"
 #include "storage/wal_recovery.h"

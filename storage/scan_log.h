@@ -17,7 +17,7 @@
 #include <string>
 #include <string_view>
 
-#include "server/core/status.h"
+#include "common/status.h"
 #include "storage/types.h"
 
 namespace mapserver::storage {

@@ -12,6 +12,7 @@ function(mapserver_test name)
 endfunction()
 
 add_subdirectory(testdata)
+add_subdirectory(common)
 add_subdirectory(core)
 add_subdirectory(readers)
 add_subdirectory(storage)

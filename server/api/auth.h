@@ -22,7 +22,7 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/status.h"
+#include "common/status.h"
 #include "server/map_runtime.h"
 
 namespace grpc {

@@ -4,7 +4,7 @@
 
 #include <grpcpp/support/status.h>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::api {
 

@@ -18,7 +18,7 @@
 #include "common/packed_cells.h"
 #include "mapserver/v1/admin.pb.h"
 #include "mapserver/v1/common.pb.h"
-#include "server/core/status.h"
+#include "common/status.h"
 #include "server/http/http_types.h"
 
 namespace mapserver::api {

@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "mapserver/v1/map.pb.h"
-#include "server/core/status.h"
+#include "common/status.h"
 #include "server/http/http_types.h"
 
 namespace mapserver::api {

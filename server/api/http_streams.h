@@ -18,7 +18,7 @@
 #include <mutex>
 #include <string>
 
-#include "server/core/status.h"
+#include "common/status.h"
 #include "server/http/http_types.h"
 #include "server/service/change_feed.h"
 

@@ -24,7 +24,7 @@
 #include "common/packed_cells.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "server/core/mapping/region_pages.h"
-#include "server/core/status.h"
+#include "common/status.h"
 #include "server/api/auth.h"
 #include "server/map_runtime.h"
 

@@ -16,7 +16,7 @@
 #include <utility>
 
 #include "server/api/grpc_status.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::api {
 

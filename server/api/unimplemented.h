@@ -11,7 +11,7 @@
 #include <string_view>
 
 #include "server/api/grpc_status.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::api {
 

@@ -15,7 +15,7 @@
 #include "server/api/grpc_status.h"
 #include "server/api/raw_calls.h"
 #include "server/api/unimplemented.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::api {
 

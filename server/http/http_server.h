@@ -24,7 +24,7 @@
 #include <memory>
 #include <string>
 
-#include "server/core/status.h"
+#include "common/status.h"
 #include "server/http/http_types.h"
 
 namespace mapserver::http {

@@ -9,9 +9,9 @@
 #include <vector>
 
 #include "mapserver/v1/ingest.pb.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::pipeline {
 

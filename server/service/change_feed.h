@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "server/core/mapping/keys.h"
-#include "server/core/status.h"
+#include "common/status.h"
 #include "server/map_runtime.h"
 
 namespace mapserver::service {

@@ -27,6 +27,8 @@
 namespace mapserver::bench {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 

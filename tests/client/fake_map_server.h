@@ -27,7 +27,7 @@
 #include "mapserver/v1/ingest.grpc.pb.h"
 #include "mapserver/v1/localization.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::clienttest {
 

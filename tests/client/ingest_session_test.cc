@@ -23,6 +23,8 @@
 namespace mapserver {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 using clienttest::FakeMapServer;
 using clienttest::FakeServerOptions;
 

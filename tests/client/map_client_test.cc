@@ -16,6 +16,8 @@
 namespace mapserver {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 using clienttest::FakeMapServer;
 
 struct Fixture {

@@ -17,6 +17,8 @@
 namespace mapserver {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 constexpr double kDegToRad = std::numbers::pi / 180.0;
 // Near the start of kitti-tracking-0000 (frame 54), Karlsruhe.
 const Geodetic kOrigin{49.011084857955, 8.4230495106762, 112.93928527832};

@@ -13,8 +13,8 @@
 #include <string>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/status.h"
 
 namespace mapserver::eval {
 

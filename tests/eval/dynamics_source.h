@@ -14,9 +14,9 @@
 #include <string>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::eval {
 

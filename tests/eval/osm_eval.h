@@ -16,7 +16,7 @@
 #include "server/core/localization/distance_field.h"
 #include "server/core/localization/geo_projection.h"
 #include "server/core/localization/particle_filter.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::eval {
 

@@ -8,7 +8,7 @@
 
 #include <string>
 
-#include "server/core/status.h"
+#include "common/status.h"
 #include "tests/eval/synthetic_scene.h"
 
 namespace mapserver::eval {

@@ -23,8 +23,8 @@
 #include <optional>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/pose.h"
+#include "common/dynamic_probabilities.h"
+#include "common/pose.h"
 #include "tests/eval/eval_scans.h"
 
 namespace mapserver::eval {

@@ -15,7 +15,7 @@
 #include <string>
 #include <string_view>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::fuzz {
 

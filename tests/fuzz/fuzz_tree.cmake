@@ -29,6 +29,7 @@ add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-re
                     -fsanitize-ignorelist=${CMAKE_SOURCE_DIR}/tests/fuzz/sanitizer_ignorelist.txt)
 
 # EXCLUDE_FROM_ALL: a library is built only when a fuzz target (or the seed tool) links it.
+add_subdirectory(common EXCLUDE_FROM_ALL)
 add_subdirectory(server/core EXCLUDE_FROM_ALL)
 add_subdirectory(readers EXCLUDE_FROM_ALL)
 add_subdirectory(proto EXCLUDE_FROM_ALL)

@@ -6,7 +6,7 @@
 #include <filesystem>
 #include <string>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::fuzz {
 

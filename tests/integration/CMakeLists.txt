@@ -16,7 +16,7 @@ target_link_libraries(mapserver_test_reflection_proto PUBLIC protobuf::libprotob
 
 # Child-process helpers, reusable by later crash and restart tests.
 mapserver_library(mapserver_integration_util SOURCES server_process.cc raw_grpc.cc)
-target_link_libraries(mapserver_integration_util PUBLIC mapserver_core mapserver_client gRPC::grpc++)
+target_link_libraries(mapserver_integration_util PUBLIC mapserver_common mapserver_client gRPC::grpc++)
 target_compile_definitions(mapserver_integration_util PRIVATE
   MAPSERVER_DEFAULT_BIN_DIR="$<TARGET_FILE_DIR:mapserver>")
 

@@ -40,7 +40,7 @@
 #include "mapserver/v1/localization.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "mapserver/v1/planning.grpc.pb.h"
-#include "server/core/scan.h"
+#include "common/scan.h"
 #include "tests/integration/expect_serving.h"
 #include "tests/integration/raw_grpc.h"
 #include "tests/integration/server_process.h"
@@ -49,6 +49,8 @@
 
 namespace mapserver::integration {
 namespace {
+
+using namespace ::mapserver::client;  // the client library these tests drive
 
 namespace fs = std::filesystem;
 namespace v1 = ::mapserver::v1;

@@ -12,12 +12,12 @@
 namespace mapserver::integration {
 
 inline void ExpectServing(const std::string& grpc_target, const std::string& token, const std::string& map_id) {
-  auto client = MapClient::Connect(grpc_target, WithToken(token));
+  auto client = ::mapserver::client::MapClient::Connect(grpc_target, WithToken(token));
   ASSERT_TRUE(client.ok()) << client.status().ToString();
   auto health = client->Health();
   ASSERT_TRUE(health.ok()) << health.status().ToString();
-  EXPECT_EQ(*health, HealthState::kServing);
-  RegionQuery q;
+  EXPECT_EQ(*health, ::mapserver::client::HealthState::kServing);
+  ::mapserver::client::RegionQuery q;
   q.map_id = map_id;
   q.box_map = {-10, -10, -10, 10, 10, 10};
   auto region = client->GetRegion(q);

@@ -33,6 +33,8 @@
 namespace mapserver {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 using Clock = std::chrono::steady_clock;
 using integration::BinPath;
 using integration::RunProcess;

@@ -28,6 +28,8 @@
 namespace mapserver {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 using integration::BinPath;
 using integration::RunProcess;
 using integration::RunResult;

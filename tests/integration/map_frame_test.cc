@@ -39,6 +39,8 @@
 namespace mapserver::integration {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 using nlohmann::json;
 
 // Fast frames: the test sends a few hundred small ones.

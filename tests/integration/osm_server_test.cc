@@ -27,6 +27,8 @@
 namespace mapserver::integration {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 namespace v1 = ::mapserver::v1;
 using nlohmann::json;
 

@@ -20,6 +20,8 @@
 namespace mapserver::integration {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 using Clock = std::chrono::steady_clock;
 
 // The robot's last durable seq on the server (0 when unknown or unreachable).

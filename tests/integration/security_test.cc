@@ -26,7 +26,7 @@
 #include "mapserver/v1/admin.grpc.pb.h"
 #include "mapserver/v1/ingest.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
-#include "server/core/scan.h"
+#include "common/scan.h"
 #include "tests/integration/expect_serving.h"
 #include "tests/integration/raw_grpc.h"
 #include "tests/integration/server_process.h"
@@ -37,6 +37,8 @@
 
 namespace mapserver::integration {
 namespace {
+
+using namespace ::mapserver::client;  // the client library these tests drive
 
 namespace v1 = ::mapserver::v1;
 constexpr auto kCallTimeout = std::chrono::seconds(20);

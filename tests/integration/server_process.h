@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "client/map_client.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::integration {
 
@@ -104,8 +104,8 @@ inline constexpr const char* kTestAdminToken = "test-admin-token-0123456789";
 inline constexpr const char* kTestViewerToken = "test-viewer-token-0123456789";
 
 // Client options with `token` and a 10 s deadline per call.
-inline ClientOptions WithToken(const std::string& token) {
-  ClientOptions options;
+inline ::mapserver::client::ClientOptions WithToken(const std::string& token) {
+  ::mapserver::client::ClientOptions options;
   options.token = token;
   return options;
 }

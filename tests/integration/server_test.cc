@@ -32,6 +32,8 @@
 namespace mapserver::integration {
 namespace {
 
+using namespace ::mapserver::client;  // the client library these tests drive
+
 namespace v1 = ::mapserver::v1;
 namespace health_v1 = ::grpc::health::v1;
 namespace reflection = ::grpc::reflection::v1alpha;

@@ -5,7 +5,7 @@
 
 #include <string>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::readers {
 

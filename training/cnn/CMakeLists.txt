@@ -1,6 +1,6 @@
 # CNN dataset export tool and Python training (thesis ch. 5.3-5.4, 7.3.1, 7.4.2).
 mapserver_library(mapserver_cnn_npy SOURCES npy_file.cc)
-target_link_libraries(mapserver_cnn_npy PUBLIC mapserver_core PRIVATE mapserver_readers)
+target_link_libraries(mapserver_cnn_npy PUBLIC mapserver_common PRIVATE mapserver_readers)
 
 mapserver_library(mapserver_cnn_dataset SOURCES cnn_dataset.cc)
 target_link_libraries(mapserver_cnn_dataset PUBLIC mapserver_dynamics mapserver_readers)

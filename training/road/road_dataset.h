@@ -9,8 +9,8 @@
 
 #include "server/core/localization/road_features.h"
 #include "server/core/localization/road_training.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

@@ -22,7 +22,7 @@
 #include <vector>
 
 #include "server/core/dynamics/range_image.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::dynamics {
 

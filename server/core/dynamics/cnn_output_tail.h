@@ -21,7 +21,7 @@
 #include <span>
 #include <vector>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::dynamics {
 

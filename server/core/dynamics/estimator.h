@@ -17,10 +17,10 @@
 #include <string_view>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::dynamics {
 

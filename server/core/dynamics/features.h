@@ -31,8 +31,8 @@
 #include <vector>
 
 #include "server/core/dynamics/range_image.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::dynamics {
 

@@ -21,7 +21,7 @@
 #include <string>
 #include <vector>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::dynamics {
 

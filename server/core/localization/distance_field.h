@@ -17,7 +17,7 @@
 #include <vector>
 
 #include "server/core/planning/road_graph.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

@@ -7,7 +7,7 @@
 #include <Eigen/Core>
 #include <memory>
 
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

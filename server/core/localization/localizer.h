@@ -11,7 +11,7 @@
 #include <string_view>
 
 #include "server/core/localization/classified_grid.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

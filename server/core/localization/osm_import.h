@@ -14,7 +14,7 @@
 
 #include "server/core/localization/geo_projection.h"
 #include "server/core/planning/road_graph.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

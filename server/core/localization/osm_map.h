@@ -12,7 +12,7 @@
 #include "server/core/localization/distance_field.h"
 #include "server/core/localization/geo_projection.h"
 #include "server/core/localization/osm_import.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

@@ -24,7 +24,7 @@
 #include "server/core/localization/classified_grid.h"
 #include "server/core/localization/distance_field.h"
 #include "server/core/localization/localizer.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

@@ -22,9 +22,9 @@
 
 #include "server/core/localization/classified_grid.h"
 #include "server/core/localization/road_features.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

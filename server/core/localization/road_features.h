@@ -21,9 +21,9 @@
 #include <span>
 #include <vector>
 
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::localization {
 

@@ -13,12 +13,12 @@
 #include <memory>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
+#include "common/dynamic_probabilities.h"
 #include "server/core/mapping/map_config.h"
 #include "server/core/mapping/multi_class_map.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
-#include "server/core/status.h"
+#include "common/pose.h"
+#include "common/scan.h"
+#include "common/status.h"
 
 namespace mapserver::mapping {
 

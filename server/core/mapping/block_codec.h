@@ -26,7 +26,7 @@
 
 #include "server/core/mapping/block.h"
 #include "server/core/mapping/map_config.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::mapping {
 

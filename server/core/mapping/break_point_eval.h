@@ -15,9 +15,9 @@
 #include <span>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
+#include "common/dynamic_probabilities.h"
 #include "server/core/mapping/break_points.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::mapping {
 

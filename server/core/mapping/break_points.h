@@ -24,8 +24,8 @@
 #include <span>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
-#include "server/core/status.h"
+#include "common/dynamic_probabilities.h"
+#include "common/status.h"
 
 namespace mapserver::mapping {
 

@@ -14,7 +14,7 @@
 #include <memory>
 #include <span>
 
-#include "server/core/dynamic_probabilities.h"
+#include "common/dynamic_probabilities.h"
 #include "server/core/mapping/break_points.h"
 #include "server/core/mapping/map_config.h"
 

@@ -18,7 +18,7 @@
 #include <string_view>
 
 #include "server/core/mapping/multi_class_map.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::mapping {
 

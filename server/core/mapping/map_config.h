@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "server/core/mapping/break_points.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::mapping {
 

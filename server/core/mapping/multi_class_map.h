@@ -25,7 +25,7 @@
 #include "server/core/mapping/block.h"
 #include "server/core/mapping/map_config.h"
 #include "server/core/mapping/scan_scratch.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::mapping {
 

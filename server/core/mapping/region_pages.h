@@ -19,7 +19,7 @@
 #include <optional>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
+#include "common/dynamic_probabilities.h"
 #include "server/core/mapping/multi_class_map.h"
 
 namespace mapserver::mapping {

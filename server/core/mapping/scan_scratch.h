@@ -12,11 +12,11 @@
 #include <span>
 #include <vector>
 
-#include "server/core/dynamic_probabilities.h"
+#include "common/dynamic_probabilities.h"
 #include "server/core/mapping/block.h"
 #include "server/core/mapping/keys.h"
-#include "server/core/pose.h"
-#include "server/core/scan.h"
+#include "common/pose.h"
+#include "common/scan.h"
 
 namespace mapserver::mapping {
 

@@ -22,7 +22,7 @@
 
 #include "server/core/planning/road_graph.h"
 #include "server/core/planning/segment_index.h"
-#include "server/core/status.h"
+#include "common/status.h"
 
 namespace mapserver::planning {
 

@@ -1,4 +1,4 @@
-#include "server/core/dynamic_probabilities.h"
+#include "common/dynamic_probabilities.h"
 
 #include <gtest/gtest.h>
 

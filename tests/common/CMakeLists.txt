@@ -1,0 +1,1 @@
+mapserver_test(common_types_test SOURCES status_test.cc dynamic_probabilities_test.cc LIBS mapserver_common)
