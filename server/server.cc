@@ -63,8 +63,8 @@ Status CheckServiceDescriptors() {
   return Status::Ok();
 }
 
-api::AnswerLimits AnswerLimitsOf(const ServerConfig& config) {
-  api::AnswerLimits limits;
+service::AnswerLimits AnswerLimitsOf(const ServerConfig& config) {
+  service::AnswerLimits limits;
   limits.max_message_bytes = static_cast<size_t>(config.grpc.max_message_bytes);
   limits.max_region_cells = static_cast<size_t>(config.limits.max_region_cells);
   limits.max_costmap_cells = static_cast<size_t>(config.limits.max_costmap_cells);
@@ -168,7 +168,7 @@ Status MapServer::StartGrpc() {
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
 
-  api::IngestServiceImpl::Limits limits;
+  service::IngestLimits limits;
   limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
   limits.max_frames_per_s = config_.limits.max_frames_per_s;
   limits.max_message_bytes = static_cast<uint64_t>(config_.grpc.max_message_bytes);

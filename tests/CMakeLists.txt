@@ -22,6 +22,7 @@ if(MAPSERVER_BUILD_SERVER)
   add_subdirectory(integration)
   add_subdirectory(pipeline)
   add_subdirectory(server)
+  add_subdirectory(service)
   add_subdirectory(client)
 endif()
 

@@ -52,23 +52,6 @@ v1::RobotRole ToProto(RegisteredRobotRole role) {
 
 }  // namespace
 
-void ToProto(const MapHandle& map, v1::MapInfo* out) {
-  const MapSettings& info = map.info();
-  out->set_map_id(info.map_id);
-  if (const std::optional<GeodeticOrigin> origin = map.origin()) {
-    out->mutable_origin()->set_lat_deg(origin->lat_deg);
-    out->mutable_origin()->set_lon_deg(origin->lon_deg);
-    out->mutable_origin()->set_alt_m(origin->alt_m);
-  }
-  out->set_voxel_size_m(info.voxel_size_m);
-  out->set_max_range_m(info.max_range_m);
-  out->set_block_size_cells(static_cast<uint32_t>(mapping::kBlockSide));
-  out->set_has_road_network(map.roads() != nullptr);
-  out->set_map_version(map.map().version());
-  out->set_created_timestamp_s(info.created_timestamp_s);
-  out->set_ray_tracing(mapping::RayTracingName(info.ray_tracing));
-}
-
 Status AdminServiceImpl::Answer(const grpc::CallbackServerContext& context, const v1::CreateMapRequest& request,
                                 v1::MapInfo* response) const {
   MAPSERVER_RETURN_IF_ERROR(CheckCall(auth_, context, Access::kAdmin));
@@ -76,7 +59,7 @@ Status AdminServiceImpl::Answer(const grpc::CallbackServerContext& context, cons
   if (!created.ok()) return created.status();
   auto handle = runtime_->FindMap(created->map_id);
   if (!handle.ok()) return handle.status();  // deleted meanwhile
-  ToProto(**handle, response);
+  *response = service::MapInfoOf(**handle);
   return Status::Ok();
 }
 
@@ -87,7 +70,7 @@ Status AdminServiceImpl::Answer(const grpc::CallbackServerContext& context, cons
   for (const MapSettings& info : runtime_->ListMaps()) {
     if (!MayRead(auth_, *caller, info.map_id)) continue;  // a robot token sees its own map
     auto handle = runtime_->FindMap(info.map_id);
-    if (handle.ok()) ToProto(**handle, response->add_maps());
+    if (handle.ok()) *response->add_maps() = service::MapInfoOf(**handle);
   }
   return Status::Ok();
 }

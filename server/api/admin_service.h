@@ -7,13 +7,11 @@
 #include "mapserver/v1/admin.grpc.pb.h"
 #include "server/api/auth.h"
 #include "server/map_runtime.h"
+#include "server/service/map_queries.h"
 
 namespace mapserver::api {
 
 namespace v1 = ::mapserver::v1;
-
-// The proto form of a map's settings and state (map_version read now).
-void ToProto(const MapHandle& map, v1::MapInfo* out);
 
 // Every method raw: the service parses its requests (raw_calls.h).
 using AdminServiceBase = v1::AdminService::WithRawCallbackMethod_CreateMap<v1::AdminService::WithRawCallbackMethod_ListMaps<v1::AdminService::WithRawCallbackMethod_DeleteMap<v1::AdminService::WithRawCallbackMethod_RegisterRobot<v1::AdminService::WithRawCallbackMethod_RotateRobotToken<v1::AdminService::WithRawCallbackMethod_RevokeRobot<v1::AdminService::WithRawCallbackMethod_ListRobots<v1::AdminService::Service>>>>>>>;

@@ -13,15 +13,15 @@
 
 #include "mapserver/v1/admin.pb.h"
 #include "mapserver/v1/map.pb.h"
-#include "server/api/admin_service.h"
 #include "server/api/auth.h"
 #include "server/api/http_metrics.h"
 #include "server/api/http_params.h"
 #include "server/api/http_streams.h"
-#include "server/api/map_service.h"
-#include "server/api/planning_service.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
+#include "server/service/change_feed.h"
+#include "server/service/map_queries.h"
+#include "server/service/route_queries.h"
 #include "server/strict_json.h"
 
 namespace mapserver::api {
@@ -104,9 +104,7 @@ http::Response AnswerMaps(const ApiState& state, const http::Request& request, c
     if (!caller.MayRead(info.map_id)) continue;  // a robot token sees its own map
     auto handle = state.runtime->FindMap(info.map_id);
     if (!handle.ok()) continue;  // deleted meanwhile
-    v1::MapInfo proto;
-    ToProto(**handle, &proto);
-    maps.push_back(ToJson(proto));
+    maps.push_back(ToJson(service::MapInfoOf(**handle)));
   }
   return JsonResponse({{"maps", std::move(maps)}});
 }
@@ -115,9 +113,7 @@ http::Response AnswerMap(const ApiState& state, const http::Request& request) {
   if (Status s = CheckParams(request.params, {}); !s.ok()) return ErrorResponse(s);
   auto handle = state.runtime->FindMap(request.PathParam("map_id"));
   if (!handle.ok()) return ErrorResponse(handle.status());
-  v1::MapInfo proto;
-  ToProto(**handle, &proto);
-  return JsonResponse(ToJson(proto));
+  return JsonResponse(ToJson(service::MapInfoOf(**handle)));
 }
 
 // A JSON region answer written as it is read: sub-pages of kJsonPageCells cells, each encoded
@@ -126,7 +122,7 @@ class RegionJsonBody final : public http::StreamBody {
  public:
   static constexpr size_t kJsonPageCells = 4096;
 
-  RegionJsonBody(std::shared_ptr<MapHandle> map, RegionQuery query)
+  RegionJsonBody(std::shared_ptr<MapHandle> map, service::RegionQuery query)
       : map_(std::move(map)), query_(std::move(query)), limit_(query_.page.max_cells) {}
 
   Next Produce(std::string* out, size_t /*max_bytes*/) override {
@@ -141,19 +137,19 @@ class RegionJsonBody final : public http::StreamBody {
     const mapping::RegionPage page = mapping::ReadRegionPage(map_->map(), sub);
     for (const mapping::RegionCell& cell : page.cells) {
       if (count_++ > 0) out->push_back(',');
-      *out += JsonText(ToJson(PackedCellOf(cell)));
+      *out += JsonText(ToJson(service::PackedCellOf(cell)));
     }
     query_.page.after = page.next;
     if (page.next && count_ < limit_) return Next::kMore;
     *out += "],\"count\":" + std::to_string(count_) + ",\"truncated\":" + (page.next ? "true" : "false");
-    if (page.next) *out += ",\"next_page_token\":\"" + HexOf(RegionPageToken(query_.digest, *page.next)) + "\"";
+    if (page.next) *out += ",\"next_page_token\":\"" + HexOf(service::RegionPageToken(query_.digest, *page.next)) + "\"";
     *out += "}";
     return Next::kEnd;
   }
 
  private:
   const std::shared_ptr<MapHandle> map_;
-  RegionQuery query_;
+  service::RegionQuery query_;
   const size_t limit_;
   bool opened_ = false;
   size_t count_ = 0;
@@ -166,7 +162,7 @@ http::Response AnswerRegion(const ApiState& state, const http::Request& request)
   auto map = state.runtime->FindMap(map_id);
   if (!map.ok()) return ErrorResponse(map.status());
   if (!WantsBinary(request)) {
-    auto query = RegionQueryOf(**map, *proto, state.options.limits);
+    auto query = service::RegionQueryOf(**map, *proto, state.options.limits);
     if (!query.ok()) return ErrorResponse(query.status());
     http::Response response;
     response.content_type = kJsonType;
@@ -174,7 +170,7 @@ http::Response AnswerRegion(const ApiState& state, const http::Request& request)
     return response;
   }
   v1::GetRegionResponse answer;
-  if (Status s = AnswerGetRegion(**map, *proto, state.options.limits, &answer); !s.ok()) return ErrorResponse(s);
+  if (Status s = service::AnswerGetRegion(**map, *proto, state.options.limits, &answer); !s.ok()) return ErrorResponse(s);
   {
     http::Response response;
     response.content_type = kOctetStreamType;
@@ -195,7 +191,7 @@ http::Response AnswerCostmap(const ApiState& state, const http::Request& request
   auto map = state.runtime->FindMap(map_id);
   if (!map.ok()) return ErrorResponse(map.status());
   v1::GetCostmapResponse answer;
-  if (Status s = AnswerGetCostmap(**map, *proto, state.options.limits, &answer); !s.ok()) {
+  if (Status s = service::AnswerGetCostmap(**map, *proto, state.options.limits, &answer); !s.ok()) {
     return ErrorResponse(s);
   }
   json body = {{"map_version", answer.map_version()},
@@ -348,9 +344,7 @@ http::Response AnswerCreateMap(const ApiState& state, const http::Request& reque
   if (!created.ok()) return ErrorResponse(created.status());
   auto handle = state.runtime->FindMap(created->map_id);
   if (!handle.ok()) return ErrorResponse(handle.status());
-  v1::MapInfo proto;
-  ToProto(**handle, &proto);
-  return JsonResponse(ToJson(proto), 201);
+  return JsonResponse(ToJson(service::MapInfoOf(**handle)), 201);
 }
 
 // POST /api/v1/maps/{map}/robots/{robot}/token: a new token (RotateRobotToken), shown once.
@@ -449,7 +443,7 @@ http::Response AnswerRoute(const ApiState& state, const http::Request& request) 
   auto map = state.runtime->FindMap(map_id);
   if (!map.ok()) return ErrorResponse(map.status());
   v1::PlanRouteResponse answer;
-  if (Status s = AnswerPlanRoute(**map, proto, state.options.max_snap_distance_m, &answer); !s.ok()) return ErrorResponse(s);
+  if (Status s = service::AnswerPlanRoute(**map, proto, state.options.max_snap_distance_m, &answer); !s.ok()) return ErrorResponse(s);
   json polyline_map = json::array();
   json polyline_latlon = json::array();
   for (int i = 0; i < answer.polyline_map_m_size(); ++i) {

@@ -20,10 +20,10 @@
 //   GET /metrics                              Prometheus text exposition
 //   GET /healthz, /readyz, and the web viewer's files at /   (no token)
 //
-// The answers are those of the gRPC queries (api::AnswerGetRegion, AnswerGetCostmap,
-// ReadBlockChange, IngestHub::GetPose), so both transports agree cell by cell. Query parameters
-// are validated before anything is read (http_params.h); unknown parameters are rejected. Errors
-// as http_json.h says, the message naming the field. Tokens: `Authorization: Bearer TOKEN`, or
+// The answers are server/service/'s (AnswerGetRegion, AnswerGetCostmap, ReadBlockChange,
+// AnswerPlanRoute, ChangeFeed) and IngestHub::GetPose, as gRPC's, so both transports agree cell
+// by cell. Query parameters are validated before anything is read (http_params.h); unknown
+// parameters are rejected. Errors as http_json.h says, the message naming the field. Tokens: `Authorization: Bearer TOKEN`, or
 // `access_token=TOKEN` in the query (EventSource). Event streams hold no thread while they wait
 // (http_streams.h) and are bounded in all and per token.
 //
@@ -39,9 +39,9 @@
 #include "server/api/http_json.h"
 #include "server/api/http_openapi.h"
 #include "server/api/http_static.h"
-#include "server/api/map_service.h"
 #include "server/http/http_server.h"
 #include "server/http/http_types.h"
+#include "server/service/map_queries.h"
 
 namespace mapserver {
 class MapRuntime;
@@ -55,7 +55,7 @@ class Authenticator;
 struct HttpApiOptions {
   // Bounds region and costmap answers like the gRPC ones, so that both transports truncate at
   // the same cell.
-  AnswerLimits limits;
+  service::AnswerLimits limits;
   // Checks the bearer token of every /api/v1 and /metrics request (null: all allowed); must
   // outlive the router. 401 for a missing or unknown token, 403 for one that may not do it.
   const Authenticator* auth = nullptr;

@@ -33,15 +33,19 @@ using nlohmann::json;
 int HttpStatusOf(StatusCode code) {
   switch (code) {
     case StatusCode::kOk: return 200;
+    case StatusCode::kCancelled: return 499;  // the client closed the request
     case StatusCode::kInvalidArgument: return 400;
     case StatusCode::kFailedPrecondition: return 400;
     case StatusCode::kNotFound: return 404;
     case StatusCode::kUnauthenticated: return 401;
     case StatusCode::kPermissionDenied: return 403;
     case StatusCode::kAlreadyExists: return 409;
+    case StatusCode::kAborted: return 409;
     case StatusCode::kResourceExhausted: return 429;
     case StatusCode::kOutOfRange: return 416;
+    case StatusCode::kUnimplemented: return 501;
     case StatusCode::kUnavailable: return 503;
+    case StatusCode::kDeadlineExceeded: return 504;
     default: return 500;
   }
 }

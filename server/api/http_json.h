@@ -3,8 +3,9 @@
 //
 // Errors are {"error": {"code": "INVALID_ARGUMENT", "message": "..."}}: 400 INVALID_ARGUMENT
 // and FAILED_PRECONDITION, 404 NOT_FOUND, 401 UNAUTHENTICATED (with WWW-Authenticate: Bearer),
-// 403 PERMISSION_DENIED, 409 ALREADY_EXISTS, 413 / 429 RESOURCE_EXHAUSTED (body too large / too
-// many streams), 416 OUT_OF_RANGE, 503 UNAVAILABLE, 500 otherwise. Text the caller sent that is
+// 403 PERMISSION_DENIED, 409 ALREADY_EXISTS and ABORTED, 413 / 429 RESOURCE_EXHAUSTED (body too
+// large / too many streams), 416 OUT_OF_RANGE, 499 CANCELLED, 501 UNIMPLEMENTED, 503
+// UNAVAILABLE, 504 DEADLINE_EXCEEDED, 500 otherwise (UNKNOWN, INTERNAL, DATA_LOSS). Text the caller sent that is
 // not valid UTF-8 is written with replacement characters, never refused by the encoder.
 // Thread-safety: free functions.
 #pragma once

@@ -3,7 +3,7 @@
 #include <nlohmann/json.hpp>
 
 #include "server/api/http_json.h"
-#include "server/api/map_service.h"
+#include "server/service/map_queries.h"
 #include "server/core/mapping/map_config.h"
 
 namespace mapserver::api {
@@ -144,7 +144,7 @@ json OpenApi() {
       {map_id,
        QueryParam("box", "minx,miny,minz,maxx,maxy,maxz in the map frame [m]", {{"type", "string"}}, true),
        QueryParam("lod", "Level of detail 0..8: 2^lod cells per axis merge into one",
-                  {{"type", "integer"}, {"minimum", 0}, {"maximum", kMaxLod}, {"default", 0}}),
+                  {{"type", "integer"}, {"minimum", 0}, {"maximum", service::kMaxLod}, {"default", 0}}),
        QueryParam("min_reflectance", "Only cells with at least this reflectance, in [0, 1]",
                   {{"type", "number"}, {"minimum", 0}, {"maximum", 1}, {"default", 0}}),
        QueryParam("types", "Comma-separated most likely types to return (static, movable, moving); all when absent",

@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "server/api/http_json.h"
-#include "server/api/map_service.h"
+#include "server/service/map_queries.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
@@ -111,12 +111,12 @@ class ChangeEvents final : public http::StreamBody {
         *out += BlockKeyEvent(coord, version);
         return Status::Ok();
       case ChangeEventForm::kPackedCells:
-        *out += PackedBlockEvent(ReadBlockChange(*feed_.map(), coord));
+        *out += PackedBlockEvent(service::ReadBlockChange(*feed_.map(), coord));
         return Status::Ok();
       case ChangeEventForm::kJsonCells:
         break;
     }
-    auto event = BlockEvent(ReadBlockChange(*feed_.map(), coord));
+    auto event = BlockEvent(service::ReadBlockChange(*feed_.map(), coord));
     if (!event.ok()) return event.status();
     *out += *event;
     return Status::Ok();

@@ -1,7 +1,9 @@
 // gRPC service mapserver.v1.IngestService: one bidirectional stream per robot session
-// (DESIGN §2). SessionStart names the robot (registered on the map) and the map; every ScanFrame
-// is validated, appended to the map's durable scan log and acknowledged only then (Ack.durable);
-// new frames go to the map's integrator (IngestHub), whose poses come back on the stream.
+// (DESIGN §2). It decodes the stream, asks server/service/ingest_session.h (which does all that
+// follows but the framing) and encodes. SessionStart names the robot (registered on the map) and
+// the map; every ScanFrame is validated, appended to the map's durable scan log and acknowledged
+// only then (Ack.durable); new frames go to the map's integrator (IngestHub), whose poses come
+// back on the stream.
 // Duplicates ((robot, seq) already durable) are acknowledged with Ack.duplicate and not stored
 // twice. Invalid frames get an Ack with `rejection` naming the field and the stream goes on.
 // Protocol errors end the stream, after every frame before them is answered: a first message
@@ -17,46 +19,21 @@
 // stream's writes are serialised by a per-session mutex.
 #pragma once
 
-#include <chrono>
-#include <functional>
-
 #include "mapserver/v1/ingest.grpc.pb.h"
 #include "server/api/auth.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
+#include "server/service/ingest_session.h"
 
 namespace mapserver::api {
 
 namespace v1 = ::mapserver::v1;
 
-// A token bucket: `frames_per_s` tokens per second, at most one second's worth (>= 1) saved.
-// Thread-safety: one session thread.
-class FrameRateLimiter {
- public:
-  explicit FrameRateLimiter(double frames_per_s);
-  // Takes a token, sleeping until there is one (or `give_up()`, checked at least every 100 ms).
-  // True when it had to wait.
-  bool WaitForToken(const std::function<bool()>& give_up);
-
- private:
-  using Clock = std::chrono::steady_clock;
-  const double frames_per_s_;
-  double tokens_;
-  Clock::time_point last_;
-};
-
 class IngestServiceImpl final : public v1::IngestService::Service {
  public:
-  // What the server enforces, also told to the robot in SessionAccepted.
-  struct Limits {
-    uint32_t max_points_per_frame = 500000;
-    double max_frames_per_s = 30.0;
-    // The gRPC server's receive limit (config grpc.max_message_bytes; the default is the
-    // config's), told to robots so that they refuse a too large frame before sending it.
-    uint64_t max_message_bytes = uint64_t{64} * 1024 * 1024;
-  };
   // `runtime`, `hub` and `auth` (null: every call allowed) must outlive the service.
-  IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, Limits limits, const Authenticator* auth = nullptr);
+  IngestServiceImpl(MapRuntime* runtime, IngestHub* hub, service::IngestLimits limits,
+                    const Authenticator* auth = nullptr);
 
  private:
   // Raw: the stream's messages are parsed here, so that bytes which are not an IngestRequest
@@ -66,7 +43,7 @@ class IngestServiceImpl final : public v1::IngestService::Service {
 
   MapRuntime* runtime_;
   IngestHub* hub_;
-  const Limits limits_;
+  const service::IngestLimits limits_;
   const Authenticator* const auth_;
 };
 

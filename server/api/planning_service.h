@@ -9,21 +9,11 @@
 #include "mapserver/v1/planning.grpc.pb.h"
 #include "server/api/auth.h"
 #include "server/map_runtime.h"
+#include "server/service/route_queries.h"
 
 namespace mapserver::api {
 
 namespace v1 = ::mapserver::v1;
-
-// The server's farthest snap of a start or goal onto a way (config routes.max_snap_distance_m).
-inline constexpr double kDefaultMaxSnapDistanceM = 200.0;
-
-// The route of `request` on `map`. INVALID_ARGUMENT naming the field (mode, start, goal, their
-// coordinates, max_snap_distance_m); FAILED_PRECONDITION when the map has no road network (or,
-// for a geodetic waypoint, no origin); OUT_OF_RANGE naming start or goal when it lies farther
-// from the mode's ways than min(request.max_snap_distance_m or the limit, `max_snap_distance_m`);
-// NOT_FOUND when no way of the mode connects start and goal.
-Status AnswerPlanRoute(const MapHandle& map, const v1::PlanRouteRequest& request, double max_snap_distance_m,
-                       v1::PlanRouteResponse* response);
 
 // Raw: the service parses its requests (raw_calls.h).
 using PlanningServiceBase = v1::PlanningService::WithRawCallbackMethod_PlanRoute<v1::PlanningService::Service>;
@@ -32,7 +22,7 @@ class PlanningServiceImpl final : public PlanningServiceBase {
  public:
   // `runtime` and `auth` (null: every call allowed) must outlive the service.
   explicit PlanningServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr,
-                               double max_snap_distance_m = kDefaultMaxSnapDistanceM)
+                               double max_snap_distance_m = service::kDefaultMaxSnapDistanceM)
       : runtime_(runtime), auth_(auth), max_snap_distance_m_(max_snap_distance_m) {}
   using PlanningServiceBase::PlanRoute;
   grpc::ServerUnaryReactor* PlanRoute(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,

@@ -577,7 +577,7 @@ TEST_F(HttpApiTest, ChangeStreamDeliversTheBlocksOfANewlyIntegratedScan) {
     key.x = data["key"]["bx"];
     key.y = data["key"]["by"];
     key.z = data["key"]["bz"];
-    const v1::BlockChange now = api::ReadBlockChange(*handle, key);
+    const v1::BlockChange now = service::ReadBlockChange(*handle, key);
     EXPECT_EQ(data["version"].get<uint64_t>(), 3u);
     EXPECT_EQ(CellsOf(data["cells"]), Decode(now.cells().data(), now.cells().count()));
     EXPECT_EQ(data["count"].get<uint32_t>(), now.cells().count());
@@ -621,7 +621,7 @@ TEST_F(HttpApiTest, ChangeStreamInBinaryCarriesEachBlocksPackedCells) {
     key.x = data["key"]["bx"];
     key.y = data["key"]["by"];
     key.z = data["key"]["bz"];
-    const v1::BlockChange now = api::ReadBlockChange(*handle, key);
+    const v1::BlockChange now = service::ReadBlockChange(*handle, key);
     EXPECT_EQ(data["cells_base64"].get<std::string>(), api::Base64Of(now.cells().data()));
     EXPECT_EQ(data["count"].get<uint32_t>(), now.cells().count());
   }
@@ -782,6 +782,33 @@ TEST(HttpApiStatusTest, CodesMapToHttpStatuses) {
   EXPECT_EQ(api::HttpStatusOf(StatusCode::kAlreadyExists), 409);
   EXPECT_EQ(api::HttpStatusOf(StatusCode::kUnavailable), 503);
   EXPECT_EQ(api::HttpStatusOf(StatusCode::kDataLoss), 500);
+}
+
+// Every code has its status, so that no error of a handler falls to a wrong default.
+TEST(HttpApiStatusTest, EveryCodeHasItsStatus) {
+  const std::vector<std::pair<StatusCode, int>> expected = {
+      {StatusCode::kOk, 200},
+      {StatusCode::kCancelled, 499},
+      {StatusCode::kUnknown, 500},
+      {StatusCode::kInvalidArgument, 400},
+      {StatusCode::kDeadlineExceeded, 504},
+      {StatusCode::kNotFound, 404},
+      {StatusCode::kAlreadyExists, 409},
+      {StatusCode::kPermissionDenied, 403},
+      {StatusCode::kResourceExhausted, 429},
+      {StatusCode::kFailedPrecondition, 400},
+      {StatusCode::kAborted, 409},
+      {StatusCode::kOutOfRange, 416},
+      {StatusCode::kUnimplemented, 501},
+      {StatusCode::kInternal, 500},
+      {StatusCode::kUnavailable, 503},
+      {StatusCode::kDataLoss, 500},
+      {StatusCode::kUnauthenticated, 401},
+  };
+  ASSERT_EQ(expected.size(), 17u);  // every code of common/status.h
+  for (const auto& [code, http_status] : expected) {
+    EXPECT_EQ(api::HttpStatusOf(code), http_status) << StatusCodeName(code);
+  }
 }
 
 }  // namespace

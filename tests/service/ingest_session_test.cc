@@ -1,0 +1,204 @@
+// The ingest session without a transport: what it refuses at Open, how it answers frames, and how
+// a rotated token ends it. Frames are SYNTHETIC (a few points on a line); the store is the real
+// RocksDB of a temporary data folder.
+#include "server/service/ingest_session.h"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <condition_variable>
+#include <cstring>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "proto/convert.h"
+#include "server/core/dynamics/estimators.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver::service {
+namespace {
+
+// A SYNTHETIC frame of `n` points 5 m ahead of the sensor, at the map pose x = seq [m] (provided).
+v1::ScanFrame LineFrame(uint64_t seq, size_t n = 50) {
+  v1::ScanFrame f;
+  f.set_seq(seq);
+  f.set_timestamp_s(0.1 * static_cast<double>(seq));
+  f.set_point_count(static_cast<uint32_t>(n));
+  std::string bytes(n * 16, '\0');
+  for (size_t i = 0; i < n; ++i) {
+    const float v[4] = {5.f, -1.f + 0.04f * static_cast<float>(i), 0.f, 0.5f};
+    std::memcpy(bytes.data() + i * 16, v, 16);
+  }
+  f.set_points(bytes);
+  Transform3d pose = Transform3d::Identity();
+  pose.translation().x() = static_cast<double>(seq);
+  *f.mutable_t_odom_base() = proto::TransformToProto(pose);
+  *f.mutable_t_base_sensor() = proto::TransformToProto(Transform3d::Identity());
+  *f.mutable_t_map_sensor() = proto::TransformToProto(pose);
+  return f;
+}
+
+// What a session said to its sink, waited on by the test.
+struct Heard {
+  std::mutex mutex;
+  std::condition_variable changed;
+  std::map<uint64_t, FrameAck> acks;  // by seq
+  size_t poses = 0;
+  bool cancelled = false;
+
+  SessionSink Sink() {
+    return {
+        .ack =
+            [this](const FrameAck& ack) {
+              std::lock_guard lock(mutex);
+              acks[ack.seq] = ack;
+              changed.notify_all();
+            },
+        .pose =
+            [this](const RobotPose&) {
+              std::lock_guard lock(mutex);
+              ++poses;
+              changed.notify_all();
+            },
+        .cancel =
+            [this] {
+              std::lock_guard lock(mutex);
+              cancelled = true;
+              changed.notify_all();
+            },
+    };
+  }
+  template <typename Predicate>
+  bool WaitFor(Predicate done, std::chrono::seconds timeout = std::chrono::seconds(20)) {
+    std::unique_lock lock(mutex);
+    return changed.wait_for(lock, timeout, done);
+  }
+};
+
+class IngestSessionTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    MapRuntime::Options options;
+    options.data_dir = dir_.path();
+    options.flush_interval_s = 0.0;
+    auto runtime = MapRuntime::Open(options);
+    ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+    runtime_ = std::move(*runtime);
+    NewMap map;
+    map.map_id = "m";
+    ASSERT_TRUE(runtime_->CreateMap(map).ok());
+    ASSERT_TRUE(runtime_->RegisterRobot("r1", "m", RegisteredRobotRole::kMapper).ok());
+    IngestHubOptions hub_options;
+    hub_options.dynamics.estimator = dynamics::kAllStaticEstimator;
+    hub_ = std::make_unique<IngestHub>(*runtime_, hub_options);
+  }
+  void TearDown() override {
+    if (hub_) hub_->Stop();
+    if (runtime_) {
+      EXPECT_TRUE(runtime_->Close().ok());
+    }
+  }
+
+  StatusOr<std::unique_ptr<IngestSession>> Open(const std::string& robot_id) {
+    IngestLimits limits;
+    limits.max_points_per_frame = 1000;
+    limits.max_frames_per_s = 1000.0;
+    return IngestSession::Open(*runtime_, *hub_, limits, "m", robot_id);
+  }
+
+  testdata::TempDir dir_;
+  std::unique_ptr<MapRuntime> runtime_;
+  std::unique_ptr<IngestHub> hub_;
+};
+
+TEST_F(IngestSessionTest, OpenRefusesUnknownRobotsAndMapsNamingTheField) {
+  auto unregistered = Open("r2");
+  ASSERT_FALSE(unregistered.ok());
+  EXPECT_EQ(unregistered.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(unregistered.status().message().find("session_start.robot_id"), std::string::npos)
+      << unregistered.status().message();
+
+  auto malformed = Open("../r1");
+  ASSERT_FALSE(malformed.ok());
+  EXPECT_EQ(malformed.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(malformed.status().message().find("session_start.robot_id"), std::string::npos);
+
+  auto no_map = IngestSession::Open(*runtime_, *hub_, IngestLimits{}, "nowhere", "r1");
+  ASSERT_FALSE(no_map.ok());
+  EXPECT_EQ(no_map.status().code(), StatusCode::kNotFound);
+}
+
+TEST_F(IngestSessionTest, FramesAreAckedDurableOnceAndRejectionsNameTheField) {
+  auto session = Open("r1");
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  EXPECT_EQ((*session)->terms().last_durable_seq, 0u);
+  EXPECT_EQ((*session)->terms().limits.max_points_per_frame, 1000u);
+  EXPECT_FALSE((*session)->terms().map_origin.has_value());
+  Heard heard;
+  (*session)->Start(heard.Sink());
+  EXPECT_TRUE(runtime_->ListRobots("m")->front().connected);
+
+  v1::ScanFrame too_many = LineFrame(1, 1001);  // above max_points_per_frame
+  (*session)->Submit(too_many);
+  for (uint64_t seq = 2; seq <= 4; ++seq) (*session)->Submit(LineFrame(seq));
+  (*session)->Submit(LineFrame(3));  // resent
+  ASSERT_TRUE(heard.WaitFor([&] { return heard.acks.size() == 4 && heard.poses >= 3; }));
+  EXPECT_TRUE((*session)->Close().ok());
+  EXPECT_FALSE(runtime_->ListRobots("m")->front().connected);
+
+  EXPECT_FALSE(heard.acks[1].durable);
+  EXPECT_NE(heard.acks[1].rejection.find("point_count"), std::string::npos) << heard.acks[1].rejection;
+  for (uint64_t seq = 2; seq <= 4; ++seq) {
+    EXPECT_TRUE(heard.acks[seq].durable) << seq;
+    EXPECT_EQ(heard.acks[seq].rejection, "") << seq;
+  }
+  // The resent frame 3 was answered after the first: as a duplicate (the map's own entry for 3
+  // is the later answer).
+  EXPECT_TRUE(heard.acks[3].duplicate);
+  EXPECT_FALSE(heard.acks[4].duplicate);
+
+  // The next session resumes after the last durable frame.
+  auto next = Open("r1");
+  ASSERT_TRUE(next.ok());
+  EXPECT_EQ((*next)->terms().last_durable_seq, 4u);
+  auto log_last = runtime_->scan_log().LastFor("m", "r1");
+  ASSERT_TRUE(log_last.ok());
+  EXPECT_EQ(log_last->value_or(0), 4u);
+}
+
+TEST_F(IngestSessionTest, ARotatedTokenEndsTheSessionAndCancelsAnIdleOne) {
+  auto session = Open("r1");
+  ASSERT_TRUE(session.ok());
+  Heard heard;
+  (*session)->Start(heard.Sink());
+  EXPECT_FALSE((*session)->Over());
+  ASSERT_TRUE(runtime_->RotateRobotToken("m", "r1").ok());
+  EXPECT_TRUE((*session)->TokenEnded());
+  EXPECT_TRUE((*session)->Over());
+  // WaitForTurn returns at once for an ended session.
+  (*session)->WaitForTurn([] { return false; });
+  // Idle after the rotation: the transport is told to cancel after kIdleSessionEndDelay.
+  ASSERT_TRUE(heard.WaitFor([&] { return heard.cancelled; }, std::chrono::seconds(10)));
+  const Status ended = (*session)->Close();
+  EXPECT_EQ(ended.code(), StatusCode::kUnauthenticated);
+  EXPECT_NE(ended.message().find("rotated or revoked"), std::string::npos);
+  EXPECT_EQ((*session)->Close().code(), StatusCode::kUnauthenticated);  // idempotent
+}
+
+TEST(FrameRateLimiterTest, ASecondsWorthIsSavedAndTheRestWaits) {
+  FrameRateLimiter limiter(5.0);
+  int waited = 0;
+  for (int i = 0; i < 5; ++i) waited += limiter.WaitForToken([] { return false; }) ? 1 : 0;
+  EXPECT_EQ(waited, 0);  // the burst of one second's worth
+  EXPECT_TRUE(limiter.WaitForToken([] { return false; }));  // the sixth waits for a token
+  // Giving up returns without a token.
+  FrameRateLimiter slow(0.01);
+  EXPECT_FALSE(slow.WaitForToken([] { return false; }));  // the one saved token
+  EXPECT_FALSE(slow.WaitForToken([] { return true; }));   // none left: gives up at once
+}
+
+}  // namespace
+}  // namespace mapserver::service
