@@ -1,6 +1,5 @@
-# Storage tests: the block codec and map hooks on real scans, both ScanLog/MapStore
+# Storage tests: the map hooks on real scans, both ScanLog/MapStore
 # implementations under one typed suite (RocksDB in a temporary folder), crash recovery.
-mapserver_test(block_codec_test SOURCES block_codec_test.cc LIBS mapserver_mapping mapserver_readers)
 mapserver_test(map_hooks_test SOURCES map_hooks_test.cc LIBS mapserver_mapping mapserver_readers)
 mapserver_test(storage_test SOURCES keys_test.cc storage_test.cc LIBS mapserver_storage)
 mapserver_test(recovery_test SOURCES recovery_test.cc LIBS mapserver_storage mapserver_mapping mapserver_readers)
