@@ -522,35 +522,6 @@ std::vector<RobotPose> IngestHub::PoseHistory(const std::string& robot_id, size_
   return {it->second.end() - static_cast<std::ptrdiff_t>(n), it->second.end()};
 }
 
-struct PoseSubscription::Queue {
-  std::mutex mutex;
-  std::condition_variable wake;
-  std::deque<RobotPose> poses;  // guarded by mutex
-};
-
-PoseSubscription::PoseSubscription(IngestHub& hub, std::function<bool(const RobotPose&)> filter, size_t max_queued)
-    : hub_(hub), queue_(std::make_shared<Queue>()) {
-  listener_ = hub_.AddPoseListener([queue = queue_, filter = std::move(filter), max_queued](const RobotPose& pose) {
-    if (!filter(pose)) return;
-    {
-      std::lock_guard lock(queue->mutex);
-      if (queue->poses.size() >= max_queued) queue->poses.pop_front();
-      queue->poses.push_back(pose);
-    }
-    queue->wake.notify_all();
-  });
-}
-
-PoseSubscription::~PoseSubscription() { hub_.RemovePoseListener(listener_); }
-
-std::deque<RobotPose> PoseSubscription::Wait(std::chrono::milliseconds timeout) {
-  std::unique_lock lock(queue_->mutex);
-  queue_->wake.wait_for(lock, timeout, [&] { return !queue_->poses.empty(); });
-  std::deque<RobotPose> out;
-  out.swap(queue_->poses);
-  return out;
-}
-
 uint64_t IngestHub::AddPoseListener(PoseListener listener) {
   std::lock_guard lock(poses_mutex_);
   const uint64_t id = next_listener_++;

@@ -69,25 +69,6 @@ class IngestHub;
 // frames/s, CPU per frame 196-197 vs 208-213 ms, two interleaved pairs).
 int CommitThreadsFor(int configured, int hardware_threads, int busy_stages);
 
-// The poses the hub publishes that pass `filter`, queued for one reader (a stream). A live view:
-// beyond `max_queued` the oldest are dropped. Listens from construction to destruction.
-// Thread-safety: the hub's integrators push, one reader calls Wait.
-class PoseSubscription {
- public:
-  PoseSubscription(IngestHub& hub, std::function<bool(const RobotPose&)> filter, size_t max_queued = 1024);
-  ~PoseSubscription();
-  PoseSubscription(const PoseSubscription&) = delete;
-  PoseSubscription& operator=(const PoseSubscription&) = delete;
-  // Every queued pose, oldest first, after waiting at most `timeout` for one (empty if none came).
-  std::deque<RobotPose> Wait(std::chrono::milliseconds timeout);
-
- private:
-  struct Queue;
-  IngestHub& hub_;
-  std::shared_ptr<Queue> queue_;  // shared with the listener, which may run just after removal
-  uint64_t listener_ = 0;
-};
-
 // Exact recovery: after each frame's estimation the hub keeps the robot's pipeline state
 // (RobotPipeline::State, cheap: the estimator history shares its parts) with the frame's log
 // position and pose; a flush stores, with the map's counters, each robot's state as of the

@@ -7,6 +7,7 @@
 
 #include "server/api/http_json.h"
 #include "server/service/map_queries.h"
+#include "server/service/pose_feed.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
@@ -20,9 +21,6 @@ using nlohmann::json;
 constexpr double kKeepAliveS = 1.0;
 constexpr char kKeepAlive[] = ": keep-alive\n\n";
 constexpr char kOpened[] = ": stream open\n\n";
-// Poses queued for a stream that does not keep up beyond this are dropped, oldest first (it is
-// a live view).
-constexpr size_t kMaxQueuedPoses = 1024;
 
 StatusOr<std::string> BlockEvent(const v1::BlockChange& change) {
   auto cells = CellsToJson(change.cells());
@@ -135,60 +133,22 @@ class ChangeEvents final : public http::StreamBody {
   bool stopped_ = false;   // guarded by mutex_
 };
 
+// A map's poses (service::PoseFeed) as server-sent events.
 class PoseEvents final : public http::StreamBody {
  public:
-  PoseEvents(std::shared_ptr<MapHandle> map, const MapRuntime& runtime, IngestHub& hub, std::shared_ptr<void> ticket)
-      : map_(std::move(map)), runtime_(runtime), hub_(hub), ticket_(std::move(ticket)), queue_(std::make_shared<Queue>()) {}
-  ~PoseEvents() override { Stop(); }
+  PoseEvents(std::shared_ptr<MapHandle> map, std::unique_ptr<service::PoseFeed> feed, std::shared_ptr<void> ticket)
+      : map_(std::move(map)), feed_(std::move(feed)), ticket_(std::move(ticket)) {}
 
-  void Start(std::function<void()> wake) override {
-    std::lock_guard lock(mutex_);
-    if (stopped_) return;
-    {
-      std::lock_guard queue_lock(queue_->mutex);
-      queue_->wake = std::move(wake);
-    }
-    // The listener may run just after removal: it holds the queue, not this stream.
-    listener_ = hub_.AddPoseListener([queue = queue_, map_id = map_->info().map_id](const RobotPose& pose) {
-      if (pose.map_id != map_id) return;
-      std::function<void()> notify;
-      {
-        std::lock_guard queued(queue->mutex);
-        if (queue->poses.size() >= kMaxQueuedPoses) queue->poses.pop_front();
-        queue->poses.push_back(pose);
-        notify = queue->wake;
-      }
-      if (notify) notify();
-    });
-  }
-
-  void Stop() override {
-    std::lock_guard lock(mutex_);
-    stopped_ = true;
-    if (listener_ != 0) hub_.RemovePoseListener(listener_);
-    listener_ = 0;
-  }
+  void Start(std::function<void()> wake) override { feed_->SetWake(std::move(wake)); }
+  void Stop() override { feed_->SetWake(nullptr); }
 
   Next Produce(std::string* out, size_t max_bytes) override {
     if (!opened_) {
       opened_ = true;
       *out += kOpened;
-      // The latest pose of each robot of the map opens the stream.
-      const std::string& map_id = map_->info().map_id;
-      if (auto robots = runtime_.ListRobots(map_id); robots.ok()) {
-        for (const RobotStatus& robot : *robots) {
-          auto pose = hub_.GetPose(robot.registration.robot_id, std::nullopt);
-          if (pose.ok() && pose->map_id == map_id) *out += SseEvent("pose", JsonText(ToJson(PoseToProto(*pose))));
-        }
-      }
     }
-    std::deque<RobotPose> batch;
-    {
-      std::lock_guard lock(queue_->mutex);
-      batch.swap(queue_->poses);
-    }
-    for (const RobotPose& pose : batch) *out += SseEvent("pose", JsonText(ToJson(PoseToProto(pose))));
-    if (runtime_.shutting_down() || map_->deleted()) return Next::kEnd;
+    for (const RobotPose& pose : feed_->TakePoses()) *out += SseEvent("pose", JsonText(ToJson(PoseToProto(pose))));
+    if (!feed_->Ended().ok() || map_->deleted()) return Next::kEnd;
     return out->size() >= max_bytes ? Next::kMore : Next::kWait;
   }
 
@@ -196,20 +156,10 @@ class PoseEvents final : public http::StreamBody {
   double keep_alive_s() const override { return kKeepAliveS; }
 
  private:
-  struct Queue {
-    std::mutex mutex;
-    std::deque<RobotPose> poses;   // guarded by mutex
-    std::function<void()> wake;    // guarded by mutex
-  };
   const std::shared_ptr<MapHandle> map_;
-  const MapRuntime& runtime_;
-  IngestHub& hub_;
+  const std::unique_ptr<service::PoseFeed> feed_;
   const std::shared_ptr<void> ticket_;
-  const std::shared_ptr<Queue> queue_;
   bool opened_ = false;  // Produce only
-  std::mutex mutex_;
-  uint64_t listener_ = 0;  // guarded by mutex_
-  bool stopped_ = false;   // guarded by mutex_
 };
 
 }  // namespace
@@ -246,7 +196,15 @@ std::shared_ptr<http::StreamBody> MakeChangeEvents(service::ChangeFeed feed, Cha
 
 std::shared_ptr<http::StreamBody> MakePoseEvents(std::shared_ptr<MapHandle> map, const MapRuntime& runtime,
                                                  IngestHub& hub, std::shared_ptr<void> ticket) {
-  return std::make_shared<PoseEvents>(std::move(map), runtime, hub, std::move(ticket));
+  // The latest pose of each robot of the map opens the stream.
+  const std::string map_id = map->info().map_id;
+  std::vector<std::string> robots;
+  if (auto registered = runtime.ListRobots(map_id); registered.ok()) {
+    for (const RobotStatus& robot : *registered) robots.push_back(robot.registration.robot_id);
+  }
+  auto feed = std::make_unique<service::PoseFeed>(
+      hub, runtime, [map_id](const RobotPose& pose) { return pose.map_id == map_id; }, std::move(robots));
+  return std::make_shared<PoseEvents>(std::move(map), std::move(feed), std::move(ticket));
 }
 
 }  // namespace mapserver::api

@@ -2,15 +2,15 @@
 
 #include <chrono>
 #include <cmath>
-#include <condition_variable>
-#include <deque>
 #include <functional>
-#include <mutex>
+#include <memory>
 #include <set>
 #include <string>
+#include <vector>
 
 #include "server/api/grpc_status.h"
 #include "server/api/write_reactor.h"
+#include "server/service/pose_feed.h"
 
 namespace mapserver::api {
 namespace {
@@ -76,35 +76,22 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* LocalizationServiceImpl::StreamPoses
       }
     }
   }
-  IngestHub* hub = hub_;
-  const MapRuntime* runtime = runtime_;
-  return new WorkerWriteReactor<v1::PoseEstimate>(
-      [hub, runtime, robots = std::move(robots), initial = std::move(initial), readable](
-          WorkerWriteReactor<v1::PoseEstimate>& writer) -> Status {
-        // Listening starts before the latest poses are read, so none falls in between (a pose
-        // may come twice: once as latest and once live).
-        PoseSubscription live(*hub, [robots, readable](const RobotPose& pose) {
-          return (robots.empty() || robots.count(pose.robot_id) > 0) && readable(pose.map_id);
-        });
-        Status result = Status::Ok();
-        bool open = true;
-        for (const std::string& id : initial) {
-          StatusOr<RobotPose> latest = hub->GetPose(id, std::nullopt);
-          if (latest.ok() && readable(latest->map_id) && !writer.Write(PoseToProto(*latest))) {
-            open = false;
-            break;
-          }
-        }
-        while (open && !writer.cancelled() && !runtime->shutting_down()) {
-          for (const RobotPose& pose : live.Wait(std::chrono::milliseconds(kPosePollMs))) {
-            if (!writer.Write(PoseToProto(pose))) {
-              open = false;
-              break;
-            }
-          }
-        }
-        return result;
-      });
+  // Listening starts now, before the latest poses are read (service::PoseFeed).
+  auto feed = std::make_shared<service::PoseFeed>(
+      *hub_, *runtime_,
+      [robots = std::move(robots), readable](const RobotPose& pose) {
+        return (robots.empty() || robots.count(pose.robot_id) > 0) && readable(pose.map_id);
+      },
+      std::vector<std::string>(initial.begin(), initial.end()));
+  return new WorkerWriteReactor<v1::PoseEstimate>([feed](WorkerWriteReactor<v1::PoseEstimate>& writer) -> Status {
+    while (!writer.cancelled() && feed->Ended().ok()) {
+      for (const RobotPose& pose : feed->TakePoses()) {
+        if (!writer.Write(PoseToProto(pose))) return Status::Ok();
+      }
+      feed->WaitForPose(std::chrono::milliseconds(kPosePollMs));
+    }
+    return Status::Ok();
+  });
 }
 
 }  // namespace mapserver::api

@@ -1,10 +1,11 @@
-# The service layer: what the gRPC and HTTP handlers share (ingest sessions; map, route and
-# change queries), on core and runtime types and the API's protobuf messages, without a
+# The service layer: what the gRPC and HTTP handlers share (ingest sessions; map, route,
+# change and pose queries), on core and runtime types and the API's protobuf messages, without a
 # transport (no gRPC, no HTTP).
 mapserver_library(mapserver_service SOURCES
   change_feed.cc
   ingest_session.cc
   map_queries.cc
+  pose_feed.cc
   route_queries.cc
 )
 target_link_libraries(mapserver_service

@@ -16,6 +16,7 @@
 
 #include "proto/convert.h"
 #include "server/core/dynamics/estimators.h"
+#include "server/service/pose_feed.h"
 #include "tests/testdata/testdata.h"
 
 namespace mapserver::service {
@@ -186,6 +187,41 @@ TEST_F(IngestSessionTest, ARotatedTokenEndsTheSessionAndCancelsAnIdleOne) {
   EXPECT_EQ(ended.code(), StatusCode::kUnauthenticated);
   EXPECT_NE(ended.message().find("rotated or revoked"), std::string::npos);
   EXPECT_EQ((*session)->Close().code(), StatusCode::kUnauthenticated);  // idempotent
+}
+
+// The pose feed behind both pose streams: the latest pose first, then live ones, filtered.
+TEST_F(IngestSessionTest, APoseFeedOpensWithTheLatestPoseThenCarriesLiveOnes) {
+  auto session = Open("r1");
+  ASSERT_TRUE(session.ok());
+  Heard heard;
+  (*session)->Start(heard.Sink());
+  (*session)->Submit(LineFrame(1));
+  ASSERT_TRUE(heard.WaitFor([&] { return heard.poses >= 1; }));
+
+  PoseFeed feed(*hub_, *runtime_, [](const RobotPose& pose) { return pose.map_id == "m"; }, {"r1"});
+  PoseFeed elsewhere(*hub_, *runtime_, [](const RobotPose& pose) { return pose.map_id == "other"; }, {"r1"});
+  std::vector<RobotPose> first = feed.TakePoses();
+  ASSERT_EQ(first.size(), 1u);
+  EXPECT_EQ(first[0].seq, 1u);
+  EXPECT_EQ(first[0].robot_id, "r1");
+  EXPECT_TRUE(feed.TakePoses().empty());  // nothing new
+  EXPECT_TRUE(elsewhere.TakePoses().empty());  // its filter refuses r1's latest pose
+
+  (*session)->Submit(LineFrame(2));
+  std::vector<RobotPose> live;
+  for (int i = 0; i < 100 && live.empty(); ++i) {
+    feed.WaitForPose(std::chrono::milliseconds(100));
+    live = feed.TakePoses();
+  }
+  ASSERT_EQ(live.size(), 1u);
+  EXPECT_EQ(live[0].seq, 2u);
+  EXPECT_NEAR(live[0].pose.T_map_base.translation().x(), 2.0, 1e-9);
+  EXPECT_TRUE(elsewhere.TakePoses().empty());
+  EXPECT_TRUE((*session)->Close().ok());
+
+  EXPECT_TRUE(feed.Ended().ok());
+  runtime_->BeginShutdown();
+  EXPECT_EQ(feed.Ended().code(), StatusCode::kCancelled);
 }
 
 TEST(FrameRateLimiterTest, ASecondsWorthIsSavedAndTheRestWaits) {
