@@ -3,7 +3,7 @@
 
 # Every map as a live MultiClassMap on the embedded storage, robot registrations, recovery and
 # flushing. No gRPC: the services in server/api work on it.
-mapserver_library(mapserver_runtime SOURCES map_runtime.cc map_roads.cc robot_registry.cc secrets.cc)
+mapserver_library(mapserver_runtime SOURCES data_dir.cc map_runtime.cc map_roads.cc robot_registry.cc secrets.cc)
 target_link_libraries(mapserver_runtime
   PUBLIC mapserver_core mapserver_mapping mapserver_storage mapserver_localization mapserver_planning
   PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json OpenSSL::Crypto)

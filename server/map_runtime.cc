@@ -24,9 +24,6 @@ namespace {
 using json = nlohmann::json;
 
 constexpr size_t kMaxEntityIdChars = 64;
-constexpr char kRobotsFileName[] = "robots.json";
-constexpr char kDatabaseFolder[] = "db";
-constexpr char kAckLedgerFileName[] = "acked.ledger";
 
 double NowS() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -267,8 +264,7 @@ void MapHandle::RemoveChangeListener(uint64_t id) {
 
 // --- MapRuntime: opening and recovery ---
 
-MapRuntime::MapRuntime(Options options, std::unique_ptr<storage::RocksDbStorage> storage)
-    : options_(std::move(options)), storage_(std::move(storage)) {}
+MapRuntime::MapRuntime(Options options, Stores stores) : stores_(std::move(stores)), options_(std::move(options)) {}
 
 MapRuntime::~MapRuntime() {
   const Status status = Close();
@@ -281,28 +277,8 @@ std::string MapRuntime::LostFrames::Describe() const {
          " frames acknowledged as durable) are missing from the scan log";
 }
 
-StatusOr<std::unique_ptr<MapRuntime>> MapRuntime::Open(const Options& options) {
-  const std::filesystem::path data_dir(options.data_dir);
-  const std::string db_dir = (data_dir / kDatabaseFolder).string();
-  std::error_code error;
-  // RocksDB's CURRENT names the live MANIFEST: without it (the folder deleted or emptied) the
-  // open below creates a new, empty database.
-  const bool had_database = std::filesystem::exists(std::filesystem::path(db_dir) / "CURRENT", error);
-  const bool had_robots = std::filesystem::exists(data_dir / kRobotsFileName, error);
-  // A data folder whose robots are registered but whose database is gone lost everything the
-  // robots were told was durable: refuse rather than start empty without a word.
-  if (!had_database && had_robots) {
-    return FailedPreconditionError("data_dir " + options.data_dir + ": the map database " + db_dir +
-                                   " is missing or empty but " + kRobotsFileName +
-                                   " registers robots: restore the database, or remove " + kRobotsFileName + " and " +
-                                   kAckLedgerFileName + " to start an empty server");
-  }
-  storage::RocksDbOptions storage_options;
-  storage_options.wal_recovery = options.wal_recovery;
-  storage_options.ack_ledger_path = (data_dir / kAckLedgerFileName).string();
-  auto storage = storage::RocksDbStorage::Open(db_dir, storage_options);
-  if (!storage.ok()) return storage.status();
-  std::unique_ptr<MapRuntime> runtime(new MapRuntime(options, std::move(*storage)));
+StatusOr<std::unique_ptr<MapRuntime>> MapRuntime::Open(const Options& options, Stores stores) {
+  std::unique_ptr<MapRuntime> runtime(new MapRuntime(options, std::move(stores)));
   MAPSERVER_RETURN_IF_ERROR(runtime->LoadMaps());
   MAPSERVER_RETURN_IF_ERROR(runtime->LoadRobots());
   MAPSERVER_RETURN_IF_ERROR(runtime->FindLostFrames());
@@ -350,7 +326,7 @@ Status MapRuntime::LoadMaps() {
 }
 
 Status MapRuntime::FindLostFrames() {
-  storage::AckLedger* ledger = storage_->ack_ledger();
+  storage::AckLedger* ledger = stores_.ack_ledger;
   if (ledger == nullptr) return Status::Ok();
   if (ledger->dropped_tail_bytes() > 0) {
     spdlog::warn("{}: dropped a torn tail of {} bytes (a write cut by a crash, never acknowledged)", ledger->path(),
@@ -401,9 +377,9 @@ std::optional<MapRuntime::LostFrames> MapRuntime::TakeLostFrames(std::string_vie
       }
     }
   }
-  if (found && storage_->ack_ledger() != nullptr) {
+  if (found && stores_.ack_ledger != nullptr) {
     // From now on the log's last seq is what this robot was told.
-    const Status reconciled = storage_->ack_ledger()->Record({{found->map_id, found->robot_id, found->durable_seq}});
+    const Status reconciled = stores_.ack_ledger->Record({{found->map_id, found->robot_id, found->durable_seq}});
     if (!reconciled.ok()) spdlog::error("ack ledger not reconciled (reported again at the next start): {}", reconciled.ToString());
   }
   return found;
@@ -703,7 +679,7 @@ Status MapRuntime::DeleteMap(std::string_view map_id) {
   }
   (*handle)->deleted_ = true;
   (*handle)->NotifyChanged();
-  if (storage::AckLedger* ledger = storage_->ack_ledger()) {
+  if (storage::AckLedger* ledger = stores_.ack_ledger) {
     if (Status forgot = ledger->ForgetMap(id); !forgot.ok()) spdlog::warn("map {}: {}", id, forgot.ToString());
   }
   auto last = scan_log().LastPosition(id);
@@ -753,7 +729,7 @@ StatusOr<std::vector<RobotStatus>> MapRuntime::ListRobots(std::string_view map_i
   std::vector<RobotStatus> out;
   for (RobotRegistration& robot : robots_->List(map_id)) {
     RobotStatus status;
-    auto last = storage_->scan_log().LastFor(robot.map_id, robot.robot_id);
+    auto last = stores_.scan_log.LastFor(robot.map_id, robot.robot_id);
     if (!last.ok()) return last.status();
     status.last_durable_seq = last->value_or(0);
     const auto it = connected.find({robot.map_id, robot.robot_id});

@@ -1,7 +1,9 @@
-// The server's map runtime: every map of the data folder as a live MultiClassMap, backed by the
-// embedded RocksDB storage (`<data_dir>/db`), plus the robot registrations
-// (`<data_dir>/robots.json`). The gRPC services and the ingest pipeline work on it; it knows
-// nothing of gRPC.
+// The server's map runtime: every map of the storage it is given as a live MultiClassMap, plus
+// the robot registrations (`<data_dir>/robots.json`). It works on the storage/ interfaces
+// (ScanLog, MapStore, the optional AckLedger) and never opens a database itself: the server
+// opens the data folder's RocksDB storage (server/data_dir.h) and owns it; tests may hand it the
+// in-memory stores (storage/memory_storage.h). The gRPC services and the ingest pipeline work on
+// it; it knows nothing of gRPC.
 //
 // Persistence (DESIGN §7):
 // - map records: MapStore map record, `metadata` = JSON of MapSettings (origin or null, voxel
@@ -48,9 +50,15 @@
 #include "server/robot_registry.h"
 #include "server/secrets.h"
 #include "common/status.h"
-#include "storage/rocksdb_storage.h"
+#include "storage/map_store.h"
+#include "storage/scan_log.h"
+#include "storage/wal_recovery.h"
 
 namespace mapserver {
+
+namespace storage {
+class AckLedger;
+}  // namespace storage
 
 // A point on the WGS84 ellipsoid: the origin of a map's local ENU frame.
 struct GeodeticOrigin {
@@ -191,12 +199,15 @@ class MapRuntime {
       std::function<Status(MapHandle& map, const storage::LogRecord& record)>;
 
   struct Options {
+    // The data folder: robots.json; with OpenDataDirRuntime (server/data_dir.h) also the
+    // database and the ledger.
     std::string data_dir;
     // Period of the background flush [s]; <= 0 disables the thread (Flush by hand).
     double flush_interval_s = 5.0;
     // How maps created without a ray_tracing setting trace rays.
     mapping::RayTracing default_ray_tracing = mapping::RayTracing::kEndCell;
-    // How the database treats a damaged write-ahead log (storage.wal_recovery).
+    // How the database treats a damaged write-ahead log (storage.wal_recovery): used by
+    // OpenDataDirRuntime, and named by the runtime when it finds acknowledged frames lost.
     storage::WalRecovery wal_recovery = storage::WalRecovery::kPointInTime;
     // A start that finds acknowledged frames missing fails (DATA_LOSS) instead of serving
     // (storage.on_lost_frames = "refuse").
@@ -215,13 +226,24 @@ class MapRuntime {
     std::string Describe() const;
   };
 
-  // Opens `<data_dir>/db` (created when missing), loads the robot registrations and every map
-  // with its stored blocks and counters, compares the scan logs with the acknowledged-frames
-  // ledger, and starts the flush thread. Errors: those of the storage (e.g. UNAVAILABLE when
-  // another process holds the database, DATA_LOSS for a damaged log with
-  // wal_recovery = absolute_consistency), DATA_LOSS for a corrupt map record, block or robots
-  // file, for acknowledged frames missing with refuse_lost_frames, and FAILED_PRECONDITION for
-  // a missing database of a data folder that has registered robots.
+  // The storage a runtime works on. Every store must outlive the runtime (`keep_alive`, when
+  // set, is released after the runtime closed: for a runtime that is the storage's only user).
+  struct Stores {
+    storage::ScanLog& scan_log;
+    storage::MapStore& map_store;
+    // The acknowledged-frames ledger the scan log records in (ack_ledger.h); null for none (no
+    // lost-frames detection).
+    storage::AckLedger* ack_ledger = nullptr;
+    std::shared_ptr<void> keep_alive = nullptr;
+  };
+
+  // Loads the robot registrations and every map of `stores` with its stored blocks and
+  // counters, compares the scan logs with the acknowledged-frames ledger, and starts the flush
+  // thread. Errors: those of the storage, DATA_LOSS for a corrupt map record, block or robots
+  // file, and for acknowledged frames missing with refuse_lost_frames.
+  static StatusOr<std::unique_ptr<MapRuntime>> Open(const Options& options, Stores stores);
+  // The same as OpenDataDirRuntime(options) (server/data_dir.h, which defines it): kept for the
+  // callers that are not moved to it yet (tests/server/http_api_test.cc).
   static StatusOr<std::unique_ptr<MapRuntime>> Open(const Options& options);
 
   // Frames found lost at Open and not yet reported to their robot (see TakeLostFrames).
@@ -302,11 +324,11 @@ class MapRuntime {
   // The same for one map. Returns OK without writing when scans are still unreported.
   Status FlushMap(MapHandle& handle);
 
-  storage::ScanLog& scan_log() { return storage_->scan_log(); }
-  storage::MapStore& map_store() { return storage_->map_store(); }
+  storage::ScanLog& scan_log() { return stores_.scan_log; }
+  storage::MapStore& map_store() { return stores_.map_store; }
 
  private:
-  MapRuntime(Options options, std::unique_ptr<storage::RocksDbStorage> storage);
+  MapRuntime(Options options, Stores stores);
 
   Status LoadMaps();
   Status LoadRobots();
@@ -314,8 +336,9 @@ class MapRuntime {
   void FlushLoop();
   Status FlushMapLocked(MapHandle& handle);  // flush_mutex_ held
 
+  // First: its keep_alive is released after everything else is gone.
+  const Stores stores_;
   const Options options_;
-  std::unique_ptr<storage::RocksDbStorage> storage_;
   std::atomic<CheckpointSource*> checkpoints_{nullptr};
 
   mutable std::shared_mutex maps_mutex_;

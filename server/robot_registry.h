@@ -29,6 +29,9 @@
 
 namespace mapserver {
 
+// The registry's file in the data folder.
+inline constexpr char kRobotsFileName[] = "robots.json";
+
 // What a registered robot may do (the client library has its own RobotRole in this namespace).
 enum class RegisteredRobotRole : uint8_t { kMapper = 1, kLocalizeOnly = 2, kViewer = 3 };
 

@@ -23,6 +23,7 @@
 #include "server/api/map_service.h"
 #include "server/api/planning_service.h"
 #include "server/core/dynamics/estimators.h"
+#include "server/data_dir.h"
 #include "server/http/http_server.h"
 #include "server/http/tls_files.h"
 #include "server/ingest_hub.h"
@@ -108,7 +109,11 @@ Status MapServer::OpenRuntime() {
   options.default_ray_tracing = *mapping::ParseRayTracing(config_.maps.ray_tracing);  // validated by the config
   options.wal_recovery = *storage::ParseWalRecovery(config_.storage.wal_recovery);       // likewise
   options.refuse_lost_frames = config_.storage.on_lost_frames == "refuse";
-  auto runtime = MapRuntime::Open(options);
+  // The server owns the data folder's storage; the runtime works on its stores.
+  auto storage = OpenDataDirStorage(options.data_dir, options.wal_recovery);
+  if (!storage.ok()) return storage.status();
+  storage_ = std::move(*storage);
+  auto runtime = MapRuntime::Open(options, StoresOf(*storage_));
   if (!runtime.ok()) return runtime.status();
   runtime_ = std::move(*runtime);
   IngestHubOptions hub_options;
@@ -303,9 +308,12 @@ void MapServer::Shutdown() {
     if (!closed.ok()) spdlog::error("final map flush failed: {}", closed.ToString());
     runtime_->SetCheckpointSource(nullptr);
     runtime_.reset();
-    spdlog::info("maps flushed, storage closed");
   }
   hub_.reset();
+  if (storage_ != nullptr) {
+    storage_.reset();  // after everything that used it
+    spdlog::info("maps flushed, storage closed");
+  }
 }
 
 }  // namespace mapserver

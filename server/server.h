@@ -28,6 +28,9 @@ namespace mapserver {
 
 class MapRuntime;
 class IngestHub;
+namespace storage {
+class RocksDbStorage;
+}
 namespace api {
 class Authenticator;
 }
@@ -73,6 +76,8 @@ class MapServer {
   Status StartHttp();
 
   const ServerConfig config_;
+  // The data folder's database (server/data_dir.h); outlives the runtime that works on it.
+  std::unique_ptr<storage::RocksDbStorage> storage_;
   std::unique_ptr<MapRuntime> runtime_;
   std::unique_ptr<IngestHub> hub_;  // integrates the durable frames; stopped before the runtime
   std::unique_ptr<api::Authenticator> auth_;  // null when auth.enabled is false

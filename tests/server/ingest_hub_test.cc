@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "server/core/dynamics/estimators.h"
+#include "server/data_dir.h"
 
 #include "tests/testdata/testdata.h"
 
@@ -60,7 +61,7 @@ TEST(IngestHubTest, PipelineThreadsRunAtTheAddedNiceValue) {
   MapRuntime::Options runtime_options;
   runtime_options.data_dir = dir.path();
   runtime_options.flush_interval_s = 0.0;
-  auto runtime = MapRuntime::Open(runtime_options);
+  auto runtime = OpenDataDirRuntime(runtime_options);
   ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
   NewMap map;
   map.map_id = "m";
@@ -111,7 +112,7 @@ class IngestHubQueueTest : public ::testing::Test {
     MapRuntime::Options runtime_options;
     runtime_options.data_dir = dir_.path();
     runtime_options.flush_interval_s = 0.0;
-    auto runtime = MapRuntime::Open(runtime_options);
+    auto runtime = OpenDataDirRuntime(runtime_options);
     ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
     runtime_ = std::move(*runtime);
     NewMap map;

@@ -12,6 +12,8 @@
 #include <vector>
 
 #include "server/core/mapping/block_codec.h"
+#include "server/data_dir.h"
+#include "storage/memory_storage.h"
 #include "tests/server/server_test_util.h"
 #include "tests/testdata/testdata.h"
 
@@ -30,7 +32,7 @@ MapRuntime::Options OptionsFor(const testdata::TempDir& dir) {
 }
 
 std::unique_ptr<MapRuntime> OpenOrDie(const testdata::TempDir& dir) {
-  auto runtime = MapRuntime::Open(OptionsFor(dir));
+  auto runtime = OpenDataDirRuntime(OptionsFor(dir));
   EXPECT_TRUE(runtime.ok()) << runtime.status().ToString();
   return runtime.ok() ? std::move(*runtime) : nullptr;
 }
@@ -83,6 +85,63 @@ TEST(MapRuntimeTest, RealScansFlushedBeforeShutdownComeBackAfterRestart) {
   EXPECT_DOUBLE_EQ((*handle)->origin()->lat_deg, 49.0);
   EXPECT_DOUBLE_EQ((*handle)->info().voxel_size_m, kDefaultVoxelSizeM);
   ExpectSameCells(AllCells((*handle)->map()), before);
+}
+
+// A runtime works on whatever stores it is given: on the in-memory ones (no database), what one
+// runtime flushed a second runtime on the same stores finds (the map, its settings, cells and
+// counters), and the frame that was logged but never integrated is handed to its replay.
+TEST(MapRuntimeTest, ASecondRuntimeOnTheSameInMemoryStoresFindsTheMapAndItsCounters) {
+  testdata::TempDir dir;  // the robots file only: the maps and the log are in memory
+  storage::InMemoryScanLog log;
+  storage::InMemoryMapStore store;
+  const auto stores = [&] { return MapRuntime::Stores{.scan_log = log, .map_store = store}; };
+  // SYNTHETIC: a wall scan (tests/server/server_test_util.h).
+  const auto scan = WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kMoving);
+  std::vector<mapping::CellReading> before;
+  uint64_t version_before = 0;
+  {
+    auto runtime = MapRuntime::Open(OptionsFor(dir), stores());
+    ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+    ASSERT_TRUE((*runtime)->CreateMap(SimpleMap("m")).ok());
+    auto handle = (*runtime)->FindMap("m");
+    ASSERT_TRUE(handle.ok());
+    for (uint64_t seq = 1; seq <= 3; ++seq) {
+      auto appended = storage::AppendAndWait((*runtime)->scan_log(), "m", {"robot-1", seq}, "frame " + std::to_string(seq));
+      ASSERT_TRUE(appended.ok()) << appended.status().ToString();
+      if (seq == 3) break;  // acknowledged, not integrated
+      const auto stats = (*handle)->map().Integrate(scan.Input());
+      (*runtime)->OnIntegrated("m", stats.scan, appended->position);
+    }
+    ASSERT_TRUE((*runtime)->Flush().ok());
+    before = AllCells((*handle)->map());
+    version_before = (*handle)->map().version();
+    ASSERT_TRUE((*runtime)->Close().ok());
+  }
+  ASSERT_GT(before.size(), 100u);
+  auto counters = store.GetCounters("m");
+  ASSERT_TRUE(counters.ok()) << counters.status().ToString();
+  EXPECT_EQ(counters->scans, 2u);
+  EXPECT_EQ(counters->version, version_before);
+  EXPECT_EQ(counters->applied, 2u);
+
+  auto runtime = MapRuntime::Open(OptionsFor(dir), stores());
+  ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+  ASSERT_EQ((*runtime)->ListMaps().size(), 1u);
+  auto handle = (*runtime)->FindMap("m");
+  ASSERT_TRUE(handle.ok()) << handle.status().ToString();
+  EXPECT_DOUBLE_EQ((*handle)->origin()->lat_deg, 49.0);
+  EXPECT_EQ((*handle)->map().scan_count(), 2u);
+  EXPECT_EQ((*handle)->map().version(), version_before);
+  ExpectSameCells(AllCells((*handle)->map()), before);
+  std::vector<std::string> replayed;
+  ASSERT_TRUE((*runtime)
+                  ->ReplayScanLogs([&](MapHandle&, const storage::LogRecord& record) {
+                    replayed.push_back(std::string(record.bytes));
+                    return Status::Ok();
+                  })
+                  .ok());
+  EXPECT_EQ(replayed, std::vector<std::string>{"frame 3"});
+  ASSERT_TRUE((*runtime)->Close().ok());
 }
 
 TEST(MapRuntimeTest, AFlushWaitsUntilEveryScanIsReported) {
