@@ -1,6 +1,7 @@
-// The server's data folder on disk: the RocksDB database `<data_dir>/db` (scan logs, map stores)
-// with the acknowledged-frames ledger `<data_dir>/acked.ledger` beside it, and the robot
-// registrations `<data_dir>/robots.json`. The one place that opens it for a server is
+// The server's data folder on disk: the RocksDB database `<data_dir>/db` (scan logs, map stores,
+// robot registrations) with the acknowledged-frames ledger `<data_dir>/acked.ledger` beside it,
+// and the robots file of earlier versions (`robots.json`, `robots.json.migrated` once imported,
+// server/robot_registry.h). The one place that opens it for a server is
 // server/server.cc (MapServer owns the storage and outlives its runtime); OpenDataDirRuntime is
 // the same for tests and tools that want "a data folder and a runtime on it" in one object.
 // Thread-safety: free functions; what they return is as thread-safe as its type says.
@@ -21,9 +22,10 @@ inline constexpr char kAckLedgerFileName[] = "acked.ledger";
 
 // Opens (creating when missing) `<data_dir>/db` with the ledger `<data_dir>/acked.ledger`.
 // Errors: FAILED_PRECONDITION when the database is missing or empty (no RocksDB CURRENT) but
-// robots.json registers robots (an empty database would otherwise start without a word); the
-// ledger's and the database's (e.g. UNAVAILABLE when another process holds the folder,
-// DATA_LOSS for a damaged log with wal_recovery = absolute_consistency).
+// the folder shows that it had one: robots.json registers robots, or robots.json.migrated or
+// acked.ledger exist (an empty database would otherwise start without a word); the ledger's
+// and the database's (e.g. UNAVAILABLE when another process holds the folder, DATA_LOSS for a
+// damaged log with wal_recovery = absolute_consistency).
 StatusOr<std::unique_ptr<storage::RocksDbStorage>> OpenDataDirStorage(const std::string& data_dir,
                                                                      storage::WalRecovery wal_recovery);
 

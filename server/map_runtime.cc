@@ -386,7 +386,9 @@ std::optional<MapRuntime::LostFrames> MapRuntime::TakeLostFrames(std::string_vie
 }
 
 Status MapRuntime::LoadRobots() {
-  auto registry = RobotRegistry::Open((std::filesystem::path(options_.data_dir) / kRobotsFileName).string(),
+  const std::string legacy_file =
+      options_.data_dir.empty() ? std::string() : (std::filesystem::path(options_.data_dir) / kRobotsFileName).string();
+  auto registry = RobotRegistry::Open(stores_.robot_store, legacy_file,
                                       [this](std::string_view map_id) { return maps_.count(map_id) > 0; });
   if (!registry.ok()) return registry.status();
   robots_ = std::move(*registry);

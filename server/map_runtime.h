@@ -1,6 +1,6 @@
 // The server's map runtime: every map of the storage it is given as a live MultiClassMap, plus
-// the robot registrations (`<data_dir>/robots.json`). It works on the storage/ interfaces
-// (ScanLog, MapStore, the optional AckLedger) and never opens a database itself: the server
+// the robot registrations. It works on the storage/ interfaces (ScanLog, MapStore, RobotStore,
+// the optional AckLedger) and never opens a database itself: the server
 // opens the data folder's RocksDB storage (server/data_dir.h) and owns it; tests may hand it the
 // in-memory stores (storage/memory_storage.h). The gRPC services and the ingest pipeline work on
 // it; it knows nothing of gRPC.
@@ -12,8 +12,9 @@
 // - cells: MapStore blocks (mapping::EncodeBlock), written by Flush together with the map
 //   counters {scans, version, applied log position} in one atomic PutBatch; the scan log is then
 //   released up to `applied`;
-// - robots: `<data_dir>/robots.json` (server/robot_registry.h: salted token hashes, never the
-//   tokens).
+// - robots: RobotStore records (server/robot_registry.h: role, generation, salted token hashes,
+//   never the tokens); a `<data_dir>/robots.json` of earlier versions is imported at Open into
+//   an empty store and renamed to robots.json.migrated.
 //
 // Recovery: Open restores every map's blocks and counters from the store. ReplayScanLogs then
 // hands every logged frame after a map's applied position to a ReplayFrame hook (the ingest
@@ -51,6 +52,7 @@
 #include "server/secrets.h"
 #include "common/status.h"
 #include "storage/map_store.h"
+#include "storage/robot_store.h"
 #include "storage/scan_log.h"
 #include "storage/wal_recovery.h"
 
@@ -199,8 +201,8 @@ class MapRuntime {
       std::function<Status(MapHandle& map, const storage::LogRecord& record)>;
 
   struct Options {
-    // The data folder: robots.json; with OpenDataDirRuntime (server/data_dir.h) also the
-    // database and the ledger.
+    // The data folder, for the robots.json of earlier versions to import ("" for none); with
+    // OpenDataDirRuntime (server/data_dir.h) also the database and the ledger.
     std::string data_dir;
     // Period of the background flush [s]; <= 0 disables the thread (Flush by hand).
     double flush_interval_s = 5.0;
@@ -231,16 +233,19 @@ class MapRuntime {
   struct Stores {
     storage::ScanLog& scan_log;
     storage::MapStore& map_store;
+    storage::RobotStore& robot_store;
     // The acknowledged-frames ledger the scan log records in (ack_ledger.h); null for none (no
     // lost-frames detection).
     storage::AckLedger* ack_ledger = nullptr;
     std::shared_ptr<void> keep_alive = nullptr;
   };
 
-  // Loads the robot registrations and every map of `stores` with its stored blocks and
-  // counters, compares the scan logs with the acknowledged-frames ledger, and starts the flush
-  // thread. Errors: those of the storage, DATA_LOSS for a corrupt map record, block or robots
-  // file, and for acknowledged frames missing with refuse_lost_frames.
+  // Loads every map of `stores` with its stored blocks and counters and the robot
+  // registrations (importing `<data_dir>/robots.json` into an empty robot store, see
+  // RobotRegistry::Open), compares the scan logs with the acknowledged-frames ledger, and
+  // starts the flush thread. Errors: those of the storage, DATA_LOSS for a corrupt map record,
+  // block, robot record or robots file, and for acknowledged frames missing with
+  // refuse_lost_frames.
   static StatusOr<std::unique_ptr<MapRuntime>> Open(const Options& options, Stores stores);
   // The same as OpenDataDirRuntime(options) (server/data_dir.h, which defines it): kept for the
   // callers that are not moved to it yet (tests/server/http_api_test.cc).

@@ -2,9 +2,14 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <system_error>
 
 #include "server/secrets.h"
 
@@ -71,14 +76,84 @@ std::string SaltedTokenHash(std::string_view salt, std::string_view token) {
   return Sha256Hex(salted);
 }
 
-StatusOr<std::unique_ptr<RobotRegistry>> RobotRegistry::Open(std::string path,
+namespace {
+
+// A stored robot: the registration without its ids (they are the record's key) as JSON, with
+// the field names of robots.json.
+storage::RobotRecord RecordOf(const RobotRegistration& robot, const std::string& salt_hex,
+                              const std::string& token_hash_hex) {
+  const json value = {{"role", std::string(RoleName(robot.role))},
+                      {"registered_timestamp_s", robot.registered_timestamp_s},
+                      {"generation", robot.generation},
+                      {"salt", salt_hex},
+                      {"token_sha256", token_hash_hex}};
+  return {robot.map_id, robot.robot_id, value.dump()};
+}
+
+Status CorruptRecord(const storage::RobotRecord& record, std::string_view what) {
+  return DataLossError("robot store: corrupt record of robot " + Quoted(record.robot_id) + " on map " +
+                       Quoted(record.map_id) + ": " + std::string(what));
+}
+
+}  // namespace
+
+StatusOr<std::unique_ptr<RobotRegistry>> RobotRegistry::Open(storage::RobotStore& store, const std::string& legacy_file,
                                                               const std::function<bool(std::string_view)>& map_exists) {
-  std::unique_ptr<RobotRegistry> registry(new RobotRegistry(std::move(path)));
-  std::ifstream file(registry->path_, std::ios::binary);
-  if (!file) return registry;  // no robot registered yet
+  std::unique_ptr<RobotRegistry> registry(new RobotRegistry(store));
+  auto records = store.List();
+  if (!records.ok()) return records.status();
+  uint64_t max_generation = 0;
+  for (const storage::RobotRecord& record : *records) {
+    Entry entry;
+    RobotRegistration& robot = entry.registration;
+    robot.robot_id = record.robot_id;
+    robot.map_id = record.map_id;
+    try {
+      const json j = json::parse(record.value);
+      const auto role = RoleFromName(j.at("role").get<std::string>());
+      if (!role) return CorruptRecord(record, "unknown role");
+      robot.role = *role;
+      robot.registered_timestamp_s = j.at("registered_timestamp_s").get<double>();
+      robot.generation = j.at("generation").get<uint64_t>();
+      entry.salt_hex = j.at("salt").get<std::string>();
+      entry.token_hash_hex = j.at("token_sha256").get<std::string>();
+    } catch (const json::exception& e) {
+      return CorruptRecord(record, e.what());
+    }
+    if (!IsLowerHex(entry.salt_hex, 2 * kSaltBytes) || !IsLowerHex(entry.token_hash_hex, 64)) {
+      return CorruptRecord(record, "malformed salt or token hash");
+    }
+    if (!map_exists(robot.map_id)) {
+      // Its map was deleted and ForgetMap's delete did not get through: done now.
+      if (Status deleted = store.Delete(robot.map_id, robot.robot_id); !deleted.ok()) {
+        spdlog::warn("robot {} of the deleted map {} not removed from the store: {}", robot.robot_id, robot.map_id,
+                     deleted.ToString());
+      }
+      continue;
+    }
+    max_generation = std::max(max_generation, robot.generation);
+    registry->entries_[{robot.map_id, robot.robot_id}] = std::move(entry);
+  }
+  registry->next_generation_ = max_generation + 1;
+  std::error_code error;
+  if (!legacy_file.empty() && std::filesystem::exists(legacy_file, error)) {
+    if (records->empty()) {
+      MAPSERVER_RETURN_IF_ERROR(registry->ImportLegacyFile(legacy_file, map_exists));
+    } else {
+      // Imported before (a crash between the import and the rename), or put back by hand.
+      spdlog::warn("{}: not imported: the database holds robot registrations already; remove or rename the file",
+                   legacy_file);
+    }
+  }
+  return registry;
+}
+
+Status RobotRegistry::ReadLegacyFile(const std::string& path, std::vector<Entry>& entries, size_t& raw_tokens) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return UnavailableError(path + ": cannot read: " + std::strerror(errno));
   std::ostringstream text;
   text << file.rdbuf();
-  size_t migrated = 0;
+  raw_tokens = 0;
   try {
     const json j = json::parse(text.str());
     for (const json& item : j.at("robots")) {
@@ -87,40 +162,32 @@ StatusOr<std::unique_ptr<RobotRegistry>> RobotRegistry::Open(std::string path,
       robot.robot_id = item.at("robot_id").get<std::string>();
       robot.map_id = item.at("map_id").get<std::string>();
       const auto role = RoleFromName(item.at("role").get<std::string>());
-      if (!role) return DataLossError(registry->path_ + ": unknown role of robot " + Quoted(robot.robot_id));
+      if (!role) return DataLossError(path + ": unknown role of robot " + Quoted(robot.robot_id));
       robot.role = *role;
       robot.registered_timestamp_s = item.at("registered_timestamp_s").get<double>();
       if (item.contains("token")) {
-        // Written before tokens were hashed: hash it now; the raw token leaves the file below.
+        // Written before tokens were hashed: hash it now; the raw token leaves the file.
         entry.salt_hex = RandomHex(kSaltBytes);
         entry.token_hash_hex = SaltedTokenHash(entry.salt_hex, item.at("token").get<std::string>());
-        ++migrated;
+        ++raw_tokens;
       } else {
         entry.salt_hex = item.at("salt").get<std::string>();
         entry.token_hash_hex = item.at("token_sha256").get<std::string>();
         if (!IsLowerHex(entry.salt_hex, 2 * kSaltBytes) || !IsLowerHex(entry.token_hash_hex, 64)) {
-          return DataLossError(registry->path_ + ": malformed salt or token hash of robot " + Quoted(robot.robot_id));
+          return DataLossError(path + ": malformed salt or token hash of robot " + Quoted(robot.robot_id));
         }
       }
-      if (!map_exists(robot.map_id)) continue;  // its map was deleted before the rewrite
-      robot.generation = registry->next_generation_++;
-      registry->entries_[{robot.map_id, robot.robot_id}] = std::move(entry);
+      entries.push_back(std::move(entry));
     }
   } catch (const json::exception& e) {
-    return DataLossError(registry->path_ + ": corrupt: " + e.what());
+    return DataLossError(path + ": corrupt: " + e.what());
   }
-  if (migrated > 0) {
-    std::lock_guard lock(registry->mutex_);
-    MAPSERVER_RETURN_IF_ERROR(registry->SaveLocked());
-    spdlog::warn("{}: {} robot tokens were stored in clear; they are salted hashes now (the robots keep their tokens)",
-                 registry->path_, migrated);
-  }
-  return registry;
+  return Status::Ok();
 }
 
-Status RobotRegistry::SaveLocked() const {
+Status RobotRegistry::WriteLegacyFile(const std::string& path, const std::vector<Entry>& entries) {
   json list = json::array();
-  for (const auto& [key, entry] : entries_) {
+  for (const Entry& entry : entries) {
     const RobotRegistration& robot = entry.registration;
     list.push_back({{"robot_id", robot.robot_id},
                     {"map_id", robot.map_id},
@@ -130,7 +197,41 @@ Status RobotRegistry::SaveLocked() const {
                     {"registered_timestamp_s", robot.registered_timestamp_s}});
   }
   const json document = {{"robots", list}};
-  return WriteFileDurably(path_, document.dump(1));
+  return WriteFileDurably(path, document.dump(1));
+}
+
+Status RobotRegistry::ImportLegacyFile(const std::string& path,
+                                       const std::function<bool(std::string_view)>& map_exists) {
+  std::vector<Entry> entries;
+  size_t raw_tokens = 0;
+  MAPSERVER_RETURN_IF_ERROR(ReadLegacyFile(path, entries, raw_tokens));
+  if (raw_tokens > 0) {
+    // The raw tokens leave the file first: neither the store nor the renamed file ever holds one.
+    MAPSERVER_RETURN_IF_ERROR(WriteLegacyFile(path, entries));
+    spdlog::warn("{}: {} robot tokens were stored in clear; they are salted hashes now (the robots keep their tokens)",
+                 path, raw_tokens);
+  }
+  std::map<Key, Entry> imported;
+  for (Entry& entry : entries) {
+    if (!map_exists(entry.registration.map_id)) continue;  // its map was deleted before the rewrite
+    entry.registration.generation = next_generation_++;
+    const Key key{entry.registration.map_id, entry.registration.robot_id};
+    imported[key] = std::move(entry);  // the last entry of a robot wins
+  }
+  std::vector<storage::RobotRecord> records;
+  records.reserve(imported.size());
+  for (const auto& [key, entry] : imported) {
+    records.push_back(RecordOf(entry.registration, entry.salt_hex, entry.token_hash_hex));
+  }
+  // One write: a crash before it leaves the file to import again, one after it the store.
+  MAPSERVER_RETURN_IF_ERROR(store_.PutAll(records));
+  const std::string migrated = path + ".migrated";
+  MAPSERVER_RETURN_IF_ERROR(RenameDurably(path, migrated));
+  std::lock_guard lock(mutex_);
+  entries_ = std::move(imported);
+  spdlog::info("{}: imported {} robot registrations into the database; the file is now {} and no longer read", path,
+               records.size(), migrated);
+  return Status::Ok();
 }
 
 NewRobotToken RobotRegistry::SetTokenLocked(Entry& entry) {
@@ -154,7 +255,7 @@ StatusOr<NewRobotToken> RobotRegistry::Register(std::string_view robot_id, std::
     Entry& entry = entries_[key];
     entry.registration = {key.second, key.first, role, now_s, 0};
     out = SetTokenLocked(entry);
-    if (Status saved = SaveLocked(); !saved.ok()) {
+    if (Status saved = store_.Put(RecordOf(entry.registration, entry.salt_hex, entry.token_hash_hex)); !saved.ok()) {
       if (previous) {
         entries_[key] = *previous;
       } else {
@@ -176,7 +277,8 @@ StatusOr<NewRobotToken> RobotRegistry::Rotate(std::string_view map_id, std::stri
     if (it == entries_.end()) return NotRegistered(map_id, robot_id);
     const Entry previous = it->second;
     out = SetTokenLocked(it->second);
-    if (Status saved = SaveLocked(); !saved.ok()) {
+    if (Status saved = store_.Put(RecordOf(it->second.registration, it->second.salt_hex, it->second.token_hash_hex));
+        !saved.ok()) {
       it->second = previous;
       return saved;
     }
@@ -193,7 +295,7 @@ Status RobotRegistry::Revoke(std::string_view map_id, std::string_view robot_id)
     if (it == entries_.end()) return NotRegistered(map_id, robot_id);
     const Entry previous = it->second;
     entries_.erase(it);
-    if (Status saved = SaveLocked(); !saved.ok()) {
+    if (Status saved = store_.Delete(map_id, robot_id); !saved.ok()) {
       entries_[key] = previous;
       return saved;
     }
@@ -242,9 +344,11 @@ void RobotRegistry::ForgetMap(std::string_view map_id) {
         ++it;
       }
     }
-    // Registrations of a deleted map are also ignored when loading, so a failed rewrite is safe.
-    if (!removed.empty()) {
-      if (Status saved = SaveLocked(); !saved.ok()) spdlog::warn("robots file not rewritten: {}", saved.ToString());
+    // Registrations of a deleted map are dropped at Open too, so a failed delete is safe.
+    for (const Key& key : removed) {
+      if (Status deleted = store_.Delete(key.first, key.second); !deleted.ok()) {
+        spdlog::warn("robot {} of map {} not removed from the store: {}", key.second, key.first, deleted.ToString());
+      }
     }
   }
   for (const Key& key : removed) EndSessions(key);

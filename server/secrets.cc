@@ -61,6 +61,19 @@ Status WriteFileDurably(const std::string& path, std::string_view content) {
   return Status::Ok();
 }
 
+Status RenameDurably(const std::string& from, const std::string& to) {
+  if (std::rename(from.c_str(), to.c_str()) != 0) {
+    return UnavailableError(from + ": cannot rename to " + to + ": " + std::strerror(errno));
+  }
+  const std::string folder = std::filesystem::path(to).parent_path().string();
+  const int dir_fd = ::open(folder.empty() ? "." : folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dir_fd < 0) return UnavailableError(folder + ": cannot open to sync: " + std::strerror(errno));
+  const bool synced = ::fsync(dir_fd) == 0;
+  ::close(dir_fd);
+  if (!synced) return UnavailableError(folder + ": cannot sync: " + std::strerror(errno));
+  return Status::Ok();
+}
+
 std::string RandomHex(size_t bytes) {
   std::vector<unsigned char> random(bytes);
   // Fails only when the system has no entropy source at all: not something to serve on.

@@ -14,6 +14,10 @@ namespace mapserver {
 // rename, fsync of the folder). UNAVAILABLE naming the file on failure.
 Status WriteFileDurably(const std::string& path, std::string_view content);
 
+// Renames `from` to `to` (replacing it) and syncs the folder, so that the new name survives a
+// crash. UNAVAILABLE naming both on failure.
+Status RenameDurably(const std::string& from, const std::string& to);
+
 // `bytes` random bytes from OpenSSL's generator as lowercase hex (2 * bytes digits).
 std::string RandomHex(size_t bytes);
 

@@ -275,4 +275,33 @@ Status InMemoryMapStore::Changes(std::string_view map_id, uint64_t since_version
   return Status::Ok();
 }
 
+// ---------------------------------------------------------------------------------------------
+// InMemoryRobotStore
+
+Status InMemoryRobotStore::PutAll(std::span<const RobotRecord> records) {
+  for (const RobotRecord& r : records) {
+    MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", r.map_id));
+    MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", r.robot_id));
+  }
+  std::lock_guard lock(mutex_);
+  for (const RobotRecord& r : records) robots_[{MapPrefix(r.map_id), MapPrefix(r.robot_id)}] = r;
+  return Status::Ok();
+}
+
+Status InMemoryRobotStore::Delete(std::string_view map_id, std::string_view robot_id) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
+  MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", robot_id));
+  std::lock_guard lock(mutex_);
+  robots_.erase({MapPrefix(map_id), MapPrefix(robot_id)});
+  return Status::Ok();
+}
+
+StatusOr<std::vector<RobotRecord>> InMemoryRobotStore::List() {
+  std::lock_guard lock(mutex_);
+  std::vector<RobotRecord> out;
+  out.reserve(robots_.size());
+  for (const auto& [key, record] : robots_) out.push_back(record);
+  return out;
+}
+
 }  // namespace mapserver::storage

@@ -1,4 +1,4 @@
-// In-memory ScanLog and MapStore with the same semantics as the RocksDB ones, for tests and
+// In-memory ScanLog, MapStore and RobotStore with the same semantics as the RocksDB ones, for tests and
 // tools. "Durable" means "stored in this object"; nothing survives its destruction.
 // Thread-safety: one mutex per object guards all state; `done` runs on the caller's thread
 // before Append returns.
@@ -10,6 +10,7 @@
 #include <utility>
 
 #include "storage/map_store.h"
+#include "storage/robot_store.h"
 #include "storage/scan_log.h"
 
 namespace mapserver::storage {
@@ -71,6 +72,18 @@ class InMemoryMapStore final : public MapStore {
 
   std::mutex mutex_;
   std::map<std::string, MapState> maps_;  // by MapPrefix(id); guarded by mutex_
+};
+
+class InMemoryRobotStore final : public RobotStore {
+ public:
+  Status PutAll(std::span<const RobotRecord> records) override;
+  Status Delete(std::string_view map_id, std::string_view robot_id) override;
+  StatusOr<std::vector<RobotRecord>> List() override;
+
+ private:
+  std::mutex mutex_;
+  // By (MapPrefix(map id), MapPrefix(robot id)): the key order of the RocksDB store.
+  std::map<std::pair<std::string, std::string>, RobotRecord> robots_;  // guarded by mutex_
 };
 
 }  // namespace mapserver::storage

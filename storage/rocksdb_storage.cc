@@ -30,6 +30,8 @@ constexpr char kMetaGap = 'G';
 // 'S' map prefix + robot id -> a robot checkpoint (RobotCheckpoint::bytes), written with the
 // counters.
 constexpr char kMetaCheckpoint = 'S';
+// 'A' map prefix + robot id -> a registered robot (RobotRecord::value).
+constexpr char kMetaRegisteredRobot = 'A';
 
 // ---------------------------------------------------------------------------------------------
 // The database and its column families.
@@ -857,6 +859,60 @@ class RocksMapStore final : public MapStore {
   std::unordered_map<std::string, std::unordered_map<uint64_t, uint64_t>> stored_versions_;
 };
 
+// ---------------------------------------------------------------------------------------------
+// Robot store: records in the meta column family, synced.
+
+class RocksRobotStore final : public RobotStore {
+ public:
+  explicit RocksRobotStore(Db& db) : db_(db) {}
+
+  Status PutAll(std::span<const RobotRecord> records) override {
+    rocksdb::WriteBatch batch;
+    for (const RobotRecord& r : records) {
+      MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", r.map_id));
+      MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", r.robot_id));
+      MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, KeyOf(r.map_id, r.robot_id), r.value), "put robot"));
+    }
+    if (records.empty()) return Status::Ok();
+    return db_.Write(batch, true, "put robot");
+  }
+
+  Status Delete(std::string_view map_id, std::string_view robot_id) override {
+    MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
+    MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", robot_id));
+    rocksdb::WriteBatch batch;
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.meta, KeyOf(map_id, robot_id)), "delete robot"));
+    return db_.Write(batch, true, "delete robot");
+  }
+
+  StatusOr<std::vector<RobotRecord>> List() override {
+    const std::string prefix(1, kMetaRegisteredRobot);
+    std::vector<RobotRecord> out;
+    std::unique_ptr<rocksdb::Iterator> it(db_.db().NewIterator(rocksdb::ReadOptions(), db_.meta));
+    for (it->Seek(prefix); it->Valid() && StartsWith(it->key(), prefix); it->Next()) {
+      // 'A', map id length, map id, robot id length, robot id.
+      const std::string_view key = it->key().ToStringView();
+      if (key.size() < 2) return CorruptRecord("robot key", it->key());
+      const size_t map_size = static_cast<uint8_t>(key[1]);
+      if (key.size() < 3 + map_size || key.size() != 3 + map_size + static_cast<uint8_t>(key[2 + map_size])) {
+        return CorruptRecord("robot key", it->key());
+      }
+      out.push_back({std::string(key.substr(2, map_size)), std::string(key.substr(3 + map_size)), it->value().ToString()});
+    }
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(it->status(), "list robots"));
+    return out;
+  }
+
+ private:
+  static std::string KeyOf(std::string_view map_id, std::string_view robot_id) {
+    std::string k = MetaKey(kMetaRegisteredRobot, map_id);
+    AppendId(k, robot_id);
+    return k;
+  }
+
+  Db& db_;
+};
+
 }  // namespace
 
 struct RocksDbStorage::Impl {
@@ -864,9 +920,11 @@ struct RocksDbStorage::Impl {
   Db db;
   std::unique_ptr<RocksScanLog> log;
   std::unique_ptr<RocksMapStore> store;
+  std::unique_ptr<RocksRobotStore> robots;
   ~Impl() {
     log.reset();  // finishes queued appends while the database is open
     store.reset();
+    robots.reset();
   }
 };
 
@@ -885,12 +943,14 @@ StatusOr<std::unique_ptr<RocksDbStorage>> RocksDbStorage::Open(const std::string
   MAPSERVER_RETURN_IF_ERROR(impl->db.Open(dir, options.wal_recovery));
   impl->log = std::make_unique<RocksScanLog>(impl->db, options, impl->ledger.get());
   impl->store = std::make_unique<RocksMapStore>(impl->db);
+  impl->robots = std::make_unique<RocksRobotStore>(impl->db);
   return std::unique_ptr<RocksDbStorage>(new RocksDbStorage(std::move(impl)));
 }
 
 ScanLog& RocksDbStorage::scan_log() { return *impl_->log; }
 AckLedger* RocksDbStorage::ack_ledger() { return impl_->ledger.get(); }
 MapStore& RocksDbStorage::map_store() { return *impl_->store; }
+RobotStore& RocksDbStorage::robot_store() { return *impl_->robots; }
 uint64_t RocksDbStorage::log_writes() const { return impl_->log->writes(); }
 
 }  // namespace mapserver::storage

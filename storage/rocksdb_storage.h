@@ -1,20 +1,23 @@
 // The embedded default storage (DESIGN §7): one RocksDB database under a data folder holding
-// the scan logs and the map stores of all maps, in column families
+// the scan logs and the map stores of all maps and the registered robots, in column families
 //   log        map prefix + BE64 position                    -> robot id, BE64 seq, frame bytes
 //   log_index  map prefix + robot id + BE64 seq              -> BE64 position (records still held)
 //   blocks     map prefix + BE64 Morton(bx, by, bz) (keys.h) -> BE64 version, BE64 applied, bytes
 //   versions   map prefix + BE64 version + BE64 Morton       -> "" (the change stream's index)
 //   meta       'M' map prefix -> map record; 'C' map prefix -> counters;
-//              'N' map prefix -> last log position; 'R' map prefix + robot id -> BE64 seq, BE64 pos
+//              'N' map prefix -> last log position; 'R' map prefix + robot id -> BE64 seq, BE64 pos;
+//              'G' map prefix + robot id + BE64 first seq -> BE64 last seq (skipped seqs);
+//              'S' map prefix + robot id -> robot checkpoint;
+//              'A' map prefix + robot id -> registered robot (robot_store.h, value opaque)
 //
-// Durability: every log append and every block write is a WriteBatch written with
+// Durability: every log append, every block write and every robot record is a WriteBatch written with
 // WriteOptions::sync (the WAL is fsynced) before it is acknowledged. Group commit: appends are
 // queued, and one writer thread turns everything queued into one batch and one synced write, so
 // N concurrent appends cost one fsync. Release writes unsynced (a lost trim is redone later and
 // replay starts from the map's applied position anyway).
 // Errors: RocksDB statuses become ours (IO error -> UNAVAILABLE, corruption -> DATA_LOSS, no
 // space -> RESOURCE_EXHAUSTED, ...) with the operation and the database folder in the message.
-// Thread-safety: all methods of scan_log() and map_store() may be called concurrently; the
+// Thread-safety: all methods of scan_log(), map_store() and robot_store() may be called concurrently; the
 // object must outlive every call and is closed by its destructor, which first finishes the
 // appends already queued.
 #pragma once
@@ -27,6 +30,7 @@
 
 #include "common/status.h"
 #include "storage/map_store.h"
+#include "storage/robot_store.h"
 #include "storage/scan_log.h"
 #include "storage/wal_recovery.h"
 
@@ -58,6 +62,7 @@ class RocksDbStorage {
 
   ScanLog& scan_log();
   MapStore& map_store();
+  RobotStore& robot_store();
   // Null without an ack_ledger_path.
   AckLedger* ack_ledger();
   // Synced log writes done so far (each covers one group of appends).

@@ -1455,14 +1455,43 @@ TEST_F(BadInputsTest, DataDirectory) {
     auto stopped = (*server)->Stop();
     ASSERT_TRUE(stopped.ok() && stopped->ExitedWith(0));
   }
-  ASSERT_TRUE(fs::exists(prepared + "/db") && fs::exists(prepared + "/robots.json"));
+  // The robots are in the database; no robots.json is written.
+  ASSERT_TRUE(fs::exists(prepared + "/db") && fs::exists(prepared + "/acked.ledger"));
+  ASSERT_FALSE(fs::exists(prepared + "/robots.json"));
+  // A data folder as earlier versions left it: the database with the map, and the robot in
+  // robots.json (imported at the next start; each robots.json case damages the file first).
+  const std::string earlier = temp_.File("prepared-earlier");
+  {
+    ASSERT_TRUE(fs::create_directories(temp_.File("prepare-earlier-work")));
+    auto server = ServerProcess::Start(temp_.File("prepare-earlier-work"), BaseConfig(earlier).dump(2));
+    ASSERT_TRUE(server.ok()) << server.status().ToString();
+    auto client = MapClient::Connect((*server)->grpc_target(), WithToken(kTestAdminToken));
+    ASSERT_TRUE(client.ok());
+    MapSpec spec;
+    spec.map_id = "site";
+    ASSERT_TRUE(client->CreateMap(spec).ok());
+    auto stopped = (*server)->Stop();
+    ASSERT_TRUE(stopped.ok() && stopped->ExitedWith(0));
+  }
+  const json earlier_robots = {
+      {"robots",
+       {{{"robot_id", "bot"}, {"map_id", "site"}, {"role", "mapper"}, {"salt", "00112233445566778899aabbccddeeff"},
+         {"token_sha256", std::string(64, 'a')}, {"registered_timestamp_s", 1.0}}}}};
+  ASSERT_TRUE(testdata::WriteFile(earlier + "/robots.json", earlier_robots.dump(1)).ok());
   int copies = 0;
-  // A copy of the prepared folder damaged by `damage`, then the server started on it.
-  const auto start_on_damaged = [&](const std::function<void(const std::string& dir)>& damage) {
+  // A copy of `source` damaged by `damage`, then the server started on it.
+  const auto start_on_damaged_copy = [&](const std::string& source,
+                                         const std::function<void(const std::string& dir)>& damage) {
     const std::string dir = temp_.File("damaged-" + std::to_string(++copies));
-    fs::copy(prepared, dir, fs::copy_options::recursive);
+    fs::copy(source, dir, fs::copy_options::recursive);
     damage(dir);
     return RunServerWithConfig(BaseConfig(dir).dump(2));
+  };
+  const auto start_on_damaged = [&](const std::function<void(const std::string& dir)>& damage) {
+    return start_on_damaged_copy(prepared, damage);
+  };
+  const auto start_on_damaged_earlier = [&](const std::function<void(const std::string& dir)>& damage) {
+    return start_on_damaged_copy(earlier, damage);
   };
   const auto edit_robots = [](const std::string& dir, const std::function<void(json&)>& edit) {
     auto text = testdata::ReadFile(dir + "/robots.json");
@@ -1474,15 +1503,18 @@ TEST_F(BadInputsTest, DataDirectory) {
   RunGroup(
       "Data directory",
       {
-          {"`db/` deleted with `robots.json` kept",
+          {"`db/` deleted with `acked.ledger` kept",
            [&] { return start_on_damaged([](const std::string& dir) { fs::remove_all(dir + "/db"); }); },
-           "exit code 1", "robots.json registers robots"},
-          {"every file in `db/` deleted, the folder and `robots.json` kept",
+           "exit code 1", "acked.ledger shows that it existed"},
+          {"every file in `db/` deleted, the folder and `acked.ledger` kept",
            [&] {
              return start_on_damaged([](const std::string& dir) {
                for (const auto& entry : fs::directory_iterator(dir + "/db")) fs::remove_all(entry.path());
              });
            },
+           "exit code 1", "is missing or empty but acked.ledger shows that it existed"},
+          {"`db/` deleted in a folder of an earlier version, `robots.json` kept",
+           [&] { return start_on_damaged_earlier([](const std::string& dir) { fs::remove_all(dir + "/db"); }); },
            "exit code 1", "is missing or empty but robots.json registers robots"},
           {"`db/CURRENT` overwritten with garbage",
            [&] {
@@ -1499,32 +1531,32 @@ TEST_F(BadInputsTest, DataDirectory) {
              });
            },
            "exit code 1", "db"},
-          {"`robots.json` cut in half",
+          {"`robots.json` of an earlier version cut in half",
            [&] {
-             return start_on_damaged([](const std::string& dir) {
+             return start_on_damaged_earlier([](const std::string& dir) {
                auto text = testdata::ReadFile(dir + "/robots.json");
                ASSERT_TRUE(text.ok());
                ASSERT_TRUE(testdata::WriteFile(dir + "/robots.json", text->substr(0, text->size() / 2)).ok());
              });
            },
            "exit code 1", "robots.json: corrupt"},
-          {"`robots.json` with role `pilot`",
+          {"`robots.json` of an earlier version with role `pilot`",
            [&] {
-             return start_on_damaged([&](const std::string& dir) {
+             return start_on_damaged_earlier([&](const std::string& dir) {
                edit_robots(dir, [](json& r) { r["robots"][0]["role"] = "pilot"; });
              });
            },
            "exit code 1", "robots.json: unknown role of robot \"bot\""},
-          {"`robots.json` with a malformed token hash",
+          {"`robots.json` of an earlier version with a malformed token hash",
            [&] {
-             return start_on_damaged([&](const std::string& dir) {
+             return start_on_damaged_earlier([&](const std::string& dir) {
                edit_robots(dir, [](json& r) { r["robots"][0]["token_sha256"] = "xyz"; });
              });
            },
            "exit code 1", "robots.json: malformed salt or token hash"},
-          {"`robots.json` without `robot_id` in an entry",
+          {"`robots.json` of an earlier version without `robot_id` in an entry",
            [&] {
-             return start_on_damaged([&](const std::string& dir) {
+             return start_on_damaged_earlier([&](const std::string& dir) {
                edit_robots(dir, [](json& r) { r["robots"][0].erase("robot_id"); });
              });
            },

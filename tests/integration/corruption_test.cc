@@ -168,7 +168,8 @@ TEST(CorruptionTest, ADeletedDatabaseWithRobotsRegisteredIsRefused) {
   auto server = ServerProcess::Start(dir.path(), Config(dir.File("var")));
   ASSERT_FALSE(server.ok());
   EXPECT_NE(server.status().message().find("the map database"), std::string::npos) << server.status().message();
-  EXPECT_NE(server.status().message().find("robots.json registers robots"), std::string::npos)
+  // The robots are in the database: what is left of it is the ledger created with it.
+  EXPECT_NE(server.status().message().find("acked.ledger shows that it existed"), std::string::npos)
       << server.status().message();
 }
 

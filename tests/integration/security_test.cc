@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <sstream>
@@ -285,13 +286,19 @@ TEST_F(SecurityTest, RobotTokensReadOnlyTheirMapAndAreStoredAsSaltedHashes) {
   auto allowed = http.Get("/api/v1/maps/street/region?box=-1,-1,-1,1,1,1", robot_auth);
   ASSERT_TRUE(allowed);
   EXPECT_EQ(allowed->status, 200) << allowed->body;
-  // The registry on disk holds no token, only salted hashes.
-  auto registry = testdata::ReadFile(temp_.File("data") + "/robots.json");
-  ASSERT_TRUE(registry.ok()) << registry.status().ToString();
-  EXPECT_NE(registry->find("car1"), std::string::npos);
+  // The registry on disk (the database's files: its write-ahead log holds the robot records)
+  // holds no token, only salted hashes.
+  std::string registry;
+  for (const auto& entry : std::filesystem::recursive_directory_iterator(temp_.File("data") + "/db")) {
+    if (!entry.is_regular_file()) continue;
+    auto bytes = testdata::ReadFile(entry.path().string());
+    if (bytes.ok()) registry += *bytes;
+  }
+  EXPECT_NE(registry.find("token_sha256"), std::string::npos);
+  EXPECT_FALSE(std::filesystem::exists(temp_.File("data") + "/robots.json"));
   for (const std::string& token : {robot_token_, viewer_robot_token_}) {
-    EXPECT_EQ(registry->find(token), std::string::npos);
-    EXPECT_EQ(registry->find(token.substr(4, 16)), std::string::npos);  // not even a part of it
+    EXPECT_EQ(registry.find(token), std::string::npos);
+    EXPECT_EQ(registry.find(token.substr(4, 16)), std::string::npos);  // not even a part of it
   }
   ExpectStillServing();
 }

@@ -6,14 +6,16 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <fstream>
-
 #include <string>
 #include <vector>
 
 #include "server/core/mapping/block_codec.h"
 #include "server/data_dir.h"
+#include "server/robot_registry.h"
 #include "storage/memory_storage.h"
+#include "storage/rocksdb_storage.h"
 #include "tests/server/server_test_util.h"
 #include "tests/testdata/testdata.h"
 
@@ -87,22 +89,29 @@ TEST(MapRuntimeTest, RealScansFlushedBeforeShutdownComeBackAfterRestart) {
   ExpectSameCells(AllCells((*handle)->map()), before);
 }
 
-// A runtime works on whatever stores it is given: on the in-memory ones (no database), what one
-// runtime flushed a second runtime on the same stores finds (the map, its settings, cells and
-// counters), and the frame that was logged but never integrated is handed to its replay.
+// A runtime works on whatever stores it is given: on the in-memory ones (no database, no data
+// folder), what one runtime flushed a second runtime on the same stores finds (the map, its
+// settings, cells and counters, the robot and its token), and the frame that was logged but
+// never integrated is handed to its replay.
 TEST(MapRuntimeTest, ASecondRuntimeOnTheSameInMemoryStoresFindsTheMapAndItsCounters) {
-  testdata::TempDir dir;  // the robots file only: the maps and the log are in memory
   storage::InMemoryScanLog log;
   storage::InMemoryMapStore store;
-  const auto stores = [&] { return MapRuntime::Stores{.scan_log = log, .map_store = store}; };
+  storage::InMemoryRobotStore robots;
+  const auto stores = [&] { return MapRuntime::Stores{.scan_log = log, .map_store = store, .robot_store = robots}; };
+  MapRuntime::Options options;
+  options.flush_interval_s = 0;  // flushed by hand
   // SYNTHETIC: a wall scan (tests/server/server_test_util.h).
   const auto scan = WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kMoving);
   std::vector<mapping::CellReading> before;
   uint64_t version_before = 0;
+  std::string token;
   {
-    auto runtime = MapRuntime::Open(OptionsFor(dir), stores());
+    auto runtime = MapRuntime::Open(options, stores());
     ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
     ASSERT_TRUE((*runtime)->CreateMap(SimpleMap("m")).ok());
+    auto robot = (*runtime)->RegisterRobot("robot-1", "m", RegisteredRobotRole::kMapper);
+    ASSERT_TRUE(robot.ok()) << robot.status().ToString();
+    token = robot->token;
     auto handle = (*runtime)->FindMap("m");
     ASSERT_TRUE(handle.ok());
     for (uint64_t seq = 1; seq <= 3; ++seq) {
@@ -124,7 +133,7 @@ TEST(MapRuntimeTest, ASecondRuntimeOnTheSameInMemoryStoresFindsTheMapAndItsCount
   EXPECT_EQ(counters->version, version_before);
   EXPECT_EQ(counters->applied, 2u);
 
-  auto runtime = MapRuntime::Open(OptionsFor(dir), stores());
+  auto runtime = MapRuntime::Open(options, stores());
   ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
   ASSERT_EQ((*runtime)->ListMaps().size(), 1u);
   auto handle = (*runtime)->FindMap("m");
@@ -141,6 +150,8 @@ TEST(MapRuntimeTest, ASecondRuntimeOnTheSameInMemoryStoresFindsTheMapAndItsCount
                   })
                   .ok());
   EXPECT_EQ(replayed, std::vector<std::string>{"frame 3"});
+  ASSERT_TRUE((*runtime)->FindRobotByToken(token).has_value());
+  EXPECT_EQ((*runtime)->FindRobotByToken(token)->robot_id, "robot-1");
   ASSERT_TRUE((*runtime)->Close().ok());
 }
 
@@ -251,7 +262,7 @@ TEST(MapRuntimeTest, RobotsPersistAndDeletingAMapDropsItsBlocksLogAndRobots) {
   ASSERT_TRUE(robots.ok());
   ASSERT_EQ(robots->size(), 2u);
   EXPECT_EQ((*robots)[0].registration.robot_id, "r1");
-  // The token still identifies the robot after a restart, though the file holds only its hash.
+  // The token still identifies the robot after a restart, though the store holds only its hash.
   ASSERT_TRUE(runtime->FindRobotByToken(token).has_value());
   EXPECT_EQ(runtime->FindRobotByToken(token)->robot_id, "r1");
   EXPECT_FALSE(runtime->FindRobotByToken(token + "x").has_value());
@@ -329,11 +340,30 @@ TEST(MapRuntimeTest, CreateMapValidatesEveryField) {
   EXPECT_EQ(again.status().message(), "map_id: map \"m.1_x-Y\" already exists");
 }
 
-// A map created without an origin has no projection until it adopts one (the first GNSS fix),
-// which is stored: a restart keeps it, and a second fix does not move it.
-// Tokens at rest: robots.json holds salted hashes, never a token; a file of the older format
-// (raw tokens) is migrated at start and its robots keep their tokens; a rotated token replaces
-// the old one, a revoked robot's token stops working; both end the robot's open sessions.
+// The robot store of a data folder, read after the runtime closed.
+std::vector<storage::RobotRecord> StoredRobots(const testdata::TempDir& dir) {
+  auto db = storage::RocksDbStorage::Open(dir.File("db"));
+  EXPECT_TRUE(db.ok()) << db.status().ToString();
+  if (!db.ok()) return {};
+  auto robots = (*db)->robot_store().List();
+  EXPECT_TRUE(robots.ok()) << robots.status().ToString();
+  return robots.ok() ? *robots : std::vector<storage::RobotRecord>{};
+}
+
+// Every byte of every file under `folder`.
+std::string AllBytesUnder(const std::string& folder) {
+  std::string bytes;
+  for (const auto& entry : std::filesystem::recursive_directory_iterator(folder)) {
+    if (!entry.is_regular_file()) continue;
+    auto text = testdata::ReadFile(entry.path().string());
+    if (text.ok()) bytes += *text;
+  }
+  return bytes;
+}
+
+// Tokens at rest: the robot store holds salted hashes, never a token (and no robots.json is
+// written); a rotated token replaces the old one, a revoked robot's token stops working; both
+// end the robot's open sessions.
 TEST(MapRuntimeTest, RobotTokensAreStoredAsSaltedHashesAndCanBeRotatedAndRevoked) {
   testdata::TempDir dir;
   std::string token;
@@ -346,42 +376,157 @@ TEST(MapRuntimeTest, RobotTokensAreStoredAsSaltedHashesAndCanBeRotatedAndRevoked
     token = robot->token;
     ASSERT_TRUE(runtime->Close().ok());
   }
-  const std::string robots_file = dir.File("robots.json");
-  auto text = testdata::ReadFile(robots_file);
-  ASSERT_TRUE(text.ok()) << text.status().ToString();
-  EXPECT_EQ(text->find(token), std::string::npos) << *text;
-  EXPECT_EQ(text->find(token.substr(4, 16)), std::string::npos);
-  EXPECT_NE(text->find("token_sha256"), std::string::npos);
+  EXPECT_FALSE(std::filesystem::exists(dir.File("robots.json")));
+  // No part of the token in any file of the database (the record is in its write-ahead log).
+  const std::string database = AllBytesUnder(dir.File("db"));
+  ASSERT_NE(database.find("token_sha256"), std::string::npos) << "the record is not in the files read";
+  EXPECT_EQ(database.find(token.substr(4, 16)), std::string::npos);
+  const std::vector<storage::RobotRecord> stored = StoredRobots(dir);
+  ASSERT_EQ(stored.size(), 1u);
+  EXPECT_EQ(stored[0].map_id, "a");
+  EXPECT_EQ(stored[0].robot_id, "r1");
+  EXPECT_EQ(stored[0].value.find(token), std::string::npos) << stored[0].value;
+  EXPECT_EQ(stored[0].value.find(token.substr(4, 16)), std::string::npos);
+  EXPECT_NE(stored[0].value.find("token_sha256"), std::string::npos);
 
-  // The older format: the raw token in the file.
-  {
-    std::ofstream old(robots_file);
-    old << R"({"robots": [{"robot_id": "legacy", "map_id": "a", "role": "mapper",)"
-           R"( "token": "0123456789abcdef0123456789abcdef", "registered_timestamp_s": 1.0}]})";
-  }
   auto runtime = OpenOrDie(dir);
   ASSERT_NE(runtime, nullptr);
-  ASSERT_TRUE(runtime->FindRobotByToken("0123456789abcdef0123456789abcdef").has_value());
-  text = testdata::ReadFile(robots_file);
-  ASSERT_TRUE(text.ok());
-  EXPECT_EQ(text->find("0123456789abcdef0123456789abcdef"), std::string::npos) << *text;
-
+  ASSERT_TRUE(runtime->FindRobotByToken(token).has_value());
+  const uint64_t generation = runtime->FindRobotByToken(token)->generation;
   int ended = 0;
-  const uint64_t ender = runtime->AddSessionEnder("a", "legacy", [&] { ++ended; });
-  auto rotated = runtime->RotateRobotToken("a", "legacy");
+  const uint64_t ender = runtime->AddSessionEnder("a", "r1", [&] { ++ended; });
+  auto rotated = runtime->RotateRobotToken("a", "r1");
   ASSERT_TRUE(rotated.ok()) << rotated.status().ToString();
   EXPECT_EQ(ended, 1);
-  EXPECT_FALSE(runtime->FindRobotByToken("0123456789abcdef0123456789abcdef").has_value());
+  EXPECT_GT(rotated->registration.generation, generation);  // also after the restart
+  EXPECT_FALSE(runtime->FindRobotByToken(token).has_value());
   ASSERT_TRUE(runtime->FindRobotByToken(rotated->token).has_value());
-  ASSERT_TRUE(runtime->RevokeRobot("a", "legacy").ok());
+  ASSERT_TRUE(runtime->RevokeRobot("a", "r1").ok());
   EXPECT_EQ(ended, 2);
   EXPECT_FALSE(runtime->FindRobotByToken(rotated->token).has_value());
-  EXPECT_EQ(runtime->RevokeRobot("a", "legacy").code(), StatusCode::kNotFound);
+  EXPECT_EQ(runtime->RevokeRobot("a", "r1").code(), StatusCode::kNotFound);
   EXPECT_EQ(runtime->RotateRobotToken("a", "nobody").status().code(), StatusCode::kNotFound);
-  EXPECT_EQ(runtime->RotateRobotToken("nomap", "legacy").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(runtime->RotateRobotToken("nomap", "r1").status().code(), StatusCode::kNotFound);
   runtime->RemoveSessionEnder(ender);
+  ASSERT_TRUE(runtime->Close().ok());
+  runtime.reset();
+  EXPECT_TRUE(StoredRobots(dir).empty()) << "the revoked robot is still stored";
 }
 
+// The robots.json of earlier versions, in both its forms (salted hashes; the oldest, raw
+// tokens), is imported into the empty robot store at start: the robots keep their tokens, the
+// file becomes robots.json.migrated without any raw token, the robots of deleted maps are
+// dropped. The next start reads the robots from the store (the file may be gone), and a
+// robots.json put back later is not imported again.
+TEST(MapRuntimeTest, ARobotsFileOfEarlierVersionsIsImportedOnceAndRenamed) {
+  testdata::TempDir dir;
+  {
+    auto runtime = OpenOrDie(dir);  // a database with the map, no robot yet
+    ASSERT_NE(runtime, nullptr);
+    ASSERT_TRUE(runtime->CreateMap(SimpleMap("a")).ok());
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  const std::string salt = "00112233445566778899aabbccddeeff";
+  const std::string hashed_token = "ms1_" + std::string(64, '7');
+  const std::string raw_token = "0123456789abcdef0123456789abcdef";
+  const std::string robots_file = dir.File("robots.json");
+  const std::string migrated_file = dir.File("robots.json.migrated");
+  ASSERT_TRUE(testdata::WriteFile(
+                  robots_file,
+                  R"({"robots": [{"robot_id": "hashed", "map_id": "a", "role": "viewer", "salt": ")" + salt +
+                      R"(", "token_sha256": ")" + SaltedTokenHash(salt, hashed_token) +
+                      R"(", "registered_timestamp_s": 2.5},)"
+                      R"( {"robot_id": "legacy", "map_id": "a", "role": "mapper", "token": ")" + raw_token +
+                      R"(", "registered_timestamp_s": 1.0},)"
+                      R"( {"robot_id": "orphan", "map_id": "deleted", "role": "mapper", "token": "x",)"
+                      R"( "registered_timestamp_s": 1.0}]})")
+                  .ok());
+  std::string new_token;
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    const auto hashed = runtime->FindRobotByToken(hashed_token);
+    ASSERT_TRUE(hashed.has_value());
+    EXPECT_EQ(hashed->robot_id, "hashed");
+    EXPECT_EQ(hashed->role, RegisteredRobotRole::kViewer);
+    EXPECT_DOUBLE_EQ(hashed->registered_timestamp_s, 2.5);
+    ASSERT_TRUE(runtime->FindRobotByToken(raw_token).has_value());
+    EXPECT_EQ(runtime->FindRobotByToken(raw_token)->robot_id, "legacy");
+    EXPECT_EQ(runtime->ListRobots("")->size(), 2u);  // not the robot of the deleted map
+    EXPECT_FALSE(std::filesystem::exists(robots_file));
+    auto migrated = testdata::ReadFile(migrated_file);
+    ASSERT_TRUE(migrated.ok()) << migrated.status().ToString();
+    EXPECT_EQ(migrated->find(raw_token), std::string::npos) << *migrated;
+    EXPECT_NE(migrated->find("legacy"), std::string::npos) << *migrated;
+    auto added = runtime->RegisterRobot("new", "a", RegisteredRobotRole::kMapper);
+    ASSERT_TRUE(added.ok());
+    new_token = added->token;
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  EXPECT_EQ(StoredRobots(dir).size(), 3u);
+  EXPECT_FALSE(std::filesystem::exists(robots_file)) << "a robots file was written again";
+
+  // The file is not needed anymore, and one put back is not imported.
+  ASSERT_TRUE(std::filesystem::remove(migrated_file));
+  ASSERT_TRUE(testdata::WriteFile(robots_file, R"({"robots": [{"robot_id": "intruder", "map_id": "a", "role": "mapper",)"
+                                               R"( "token": "intruder-token-0123456789", "registered_timestamp_s": 1.0}]})")
+                  .ok());
+  auto runtime = OpenOrDie(dir);
+  ASSERT_NE(runtime, nullptr);
+  for (const std::string& t : {hashed_token, raw_token, new_token}) EXPECT_TRUE(runtime->FindRobotByToken(t).has_value()) << t;
+  EXPECT_FALSE(runtime->FindRobotByToken("intruder-token-0123456789").has_value());
+  EXPECT_EQ(runtime->ListRobots("")->size(), 3u);
+  EXPECT_TRUE(std::filesystem::exists(robots_file)) << "left as it is";
+  EXPECT_FALSE(std::filesystem::exists(migrated_file));
+}
+
+// A data folder whose database is gone is refused while something in it shows there was one:
+// robots.json (the earlier versions' message, word for word), robots.json.migrated, or the
+// ledger that is created with the database. A first start whose database could not be created
+// leaves no ledger behind, so it does not look like a lost database afterwards.
+TEST(MapRuntimeTest, AMissingDatabaseIsRefusedWhileTheFolderShowsThatItHadOne) {
+  testdata::TempDir dir;
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    ASSERT_TRUE(runtime->CreateMap(SimpleMap("a")).ok());
+    ASSERT_TRUE(runtime->RegisterRobot("r1", "a", RegisteredRobotRole::kMapper).ok());
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  std::filesystem::remove_all(dir.File("db"));
+  auto refused = OpenDataDirRuntime(OptionsFor(dir));
+  ASSERT_EQ(refused.status().code(), StatusCode::kFailedPrecondition) << refused.status().ToString();
+  EXPECT_NE(refused.status().message().find("is missing or empty but acked.ledger shows that it existed"),
+            std::string::npos)
+      << refused.status().message();
+  EXPECT_FALSE(std::filesystem::exists(dir.File("db/CURRENT"))) << "an empty database was created";
+
+  ASSERT_TRUE(testdata::WriteFile(dir.File("robots.json.migrated"), R"({"robots": []})").ok());
+  refused = OpenDataDirRuntime(OptionsFor(dir));
+  ASSERT_EQ(refused.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(refused.status().message().find("robots.json.migrated shows that it existed"), std::string::npos)
+      << refused.status().message();
+  EXPECT_NE(refused.status().message().find("remove robots.json.migrated and acked.ledger"), std::string::npos);
+
+  ASSERT_TRUE(testdata::WriteFile(dir.File("robots.json"), R"({"robots": []})").ok());
+  refused = OpenDataDirRuntime(OptionsFor(dir));
+  ASSERT_EQ(refused.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(refused.status().message(), "data_dir " + dir.path() + ": the map database " + dir.File("db") +
+                                            " is missing or empty but robots.json registers robots: restore the "
+                                            "database, or remove robots.json and acked.ledger to start an empty server");
+
+  // A first start that cannot create the database (here `db` is a file).
+  testdata::TempDir fresh;
+  ASSERT_TRUE(testdata::WriteFile(fresh.File("db"), "not a folder").ok());
+  EXPECT_FALSE(OpenDataDirRuntime(OptionsFor(fresh)).ok());
+  EXPECT_FALSE(std::filesystem::exists(fresh.File("acked.ledger")));
+  ASSERT_TRUE(std::filesystem::remove(fresh.File("db")));
+  auto opened = OpenDataDirRuntime(OptionsFor(fresh));
+  EXPECT_TRUE(opened.ok()) << opened.status().ToString();
+}
+
+// A map created without an origin has no projection until it adopts one (the first GNSS fix),
+// which is stored: a restart keeps it, and a second fix does not move it.
 TEST(MapRuntimeTest, AMapWithoutAnOriginAdoptsTheFirstFixAndKeepsItAcrossARestart) {
   testdata::TempDir dir;
   {

@@ -1,4 +1,4 @@
-// ScanLog and MapStore semantics, one typed suite run against the in-memory and the RocksDB
+// ScanLog, MapStore and RobotStore semantics, one typed suite run against the in-memory and the RocksDB
 // implementations (real RocksDB in a temporary folder), plus RocksDB's durability across reopen.
 #include <gtest/gtest.h>
 
@@ -24,8 +24,10 @@ namespace {
 struct MemoryBackend {
   InMemoryScanLog log_impl;
   InMemoryMapStore store_impl;
+  InMemoryRobotStore robots_impl;
   ScanLog& log() { return log_impl; }
   MapStore& store() { return store_impl; }
+  RobotStore& robots() { return robots_impl; }
 };
 
 struct RocksBackend {
@@ -38,6 +40,7 @@ struct RocksBackend {
   }
   ScanLog& log() { return db->scan_log(); }
   MapStore& store() { return db->map_store(); }
+  RobotStore& robots() { return db->robot_store(); }
 };
 
 template <typename Backend>
@@ -45,6 +48,7 @@ class StorageTest : public ::testing::Test {
  protected:
   ScanLog& log() { return backend_.log(); }
   MapStore& store() { return backend_.store(); }
+  RobotStore& robots() { return backend_.robots(); }
 
   AppendResult MustAppend(std::string_view map, const std::string& robot, uint64_t seq, std::string bytes) {
     StatusOr<AppendResult> r = AppendAndWait(log(), map, {robot, seq}, std::move(bytes));
@@ -314,6 +318,30 @@ TYPED_TEST(StorageTest, RobotCheckpointsAreStoredWithTheCountersAndDroppedWithTh
   EXPECT_EQ(this->store().Checkpoints("unknown").status().code(), StatusCode::kNotFound);
 }
 
+// ---------------------------------------------------------------------------------------------
+// Robot store
+
+// Records are keyed by (map, robot): a put replaces, List orders by map and then robot (each by
+// its length-prefixed key, so "mm" does not sort between the robots of "m"), Delete removes one
+// (an absent one is no error), and a batch with a bad id stores nothing.
+TYPED_TEST(StorageTest, RobotRecordsArePutReplacedListedAndDeleted) {
+  RobotStore& robots = this->robots();
+  EXPECT_TRUE(robots.List()->empty());
+  const std::vector<RobotRecord> first = {{"mm", "r1", "v1 of mm/r1"}, {"m", "r2", "v1 of m/r2"}, {"m", "r1", "v1 of m/r1"}};
+  ASSERT_TRUE(robots.PutAll(first).ok());
+  ASSERT_TRUE(robots.Put({"m", "r2", "v2 of m/r2"}).ok());
+  auto listed = robots.List();
+  ASSERT_TRUE(listed.ok()) << listed.status().ToString();
+  EXPECT_EQ(*listed, (std::vector<RobotRecord>{{"m", "r1", "v1 of m/r1"}, {"m", "r2", "v2 of m/r2"}, {"mm", "r1", "v1 of mm/r1"}}));
+  ASSERT_TRUE(robots.Delete("m", "r1").ok());
+  ASSERT_TRUE(robots.Delete("m", "nobody").ok());
+  EXPECT_EQ(*robots.List(), (std::vector<RobotRecord>{{"m", "r2", "v2 of m/r2"}, {"mm", "r1", "v1 of mm/r1"}}));
+  const std::vector<RobotRecord> bad = {{"m", "r3", "fine"}, {"m", "", "no robot id"}};
+  EXPECT_EQ(robots.PutAll(bad).code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(robots.List()->size(), 2u) << "a refused batch stored a record";
+  EXPECT_EQ(robots.Delete(std::string(256, 'm'), "r").code(), StatusCode::kInvalidArgument);
+}
+
 TYPED_TEST(StorageTest, MultiGetKeepsTheOrderAndReportsMissingBlocks) {
   this->CreateMap("m");
   ASSERT_TRUE(this->store().Put("m", this->Write({-1, -1, -1}, 2)).ok());
@@ -400,6 +428,8 @@ TEST(RocksDbStorageTest, EverythingIsThereAfterReopen) {
     ASSERT_TRUE((*db)->scan_log().Release("m", 1).ok());
     ASSERT_TRUE((*db)->map_store().CreateMap({"m", "M", "cfg"}).ok());
     ASSERT_TRUE((*db)->map_store().PutBatch("m", std::vector<BlockWrite>{{{3, 2, 1}, 0, 7, 2, "bytes"}}, {7, 7, 2}).ok());
+    ASSERT_TRUE((*db)->robot_store().PutAll(std::vector<RobotRecord>{{"m", "r", "robot r"}, {"m", "gone", "x"}}).ok());
+    ASSERT_TRUE((*db)->robot_store().Delete("m", "gone").ok());
   }
   auto db = RocksDbStorage::Open(dir.File("db"));
   ASSERT_TRUE(db.ok()) << db.status().ToString();
@@ -420,6 +450,7 @@ TEST(RocksDbStorageTest, EverythingIsThereAfterReopen) {
   ASSERT_TRUE(b.ok() && b->has_value());
   EXPECT_EQ((*b)->bytes, "bytes");
   EXPECT_EQ((*b)->version, 7u);
+  EXPECT_EQ(*(*db)->robot_store().List(), (std::vector<RobotRecord>{{"m", "r", "robot r"}}));
 }
 
 // A flush larger than RocksDB's write chunks (~4 MB): a CAS failure in the last chunk still writes
