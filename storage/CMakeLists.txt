@@ -1,7 +1,9 @@
-# Storage: the ScanLog and MapStore interfaces, an in-memory implementation (tests) and the
-# RocksDB one (the embedded default). Plain bytes and structs: no proto, no gRPC, no mapping.
+# Storage: the ScanLog, MapStore and RobotStore interfaces, an in-memory implementation (tests),
+# the RocksDB one (the embedded default) and fault-injecting wrappers (crash and error tests).
+# Plain bytes and structs: no proto, no gRPC, no mapping.
 mapserver_library(mapserver_storage SOURCES
   ack_ledger.cc
+  fault_injection.cc
   keys.cc
   scan_log.cc
   memory_storage.cc

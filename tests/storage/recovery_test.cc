@@ -1,6 +1,7 @@
 // Crash recovery end to end: real scans are logged and integrated, dirty blocks flushed now and
-// then, the process "crashes" (objects dropped, the rest never flushed), and the map rebuilt from
-// the stored blocks plus the log equals the map built in-process from the same frames. And a
+// then, the process "crashes" in the middle of a flush (a batch torn by the fault-injecting store,
+// storage/fault_injection.h: only its first blocks written), and the map rebuilt from the stored
+// blocks plus the log equals the map built in-process from the same frames. And a
 // writer killed with SIGKILL mid-stream loses no acknowledged frame and stores none twice.
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -11,6 +12,7 @@
 #include <set>
 #include <thread>
 
+#include "storage/fault_injection.h"
 #include "storage/rocksdb_storage.h"
 #include "tests/storage/storage_test_util.h"
 
@@ -44,12 +46,6 @@ struct Writer {
     for (const mapping::DirtyBlock& b : snap.blocks) stored_version[mapping::PackBlockKey(b.coord)] = b.version;
     return log.Release("m", counters.applied);
   }
-  // Stores only every other dirty block, without counters: a flush cut short by the crash.
-  Status PartialFlush(MapStore& store) {
-    mapping::DirtySnapshot snap = map->TakeDirtyBlocks();
-    for (size_t i = 0; i < snap.blocks.size(); i += 2) MAPSERVER_RETURN_IF_ERROR(store.Put("m", WriteOf(snap.blocks[i])));
-    return Status::Ok();
-  }
   BlockWrite WriteOf(mapping::DirtyBlock& b) {
     const auto it = stored_version.find(mapping::PackBlockKey(b.coord));
     return BlockWrite{PosOf(b.coord), it == stored_version.end() ? 0 : it->second, b.version,
@@ -58,6 +54,7 @@ struct Writer {
 };
 
 TEST(RecoveryTest, RestoredBlocksPlusReplayedLogEqualTheReferenceMap) {
+  constexpr size_t kTornBlocks = 40;  // of a few hundred dirty blocks
   const std::vector<TestFrame> frames = LoadKittiFrames(14, 21);
   ASSERT_EQ(frames.size(), 14u);
   testdata::TempDir dir;
@@ -76,8 +73,20 @@ TEST(RecoveryTest, RestoredBlocksPlusReplayedLogEqualTheReferenceMap) {
         ASSERT_TRUE(w.Flush((*db)->map_store(), (*db)->scan_log()).ok());
       }
     }
-    ASSERT_TRUE(w.PartialFlush((*db)->map_store()).ok());
-    // Crash: the map and the storage objects go away; scans 13 and 14 were flushed only in part.
+    // The last flush is torn: its first kTornBlocks blocks are written, the counters are not,
+    // and the store acts as crashed; then the map and the storage objects go away.
+    FaultSwitches faults;
+    FaultInjectionMapStore torn((*db)->map_store(), faults);
+    FaultInjectionScanLog torn_log((*db)->scan_log(), faults);
+    faults.TearNextBatch(kTornBlocks);
+    const Status flushed = w.Flush(torn, torn_log);
+    EXPECT_EQ(flushed.message(), "injected crash");
+    ASSERT_TRUE(faults.crashed());
+    size_t newer = 0;
+    ASSERT_TRUE((*db)->map_store().Changes("m", (*db)->map_store().GetCounters("m")->version, [&](const StoredBlock&) {
+      return ++newer, true;
+    }).ok());
+    EXPECT_EQ(newer, kTornBlocks) << "blocks newer than the counters";
   }
 
   auto db = RocksDbStorage::Open(dir.File("db"));
@@ -102,7 +111,7 @@ TEST(RecoveryTest, RestoredBlocksPlusReplayedLogEqualTheReferenceMap) {
     ++replayed;
     return true;
   }).ok());
-  EXPECT_EQ(replayed, 2u);  // scans 13, 14: the log before the last full flush was released
+  EXPECT_EQ(replayed, 2u);  // scans 13, 14: the log before the last whole flush was released
 
   auto reference = std::move(*mapping::MultiClassMap::Create(TestConfig()));
   for (const TestFrame& f : frames) reference->Integrate(f.Input());
