@@ -64,6 +64,4 @@ StatusOr<std::unique_ptr<MapRuntime>> OpenDataDirRuntime(const MapRuntime::Optio
   return MapRuntime::Open(options, std::move(stores));
 }
 
-StatusOr<std::unique_ptr<MapRuntime>> MapRuntime::Open(const Options& options) { return OpenDataDirRuntime(options); }
-
 }  // namespace mapserver

@@ -247,9 +247,6 @@ class MapRuntime {
   // block, robot record or robots file, and for acknowledged frames missing with
   // refuse_lost_frames.
   static StatusOr<std::unique_ptr<MapRuntime>> Open(const Options& options, Stores stores);
-  // The same as OpenDataDirRuntime(options) (server/data_dir.h, which defines it): kept for the
-  // callers that are not moved to it yet (tests/server/http_api_test.cc).
-  static StatusOr<std::unique_ptr<MapRuntime>> Open(const Options& options);
 
   // Frames found lost at Open and not yet reported to their robot (see TakeLostFrames).
   std::vector<LostFrames> lost_frames() const;

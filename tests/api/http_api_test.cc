@@ -17,6 +17,7 @@
 #include "server/http/http_server.h"
 #include "server/api/map_service.h"
 #include "server/config.h"
+#include "server/data_dir.h"
 #include "server/core/mapping/keys.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
@@ -672,7 +673,7 @@ TEST(HttpApiPoseTest, PoseOfAnIntegratedFrameIsServedAsJson) {
   MapRuntime::Options options;
   options.data_dir = dir.path();
   options.flush_interval_s = 0.0;
-  auto runtime = MapRuntime::Open(options);
+  auto runtime = OpenDataDirRuntime(options);
   ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
   NewMap map;
   map.map_id = "m";

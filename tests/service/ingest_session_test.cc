@@ -16,7 +16,10 @@
 
 #include "proto/convert.h"
 #include "server/core/dynamics/estimators.h"
+#include "server/data_dir.h"
 #include "server/service/pose_feed.h"
+#include "storage/fault_injection.h"
+#include "storage/memory_storage.h"
 #include "tests/testdata/testdata.h"
 
 namespace mapserver::service {
@@ -85,7 +88,7 @@ class IngestSessionTest : public ::testing::Test {
     MapRuntime::Options options;
     options.data_dir = dir_.path();
     options.flush_interval_s = 0.0;
-    auto runtime = MapRuntime::Open(options);
+    auto runtime = OpenDataDirRuntime(options);
     ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
     runtime_ = std::move(*runtime);
     NewMap map;
@@ -222,6 +225,62 @@ TEST_F(IngestSessionTest, APoseFeedOpensWithTheLatestPoseThenCarriesLiveOnes) {
   EXPECT_TRUE(feed.Ended().ok());
   runtime_->BeginShutdown();
   EXPECT_EQ(feed.Ended().code(), StatusCode::kCancelled);
+}
+
+// A failed sync during an append: the robot hears no durable ack, sends the frame again, and it
+// is stored once (storage/fault_injection.h over the in-memory stores).
+TEST(IngestSessionFaultTest, AFailedSyncIsNotAckedAndTheResentFrameIsStoredOnce) {
+  storage::InMemoryScanLog log;
+  storage::InMemoryMapStore store;
+  storage::InMemoryRobotStore robots;
+  storage::FaultSwitches faults;
+  storage::FaultInjectionScanLog faulty_log(log, faults);
+  storage::FaultInjectionMapStore faulty_store(store, faults);
+  MapRuntime::Options options;
+  options.flush_interval_s = 0.0;
+  auto runtime = MapRuntime::Open(options, {.scan_log = faulty_log, .map_store = faulty_store, .robot_store = robots});
+  ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+  NewMap map;
+  map.map_id = "m";
+  ASSERT_TRUE((*runtime)->CreateMap(map).ok());
+  ASSERT_TRUE((*runtime)->RegisterRobot("r1", "m", RegisteredRobotRole::kMapper).ok());
+  IngestHubOptions hub_options;
+  hub_options.dynamics.estimator = dynamics::kAllStaticEstimator;
+  IngestHub hub(**runtime, hub_options);
+  {
+    auto session = IngestSession::Open(**runtime, hub, IngestLimits{}, "m", "r1");
+    ASSERT_TRUE(session.ok()) << session.status().ToString();
+    Heard heard;
+    (*session)->Start(heard.Sink());
+    faults.FailNextSyncs(1);
+    (*session)->Submit(LineFrame(1));
+    ASSERT_TRUE(heard.WaitFor([&] { return heard.acks.count(1) == 1; }));
+    EXPECT_FALSE(heard.acks[1].durable);
+    EXPECT_NE(heard.acks[1].rejection.find("not stored"), std::string::npos) << heard.acks[1].rejection;
+    EXPECT_NE(heard.acks[1].rejection.find("injected sync failure"), std::string::npos);
+    EXPECT_EQ(faults.failed_syncs(), 1u);
+    EXPECT_TRUE((*session)->Close().ok());
+  }
+  // The robot's next session resumes before the frame, which it sends again.
+  auto session = IngestSession::Open(**runtime, hub, IngestLimits{}, "m", "r1");
+  ASSERT_TRUE(session.ok());
+  EXPECT_EQ((*session)->terms().last_durable_seq, 0u);
+  Heard heard;
+  (*session)->Start(heard.Sink());
+  (*session)->Submit(LineFrame(1));
+  ASSERT_TRUE(heard.WaitFor([&] { return heard.acks.count(1) == 1 && heard.poses >= 1; }));
+  EXPECT_TRUE(heard.acks[1].durable);
+  EXPECT_FALSE(heard.acks[1].duplicate);
+  EXPECT_TRUE((*session)->Close().ok());
+  size_t records = 0;
+  ASSERT_TRUE(log.Replay("m", 0, [&](const storage::LogRecord& record) {
+                   EXPECT_EQ(record.frame.seq, 1u);
+                   ++records;
+                   return true;
+                 }).ok());
+  EXPECT_EQ(records, 1u);
+  hub.Stop();
+  EXPECT_TRUE((*runtime)->Close().ok());
 }
 
 TEST(FrameRateLimiterTest, ASecondsWorthIsSavedAndTheRestWaits) {
