@@ -19,6 +19,7 @@
 #include <utility>
 
 #include "client/grpc_status.h"
+#include "common/packed_probabilities.h"
 #include "client/map_client_impl.h"
 #include "client/reconnect_backoff.h"
 
@@ -82,6 +83,10 @@ std::shared_ptr<const v1::IngestRequest> EncodeFrame(const IngestFrame& frame) {
     out->mutable_gnss()->set_horizontal_stddev_m(frame.gnss->horizontal_stddev_m);
   }
   out->set_sensor_id(frame.scan.sensor_id);
+  if (!frame.probabilities.empty()) {
+    out->set_probabilities(PackProbabilities(frame.probabilities));
+    out->set_probabilities_source(frame.probabilities_source);
+  }
   return request;
 }
 

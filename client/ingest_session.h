@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "client/map_client.h"
+#include "common/dynamic_probabilities.h"
 #include "common/pose.h"
 #include "common/scan.h"
 #include "common/status.h"
@@ -47,6 +48,11 @@ struct IngestFrame {
   Transform3d T_base_sensor = Transform3d::Identity();
   std::optional<Transform3d> T_map_sensor;  // sent only when set (PoseSource PROVIDED)
   std::optional<GnssFix> gnss;
+  // Estimated on the robot, one per point of `scan` (sent as 2 bytes per point,
+  // common/packed_probabilities.h); empty: the server estimates. `probabilities_source` (1 to 64
+  // printable characters) says what produced them.
+  DynamicProbabilitiesPerPoint probabilities;
+  std::string probabilities_source;
 };
 
 struct IngestOptions {

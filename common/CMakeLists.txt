@@ -4,5 +4,6 @@
 mapserver_library(mapserver_common SOURCES
   status.cc
   dynamic_probabilities.cc
+  packed_probabilities.cc
 )
 target_link_libraries(mapserver_common PUBLIC Eigen3::Eigen)

@@ -35,6 +35,7 @@ v1::PoseEstimate PoseToProto(const RobotPose& p) {
       out.set_source(v1::POSE_SOURCE_ODOMETRY);
       break;
   }
+  out.set_probabilities_source(p.probabilities_source);
   out.set_converged(p.pose.source == pipeline::PoseSource::kProvided ||
                     (p.pose.source == pipeline::PoseSource::kLocalized && p.pose.converged));
   if (p.pose.covariance_x_y_yaw) {
@@ -277,7 +278,8 @@ void IngestHub::Finish(MapQueue& q, storage::LogPosition position, const std::st
   }
   std::optional<localization::GeoPoint> geodetic;
   if (const auto projection = q.map->projection()) geodetic = projection->ToGeodetic(result.pose.T_map_base.translation());
-  PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result.pose, geodetic});
+  PublishPose(RobotPose{robot_id, q.map->info().map_id, frame.seq, frame.timestamp_s, result.pose, geodetic,
+                        result.probabilities_source});
 }
 
 Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
@@ -428,7 +430,7 @@ void IngestHub::RestoreCheckpoints(const std::shared_ptr<MapHandle>& map,
         geodetic = projection->ToGeodetic(decoded->state.poses.last->T_map_base.translation());
       }
       PublishPose(RobotPose{checkpoint.robot_id, map->info().map_id, decoded->seq, decoded->timestamp_s,
-                            *decoded->state.poses.last, geodetic});
+                            *decoded->state.poses.last, geodetic, ""});  // the source is not checkpointed
     }
     (*robot)->Restore(std::move(decoded->state));
   }

@@ -56,6 +56,8 @@ struct RobotPose {
   pipeline::FramePose pose;
   // Latitude/longitude of the base (the map's projection); nullopt while the map has no origin.
   std::optional<localization::GeoPoint> base_geodetic;
+  // What produced the frame's probabilities (pipeline::FrameResult); "" after a restart.
+  std::string probabilities_source;
 };
 
 v1::PoseEstimate PoseToProto(const RobotPose& p);

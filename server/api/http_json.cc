@@ -143,6 +143,7 @@ json ToJson(const v1::PoseEstimate& pose) {
        json(std::vector<double>(pose.covariance_x_y_yaw().begin(), pose.covariance_x_y_yaw().end()))},
       {"source", v1::PoseSource_Name(pose.source())},
       {"converged", pose.converged()},
+      {"probabilities_source", pose.probabilities_source()},
       // Flat planar fields for viewers: the base's position and heading in the map frame.
       {"x", pose.t_map_base().translation_m().x()},
       {"y", pose.t_map_base().translation_m().y()},

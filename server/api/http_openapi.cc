@@ -126,7 +126,8 @@ json OpenApi() {
           {"source", {{"type", "string"},
                       {"enum", {"POSE_SOURCE_UNSPECIFIED", "POSE_SOURCE_PROVIDED",
                                 "POSE_SOURCE_LOCALIZED", "POSE_SOURCE_ODOMETRY"}}}},
-          {"converged", {{"type", "boolean"}}}}}}},
+          {"converged", {{"type", "boolean"}}},
+          {"probabilities_source", {{"type", "string"}}}}}}},
   };
   const json map_id = PathParam("map_id", "Id of the map");
   const json page_token = QueryParam(

@@ -5,6 +5,7 @@
 #include <cstring>
 #include <string>
 
+#include "common/packed_probabilities.h"
 #include "proto/convert.h"
 
 namespace mapserver::pipeline {
@@ -54,6 +55,28 @@ StatusOr<std::vector<PointXYZI>> DecodePoints(const v1::ScanFrame& f, const Fram
   return points;
 }
 
+// ScanFrame.probabilities and probabilities_source (common/packed_probabilities.h).
+Status DecodeRobotProbabilities(const v1::ScanFrame& f, IngestFrame* out) {
+  const std::string& source = f.probabilities_source();
+  if (f.probabilities().empty()) {
+    if (!source.empty()) return Bad("probabilities_source", "given without probabilities");
+    return Status::Ok();
+  }
+  if (source.empty() || source.size() > kMaxProbabilitiesSourceChars) {
+    return Bad("probabilities_source", "required with probabilities: 1 to " +
+                                           std::to_string(kMaxProbabilitiesSourceChars) + " characters");
+  }
+  for (const char c : source) {
+    if (c < 0x20 || c > 0x7e) return Bad("probabilities_source", "printable ASCII characters only");
+  }
+  StatusOr<DynamicProbabilitiesPerPoint> unpacked =
+      UnpackProbabilities(f.probabilities(), out->points_sensor.size(), "frame.probabilities");
+  if (!unpacked.ok()) return unpacked.status();
+  out->probabilities = std::move(*unpacked);
+  out->probabilities_source = source;
+  return Status::Ok();
+}
+
 }  // namespace
 
 StatusOr<IngestFrame> DecodeScanFrame(const v1::ScanFrame& f, const FrameLimits& limits) {
@@ -89,6 +112,7 @@ StatusOr<IngestFrame> DecodeScanFrame(const v1::ScanFrame& f, const FrameLimits&
     out.gnss = GnssFix{g.lat_deg(), g.lon_deg(), g.alt_m(), g.horizontal_stddev_m()};
   }
   out.sensor_id = f.sensor_id();
+  MAPSERVER_RETURN_IF_ERROR(DecodeRobotProbabilities(f, &out));
   return out;
 }
 

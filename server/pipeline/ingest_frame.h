@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "mapserver/v1/ingest.pb.h"
+#include "common/dynamic_probabilities.h"
 #include "common/pose.h"
 #include "common/scan.h"
 #include "common/status.h"
@@ -31,7 +32,12 @@ struct IngestFrame {
   std::optional<Transform3d> T_map_sensor;  // provided by the robot
   std::optional<GnssFix> gnss;
   std::string sensor_id;
+  // Estimated on the robot (ScanFrame.probabilities), one per point; empty: the server estimates.
+  DynamicProbabilitiesPerPoint probabilities;
+  std::string probabilities_source;  // what produced `probabilities`; "" when empty
 };
+
+inline constexpr size_t kMaxProbabilitiesSourceChars = 64;
 
 struct FrameLimits {
   uint32_t max_points_per_frame = 500000;
@@ -41,7 +47,9 @@ struct FrameLimits {
 // point_count 0 or above the limit; `points` not exactly 16 bytes per point; a non-finite
 // coordinate or intensity (names the point index); rings present but not 2 bytes per point;
 // missing or invalid t_odom_base / t_base_sensor; an invalid t_map_sensor; a GNSS fix out of
-// range or with a non-positive stddev.
+// range or with a non-positive stddev; probabilities not 2 bytes per point or a point's pair
+// above 255 (names the point index); probabilities_source missing, too long or not printable
+// ASCII with probabilities, or given without them.
 StatusOr<IngestFrame> DecodeScanFrame(const v1::ScanFrame& frame, const FrameLimits& limits);
 
 }  // namespace mapserver::pipeline

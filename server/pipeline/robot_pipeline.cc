@@ -251,11 +251,19 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
   StatusOr<FramePose> pose = poses_.Resolve(frame);
   if (!pose.ok()) return pose.status();
   result.pose = *pose;
-  dynamics::DynamicsFrame dyn{frame.points_sensor, result.pose.T_map_sensor, true, frame.timestamp_s};
-  StatusOr<DynamicProbabilitiesPerPoint> probabilities = estimator_->Estimate(dyn);
-  if (!probabilities.ok()) return probabilities.status();
-  prepared.probabilities = std::move(*probabilities);
-  result.dynamics_times = estimator_->last_stage_times();
+  if (!frame.probabilities.empty()) {
+    // Estimated on the robot: the server's estimator is skipped (its motion history does not see
+    // this frame).
+    prepared.probabilities = frame.probabilities;
+    result.probabilities_source = "robot:" + frame.probabilities_source;
+  } else {
+    dynamics::DynamicsFrame dyn{frame.points_sensor, result.pose.T_map_sensor, true, frame.timestamp_s};
+    StatusOr<DynamicProbabilitiesPerPoint> probabilities = estimator_->Estimate(dyn);
+    if (!probabilities.ok()) return probabilities.status();
+    prepared.probabilities = std::move(*probabilities);
+    result.dynamics_times = estimator_->last_stage_times();
+    result.probabilities_source = estimator_->Name();
+  }
   // The estimator saw an unconverged localized scan (its motion history) but the map does not.
   result.integrated = !(result.pose.source == PoseSource::kLocalized && !result.pose.converged);
   return prepared;

@@ -99,6 +99,9 @@ struct FrameResult {
   bool integrated = true;
   mapping::IntegrationStats integration;
   dynamics::DynamicsStageTimes dynamics_times;
+  // What produced the frame's probabilities: "robot:<ScanFrame.probabilities_source>" for a frame
+  // estimated on the robot (the server's estimator skipped), else the server estimator's Name().
+  std::string probabilities_source;
 };
 
 // A frame whose pose and per-point probabilities are known, waiting to be put into the map (the

@@ -778,6 +778,28 @@ TEST_F(BadInputsTest, GrpcIngestService) {
           {"frame `rings` of 3 bytes for 100 points",
            [&] { return Frame([](v1::ScanFrame& f) { f.set_rings("abc"); }); }, "rejected (ack)",
            "frame.rings"},
+          {"frame `probabilities` of 3 bytes for 100 points",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               f.set_probabilities("abc");
+               f.set_probabilities_source("robot-cnn");
+             });
+           },
+           "rejected (ack)", "frame.probabilities: expected 2 bytes per point (200), got 3"},
+          {"frame `probabilities` whose point 5 has p_static + p_movable = 256",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               std::string bytes(200, '\0');
+               bytes[10] = static_cast<char>(200);
+               bytes[11] = static_cast<char>(56);
+               f.set_probabilities(bytes);
+               f.set_probabilities_source("robot-cnn");
+             });
+           },
+           "rejected (ack)", "frame.probabilities[5]"},
+          {"frame `probabilities` without `probabilities_source`",
+           [&] { return Frame([](v1::ScanFrame& f) { f.set_probabilities(std::string(200, '\0')); }); },
+           "rejected (ack)", "frame.probabilities_source: required with probabilities"},
           {"frame without `t_odom_base`", [&] { return Frame([](v1::ScanFrame& f) { f.clear_t_odom_base(); }); },
            "rejected (ack)", "frame.t_odom_base: required"},
           {"frame `t_base_sensor` with the all-zero quaternion",

@@ -1,5 +1,7 @@
 #include "server/pipeline/ingest_frame.h"
 
+#include "common/packed_probabilities.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -50,6 +52,46 @@ TEST(IngestFrameTest, DecodesPointsAndTransforms) {
   EXPECT_TRUE(d->T_odom_base.translation().isApprox(Eigen::Vector3d(1, 2, 3)));
   ASSERT_TRUE(d->T_map_sensor.has_value());
   EXPECT_TRUE(d->T_map_sensor->linear().isApprox(pose.linear(), 1e-12));
+}
+
+// Probabilities estimated on the robot (common/packed_probabilities.h).
+TEST(IngestFrameTest, DecodesRobotProbabilitiesAndRefusesBadOnes) {
+  v1::ScanFrame f = ValidFrame(3);
+  f.set_probabilities(PackProbabilities({DynamicProbabilities::Certain(DynamicType::kMoving),
+                                         DynamicProbabilities::Certain(DynamicType::kStatic),
+                                         DynamicProbabilities::Normalized(0.2f, 0.8f, 0.f)}));
+  f.set_probabilities_source("cnn on the robot");
+  StatusOr<IngestFrame> d = DecodeScanFrame(f, FrameLimits{});
+  ASSERT_TRUE(d.ok()) << d.status().message();
+  ASSERT_EQ(d->probabilities.size(), 3u);
+  EXPECT_EQ(d->probabilities[0].p_moving, 1.f);
+  EXPECT_EQ(d->probabilities[1].p_static, 1.f);
+  EXPECT_NEAR(d->probabilities[2].p_movable, 0.8f, 0.5f / 255.f);
+  EXPECT_EQ(d->probabilities_source, "cnn on the robot");
+
+  EXPECT_TRUE(DecodeScanFrame(ValidFrame(3), FrameLimits{})->probabilities.empty());  // the server estimates
+
+  v1::ScanFrame no_source = f;
+  no_source.clear_probabilities_source();
+  EXPECT_NE(ErrorOf(no_source).find("frame.probabilities_source: required with probabilities"), std::string::npos);
+  v1::ScanFrame long_source = f;
+  long_source.set_probabilities_source(std::string(65, 'x'));
+  EXPECT_NE(ErrorOf(long_source).find("frame.probabilities_source"), std::string::npos);
+  v1::ScanFrame control = f;
+  control.set_probabilities_source("cnn\n");
+  EXPECT_NE(ErrorOf(control).find("frame.probabilities_source: printable ASCII"), std::string::npos);
+  v1::ScanFrame source_only = ValidFrame(3);
+  source_only.set_probabilities_source("cnn");
+  EXPECT_NE(ErrorOf(source_only).find("frame.probabilities_source: given without probabilities"), std::string::npos);
+  v1::ScanFrame short_bytes = f;
+  short_bytes.set_probabilities(std::string(4, '\0'));
+  EXPECT_NE(ErrorOf(short_bytes).find("frame.probabilities: expected 2 bytes per point (6), got 4"), std::string::npos);
+  v1::ScanFrame over = f;
+  std::string bytes = f.probabilities();
+  bytes[4] = static_cast<char>(255);
+  bytes[5] = static_cast<char>(1);
+  over.set_probabilities(bytes);
+  EXPECT_NE(ErrorOf(over).find("frame.probabilities[2]"), std::string::npos) << ErrorOf(over);
 }
 
 TEST(IngestFrameTest, BadFieldsAreNamed) {

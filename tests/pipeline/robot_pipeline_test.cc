@@ -99,6 +99,38 @@ TEST(RobotPipelineTest, IntegratesLikeTheEngineWithTheConfiguredEstimator) {
   EXPECT_GT(cells.size(), 100000u);
 }
 
+// A frame estimated on the robot: its probabilities go into the map as they came, the server's
+// estimator is skipped, and the result names the robot's source; a frame without them names the
+// server estimator.
+TEST(RobotPipelineTest, RobotProbabilitiesSkipTheServerEstimatorAndNameTheirSource) {
+  readers::KittiLoadOptions o;
+  o.first_scan = 70;
+  o.num_scans = 2;
+  o.remove_ground = false;
+  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  ASSERT_TRUE(scans.ok());
+  dynamics::DynamicsConfig dyn;
+  dyn.estimator = dynamics::kDiffSeqEstimator;
+  auto robot = RobotPipeline::Create("r1", dyn);
+  ASSERT_TRUE(robot.ok());
+  IngestFrame edge = FrameOf((*scans)[0], 1, true, Transform3d::Identity());
+  edge.probabilities.assign(edge.points_sensor.size(), DynamicProbabilities::Certain(DynamicType::kMovable));
+  edge.probabilities[0] = DynamicProbabilities::Certain(DynamicType::kMoving);
+  edge.probabilities_source = "edge-test";
+  auto prepared = (*robot)->Prepare(edge);
+  ASSERT_TRUE(prepared.ok()) << prepared.status().ToString();
+  EXPECT_EQ(prepared->result.probabilities_source, "robot:edge-test");
+  ASSERT_EQ(prepared->probabilities.size(), edge.points_sensor.size());
+  EXPECT_EQ(prepared->probabilities[0].p_moving, 1.f);
+  EXPECT_EQ(prepared->probabilities[1].p_movable, 1.f);
+  EXPECT_EQ(prepared->result.dynamics_times.total_ms(), 0.0);  // no estimator ran
+
+  auto served = (*robot)->Prepare(FrameOf((*scans)[1], 2, true, Transform3d::Identity()));
+  ASSERT_TRUE(served.ok());
+  EXPECT_EQ(served->result.probabilities_source, (*dynamics::MakeDynamicsEstimator(dyn))->Name());
+  EXPECT_NE(served->result.probabilities_source.rfind("robot:", 0), 0u);
+}
+
 }  // namespace
 }  // namespace mapserver::pipeline
 

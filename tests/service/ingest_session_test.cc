@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "common/packed_probabilities.h"
 #include "proto/convert.h"
 #include "server/core/dynamics/estimators.h"
 #include "server/data_dir.h"
@@ -190,6 +191,39 @@ TEST_F(IngestSessionTest, ARotatedTokenEndsTheSessionAndCancelsAnIdleOne) {
   EXPECT_EQ(ended.code(), StatusCode::kUnauthenticated);
   EXPECT_NE(ended.message().find("rotated or revoked"), std::string::npos);
   EXPECT_EQ((*session)->Close().code(), StatusCode::kUnauthenticated);  // idempotent
+}
+
+// A frame estimated on the robot: acked, mapped, and its pose says the robot's estimator.
+TEST_F(IngestSessionTest, AFrameEstimatedOnTheRobotReportsItsSource) {
+  auto session = Open("r1");
+  ASSERT_TRUE(session.ok());
+  std::mutex mutex;
+  std::vector<RobotPose> poses;
+  Heard heard;
+  SessionSink sink = heard.Sink();
+  const auto count_pose = sink.pose;
+  sink.pose = [&, count_pose](const RobotPose& pose) {
+    {
+      std::lock_guard lock(mutex);
+      poses.push_back(pose);
+    }
+    count_pose(pose);
+  };
+  (*session)->Start(std::move(sink));
+  v1::ScanFrame edge = LineFrame(1);
+  edge.set_probabilities(PackProbabilities(
+      DynamicProbabilitiesPerPoint(edge.point_count(), DynamicProbabilities::Certain(DynamicType::kMovable))));
+  edge.set_probabilities_source("robot-cnn");
+  (*session)->Submit(edge);
+  (*session)->Submit(LineFrame(2));  // estimated by the server
+  ASSERT_TRUE(heard.WaitFor([&] { return heard.poses >= 2; }));
+  EXPECT_TRUE((*session)->Close().ok());
+  EXPECT_TRUE(heard.acks[1].durable);
+  std::lock_guard lock(mutex);
+  ASSERT_EQ(poses.size(), 2u);
+  EXPECT_EQ(poses[0].probabilities_source, "robot:robot-cnn");
+  EXPECT_EQ(poses[1].probabilities_source, "all-static");
+  EXPECT_EQ(PoseToProto(poses[0]).probabilities_source(), "robot:robot-cnn");
 }
 
 // The pose feed behind both pose streams: the latest pose first, then live ones, filtered.
