@@ -22,6 +22,7 @@
 #include "client/map_client.h"
 #include "client/replay_source.h"
 #include "server/config.h"
+#include "server/core/dynamics/estimators.h"
 #include "server/server.h"
 #include "tests/testdata/prometheus_text.h"
 
@@ -80,6 +81,34 @@ double SecondsSince(Clock::time_point start, Clock::time_point t) {
   return std::chrono::duration<double>(t - start).count();
 }
 
+// What the robots' frames say produced their probabilities with --estimate-on-client.
+constexpr char kClientEstimateSource[] = "mapbench-client";
+
+// The probabilities of `frames` (in order) by the estimator the server would run, and the mean
+// wall time per frame [ms] in `ms_per_frame`.
+StatusOr<std::vector<DynamicProbabilitiesPerPoint>> EstimateOnClient(const FleetBenchOptions& options,
+                                                                     const std::vector<ReplayFrame>& frames,
+                                                                     double* ms_per_frame) {
+  ServerConfig defaults;
+  dynamics::DynamicsConfig config = defaults.dynamics;
+  config.estimator = options.estimator;
+  config.cnn_output_block_in_cpp = options.cnn_output_block_in_cpp;
+  if (!options.model_dir.empty()) config.model_dir = options.model_dir;
+  auto estimator = dynamics::MakeDynamicsEstimator(config);
+  if (!estimator.ok()) return estimator.status();
+  std::vector<DynamicProbabilitiesPerPoint> out;
+  const Clock::time_point start = Clock::now();
+  for (const ReplayFrame& f : frames) {
+    const Transform3d T_map_sensor = f.T_map_sensor.value_or(Transform3d::Identity());
+    dynamics::DynamicsFrame frame{f.scan.points_sensor, T_map_sensor, f.T_map_sensor.has_value(), f.scan.timestamp_s};
+    auto probabilities = (*estimator)->Estimate(frame);
+    if (!probabilities.ok()) return probabilities.status();
+    out.push_back(std::move(*probabilities));
+  }
+  *ms_per_frame = frames.empty() ? 0.0 : 1000.0 * SecondsSince(start, Clock::now()) / static_cast<double>(frames.size());
+  return out;
+}
+
 struct RobotResult {
   Status status;
   std::vector<double> ack_latency_ms;
@@ -91,7 +120,8 @@ struct RobotResult {
 // One robot: opens its session with its own token and sends `frames` frames on the real-time
 // schedule (frame i at start + i * period); records send -> ack latency per frame.
 RobotResult RunRobot(const std::string& target, const std::string& token, const std::string& robot_id,
-                     const std::vector<ReplayFrame>& source, int frames, double period_s, Clock::time_point start) {
+                     const std::vector<ReplayFrame>& source, const std::vector<DynamicProbabilitiesPerPoint>& client_estimates,
+                     int frames, double period_s, Clock::time_point start) {
   RobotResult result;
   ClientOptions client_options;
   client_options.token = token;
@@ -127,6 +157,10 @@ RobotResult RunRobot(const std::string& target, const std::string& token, const 
     frame.T_odom_base = f.T_odom_base;
     frame.T_base_sensor = f.T_base_sensor;
     frame.T_map_sensor = f.T_map_sensor;
+    if (!client_estimates.empty()) {
+      frame.probabilities = client_estimates[static_cast<size_t>(i) % client_estimates.size()];
+      frame.probabilities_source = kClientEstimateSource;
+    }
     {
       std::lock_guard lock(mutex);
       sent[frame.seq] = Clock::now();
@@ -145,7 +179,8 @@ RobotResult RunRobot(const std::string& target, const std::string& token, const 
 }
 
 // `origin`: the map's origin, the fix the frames' poses were converted at (ENU there).
-StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<ReplayFrame>& source, const Geodetic& origin,
+StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<ReplayFrame>& source,
+                       const std::vector<DynamicProbabilitiesPerPoint>& client_estimates, const Geodetic& origin,
                        int robots) {
   char pattern[] = "/tmp/mapbench-fleet-XXXXXX";
   if (mkdtemp(pattern) == nullptr) return UnavailableError("cannot create a temporary data folder");
@@ -233,7 +268,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   for (int r = 0; r < robots; ++r) {
     threads.emplace_back([&, r] {
       results[static_cast<size_t>(r)] = RunRobot(target, tokens[static_cast<size_t>(r)], "robot" + std::to_string(r),
-                                                 source, options.frames_per_robot, period_s, start);
+                                                 source, client_estimates, options.frames_per_robot, period_s, start);
     });
   }
   for (std::thread& t : threads) t.join();
@@ -350,6 +385,18 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     }
     frames.push_back(std::move(*frame));
   }
+  // Estimation on the robots' side, before the timed run: the same estimator over the frames in
+  // order (its motion prior keeps the history of one robot; every robot replays these frames).
+  std::vector<DynamicProbabilitiesPerPoint> client_estimates;
+  double client_estimate_ms = 0.0;
+  if (options.estimate_on_client) {
+    StatusOr<std::vector<DynamicProbabilitiesPerPoint>> estimates = EstimateOnClient(options, frames, &client_estimate_ms);
+    if (!estimates.ok()) {
+      std::fprintf(stderr, "mapbench fleet: --estimate-on-client: %s\n", estimates.status().ToString().c_str());
+      return 1;
+    }
+    client_estimates = std::move(*estimates);
+  }
   json out = {{"benchmark", "fleet"},
               {"data", "kitti-tracking-0000 (real HDL-64 scans, OXTS poses provided)"},
               {"transport", "gRPC over loopback, one IngestSession per robot with its own token"},
@@ -361,10 +408,12 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"cnn_output_block_in_cpp", options.cnn_output_block_in_cpp},
               {"model_dir", options.model_dir.empty() ? std::string("committed models/dynamics") : options.model_dir},
               {"rate", options.rate},
+              {"estimate_on_client", options.estimate_on_client},
+              {"client_estimate_ms_per_frame", options.estimate_on_client ? json(client_estimate_ms) : json(nullptr)},
               {"hardware_threads", std::thread::hardware_concurrency()},
               {"runs", json::array()}};
   for (int robots : options.robots) {
-    auto run = RunOnce(options, frames, origin, robots);
+    auto run = RunOnce(options, frames, client_estimates, origin, robots);
     if (!run.ok()) {
       std::fprintf(stderr, "mapbench fleet: %d robots: %s\n", robots, run.status().ToString().c_str());
       return 1;

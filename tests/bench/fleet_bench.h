@@ -3,7 +3,8 @@
 // their own tokens, each at the sensor's real rate (10 Hz, scaled by --rate), while a planner
 // thread asks GetRegion every 100 ms. Reported per N: sustained frames/s and points/s (acked and
 // integrated), ack latency (send -> durable ack) p50/p99, region-query latency p50/p99 under that
-// load, and how far integration lagged behind the last frame.
+// load, and how far integration lagged behind the last frame. With estimate_on_client, the
+// per-frame estimation cost on the robot's side is reported apart.
 // Thread-safety: one call at a time (it starts its own server and threads).
 #pragma once
 
@@ -25,6 +26,10 @@ struct FleetBenchOptions {
   std::string ray_tracing = "end_cell";  // maps.ray_tracing (the server's default)
   bool cnn_output_block_in_cpp = true;   // dynamics.cnn_output_block_in_cpp (the server's default)
   double query_period_s = 0.1;      // GetRegion cadence of the planner thread
+  // The robots send probabilities estimated on their side (ScanFrame.probabilities) with the same
+  // estimator, computed before the timed run (as robots with processors of their own would);
+  // the server skips its estimator for them.
+  bool estimate_on_client = false;
 };
 
 // Runs every robot count; prints JSON (as_json) or a table. Returns the process exit code
