@@ -23,6 +23,14 @@ set_tests_properties(mapbench_fleet_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"sustained_frames_per_s\"")
 
+# The same with the robots estimating (ScanFrame.probabilities): every frame must be acked
+# durable (the server accepts the robots' probabilities) and the robots' cost reported.
+add_test(NAME mapbench_fleet_edge_smoke
+  COMMAND mapbench fleet --robots 1 --frames 10 --rate 5 --estimate-on-client --json)
+set_tests_properties(mapbench_fleet_edge_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"client_estimate_ms_per_frame\": [0-9].*\"frames_acked\": 10,")
+
 # Change-stream smoke test: 2 real frames, every form read after each; checks the JSON has its
 # figures (no size asserted).
 add_test(NAME mapbench_changes_smoke COMMAND mapbench changes --frames 2 --estimator all-static --json)
