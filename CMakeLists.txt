@@ -64,6 +64,7 @@ if(MAPSERVER_BUILD_SERVER)
   add_subdirectory(server/api)
   add_subdirectory(server)
   add_subdirectory(client)
+  add_subdirectory(edge)
 endif()
 
 if(MAPSERVER_BUILD_TESTS)

@@ -17,7 +17,7 @@ target_link_libraries(mapserver_client
           ${GeographicLib_LIBRARIES})
 
 mapserver_executable(mapctl SOURCES mapctl.cc mapctl_output.cc)
-target_link_libraries(mapctl PRIVATE mapserver_client nlohmann_json::nlohmann_json CLI11::CLI11)
+target_link_libraries(mapctl PRIVATE mapserver_client mapserver_edge nlohmann_json::nlohmann_json CLI11::CLI11)
 # GCC 12 at -O2 reports a false "potential null pointer dereference" inside CLI11's
 # detail::split (std::string relocation) when inlined here; our code is not involved.
 target_compile_options(mapctl PRIVATE -Wno-null-dereference)

@@ -446,6 +446,7 @@ Status IngestSession::Send(IngestFrame frame) {
                                 " is not above the previous frame's " +
                                 std::to_string(s.last_seq_sent));
   }
+  if (s.options.estimate && frame.probabilities.empty()) MAPSERVER_RETURN_IF_ERROR(s.options.estimate(frame));
   const uint32_t max_points = max_points_per_frame();
   if (max_points > 0 && frame.scan.points_sensor.size() > max_points) {
     return InvalidArgumentError("frame seq " + std::to_string(frame.seq) + ": " +

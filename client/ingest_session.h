@@ -80,6 +80,11 @@ struct IngestOptions {
   bool stop_on_rejection = true;
   // Called (from the session's reader thread) for every PoseEstimate; may be empty.
   std::function<void(const Pose&)> on_pose;
+  // Estimation on the robot: called by Send, in seq order, for every frame to be sent that has
+  // no probabilities yet, to fill `probabilities` and `probabilities_source` (e.g.
+  // edge/robot_estimator.h, the server's estimators in the robot's process); the server then
+  // skips its own estimator for the frame. An error fails that Send. Empty: the server estimates.
+  std::function<Status(IngestFrame& frame)> estimate;
   // Called (from the reader thread, session lock held: keep it short) for every Ack of a
   // waiting frame: its seq and whether it is durable (false: rejected). May be empty.
   std::function<void(uint64_t seq, bool durable)> on_ack;

@@ -28,6 +28,7 @@
 #include "client/ingest_session.h"
 #include "client/map_client.h"
 #include "client/mapctl_output.h"
+#include "edge/robot_estimator.h"
 #include "client/replay_source.h"
 
 namespace {
@@ -151,6 +152,9 @@ struct ReplayArgs {
   double reconnect_for_s = 300.0;
   std::optional<int> max_reconnects;
   bool quiet = false;
+  // Estimation on the robot (edge/robot_estimator.h).
+  bool estimate_on_client = false;
+  std::string client_estimator = "cnn";
 };
 
 // A one-line progress bar on stderr, redrawn at most every 0.1 s (and at the end).
@@ -217,6 +221,11 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   options.max_in_flight = args.window;
   options.reconnect_total_s = args.reconnect_for_s;
   options.max_reconnects = args.max_reconnects;
+  if (args.estimate_on_client) {
+    auto estimate = mapserver::edge::MakeRobotEstimator({args.client_estimator, ""});
+    if (!estimate.ok()) return Fail("replay", estimate.status());
+    options.estimate = std::move(*estimate);
+  }
   auto session = mapserver::client::IngestSession::Open(*client, options);
   if (!session.ok()) return Fail("replay", session.status());
   if (!args.quiet) {
@@ -532,6 +541,12 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
                    "reconnecting); default: no cap, --reconnect-for bounds them")
       ->check(CLI::Range(0, 1000000));
   replay->add_flag("--quiet", args->quiet, "No progress bar on stderr");
+  replay->add_flag("--estimate-on-client", args->estimate_on_client,
+                   "Estimate each frame's dynamic probabilities here (the committed models) and send "
+                   "them; the server then skips its own estimator");
+  replay->add_option("--client-estimator", args->client_estimator,
+                     "The estimator of --estimate-on-client (dynamics.estimator names)")
+      ->capture_default_str();
   return replay;
 }
 

@@ -2,8 +2,10 @@
 # the module table of docs/architecture.md forbids. Run as
 #   cmake -DROOT=<source dir> -P cmake/CheckIncludes.cmake
 # Rules (folder of the including file -> include prefixes it may not use):
-#   server/, storage/, proto/, readers/, training/ -> client/  (the server never sees the client)
+#   server/, storage/, proto/, readers/, training/ -> client/, edge/  (the server never sees the
+#                                                    client)
 #   client/ -> server/, storage/  (the client knows the wire (proto/) and common/ only)
+#   edge/ -> the server beyond server/core/, storage/  (the estimators on the robot's side)
 #   common/ -> client/, server/, storage/, proto/, readers/  (common/ is below everything)
 if(NOT DEFINED ROOT)
   message(FATAL_ERROR "CheckIncludes.cmake: -DROOT=<source dir> is required")
@@ -26,9 +28,10 @@ function(check_folder folder forbidden_regex)
 endfunction()
 
 foreach(folder server storage proto readers training)
-  check_folder(${folder} "^client/")
+  check_folder(${folder} "^(client|edge)/")
 endforeach()
 check_folder(client "^(server/|storage/)")
+check_folder(edge "^(server/(api|http|pipeline|service)/|server/[^/]+\\.h$|storage/)")
 check_folder(common "^(client/|server/|storage/|proto/|readers/)")
 
 if(NOT violations STREQUAL "")

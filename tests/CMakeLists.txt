@@ -27,6 +27,7 @@ if(MAPSERVER_BUILD_SERVER)
   add_subdirectory(api)
   add_subdirectory(http)
   add_subdirectory(client)
+  add_subdirectory(edge)
 endif()
 
 # libFuzzer targets: the ctest tests (label `fuzz`) build the clang fuzz tree (build-fuzz) and

@@ -112,6 +112,37 @@ v1::GeodeticPoint PointOf(const readers::OxtsRecord& r) {
 
 // The fake map has no origin: the poses go in the ENU frame at the first sent frame's fix
 // (the one the server adopts), and mapctl says so.
+// --estimate-on-client: every frame goes out with its probabilities (2 bytes per point, a valid
+// pair each) and says which estimator made them on the robot.
+TEST(MapctlReplayTest, EstimateOnClientSendsEveryFramesProbabilities) {
+  const std::string root = testdata::DataPath("kitti-tracking-0000");
+  auto fake = StartFake();
+  ASSERT_NE(fake, nullptr);
+  testdata::TempDir temp;
+  const RunResult result = Mapctl({"replay", root, "--robot", "car", "--map", "m", "--poses", "provided", "--count",
+                                   "3", "--estimate-on-client", "--client-estimator", "diffseq", "--server",
+                                   fake->target()},
+                                  temp, kReplayTimeout);
+  ASSERT_TRUE(result.exit.ExitedWith(0)) << result.exit.ToString() << result.stderr_text;
+  const auto frames = fake->stored_frames();
+  ASSERT_EQ(frames.size(), 3u);
+  for (const v1::ScanFrame& sent : frames) {
+    EXPECT_EQ(sent.probabilities().size(), 2u * sent.point_count()) << sent.seq();
+    EXPECT_EQ(sent.probabilities_source(), "diffseq on the robot") << sent.seq();
+    for (size_t i = 0; i + 1 < sent.probabilities().size(); i += 2) {
+      ASSERT_LE(static_cast<unsigned char>(sent.probabilities()[i]) +
+                    static_cast<unsigned char>(sent.probabilities()[i + 1]),
+                255)
+          << "frame " << sent.seq() << " point " << i / 2;
+    }
+  }
+  const RunResult unknown = Mapctl({"replay", root, "--robot", "car", "--map", "m", "--count", "1",
+                                    "--estimate-on-client", "--client-estimator", "nope", "--server", fake->target()},
+                                   temp, kReplayTimeout);
+  EXPECT_FALSE(unknown.exit.ExitedWith(0));
+  EXPECT_NE(unknown.stderr_text.find("nope"), std::string::npos) << unknown.stderr_text;
+}
+
 TEST(MapctlReplayTest, KittiTrackingSendsExactlyTheReaderFramesAndOxtsPoses) {
   const std::string root = testdata::DataPath("kitti-tracking-0000");
   auto sequence = readers::OpenKittiTrackingSequence(root);
