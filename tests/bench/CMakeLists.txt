@@ -1,5 +1,5 @@
 mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc)
-target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_server mapserver_client mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
+target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_server mapserver_client mapserver_edge mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(mapbench PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")

@@ -22,7 +22,7 @@
 #include "client/map_client.h"
 #include "client/replay_source.h"
 #include "server/config.h"
-#include "server/core/dynamics/estimators.h"
+#include "edge/robot_estimator.h"
 #include "server/server.h"
 #include "tests/testdata/prometheus_text.h"
 
@@ -84,26 +84,22 @@ double SecondsSince(Clock::time_point start, Clock::time_point t) {
 // What the robots' frames say produced their probabilities with --estimate-on-client.
 constexpr char kClientEstimateSource[] = "mapbench-client";
 
-// The probabilities of `frames` (in order) by the estimator the server would run, and the mean
+// The probabilities of `frames` (in order) by the estimator the server would run, run as a robot
+// would (edge/robot_estimator.h), and the mean
 // wall time per frame [ms] in `ms_per_frame`.
 StatusOr<std::vector<DynamicProbabilitiesPerPoint>> EstimateOnClient(const FleetBenchOptions& options,
                                                                      const std::vector<ReplayFrame>& frames,
                                                                      double* ms_per_frame) {
-  ServerConfig defaults;
-  dynamics::DynamicsConfig config = defaults.dynamics;
-  config.estimator = options.estimator;
-  config.cnn_output_block_in_cpp = options.cnn_output_block_in_cpp;
-  if (!options.model_dir.empty()) config.model_dir = options.model_dir;
-  auto estimator = dynamics::MakeDynamicsEstimator(config);
-  if (!estimator.ok()) return estimator.status();
+  auto estimate = edge::MakeRobotEstimator({options.estimator, options.model_dir});
+  if (!estimate.ok()) return estimate.status();
   std::vector<DynamicProbabilitiesPerPoint> out;
   const Clock::time_point start = Clock::now();
   for (const ReplayFrame& f : frames) {
-    const Transform3d T_map_sensor = f.T_map_sensor.value_or(Transform3d::Identity());
-    dynamics::DynamicsFrame frame{f.scan.points_sensor, T_map_sensor, f.T_map_sensor.has_value(), f.scan.timestamp_s};
-    auto probabilities = (*estimator)->Estimate(frame);
-    if (!probabilities.ok()) return probabilities.status();
-    out.push_back(std::move(*probabilities));
+    IngestFrame frame;
+    frame.scan = f.scan;
+    frame.T_map_sensor = f.T_map_sensor;
+    MAPSERVER_RETURN_IF_ERROR((*estimate)(frame));
+    out.push_back(std::move(frame.probabilities));
   }
   *ms_per_frame = frames.empty() ? 0.0 : 1000.0 * SecondsSince(start, Clock::now()) / static_cast<double>(frames.size());
   return out;
