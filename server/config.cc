@@ -263,6 +263,7 @@ std::vector<Field> Schema(ServerConfig* c) {
               }),
       Section("log", {LogLevelField("level", &c->log.level)}),
       Section("pipeline", {IntField("workers", &c->pipeline.workers, 1, 256),
+                           IntField("estimate_workers", &c->pipeline.estimate_workers, 0, 256),
                            IntField("inference_threads", &c->pipeline.inference_threads, 1, 256),
                            IntField("nice", &c->pipeline.nice, 0, 19)}),
       Section("limits",

@@ -108,8 +108,12 @@ struct PipelineConfig {
   // At most this many threads integrate one frame into its map (ray tracing and the cell
   // updates); fewer while other frames are being estimated or integrated, so that the stages do
   // not compete for the same cores (CommitThreadsFor in ingest_hub.h). Each map estimates its
-  // frames on one thread and integrates them on another, overlapping.
+  // frames on `estimate_workers` threads and integrates them on another, overlapping.
   int workers = 2;
+  // Threads that estimate one map's frames (pose, dynamics), in [0, 256]; 0 = one per core.
+  // Each works on one robot at a time: a robot's frames are estimated in its order, the robots
+  // of a map in parallel, and the map integrates them in scan-log order.
+  int estimate_workers = 0;
   // Threads OpenCV uses inside one dynamics model evaluation (process-wide). Under a steady
   // stream every core is already busy with the pipeline's stages (one map's estimation overlaps
   // its integration), and splitting one inference over threads only adds overhead; more helps

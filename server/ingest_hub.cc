@@ -1,5 +1,6 @@
 #include "server/ingest_hub.h"
 
+#include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -51,7 +52,17 @@ v1::PoseEstimate PoseToProto(const RobotPose& p) {
   return out;
 }
 
-IngestHub::IngestHub(MapRuntime& runtime, IngestHubOptions options) : runtime_(runtime), options_(std::move(options)) {}
+int UsableCores() {
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  if (sched_getaffinity(0, sizeof(allowed), &allowed) == 0) return std::max(1, CPU_COUNT(&allowed));
+  return std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+}
+
+IngestHub::IngestHub(MapRuntime& runtime, IngestHubOptions options)
+    : runtime_(runtime),
+      options_(std::move(options)),
+      estimate_workers_(options_.estimate_workers > 0 ? options_.estimate_workers : UsableCores()) {}
 
 IngestHub::~IngestHub() { Stop(); }
 
@@ -62,7 +73,8 @@ void IngestHub::Stop() {
     if (stopping_) return;
     stopping_ = true;
     for (auto& [id, q] : maps_) {
-      if (q->worker.joinable()) workers.push_back(std::move(q->worker));
+      for (std::thread& worker : q->workers) workers.push_back(std::move(worker));
+      q->workers.clear();
       if (q->committer.joinable()) workers.push_back(std::move(q->committer));
     }
   }
@@ -77,7 +89,7 @@ StatusOr<IngestHub::MapQueue*> IngestHub::QueueFor(const std::shared_ptr<MapHand
   if (!last.ok()) return last.status();
   auto q = std::make_unique<MapQueue>();
   q->map = map;
-  q->next_position = *last + 1;
+  AdvancePast(*q, *last);
   MapQueue* raw = q.get();
   maps_.emplace(map->info().map_id, std::move(q));
   return raw;
@@ -88,7 +100,9 @@ Status IngestHub::PrepareMap(const std::shared_ptr<MapHandle>& map) {
   if (stopping_) return UnavailableError("the server is shutting down");
   StatusOr<MapQueue*> q = QueueFor(map);
   if (!q.ok()) return q.status();
-  if (!(*q)->worker.joinable()) (*q)->worker = std::thread([this, raw = *q] { RunWorker(raw); });
+  while (static_cast<int>((*q)->workers.size()) < estimate_workers_) {
+    (*q)->workers.emplace_back([this, raw = *q] { RunWorker(raw); });
+  }
   if (!(*q)->committer.joinable()) (*q)->committer = std::thread([this, raw = *q] { RunCommitter(raw); });
   return Status::Ok();
 }
@@ -107,7 +121,7 @@ Status IngestHub::ReplayRecord(MapHandle& handle, const storage::LogRecord& reco
     StatusOr<MapQueue*> found = QueueFor(*shared);
     if (!found.ok()) return found.status();
     q = *found;
-    q->next_position = std::max(q->next_position, record.position + 1);
+    AdvancePast(*q, record.position);
   }
   StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(frame, options_.limits);
   if (!decoded.ok()) return decoded.status();
@@ -124,7 +138,14 @@ void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosit
                     map->info().map_id, position, q.status().ToString());
       return;
     }
-    (*q)->queue.emplace(position, Pending{position, std::move(robot_id), std::move(frame), Clock::now()});
+    MapQueue& queue = **q;
+    if (position < queue.arrived_below) {
+      spdlog::warn("map {}: frame at log position {} queued twice or after recovery; ignored", map->info().map_id,
+                   position);
+      return;
+    }
+    queue.queue.emplace(position, Pending{position, std::move(robot_id), std::move(frame), Clock::now()});
+    while (queue.queue.count(queue.arrived_below) > 0) ++queue.arrived_below;
   }
   changed_.notify_all();
 }
@@ -176,38 +197,52 @@ void IngestHub::WaitForRoom(const std::string& map_id, const std::function<bool(
   }
 }
 
+void IngestHub::AdvancePast(MapQueue& q, storage::LogPosition position) {
+  q.arrived_below = std::max(q.arrived_below, position + 1);
+  q.next_commit = std::max(q.next_commit, position + 1);
+}
+
+std::map<storage::LogPosition, IngestHub::Pending>::iterator IngestHub::NextToEstimate(MapQueue& q) {
+  const size_t in_flight = q.estimating.size() + q.prepared.size();
+  if (in_flight >= static_cast<size_t>(estimate_workers_) + kMaxPrepared) return q.queue.end();
+  std::set<std::string_view> waiting;  // robots with an earlier frame queued
+  for (auto it = q.queue.begin(); it != q.queue.end() && it->first < q.arrived_below; ++it) {
+    const std::string& robot = it->second.robot_id;
+    if (q.estimating.count(robot) == 0 && waiting.count(robot) == 0) return it;
+    waiting.insert(robot);
+  }
+  return q.queue.end();
+}
+
 void IngestHub::RunWorker(MapQueue* q) {
   AddToThisThreadNice(options_.thread_nice);
   std::unique_lock lock(mutex_);
   while (true) {
-    changed_.wait(lock, [&] {
-      return stopping_ || (!q->queue.empty() && q->queue.begin()->first <= q->next_position);
-    });
+    auto next = q->queue.end();
+    changed_.wait(lock, [&] { return stopping_ || (next = NextToEstimate(*q)) != q->queue.end(); });
     if (stopping_) return;
-    Pending next = std::move(q->queue.begin()->second);
-    q->queue.erase(q->queue.begin());
-    const bool in_order = next.position == q->next_position;
-    if (in_order) q->next_position = next.position + 1;  // advanced even if the frame fails
+    Pending frame = std::move(next->second);
+    q->queue.erase(next);
+    q->estimating.insert(frame.robot_id);
     lock.unlock();
     changed_.notify_all();  // room for the sessions
-    if (in_order) {
-      StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, next.robot_id);
-      StatusOr<pipeline::PreparedFrame> prepared =
-          robot.ok() ? TimedPrepare(*q, **robot, *next.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
-      if (prepared.ok()) KeepCheckpoint(*q, next.position, next.robot_id, *next.frame, (*robot)->State());
-      lock.lock();
-      if (!prepared.ok()) {
-        spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
-                      next.robot_id, next.frame->seq, next.position, prepared.status().ToString());
-        continue;
-      }
-      changed_.wait(lock, [&] { return stopping_ || q->prepared.size() < kMaxPrepared; });
-      if (stopping_) return;  // the frame is in the log and replayed at the next start
-      q->prepared.push_back(Prepared{next.position, next.robot_id, next.frame, std::move(*prepared), next.durable_at});
-      changed_.notify_all();
-      continue;
+    if (options_.before_estimate) options_.before_estimate(frame.robot_id, frame.frame->seq);
+    StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, frame.robot_id);
+    StatusOr<pipeline::PreparedFrame> prepared =
+        robot.ok() ? TimedPrepare(*q, **robot, *frame.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
+    std::optional<pipeline::PreparedFrame> estimated;
+    if (prepared.ok()) {
+      KeepCheckpoint(*q, frame.position, frame.robot_id, *frame.frame, (*robot)->State());
+      estimated = std::move(*prepared);
+    } else {
+      spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
+                    frame.robot_id, frame.frame->seq, frame.position, prepared.status().ToString());
     }
     lock.lock();
+    q->estimating.erase(frame.robot_id);
+    q->prepared.emplace(frame.position, Prepared{frame.position, std::move(frame.robot_id), std::move(frame.frame),
+                                                 std::move(estimated), frame.durable_at});
+    changed_.notify_all();  // the committer's next frame, or the robot's next one
   }
 }
 
@@ -215,20 +250,26 @@ void IngestHub::RunCommitter(MapQueue* q) {
   AddToThisThreadNice(options_.thread_nice);
   std::unique_lock lock(mutex_);
   while (true) {
-    changed_.wait(lock, [&] { return stopping_ || !q->prepared.empty(); });
+    changed_.wait(lock, [&] {
+      return stopping_ || (!q->prepared.empty() && q->prepared.begin()->first == q->next_commit);
+    });
     if (stopping_) return;
-    Prepared next = std::move(q->prepared.front());
-    q->prepared.pop_front();
+    Prepared next = std::move(q->prepared.begin()->second);
+    q->prepared.erase(q->prepared.begin());
+    q->next_commit = std::max(q->next_commit, next.position + 1);
     lock.unlock();
-    changed_.notify_all();  // room for the worker
-    const pipeline::FrameResult result = TimedCommit(*q, std::move(next.prepared), *next.frame);
-    Finish(*q, next.position, next.robot_id, *next.frame, result);
-    q->metrics->durable_to_integrated.Observe(SecondsBetween(next.durable_at, Clock::now()));
+    changed_.notify_all();  // room for the workers
+    if (next.prepared) {
+      const pipeline::FrameResult result = TimedCommit(*q, std::move(*next.prepared), *next.frame);
+      Finish(*q, next.position, next.robot_id, *next.frame, result);
+      q->metrics->durable_to_integrated.Observe(SecondsBetween(next.durable_at, Clock::now()));
+    }
     lock.lock();
   }
 }
 
 StatusOr<pipeline::RobotPipeline*> IngestHub::PipelineFor(MapQueue& q, const std::string& robot_id) {
+  std::lock_guard robots_lock(q.robots_mutex);
   auto& robot = q.robots[robot_id];
   if (!robot) {
     pipeline::RoadLocalization roads;
@@ -467,7 +508,7 @@ StatusOr<pipeline::PreparedFrame> IngestHub::TimedPrepare(MapQueue& q, pipeline:
 
 pipeline::FrameResult IngestHub::TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared,
                                              const pipeline::IngestFrame& frame) {
-  static const int kHardwareThreads = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  static const int kHardwareThreads = UsableCores();
   const int threads = CommitThreadsFor(options_.commit_threads, kHardwareThreads, busy_stages_.load());
   const BusyStage busy(busy_stages_);
   const Clock::time_point started = Clock::now();

@@ -1,7 +1,8 @@
 // Between the ingest sessions and the maps (DESIGN §2): every durable frame of a map is
-// integrated in scan-log order by that map's integrator thread (dynamics estimator -> pose ->
-// MultiClassMap), so recovery by replaying the log rebuilds exactly the same map; the latest
-// poses of every robot are kept for GetPose / StreamPoses and the sessions.
+// estimated (pose, dynamics) by one of the map's estimate workers, each robot's frames in that
+// robot's order and the robots in parallel, then integrated into the MultiClassMap in scan-log
+// order by the map's integrator thread, so recovery by replaying the log rebuilds exactly the
+// same map; the latest poses of every robot are kept for GetPose / StreamPoses and the sessions.
 //
 // Flow control: each map holds at most `max_pending_frames` durable but not yet integrated
 // frames; sessions wait (WaitForRoom) before reading the next frame, so a slow pipeline slows
@@ -20,6 +21,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -36,6 +38,9 @@ struct IngestHubOptions {
   dynamics::DynamicsConfig dynamics;
   pipeline::FrameLimits limits;
   size_t max_pending_frames = 16;  // per map
+  // Threads that estimate one map's frames, one robot each at a time (0 = UsableCores()). One
+  // robot's frames are estimated one after another whatever the count (its motion history).
+  int estimate_workers = 0;
   // At most this many threads integrate one frame (CommitThreadsFor says how many it gets).
   int commit_threads = 1;
   // Added to the nice value of the estimation and integration threads (0 = unchanged; see
@@ -45,6 +50,8 @@ struct IngestHubOptions {
   // The road / non-road classifier of scans for localization on maps with a road network
   // ("" = none: frames without a pose on such maps fall back to odometry).
   std::string road_model_path;
+  // Tests: called on the estimate worker right before it estimates a robot's frame.
+  std::function<void(const std::string& robot_id, uint64_t seq)> before_estimate;
 };
 
 // A pose of a robot after one of its frames was integrated.
@@ -63,6 +70,9 @@ struct RobotPose {
 v1::PoseEstimate PoseToProto(const RobotPose& p);
 
 class IngestHub;
+
+// The cores this process may run on (its CPU affinity, e.g. under taskset), at least 1.
+int UsableCores();
 
 // Threads for one frame's integration: up to `configured`, but no more than the cores that the
 // `busy_stages` other running stages (estimations and integrations of any map) leave free, and at
@@ -91,8 +101,8 @@ class IngestHub : public CheckpointSource {
   // serving).
   Status ReplayRecord(MapHandle& map, const storage::LogRecord& record);
 
-  // Prepares the map's integrator before a session appends to its log (the integrator starts at
-  // the log's next position). Idempotent.
+  // Prepares the map's estimate workers and integrator before a session appends to its log
+  // (they start at the log's next position). Idempotent.
   Status PrepareMap(const std::shared_ptr<MapHandle>& map);
   // Called from the scan log's `done` callback of a durable, new frame: queues it for its map's
   // integrator. Never blocks.
@@ -116,7 +126,7 @@ class IngestHub : public CheckpointSource {
   uint64_t AddPoseListener(PoseListener listener);
   void RemovePoseListener(uint64_t id);
 
-  // Stops the integrator threads (queued frames stay in the log). Idempotent. The checkpoints
+  // Stops the estimate and integrator threads (queued frames stay in the log). Idempotent. The checkpoints
   // stay: the runtime's last flush still asks for them.
   void Stop();
 
@@ -141,17 +151,21 @@ class IngestHub : public CheckpointSource {
     std::shared_ptr<const pipeline::IngestFrame> frame;
     Clock::time_point durable_at;
   };
-  // A frame past estimation, waiting for its map commit.
+  // A frame past estimation, waiting for its map commit (`prepared` empty: the estimation
+  // failed and the frame is skipped).
   struct Prepared {
     storage::LogPosition position;
     std::string robot_id;
     std::shared_ptr<const pipeline::IngestFrame> frame;
-    pipeline::PreparedFrame prepared;
+    std::optional<pipeline::PreparedFrame> prepared;
     Clock::time_point durable_at;
   };
-  // Two stages per map, each in log order: `worker` resolves poses and estimates the dynamics
-  // (per robot), `committer` integrates into the map, reports and publishes the pose; frame k+1
-  // is estimated while frame k is integrated. At most kMaxPrepared frames wait between them.
+  // Two stages per map. `workers` resolve poses and estimate the dynamics: each takes the first
+  // frame in log order whose earlier positions have all arrived and whose robot has no earlier
+  // frame waiting or being estimated (NextToEstimate), so a robot's frames are estimated in its
+  // order while the robots' frames are estimated in parallel. `committer` integrates them into
+  // the map strictly in log order, reports them and publishes the poses. At most
+  // workers + kMaxPrepared frames of a map are estimated or wait for their commit at any time.
   // A robot's pipeline state after the frame at `position`, with that frame's pose.
   struct Checkpoint {
     storage::LogPosition position = 0;
@@ -165,17 +179,22 @@ class IngestHub : public CheckpointSource {
   };
   struct MapQueue {
     std::shared_ptr<MapHandle> map;
-    // Guarded by checkpoints_mutex: the worker adds, the committer prunes, the flusher reads.
+    // Guarded by checkpoints_mutex: the workers add, the committer prunes, the flusher reads.
     std::mutex checkpoints_mutex;
     std::map<std::string, RobotCheckpoints> checkpoints;
     int flush_pins = 0;
     storage::LogPosition last_reported = 0;  // the highest position reported to the runtime
-    std::map<storage::LogPosition, Pending> queue;  // by log position
+    // Guarded by mutex_:
+    std::map<storage::LogPosition, Pending> queue;  // arrived, not yet taken by a worker
+    storage::LogPosition arrived_below = 1;         // every position below it has arrived
+    std::set<std::string> estimating;               // robots a worker estimates a frame of now
+    std::map<storage::LogPosition, Prepared> prepared;
+    storage::LogPosition next_commit = 1;           // integrated strictly in log order
+    // Guarded by robots_mutex (the map entry; a robot's pipeline is used by one worker at a time).
+    std::mutex robots_mutex;
     std::map<std::string, std::unique_ptr<pipeline::RobotPipeline>> robots;
-    storage::LogPosition next_position = 1;  // integrated strictly in log order
-    std::deque<Prepared> prepared;           // guarded by mutex_
     std::unique_ptr<PipelineMetrics> metrics = std::make_unique<PipelineMetrics>();
-    std::thread worker;
+    std::vector<std::thread> workers;
     std::thread committer;
   };
   static constexpr size_t kMaxPrepared = 2;
@@ -189,12 +208,17 @@ class IngestHub : public CheckpointSource {
   pipeline::FrameResult TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared, const pipeline::IngestFrame& frame);
   void RunWorker(MapQueue* q);
   void RunCommitter(MapQueue* q);
-  // The robot's pipeline (created at its first frame). Only the map's worker (or recovery) calls it.
+  // The queued frame a worker may estimate next (see MapQueue), or queue.end(). mutex_ held.
+  std::map<storage::LogPosition, Pending>::iterator NextToEstimate(MapQueue& q);
+  // Moves the frontiers of a map to `position` + 1 when below (a frame replayed at recovery).
+  static void AdvancePast(MapQueue& q, storage::LogPosition position);
+  // The robot's pipeline (created at its first frame). The caller is the only one using it now
+  // (the worker estimating the robot's frame, or recovery).
   StatusOr<pipeline::RobotPipeline*> PipelineFor(MapQueue& q, const std::string& robot_id);
   // Reports an integrated frame and publishes its pose.
   void Finish(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
               const pipeline::IngestFrame& frame, const pipeline::FrameResult& result);
-  // After a frame's estimation (worker or recovery): its robot's state.
+  // After a frame's estimation (a worker or recovery): its robot's state.
   void KeepCheckpoint(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
                       const pipeline::IngestFrame& frame, pipeline::PipelineState state);
   MapQueue* FindQueue(const std::string& map_id);  // mutex_ held
@@ -206,6 +230,7 @@ class IngestHub : public CheckpointSource {
 
   MapRuntime& runtime_;
   const IngestHubOptions options_;
+  const int estimate_workers_;  // options_.estimate_workers resolved (0 -> UsableCores())
   std::shared_ptr<const localization::RoadClassifier> road_classifier_;
   bool road_classifier_tried_ = false;
 

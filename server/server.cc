@@ -120,6 +120,7 @@ Status MapServer::OpenRuntime() {
   hub_options.dynamics = config_.dynamics;
   hub_options.limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
   hub_options.commit_threads = config_.pipeline.workers;
+  hub_options.estimate_workers = config_.pipeline.estimate_workers;
   hub_options.thread_nice = config_.pipeline.nice;
   dynamics::SetInferenceThreads(config_.pipeline.inference_threads);
   hub_options.road_model_path =

@@ -21,8 +21,9 @@
 #include "client/ingest_session.h"
 #include "client/map_client.h"
 #include "client/replay_source.h"
-#include "server/config.h"
 #include "edge/robot_estimator.h"
+#include "server/config.h"
+#include "server/ingest_hub.h"
 #include "server/server.h"
 #include "tests/testdata/prometheus_text.h"
 
@@ -189,6 +190,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.auth.admin_token = kAdminToken;
   config.dynamics.estimator = options.estimator;
   config.pipeline.workers = options.workers;
+  config.pipeline.estimate_workers = options.estimate_workers;
   config.pipeline.nice = options.pipeline_nice;
   config.storage.flush_interval_s = options.flush_interval_s;
   config.maps.ray_tracing = options.ray_tracing;
@@ -398,6 +400,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"transport", "gRPC over loopback, one IngestSession per robot with its own token"},
               {"estimator", options.estimator},
               {"pipeline_workers", options.workers},
+              {"pipeline_estimate_workers", options.estimate_workers},
               {"pipeline_nice", options.pipeline_nice},
               {"flush_interval_s", options.flush_interval_s},
               {"ray_tracing", options.ray_tracing},
@@ -407,6 +410,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"estimate_on_client", options.estimate_on_client},
               {"client_estimate_ms_per_frame", options.estimate_on_client ? json(client_estimate_ms) : json(nullptr)},
               {"hardware_threads", std::thread::hardware_concurrency()},
+              {"usable_cores", UsableCores()},
               {"runs", json::array()}};
   for (int robots : options.robots) {
     auto run = RunOnce(options, frames, client_estimates, origin, robots);

@@ -20,6 +20,7 @@ struct FleetBenchOptions {
   double rate = 1.0;                // 1 = real time (10 Hz)
   std::string estimator = "cnn";    // the server's dynamics.estimator (the full pipeline by default)
   int workers = 2;                  // pipeline.workers
+  int estimate_workers = 0;         // pipeline.estimate_workers (0 = one per core)
   int pipeline_nice = 5;            // pipeline.nice
   double flush_interval_s = 5.0;    // storage.flush_interval_s
   std::string model_dir;            // dynamics.model_dir ("" = the committed models)

@@ -381,6 +381,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   fleet->add_option("--workers", fleet_options.workers, "pipeline.workers of the server")
       ->check(CLI::Range(1, 64))->capture_default_str();
+  fleet->add_option("--estimate-workers", fleet_options.estimate_workers,
+                    "pipeline.estimate_workers of the server (0 = one per core)")
+      ->check(CLI::Range(0, 64))->capture_default_str();
   fleet->add_option("--pipeline-nice", fleet_options.pipeline_nice, "pipeline.nice of the server")
       ->check(CLI::Range(0, 19))->capture_default_str();
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();

@@ -45,6 +45,7 @@ TEST(ServerConfigTest, DefaultsAreValidAndAsDocumented) {
   EXPECT_EQ(config.http.port, 8080);
   EXPECT_EQ(config.log.level, LogLevel::kInfo);
   EXPECT_EQ(config.pipeline.workers, 2);
+  EXPECT_EQ(config.pipeline.estimate_workers, 0);
   EXPECT_EQ(config.pipeline.inference_threads, 1);
   EXPECT_EQ(config.limits.max_points_per_frame, 500000);
   EXPECT_EQ(config.maps.ray_tracing, "end_cell");
@@ -64,7 +65,7 @@ TEST(ServerConfigTest, AppliesEveryKeyAndAllowsComments) {
                "shutdown_grace_s": 1.5},
       "http": {"listen_address": "::", "port": 9000, "threads": 8},
       "log": {"level": "debug"},
-      "pipeline": {"workers": 4, "inference_threads": 2},
+      "pipeline": {"workers": 4, "estimate_workers": 3, "inference_threads": 2},
       "limits": {"max_points_per_frame": 200000}
     })",
                                         &config);
@@ -79,6 +80,7 @@ TEST(ServerConfigTest, AppliesEveryKeyAndAllowsComments) {
   EXPECT_EQ(config.http.threads, 8);
   EXPECT_EQ(config.log.level, LogLevel::kDebug);
   EXPECT_EQ(config.pipeline.workers, 4);
+  EXPECT_EQ(config.pipeline.estimate_workers, 3);
   EXPECT_EQ(config.pipeline.inference_threads, 2);
   EXPECT_EQ(config.limits.max_points_per_frame, 200000);
 }
@@ -139,6 +141,8 @@ TEST(ServerConfigTest, OutOfRangeValuesAreErrorsNamingTheKey) {
   EXPECT_NE(ErrorOf(R"({"pipeline": {"workers": 0}})").find("pipeline.workers"), std::string::npos);
   EXPECT_NE(ErrorOf(R"({"pipeline": {"inference_threads": 0}})").find("pipeline.inference_threads"),
             std::string::npos);
+  EXPECT_EQ(ErrorOf(R"({"pipeline": {"estimate_workers": -1}})"),
+            "pipeline.estimate_workers: expected integer in [0, 256], got -1");
   EXPECT_NE(ErrorOf(R"({"grpc": {"shutdown_grace_s": -0.5}})").find("grpc.shutdown_grace_s"),
             std::string::npos);
   EXPECT_NE(

@@ -5,12 +5,17 @@
 #include <gtest/gtest.h>
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <atomic>
+#include <condition_variable>
+#include <map>
+#include <tuple>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -71,16 +76,17 @@ TEST(IngestHubTest, PipelineThreadsRunAtTheAddedNiceValue) {
   const int base = getpriority(PRIO_PROCESS, 0);
   IngestHubOptions options;
   options.thread_nice = 3;
+  options.estimate_workers = 2;
   IngestHub hub(**runtime, options);
-  ASSERT_TRUE(hub.PrepareMap(*handle).ok());  // starts the map's estimate and integrate threads
-  // Both threads set their priority first thing; give them a moment to start.
+  ASSERT_TRUE(hub.PrepareMap(*handle).ok());  // starts the map's 2 estimate and 1 integrate threads
+  // The threads set their priority first thing; give them a moment to start.
   int raised = 0;
-  for (int attempt = 0; attempt < 200 && raised < 2; ++attempt) {
+  for (int attempt = 0; attempt < 200 && raised < 3; ++attempt) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
     raised = 0;
     for (const int nice : NiceValuesOfThisProcessThreads()) raised += nice == std::min(19, base + 3) ? 1 : 0;
   }
-  EXPECT_EQ(raised, 2) << "threads at nice " << base + 3;
+  EXPECT_EQ(raised, 3) << "threads at nice " << base + 3;
   // The calling thread keeps its priority.
   EXPECT_EQ(getpriority(PRIO_PROCESS, 0), base);
 }
@@ -123,15 +129,19 @@ class IngestHubQueueTest : public ::testing::Test {
     map_ = *handle;
   }
 
-  std::unique_ptr<IngestHub> NewHub() {
-    IngestHubOptions options;
-    options.dynamics.estimator = dynamics::kAllStaticEstimator;
-    auto hub = std::make_unique<IngestHub>(*runtime_, options);
+  std::unique_ptr<IngestHub> NewHub(IngestHubOptions options = AllStatic()) {
+    auto hub = std::make_unique<IngestHub>(*runtime_, std::move(options));
     listener_ = hub->AddPoseListener([this](const RobotPose& pose) {
       std::lock_guard lock(mutex_);
       published_.emplace_back(pose.robot_id, pose.seq);
     });
     return hub;
+  }
+
+  static IngestHubOptions AllStatic() {
+    IngestHubOptions options;
+    options.dynamics.estimator = dynamics::kAllStaticEstimator;
+    return options;
   }
 
   std::vector<std::pair<std::string, uint64_t>> Published() {
@@ -226,6 +236,121 @@ TEST_F(IngestHubQueueTest, StopWithFramesInFlightReturnsAndIntegratesNothingMore
   EXPECT_EQ(Published().size(), integrated);
   EXPECT_EQ(map_->map().scan_count(), integrated);
   hub->RemovePoseListener(listener_);
+}
+
+// Every cell of a map in a 100 m box, sorted by cell.
+std::vector<mapping::CellReading> AllCells(const mapping::MultiClassMap& map) {
+  mapping::RegionFilter filter;
+  filter.min_reflectance = -1.f;
+  auto cells = map.ReadRegion(Eigen::AlignedBox3d(Eigen::Vector3d(-50, -50, -50), Eigen::Vector3d(50, 50, 50)), filter);
+  std::sort(cells.begin(), cells.end(), [](const mapping::CellReading& a, const mapping::CellReading& b) {
+    return std::tie(a.cell.x, a.cell.y, a.cell.z) < std::tie(b.cell.x, b.cell.y, b.cell.z);
+  });
+  return cells;
+}
+
+// Three robots' frames interleaved in the log, estimated by 3 workers at once with an estimator
+// that remembers each robot's earlier scans (diffseq): the map equals, cell by cell and bit for
+// bit, the map of one pipeline per robot integrating the same frames one after another in log
+// order.
+TEST_F(IngestHubQueueTest, ParallelEstimationGivesTheMapOfSequentialIntegrationInLogOrder) {
+  IngestHubOptions options;
+  options.dynamics.estimator = dynamics::kDiffSeqEstimator;
+  options.estimate_workers = 3;
+  auto hub = NewHub(options);
+  ASSERT_TRUE(hub->PrepareMap(map_).ok());
+  const std::vector<std::string> robots = {"a", "b", "c"};
+  std::vector<std::pair<std::string, std::shared_ptr<const pipeline::IngestFrame>>> log;
+  for (uint64_t seq = 1; seq <= 8; ++seq) {
+    for (size_t r = 0; r < robots.size(); ++r) {
+      // Each robot drives its own lane and moves by its own step, so the robots' walls overlap.
+      auto frame = std::make_shared<pipeline::IngestFrame>(*WallFrame(seq));
+      Transform3d pose = *frame->T_map_sensor;
+      pose.translation().x() = 0.3 * static_cast<double>(seq * (r + 1));
+      pose.translation().y() = 0.7 * static_cast<double>(r);
+      frame->T_odom_base = pose;
+      frame->T_map_sensor = pose;
+      log.emplace_back(robots[r], frame);
+    }
+  }
+  for (size_t i = 0; i < log.size(); ++i) hub->Enqueue(map_, i + 1, log[i].first, log[i].second);
+  WaitForPoses(log.size());
+  ASSERT_EQ(Published().size(), log.size());
+  for (size_t i = 0; i < log.size(); ++i) {
+    EXPECT_EQ(Published()[i], std::make_pair(log[i].first, log[i].second->seq)) << "log position " << i + 1;
+  }
+
+  NewMap reference;
+  reference.map_id = "sequential";
+  ASSERT_TRUE(runtime_->CreateMap(reference).ok());
+  auto sequential = runtime_->FindMap("sequential");
+  ASSERT_TRUE(sequential.ok());
+  std::map<std::string, std::unique_ptr<pipeline::RobotPipeline>> pipelines;
+  for (const auto& [robot, frame] : log) {
+    auto& pipeline = pipelines[robot];
+    if (!pipeline) {
+      auto made = pipeline::RobotPipeline::Create(robot, options.dynamics);
+      ASSERT_TRUE(made.ok()) << made.status().ToString();
+      pipeline = std::move(*made);
+    }
+    ASSERT_TRUE(pipeline->Process(*frame, (*sequential)->map()).ok());
+  }
+  const auto parallel_cells = AllCells(map_->map());
+  const auto sequential_cells = AllCells((*sequential)->map());
+  ASSERT_EQ(parallel_cells.size(), sequential_cells.size());
+  ASSERT_GT(parallel_cells.size(), 100u);
+  size_t moving_or_movable = 0;
+  for (size_t i = 0; i < parallel_cells.size(); ++i) {
+    const mapping::CellEstimate& p = parallel_cells[i].estimate;
+    const mapping::CellEstimate& s = sequential_cells[i].estimate;
+    ASSERT_EQ(parallel_cells[i].cell, sequential_cells[i].cell);
+    EXPECT_EQ(p.hits, s.hits);
+    EXPECT_EQ(p.misses, s.misses);
+    EXPECT_EQ(p.last_break_scan, s.last_break_scan);
+    for (size_t k = 0; k < p.histogram.size(); ++k) EXPECT_EQ(p.histogram[k], s.histogram[k]) << "cell " << i;
+    moving_or_movable += s.histogram[0] < 0.99f ? 1 : 0;
+  }
+  // The estimator did label something not static: its history mattered.
+  EXPECT_GT(moving_or_movable, 0u);
+}
+
+// Two robots' frames are estimated at the same time: robot a's estimation waits (in the test
+// hook) until robot b's has started, which a single estimate stage would never let happen (the
+// wait would time out), and robot a's second frame is not estimated before its first is done.
+TEST_F(IngestHubQueueTest, TwoRobotsAreEstimatedAtOnceAndEachInItsOwnOrder) {
+  std::mutex mutex;
+  std::condition_variable changed;
+  std::vector<std::pair<std::string, uint64_t>> started;
+  bool b_started = false;
+  bool a_waited_for_b = false;
+  IngestHubOptions options = AllStatic();
+  options.estimate_workers = 2;
+  options.before_estimate = [&](const std::string& robot, uint64_t seq) {
+    std::unique_lock lock(mutex);
+    started.emplace_back(robot, seq);
+    if (robot == "b") b_started = true;
+    changed.notify_all();
+    if (robot == "a" && seq == 1) {
+      a_waited_for_b = changed.wait_for(lock, std::chrono::seconds(30), [&] { return b_started; });
+    }
+  };
+  auto hub = NewHub(options);
+  ASSERT_TRUE(hub->PrepareMap(map_).ok());
+  hub->Enqueue(map_, 1, "a", WallFrame(1));
+  hub->Enqueue(map_, 2, "a", WallFrame(2));
+  hub->Enqueue(map_, 3, "b", WallFrame(1));
+  WaitForPoses(3);
+  EXPECT_TRUE(a_waited_for_b);
+  std::lock_guard lock(mutex);
+  ASSERT_EQ(started.size(), 3u);
+  // a/1 and b/1 at once, in either order (the second worker skips a/2: a is busy); a/2 only
+  // after a/1 is done.
+  const std::set<std::pair<std::string, uint64_t>> first_two(started.begin(), started.begin() + 2);
+  const std::set<std::pair<std::string, uint64_t>> a1_b1 = {{"a", 1}, {"b", 1}};
+  EXPECT_EQ(first_two, a1_b1);
+  EXPECT_EQ(started[2], std::make_pair(std::string("a"), uint64_t{2}));
+  const std::vector<std::pair<std::string, uint64_t>> log_order = {{"a", 1}, {"a", 2}, {"b", 1}};
+  EXPECT_EQ(Published(), log_order);
 }
 
 }  // namespace
