@@ -137,7 +137,7 @@ class RegionJsonBody final : public http::StreamBody {
     const mapping::RegionPage page = mapping::ReadRegionPage(map_->map(), sub);
     for (const mapping::RegionCell& cell : page.cells) {
       if (count_++ > 0) out->push_back(',');
-      *out += JsonText(ToJson(service::PackedCellOf(cell)));
+      AppendCellJson(service::PackedCellOf(cell), out);
     }
     query_.page.after = page.next;
     if (page.next && count_ < limit_) return Next::kMore;

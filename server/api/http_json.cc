@@ -1,5 +1,6 @@
 #include "server/api/http_json.h"
 
+#include <charconv>
 #include <cmath>
 #include <vector>
 
@@ -104,6 +105,45 @@ json ToJson(const PackedCell& cell) {
       {"p_moving", static_cast<double>(cell.p_moving)},
       {"last_break_scan", cell.last_break_scan},
   };
+}
+
+namespace {
+
+// A float widened to double, as JSON: the shortest text that reads back as that double (so a
+// reader that narrows it gets the float). Non-finite values (never in a map) become null, as in
+// nlohmann::json.
+void AppendNumber(float value, std::string* out) {
+  const double widened = static_cast<double>(value);
+  if (!std::isfinite(widened)) {
+    *out += "null";
+    return;
+  }
+  char text[32];
+  const auto written = std::to_chars(text, text + sizeof(text), widened);
+  out->append(text, written.ptr);
+}
+
+}  // namespace
+
+void AppendCellJson(const PackedCell& cell, std::string* out) {
+  // Keys in nlohmann::json's (sorted) order.
+  *out += "{\"center_m\":[";
+  AppendNumber(cell.center_x_m, out);
+  out->push_back(',');
+  AppendNumber(cell.center_y_m, out);
+  out->push_back(',');
+  AppendNumber(cell.center_z_m, out);
+  *out += "],\"last_break_scan\":";
+  *out += std::to_string(cell.last_break_scan);
+  *out += ",\"p_movable\":";
+  AppendNumber(cell.p_movable, out);
+  *out += ",\"p_moving\":";
+  AppendNumber(cell.p_moving, out);
+  *out += ",\"p_static\":";
+  AppendNumber(cell.p_static, out);
+  *out += ",\"reflectance\":";
+  AppendNumber(cell.reflectance, out);
+  out->push_back('}');
 }
 
 StatusOr<json> CellsToJson(const v1::PackedCells& packed) {

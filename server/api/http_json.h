@@ -44,6 +44,9 @@ std::string ErrorJsonText(const Status& status);
 
 nlohmann::json ToJson(const v1::MapInfo& info);
 nlohmann::json ToJson(const PackedCell& cell);
+// Appends ToJson(cell) as JSON text, written directly (no JSON tree: region answers hold
+// thousands of cells); the same keys in the same order and the same numbers as JsonText of it.
+void AppendCellJson(const PackedCell& cell, std::string* out);
 nlohmann::json ToJson(const v1::Transform& t);
 nlohmann::json ToJson(const v1::PoseEstimate& pose);
 // The decoded cells of `packed` as a JSON array (DATA_LOSS when the bytes do not match count).

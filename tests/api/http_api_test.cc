@@ -187,6 +187,32 @@ v1::GetRegionRequest RegionRequest(uint32_t lod, float min_reflectance,
 
 constexpr const char* kRegionBox = "box=-15,-10,-2.5,20,12.5,1.5";
 
+// The region answer's cells are written without a JSON tree: the text parses to the same JSON as
+// the tree of the same cell, for ordinary, tiny, huge, negative and integral values.
+TEST(HttpJsonTest, CellTextWrittenDirectlyEqualsTheJsonTreeOfTheCell) {
+  std::vector<PackedCell> cells;
+  cells.push_back(PackedCell{});
+  cells.push_back(PackedCell{0.1f, -0.3f, 1e-7f, 0.5f, 1.f / 3.f, 2.f / 3.f, 0.f, 4294967295u});
+  cells.push_back(PackedCell{1e8f, -123456.789f, 3.4e38f, 1e-38f, 1.f, 0.f, 1e-45f, 7u});
+  uint32_t state = 12345;
+  const auto next = [&] {
+    state = state * 1664525u + 1013904223u;
+    return static_cast<float>(state >> 8) / static_cast<float>(1u << 24);
+  };
+  for (int i = 0; i < 2000; ++i) {
+    cells.push_back(PackedCell{(next() - 0.5f) * 2000.f, (next() - 0.5f) * 2000.f, (next() - 0.5f) * 40.f, next(),
+                               next(), next(), next(), static_cast<uint32_t>(next() * 1e6f)});
+  }
+  for (const PackedCell& cell : cells) {
+    std::string text;
+    api::AppendCellJson(cell, &text);
+    const json parsed = json::parse(text);
+    EXPECT_EQ(parsed, api::ToJson(cell)) << text;
+    EXPECT_EQ(parsed.at("center_m").at(1).get<float>(), cell.center_y_m);
+    EXPECT_EQ(parsed.at("p_moving").get<float>(), cell.p_moving);
+  }
+}
+
 TEST_F(HttpApiTest, RegionJsonEqualsTheGrpcAnswerCellByCell) {
   struct Case {
     std::string query;
