@@ -314,8 +314,15 @@ StatusOr<std::vector<RobotInfo>> MapClient::ListRobots(const std::string& map_id
   if (!status.ok()) return FromGrpcStatus(status);
   std::vector<RobotInfo> robots;
   for (const v1::RobotInfo& info : response.robots()) {
-    robots.push_back({info.robot_id(), info.map_id(), FromProto(info.role()),
-                      info.last_durable_seq(), info.connected()});
+    RobotInfo& robot = robots.emplace_back();
+    robot.robot_id = info.robot_id();
+    robot.map_id = info.map_id();
+    robot.role = FromProto(info.role());
+    robot.last_durable_seq = info.last_durable_seq();
+    robot.connected = info.connected();
+    for (const v1::ProbabilitiesSourceRun& run : info.probabilities_sources()) {
+      robot.probabilities_sources.push_back({run.source(), run.first_seq(), run.last_seq(), run.frames()});
+    }
   }
   return robots;
 }

@@ -73,12 +73,22 @@ enum class RobotRole { kUnspecified = 0, kMapper = 1, kLocalizeOnly = 2, kViewer
 std::string_view RobotRoleName(RobotRole role);
 std::optional<RobotRole> ParseRobotRole(std::string_view name);
 
+// Frames first_seq..last_seq of a robot whose probabilities `source` produced
+// (RobotInfo.probabilities_sources in admin.proto).
+struct ProbabilitiesSourceRun {
+  std::string source;
+  uint64_t first_seq = 0;
+  uint64_t last_seq = 0;
+  uint64_t frames = 0;
+};
+
 struct RobotInfo {
   std::string robot_id;
   std::string map_id;
   RobotRole role = RobotRole::kUnspecified;
   uint64_t last_durable_seq = 0;
   bool connected = false;
+  std::vector<ProbabilitiesSourceRun> probabilities_sources;  // oldest first
 };
 
 // An axis-aligned box in the map frame [m]; min <= max on every axis.

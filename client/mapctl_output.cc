@@ -101,7 +101,17 @@ nlohmann::json ToJson(const RobotInfo& info) {
           {"map_id", info.map_id},
           {"role", std::string(RobotRoleName(info.role))},
           {"last_durable_seq", info.last_durable_seq},
-          {"connected", info.connected}};
+          {"connected", info.connected},
+          {"probabilities_sources", [&] {
+             nlohmann::json runs = nlohmann::json::array();
+             for (const ProbabilitiesSourceRun& run : info.probabilities_sources) {
+               runs.push_back({{"source", run.source},
+                               {"first_seq", run.first_seq},
+                               {"last_seq", run.last_seq},
+                               {"frames", run.frames}});
+             }
+             return runs;
+           }()}};
 }
 
 nlohmann::json ToJson(const Pose& pose) {

@@ -52,6 +52,16 @@ v1::PoseEstimate PoseToProto(const RobotPose& p) {
   return out;
 }
 
+void SourceRunsToProto(const std::vector<pipeline::SourceRun>& runs, v1::RobotInfo* robot) {
+  for (const pipeline::SourceRun& run : runs) {
+    v1::ProbabilitiesSourceRun* out = robot->add_probabilities_sources();
+    out->set_source(run.source);
+    out->set_first_seq(run.first_seq);
+    out->set_last_seq(run.last_seq);
+    out->set_frames(run.frames);
+  }
+}
+
 int UsableCores() {
   cpu_set_t allowed;
   CPU_ZERO(&allowed);
@@ -382,7 +392,19 @@ IngestHub::MapQueue* IngestHub::FindQueue(const std::string& map_id) {
 void IngestHub::KeepCheckpoint(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
                                const pipeline::IngestFrame& frame, pipeline::PipelineState state) {
   std::lock_guard lock(q.checkpoints_mutex);
-  q.checkpoints[robot_id].recent.push_back(Checkpoint{position, frame.seq, frame.timestamp_s, std::move(state)});
+  RobotCheckpoints& robot = q.checkpoints[robot_id];
+  robot.sources = state.sources;
+  robot.recent.push_back(Checkpoint{position, frame.seq, frame.timestamp_s, std::move(state)});
+}
+
+std::vector<pipeline::SourceRun> IngestHub::ProbabilitiesSources(const std::string& robot_id) const {
+  std::lock_guard lock(mutex_);
+  for (const auto& [map_id, q] : maps_) {
+    std::lock_guard checkpoints_lock(q->checkpoints_mutex);
+    auto it = q->checkpoints.find(robot_id);
+    if (it != q->checkpoints.end() && !it->second.sources.empty()) return it->second.sources;
+  }
+  return {};
 }
 
 void IngestHub::BeginFlush(const std::string& map_id) {
@@ -472,6 +494,10 @@ void IngestHub::RestoreCheckpoints(const std::shared_ptr<MapHandle>& map,
       }
       PublishPose(RobotPose{checkpoint.robot_id, map->info().map_id, decoded->seq, decoded->timestamp_s,
                             *decoded->state.poses.last, geodetic, ""});  // the source is not checkpointed
+    }
+    {
+      std::lock_guard lock(q->checkpoints_mutex);
+      q->checkpoints[checkpoint.robot_id].sources = decoded->state.sources;
     }
     (*robot)->Restore(std::move(decoded->state));
   }

@@ -26,6 +26,7 @@
 #include <thread>
 #include <vector>
 
+#include "mapserver/v1/admin.pb.h"
 #include "mapserver/v1/common.pb.h"
 #include "mapserver/v1/ingest.pb.h"
 #include "server/map_runtime.h"
@@ -68,6 +69,8 @@ struct RobotPose {
 };
 
 v1::PoseEstimate PoseToProto(const RobotPose& p);
+// Adds `runs` to `robot`'s probabilities_sources.
+void SourceRunsToProto(const std::vector<pipeline::SourceRun>& runs, v1::RobotInfo* robot);
 
 class IngestHub;
 
@@ -121,6 +124,10 @@ class IngestHub : public CheckpointSource {
   StatusOr<RobotPose> GetPose(const std::string& robot_id, std::optional<double> timestamp_s) const;
   // The last `max_poses` poses of a robot, oldest first (empty when none).
   std::vector<RobotPose> PoseHistory(const std::string& robot_id, size_t max_poses) const;
+  // Which sources produced the probabilities of a robot's frames (pipeline::SourceRun), oldest
+  // first, as of its latest estimated frame; after a restart as of its stored checkpoint, then
+  // the replayed and new frames. Empty for a robot without frames.
+  std::vector<pipeline::SourceRun> ProbabilitiesSources(const std::string& robot_id) const;
   // Every new pose of every robot is passed to `listener` (from an integrator thread) until the
   // returned id is removed.
   uint64_t AddPoseListener(PoseListener listener);
@@ -176,6 +183,7 @@ class IngestHub : public CheckpointSource {
   struct RobotCheckpoints {
     std::deque<Checkpoint> recent;        // by position
     storage::LogPosition stored = 0;      // position of the stored one (0: none or from before)
+    std::vector<pipeline::SourceRun> sources;  // as of the robot's latest estimated frame
   };
   struct MapQueue {
     std::shared_ptr<MapHandle> map;

@@ -183,7 +183,7 @@ Status MapServer::StartGrpc() {
   services_.push_back(std::make_unique<api::MapServiceImpl>(runtime_.get(), AnswerLimitsOf(config_), auth));
   services_.push_back(std::make_unique<api::LocalizationServiceImpl>(runtime_.get(), hub_.get(), auth));
   services_.push_back(std::make_unique<api::PlanningServiceImpl>(runtime_.get(), auth, config_.routes.max_snap_distance_m));
-  services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get(), auth));
+  services_.push_back(std::make_unique<api::AdminServiceImpl>(runtime_.get(), auth, hub_.get()));
 
   const std::string address = JoinHostPort(config_.grpc.listen_address, config_.grpc.port);
   grpc::ServerBuilder builder;

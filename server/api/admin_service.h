@@ -6,6 +6,7 @@
 
 #include "mapserver/v1/admin.grpc.pb.h"
 #include "server/api/auth.h"
+#include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 #include "server/service/map_queries.h"
 
@@ -18,9 +19,10 @@ using AdminServiceBase = v1::AdminService::WithRawCallbackMethod_CreateMap<v1::A
 
 class AdminServiceImpl final : public AdminServiceBase {
  public:
-  // `runtime` and `auth` (null: every call allowed) must outlive the service.
-  explicit AdminServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr)
-      : runtime_(runtime), auth_(auth) {}
+  // `runtime`, `auth` (null: every call allowed) and `hub` (null: no probabilities sources in
+  // ListRobots) must outlive the service.
+  explicit AdminServiceImpl(MapRuntime* runtime, const Authenticator* auth = nullptr, const IngestHub* hub = nullptr)
+      : runtime_(runtime), auth_(auth), hub_(hub) {}
 
   using AdminServiceBase::CreateMap;
   using AdminServiceBase::ListMaps;
@@ -62,6 +64,7 @@ class AdminServiceImpl final : public AdminServiceBase {
 
   MapRuntime* const runtime_;
   const Authenticator* const auth_;
+  const IngestHub* const hub_;
 };
 
 }  // namespace mapserver::api

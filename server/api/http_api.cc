@@ -378,10 +378,16 @@ http::Response AnswerRobots(const ApiState& state, const http::Request& request)
     json entry = {{"robot_id", robot.registration.robot_id},
                   {"connected", robot.connected},
                   {"last_durable_seq", robot.last_durable_seq},
-                  {"pose", nullptr}};
+                  {"pose", nullptr},
+                  {"probabilities_sources", json::array()}};
     if (state.hub != nullptr) {
       if (auto pose = state.hub->GetPose(robot.registration.robot_id, std::nullopt); pose.ok()) {
         entry["pose"] = ToJson(PoseToProto(*pose));
+      }
+      v1::RobotInfo info;
+      SourceRunsToProto(state.hub->ProbabilitiesSources(robot.registration.robot_id), &info);
+      for (const v1::ProbabilitiesSourceRun& run : info.probabilities_sources()) {
+        entry["probabilities_sources"].push_back(ToJson(run));
       }
     }
     out.push_back(std::move(entry));

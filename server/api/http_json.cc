@@ -171,6 +171,10 @@ double YawOf(const v1::Transform& t) {
 
 }  // namespace
 
+json ToJson(const v1::ProbabilitiesSourceRun& run) {
+  return {{"source", run.source()}, {"first_seq", run.first_seq()}, {"last_seq", run.last_seq()}, {"frames", run.frames()}};
+}
+
 json ToJson(const v1::PoseEstimate& pose) {
   json out = {
       {"robot_id", pose.robot_id()},

@@ -49,6 +49,7 @@ nlohmann::json ToJson(const PackedCell& cell);
 void AppendCellJson(const PackedCell& cell, std::string* out);
 nlohmann::json ToJson(const v1::Transform& t);
 nlohmann::json ToJson(const v1::PoseEstimate& pose);
+nlohmann::json ToJson(const v1::ProbabilitiesSourceRun& run);
 // The decoded cells of `packed` as a JSON array (DATA_LOSS when the bytes do not match count).
 StatusOr<nlohmann::json> CellsToJson(const v1::PackedCells& packed);
 

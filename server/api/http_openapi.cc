@@ -229,8 +229,10 @@ json OpenApi() {
                       {"content", {{"application/geo+json", {{"schema", {{"type", "object"}}}}}}}}}},
             ErrorResponses({"400", "404"})));
   paths["/api/v1/maps/{map_id}/robots"]["get"] = Operation(
-      "The robots registered on the map, each with its latest pose (null when none yet)", {map_id},
-      Merge({{"200", {{"description", "{robots: [{robot_id, connected, last_durable_seq, pose}]}"},
+      "The robots registered on the map, each with its latest pose (null when none yet) and the "
+      "sources of its frames' probabilities (runs of frames, oldest first)", {map_id},
+      Merge({{"200", {{"description", "{robots: [{robot_id, connected, last_durable_seq, pose, "
+                                      "probabilities_sources: [{source, first_seq, last_seq, frames}]}]}"},
                       {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}},
             ErrorResponses({"400", "404"})));
   const json robot_of_map = PathParam("robot_id", "Id of a robot registered on the map");

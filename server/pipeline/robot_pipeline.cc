@@ -103,11 +103,27 @@ void PoseTracker::Restore(const PoseTrackerState& state) {
 void RobotPipeline::Restore(PipelineState state) {
   estimator_->RestoreHistory(std::move(state.history));
   poses_.Restore(state.poses);
+  sources_ = std::move(state.sources);
+}
+
+void AddToSourceRuns(const std::string& source, uint64_t seq, std::vector<SourceRun>* runs) {
+  if (!runs->empty() && runs->back().source == source) {
+    runs->back().last_seq = seq;
+    ++runs->back().frames;
+    return;
+  }
+  runs->push_back(SourceRun{source, seq, seq, 1});
+  if (runs->size() > kMaxSourceRuns) runs->erase(runs->begin());
 }
 
 namespace {
 
-constexpr char kStateMagic[] = "PS1";
+// PS2 = PS1 followed by the source runs; PS1 states (before the runs) still decode, with none.
+constexpr char kStateMagic[] = "PS2";
+constexpr char kStateMagicWithoutSources[] = "PS1";
+// A run's source name is at most this long (what ScanFrame.probabilities_source allows, with
+// the "robot:" prefix, or an estimator name).
+constexpr uint64_t kMaxSourceBytes = 256;
 
 void PutU64(uint64_t v, std::string* out) {
   for (int i = 0; i < 8; ++i) out->push_back(static_cast<char>((v >> (8 * i)) & 0xffu));
@@ -186,6 +202,14 @@ std::string EncodePipelineState(const PipelineState& state) {
   }
   PutU64(p.last_T_odom_base.has_value() ? 1 : 0, &out);
   if (p.last_T_odom_base) PutTransform(*p.last_T_odom_base, &out);
+  PutU64(state.sources.size(), &out);
+  for (const SourceRun& run : state.sources) {
+    PutU64(run.source.size(), &out);
+    out += run.source;
+    PutU64(run.first_seq, &out);
+    PutU64(run.last_seq, &out);
+    PutU64(run.frames, &out);
+  }
   return out;
 }
 
@@ -194,7 +218,8 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
     return DataLossError(std::string("pipeline state: malformed ") + what);
   };
   StateReader in(bytes);
-  if (!in.Magic(kStateMagic)) return malformed("header (not a state of this version)");
+  const bool with_sources = in.Magic(kStateMagic);
+  if (!with_sources && !in.Magic(kStateMagicWithoutSources)) return malformed("header (not a state of this version)");
   PipelineState state;
   uint64_t history_bytes = 0;
   std::string_view history;
@@ -232,6 +257,20 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
     if (!in.Transform(&T)) return malformed("last odometry");
     p.last_T_odom_base = T;
   }
+  uint64_t runs = 0;
+  if (with_sources && (!in.U64(&runs) || runs > kMaxSourceRuns)) return malformed("source run count");
+  for (uint64_t i = 0; i < runs; ++i) {
+    SourceRun run;
+    uint64_t length = 0;
+    std::string_view source;
+    if (!in.U64(&length) || length == 0 || length > kMaxSourceBytes || !in.Bytes(static_cast<size_t>(length), &source) ||
+        !in.U64(&run.first_seq) || !in.U64(&run.last_seq) || !in.U64(&run.frames) || run.first_seq > run.last_seq ||
+        run.frames == 0 || run.frames > run.last_seq - run.first_seq + 1) {
+      return malformed("source run");
+    }
+    run.source = std::string(source);
+    state.sources.push_back(std::move(run));
+  }
   if (!in.done()) return malformed("end (trailing bytes)");
   return state;
 }
@@ -264,6 +303,7 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
     result.dynamics_times = estimator_->last_stage_times();
     result.probabilities_source = estimator_->Name();
   }
+  AddToSourceRuns(result.probabilities_source, frame.seq, &sources_);
   // The estimator saw an unconverged localized scan (its motion history) but the map does not.
   result.integrated = !(result.pose.source == PoseSource::kLocalized && !result.pose.converged);
   return prepared;

@@ -9,6 +9,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "server/core/dynamics/estimators.h"
 #include "server/core/localization/distance_field.h"
@@ -116,11 +117,30 @@ struct PreparedFrame {
 FrameResult CommitPreparedFrame(PreparedFrame prepared, const IngestFrame& frame, mapping::MultiClassMap& map,
                                 int commit_threads = 1);
 
-// What a robot's pipeline carries from frame to frame: the estimator's history and the pose
-// tracker's state. Cheap to copy (the history shares its parts).
+// Consecutive frames of a robot whose probabilities one source produced (FrameResult::
+// probabilities_source), by ScanFrame.seq: the durable record of which estimator labelled
+// which frames (audits, retraining). It travels in the robot's checkpoint, stored with the map.
+struct SourceRun {
+  std::string source;
+  uint64_t first_seq = 0;
+  uint64_t last_seq = 0;
+  uint64_t frames = 0;
+  bool operator==(const SourceRun&) const = default;
+};
+// A robot keeps its newest kMaxSourceRuns runs (a source changes when the server's estimator is
+// reconfigured or the robot starts or stops estimating itself).
+inline constexpr size_t kMaxSourceRuns = 32;
+// `runs` after a frame `seq` from `source`: the last run grows, or a new one starts (the oldest
+// dropped beyond kMaxSourceRuns).
+void AddToSourceRuns(const std::string& source, uint64_t seq, std::vector<SourceRun>* runs);
+
+// What a robot's pipeline carries from frame to frame: the estimator's history, the pose
+// tracker's state and the sources of its frames' probabilities. Cheap to copy (the history
+// shares its parts).
 struct PipelineState {
   dynamics::EstimatorHistory history;
   PoseTrackerState poses;
+  std::vector<SourceRun> sources;
 };
 // A versioned binary form, and back (DATA_LOSS naming what is malformed).
 std::string EncodePipelineState(const PipelineState& state);
@@ -143,7 +163,7 @@ class RobotPipeline {
   const PoseTracker& poses() const { return poses_; }
   // The state after the frames prepared so far, and back (exact recovery: a pipeline restored
   // from another's State() prepares the next frames as that one would).
-  PipelineState State() const { return {estimator_->History(), poses_.State()}; }
+  PipelineState State() const { return {estimator_->History(), poses_.State(), sources_}; }
   void Restore(PipelineState state);
 
  private:
@@ -153,6 +173,7 @@ class RobotPipeline {
   std::string robot_id_;
   std::unique_ptr<dynamics::DynamicsEstimator> estimator_;
   PoseTracker poses_;
+  std::vector<SourceRun> sources_;
 };
 
 }  // namespace mapserver::pipeline

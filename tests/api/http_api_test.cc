@@ -749,6 +749,8 @@ TEST(HttpApiPoseTest, PoseOfAnIntegratedFrameIsServedAsJson) {
   httplib::Client client("127.0.0.1", (*server)->port());
   auto result = client.Get("/api/v1/robots/car-1/pose");
   auto old = client.Get("/api/v1/robots/car-1/pose?timestamp_s=99");
+  ASSERT_TRUE((*runtime)->RegisterRobot("car-1", "m", RegisteredRobotRole::kMapper).ok());
+  auto robots = client.Get("/api/v1/maps/m/robots");
   auto metrics = client.Get("/metrics");
   (*server)->Stop();
 
@@ -773,6 +775,15 @@ TEST(HttpApiPoseTest, PoseOfAnIntegratedFrameIsServedAsJson) {
   ASSERT_TRUE(old);
   EXPECT_EQ(old->status, 404);
   EXPECT_NE(old->body.find("timestamp_s:"), std::string::npos) << old->body;
+  // The robot's entry names who estimated its frame's probabilities.
+  ASSERT_TRUE(robots);
+  ASSERT_EQ(robots->status, 200) << robots->body;
+  const json listed = json::parse(robots->body).at("robots");
+  ASSERT_EQ(listed.size(), 1u) << robots->body;
+  const json expected_sources = json::array(
+      {{{"source", expected->probabilities_source}, {"first_seq", 5}, {"last_seq", 5}, {"frames", 1}}});
+  EXPECT_EQ(listed[0].at("probabilities_sources"), expected_sources) << robots->body;
+  EXPECT_FALSE(expected->probabilities_source.empty());
 
   // The replayed frame in the pipeline metrics: counted once, one observation per stage it went
   // through (replay has no durable ack, so none for durable_to_integrated), buckets cumulative.

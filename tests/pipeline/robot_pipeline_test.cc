@@ -129,6 +129,24 @@ TEST(RobotPipelineTest, RobotProbabilitiesSkipTheServerEstimatorAndNameTheirSour
   ASSERT_TRUE(served.ok());
   EXPECT_EQ(served->result.probabilities_source, (*dynamics::MakeDynamicsEstimator(dyn))->Name());
   EXPECT_NE(served->result.probabilities_source.rfind("robot:", 0), 0u);
+  // The robot's record of who labelled which frames.
+  const std::vector<SourceRun> runs = {{"robot:edge-test", 1, 1, 1}, {served->result.probabilities_source, 2, 2, 1}};
+  EXPECT_EQ((*robot)->State().sources, runs);
+}
+
+TEST(SourceRunsTest, ARunGrowsWhileItsSourceLastsAndOnlyTheNewestAreKept) {
+  std::vector<SourceRun> runs;
+  AddToSourceRuns("cnn", 1, &runs);
+  AddToSourceRuns("cnn", 2, &runs);
+  AddToSourceRuns("cnn", 5, &runs);  // seqs 3 and 4 were rejected: no probabilities
+  AddToSourceRuns("robot:cnn", 6, &runs);
+  AddToSourceRuns("cnn", 7, &runs);
+  const std::vector<SourceRun> expected = {{"cnn", 1, 5, 3}, {"robot:cnn", 6, 6, 1}, {"cnn", 7, 7, 1}};
+  EXPECT_EQ(runs, expected);
+  for (uint64_t seq = 8; seq < 8 + 2 * kMaxSourceRuns; ++seq) AddToSourceRuns(seq % 2 ? "a" : "b", seq, &runs);
+  ASSERT_EQ(runs.size(), kMaxSourceRuns);
+  EXPECT_EQ(runs.back().last_seq, 8 + 2 * kMaxSourceRuns - 1);
+  EXPECT_EQ(runs.front().first_seq, 8 + kMaxSourceRuns);
 }
 
 }  // namespace
@@ -166,6 +184,9 @@ TEST(RobotPipelineTest, ARestoredStateEstimatesTheNextFramesExactlyAsTheOriginal
   EXPECT_EQ(decoded->poses.had_map_pose, state.poses.had_map_pose);
   EXPECT_EQ(decoded->poses.last->T_map_sensor.matrix(), state.poses.last->T_map_sensor.matrix());
   EXPECT_EQ(EncodePipelineState(*decoded), bytes);
+  ASSERT_EQ(state.sources.size(), 1u);  // 6 frames of the server's estimator
+  EXPECT_EQ(state.sources[0].frames, 6u);
+  EXPECT_EQ(decoded->sources, state.sources);
 
   auto restored = RobotPipeline::Create("r1", dyn);
   auto fresh = RobotPipeline::Create("r1", dyn);
@@ -199,6 +220,22 @@ TEST(RobotPipelineTest, AMalformedStateIsDataLossNotACrash) {
   EXPECT_EQ(DecodePipelineState(bytes + "x").status().code(), StatusCode::kDataLoss);
   EXPECT_EQ(DecodePipelineState(bytes.substr(0, bytes.size() - 1)).status().code(), StatusCode::kDataLoss);
   EXPECT_EQ(dynamics::DecodeEstimatorHistory("EH1").status().code(), StatusCode::kDataLoss);
+  // A state of the version before the source runs (PS1: no run count at the end) still decodes.
+  std::string before_runs = bytes.substr(0, bytes.size() - 8);
+  before_runs[2] = '1';
+  auto old = DecodePipelineState(before_runs);
+  ASSERT_TRUE(old.ok()) << old.status().ToString();
+  EXPECT_TRUE(old->sources.empty());
+  // Runs that cannot be: no frames, more frames than seqs, first after last, too many.
+  for (const SourceRun& bad : {SourceRun{"cnn", 1, 2, 0}, SourceRun{"cnn", 1, 2, 3}, SourceRun{"cnn", 3, 2, 1}}) {
+    PipelineState with_run;
+    with_run.sources = {bad};
+    EXPECT_EQ(DecodePipelineState(EncodePipelineState(with_run)).status().code(), StatusCode::kDataLoss)
+        << bad.first_seq << ".." << bad.last_seq << " " << bad.frames;
+  }
+  PipelineState too_many;
+  too_many.sources.assign(kMaxSourceRuns + 1, SourceRun{"cnn", 1, 1, 1});
+  EXPECT_EQ(DecodePipelineState(EncodePipelineState(too_many)).status().code(), StatusCode::kDataLoss);
 }
 
 }  // namespace

@@ -353,5 +353,40 @@ TEST_F(IngestHubQueueTest, TwoRobotsAreEstimatedAtOnceAndEachInItsOwnOrder) {
   EXPECT_EQ(Published(), log_order);
 }
 
+// Who labelled which frames is kept per robot and travels in its checkpoint: a hub restored from
+// the checkpoint a flush stores reports the same runs.
+TEST_F(IngestHubQueueTest, TheSourcesOfARobotsFramesSurviveInItsCheckpoint) {
+  auto hub = NewHub();
+  ASSERT_TRUE(hub->PrepareMap(map_).ok());
+  auto edge = std::make_shared<pipeline::IngestFrame>(*WallFrame(2));
+  edge->probabilities.assign(edge->points_sensor.size(), DynamicProbabilities::Certain(DynamicType::kMovable));
+  edge->probabilities_source = "edge";
+  hub->Enqueue(map_, 1, "a", WallFrame(1));
+  hub->Enqueue(map_, 2, "a", edge);
+  hub->Enqueue(map_, 3, "a", WallFrame(3));
+  hub->Enqueue(map_, 4, "a", WallFrame(4));
+  WaitForPoses(4);
+  const std::vector<pipeline::SourceRun> expected = {
+      {"all-static", 1, 1, 1}, {"robot:edge", 2, 2, 1}, {"all-static", 3, 4, 2}};
+  EXPECT_EQ(hub->ProbabilitiesSources("a"), expected);
+  EXPECT_TRUE(hub->ProbabilitiesSources("nobody").empty());
+  v1::RobotInfo info;
+  SourceRunsToProto(hub->ProbabilitiesSources("a"), &info);
+  ASSERT_EQ(info.probabilities_sources_size(), 3);
+  EXPECT_EQ(info.probabilities_sources(2).source(), "all-static");
+  EXPECT_EQ(info.probabilities_sources(2).first_seq(), 3u);
+  EXPECT_EQ(info.probabilities_sources(2).last_seq(), 4u);
+  EXPECT_EQ(info.probabilities_sources(2).frames(), 2u);
+
+  const auto stored = hub->CheckpointsAt("m", 4);
+  ASSERT_EQ(stored.size(), 1u);
+  EXPECT_EQ(stored[0].first, 4u);
+  hub->RemovePoseListener(listener_);
+  hub->Stop();
+  auto restarted = NewHub();
+  restarted->RestoreCheckpoints(map_, {stored[0].second});
+  EXPECT_EQ(restarted->ProbabilitiesSources("a"), expected);
+}
+
 }  // namespace
 }  // namespace mapserver
