@@ -37,6 +37,7 @@ find_package(RocksDB 7 REQUIRED CONFIG)
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs ml dnn)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 # The HTTP front: Boost.Beast / Asio (header-only) and OpenSSL (TLS, token hashes).
 find_package(Boost 1.74 REQUIRED)
 find_package(OpenSSL 3 REQUIRED)

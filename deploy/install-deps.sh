@@ -16,6 +16,7 @@ packages=(
   libboost-dev libssl-dev
   # compressed data sets (.pcd.xz), decompressed in process
   liblzma-dev
+  libzstd-dev  # ScanFrame.points compressed with zstd (common/point_codec.cc)
   librocksdb-dev  # storage: the embedded map store and scan log
   # dynamics estimators: OpenCV ml (forest, boosting, SVM), dnn (CNN inference), imgcodecs (plots)
   libopencv-dev
