@@ -1,11 +1,10 @@
 #include "server/pipeline/ingest_frame.h"
 
-#include <bit>
 #include <cmath>
-#include <cstring>
 #include <string>
 
 #include "common/packed_probabilities.h"
+#include "common/point_codec.h"
 #include "proto/convert.h"
 
 namespace mapserver::pipeline {
@@ -15,13 +14,11 @@ Status Bad(const std::string& field, const std::string& what) {
   return InvalidArgumentError("frame." + field + ": " + what);
 }
 
-// Little-endian float32 at `p` (the wire format; this build is little-endian).
-float LoadFloat(const char* p) {
-  static_assert(std::endian::native == std::endian::little, "the wire format is little-endian");
-  float v;
-  std::memcpy(&v, p, sizeof v);
-  return v;
-}
+static_assert(static_cast<int>(v1::POINT_ENCODING_FLOAT32) == static_cast<int>(PointLayout::kFloat32) &&
+              static_cast<int>(v1::POINT_ENCODING_INT16) == static_cast<int>(PointLayout::kInt16) &&
+              static_cast<int>(v1::POINT_ENCODING_INT16_DELTA) == static_cast<int>(PointLayout::kInt16Delta));
+static_assert(static_cast<int>(v1::POINT_COMPRESSION_NONE) == static_cast<int>(PointCompression::kNone) &&
+              static_cast<int>(v1::POINT_COMPRESSION_ZSTD) == static_cast<int>(PointCompression::kZstd));
 
 StatusOr<std::vector<PointXYZI>> DecodePoints(const v1::ScanFrame& f, const FrameLimits& limits) {
   const uint32_t n = f.point_count();
@@ -30,29 +27,18 @@ StatusOr<std::vector<PointXYZI>> DecodePoints(const v1::ScanFrame& f, const Fram
     return Bad("point_count", std::to_string(n) + " exceeds the limit of " +
                                   std::to_string(limits.max_points_per_frame) + " points per frame");
   }
-  const size_t expected = static_cast<size_t>(n) * 16;
-  if (f.points().size() != expected) {
-    return Bad("points", "expected " + std::to_string(expected) + " bytes (16 per point for point_count " +
-                             std::to_string(n) + "), got " + std::to_string(f.points().size()));
-  }
   if (!f.rings().empty() && f.rings().size() != static_cast<size_t>(n) * 2) {
     return Bad("rings", "expected empty or " + std::to_string(static_cast<size_t>(n) * 2) + " bytes, got " +
                             std::to_string(f.rings().size()));
   }
-  std::vector<PointXYZI> points(n);
-  const char* data = f.points().data();
-  for (size_t i = 0; i < n; ++i) {
-    const char* rec = data + i * 16;
-    PointXYZI& p = points[i];
-    p.x = LoadFloat(rec);
-    p.y = LoadFloat(rec + 4);
-    p.z = LoadFloat(rec + 8);
-    p.intensity = LoadFloat(rec + 12);
-    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z) || !std::isfinite(p.intensity)) {
-      return Bad("points[" + std::to_string(i) + "]", "non-finite value (NaN or Inf)");
-    }
-  }
-  return points;
+  // The proto enums' numbers are those of common/'s (unknown ones are refused there).
+  PointsView view;
+  view.bytes = f.points();
+  view.layout = static_cast<PointLayout>(static_cast<int>(f.point_encoding()));
+  view.compression = static_cast<PointCompression>(static_cast<int>(f.points_compression()));
+  view.point_step_m = f.point_step_m();
+  view.intensity_step = f.intensity_step();
+  return mapserver::DecodePoints(view, n, "frame.");
 }
 
 // ScanFrame.probabilities and probabilities_source (common/packed_probabilities.h).

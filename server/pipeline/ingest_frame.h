@@ -44,8 +44,12 @@ struct FrameLimits {
 };
 
 // Decodes `frame`. INVALID_ARGUMENT naming the field for: seq 0; a non-finite timestamp;
-// point_count 0 or above the limit; `points` not exactly 16 bytes per point; a non-finite
-// coordinate or intensity (names the point index); rings present but not 2 bytes per point;
+// point_count 0 or above the limit; rings present but not 2 bytes per point; `points` and its
+// encoding fields as DecodePoints (common/point_codec.h) checks them: an unknown
+// point_encoding or points_compression, point_step_m / intensity_step out of range (or given
+// with float32), `points` not exactly point_count records, zstd data that does not decompress
+// to exactly point_count records (never more is decompressed), a non-finite coordinate or
+// intensity (names the point index);
 // missing or invalid t_odom_base / t_base_sensor; an invalid t_map_sensor; a GNSS fix out of
 // range or with a non-positive stddev; probabilities not 2 bytes per point or a point's pair
 // above 255 (names the point index); probabilities_source missing, too long or not printable

@@ -2,8 +2,8 @@
 // (mapserver.v1.ScanFrame wire format) -> ParseFromArray -> pipeline::DecodeScanFrame.
 //
 // Properties beyond "no crash": a rejected frame gets INVALID_ARGUMENT naming a `frame.` field;
-// an accepted one holds exactly point_count finite points equal to the wire bytes, and poses
-// whose rotations are orthonormal.
+// an accepted one holds exactly point_count finite points (equal to the wire bytes for
+// uncompressed float32 frames), and poses whose rotations are orthonormal.
 #include <cmath>
 #include <limits>
 
@@ -24,9 +24,13 @@ void CheckAccepted(const v1::ScanFrame& wire, const pipeline::IngestFrame& frame
   Require(frame.seq == wire.seq() && frame.seq >= 1, "seq copied and >= 1");
   Require(std::isfinite(frame.timestamp_s), "finite timestamp");
   Require(frame.points_sensor.size() == wire.point_count(), "point_count points");
-  Require(wire.points().size() == frame.points_sensor.size() * sizeof(PointXYZI), "16 bytes a point");
-  Require(SameBytes(wire.points().data(), frame.points_sensor.data(), wire.points().size()),
-          "points equal the wire bytes");
+  if (wire.point_encoding() == v1::POINT_ENCODING_FLOAT32 && wire.points_compression() == v1::POINT_COMPRESSION_NONE) {
+    Require(wire.points().size() == frame.points_sensor.size() * sizeof(PointXYZI), "16 bytes a point");
+    Require(SameBytes(wire.points().data(), frame.points_sensor.data(), wire.points().size()),
+            "points equal the wire bytes");
+  } else if (wire.points_compression() == v1::POINT_COMPRESSION_NONE) {
+    Require(wire.points().size() == frame.points_sensor.size() * 8, "8 bytes a point (int16 encodings)");
+  }
   for (const PointXYZI& p : frame.points_sensor) {
     Require(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z) && std::isfinite(p.intensity),
             "finite points");

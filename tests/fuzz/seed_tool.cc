@@ -8,7 +8,8 @@
 //       binary little endian (EncodePlyBinary), ascii and binary big endian
 //   fuzz_seed_tool frames OUT K SEQ_DIR OXTS_DIR   ScanFrames of KITTI odometry seq 00 (its
 //       velodyne/*.bin, poses.txt, calib.txt), first K points each, with the GNSS fix of the
-//       same frame from the drive's OXTS records
+//       same frame from the drive's OXTS records, each also as the client sends it by default
+//       (int16-delta-zstd, common/point_codec.h)
 //   fuzz_seed_tool blocks OUT MAX_BYTES SEQ_DIR    the real scans of SEQ_DIR integrated into a map
 //       (per-point types from its SemanticKITTI labels where it has them), every encoded block
 //       of at most MAX_BYTES bytes among the richest and the plainest
@@ -26,6 +27,7 @@
 #include <string>
 #include <vector>
 
+#include "common/point_codec.h"
 #include "mapserver/v1/ingest.pb.h"
 #include "proto/convert.h"
 #include "readers/kitti_odometry.h"
@@ -221,6 +223,16 @@ Status FrameSeeds(const fs::path& out, size_t k, const fs::path& seq_dir, const 
     frame.set_sensor_id("velodyne");
     char name[48];
     std::snprintf(name, sizeof name, "seq00-%06zu-first%zu.frame", i, first.size());
+    MAPSERVER_RETURN_IF_ERROR(Write(out / name, frame.SerializeAsString()));
+    // The same frame as the client sends it by default (int16, delta coded, zstd).
+    StatusOr<EncodedPoints> compact = EncodePoints(first.points_sensor, PointEncoding{});
+    if (!compact.ok()) return compact.status();
+    frame.set_point_encoding(static_cast<v1::PointEncoding>(static_cast<int>(compact->layout)));
+    frame.set_points_compression(static_cast<v1::PointCompression>(static_cast<int>(compact->compression)));
+    frame.set_point_step_m(compact->point_step_m);
+    frame.set_intensity_step(compact->intensity_step);
+    frame.set_points(compact->bytes);
+    std::snprintf(name, sizeof name, "seq00-%06zu-first%zu-compact.frame", i, first.size());
     MAPSERVER_RETURN_IF_ERROR(Write(out / name, frame.SerializeAsString()));
   }
   return Status::Ok();

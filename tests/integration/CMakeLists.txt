@@ -96,5 +96,6 @@ add_dependencies(corruption_integration_test mapserver mapctl)
 # mapctl) against the real binaries: each asserts its status and the field it names; with
 # MAPSERVER_BAD_INPUTS_TABLE=FILE the answers are written as docs/bad-inputs.md's table (~1 min).
 mapserver_test(bad_inputs_integration_test SOURCES bad_inputs_test.cc
-  LIBS mapserver_integration_util mapserver_client mapserver_proto nlohmann_json::nlohmann_json gRPC::grpc++)
+  LIBS mapserver_integration_util mapserver_client mapserver_proto nlohmann_json::nlohmann_json gRPC::grpc++
+  PkgConfig::ZSTD)
 add_dependencies(bad_inputs_integration_test mapserver mapctl)

@@ -33,6 +33,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <zstd.h>
 
 #include "client/map_client.h"
 #include "mapserver/v1/admin.grpc.pb.h"
@@ -40,6 +41,7 @@
 #include "mapserver/v1/localization.grpc.pb.h"
 #include "mapserver/v1/map.grpc.pb.h"
 #include "mapserver/v1/planning.grpc.pb.h"
+#include "common/point_codec.h"
 #include "common/scan.h"
 #include "tests/integration/expect_serving.h"
 #include "tests/integration/raw_grpc.h"
@@ -268,6 +270,31 @@ void SetFloat(v1::ScanFrame* frame, size_t offset, float value) {
   std::string bytes = frame->points();
   std::memcpy(bytes.data() + offset, &value, sizeof(value));
   frame->set_points(bytes);
+}
+
+// The frame's float32 points re-encoded as the client's encoding `name` (common/point_codec.h).
+void Encode(v1::ScanFrame* frame, std::string_view name) {
+  std::vector<PointXYZI> points(frame->point_count());
+  std::memcpy(points.data(), frame->points().data(), points.size() * sizeof(PointXYZI));
+  StatusOr<EncodedPoints> e = EncodePoints(points, *PointEncodingOfName(name));
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  frame->set_point_encoding(static_cast<v1::PointEncoding>(static_cast<int>(e->layout)));
+  frame->set_points_compression(static_cast<v1::PointCompression>(static_cast<int>(e->compression)));
+  frame->set_point_step_m(e->point_step_m);
+  frame->set_intensity_step(e->intensity_step);
+  frame->set_points(e->bytes);
+}
+
+// One zstd frame of `raw`; without `with_size` its header does not state the content size (as a
+// streamed frame), so only decompressing tells it.
+std::string ZstdOf(const std::string& raw, bool with_size) {
+  ZSTD_CCtx* cctx = ZSTD_createCCtx();
+  static_cast<void>(ZSTD_CCtx_setParameter(cctx, ZSTD_c_contentSizeFlag, with_size ? 1 : 0));
+  std::string out(ZSTD_compressBound(raw.size()), '\0');
+  const size_t n = ZSTD_compress2(cctx, out.data(), out.size(), raw.data(), raw.size());
+  ZSTD_freeCCtx(cctx);
+  out.resize(ZSTD_isError(n) ? 0 : n);
+  return out;
 }
 
 void Prepare(grpc::ClientContext* context, const std::string& token) { PrepareContext(context, token, kCallTimeout); }
@@ -775,6 +802,89 @@ TEST_F(BadInputsTest, GrpcIngestService) {
              });
            },
            "rejected (ack)", "frame.points[99]"},
+          {"frame `point_encoding` 7 (no such encoding)",
+           [&] { return Frame([](v1::ScanFrame& f) { f.set_point_encoding(static_cast<v1::PointEncoding>(7)); }); },
+           "rejected (ack)", "frame.point_encoding: unknown value 7"},
+          {"frame `points_compression` 5 (no such compression)",
+           [&] {
+             return Frame([](v1::ScanFrame& f) { f.set_points_compression(static_cast<v1::PointCompression>(5)); });
+           },
+           "rejected (ack)", "frame.points_compression: unknown value 5"},
+          {"frame `point_encoding` INT16 without `point_step_m`",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               Encode(&f, "int16");
+               f.clear_point_step_m();
+             });
+           },
+           "rejected (ack)", "frame.point_step_m: required with int16 encodings"},
+          {"frame INT16 `point_step_m` 2 (above 1 m)",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               Encode(&f, "int16");
+               f.set_point_step_m(2.f);
+             });
+           },
+           "rejected (ack)", "frame.point_step_m: required with int16 encodings: 0.0001 to 1 m, got 2"},
+          {"frame INT16_DELTA `intensity_step` NaN",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               Encode(&f, "int16-delta-zstd");
+               f.set_intensity_step(std::nanf(""));
+             });
+           },
+           "rejected (ack)", "frame.intensity_step: required with int16 encodings"},
+          {"frame FLOAT32 with `point_step_m` 0.004",
+           [&] { return Frame([](v1::ScanFrame& f) { f.set_point_step_m(0.004f); }); }, "rejected (ack)",
+           "frame.point_step_m: must be unset with POINT_ENCODING_FLOAT32"},
+          {"frame INT16 `points` one byte short of 8 * `point_count`",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               Encode(&f, "int16");
+               f.set_points(f.points().substr(1));
+             });
+           },
+           "rejected (ack)", "frame.points: expected 800 bytes (8 per point for point_count 100), got 799"},
+          {"frame ZSTD `points` that are not a zstd frame",
+           [&] {
+             return Frame([](v1::ScanFrame& f) { f.set_points_compression(v1::POINT_COMPRESSION_ZSTD); });
+           },
+           "rejected (ack)", "frame.points: not a zstd frame"},
+          {"frame ZSTD `points` stating 792 bytes (99 INT16 records) for 100 points",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               Encode(&f, "int16");
+               f.set_points(ZstdOf(f.points().substr(8), true));
+               f.set_points_compression(v1::POINT_COMPRESSION_ZSTD);
+             });
+           },
+           "rejected (ack)", "frame.points: zstd frame holds 792 bytes, expected 800"},
+          {"frame ZSTD `points`: 16 MiB of zeros without a stated size (a decompression bomb)",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               Encode(&f, "int16");
+               f.set_points(ZstdOf(std::string(16 << 20, '\0'), false));
+               f.set_points_compression(v1::POINT_COMPRESSION_ZSTD);
+             });
+           },
+           "rejected (ack)", "frame.points: zstd data decompresses to more than 800 bytes"},
+          {"frame ZSTD `points` cut 3 bytes short",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               Encode(&f, "int16-delta-zstd");
+               f.set_points(f.points().substr(0, f.points().size() - 3));
+             });
+           },
+           "rejected (ack)", "frame.points: zstd data does not decompress"},
+          {"frame FLOAT32 ZSTD with NaN x of point 3",
+           [&] {
+             return Frame([](v1::ScanFrame& f) {
+               SetFloat(&f, 16 * 3, std::nanf(""));
+               f.set_points(ZstdOf(f.points(), true));
+               f.set_points_compression(v1::POINT_COMPRESSION_ZSTD);
+             });
+           },
+           "rejected (ack)", "frame.points[3]: non-finite value"},
           {"frame `rings` of 3 bytes for 100 points",
            [&] { return Frame([](v1::ScanFrame& f) { f.set_rings("abc"); }); }, "rejected (ack)",
            "frame.rings"},

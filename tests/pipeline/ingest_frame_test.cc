@@ -1,6 +1,7 @@
 #include "server/pipeline/ingest_frame.h"
 
 #include "common/packed_probabilities.h"
+#include "common/point_codec.h"
 
 #include <gtest/gtest.h>
 
@@ -129,6 +130,55 @@ TEST(IngestFrameTest, BadFieldsAreNamed) {
   f.set_point_count(0);
   f.set_points("");
   EXPECT_NE(ErrorOf(f).find("frame.point_count: must be > 0"), std::string::npos);
+}
+
+// The compact encodings (common/point_codec.h) decode to what the client encoded; an unset
+// encoding is float32 (ValidFrame above is such a frame of an older robot).
+TEST(IngestFrameTest, DecodesCompactPointEncodings) {
+  std::vector<PointXYZI> in;
+  for (int i = 0; i < 500; ++i) {
+    in.push_back({20.f + 0.01f * static_cast<float>(i), -3.f, 0.5f, 0.01f * static_cast<float>(i % 100)});
+  }
+  for (const std::string& name : PointEncodingNames()) {
+    StatusOr<EncodedPoints> e = EncodePoints(in, *PointEncodingOfName(name));
+    ASSERT_TRUE(e.ok()) << name;
+    v1::ScanFrame f = ValidFrame(in.size());
+    f.set_point_encoding(static_cast<v1::PointEncoding>(static_cast<int>(e->layout)));
+    f.set_points_compression(static_cast<v1::PointCompression>(static_cast<int>(e->compression)));
+    f.set_point_step_m(e->point_step_m);
+    f.set_intensity_step(e->intensity_step);
+    f.set_points(e->bytes);
+    StatusOr<IngestFrame> d = DecodeScanFrame(f, FrameLimits{});
+    ASSERT_TRUE(d.ok()) << name << ": " << d.status().message();
+    ASSERT_EQ(d->points_sensor.size(), in.size());
+    const float bound = e->layout == PointLayout::kFloat32 ? 0.f : 0.5f * e->point_step_m + 1e-5f;
+    for (size_t i = 0; i < in.size(); ++i) {
+      ASSERT_NEAR(d->points_sensor[i].x, in[i].x, bound) << name << " " << i;
+      ASSERT_NEAR(d->points_sensor[i].z, in[i].z, bound) << name << " " << i;
+    }
+  }
+}
+
+TEST(IngestFrameTest, BadPointEncodingFieldsAreNamed) {
+  v1::ScanFrame f = ValidFrame(3);
+  f.set_point_encoding(static_cast<v1::PointEncoding>(9));
+  EXPECT_NE(ErrorOf(f).find("frame.point_encoding: unknown value 9"), std::string::npos) << ErrorOf(f);
+  f = ValidFrame(3);
+  f.set_points_compression(static_cast<v1::PointCompression>(2));
+  EXPECT_NE(ErrorOf(f).find("frame.points_compression: unknown value 2"), std::string::npos) << ErrorOf(f);
+  f = ValidFrame(3);
+  f.set_point_encoding(v1::POINT_ENCODING_INT16);  // 48 bytes are not 3 records of 8
+  f.set_point_step_m(0.004f);
+  f.set_intensity_step(1.f);
+  EXPECT_NE(ErrorOf(f).find("frame.points: expected 24 bytes (8 per point"), std::string::npos) << ErrorOf(f);
+  f.set_point_step_m(0.f);
+  EXPECT_NE(ErrorOf(f).find("frame.point_step_m"), std::string::npos) << ErrorOf(f);
+  f = ValidFrame(3);
+  f.set_points_compression(v1::POINT_COMPRESSION_ZSTD);
+  EXPECT_NE(ErrorOf(f).find("frame.points: not a zstd frame"), std::string::npos) << ErrorOf(f);
+  // The limit on point_count comes first: nothing is decompressed for a frame above it.
+  f.set_point_count(5000);
+  EXPECT_NE(ErrorOf(f).find("frame.point_count: 5000 exceeds"), std::string::npos) << ErrorOf(f);
 }
 
 }  // namespace
