@@ -1,4 +1,4 @@
-mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc)
+mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc frames_bench.cc)
 target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_server mapserver_client mapserver_edge mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
@@ -37,3 +37,10 @@ add_test(NAME mapbench_changes_smoke COMMAND mapbench changes --frames 2 --estim
 set_tests_properties(mapbench_changes_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"grpc_keys_only\"")
+
+# Point-encoding smoke test: 3 real frames through every encoding; checks the JSON has its
+# figures (no size or time asserted).
+add_test(NAME mapbench_frames_smoke COMMAND mapbench frames --frames 3 --zstd-levels 1 --json)
+set_tests_properties(mapbench_frames_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"int16-delta-zstd level 1\".*\"max_error_m\"")

@@ -4,6 +4,7 @@
 //   mapbench integrate [--scan FILE] [--labels FILE] [--resolutions 0.2,0.1] [--repeat 3] --json
 //   mapbench soak [--scans 10000] --json
 //   mapbench dynamics [--repeat 5] --json     ms per scan by stage of every dynamics estimator
+//   mapbench frames [--frames 100] --json     bytes and ms per frame of each point encoding
 #include <octomap/OcTree.h>
 
 #include <CLI/CLI.hpp>
@@ -16,6 +17,7 @@
 
 #include "tests/bench/changes_bench.h"
 #include "tests/bench/fleet_bench.h"
+#include "tests/bench/frames_bench.h"
 #include <string>
 #include <vector>
 
@@ -397,7 +399,17 @@ int main(int argc, char** argv) {
   changes->add_option("--estimator", changes_options.estimator, "dynamics.estimator of the server")->capture_default_str();
   changes->add_option("--data-dir", changes_options.data_dir, "Shared data folder")->capture_default_str();
 
+  auto* frames = app.add_subcommand("frames", "Bytes and encode/decode ms per real frame of each point encoding");
+  mapserver::bench::FramesBenchOptions frames_options;
+  frames_options.data_dir = data;
+  frames->add_option("--frames", frames_options.frames, "Real frames of kitti-tracking-0000")
+      ->check(CLI::Range(1, 100))->capture_default_str();
+  frames->add_option("--zstd-levels", frames_options.zstd_levels, "zstd levels measured")
+      ->delimiter(',')->check(CLI::Range(1, 19))->capture_default_str();
+  frames->add_option("--data-dir", frames_options.data_dir, "Shared data folder")->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
+  if (*frames) return mapserver::bench::RunFramesBench(frames_options, as_json);
   if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);
   if (*changes) return mapserver::bench::RunChangesBench(changes_options, as_json);
   if (*dyn) return mapserver::Dynamics(dyn_data, dyn_repeat, as_json);
