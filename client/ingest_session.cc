@@ -20,6 +20,7 @@
 
 #include "client/grpc_status.h"
 #include "common/packed_probabilities.h"
+#include "common/point_codec.h"
 #include "client/map_client_impl.h"
 #include "client/reconnect_backoff.h"
 
@@ -33,27 +34,6 @@ std::chrono::steady_clock::duration Seconds(double seconds) {
   return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
 }
 
-// ScanFrame.points: 16 bytes per point, little-endian float32 x, y, z, intensity.
-std::string PackPoints(const std::vector<PointXYZI>& points_sensor) {
-  std::string bytes(points_sensor.size() * sizeof(PointXYZI), '\0');
-  if constexpr (std::endian::native == std::endian::little) {
-    if (!bytes.empty()) std::memcpy(bytes.data(), points_sensor.data(), bytes.size());
-  } else {
-    for (size_t i = 0; i < points_sensor.size(); ++i) {
-      const PointXYZI& p = points_sensor[i];
-      const float values[4] = {p.x, p.y, p.z, p.intensity};
-      for (int k = 0; k < 4; ++k) {
-        const uint32_t bits = std::bit_cast<uint32_t>(values[k]);
-        for (int b = 0; b < 4; ++b) {
-          bytes[i * 16 + static_cast<size_t>(k * 4 + b)] =
-              static_cast<char>((bits >> (8 * b)) & 0xffu);
-        }
-      }
-    }
-  }
-  return bytes;
-}
-
 // ScanFrame.rings: little-endian uint16 per point.
 std::string PackRings(const std::vector<uint16_t>& ring) {
   std::string bytes;
@@ -65,13 +45,24 @@ std::string PackRings(const std::vector<uint16_t>& ring) {
   return bytes;
 }
 
-std::shared_ptr<const v1::IngestRequest> EncodeFrame(const IngestFrame& frame) {
+// Errors: those of EncodePoints (common/point_codec.h), naming the frame.
+StatusOr<std::shared_ptr<const v1::IngestRequest>> EncodeFrame(const IngestFrame& frame,
+                                                               const PointEncoding& point_encoding) {
+  StatusOr<EncodedPoints> points = EncodePoints(frame.scan.points_sensor, point_encoding);
+  if (!points.ok()) {
+    return Status(points.status().code(), "frame seq " + std::to_string(frame.seq) + ": " + points.status().message());
+  }
   auto request = std::make_shared<v1::IngestRequest>();
   v1::ScanFrame* out = request->mutable_frame();
   out->set_seq(frame.seq);
   out->set_timestamp_s(frame.scan.timestamp_s);
   out->set_point_count(static_cast<uint32_t>(frame.scan.points_sensor.size()));
-  out->set_points(PackPoints(frame.scan.points_sensor));
+  // The enums' numbers are the proto's (static_assert in server/pipeline/ingest_frame.cc).
+  out->set_point_encoding(static_cast<v1::PointEncoding>(static_cast<int>(points->layout)));
+  out->set_points_compression(static_cast<v1::PointCompression>(static_cast<int>(points->compression)));
+  out->set_point_step_m(points->point_step_m);
+  out->set_intensity_step(points->intensity_step);
+  out->set_points(std::move(points->bytes));
   if (frame.scan.has_ring()) out->set_rings(PackRings(frame.scan.ring));
   *out->mutable_t_odom_base() = proto::TransformToProto(frame.T_odom_base);
   *out->mutable_t_base_sensor() = proto::TransformToProto(frame.T_base_sensor);
@@ -87,7 +78,7 @@ std::shared_ptr<const v1::IngestRequest> EncodeFrame(const IngestFrame& frame) {
     out->set_probabilities(PackProbabilities(frame.probabilities));
     out->set_probabilities_source(frame.probabilities_source);
   }
-  return request;
+  return std::shared_ptr<const v1::IngestRequest>(std::move(request));
 }
 
 // Failures after which the same request may succeed on a new stream: the server went away
@@ -393,6 +384,8 @@ StatusOr<std::unique_ptr<IngestSession>> IngestSession::Open(const MapClient& cl
     return InvalidArgumentError("ack_timeout_s: expected a number in (0, 1e6]");
   }
   MAPSERVER_RETURN_IF_ERROR(ValidateReconnectPolicy(PolicyOf(options)));
+  // An empty scan checks the encoding's own settings (layout, compression, level, step).
+  if (StatusOr<EncodedPoints> none = EncodePoints({}, options.point_encoding); !none.ok()) return none.status();
   if (options.max_reconnects && *options.max_reconnects < 0) {
     return InvalidArgumentError("max_reconnects: expected a number >= 0 (or unset), got " +
                                 std::to_string(*options.max_reconnects));
@@ -454,8 +447,9 @@ Status IngestSession::Send(IngestFrame frame) {
                                 " points, the server accepts at most " +
                                 std::to_string(max_points));
   }
-  PendingFrame pending{frame.seq, static_cast<uint32_t>(frame.scan.points_sensor.size()),
-                       EncodeFrame(frame)};
+  StatusOr<std::shared_ptr<const v1::IngestRequest>> request = EncodeFrame(frame, s.options.point_encoding);
+  if (!request.ok()) return request.status();
+  PendingFrame pending{frame.seq, static_cast<uint32_t>(frame.scan.points_sensor.size()), std::move(*request)};
   // The server would end the whole stream, and the session with it, with RESOURCE_EXHAUSTED:
   // refuse this one frame instead, naming the sizes.
   const uint64_t max_bytes = max_message_bytes();

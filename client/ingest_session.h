@@ -27,6 +27,7 @@
 
 #include "client/map_client.h"
 #include "common/dynamic_probabilities.h"
+#include "common/point_codec.h"
 #include "common/pose.h"
 #include "common/scan.h"
 #include "common/status.h"
@@ -75,6 +76,11 @@ struct IngestOptions {
   // Optional cap on the attempts after one break (0 disables reconnecting, like
   // reconnect_total_s = 0); unset: only reconnect_total_s bounds them.
   std::optional<int> max_reconnects;
+  // How ScanFrame.points is encoded (common/point_codec.h). The default, int16 delta-coded
+  // records in a zstd frame (level 1), is lossy: x, y, z are rounded to a step of 4 mm (or
+  // the coarser one a frame with points beyond +-131 m needs) and the intensity to 1/65535 of
+  // the frame's largest. PointEncodingOfName("float32") sends the values exactly, as before.
+  PointEncoding point_encoding;
   // A stream on which frames wait and no ack came for this long is treated as broken [s].
   double ack_timeout_s = 60.0;
   bool stop_on_rejection = true;

@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "client/ingest_session.h"
+#include "common/point_codec.h"
 #include "client/map_client.h"
 #include "client/mapctl_output.h"
 #include "edge/robot_estimator.h"
@@ -155,6 +156,8 @@ struct ReplayArgs {
   // Estimation on the robot (edge/robot_estimator.h).
   bool estimate_on_client = false;
   std::string client_estimator = "cnn";
+  // IngestOptions::point_encoding by name (common/point_codec.h PointEncodingNames()).
+  std::string point_encoding{mapserver::kDefaultPointEncodingName};
 };
 
 // A one-line progress bar on stderr, redrawn at most every 0.1 s (and at the end).
@@ -221,6 +224,8 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   options.max_in_flight = args.window;
   options.reconnect_total_s = args.reconnect_for_s;
   options.max_reconnects = args.max_reconnects;
+  // The CLI checks the name against PointEncodingNames().
+  options.point_encoding = *mapserver::PointEncodingOfName(args.point_encoding);
   if (args.estimate_on_client) {
     auto estimate = mapserver::edge::MakeRobotEstimator({args.client_estimator, ""});
     if (!estimate.ok()) return Fail("replay", estimate.status());
@@ -540,6 +545,15 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
                    "Also stop after this many reconnect attempts per break (0 disables "
                    "reconnecting); default: no cap, --reconnect-for bounds them")
       ->check(CLI::Range(0, 1000000));
+  replay
+      ->add_option("--point-encoding", args->point_encoding,
+                   "How the points go on the wire (and into the server's scan log): float32 sends "
+                   "them exactly (16 bytes per point); int16* rounds x, y, z to 4 mm (coarser for "
+                   "a frame with points beyond 131 m) and the intensity to 1/65535 of the frame's "
+                   "largest (8 bytes per point); -zstd compresses (level 1); int16-delta-zstd "
+                   "also codes each point as its difference to the one before")
+      ->check(CLI::IsMember(mapserver::PointEncodingNames()))
+      ->capture_default_str();
   replay->add_flag("--quiet", args->quiet, "No progress bar on stderr");
   replay->add_flag("--estimate-on-client", args->estimate_on_client,
                    "Estimate each frame's dynamic probabilities here (the committed models) and send "

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "client/reconnect_backoff.h"
+#include "common/point_codec.h"
 #include "tests/client/fake_map_server.h"
 
 namespace mapserver {
@@ -76,6 +77,52 @@ std::vector<uint64_t> Range(uint64_t first, uint64_t last) {
   return seqs;
 }
 
+// A robot that asks for float32 sends today's 16-byte records, byte for byte, with the
+// encoding fields unset (what an older server expects).
+TEST(IngestSessionTest, Float32EncodingSendsThePointsExactly) {
+  auto fake = StartFake();
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  IngestOptions options = SessionOptions(4);
+  options.point_encoding = *PointEncodingOfName("float32");
+  auto session = IngestSession::Open(client, options);
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  IngestFrame frame = SyntheticFrame(1, 9);
+  const std::vector<PointXYZI> points = frame.scan.points_sensor;
+  ASSERT_TRUE((*session)->Send(std::move(frame)).ok());
+  ASSERT_TRUE((*session)->Finish(10.0).ok());
+  const auto stored = fake->stored_frames();
+  ASSERT_EQ(stored.size(), 1u);
+  EXPECT_EQ(stored[0].point_encoding(), v1::POINT_ENCODING_FLOAT32);
+  EXPECT_EQ(stored[0].points_compression(), v1::POINT_COMPRESSION_NONE);
+  EXPECT_EQ(stored[0].point_step_m(), 0.f);
+  EXPECT_EQ(stored[0].intensity_step(), 0.f);
+  ASSERT_EQ(stored[0].points().size(), 9u * 16u);
+  EXPECT_EQ(std::memcmp(stored[0].points().data(), points.data(), 9 * 16), 0);
+}
+
+TEST(IngestSessionTest, BadPointEncodingIsRefusedAtOpenAndUnencodableFramesAtSend) {
+  auto fake = StartFake();
+  ASSERT_NE(fake, nullptr);
+  MapClient client = ConnectTo(*fake);
+  IngestOptions options = SessionOptions(4);
+  options.point_encoding.zstd_level = 42;
+  auto refused = IngestSession::Open(client, options);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(refused.status().message().find("zstd_level"), std::string::npos) << refused.status().message();
+
+  auto session = IngestSession::Open(client, SessionOptions(4));
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  IngestFrame frame = SyntheticFrame(1, 5);
+  frame.scan.points_sensor[3].intensity = -1.f;  // int16 records hold intensities >= 0 only
+  const Status sent = (*session)->Send(std::move(frame));
+  EXPECT_EQ(sent.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(sent.message().find("frame seq 1: points[3]"), std::string::npos) << sent.message();
+  ASSERT_TRUE((*session)->Finish(10.0).ok());
+  EXPECT_TRUE(fake->stored_frames().empty());
+}
+
 TEST(IngestSessionTest, FramesArriveWithTheirPointsAndPoses) {
   auto fake = StartFake();
   ASSERT_NE(fake, nullptr);
@@ -95,8 +142,21 @@ TEST(IngestSessionTest, FramesArriveWithTheirPointsAndPoses) {
   ASSERT_EQ(stored.size(), 1u);
   EXPECT_EQ(stored[0].seq(), 1u);
   EXPECT_EQ(stored[0].point_count(), 7u);
-  ASSERT_EQ(stored[0].points().size(), 7u * 16u);
-  EXPECT_EQ(std::memcmp(stored[0].points().data(), points.data(), 7 * 16), 0);
+  // The default encoding: int16 records, delta coded, in one zstd frame.
+  EXPECT_EQ(stored[0].point_encoding(), v1::POINT_ENCODING_INT16_DELTA);
+  EXPECT_EQ(stored[0].points_compression(), v1::POINT_COMPRESSION_ZSTD);
+  EXPECT_FLOAT_EQ(stored[0].point_step_m(), 0.004f);
+  StatusOr<std::vector<PointXYZI>> decoded =
+      DecodePoints({stored[0].points(), PointLayout::kInt16Delta, PointCompression::kZstd, stored[0].point_step_m(),
+                    stored[0].intensity_step()},
+                   7);
+  ASSERT_TRUE(decoded.ok()) << decoded.status().ToString();
+  for (size_t i = 0; i < points.size(); ++i) {
+    EXPECT_NEAR((*decoded)[i].x, points[i].x, 0.002f + 1e-5f) << i;
+    EXPECT_NEAR((*decoded)[i].y, points[i].y, 0.002f + 1e-5f) << i;
+    EXPECT_NEAR((*decoded)[i].z, points[i].z, 0.002f + 1e-5f) << i;
+    EXPECT_NEAR((*decoded)[i].intensity, points[i].intensity, 0.5f * stored[0].intensity_step() + 1e-6f) << i;
+  }
   ASSERT_EQ(stored[0].rings().size(), 14u);
   EXPECT_EQ(static_cast<unsigned char>(stored[0].rings()[12]), 300 & 0xff);
   EXPECT_EQ(static_cast<unsigned char>(stored[0].rings()[13]), 300 >> 8);
@@ -514,7 +574,10 @@ TEST(IngestSessionTest, SessionAcceptedLimitsAndOriginAreExposedAndTooLargeFrame
   auto fake = StartFake(options);
   ASSERT_NE(fake, nullptr);
   MapClient client = ConnectTo(*fake);
-  auto session = IngestSession::Open(client, SessionOptions(2));
+  // float32: the frames' sizes below are 16 bytes per point (compressed they would fit).
+  IngestOptions float32 = SessionOptions(2);
+  float32.point_encoding = *PointEncodingOfName("float32");
+  auto session = IngestSession::Open(client, float32);
   ASSERT_TRUE(session.ok()) << session.status().ToString();
   ASSERT_TRUE((*session)->map_origin().has_value());
   EXPECT_DOUBLE_EQ((*session)->map_origin()->lat_deg, 49.011);

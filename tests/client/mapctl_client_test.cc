@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "common/packed_cells.h"
+#include "common/point_codec.h"
 #include "readers/kitti_odometry.h"
 #include "readers/kitti_oxts.h"
 #include "readers/kitti_tracking.h"
@@ -46,7 +47,16 @@ RunResult Mapctl(const std::vector<std::string>& args, const testdata::TempDir& 
   return result.ok() ? *result : RunResult{};
 }
 
+// ScanFrame.points of `scan` as mapctl replay sends them by default (the encoding is
+// deterministic, so equal bytes mean the same points).
 std::string PointBytes(const Scan& scan) {
+  StatusOr<EncodedPoints> encoded = EncodePoints(scan.points_sensor, *PointEncodingOfName(kDefaultPointEncodingName));
+  EXPECT_TRUE(encoded.ok()) << encoded.status().ToString();
+  return encoded.ok() ? encoded->bytes : std::string();
+}
+
+// The same as float32 records (--point-encoding float32: today's 16 bytes per point).
+std::string Float32PointBytes(const Scan& scan) {
   std::string bytes(scan.points_sensor.size() * 16, '\0');
   std::memcpy(bytes.data(), scan.points_sensor.data(), bytes.size());
   return bytes;
@@ -178,6 +188,7 @@ TEST(MapctlReplayTest, KittiTrackingSendsExactlyTheReaderFramesAndOxtsPoses) {
     EXPECT_EQ(sent.seq(), i + 1) << what;
     EXPECT_EQ(sent.point_count(), scan->size()) << what;
     EXPECT_TRUE(sent.points() == PointBytes(*scan)) << what << ": points differ";
+    EXPECT_EQ(sent.point_encoding(), v1::POINT_ENCODING_INT16_DELTA) << what;
     EXPECT_EQ(sent.timestamp_s(), scan->timestamp_s) << what;
     ASSERT_TRUE(sent.has_t_map_sensor()) << what;
     const readers::OxtsRecord& oxts = sequence->oxts[pose_index];
@@ -349,6 +360,47 @@ TEST(MapctlReplayTest, PcdFolderWithOdometryOnly) {
   EXPECT_EQ(frames[0].point_count(), 2u);
   EXPECT_EQ(frames[1].point_count(), 3u);
   EXPECT_TRUE(frames[1].points() == PointBytes(scan));
+  EXPECT_EQ(frames[1].point_encoding(), v1::POINT_ENCODING_INT16_DELTA);
+  EXPECT_EQ(frames[1].points_compression(), v1::POINT_COMPRESSION_ZSTD);
+}
+
+TEST(MapctlReplayTest, PointEncodingFlagChoosesWhatGoesOnTheWire) {
+  testdata::TempDir temp;
+  Scan scan;
+  scan.points_sensor = {{1.f, 2.f, 3.f, 0.5f}, {4.f, 5.f, 6.f, 0.25f}, {7.f, 8.f, 9.f, 1.f}};
+  ASSERT_TRUE(readers::WritePcdBinary(temp.File("a.pcd"), scan).ok());
+  {
+    auto fake = StartFake();
+    ASSERT_NE(fake, nullptr);
+    const RunResult result = Mapctl({"replay", temp.path(), "--robot", "r", "--map", "m", "--quiet",
+                                     "--point-encoding", "float32", "--server", fake->target()},
+                                    temp);
+    ASSERT_TRUE(result.exit.ExitedWith(0)) << result.exit.ToString() << result.stderr_text;
+    const auto frames = fake->stored_frames();
+    ASSERT_EQ(frames.size(), 1u);
+    EXPECT_EQ(frames[0].point_encoding(), v1::POINT_ENCODING_FLOAT32);
+    EXPECT_EQ(frames[0].points_compression(), v1::POINT_COMPRESSION_NONE);
+    EXPECT_TRUE(frames[0].points() == Float32PointBytes(scan));
+  }
+  {
+    auto fake = StartFake();
+    ASSERT_NE(fake, nullptr);
+    const RunResult result = Mapctl({"replay", temp.path(), "--robot", "r", "--map", "m", "--quiet",
+                                     "--point-encoding", "int16", "--server", fake->target()},
+                                    temp);
+    ASSERT_TRUE(result.exit.ExitedWith(0)) << result.exit.ToString() << result.stderr_text;
+    const auto frames = fake->stored_frames();
+    ASSERT_EQ(frames.size(), 1u);
+    EXPECT_EQ(frames[0].point_encoding(), v1::POINT_ENCODING_INT16);
+    EXPECT_EQ(frames[0].points_compression(), v1::POINT_COMPRESSION_NONE);
+    EXPECT_EQ(frames[0].points().size(), 3u * 8u);
+    EXPECT_FLOAT_EQ(frames[0].point_step_m(), 0.004f);
+  }
+  const RunResult unknown = Mapctl({"replay", temp.path(), "--robot", "r", "--map", "m", "--point-encoding",
+                                    "int8", "--server", "127.0.0.1:1"},
+                                   temp);
+  EXPECT_TRUE(unknown.exit.ExitedWith(2)) << unknown.exit.ToString();
+  EXPECT_NE(unknown.stderr_text.find("--point-encoding"), std::string::npos) << unknown.stderr_text;
 }
 
 TEST(MapctlReplayTest, ReconnectsAfterADropAndSendsEverySeqOnce) {
