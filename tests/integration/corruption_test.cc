@@ -87,7 +87,8 @@ void AcknowledgeThenDamage(const testdata::TempDir& dir) {
   (*server)->process().Kill();
   const std::string wal = NewestWal(dir.File("var/db"));
   ASSERT_FALSE(wal.empty());
-  ASSERT_GT(fs::file_size(wal), size_t{20} << 20) << "the frames should be in " << wal;
+  // ~480 kB per real frame in the client's default point encoding (int16-delta-zstd).
+  ASSERT_GT(fs::file_size(wal), size_t{kFrames} * 400'000) << "the frames should be in " << wal;
   std::fstream file(wal, std::ios::binary | std::ios::in | std::ios::out);
   file.seekp(static_cast<std::streamoff>(fs::file_size(wal) / 5));
   for (int i = 0; i < 16; ++i) file.put('\xa5');
