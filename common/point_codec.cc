@@ -83,14 +83,15 @@ StatusOr<std::string> EncodeInt16(std::span<const PointXYZI> points, const Point
   std::string out(points.size() * 8, '\0');
   uint16_t previous[4] = {0, 0, 0, 0};
   const double inv_step = 1.0 / double{step};
+  const double inv_i_step = 1.0 / double{i_step};
   for (size_t i = 0; i < points.size(); ++i) {
     const PointXYZI& p = points[i];
     const auto steps = [&](float v) {
-      return static_cast<int16_t>(std::clamp<long>(std::lround(double{v} * inv_step), -kMaxPointSteps, kMaxPointSteps));
+      return static_cast<int16_t>(std::clamp<long>(std::lrint(double{v} * inv_step), -kMaxPointSteps, kMaxPointSteps));
     };
     const uint16_t values[4] = {
         static_cast<uint16_t>(steps(p.x)), static_cast<uint16_t>(steps(p.y)), static_cast<uint16_t>(steps(p.z)),
-        static_cast<uint16_t>(std::min<long>(std::lround(double{p.intensity} / double{i_step}), kMaxIntensitySteps))};
+        static_cast<uint16_t>(std::min<long>(std::lrint(double{p.intensity} * inv_i_step), kMaxIntensitySteps))};
     char* rec = out.data() + i * 8;
     for (int k = 0; k < 4; ++k) {
       StoreU16(rec + 2 * k, delta ? static_cast<uint16_t>(values[k] - previous[k]) : values[k]);
