@@ -4,14 +4,19 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
+
+#include <stdlib.h>
 
 #include "client/replay_source.h"
 #include "common/point_codec.h"
 #include "mapserver/v1/ingest.pb.h"
 #include "proto/convert.h"
+#include "storage/rocksdb_storage.h"
+#include "storage/scan_log.h"
 
 namespace mapserver::bench {
 namespace {
@@ -79,6 +84,52 @@ v1::ScanFrame FrameOf(const client::ReplayFrame& f, uint64_t seq, const EncodedP
   return out;
 }
 
+// Bytes on disk under `dir` (RocksDB's WAL and tables).
+uintmax_t DiskBytes(const std::filesystem::path& dir) {
+  uintmax_t total = 0;
+  for (const auto& entry : std::filesystem::recursive_directory_iterator(dir)) {
+    if (entry.is_regular_file()) total += entry.file_size();
+  }
+  return total;
+}
+
+struct LogFigures {
+  double record_bytes_per_frame = 0.0;  // as read back from the log
+  double disk_bytes_per_frame = 0.0;    // the database folder after the appends, per frame
+  double append_ms_median = 0.0;        // one synced append, waited for
+};
+
+// Appends `frames` to the RocksDB scan log (synced, as the server does) in a fresh folder, reads
+// them back and measures the folder.
+StatusOr<LogFigures> MeasureScanLog(const std::vector<std::string>& frames) {
+  char pattern[] = "/tmp/mapbench-frames-XXXXXX";
+  if (mkdtemp(pattern) == nullptr) return InternalError("mkdtemp failed");
+  const std::filesystem::path dir = pattern;
+  LogFigures out;
+  {
+    StatusOr<std::unique_ptr<storage::RocksDbStorage>> db = storage::RocksDbStorage::Open(dir.string());
+    if (!db.ok()) return db.status();
+    std::vector<double> ms;
+    for (size_t i = 0; i < frames.size(); ++i) {
+      const auto t0 = Clock::now();
+      StatusOr<storage::AppendResult> r =
+          storage::AppendAndWait((*db)->scan_log(), "bench", storage::FrameId{"robot", i + 1}, frames[i]);
+      ms.push_back(MsSince(t0));
+      if (!r.ok()) return r.status();
+    }
+    double bytes = 0.0;
+    MAPSERVER_RETURN_IF_ERROR((*db)->scan_log().Replay("bench", 0, [&](const storage::LogRecord& record) {
+      bytes += static_cast<double>(record.bytes.size());
+      return true;
+    }));
+    out.record_bytes_per_frame = bytes / static_cast<double>(frames.size());
+    out.append_ms_median = Median(ms);
+  }
+  out.disk_bytes_per_frame = static_cast<double>(DiskBytes(dir)) / static_cast<double>(frames.size());
+  std::filesystem::remove_all(dir);
+  return out;
+}
+
 }  // namespace
 
 int RunFramesBench(const FramesBenchOptions& options, bool as_json) {
@@ -106,6 +157,10 @@ int RunFramesBench(const FramesBenchOptions& options, bool as_json) {
   for (const Variant& v : Variants(options.zstd_levels)) {
     std::vector<double> encode_ms, decode_ms;
     double points_bytes = 0.0, frame_bytes = 0.0, max_error_m = 0.0, max_intensity_error = 0.0;
+    // The scan log of today's frames and of the client's default (appending costs a synced
+    // write per frame: the others follow from scan_frame_bytes, which is what the log stores).
+    const bool log_it = v.name == "float32" || v.name == std::string(kDefaultPointEncodingName) + " level 1";
+    std::vector<std::string> serialized;
     for (size_t i = 0; i < frames.size(); ++i) {
       const std::vector<PointXYZI>& in = frames[i].scan.points_sensor;
       const auto t0 = Clock::now();
@@ -132,11 +187,25 @@ int RunFramesBench(const FramesBenchOptions& options, bool as_json) {
         max_intensity_error = std::max(max_intensity_error, double{std::abs(a.intensity - b.intensity)});
       }
       points_bytes += static_cast<double>(encoded->bytes.size());
-      frame_bytes += static_cast<double>(FrameOf(frames[i], i + 1, *encoded).ByteSizeLong());
+      const v1::ScanFrame frame = FrameOf(frames[i], i + 1, *encoded);
+      frame_bytes += static_cast<double>(frame.ByteSizeLong());
+      if (log_it) serialized.push_back(frame.SerializeAsString());
     }
     const double frames_d = static_cast<double>(frames.size());
     if (v.name == "float32") float32_frame_bytes = frame_bytes / frames_d;
+    json log = nullptr;
+    if (log_it) {
+      StatusOr<LogFigures> figures = MeasureScanLog(serialized);
+      if (!figures.ok()) {
+        std::fprintf(stderr, "mapbench frames: scan log: %s\n", figures.status().ToString().c_str());
+        return 1;
+      }
+      log = {{"record_bytes_per_frame", figures->record_bytes_per_frame},
+             {"disk_bytes_per_frame", figures->disk_bytes_per_frame},
+             {"synced_append_ms_median", figures->append_ms_median}};
+    }
     results.push_back({{"encoding", v.name},
+                       {"scan_log", log},
                        {"points_bytes_per_frame", points_bytes / frames_d},
                        {"bytes_per_point", points_bytes / static_cast<double>(points_total)},
                        {"scan_frame_bytes_per_frame", frame_bytes / frames_d},
@@ -168,6 +237,13 @@ int RunFramesBench(const FramesBenchOptions& options, bool as_json) {
                 r["scan_frame_bytes_per_frame"].get<double>(), r["share_of_float32"].get<double>(),
                 r["encode_ms_median"].get<double>(), r["decode_ms_median"].get<double>(),
                 r["max_error_m"].get<double>());
+  }
+  for (const json& r : results) {
+    if (r["scan_log"].is_null()) continue;
+    std::printf("scan log, %s: %.0f B per record, %.0f B on disk per frame, synced append %.2f ms\n",
+                r["encoding"].get<std::string>().c_str(), r["scan_log"]["record_bytes_per_frame"].get<double>(),
+                r["scan_log"]["disk_bytes_per_frame"].get<double>(),
+                r["scan_log"]["synced_append_ms_median"].get<double>());
   }
   return 0;
 }

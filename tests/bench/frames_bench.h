@@ -3,6 +3,9 @@
 // the points and of the whole serialized ScanFrame (what the wire carries and the scan log
 // stores, see server/service/ingest_session.cc), encode and decode ms per frame (the client's
 // EncodePoints, the server's DecodePoints, one thread), and the largest quantisation error.
+// For float32 and the client's default the frames are also appended to a RocksDB scan log in a
+// fresh /tmp folder (synced, as the server appends them) and read back: bytes per record, bytes
+// on disk per frame, ms per synced append.
 // Thread-safety: one call at a time.
 #pragma once
 
