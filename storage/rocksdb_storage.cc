@@ -60,9 +60,10 @@ class Db {
         break;
     }
     const rocksdb::ColumnFamilyOptions cf;
-    // Logged frames (~2 MB of packed float32 points each, at the sensor rate) live only until their
-    // blocks are flushed (seconds): compressing them would cost CPU on the ingest path for bytes
-    // that are deleted soon after.
+    // Logged frames (an HDL-64 frame: ~0.5 MB in the client's default point encoding, ~2 MB as
+    // float32, at the sensor rate) live only until their blocks are flushed (seconds):
+    // compressing them would cost CPU on the ingest path for bytes that are deleted soon after
+    // (the robot compresses its points itself, common/point_codec.h).
     rocksdb::ColumnFamilyOptions log_cf;
     log_cf.compression = rocksdb::kNoCompression;
     std::vector<rocksdb::ColumnFamilyDescriptor> families = {
