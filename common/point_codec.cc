@@ -26,6 +26,7 @@ std::string Num(double v) {
   std::snprintf(text, sizeof text, "%g", v);
   return text;
 }
+std::string Num(float v) { return Num(static_cast<double>(v)); }
 
 bool IsInt16(PointLayout layout) { return layout == PointLayout::kInt16 || layout == PointLayout::kInt16Delta; }
 
@@ -58,20 +59,20 @@ StatusOr<std::string> EncodeInt16(std::span<const PointXYZI> points, const Point
       return InvalidArgumentError("points[" + std::to_string(i) +
                                   "]: negative intensity; int16 encodings hold 0 and above (use float32)");
     }
-    max_abs = std::max({max_abs, std::abs(double{p.x}), std::abs(double{p.y}), std::abs(double{p.z})});
-    max_intensity = std::max(max_intensity, double{p.intensity});
+    max_abs = std::max({max_abs, std::abs(static_cast<double>(p.x)), std::abs(static_cast<double>(p.y)), std::abs(static_cast<double>(p.z))});
+    max_intensity = std::max(max_intensity, static_cast<double>(p.intensity));
   }
   // The step that just holds the farthest coordinate (a hair coarser, so that rounding in
   // float cannot push it past kMaxPointSteps).
   const double needed_step = max_abs / kMaxPointSteps * (1.0 + 1e-6);
-  if (needed_step > double{kMaxPointStepM}) {
+  if (needed_step > static_cast<double>(kMaxPointStepM)) {
     return InvalidArgumentError("points: a coordinate of " + Num(max_abs) + " m is beyond the " +
-                                Num(kMaxPointSteps * double{kMaxPointStepM}) +
+                                Num(kMaxPointSteps * static_cast<double>(kMaxPointStepM)) +
                                 " m that int16 encodings hold (use float32)");
   }
-  const float step = static_cast<float>(std::max<double>(encoding.point_step_m, needed_step));
+  const float step = static_cast<float>(std::max(static_cast<double>(encoding.point_step_m), needed_step));
   const double needed_i_step = max_intensity / kMaxIntensitySteps * (1.0 + 1e-6);
-  if (needed_i_step > double{kMaxIntensityStep}) {
+  if (needed_i_step > static_cast<double>(kMaxIntensityStep)) {
     return InvalidArgumentError("points: an intensity of " + Num(max_intensity) +
                                 " is beyond what int16 encodings hold (use float32)");
   }
@@ -82,16 +83,16 @@ StatusOr<std::string> EncodeInt16(std::span<const PointXYZI> points, const Point
   const bool delta = encoding.layout == PointLayout::kInt16Delta;
   std::string out(points.size() * 8, '\0');
   uint16_t previous[4] = {0, 0, 0, 0};
-  const double inv_step = 1.0 / double{step};
-  const double inv_i_step = 1.0 / double{i_step};
+  const double inv_step = 1.0 / static_cast<double>(step);
+  const double inv_i_step = 1.0 / static_cast<double>(i_step);
   for (size_t i = 0; i < points.size(); ++i) {
     const PointXYZI& p = points[i];
     const auto steps = [&](float v) {
-      return static_cast<int16_t>(std::clamp<long>(std::lrint(double{v} * inv_step), -kMaxPointSteps, kMaxPointSteps));
+      return static_cast<int16_t>(std::clamp<long>(std::lrint(static_cast<double>(v) * inv_step), -kMaxPointSteps, kMaxPointSteps));
     };
     const uint16_t values[4] = {
         static_cast<uint16_t>(steps(p.x)), static_cast<uint16_t>(steps(p.y)), static_cast<uint16_t>(steps(p.z)),
-        static_cast<uint16_t>(std::min<long>(std::lrint(double{p.intensity} * inv_i_step), kMaxIntensitySteps))};
+        static_cast<uint16_t>(std::min<long>(std::lrint(static_cast<double>(p.intensity) * inv_i_step), kMaxIntensitySteps))};
     char* rec = out.data() + i * 8;
     for (int k = 0; k < 4; ++k) {
       StoreU16(rec + 2 * k, delta ? static_cast<uint16_t>(values[k] - previous[k]) : values[k]);

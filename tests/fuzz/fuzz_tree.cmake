@@ -18,6 +18,8 @@ find_package(ZLIB REQUIRED)
 find_package(EXPAT REQUIRED)  # the seed tool reads and writes OSM files with libosmium
 find_package(BZip2 REQUIRED)
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs ml dnn)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)  # common/point_codec.cc
 
 set(MAPSERVER_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Folder of the shared real data sets")
 set(MAPSERVER_MODEL_DIR "${CMAKE_SOURCE_DIR}/models" CACHE PATH "Folder of the trained models")
