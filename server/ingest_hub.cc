@@ -215,11 +215,13 @@ void IngestHub::AdvancePast(MapQueue& q, storage::LogPosition position) {
 std::map<storage::LogPosition, IngestHub::Pending>::iterator IngestHub::NextToEstimate(MapQueue& q) {
   const size_t in_flight = q.estimating.size() + q.prepared.size();
   if (in_flight >= static_cast<size_t>(estimate_workers_) + kMaxPrepared) return q.queue.end();
-  std::set<std::string_view> waiting;  // robots with an earlier frame queued
+  // The queue holds at most max_pending_frames: a linear look back at the earlier ones costs
+  // less than a set built on every wake-up.
   for (auto it = q.queue.begin(); it != q.queue.end() && it->first < q.arrived_below; ++it) {
     const std::string& robot = it->second.robot_id;
-    if (q.estimating.count(robot) == 0 && waiting.count(robot) == 0) return it;
-    waiting.insert(robot);
+    if (q.estimating.count(robot) > 0) continue;
+    const bool earlier_queued = std::any_of(q.queue.begin(), it, [&](const auto& e) { return e.second.robot_id == robot; });
+    if (!earlier_queued) return it;
   }
   return q.queue.end();
 }
@@ -266,7 +268,7 @@ void IngestHub::RunCommitter(MapQueue* q) {
     if (stopping_) return;
     Prepared next = std::move(q->prepared.begin()->second);
     q->prepared.erase(q->prepared.begin());
-    q->next_commit = std::max(q->next_commit, next.position + 1);
+    q->next_commit = next.position + 1;
     lock.unlock();
     changed_.notify_all();  // room for the workers
     if (next.prepared) {
@@ -492,8 +494,9 @@ void IngestHub::RestoreCheckpoints(const std::shared_ptr<MapHandle>& map,
       if (const auto projection = map->projection()) {
         geodetic = projection->ToGeodetic(decoded->state.poses.last->T_map_base.translation());
       }
+      const std::vector<pipeline::SourceRun>& sources = decoded->state.sources;
       PublishPose(RobotPose{checkpoint.robot_id, map->info().map_id, decoded->seq, decoded->timestamp_s,
-                            *decoded->state.poses.last, geodetic, ""});  // the source is not checkpointed
+                            *decoded->state.poses.last, geodetic, sources.empty() ? "" : sources.back().source});
     }
     {
       std::lock_guard lock(q->checkpoints_mutex);

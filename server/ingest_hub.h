@@ -64,7 +64,9 @@ struct RobotPose {
   pipeline::FramePose pose;
   // Latitude/longitude of the base (the map's projection); nullopt while the map has no origin.
   std::optional<localization::GeoPoint> base_geodetic;
-  // What produced the frame's probabilities (pipeline::FrameResult); "" after a restart.
+  // What produced the frame's probabilities (pipeline::FrameResult); after a restart, the last
+  // source run's of the restored checkpoint ("" when it has none: a checkpoint from before the
+  // runs).
   std::string probabilities_source;
 };
 

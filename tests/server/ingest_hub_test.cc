@@ -386,6 +386,11 @@ TEST_F(IngestHubQueueTest, TheSourcesOfARobotsFramesSurviveInItsCheckpoint) {
   auto restarted = NewHub();
   restarted->RestoreCheckpoints(map_, {stored[0].second});
   EXPECT_EQ(restarted->ProbabilitiesSources("a"), expected);
+  // The restored latest pose names its frame's source too.
+  auto pose = restarted->GetPose("a", std::nullopt);
+  ASSERT_TRUE(pose.ok()) << pose.status().ToString();
+  EXPECT_EQ(pose->seq, 4u);
+  EXPECT_EQ(pose->probabilities_source, "all-static");
 }
 
 }  // namespace
