@@ -8,6 +8,15 @@
 namespace mapserver::pipeline {
 namespace {
 
+// Real scans first..first + count - 1 of kitti-tracking-0000, with the ground.
+StatusOr<std::vector<readers::LabelledScan>> TrackingScans(int first, int count) {
+  readers::KittiLoadOptions o;
+  o.first_scan = first;
+  o.num_scans = count;
+  o.remove_ground = false;
+  return readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+}
+
 IngestFrame FrameOf(const readers::LabelledScan& s, uint64_t seq, bool with_pose, const Transform3d& T_base_sensor) {
   IngestFrame f;
   f.seq = seq;
@@ -24,10 +33,7 @@ IngestFrame FrameOf(const readers::LabelledScan& s, uint64_t seq, bool with_pose
 }
 
 TEST(PoseTrackerTest, ProvidedPosesThenExactOdometryKeepsThePose) {
-  readers::KittiLoadOptions o;
-  o.num_scans = 8;
-  o.remove_ground = false;
-  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  auto scans = TrackingScans(0, 8);
   ASSERT_TRUE(scans.ok());
   Transform3d T_base_sensor = Transform3d::Identity();
   T_base_sensor.translation() = Eigen::Vector3d(0.8, 0, 1.7);
@@ -58,11 +64,7 @@ TEST(PoseTrackerTest, WithoutAnyPoseTheMapIsTheOdometryFrame) {
 
 // The pipeline's map equals integrating the same frames directly with the same estimator.
 TEST(RobotPipelineTest, IntegratesLikeTheEngineWithTheConfiguredEstimator) {
-  readers::KittiLoadOptions o;
-  o.first_scan = 70;
-  o.num_scans = 5;
-  o.remove_ground = false;
-  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  auto scans = TrackingScans(70, 5);
   ASSERT_TRUE(scans.ok());
   dynamics::DynamicsConfig dyn;
   dyn.estimator = dynamics::kDiffSeqEstimator;
@@ -103,11 +105,7 @@ TEST(RobotPipelineTest, IntegratesLikeTheEngineWithTheConfiguredEstimator) {
 // estimator is skipped, and the result names the robot's source; a frame without them names the
 // server estimator.
 TEST(RobotPipelineTest, RobotProbabilitiesSkipTheServerEstimatorAndNameTheirSource) {
-  readers::KittiLoadOptions o;
-  o.first_scan = 70;
-  o.num_scans = 2;
-  o.remove_ground = false;
-  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  auto scans = TrackingScans(70, 2);
   ASSERT_TRUE(scans.ok());
   dynamics::DynamicsConfig dyn;
   dyn.estimator = dynamics::kDiffSeqEstimator;
@@ -159,11 +157,7 @@ namespace {
 // motion prior's references, its pose tracker) estimates the next real frames bit for bit as the
 // original does, while a fresh pipeline (the history lost, as a restart without it) does not.
 TEST(RobotPipelineTest, ARestoredStateEstimatesTheNextFramesExactlyAsTheOriginal) {
-  readers::KittiLoadOptions o;
-  o.first_scan = 40;
-  o.num_scans = 10;
-  o.remove_ground = false;
-  auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
+  auto scans = TrackingScans(40, 10);
   ASSERT_TRUE(scans.ok());
   dynamics::DynamicsConfig dyn;
   dyn.estimator = dynamics::kDiffSeqEstimator;  // the motion prior alone: cheap, history-bound
