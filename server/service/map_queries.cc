@@ -352,7 +352,13 @@ Status AnswerGetCostmap(const MapHandle& map, const v1::GetCostmapRequest& reque
     const Eigen::Vector3d hi_m(clamp(origin_x + width * resolution_m), clamp(origin_y + band_rows * resolution_m),
                                clamp(z_max));
     const mapping::CellIndex lo = cells.CellOfPoint(lo_m), hi = cells.CellOfPoint(hi_m);
-    for (const mapping::BlockCoord& coord : cells.BlocksOverlapping(lo, hi)) {
+    const std::vector<mapping::BlockCoord> coords = cells.BlocksOverlapping(lo, hi);
+    constexpr size_t kPrefetch = 64;  // blocks not resident, read from storage in batches
+    for (size_t b = 0; b < coords.size(); ++b) {
+      if (b % kPrefetch == 0) {
+        cells.PrefetchBlocks(std::span<const mapping::BlockCoord>(coords).subspan(b, std::min(kPrefetch, coords.size() - b)));
+      }
+      const mapping::BlockCoord& coord = coords[b];
       cells.ReadBlockCells(coord, lo, hi, everything, [&](const mapping::CellReading& r) {
         const double z = static_cast<double>(r.center_m.z());
         if (z < z_min || z > z_max) return;

@@ -384,7 +384,7 @@ StatusOr<ActualityResult> RunActuality(std::span<const LabelledScan> scans, cons
     const Eigen::Vector3d sensor = s.T_map_sensor.translation();
     size_t gt_occ = 0, gt_free = 0, refl_occ = 0, refl_free = 0, decay_occ = 0, decay_free = 0;
     std::vector<size_t> agree_occ(num_methods, 0), agree_free(num_methods, 0);
-    gt.ForEachBlock([&](const mapping::Block& b) {
+    MAPSERVER_RETURN_IF_ERROR(gt.ForEachBlock([&](const mapping::Block& b) {
       const Eigen::Vector3d block_centre =
           gt.CellCenter({b.coord().x * mapping::kBlockSide, b.coord().y * mapping::kBlockSide,
                          b.coord().z * mapping::kBlockSide})
@@ -417,7 +417,7 @@ StatusOr<ActualityResult> RunActuality(std::span<const LabelledScan> scans, cons
           }
         }
       });
-    });
+    }));
     gt_occupied_cells.push_back(static_cast<double>(gt_occ));
     gt_free_cells.push_back(static_cast<double>(gt_free));
     for (size_t m = 0; m < num_methods; ++m) {
@@ -434,14 +434,14 @@ StatusOr<ActualityResult> RunActuality(std::span<const LabelledScan> scans, cons
       const auto& fig_maps = separate_fig714 ? labelled_maps : maps;
       size_t static_occ = 0;
       std::vector<size_t> fig_agree(num_methods, 0);
-      static_map->ForEachBlock([&](const mapping::Block& b) {
+      MAPSERVER_RETURN_IF_ERROR(static_map->ForEachBlock([&](const mapping::Block& b) {
         b.ForEachCell(static_map->config(), [&](uint32_t local, const CellEstimate& e) {
           if (e.reflectance < kOccupied) return;
           ++static_occ;
           const CellIndex c = mapping::CellOfLocal(b.coord(), local);
           for (size_t m = 0; m < num_methods; ++m) fig_agree[m] += IsOccupied(fig_maps[m]->map().ReadCell(c));
         });
-      });
+      }));
       static_occupied_cells.push_back(static_cast<double>(static_occ));
       for (size_t m = 0; m < num_methods; ++m) fig714[m].push_back(Ratio(fig_agree[m], static_occ));
 

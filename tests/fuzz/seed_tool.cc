@@ -277,10 +277,10 @@ Status BlockSeeds(const fs::path& out, size_t max_bytes, const fs::path& seq_dir
   // Blocks ranked by rich, then known cells; kSeeds of them evenly spaced over the ranking,
   // from the plainest to the richest that fits.
   std::vector<std::pair<size_t, std::string>> blocks;
-  (*map)->ForEachBlock([&](const mapping::Block& b) {
+  MAPSERVER_RETURN_IF_ERROR((*map)->ForEachBlock([&](const mapping::Block& b) {
     std::string bytes = mapping::EncodeBlock(b);
     if (bytes.size() <= max_bytes) blocks.emplace_back(b.rich_cells() * 1000 + b.known_cells(), std::move(bytes));
-  });
+  }));
   if (blocks.empty()) return NotFoundError(seq_dir.string() + ": no block of at most " + std::to_string(max_bytes) + " bytes");
   std::sort(blocks.begin(), blocks.end());
   constexpr size_t kSeeds = 24;

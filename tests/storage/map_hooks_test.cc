@@ -46,9 +46,9 @@ TEST(MapHooksTest, DirtyBlocksAreExactlyTheChangedOnesWithTheirVersions) {
   const DirtySnapshot second = map->TakeDirtyBlocks();
   EXPECT_EQ(second.version, 2u);
   std::set<BlockKey> changed;
-  map->ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map->ForEachBlock([&](const Block& b) {
     if (b.version() == 2) changed.insert(PackBlockKey(b.coord()));
-  });
+  }).ok());
   EXPECT_EQ(KeysOf(second), changed);
   EXPECT_LE(second.blocks.size(), s2.blocks_touched);
   EXPECT_LT(second.blocks.size(), map->Stats().blocks);  // the second scan misses some blocks
@@ -71,10 +71,10 @@ TEST(MapHooksTest, BlockVersionsAndChangesSince) {
   for (const auto& f : frames) map->Integrate(f.Input());
   const auto since1 = map->BlocksChangedSince(1);
   size_t expected = 0;
-  map->ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map->ForEachBlock([&](const Block& b) {
     expected += b.version() > 1;
     EXPECT_EQ(map->BlockVersion(b.coord()), b.version());
-  });
+  }).ok());
   EXPECT_EQ(since1.size(), expected);
   for (size_t i = 1; i < since1.size(); ++i) EXPECT_LE(since1[i - 1].second, since1[i].second);
   EXPECT_TRUE(map->BlocksChangedSince(3).empty());

@@ -107,7 +107,9 @@ inline bool DecodeFrame(std::string_view bytes, TestFrame& f) {
 // Every block of `map`, encoded, by packed key.
 inline std::map<mapping::BlockKey, std::string> EncodedBlocks(const mapping::MultiClassMap& map) {
   std::map<mapping::BlockKey, std::string> out;
-  map.ForEachBlock([&](const mapping::Block& b) { out[mapping::PackBlockKey(b.coord())] = mapping::EncodeBlock(b); });
+  EXPECT_TRUE(
+      map.ForEachBlock([&](const mapping::Block& b) { out[mapping::PackBlockKey(b.coord())] = mapping::EncodeBlock(b); })
+          .ok());
   return out;
 }
 
@@ -132,7 +134,7 @@ inline void ExpectSameEstimate(const mapping::CellEstimate& a, const mapping::Ce
 // Every cell estimate of `a`'s blocks equals `b`'s; returns the number of cells compared.
 inline size_t ExpectSameCells(const mapping::MultiClassMap& a, const mapping::MultiClassMap& b) {
   size_t cells = 0, mismatches = 0;
-  a.ForEachBlock([&](const mapping::Block& block) {
+  const Status read = a.ForEachBlock([&](const mapping::Block& block) {
     block.ForEachCell(a.config(), [&](uint32_t local, const mapping::CellEstimate& e) {
       ++cells;
       const mapping::CellIndex c = mapping::CellOfLocal(block.coord(), local);
@@ -144,6 +146,7 @@ inline size_t ExpectSameCells(const mapping::MultiClassMap& a, const mapping::Mu
       if (mismatches < 5) ExpectSameEstimate(e, *other, "cell " + std::to_string(c.x) + "," + std::to_string(c.y) + "," + std::to_string(c.z));
     });
   });
+  EXPECT_TRUE(read.ok()) << read.ToString();
   EXPECT_EQ(mismatches, 0u);
   EXPECT_EQ(a.Stats().known_cells, b.Stats().known_cells);
   return cells;

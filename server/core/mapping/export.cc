@@ -54,7 +54,7 @@ StatusOr<std::vector<TreeCell>> CollectTreeCells(const MultiClassMap& map,
                                                  const ExportOptions& options) {
   std::vector<TreeCell> cells;
   std::optional<CellIndex> out_of_range;
-  map.ForEachBlock([&](const Block& block) {
+  MAPSERVER_RETURN_IF_ERROR(map.ForEachBlock([&](const Block& block) {
     block.ForEachCell(map.config(), [&](uint32_t local, const CellEstimate& e) {
       const bool occupied = Occupied(e, options);
       if (!occupied && !options.include_free) return;
@@ -66,7 +66,7 @@ StatusOr<std::vector<TreeCell>> CollectTreeCells(const MultiClassMap& map,
       }
       cells.push_back({c, occupied ? OccupiedLeaf(e.most_likely) : TreeLeaf::kFree});
     });
-  });
+  }));
   if (out_of_range) {
     const CellIndex& c = *out_of_range;
     return OutOfRangeError("export: cell (" + std::to_string(c.x) + ", " + std::to_string(c.y) +
@@ -162,11 +162,11 @@ struct PlyVertex {
 
 StatusOr<std::string> WritePly(const MultiClassMap& map, const ExportOptions& options) {
   std::vector<PlyVertex> vertices;
-  map.ForEachBlock([&](const Block& block) {
+  MAPSERVER_RETURN_IF_ERROR(map.ForEachBlock([&](const Block& block) {
     block.ForEachCell(map.config(), [&](uint32_t local, const CellEstimate& e) {
       if (Occupied(e, options)) vertices.push_back({CellOfLocal(block.coord(), local), e});
     });
-  });
+  }));
   // Blocks come in hash order; sorting makes the file a function of the map alone.
   std::sort(vertices.begin(), vertices.end(), [](const PlyVertex& a, const PlyVertex& b) {
     return std::tie(a.cell.z, a.cell.y, a.cell.x) < std::tie(b.cell.z, b.cell.y, b.cell.x);

@@ -21,23 +21,179 @@ void MultiClassMap::PrepareParallel(const ScanInput& input, std::span<ScanScratc
   TraceScanParallel(config_, input, scratches);
 }
 
-Block* MultiClassMap::GetOrCreateBlock(const BlockCoord& b) {
-  const BlockKey key = PackBlockKey(b);
-  {
-    std::shared_lock lock(blocks_mutex_);
-    auto it = blocks_.find(key);
-    if (it != blocks_.end()) return it->second.get();
-  }
-  std::unique_lock lock(blocks_mutex_);
-  auto& slot = blocks_[key];
-  if (!slot) slot = std::make_unique<Block>(b);
-  return slot.get();
+namespace {
+
+constexpr size_t kNotLoaded = static_cast<size_t>(-1);
+// Evicted blocks an export reads from the source at a time.
+constexpr size_t kLoadBatch = 64;
+
+}  // namespace
+
+MultiClassMap::~MultiClassMap() {
+  if (!caching()) return;
+  for (const auto& [key, entry] : blocks_) cache_.budget->Remove(entry.accounted_bytes);
 }
 
-const Block* MultiClassMap::FindBlock(const BlockCoord& b) const {
-  std::shared_lock lock(blocks_mutex_);
-  auto it = blocks_.find(PackBlockKey(b));
-  return it == blocks_.end() ? nullptr : it->second.get();
+void MultiClassMap::EnableBlockCache(CacheOptions options) {
+  std::unique_lock lock(blocks_mutex_);
+  cache_ = std::move(options);
+  if (!caching()) return;
+  for (auto& [key, entry] : blocks_) {
+    if (entry.block == nullptr) continue;
+    entry.accounted_bytes = entry.block->MemoryBytes();
+    cache_.budget->Add(entry.accounted_bytes);
+  }
+}
+
+std::shared_ptr<Block> MultiClassMap::Pin(const BlockCoord& coord) const {
+  return std::move(Pin(std::span<const BlockCoord>(&coord, 1), false)[0]);
+}
+
+std::vector<std::shared_ptr<Block>> MultiClassMap::Pin(std::span<const BlockCoord> coords, bool create) const {
+  std::vector<std::shared_ptr<Block>> out(coords.size());
+  std::vector<size_t> pending;  // evicted or unknown
+  const uint64_t now = use_clock_.fetch_add(1, std::memory_order_relaxed) + 1;
+  {
+    std::shared_lock lock(blocks_mutex_);
+    for (size_t i = 0; i < coords.size(); ++i) {
+      if (!BlockCoordInKeyRange(coords[i])) continue;
+      const auto it = blocks_.find(PackBlockKey(coords[i]));
+      if (it != blocks_.end() && it->second.block != nullptr) {
+        out[i] = it->second.block;
+        it->second.last_use.store(now, std::memory_order_relaxed);
+      } else if (it != blocks_.end() || create) {
+        pending.push_back(i);
+      }
+    }
+  }
+  bool added = false;
+  while (!pending.empty()) {
+    // The stored copies of the evicted ones, read without any lock held.
+    std::vector<BlockCoord> load_coords;
+    std::vector<size_t> load_of(pending.size(), kNotLoaded);
+    std::vector<uint64_t> expected(pending.size(), 0);
+    {
+      std::shared_lock lock(blocks_mutex_);
+      for (size_t k = 0; k < pending.size(); ++k) {
+        const auto it = blocks_.find(PackBlockKey(coords[pending[k]]));
+        if (it == blocks_.end() || it->second.block != nullptr || it->second.stored_version == 0) continue;
+        load_of[k] = load_coords.size();
+        expected[k] = it->second.stored_version;
+        load_coords.push_back(coords[pending[k]]);
+      }
+    }
+    std::vector<std::shared_ptr<Block>> loaded(load_coords.size());
+    if (!load_coords.empty() && cache_.source != nullptr) {
+      auto bytes = cache_.source->LoadBlocks(load_coords);
+      if (bytes.ok() && bytes->size() == load_coords.size()) {
+        for (size_t j = 0; j < load_coords.size(); ++j) {
+          if (!(*bytes)[j]) continue;
+          auto decoded = DecodeBlock(*(*bytes)[j], config_);
+          if (decoded.ok() && (*decoded)->coord() == load_coords[j]) loaded[j] = std::move(*decoded);
+        }
+      }
+    }
+    std::vector<size_t> retry;
+    std::unique_lock lock(blocks_mutex_);
+    for (size_t k = 0; k < pending.size(); ++k) {
+      const size_t i = pending[k];
+      const BlockKey key = PackBlockKey(coords[i]);
+      auto it = blocks_.find(key);
+      if (it != blocks_.end() && it->second.block != nullptr) {  // made resident meanwhile
+        out[i] = it->second.block;
+        it->second.last_use.store(now, std::memory_order_relaxed);
+        continue;
+      }
+      if (it == blocks_.end() && !create) continue;  // unknown
+      Entry& entry = blocks_[key];
+      if (entry.stored_version == 0) {
+        // Unknown, or evicted before anything was stored: nothing but an empty block to read.
+        if (!create && it == blocks_.end()) continue;
+        entry.block = std::make_shared<Block>(coords[i]);
+      } else if (load_of[k] == kNotLoaded || expected[k] != entry.stored_version) {
+        retry.push_back(i);  // stored again since it was read
+        continue;
+      } else if (loaded[load_of[k]] == nullptr) {
+        continue;  // unreadable: the caller goes without it
+      } else {
+        entry.block = std::move(loaded[load_of[k]]);
+        block_loads_.fetch_add(1, std::memory_order_relaxed);
+      }
+      if (caching()) {
+        entry.accounted_bytes = entry.block->MemoryBytes();
+        cache_.budget->Add(entry.accounted_bytes);
+      }
+      entry.last_use.store(now, std::memory_order_relaxed);
+      out[i] = entry.block;
+      added = true;
+    }
+    lock.unlock();
+    pending = std::move(retry);
+  }
+  if (added) TrimToBudget();
+  return out;
+}
+
+void MultiClassMap::EvictLocked() const {
+  const size_t limit = cache_.budget->limit_bytes();
+  // Down to 90 %, so that a map growing at the budget's edge does not evict on every commit.
+  const size_t target = limit - limit / 10;
+  std::vector<std::pair<uint64_t, Entry*>> candidates;
+  for (auto& [key, entry] : blocks_) {
+    // use_count 1: nobody holds it, and nobody can pin it while the index is locked exclusive.
+    if (entry.block == nullptr || entry.block.use_count() != 1) continue;
+    if (entry.block->version() != entry.stored_version) continue;  // not stored yet
+    candidates.emplace_back(entry.last_use.load(std::memory_order_relaxed), &entry);
+  }
+  std::sort(candidates.begin(), candidates.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+  for (const auto& [last_use, entry] : candidates) {
+    if (cache_.budget->used_bytes() <= target) break;
+    entry->version = entry->block->version();
+    entry->known_cells = static_cast<uint32_t>(entry->block->known_cells());
+    entry->rich_cells = static_cast<uint32_t>(entry->block->rich_cells());
+    cache_.budget->Remove(entry->accounted_bytes);
+    entry->accounted_bytes = 0;
+    entry->block.reset();
+    block_evictions_.fetch_add(1, std::memory_order_relaxed);
+  }
+}
+
+void MultiClassMap::TrimToBudget() const {
+  if (!caching() || !cache_.budget->over()) return;
+  {
+    std::unique_lock lock(blocks_mutex_);
+    EvictLocked();
+  }
+  if (cache_.budget->over() && cache_.on_pressure) cache_.on_pressure();
+}
+
+void MultiClassMap::Reaccount(std::span<const std::pair<BlockKey, size_t>> sizes) const {
+  if (!caching() || sizes.empty()) return;
+  {
+    std::unique_lock lock(blocks_mutex_);
+    for (const auto& [key, bytes] : sizes) {
+      const auto it = blocks_.find(key);
+      if (it == blocks_.end() || it->second.block == nullptr) continue;
+      cache_.budget->Remove(it->second.accounted_bytes);
+      cache_.budget->Add(bytes);
+      it->second.accounted_bytes = bytes;
+    }
+  }
+  TrimToBudget();
+}
+
+void MultiClassMap::BlocksStored(std::span<const std::pair<BlockCoord, uint64_t>> stored) {
+  std::unique_lock lock(blocks_mutex_);
+  for (const auto& [coord, version] : stored) {
+    if (!BlockCoordInKeyRange(coord)) continue;
+    const auto it = blocks_.find(PackBlockKey(coord));
+    if (it != blocks_.end()) it->second.stored_version = std::max(it->second.stored_version, version);
+  }
+}
+
+void MultiClassMap::PrefetchBlocks(std::span<const BlockCoord> coords) const {
+  if (caching()) Pin(coords, false);
 }
 
 IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) {
@@ -49,14 +205,17 @@ IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) 
   const size_t n = scratch.block_count();
   stats.blocks_touched = n;
 
-  std::vector<Block*> targets(n);
+  std::vector<BlockCoord> coords(n);
+  for (size_t i = 0; i < n; ++i) coords[i] = scratch.CoordOfBlock(i);
+  const std::vector<std::shared_ptr<Block>> targets = Pin(coords, true);
   for (size_t i = 0; i < n; ++i) {
-    const BlockCoord c = scratch.CoordOfBlock(i);
-    targets[i] = BlockCoordInKeyRange(c) ? GetOrCreateBlock(c) : nullptr;
+    if (targets[i] == nullptr && BlockCoordInKeyRange(coords[i])) ++stats.blocks_unavailable;
   }
   const size_t workers = static_cast<size_t>(std::clamp(threads, 1, 64));
+  const bool measure = caching();
   std::vector<size_t> cells(workers, 0), breaks(workers, 0);
   std::vector<std::vector<BlockKey>> changed(workers);
+  std::vector<std::vector<std::pair<BlockKey, size_t>>> sizes(workers);
   const auto run = [&](size_t w) {
     for (size_t i = w; i < n; i += workers) {
       if (targets[i] == nullptr) continue;
@@ -66,7 +225,9 @@ IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) 
       if (targets[i]->version() >= stats.version) continue;
       breaks[w] += targets[i]->Apply(update, stats.scan, stats.version, config_);
       cells[w] += update.CountTouched();
-      changed[w].push_back(PackBlockKey(targets[i]->coord()));
+      const BlockKey key = PackBlockKey(targets[i]->coord());
+      changed[w].push_back(key);
+      if (measure) sizes[w].emplace_back(key, targets[i]->MemoryBytes());
     }
   };
   std::vector<std::thread> pool;
@@ -83,6 +244,7 @@ IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) 
   }
   scans_.store(stats.scan);
   version_.store(stats.version);
+  for (const auto& worker_sizes : sizes) Reaccount(worker_sizes);
   return stats;
 }
 
@@ -121,8 +283,8 @@ std::vector<BlockCoord> MultiClassMap::BlocksOverlapping(const CellIndex& lo, co
           if (blocks_.count(PackBlockKey({x, y, z})) != 0) out.push_back({x, y, z});
         }
   } else {
-    for (const auto& [key, block] : blocks_) {
-      const BlockCoord c = block->coord();
+    for (const auto& [key, entry] : blocks_) {
+      const BlockCoord c = UnpackBlockKey(key);
       if (c.x >= blo.x && c.x <= bhi.x && c.y >= blo.y && c.y <= bhi.y && c.z >= blo.z && c.z <= bhi.z) {
         out.push_back(c);
       }
@@ -133,7 +295,7 @@ std::vector<BlockCoord> MultiClassMap::BlocksOverlapping(const CellIndex& lo, co
 
 void MultiClassMap::ReadBlockCells(const BlockCoord& bc, const CellIndex& lo, const CellIndex& hi,
                                    const RegionFilter& filter, const std::function<void(const CellReading&)>& f) const {
-  const Block* b = FindBlock(bc);
+  const std::shared_ptr<const Block> b = Pin(bc);
   if (b == nullptr) return;
   const auto passes = [&](const CellEstimate& e) {
     return e.reflectance >= filter.min_reflectance && ((filter.type_mask >> static_cast<int>(e.most_likely)) & 1u) != 0;
@@ -167,14 +329,18 @@ std::vector<CellReading> MultiClassMap::ReadRegion(const Eigen::AlignedBox3d& bo
   if (box_map.isEmpty()) return out;
   const CellIndex lo = CellOfPoint(box_map.min());
   const CellIndex hi = CellOfPoint(box_map.max());
-  for (const BlockCoord& coord : BlocksOverlapping(lo, hi)) {
-    ReadBlockCells(coord, lo, hi, filter, [&](const CellReading& r) { out.push_back(r); });
+  const std::vector<BlockCoord> coords = BlocksOverlapping(lo, hi);
+  for (size_t i = 0; i < coords.size(); ++i) {
+    if (i % kLoadBatch == 0) {
+      PrefetchBlocks(std::span<const BlockCoord>(coords).subspan(i, std::min(kLoadBatch, coords.size() - i)));
+    }
+    ReadBlockCells(coords[i], lo, hi, filter, [&](const CellReading& r) { out.push_back(r); });
   }
   return out;
 }
 
 std::optional<CellEstimate> MultiClassMap::ReadCell(const CellIndex& cell) const {
-  const Block* b = FindBlock(BlockOfCell(cell));
+  const std::shared_ptr<const Block> b = Pin(BlockOfCell(cell));
   if (b == nullptr) return std::nullopt;
   std::shared_lock lock(b->mutex());
   const uint32_t local = LocalIndex(cell);
@@ -182,17 +348,39 @@ std::optional<CellEstimate> MultiClassMap::ReadCell(const CellIndex& cell) const
   return b->Estimate(local, config_);
 }
 
-void MultiClassMap::ForEachBlock(const std::function<void(const Block&)>& f) const {
-  std::vector<const Block*> all;
+Status MultiClassMap::ForEachBlock(const std::function<void(const Block&)>& f) const {
+  std::vector<std::shared_ptr<const Block>> resident;
+  std::vector<BlockCoord> evicted;
   {
     std::shared_lock lock(blocks_mutex_);
-    all.reserve(blocks_.size());
-    for (const auto& [key, block] : blocks_) all.push_back(block.get());
+    resident.reserve(blocks_.size());
+    for (const auto& [key, entry] : blocks_) {
+      if (entry.block != nullptr) {
+        resident.push_back(entry.block);
+      } else if (entry.stored_version != 0) {
+        evicted.push_back(UnpackBlockKey(key));
+      }
+    }
   }
-  for (const Block* b : all) {
+  for (const auto& b : resident) {
     std::shared_lock lock(b->mutex());
     f(*b);
   }
+  // Evicted blocks are read from their stored copy, which is current (only clean blocks are
+  // evicted), without making them resident: a whole-map read must not flush the cache.
+  for (size_t i = 0; i < evicted.size(); i += kLoadBatch) {
+    const auto batch = std::span<const BlockCoord>(evicted).subspan(i, std::min(kLoadBatch, evicted.size() - i));
+    auto bytes = cache_.source->LoadBlocks(batch);
+    if (!bytes.ok()) return bytes.status();
+    for (size_t j = 0; j < batch.size(); ++j) {
+      if (!(*bytes)[j]) continue;  // deleted since
+      auto decoded = DecodeBlock(*(*bytes)[j], config_);
+      if (!decoded.ok()) return decoded.status();
+      block_loads_.fetch_add(1, std::memory_order_relaxed);
+      f(**decoded);
+    }
+  }
+  return Status::Ok();
 }
 
 DirtySnapshot MultiClassMap::TakeDirtyBlocks() {
@@ -207,8 +395,11 @@ DirtySnapshot MultiClassMap::TakeDirtyBlocks() {
     keys.swap(dirty_);
   }
   snap.blocks.reserve(keys.size());
-  for (BlockKey key : keys) {
-    const Block* b = FindBlock(UnpackBlockKey(key));
+  std::vector<BlockCoord> coords;
+  coords.reserve(keys.size());
+  for (BlockKey key : keys) coords.push_back(UnpackBlockKey(key));
+  // Dirty blocks are resident (their version is not the stored one, so they are not evicted).
+  for (const std::shared_ptr<Block>& b : Pin(coords, false)) {
     if (b == nullptr) continue;
     std::shared_lock lock(b->mutex());
     snap.blocks.push_back({b->coord(), EncodeBlock(*b), b->version(), b->last_scan()});
@@ -238,9 +429,23 @@ Status MultiClassMap::RestoreBlock(const BlockCoord& coord, std::string_view enc
                          std::to_string(coord.x) + ", " + std::to_string(coord.y) + ", " +
                          std::to_string(coord.z) + ")");
   }
-  Block* target = GetOrCreateBlock(coord);
-  std::unique_lock lock(target->mutex());
-  target->TakeStateFrom(**decoded);
+  {
+    std::unique_lock lock(blocks_mutex_);
+    Entry& entry = blocks_[PackBlockKey(coord)];
+    if (entry.block == nullptr) {
+      entry.block = std::move(*decoded);
+    } else {
+      std::unique_lock block_lock(entry.block->mutex());
+      entry.block->TakeStateFrom(**decoded);
+    }
+    entry.stored_version = entry.block->version();
+    if (caching()) {
+      cache_.budget->Remove(entry.accounted_bytes);
+      entry.accounted_bytes = entry.block->MemoryBytes();
+      cache_.budget->Add(entry.accounted_bytes);
+    }
+  }
+  TrimToBudget();
   return Status::Ok();
 }
 
@@ -252,18 +457,29 @@ void MultiClassMap::RestoreCounters(uint32_t scans, uint64_t version) {
 
 std::optional<uint64_t> MultiClassMap::BlockVersion(const BlockCoord& coord) const {
   if (!BlockCoordInKeyRange(coord)) return std::nullopt;
-  const Block* b = FindBlock(coord);
-  if (b == nullptr) return std::nullopt;
-  std::shared_lock lock(b->mutex());
-  return b->version();
+  std::shared_lock lock(blocks_mutex_);
+  const auto it = blocks_.find(PackBlockKey(coord));
+  if (it == blocks_.end()) return std::nullopt;
+  if (it->second.block == nullptr) return it->second.version;
+  std::shared_lock block_lock(it->second.block->mutex());
+  return it->second.block->version();
 }
 
 std::vector<std::pair<BlockCoord, uint64_t>> MultiClassMap::BlocksChangedSince(
     uint64_t since_version) const {
   std::vector<std::pair<BlockCoord, uint64_t>> out;
-  ForEachBlock([&](const Block& b) {
-    if (b.version() > since_version) out.emplace_back(b.coord(), b.version());
-  });
+  {
+    // From the index: evicted blocks keep their versions there.
+    std::shared_lock lock(blocks_mutex_);
+    for (const auto& [key, entry] : blocks_) {
+      uint64_t version = entry.version;
+      if (entry.block != nullptr) {
+        std::shared_lock block_lock(entry.block->mutex());
+        version = entry.block->version();
+      }
+      if (version > since_version) out.emplace_back(UnpackBlockKey(key), version);
+    }
+  }
   std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) {
     return a.second != b.second ? a.second < b.second : PackBlockKey(a.first) < PackBlockKey(b.first);
   });
@@ -274,17 +490,25 @@ MapStats MultiClassMap::Stats() const {
   MapStats s;
   std::shared_lock lock(blocks_mutex_);
   s.blocks = blocks_.size();
-  // Index: buckets plus one node (key, pointer, next, cached hash) per block.
+  // Index: buckets plus one node (key, entry, next, cached hash) per block.
   s.memory_bytes = sizeof(*this) + blocks_.bucket_count() * sizeof(void*) +
-                   blocks_.size() * (sizeof(BlockKey) + 3 * sizeof(void*));
-  for (const auto& [key, block] : blocks_) {
-    std::shared_lock block_lock(block->mutex());
-    s.known_cells += block->known_cells();
-    s.rich_cells += block->rich_cells();
-    s.memory_bytes += block->MemoryBytes();
+                   blocks_.size() * (sizeof(BlockKey) + sizeof(Entry) + 2 * sizeof(void*));
+  for (const auto& [key, entry] : blocks_) {
+    if (entry.block == nullptr) {
+      s.known_cells += entry.known_cells;
+      s.rich_cells += entry.rich_cells;
+      continue;
+    }
+    ++s.resident_blocks;
+    std::shared_lock block_lock(entry.block->mutex());
+    s.known_cells += entry.block->known_cells();
+    s.rich_cells += entry.block->rich_cells();
+    s.memory_bytes += entry.block->MemoryBytes();
   }
   s.scans = scans_.load();
   s.version = version_.load();
+  s.block_loads = block_loads_.load();
+  s.block_evictions = block_evictions_.load();
   return s;
 }
 

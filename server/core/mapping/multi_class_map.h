@@ -7,6 +7,14 @@
 // integration gives the map of integrating the scans sequentially in commit order. A commit
 // holds each block's lock only while that block is updated; readers take block locks shared,
 // so they never see a half-updated cell and never hold up a writer for more than one block.
+//
+// Bounded memory (EnableBlockCache): the map then keeps an index of every block it has (its
+// version and cell counts), but only some blocks resident, within a byte budget shared by the
+// maps of a node. A block that is not resident is read from its BlockSource (the stored map)
+// when a commit or a read needs it. Only clean blocks are evicted (those whose version is the
+// one stored: see BlocksStored), least recently used first, and never while a reader or a commit
+// holds them; when the budget is exceeded and nothing can be evicted, the map asks for a flush
+// (CacheOptions::on_pressure). Answers are the same whether the blocks were resident or not.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -16,6 +24,7 @@
 #include <mutex>
 #include <optional>
 #include <shared_mutex>
+#include <span>
 #include <string>
 #include <string_view>
 #include <unordered_map>
@@ -36,6 +45,9 @@ struct IntegrationStats {
   size_t blocks_touched = 0;
   size_t cells_touched = 0;
   size_t cells_with_breaks = 0;
+  // Blocks the scan could not be applied to: stored but not readable (BlockSource error). The
+  // stored block is left as it is (never replaced by an empty one).
+  size_t blocks_unavailable = 0;
 };
 
 struct CellReading {
@@ -58,9 +70,47 @@ struct MapStats {
   size_t blocks = 0;
   size_t known_cells = 0;
   size_t rich_cells = 0;
-  size_t memory_bytes = 0;  // everything the map holds (blocks, cells, index)
+  size_t memory_bytes = 0;  // everything the map holds in memory (resident blocks, index)
   uint32_t scans = 0;
   uint64_t version = 0;
+  // With a block cache (EnableBlockCache); otherwise every block is resident.
+  size_t resident_blocks = 0;
+  uint64_t block_loads = 0;      // blocks read from the BlockSource
+  uint64_t block_evictions = 0;  // blocks dropped from memory (their stored copy is current)
+};
+
+// Where a map with bounded memory reads the blocks it does not hold: the stored map.
+// Thread-safety: called from any thread, concurrently.
+class BlockSource {
+ public:
+  virtual ~BlockSource() = default;
+  // The stored bytes (EncodeBlock) of each of `coords`, in order; nullopt for a block never
+  // stored.
+  virtual StatusOr<std::vector<std::optional<std::string>>> LoadBlocks(std::span<const BlockCoord> coords) = 0;
+};
+
+// A byte budget for the resident blocks of the maps that share it (one per node).
+class MemoryBudget {
+ public:
+  explicit MemoryBudget(size_t limit_bytes) : limit_bytes_(limit_bytes) {}
+  size_t limit_bytes() const { return limit_bytes_; }
+  size_t used_bytes() const { return used_bytes_.load(std::memory_order_relaxed); }
+  bool over() const { return used_bytes() > limit_bytes_; }
+  void Add(size_t bytes) { used_bytes_.fetch_add(bytes, std::memory_order_relaxed); }
+  void Remove(size_t bytes) { used_bytes_.fetch_sub(bytes, std::memory_order_relaxed); }
+
+ private:
+  const size_t limit_bytes_;
+  std::atomic<size_t> used_bytes_{0};
+};
+
+struct CacheOptions {
+  std::unique_ptr<BlockSource> source;
+  std::shared_ptr<MemoryBudget> budget;
+  // Called (from the thread that found it) when the budget is exceeded and only blocks not yet
+  // stored could be evicted: a flush makes them evictable. Must be short and must not call into
+  // the map.
+  std::function<void()> on_pressure;
 };
 
 // A block changed since the previous TakeDirtyBlocks, encoded for storage (block_codec.h).
@@ -83,6 +133,10 @@ struct DirtySnapshot {
 class MultiClassMap {
  public:
   static StatusOr<std::unique_ptr<MultiClassMap>> Create(const MapConfig& config);
+  // Gives the resident blocks' bytes back to the budget.
+  ~MultiClassMap();
+  MultiClassMap(const MultiClassMap&) = delete;
+  MultiClassMap& operator=(const MultiClassMap&) = delete;
 
   const MapConfig& config() const { return config_; }
 
@@ -106,8 +160,13 @@ class MultiClassMap {
   void ReadBlockCells(const BlockCoord& coord, const CellIndex& lo, const CellIndex& hi, const RegionFilter& filter,
                       const std::function<void(const CellReading&)>& f) const;
   std::optional<CellEstimate> ReadCell(const CellIndex& cell) const;
-  // Calls f(block) for every block under the block's shared lock, in unspecified order.
-  void ForEachBlock(const std::function<void(const Block&)>& f) const;
+  // Calls f(block) for every block under the block's shared lock, in unspecified order; an
+  // evicted block is read from the source for the call (and not made resident). Errors: the
+  // source's, DATA_LOSS for a stored block that does not decode (f has seen the blocks before).
+  Status ForEachBlock(const std::function<void(const Block&)>& f) const;
+  // Reads the blocks of `coords` that are not resident into memory (one batched read), so that
+  // the per-block reads that follow do not each wait for storage. No-op without a block cache.
+  void PrefetchBlocks(std::span<const BlockCoord> coords) const;
   Eigen::Vector3f CellCenter(const CellIndex& c) const;
   CellIndex CellOfPoint(const Eigen::Vector3d& p_map) const;
 
@@ -134,6 +193,18 @@ class MultiClassMap {
   void RestoreCounters(uint32_t scans, uint64_t version);
   // Map version of the block's last change; nullopt for an unknown block.
   std::optional<uint64_t> BlockVersion(const BlockCoord& coord) const;
+
+  // --- Bounded memory ---
+  // Turns on the block cache (before the map is used): blocks are then evicted to keep
+  // `options.budget` and read back from `options.source`.
+  void EnableBlockCache(CacheOptions options);
+  // These blocks were stored at these versions (a flush's successful write): a block whose
+  // version is still the stored one may be evicted.
+  void BlocksStored(std::span<const std::pair<BlockCoord, uint64_t>> stored);
+  // Evicts clean blocks, least recently used first, until the shared budget holds (or nothing
+  // evictable is left). Called by the map itself after commits and loads; by the runtime after
+  // a flush.
+  void TrimToBudget() const;
   // Blocks whose version is greater than `since_version`, with their versions, ascending by
   // version (a change stream's catch-up).
   std::vector<std::pair<BlockCoord, uint64_t>> BlocksChangedSince(uint64_t since_version) const;
@@ -144,15 +215,39 @@ class MultiClassMap {
 
  private:
   explicit MultiClassMap(const MapConfig& config) : config_(config) {}
-  Block* GetOrCreateBlock(const BlockCoord& b);
-  const Block* FindBlock(const BlockCoord& b) const;
+
+  // One block of the index: resident (`block` set) or evicted (its counters kept here).
+  struct Entry {
+    std::shared_ptr<Block> block;
+    uint64_t stored_version = 0;  // version of the stored copy (0: never stored)
+    size_t accounted_bytes = 0;   // what the budget counts for it while resident
+    mutable std::atomic<uint64_t> last_use{0};
+    // While evicted: the block's state as of its eviction.
+    uint64_t version = 0;
+    uint32_t known_cells = 0;
+    uint32_t rich_cells = 0;
+  };
+
+  // The blocks of `coords`, resident afterwards and held by the caller; read from the source
+  // when evicted; created empty when unknown and `create`. Null for an unknown block without
+  // `create`, for coordinates outside the key range and for a block the source cannot read.
+  std::vector<std::shared_ptr<Block>> Pin(std::span<const BlockCoord> coords, bool create) const;
+  std::shared_ptr<Block> Pin(const BlockCoord& coord) const;
+  // Budget bookkeeping of resident blocks whose size changed; then TrimToBudget.
+  void Reaccount(std::span<const std::pair<BlockKey, size_t>> sizes) const;
+  void EvictLocked() const;  // blocks_mutex_ held exclusive
+  bool caching() const { return cache_.budget != nullptr; }
 
   const MapConfig config_;
   std::mutex commit_mutex_;     // serialises commits (scan order)
   std::mutex integrate_mutex_;  // guards own_scratch_
   std::vector<ScanScratch> own_scratch_;
   mutable std::shared_mutex blocks_mutex_;  // guards the block index (not the blocks' cells)
-  std::unordered_map<BlockKey, std::unique_ptr<Block>> blocks_;
+  mutable std::unordered_map<BlockKey, Entry> blocks_;
+  CacheOptions cache_;  // set once, before use
+  mutable std::atomic<uint64_t> use_clock_{0};
+  mutable std::atomic<uint64_t> block_loads_{0};
+  mutable std::atomic<uint64_t> block_evictions_{0};
   std::mutex dirty_mutex_;
   std::unordered_set<BlockKey> dirty_;  // guarded by dirty_mutex_
   std::atomic<uint32_t> scans_{0};

@@ -71,12 +71,12 @@ using CellKey = std::tuple<int32_t, int32_t, int32_t>;
 
 std::map<CellKey, CellEstimate> AllCells(const MultiClassMap& map) {
   std::map<CellKey, CellEstimate> out;
-  map.ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map.ForEachBlock([&](const Block& b) {
     b.ForEachCell(map.config(), [&](uint32_t local, const CellEstimate& e) {
       const CellIndex c = CellOfLocal(b.coord(), local);
       out[{c.x, c.y, c.z}] = e;
     });
-  });
+  }).ok());
   return out;
 }
 

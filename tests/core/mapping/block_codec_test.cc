@@ -41,15 +41,15 @@ TEST_F(BlockCodecTest, RealMapHasCompactAndRichCellsWithBreaks) {
   EXPECT_GT(s.rich_cells, 1000u);
   EXPECT_GT(s.known_cells, 10 * s.rich_cells);
   size_t broken = 0;  // rich cells whose segment started after the first scan
-  map_->ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map_->ForEachBlock([&](const Block& b) {
     b.ForEachCell(map_->config(), [&](uint32_t, const CellEstimate& e) { broken += e.hits > 0.f && e.last_break_scan > 1; });
-  });
+  }).ok());
   EXPECT_GT(broken, 100u);
 }
 
 TEST_F(BlockCodecTest, EveryBlockRoundTripsBitExactly) {
   size_t cells = 0, blocks = 0;
-  map_->ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map_->ForEachBlock([&](const Block& b) {
     const std::string bytes = EncodeBlock(b);
     StatusOr<std::unique_ptr<Block>> back = DecodeBlock(bytes, map_->config());
     ASSERT_TRUE(back.ok()) << back.status().ToString();
@@ -66,19 +66,19 @@ TEST_F(BlockCodecTest, EveryBlockRoundTripsBitExactly) {
       ++cells;
     });
     ++blocks;
-  });
+  }).ok());
   EXPECT_EQ(cells, map_->Stats().known_cells);
   EXPECT_EQ(blocks, map_->Stats().blocks);
 }
 
 TEST_F(BlockCodecTest, HeaderAloneGivesCoordinatesAndVersion) {
-  map_->ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map_->ForEachBlock([&](const Block& b) {
     StatusOr<BlockHeader> h = DecodeBlockHeader(EncodeBlock(b));
     ASSERT_TRUE(h.ok()) << h.status().ToString();
     EXPECT_EQ(h->coord, b.coord());
     EXPECT_EQ(h->version, b.version());
     EXPECT_EQ(h->last_scan, b.last_scan());
-  });
+  }).ok());
 }
 
 // The restored windows and older summaries carry on exactly: integrating more scans into a
@@ -218,14 +218,14 @@ TEST_F(BlockCodecTest, WindowLongerThanTheConfigIsRejected) {
   MapConfig narrow = TestConfig();
   narrow.break_window = 2;
   size_t rejected = 0;
-  map_->ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map_->ForEachBlock([&](const Block& b) {
     if (b.rich_cells() == 0 || rejected > 5) return;
     StatusOr<std::unique_ptr<Block>> r = DecodeBlock(EncodeBlock(b), narrow);
     if (!r.ok()) {
       ++rejected;
       EXPECT_NE(r.status().message().find("break_window"), std::string::npos);
     }
-  });
+  }).ok());
   EXPECT_GT(rejected, 0u);
 }
 
@@ -268,12 +268,12 @@ void PutFloat(std::string& bytes, size_t at, float v) {
 TEST_F(BlockCodecTest, FuzzNegativeOrNonFiniteCellValuesAreDataLossAtTheirByte) {
   std::string rich_block, compact_block;
   CellOffsets rich, compact;
-  map_->ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map_->ForEachBlock([&](const Block& b) {
     const std::string bytes = EncodeBlock(b);
     const CellOffsets o = FindCellOffsets(bytes);
     if (rich_block.empty() && o.rich_totals != 0) rich_block = bytes, rich = o;
     if (compact_block.empty() && o.compact_length != 0) compact_block = bytes, compact = o;
-  });
+  }).ok());
   ASSERT_FALSE(rich_block.empty() || compact_block.empty());
   // The offsets are right: the untouched blocks decode, and a total is found where expected.
   ASSERT_TRUE(DecodeBlock(rich_block, map_->config()).ok());

@@ -101,7 +101,7 @@ struct MapCells {
 
 MapCells CellsOf(const MultiClassMap& map, float threshold = 0.5f) {
   MapCells out;
-  map.ForEachBlock([&](const Block& b) {
+  EXPECT_TRUE(map.ForEachBlock([&](const Block& b) {
     b.ForEachCell(map.config(), [&](uint32_t local, const CellEstimate& e) {
       const Key3 k = K(CellOfLocal(b.coord(), local));
       if (e.reflectance >= threshold) {
@@ -110,7 +110,7 @@ MapCells CellsOf(const MultiClassMap& map, float threshold = 0.5f) {
         out.free.insert(k);
       }
     });
-  });
+  }).ok());
   return out;
 }
 

@@ -393,14 +393,14 @@ TEST(MultiClassMapTest, RegionReadEqualsFilteringEveryCell) {
         const Eigen::AlignedBox3d box(Eigen::Vector3d(-3.33, -5.05, -0.71), Eigen::Vector3d(4.17, 2.93, 0.87));
         const CellIndex lo = map->CellOfPoint(box.min()), hi = map->CellOfPoint(box.max());
         std::set<std::tuple<int32_t, int32_t, int32_t>> expected;
-        map->ForEachBlock([&](const Block& b) {
+        EXPECT_TRUE(map->ForEachBlock([&](const Block& b) {
           b.ForEachCell(c, [&](uint32_t local, const CellEstimate& e) {
             const CellIndex ci = CellOfLocal(b.coord(), local);
             if (ci.x < lo.x || ci.x > hi.x || ci.y < lo.y || ci.y > hi.y || ci.z < lo.z || ci.z > hi.z) return;
             if (e.reflectance < f.min_reflectance || ((f.type_mask >> static_cast<int>(e.most_likely)) & 1u) == 0) return;
             expected.insert({ci.x, ci.y, ci.z});
           });
-        });
+        }).ok());
         std::set<std::tuple<int32_t, int32_t, int32_t>> got;
         for (const CellReading& r : map->ReadRegion(box, f)) got.insert({r.cell.x, r.cell.y, r.cell.z});
         EXPECT_EQ(got, expected) << "method " << static_cast<int>(method) << " min " << min_reflectance << " mask "
