@@ -15,6 +15,8 @@
 #include <sstream>
 #include <utility>
 
+#include <unistd.h>
+
 #include "server/core/mapping/map_config.h"
 #include "server/strict_json.h"
 
@@ -59,7 +61,8 @@ Status KeyError(const std::string& key, const std::string& message) {
   return InvalidArgumentError((key.empty() ? std::string("(top level)") : key) + ": " + message);
 }
 
-Field IntField(std::string name, int* target, int64_t min, int64_t max) {
+template <typename Int>
+Field IntField(std::string name, Int* target, int64_t min, int64_t max) {
   Field field;
   field.name = std::move(name);
   field.set = [target, min, max](const json& value, const std::string& key) -> Status {
@@ -77,7 +80,7 @@ Field IntField(std::string name, int* target, int64_t min, int64_t max) {
       return KeyError(key, "expected integer in [" + std::to_string(min) + ", " +
                                std::to_string(max) + "], got " + Describe(value));
     }
-    *target = static_cast<int>(v);
+    *target = static_cast<Int>(v);
     return Status::Ok();
   };
   field.get = [target] { return json(*target); };
@@ -277,7 +280,8 @@ std::vector<Field> Schema(ServerConfig* c) {
               {DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0),
                ChoiceField("wal_recovery", &c->storage.wal_recovery, storage::WalRecoveryNames()),
                ChoiceField("on_lost_frames", &c->storage.on_lost_frames, {"report", "refuse"})}),
-      Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, mapping::RayTracingNames())}),
+      Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, mapping::RayTracingNames()),
+                       IntField("memory_budget_bytes", &c->maps.memory_budget_bytes, 0, int64_t{1} << 50)}),
       Section("routes", {DoubleField("max_snap_distance_m", &c->routes.max_snap_distance_m, 0.0, 1e7)}),
       Section("localization", {StringField("road_model", &c->localization.road_model)}),
       Section("auth",
@@ -433,6 +437,18 @@ std::vector<std::string> ServerConfigKeys() {
   std::vector<std::string> keys;
   CollectKeys(Schema(&scratch), "", &keys);
   return keys;
+}
+
+size_t MemoryBudgetBytes(int64_t configured) {
+  if (configured > 0) return static_cast<size_t>(configured);
+  const long pages = sysconf(_SC_PHYS_PAGES), page_bytes = sysconf(_SC_PAGE_SIZE);
+  uint64_t memory = pages > 0 && page_bytes > 0 ? static_cast<uint64_t>(pages) * static_cast<uint64_t>(page_bytes)
+                                                : uint64_t{1} << 32;
+  // A container's limit ("max" when none).
+  std::ifstream cgroup("/sys/fs/cgroup/memory.max");
+  uint64_t limit = 0;
+  if (cgroup >> limit && limit > 0) memory = std::min(memory, limit);
+  return static_cast<size_t>(memory / 2);
 }
 
 }  // namespace mapserver

@@ -148,7 +148,16 @@ struct MapDefaultsConfig {
   // kept), "every_ray" each ray on its own as the thesis. Stored with each map; a map keeps the
   // setting it was created with.
   std::string ray_tracing = "end_cell";
+  // Bytes the resident blocks of all maps may hold together; blocks beyond it are read from
+  // the map store when integration or a query needs them, and clean ones (stored) are evicted,
+  // least recently used first. 0 = half of the machine's memory (MemoryBudgetBytes). At least
+  // the blocks changed within one flush interval must fit: a map over its budget flushes early.
+  int64_t memory_budget_bytes = 0;
 };
+
+// maps.memory_budget_bytes resolved: `configured`, or for 0 half of the memory this process may
+// use (physical memory, or the cgroup's limit when lower).
+size_t MemoryBudgetBytes(int64_t configured);
 
 struct RoutesConfig {
   // A route's start or goal farther than this from the nearest way of its mode is refused

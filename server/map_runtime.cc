@@ -264,7 +264,53 @@ void MapHandle::RemoveChangeListener(uint64_t id) {
 
 // --- MapRuntime: opening and recovery ---
 
-MapRuntime::MapRuntime(Options options, Stores stores) : stores_(std::move(stores)), options_(std::move(options)) {}
+MapRuntime::MapRuntime(Options options, Stores stores)
+    : stores_(std::move(stores)),
+      options_(std::move(options)),
+      budget_(options_.memory_budget_bytes > 0 ? std::make_shared<mapping::MemoryBudget>(options_.memory_budget_bytes)
+                                               : nullptr) {}
+
+namespace {
+
+// A map's blocks as stored, for its block cache.
+class StoredBlockSource : public mapping::BlockSource {
+ public:
+  StoredBlockSource(storage::MapStore& store, std::string map_id) : store_(store), map_id_(std::move(map_id)) {}
+  StatusOr<std::vector<std::optional<std::string>>> LoadBlocks(std::span<const mapping::BlockCoord> coords) override {
+    std::vector<storage::BlockPos> positions;
+    positions.reserve(coords.size());
+    for (const mapping::BlockCoord& c : coords) positions.push_back({c.x, c.y, c.z});
+    auto stored = store_.MultiGet(map_id_, positions);
+    if (!stored.ok()) return stored.status();
+    std::vector<std::optional<std::string>> out;
+    out.reserve(stored->size());
+    for (auto& block : *stored) {
+      out.push_back(block ? std::optional<std::string>(std::move(block->bytes)) : std::nullopt);
+    }
+    return out;
+  }
+
+ private:
+  storage::MapStore& store_;
+  const std::string map_id_;
+};
+
+}  // namespace
+
+void MapRuntime::EnableBlockCache(const std::string& map_id, mapping::MultiClassMap& map) {
+  if (budget_ == nullptr) return;
+  mapping::CacheOptions cache;
+  cache.source = std::make_unique<StoredBlockSource>(map_store(), map_id);
+  cache.budget = budget_;
+  cache.on_pressure = [wake = flusher_wake_] {
+    {
+      std::lock_guard lock(wake->mutex);
+      wake->requested = true;
+    }
+    wake->wake.notify_all();
+  };
+  map.EnableBlockCache(std::move(cache));
+}
 
 MapRuntime::~MapRuntime() {
   const Status status = Close();
@@ -299,6 +345,7 @@ Status MapRuntime::LoadMaps() {
       return DataLossError("map " + Quoted(record.id) + ": bad stored settings: " +
                            map.status().message());
     }
+    EnableBlockCache(record.id, **map);
     MAPSERVER_RETURN_IF_ERROR(RestoreStoredBlocks(map_store(), record.id, **map));
     auto counters = map_store().GetCounters(record.id);
     if (!counters.ok()) return counters.status();
@@ -447,10 +494,10 @@ Status MapRuntime::Close() {
   closed_ = true;
   BeginShutdown();
   {
-    std::lock_guard lock(flusher_mutex_);
-    flusher_stop_ = true;
+    std::lock_guard lock(flusher_wake_->mutex);
+    flusher_wake_->stop = true;
   }
-  flusher_wake_.notify_all();
+  flusher_wake_->wake.notify_all();
   if (flusher_.joinable()) flusher_.join();
   return Flush();
 }
@@ -458,10 +505,12 @@ Status MapRuntime::Close() {
 void MapRuntime::FlushLoop() {
   const auto interval = std::chrono::duration_cast<std::chrono::milliseconds>(
       std::chrono::duration<double>(options_.flush_interval_s));
-  std::unique_lock lock(flusher_mutex_);
-  while (!flusher_stop_) {
-    flusher_wake_.wait_for(lock, interval, [this] { return flusher_stop_; });
-    if (flusher_stop_) break;
+  FlusherWake& w = *flusher_wake_;
+  std::unique_lock lock(w.mutex);
+  while (!w.stop) {
+    w.wake.wait_for(lock, interval, [&w] { return w.stop || w.requested; });
+    if (w.stop) break;
+    w.requested = false;
     lock.unlock();
     const Status status = Flush();
     if (!status.ok()) spdlog::error("map flush failed (retried later): {}", status.ToString());
@@ -481,6 +530,8 @@ Status MapRuntime::Flush() {
     const Status status = FlushMapLocked(*handle);
     if (!status.ok() && first_error.ok()) first_error = status;
   }
+  // The maps share the budget: blocks one map's reads loaded may have to make room elsewhere.
+  for (const auto& handle : handles) handle->map().TrimToBudget();
   return first_error;
 }
 
@@ -558,6 +609,14 @@ Status MapRuntime::FlushMapLocked(MapHandle& handle) {
     map.MarkDirty(coords);
     return put;
   }
+  {
+    // Stored: evictable unless changed since (block cache).
+    std::vector<std::pair<mapping::BlockCoord, uint64_t>> stored;
+    stored.reserve(writes.size());
+    for (const storage::BlockWrite& write : writes) stored.push_back({{write.pos.x, write.pos.y, write.pos.z}, write.version});
+    map.BlocksStored(stored);
+    map.TrimToBudget();
+  }
   if (source != nullptr && !checkpoints.empty()) {
     std::vector<std::pair<storage::LogPosition, std::string>> stored;
     for (size_t i = 0; i < checkpoints.size(); ++i) stored.emplace_back(checkpoints[i].first, checkpoint_writes[i].robot_id);
@@ -624,6 +683,7 @@ StatusOr<MapSettings> MapRuntime::CreateMap(const NewMap& request) {
     return AlreadyExistsError("map_id: map " + Quoted(info.map_id) + " already exists");
   }
   MAPSERVER_RETURN_IF_ERROR(created);
+  EnableBlockCache(info.map_id, **map);
   auto handle = std::make_shared<MapHandle>(info, std::move(*map), std::move(roads));
   {
     std::unique_lock lock(maps_mutex_);

@@ -214,6 +214,10 @@ class MapRuntime {
     // A start that finds acknowledged frames missing fails (DATA_LOSS) instead of serving
     // (storage.on_lost_frames = "refuse").
     bool refuse_lost_frames = false;
+    // Bytes the resident blocks of all maps may hold together (maps.memory_budget_bytes); the
+    // others are read from the map store when needed (MultiClassMap::EnableBlockCache). 0: every
+    // block stays resident.
+    size_t memory_budget_bytes = 0;
   };
 
   // Acknowledged frames a start found missing: the ledger (<data_dir>/acked.ledger) said
@@ -328,6 +332,8 @@ class MapRuntime {
 
   storage::ScanLog& scan_log() { return stores_.scan_log; }
   storage::MapStore& map_store() { return stores_.map_store; }
+  // The budget the maps' resident blocks share; null without one.
+  const std::shared_ptr<mapping::MemoryBudget>& memory_budget() const { return budget_; }
 
  private:
   MapRuntime(Options options, Stores stores);
@@ -337,6 +343,8 @@ class MapRuntime {
   Status FindLostFrames();
   void FlushLoop();
   Status FlushMapLocked(MapHandle& handle);  // flush_mutex_ held
+  // Bounds `map`'s memory with budget_ (no-op without one), reading its blocks from the store.
+  void EnableBlockCache(const std::string& map_id, mapping::MultiClassMap& map);
 
   // First: its keep_alive is released after everything else is gone.
   const Stores stores_;
@@ -358,9 +366,15 @@ class MapRuntime {
   uint64_t lost_frames_total_ = 0;
 
   std::atomic<bool> shutting_down_{false};
-  std::mutex flusher_mutex_;
-  std::condition_variable flusher_wake_;
-  bool flusher_stop_ = false;  // guarded by flusher_mutex_
+  const std::shared_ptr<mapping::MemoryBudget> budget_;
+  // Shared with the maps, which may ask for a flush early (a map handle can outlive the runtime).
+  struct FlusherWake {
+    std::mutex mutex;
+    std::condition_variable wake;
+    bool stop = false;       // guarded by mutex
+    bool requested = false;  // guarded by mutex: a map over the budget waits for a flush
+  };
+  const std::shared_ptr<FlusherWake> flusher_wake_ = std::make_shared<FlusherWake>();
   std::thread flusher_;
   bool closed_ = false;
 };

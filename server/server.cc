@@ -109,6 +109,7 @@ Status MapServer::OpenRuntime() {
   options.default_ray_tracing = *mapping::ParseRayTracing(config_.maps.ray_tracing);  // validated by the config
   options.wal_recovery = *storage::ParseWalRecovery(config_.storage.wal_recovery);       // likewise
   options.refuse_lost_frames = config_.storage.on_lost_frames == "refuse";
+  options.memory_budget_bytes = MemoryBudgetBytes(config_.maps.memory_budget_bytes);
   // The server owns the data folder's storage; the runtime works on its stores.
   auto storage = OpenDataDirStorage(options.data_dir, options.wal_recovery);
   if (!storage.ok()) return storage.status();

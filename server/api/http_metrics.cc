@@ -133,6 +133,20 @@ std::string MetricsText(const MetricsSources& sources) {
   for (const MapSample& m : maps) out.Sample("mapserver_map_known_cells", m.label, m.stats.known_cells);
   out.Family("mapserver_map_memory_bytes", "gauge", "Memory the map's blocks, cells and index hold, in bytes.");
   for (const MapSample& m : maps) out.Sample("mapserver_map_memory_bytes", m.label, m.stats.memory_bytes);
+  out.Family("mapserver_map_resident_blocks", "gauge",
+             "Blocks of the map held in memory (the others are read from storage when needed).");
+  for (const MapSample& m : maps) out.Sample("mapserver_map_resident_blocks", m.label, m.stats.resident_blocks);
+  out.Family("mapserver_map_block_loads_total", "counter", "Blocks of the map read back from storage.");
+  for (const MapSample& m : maps) out.Sample("mapserver_map_block_loads_total", m.label, m.stats.block_loads);
+  out.Family("mapserver_map_block_evictions_total", "counter",
+             "Stored blocks of the map dropped from memory to keep maps.memory_budget_bytes.");
+  for (const MapSample& m : maps) out.Sample("mapserver_map_block_evictions_total", m.label, m.stats.block_evictions);
+  if (const auto& budget = sources.runtime->memory_budget(); budget != nullptr) {
+    out.Family("mapserver_block_cache_bytes", "gauge", "Bytes the resident blocks of all maps hold.");
+    out.Sample("mapserver_block_cache_bytes", "", budget->used_bytes());
+    out.Family("mapserver_block_cache_limit_bytes", "gauge", "maps.memory_budget_bytes as resolved at start.");
+    out.Sample("mapserver_block_cache_limit_bytes", "", budget->limit_bytes());
+  }
   if (sources.hub != nullptr) {
     out.Family("mapserver_ingest_pending_frames", "gauge", "Durable frames of the map waiting for its integrator.");
     for (const MapSample& m : maps) out.Sample("mapserver_ingest_pending_frames", m.label, *m.pending);

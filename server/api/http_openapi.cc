@@ -269,7 +269,8 @@ json OpenApi() {
                           {"content", {{kJson, {{"schema", {{"type", "object"}}}}}}}}}});
   paths["/metrics"]["get"] = Operation(
       "Prometheus text exposition: mapserver_maps, per map mapserver_map_scans, _version, "
-      "_blocks, _known_cells, _memory_bytes, mapserver_ingest_pending_frames, robots, and "
+      "_blocks, _known_cells, _memory_bytes, _resident_blocks, _block_loads_total, _block_evictions_total, "
+      "mapserver_block_cache_bytes and _limit_bytes, mapserver_ingest_pending_frames, robots, and "
       "mapserver_http_api_requests_total",
       json::array(),
       {{"200", {{"description", "Metrics"},

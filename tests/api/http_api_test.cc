@@ -393,6 +393,12 @@ TEST_F(HttpApiTest, MetricsAreValidPrometheusTextWithTheMapsCounters) {
   EXPECT_GT(stats.known_cells, 1000u);
   EXPECT_EQ(samples["mapserver_map_memory_bytes{map=\"kitti00\"}"], static_cast<double>(stats.memory_bytes));
   EXPECT_EQ(samples.count("mapserver_ingest_pending_frames{map=\"kitti00\"}"), 1u);
+  // The server bounds map memory by default (maps.memory_budget_bytes 0: half the machine).
+  EXPECT_EQ(samples["mapserver_map_resident_blocks{map=\"kitti00\"}"], static_cast<double>(stats.resident_blocks));
+  EXPECT_EQ(stats.resident_blocks, stats.blocks);
+  EXPECT_EQ(samples["mapserver_block_cache_limit_bytes"], static_cast<double>(MemoryBudgetBytes(0)));
+  EXPECT_GT(samples["mapserver_block_cache_bytes"], 0.0);
+  EXPECT_EQ(samples.count("mapserver_map_block_evictions_total{map=\"kitti00\"}"), 1u);
   EXPECT_EQ(samples["mapserver_http_api_requests_total{route=\"/api/v1/maps\",code=\"200\"}"], 1.0);
 }
 

@@ -4,6 +4,7 @@
 #include "server/config.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <nlohmann/json.hpp>
@@ -118,6 +119,21 @@ TEST(ServerConfigTest, DynamicsEstimatorIsChosenByNameAndChecked) {
             std::string::npos);
   EXPECT_NE(ErrorOf(R"({"dynamics": {"motion_prior": {"max_keyframes": 99}}})").find("dynamics.motion_prior.max_keyframes"),
             std::string::npos);
+}
+
+TEST(ServerConfigTest, MapMemoryBudgetTakesBytesBeyond32BitsAndZeroMeansHalfTheMachine) {
+  ServerConfig config;
+  EXPECT_EQ(config.maps.memory_budget_bytes, 0);
+  ASSERT_TRUE(ApplyConfigJson(R"({"maps": {"memory_budget_bytes": 68719476736}})", &config).ok());
+  EXPECT_EQ(config.maps.memory_budget_bytes, int64_t{64} << 30);
+  EXPECT_EQ(MemoryBudgetBytes(config.maps.memory_budget_bytes), size_t{64} << 30);
+  EXPECT_NE(ErrorOf(R"({"maps": {"memory_budget_bytes": -1}})").find("maps.memory_budget_bytes: expected integer in [0, "),
+            std::string::npos);
+  EXPECT_NE(ErrorOf(R"({"maps": {"memory_budget_bytes": "1G"}})").find("maps.memory_budget_bytes"), std::string::npos);
+  // 0: half of what the machine (or the container) has, so never 0 and never all of it.
+  const size_t machine = static_cast<size_t>(sysconf(_SC_PHYS_PAGES)) * static_cast<size_t>(sysconf(_SC_PAGE_SIZE));
+  EXPECT_GT(MemoryBudgetBytes(0), 0u);
+  EXPECT_LE(MemoryBudgetBytes(0), machine / 2);
 }
 
 TEST(ServerConfigTest, MapRayTracingIsChosenByNameAndChecked) {

@@ -604,5 +604,61 @@ TEST(MapRuntimeTest, RayTracingIsStoredWithEachMapAndOlderRecordsTraceEveryRay) 
   EXPECT_FALSE(runtime->FindMap("bad").ok());
 }
 
+// maps.memory_budget_bytes: a runtime whose budget holds a quarter of the map gives the cells of
+// one that holds all of it, flush after flush and after a restart (which reads the stored blocks
+// within the budget), and integrates into blocks it had evicted exactly as into resident ones.
+TEST(MapRuntimeTest, AMapFourTimesTheMemoryBudgetHasTheCellsOfAnUnboundedOne) {
+  const auto frames = testing::KittiFrames(6);
+  ASSERT_EQ(frames.size(), 6u);
+  const auto integrate = [&](MapRuntime& runtime, size_t first, size_t last) {
+    for (size_t i = first; i < last; ++i) {
+      const mapping::IntegrationStats st = IntegrateReported(runtime, "kitti00", testing::InputOf(frames[i]));
+      EXPECT_EQ(st.blocks_unavailable, 0u);
+      ASSERT_TRUE(runtime.Flush().ok());
+    }
+  };
+  testdata::TempDir unbounded_dir, bounded_dir;
+  auto unbounded = OpenOrDie(unbounded_dir);
+  ASSERT_NE(unbounded, nullptr);
+  ASSERT_TRUE(unbounded->CreateMap(SimpleMap("kitti00")).ok());
+  integrate(*unbounded, 0, 5);
+  auto reference = unbounded->FindMap("kitti00");
+  ASSERT_TRUE(reference.ok());
+  const mapping::MapStats full = (*reference)->map().Stats();
+  ASSERT_GT(full.blocks, 1000u);
+
+  MapRuntime::Options options = OptionsFor(bounded_dir);
+  options.memory_budget_bytes = full.memory_bytes / 4;
+  {
+    auto runtime = OpenDataDirRuntime(options);
+    ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+    ASSERT_TRUE((*runtime)->CreateMap(SimpleMap("kitti00")).ok());
+    integrate(**runtime, 0, 5);
+    auto handle = (*runtime)->FindMap("kitti00");
+    ASSERT_TRUE(handle.ok());
+    const mapping::MapStats st = (*handle)->map().Stats();
+    EXPECT_GT(st.block_evictions, 0u);
+    EXPECT_GT(st.block_loads, 0u);
+    EXPECT_EQ(st.blocks, full.blocks);
+    EXPECT_EQ(st.known_cells, full.known_cells);
+    ExpectSameCells(AllCells((*handle)->map()), AllCells((*reference)->map()));
+    (*handle)->map().TrimToBudget();  // what the region read loaded
+    EXPECT_LE((*runtime)->memory_budget()->used_bytes(), options.memory_budget_bytes);
+    ASSERT_TRUE((*runtime)->Close().ok());
+  }
+  // Restarted within the budget, then one more frame into both.
+  auto runtime = OpenDataDirRuntime(options);
+  ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+  EXPECT_LE((*runtime)->memory_budget()->used_bytes(), options.memory_budget_bytes);
+  auto handle = (*runtime)->FindMap("kitti00");
+  ASSERT_TRUE(handle.ok());
+  EXPECT_LT((*handle)->map().Stats().resident_blocks, full.blocks);
+  integrate(**runtime, 5, 6);
+  integrate(*unbounded, 5, 6);
+  EXPECT_EQ((*handle)->map().version(), (*reference)->map().version());
+  ExpectSameCells(AllCells((*handle)->map()), AllCells((*reference)->map()));
+  EXPECT_EQ((*handle)->map().BlocksChangedSince(0), (*reference)->map().BlocksChangedSince(0));
+}
+
 }  // namespace
 }  // namespace mapserver
