@@ -1,7 +1,9 @@
 #include "storage/rocksdb_storage.h"
 
 #include <rocksdb/db.h>
+#include <rocksdb/cache.h>
 #include <rocksdb/options.h>
+#include <rocksdb/table.h>
 #include <rocksdb/write_batch.h>
 
 #include <atomic>
@@ -43,6 +45,9 @@ class Db {
     if (db_) (void)db_->Close();
   }
 
+  static constexpr size_t kMemtableBytes = size_t{64} << 20;
+  static constexpr size_t kBlockCacheBytes = size_t{32} << 20;
+
   Status Open(const std::string& dir, WalRecovery recovery) {
     dir_ = dir;
     rocksdb::DBOptions options;
@@ -59,12 +64,21 @@ class Db {
         options.wal_recovery_mode = rocksdb::WALRecoveryMode::kTolerateCorruptedTailRecords;
         break;
     }
-    const rocksdb::ColumnFamilyOptions cf;
+    // Bounded memory: all memtables together, and one block cache for every column family
+    // (RocksDB's defaults give each of the six families up to 2 x 64 MB of memtables and a cache
+    // of its own). What the database holds in memory is then at most about
+    // kMemtableBytes + kBlockCacheBytes, on top of maps.memory_budget_bytes.
+    options.db_write_buffer_size = kMemtableBytes;
+    rocksdb::BlockBasedTableOptions table;
+    table.block_cache = rocksdb::NewLRUCache(kBlockCacheBytes);
+    rocksdb::ColumnFamilyOptions cf;
+    cf.write_buffer_size = kMemtableBytes / 4;
+    cf.table_factory.reset(rocksdb::NewBlockBasedTableFactory(table));
     // Logged frames (an HDL-64 frame: ~0.5 MB in the client's default point encoding, ~2 MB as
     // float32, at the sensor rate) live only until their blocks are flushed (seconds):
     // compressing them would cost CPU on the ingest path for bytes that are deleted soon after
     // (the robot compresses its points itself, common/point_codec.h).
-    rocksdb::ColumnFamilyOptions log_cf;
+    rocksdb::ColumnFamilyOptions log_cf = cf;
     log_cf.compression = rocksdb::kNoCompression;
     std::vector<rocksdb::ColumnFamilyDescriptor> families = {
         {rocksdb::kDefaultColumnFamilyName, cf}, {"log", log_cf}, {"log_index", cf},
