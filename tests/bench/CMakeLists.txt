@@ -1,4 +1,4 @@
-mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc frames_bench.cc)
+mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc frames_bench.cc city_bench.cc)
 target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_server mapserver_client mapserver_edge mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
@@ -44,3 +44,10 @@ add_test(NAME mapbench_frames_smoke COMMAND mapbench frames --frames 3 --zstd-le
 set_tests_properties(mapbench_frames_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"int16-delta-zstd level 1\".*\"max_error_m\"")
+
+# Bounded-memory smoke test: 2 short laps with a 4 MiB budget; the two maps must be identical
+# (exit code 2 otherwise) and the JSON must have its figures (no RSS or time asserted).
+add_test(NAME mapbench_city_smoke COMMAND mapbench city --laps 2 --frames 4 --budget-mb 4 --queries 4 --json)
+set_tests_properties(mapbench_city_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"maps_identical\": true")

@@ -5,6 +5,7 @@
 //   mapbench soak [--scans 10000] --json
 //   mapbench dynamics [--repeat 5] --json     ms per scan by stage of every dynamics estimator
 //   mapbench frames [--frames 100] --json     bytes and ms per frame of each point encoding
+//   mapbench city [--laps 8] [--budget-mb 64] --json   a map larger than its memory budget
 #include <octomap/OcTree.h>
 
 #include <CLI/CLI.hpp>
@@ -16,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tests/bench/changes_bench.h"
+#include "tests/bench/city_bench.h"
 #include "tests/bench/fleet_bench.h"
 #include "tests/bench/frames_bench.h"
 #include <string>
@@ -408,7 +410,24 @@ int main(int argc, char** argv) {
       ->delimiter(',')->check(CLI::Range(1, 19))->capture_default_str();
   frames->add_option("--data-dir", frames_options.data_dir, "Shared data folder")->capture_default_str();
 
+  auto* city = app.add_subcommand("city", "A map several times maps.memory_budget_bytes: RSS, cold queries, same map");
+  mapserver::bench::CityBenchOptions city_options;
+  city_options.data_dir = data;
+  city->add_option("--laps", city_options.laps, "Copies of the real drive laid end to end")
+      ->check(CLI::Range(1, 1000))->capture_default_str();
+  city->add_option("--frames", city_options.frames_per_lap, "Real frames of kitti-tracking-0000 per lap")
+      ->check(CLI::Range(1, 100))->capture_default_str();
+  city->add_option("--lap-offset-m", city_options.lap_offset_m, "East shift from lap to lap [m]")->capture_default_str();
+  city->add_option("--budget-mb", city_options.budget_mb, "maps.memory_budget_bytes of the bounded run [MiB]")
+      ->check(CLI::Range(1, 1 << 20))->capture_default_str();
+  city->add_option("--queries", city_options.queries, "Region queries of each kind")
+      ->check(CLI::Range(1, 100000))->capture_default_str();
+  city->add_option("--flush-interval-s", city_options.flush_interval_s, "storage.flush_interval_s")
+      ->check(CLI::Range(0.01, 3600.0))->capture_default_str();
+  city->add_option("--data-dir", city_options.data_dir, "Shared data folder")->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
+  if (*city) return mapserver::bench::RunCityBench(city_options, as_json);
   if (*frames) return mapserver::bench::RunFramesBench(frames_options, as_json);
   if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);
   if (*changes) return mapserver::bench::RunChangesBench(changes_options, as_json);
