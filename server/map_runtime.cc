@@ -557,66 +557,95 @@ Status MapRuntime::FlushMapLocked(MapHandle& handle) {
     }
   } pin{source, map_id};
   if (source != nullptr) source->BeginFlush(map_id);
-  mapping::DirtySnapshot snapshot = map.TakeDirtyBlocks();
+  const mapping::DirtyKeys dirty = map.TakeDirtyKeys();
+  const std::vector<mapping::BlockCoord>& coords = dirty.coords;
 
-  std::vector<storage::BlockWrite> writes;
-  std::vector<mapping::BlockCoord> coords;
-  storage::MapCounters counters;
-  storage::LogPosition previous_applied = 0;
+  storage::MapCounters counters, stored_counters;
   {
     std::lock_guard lock(handle.bookkeeping_mutex_);
-    if (snapshot.blocks.empty() && snapshot.scans == handle.flushed_scans_ &&
-        snapshot.version == handle.flushed_version_) {
+    if (coords.empty() && dirty.scans == handle.flushed_scans_ && dirty.version == handle.flushed_version_) {
       return Status::Ok();
     }
-    for (const mapping::DirtyBlock& block : snapshot.blocks) coords.push_back(block.coord);
     // Every scan the counters will claim must have its log position reported.
     const auto first = handle.scan_positions_.upper_bound(handle.flushed_scans_);
-    const auto last = handle.scan_positions_.upper_bound(snapshot.scans);
+    const auto last = handle.scan_positions_.upper_bound(dirty.scans);
     const auto reported = static_cast<uint32_t>(std::distance(first, last));
-    if (reported < snapshot.scans - handle.flushed_scans_) {
+    if (reported < dirty.scans - handle.flushed_scans_) {
       map.MarkDirty(coords);
       spdlog::debug("map {}: flush deferred, {} of {} scans reported", map_id, reported,
-                    snapshot.scans - handle.flushed_scans_);
+                    dirty.scans - handle.flushed_scans_);
       return Status::Ok();
     }
-    previous_applied = handle.flushed_applied_;
+    stored_counters = {handle.flushed_scans_, handle.flushed_version_, handle.flushed_applied_};
     storage::LogPosition applied = handle.flushed_applied_;
     for (auto it = first; it != last; ++it) applied = std::max(applied, it->second);
-    counters = {snapshot.scans, snapshot.version, applied};
-    writes.reserve(snapshot.blocks.size());
-    for (mapping::DirtyBlock& block : snapshot.blocks) {
-      // The block's own applied position: that of its last scan when reported (it may hold a
-      // scan after the snapshot's), else the snapshot's.
-      const auto position = handle.scan_positions_.find(block.last_scan);
-      storage::BlockWrite write;
-      write.pos = {block.coord.x, block.coord.y, block.coord.z};
-      write.version = block.version;
-      write.applied = position != handle.scan_positions_.end()
-                          ? std::max(position->second, applied)
-                          : applied;
-      write.bytes = std::move(block.encoded);
-      writes.push_back(std::move(write));
-    }
+    counters = {dirty.scans, dirty.version, applied};
   }
+
+  // The blocks go in parts of about options_.flush_part_bytes, each encoded only when it is
+  // written, so that a flush holds one part encoded, not the whole dirty set. Parts before the
+  // last keep the stored counters (a crash after them leaves blocks newer than the counters,
+  // which replay's version rule handles); the last part writes the new counters and checkpoints.
+  constexpr size_t kEncodeBlocks = 64;
+  std::vector<storage::BlockWrite> part;
+  size_t part_bytes = 0, part_begin = 0, written = 0;
   std::vector<std::pair<storage::LogPosition, storage::RobotCheckpoint>> checkpoints;
-  if (source != nullptr) checkpoints = source->CheckpointsAt(map_id, counters.applied);
   std::vector<storage::RobotCheckpoint> checkpoint_writes;
-  checkpoint_writes.reserve(checkpoints.size());
-  for (auto& [position, checkpoint] : checkpoints) checkpoint_writes.push_back(std::move(checkpoint));
-  const Status put = map_store().PutBatch(map_id, writes, counters, checkpoint_writes);
-  if (!put.ok()) {
-    map.MarkDirty(coords);
-    return put;
-  }
-  {
+  // Writes `part`; on a later failure coords[from..] are marked dirty again.
+  const auto put_part = [&](bool last, size_t from) -> Status {
+    if (last && source != nullptr) {
+      checkpoints = source->CheckpointsAt(map_id, counters.applied);
+      checkpoint_writes.reserve(checkpoints.size());
+      for (auto& [position, checkpoint] : checkpoints) checkpoint_writes.push_back(std::move(checkpoint));
+    }
+    const Status put = last ? map_store().PutBatch(map_id, part, counters, checkpoint_writes)
+                            : map_store().PutBatch(map_id, part, stored_counters);
+    if (!put.ok()) {
+      map.MarkDirty(std::span(coords).subspan(part_begin));
+      return put;
+    }
     // Stored: evictable unless changed since (block cache).
     std::vector<std::pair<mapping::BlockCoord, uint64_t>> stored;
-    stored.reserve(writes.size());
-    for (const storage::BlockWrite& write : writes) stored.push_back({{write.pos.x, write.pos.y, write.pos.z}, write.version});
+    stored.reserve(part.size());
+    for (const storage::BlockWrite& write : part) stored.push_back({{write.pos.x, write.pos.y, write.pos.z}, write.version});
     map.BlocksStored(stored);
     map.TrimToBudget();
+    written += part.size();
+    part.clear();
+    part_bytes = 0;
+    part_begin = from;
+    return Status::Ok();
+  };
+  for (size_t next = 0; next < coords.size();) {
+    const size_t n = std::min(kEncodeBlocks, coords.size() - next);
+    std::vector<mapping::DirtyBlock> encoded = map.EncodeBlocks(std::span(coords).subspan(next, n));
+    for (size_t k = 0; k < encoded.size(); ++k) {
+      mapping::DirtyBlock& block = encoded[k];
+      storage::BlockWrite write;
+      {
+        // The block's own applied position: that of its last scan when reported (it may hold
+        // a scan after the snapshot's), else the snapshot's.
+        std::lock_guard lock(handle.bookkeeping_mutex_);
+        const auto position = handle.scan_positions_.find(block.last_scan);
+        write.applied = position != handle.scan_positions_.end() ? std::max(position->second, counters.applied)
+                                                                 : counters.applied;
+      }
+      write.pos = {block.coord.x, block.coord.y, block.coord.z};
+      write.version = block.version;
+      write.bytes = std::move(block.encoded);
+      part_bytes += write.bytes.size();
+      part.push_back(std::move(write));
+      const bool more = k + 1 < encoded.size() || next + n < coords.size();
+      if (more && part_bytes >= options_.flush_part_bytes) {
+        // A later failure marks dirty again from this batch's first block: a few stored blocks
+        // more do no harm, one left out would be lost.
+        MAPSERVER_RETURN_IF_ERROR(put_part(false, next));
+      }
+    }
+    next += n;
   }
+  MAPSERVER_RETURN_IF_ERROR(put_part(true, coords.size()));
+  const storage::LogPosition previous_applied = stored_counters.applied;
   if (source != nullptr && !checkpoints.empty()) {
     std::vector<std::pair<storage::LogPosition, std::string>> stored;
     for (size_t i = 0; i < checkpoints.size(); ++i) stored.emplace_back(checkpoints[i].first, checkpoint_writes[i].robot_id);
@@ -637,7 +666,7 @@ Status MapRuntime::FlushMapLocked(MapHandle& handle) {
                    counters.applied, release.ToString());
     }
   }
-  spdlog::debug("map {}: flushed {} blocks at version {}, applied {}", map_id, writes.size(),
+  spdlog::debug("map {}: flushed {} blocks at version {}, applied {}", map_id, written,
                 counters.version, counters.applied);
   return Status::Ok();
 }

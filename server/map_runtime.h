@@ -218,6 +218,9 @@ class MapRuntime {
     // others are read from the map store when needed (MultiClassMap::EnableBlockCache). 0: every
     // block stays resident.
     size_t memory_budget_bytes = 0;
+    // A flush writes its blocks in parts of about this many encoded bytes, encoding each part
+    // only when it is written; the counters go with the last part.
+    size_t flush_part_bytes = size_t{16} << 20;
   };
 
   // Acknowledged frames a start found missing: the ledger (<data_dir>/acked.ledger) said

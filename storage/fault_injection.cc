@@ -36,6 +36,10 @@ bool FaultSwitches::TakeSyncFailure() {
 bool FaultSwitches::TakeTear(size_t& blocks_written) {
   std::lock_guard lock(mutex_);
   if (!tear_next_batch_) return false;
+  if (whole_batches_before_tear_ > 0) {
+    --whole_batches_before_tear_;
+    return false;
+  }
   tear_next_batch_ = false;
   blocks_written = torn_batch_blocks_;
   return true;

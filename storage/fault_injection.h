@@ -7,7 +7,8 @@
 // - SetDiskFull(true): every write (append, release, map record, block put, batch) fails with
 //   RESOURCE_EXHAUSTED "injected disk full" and stores nothing, until SetDiskFull(false).
 //   Reads still work.
-// - TearNextBatch(k): the next PutBatch stores only the first k of its block writes (each a
+// - TearNextBatch(k, n): after n whole ones (default 0), the next PutBatch stores only the
+//   first k of its block writes (each a
 //   whole block, as RocksDB's chunked batches leave them), not the counters nor the
 //   checkpoints, and then the store acts as crashed: that call and every later call of both
 //   wrappers fail with UNAVAILABLE "injected crash" (the wrapped stores are what a restart
@@ -35,10 +36,12 @@ class FaultSwitches {
  public:
   void FailNextSyncs(int n) { failing_syncs_ = n; }
   void SetDiskFull(bool full) { disk_full_ = full; }
-  void TearNextBatch(size_t blocks_written) {
+  // `batches_first`: that many PutBatch calls go through whole before the torn one.
+  void TearNextBatch(size_t blocks_written, int batches_first = 0) {
     std::lock_guard lock(mutex_);
     tear_next_batch_ = true;
     torn_batch_blocks_ = blocks_written;
+    whole_batches_before_tear_ = batches_first;
   }
   void SetWriteDelay(std::chrono::microseconds delay) { write_delay_us_ = delay.count(); }
 
@@ -70,6 +73,7 @@ class FaultSwitches {
   std::mutex mutex_;
   bool tear_next_batch_ = false;  // guarded by mutex_
   size_t torn_batch_blocks_ = 0;  // guarded by mutex_
+  int whole_batches_before_tear_ = 0;  // guarded by mutex_
 };
 
 class FaultInjectionScanLog final : public ScanLog {

@@ -7,6 +7,10 @@
 
 #include <gtest/gtest.h>
 
+// GCC 12 reports a false -Wrestrict inside std::string's assignment from a literal when inlined
+// (GCC bug 105329), in TestMap since this file has more callers of it.
+#pragma GCC diagnostic ignored "-Wrestrict"
+
 #include <chrono>
 #include <map>
 #include <memory>
@@ -379,6 +383,73 @@ TEST(FaultInjectionTest, AFlushTornByACrashRecoversToTheMapBuiltWithoutFaults) {
   // And the next flush stores the recovered map whole.
   ASSERT_TRUE(runtime->Flush().ok());
   EXPECT_EQ(*s.db->map_store().GetCounters(kMap), *reference_store.GetCounters(kMap));
+}
+
+// d. The same with a flush written in parts (MapRuntime::Options::flush_part_bytes) and a memory
+// budget a quarter of the map: the crash comes after the flush's first part is durable (its
+// blocks newer than the counters, which only the last part writes), and the restart, within the
+// budget, recovers the map built without faults.
+TEST(FaultInjectionTest, AFlushInPartsCrashedAfterItsFirstPartRecoversWithinTheMemoryBudget) {
+  constexpr uint64_t kScans = 8;
+  constexpr uint64_t kFirstFlush = 4;
+  storage::InMemoryScanLog reference_log;
+  storage::InMemoryMapStore reference_store;
+  storage::InMemoryRobotStore reference_robots;
+  auto reference = MapRuntime::Open(
+      RuntimeOptions(""), {.scan_log = reference_log, .map_store = reference_store, .robot_store = reference_robots});
+  ASSERT_TRUE(reference.ok()) << reference.status().ToString();
+  ASSERT_TRUE((*reference)->CreateMap(TestMap()).ok());
+  for (uint64_t i = 1; i <= kScans; ++i) LogAndIntegrate(**reference, i);
+  const mapping::MultiClassMap& reference_map = (*(*reference)->FindMap(kMap))->map();
+  const mapping::MapStats reference_stats = reference_map.Stats();
+
+  MapRuntime::Options options = RuntimeOptions("");
+  options.flush_part_bytes = 1;  // every encoded batch of blocks is a part
+  options.memory_budget_bytes = reference_stats.memory_bytes / 4;
+  FaultyStorage s;
+  ASSERT_NO_FATAL_FAILURE(s.Open());
+  const auto runtime_on = [&](bool through_faults) {
+    MapRuntime::Stores stores{.scan_log = through_faults ? static_cast<storage::ScanLog&>(*s.log) : s.db->scan_log(),
+                              .map_store = through_faults ? static_cast<storage::MapStore&>(*s.store) : s.db->map_store(),
+                              .robot_store = s.db->robot_store(),
+                              .ack_ledger = s.db->ack_ledger()};
+    auto runtime = MapRuntime::Open(options, std::move(stores));
+    EXPECT_TRUE(runtime.ok()) << runtime.status().ToString();
+    return runtime.ok() ? std::move(*runtime) : nullptr;
+  };
+  {
+    auto runtime = runtime_on(true);
+    ASSERT_NE(runtime, nullptr);
+    ASSERT_TRUE(runtime->CreateMap(TestMap()).ok());
+    for (uint64_t i = 1; i <= kScans; ++i) {
+      LogAndIntegrate(*runtime, i);
+      if (i == kFirstFlush) {
+        ASSERT_TRUE(runtime->Flush().ok());
+      }
+    }
+    s.faults.TearNextBatch(0, /*batches_first=*/1);
+    EXPECT_EQ(runtime->Flush().message(), "injected crash");
+    EXPECT_TRUE(s.faults.crashed());
+  }
+  const storage::MapCounters stored = *s.db->map_store().GetCounters(kMap);
+  EXPECT_EQ(stored.scans, kFirstFlush) << "a part before the last stored the new counters";
+  size_t newer_blocks = 0;
+  ASSERT_TRUE(s.db->map_store().Changes(kMap, stored.version, [&](const storage::StoredBlock&) { return ++newer_blocks, true; }).ok());
+  EXPECT_GT(newer_blocks, 0u) << "the first part was not stored";
+
+  ASSERT_NO_FATAL_FAILURE(s.Open());
+  auto runtime = runtime_on(false);
+  ASSERT_NE(runtime, nullptr);
+  EXPECT_LE(runtime->memory_budget()->used_bytes(), options.memory_budget_bytes);
+  EXPECT_EQ(Replay(*runtime), (std::vector<uint64_t>{5, 6, 7, 8}));
+  auto handle = runtime->FindMap(kMap);
+  ASSERT_TRUE(handle.ok());
+  const mapping::MultiClassMap& recovered = (*handle)->map();
+  EXPECT_EQ(recovered.version(), reference_map.version());
+  ASSERT_TRUE(runtime->Flush().ok());
+  EXPECT_GT(recovered.Stats().block_evictions, 0u);
+  EXPECT_EQ(storage::testing::EncodedBlocks(recovered), storage::testing::EncodedBlocks(reference_map));
+  EXPECT_GT(storage::testing::ExpectSameCells(reference_map, recovered), 1000u);
 }
 
 }  // namespace

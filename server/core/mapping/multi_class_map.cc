@@ -383,28 +383,37 @@ Status MultiClassMap::ForEachBlock(const std::function<void(const Block&)>& f) c
   return Status::Ok();
 }
 
-DirtySnapshot MultiClassMap::TakeDirtyBlocks() {
-  DirtySnapshot snap;
+DirtyKeys MultiClassMap::TakeDirtyKeys() {
+  DirtyKeys dirty;
   std::unordered_set<BlockKey> keys;
   {
     // Between commits: the counters and the dirty marks are of the same scans.
     std::lock_guard commit_lock(commit_mutex_);
-    snap.scans = scans_.load();
-    snap.version = version_.load();
+    dirty.scans = scans_.load();
+    dirty.version = version_.load();
     std::lock_guard dirty_lock(dirty_mutex_);
     keys.swap(dirty_);
   }
-  snap.blocks.reserve(keys.size());
-  std::vector<BlockCoord> coords;
-  coords.reserve(keys.size());
-  for (BlockKey key : keys) coords.push_back(UnpackBlockKey(key));
+  dirty.coords.reserve(keys.size());
+  for (BlockKey key : keys) dirty.coords.push_back(UnpackBlockKey(key));
+  return dirty;
+}
+
+std::vector<DirtyBlock> MultiClassMap::EncodeBlocks(std::span<const BlockCoord> coords) const {
+  std::vector<DirtyBlock> out;
+  out.reserve(coords.size());
   // Dirty blocks are resident (their version is not the stored one, so they are not evicted).
   for (const std::shared_ptr<Block>& b : Pin(coords, false)) {
     if (b == nullptr) continue;
     std::shared_lock lock(b->mutex());
-    snap.blocks.push_back({b->coord(), EncodeBlock(*b), b->version(), b->last_scan()});
+    out.push_back({b->coord(), EncodeBlock(*b), b->version(), b->last_scan()});
   }
-  return snap;
+  return out;
+}
+
+DirtySnapshot MultiClassMap::TakeDirtyBlocks() {
+  DirtyKeys dirty = TakeDirtyKeys();
+  return {dirty.scans, dirty.version, EncodeBlocks(dirty.coords)};
 }
 
 void MultiClassMap::MarkDirty(std::span<const BlockCoord> coords) {

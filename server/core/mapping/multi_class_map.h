@@ -130,6 +130,14 @@ struct DirtySnapshot {
   std::vector<DirtyBlock> blocks;
 };
 
+// The same before encoding (TakeDirtyKeys): a flusher that writes a large snapshot in parts
+// encodes one part at a time (EncodeBlocks), so that it never holds all of them encoded.
+struct DirtyKeys {
+  uint32_t scans = 0;
+  uint64_t version = 0;
+  std::vector<BlockCoord> coords;
+};
+
 class MultiClassMap {
  public:
   static StatusOr<std::unique_ptr<MultiClassMap>> Create(const MapConfig& config);
@@ -184,6 +192,10 @@ class MultiClassMap {
   // exactly once.
 
   DirtySnapshot TakeDirtyBlocks();
+  // TakeDirtyBlocks in two steps: the counters and the dirty blocks' coordinates (the marks are
+  // cleared), then the blocks' encodings, a part at a time (a block not known is left out).
+  DirtyKeys TakeDirtyKeys();
+  std::vector<DirtyBlock> EncodeBlocks(std::span<const BlockCoord> coords) const;
   void MarkDirty(std::span<const BlockCoord> coords);
   // Replaces (or creates) the block at `coord` by the decoded `encoded`; the block is not
   // marked dirty. Errors: DATA_LOSS from DecodeBlock, or when the bytes are of another block;
