@@ -1,5 +1,7 @@
 #include "server/map_runtime.h"
 
+#include <malloc.h>
+
 #include <fcntl.h>
 #include <spdlog/spdlog.h>
 #include <sys/stat.h>
@@ -532,6 +534,13 @@ Status MapRuntime::Flush() {
   }
   // The maps share the budget: blocks one map's reads loaded may have to make room elsewhere.
   for (const auto& handle : handles) handle->map().TrimToBudget();
+  // Evicted blocks leave free heap pages behind, which glibc keeps unless asked: without this,
+  // RSS grows by what evictions freed while the resident blocks stay within the budget.
+  // At most once a second (a map over its budget flushes after every commit).
+  if (budget_ != nullptr && std::chrono::steady_clock::now() - last_heap_trim_ >= std::chrono::seconds(1)) {
+    malloc_trim(0);
+    last_heap_trim_ = std::chrono::steady_clock::now();
+  }
   return first_error;
 }
 

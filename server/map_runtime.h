@@ -359,6 +359,7 @@ class MapRuntime {
   // Serialises flushes with each other and with create/delete (so a flush never writes the
   // blocks of a map being deleted).
   std::mutex flush_mutex_;
+  std::chrono::steady_clock::time_point last_heap_trim_;  // guarded by flush_mutex_
 
   std::unique_ptr<RobotRegistry> robots_;
   mutable std::mutex connected_mutex_;
