@@ -98,7 +98,7 @@ struct RunResult {
   std::vector<double> cold_query_ms, warm_query_ms;
   size_t cold_query_loads = 0;
   size_t warm_query_loads = 0;
-  size_t heap_in_use_max_bytes = 0;
+  size_t heap_in_use_max_bytes = 0, heap_in_use_before_bytes = 0;
   size_t heap_in_use_bytes = 0, heap_free_bytes = 0, rss_end_bytes = 0;  // after the queries
   size_t query_cells = 0;
   std::map<mapping::BlockKey, uint64_t> block_hashes;
@@ -134,6 +134,10 @@ StatusOr<RunResult> RunCity(const CityBenchOptions& o, const std::vector<readers
     mapping::MultiClassMap& map = (*handle)->map();
 
     result.rss_before_bytes = RssBytes();
+    {
+      const struct mallinfo2 heap = mallinfo2();
+      result.heap_in_use_before_bytes = heap.uordblks + heap.hblkhd;
+    }
     RssSampler rss;
     const auto t0 = Clock::now();
     size_t integrated = 0;
@@ -214,6 +218,7 @@ json RunJson(const RunResult& r, size_t budget_bytes) {
             {"rss_end_bytes", r.rss_end_bytes},
             {"heap_in_use_end_bytes", r.heap_in_use_bytes},
             {"heap_in_use_max_bytes", r.heap_in_use_max_bytes},
+            {"heap_in_use_before_map_bytes", r.heap_in_use_before_bytes},
             {"heap_free_end_bytes", r.heap_free_bytes}};
   if (budget_bytes > 0) {
     j["budget_bytes"] = budget_bytes;
