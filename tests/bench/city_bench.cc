@@ -56,12 +56,16 @@ size_t RssBytes() {
 class RssSampler {
  public:
   RssSampler() : thread_([this] {
+      uint64_t samples = 0;
       while (!stop_.load()) {
         const size_t rss = RssBytes();
         if (rss > max_.load()) max_ = rss;
-        const struct mallinfo2 heap = mallinfo2();
-        const size_t in_use = heap.uordblks + heap.hblkhd;
-        if (in_use > heap_max_.load()) heap_max_ = in_use;
+        // mallinfo2 walks the heap's free lists under its locks: every 10th sample only.
+        if (++samples % 10 == 0) {
+          const struct mallinfo2 heap = mallinfo2();
+          const size_t in_use = heap.uordblks + heap.hblkhd;
+          if (in_use > heap_max_.load()) heap_max_ = in_use;
+        }
         std::this_thread::sleep_for(std::chrono::milliseconds(20));
       }
     }) {}
@@ -70,7 +74,7 @@ class RssSampler {
     thread_.join();
   }
   size_t max_bytes() const { return max_.load(); }
-  // The most the heap had in use (mallinfo2) at one of the samples.
+  // The most the heap had in use (mallinfo2) at one of the samples (every 200 ms).
   size_t heap_max_bytes() const { return heap_max_.load(); }
 
  private:

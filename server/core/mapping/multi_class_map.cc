@@ -118,6 +118,7 @@ std::vector<std::shared_ptr<Block>> MultiClassMap::Pin(std::span<const BlockCoor
       } else {
         entry.block = std::move(loaded[load_of[k]]);
         block_loads_.fetch_add(1, std::memory_order_relaxed);
+        maybe_evictable_ = true;
       }
       if (caching()) {
         entry.accounted_bytes = entry.block->MemoryBytes();
@@ -139,16 +140,28 @@ void MultiClassMap::EvictLocked() const {
   // Down to 90 %, so that a map growing at the budget's edge does not evict on every commit.
   const size_t target = limit - limit / 10;
   std::vector<std::pair<uint64_t, Entry*>> candidates;
+  bool clean_pinned = false;  // evictable once its holder lets go
   for (auto& [key, entry] : blocks_) {
+    if (entry.block == nullptr) continue;
     // use_count 1: nobody holds it, and nobody can pin it while the index is locked exclusive.
-    if (entry.block == nullptr || entry.block.use_count() != 1) continue;
+    if (entry.block.use_count() != 1) {
+      // A block being written (lock taken) turns dirty; one that is not may be clean.
+      std::shared_mutex& m = entry.block->mutex();
+      if (!clean_pinned && m.try_lock_shared()) {
+        clean_pinned = entry.block->version() == entry.stored_version;
+        m.unlock_shared();
+      }
+      continue;
+    }
     if (entry.block->version() != entry.stored_version) continue;  // not stored yet
     candidates.emplace_back(entry.last_use.load(std::memory_order_relaxed), &entry);
   }
   std::sort(candidates.begin(), candidates.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
+  size_t evicted = 0;
   for (const auto& [last_use, entry] : candidates) {
     if (cache_.budget->used_bytes() <= target) break;
+    ++evicted;
     entry->version = entry->block->version();
     entry->known_cells = static_cast<uint32_t>(entry->block->known_cells());
     entry->rich_cells = static_cast<uint32_t>(entry->block->rich_cells());
@@ -157,13 +170,18 @@ void MultiClassMap::EvictLocked() const {
     entry->block.reset();
     block_evictions_.fetch_add(1, std::memory_order_relaxed);
   }
+  // Every clean block went and the budget still does not hold: until a block turns clean
+  // (stored, loaded, restored), another pass would walk the index for nothing.
+  if (evicted == candidates.size() && !clean_pinned && cache_.budget->used_bytes() > target) {
+    maybe_evictable_ = false;
+  }
 }
 
 void MultiClassMap::TrimToBudget() const {
   if (!caching() || !cache_.budget->over()) return;
   {
     std::unique_lock lock(blocks_mutex_);
-    EvictLocked();
+    if (maybe_evictable_) EvictLocked();
   }
   if (cache_.budget->over() && cache_.on_pressure) cache_.on_pressure();
 }
@@ -190,6 +208,7 @@ void MultiClassMap::BlocksStored(std::span<const std::pair<BlockCoord, uint64_t>
     const auto it = blocks_.find(PackBlockKey(coord));
     if (it != blocks_.end()) it->second.stored_version = std::max(it->second.stored_version, version);
   }
+  maybe_evictable_ = true;
 }
 
 void MultiClassMap::PrefetchBlocks(std::span<const BlockCoord> coords) const {
@@ -448,6 +467,7 @@ Status MultiClassMap::RestoreBlock(const BlockCoord& coord, std::string_view enc
       entry.block->TakeStateFrom(**decoded);
     }
     entry.stored_version = entry.block->version();
+    maybe_evictable_ = true;
     if (caching()) {
       cache_.budget->Remove(entry.accounted_bytes);
       entry.accounted_bytes = entry.block->MemoryBytes();

@@ -258,6 +258,8 @@ class MultiClassMap {
   mutable std::unordered_map<BlockKey, Entry> blocks_;
   CacheOptions cache_;  // set once, before use
   mutable std::atomic<uint64_t> use_clock_{0};
+  // False after an eviction pass found nothing more to evict; guarded by blocks_mutex_.
+  mutable bool maybe_evictable_ = true;
   mutable std::atomic<uint64_t> block_loads_{0};
   mutable std::atomic<uint64_t> block_evictions_{0};
   std::mutex dirty_mutex_;
