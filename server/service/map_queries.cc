@@ -353,13 +353,10 @@ Status AnswerGetCostmap(const MapHandle& map, const v1::GetCostmapRequest& reque
                                clamp(z_max));
     const mapping::CellIndex lo = cells.CellOfPoint(lo_m), hi = cells.CellOfPoint(hi_m);
     const std::vector<mapping::BlockCoord> coords = cells.BlocksOverlapping(lo, hi);
-    constexpr size_t kPrefetch = 64;  // blocks not resident, read from storage in batches
+    size_t ahead = 0;
     for (size_t b = 0; b < coords.size(); ++b) {
-      if (b % kPrefetch == 0) {
-        cells.PrefetchBlocks(std::span<const mapping::BlockCoord>(coords).subspan(b, std::min(kPrefetch, coords.size() - b)));
-      }
-      const mapping::BlockCoord& coord = coords[b];
-      cells.ReadBlockCells(coord, lo, hi, everything, [&](const mapping::CellReading& r) {
+      cells.ReadAhead(coords, b, ahead);
+      cells.ReadBlockCells(coords[b], lo, hi, everything, [&](const mapping::CellReading& r) {
         const double z = static_cast<double>(r.center_m.z());
         if (z < z_min || z > z_max) return;
         const double i = std::floor((static_cast<double>(r.center_m.x()) - origin_x) / resolution_m);

@@ -24,10 +24,17 @@ void MultiClassMap::PrepareParallel(const ScanInput& input, std::span<ScanScratc
 namespace {
 
 constexpr size_t kNotLoaded = static_cast<size_t>(-1);
-// Evicted blocks an export reads from the source at a time.
+// Evicted blocks read from the source at a time (ReadAhead, ForEachBlock).
 constexpr size_t kLoadBatch = 64;
 
 }  // namespace
+
+void MultiClassMap::Account(Entry& entry, size_t bytes) const {
+  if (!caching()) return;
+  cache_.budget->Remove(entry.accounted_bytes);
+  cache_.budget->Add(bytes);
+  entry.accounted_bytes = bytes;
+}
 
 MultiClassMap::~MultiClassMap() {
   if (!caching()) return;
@@ -39,13 +46,22 @@ void MultiClassMap::EnableBlockCache(CacheOptions options) {
   cache_ = std::move(options);
   if (!caching()) return;
   for (auto& [key, entry] : blocks_) {
-    if (entry.block == nullptr) continue;
-    entry.accounted_bytes = entry.block->MemoryBytes();
-    cache_.budget->Add(entry.accounted_bytes);
+    if (entry.block != nullptr) Account(entry, entry.block->MemoryBytes());
   }
 }
 
 std::shared_ptr<Block> MultiClassMap::Pin(const BlockCoord& coord) const {
+  if (!BlockCoordInKeyRange(coord)) return nullptr;
+  {
+    // Resident, the common case of a per-block read: no vectors.
+    std::shared_lock lock(blocks_mutex_);
+    const auto it = blocks_.find(PackBlockKey(coord));
+    if (it == blocks_.end()) return nullptr;
+    if (it->second.block != nullptr) {
+      it->second.last_use.store(use_clock_.fetch_add(1, std::memory_order_relaxed) + 1, std::memory_order_relaxed);
+      return it->second.block;
+    }
+  }
   return std::move(Pin(std::span<const BlockCoord>(&coord, 1), false)[0]);
 }
 
@@ -108,7 +124,6 @@ std::vector<std::shared_ptr<Block>> MultiClassMap::Pin(std::span<const BlockCoor
       Entry& entry = blocks_[key];
       if (entry.stored_version == 0) {
         // Unknown, or evicted before anything was stored: nothing but an empty block to read.
-        if (!create && it == blocks_.end()) continue;
         entry.block = std::make_shared<Block>(coords[i]);
       } else if (load_of[k] == kNotLoaded || expected[k] != entry.stored_version) {
         retry.push_back(i);  // stored again since it was read
@@ -120,10 +135,7 @@ std::vector<std::shared_ptr<Block>> MultiClassMap::Pin(std::span<const BlockCoor
         block_loads_.fetch_add(1, std::memory_order_relaxed);
         maybe_evictable_ = true;
       }
-      if (caching()) {
-        entry.accounted_bytes = entry.block->MemoryBytes();
-        cache_.budget->Add(entry.accounted_bytes);
-      }
+      if (caching()) Account(entry, entry.block->MemoryBytes());
       entry.last_use.store(now, std::memory_order_relaxed);
       out[i] = entry.block;
       added = true;
@@ -165,8 +177,7 @@ void MultiClassMap::EvictLocked() const {
     entry->version = entry->block->version();
     entry->known_cells = static_cast<uint32_t>(entry->block->known_cells());
     entry->rich_cells = static_cast<uint32_t>(entry->block->rich_cells());
-    cache_.budget->Remove(entry->accounted_bytes);
-    entry->accounted_bytes = 0;
+    Account(*entry, 0);
     entry->block.reset();
     block_evictions_.fetch_add(1, std::memory_order_relaxed);
   }
@@ -192,10 +203,7 @@ void MultiClassMap::Reaccount(std::span<const std::pair<BlockKey, size_t>> sizes
     std::unique_lock lock(blocks_mutex_);
     for (const auto& [key, bytes] : sizes) {
       const auto it = blocks_.find(key);
-      if (it == blocks_.end() || it->second.block == nullptr) continue;
-      cache_.budget->Remove(it->second.accounted_bytes);
-      cache_.budget->Add(bytes);
-      it->second.accounted_bytes = bytes;
+      if (it != blocks_.end() && it->second.block != nullptr) Account(it->second, bytes);
     }
   }
   TrimToBudget();
@@ -211,8 +219,10 @@ void MultiClassMap::BlocksStored(std::span<const std::pair<BlockCoord, uint64_t>
   maybe_evictable_ = true;
 }
 
-void MultiClassMap::PrefetchBlocks(std::span<const BlockCoord> coords) const {
-  if (caching()) Pin(coords, false);
+void MultiClassMap::ReadAhead(std::span<const BlockCoord> coords, size_t i, size_t& ahead) const {
+  if (!caching() || i < ahead || i >= coords.size()) return;
+  ahead = std::min(i + kLoadBatch, coords.size());
+  Pin(coords.subspan(i, ahead - i), false);
 }
 
 IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) {
@@ -234,7 +244,7 @@ IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) 
   const bool measure = caching();
   std::vector<size_t> cells(workers, 0), breaks(workers, 0);
   std::vector<std::vector<BlockKey>> changed(workers);
-  std::vector<std::vector<std::pair<BlockKey, size_t>>> sizes(workers);
+  std::vector<std::vector<std::pair<BlockKey, size_t>>> sizes(workers);  // MemoryBytes after
   const auto run = [&](size_t w) {
     for (size_t i = w; i < n; i += workers) {
       if (targets[i] == nullptr) continue;
@@ -263,7 +273,8 @@ IntegrationStats MultiClassMap::Commit(const ScanScratch& scratch, int threads) 
   }
   scans_.store(stats.scan);
   version_.store(stats.version);
-  for (const auto& worker_sizes : sizes) Reaccount(worker_sizes);
+  for (size_t w = 1; w < workers; ++w) sizes[0].insert(sizes[0].end(), sizes[w].begin(), sizes[w].end());
+  Reaccount(sizes[0]);
   return stats;
 }
 
@@ -349,10 +360,9 @@ std::vector<CellReading> MultiClassMap::ReadRegion(const Eigen::AlignedBox3d& bo
   const CellIndex lo = CellOfPoint(box_map.min());
   const CellIndex hi = CellOfPoint(box_map.max());
   const std::vector<BlockCoord> coords = BlocksOverlapping(lo, hi);
+  size_t ahead = 0;
   for (size_t i = 0; i < coords.size(); ++i) {
-    if (i % kLoadBatch == 0) {
-      PrefetchBlocks(std::span<const BlockCoord>(coords).subspan(i, std::min(kLoadBatch, coords.size() - i)));
-    }
+    ReadAhead(coords, i, ahead);
     ReadBlockCells(coords[i], lo, hi, filter, [&](const CellReading& r) { out.push_back(r); });
   }
   return out;
@@ -468,11 +478,7 @@ Status MultiClassMap::RestoreBlock(const BlockCoord& coord, std::string_view enc
     }
     entry.stored_version = entry.block->version();
     maybe_evictable_ = true;
-    if (caching()) {
-      cache_.budget->Remove(entry.accounted_bytes);
-      entry.accounted_bytes = entry.block->MemoryBytes();
-      cache_.budget->Add(entry.accounted_bytes);
-    }
+    if (caching()) Account(entry, entry.block->MemoryBytes());
   }
   TrimToBudget();
   return Status::Ok();

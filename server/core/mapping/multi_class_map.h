@@ -172,9 +172,11 @@ class MultiClassMap {
   // evicted block is read from the source for the call (and not made resident). Errors: the
   // source's, DATA_LOSS for a stored block that does not decode (f has seen the blocks before).
   Status ForEachBlock(const std::function<void(const Block&)>& f) const;
-  // Reads the blocks of `coords` that are not resident into memory (one batched read), so that
-  // the per-block reads that follow do not each wait for storage. No-op without a block cache.
-  void PrefetchBlocks(std::span<const BlockCoord> coords) const;
+  // For a reader going through `coords` in order, block by block: call before it reads
+  // coords[i]. Once per batch of 64 (`ahead` is the reader's mark, 0 at the start), reads the
+  // blocks of the batch that are not resident in one storage read, so that the per-block reads
+  // do not each wait for storage. No-op without a block cache.
+  void ReadAhead(std::span<const BlockCoord> coords, size_t i, size_t& ahead) const;
   Eigen::Vector3f CellCenter(const CellIndex& c) const;
   CellIndex CellOfPoint(const Eigen::Vector3d& p_map) const;
 
@@ -247,6 +249,8 @@ class MultiClassMap {
   std::shared_ptr<Block> Pin(const BlockCoord& coord) const;
   // Budget bookkeeping of resident blocks whose size changed; then TrimToBudget.
   void Reaccount(std::span<const std::pair<BlockKey, size_t>> sizes) const;
+  // Counts `bytes` for the entry instead of what it counted (blocks_mutex_ held exclusive).
+  void Account(Entry& entry, size_t bytes) const;
   void EvictLocked() const;  // blocks_mutex_ held exclusive
   bool caching() const { return cache_.budget != nullptr; }
 

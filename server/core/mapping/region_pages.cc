@@ -75,9 +75,6 @@ std::vector<RegionCell> ReadUnit(const MultiClassMap& map, const std::vector<Blo
 
 }  // namespace
 
-// Blocks a region read asks storage for at once when they are not resident.
-constexpr size_t kRegionPrefetchBlocks = 64;
-
 RegionPage ReadRegionPage(const MultiClassMap& map, const RegionPageRequest& q) {
   RegionPage page;
   if (q.max_cells == 0 || q.lod > kMaxRegionLod) return page;
@@ -104,14 +101,10 @@ RegionPage ReadRegionPage(const MultiClassMap& map, const RegionPageRequest& q) 
     return std::make_pair(KeyOf(unit_of(a)), KeyOf(a)) < std::make_pair(KeyOf(unit_of(b)), KeyOf(b));
   });
   page.cells.reserve(std::min<size_t>(q.max_cells, 1 << 16));
-  size_t begin = 0, prefetched = 0;
+  size_t begin = 0, ahead = 0;
   std::vector<BlockCoord> unit_blocks;
   while (begin < blocks.size()) {
-    if (begin >= prefetched) {  // blocks not resident, read in batches (bounded memory)
-      const size_t n = std::min(kRegionPrefetchBlocks, blocks.size() - begin);
-      map.PrefetchBlocks(std::span<const BlockCoord>(blocks).subspan(begin, n));
-      prefetched = begin + n;
-    }
+    map.ReadAhead(blocks, begin, ahead);
     const BlockCoord unit = unit_of(blocks[begin]);
     size_t end = begin;
     unit_blocks.clear();
