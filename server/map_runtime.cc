@@ -597,11 +597,13 @@ Status MapRuntime::FlushMapLocked(MapHandle& handle) {
   // which replay's version rule handles); the last part writes the new counters and checkpoints.
   constexpr size_t kEncodeBlocks = 64;
   std::vector<storage::BlockWrite> part;
-  size_t part_bytes = 0, part_begin = 0, written = 0;
+  size_t part_bytes = 0, part_begin = 0, next = 0, written = 0;
   std::vector<std::pair<storage::LogPosition, storage::RobotCheckpoint>> checkpoints;
   std::vector<storage::RobotCheckpoint> checkpoint_writes;
-  // Writes `part`; on a later failure coords[from..] are marked dirty again.
-  const auto put_part = [&](bool last, size_t from) -> Status {
+  // Writes `part`; a failure marks coords[part_begin..] dirty again. A part starts inside the
+  // encode batch at `next`, so a later failure marks that whole batch again: a few stored
+  // blocks more do no harm, one left out would be lost.
+  const auto put_part = [&](bool last) -> Status {
     if (last && source != nullptr) {
       checkpoints = source->CheckpointsAt(map_id, counters.applied);
       checkpoint_writes.reserve(checkpoints.size());
@@ -622,38 +624,35 @@ Status MapRuntime::FlushMapLocked(MapHandle& handle) {
     written += part.size();
     part.clear();
     part_bytes = 0;
-    part_begin = from;
+    part_begin = next;
     return Status::Ok();
   };
-  for (size_t next = 0; next < coords.size();) {
+  while (next < coords.size()) {
     const size_t n = std::min(kEncodeBlocks, coords.size() - next);
     std::vector<mapping::DirtyBlock> encoded = map.EncodeBlocks(std::span(coords).subspan(next, n));
+    std::vector<storage::BlockWrite> writes(encoded.size());
+    {
+      // Each block's own applied position: that of its last scan when reported (it may hold a
+      // scan after the snapshot's), else the snapshot's.
+      std::lock_guard lock(handle.bookkeeping_mutex_);
+      for (size_t k = 0; k < encoded.size(); ++k) {
+        const auto position = handle.scan_positions_.find(encoded[k].last_scan);
+        writes[k].applied = position != handle.scan_positions_.end() ? std::max(position->second, counters.applied)
+                                                                     : counters.applied;
+      }
+    }
     for (size_t k = 0; k < encoded.size(); ++k) {
-      mapping::DirtyBlock& block = encoded[k];
-      storage::BlockWrite write;
-      {
-        // The block's own applied position: that of its last scan when reported (it may hold
-        // a scan after the snapshot's), else the snapshot's.
-        std::lock_guard lock(handle.bookkeeping_mutex_);
-        const auto position = handle.scan_positions_.find(block.last_scan);
-        write.applied = position != handle.scan_positions_.end() ? std::max(position->second, counters.applied)
-                                                                 : counters.applied;
-      }
-      write.pos = {block.coord.x, block.coord.y, block.coord.z};
-      write.version = block.version;
-      write.bytes = std::move(block.encoded);
-      part_bytes += write.bytes.size();
-      part.push_back(std::move(write));
+      writes[k].pos = {encoded[k].coord.x, encoded[k].coord.y, encoded[k].coord.z};
+      writes[k].version = encoded[k].version;
+      writes[k].bytes = std::move(encoded[k].encoded);
+      part_bytes += writes[k].bytes.size();
+      part.push_back(std::move(writes[k]));
       const bool more = k + 1 < encoded.size() || next + n < coords.size();
-      if (more && part_bytes >= options_.flush_part_bytes) {
-        // A later failure marks dirty again from this batch's first block: a few stored blocks
-        // more do no harm, one left out would be lost.
-        MAPSERVER_RETURN_IF_ERROR(put_part(false, next));
-      }
+      if (more && part_bytes >= options_.flush_part_bytes) MAPSERVER_RETURN_IF_ERROR(put_part(false));
     }
     next += n;
   }
-  MAPSERVER_RETURN_IF_ERROR(put_part(true, coords.size()));
+  MAPSERVER_RETURN_IF_ERROR(put_part(true));
   const storage::LogPosition previous_applied = stored_counters.applied;
   if (source != nullptr && !checkpoints.empty()) {
     std::vector<std::pair<storage::LogPosition, std::string>> stored;
