@@ -86,15 +86,16 @@ struct FaultyStorage {
     store = std::make_unique<FaultInjectionMapStore>(db->map_store(), faults);
   }
   // A runtime on the wrappers (faults apply) or on the database itself (what a restart finds).
-  std::unique_ptr<MapRuntime> Runtime(bool through_faults) {
+  std::unique_ptr<MapRuntime> Runtime(bool through_faults, const MapRuntime::Options& options) {
     MapRuntime::Stores stores{.scan_log = through_faults ? static_cast<storage::ScanLog&>(*log) : db->scan_log(),
                               .map_store = through_faults ? static_cast<storage::MapStore&>(*store) : db->map_store(),
                               .robot_store = db->robot_store(),
                               .ack_ledger = db->ack_ledger()};
-    auto runtime = MapRuntime::Open(RuntimeOptions(dir.path()), std::move(stores));
+    auto runtime = MapRuntime::Open(options, std::move(stores));
     EXPECT_TRUE(runtime.ok()) << runtime.status().ToString();
     return runtime.ok() ? std::move(*runtime) : nullptr;
   }
+  std::unique_ptr<MapRuntime> Runtime(bool through_faults) { return Runtime(through_faults, RuntimeOptions(dir.path())); }
 };
 
 // Logs scan `i` as robot-1's frame `i`, integrates it and reports it, as the pipeline does.
@@ -109,6 +110,23 @@ storage::LogPosition LogAndIntegrate(MapRuntime& runtime, uint64_t i) {
   runtime.OnIntegrated(kMap, stats.scan, appended->position);
   return appended->position;
 }
+
+// A runtime on the in-memory stores with the test map, no faults: what a faulty run must
+// recover to.
+struct ReferenceRuntime {
+  storage::InMemoryScanLog log;
+  storage::InMemoryMapStore store;
+  storage::InMemoryRobotStore robots;
+  std::unique_ptr<MapRuntime> runtime;
+
+  void Open() {
+    auto opened = MapRuntime::Open(RuntimeOptions(""), {.scan_log = log, .map_store = store, .robot_store = robots});
+    ASSERT_TRUE(opened.ok()) << opened.status().ToString();
+    runtime = std::move(*opened);
+    ASSERT_TRUE(runtime->CreateMap(TestMap()).ok());
+  }
+  const mapping::MultiClassMap& map() const { return (*runtime->FindMap(kMap))->map(); }
+};
 
 // Replays the logged frames after the applied position through the same integration; returns
 // the scan numbers replayed.
@@ -322,28 +340,23 @@ TEST(FaultInjectionTest, AFlushTornByACrashRecoversToTheMapBuiltWithoutFaults) {
   constexpr size_t kTornBlocks = 5;
 
   // The reference: the same scans and flushes on the in-memory stores, no faults.
-  storage::InMemoryScanLog reference_log;
-  storage::InMemoryMapStore reference_store;
-  storage::InMemoryRobotStore reference_robots;
-  auto reference = MapRuntime::Open(
-      RuntimeOptions(""), {.scan_log = reference_log, .map_store = reference_store, .robot_store = reference_robots});
-  ASSERT_TRUE(reference.ok()) << reference.status().ToString();
-  ASSERT_TRUE((*reference)->CreateMap(TestMap()).ok());
+  ReferenceRuntime reference;
+  ASSERT_NO_FATAL_FAILURE(reference.Open());
   uint64_t version_at_first_flush = 0;
   for (uint64_t i = 1; i <= kScans; ++i) {
-    LogAndIntegrate(**reference, i);
+    LogAndIntegrate(*reference.runtime, i);
     if (i == kFirstFlush) {
-      ASSERT_TRUE((*reference)->Flush().ok());
-      version_at_first_flush = reference_store.GetCounters(kMap)->version;
+      ASSERT_TRUE(reference.runtime->Flush().ok());
+      version_at_first_flush = reference.store.GetCounters(kMap)->version;
     }
   }
-  ASSERT_TRUE((*reference)->Flush().ok());
+  ASSERT_TRUE(reference.runtime->Flush().ok());
   size_t blocks_of_second_flush = 0;
-  ASSERT_TRUE(reference_store
+  ASSERT_TRUE(reference.store
                   .Changes(kMap, version_at_first_flush, [&](const storage::StoredBlock&) { return ++blocks_of_second_flush, true; })
                   .ok());
   ASSERT_GT(blocks_of_second_flush, kTornBlocks) << "the flush would not be torn";
-  const mapping::MultiClassMap& reference_map = (*(*reference)->FindMap(kMap))->map();
+  const mapping::MultiClassMap& reference_map = reference.map();
 
   FaultyStorage s;
   ASSERT_NO_FATAL_FAILURE(s.Open());
@@ -382,7 +395,7 @@ TEST(FaultInjectionTest, AFlushTornByACrashRecoversToTheMapBuiltWithoutFaults) {
   EXPECT_GT(storage::testing::ExpectSameCells(recovered, reference_map), 1000u);
   // And the next flush stores the recovered map whole.
   ASSERT_TRUE(runtime->Flush().ok());
-  EXPECT_EQ(*s.db->map_store().GetCounters(kMap), *reference_store.GetCounters(kMap));
+  EXPECT_EQ(*s.db->map_store().GetCounters(kMap), *reference.store.GetCounters(kMap));
 }
 
 // d. The same with a flush written in parts (MapRuntime::Options::flush_part_bytes) and a memory
@@ -392,33 +405,18 @@ TEST(FaultInjectionTest, AFlushTornByACrashRecoversToTheMapBuiltWithoutFaults) {
 TEST(FaultInjectionTest, AFlushInPartsCrashedAfterItsFirstPartRecoversWithinTheMemoryBudget) {
   constexpr uint64_t kScans = 8;
   constexpr uint64_t kFirstFlush = 4;
-  storage::InMemoryScanLog reference_log;
-  storage::InMemoryMapStore reference_store;
-  storage::InMemoryRobotStore reference_robots;
-  auto reference = MapRuntime::Open(
-      RuntimeOptions(""), {.scan_log = reference_log, .map_store = reference_store, .robot_store = reference_robots});
-  ASSERT_TRUE(reference.ok()) << reference.status().ToString();
-  ASSERT_TRUE((*reference)->CreateMap(TestMap()).ok());
-  for (uint64_t i = 1; i <= kScans; ++i) LogAndIntegrate(**reference, i);
-  const mapping::MultiClassMap& reference_map = (*(*reference)->FindMap(kMap))->map();
-  const mapping::MapStats reference_stats = reference_map.Stats();
+  ReferenceRuntime reference;
+  ASSERT_NO_FATAL_FAILURE(reference.Open());
+  for (uint64_t i = 1; i <= kScans; ++i) LogAndIntegrate(*reference.runtime, i);
+  const mapping::MultiClassMap& reference_map = reference.map();
 
-  MapRuntime::Options options = RuntimeOptions("");
-  options.flush_part_bytes = 1;  // every encoded batch of blocks is a part
-  options.memory_budget_bytes = reference_stats.memory_bytes / 4;
   FaultyStorage s;
   ASSERT_NO_FATAL_FAILURE(s.Open());
-  const auto runtime_on = [&](bool through_faults) {
-    MapRuntime::Stores stores{.scan_log = through_faults ? static_cast<storage::ScanLog&>(*s.log) : s.db->scan_log(),
-                              .map_store = through_faults ? static_cast<storage::MapStore&>(*s.store) : s.db->map_store(),
-                              .robot_store = s.db->robot_store(),
-                              .ack_ledger = s.db->ack_ledger()};
-    auto runtime = MapRuntime::Open(options, std::move(stores));
-    EXPECT_TRUE(runtime.ok()) << runtime.status().ToString();
-    return runtime.ok() ? std::move(*runtime) : nullptr;
-  };
+  MapRuntime::Options options = RuntimeOptions(s.dir.path());
+  options.flush_part_bytes = 1;  // every encode batch of blocks is a part
+  options.memory_budget_bytes = reference_map.Stats().memory_bytes / 4;
   {
-    auto runtime = runtime_on(true);
+    auto runtime = s.Runtime(/*through_faults=*/true, options);
     ASSERT_NE(runtime, nullptr);
     ASSERT_TRUE(runtime->CreateMap(TestMap()).ok());
     for (uint64_t i = 1; i <= kScans; ++i) {
@@ -438,7 +436,7 @@ TEST(FaultInjectionTest, AFlushInPartsCrashedAfterItsFirstPartRecoversWithinTheM
   EXPECT_GT(newer_blocks, 0u) << "the first part was not stored";
 
   ASSERT_NO_FATAL_FAILURE(s.Open());
-  auto runtime = runtime_on(false);
+  auto runtime = s.Runtime(/*through_faults=*/false, options);
   ASSERT_NE(runtime, nullptr);
   EXPECT_LE(runtime->memory_budget()->used_bytes(), options.memory_budget_bytes);
   EXPECT_EQ(Replay(*runtime), (std::vector<uint64_t>{5, 6, 7, 8}));
