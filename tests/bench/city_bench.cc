@@ -22,6 +22,8 @@
 #include "server/core/mapping/region_pages.h"
 #include "server/data_dir.h"
 #include "server/map_runtime.h"
+#include "storage/ack_ledger.h"
+#include "tests/bench/bench_stats.h"
 
 namespace mapserver::bench {
 namespace {
@@ -30,17 +32,6 @@ using Clock = std::chrono::steady_clock;
 using nlohmann::json;
 
 double MsSince(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
-
-double Percentile(std::vector<double> values, double q) {
-  if (values.empty()) return 0.0;
-  std::sort(values.begin(), values.end());
-  const size_t i = std::min(values.size() - 1, static_cast<size_t>(q * static_cast<double>(values.size())));
-  return values[i];
-}
-
-json Summary(const std::vector<double>& ms) {
-  return {{"p50", Percentile(ms, 0.5)}, {"p99", Percentile(ms, 0.99)}, {"count", ms.size()}};
-}
 
 // VmRSS of this process [bytes].
 size_t RssBytes() {
@@ -52,6 +43,12 @@ size_t RssBytes() {
   return 0;
 }
 
+// Bytes the heap has in use (mallinfo2 walks its free lists under its locks: not too often).
+size_t HeapInUseBytes() {
+  const struct mallinfo2 heap = mallinfo2();
+  return heap.uordblks + heap.hblkhd;
+}
+
 // The largest RSS seen every 20 ms while it lives.
 class RssSampler {
  public:
@@ -60,10 +57,8 @@ class RssSampler {
       while (!stop_.load()) {
         const size_t rss = RssBytes();
         if (rss > max_.load()) max_ = rss;
-        // mallinfo2 walks the heap's free lists under its locks: every 10th sample only.
-        if (++samples % 10 == 0) {
-          const struct mallinfo2 heap = mallinfo2();
-          const size_t in_use = heap.uordblks + heap.hblkhd;
+        if (++samples % 10 == 0) {  // the heap every 10th sample only
+          const size_t in_use = HeapInUseBytes();
           if (in_use > heap_max_.load()) heap_max_ = in_use;
         }
         std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -84,14 +79,8 @@ class RssSampler {
   std::thread thread_;
 };
 
-uint64_t Fnv1a(std::string_view bytes) {
-  uint64_t h = 1469598103934665603ull;
-  for (const char c : bytes) {
-    h ^= static_cast<uint8_t>(c);
-    h *= 1099511628211ull;
-  }
-  return h;
-}
+// What tells two encoded blocks apart: their length and CRC-32.
+uint64_t BlockDigest(std::string_view bytes) { return (uint64_t{bytes.size()} << 32) | storage::Crc32(bytes); }
 
 struct RunResult {
   double integrate_ms_per_frame = 0.0;
@@ -138,10 +127,7 @@ StatusOr<RunResult> RunCity(const CityBenchOptions& o, const std::vector<readers
     mapping::MultiClassMap& map = (*handle)->map();
 
     result.rss_before_bytes = RssBytes();
-    {
-      const struct mallinfo2 heap = mallinfo2();
-      result.heap_in_use_before_bytes = heap.uordblks + heap.hblkhd;
-    }
+    result.heap_in_use_before_bytes = HeapInUseBytes();
     RssSampler rss;
     const auto t0 = Clock::now();
     size_t integrated = 0;
@@ -194,7 +180,7 @@ StatusOr<RunResult> RunCity(const CityBenchOptions& o, const std::vector<readers
     result.rss_end_bytes = RssBytes();
     result.stats = map.Stats();
     MAPSERVER_RETURN_IF_ERROR(map.ForEachBlock([&](const mapping::Block& b) {
-      result.block_hashes[mapping::PackBlockKey(b.coord())] = Fnv1a(mapping::EncodeBlock(b));
+      result.block_hashes[mapping::PackBlockKey(b.coord())] = BlockDigest(mapping::EncodeBlock(b));
     }));
     MAPSERVER_RETURN_IF_ERROR((*runtime)->Close());
   }
@@ -214,8 +200,8 @@ json RunJson(const RunResult& r, size_t budget_bytes) {
             {"rss_before_map_bytes", r.rss_before_bytes},
             {"rss_max_bytes", r.rss_max_bytes},
             {"rss_growth_max_bytes", r.rss_max_bytes > r.rss_before_bytes ? r.rss_max_bytes - r.rss_before_bytes : 0},
-            {"query_ms", Summary(r.warm_query_ms)},
-            {"cold_query_ms", Summary(r.cold_query_ms)},
+            {"query_ms", LatencySummary(r.warm_query_ms)},
+            {"cold_query_ms", LatencySummary(r.cold_query_ms)},
             {"cold_query_block_loads", r.cold_query_loads},
             {"query_block_loads", r.warm_query_loads},
             {"query_cells", r.query_cells},

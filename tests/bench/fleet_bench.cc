@@ -25,6 +25,7 @@
 #include "server/config.h"
 #include "server/ingest_hub.h"
 #include "server/server.h"
+#include "tests/bench/bench_stats.h"
 #include "tests/testdata/prometheus_text.h"
 
 #include <httplib.h>
@@ -41,20 +42,7 @@ constexpr const char* kAdminToken = "fleet-bench-admin-token-000000";
 constexpr double kSensorPeriodS = 0.1;  // HDL-64 at 10 Hz
 constexpr double kRealTimeMaxLagS = 1.0;  // see real_time below
 
-double Percentile(std::vector<double> values, double q) {
-  if (values.empty()) return std::nan("");
-  std::sort(values.begin(), values.end());
-  const double rank = q * static_cast<double>(values.size() - 1);
-  const auto lo = static_cast<size_t>(std::floor(rank));
-  const auto hi = static_cast<size_t>(std::ceil(rank));
-  return values[lo] + (values[hi] - values[lo]) * (rank - static_cast<double>(lo));
-}
-
 // CPU time of this process so far (every thread: server, robots and planner) [s].
-json LatencySummary(const std::vector<double>& ms) {
-  return {{"p50", Percentile(ms, 0.5)}, {"p99", Percentile(ms, 0.99)}, {"count", ms.size()}};
-}
-
 double ProcessCpuSeconds() {
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
