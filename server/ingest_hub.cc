@@ -399,14 +399,14 @@ void IngestHub::KeepCheckpoint(MapQueue& q, storage::LogPosition position, const
   robot.recent.push_back(Checkpoint{position, frame.seq, frame.timestamp_s, std::move(state)});
 }
 
-std::vector<pipeline::SourceRun> IngestHub::ProbabilitiesSources(const std::string& robot_id) const {
+std::vector<pipeline::SourceRun> IngestHub::ProbabilitiesSources(const std::string& map_id,
+                                                                 const std::string& robot_id) const {
   std::lock_guard lock(mutex_);
-  for (const auto& [map_id, q] : maps_) {
-    std::lock_guard checkpoints_lock(q->checkpoints_mutex);
-    auto it = q->checkpoints.find(robot_id);
-    if (it != q->checkpoints.end() && !it->second.sources.empty()) return it->second.sources;
-  }
-  return {};
+  const auto q = maps_.find(map_id);
+  if (q == maps_.end()) return {};
+  std::lock_guard checkpoints_lock(q->second->checkpoints_mutex);
+  const auto it = q->second->checkpoints.find(robot_id);
+  return it == q->second->checkpoints.end() ? std::vector<pipeline::SourceRun>{} : it->second.sources;
 }
 
 void IngestHub::BeginFlush(const std::string& map_id) {

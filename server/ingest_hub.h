@@ -128,8 +128,9 @@ class IngestHub : public CheckpointSource {
   std::vector<RobotPose> PoseHistory(const std::string& robot_id, size_t max_poses) const;
   // Which sources produced the probabilities of a robot's frames (pipeline::SourceRun), oldest
   // first, as of its latest estimated frame; after a restart as of its stored checkpoint, then
-  // the replayed and new frames. Empty for a robot without frames.
-  std::vector<pipeline::SourceRun> ProbabilitiesSources(const std::string& robot_id) const;
+  // the replayed and new frames. Empty for a robot without frames on that map (robot ids are
+  // per map).
+  std::vector<pipeline::SourceRun> ProbabilitiesSources(const std::string& map_id, const std::string& robot_id) const;
   // Every new pose of every robot is passed to `listener` (from an integrator thread) until the
   // returned id is removed.
   uint64_t AddPoseListener(PoseListener listener);

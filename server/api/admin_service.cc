@@ -124,7 +124,7 @@ Status AdminServiceImpl::Answer(const grpc::CallbackServerContext& context, cons
     out->set_role(ToProto(robot.registration.role));
     out->set_last_durable_seq(robot.last_durable_seq);
     out->set_connected(robot.connected);
-    if (hub_ != nullptr) SourceRunsToProto(hub_->ProbabilitiesSources(robot.registration.robot_id), out);
+    if (hub_ != nullptr) SourceRunsToProto(hub_->ProbabilitiesSources(robot.registration.map_id, robot.registration.robot_id), out);
   }
   return Status::Ok();
 }

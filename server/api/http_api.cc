@@ -385,7 +385,7 @@ http::Response AnswerRobots(const ApiState& state, const http::Request& request)
         entry["pose"] = ToJson(PoseToProto(*pose));
       }
       v1::RobotInfo info;
-      SourceRunsToProto(state.hub->ProbabilitiesSources(robot.registration.robot_id), &info);
+      SourceRunsToProto(state.hub->ProbabilitiesSources(robot.registration.map_id, robot.registration.robot_id), &info);
       for (const v1::ProbabilitiesSourceRun& run : info.probabilities_sources()) {
         entry["probabilities_sources"].push_back(ToJson(run));
       }

@@ -368,10 +368,11 @@ TEST_F(IngestHubQueueTest, TheSourcesOfARobotsFramesSurviveInItsCheckpoint) {
   WaitForPoses(4);
   const std::vector<pipeline::SourceRun> expected = {
       {"all-static", 1, 1, 1}, {"robot:edge", 2, 2, 1}, {"all-static", 3, 4, 2}};
-  EXPECT_EQ(hub->ProbabilitiesSources("a"), expected);
-  EXPECT_TRUE(hub->ProbabilitiesSources("nobody").empty());
+  EXPECT_EQ(hub->ProbabilitiesSources("m", "a"), expected);
+  EXPECT_TRUE(hub->ProbabilitiesSources("m", "nobody").empty());
+  EXPECT_TRUE(hub->ProbabilitiesSources("other-map", "a").empty());  // robot ids are per map
   v1::RobotInfo info;
-  SourceRunsToProto(hub->ProbabilitiesSources("a"), &info);
+  SourceRunsToProto(hub->ProbabilitiesSources("m", "a"), &info);
   ASSERT_EQ(info.probabilities_sources_size(), 3);
   EXPECT_EQ(info.probabilities_sources(2).source(), "all-static");
   EXPECT_EQ(info.probabilities_sources(2).first_seq(), 3u);
@@ -385,7 +386,7 @@ TEST_F(IngestHubQueueTest, TheSourcesOfARobotsFramesSurviveInItsCheckpoint) {
   hub->Stop();
   auto restarted = NewHub();
   restarted->RestoreCheckpoints(map_, {stored[0].second});
-  EXPECT_EQ(restarted->ProbabilitiesSources("a"), expected);
+  EXPECT_EQ(restarted->ProbabilitiesSources("m", "a"), expected);
   // The restored latest pose names its frame's source too.
   auto pose = restarted->GetPose("a", std::nullopt);
   ASSERT_TRUE(pose.ok()) << pose.status().ToString();
