@@ -2,7 +2,6 @@
 
 #include <spdlog/spdlog.h>
 #include <stdlib.h>
-#include <sys/resource.h>
 
 #include <algorithm>
 #include <atomic>
@@ -26,6 +25,7 @@
 #include "server/ingest_hub.h"
 #include "server/server.h"
 #include "tests/bench/bench_stats.h"
+#include "tests/bench/cpu_time.h"
 #include "tests/testdata/prometheus_text.h"
 
 #include <httplib.h>
@@ -41,14 +41,6 @@ using Clock = std::chrono::steady_clock;
 constexpr const char* kAdminToken = "fleet-bench-admin-token-000000";
 constexpr double kSensorPeriodS = 0.1;  // HDL-64 at 10 Hz
 constexpr double kRealTimeMaxLagS = 1.0;  // see real_time below
-
-// CPU time of this process so far (every thread: server, robots and planner) [s].
-double ProcessCpuSeconds() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  const auto seconds = [](const timeval& t) { return static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_usec); };
-  return seconds(usage.ru_utime) + seconds(usage.ru_stime);
-}
 
 // Mean wall time per frame of each pipeline stage of map "fleet" [ms], read from the server's
 // /metrics (the Prometheus histograms' _sum / _count).
@@ -100,6 +92,9 @@ struct RobotResult {
   uint64_t frames_acked = 0;
   uint64_t points_acked = 0;
   Clock::time_point last_send;
+  // CPU time of the robot's own thread (reading nothing: its frames are in memory; encoding them
+  // and writing them to its gRPC stream) [s].
+  double thread_cpu_s = 0.0;
 };
 
 // One robot: opens its session with its own token and sends `frames` frames on the real-time
@@ -108,6 +103,12 @@ RobotResult RunRobot(const std::string& target, const std::string& token, const 
                      const std::vector<ReplayFrame>& source, const std::vector<DynamicProbabilitiesPerPoint>& client_estimates,
                      int frames, double period_s, Clock::time_point start) {
   RobotResult result;
+  const double cpu_start_s = ThreadCpuSeconds();
+  struct CountCpu {
+    RobotResult& result;
+    double start_s;
+    ~CountCpu() { result.thread_cpu_s = ThreadCpuSeconds() - start_s; }
+  } count_cpu{result, cpu_start_s};
   ClientOptions client_options;
   client_options.token = token;
   auto client = MapClient::Connect(target, client_options);
@@ -249,6 +250,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   const double period_s = kSensorPeriodS / options.rate;
   const Clock::time_point start = Clock::now() + std::chrono::milliseconds(200);
   const double cpu_start_s = ProcessCpuSeconds();
+  const double planner_cpu_start_s = ThreadCpuSeconds(planner.native_handle());
   std::vector<RobotResult> results(static_cast<size_t>(robots));
   std::vector<std::thread> threads;
   for (int r = 0; r < robots; ++r) {
@@ -273,6 +275,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   }
   const Clock::time_point integrated = Clock::now();
   const double cpu_s = ProcessCpuSeconds() - cpu_start_s;
+  const double planner_cpu_s = ThreadCpuSeconds(planner.native_handle()) - planner_cpu_start_s;
   stop = true;
   planner.join();
   std::vector<double> query_idle_ms, http_query_idle_ms;
@@ -287,8 +290,10 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
 
   std::vector<double> ack_ms;
   uint64_t frames_acked = 0, points_acked = 0;
+  double robots_cpu_s = 0.0;
   for (const RobotResult& r : results) {
     if (!r.status.ok()) return r.status;
+    robots_cpu_s += r.thread_cpu_s;
     ack_ms.insert(ack_ms.end(), r.ack_latency_ms.begin(), r.ack_latency_ms.end());
     frames_acked += r.frames_acked;
     points_acked += r.points_acked;
@@ -326,6 +331,13 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
       // H cores needs cpu_ms_per_frame below about 1000 * H / offered fps.
       {"cpu_ms_per_frame", 1000.0 * cpu_s / static_cast<double>(total)},
       {"cores_busy", cpu_s / integrated_s},
+      // The same without the threads that play the robots and the planner (their client-side
+      // encoding, sending, receiving and parsing): what the server spent. The clients' gRPC
+      // library threads and the robots' ack readers stay in it, so it is an upper bound.
+      {"server_cpu_ms_per_frame", 1000.0 * (cpu_s - robots_cpu_s - planner_cpu_s) / static_cast<double>(total)},
+      {"bench_clients_cpu_ms_per_frame",
+       {{"robots", 1000.0 * robots_cpu_s / static_cast<double>(total)},
+        {"planner", 1000.0 * planner_cpu_s / static_cast<double>(total)}}},
       // Wall time per frame of the map's pipeline stages (server /metrics): estimate and
       // integrate overlap (two stages per map), so real time needs each below 1000 / offered fps.
       {"stage_mean_ms", stage_mean_ms},
@@ -409,12 +421,13 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     if (!as_json) {
       const json& stages = (*run)["stage_mean_ms"];
       const auto stage = [&](const char* name) { return stages.contains(name) ? stages[name].get<double>() : std::nan(""); };
-      std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), %.0f CPU ms/frame (%.2f cores busy), "
+      std::printf("%d robot(s): %.2f frames/s sustained (offered %.1f), %.0f CPU ms/frame (server %.0f, %.2f cores busy), "
                   "stages estimate %.0f / integrate %.0f ms, ack p50 %.1f ms p99 %.1f ms, "
                   "region p50 %.1f ms p99 %.1f ms (idle %.1f / %.1f), HTTP region p50 %.1f ms p99 %.1f ms "
                   "(idle %.1f / %.1f), lag %.2f s\n",
                   robots, (*run)["sustained_frames_per_s"].get<double>(), (*run)["offered_frames_per_s"].get<double>(),
-                  (*run)["cpu_ms_per_frame"].get<double>(), (*run)["cores_busy"].get<double>(), stage("estimate"),
+                  (*run)["cpu_ms_per_frame"].get<double>(), (*run)["server_cpu_ms_per_frame"].get<double>(),
+                  (*run)["cores_busy"].get<double>(), stage("estimate"),
                   stage("integrate"),
                   (*run)["ack_latency_ms"]["p50"].get<double>(), (*run)["ack_latency_ms"]["p99"].get<double>(),
                   (*run)["region_query_ms"]["p50"].get<double>(), (*run)["region_query_ms"]["p99"].get<double>(),

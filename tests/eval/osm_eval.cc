@@ -1,7 +1,5 @@
 #include "tests/eval/osm_eval.h"
 
-#include <time.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -10,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "readers/kitti_oxts.h"
+#include "tests/bench/cpu_time.h"
 
 namespace mapserver::eval {
 namespace {
@@ -18,11 +17,7 @@ using localization::ClassifiedGrid;
 using localization::OdometryDelta;
 using localization::Pose2d;
 
-double ThreadCpuSeconds() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
+using bench::ThreadCpuSeconds;
 
 }  // namespace
 
