@@ -18,6 +18,8 @@ packages=(
   liblzma-dev
   libzstd-dev  # ScanFrame.points compressed with zstd (common/point_codec.cc)
   librocksdb-dev  # storage: the embedded map store and scan log
+  # cluster mode: NATS JetStream (the server for tests and deploy/, the C client for storage/)
+  nats-server libnats-dev
   # dynamics estimators: OpenCV ml (forest, boosting, SVM), dnn (CNN inference), imgcodecs (plots)
   libopencv-dev
   # CNN training (PyTorch CPU, exported to ONNX; never needed at run time)

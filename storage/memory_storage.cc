@@ -35,9 +35,7 @@ StatusOr<AppendResult> InMemoryScanLog::AppendLocked(std::string_view map_id, co
 
 void InMemoryScanLog::Append(std::string_view map_id, const FrameId& frame, std::string bytes,
                              AppendDone done) {
-  Status valid = ValidateId("map_id", map_id);
-  if (valid.ok()) valid = ValidateId("robot_id", frame.robot_id);
-  if (valid.ok() && frame.seq == 0) valid = InvalidArgumentError("seq: must be >= 1");
+  const Status valid = ValidateAppend(map_id, frame);
   if (!valid.ok()) {
     done(valid);
     return;

@@ -54,6 +54,10 @@ class ScanLog {
   virtual Status Release(std::string_view map_id, LogPosition upto_position) = 0;
 };
 
+// The checks every Append makes before anything else: INVALID_ARGUMENT naming map_id, robot_id
+// or seq (see Append).
+Status ValidateAppend(std::string_view map_id, const FrameId& frame);
+
 // The rejection of a skipped seq sent late (both implementations word it alike).
 std::string SkippedSeqMessage(uint64_t seq, uint64_t last_durable_seq);
 

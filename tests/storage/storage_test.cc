@@ -1,5 +1,6 @@
 // ScanLog, MapStore and RobotStore semantics, one typed suite run against the in-memory and the RocksDB
-// implementations (real RocksDB in a temporary folder), plus RocksDB's durability across reopen.
+// implementations (real RocksDB in a temporary folder), the ScanLog's also against JetStream (a real
+// nats-server), plus RocksDB's durability across reopen.
 #include <gtest/gtest.h>
 
 // GCC 12 reports a false -Wrestrict inside std::operator+(const char*, std::string&&) when
@@ -12,10 +13,13 @@
 #include <random>
 #include <set>
 #include <thread>
+#include <type_traits>
 
+#include "storage/jetstream_scan_log.h"
 #include "storage/keys.h"
 #include "storage/memory_storage.h"
 #include "storage/rocksdb_storage.h"
+#include "tests/testdata/nats_server.h"
 #include "tests/testdata/testdata.h"
 
 namespace mapserver::storage {
@@ -50,19 +54,6 @@ class StorageTest : public ::testing::Test {
   MapStore& store() { return backend_.store(); }
   RobotStore& robots() { return backend_.robots(); }
 
-  AppendResult MustAppend(std::string_view map, const std::string& robot, uint64_t seq, std::string bytes) {
-    StatusOr<AppendResult> r = AppendAndWait(log(), map, {robot, seq}, std::move(bytes));
-    EXPECT_TRUE(r.ok()) << r.status().ToString();
-    return r.ok() ? *r : AppendResult{};
-  }
-  std::vector<std::pair<LogPosition, std::string>> ReplayAll(std::string_view map, LogPosition from = 0) {
-    std::vector<std::pair<LogPosition, std::string>> out;
-    EXPECT_TRUE(log().Replay(map, from, [&](const LogRecord& r) {
-      out.emplace_back(r.position, r.frame.robot_id + "#" + std::to_string(r.frame.seq) + "=" + std::string(r.bytes));
-      return true;
-    }).ok());
-    return out;
-  }
   void CreateMap(const std::string& id) { ASSERT_TRUE(store().CreateMap({id, "name of " + id, "meta"}).ok()); }
   static BlockWrite Write(BlockPos p, uint64_t version, std::optional<uint64_t> expected = std::nullopt) {
     return BlockWrite{p, expected, version, version * 10, "block " + ToString(p) + " v" + std::to_string(version)};
@@ -74,10 +65,61 @@ class StorageTest : public ::testing::Test {
 using Backends = ::testing::Types<MemoryBackend, RocksBackend>;
 TYPED_TEST_SUITE(StorageTest, Backends);
 
+// A real nats-server with JetStream on a free port and its own folder, for the scan log only
+// (the map and robot stores are not on JetStream yet).
+struct JetStreamBackend {
+  testdata::TempDir dir;
+  std::unique_ptr<testdata::NatsServer> server;
+  std::unique_ptr<JetStreamScanLog> jetstream;
+  JetStreamBackend() {
+    auto started = testdata::NatsServer::Start(dir.File("nats"));
+    EXPECT_TRUE(started.ok()) << started.status().ToString();
+    if (!started.ok()) return;
+    server = std::move(*started);
+    JetStreamOptions options;
+    options.url = server->url();
+    auto connected = JetStreamScanLog::Connect(options);
+    EXPECT_TRUE(connected.ok()) << connected.status().ToString();
+    if (connected.ok()) jetstream = std::move(*connected);
+  }
+  ScanLog& log() { return *jetstream; }
+};
+
+// The scan log's semantics, the same for every implementation.
+template <typename Backend>
+class ScanLogTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if constexpr (std::is_same_v<Backend, JetStreamBackend>) {
+      ASSERT_NE(backend_.jetstream, nullptr) << "no JetStream server (deploy/install-deps.sh installs nats-server)";
+    }
+  }
+  ScanLog& log() { return backend_.log(); }
+  AppendResult MustAppend(std::string_view map, const std::string& robot, uint64_t seq, std::string bytes) {
+    StatusOr<AppendResult> r = AppendAndWait(log(), map, {robot, seq}, std::move(bytes));
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    return r.ok() ? *r : AppendResult{};
+  }
+  std::vector<std::pair<LogPosition, std::string>> ReplayAll(std::string_view map, LogPosition from = 0) {
+    std::vector<std::pair<LogPosition, std::string>> out;
+    const Status replayed = log().Replay(map, from, [&](const LogRecord& r) {
+      out.emplace_back(r.position, r.frame.robot_id + "#" + std::to_string(r.frame.seq) + "=" + std::string(r.bytes));
+      return true;
+    });
+    EXPECT_TRUE(replayed.ok()) << replayed.ToString();
+    return out;
+  }
+
+  Backend backend_;
+};
+
+using LogBackends = ::testing::Types<MemoryBackend, RocksBackend, JetStreamBackend>;
+TYPED_TEST_SUITE(ScanLogTest, LogBackends);
+
 // ---------------------------------------------------------------------------------------------
 // Scan log
 
-TYPED_TEST(StorageTest, AppendsGetIncreasingPositionsAndReplayInOrder) {
+TYPED_TEST(ScanLogTest, AppendsGetIncreasingPositionsAndReplayInOrder) {
   EXPECT_EQ(this->MustAppend("m", "r1", 1, "a").position, 1u);
   EXPECT_EQ(this->MustAppend("m", "r2", 7, "b").position, 2u);
   EXPECT_EQ(this->MustAppend("other", "r1", 1, "x").position, 1u);  // per map
@@ -93,7 +135,7 @@ TYPED_TEST(StorageTest, AppendsGetIncreasingPositionsAndReplayInOrder) {
   EXPECT_EQ(seen, 2u);
 }
 
-TYPED_TEST(StorageTest, DuplicateAppendStoresOnceAndReturnsTheOriginalPosition) {
+TYPED_TEST(ScanLogTest, DuplicateAppendStoresOnceAndReturnsTheOriginalPosition) {
   EXPECT_EQ(this->MustAppend("m", "r1", 1, "a").position, 1u);
   EXPECT_EQ(this->MustAppend("m", "r1", 2, "b").position, 2u);
   const AppendResult again = this->MustAppend("m", "r1", 1, "a (resent)");
@@ -105,7 +147,7 @@ TYPED_TEST(StorageTest, DuplicateAppendStoresOnceAndReturnsTheOriginalPosition) 
   EXPECT_EQ(*this->log().LastPosition("m"), 3u);
 }
 
-TYPED_TEST(StorageTest, ConcurrentDuplicatesInOneGroupAreStoredOnce) {
+TYPED_TEST(ScanLogTest, ConcurrentDuplicatesInOneGroupAreStoredOnce) {
   std::atomic<int> done{0}, duplicates{0};
   std::mutex m;
   std::set<LogPosition> positions;
@@ -124,7 +166,7 @@ TYPED_TEST(StorageTest, ConcurrentDuplicatesInOneGroupAreStoredOnce) {
   EXPECT_EQ(this->ReplayAll("m").size(), 1u);
 }
 
-TYPED_TEST(StorageTest, LastForTracksEachRobotAndSurvivesRelease) {
+TYPED_TEST(ScanLogTest, LastForTracksEachRobotAndSurvivesRelease) {
   EXPECT_FALSE(this->log().LastFor("m", "r1")->has_value());
   this->MustAppend("m", "r1", 3, "a");
   this->MustAppend("m", "r2", 10, "b");
@@ -143,7 +185,7 @@ TYPED_TEST(StorageTest, LastForTracksEachRobotAndSurvivesRelease) {
 // A seq the robot skipped and sends late was never stored: it is refused, never acknowledged as
 // durable (the probe's case: up to N, then N+10, then N+5) - before and after a release, and for
 // a first seq above 1.
-TYPED_TEST(StorageTest, ASkippedSeqSentLateIsRefusedNotAcknowledged) {
+TYPED_TEST(ScanLogTest, ASkippedSeqSentLateIsRefusedNotAcknowledged) {
   for (uint64_t s = 1; s <= 5; ++s) this->MustAppend("m", "r", s, std::to_string(s));
   this->MustAppend("m", "r", 15, "15");
   this->MustAppend("late-start", "r", 7, "7");
@@ -167,7 +209,7 @@ TYPED_TEST(StorageTest, ASkippedSeqSentLateIsRefusedNotAcknowledged) {
   EXPECT_FALSE(this->MustAppend("m", "other", 10, "10").duplicate);
 }
 
-TYPED_TEST(StorageTest, ReleaseTrimsUpToThePositionAndPositionsContinue) {
+TYPED_TEST(ScanLogTest, ReleaseTrimsUpToThePositionAndPositionsContinue) {
   for (uint64_t s = 1; s <= 5; ++s) this->MustAppend("m", "r", s, std::to_string(s));
   this->MustAppend("keep", "r", 1, "other map");
   ASSERT_TRUE(this->log().Release("m", 3).ok());
@@ -182,7 +224,7 @@ TYPED_TEST(StorageTest, ReleaseTrimsUpToThePositionAndPositionsContinue) {
   EXPECT_EQ(this->MustAppend("m", "r", 7, "7").position, 7u);
 }
 
-TYPED_TEST(StorageTest, BadFrameIdsAreRejectedNamingTheField) {
+TYPED_TEST(ScanLogTest, BadFrameIdsAreRejectedNamingTheField) {
   StatusOr<AppendResult> r = AppendAndWait(this->log(), "", {"r", 1}, "x");
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.status().message().find("map_id"), std::string::npos);
@@ -195,7 +237,7 @@ TYPED_TEST(StorageTest, BadFrameIdsAreRejectedNamingTheField) {
   EXPECT_TRUE(this->ReplayAll("m").empty());
 }
 
-TYPED_TEST(StorageTest, ConcurrentAppendsGetDensePositionsAndEachFrameOnce) {
+TYPED_TEST(ScanLogTest, ConcurrentAppendsGetDensePositionsAndEachFrameOnce) {
   constexpr int kThreads = 8, kPerThread = 40;
   std::mutex m;
   std::set<LogPosition> positions;

@@ -1,0 +1,139 @@
+// What the JetStream scan log adds to the semantics every ScanLog shares (storage_test.cc): two
+// nodes on one stream, any map id, a server restart, an unreachable server. Real nats-server.
+#include "storage/jetstream_scan_log.h"
+
+#include <gtest/gtest.h>
+
+// GCC 12 reports a false -Wrestrict inside std::operator+(const char*, std::string&&) when
+// inlined (GCC bug 105329).
+#pragma GCC diagnostic ignored "-Wrestrict"
+
+#include <set>
+#include <thread>
+
+#include "tests/testdata/nats_server.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver::storage {
+namespace {
+
+std::unique_ptr<JetStreamScanLog> MustConnect(const testdata::NatsServer& server) {
+  JetStreamOptions options;
+  options.url = server.url();
+  auto log = JetStreamScanLog::Connect(options);
+  EXPECT_TRUE(log.ok()) << log.status().ToString();
+  return log.ok() ? std::move(*log) : nullptr;
+}
+
+std::vector<std::string> ReplayText(ScanLog& log, std::string_view map) {
+  std::vector<std::string> out;
+  const Status s = log.Replay(map, 0, [&](const LogRecord& r) {
+    out.push_back(std::to_string(r.position) + ":" + r.frame.robot_id + "#" + std::to_string(r.frame.seq) + "=" +
+                  std::string(r.bytes));
+    return true;
+  });
+  EXPECT_TRUE(s.ok()) << s.ToString();
+  return out;
+}
+
+TEST(JetStreamScanLogTest, TwoNodesShareOneLogAndEachFrameIsStoredOnce) {
+  testdata::TempDir dir;
+  auto server = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  auto a = MustConnect(**server), b = MustConnect(**server);
+  ASSERT_TRUE(a && b);
+  // The same robots append through both nodes at once (a robot reconnecting to another node).
+  constexpr int kRobots = 4, kFrames = 30;
+  std::vector<std::thread> threads;
+  std::mutex mutex;
+  std::set<LogPosition> positions;
+  size_t duplicates = 0;
+  for (int r = 0; r < kRobots; ++r) {
+    for (ScanLog* node : {static_cast<ScanLog*>(a.get()), static_cast<ScanLog*>(b.get())}) {
+      threads.emplace_back([&, r, node] {
+        for (uint64_t seq = 1; seq <= kFrames; ++seq) {
+          auto appended = AppendAndWait(*node, "shared", {"robot" + std::to_string(r), seq}, "f" + std::to_string(seq));
+          ASSERT_TRUE(appended.ok()) << appended.status().ToString();
+          std::lock_guard lock(mutex);
+          if (appended->duplicate) {
+            ++duplicates;
+          } else {
+            EXPECT_TRUE(positions.insert(appended->position).second) << appended->position;
+          }
+        }
+      });
+    }
+  }
+  for (auto& t : threads) t.join();
+  // Every frame once, at dense positions; every second send of it a duplicate.
+  ASSERT_EQ(positions.size(), size_t{kRobots * kFrames});
+  EXPECT_EQ(*positions.begin(), 1u);
+  EXPECT_EQ(*positions.rbegin(), LogPosition{kRobots * kFrames});
+  EXPECT_EQ(duplicates, size_t{kRobots * kFrames});
+  EXPECT_EQ(ReplayText(*a, "shared"), ReplayText(*b, "shared"));
+  EXPECT_EQ(*b->LastPosition("shared"), LogPosition{kRobots * kFrames});
+  for (int r = 0; r < kRobots; ++r) EXPECT_EQ(a->LastFor("shared", "robot" + std::to_string(r))->value(), uint64_t{kFrames});
+  // A frame resent to the other node is a duplicate with the original's position.
+  auto first = AppendAndWait(*a, "shared", {"late", 1}, "x");
+  ASSERT_TRUE(first.ok());
+  auto again = AppendAndWait(*b, "shared", {"late", 1}, "x");
+  ASSERT_TRUE(again.ok());
+  EXPECT_TRUE(again->duplicate);
+  EXPECT_EQ(again->position, first->position);
+  // A release by one node is seen by the other.
+  ASSERT_TRUE(a->Release("shared", 60).ok());
+  EXPECT_EQ(ReplayText(*b, "shared").size(), size_t{kRobots * kFrames + 1 - 60});
+}
+
+TEST(JetStreamScanLogTest, AnyMapAndRobotIdAndTheLogSurvivesAServerRestart) {
+  testdata::TempDir dir;
+  const std::string long_map(255, 'm');
+  const std::string odd_map = std::string("a.b*c>d e/\x01\xff", 12);
+  const std::string odd_robot = std::string("r.*> \x00z", 7);
+  std::vector<std::string> before_long, before_odd;
+  {
+    auto server = testdata::NatsServer::Start(dir.File("nats"));
+    ASSERT_TRUE(server.ok()) << server.status().ToString();
+    auto log = MustConnect(**server);
+    ASSERT_NE(log, nullptr);
+    for (uint64_t seq = 1; seq <= 3; ++seq) {
+      ASSERT_TRUE(AppendAndWait(*log, long_map, {"r", seq}, "long " + std::to_string(seq)).ok());
+      ASSERT_TRUE(AppendAndWait(*log, odd_map, {odd_robot, 10 * seq}, "odd").ok());
+    }
+    before_long = ReplayText(*log, long_map);
+    before_odd = ReplayText(*log, odd_map);
+    ASSERT_EQ(before_long.size(), 3u);
+    ASSERT_EQ(before_odd.size(), 3u);
+    EXPECT_EQ(before_odd[0], "1:" + odd_robot + "#10=odd");
+    ASSERT_TRUE(log->Release(odd_map, 2).ok());
+  }  // the server stops (SIGTERM); its store stays
+  auto server = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  auto log = MustConnect(**server);
+  ASSERT_NE(log, nullptr);
+  EXPECT_EQ(ReplayText(*log, long_map), before_long);
+  EXPECT_EQ(ReplayText(*log, odd_map), std::vector<std::string>{before_odd[2]});
+  EXPECT_EQ(log->LastFor(odd_map, odd_robot)->value(), 30u);
+  // The skipped seqs and the released frames are remembered after the restart.
+  auto skipped = AppendAndWait(*log, odd_map, {odd_robot, 15}, "late");
+  ASSERT_FALSE(skipped.ok());
+  EXPECT_EQ(skipped.status().code(), StatusCode::kInvalidArgument);
+  auto released = AppendAndWait(*log, odd_map, {odd_robot, 10}, "odd");
+  ASSERT_TRUE(released.ok());
+  EXPECT_TRUE(released->duplicate);
+  EXPECT_EQ(released->position, 0u);
+  EXPECT_EQ(AppendAndWait(*log, odd_map, {odd_robot, 31}, "next")->position, 4u);
+}
+
+TEST(JetStreamScanLogTest, AnUnreachableServerIsUnavailableNamingTheUrl) {
+  JetStreamOptions options;
+  options.url = "nats://127.0.0.1:1";  // nothing listens on port 1
+  options.request_timeout_s = 1;
+  auto log = JetStreamScanLog::Connect(options);
+  ASSERT_FALSE(log.ok());
+  EXPECT_EQ(log.status().code(), StatusCode::kUnavailable);
+  EXPECT_NE(log.status().message().find("nats://127.0.0.1:1"), std::string::npos) << log.status().message();
+}
+
+}  // namespace
+}  // namespace mapserver::storage

@@ -1,0 +1,34 @@
+// A real nats-server with JetStream for tests: its own port and store folder, stopped (and
+// killed if need be) when the object goes. The binary: $MAPSERVER_NATS_SERVER, else nats-server
+// in /usr/sbin or /usr/bin (Debian's package, deploy/install-deps.sh).
+// Thread-safety: one test owns each object.
+#pragma once
+
+#include <sys/types.h>
+
+#include <memory>
+#include <string>
+
+#include "common/status.h"
+
+namespace mapserver::testdata {
+
+class NatsServer {
+ public:
+  // Starts a server on a free port of 127.0.0.1 with JetStream storing under `store_dir` and
+  // waits (up to 15 s) until it accepts clients. Its log goes to `store_dir`/nats-server.log.
+  static StatusOr<std::unique_ptr<NatsServer>> Start(const std::string& store_dir);
+  ~NatsServer();
+  NatsServer(const NatsServer&) = delete;
+  NatsServer& operator=(const NatsServer&) = delete;
+
+  int port() const { return port_; }
+  std::string url() const { return "nats://127.0.0.1:" + std::to_string(port_); }
+
+ private:
+  NatsServer(pid_t pid, int port) : pid_(pid), port_(port) {}
+  pid_t pid_;
+  int port_;
+};
+
+}  // namespace mapserver::testdata
