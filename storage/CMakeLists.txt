@@ -15,5 +15,5 @@ target_link_libraries(mapserver_storage PUBLIC mapserver_common Threads::Threads
 # it links the NATS client.
 # (pkg-config: Debian's cnats CMake config names a static library the package does not ship.)
 pkg_check_modules(NATS REQUIRED IMPORTED_TARGET libnats)
-mapserver_library(mapserver_storage_jetstream SOURCES jetstream_scan_log.cc)
+mapserver_library(mapserver_storage_jetstream SOURCES jetstream_common.cc jetstream_scan_log.cc jetstream_map_store.cc)
 target_link_libraries(mapserver_storage_jetstream PUBLIC mapserver_storage PRIVATE PkgConfig::NATS)

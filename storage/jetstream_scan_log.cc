@@ -1,6 +1,6 @@
 #include "storage/jetstream_scan_log.h"
 
-#include <nats/nats.h>
+#include "storage/jetstream_common.h"
 
 // GCC 12 reports a false -Wrestrict inside std::operator+(const char*, std::string&&) when
 // inlined (GCC bug 105329); the error messages here are built that way.
@@ -20,55 +20,8 @@ namespace {
 
 constexpr int kKvUpdateTries = 8;
 
-std::string Hex(std::string_view bytes) {
-  static constexpr char kDigits[] = "0123456789abcdef";
-  std::string out;
-  out.reserve(2 * bytes.size());
-  for (const char c : bytes) {
-    const auto b = static_cast<unsigned char>(c);
-    out.push_back(kDigits[b >> 4]);
-    out.push_back(kDigits[b & 15]);
-  }
-  return out;
-}
-
-std::optional<std::string> Unhex(std::string_view hex) {
-  if (hex.size() % 2 != 0) return std::nullopt;
-  const auto nibble = [](char c) -> int {
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    return -1;
-  };
-  std::string out;
-  for (size_t i = 0; i < hex.size(); i += 2) {
-    const int hi = nibble(hex[i]), lo = nibble(hex[i + 1]);
-    if (hi < 0 || lo < 0) return std::nullopt;
-    out.push_back(static_cast<char>(hi * 16 + lo));
-  }
-  return out;
-}
-
-// 128 bits of two FNV-1a hashes (different offsets), as 32 hex digits: stream and bucket names
-// must be short and of [A-Za-z0-9_-], map ids are any 1..255 bytes.
-std::string NameHashOf(std::string_view map_id) {
-  uint64_t a = 0xcbf29ce484222325ull, b = 0x84222325cbf29ce4ull;
-  for (const char c : map_id) {
-    a = (a ^ static_cast<unsigned char>(c)) * 0x100000001b3ull;
-    b = (b ^ static_cast<unsigned char>(c)) * 0x100000001b3ull;
-    b ^= b >> 29;
-  }
-  char text[33];
-  std::snprintf(text, sizeof(text), "%016llx%016llx", static_cast<unsigned long long>(a), static_cast<unsigned long long>(b));
-  return text;
-}
-
-Status NatsError(std::string_view op, natsStatus s, jsErrCode jerr = static_cast<jsErrCode>(0)) {
-  std::string message = "jetstream " + std::string(op) + ": " + natsStatus_GetText(s);
-  if (jerr != 0) message += " (JetStream error " + std::to_string(static_cast<int>(jerr)) + ")";
-  const char* detail = nats_GetLastError(nullptr);
-  if (detail != nullptr && *detail != '\0') message += ": " + std::string(detail);
-  return UnavailableError(message);
-}
+using jetstream::Hex;
+using jetstream::NatsError;
 
 // What the log knows of one robot of one map (its KV entry).
 struct RobotState {
@@ -115,8 +68,7 @@ struct RobotState {
 }  // namespace
 
 struct JetStreamScanLog::Impl {
-  JetStreamOptions options;
-  natsConnection* nc = nullptr;
+  std::unique_ptr<jetstream::Connection> connection;
   jsCtx* js = nullptr;
 
   struct MapLog {
@@ -140,19 +92,10 @@ struct JetStreamScanLog::Impl {
 
   ~Impl() {
     for (auto& [id, log] : maps) kvStore_Destroy(log->kv);
-    jsCtx_Destroy(js);
-    if (nc != nullptr) {
-      natsConnection_Close(nc);
-      natsConnection_Destroy(nc);
-    }
   }
 
-  jsOptions RequestOptions() const {
-    jsOptions o;
-    jsOptions_Init(&o);
-    o.Wait = static_cast<int64_t>(1000.0 * options.request_timeout_s);
-    return o;
-  }
+  const JetStreamOptions& options() const { return connection->options(); }
+  jsOptions RequestOptions() const { return connection->RequestOptions(); }
 
   std::string DescriptionOf(std::string_view map_id) const { return "mapserver scan log of map " + Hex(map_id); }
 
@@ -162,7 +105,7 @@ struct JetStreamScanLog::Impl {
     if (auto it = maps.find(map_id); it != maps.end()) return it->second.get();
     auto log = std::make_unique<MapLog>();
     log->map_id = std::string(map_id);
-    log->hash = NameHashOf(map_id);
+    log->hash = jetstream::NameHashOf(map_id);
     log->stream = "MAPLOG_" + log->hash;
     log->subject_prefix = "maplog." + log->hash;
     const std::string bucket = "MAPROBOTS_" + log->hash;
@@ -182,8 +125,8 @@ struct JetStreamScanLog::Impl {
       cfg.Subjects = subject_list;
       cfg.SubjectsLen = 1;
       cfg.Storage = js_FileStorage;
-      cfg.Replicas = options.replicas;
-      cfg.Duplicates = static_cast<int64_t>(1e9 * options.duplicate_window_s);
+      cfg.Replicas = options().replicas;
+      cfg.Duplicates = static_cast<int64_t>(1e9 * options().duplicate_window_s);
       jerr = static_cast<jsErrCode>(0);
       s = js_AddStream(&info, js, &cfg, &o, &jerr);
       if (s != NATS_OK && jerr == JSStreamNameExistErr) {  // another node created it meanwhile
@@ -199,56 +142,30 @@ struct JetStreamScanLog::Impl {
       return FailedPreconditionError("jetstream stream " + log->stream + " belongs to another map than '" +
                                      std::string(map_id) + "' (their ids hash alike)");
     }
-    s = js_KeyValue(&log->kv, js, bucket.c_str());
-    if (s != NATS_OK) {
-      kvConfig cfg;
-      kvConfig_Init(&cfg);
-      cfg.Bucket = bucket.c_str();
-      cfg.Description = description.c_str();
-      cfg.History = 1;
-      cfg.StorageType = js_FileStorage;
-      cfg.Replicas = options.replicas;
-      s = js_CreateKeyValue(&log->kv, js, &cfg);
-      if (s != NATS_OK) s = js_KeyValue(&log->kv, js, bucket.c_str());  // created by another node meanwhile
-    }
-    if (s != NATS_OK) return NatsError("robot bucket " + bucket + " of map '" + std::string(map_id) + "'", s);
+    StatusOr<kvStore*> kv = connection->OpenBucket(bucket, description);
+    if (!kv.ok()) return kv.status();
+    log->kv = *kv;
     MapLog* raw = log.get();
     maps.emplace(std::string(map_id), std::move(log));
     return raw;
   }
 
   StatusOr<RobotState> LoadRobot(MapLog& log, std::string_view robot_id) {
-    kvEntry* entry = nullptr;
-    const std::string key = Hex(robot_id);
-    natsStatus s = kvStore_Get(&entry, log.kv, key.c_str());
-    if (s == NATS_NOT_FOUND) return RobotState{};
-    if (s != NATS_OK) return NatsError("robot entry of '" + std::string(robot_id) + "'", s);
-    std::optional<RobotState> state =
-        RobotState::Decode(std::string_view(static_cast<const char*>(kvEntry_Value(entry)), static_cast<size_t>(kvEntry_ValueLen(entry))));
-    const uint64_t revision = kvEntry_Revision(entry);
-    kvEntry_Destroy(entry);
+    StatusOr<std::optional<jetstream::KvValue>> value = jetstream::KvGet(log.kv, Hex(robot_id));
+    if (!value.ok()) return value.status();
+    if (!value->has_value()) return RobotState{};
+    std::optional<RobotState> state = RobotState::Decode((*value)->bytes);
     if (!state) return DataLossError("jetstream robot entry of '" + std::string(robot_id) + "' in map '" + log.map_id + "' is unreadable");
-    state->revision = revision;
+    state->revision = (*value)->revision;
     return *state;
   }
 
   // Writes `state` over the entry at state.revision; ABORTED when another writer came first.
   Status SaveRobot(MapLog& log, std::string_view robot_id, RobotState& state) {
-    const std::string key = Hex(robot_id), value = state.Encode();
-    uint64_t revision = 0;
-    const natsStatus s = state.revision == 0
-                             ? kvStore_Create(&revision, log.kv, key.c_str(), value.data(), static_cast<int>(value.size()))
-                             : kvStore_Update(&revision, log.kv, key.c_str(), value.data(), static_cast<int>(value.size()), state.revision);
-    if (s == NATS_OK) {
-      state.revision = revision;
-      return Status::Ok();
-    }
-    // A lost compare-and-set comes back as a JetStream "wrong last sequence" error.
-    const char* detail = nats_GetLastError(nullptr);
-    if (s == NATS_ERR && detail != nullptr && std::string_view(detail).find("wrong last sequence") != std::string_view::npos) {
-      return Status(StatusCode::kAborted, "robot entry changed meanwhile");
-    }
-    return NatsError("robot entry of '" + std::string(robot_id) + "'", s);
+    StatusOr<uint64_t> revision = jetstream::KvWriteIf(log.kv, Hex(robot_id), state.Encode(), state.revision);
+    if (!revision.ok()) return revision.status();
+    state.revision = *revision;
+    return Status::Ok();
   }
 
   // Where the stored frame (robot, seq) is: 0 when it is not held (released, or never stored).
@@ -279,7 +196,7 @@ struct JetStreamScanLog::Impl {
     }
     jsPubOptions po;
     jsPubOptions_Init(&po);
-    po.MaxWait = static_cast<int64_t>(1000.0 * options.request_timeout_s);
+    po.MaxWait = static_cast<int64_t>(1000.0 * options().request_timeout_s);
     jsPubAck* ack = nullptr;
     jsErrCode jerr = static_cast<jsErrCode>(0);
     s = js_PublishMsg(&ack, js, msg, &po, &jerr);
@@ -342,17 +259,10 @@ struct JetStreamScanLog::Impl {
 
 StatusOr<std::unique_ptr<JetStreamScanLog>> JetStreamScanLog::Connect(const JetStreamOptions& options) {
   auto impl = std::make_unique<Impl>();
-  impl->options = options;
-  natsOptions* opts = nullptr;
-  natsStatus s = natsOptions_Create(&opts);
-  if (s == NATS_OK) s = natsOptions_SetURL(opts, options.url.c_str());
-  if (s == NATS_OK) s = natsOptions_SetTimeout(opts, static_cast<int64_t>(1000.0 * options.request_timeout_s));
-  if (s == NATS_OK) s = natsConnection_Connect(&impl->nc, opts);
-  natsOptions_Destroy(opts);
-  if (s != NATS_OK) return NatsError("connect to " + options.url, s);
-  jsOptions js_options = impl->RequestOptions();
-  s = natsConnection_JetStream(&impl->js, impl->nc, &js_options);
-  if (s != NATS_OK) return NatsError("JetStream context on " + options.url, s);
+  StatusOr<std::unique_ptr<jetstream::Connection>> connection = jetstream::Connection::Open(options);
+  if (!connection.ok()) return connection.status();
+  impl->connection = std::move(*connection);
+  impl->js = impl->connection->js();
   return std::unique_ptr<JetStreamScanLog>(new JetStreamScanLog(std::move(impl)));
 }
 
@@ -409,7 +319,7 @@ Status JetStreamScanLog::Replay(std::string_view map_id, LogPosition from_positi
     std::optional<std::string> robot;
     uint64_t seq = 0;
     if (subject.substr(0, prefix.size()) == prefix && dot != std::string_view::npos && dot > prefix.size()) {
-      robot = Unhex(subject.substr(prefix.size(), dot - prefix.size()));
+      robot = jetstream::Unhex(subject.substr(prefix.size(), dot - prefix.size()));
       if (std::from_chars(subject.data() + dot + 1, subject.data() + subject.size(), seq).ec != std::errc()) robot.reset();
     }
     if (!robot) {

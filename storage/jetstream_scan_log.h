@@ -28,16 +28,10 @@
 #include <memory>
 #include <string>
 
+#include "storage/jetstream_options.h"
 #include "storage/scan_log.h"
 
 namespace mapserver::storage {
-
-struct JetStreamOptions {
-  std::string url = "nats://127.0.0.1:4222";
-  int replicas = 1;                 // stream and KV replicas (3 on a 3-server cluster)
-  double duplicate_window_s = 120;  // JetStream's Nats-Msg-Id window; later resends hit the KV
-  double request_timeout_s = 5;     // each JetStream request
-};
 
 class JetStreamScanLog final : public ScanLog {
  public:

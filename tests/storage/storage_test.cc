@@ -15,6 +15,7 @@
 #include <thread>
 #include <type_traits>
 
+#include "storage/jetstream_map_store.h"
 #include "storage/jetstream_scan_log.h"
 #include "storage/keys.h"
 #include "storage/memory_storage.h"
@@ -47,9 +48,16 @@ struct RocksBackend {
   RobotStore& robots() { return db->robot_store(); }
 };
 
+struct JetStreamBackend;  // below
+
 template <typename Backend>
 class StorageTest : public ::testing::Test {
  protected:
+  void SetUp() override {
+    if constexpr (std::is_same_v<Backend, JetStreamBackend>) {
+      ASSERT_NE(backend_.jetstream, nullptr) << "no JetStream server (deploy/install-deps.sh installs nats-server)";
+    }
+  }
   ScanLog& log() { return backend_.log(); }
   MapStore& store() { return backend_.store(); }
   RobotStore& robots() { return backend_.robots(); }
@@ -62,15 +70,13 @@ class StorageTest : public ::testing::Test {
   Backend backend_;
 };
 
-using Backends = ::testing::Types<MemoryBackend, RocksBackend>;
-TYPED_TEST_SUITE(StorageTest, Backends);
-
-// A real nats-server with JetStream on a free port and its own folder, for the scan log only
-// (the map and robot stores are not on JetStream yet).
+// A real nats-server with JetStream on a free port and its own folder.
 struct JetStreamBackend {
   testdata::TempDir dir;
   std::unique_ptr<testdata::NatsServer> server;
   std::unique_ptr<JetStreamScanLog> jetstream;
+  std::unique_ptr<JetStreamMapStore> store_impl;
+  std::unique_ptr<JetStreamRobotStore> robots_impl;
   JetStreamBackend() {
     auto started = testdata::NatsServer::Start(dir.File("nats"));
     EXPECT_TRUE(started.ok()) << started.status().ToString();
@@ -78,12 +84,24 @@ struct JetStreamBackend {
     server = std::move(*started);
     JetStreamOptions options;
     options.url = server->url();
-    auto connected = JetStreamScanLog::Connect(options);
-    EXPECT_TRUE(connected.ok()) << connected.status().ToString();
-    if (connected.ok()) jetstream = std::move(*connected);
+    auto log = JetStreamScanLog::Connect(options);
+    auto store = JetStreamMapStore::Connect(options);
+    auto robot_store = JetStreamRobotStore::Connect(options);
+    EXPECT_TRUE(log.ok()) << log.status().ToString();
+    EXPECT_TRUE(store.ok()) << store.status().ToString();
+    EXPECT_TRUE(robot_store.ok()) << robot_store.status().ToString();
+    if (!log.ok() || !store.ok() || !robot_store.ok()) return;
+    jetstream = std::move(*log);
+    store_impl = std::move(*store);
+    robots_impl = std::move(*robot_store);
   }
   ScanLog& log() { return *jetstream; }
+  MapStore& store() { return *store_impl; }
+  RobotStore& robots() { return *robots_impl; }
 };
+
+using Backends = ::testing::Types<MemoryBackend, RocksBackend, JetStreamBackend>;
+TYPED_TEST_SUITE(StorageTest, Backends);
 
 // The scan log's semantics, the same for every implementation.
 template <typename Backend>

@@ -1,5 +1,7 @@
-// What the JetStream scan log adds to the semantics every ScanLog shares (storage_test.cc): two
-// nodes on one stream, any map id, a server restart, an unreachable server. Real nats-server.
+// What the JetStream storage adds to the semantics every implementation shares (storage_test.cc):
+// two nodes on one stream and one set of buckets, any map id, a server restart, an unreachable
+// server. Real nats-server.
+#include "storage/jetstream_map_store.h"
 #include "storage/jetstream_scan_log.h"
 
 #include <gtest/gtest.h>
@@ -17,12 +19,17 @@
 namespace mapserver::storage {
 namespace {
 
-std::unique_ptr<JetStreamScanLog> MustConnect(const testdata::NatsServer& server) {
+template <typename T>
+std::unique_ptr<T> MustConnectAs(const testdata::NatsServer& server) {
   JetStreamOptions options;
   options.url = server.url();
-  auto log = JetStreamScanLog::Connect(options);
-  EXPECT_TRUE(log.ok()) << log.status().ToString();
-  return log.ok() ? std::move(*log) : nullptr;
+  auto connected = T::Connect(options);
+  EXPECT_TRUE(connected.ok()) << connected.status().ToString();
+  return connected.ok() ? std::move(*connected) : nullptr;
+}
+
+std::unique_ptr<JetStreamScanLog> MustConnect(const testdata::NatsServer& server) {
+  return MustConnectAs<JetStreamScanLog>(server);
 }
 
 std::vector<std::string> ReplayText(ScanLog& log, std::string_view map) {
@@ -123,6 +130,63 @@ TEST(JetStreamScanLogTest, AnyMapAndRobotIdAndTheLogSurvivesAServerRestart) {
   EXPECT_TRUE(released->duplicate);
   EXPECT_EQ(released->position, 0u);
   EXPECT_EQ(AppendAndWait(*log, odd_map, {odd_robot, 31}, "next")->position, 4u);
+}
+
+// What one node stores, another reads, and both still after the server restarted; two nodes
+// registering robots at once keep both's.
+TEST(JetStreamMapStoreTest, NodesShareMapsBlocksCheckpointsAndRobotsAcrossARestart) {
+  testdata::TempDir dir;
+  const std::string big_checkpoint(1300 * 1024, 'c');  // three parts
+  {
+    auto server = testdata::NatsServer::Start(dir.File("nats"));
+    ASSERT_TRUE(server.ok()) << server.status().ToString();
+    auto a = MustConnectAs<JetStreamMapStore>(**server), b = MustConnectAs<JetStreamMapStore>(**server);
+    ASSERT_TRUE(a && b);
+    ASSERT_TRUE(a->CreateMap({"city", "City", "meta"}).ok());
+    EXPECT_EQ(b->CreateMap({"city", "again", ""}).code(), StatusCode::kAlreadyExists);
+    std::vector<BlockWrite> writes;
+    for (int32_t x = -2; x <= 2; ++x) writes.push_back(BlockWrite{{x, 0, -1}, std::nullopt, 5, 50, "block " + std::to_string(x)});
+    ASSERT_TRUE(a->PutBatch("city", writes, {5, 5, 50}, std::vector<RobotCheckpoint>{{"r1", big_checkpoint}}).ok());
+    EXPECT_EQ(*b->GetCounters("city"), (MapCounters{5, 5, 50}));
+    EXPECT_EQ((*b->Get("city", {-2, 0, -1}))->bytes, "block -2");
+    // A node that read version 5 cannot roll back a block the other wrote at 6.
+    ASSERT_TRUE(a->Put("city", BlockWrite{{0, 0, -1}, 5, 6, 60, "newer"}).ok());
+    EXPECT_EQ(b->Put("city", BlockWrite{{0, 0, -1}, 5, 6, 60, "from b"}).code(), StatusCode::kAborted);
+    EXPECT_EQ(b->Put("city", BlockWrite{{0, 0, -1}, std::nullopt, 5, 60, "stale"}).code(), StatusCode::kFailedPrecondition);
+
+    auto ra = MustConnectAs<JetStreamRobotStore>(**server), rb = MustConnectAs<JetStreamRobotStore>(**server);
+    ASSERT_TRUE(ra && rb);
+    std::thread ta([&] {
+      for (int i = 0; i < 20; ++i) EXPECT_TRUE(ra->Put({"city", "a" + std::to_string(i), "va"}).ok());
+    });
+    std::thread tb([&] {
+      for (int i = 0; i < 20; ++i) EXPECT_TRUE(rb->Put({"city", "b" + std::to_string(i), "vb"}).ok());
+    });
+    ta.join();
+    tb.join();
+    EXPECT_EQ(ra->List()->size(), 40u);
+  }
+  auto server = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  auto store = MustConnectAs<JetStreamMapStore>(**server);
+  auto robots = MustConnectAs<JetStreamRobotStore>(**server);
+  ASSERT_TRUE(store && robots);
+  EXPECT_EQ(store->GetMap("city")->name, "City");
+  EXPECT_EQ(*store->GetCounters("city"), (MapCounters{5, 5, 50}));
+  EXPECT_EQ((*store->Get("city", {0, 0, -1}))->bytes, "newer");
+  EXPECT_EQ(*store->Checkpoints("city"), (std::vector<RobotCheckpoint>{{"r1", big_checkpoint}}));
+  std::vector<uint64_t> versions;
+  ASSERT_TRUE(store->Changes("city", 5, [&](const StoredBlock& blk) {
+    versions.push_back(blk.version);
+    return true;
+  }).ok());
+  EXPECT_EQ(versions, std::vector<uint64_t>{6});
+  EXPECT_EQ(robots->List()->size(), 40u);
+  ASSERT_TRUE(store->DeleteMap("city").ok());
+  EXPECT_EQ(store->GetMap("city").status().code(), StatusCode::kNotFound);
+  ASSERT_TRUE(store->CreateMap({"city", "City 2", ""}).ok());  // the same id again starts empty
+  EXPECT_FALSE(store->Get("city", {0, 0, -1})->has_value());
+  EXPECT_TRUE(store->Checkpoints("city")->empty());
 }
 
 TEST(JetStreamScanLogTest, AnUnreachableServerIsUnavailableNamingTheUrl) {

@@ -1,0 +1,147 @@
+#include "storage/jetstream_common.h"
+
+#include <cstdio>
+
+// GCC 12 reports a false -Wrestrict inside std::operator+(const char*, std::string&&) when
+// inlined (GCC bug 105329); the error messages here are built that way.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wrestrict"
+#endif
+
+namespace mapserver::storage::jetstream {
+
+std::string Hex(std::string_view bytes) {
+  static constexpr char kDigits[] = "0123456789abcdef";
+  std::string out;
+  out.reserve(2 * bytes.size());
+  for (const char c : bytes) {
+    const auto b = static_cast<unsigned char>(c);
+    out.push_back(kDigits[b >> 4]);
+    out.push_back(kDigits[b & 15]);
+  }
+  return out;
+}
+
+std::optional<std::string> Unhex(std::string_view hex) {
+  if (hex.size() % 2 != 0) return std::nullopt;
+  const auto nibble = [](char c) -> int {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    return -1;
+  };
+  std::string out;
+  for (size_t i = 0; i < hex.size(); i += 2) {
+    const int hi = nibble(hex[i]), lo = nibble(hex[i + 1]);
+    if (hi < 0 || lo < 0) return std::nullopt;
+    out.push_back(static_cast<char>(hi * 16 + lo));
+  }
+  return out;
+}
+
+std::string NameHashOf(std::string_view map_id) {
+  // Two FNV-1a hashes with different offsets (the second with an extra mix).
+  uint64_t a = 0xcbf29ce484222325ull, b = 0x84222325cbf29ce4ull;
+  for (const char c : map_id) {
+    a = (a ^ static_cast<unsigned char>(c)) * 0x100000001b3ull;
+    b = (b ^ static_cast<unsigned char>(c)) * 0x100000001b3ull;
+    b ^= b >> 29;
+  }
+  char text[33];
+  std::snprintf(text, sizeof(text), "%016llx%016llx", static_cast<unsigned long long>(a), static_cast<unsigned long long>(b));
+  return text;
+}
+
+Status NatsError(std::string_view op, natsStatus s, jsErrCode jerr) {
+  std::string message = "jetstream " + std::string(op) + ": " + natsStatus_GetText(s);
+  if (jerr != 0) message += " (JetStream error " + std::to_string(static_cast<int>(jerr)) + ")";
+  const char* detail = nats_GetLastError(nullptr);
+  if (detail != nullptr && *detail != '\0') message += ": " + std::string(detail);
+  return UnavailableError(message);
+}
+
+StatusOr<std::unique_ptr<Connection>> Connection::Open(const JetStreamOptions& options) {
+  std::unique_ptr<Connection> c(new Connection(options));
+  natsOptions* opts = nullptr;
+  natsStatus s = natsOptions_Create(&opts);
+  if (s == NATS_OK) s = natsOptions_SetURL(opts, options.url.c_str());
+  if (s == NATS_OK) s = natsOptions_SetTimeout(opts, static_cast<int64_t>(1000.0 * options.request_timeout_s));
+  if (s == NATS_OK) s = natsConnection_Connect(&c->nc_, opts);
+  natsOptions_Destroy(opts);
+  if (s != NATS_OK) return NatsError("connect to " + options.url, s);
+  jsOptions js_options = c->RequestOptions();
+  s = natsConnection_JetStream(&c->js_, c->nc_, &js_options);
+  if (s != NATS_OK) return NatsError("JetStream context on " + options.url, s);
+  return c;
+}
+
+Connection::~Connection() {
+  jsCtx_Destroy(js_);
+  if (nc_ != nullptr) {
+    natsConnection_Close(nc_);
+    natsConnection_Destroy(nc_);
+  }
+}
+
+jsOptions Connection::RequestOptions() const {
+  jsOptions o;
+  jsOptions_Init(&o);
+  o.Wait = static_cast<int64_t>(1000.0 * options_.request_timeout_s);
+  return o;
+}
+
+StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::string& description) {
+  kvStore* kv = nullptr;
+  natsStatus s = js_KeyValue(&kv, js_, bucket.c_str());
+  if (s != NATS_OK) {
+    kvConfig cfg;
+    kvConfig_Init(&cfg);
+    cfg.Bucket = bucket.c_str();
+    cfg.Description = description.c_str();
+    cfg.History = 1;
+    cfg.StorageType = js_FileStorage;
+    cfg.Replicas = options_.replicas;
+    s = js_CreateKeyValue(&kv, js_, &cfg);
+    if (s != NATS_OK) s = js_KeyValue(&kv, js_, bucket.c_str());  // created by another node meanwhile
+  }
+  if (s != NATS_OK) return NatsError("bucket " + bucket + " (" + description + ")", s);
+  return kv;
+}
+
+StatusOr<std::optional<KvValue>> KvGet(kvStore* kv, const std::string& key) {
+  kvEntry* entry = nullptr;
+  const natsStatus s = kvStore_Get(&entry, kv, key.c_str());
+  if (s == NATS_NOT_FOUND) return std::optional<KvValue>{};
+  if (s != NATS_OK) return NatsError("get of key " + key, s);
+  KvValue value{std::string(static_cast<const char*>(kvEntry_Value(entry)), static_cast<size_t>(kvEntry_ValueLen(entry))),
+                kvEntry_Revision(entry)};
+  kvEntry_Destroy(entry);
+  return std::optional<KvValue>{std::move(value)};
+}
+
+StatusOr<uint64_t> KvWriteIf(kvStore* kv, const std::string& key, std::string_view bytes, uint64_t revision) {
+  uint64_t written = 0;
+  const natsStatus s =
+      revision == 0 ? kvStore_Create(&written, kv, key.c_str(), bytes.data(), static_cast<int>(bytes.size()))
+                    : kvStore_Update(&written, kv, key.c_str(), bytes.data(), static_cast<int>(bytes.size()), revision);
+  if (s == NATS_OK) return written;
+  // A lost compare-and-set comes back as JetStream's "wrong last sequence" error.
+  const char* detail = nats_GetLastError(nullptr);
+  if (detail != nullptr && std::string_view(detail).find("wrong last sequence") != std::string_view::npos) {
+    return Status(StatusCode::kAborted, "key " + key + " changed meanwhile");
+  }
+  return NatsError("write of key " + key, s);
+}
+
+StatusOr<std::vector<std::string>> KvKeys(kvStore* kv) {
+  kvKeysList list{};
+  const natsStatus s = kvStore_Keys(&list, kv, nullptr);
+  if (s == NATS_NOT_FOUND) return std::vector<std::string>{};
+  if (s != NATS_OK) return NatsError("key listing", s);
+  std::vector<std::string> keys;
+  keys.reserve(static_cast<size_t>(list.Count));
+  for (int i = 0; i < list.Count; ++i) keys.emplace_back(list.Keys[i]);
+  kvKeysList_Destroy(&list);
+  return keys;
+}
+
+}  // namespace mapserver::storage::jetstream

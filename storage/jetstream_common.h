@@ -1,0 +1,64 @@
+// What the JetStream storage implementations share (jetstream_scan_log.cc,
+// jetstream_map_store.cc): one connection with its JetStream context, names for any map id,
+// NATS errors as ours, and the key-value calls they make. Internal to storage/.
+// Thread-safety: a JetStreamConnection may be used by many threads at once (the NATS client is).
+#pragma once
+
+#include <nats/nats.h>
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "common/status.h"
+#include "storage/jetstream_options.h"
+
+namespace mapserver::storage::jetstream {
+
+std::string Hex(std::string_view bytes);
+std::optional<std::string> Unhex(std::string_view hex);
+// 128 bits of the map id as 32 hex digits: stream and bucket names must be short and of
+// [A-Za-z0-9_-]; map ids are any 1..255 bytes.
+std::string NameHashOf(std::string_view map_id);
+
+// UNAVAILABLE naming the operation, with the NATS and JetStream error texts.
+Status NatsError(std::string_view op, natsStatus s, jsErrCode jerr = static_cast<jsErrCode>(0));
+
+class Connection {
+ public:
+  // UNAVAILABLE naming the url when no server answers.
+  static StatusOr<std::unique_ptr<Connection>> Open(const JetStreamOptions& options);
+  ~Connection();
+  Connection(const Connection&) = delete;
+  Connection& operator=(const Connection&) = delete;
+
+  jsCtx* js() const { return js_; }
+  const JetStreamOptions& options() const { return options_; }
+  // Options of one JetStream request (its timeout).
+  jsOptions RequestOptions() const;
+
+  // The bucket, created (file storage, history 1, the options' replicas) when missing.
+  StatusOr<kvStore*> OpenBucket(const std::string& bucket, const std::string& description);
+
+ private:
+  explicit Connection(const JetStreamOptions& options) : options_(options) {}
+  JetStreamOptions options_;
+  natsConnection* nc_ = nullptr;
+  jsCtx* js_ = nullptr;
+};
+
+// A key's value and revision; nullopt when the key is absent (or deleted).
+struct KvValue {
+  std::string bytes;
+  uint64_t revision = 0;
+};
+StatusOr<std::optional<KvValue>> KvGet(kvStore* kv, const std::string& key);
+// Writes `bytes` at `key` if its revision is still `revision` (0: the key must be absent).
+// ABORTED when another writer came first.
+StatusOr<uint64_t> KvWriteIf(kvStore* kv, const std::string& key, std::string_view bytes, uint64_t revision);
+// Every key of the bucket (none for an empty one).
+StatusOr<std::vector<std::string>> KvKeys(kvStore* kv);
+
+}  // namespace mapserver::storage::jetstream

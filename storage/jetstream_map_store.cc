@@ -1,0 +1,598 @@
+#include "storage/jetstream_map_store.h"
+
+#include <algorithm>
+#include <cstdio>
+#include <map>
+#include <mutex>
+#include <set>
+
+#include "storage/jetstream_common.h"
+#include "storage/keys.h"
+
+// GCC 12 reports a false -Wrestrict inside std::operator+(const char*, std::string&&) when
+// inlined (GCC bug 105329); the error messages here are built that way.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wrestrict"
+#endif
+
+namespace mapserver::storage {
+namespace {
+
+using jetstream::Hex;
+using jetstream::KvGet;
+using jetstream::KvValue;
+using jetstream::KvWriteIf;
+
+constexpr char kMapsBucket[] = "MAPSTORE_MAPS";
+constexpr char kRobotsBucket[] = "MAPSTORE_ROBOTS";
+constexpr char kRobotsKey[] = "all";
+constexpr char kCountersKey[] = "n";
+constexpr char kBlockKeyPrefix[] = "b.";
+constexpr int kCasTries = 8;
+// Checkpoints (a robot's estimator history: megabytes) are stored in parts of this size, below
+// the server's max_payload (1 MB by default).
+constexpr size_t kCheckpointPartBytes = size_t{512} << 10;
+
+// Length-prefixed fields of a value.
+void PutBytes(std::string& out, std::string_view bytes) {
+  AppendBigEndian64(out, bytes.size());
+  out.append(bytes);
+}
+
+class Reader {
+ public:
+  explicit Reader(std::string_view in) : in_(in) {}
+  bool U64(uint64_t* v) {
+    const std::optional<uint64_t> r = ReadBigEndian64(in_, at_);
+    if (!r) return false;
+    *v = *r;
+    at_ += 8;
+    return true;
+  }
+  bool Bytes(std::string* out) {
+    uint64_t n = 0;
+    if (!U64(&n) || n > in_.size() - at_) return false;
+    out->assign(in_.substr(at_, n));
+    at_ += n;
+    return true;
+  }
+  std::string_view Rest() const { return in_.substr(at_); }
+  bool AtEnd() const { return at_ == in_.size(); }
+
+ private:
+  std::string_view in_;
+  size_t at_ = 0;
+};
+
+std::string EncodeRecord(const MapRecord& r) {
+  std::string out;
+  PutBytes(out, r.id);
+  PutBytes(out, r.name);
+  PutBytes(out, r.metadata);
+  return out;
+}
+
+std::optional<MapRecord> DecodeRecord(std::string_view bytes) {
+  Reader in(bytes);
+  MapRecord r;
+  if (!in.Bytes(&r.id) || !in.Bytes(&r.name) || !in.Bytes(&r.metadata) || !in.AtEnd()) return std::nullopt;
+  return r;
+}
+
+std::string BlockKey(const BlockPos& pos) {
+  char text[24];
+  std::snprintf(text, sizeof(text), "b.%016llx", static_cast<unsigned long long>(MortonOf(pos)));
+  return text;
+}
+
+std::optional<uint64_t> MortonOfKey(std::string_view key) {
+  if (key.size() != 18 || key.substr(0, 2) != kBlockKeyPrefix) return std::nullopt;
+  uint64_t code = 0;
+  for (const char c : key.substr(2)) {
+    const int d = c >= '0' && c <= '9' ? c - '0' : (c >= 'a' && c <= 'f' ? c - 'a' + 10 : -1);
+    if (d < 0) return std::nullopt;
+    code = code * 16 + static_cast<uint64_t>(d);
+  }
+  return code;
+}
+
+std::string EncodeBlock(const BlockWrite& w) {
+  std::string out;
+  AppendBigEndian64(out, w.version);
+  AppendBigEndian64(out, w.applied);
+  out.append(w.bytes);
+  return out;
+}
+
+std::optional<StoredBlock> DecodeBlock(const BlockPos& pos, std::string_view bytes) {
+  Reader in(bytes);
+  StoredBlock b;
+  b.pos = pos;
+  if (!in.U64(&b.version) || !in.U64(&b.applied)) return std::nullopt;
+  b.bytes = std::string(in.Rest());
+  return b;
+}
+
+// The map's `n` value: counters, the checkpoint generation, and the generation of each robot's
+// current checkpoint.
+struct CountersValue {
+  MapCounters counters;
+  uint64_t generation = 0;
+  struct Stored {
+    uint64_t generation = 0;
+    uint64_t parts = 0;
+  };
+  std::map<std::string, Stored> checkpoints;  // robot id -> where its checkpoint is
+
+  std::string Encode() const {
+    std::string out;
+    AppendBigEndian64(out, counters.scans);
+    AppendBigEndian64(out, counters.version);
+    AppendBigEndian64(out, counters.applied);
+    AppendBigEndian64(out, generation);
+    AppendBigEndian64(out, checkpoints.size());
+    for (const auto& [robot, where] : checkpoints) {
+      PutBytes(out, robot);
+      AppendBigEndian64(out, where.generation);
+      AppendBigEndian64(out, where.parts);
+    }
+    return out;
+  }
+  static std::optional<CountersValue> Decode(std::string_view bytes) {
+    Reader in(bytes);
+    CountersValue v;
+    uint64_t scans = 0, robots = 0;
+    if (!in.U64(&scans) || !in.U64(&v.counters.version) || !in.U64(&v.counters.applied) || !in.U64(&v.generation) ||
+        !in.U64(&robots)) {
+      return std::nullopt;
+    }
+    v.counters.scans = static_cast<uint32_t>(scans);
+    for (uint64_t i = 0; i < robots; ++i) {
+      std::string robot;
+      Stored where;
+      if (!in.Bytes(&robot) || !in.U64(&where.generation) || !in.U64(&where.parts)) return std::nullopt;
+      v.checkpoints[robot] = where;
+    }
+    if (!in.AtEnd()) return std::nullopt;
+    return v;
+  }
+};
+
+std::string CheckpointKey(std::string_view robot_id, uint64_t generation, uint64_t part) {
+  return "c." + Hex(robot_id) + "." + std::to_string(generation) + "." + std::to_string(part);
+}
+
+Status Unreadable(std::string_view map_id, std::string_view what) {
+  return DataLossError("jetstream map store: " + std::string(what) + " of map '" + std::string(map_id) + "' is unreadable");
+}
+
+}  // namespace
+
+struct JetStreamMapStore::Impl {
+  std::unique_ptr<jetstream::Connection> connection;
+  kvStore* maps = nullptr;
+  std::mutex mutex;
+  std::map<std::string, kvStore*, std::less<>> buckets;                          // guarded by mutex
+  std::map<std::string, std::shared_ptr<std::mutex>, std::less<>> write_locks;  // guarded by mutex
+
+  ~Impl() {
+    for (auto& [id, kv] : buckets) kvStore_Destroy(kv);
+    kvStore_Destroy(maps);
+  }
+
+  static std::string BucketOf(std::string_view map_id) { return "MAPSTORE_" + jetstream::NameHashOf(map_id); }
+
+  std::shared_ptr<std::mutex> WriteLock(std::string_view map_id) {
+    std::lock_guard lock(mutex);
+    auto it = write_locks.find(map_id);
+    if (it == write_locks.end()) it = write_locks.emplace(std::string(map_id), std::make_shared<std::mutex>()).first;
+    return it->second;
+  }
+
+  StatusOr<std::optional<KvValue>> RecordOf(std::string_view map_id) {
+    MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
+    return KvGet(maps, Hex(map_id));
+  }
+
+  // The bucket of an existing map; NOT_FOUND for an unknown one.
+  StatusOr<kvStore*> MapBucket(std::string_view map_id) {
+    StatusOr<std::optional<KvValue>> record = RecordOf(map_id);
+    if (!record.ok()) return record.status();
+    if (!record->has_value()) return NotFoundError("map '" + std::string(map_id) + "' not found");
+    std::lock_guard lock(mutex);
+    if (auto it = buckets.find(map_id); it != buckets.end()) return it->second;
+    StatusOr<kvStore*> kv = connection->OpenBucket(BucketOf(map_id), "mapserver map store of map " + Hex(map_id));
+    if (!kv.ok()) return kv.status();
+    buckets.emplace(std::string(map_id), *kv);
+    return *kv;
+  }
+
+  void ForgetBucket(std::string_view map_id) {
+    std::lock_guard lock(mutex);
+    if (auto it = buckets.find(map_id); it != buckets.end()) {
+      kvStore_Destroy(it->second);
+      buckets.erase(it);
+    }
+  }
+
+  StatusOr<CountersValue> CountersOf(kvStore* kv, std::string_view map_id, uint64_t* revision) {
+    StatusOr<std::optional<KvValue>> value = KvGet(kv, kCountersKey);
+    if (!value.ok()) return value.status();
+    if (revision != nullptr) *revision = value->has_value() ? (*value)->revision : 0;
+    if (!value->has_value()) return CountersValue{};
+    std::optional<CountersValue> decoded = CountersValue::Decode((*value)->bytes);
+    if (!decoded) return Unreadable(map_id, "the counters");
+    return *decoded;
+  }
+
+  StatusOr<std::optional<StoredBlock>> BlockAt(kvStore* kv, std::string_view map_id, const BlockPos& pos,
+                                               uint64_t* revision) {
+    StatusOr<std::optional<KvValue>> value = KvGet(kv, BlockKey(pos));
+    if (!value.ok()) return value.status();
+    if (revision != nullptr) *revision = value->has_value() ? (*value)->revision : 0;
+    if (!value->has_value()) return std::optional<StoredBlock>{};
+    std::optional<StoredBlock> block = DecodeBlock(pos, (*value)->bytes);
+    if (!block) return Unreadable(map_id, "block " + ToString(pos));
+    return block;
+  }
+
+  // Checks every write against the stored block (and the batch against itself); the revisions
+  // the checks read, in `revisions`.
+  Status CheckWrites(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes,
+                     std::vector<uint64_t>* revisions) {
+    std::set<uint64_t> seen;
+    for (const BlockWrite& w : writes) {
+      MAPSERVER_RETURN_IF_ERROR(ValidateBlockPos(w.pos));
+      if (!seen.insert(MortonOf(w.pos)).second) {
+        return InvalidArgumentError("map '" + std::string(map_id) + "': block " + ToString(w.pos) + " listed twice in one batch");
+      }
+      uint64_t revision = 0;
+      StatusOr<std::optional<StoredBlock>> stored = BlockAt(kv, map_id, w.pos, &revision);
+      if (!stored.ok()) return stored.status();
+      const std::optional<uint64_t> version =
+          stored->has_value() ? std::optional<uint64_t>{(*stored)->version} : std::nullopt;
+      MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, version));
+      revisions->push_back(revision);
+    }
+    return Status::Ok();
+  }
+
+  Status WriteBlocks(kvStore* kv, std::span<const BlockWrite> writes, const std::vector<uint64_t>& revisions) {
+    for (size_t i = 0; i < writes.size(); ++i) {
+      StatusOr<uint64_t> written = KvWriteIf(kv, BlockKey(writes[i].pos), EncodeBlock(writes[i]), revisions[i]);
+      if (!written.ok()) return written.status();
+    }
+    return Status::Ok();
+  }
+
+  // The stored blocks whose key passes `want`, read one by one.
+  StatusOr<std::vector<StoredBlock>> BlocksWhere(kvStore* kv, std::string_view map_id,
+                                                 const std::function<bool(const BlockPos&)>& want) {
+    StatusOr<std::vector<std::string>> keys = jetstream::KvKeys(kv);
+    if (!keys.ok()) return keys.status();
+    std::vector<uint64_t> codes;
+    for (const std::string& key : *keys) {
+      const std::optional<uint64_t> code = MortonOfKey(key);
+      if (code && want(PosOfMorton(*code))) codes.push_back(*code);
+    }
+    std::sort(codes.begin(), codes.end());
+    std::vector<StoredBlock> out;
+    for (const uint64_t code : codes) {
+      StatusOr<std::optional<StoredBlock>> block = BlockAt(kv, map_id, PosOfMorton(code), nullptr);
+      if (!block.ok()) return block.status();
+      if (block->has_value()) out.push_back(std::move(**block));  // deleted meanwhile: gone
+    }
+    return out;
+  }
+};
+
+StatusOr<std::unique_ptr<JetStreamMapStore>> JetStreamMapStore::Connect(const JetStreamOptions& options) {
+  auto impl = std::make_unique<Impl>();
+  StatusOr<std::unique_ptr<jetstream::Connection>> connection = jetstream::Connection::Open(options);
+  if (!connection.ok()) return connection.status();
+  impl->connection = std::move(*connection);
+  StatusOr<kvStore*> maps = impl->connection->OpenBucket(kMapsBucket, "mapserver map records");
+  if (!maps.ok()) return maps.status();
+  impl->maps = *maps;
+  return std::unique_ptr<JetStreamMapStore>(new JetStreamMapStore(std::move(impl)));
+}
+
+JetStreamMapStore::JetStreamMapStore(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+JetStreamMapStore::~JetStreamMapStore() = default;
+
+Status JetStreamMapStore::CreateMap(const MapRecord& record) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", record.id));
+  StatusOr<uint64_t> created = KvWriteIf(impl_->maps, Hex(record.id), EncodeRecord(record), 0);
+  if (created.status().code() == StatusCode::kAborted) return AlreadyExistsError("map '" + record.id + "' already exists");
+  return created.status();
+}
+
+StatusOr<MapRecord> JetStreamMapStore::GetMap(std::string_view map_id) {
+  StatusOr<std::optional<KvValue>> value = impl_->RecordOf(map_id);
+  if (!value.ok()) return value.status();
+  if (!value->has_value()) return NotFoundError("map '" + std::string(map_id) + "' not found");
+  std::optional<MapRecord> record = DecodeRecord((*value)->bytes);
+  if (!record) return Unreadable(map_id, "the record");
+  return *record;
+}
+
+Status JetStreamMapStore::UpdateMap(const MapRecord& record) {
+  for (int attempt = 0; attempt < kCasTries; ++attempt) {
+    StatusOr<std::optional<KvValue>> value = impl_->RecordOf(record.id);
+    if (!value.ok()) return value.status();
+    if (!value->has_value()) return NotFoundError("map '" + record.id + "' not found");
+    StatusOr<uint64_t> written = KvWriteIf(impl_->maps, Hex(record.id), EncodeRecord(record), (*value)->revision);
+    if (written.status().code() != StatusCode::kAborted) return written.status();
+  }
+  return Status(StatusCode::kAborted, "map '" + record.id + "': its record kept changing meanwhile");
+}
+
+StatusOr<std::vector<MapRecord>> JetStreamMapStore::ListMaps() {
+  StatusOr<std::vector<std::string>> keys = jetstream::KvKeys(impl_->maps);
+  if (!keys.ok()) return keys.status();
+  std::vector<std::pair<std::string, MapRecord>> found;  // (MapPrefix(id), record)
+  for (const std::string& key : *keys) {
+    const std::optional<std::string> id = jetstream::Unhex(key);
+    if (!id) continue;
+    StatusOr<MapRecord> record = GetMap(*id);
+    if (record.status().code() == StatusCode::kNotFound) continue;  // deleted meanwhile
+    if (!record.ok()) return record.status();
+    found.emplace_back(MapPrefix(*id), std::move(*record));
+  }
+  std::sort(found.begin(), found.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::vector<MapRecord> out;
+  for (auto& [key, record] : found) out.push_back(std::move(record));
+  return out;
+}
+
+Status JetStreamMapStore::DeleteMap(std::string_view map_id) {
+  const std::shared_ptr<std::mutex> write_lock = impl_->WriteLock(map_id);
+  std::lock_guard lock(*write_lock);
+  StatusOr<std::optional<KvValue>> value = impl_->RecordOf(map_id);
+  if (!value.ok()) return value.status();
+  if (!value->has_value()) return NotFoundError("map '" + std::string(map_id) + "' not found");
+  // The blocks first: a crash in between leaves a record without blocks, never blocks that a
+  // map created later under the same id would find.
+  impl_->ForgetBucket(map_id);
+  const std::string bucket = Impl::BucketOf(map_id);
+  const natsStatus s = js_DeleteKeyValue(impl_->connection->js(), bucket.c_str());
+  if (s != NATS_OK && s != NATS_NOT_FOUND) return jetstream::NatsError("delete of bucket " + bucket, s);
+  const natsStatus d = kvStore_Delete(impl_->maps, Hex(map_id).c_str());
+  if (d != NATS_OK) return jetstream::NatsError("delete of the record of map '" + std::string(map_id) + "'", d);
+  return Status::Ok();
+}
+
+StatusOr<MapCounters> JetStreamMapStore::GetCounters(std::string_view map_id) {
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  StatusOr<CountersValue> value = impl_->CountersOf(*kv, map_id, nullptr);
+  if (!value.ok()) return value.status();
+  return value->counters;
+}
+
+StatusOr<std::optional<StoredBlock>> JetStreamMapStore::Get(std::string_view map_id, const BlockPos& pos) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateBlockPos(pos));
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  return impl_->BlockAt(*kv, map_id, pos, nullptr);
+}
+
+StatusOr<std::vector<std::optional<StoredBlock>>> JetStreamMapStore::MultiGet(std::string_view map_id,
+                                                                              std::span<const BlockPos> positions) {
+  for (const BlockPos& p : positions) MAPSERVER_RETURN_IF_ERROR(ValidateBlockPos(p));
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  std::vector<std::optional<StoredBlock>> out;
+  out.reserve(positions.size());
+  for (const BlockPos& p : positions) {
+    StatusOr<std::optional<StoredBlock>> block = impl_->BlockAt(*kv, map_id, p, nullptr);
+    if (!block.ok()) return block.status();
+    out.push_back(std::move(*block));
+  }
+  return out;
+}
+
+Status JetStreamMapStore::Put(std::string_view map_id, const BlockWrite& write) {
+  const std::shared_ptr<std::mutex> write_lock = impl_->WriteLock(map_id);
+  std::lock_guard lock(*write_lock);
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  const std::span<const BlockWrite> writes(&write, 1);
+  std::vector<uint64_t> revisions;
+  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, &revisions));
+  return impl_->WriteBlocks(*kv, writes, revisions);
+}
+
+Status JetStreamMapStore::PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
+                                   const MapCounters& counters, std::span<const RobotCheckpoint> checkpoints) {
+  const std::shared_ptr<std::mutex> write_lock = impl_->WriteLock(map_id);
+  std::lock_guard lock(*write_lock);
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  uint64_t counters_revision = 0;
+  StatusOr<CountersValue> stored = impl_->CountersOf(*kv, map_id, &counters_revision);
+  if (!stored.ok()) return stored.status();
+  MAPSERVER_RETURN_IF_ERROR(CheckCounters(map_id, counters, stored->counters));
+  for (const RobotCheckpoint& c : checkpoints) MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", c.robot_id));
+  std::vector<uint64_t> revisions;
+  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, &revisions));
+  MAPSERVER_RETURN_IF_ERROR(impl_->WriteBlocks(*kv, writes, revisions));
+  // The checkpoints under a new generation, then the switch to it with the counters.
+  CountersValue next = *stored;
+  next.counters = counters;
+  next.generation = stored->generation + 1;
+  std::vector<std::string> replaced;
+  for (const RobotCheckpoint& c : checkpoints) {
+    const uint64_t parts = std::max<uint64_t>(1, (c.bytes.size() + kCheckpointPartBytes - 1) / kCheckpointPartBytes);
+    for (uint64_t part = 0; part < parts; ++part) {
+      const std::string_view bytes = std::string_view(c.bytes).substr(part * kCheckpointPartBytes, kCheckpointPartBytes);
+      const natsStatus s = kvStore_Put(nullptr, *kv, CheckpointKey(c.robot_id, next.generation, part).c_str(), bytes.data(),
+                                       static_cast<int>(bytes.size()));
+      if (s != NATS_OK) return jetstream::NatsError("checkpoint of robot '" + c.robot_id + "'", s);
+    }
+    if (auto old = stored->checkpoints.find(c.robot_id); old != stored->checkpoints.end()) {
+      for (uint64_t part = 0; part < old->second.parts; ++part) {
+        replaced.push_back(CheckpointKey(c.robot_id, old->second.generation, part));
+      }
+    }
+    next.checkpoints[c.robot_id] = {next.generation, parts};
+  }
+  StatusOr<uint64_t> written = KvWriteIf(*kv, kCountersKey, next.Encode(), counters_revision);
+  if (!written.ok()) return written.status();
+  for (const std::string& key : replaced) kvStore_Delete(*kv, key.c_str());  // best effort: unreferenced now
+  return Status::Ok();
+}
+
+StatusOr<std::vector<RobotCheckpoint>> JetStreamMapStore::Checkpoints(std::string_view map_id) {
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  StatusOr<CountersValue> value = impl_->CountersOf(*kv, map_id, nullptr);
+  if (!value.ok()) return value.status();
+  std::vector<RobotCheckpoint> out;
+  for (const auto& [robot, where] : value->checkpoints) {
+    RobotCheckpoint checkpoint{robot, ""};
+    for (uint64_t part = 0; part < where.parts; ++part) {
+      StatusOr<std::optional<KvValue>> bytes = KvGet(*kv, CheckpointKey(robot, where.generation, part));
+      if (!bytes.ok()) return bytes.status();
+      if (!bytes->has_value()) return Unreadable(map_id, "the checkpoint of robot '" + robot + "'");
+      checkpoint.bytes += (*bytes)->bytes;
+    }
+    out.push_back(std::move(checkpoint));
+  }
+  return out;
+}
+
+Status JetStreamMapStore::ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateBlockBox(box));
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  StatusOr<std::vector<StoredBlock>> blocks =
+      impl_->BlocksWhere(*kv, map_id, [&](const BlockPos& p) { return box.Contains(p); });
+  if (!blocks.ok()) return blocks.status();
+  for (const StoredBlock& b : *blocks) {
+    if (!visit(b)) break;
+  }
+  return Status::Ok();
+}
+
+Status JetStreamMapStore::Changes(std::string_view map_id, uint64_t since_version, const BlockVisitor& visit) {
+  StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
+  if (!kv.ok()) return kv.status();
+  StatusOr<std::vector<StoredBlock>> blocks = impl_->BlocksWhere(*kv, map_id, [](const BlockPos&) { return true; });
+  if (!blocks.ok()) return blocks.status();
+  std::vector<StoredBlock> newer;
+  for (StoredBlock& b : *blocks) {
+    if (b.version > since_version) newer.push_back(std::move(b));
+  }
+  // Ascending by version, ties by key: the blocks came in key order, and the sort is stable.
+  std::stable_sort(newer.begin(), newer.end(), [](const StoredBlock& a, const StoredBlock& b) { return a.version < b.version; });
+  for (const StoredBlock& b : newer) {
+    if (!visit(b)) break;
+  }
+  return Status::Ok();
+}
+
+// ---------------------------------------------------------------------------------------------
+// JetStreamRobotStore
+
+namespace {
+
+using RobotKey = std::pair<std::string, std::string>;  // (MapPrefix(map id), MapPrefix(robot id))
+
+std::string EncodeRobots(const std::map<RobotKey, RobotRecord>& robots) {
+  std::string out;
+  AppendBigEndian64(out, robots.size());
+  for (const auto& [key, r] : robots) {
+    PutBytes(out, r.map_id);
+    PutBytes(out, r.robot_id);
+    PutBytes(out, r.value);
+  }
+  return out;
+}
+
+std::optional<std::map<RobotKey, RobotRecord>> DecodeRobots(std::string_view bytes) {
+  Reader in(bytes);
+  uint64_t n = 0;
+  if (!in.U64(&n)) return std::nullopt;
+  std::map<RobotKey, RobotRecord> out;
+  for (uint64_t i = 0; i < n; ++i) {
+    RobotRecord r;
+    if (!in.Bytes(&r.map_id) || !in.Bytes(&r.robot_id) || !in.Bytes(&r.value)) return std::nullopt;
+    out[{MapPrefix(r.map_id), MapPrefix(r.robot_id)}] = std::move(r);
+  }
+  if (!in.AtEnd()) return std::nullopt;
+  return out;
+}
+
+}  // namespace
+
+struct JetStreamRobotStore::Impl {
+  std::unique_ptr<jetstream::Connection> connection;
+  kvStore* kv = nullptr;
+  ~Impl() { kvStore_Destroy(kv); }
+
+  StatusOr<std::map<RobotKey, RobotRecord>> Load(uint64_t* revision) {
+    StatusOr<std::optional<KvValue>> value = KvGet(kv, kRobotsKey);
+    if (!value.ok()) return value.status();
+    *revision = value->has_value() ? (*value)->revision : 0;
+    if (!value->has_value()) return std::map<RobotKey, RobotRecord>{};
+    std::optional<std::map<RobotKey, RobotRecord>> robots = DecodeRobots((*value)->bytes);
+    if (!robots) return DataLossError("jetstream robot store: the registered robots are unreadable");
+    return *robots;
+  }
+
+  // Reads, changes and writes back the whole set, again when another writer came in between.
+  Status Change(const std::function<void(std::map<RobotKey, RobotRecord>&)>& change) {
+    for (int attempt = 0; attempt < kCasTries; ++attempt) {
+      uint64_t revision = 0;
+      StatusOr<std::map<RobotKey, RobotRecord>> robots = Load(&revision);
+      if (!robots.ok()) return robots.status();
+      change(*robots);
+      StatusOr<uint64_t> written = KvWriteIf(kv, kRobotsKey, EncodeRobots(*robots), revision);
+      if (written.status().code() != StatusCode::kAborted) return written.status();
+    }
+    return Status(StatusCode::kAborted, "jetstream robot store: the registered robots kept changing meanwhile");
+  }
+};
+
+StatusOr<std::unique_ptr<JetStreamRobotStore>> JetStreamRobotStore::Connect(const JetStreamOptions& options) {
+  auto impl = std::make_unique<Impl>();
+  StatusOr<std::unique_ptr<jetstream::Connection>> connection = jetstream::Connection::Open(options);
+  if (!connection.ok()) return connection.status();
+  impl->connection = std::move(*connection);
+  StatusOr<kvStore*> kv = impl->connection->OpenBucket(kRobotsBucket, "mapserver registered robots");
+  if (!kv.ok()) return kv.status();
+  impl->kv = *kv;
+  return std::unique_ptr<JetStreamRobotStore>(new JetStreamRobotStore(std::move(impl)));
+}
+
+JetStreamRobotStore::JetStreamRobotStore(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+JetStreamRobotStore::~JetStreamRobotStore() = default;
+
+Status JetStreamRobotStore::PutAll(std::span<const RobotRecord> records) {
+  for (const RobotRecord& r : records) {
+    MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", r.map_id));
+    MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", r.robot_id));
+  }
+  return impl_->Change([&](std::map<RobotKey, RobotRecord>& robots) {
+    for (const RobotRecord& r : records) robots[{MapPrefix(r.map_id), MapPrefix(r.robot_id)}] = r;
+  });
+}
+
+Status JetStreamRobotStore::Delete(std::string_view map_id, std::string_view robot_id) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
+  MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", robot_id));
+  return impl_->Change([&](std::map<RobotKey, RobotRecord>& robots) { robots.erase({MapPrefix(map_id), MapPrefix(robot_id)}); });
+}
+
+StatusOr<std::vector<RobotRecord>> JetStreamRobotStore::List() {
+  uint64_t revision = 0;
+  StatusOr<std::map<RobotKey, RobotRecord>> robots = impl_->Load(&revision);
+  if (!robots.ok()) return robots.status();
+  std::vector<RobotRecord> out;
+  out.reserve(robots->size());
+  for (auto& [key, r] : *robots) out.push_back(std::move(r));
+  return out;
+}
+
+}  // namespace mapserver::storage
