@@ -39,6 +39,7 @@ using Clock = std::chrono::steady_clock;
 using integration::BinPath;
 using integration::RunProcess;
 using integration::ServerProcess;
+using integration::WaitForMapVersion;
 
 constexpr char kMapId[] = "kitti";
 constexpr int kFrames = 5;
@@ -88,21 +89,6 @@ std::string ProbeConfig(const std::string& data_dir) {
 Geodetic FirstFix(const readers::KittiTrackingSequence& seq) {
   const readers::OxtsRecord& r = seq.oxts.at(static_cast<size_t>(seq.scan_frames.front()));
   return {r.lat_deg, r.lon_deg, r.alt_m};
-}
-
-// Polls until the map holds `scans` scans (its version counts commits) or the timeout passes.
-uint64_t WaitForMapVersion(const MapClient& client, uint64_t scans, std::chrono::seconds timeout) {
-  const auto deadline = Clock::now() + timeout;
-  uint64_t version = 0;
-  while (Clock::now() < deadline) {
-    RegionQuery q;
-    q.map_id = kMapId;
-    q.box_map = {0, 0, 0, 0.1, 0.1, 0.1};
-    if (auto r = client.GetRegion(q); r.ok()) version = r->map_version;
-    if (version >= scans) return version;
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
-  return version;
 }
 
 // One GET on a fresh connection (httplib opens one per request unless keep-alive is set), with
@@ -246,7 +232,7 @@ TEST(HttpProbeTest, HealthAndRegionAnswerFastBesideIdleStreamingAndTricklingConn
     ASSERT_TRUE(replay->exit.ExitedWith(0)) << replay->stdout_text << replay->stderr_text;
     auto viewer = MapClient::Connect((*server)->grpc_target(), integration::WithToken(integration::kTestViewerToken));
     ASSERT_TRUE(viewer.ok());
-    ASSERT_EQ(WaitForMapVersion(*viewer, kFrames, std::chrono::seconds(60)), static_cast<uint64_t>(kFrames));
+    ASSERT_EQ(WaitForMapVersion(*viewer, kMapId, kFrames, std::chrono::seconds(60)), static_cast<uint64_t>(kFrames));
   }
   const httplib::Headers viewer = {{"Authorization", Bearer()}};
   const std::string region_path =

@@ -34,6 +34,7 @@ using integration::BinPath;
 using integration::RunProcess;
 using integration::RunResult;
 using integration::ServerProcess;
+using integration::WaitForMapVersion;
 using integration::TestServerConfig;
 
 std::string TrackingDir() { return testdata::DataPath("kitti-tracking-0000"); }
@@ -77,22 +78,6 @@ RunResult Mapctl(const ServerProcess& server, std::vector<std::string> args, con
   StatusOr<RunResult> r = RunProcess(BinPath("mapctl"), args, scratch, timeout);
   EXPECT_TRUE(r.ok()) << r.status().message();
   return r.ok() ? *r : RunResult{};
-}
-
-// Polls until the map holds `scans` scans (its version counts commits) or the timeout passes.
-uint64_t WaitForMapVersion(const MapClient& client, const std::string& map_id, uint64_t scans,
-                           std::chrono::seconds timeout) {
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  uint64_t version = 0;
-  while (std::chrono::steady_clock::now() < deadline) {
-    RegionQuery q;
-    q.map_id = map_id;
-    q.box_map = {0, 0, 0, 0.1, 0.1, 0.1};
-    if (auto r = client.GetRegion(q); r.ok()) version = r->map_version;
-    if (version >= scans) return version;
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
-  }
-  return version;
 }
 
 struct CellKey {

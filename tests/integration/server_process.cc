@@ -320,4 +320,19 @@ StatusOr<int> UnusedLocalPort() {
   return static_cast<int>(ntohs(address.sin_port));
 }
 
+uint64_t WaitForMapVersion(const ::mapserver::client::MapClient& client, const std::string& map_id, uint64_t scans,
+                           std::chrono::milliseconds timeout) {
+  const auto deadline = Clock::now() + timeout;
+  uint64_t version = 0;
+  while (Clock::now() < deadline) {
+    ::mapserver::client::RegionQuery q;
+    q.map_id = map_id;
+    q.box_map = {0, 0, 0, 0.1, 0.1, 0.1};
+    if (auto r = client.GetRegion(q); r.ok()) version = r->map_version;
+    if (version >= scans) return version;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  return version;
+}
+
 }  // namespace mapserver::integration

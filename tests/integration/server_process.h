@@ -147,6 +147,11 @@ class ServerProcess {
   int http_port_ = 0;
 };
 
+// Polls until map `map_id` holds `scans` scans (its version counts commits) or `timeout`
+// passes; the version last seen.
+uint64_t WaitForMapVersion(const ::mapserver::client::MapClient& client, const std::string& map_id, uint64_t scans,
+                           std::chrono::milliseconds timeout);
+
 // Parses "mapserver listening grpc=HOST:PORT http=HOST:PORT"; INVALID_ARGUMENT otherwise.
 Status ParseListeningLine(const std::string& line, int* grpc_port, int* http_port);
 
