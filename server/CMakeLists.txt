@@ -5,7 +5,7 @@
 # flushing. No gRPC: the services in server/api work on it.
 mapserver_library(mapserver_runtime SOURCES data_dir.cc map_runtime.cc map_roads.cc robot_registry.cc secrets.cc)
 target_link_libraries(mapserver_runtime
-  PUBLIC mapserver_core mapserver_mapping mapserver_storage mapserver_localization mapserver_planning
+  PUBLIC mapserver_core mapserver_mapping mapserver_storage mapserver_storage_jetstream mapserver_localization mapserver_planning
   PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json OpenSSL::Crypto)
 
 # Between the ingest sessions and the maps: per-map integrators in scan-log order, robot poses.

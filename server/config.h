@@ -166,6 +166,13 @@ struct RoutesConfig {
 };
 
 struct StorageConfig {
+  // Where the scan logs, map stores and robot registrations live: "rocksdb" (the embedded
+  // database in data_dir, the default) or "jetstream" (a NATS JetStream server or cluster at
+  // jetstream_url, shared by the nodes; no acknowledged-frames ledger).
+  std::string engine = "rocksdb";
+  std::string jetstream_url = "nats://127.0.0.1:4222";
+  // Stream and bucket replicas on JetStream (3 on a 3-server cluster).
+  int jetstream_replicas = 1;
   // Period of the background flush of changed map blocks to storage [s]; the scan log is
   // trimmed after each flush, and recovery replays at most this much of it.
   double flush_interval_s = 5.0;

@@ -56,6 +56,11 @@ MapRuntime::Stores StoresOf(storage::RocksDbStorage& storage) {
                             .ack_ledger = storage.ack_ledger()};
 }
 
+MapRuntime::Stores StoresOf(storage::JetStreamStorage& storage) {
+  return MapRuntime::Stores{
+      .scan_log = *storage.scan_log, .map_store = *storage.map_store, .robot_store = *storage.robot_store};
+}
+
 StatusOr<std::unique_ptr<MapRuntime>> OpenDataDirRuntime(const MapRuntime::Options& options) {
   auto storage = OpenDataDirStorage(options.data_dir, options.wal_recovery);
   if (!storage.ok()) return storage.status();

@@ -12,6 +12,7 @@
 
 #include "common/status.h"
 #include "server/map_runtime.h"
+#include "storage/jetstream_storage.h"
 #include "storage/rocksdb_storage.h"
 #include "storage/wal_recovery.h"
 
@@ -31,6 +32,7 @@ StatusOr<std::unique_ptr<storage::RocksDbStorage>> OpenDataDirStorage(const std:
 
 // The stores of `storage` for MapRuntime::Open; `storage` must outlive the runtime.
 MapRuntime::Stores StoresOf(storage::RocksDbStorage& storage);
+MapRuntime::Stores StoresOf(storage::JetStreamStorage& storage);
 
 // For tests and tools: OpenDataDirStorage(options.data_dir, options.wal_recovery) and a runtime
 // on it that owns it (closed after the runtime). Errors: those of both.

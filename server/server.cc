@@ -11,6 +11,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 #include <system_error>
 #include <utility>
@@ -110,11 +111,24 @@ Status MapServer::OpenRuntime() {
   options.wal_recovery = *storage::ParseWalRecovery(config_.storage.wal_recovery);       // likewise
   options.refuse_lost_frames = config_.storage.on_lost_frames == "refuse";
   options.memory_budget_bytes = MemoryBudgetBytes(config_.maps.memory_budget_bytes);
-  // The server owns the data folder's storage; the runtime works on its stores.
-  auto storage = OpenDataDirStorage(options.data_dir, options.wal_recovery);
-  if (!storage.ok()) return storage.status();
-  storage_ = std::move(*storage);
-  auto runtime = MapRuntime::Open(options, StoresOf(*storage_));
+  // The server owns the storage (the data folder's, or the JetStream deployment's); the runtime
+  // works on its stores.
+  std::optional<MapRuntime::Stores> stores;
+  if (config_.storage.engine == "jetstream") {
+    storage::JetStreamOptions jetstream;
+    jetstream.url = config_.storage.jetstream_url;
+    jetstream.replicas = config_.storage.jetstream_replicas;
+    auto storage = storage::JetStreamStorage::Open(jetstream);
+    if (!storage.ok()) return storage.status();
+    stores.emplace(StoresOf(**storage));
+    storage_ = std::shared_ptr<storage::JetStreamStorage>(std::move(*storage));
+  } else {
+    auto storage = OpenDataDirStorage(options.data_dir, options.wal_recovery);
+    if (!storage.ok()) return storage.status();
+    stores.emplace(StoresOf(**storage));
+    storage_ = std::shared_ptr<storage::RocksDbStorage>(std::move(*storage));
+  }
+  auto runtime = MapRuntime::Open(options, *stores);
   if (!runtime.ok()) return runtime.status();
   runtime_ = std::move(*runtime);
   IngestHubOptions hub_options;

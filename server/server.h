@@ -77,7 +77,8 @@ class MapServer {
 
   const ServerConfig config_;
   // The data folder's database (server/data_dir.h); outlives the runtime that works on it.
-  std::unique_ptr<storage::RocksDbStorage> storage_;
+  // The stores the runtime works on: a storage::RocksDbStorage or a storage::JetStreamStorage.
+  std::shared_ptr<void> storage_;
   std::unique_ptr<MapRuntime> runtime_;
   std::unique_ptr<IngestHub> hub_;  // integrates the durable frames; stopped before the runtime
   std::unique_ptr<api::Authenticator> auth_;  // null when auth.enabled is false

@@ -40,6 +40,11 @@ mapserver_test(ingest_integration_test SOURCES ingest_test.cc
        PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 add_dependencies(ingest_integration_test mapserver mapctl)
 
+# storage.engine "jetstream": two servers, one after the other, on one real nats-server.
+mapserver_test(jetstream_engine_test SOURCES jetstream_engine_test.cc
+  LIBS mapserver_integration_util mapserver_client)
+add_dependencies(jetstream_engine_test mapserver mapctl)
+
 # Tokens, TLS, limits and bad input against the real binaries (gRPC and HTTP over loopback).
 mapserver_test(security_integration_test SOURCES security_test.cc
   LIBS mapserver_integration_util mapserver_client mapserver_proto PkgConfig::HTTPLIB gRPC::grpc++)
