@@ -1,5 +1,5 @@
 mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc frames_bench.cc city_bench.cc)
-target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_server mapserver_client mapserver_edge mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
+target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_testdata mapserver_server mapserver_client mapserver_edge mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(mapbench PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
@@ -30,6 +30,14 @@ add_test(NAME mapbench_fleet_edge_smoke
 set_tests_properties(mapbench_fleet_edge_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"client_estimate_ms_per_frame\": [0-9].*\"frames_acked\": 10,")
+
+# The same on storage.engine jetstream (a nats-server started by the bench): every frame acked
+# durable through the JetStream scan log and the nats-server's CPU reported.
+add_test(NAME mapbench_fleet_jetstream_smoke
+  COMMAND mapbench fleet --robots 1 --frames 10 --rate 5 --estimator all-static --storage-engine jetstream --json)
+set_tests_properties(mapbench_fleet_jetstream_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"frames_acked\": 10,.*\"jetstream_server_cpu_ms_per_frame\": [0-9]")
 
 # Change-stream smoke test: 2 real frames, every form read after each; checks the JSON has its
 # figures (no size asserted).

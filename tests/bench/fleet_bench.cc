@@ -26,6 +26,7 @@
 #include "server/server.h"
 #include "tests/bench/bench_stats.h"
 #include "tests/bench/cpu_time.h"
+#include "tests/testdata/nats_server.h"
 #include "tests/testdata/prometheus_text.h"
 
 #include <httplib.h>
@@ -185,6 +186,14 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.maps.ray_tracing = options.ray_tracing;
   config.dynamics.cnn_output_block_in_cpp = options.cnn_output_block_in_cpp;
   if (!options.model_dir.empty()) config.dynamics.model_dir = options.model_dir;
+  std::unique_ptr<testdata::NatsServer> nats;
+  if (options.storage_engine == "jetstream") {
+    auto started = testdata::NatsServer::Start(data_dir + "/nats");
+    if (!started.ok()) return started.status();
+    nats = std::move(*started);
+    config.storage.engine = "jetstream";
+    config.storage.jetstream_url = nats->url();
+  }
   auto server = MapServer::Start(config);
   if (!server.ok()) return server.status();
   const std::string target = (*server)->grpc_endpoint();
@@ -251,6 +260,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   const Clock::time_point start = Clock::now() + std::chrono::milliseconds(200);
   const double cpu_start_s = ProcessCpuSeconds();
   const double planner_cpu_start_s = ThreadCpuSeconds(planner.native_handle());
+  const double nats_cpu_start_s = nats ? OtherProcessCpuSeconds(nats->pid()) : 0.0;
   std::vector<RobotResult> results(static_cast<size_t>(robots));
   std::vector<std::thread> threads;
   for (int r = 0; r < robots; ++r) {
@@ -276,6 +286,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   const Clock::time_point integrated = Clock::now();
   const double cpu_s = ProcessCpuSeconds() - cpu_start_s;
   const double planner_cpu_s = ThreadCpuSeconds(planner.native_handle()) - planner_cpu_start_s;
+  const double nats_cpu_s = nats ? OtherProcessCpuSeconds(nats->pid()) - nats_cpu_start_s : 0.0;
   stop = true;
   planner.join();
   std::vector<double> query_idle_ms, http_query_idle_ms;
@@ -285,6 +296,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   }
   const json stage_mean_ms = StageMeansFromMetrics((*server)->http_port(), kAdminToken);
   (*server)->Shutdown();
+  nats.reset();
   std::error_code ignored;
   std::filesystem::remove_all(data_dir, ignored);
 
@@ -335,6 +347,8 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
       // encoding, sending, receiving and parsing): what the server spent. The clients' gRPC
       // library threads and the robots' ack readers stay in it, so it is an upper bound.
       {"server_cpu_ms_per_frame", 1000.0 * (cpu_s - robots_cpu_s - planner_cpu_s) / static_cast<double>(total)},
+      // The nats-server's own process (storage_engine jetstream; 0 otherwise), not in the above.
+      {"jetstream_server_cpu_ms_per_frame", 1000.0 * nats_cpu_s / static_cast<double>(total)},
       {"bench_clients_cpu_ms_per_frame",
        {{"robots", 1000.0 * robots_cpu_s / static_cast<double>(total)},
         {"planner", 1000.0 * planner_cpu_s / static_cast<double>(total)}}},
@@ -408,6 +422,7 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
               {"model_dir", options.model_dir.empty() ? std::string("committed models/dynamics") : options.model_dir},
               {"rate", options.rate},
               {"estimate_on_client", options.estimate_on_client},
+              {"storage_engine", options.storage_engine},
               {"client_estimate_ms_per_frame", options.estimate_on_client ? json(client_estimate_ms) : json(nullptr)},
               {"hardware_threads", std::thread::hardware_concurrency()},
               {"usable_cores", UsableCores()},

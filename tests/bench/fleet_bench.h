@@ -31,6 +31,9 @@ struct FleetBenchOptions {
   // estimator, computed before the timed run (as robots with processors of their own would);
   // the server skips its estimator for them.
   bool estimate_on_client = false;
+  // storage.engine: "rocksdb" (the data folder's database) or "jetstream" (a nats-server with
+  // JetStream started for the run, its CPU reported apart).
+  std::string storage_engine = "rocksdb";
 };
 
 // Runs every robot count; prints JSON (as_json) or a table. Returns the process exit code

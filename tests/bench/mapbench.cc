@@ -390,6 +390,10 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0, 64))->capture_default_str();
   fleet->add_option("--pipeline-nice", fleet_options.pipeline_nice, "pipeline.nice of the server")
       ->check(CLI::Range(0, 19))->capture_default_str();
+  fleet->add_option("--storage-engine", fleet_options.storage_engine,
+                    "storage.engine of the server: rocksdb, or jetstream (a nats-server started for the run)")
+      ->check(CLI::IsMember({"rocksdb", "jetstream"}))
+      ->capture_default_str();
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
   AddRayTracingOption(fleet, &fleet_options.ray_tracing, "maps.ray_tracing of the server");
 

@@ -23,6 +23,7 @@ class NatsServer {
   NatsServer& operator=(const NatsServer&) = delete;
 
   int port() const { return port_; }
+  pid_t pid() const { return pid_; }
   std::string url() const { return "nats://127.0.0.1:" + std::to_string(port_); }
 
  private:
