@@ -17,6 +17,7 @@ target_link_libraries(mapserver_ingest
 mapserver_library(mapserver_server SOURCES
   config.cc
   server.cc
+  storage_health.cc
 )
 target_link_libraries(mapserver_server
   PUBLIC mapserver_core mapserver_dynamics_estimators mapserver_runtime mapserver_ingest

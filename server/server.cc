@@ -121,7 +121,9 @@ Status MapServer::OpenRuntime() {
     auto storage = storage::JetStreamStorage::Open(jetstream);
     if (!storage.ok()) return storage.status();
     stores.emplace(StoresOf(**storage));
+    storage::JetStreamScanLog* log = (*storage)->scan_log.get();
     storage_ = std::shared_ptr<storage::JetStreamStorage>(std::move(*storage));
+    storage_health_ = std::make_unique<StorageHealth>([log] { return log->Ping(1.0); }, std::chrono::seconds(1));
   } else {
     auto storage = OpenDataDirStorage(options.data_dir, options.wal_recovery);
     if (!storage.ok()) return storage.status();
@@ -240,9 +242,10 @@ Status MapServer::StartHttp() {
   api_options.limits = AnswerLimitsOf(config_);
   api_options.auth = auth_.get();
   api_options.web_dir = config_.http.web_dir.empty() ? std::string(MAPSERVER_DEFAULT_WEB_DIR) : config_.http.web_dir;
-  api_options.health.ready = [this] { return ready_.load(); };
+  api_options.health.ready = [this] { return ready_.load() && (storage_health_ == nullptr || storage_health_->ok()); };
   api_options.health.detail = [this] {
-    std::string detail;
+    std::string detail = storage_health_ != nullptr ? storage_health_->detail() : std::string();
+    if (!detail.empty()) detail += "\n";
     for (const MapRuntime::LostFrames& lost : runtime_->lost_frames()) {
       detail += "DATA LOSS: " + lost.Describe() + " (the robot is told at its next session)\n";
     }
@@ -326,6 +329,7 @@ void MapServer::Shutdown() {
     runtime_.reset();
   }
   hub_.reset();
+  storage_health_.reset();
   if (storage_ != nullptr) {
     storage_.reset();  // after everything that used it
     spdlog::info("maps flushed, storage closed");

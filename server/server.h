@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "server/config.h"
+#include "server/storage_health.h"
 #include "common/status.h"
 
 namespace grpc {
@@ -76,9 +77,11 @@ class MapServer {
   Status StartHttp();
 
   const ServerConfig config_;
-  // The data folder's database (server/data_dir.h); outlives the runtime that works on it.
-  // The stores the runtime works on: a storage::RocksDbStorage or a storage::JetStreamStorage.
+  // The stores the runtime works on (outlive it): a storage::RocksDbStorage (the data folder's
+  // database, server/data_dir.h) or a storage::JetStreamStorage.
   std::shared_ptr<void> storage_;
+  // Probes the JetStream engine (null for RocksDB): /readyz is 503 while it does not answer.
+  std::unique_ptr<StorageHealth> storage_health_;
   std::unique_ptr<MapRuntime> runtime_;
   std::unique_ptr<IngestHub> hub_;  // integrates the durable frames; stopped before the runtime
   std::unique_ptr<api::Authenticator> auth_;  // null when auth.enabled is false

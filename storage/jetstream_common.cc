@@ -89,6 +89,18 @@ jsOptions Connection::RequestOptions() const {
   return o;
 }
 
+Status Connection::Ping(double timeout_s) const {
+  jsOptions o;
+  jsOptions_Init(&o);
+  o.Wait = static_cast<int64_t>(1000.0 * timeout_s);
+  jsAccountInfo* info = nullptr;
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  const natsStatus s = js_GetAccountInfo(&info, js_, &o, &jerr);
+  if (s != NATS_OK) return NatsError("account information from " + options_.url, s, jerr);
+  jsAccountInfo_Destroy(info);
+  return Status::Ok();
+}
+
 StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::string& description) {
   kvStore* kv = nullptr;
   natsStatus s = js_KeyValue(&kv, js_, bucket.c_str());

@@ -39,6 +39,10 @@ class Connection {
   // Options of one JetStream request (its timeout).
   jsOptions RequestOptions() const;
 
+  // OK when JetStream answers a request (its account information) within `timeout_s`: a server
+  // reachable and, in a cluster, a meta leader elected (a quorum).
+  Status Ping(double timeout_s) const;
+
   // The bucket, created (file storage, history 1, the options' replicas) when missing.
   StatusOr<kvStore*> OpenBucket(const std::string& bucket, const std::string& description);
 

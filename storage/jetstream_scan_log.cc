@@ -337,6 +337,8 @@ Status JetStreamScanLog::Replay(std::string_view map_id, LogPosition from_positi
   return Status::Ok();
 }
 
+Status JetStreamScanLog::Ping(double timeout_s) const { return impl_->connection->Ping(timeout_s); }
+
 Status JetStreamScanLog::Release(std::string_view map_id, LogPosition upto_position) {
   StatusOr<Impl::MapLog*> opened = impl_->Open(map_id, false);
   if (!opened.ok()) return opened.status();

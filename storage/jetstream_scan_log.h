@@ -45,6 +45,9 @@ class JetStreamScanLog final : public ScanLog {
   Status Replay(std::string_view map_id, LogPosition from_position, const RecordVisitor& visit) override;
   Status Release(std::string_view map_id, LogPosition upto_position) override;
 
+  // OK when JetStream answers within `timeout_s` (a reachable server with a quorum).
+  Status Ping(double timeout_s) const;
+
   struct Impl;
 
  private:

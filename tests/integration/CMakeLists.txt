@@ -42,7 +42,7 @@ add_dependencies(ingest_integration_test mapserver mapctl)
 
 # storage.engine "jetstream": two servers, one after the other, on one real nats-server.
 mapserver_test(jetstream_engine_test SOURCES jetstream_engine_test.cc
-  LIBS mapserver_integration_util mapserver_client)
+  LIBS mapserver_integration_util mapserver_client PkgConfig::HTTPLIB)
 add_dependencies(jetstream_engine_test mapserver mapctl)
 
 # Tokens, TLS, limits and bad input against the real binaries (gRPC and HTTP over loopback).

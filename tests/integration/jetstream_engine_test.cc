@@ -8,10 +8,14 @@
 #include <filesystem>
 #include <string>
 
+#include <thread>
+
 #include "client/map_client.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/nats_server.h"
 #include "tests/testdata/testdata.h"
+
+#include <httplib.h>
 
 namespace mapserver {
 namespace {
@@ -88,6 +92,39 @@ TEST(JetStreamEngineTest, ASecondServerOnTheSameJetStreamServesTheMapAndContinue
   // only the frames after those the first one acknowledged.
   replay(**b, robot_token, 12);
   EXPECT_EQ(WaitForMapVersion(*viewer, kMapId, 12, std::chrono::seconds(60)), 12u);
+}
+
+// /readyz follows the JetStream deployment: 503 naming it while the nats-server is down, ready
+// again once it is back (the client reconnects by itself).
+TEST(JetStreamEngineTest, ReadyzIsFalseWhileJetStreamIsUnreachable) {
+  const testdata::TempDir dir;
+  std::filesystem::create_directories(dir.File("a"));
+  auto nats = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(nats.ok()) << nats.status().ToString();
+  const int nats_port = (*nats)->port();
+  auto server = ServerProcess::Start(dir.File("a"), JetStreamConfig(dir.File("a/var"), (*nats)->url()));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  httplib::Client http("127.0.0.1", (*server)->http_port());
+  const auto readyz_until = [&](int status, std::chrono::seconds timeout) -> std::string {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    std::string body = "(no answer)";
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (auto r = http.Get("/readyz"); r) {
+        body = r->body;
+        if (r->status == status) return body;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    ADD_FAILURE() << "/readyz did not answer " << status << " within " << timeout.count() << " s; last: " << body;
+    return body;
+  };
+  EXPECT_EQ(readyz_until(200, std::chrono::seconds(10)).rfind("ready", 0), 0u);
+  nats->reset();  // the nats-server stops
+  const std::string down = readyz_until(503, std::chrono::seconds(15));
+  EXPECT_NE(down.find("storage unreachable"), std::string::npos) << down;
+  auto back = testdata::NatsServer::Start(dir.File("nats"), nats_port);
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  readyz_until(200, std::chrono::seconds(30));
 }
 
 }  // namespace

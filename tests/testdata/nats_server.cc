@@ -59,7 +59,7 @@ bool Accepts(int port) {
 
 }  // namespace
 
-StatusOr<std::unique_ptr<NatsServer>> NatsServer::Start(const std::string& store_dir) {
+StatusOr<std::unique_ptr<NatsServer>> NatsServer::Start(const std::string& store_dir, int requested_port) {
   const std::string binary = NatsServerBinary();
   if (binary.empty()) {
     return FailedPreconditionError("nats-server not found (set MAPSERVER_NATS_SERVER or run deploy/install-deps.sh)");
@@ -67,7 +67,7 @@ StatusOr<std::unique_ptr<NatsServer>> NatsServer::Start(const std::string& store
   std::error_code ec;
   std::filesystem::create_directories(store_dir, ec);
   if (ec) return UnavailableError("cannot create '" + store_dir + "': " + ec.message());
-  const int port = FreePort();
+  const int port = requested_port > 0 ? requested_port : FreePort();
   if (port <= 0) return UnavailableError("no free port on 127.0.0.1");
   const std::string log = store_dir + "/nats-server.log";
   std::vector<std::string> args = {binary, "-js", "-a", "127.0.0.1", "-p", std::to_string(port), "-sd", store_dir,

@@ -15,9 +15,10 @@ namespace mapserver::testdata {
 
 class NatsServer {
  public:
-  // Starts a server on a free port of 127.0.0.1 with JetStream storing under `store_dir` and
-  // waits (up to 15 s) until it accepts clients. Its log goes to `store_dir`/nats-server.log.
-  static StatusOr<std::unique_ptr<NatsServer>> Start(const std::string& store_dir);
+  // Starts a server on `port` of 127.0.0.1 (0: a free one) with JetStream storing under
+  // `store_dir` and waits (up to 15 s) until it accepts clients. Its log goes to
+  // `store_dir`/nats-server.log.
+  static StatusOr<std::unique_ptr<NatsServer>> Start(const std::string& store_dir, int port = 0);
   ~NatsServer();
   NatsServer(const NatsServer&) = delete;
   NatsServer& operator=(const NatsServer&) = delete;
