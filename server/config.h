@@ -173,6 +173,9 @@ struct StorageConfig {
   std::string jetstream_url = "nats://127.0.0.1:4222";
   // Stream and bucket replicas on JetStream (3 on a 3-server cluster).
   int jetstream_replicas = 1;
+  // Bytes a map's scan log may hold on JetStream (frames not yet flushed); beyond, frames are
+  // refused (not acknowledged, the robots send them again) instead of older ones dropped.
+  int64_t jetstream_max_log_bytes = int64_t{1} << 30;
   // Period of the background flush of changed map blocks to storage [s]; the scan log is
   // trimmed after each flush, and recovery replays at most this much of it.
   double flush_interval_s = 5.0;

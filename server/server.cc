@@ -118,6 +118,7 @@ Status MapServer::OpenRuntime() {
     storage::JetStreamOptions jetstream;
     jetstream.url = config_.storage.jetstream_url;
     jetstream.replicas = config_.storage.jetstream_replicas;
+    jetstream.max_log_bytes = config_.storage.jetstream_max_log_bytes;
     auto storage = storage::JetStreamStorage::Open(jetstream);
     if (!storage.ok()) return storage.status();
     stores.emplace(StoresOf(**storage));

@@ -127,6 +127,9 @@ struct JetStreamScanLog::Impl {
       cfg.Storage = js_FileStorage;
       cfg.Replicas = options().replicas;
       cfg.Duplicates = static_cast<int64_t>(1e9 * options().duplicate_window_s);
+      // Full: refuse new frames (the robots resend them later), never drop acknowledged ones.
+      cfg.MaxBytes = options().max_log_bytes;
+      cfg.Discard = js_DiscardNew;
       jerr = static_cast<jsErrCode>(0);
       s = js_AddStream(&info, js, &cfg, &o, &jerr);
       if (s != NATS_OK && jerr == JSStreamNameExistErr) {  // another node created it meanwhile
@@ -210,6 +213,12 @@ struct JetStreamScanLog::Impl {
     if (jerr == JSStreamWrongLastSequenceErr) {  // held already: stored by an append not acknowledged
       *duplicate = true;
       return PositionOf(log, frame.robot_id, frame.seq);
+    }
+    if (jerr == JSStreamStoreFailedErr || jerr == JSStorageResourcesExceededErr || jerr == JSInsufficientResourcesErr) {
+      return ResourceExhaustedError("jetstream scan log of map '" + log.map_id + "' is full (at most " +
+                                    std::to_string(options().max_log_bytes) + " bytes, or the servers' storage): frame " +
+                                    std::to_string(frame.seq) + " of robot '" + frame.robot_id +
+                                    "' was not stored; send it again once the map's flushed frames are released");
     }
     return NatsError("publish of " + subject, s, jerr);
   }

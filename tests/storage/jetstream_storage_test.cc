@@ -189,6 +189,38 @@ TEST(JetStreamMapStoreTest, NodesShareMapsBlocksCheckpointsAndRobotsAcrossAResta
   EXPECT_TRUE(store->Checkpoints("city")->empty());
 }
 
+// A log at its byte limit refuses new frames (nothing stored, nothing acknowledged) and keeps
+// every one it holds; once they are released the refused frame is accepted.
+TEST(JetStreamScanLogTest, AFullLogRefusesFramesUntilReleasedAndDropsNone) {
+  testdata::TempDir dir;
+  auto server = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  JetStreamOptions options;
+  options.url = (*server)->url();
+  options.max_log_bytes = 64 << 10;
+  auto log = JetStreamScanLog::Connect(options);
+  ASSERT_TRUE(log.ok()) << log.status().ToString();
+  const std::string frame(10 << 10, 'f');
+  uint64_t seq = 1;
+  StatusOr<AppendResult> refused = AppendResult{};
+  for (; seq <= 20; ++seq) {
+    refused = AppendAndWait(**log, "m", {"r", seq}, frame);
+    if (!refused.ok()) break;
+  }
+  ASSERT_FALSE(refused.ok()) << "20 frames of 10 kB fit a 64 kB log";
+  EXPECT_EQ(refused.status().code(), StatusCode::kResourceExhausted);
+  EXPECT_NE(refused.status().message().find("is full"), std::string::npos) << refused.status().message();
+  const uint64_t stored = seq - 1;
+  EXPECT_GE(stored, 3u);
+  EXPECT_EQ((*log)->LastFor("m", "r")->value(), stored);
+  EXPECT_EQ(ReplayText(**log, "m").size(), stored);  // every held frame is still there
+  ASSERT_TRUE((*log)->Release("m", stored).ok());
+  auto again = AppendAndWait(**log, "m", {"r", seq}, frame);
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_FALSE(again->duplicate);
+  EXPECT_EQ(again->position, stored + 1);
+}
+
 TEST(JetStreamScanLogTest, AnUnreachableServerIsUnavailableNamingTheUrl) {
   JetStreamOptions options;
   options.url = "nats://127.0.0.1:1";  // nothing listens on port 1
