@@ -101,7 +101,7 @@ Status Connection::Ping(double timeout_s) const {
   return Status::Ok();
 }
 
-StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::string& description) {
+StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::string& description, double ttl_s) {
   kvStore* kv = nullptr;
   natsStatus s = js_KeyValue(&kv, js_, bucket.c_str());
   if (s != NATS_OK) {
@@ -112,6 +112,7 @@ StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::
     cfg.History = 1;
     cfg.StorageType = js_FileStorage;
     cfg.Replicas = options_.replicas;
+    cfg.TTL = static_cast<int64_t>(1e9 * ttl_s);
     s = js_CreateKeyValue(&kv, js_, &cfg);
     if (s != NATS_OK) s = js_KeyValue(&kv, js_, bucket.c_str());  // created by another node meanwhile
   }

@@ -43,8 +43,9 @@ class Connection {
   // reachable and, in a cluster, a meta leader elected (a quorum).
   Status Ping(double timeout_s) const;
 
-  // The bucket, created (file storage, history 1, the options' replicas) when missing.
-  StatusOr<kvStore*> OpenBucket(const std::string& bucket, const std::string& description);
+  // The bucket, created (file storage, history 1, the options' replicas, entries expiring
+  // `ttl_s` after their last write; 0: never) when missing.
+  StatusOr<kvStore*> OpenBucket(const std::string& bucket, const std::string& description, double ttl_s = 0);
 
  private:
   explicit Connection(const JetStreamOptions& options) : options_(options) {}

@@ -1,7 +1,12 @@
 #include "storage/jetstream_map_store.h"
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <chrono>
+#include <condition_variable>
 #include <cstdio>
+#include <thread>
 #include <map>
 #include <mutex>
 #include <set>
@@ -26,6 +31,7 @@ using jetstream::KvWriteIf;
 constexpr char kMapsBucket[] = "MAPSTORE_MAPS";
 constexpr char kRobotsBucket[] = "MAPSTORE_ROBOTS";
 constexpr char kRobotsKey[] = "all";
+constexpr char kLeasesBucket[] = "MAPSTORE_LEASES";
 constexpr char kCountersKey[] = "n";
 constexpr char kBlockKeyPrefix[] = "b.";
 constexpr int kCasTries = 8;
@@ -96,19 +102,24 @@ std::optional<uint64_t> MortonOfKey(std::string_view key) {
   return code;
 }
 
-std::string EncodeBlock(const BlockWrite& w) {
+// A block's value: its version, applied position, the lease epoch of the node that wrote it
+// (the fencing token), then its bytes.
+std::string EncodeBlock(const BlockWrite& w, uint64_t epoch) {
   std::string out;
   AppendBigEndian64(out, w.version);
   AppendBigEndian64(out, w.applied);
+  AppendBigEndian64(out, epoch);
   out.append(w.bytes);
   return out;
 }
 
-std::optional<StoredBlock> DecodeBlock(const BlockPos& pos, std::string_view bytes) {
+std::optional<StoredBlock> DecodeBlock(const BlockPos& pos, std::string_view bytes, uint64_t* epoch) {
   Reader in(bytes);
   StoredBlock b;
   b.pos = pos;
-  if (!in.U64(&b.version) || !in.U64(&b.applied)) return std::nullopt;
+  uint64_t written_in = 0;
+  if (!in.U64(&b.version) || !in.U64(&b.applied) || !in.U64(&written_in)) return std::nullopt;
+  if (epoch != nullptr) *epoch = written_in;
   b.bytes = std::string(in.Rest());
   return b;
 }
@@ -117,6 +128,7 @@ std::optional<StoredBlock> DecodeBlock(const BlockPos& pos, std::string_view byt
 // current checkpoint.
 struct CountersValue {
   MapCounters counters;
+  uint64_t epoch = 0;  // lease epoch of the writer (fencing token)
   uint64_t generation = 0;
   struct Stored {
     uint64_t generation = 0;
@@ -129,6 +141,7 @@ struct CountersValue {
     AppendBigEndian64(out, counters.scans);
     AppendBigEndian64(out, counters.version);
     AppendBigEndian64(out, counters.applied);
+    AppendBigEndian64(out, epoch);
     AppendBigEndian64(out, generation);
     AppendBigEndian64(out, checkpoints.size());
     for (const auto& [robot, where] : checkpoints) {
@@ -142,7 +155,8 @@ struct CountersValue {
     Reader in(bytes);
     CountersValue v;
     uint64_t scans = 0, robots = 0;
-    if (!in.U64(&scans) || !in.U64(&v.counters.version) || !in.U64(&v.counters.applied) || !in.U64(&v.generation) ||
+    if (!in.U64(&scans) || !in.U64(&v.counters.version) || !in.U64(&v.counters.applied) || !in.U64(&v.epoch) ||
+        !in.U64(&v.generation) ||
         !in.U64(&robots)) {
       return std::nullopt;
     }
@@ -176,8 +190,10 @@ struct JetStreamMapStore::Impl {
   std::map<std::string, std::shared_ptr<std::mutex>, std::less<>> write_locks;  // guarded by mutex
 
   ~Impl() {
+    StopRenewingAndRelease();
     for (auto& [id, kv] : buckets) kvStore_Destroy(kv);
     kvStore_Destroy(maps);
+    kvStore_Destroy(leases_kv);
   }
 
   static std::string BucketOf(std::string_view map_id) { return "MAPSTORE_" + jetstream::NameHashOf(map_id); }
@@ -187,6 +203,94 @@ struct JetStreamMapStore::Impl {
     auto it = write_locks.find(map_id);
     if (it == write_locks.end()) it = write_locks.emplace(std::string(map_id), std::make_shared<std::mutex>()).first;
     return it->second;
+  }
+
+  // --- Single-writer leases: one key per map in a bucket whose entries expire lease_ttl_s after
+  // their last write. A node takes a map's lease at its first write (Create: only if nobody
+  // holds it), renews it every third of the TTL (Update on the revision it last wrote), and
+  // writes the lease's epoch (the revision it was taken at: it only grows) into every block and
+  // the counters. A write whose block or counters carry a newer epoch is refused, so a node that
+  // was paused past its lease cannot overwrite what the new owner wrote.
+  struct Lease {
+    uint64_t epoch = 0;
+    uint64_t revision = 0;
+    std::chrono::steady_clock::time_point renewed;
+    bool lost = false;
+  };
+  kvStore* leases_kv = nullptr;
+  std::string node_id;
+  std::map<std::string, Lease, std::less<>> leases;  // guarded by mutex
+  std::condition_variable renew_wake;
+  bool stopping = false;        // guarded by mutex
+  bool renewal_paused = false;  // guarded by mutex (tests)
+  std::thread renewer;
+
+  double lease_ttl_s() const { return connection->options().lease_ttl_s; }
+
+  StatusOr<uint64_t> HoldLease(std::string_view map_id) {
+    std::lock_guard lock(mutex);
+    auto it = leases.find(map_id);
+    if (it != leases.end()) {
+      if (it->second.lost) {
+        return FailedPreconditionError("map '" + std::string(map_id) + "': node '" + node_id +
+                                       "' lost its write lease (not renewed within " + std::to_string(lease_ttl_s()) +
+                                       " s, or taken by another node); it writes nothing more to this map");
+      }
+      return it->second.epoch;
+    }
+    StatusOr<uint64_t> taken = KvWriteIf(leases_kv, Hex(map_id), node_id, 0);
+    if (taken.status().code() == StatusCode::kAborted) {
+      StatusOr<std::optional<KvValue>> holder = KvGet(leases_kv, Hex(map_id));
+      const std::string who = holder.ok() && holder->has_value() ? (*holder)->bytes : std::string("another node");
+      return FailedPreconditionError("map '" + std::string(map_id) + "' is written by node '" + who +
+                                     "' (it holds the map's write lease); node '" + node_id + "' may not write it");
+    }
+    if (!taken.ok()) return taken.status();
+    leases[std::string(map_id)] = Lease{*taken, *taken, std::chrono::steady_clock::now(), false};
+    return *taken;
+  }
+
+  void RenewLoop() {
+    const auto period = std::chrono::duration<double>(lease_ttl_s() / 3.0);
+    std::unique_lock lock(mutex);
+    while (!stopping) {
+      renew_wake.wait_for(lock, period, [this] { return stopping; });
+      if (stopping || renewal_paused) continue;
+      for (auto& [map_id, lease] : leases) {
+        if (lease.lost) continue;
+        const std::string key = Hex(map_id);
+        const uint64_t revision = lease.revision;
+        lock.unlock();
+        StatusOr<uint64_t> renewed = KvWriteIf(leases_kv, key, node_id, revision);
+        lock.lock();
+        const auto now = std::chrono::steady_clock::now();
+        if (renewed.ok()) {
+          lease.revision = *renewed;
+          lease.renewed = now;
+        } else if (renewed.status().code() == StatusCode::kAborted ||
+                   std::chrono::duration<double>(now - lease.renewed).count() >= lease_ttl_s()) {
+          lease.lost = true;  // another node took it, or it expired while JetStream was unreachable
+        }
+      }
+    }
+  }
+
+  void StopRenewingAndRelease() {
+    {
+      std::lock_guard lock(mutex);
+      stopping = true;
+    }
+    renew_wake.notify_all();
+    if (renewer.joinable()) renewer.join();
+    for (const auto& [map_id, lease] : leases) {
+      if (!lease.lost) kvStore_Delete(leases_kv, Hex(map_id).c_str());  // best effort: else it expires
+    }
+  }
+
+  static Status CheckEpoch(std::string_view map_id, const std::string& what, uint64_t stored, uint64_t mine) {
+    if (stored <= mine) return Status::Ok();
+    return FailedPreconditionError("map '" + std::string(map_id) + "': " + what + " was written by a newer owner (lease epoch " +
+                                   std::to_string(stored) + ", this node's " + std::to_string(mine) + ")");
   }
 
   StatusOr<std::optional<KvValue>> RecordOf(std::string_view map_id) {
@@ -226,19 +330,20 @@ struct JetStreamMapStore::Impl {
   }
 
   StatusOr<std::optional<StoredBlock>> BlockAt(kvStore* kv, std::string_view map_id, const BlockPos& pos,
-                                               uint64_t* revision) {
+                                               uint64_t* revision, uint64_t* epoch = nullptr) {
     StatusOr<std::optional<KvValue>> value = KvGet(kv, BlockKey(pos));
     if (!value.ok()) return value.status();
     if (revision != nullptr) *revision = value->has_value() ? (*value)->revision : 0;
+    if (epoch != nullptr) *epoch = 0;
     if (!value->has_value()) return std::optional<StoredBlock>{};
-    std::optional<StoredBlock> block = DecodeBlock(pos, (*value)->bytes);
+    std::optional<StoredBlock> block = DecodeBlock(pos, (*value)->bytes, epoch);
     if (!block) return Unreadable(map_id, "block " + ToString(pos));
     return block;
   }
 
   // Checks every write against the stored block (and the batch against itself); the revisions
   // the checks read, in `revisions`.
-  Status CheckWrites(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes,
+  Status CheckWrites(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes, uint64_t epoch,
                      std::vector<uint64_t>* revisions) {
     std::set<uint64_t> seen;
     for (const BlockWrite& w : writes) {
@@ -246,9 +351,10 @@ struct JetStreamMapStore::Impl {
       if (!seen.insert(MortonOf(w.pos)).second) {
         return InvalidArgumentError("map '" + std::string(map_id) + "': block " + ToString(w.pos) + " listed twice in one batch");
       }
-      uint64_t revision = 0;
-      StatusOr<std::optional<StoredBlock>> stored = BlockAt(kv, map_id, w.pos, &revision);
+      uint64_t revision = 0, written_in = 0;
+      StatusOr<std::optional<StoredBlock>> stored = BlockAt(kv, map_id, w.pos, &revision, &written_in);
       if (!stored.ok()) return stored.status();
+      MAPSERVER_RETURN_IF_ERROR(CheckEpoch(map_id, "block " + ToString(w.pos), written_in, epoch));
       const std::optional<uint64_t> version =
           stored->has_value() ? std::optional<uint64_t>{(*stored)->version} : std::nullopt;
       MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, version));
@@ -257,9 +363,9 @@ struct JetStreamMapStore::Impl {
     return Status::Ok();
   }
 
-  Status WriteBlocks(kvStore* kv, std::span<const BlockWrite> writes, const std::vector<uint64_t>& revisions) {
+  Status WriteBlocks(kvStore* kv, std::span<const BlockWrite> writes, uint64_t epoch, const std::vector<uint64_t>& revisions) {
     for (size_t i = 0; i < writes.size(); ++i) {
-      StatusOr<uint64_t> written = KvWriteIf(kv, BlockKey(writes[i].pos), EncodeBlock(writes[i]), revisions[i]);
+      StatusOr<uint64_t> written = KvWriteIf(kv, BlockKey(writes[i].pos), EncodeBlock(writes[i], epoch), revisions[i]);
       if (!written.ok()) return written.status();
     }
     return Status::Ok();
@@ -294,11 +400,27 @@ StatusOr<std::unique_ptr<JetStreamMapStore>> JetStreamMapStore::Connect(const Je
   StatusOr<kvStore*> maps = impl->connection->OpenBucket(kMapsBucket, "mapserver map records");
   if (!maps.ok()) return maps.status();
   impl->maps = *maps;
+  StatusOr<kvStore*> leases = impl->connection->OpenBucket(kLeasesBucket, "mapserver map write leases", options.lease_ttl_s);
+  if (!leases.ok()) return leases.status();
+  impl->leases_kv = *leases;
+  impl->node_id = options.node_id;
+  if (impl->node_id.empty()) {
+    char host[256] = {};
+    gethostname(host, sizeof(host) - 1);
+    impl->node_id = std::string(host) + ":" + std::to_string(getpid());
+  }
+  Impl* raw = impl.get();
+  impl->renewer = std::thread([raw] { raw->RenewLoop(); });
   return std::unique_ptr<JetStreamMapStore>(new JetStreamMapStore(std::move(impl)));
 }
 
 JetStreamMapStore::JetStreamMapStore(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 JetStreamMapStore::~JetStreamMapStore() = default;
+
+void JetStreamMapStore::PauseLeaseRenewalForTest(bool paused) {
+  std::lock_guard lock(impl_->mutex);
+  impl_->renewal_paused = paused;
+}
 
 Status JetStreamMapStore::CreateMap(const MapRecord& record) {
   MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", record.id));
@@ -397,10 +519,12 @@ Status JetStreamMapStore::Put(std::string_view map_id, const BlockWrite& write) 
   std::lock_guard lock(*write_lock);
   StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
   if (!kv.ok()) return kv.status();
+  StatusOr<uint64_t> epoch = impl_->HoldLease(map_id);
+  if (!epoch.ok()) return epoch.status();
   const std::span<const BlockWrite> writes(&write, 1);
   std::vector<uint64_t> revisions;
-  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, &revisions));
-  return impl_->WriteBlocks(*kv, writes, revisions);
+  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, *epoch, &revisions));
+  return impl_->WriteBlocks(*kv, writes, *epoch, revisions);
 }
 
 Status JetStreamMapStore::PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
@@ -409,17 +533,21 @@ Status JetStreamMapStore::PutBatch(std::string_view map_id, std::span<const Bloc
   std::lock_guard lock(*write_lock);
   StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
   if (!kv.ok()) return kv.status();
+  StatusOr<uint64_t> epoch = impl_->HoldLease(map_id);
+  if (!epoch.ok()) return epoch.status();
   uint64_t counters_revision = 0;
   StatusOr<CountersValue> stored = impl_->CountersOf(*kv, map_id, &counters_revision);
   if (!stored.ok()) return stored.status();
+  MAPSERVER_RETURN_IF_ERROR(Impl::CheckEpoch(map_id, "the counters", stored->epoch, *epoch));
   MAPSERVER_RETURN_IF_ERROR(CheckCounters(map_id, counters, stored->counters));
   for (const RobotCheckpoint& c : checkpoints) MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", c.robot_id));
   std::vector<uint64_t> revisions;
-  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, &revisions));
-  MAPSERVER_RETURN_IF_ERROR(impl_->WriteBlocks(*kv, writes, revisions));
+  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, *epoch, &revisions));
+  MAPSERVER_RETURN_IF_ERROR(impl_->WriteBlocks(*kv, writes, *epoch, revisions));
   // The checkpoints under a new generation, then the switch to it with the counters.
   CountersValue next = *stored;
   next.counters = counters;
+  next.epoch = *epoch;
   next.generation = stored->generation + 1;
   std::vector<std::string> replaced;
   for (const RobotCheckpoint& c : checkpoints) {

@@ -13,6 +13,14 @@
 //                                 the robot's checkpoint
 //   bucket MAPSTORE_ROBOTS        key all -> every registered robot (one value: PutAll is one
 //                                 compare-and-set write, all or nothing)
+//   bucket MAPSTORE_LEASES        key = map id in hex -> the node id holding the map's write
+//                                 lease (entries expire lease_ttl_s after their last write)
+// Single writer per map: a node takes the map's lease at its first block write (FAILED_PRECONDITION
+// naming the holder while another node holds it), renews it every third of its TTL, releases it
+// when the store closes, and writes the lease's epoch (the revision it was taken at, which only
+// grows) into every block and the counters as a fencing token: a write over a newer epoch is
+// FAILED_PRECONDITION, so an owner paused past its lease cannot overwrite its successor. A node
+// whose lease was lost writes nothing more to that map.
 // Block writes are compare-and-set twice over: the BlockWrite rules on the stored version, and
 // the KV revision the check read (another writer in between: ABORTED). PutBatch checks every
 // block first, writes the blocks, then the checkpoints under a new generation, then `n` (the
@@ -54,6 +62,10 @@ class JetStreamMapStore final : public MapStore {
   StatusOr<std::vector<RobotCheckpoint>> Checkpoints(std::string_view map_id) override;
   Status ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) override;
   Status Changes(std::string_view map_id, uint64_t since_version, const BlockVisitor& visit) override;
+
+  // For tests: stops (or resumes) renewing the leases, as a node paused by a long GC or a
+  // frozen VM would.
+  void PauseLeaseRenewalForTest(bool paused);
 
   struct Impl;
 

@@ -15,6 +15,10 @@ struct JetStreamOptions {
   // beyond, appends are refused (RESOURCE_EXHAUSTED, nothing stored, nothing acknowledged)
   // rather than older frames dropped, and a full disk cannot stall the stream.
   int64_t max_log_bytes = int64_t{1} << 30;
+  // The map store's single-writer leases (jetstream_map_store.h): who this node is ("" = host
+  // name and process id) and how long a lease lives without renewal (renewed every third of it).
+  std::string node_id;
+  double lease_ttl_s = 10;
 };
 
 }  // namespace mapserver::storage

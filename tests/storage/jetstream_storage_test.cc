@@ -149,10 +149,12 @@ TEST(JetStreamMapStoreTest, NodesShareMapsBlocksCheckpointsAndRobotsAcrossAResta
     ASSERT_TRUE(a->PutBatch("city", writes, {5, 5, 50}, std::vector<RobotCheckpoint>{{"r1", big_checkpoint}}).ok());
     EXPECT_EQ(*b->GetCounters("city"), (MapCounters{5, 5, 50}));
     EXPECT_EQ((*b->Get("city", {-2, 0, -1}))->bytes, "block -2");
-    // A node that read version 5 cannot roll back a block the other wrote at 6.
     ASSERT_TRUE(a->Put("city", BlockWrite{{0, 0, -1}, 5, 6, 60, "newer"}).ok());
-    EXPECT_EQ(b->Put("city", BlockWrite{{0, 0, -1}, 5, 6, 60, "from b"}).code(), StatusCode::kAborted);
-    EXPECT_EQ(b->Put("city", BlockWrite{{0, 0, -1}, std::nullopt, 5, 60, "stale"}).code(), StatusCode::kFailedPrecondition);
+    // The map's writer is the node holding its lease: the other's writes are refused.
+    const Status refused = b->Put("city", BlockWrite{{0, 0, -1}, 6, 7, 60, "from b"});
+    EXPECT_EQ(refused.code(), StatusCode::kFailedPrecondition);
+    EXPECT_NE(refused.message().find("is written by node"), std::string::npos) << refused.message();
+    EXPECT_EQ((*b->Get("city", {0, 0, -1}))->bytes, "newer");
 
     auto ra = MustConnectAs<JetStreamRobotStore>(**server), rb = MustConnectAs<JetStreamRobotStore>(**server);
     ASSERT_TRUE(ra && rb);
@@ -219,6 +221,64 @@ TEST(JetStreamScanLogTest, AFullLogRefusesFramesUntilReleasedAndDropsNone) {
   ASSERT_TRUE(again.ok()) << again.status().ToString();
   EXPECT_FALSE(again->duplicate);
   EXPECT_EQ(again->position, stored + 1);
+}
+
+// One writer per map: a second node is refused while the first holds the lease; once the first
+// stops renewing (paused) past the TTL the second takes over with a newer epoch, and the paused
+// one, still believing it owns the map, can overwrite neither blocks nor counters; when it
+// resumes it finds its lease lost. A lease released on close is free at once.
+TEST(JetStreamMapStoreTest, OneWriterPerMapAndAPausedOwnerCannotOverwriteItsSuccessor) {
+  testdata::TempDir dir;
+  auto server = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  const auto connect = [&](const std::string& node) {
+    JetStreamOptions options;
+    options.url = (*server)->url();
+    options.node_id = node;
+    options.lease_ttl_s = 3;
+    auto store = JetStreamMapStore::Connect(options);
+    EXPECT_TRUE(store.ok()) << store.status().ToString();
+    return store.ok() ? std::move(*store) : nullptr;
+  };
+  auto a = connect("node-a"), b = connect("node-b");
+  ASSERT_TRUE(a && b);
+  ASSERT_TRUE(a->CreateMap({"m", "M", ""}).ok());
+  const auto write = [](uint64_t version, const std::string& bytes) {
+    return BlockWrite{{1, 2, 3}, std::nullopt, version, version, bytes};
+  };
+  ASSERT_TRUE(a->PutBatch("m", std::vector<BlockWrite>{write(1, "a1")}, {1, 1, 1}).ok());
+  std::this_thread::sleep_for(std::chrono::seconds(4));  // past the TTL: a renews, keeps it
+  const Status held = b->Put("m", write(2, "b2"));
+  EXPECT_EQ(held.code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(held.message().find("node-a"), std::string::npos) << held.message();
+
+  a->PauseLeaseRenewalForTest(true);
+  Status taken = held;
+  for (int i = 0; i < 50 && !taken.ok(); ++i) {  // the lease expires within about a TTL
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    taken = b->PutBatch("m", std::vector<BlockWrite>{write(2, "b2")}, {2, 2, 2});
+  }
+  ASSERT_TRUE(taken.ok()) << taken.ToString();
+  // a still thinks it owns the map: the fencing token refuses it.
+  const Status stale_block = a->Put("m", write(3, "a3"));
+  EXPECT_EQ(stale_block.code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(stale_block.message().find("newer owner"), std::string::npos) << stale_block.message();
+  EXPECT_EQ(a->PutBatch("m", {}, {3, 3, 3}).code(), StatusCode::kFailedPrecondition);  // the counters
+  EXPECT_EQ((*a->Get("m", {1, 2, 3}))->bytes, "b2");
+  EXPECT_EQ(*a->GetCounters("m"), (MapCounters{2, 2, 2}));
+  a->PauseLeaseRenewalForTest(false);
+  Status lost = Status::Ok();
+  for (int i = 0; i < 50; ++i) {  // its next renewal finds the lease taken
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    lost = a->Put("m", write(4, "a4"));
+    if (lost.ok() || lost.message().find("lost its write lease") != std::string::npos) break;
+  }
+  EXPECT_NE(lost.message().find("lost its write lease"), std::string::npos) << lost.ToString();
+  // b closes and releases its lease: a third node may write at once.
+  b.reset();
+  auto c = connect("node-c");
+  ASSERT_NE(c, nullptr);
+  EXPECT_TRUE(c->Put("m", write(5, "c5")).ok());
 }
 
 TEST(JetStreamScanLogTest, AnUnreachableServerIsUnavailableNamingTheUrl) {
