@@ -14,6 +14,6 @@ target_link_libraries(mapserver_storage PUBLIC mapserver_common Threads::Threads
 # The scan log on NATS JetStream (cluster mode, issue 18): its own library, so that only what uses
 # it links the NATS client.
 # (pkg-config: Debian's cnats CMake config names a static library the package does not ship.)
-pkg_check_modules(NATS REQUIRED IMPORTED_TARGET libnats)
+pkg_check_modules(NATS REQUIRED IMPORTED_TARGET GLOBAL libnats)
 mapserver_library(mapserver_storage_jetstream SOURCES jetstream_common.cc jetstream_scan_log.cc jetstream_map_store.cc)
 target_link_libraries(mapserver_storage_jetstream PUBLIC mapserver_storage PRIVATE PkgConfig::NATS)

@@ -1,5 +1,6 @@
 #include "storage/jetstream_common.h"
 
+#include <algorithm>
 #include <cstdio>
 
 // GCC 12 reports a false -Wrestrict inside std::operator+(const char*, std::string&&) when
@@ -63,7 +64,16 @@ StatusOr<std::unique_ptr<Connection>> Connection::Open(const JetStreamOptions& o
   std::unique_ptr<Connection> c(new Connection(options));
   natsOptions* opts = nullptr;
   natsStatus s = natsOptions_Create(&opts);
-  if (s == NATS_OK) s = natsOptions_SetURL(opts, options.url.c_str());
+  // One url, or a cluster's servers separated by commas.
+  std::vector<std::string> urls;
+  for (size_t start = 0; start <= options.url.size();) {
+    const size_t comma = std::min(options.url.find(',', start), options.url.size());
+    if (comma > start) urls.push_back(options.url.substr(start, comma - start));
+    start = comma + 1;
+  }
+  std::vector<const char*> servers;
+  for (const std::string& u : urls) servers.push_back(u.c_str());
+  if (s == NATS_OK) s = natsOptions_SetServers(opts, servers.data(), static_cast<int>(servers.size()));
   if (s == NATS_OK) s = natsOptions_SetTimeout(opts, static_cast<int64_t>(1000.0 * options.request_timeout_s));
   if (s == NATS_OK) s = natsConnection_Connect(&c->nc_, opts);
   natsOptions_Destroy(opts);

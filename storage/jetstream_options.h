@@ -7,6 +7,7 @@
 namespace mapserver::storage {
 
 struct JetStreamOptions {
+  // One server, or a cluster's servers separated by commas.
   std::string url = "nats://127.0.0.1:4222";
   int replicas = 1;                 // stream and KV replicas (3 on a 3-server cluster)
   double duplicate_window_s = 120;  // the scan log's Nats-Msg-Id window; later resends hit its KV

@@ -5,11 +5,13 @@
 #include "storage/jetstream_scan_log.h"
 
 #include <gtest/gtest.h>
+#include <nats/nats.h>
 
 // GCC 12 reports a false -Wrestrict inside std::operator+(const char*, std::string&&) when
 // inlined (GCC bug 105329).
 #pragma GCC diagnostic ignored "-Wrestrict"
 
+#include <cstdio>
 #include <set>
 #include <thread>
 
@@ -279,6 +281,95 @@ TEST(JetStreamMapStoreTest, OneWriterPerMapAndAPausedOwnerCannotOverwriteItsSucc
   auto c = connect("node-c");
   ASSERT_NE(c, nullptr);
   EXPECT_TRUE(c->Put("m", write(5, "c5")).ok());
+}
+
+// Which server (n<i>) leads the stream whose name starts with `prefix`; -1 if none is found.
+int StreamLeaderIndex(const std::string& urls, const std::string& prefix) {
+  natsConnection* nc = nullptr;
+  if (natsConnection_ConnectTo(&nc, urls.c_str()) != NATS_OK) return -1;
+  jsCtx* js = nullptr;
+  int leader = -1;
+  jsStreamNamesList* names = nullptr;
+  if (natsConnection_JetStream(&js, nc, nullptr) == NATS_OK && js_StreamNames(&names, js, nullptr, nullptr) == NATS_OK) {
+    for (int i = 0; i < names->Count && leader < 0; ++i) {
+      if (std::string_view(names->List[i]).substr(0, prefix.size()) != prefix) continue;
+      jsStreamInfo* info = nullptr;
+      if (js_GetStreamInfo(&info, js, names->List[i], nullptr, nullptr) == NATS_OK) {
+        if (info->Cluster != nullptr && info->Cluster->Leader != nullptr && info->Cluster->Leader[0] == 'n') {
+          leader = std::atoi(info->Cluster->Leader + 1);
+        }
+        jsStreamInfo_Destroy(info);
+      }
+    }
+    jsStreamNamesList_Destroy(names);
+  }
+  jsCtx_Destroy(js);
+  natsConnection_Destroy(nc);
+  return leader;
+}
+
+// The guarantee of a 3-server cluster with 3 replicas: no acknowledged frame is lost when any
+// one server dies. Frames are acknowledged before and after one server is killed (-9); appends
+// refused during the fail-over are sent again, as a robot does; every acknowledged frame is then
+// replayed exactly once, in order, from the two servers left, and the map store's blocks too.
+TEST(JetStreamClusterTest, NoAcknowledgedFrameIsLostWhenOneOfThreeServersDies) {
+  testdata::TempDir dir;
+  auto cluster = testdata::NatsServer::StartCluster(dir.File("cluster"), 3);
+  ASSERT_TRUE(cluster.ok()) << cluster.status().ToString();
+  JetStreamOptions options;
+  options.url = testdata::NatsServer::UrlsOf(*cluster);
+  options.replicas = 3;
+  options.request_timeout_s = 2;
+  auto log = JetStreamScanLog::Connect(options);
+  ASSERT_TRUE(log.ok()) << log.status().ToString();
+  auto store = JetStreamMapStore::Connect(options);
+  ASSERT_TRUE(store.ok()) << store.status().ToString();
+  // Sends seq until it is acknowledged (the cluster elects its leaders at start and after the
+  // kill); false after 30 s.
+  const auto ack = [&](uint64_t seq) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (std::chrono::steady_clock::now() < deadline) {
+      auto r = AppendAndWait(**log, "m", {"car", seq}, "frame " + std::to_string(seq));
+      if (r.ok()) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    return false;
+  };
+  for (uint64_t seq = 1; seq <= 20; ++seq) ASSERT_TRUE(ack(seq)) << seq;
+  Status created = (*store)->CreateMap({"m", "M", ""});
+  for (int i = 0; i < 100 && !created.ok(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    created = (*store)->CreateMap({"m", "M", ""});
+    if (created.code() == StatusCode::kAlreadyExists) created = Status::Ok();
+  }
+  ASSERT_TRUE(created.ok()) << created.ToString();
+  // A new replicated bucket elects its leader first: the runtime's flush is retried like this.
+  Status flushed = UnavailableError("not tried");
+  for (int i = 0; i < 150 && !flushed.ok(); ++i) {
+    flushed = (*store)->PutBatch("m", std::vector<BlockWrite>{BlockWrite{{0, 0, 0}, std::nullopt, 1, 20, "block"}}, {1, 1, 20});
+    if (!flushed.ok()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  ASSERT_TRUE(flushed.ok()) << flushed.ToString();
+
+  // Kill the server leading the scan log's stream: its fail-over is what a crash costs.
+  const int leader = StreamLeaderIndex(options.url, "MAPLOG_");
+  ASSERT_GE(leader, 0) << "no leader of the scan log's stream";
+  (*cluster)[static_cast<size_t>(leader)]->Kill();
+  const auto killed = std::chrono::steady_clock::now();
+  ASSERT_TRUE(ack(21));
+  const double failover_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - killed).count();
+  RecordProperty("first_ack_after_leader_kill_s", std::to_string(failover_s));
+  std::printf("first frame acknowledged %.2f s after the stream leader n%d was killed\n", failover_s, leader);
+  for (uint64_t seq = 22; seq <= 40; ++seq) ASSERT_TRUE(ack(seq)) << seq;
+
+  std::vector<std::string> replayed = ReplayText(**log, "m");
+  ASSERT_EQ(replayed.size(), 40u);
+  for (uint64_t seq = 1; seq <= 40; ++seq) {
+    EXPECT_EQ(replayed[seq - 1], std::to_string(seq) + ":car#" + std::to_string(seq) + "=frame " + std::to_string(seq));
+  }
+  EXPECT_EQ((*log)->LastFor("m", "car")->value(), 40u);
+  EXPECT_EQ((*(*store)->Get("m", {0, 0, 0}))->bytes, "block");
+  EXPECT_EQ(*(*store)->GetCounters("m"), (MapCounters{1, 1, 20}));
 }
 
 TEST(JetStreamScanLogTest, AnUnreachableServerIsUnavailableNamingTheUrl) {

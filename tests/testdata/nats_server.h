@@ -8,6 +8,7 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "common/status.h"
 
@@ -19,6 +20,15 @@ class NatsServer {
   // `store_dir` and waits (up to 15 s) until it accepts clients. Its log goes to
   // `store_dir`/nats-server.log.
   static StatusOr<std::unique_ptr<NatsServer>> Start(const std::string& store_dir, int port = 0);
+
+  // Starts `servers` servers clustered on 127.0.0.1 (free client and route ports, each routed to
+  // all others, JetStream stores under `base_dir`/n<i>) and waits until each accepts clients.
+  static StatusOr<std::vector<std::unique_ptr<NatsServer>>> StartCluster(const std::string& base_dir, int servers);
+  // The cluster's client urls, separated by commas (JetStreamOptions::url).
+  static std::string UrlsOf(const std::vector<std::unique_ptr<NatsServer>>& cluster);
+
+  // SIGKILL and reap, as a crash would.
+  void Kill();
   ~NatsServer();
   NatsServer(const NatsServer&) = delete;
   NatsServer& operator=(const NatsServer&) = delete;
