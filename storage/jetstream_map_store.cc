@@ -229,6 +229,23 @@ struct JetStreamMapStore::Impl {
 
   StatusOr<uint64_t> HoldLease(std::string_view map_id) {
     std::lock_guard lock(mutex);
+    return HoldLeaseLocked(map_id);
+  }
+
+  // A lost lease is forgotten and taken again if free (the caller reloads the map first).
+  StatusOr<WriterClaim> Claim(std::string_view map_id) {
+    std::lock_guard lock(mutex);
+    auto it = leases.find(map_id);
+    if (it != leases.end() && it->second.lost) leases.erase(it);
+    StatusOr<uint64_t> epoch = HoldLeaseLocked(map_id);
+    if (epoch.ok()) return WriterClaim{true, node_id, *epoch};
+    if (epoch.status().code() != StatusCode::kFailedPrecondition) return epoch.status();
+    StatusOr<std::optional<KvValue>> holder = KvGet(leases_kv, Hex(map_id));
+    if (!holder.ok()) return holder.status();
+    return WriterClaim{false, holder->has_value() ? (*holder)->bytes : std::string(), 0};
+  }
+
+  StatusOr<uint64_t> HoldLeaseLocked(std::string_view map_id) {
     auto it = leases.find(map_id);
     if (it != leases.end()) {
       if (it->second.lost) {
@@ -416,6 +433,11 @@ StatusOr<std::unique_ptr<JetStreamMapStore>> JetStreamMapStore::Connect(const Je
 
 JetStreamMapStore::JetStreamMapStore(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 JetStreamMapStore::~JetStreamMapStore() = default;
+
+StatusOr<WriterClaim> JetStreamMapStore::ClaimWriter(std::string_view map_id) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
+  return impl_->Claim(map_id);
+}
 
 void JetStreamMapStore::PauseLeaseRenewalForTest(bool paused) {
   std::lock_guard lock(impl_->mutex);

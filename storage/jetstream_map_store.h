@@ -1,5 +1,5 @@
-// The map store and the robot store on NATS JetStream key-value buckets (issue 18's first part,
-// beside jetstream_scan_log.h; not yet selectable in the server's config). Same semantics as the
+// The map store and the robot store on NATS JetStream key-value buckets (storage.engine
+// "jetstream", beside jetstream_scan_log.h), shared by the nodes of a cluster. Same semantics as the
 // RocksDB stores (map_store.h, robot_store.h), run under the same typed suite.
 //
 // Layout:
@@ -15,7 +15,7 @@
 //                                 compare-and-set write, all or nothing)
 //   bucket MAPSTORE_LEASES        key = map id in hex -> the node id holding the map's write
 //                                 lease (entries expire lease_ttl_s after their last write)
-// Single writer per map: a node takes the map's lease at its first block write (FAILED_PRECONDITION
+// Single writer per map: a node takes the map's lease with ClaimWriter or at its first block write (FAILED_PRECONDITION
 // naming the holder while another node holds it), renews it every third of its TTL, releases it
 // when the store closes, and writes the lease's epoch (the revision it was taken at, which only
 // grows) into every block and the counters as a fencing token: a write over a newer epoch is
@@ -26,7 +26,7 @@
 // block first, writes the blocks, then the checkpoints under a new generation, then `n` (the
 // counters and the generation switch in one write), then drops the checkpoints it replaced.
 //
-// Known limits of this first part: ScanRegion and Changes list every key of the map's bucket
+// Known limits: ScanRegion and Changes list every key of the map's bucket
 // and read the blocks one request each (no secondary index yet); one KV request per block.
 //
 // Thread-safety: every method may be called concurrently; writes of one map are serialised in
@@ -62,6 +62,9 @@ class JetStreamMapStore final : public MapStore {
   StatusOr<std::vector<RobotCheckpoint>> Checkpoints(std::string_view map_id) override;
   Status ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) override;
   Status Changes(std::string_view map_id, uint64_t since_version, const BlockVisitor& visit) override;
+  // Writer while this node holds the map's lease; takes it when it is free (also after this
+  // node lost it: the caller reloads the map before writing again).
+  StatusOr<WriterClaim> ClaimWriter(std::string_view map_id) override;
 
   // For tests: stops (or resumes) renewing the leases, as a node paused by a long GC or a
   // frozen VM would.

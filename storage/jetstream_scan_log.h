@@ -1,6 +1,5 @@
-// A ScanLog on NATS JetStream (issue 18's first part; not yet selectable in the server's config):
-// the same semantics as the RocksDB log (scan_log.h), on a stream that several nodes can append
-// to and replay from.
+// A ScanLog on NATS JetStream (storage.engine "jetstream"; SharedByNodes): the same semantics
+// as the RocksDB log (scan_log.h), on a stream that several nodes append to and replay from.
 //
 // Layout, per map (names from a 128-bit hash of the map id, which is stored in the stream's
 // description and checked, so two ids that hash alike fail loudly instead of sharing a log):
@@ -15,7 +14,7 @@
 //           LastFor and the skipped-seq rule survive Release (a purge of the stream's prefix).
 // A frame is acknowledged (`done`) only after JetStream's PubAck and the robot's KV update.
 //
-// Known limits of this first part: Append publishes synchronously (one round trip per frame;
+// Known limits: Append publishes synchronously (one round trip per frame;
 // `done` runs on the caller's thread); Replay reads one message per request; a node that died
 // between a PubAck and the KV update leaves the robot's KV entry behind the stream until that
 // robot's next append finds the stored frame (the subject check) and mends it.
@@ -44,6 +43,7 @@ class JetStreamScanLog final : public ScanLog {
   StatusOr<LogPosition> LastPosition(std::string_view map_id) override;
   Status Replay(std::string_view map_id, LogPosition from_position, const RecordVisitor& visit) override;
   Status Release(std::string_view map_id, LogPosition upto_position) override;
+  bool SharedByNodes() const override { return true; }
 
   // OK when JetStream answers within `timeout_s` (a reachable server with a quorum).
   Status Ping(double timeout_s) const;

@@ -12,6 +12,7 @@
 #include <functional>
 #include <optional>
 #include <span>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -19,6 +20,13 @@
 #include "storage/types.h"
 
 namespace mapserver::storage {
+
+// Which process may write a map (DESIGN §8: one writer per map).
+struct WriterClaim {
+  bool writer = true;   // this process may write the map now
+  std::string holder;   // the node that may, when not this one ("" if unknown)
+  uint64_t epoch = 0;   // the writer's fencing token (0 for a store one process owns)
+};
 
 class MapStore {
  public:
@@ -65,6 +73,14 @@ class MapStore {
   virtual Status ScanRegion(std::string_view map_id, const BlockBox& box, const BlockVisitor& visit) = 0;
   // The blocks whose version is greater than `since_version`, ascending by version (ties by key).
   virtual Status Changes(std::string_view map_id, uint64_t since_version, const BlockVisitor& visit) = 0;
+
+  // Takes, or keeps, the right to write `map_id` for this process. A store that one process owns
+  // always answers writer; a store that several nodes share answers writer while this node holds
+  // the map's write lease (taking it when nobody does) and names the holder otherwise.
+  virtual StatusOr<WriterClaim> ClaimWriter(std::string_view map_id) {
+    (void)map_id;
+    return WriterClaim{};
+  }
 };
 
 }  // namespace mapserver::storage

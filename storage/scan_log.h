@@ -52,6 +52,10 @@ class ScanLog {
   // Drops the records at positions <= `upto_position` (the map store holds their effect).
   // Positions are never reused and LastFor keeps answering for the robots of dropped records.
   virtual Status Release(std::string_view map_id, LogPosition upto_position) = 0;
+
+  // True when other processes (nodes of a cluster) append to the same logs: positions this
+  // process did not append then appear between its own.
+  virtual bool SharedByNodes() const { return false; }
 };
 
 // The checks every Append makes before anything else: INVALID_ARGUMENT naming map_id, robot_id

@@ -276,11 +276,30 @@ TEST(JetStreamMapStoreTest, OneWriterPerMapAndAPausedOwnerCannotOverwriteItsSucc
     if (lost.ok() || lost.message().find("lost its write lease") != std::string::npos) break;
   }
   EXPECT_NE(lost.message().find("lost its write lease"), std::string::npos) << lost.ToString();
+  // ClaimWriter says the same: b writes (with the epoch its blocks carry), a is a reader naming b.
+  auto b_claim = b->ClaimWriter("m");
+  ASSERT_TRUE(b_claim.ok()) << b_claim.status().ToString();
+  EXPECT_TRUE(b_claim->writer);
+  auto a_claim = a->ClaimWriter("m");
+  ASSERT_TRUE(a_claim.ok()) << a_claim.status().ToString();
+  EXPECT_FALSE(a_claim->writer);
+  EXPECT_EQ(a_claim->holder, "node-b");
   // b closes and releases its lease: a third node may write at once.
   b.reset();
   auto c = connect("node-c");
   ASSERT_NE(c, nullptr);
+  auto c_claim = c->ClaimWriter("m");
+  ASSERT_TRUE(c_claim.ok()) << c_claim.status().ToString();
+  EXPECT_TRUE(c_claim->writer);
+  EXPECT_GT(c_claim->epoch, b_claim->epoch);  // fencing tokens only grow
   EXPECT_TRUE(c->Put("m", write(5, "c5")).ok());
+  // Once c is gone too, a (which had lost its lease) may claim the map again, newer still.
+  c.reset();
+  a_claim = a->ClaimWriter("m");
+  ASSERT_TRUE(a_claim.ok()) << a_claim.status().ToString();
+  EXPECT_TRUE(a_claim->writer);
+  EXPECT_GT(a_claim->epoch, c_claim->epoch);
+  EXPECT_TRUE(a->Put("m", write(6, "a6")).ok());
 }
 
 // Which server (n<i>) leads the stream whose name starts with `prefix`; -1 if none is found.
