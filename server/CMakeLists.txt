@@ -9,7 +9,7 @@ target_link_libraries(mapserver_runtime
   PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json OpenSSL::Crypto)
 
 # Between the ingest sessions and the maps: per-map integrators in scan-log order, robot poses.
-mapserver_library(mapserver_ingest SOURCES ingest_hub.cc)
+mapserver_library(mapserver_ingest SOURCES ingest_hub.cc cluster_sync.cc)
 target_link_libraries(mapserver_ingest
   PUBLIC mapserver_runtime mapserver_pipeline
   PRIVATE spdlog::spdlog)

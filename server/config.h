@@ -176,6 +176,11 @@ struct StorageConfig {
   // Bytes a map's scan log may hold on JetStream (frames not yet flushed); beyond, frames are
   // refused (not acknowledged, the robots send them again) instead of older ones dropped.
   int64_t jetstream_max_log_bytes = int64_t{1} << 30;
+  // A map's write lease on JetStream expires this long after its writer last renewed it (every
+  // third of it); another node then takes the map over. Shorter: faster failover, more renewals.
+  double jetstream_lease_ttl_s = 10.0;
+  // This node's name in the leases ("" = host:pid); unique per running process.
+  std::string node_id;
   // Period of the background flush of changed map blocks to storage [s]; the scan log is
   // trimmed after each flush, and recovery replays at most this much of it.
   double flush_interval_s = 5.0;

@@ -140,6 +140,7 @@ Status IngestHub::ReplayRecord(MapHandle& handle, const storage::LogRecord& reco
 
 void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
                         std::shared_ptr<const pipeline::IngestFrame> frame) {
+  if (!map->writer()) return;  // the map's writer (another node) integrates it from the shared log
   {
     std::lock_guard lock(mutex_);
     StatusOr<MapQueue*> q = QueueFor(map);
@@ -150,6 +151,8 @@ void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosit
     }
     MapQueue& queue = **q;
     if (position < queue.arrived_below) {
+      // In cluster mode FillFromLog may have read it from the log before its `done` came.
+      if (runtime_.scan_log().SharedByNodes()) return;
       spdlog::warn("map {}: frame at log position {} queued twice or after recovery; ignored", map->info().map_id,
                    position);
       return;
@@ -158,6 +161,83 @@ void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosit
     while (queue.queue.count(queue.arrived_below) > 0) ++queue.arrived_below;
   }
   changed_.notify_all();
+}
+
+StatusOr<size_t> IngestHub::FillFromLog(const std::shared_ptr<MapHandle>& map) {
+  if (!map->writer()) return size_t{0};
+  MAPSERVER_RETURN_IF_ERROR(PrepareMap(map));
+  storage::LogPosition from = 0;
+  size_t room = 0;
+  {
+    std::lock_guard lock(mutex_);
+    StatusOr<MapQueue*> q = QueueFor(map);
+    if (!q.ok()) return q.status();
+    if ((*q)->queue.size() >= options_.max_pending_frames) return size_t{0};
+    from = (*q)->arrived_below;
+    room = options_.max_pending_frames - (*q)->queue.size();
+  }
+  StatusOr<storage::LogPosition> last = runtime_.scan_log().LastPosition(map->info().map_id);
+  if (!last.ok()) return last.status();
+  if (*last < from) return size_t{0};
+  // A reader node may have given the map its origin (the first GNSS fix) before logging a frame.
+  MAPSERVER_RETURN_IF_ERROR(runtime_.AdoptStoredOrigin(*map));
+  const std::string& map_id = map->info().map_id;
+  size_t queued = 0;
+  Status decode_error = Status::Ok();
+  MAPSERVER_RETURN_IF_ERROR(runtime_.scan_log().Replay(map_id, from, [&](const storage::LogRecord& record) {
+    v1::ScanFrame wire;
+    if (!wire.ParseFromArray(record.bytes.data(), static_cast<int>(record.bytes.size()))) {
+      decode_error = DataLossError("scan log of map " + map_id + ": record " + std::to_string(record.position) +
+                                   " is not a ScanFrame");
+      return false;
+    }
+    StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(wire, options_.limits);
+    if (!decoded.ok()) {
+      decode_error = decoded.status();
+      return false;
+    }
+    Enqueue(map, record.position, record.frame.robot_id,
+            std::make_shared<const pipeline::IngestFrame>(std::move(*decoded)));
+    return ++queued < room;
+  }));
+  if (!decode_error.ok()) {
+    // A record the pipeline cannot take would stop the map for good: it is skipped (as replay at
+    // a start skips it), with an error.
+    spdlog::error("map {}: logged frame at position {} or after skipped: {}", map_id, from,
+                  decode_error.ToString());
+    std::lock_guard lock(mutex_);
+    StatusOr<MapQueue*> q = QueueFor(map);
+    if (q.ok() && (*q)->arrived_below == from) AdvancePast(**q, from);
+  }
+  return queued;
+}
+
+Status IngestHub::TakeOver(const std::shared_ptr<MapHandle>& map, storage::LogPosition applied,
+                           const std::vector<storage::RobotCheckpoint>& stored) {
+  MAPSERVER_RETURN_IF_ERROR(PrepareMap(map));
+  {
+    std::lock_guard lock(mutex_);
+    StatusOr<MapQueue*> q = QueueFor(map);
+    if (!q.ok()) return q.status();
+    MapQueue& queue = **q;
+    if (!queue.estimating.empty() || !queue.prepared.empty()) {
+      return FailedPreconditionError("map " + map->info().map_id + ": frames are being integrated here already");
+    }
+    queue.queue.clear();
+    queue.arrived_below = applied + 1;
+    queue.next_commit = applied + 1;
+    std::lock_guard robots_lock(queue.robots_mutex);
+    queue.robots.clear();  // each robot starts again from its stored checkpoint
+  }
+  {
+    std::lock_guard lock(mutex_);
+    MapQueue* q = FindQueue(map->info().map_id);
+    std::lock_guard checkpoints_lock(q->checkpoints_mutex);
+    q->checkpoints.clear();
+    q->last_reported = applied;
+  }
+  RestoreCheckpoints(map, stored);
+  return Status::Ok();
 }
 
 size_t IngestHub::pending(const std::string& map_id) const {

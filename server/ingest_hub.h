@@ -140,6 +140,18 @@ class IngestHub : public CheckpointSource {
   // stay: the runtime's last flush still asks for them.
   void Stop();
 
+  // --- Cluster mode (a scan log shared by nodes; server/cluster_sync.h). A map whose writer is
+  // another node (MapHandle::writer() false) is only appended to here: Enqueue drops its frames,
+  // the writer integrates them from the log. ---
+  // The writer's side: queues the logged frames after the last one queued that this node did not
+  // append itself (or whose `done` has not come yet), up to max_pending_frames. Returns how many.
+  StatusOr<size_t> FillFromLog(const std::shared_ptr<MapHandle>& map);
+  // This node became the map's writer, the map being as stored at log position `applied`: the
+  // robots continue from their stored checkpoints and the frames after `applied` are queued by
+  // FillFromLog. Called while nothing of the map is queued or being estimated (it was a reader).
+  Status TakeOver(const std::shared_ptr<MapHandle>& map, storage::LogPosition applied,
+                  const std::vector<storage::RobotCheckpoint>& stored);
+
   // Restores the map's robots from their stored checkpoints (MapStore::Checkpoints) before the
   // log is replayed: their pipelines continue from there and their latest poses are served.
   // A checkpoint that does not decode is skipped with an error log (that robot starts afresh).

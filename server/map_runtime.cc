@@ -336,43 +336,149 @@ StatusOr<std::unique_ptr<MapRuntime>> MapRuntime::Open(const Options& options, S
   return runtime;
 }
 
+StatusOr<std::shared_ptr<MapHandle>> MapRuntime::LoadMap(const storage::MapRecord& record) {
+  auto info = DecodeMapMetadata(record);
+  if (!info.ok()) return info.status();
+  auto map = mapping::MultiClassMap::Create(MapConfigOf(*info));
+  if (!map.ok()) {
+    return DataLossError("map " + Quoted(record.id) + ": bad stored settings: " + map.status().message());
+  }
+  EnableBlockCache(record.id, **map);
+  MAPSERVER_RETURN_IF_ERROR(RestoreStoredBlocks(map_store(), record.id, **map));
+  auto counters = map_store().GetCounters(record.id);
+  if (!counters.ok()) return counters.status();
+  (*map)->RestoreCounters(counters->scans, counters->version);
+  std::shared_ptr<const MapRoads> roads;
+  if (!info->osm_path.empty()) {
+    auto loaded = LoadRoadsOf(*info);
+    if (loaded.ok()) {
+      roads = *loaded;
+    } else {
+      // The map still serves; frames without a pose fall back to odometry.
+      spdlog::error("map {}: road network not loaded: {}", record.id, loaded.status().ToString());
+    }
+  }
+  auto handle = std::make_shared<MapHandle>(*info, std::move(*map), std::move(roads));
+  handle->flushed_scans_ = counters->scans;
+  handle->flushed_applied_ = counters->applied;
+  handle->flushed_version_ = counters->version;
+  spdlog::info("map {}: restored {} blocks, {} scans, version {}, applied log position {}", record.id,
+               handle->map().Stats().blocks, counters->scans, counters->version, counters->applied);
+  return handle;
+}
+
 Status MapRuntime::LoadMaps() {
   auto records = map_store().ListMaps();
   if (!records.ok()) return records.status();
   for (const storage::MapRecord& record : *records) {
-    auto info = DecodeMapMetadata(record);
-    if (!info.ok()) return info.status();
-    auto map = mapping::MultiClassMap::Create(MapConfigOf(*info));
-    if (!map.ok()) {
-      return DataLossError("map " + Quoted(record.id) + ": bad stored settings: " +
-                           map.status().message());
-    }
-    EnableBlockCache(record.id, **map);
-    MAPSERVER_RETURN_IF_ERROR(RestoreStoredBlocks(map_store(), record.id, **map));
-    auto counters = map_store().GetCounters(record.id);
-    if (!counters.ok()) return counters.status();
-    (*map)->RestoreCounters(counters->scans, counters->version);
-    std::shared_ptr<const MapRoads> roads;
-    if (!info->osm_path.empty()) {
-      auto loaded = LoadRoadsOf(*info);
-      if (loaded.ok()) {
-        roads = *loaded;
-      } else {
-        // The map still serves; frames without a pose fall back to odometry.
-        spdlog::error("map {}: road network not loaded: {}", record.id, loaded.status().ToString());
-      }
-    }
-    auto handle = std::make_shared<MapHandle>(*info, std::move(*map), std::move(roads));
-    handle->flushed_scans_ = counters->scans;
-    handle->flushed_applied_ = counters->applied;
-    handle->flushed_version_ = counters->version;
-    spdlog::info("map {}: restored {} blocks, {} scans, version {}, applied log position {}",
-                 record.id, handle->map().Stats().blocks, counters->scans, counters->version,
-                 counters->applied);
-    maps_.emplace(record.id, std::move(handle));
+    auto handle = LoadMap(record);
+    if (!handle.ok()) return handle.status();
+    maps_.emplace(record.id, std::move(*handle));
   }
   return Status::Ok();
 }
+
+// --- Cluster mode ---
+
+StatusOr<std::vector<std::shared_ptr<MapHandle>>> MapRuntime::LoadNewMaps() {
+  auto records = map_store().ListMaps();
+  if (!records.ok()) return records.status();
+  std::vector<std::shared_ptr<MapHandle>> loaded;
+  for (const storage::MapRecord& record : *records) {
+    {
+      std::shared_lock lock(maps_mutex_);
+      if (maps_.count(record.id) > 0) continue;
+    }
+    std::lock_guard flush_lock(flush_mutex_);  // not beside a create or delete of the same map
+    {
+      std::shared_lock lock(maps_mutex_);
+      if (maps_.count(record.id) > 0) continue;
+    }
+    auto handle = LoadMap(record);
+    if (handle.status().code() == StatusCode::kNotFound) continue;  // deleted meanwhile
+    if (!handle.ok()) return handle.status();
+    (*handle)->writer_ = false;
+    {
+      std::unique_lock lock(maps_mutex_);
+      maps_.emplace(record.id, *handle);
+    }
+    spdlog::info("map {}: created on another node, now served here too", record.id);
+    loaded.push_back(std::move(*handle));
+  }
+  return loaded;
+}
+
+Status MapRuntime::RefreshFromStore(MapHandle& handle) {
+  if (handle.writer()) {
+    return FailedPreconditionError("map " + Quoted(handle.info().map_id) + ": this node writes it; nothing to refresh");
+  }
+  const std::string& id = handle.info().map_id;
+  MAPSERVER_RETURN_IF_ERROR(AdoptStoredOrigin(handle));
+  // Counters first: blocks read after them are at least as new (a newer block is read again at
+  // the next refresh, which starts at the counters' version).
+  auto counters = map_store().GetCounters(id);
+  if (!counters.ok()) return counters.status();
+  mapping::MultiClassMap& map = handle.map();
+  const uint64_t before = map.version();
+  if (counters->version <= before && counters->scans == map.scan_count()) return Status::Ok();
+  Status restore = Status::Ok();
+  MAPSERVER_RETURN_IF_ERROR(map_store().Changes(id, before, [&](const storage::StoredBlock& block) {
+    restore = map.RestoreBlock(mapping::BlockCoord{block.pos.x, block.pos.y, block.pos.z}, block.bytes);
+    return restore.ok();
+  }));
+  MAPSERVER_RETURN_IF_ERROR(restore);
+  map.RestoreCounters(counters->scans, counters->version);
+  {
+    std::lock_guard lock(handle.bookkeeping_mutex_);
+    handle.scan_positions_.clear();
+    handle.flushed_scans_ = counters->scans;
+    handle.flushed_applied_ = counters->applied;
+    handle.flushed_version_ = counters->version;
+  }
+  handle.NotifyChanged();
+  return Status::Ok();
+}
+
+Status MapRuntime::SetWriter(MapHandle& handle, bool writer) {
+  std::lock_guard flush_lock(flush_mutex_);  // no flush of the map while its role changes
+  if (handle.writer() == writer) return Status::Ok();
+  if (!writer) {
+    std::lock_guard lock(handle.bookkeeping_mutex_);
+    if (handle.map().version() != handle.flushed_version_ || !handle.scan_positions_.empty()) {
+      return FailedPreconditionError("map " + Quoted(handle.info().map_id) +
+                                     ": this node lost its write lease with frames integrated since its last flush");
+    }
+  }
+  handle.writer_ = writer;
+  spdlog::info("map {}: this node is now its {}", handle.info().map_id, writer ? "writer" : "reader");
+  return Status::Ok();
+}
+
+Status MapRuntime::AdoptStoredOrigin(MapHandle& handle) {
+  if (handle.origin()) return Status::Ok();
+  std::lock_guard flush_lock(flush_mutex_);
+  return AdoptStoredOriginLocked(handle);
+}
+
+Status MapRuntime::AdoptStoredOriginLocked(MapHandle& handle) {
+  if (handle.origin()) return Status::Ok();
+  auto record = map_store().GetMap(handle.info().map_id);
+  if (!record.ok()) return record.status();
+  auto stored = DecodeMapMetadata(*record);
+  if (!stored.ok()) return stored.status();
+  if (stored->origin && handle.SetOriginIfNone(*stored->origin)) {
+    spdlog::info("map {}: origin {:.9f}, {:.9f}, {:.3f} m, as another node stored it", handle.info().map_id,
+                 stored->origin->lat_deg, stored->origin->lon_deg, stored->origin->alt_m);
+  }
+  return Status::Ok();
+}
+
+storage::LogPosition MapRuntime::applied_position(MapHandle& handle) {
+  std::lock_guard lock(handle.bookkeeping_mutex_);
+  return handle.flushed_applied_;
+}
+
+Status MapRuntime::RefreshRobots() { return robots_->Refresh(); }
 
 Status MapRuntime::FindLostFrames() {
   storage::AckLedger* ledger = stores_.ack_ledger;
@@ -451,6 +557,7 @@ Status MapRuntime::ReplayScanLogs(const ReplayFrame& replay) {
     for (const auto& [id, handle] : maps_) handles.push_back(handle);
   }
   for (const auto& handle : handles) {
+    if (!handle->writer()) continue;  // another node integrates it (cluster mode)
     storage::LogPosition from = 0;
     {
       std::lock_guard lock(handle->bookkeeping_mutex_);
@@ -552,6 +659,7 @@ Status MapRuntime::FlushMap(MapHandle& handle) {
 void MapRuntime::SetCheckpointSource(CheckpointSource* source) { checkpoints_ = source; }
 
 Status MapRuntime::FlushMapLocked(MapHandle& handle) {
+  if (!handle.writer()) return Status::Ok();  // another node writes it (cluster mode)
   if (handle.deleted()) return Status::Ok();
   mapping::MultiClassMap& map = handle.map();
   const std::string& map_id = handle.info().map_id;
@@ -722,6 +830,14 @@ StatusOr<MapSettings> MapRuntime::CreateMap(const NewMap& request) {
   MAPSERVER_RETURN_IF_ERROR(created);
   EnableBlockCache(info.map_id, **map);
   auto handle = std::make_shared<MapHandle>(info, std::move(*map), std::move(roads));
+  // Nodes sharing the store: the creator writes the map unless another node, finding it first,
+  // claimed it (its first flush would take the lease anyway).
+  if (auto claim = map_store().ClaimWriter(info.map_id); claim.ok()) {
+    handle->writer_ = claim->writer;
+  } else {
+    spdlog::warn("map {}: write lease not taken yet ({}); the first flush takes it", info.map_id,
+                 claim.status().ToString());
+  }
   {
     std::unique_lock lock(maps_mutex_);
     maps_.emplace(info.map_id, std::move(handle));
@@ -747,6 +863,9 @@ StatusOr<GeodeticOrigin> MapRuntime::AdoptOrigin(MapHandle& map, const GeodeticO
   std::lock_guard flush_lock(flush_mutex_);
   if (auto current = map.origin()) return *current;
   if (map.deleted()) return NotFoundError("map_id: map " + Quoted(map.info().map_id) + " was deleted");
+  // Another node sharing the store may have given it one already.
+  MAPSERVER_RETURN_IF_ERROR(AdoptStoredOriginLocked(map));
+  if (auto current = map.origin()) return *current;
   MapSettings stored = map.info();
   stored.origin = origin;
   // Stored first: an origin the map used must survive a crash.

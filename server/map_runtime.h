@@ -131,6 +131,10 @@ class MapHandle {
   mapping::MultiClassMap& map() { return *map_; }
   const mapping::MultiClassMap& map() const { return *map_; }
   bool deleted() const { return deleted_.load(); }
+  // Whether this node integrates the map's frames and writes its blocks (always, unless the
+  // scan log is shared by the nodes of a cluster and another node holds the map's write lease:
+  // this node then appends its robots' frames, and reads the map from the store).
+  bool writer() const { return writer_.load(); }
 
   // Blocks until the map's version exceeds `version`, the map is deleted, `stop` turns true,
   // or `timeout` passes; returns the map's version then. Woken by OnIntegrated and deletion;
@@ -159,6 +163,7 @@ class MapHandle {
   std::shared_ptr<const localization::GeoProjection> projection_;  // guarded by origin_mutex_
   const std::shared_ptr<const MapRoads> roads_;
   std::atomic<bool> deleted_{false};
+  std::atomic<bool> writer_{true};
   std::mutex wait_mutex_;
   std::condition_variable changed_;
   std::mutex listeners_mutex_;
@@ -333,6 +338,27 @@ class MapRuntime {
   // The same for one map. Returns OK without writing when scans are still unreported.
   Status FlushMap(MapHandle& handle);
 
+  // --- Cluster mode (a scan log shared by nodes, MapStore::ClaimWriter; server/cluster_sync.h
+  // drives these). ---
+  // The maps of the store that this runtime does not hold yet (created on other nodes), loaded
+  // as readers (writer() false); returns them.
+  StatusOr<std::vector<std::shared_ptr<MapHandle>>> LoadNewMaps();
+  // Brings a map this node reads up to the store: the counters, then the blocks changed since
+  // the map's version; wakes the map's change streams when it moved. FAILED_PRECONDITION for a
+  // map this node writes.
+  Status RefreshFromStore(MapHandle& handle);
+  // The map's writer role: reader -> writer after a refresh (the caller then replays the log
+  // after applied_position()); writer -> reader only when nothing was integrated since the
+  // last flush (FAILED_PRECONDITION otherwise: the node's copy holds frames no store has, and
+  // only a restart drops them).
+  Status SetWriter(MapHandle& handle, bool writer);
+  // Gives a map without an origin the one its stored record has (adopted on another node).
+  Status AdoptStoredOrigin(MapHandle& handle);
+  // The log position the stored map has applied (as last flushed or refreshed).
+  storage::LogPosition applied_position(MapHandle& handle);
+  // Reads the robot registrations again from the robot store (robots registered on other nodes).
+  Status RefreshRobots();
+
   storage::ScanLog& scan_log() { return stores_.scan_log; }
   storage::MapStore& map_store() { return stores_.map_store; }
   // The budget the maps' resident blocks share; null without one.
@@ -342,6 +368,9 @@ class MapRuntime {
   MapRuntime(Options options, Stores stores);
 
   Status LoadMaps();
+  // One map as stored: its blocks, counters and road network. maps_ not touched.
+  StatusOr<std::shared_ptr<MapHandle>> LoadMap(const storage::MapRecord& record);
+  Status AdoptStoredOriginLocked(MapHandle& handle);  // flush_mutex_ held
   Status LoadRobots();
   Status FindLostFrames();
   void FlushLoop();

@@ -97,6 +97,54 @@ Status CorruptRecord(const storage::RobotRecord& record, std::string_view what) 
 
 }  // namespace
 
+StatusOr<RobotRegistry::Entry> RobotRegistry::EntryOf(const storage::RobotRecord& record) {
+  Entry entry;
+  RobotRegistration& robot = entry.registration;
+  robot.robot_id = record.robot_id;
+  robot.map_id = record.map_id;
+  try {
+    const json j = json::parse(record.value);
+    const auto role = RoleFromName(j.at("role").get<std::string>());
+    if (!role) return CorruptRecord(record, "unknown role");
+    robot.role = *role;
+    robot.registered_timestamp_s = j.at("registered_timestamp_s").get<double>();
+    robot.generation = j.at("generation").get<uint64_t>();
+    entry.salt_hex = j.at("salt").get<std::string>();
+    entry.token_hash_hex = j.at("token_sha256").get<std::string>();
+  } catch (const json::exception& e) {
+    return CorruptRecord(record, e.what());
+  }
+  if (!IsLowerHex(entry.salt_hex, 2 * kSaltBytes) || !IsLowerHex(entry.token_hash_hex, 64)) {
+    return CorruptRecord(record, "malformed salt or token hash");
+  }
+  return entry;
+}
+
+Status RobotRegistry::Refresh() {
+  auto records = store_.List();
+  if (!records.ok()) return records.status();
+  std::map<Key, Entry> fresh;
+  for (const storage::RobotRecord& record : *records) {
+    StatusOr<Entry> parsed = EntryOf(record);
+    if (!parsed.ok()) return parsed.status();
+    fresh[{record.map_id, record.robot_id}] = std::move(*parsed);
+  }
+  std::vector<Key> changed;  // a new token or a revocation elsewhere ends the sessions here
+  {
+    std::lock_guard lock(mutex_);
+    for (const auto& [key, entry] : entries_) {
+      auto it = fresh.find(key);
+      if (it == fresh.end() || it->second.token_hash_hex != entry.token_hash_hex) changed.push_back(key);
+    }
+    for (const auto& [key, entry] : fresh) {
+      next_generation_ = std::max(next_generation_, entry.registration.generation + 1);
+    }
+    entries_ = std::move(fresh);
+  }
+  for (const Key& key : changed) EndSessions(key);
+  return Status::Ok();
+}
+
 StatusOr<std::unique_ptr<RobotRegistry>> RobotRegistry::Open(storage::RobotStore& store, const std::string& legacy_file,
                                                               const std::function<bool(std::string_view)>& map_exists) {
   std::unique_ptr<RobotRegistry> registry(new RobotRegistry(store));
@@ -104,25 +152,10 @@ StatusOr<std::unique_ptr<RobotRegistry>> RobotRegistry::Open(storage::RobotStore
   if (!records.ok()) return records.status();
   uint64_t max_generation = 0;
   for (const storage::RobotRecord& record : *records) {
-    Entry entry;
-    RobotRegistration& robot = entry.registration;
-    robot.robot_id = record.robot_id;
-    robot.map_id = record.map_id;
-    try {
-      const json j = json::parse(record.value);
-      const auto role = RoleFromName(j.at("role").get<std::string>());
-      if (!role) return CorruptRecord(record, "unknown role");
-      robot.role = *role;
-      robot.registered_timestamp_s = j.at("registered_timestamp_s").get<double>();
-      robot.generation = j.at("generation").get<uint64_t>();
-      entry.salt_hex = j.at("salt").get<std::string>();
-      entry.token_hash_hex = j.at("token_sha256").get<std::string>();
-    } catch (const json::exception& e) {
-      return CorruptRecord(record, e.what());
-    }
-    if (!IsLowerHex(entry.salt_hex, 2 * kSaltBytes) || !IsLowerHex(entry.token_hash_hex, 64)) {
-      return CorruptRecord(record, "malformed salt or token hash");
-    }
+    StatusOr<Entry> parsed = EntryOf(record);
+    if (!parsed.ok()) return parsed.status();
+    Entry& entry = *parsed;
+    const RobotRegistration& robot = entry.registration;
     if (!map_exists(robot.map_id)) {
       // Its map was deleted and ForgetMap's delete did not get through: done now.
       if (Status deleted = store.Delete(robot.map_id, robot.robot_id); !deleted.ok()) {

@@ -83,6 +83,9 @@ class RobotRegistry {
   // NOT_FOUND naming robot_id when the robot is not registered on the map.
   StatusOr<RobotRegistration> Find(std::string_view map_id, std::string_view robot_id) const;
   std::optional<RobotRegistration> FindByToken(std::string_view token) const;
+  // Reads the store again (robots registered, rotated or revoked by other nodes sharing it); the
+  // sessions of robots whose token changed or that were revoked end.
+  Status Refresh();
   // Drops the robots of a deleted map (a failed delete only logs: Open drops them too).
   void ForgetMap(std::string_view map_id);
 
@@ -99,6 +102,8 @@ class RobotRegistry {
   using Key = std::pair<std::string, std::string>;  // (map id, robot id)
 
   explicit RobotRegistry(storage::RobotStore& store) : store_(store) {}
+  // A stored record decoded; DATA_LOSS naming it when corrupt.
+  static StatusOr<Entry> EntryOf(const storage::RobotRecord& record);
   // Reads robots.json into `entries` (raw tokens hashed; `raw_tokens` counts them).
   static Status ReadLegacyFile(const std::string& path, std::vector<Entry>& entries, size_t& raw_tokens);
   static Status WriteLegacyFile(const std::string& path, const std::vector<Entry>& entries);

@@ -9,6 +9,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <optional>
@@ -119,6 +120,8 @@ Status MapServer::OpenRuntime() {
     jetstream.url = config_.storage.jetstream_url;
     jetstream.replicas = config_.storage.jetstream_replicas;
     jetstream.max_log_bytes = config_.storage.jetstream_max_log_bytes;
+    jetstream.lease_ttl_s = config_.storage.jetstream_lease_ttl_s;
+    jetstream.node_id = config_.storage.node_id;
     auto storage = storage::JetStreamStorage::Open(jetstream);
     if (!storage.ok()) return storage.status();
     stores.emplace(StoresOf(**storage));
@@ -155,8 +158,21 @@ Status MapServer::OpenRuntime() {
     if (!checkpoints.ok()) return checkpoints.status();
     hub_->RestoreCheckpoints(*map, *checkpoints);
   }
-  return runtime_->ReplayScanLogs(
-      [this](MapHandle& map, const storage::LogRecord& record) { return hub_->ReplayRecord(map, record); });
+  if (runtime_->scan_log().SharedByNodes()) {
+    // The maps another node writes are read, not replayed, here.
+    ClusterSyncOptions cluster;
+    cluster.on_lost_writer = [](const std::string& map_id) {
+      spdlog::critical("map {}: exiting so that the supervisor restarts this node as the map's reader (its copy "
+                       "holds frames that the new writer integrates from the log)", map_id);
+      std::_Exit(75);  // EX_TEMPFAIL: nothing acknowledged is lost, the frames are in the log
+    };
+    cluster_ = std::make_unique<ClusterSync>(*runtime_, *hub_, std::move(cluster));
+    MAPSERVER_RETURN_IF_ERROR(cluster_->ClaimAll());
+  }
+  MAPSERVER_RETURN_IF_ERROR(runtime_->ReplayScanLogs(
+      [this](MapHandle& map, const storage::LogRecord& record) { return hub_->ReplayRecord(map, record); }));
+  if (cluster_ != nullptr) cluster_->Start();
+  return Status::Ok();
 }
 
 Status MapServer::SetUpAuth() {
@@ -318,6 +334,7 @@ void MapServer::Shutdown() {
     http_server_.reset();
     spdlog::info("HTTP stopped");
   }
+  if (cluster_ != nullptr) cluster_->Stop();
   if (hub_ != nullptr) {
     hub_->Stop();  // frames still queued are in the scan log and replayed at the next start
     spdlog::info("integrators stopped");
@@ -329,6 +346,7 @@ void MapServer::Shutdown() {
     runtime_->SetCheckpointSource(nullptr);
     runtime_.reset();
   }
+  cluster_.reset();
   hub_.reset();
   storage_health_.reset();
   if (storage_ != nullptr) {

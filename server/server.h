@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "server/cluster_sync.h"
 #include "server/config.h"
 #include "server/storage_health.h"
 #include "common/status.h"
@@ -84,6 +85,8 @@ class MapServer {
   std::unique_ptr<StorageHealth> storage_health_;
   std::unique_ptr<MapRuntime> runtime_;
   std::unique_ptr<IngestHub> hub_;  // integrates the durable frames; stopped before the runtime
+  // Cluster mode (a scan log shared by nodes): which node writes each map; stopped before the hub.
+  std::unique_ptr<ClusterSync> cluster_;
   std::unique_ptr<api::Authenticator> auth_;  // null when auth.enabled is false
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> grpc_server_;

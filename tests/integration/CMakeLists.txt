@@ -104,3 +104,9 @@ mapserver_test(bad_inputs_integration_test SOURCES bad_inputs_test.cc
   LIBS mapserver_integration_util mapserver_client mapserver_proto nlohmann_json::nlohmann_json gRPC::grpc++
   PkgConfig::ZSTD)
 add_dependencies(bad_inputs_integration_test mapserver mapctl)
+
+# Cluster mode: two mapservers on one nats-server share a map (one writes, both answer) and
+# one takes it over when the other is killed.
+mapserver_test(cluster_test SOURCES cluster_test.cc
+  LIBS mapserver_integration_util mapserver_client)
+add_dependencies(cluster_test mapserver mapctl)

@@ -662,3 +662,72 @@ TEST(MapRuntimeTest, AMapFourTimesTheMemoryBudgetHasTheCellsOfAnUnboundedOne) {
 
 }  // namespace
 }  // namespace mapserver
+
+namespace mapserver {
+namespace {
+
+// Two runtimes on one store, as two cluster nodes share one (the in-memory stores stand in for
+// JetStream here; server/cluster_sync.h drives these calls there): a map created by the first
+// is loaded by the second as a reader, whose copy follows the writer's flushes cell by cell;
+// robots registered, rotated or revoked by one are known to the other after a refresh. A writer
+// with unflushed scans refuses to become a reader.
+TEST(MapRuntimeTest, AReaderOnTheSameStoreFollowsTheWritersFlushesAndRobots) {
+  storage::InMemoryScanLog log;
+  storage::InMemoryMapStore store;
+  storage::InMemoryRobotStore robots;
+  MapRuntime::Options options;
+  options.flush_interval_s = 0;  // flushed by hand
+  const auto open = [&] {
+    auto runtime = MapRuntime::Open(options, {.scan_log = log, .map_store = store, .robot_store = robots});
+    EXPECT_TRUE(runtime.ok()) << runtime.status().ToString();
+    return runtime.ok() ? std::move(*runtime) : nullptr;
+  };
+  auto reader = open();
+  auto writer = open();
+  ASSERT_TRUE(reader && writer);
+  ASSERT_TRUE(writer->CreateMap(SimpleMap("a")).ok());
+  auto loaded = reader->LoadNewMaps();
+  ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+  ASSERT_EQ(loaded->size(), 1u);
+  const std::shared_ptr<MapHandle> copy = (*loaded)[0];
+  EXPECT_FALSE(copy->writer());
+  EXPECT_TRUE((*writer->FindMap("a"))->writer());
+  EXPECT_TRUE(reader->LoadNewMaps()->empty());  // loaded once
+
+  MapHandle& original = **writer->FindMap("a");
+  for (int i = 0; i < 2; ++i) {
+    IntegrateReported(*writer, "a", WallScan({0.3 * i, 0, 0}, DynamicType::kStatic, DynamicType::kMovable).Input());
+    // Not flushed yet: the writer may not step down, and the reader sees nothing new.
+    EXPECT_EQ(writer->SetWriter(original, false).code(), StatusCode::kFailedPrecondition);
+    ASSERT_TRUE(reader->RefreshFromStore(*copy).ok());
+    EXPECT_EQ(copy->map().scan_count(), static_cast<uint32_t>(i));
+    ASSERT_TRUE(writer->Flush().ok());
+    ASSERT_TRUE(reader->RefreshFromStore(*copy).ok());
+    EXPECT_EQ(copy->map().scan_count(), original.map().scan_count());
+    EXPECT_EQ(copy->map().version(), original.map().version());
+    ExpectSameCells(AllCells(copy->map()), AllCells(original.map()));
+  }
+  EXPECT_GT(AllCells(copy->map()).size(), 100u);
+  EXPECT_EQ(writer->RefreshFromStore(original).code(), StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(writer->SetWriter(original, false).ok());  // all flushed: it may step down
+
+  auto robot = writer->RegisterRobot("r1", "a", RegisteredRobotRole::kMapper);
+  ASSERT_TRUE(robot.ok()) << robot.status().ToString();
+  EXPECT_FALSE(reader->FindRobotByToken(robot->token).has_value());
+  ASSERT_TRUE(reader->RefreshRobots().ok());
+  ASSERT_TRUE(reader->FindRobotByToken(robot->token).has_value());
+  int ended = 0;
+  const uint64_t ender = reader->AddSessionEnder("a", "r1", [&] { ++ended; });
+  auto rotated = writer->RotateRobotToken("a", "r1");
+  ASSERT_TRUE(rotated.ok());
+  ASSERT_TRUE(reader->RefreshRobots().ok());
+  EXPECT_EQ(ended, 1);  // the robot's sessions on the reader end too
+  EXPECT_FALSE(reader->FindRobotByToken(robot->token).has_value());
+  EXPECT_TRUE(reader->FindRobotByToken(rotated->token).has_value());
+  ASSERT_TRUE(reader->RefreshRobots().ok());
+  EXPECT_EQ(ended, 1);  // nothing changed
+  reader->RemoveSessionEnder(ender);
+}
+
+}  // namespace
+}  // namespace mapserver

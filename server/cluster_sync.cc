@@ -1,0 +1,150 @@
+#include "server/cluster_sync.h"
+
+#include <spdlog/spdlog.h>
+
+#include <utility>
+#include <vector>
+
+namespace mapserver {
+
+ClusterSync::ClusterSync(MapRuntime& runtime, IngestHub& hub, ClusterSyncOptions options)
+    : runtime_(runtime), hub_(hub), options_(std::move(options)) {}
+
+ClusterSync::~ClusterSync() { Stop(); }
+
+Status ClusterSync::ClaimAll() {
+  for (const MapSettings& settings : runtime_.ListMaps()) {
+    StatusOr<std::shared_ptr<MapHandle>> map = runtime_.FindMap(settings.map_id);
+    if (!map.ok()) continue;  // deleted meanwhile
+    StatusOr<storage::WriterClaim> claim = runtime_.map_store().ClaimWriter(settings.map_id);
+    if (!claim.ok()) return claim.status();
+    if (claim->writer) {
+      epochs_[settings.map_id] = claim->epoch;
+    } else {
+      MAPSERVER_RETURN_IF_ERROR(runtime_.SetWriter(**map, false));  // nothing integrated yet
+      spdlog::info("map {}: written by node '{}'; this node appends and reads", settings.map_id, claim->holder);
+    }
+  }
+  return Status::Ok();
+}
+
+void ClusterSync::Start() {
+  std::lock_guard lock(mutex_);
+  if (thread_.joinable() || stopping_) return;
+  thread_ = std::thread([this] { Run(); });
+}
+
+void ClusterSync::Stop() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+  }
+  wake_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
+ClusterSyncCounters ClusterSync::counters() const {
+  std::lock_guard lock(mutex_);
+  return counters_;
+}
+
+void ClusterSync::Run() {
+  const auto fill_period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options_.fill_period_s));
+  const auto claim_period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options_.claim_period_s));
+  Clock::time_point next_claim = Clock::now() + claim_period;
+  std::unique_lock lock(mutex_);
+  while (!stopping_) {
+    lock.unlock();
+    FillWriters();
+    if (Clock::now() >= next_claim) {
+      ClaimAndRefresh();
+      next_claim = Clock::now() + claim_period;
+    }
+    lock.lock();
+    wake_.wait_for(lock, fill_period, [this] { return stopping_; });
+  }
+}
+
+void ClusterSync::FillWriters() {
+  for (const MapSettings& settings : runtime_.ListMaps()) {
+    StatusOr<std::shared_ptr<MapHandle>> map = runtime_.FindMap(settings.map_id);
+    if (!map.ok() || !(*map)->writer()) continue;
+    StatusOr<size_t> queued = hub_.FillFromLog(*map);
+    std::lock_guard lock(mutex_);
+    if (queued.ok()) {
+      counters_.frames_from_log += *queued;
+    } else {
+      ++counters_.errors;
+      spdlog::warn("map {}: frames of other nodes not read from the log: {}", settings.map_id,
+                   queued.status().ToString());
+    }
+  }
+}
+
+void ClusterSync::ClaimAndRefresh() {
+  const auto failed = [this](const std::string& what, const Status& status) {
+    std::lock_guard lock(mutex_);
+    ++counters_.errors;
+    spdlog::warn("cluster: {}: {}", what, status.ToString());
+  };
+  if (StatusOr<std::vector<std::shared_ptr<MapHandle>>> loaded = runtime_.LoadNewMaps(); !loaded.ok()) {
+    failed("maps of other nodes not loaded", loaded.status());
+  }
+  if (Status robots = runtime_.RefreshRobots(); !robots.ok()) failed("robot registrations not read", robots);
+  for (const MapSettings& settings : runtime_.ListMaps()) {
+    StatusOr<std::shared_ptr<MapHandle>> map = runtime_.FindMap(settings.map_id);
+    if (!map.ok()) continue;
+    if (Status claimed = Claim(*map); !claimed.ok()) failed("map " + settings.map_id, claimed);
+  }
+}
+
+Status ClusterSync::Claim(const std::shared_ptr<MapHandle>& map) {
+  const std::string& id = map->info().map_id;
+  StatusOr<storage::WriterClaim> claim = runtime_.map_store().ClaimWriter(id);
+  if (!claim.ok()) return claim.status();
+  const auto known = epochs_.find(id);
+  // A map created here was claimed by CreateMap: its first epoch is learnt here.
+  if (map->writer() && claim->writer && known == epochs_.end()) epochs_[id] = claim->epoch;
+  if (map->writer() && (!claim->writer || epochs_[id] != claim->epoch)) {
+    // Lost (another node holds it now), or expired and taken again: either way the store may
+    // hold another writer's blocks.
+    spdlog::warn("map {}: this node lost its write lease (now held by '{}')", id, claim->holder);
+    {
+      std::lock_guard lock(mutex_);
+      ++counters_.leases_lost;
+    }
+    epochs_.erase(id);
+    if (Status reader = runtime_.SetWriter(*map, false); !reader.ok()) {
+      spdlog::critical("{}", reader.ToString());
+      if (options_.on_lost_writer) options_.on_lost_writer(id);
+      return reader;
+    }
+  }
+  if (claim->writer && !map->writer()) return TakeOver(map, claim->epoch);
+  if (!map->writer()) {
+    MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map));
+    std::lock_guard lock(mutex_);
+    ++counters_.refreshes;
+  }
+  return Status::Ok();
+}
+
+Status ClusterSync::TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epoch) {
+  const std::string& id = map->info().map_id;
+  // The old writer can write nothing more (the store fences it with the new epoch): the store
+  // is final up to its applied position, and the log holds the rest.
+  MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map));
+  StatusOr<std::vector<storage::RobotCheckpoint>> checkpoints = runtime_.map_store().Checkpoints(id);
+  if (!checkpoints.ok()) return checkpoints.status();
+  const storage::LogPosition applied = runtime_.applied_position(*map);
+  MAPSERVER_RETURN_IF_ERROR(hub_.TakeOver(map, applied, *checkpoints));
+  MAPSERVER_RETURN_IF_ERROR(runtime_.SetWriter(*map, true));
+  epochs_[id] = epoch;
+  spdlog::info("map {}: this node took over writing it (lease epoch {}); replaying the log after position {}", id,
+               epoch, applied);
+  std::lock_guard lock(mutex_);
+  ++counters_.lease_takeovers;
+  return Status::Ok();
+}
+
+}  // namespace mapserver

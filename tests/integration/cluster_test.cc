@@ -1,0 +1,187 @@
+// Cluster mode with the real binaries: two mapservers, each with a data folder of its own, on
+// one real nats-server (storage.engine jetstream), robots replaying the real kitti-tracking-0000
+// frames into one map through either node. One node writes the map (its lease), the other
+// appends its robot's frames and answers from the store; when the writer is killed, the other
+// takes the map over and continues it exactly as one node would have built it.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <csignal>
+#include <filesystem>
+#include <string>
+#include <thread>
+
+#include "client/map_client.h"
+#include "tests/integration/server_process.h"
+#include "tests/testdata/nats_server.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver {
+namespace {
+
+using namespace ::mapserver::client;  // the client library these tests drive
+using integration::BinPath;
+using integration::RunProcess;
+using integration::ServerProcess;
+using integration::WaitForMapVersion;
+
+constexpr char kMapId[] = "cluster-street";
+
+std::string NodeConfig(const std::string& data_dir, const std::string& url, const std::string& node_id) {
+  return integration::TestServerConfig(
+      data_dir, R"("storage": {"engine": "jetstream", "jetstream_url": ")" + url +
+                    R"(", "flush_interval_s": 0.5, "jetstream_lease_ttl_s": 3, "node_id": ")" + node_id +
+                    R"("}, "dynamics": {"estimator": "all-static"})");
+}
+
+std::string RocksConfig(const std::string& data_dir) {
+  return integration::TestServerConfig(data_dir, R"("dynamics": {"estimator": "all-static"})");
+}
+
+MapClient Admin(const ServerProcess& server) {
+  auto client = MapClient::Connect(server.grpc_target(), integration::WithToken(integration::kTestAdminToken));
+  EXPECT_TRUE(client.ok()) << client.status().ToString();
+  return std::move(*client);
+}
+
+Region RegionOf(const MapClient& client) {
+  RegionQuery q;
+  q.map_id = kMapId;
+  q.box_map = {-40, -40, -5, 40, 40, 5};
+  auto region = client.GetRegion(q);
+  EXPECT_TRUE(region.ok()) << region.status().ToString();
+  return region.ok() ? *region : Region{};
+}
+
+// The map as `client`'s node answers it once it reflects `scans` scans (a reader's copy follows
+// the store within a second or two of the writer's flush).
+Region RegionAt(const MapClient& client, uint64_t scans) {
+  EXPECT_EQ(WaitForMapVersion(client, kMapId, scans, std::chrono::seconds(60)), scans);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  Region region = RegionOf(client);
+  while (region.map_version < scans && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    region = RegionOf(client);
+  }
+  return region;
+}
+
+class ClusterTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    nats_ = testdata::NatsServer::Start(dir_.File("nats"));
+    ASSERT_TRUE(nats_.ok()) << nats_.status().ToString();
+  }
+
+  std::unique_ptr<ServerProcess> StartNode(const std::string& name) {
+    std::filesystem::create_directories(dir_.File(name));
+    auto node = ServerProcess::Start(dir_.File(name), NodeConfig(dir_.File(name + "/var"), (*nats_)->url(), name));
+    EXPECT_TRUE(node.ok()) << node.status().ToString();
+    return node.ok() ? std::move(*node) : nullptr;
+  }
+
+  // Creates the map and registers car1 and car2 on `node`; returns their tokens.
+  std::pair<std::string, std::string> CreateMapAndRobots(const ServerProcess& node) {
+    MapClient admin = Admin(node);
+    MapSpec spec;
+    spec.map_id = kMapId;  // its origin: the first GNSS fix a robot sends
+    EXPECT_TRUE(admin.CreateMap(spec).ok());
+    auto car1 = admin.RegisterRobot("car1", kMapId, RobotRole::kMapper);
+    auto car2 = admin.RegisterRobot("car2", kMapId, RobotRole::kMapper);
+    EXPECT_TRUE(car1.ok() && car2.ok());
+    return {car1.ok() ? *car1 : "", car2.ok() ? *car2 : ""};
+  }
+
+  // mapctl replay of the first `count` real frames as `robot` at their recorded 10 Hz (resuming after the
+  // acknowledged ones; two robots at once interleave in the log); a robot registered on another node is known here within a claim period (1 s), so a
+  // refused session is tried again.
+  void Replay(const ServerProcess& node, const std::string& robot, const std::string& token, int count) {
+    const std::string tracking_dir = testdata::DataPath("kitti-tracking-0000");
+    std::string output;
+    for (int attempt = 0; attempt < 10; ++attempt) {
+      auto run = RunProcess(BinPath("mapctl"),
+                            {"replay", tracking_dir, "--robot", robot, "--map", kMapId, "--count", std::to_string(count),
+                             "--resume", "--quiet", "--rate", "1", "--server", node.grpc_target(), "--token", token},
+                            dir_.path(), std::chrono::minutes(2));
+      ASSERT_TRUE(run.ok()) << run.status().ToString();
+      if (run->exit.ExitedWith(0)) return;
+      output = run->stdout_text + run->stderr_text;
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    }
+    FAIL() << "mapctl replay as " << robot << " failed: " << output;
+  }
+
+  // The same frames, in the same log order, into one node on RocksDB: the reference map.
+  Region SingleNodeReference(const std::vector<std::pair<std::string, int>>& replays) {
+    std::filesystem::create_directories(dir_.File("reference"));
+    auto node = ServerProcess::Start(dir_.File("reference"), RocksConfig(dir_.File("reference/var")));
+    EXPECT_TRUE(node.ok()) << node.status().ToString();
+    if (!node.ok()) return {};
+    auto [car1, car2] = CreateMapAndRobots(**node);
+    uint64_t scans = 0;
+    for (const auto& [robot, count] : replays) {
+      Replay(**node, robot, robot == "car1" ? car1 : car2, count);
+      scans += static_cast<uint64_t>(count);
+      EXPECT_EQ(WaitForMapVersion(Admin(**node), kMapId, scans, std::chrono::seconds(60)), scans);
+    }
+    return RegionOf(Admin(**node));
+  }
+
+  testdata::TempDir dir_;
+  StatusOr<std::unique_ptr<testdata::NatsServer>> nats_ = UnavailableError("not started");
+};
+
+TEST_F(ClusterTest, RobotsOnEitherNodeFeedOneMapThatBothNodesAnswer) {
+  auto a = StartNode("a");
+  auto b = StartNode("b");
+  ASSERT_TRUE(a && b);
+  auto [car1, car2] = CreateMapAndRobots(*a);  // a creates the map: it writes it
+  Replay(*a, "car1", car1, 6);
+  ASSERT_EQ(WaitForMapVersion(Admin(*a), kMapId, 6, std::chrono::seconds(60)), 6u);
+  Replay(*b, "car2", car2, 2);  // once b knows the robots registered on a
+  ASSERT_EQ(WaitForMapVersion(Admin(*a), kMapId, 8, std::chrono::seconds(60)), 8u);
+  // Both robots at once, one through each node: b only appends car2's frames; a integrates
+  // them from the shared log between its own.
+  std::thread through_b([&] { Replay(*b, "car2", car2, 10); });
+  Replay(*a, "car1", car1, 12);
+  through_b.join();
+  const Region on_a = RegionAt(Admin(*a), 22);  // every acknowledged frame, integrated once
+  const Region on_b = RegionAt(Admin(*b), 22);
+  EXPECT_EQ(on_a.map_version, 22u);
+  EXPECT_EQ(on_b.map_version, on_a.map_version);
+  ASSERT_GT(on_a.cells.size(), 1000u);
+  EXPECT_EQ(on_b.cells.size(), on_a.cells.size());
+  EXPECT_TRUE(on_b.cells == on_a.cells) << "node b answers other cells than the writer";
+}
+
+TEST_F(ClusterTest, TheOtherNodeTakesTheMapOverWhenItsWriterIsKilled) {
+  auto a = StartNode("a");
+  auto b = StartNode("b");
+  ASSERT_TRUE(a && b);
+  auto [car1, car2] = CreateMapAndRobots(*a);
+  Replay(*a, "car1", car1, 6);
+  ASSERT_EQ(WaitForMapVersion(Admin(*a), kMapId, 6, std::chrono::seconds(60)), 6u);
+  ASSERT_TRUE(a->process().Signal(SIGKILL).ok());  // the writer dies, flushed or not
+  (void)a->process().Wait(std::chrono::seconds(10));
+  // car2's frames through b are acknowledged at once (the log takes them); b integrates them
+  // once a's lease expired, after replaying what a had not flushed.
+  Replay(*b, "car2", car2, 10);
+  const Region on_b = RegionAt(Admin(*b), 16);
+  EXPECT_EQ(on_b.map_version, 16u);
+  // a, restarted, is a reader now and answers what b wrote.
+  a.reset();
+  auto again = StartNode("a");
+  ASSERT_TRUE(again);
+  const Region on_a = RegionAt(Admin(*again), 16);
+  EXPECT_EQ(on_a.map_version, 16u);
+  EXPECT_TRUE(on_a.cells == on_b.cells) << "the restarted node answers other cells";
+  // And the map is the one a single node builds from the same frames in the same order.
+  const Region reference = SingleNodeReference({{"car1", 6}, {"car2", 10}});
+  EXPECT_EQ(reference.map_version, 16u);
+  ASSERT_GT(reference.cells.size(), 1000u);
+  EXPECT_EQ(on_b.cells.size(), reference.cells.size());
+  EXPECT_TRUE(on_b.cells == reference.cells) << "the taken-over map differs from a single node's";
+}
+
+}  // namespace
+}  // namespace mapserver
