@@ -18,8 +18,9 @@ packages=(
   liblzma-dev
   libzstd-dev  # ScanFrame.points compressed with zstd (common/point_codec.cc)
   librocksdb-dev  # storage: the embedded map store and scan log
-  # cluster mode: NATS JetStream (the server for tests and deploy/, the C client for storage/)
-  nats-server libnats-dev
+  # cluster mode: NATS JetStream (the server for tests and deploy/, the C client for storage/);
+  # systemd-analyze checks deploy/cluster's units, curl is deploy/cluster/run-local.sh's probe
+  nats-server libnats-dev systemd curl
   # dynamics estimators: OpenCV ml (forest, boosting, SVM), dnn (CNN inference), imgcodecs (plots)
   libopencv-dev
   # CNN training (PyTorch CPU, exported to ONNX; never needed at run time)

@@ -110,3 +110,11 @@ add_dependencies(bad_inputs_integration_test mapserver mapctl)
 mapserver_test(cluster_test SOURCES cluster_test.cc
   LIBS mapserver_integration_util mapserver_client)
 add_dependencies(cluster_test mapserver mapctl)
+
+# deploy/cluster: the systemd units pass `systemd-analyze verify`, and run-local.sh brings up 3
+# nats-server + 2 mapserver nodes on loopback until every /readyz says ready, then stops them.
+add_test(NAME cluster_systemd_units
+  COMMAND ${PROJECT_SOURCE_DIR}/deploy/cluster/verify-units.sh $<TARGET_FILE:mapserver>)
+add_test(NAME cluster_local_script
+  COMMAND sh -c "rm -rf '${CMAKE_BINARY_DIR}/cluster-local-test' && '${PROJECT_SOURCE_DIR}/deploy/cluster/run-local.sh' --nodes 2 --dir '${CMAKE_BINARY_DIR}/cluster-local-test' --base-port 21222 --check")
+set_tests_properties(cluster_local_script PROPERTIES ENVIRONMENT "MAPSERVER_BIN=$<TARGET_FILE:mapserver>" TIMEOUT 300)
