@@ -254,15 +254,21 @@ struct JetStreamScanLog::Impl {
   }
 
   // The stream's first and last sequence (0, 0 for a map without a log).
-  StatusOr<std::pair<uint64_t, uint64_t>> Bounds(MapLog& log) {
+  StatusOr<LogStats> StatsOf(MapLog& log) {
     jsOptions o = RequestOptions();
     jsErrCode jerr = static_cast<jsErrCode>(0);
     jsStreamInfo* info = nullptr;
     const natsStatus s = js_GetStreamInfo(&info, js, log.stream.c_str(), &o, &jerr);
     if (s != NATS_OK) return NatsError("stream info of " + log.stream, s, jerr);
-    const std::pair<uint64_t, uint64_t> bounds{info->State.FirstSeq, info->State.LastSeq};
+    const LogStats stats{info->State.FirstSeq, info->State.LastSeq, info->State.Bytes};
     jsStreamInfo_Destroy(info);
-    return bounds;
+    return stats;
+  }
+
+  StatusOr<std::pair<uint64_t, uint64_t>> Bounds(MapLog& log) {
+    StatusOr<LogStats> stats = StatsOf(log);
+    if (!stats.ok()) return stats.status();
+    return std::pair<uint64_t, uint64_t>{stats->first_position, stats->last_position};
   }
 };
 
@@ -304,6 +310,13 @@ StatusOr<LogPosition> JetStreamScanLog::LastPosition(std::string_view map_id) {
   auto bounds = impl_->Bounds(**log);
   if (!bounds.ok()) return bounds.status();
   return bounds->second;
+}
+
+StatusOr<LogStats> JetStreamScanLog::Stats(std::string_view map_id) {
+  StatusOr<Impl::MapLog*> log = impl_->Open(map_id, false);
+  if (!log.ok()) return log.status();
+  if (*log == nullptr) return LogStats{0, 0, uint64_t{0}};
+  return impl_->StatsOf(**log);
 }
 
 Status JetStreamScanLog::Replay(std::string_view map_id, LogPosition from_position, const RecordVisitor& visit) {

@@ -43,6 +43,7 @@ class JetStreamScanLog final : public ScanLog {
   StatusOr<LogPosition> LastPosition(std::string_view map_id) override;
   Status Replay(std::string_view map_id, LogPosition from_position, const RecordVisitor& visit) override;
   Status Release(std::string_view map_id, LogPosition upto_position) override;
+  StatusOr<LogStats> Stats(std::string_view map_id) override;
   bool SharedByNodes() const override { return true; }
 
   // OK when JetStream answers within `timeout_s` (a reachable server with a quorum).

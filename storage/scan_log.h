@@ -12,6 +12,7 @@
 // internal thread; they must not block for long and must not wait for another Append.
 #pragma once
 
+#include <cstdint>
 #include <functional>
 #include <optional>
 #include <string>
@@ -21,6 +22,13 @@
 #include "storage/types.h"
 
 namespace mapserver::storage {
+
+// What a map's log holds now (ScanLog::Stats).
+struct LogStats {
+  LogPosition first_position = 0;  // of the oldest record held (0: none)
+  LogPosition last_position = 0;   // of the last record ever stored (0: none)
+  std::optional<uint64_t> stored_bytes;  // the log's bytes where the engine says (JetStream)
+};
 
 class ScanLog {
  public:
@@ -52,6 +60,13 @@ class ScanLog {
   // Drops the records at positions <= `upto_position` (the map store holds their effect).
   // Positions are never reused and LastFor keeps answering for the robots of dropped records.
   virtual Status Release(std::string_view map_id, LogPosition upto_position) = 0;
+
+  // For metrics: by default only the last position (LastPosition).
+  virtual StatusOr<LogStats> Stats(std::string_view map_id) {
+    StatusOr<LogPosition> last = LastPosition(map_id);
+    if (!last.ok()) return last.status();
+    return LogStats{0, *last, std::nullopt};
+  }
 
   // True when other processes (nodes of a cluster) append to the same logs: positions this
   // process did not append then appear between its own.

@@ -153,6 +153,30 @@ TYPED_TEST(ScanLogTest, AppendsGetIncreasingPositionsAndReplayInOrder) {
   EXPECT_EQ(seen, 2u);
 }
 
+// Stats: the last position everywhere; where the engine tells the bytes (JetStream), they grow
+// with the frames and shrink when they are released.
+TYPED_TEST(ScanLogTest, StatsTellTheLastPositionAndTheBytesWhereKnown) {
+  auto empty = this->log().Stats("m");
+  ASSERT_TRUE(empty.ok()) << empty.status().ToString();
+  EXPECT_EQ(empty->last_position, 0u);
+  this->MustAppend("m", "r1", 1, std::string(1000, 'a'));
+  this->MustAppend("m", "r1", 2, std::string(1000, 'b'));
+  auto two = this->log().Stats("m");
+  ASSERT_TRUE(two.ok()) << two.status().ToString();
+  EXPECT_EQ(two->last_position, 2u);
+  ASSERT_TRUE(this->log().Release("m", 1).ok());
+  auto released = this->log().Stats("m");
+  ASSERT_TRUE(released.ok()) << released.status().ToString();
+  EXPECT_EQ(released->last_position, 2u);  // positions are never reused
+  EXPECT_EQ(released->stored_bytes.has_value(), two->stored_bytes.has_value());
+  EXPECT_EQ(two->stored_bytes.has_value(), this->log().SharedByNodes());  // JetStream tells them
+  if (two->stored_bytes) {
+    EXPECT_GE(*two->stored_bytes, 2000u);
+    EXPECT_LT(*released->stored_bytes, *two->stored_bytes);
+    EXPECT_GE(*released->stored_bytes, 1000u);
+  }
+}
+
 TYPED_TEST(ScanLogTest, DuplicateAppendStoresOnceAndReturnsTheOriginalPosition) {
   EXPECT_EQ(this->MustAppend("m", "r1", 1, "a").position, 1u);
   EXPECT_EQ(this->MustAppend("m", "r1", 2, "b").position, 2u);
