@@ -48,6 +48,11 @@ ClusterSyncCounters ClusterSync::counters() const {
   return counters_;
 }
 
+std::map<std::string, ClusterMapStatus> ClusterSync::map_status() const {
+  std::lock_guard lock(mutex_);
+  return status_;
+}
+
 void ClusterSync::Run() {
   const auto fill_period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options_.fill_period_s));
   const auto claim_period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options_.claim_period_s));
@@ -91,14 +96,37 @@ void ClusterSync::ClaimAndRefresh() {
     failed("maps of other nodes not loaded", loaded.status());
   }
   if (Status robots = runtime_.RefreshRobots(); !robots.ok()) failed("robot registrations not read", robots);
+  std::map<std::string, ClusterMapStatus> status;
   for (const MapSettings& settings : runtime_.ListMaps()) {
     StatusOr<std::shared_ptr<MapHandle>> map = runtime_.FindMap(settings.map_id);
     if (!map.ok()) continue;
-    if (Status claimed = Claim(*map); !claimed.ok()) failed("map " + settings.map_id, claimed);
+    StatusOr<ClusterMapStatus> claimed = Claim(*map);
+    if (!claimed.ok()) {
+      failed("map " + settings.map_id, claimed.status());
+      continue;
+    }
+    status[settings.map_id] = *claimed;
   }
+  std::lock_guard lock(mutex_);
+  status_ = std::move(status);
 }
 
-Status ClusterSync::Claim(const std::shared_ptr<MapHandle>& map) {
+StatusOr<ClusterMapStatus> ClusterSync::Claim(const std::shared_ptr<MapHandle>& map) {
+  StatusOr<storage::WriterClaim> claim = ClaimRole(map);
+  if (!claim.ok()) return claim.status();
+  ClusterMapStatus status;
+  status.writer = map->writer();
+  status.holder = claim->holder;
+  const std::string& id = map->info().map_id;
+  StatusOr<storage::LogStats> log = runtime_.scan_log().Stats(id);
+  if (!log.ok()) return log.status();
+  status.log_last_position = log->last_position;
+  status.log_bytes = log->stored_bytes;
+  status.applied_position = status.writer ? hub_.taken_position(id) : runtime_.applied_position(*map);
+  return status;
+}
+
+StatusOr<storage::WriterClaim> ClusterSync::ClaimRole(const std::shared_ptr<MapHandle>& map) {
   const std::string& id = map->info().map_id;
   StatusOr<storage::WriterClaim> claim = runtime_.map_store().ClaimWriter(id);
   if (!claim.ok()) return claim.status();
@@ -120,13 +148,14 @@ Status ClusterSync::Claim(const std::shared_ptr<MapHandle>& map) {
       return reader;
     }
   }
-  if (claim->writer && !map->writer()) return TakeOver(map, claim->epoch);
-  if (!map->writer()) {
+  if (claim->writer && !map->writer()) {
+    MAPSERVER_RETURN_IF_ERROR(TakeOver(map, claim->epoch));
+  } else if (!map->writer()) {
     MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map));
     std::lock_guard lock(mutex_);
     ++counters_.refreshes;
   }
-  return Status::Ok();
+  return claim;
 }
 
 Status ClusterSync::TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epoch) {

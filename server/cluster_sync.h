@@ -32,6 +32,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 
@@ -59,6 +60,18 @@ struct ClusterSyncCounters {
   uint64_t errors = 0;           // failed claims, refreshes and fills (logged)
 };
 
+// One map as this node saw it at its last claim (for /metrics).
+struct ClusterMapStatus {
+  bool writer = false;
+  std::string holder;                // the writer's node id
+  storage::LogPosition log_last_position = 0;
+  // The writer: the last position its pipeline took for integration; a reader: the position
+  // the stored map (its copy) has applied.
+  storage::LogPosition applied_position = 0;
+  std::optional<uint64_t> log_bytes;  // what the map's log holds, where the engine says
+  uint64_t lag_frames() const { return log_last_position > applied_position ? log_last_position - applied_position : 0; }
+};
+
 class ClusterSync {
  public:
   ClusterSync(MapRuntime& runtime, IngestHub& hub, ClusterSyncOptions options);
@@ -75,14 +88,17 @@ class ClusterSync {
   void Stop();
 
   ClusterSyncCounters counters() const;
+  // By map id, as of the last claim period.
+  std::map<std::string, ClusterMapStatus> map_status() const;
 
  private:
   using Clock = std::chrono::steady_clock;
   void Run();
   void FillWriters();
   void ClaimAndRefresh();
-  // One map's claim and the role change it implies.
-  Status Claim(const std::shared_ptr<MapHandle>& map);
+  // One map's claim, the role change it implies, and the map's status after it.
+  StatusOr<ClusterMapStatus> Claim(const std::shared_ptr<MapHandle>& map);
+  StatusOr<storage::WriterClaim> ClaimRole(const std::shared_ptr<MapHandle>& map);
   Status TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epoch);
 
   MapRuntime& runtime_;
@@ -94,6 +110,7 @@ class ClusterSync {
   std::condition_variable wake_;
   bool stopping_ = false;  // guarded by mutex_
   ClusterSyncCounters counters_;  // guarded by mutex_
+  std::map<std::string, ClusterMapStatus> status_;  // guarded by mutex_
   std::thread thread_;
 };
 

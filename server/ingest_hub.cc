@@ -240,6 +240,12 @@ Status IngestHub::TakeOver(const std::shared_ptr<MapHandle>& map, storage::LogPo
   return Status::Ok();
 }
 
+storage::LogPosition IngestHub::taken_position(const std::string& map_id) const {
+  std::lock_guard lock(mutex_);
+  auto it = maps_.find(map_id);
+  return it == maps_.end() ? 0 : it->second->next_commit - 1;
+}
+
 size_t IngestHub::pending(const std::string& map_id) const {
   std::lock_guard lock(mutex_);
   auto it = maps_.find(map_id);

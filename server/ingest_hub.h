@@ -146,6 +146,8 @@ class IngestHub : public CheckpointSource {
   // The writer's side: queues the logged frames after the last one queued that this node did not
   // append itself (or whose `done` has not come yet), up to max_pending_frames. Returns how many.
   StatusOr<size_t> FillFromLog(const std::shared_ptr<MapHandle>& map);
+  // The last log position the map's pipeline took for integration (0 before any).
+  storage::LogPosition taken_position(const std::string& map_id) const;
   // This node became the map's writer, the map being as stored at log position `applied`: the
   // robots continue from their stored checkpoints and the frames after `applied` are queued by
   // FillFromLog. Called while nothing of the map is queued or being estimated (it was a reader).

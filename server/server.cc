@@ -272,6 +272,7 @@ Status MapServer::StartHttp() {
     const http::Server* front = http_front_.load();
     return front != nullptr ? front->stats() : http::ServerStats{};
   };
+  api_options.cluster = cluster_.get();
   api_options.max_snap_distance_m = config_.routes.max_snap_distance_m;
   api_options.max_streams = static_cast<size_t>(config_.http.max_streams);
   api_options.max_streams_per_token = static_cast<size_t>(config_.http.max_streams_per_token);

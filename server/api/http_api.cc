@@ -568,7 +568,8 @@ std::unique_ptr<http::Router> MakeApiRouter(MapRuntime* runtime, IngestHub* hub,
   get("/metrics", [state](const http::Request&, const Caller&) {
     http::Response response;
     response.content_type = "text/plain; version=0.0.4; charset=utf-8";
-    response.body = MetricsText({state->runtime, state->hub, &state->requests, state->options.transport_stats});
+    response.body =
+        MetricsText({state->runtime, state->hub, &state->requests, state->options.transport_stats, state->options.cluster});
     return response;
   });
 

@@ -46,6 +46,7 @@
 namespace mapserver {
 class MapRuntime;
 class IngestHub;
+class ClusterSync;
 }  // namespace mapserver
 
 namespace mapserver::api {
@@ -64,6 +65,8 @@ struct HttpApiOptions {
   HealthProbes health;
   // The HTTP front's counters for /metrics (empty: none).
   std::function<http::ServerStats()> transport_stats;
+  // Cluster mode's state for /metrics (null: one node on its own storage).
+  const ClusterSync* cluster = nullptr;
   // Routes: the farthest a start or goal may lie from a way (routes.max_snap_distance_m).
   double max_snap_distance_m = 200.0;
   // Event streams open at once, in all and per bearer token (http.max_streams*).

@@ -5,6 +5,7 @@
 #include <sstream>
 #include <vector>
 
+#include "server/cluster_sync.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 #include "server/pipeline_metrics.h"
@@ -43,6 +44,36 @@ class MetricsWriter {
  private:
   std::ostringstream text_;
 };
+
+void ClusterMetrics(const ClusterSync& cluster, MetricsWriter& out) {
+  const ClusterSyncCounters c = cluster.counters();
+  out.Family("mapserver_cluster_lease_takeovers_total", "counter",
+             "Maps this node became the writer of after another node held them (failovers).");
+  out.Sample("mapserver_cluster_lease_takeovers_total", "", c.lease_takeovers);
+  out.Family("mapserver_cluster_leases_lost_total", "counter", "Maps this node stopped writing (lease lost).");
+  out.Sample("mapserver_cluster_leases_lost_total", "", c.leases_lost);
+  out.Family("mapserver_cluster_frames_read_from_log_total", "counter",
+             "Frames the writer read back from the shared log (other nodes' and its own not yet queued).");
+  out.Sample("mapserver_cluster_frames_read_from_log_total", "", c.frames_from_log);
+  out.Family("mapserver_cluster_refreshes_total", "counter", "Reader copies of maps brought up to the store.");
+  out.Sample("mapserver_cluster_refreshes_total", "", c.refreshes);
+  out.Family("mapserver_cluster_errors_total", "counter", "Failed claims, refreshes and log reads (logged).");
+  out.Sample("mapserver_cluster_errors_total", "", c.errors);
+  const std::map<std::string, ClusterMapStatus> maps = cluster.map_status();
+  out.Family("mapserver_cluster_map_writer", "gauge", "1 when this node writes the map (holds its lease), else 0.");
+  for (const auto& [id, m] : maps) {
+    out.Sample("mapserver_cluster_map_writer", "map=\"" + LabelValue(id) + "\",holder=\"" + LabelValue(m.holder) + "\"",
+               m.writer ? 1 : 0);
+  }
+  out.Family("mapserver_cluster_log_lag_frames", "gauge",
+             "Frames of the map's log after what this node's copy holds: the writer's pipeline backlog, or how "
+             "far a reader's copy (the stored map) is behind the log.");
+  for (const auto& [id, m] : maps) out.Sample("mapserver_cluster_log_lag_frames", "map=\"" + LabelValue(id) + "\"", m.lag_frames());
+  out.Family("mapserver_scan_log_bytes", "gauge", "Bytes the map's scan log holds (frames not yet flushed).");
+  for (const auto& [id, m] : maps) {
+    if (m.log_bytes) out.Sample("mapserver_scan_log_bytes", "map=\"" + LabelValue(id) + "\"", *m.log_bytes);
+  }
+}
 
 void TransportMetrics(const http::ServerStats& s, MetricsWriter& out) {
   out.Family("mapserver_http_connections", "gauge",
@@ -184,6 +215,7 @@ std::string MetricsText(const MetricsSources& sources) {
              "Frames acknowledged as durable that the start found missing from the scan log (a damaged or cut "
              "write-ahead log).");
   out.Sample("mapserver_lost_acknowledged_frames", "", sources.runtime->lost_frames_total());
+  if (sources.cluster != nullptr) ClusterMetrics(*sources.cluster, out);
   if (sources.transport) TransportMetrics(sources.transport(), out);
   out.Family("mapserver_http_api_requests_total", "counter",
              "Requests answered by the /api/v1 and /metrics routes, by route and HTTP status.");

@@ -1,5 +1,5 @@
 // /metrics: the Prometheus text exposition (version 0.0.4) of the maps, the ingest pipeline,
-// the robots, the HTTP front's connections and the API's requests.
+// the robots, cluster mode's leases and logs, the HTTP front's connections and the API's requests.
 // Thread-safety: RequestCounter is safe from any thread; MetricsText reads thread-safe sources.
 #pragma once
 
@@ -15,6 +15,7 @@
 namespace mapserver {
 class MapRuntime;
 class IngestHub;
+class ClusterSync;
 }  // namespace mapserver
 
 namespace mapserver::api {
@@ -36,6 +37,7 @@ struct MetricsSources {
   const RequestCounter* requests = nullptr;
   // The HTTP front's connection counters (empty: none).
   std::function<http::ServerStats()> transport;
+  const ClusterSync* cluster = nullptr;  // null: not in cluster mode
 };
 
 std::string MetricsText(const MetricsSources& sources);

@@ -108,7 +108,7 @@ add_dependencies(bad_inputs_integration_test mapserver mapctl)
 # Cluster mode: two mapservers on one nats-server share a map (one writes, both answer) and
 # one takes it over when the other is killed.
 mapserver_test(cluster_test SOURCES cluster_test.cc
-  LIBS mapserver_integration_util mapserver_client)
+  LIBS mapserver_integration_util mapserver_client PkgConfig::HTTPLIB)
 add_dependencies(cluster_test mapserver mapctl)
 
 # deploy/cluster: the systemd units pass `systemd-analyze verify`, and run-local.sh brings up 3

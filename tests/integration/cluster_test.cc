@@ -8,6 +8,7 @@
 #include <chrono>
 #include <csignal>
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <thread>
 
@@ -15,6 +16,8 @@
 #include "tests/integration/server_process.h"
 #include "tests/testdata/nats_server.h"
 #include "tests/testdata/testdata.h"
+
+#include <httplib.h>  // after the project's headers (Eigen)
 
 namespace mapserver {
 namespace {
@@ -64,6 +67,28 @@ Region RegionAt(const MapClient& client, uint64_t scans) {
     region = RegionOf(client);
   }
   return region;
+}
+
+// The value of the /metrics sample `sample` (name with its labels) once `accept` takes it, within
+// 15 s (the cluster figures follow the claims, every second); the last value read otherwise, or
+// -1 if the sample never appeared.
+double MetricWhen(const ServerProcess& node, const std::string& sample, const std::function<bool(double)>& accept) {
+  httplib::Client http("127.0.0.1", node.http_port());
+  http.set_read_timeout(10, 0);
+  double value = -1;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(15);
+  while (std::chrono::steady_clock::now() < deadline) {
+    auto result = http.Get("/metrics", {{"Authorization", std::string("Bearer ") + integration::kTestAdminToken}});
+    if (result && result->status == 200) {
+      const size_t at = result->body.find("\n" + sample + " ");
+      if (at != std::string::npos) {
+        value = std::stod(result->body.substr(at + sample.size() + 2));
+        if (accept(value)) return value;
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  }
+  return value;
 }
 
 class ClusterTest : public ::testing::Test {
@@ -168,6 +193,13 @@ TEST_F(ClusterTest, TheOtherNodeTakesTheMapOverWhenItsWriterIsKilled) {
   Replay(*b, "car2", car2, 10);
   const Region on_b = RegionAt(Admin(*b), 16);
   EXPECT_EQ(on_b.map_version, 16u);
+  const auto equals = [](double expected) { return [expected](double v) { return v == expected; }; };
+  const std::string map_label = std::string("{map=\"") + kMapId + "\"";
+  EXPECT_EQ(MetricWhen(*b, "mapserver_cluster_lease_takeovers_total", equals(1)), 1);
+  EXPECT_EQ(MetricWhen(*b, "mapserver_cluster_map_writer" + map_label + ",holder=\"b\"}", equals(1)), 1);
+  EXPECT_EQ(MetricWhen(*b, "mapserver_cluster_log_lag_frames" + map_label + "}", equals(0)), 0);
+  EXPECT_GE(MetricWhen(*b, "mapserver_cluster_frames_read_from_log_total", [](double v) { return v >= 10; }), 10)
+      << "b integrated car2's frames, and what a had not flushed, from the log";
   // a, restarted, is a reader now and answers what b wrote.
   a.reset();
   auto again = StartNode("a");
@@ -175,6 +207,9 @@ TEST_F(ClusterTest, TheOtherNodeTakesTheMapOverWhenItsWriterIsKilled) {
   const Region on_a = RegionAt(Admin(*again), 16);
   EXPECT_EQ(on_a.map_version, 16u);
   EXPECT_TRUE(on_a.cells == on_b.cells) << "the restarted node answers other cells";
+  EXPECT_EQ(MetricWhen(*again, "mapserver_cluster_map_writer" + map_label + ",holder=\"b\"}", equals(0)), 0);
+  EXPECT_EQ(MetricWhen(*again, "mapserver_cluster_log_lag_frames" + map_label + "}", equals(0)), 0);
+  EXPECT_GE(MetricWhen(*again, "mapserver_scan_log_bytes" + map_label + "}", [](double v) { return v >= 0; }), 0);
   // And the map is the one a single node builds from the same frames in the same order.
   const Region reference = SingleNodeReference({{"car1", 6}, {"car2", 10}});
   EXPECT_EQ(reference.map_version, 16u);
