@@ -360,6 +360,18 @@ struct JetStreamMapStore::Impl {
 
   // Checks every write against the stored block (and the batch against itself); the revisions
   // the checks read, in `revisions`.
+  // The rules of one block write against the stored block; its KV revision for the write.
+  StatusOr<uint64_t> CheckWrite(kvStore* kv, std::string_view map_id, const BlockWrite& w, uint64_t epoch) {
+    uint64_t revision = 0, written_in = 0;
+    StatusOr<std::optional<StoredBlock>> stored = BlockAt(kv, map_id, w.pos, &revision, &written_in);
+    if (!stored.ok()) return stored.status();
+    MAPSERVER_RETURN_IF_ERROR(CheckEpoch(map_id, "block " + ToString(w.pos), written_in, epoch));
+    const std::optional<uint64_t> version =
+        stored->has_value() ? std::optional<uint64_t>{(*stored)->version} : std::nullopt;
+    MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, version));
+    return revision;
+  }
+
   Status CheckWrites(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes, uint64_t epoch,
                      std::vector<uint64_t>* revisions) {
     std::set<uint64_t> seen;
@@ -368,22 +380,31 @@ struct JetStreamMapStore::Impl {
       if (!seen.insert(MortonOf(w.pos)).second) {
         return InvalidArgumentError("map '" + std::string(map_id) + "': block " + ToString(w.pos) + " listed twice in one batch");
       }
-      uint64_t revision = 0, written_in = 0;
-      StatusOr<std::optional<StoredBlock>> stored = BlockAt(kv, map_id, w.pos, &revision, &written_in);
-      if (!stored.ok()) return stored.status();
-      MAPSERVER_RETURN_IF_ERROR(CheckEpoch(map_id, "block " + ToString(w.pos), written_in, epoch));
-      const std::optional<uint64_t> version =
-          stored->has_value() ? std::optional<uint64_t>{(*stored)->version} : std::nullopt;
-      MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, version));
-      revisions->push_back(revision);
+      StatusOr<uint64_t> revision = CheckWrite(kv, map_id, w, epoch);
+      if (!revision.ok()) return revision.status();
+      revisions->push_back(*revision);
     }
     return Status::Ok();
   }
 
-  Status WriteBlocks(kvStore* kv, std::span<const BlockWrite> writes, uint64_t epoch, const std::vector<uint64_t>& revisions) {
+  // A KV read of a replicated bucket may be answered by a replica that lags (direct get), so a
+  // compare-and-set on the revision it gave can fail although nobody else wrote: the write is
+  // checked again on a fresh read (the epoch and version rules included) and retried a few times.
+  static constexpr int kStaleReadRetries = 5;
+
+  Status WriteBlocks(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes, uint64_t epoch,
+                     const std::vector<uint64_t>& revisions) {
     for (size_t i = 0; i < writes.size(); ++i) {
-      StatusOr<uint64_t> written = KvWriteIf(kv, BlockKey(writes[i].pos), EncodeBlock(writes[i], epoch), revisions[i]);
-      if (!written.ok()) return written.status();
+      uint64_t revision = revisions[i];
+      for (int attempt = 0;; ++attempt) {
+        StatusOr<uint64_t> written = KvWriteIf(kv, BlockKey(writes[i].pos), EncodeBlock(writes[i], epoch), revision);
+        if (written.ok()) break;
+        if (written.status().code() != StatusCode::kAborted || attempt == kStaleReadRetries) return written.status();
+        std::this_thread::sleep_for(std::chrono::milliseconds(10 * (attempt + 1)));
+        StatusOr<uint64_t> fresh = CheckWrite(kv, map_id, writes[i], epoch);
+        if (!fresh.ok()) return fresh.status();
+        revision = *fresh;
+      }
     }
     return Status::Ok();
   }
@@ -546,7 +567,7 @@ Status JetStreamMapStore::Put(std::string_view map_id, const BlockWrite& write) 
   const std::span<const BlockWrite> writes(&write, 1);
   std::vector<uint64_t> revisions;
   MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, *epoch, &revisions));
-  return impl_->WriteBlocks(*kv, writes, *epoch, revisions);
+  return impl_->WriteBlocks(*kv, map_id, writes, *epoch, revisions);
 }
 
 Status JetStreamMapStore::PutBatch(std::string_view map_id, std::span<const BlockWrite> writes,
@@ -565,7 +586,7 @@ Status JetStreamMapStore::PutBatch(std::string_view map_id, std::span<const Bloc
   for (const RobotCheckpoint& c : checkpoints) MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", c.robot_id));
   std::vector<uint64_t> revisions;
   MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, *epoch, &revisions));
-  MAPSERVER_RETURN_IF_ERROR(impl_->WriteBlocks(*kv, writes, *epoch, revisions));
+  MAPSERVER_RETURN_IF_ERROR(impl_->WriteBlocks(*kv, map_id, writes, *epoch, revisions));
   // The checkpoints under a new generation, then the switch to it with the counters.
   CountersValue next = *stored;
   next.counters = counters;
@@ -587,8 +608,20 @@ Status JetStreamMapStore::PutBatch(std::string_view map_id, std::span<const Bloc
     }
     next.checkpoints[c.robot_id] = {next.generation, parts};
   }
-  StatusOr<uint64_t> written = KvWriteIf(*kv, kCountersKey, next.Encode(), counters_revision);
-  if (!written.ok()) return written.status();
+  for (int attempt = 0;; ++attempt) {
+    StatusOr<uint64_t> written = KvWriteIf(*kv, kCountersKey, next.Encode(), counters_revision);
+    if (written.ok()) break;
+    if (written.status().code() != StatusCode::kAborted || attempt == Impl::kStaleReadRetries) return written.status();
+    // Perhaps a stale read (see WriteBlocks): the rules again on a fresh one.
+    std::this_thread::sleep_for(std::chrono::milliseconds(10 * (attempt + 1)));
+    StatusOr<CountersValue> fresh = impl_->CountersOf(*kv, map_id, &counters_revision);
+    if (!fresh.ok()) return fresh.status();
+    MAPSERVER_RETURN_IF_ERROR(Impl::CheckEpoch(map_id, "the counters", fresh->epoch, *epoch));
+    MAPSERVER_RETURN_IF_ERROR(CheckCounters(map_id, counters, fresh->counters));
+    if (fresh->generation != stored->generation) {
+      return Status(StatusCode::kAborted, "map '" + std::string(map_id) + "': the counters changed meanwhile");
+    }
+  }
   for (const std::string& key : replaced) kvStore_Delete(*kv, key.c_str());  // best effort: unreferenced now
   return Status::Ok();
 }
