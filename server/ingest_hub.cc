@@ -325,16 +325,18 @@ void IngestHub::RunWorker(MapQueue* q) {
     lock.unlock();
     changed_.notify_all();  // room for the sessions
     if (options_.before_estimate) options_.before_estimate(frame.robot_id, frame.frame->seq);
-    StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, frame.robot_id);
-    StatusOr<pipeline::PreparedFrame> prepared =
-        robot.ok() ? TimedPrepare(*q, **robot, *frame.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
     std::optional<pipeline::PreparedFrame> estimated;
-    if (prepared.ok()) {
-      KeepCheckpoint(*q, frame.position, frame.robot_id, *frame.frame, (*robot)->State());
-      estimated = std::move(*prepared);
-    } else {
-      spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
-                    frame.robot_id, frame.frame->seq, frame.position, prepared.status().ToString());
+    if (q->map->writer()) {  // else this node lost the map's lease: its new writer integrates the frame
+      StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(*q, frame.robot_id);
+      StatusOr<pipeline::PreparedFrame> prepared =
+          robot.ok() ? TimedPrepare(*q, **robot, *frame.frame) : StatusOr<pipeline::PreparedFrame>(robot.status());
+      if (prepared.ok()) {
+        KeepCheckpoint(*q, frame.position, frame.robot_id, *frame.frame, (*robot)->State());
+        estimated = std::move(*prepared);
+      } else {
+        spdlog::error("map {}: frame {}/{} at log position {} not integrated: {}", q->map->info().map_id,
+                      frame.robot_id, frame.frame->seq, frame.position, prepared.status().ToString());
+      }
     }
     lock.lock();
     q->estimating.erase(frame.robot_id);
@@ -358,9 +360,12 @@ void IngestHub::RunCommitter(MapQueue* q) {
     lock.unlock();
     changed_.notify_all();  // room for the workers
     if (next.prepared) {
-      const pipeline::FrameResult result = TimedCommit(*q, std::move(*next.prepared), *next.frame);
-      Finish(*q, next.position, next.robot_id, *next.frame, result);
-      q->metrics->durable_to_integrated.Observe(SecondsBetween(next.durable_at, Clock::now()));
+      std::shared_lock role(q->map->role_mutex());
+      if (q->map->writer()) {  // else this node lost the map's lease: its new writer integrates it
+        const pipeline::FrameResult result = TimedCommit(*q, std::move(*next.prepared), *next.frame);
+        Finish(*q, next.position, next.robot_id, *next.frame, result);
+        q->metrics->durable_to_integrated.Observe(SecondsBetween(next.durable_at, Clock::now()));
+      }
     }
     lock.lock();
   }

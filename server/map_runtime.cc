@@ -441,6 +441,7 @@ Status MapRuntime::RefreshFromStore(MapHandle& handle) {
 
 Status MapRuntime::SetWriter(MapHandle& handle, bool writer) {
   std::lock_guard flush_lock(flush_mutex_);  // no flush of the map while its role changes
+  std::unique_lock role_lock(handle.role_mutex_);  // nor a commit
   if (handle.writer() == writer) return Status::Ok();
   if (!writer) {
     std::lock_guard lock(handle.bookkeeping_mutex_);

@@ -135,6 +135,9 @@ class MapHandle {
   // scan log is shared by the nodes of a cluster and another node holds the map's write lease:
   // this node then appends its robots' frames, and reads the map from the store).
   bool writer() const { return writer_.load(); }
+  // Held shared while a frame is committed into the map, exclusively while its role changes
+  // (MapRuntime::SetWriter), so that a reader's copy never takes a frame.
+  std::shared_mutex& role_mutex() { return role_mutex_; }
 
   // Blocks until the map's version exceeds `version`, the map is deleted, `stop` turns true,
   // or `timeout` passes; returns the map's version then. Woken by OnIntegrated and deletion;
@@ -164,6 +167,7 @@ class MapHandle {
   const std::shared_ptr<const MapRoads> roads_;
   std::atomic<bool> deleted_{false};
   std::atomic<bool> writer_{true};
+  std::shared_mutex role_mutex_;
   std::mutex wait_mutex_;
   std::condition_variable changed_;
   std::mutex listeners_mutex_;
