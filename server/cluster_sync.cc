@@ -158,10 +158,23 @@ StatusOr<storage::WriterClaim> ClusterSync::ClaimRole(const std::shared_ptr<MapH
   return claim;
 }
 
+Status ClusterSync::StampCounters(const std::string& map_id) {
+  Status stamped = Status::Ok();
+  for (int attempt = 0; attempt < 3; ++attempt) {  // the old writer may still store its last batch
+    StatusOr<storage::MapCounters> counters = runtime_.map_store().GetCounters(map_id);
+    if (!counters.ok()) return counters.status();
+    stamped = runtime_.map_store().PutBatch(map_id, {}, *counters);
+    if (stamped.ok()) return stamped;
+  }
+  return stamped;
+}
+
 Status ClusterSync::TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epoch) {
   const std::string& id = map->info().map_id;
-  // The old writer can write nothing more (the store fences it with the new epoch): the store
-  // is final up to its applied position, and the log holds the rest.
+  // Fence the old writer first: the counters stamped with the new epoch refuse its next batch
+  // (every batch checks them before writing a block), so the store is final from here on up to
+  // its applied position, and the log holds the rest.
+  MAPSERVER_RETURN_IF_ERROR(StampCounters(id));
   MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map));
   StatusOr<std::vector<storage::RobotCheckpoint>> checkpoints = runtime_.map_store().Checkpoints(id);
   if (!checkpoints.ok()) return checkpoints.status();

@@ -13,7 +13,9 @@
 // the lease (died, paused, cut off) takes it once it expires, refreshes the map from the store,
 // restores the robots' checkpoints and replays the log after the stored applied position
 // through the same pipeline (IngestHub::TakeOver): the map continues exactly as the old writer
-// would have continued it. A writer that finds its lease lost (or taken again under a new
+// would have continued it. Before anything else it rewrites the map's counters under its own
+// lease epoch: every batch checks the counters' epoch first, so an old writer that was only
+// paused can store nothing more (blocks the new writer has not written yet included). A writer that finds its lease lost (or taken again under a new
 // epoch) becomes a reader when it has nothing unflushed; otherwise its copy holds frames no
 // store has, and `on_lost_writer` is called (the server exits so that its supervisor restarts
 // it: it then comes back as a reader).
@@ -100,6 +102,8 @@ class ClusterSync {
   StatusOr<ClusterMapStatus> Claim(const std::shared_ptr<MapHandle>& map);
   StatusOr<storage::WriterClaim> ClaimRole(const std::shared_ptr<MapHandle>& map);
   Status TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epoch);
+  // Rewrites the map's counters as stored, under this node's lease epoch.
+  Status StampCounters(const std::string& map_id);
 
   MapRuntime& runtime_;
   IngestHub& hub_;

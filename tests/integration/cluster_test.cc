@@ -11,6 +11,7 @@
 #include <functional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "client/map_client.h"
 #include "tests/integration/server_process.h"
@@ -30,10 +31,12 @@ using integration::WaitForMapVersion;
 
 constexpr char kMapId[] = "cluster-street";
 
-std::string NodeConfig(const std::string& data_dir, const std::string& url, const std::string& node_id) {
+std::string NodeConfig(const std::string& data_dir, const std::string& url, const std::string& node_id,
+                       int replicas) {
   return integration::TestServerConfig(
       data_dir, R"("storage": {"engine": "jetstream", "jetstream_url": ")" + url +
-                    R"(", "flush_interval_s": 0.5, "jetstream_lease_ttl_s": 3, "node_id": ")" + node_id +
+                    R"(", "jetstream_replicas": )" + std::to_string(replicas) +
+                    R"(, "flush_interval_s": 0.5, "jetstream_lease_ttl_s": 3, "node_id": ")" + node_id +
                     R"("}, "dynamics": {"estimator": "all-static"})");
 }
 
@@ -93,14 +96,25 @@ double MetricWhen(const ServerProcess& node, const std::string& sample, const st
 
 class ClusterTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    nats_ = testdata::NatsServer::Start(dir_.File("nats"));
-    ASSERT_TRUE(nats_.ok()) << nats_.status().ToString();
+  // One nats-server (the default), or a cluster of three with 3 replicas.
+  void StartNats(int servers) {
+    if (servers == 1) {
+      auto one = testdata::NatsServer::Start(dir_.File("nats"));
+      ASSERT_TRUE(one.ok()) << one.status().ToString();
+      nats_.push_back(std::move(*one));
+    } else {
+      auto cluster = testdata::NatsServer::StartCluster(dir_.File("nats"), servers);
+      ASSERT_TRUE(cluster.ok()) << cluster.status().ToString();
+      nats_ = std::move(*cluster);
+    }
+    replicas_ = servers;
   }
 
   std::unique_ptr<ServerProcess> StartNode(const std::string& name) {
+    if (nats_.empty()) StartNats(1);
     std::filesystem::create_directories(dir_.File(name));
-    auto node = ServerProcess::Start(dir_.File(name), NodeConfig(dir_.File(name + "/var"), (*nats_)->url(), name));
+    auto node = ServerProcess::Start(
+        dir_.File(name), NodeConfig(dir_.File(name + "/var"), testdata::NatsServer::UrlsOf(nats_), name, replicas_));
     EXPECT_TRUE(node.ok()) << node.status().ToString();
     return node.ok() ? std::move(*node) : nullptr;
   }
@@ -152,8 +166,12 @@ class ClusterTest : public ::testing::Test {
     return RegionOf(Admin(**node));
   }
 
+  // The takeover test's body, on `nats_servers` servers.
+  void TakeOverWhenTheWriterIsKilled(int nats_servers);
+
   testdata::TempDir dir_;
-  StatusOr<std::unique_ptr<testdata::NatsServer>> nats_ = UnavailableError("not started");
+  std::vector<std::unique_ptr<testdata::NatsServer>> nats_;
+  int replicas_ = 1;
 };
 
 TEST_F(ClusterTest, RobotsOnEitherNodeFeedOneMapThatBothNodesAnswer) {
@@ -179,7 +197,14 @@ TEST_F(ClusterTest, RobotsOnEitherNodeFeedOneMapThatBothNodesAnswer) {
   EXPECT_TRUE(on_b.cells == on_a.cells) << "node b answers other cells than the writer";
 }
 
-TEST_F(ClusterTest, TheOtherNodeTakesTheMapOverWhenItsWriterIsKilled) {
+TEST_F(ClusterTest, TheOtherNodeTakesTheMapOverWhenItsWriterIsKilled) { TakeOverWhenTheWriterIsKilled(1); }
+
+// The same on a 3-server JetStream cluster with 3 replicas, where reads may come from a replica.
+TEST_F(ClusterTest, TheOtherNodeTakesTheMapOverOnAThreeServerCluster) { TakeOverWhenTheWriterIsKilled(3); }
+
+void ClusterTest::TakeOverWhenTheWriterIsKilled(int nats_servers) {
+  StartNats(nats_servers);
+  ASSERT_FALSE(HasFatalFailure());
   auto a = StartNode("a");
   auto b = StartNode("b");
   ASSERT_TRUE(a && b);

@@ -125,7 +125,7 @@ StatusOr<std::unique_ptr<NatsServer>> NatsServer::Start(const std::string& store
   if (port <= 0) return UnavailableError("no free port on 127.0.0.1");
   StatusOr<pid_t> pid = Spawn(store_dir, port, {});
   if (!pid.ok()) return pid.status();
-  return std::unique_ptr<NatsServer>(new NatsServer(*pid, port));
+  return std::unique_ptr<NatsServer>(new NatsServer(*pid, port, store_dir, {}));
 }
 
 StatusOr<std::vector<std::unique_ptr<NatsServer>>> NatsServer::StartCluster(const std::string& base_dir, int servers) {
@@ -140,12 +140,14 @@ StatusOr<std::vector<std::unique_ptr<NatsServer>>> NatsServer::StartCluster(cons
       if (!routes.empty()) routes += ",";
       routes += "nats://127.0.0.1:" + std::to_string(route_ports[static_cast<size_t>(j)]);
     }
-    StatusOr<pid_t> pid =
-        Spawn(base_dir + "/n" + std::to_string(i), client_ports[static_cast<size_t>(i)],
-              {"-n", "n" + std::to_string(i), "--cluster_name", "mapserver-test", "--cluster",
-               "nats://127.0.0.1:" + std::to_string(route_ports[static_cast<size_t>(i)]), "--routes", routes});
+    const std::string store_dir = base_dir + "/n" + std::to_string(i);
+    std::vector<std::string> extra{"-n", "n" + std::to_string(i), "--cluster_name", "mapserver-test", "--cluster",
+                                   "nats://127.0.0.1:" + std::to_string(route_ports[static_cast<size_t>(i)]),
+                                   "--routes", routes};
+    StatusOr<pid_t> pid = Spawn(store_dir, client_ports[static_cast<size_t>(i)], extra);
     if (!pid.ok()) return pid.status();
-    cluster.push_back(std::unique_ptr<NatsServer>(new NatsServer(*pid, client_ports[static_cast<size_t>(i)])));
+    cluster.push_back(std::unique_ptr<NatsServer>(
+        new NatsServer(*pid, client_ports[static_cast<size_t>(i)], store_dir, std::move(extra))));
   }
   return cluster;
 }
@@ -166,6 +168,14 @@ void NatsServer::Kill() {
   int status = 0;
   waitpid(pid_, &status, 0);
   pid_ = -1;
+}
+
+Status NatsServer::Restart() {
+  if (pid_ > 0) return FailedPreconditionError("nats-server on port " + std::to_string(port_) + " still runs");
+  StatusOr<pid_t> pid = Spawn(store_dir_, port_, extra_);
+  if (!pid.ok()) return pid.status();
+  pid_ = *pid;
+  return Status::Ok();
 }
 
 NatsServer::~NatsServer() {

@@ -8,6 +8,7 @@
 
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "common/status.h"
@@ -29,6 +30,9 @@ class NatsServer {
 
   // SIGKILL and reap, as a crash would.
   void Kill();
+  // After Kill: starts it again on the same port, store and routes, and waits until it accepts
+  // clients.
+  Status Restart();
   ~NatsServer();
   NatsServer(const NatsServer&) = delete;
   NatsServer& operator=(const NatsServer&) = delete;
@@ -38,9 +42,12 @@ class NatsServer {
   std::string url() const { return "nats://127.0.0.1:" + std::to_string(port_); }
 
  private:
-  NatsServer(pid_t pid, int port) : pid_(pid), port_(port) {}
+  NatsServer(pid_t pid, int port, std::string store_dir, std::vector<std::string> extra)
+      : pid_(pid), port_(port), store_dir_(std::move(store_dir)), extra_(std::move(extra)) {}
   pid_t pid_;
   int port_;
+  std::string store_dir_;
+  std::vector<std::string> extra_;  // the cluster's arguments
 };
 
 }  // namespace mapserver::testdata
