@@ -175,7 +175,7 @@ Status ClusterSync::TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epo
   // (every batch checks them before writing a block), so the store is final from here on up to
   // its applied position, and the log holds the rest.
   MAPSERVER_RETURN_IF_ERROR(StampCounters(id));
-  MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map));
+  MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map, /*always=*/true));
   StatusOr<std::vector<storage::RobotCheckpoint>> checkpoints = runtime_.map_store().Checkpoints(id);
   if (!checkpoints.ok()) return checkpoints.status();
   const storage::LogPosition applied = runtime_.applied_position(*map);

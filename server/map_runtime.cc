@@ -408,7 +408,7 @@ StatusOr<std::vector<std::shared_ptr<MapHandle>>> MapRuntime::LoadNewMaps() {
   return loaded;
 }
 
-Status MapRuntime::RefreshFromStore(MapHandle& handle) {
+Status MapRuntime::RefreshFromStore(MapHandle& handle, bool always) {
   if (handle.writer()) {
     return FailedPreconditionError("map " + Quoted(handle.info().map_id) + ": this node writes it; nothing to refresh");
   }
@@ -420,7 +420,7 @@ Status MapRuntime::RefreshFromStore(MapHandle& handle) {
   if (!counters.ok()) return counters.status();
   mapping::MultiClassMap& map = handle.map();
   const uint64_t before = map.version();
-  if (counters->version <= before && counters->scans == map.scan_count()) return Status::Ok();
+  if (!always && counters->version <= before && counters->scans == map.scan_count()) return Status::Ok();
   Status restore = Status::Ok();
   MAPSERVER_RETURN_IF_ERROR(map_store().Changes(id, before, [&](const storage::StoredBlock& block) {
     restore = map.RestoreBlock(mapping::BlockCoord{block.pos.x, block.pos.y, block.pos.z}, block.bytes);

@@ -348,9 +348,10 @@ class MapRuntime {
   // as readers (writer() false); returns them.
   StatusOr<std::vector<std::shared_ptr<MapHandle>>> LoadNewMaps();
   // Brings a map this node reads up to the store: the counters, then the blocks changed since
-  // the map's version; wakes the map's change streams when it moved. FAILED_PRECONDITION for a
-  // map this node writes.
-  Status RefreshFromStore(MapHandle& handle);
+  // the map's version; wakes the map's change streams when it moved. Skipped while the counters
+  // did not move, unless `always` (a takeover: blocks of an interrupted flush can be newer than
+  // the counters). FAILED_PRECONDITION for a map this node writes.
+  Status RefreshFromStore(MapHandle& handle, bool always = false);
   // The map's writer role: reader -> writer after a refresh (the caller then replays the log
   // after applied_position()); writer -> reader only when nothing was integrated since the
   // last flush (FAILED_PRECONDITION otherwise: the node's copy holds frames no store has, and
