@@ -111,6 +111,13 @@ mapserver_test(cluster_test SOURCES cluster_test.cc
   LIBS mapserver_integration_util mapserver_client PkgConfig::HTTPLIB)
 add_dependencies(cluster_test mapserver mapctl)
 
+# Cluster mode under 20 rounds of faults: 3 nats-server (3 replicas) + 3 mapserver nodes, two
+# robots, kill -9 of writers, of NATS servers and of robot clients, writers paused past their
+# lease; every acknowledged frame integrated once and every node equal to one RocksDB node's map.
+mapserver_test(cluster_fault_test SOURCES cluster_fault_test.cc
+  LIBS mapserver_integration_util mapserver_client PkgConfig::HTTPLIB)
+add_dependencies(cluster_fault_test mapserver mapctl)
+
 # deploy/cluster: the systemd units pass `systemd-analyze verify`, and run-local.sh brings up 3
 # nats-server + 2 mapserver nodes on loopback until every /readyz says ready, then stops them.
 add_test(NAME cluster_systemd_units
