@@ -6,10 +6,11 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
-#include <thread>
 #include <map>
 #include <mutex>
 #include <set>
+#include <thread>
+#include <unordered_map>
 
 #include "storage/jetstream_common.h"
 #include "storage/keys.h"
@@ -188,6 +189,18 @@ struct JetStreamMapStore::Impl {
   std::mutex mutex;
   std::map<std::string, kvStore*, std::less<>> buckets;                          // guarded by mutex
   std::map<std::string, std::shared_ptr<std::mutex>, std::less<>> write_locks;  // guarded by mutex
+  // The blocks this node wrote last, by map and Morton code: a writer that holds the lease is
+  // the only one, so what it wrote under its current epoch is what is stored, and its next
+  // write of the block needs no read (one request instead of two, and no read that a lagging
+  // replica could answer with an old revision). Another writer in between makes the write's
+  // compare-and-set fail; the entry is then dropped and the block read.
+  struct Written {
+    uint64_t revision = 0;
+    uint64_t version = 0;
+    uint64_t epoch = 0;
+  };
+  // The outer map guarded by mutex; a map's entries by the map's write lock.
+  std::map<std::string, std::unordered_map<uint64_t, Written>, std::less<>> written_blocks;
 
   ~Impl() {
     StopRenewingAndRelease();
@@ -360,8 +373,22 @@ struct JetStreamMapStore::Impl {
 
   // Checks every write against the stored block (and the batch against itself); the revisions
   // the checks read, in `revisions`.
+  std::unordered_map<uint64_t, Written>& WrittenOf(std::string_view map_id) {
+    std::lock_guard lock(mutex);
+    auto it = written_blocks.find(map_id);
+    if (it == written_blocks.end()) {
+      it = written_blocks.emplace(std::string(map_id), std::unordered_map<uint64_t, Written>{}).first;
+    }
+    return it->second;
+  }
+
   // The rules of one block write against the stored block; its KV revision for the write.
   StatusOr<uint64_t> CheckWrite(kvStore* kv, std::string_view map_id, const BlockWrite& w, uint64_t epoch) {
+    const std::unordered_map<uint64_t, Written>& known = WrittenOf(map_id);
+    if (auto it = known.find(MortonOf(w.pos)); it != known.end() && it->second.epoch == epoch) {
+      MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, it->second.version));
+      return it->second.revision;
+    }
     uint64_t revision = 0, written_in = 0;
     StatusOr<std::optional<StoredBlock>> stored = BlockAt(kv, map_id, w.pos, &revision, &written_in);
     if (!stored.ok()) return stored.status();
@@ -394,11 +421,17 @@ struct JetStreamMapStore::Impl {
 
   Status WriteBlocks(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes, uint64_t epoch,
                      const std::vector<uint64_t>& revisions) {
+    std::unordered_map<uint64_t, Written>& known = WrittenOf(map_id);
     for (size_t i = 0; i < writes.size(); ++i) {
       uint64_t revision = revisions[i];
+      const uint64_t code = MortonOf(writes[i].pos);
       for (int attempt = 0;; ++attempt) {
         StatusOr<uint64_t> written = KvWriteIf(kv, BlockKey(writes[i].pos), EncodeBlock(writes[i], epoch), revision);
-        if (written.ok()) break;
+        if (written.ok()) {
+          known[code] = Written{*written, writes[i].version, epoch};
+          break;
+        }
+        known.erase(code);  // unknown now: read again
         if (written.status().code() != StatusCode::kAborted || attempt == kStaleReadRetries) return written.status();
         std::this_thread::sleep_for(std::chrono::milliseconds(10 * (attempt + 1)));
         StatusOr<uint64_t> fresh = CheckWrite(kv, map_id, writes[i], epoch);
@@ -519,6 +552,7 @@ Status JetStreamMapStore::DeleteMap(std::string_view map_id) {
   // The blocks first: a crash in between leaves a record without blocks, never blocks that a
   // map created later under the same id would find.
   impl_->ForgetBucket(map_id);
+  impl_->WrittenOf(map_id).clear();
   const std::string bucket = Impl::BucketOf(map_id);
   const natsStatus s = js_DeleteKeyValue(impl_->connection->js(), bucket.c_str());
   if (s != NATS_OK && s != NATS_NOT_FOUND) return jetstream::NatsError("delete of bucket " + bucket, s);
