@@ -344,9 +344,12 @@ StatusOr<std::shared_ptr<MapHandle>> MapRuntime::LoadMap(const storage::MapRecor
     return DataLossError("map " + Quoted(record.id) + ": bad stored settings: " + map.status().message());
   }
   EnableBlockCache(record.id, **map);
-  MAPSERVER_RETURN_IF_ERROR(RestoreStoredBlocks(map_store(), record.id, **map));
+  // Counters before blocks, as in RefreshFromStore: where another node flushes the map meanwhile,
+  // the blocks read are at least as new as the counters, and the next refresh reads the rest.
+  // (Blocks first could restore older blocks under newer counters, which no refresh mends.)
   auto counters = map_store().GetCounters(record.id);
   if (!counters.ok()) return counters.status();
+  MAPSERVER_RETURN_IF_ERROR(RestoreStoredBlocks(map_store(), record.id, **map));
   (*map)->RestoreCounters(counters->scans, counters->version);
   std::shared_ptr<const MapRoads> roads;
   if (!info->osm_path.empty()) {

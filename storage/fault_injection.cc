@@ -13,6 +13,11 @@ Status FaultSwitches::CheckCall() const {
   return Status::Ok();
 }
 
+std::pair<std::function<void()>, std::function<void()>> FaultSwitches::TakeCountersReadHooks() {
+  std::lock_guard lock(mutex_);
+  return {std::exchange(before_counters_read_, nullptr), std::exchange(after_counters_read_, nullptr)};
+}
+
 Status FaultSwitches::CheckWrite() {
   MAPSERVER_RETURN_IF_ERROR(CheckCall());
   if (disk_full_) {
@@ -118,7 +123,11 @@ Status FaultInjectionMapStore::DeleteMap(std::string_view map_id) {
 
 StatusOr<MapCounters> FaultInjectionMapStore::GetCounters(std::string_view map_id) {
   MAPSERVER_RETURN_IF_ERROR(faults_.CheckCall());
-  return base_.GetCounters(map_id);
+  auto [before, after] = faults_.TakeCountersReadHooks();
+  if (before) before();
+  auto counters = base_.GetCounters(map_id);
+  if (after) after();
+  return counters;
 }
 
 StatusOr<std::optional<StoredBlock>> FaultInjectionMapStore::Get(std::string_view map_id, const BlockPos& pos) {

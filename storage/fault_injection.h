@@ -14,6 +14,9 @@
 //   wrappers fail with UNAVAILABLE "injected crash" (the wrapped stores are what a restart
 //   finds).
 // - SetWriteDelay(d): every append, put and batch waits `d` before it goes on (a slow disk).
+// - AroundNextCountersRead(before, after): the next GetCounters runs `before` just before it
+//   reads and `after` just after (either may be empty), once: another node's write at that
+//   point, for tests of reads that race a writer.
 //
 // Thread-safety: the switches may be flipped from any thread while the wrappers are in use;
 // the wrappers are as thread-safe as the stores they wrap. The switches and the wrapped stores
@@ -24,7 +27,9 @@
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <mutex>
+#include <utility>
 
 #include "common/status.h"
 #include "storage/map_store.h"
@@ -44,6 +49,11 @@ class FaultSwitches {
     whole_batches_before_tear_ = batches_first;
   }
   void SetWriteDelay(std::chrono::microseconds delay) { write_delay_us_ = delay.count(); }
+  void AroundNextCountersRead(std::function<void()> before, std::function<void()> after) {
+    std::lock_guard lock(mutex_);
+    before_counters_read_ = std::move(before);
+    after_counters_read_ = std::move(after);
+  }
 
   bool crashed() const { return crashed_.load(); }
   // Appends failed by FailNextSyncs, and writes refused for the full disk, so far.
@@ -63,6 +73,8 @@ class FaultSwitches {
   bool TakeTear(size_t& blocks_written);
   void Crash() { crashed_ = true; }
   void Delay() const;
+  // The hooks of AroundNextCountersRead, cleared (empty when none is set).
+  std::pair<std::function<void()>, std::function<void()>> TakeCountersReadHooks();
 
   std::atomic<int> failing_syncs_{0};
   std::atomic<bool> disk_full_{false};
@@ -74,6 +86,8 @@ class FaultSwitches {
   bool tear_next_batch_ = false;  // guarded by mutex_
   size_t torn_batch_blocks_ = 0;  // guarded by mutex_
   int whole_batches_before_tear_ = 0;  // guarded by mutex_
+  std::function<void()> before_counters_read_;  // guarded by mutex_
+  std::function<void()> after_counters_read_;   // guarded by mutex_
 };
 
 class FaultInjectionScanLog final : public ScanLog {

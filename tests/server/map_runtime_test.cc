@@ -14,6 +14,7 @@
 #include "server/core/mapping/block_codec.h"
 #include "server/data_dir.h"
 #include "server/robot_registry.h"
+#include "storage/fault_injection.h"
 #include "storage/memory_storage.h"
 #include "storage/rocksdb_storage.h"
 #include "tests/server/server_test_util.h"
@@ -87,6 +88,55 @@ TEST(MapRuntimeTest, RealScansFlushedBeforeShutdownComeBackAfterRestart) {
   EXPECT_DOUBLE_EQ((*handle)->origin()->lat_deg, 49.0);
   EXPECT_DOUBLE_EQ((*handle)->info().voxel_size_m, kDefaultVoxelSizeM);
   ExpectSameCells(AllCells((*handle)->map()), before);
+}
+
+// A node that loads a map while another node flushes it (cluster mode, shared stores) ends, after
+// one refresh, with the flushing node's cells and version: the load reads the counters before the
+// blocks, so what it reads in between is at least as new as the counters and the refresh reads
+// the rest. Both points of the other node's flush are tried: just before the counters are read
+// (blocks read first would then be older than the counters, with nothing left to refresh) and
+// just after (the blocks are newer than the counters).
+TEST(MapRuntimeTest, AMapLoadedWhileAnotherNodeFlushesItMatchesThatNodeAfterOneRefresh) {
+  for (const bool flush_before_counters : {true, false}) {
+    SCOPED_TRACE(flush_before_counters ? "flushed just before the counters are read"
+                                       : "flushed just after the counters are read");
+    storage::InMemoryScanLog log;
+    storage::InMemoryMapStore store;
+    storage::InMemoryRobotStore robots;
+    MapRuntime::Options options;
+    options.flush_interval_s = 0;  // flushed by hand
+    auto writer = MapRuntime::Open(options, {.scan_log = log, .map_store = store, .robot_store = robots});
+    ASSERT_TRUE(writer.ok()) << writer.status().ToString();
+    ASSERT_TRUE((*writer)->CreateMap(SimpleMap("m")).ok());
+    // SYNTHETIC: wall scans from three sensor places, so each flush changes other blocks.
+    IntegrateReported(**writer, "m", WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kMoving).Input());
+    ASSERT_TRUE((*writer)->Flush().ok());
+    const auto flush_more = [&] {
+      IntegrateReported(**writer, "m", WallScan({0, 8, 0}, DynamicType::kMoving, DynamicType::kStatic).Input());
+      IntegrateReported(**writer, "m", WallScan({3, -8, 0}, DynamicType::kStatic, DynamicType::kStatic).Input());
+      ASSERT_TRUE((*writer)->Flush().ok());
+    };
+    storage::FaultSwitches faults;
+    storage::FaultInjectionMapStore racing_store(store, faults);
+    if (flush_before_counters) {
+      faults.AroundNextCountersRead(flush_more, nullptr);
+    } else {
+      faults.AroundNextCountersRead(nullptr, flush_more);
+    }
+    auto reader = MapRuntime::Open(options, {.scan_log = log, .map_store = racing_store, .robot_store = robots});
+    ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+    auto written = (*writer)->FindMap("m");
+    auto read = (*reader)->FindMap("m");
+    ASSERT_TRUE(written.ok() && read.ok());
+    ASSERT_EQ((*written)->map().scan_count(), 3u) << "the other node's flush ran during the load";
+    ASSERT_TRUE((*reader)->SetWriter(**read, false).ok());
+    ASSERT_TRUE((*reader)->RefreshFromStore(**read).ok());
+    EXPECT_EQ((*read)->map().scan_count(), 3u);
+    EXPECT_EQ((*read)->map().version(), (*written)->map().version());
+    ExpectSameCells(AllCells((*read)->map()), AllCells((*written)->map()));
+    ASSERT_TRUE((*reader)->Close().ok());
+    ASSERT_TRUE((*writer)->Close().ok());
+  }
 }
 
 // A runtime works on whatever stores it is given: on the in-memory ones (no database, no data
