@@ -16,6 +16,21 @@
 #include "proto/convert.h"
 
 namespace mapserver {
+namespace {
+
+// A scan-log record as the frame it logged, for replay at a start and for a cluster writer's
+// fill: DATA_LOSS when the bytes are no ScanFrame, the decoder's error when the frame is bad.
+StatusOr<pipeline::IngestFrame> DecodeLoggedFrame(const std::string& map_id, const storage::LogRecord& record,
+                                                  const pipeline::FrameLimits& limits) {
+  v1::ScanFrame wire;
+  if (!wire.ParseFromArray(record.bytes.data(), static_cast<int>(record.bytes.size()))) {
+    return DataLossError("scan log of map " + map_id + ": record " + std::to_string(record.position) +
+                         " is not a ScanFrame");
+  }
+  return pipeline::DecodeScanFrame(wire, limits);
+}
+
+}  // namespace
 
 v1::PoseEstimate PoseToProto(const RobotPose& p) {
   v1::PoseEstimate out;
@@ -118,11 +133,6 @@ Status IngestHub::PrepareMap(const std::shared_ptr<MapHandle>& map) {
 }
 
 Status IngestHub::ReplayRecord(MapHandle& handle, const storage::LogRecord& record) {
-  v1::ScanFrame frame;
-  if (!frame.ParseFromArray(record.bytes.data(), static_cast<int>(record.bytes.size()))) {
-    return DataLossError("scan log of map " + handle.info().map_id + ": record " + std::to_string(record.position) +
-                         " is not a ScanFrame");
-  }
   StatusOr<std::shared_ptr<MapHandle>> shared = runtime_.FindMap(handle.info().map_id);
   if (!shared.ok()) return shared.status();
   MapQueue* q = nullptr;
@@ -131,84 +141,86 @@ Status IngestHub::ReplayRecord(MapHandle& handle, const storage::LogRecord& reco
     StatusOr<MapQueue*> found = QueueFor(*shared);
     if (!found.ok()) return found.status();
     q = *found;
-    AdvancePast(*q, record.position);
+    AdvancePast(*q, record.position);  // a record that fails below is skipped, not waited for
   }
-  StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(frame, options_.limits);
+  StatusOr<pipeline::IngestFrame> decoded = DecodeLoggedFrame(handle.info().map_id, record, options_.limits);
   if (!decoded.ok()) return decoded.status();
   return Integrate(*q, record.position, record.frame.robot_id, *decoded);
 }
 
-void IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
+bool IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
                         std::shared_ptr<const pipeline::IngestFrame> frame) {
-  if (!map->writer()) return;  // the map's writer (another node) integrates it from the shared log
+  if (!map->writer()) return false;  // the map's writer (another node) integrates it from the shared log
   {
     std::lock_guard lock(mutex_);
     StatusOr<MapQueue*> q = QueueFor(map);
     if (!q.ok()) {
       spdlog::error("map {}: frame at log position {} not queued ({}); it is replayed at the next start",
                     map->info().map_id, position, q.status().ToString());
-      return;
+      return false;
     }
     MapQueue& queue = **q;
-    if (position < queue.arrived_below) {
+    if (position < queue.arrived_below || queue.queue.count(position) > 0) {
       // In cluster mode FillFromLog may have read it from the log before its `done` came.
-      if (runtime_.scan_log().SharedByNodes()) return;
+      if (runtime_.scan_log().SharedByNodes()) return false;
       spdlog::warn("map {}: frame at log position {} queued twice or after recovery; ignored", map->info().map_id,
                    position);
-      return;
+      return false;
     }
     queue.queue.emplace(position, Pending{position, std::move(robot_id), std::move(frame), Clock::now()});
     while (queue.queue.count(queue.arrived_below) > 0) ++queue.arrived_below;
   }
   changed_.notify_all();
+  return true;
 }
 
 StatusOr<size_t> IngestHub::FillFromLog(const std::shared_ptr<MapHandle>& map) {
   if (!map->writer()) return size_t{0};
   MAPSERVER_RETURN_IF_ERROR(PrepareMap(map));
+  MapQueue* q = nullptr;
   storage::LogPosition from = 0;
   size_t room = 0;
   {
     std::lock_guard lock(mutex_);
-    StatusOr<MapQueue*> q = QueueFor(map);
-    if (!q.ok()) return q.status();
-    if ((*q)->queue.size() >= options_.max_pending_frames) return size_t{0};
-    from = (*q)->arrived_below;
-    room = options_.max_pending_frames - (*q)->queue.size();
+    StatusOr<MapQueue*> found = QueueFor(map);
+    if (!found.ok()) return found.status();
+    q = *found;
+    if (q->queue.size() >= options_.max_pending_frames) return size_t{0};
+    from = q->arrived_below;
+    room = options_.max_pending_frames - q->queue.size();
   }
-  StatusOr<storage::LogPosition> last = runtime_.scan_log().LastPosition(map->info().map_id);
-  if (!last.ok()) return last.status();
-  if (*last < from) return size_t{0};
-  // A reader node may have given the map its origin (the first GNSS fix) before logging a frame.
-  MAPSERVER_RETURN_IF_ERROR(runtime_.AdoptStoredOrigin(*map));
   const std::string& map_id = map->info().map_id;
-  size_t queued = 0;
-  Status decode_error = Status::Ok();
-  MAPSERVER_RETURN_IF_ERROR(runtime_.scan_log().Replay(map_id, from, [&](const storage::LogRecord& record) {
-    v1::ScanFrame wire;
-    if (!wire.ParseFromArray(record.bytes.data(), static_cast<int>(record.bytes.size()))) {
-      decode_error = DataLossError("scan log of map " + map_id + ": record " + std::to_string(record.position) +
-                                   " is not a ScanFrame");
-      return false;
-    }
-    StatusOr<pipeline::IngestFrame> decoded = pipeline::DecodeScanFrame(wire, options_.limits);
-    if (!decoded.ok()) {
-      decode_error = decoded.status();
-      return false;
-    }
-    Enqueue(map, record.position, record.frame.robot_id,
-            std::make_shared<const pipeline::IngestFrame>(std::move(*decoded)));
-    return ++queued < room;
-  }));
-  if (!decode_error.ok()) {
-    // A record the pipeline cannot take would stop the map for good: it is skipped (as replay at
-    // a start skips it), with an error.
-    spdlog::error("map {}: logged frame at position {} or after skipped: {}", map_id, from,
-                  decode_error.ToString());
+  const auto queued_here = [&](storage::LogPosition position) {
     std::lock_guard lock(mutex_);
-    StatusOr<MapQueue*> q = QueueFor(map);
-    if (q.ok() && (*q)->arrived_below == from) AdvancePast(**q, from);
-  }
+    return q->queue.count(position) > 0;
+  };
+  size_t visited = 0, queued = 0;
+  Status error = Status::Ok();
+  MAPSERVER_RETURN_IF_ERROR(runtime_.scan_log().Replay(map_id, from, [&](const storage::LogRecord& record) {
+    if (visited++ == 0) {
+      // A reader node may have given the map its origin (the first GNSS fix) before logging a
+      // frame; a read of the map record, only where the map has none.
+      error = runtime_.AdoptStoredOrigin(*map);
+      if (!error.ok()) return false;
+    }
+    if (queued_here(record.position)) return visited < room;  // appended here, `done` already came
+    StatusOr<pipeline::IngestFrame> decoded = DecodeLoggedFrame(map_id, record, options_.limits);
+    if (!decoded.ok()) {
+      // A record the pipeline cannot take would stop the map for good: it is skipped below (as
+      // replay at a start skips it), with an error.
+      spdlog::error("map {}: logged frame at position {} skipped: {}", map_id, record.position,
+                    decoded.status().ToString());
+      std::lock_guard lock(mutex_);
+      if (q->arrived_below == record.position) AdvancePast(*q, record.position);
+      return false;  // the next fill goes on after it
+    }
+    if (Enqueue(map, record.position, record.frame.robot_id,
+                std::make_shared<const pipeline::IngestFrame>(std::move(*decoded)))) {
+      ++queued;
+    }
+    return visited < room;
+  }));
+  MAPSERVER_RETURN_IF_ERROR(error);
   return queued;
 }
 

@@ -110,8 +110,9 @@ class IngestHub : public CheckpointSource {
   // (they start at the log's next position). Idempotent.
   Status PrepareMap(const std::shared_ptr<MapHandle>& map);
   // Called from the scan log's `done` callback of a durable, new frame: queues it for its map's
-  // integrator. Never blocks.
-  void Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
+  // integrator. Never blocks. False when it was not queued: another node writes the map, or the
+  // position was queued already (in cluster mode, by FillFromLog).
+  bool Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
                std::shared_ptr<const pipeline::IngestFrame> frame);
   // Blocks while the map has max_pending_frames queued, until `give_up()` (checked every 100 ms)
   // or Stop.
@@ -144,7 +145,8 @@ class IngestHub : public CheckpointSource {
   // another node (MapHandle::writer() false) is only appended to here: Enqueue drops its frames,
   // the writer integrates them from the log. ---
   // The writer's side: queues the logged frames after the last one queued that this node did not
-  // append itself (or whose `done` has not come yet), up to max_pending_frames. Returns how many.
+  // append itself (or whose `done` has not come yet), up to max_pending_frames. Returns how many
+  // it queued (frames appended here and queued already are not counted).
   StatusOr<size_t> FillFromLog(const std::shared_ptr<MapHandle>& map);
   // The last log position the map's pipeline took for integration (0 before any).
   storage::LogPosition taken_position(const std::string& map_id) const;

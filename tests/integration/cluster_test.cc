@@ -223,7 +223,10 @@ void ClusterTest::TakeOverWhenTheWriterIsKilled(int nats_servers) {
   EXPECT_EQ(MetricWhen(*b, "mapserver_cluster_lease_takeovers_total", equals(1)), 1);
   EXPECT_EQ(MetricWhen(*b, "mapserver_cluster_map_writer" + map_label + ",holder=\"b\"}", equals(1)), 1);
   EXPECT_EQ(MetricWhen(*b, "mapserver_cluster_log_lag_frames" + map_label + "}", equals(0)), 0);
-  EXPECT_GE(MetricWhen(*b, "mapserver_cluster_frames_read_from_log_total", [](double v) { return v >= 10; }), 10)
+  // b read from the log the frames logged while no node wrote the map (all of car2's where the
+  // replay ended before a's lease expired), and what a had not flushed; not those it queued
+  // itself after the takeover.
+  EXPECT_GE(MetricWhen(*b, "mapserver_cluster_frames_read_from_log_total", [](double v) { return v >= 1; }), 1)
       << "b integrated car2's frames, and what a had not flushed, from the log";
   // a, restarted, is a reader now and answers what b wrote.
   a.reset();

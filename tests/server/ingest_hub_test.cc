@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
+#include <cstring>
 #include <map>
 #include <tuple>
 #include <chrono>
@@ -24,6 +25,8 @@
 
 #include "server/core/dynamics/estimators.h"
 #include "server/data_dir.h"
+#include "proto/convert.h"
+#include "storage/scan_log.h"
 
 #include "tests/testdata/testdata.h"
 
@@ -235,6 +238,63 @@ TEST_F(IngestHubQueueTest, StopWithFramesInFlightReturnsAndIntegratesNothingMore
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
   EXPECT_EQ(Published().size(), integrated);
   EXPECT_EQ(map_->map().scan_count(), integrated);
+  hub->RemovePoseListener(listener_);
+}
+
+// WallFrame(seq) as a robot sends it: the bytes another node logs.
+std::string WallFrameBytes(uint64_t seq) {
+  const auto frame = WallFrame(seq);
+  v1::ScanFrame wire;
+  wire.set_seq(seq);
+  wire.set_timestamp_s(frame->timestamp_s);
+  wire.set_point_count(static_cast<uint32_t>(frame->points_sensor.size()));
+  std::string points(frame->points_sensor.size() * 16, '\0');
+  for (size_t i = 0; i < frame->points_sensor.size(); ++i) {
+    const auto& p = frame->points_sensor[i];
+    const float v[4] = {p.x, p.y, p.z, p.intensity};
+    std::memcpy(points.data() + i * 16, v, 16);
+  }
+  wire.set_points(points);
+  *wire.mutable_t_odom_base() = proto::TransformToProto(frame->T_odom_base);
+  *wire.mutable_t_base_sensor() = proto::TransformToProto(Transform3d::Identity());
+  *wire.mutable_t_map_sensor() = proto::TransformToProto(*frame->T_map_sensor);
+  return wire.SerializeAsString();
+}
+
+// A cluster writer's fill: it queues what other nodes logged after its last queued position,
+// not the positions this node appended and queued itself (nor counts them), skips a record
+// that is no frame instead of stalling the map behind it, and the map integrates every frame
+// once, in log order.
+TEST_F(IngestHubQueueTest, FillFromLogQueuesWhatOthersLoggedOnceAndSkipsABadRecord) {
+  auto hub = NewHub();
+  ASSERT_TRUE(hub->PrepareMap(map_).ok());
+  for (uint64_t seq = 1; seq <= 5; ++seq) {
+    auto appended = storage::AppendAndWait(runtime_->scan_log(), "m", {"a", seq}, WallFrameBytes(seq));
+    ASSERT_TRUE(appended.ok()) << appended.status().ToString();
+    ASSERT_EQ(appended->position, seq);
+  }
+  hub->Enqueue(map_, 2, "a", WallFrame(2));  // appended through this node: its `done` came
+  hub->Enqueue(map_, 4, "a", WallFrame(4));
+  auto filled = hub->FillFromLog(map_);
+  ASSERT_TRUE(filled.ok()) << filled.status().ToString();
+  EXPECT_EQ(*filled, 3u) << "positions 1, 3 and 5 came from the log";
+  WaitForPoses(5);
+  std::vector<std::pair<std::string, uint64_t>> expected = {{"a", 1}, {"a", 2}, {"a", 3}, {"a", 4}, {"a", 5}};
+  EXPECT_EQ(Published(), expected);
+  ASSERT_TRUE(storage::AppendAndWait(runtime_->scan_log(), "m", {"b", 1}, "not a frame").ok());
+  ASSERT_TRUE(storage::AppendAndWait(runtime_->scan_log(), "m", {"b", 2}, WallFrameBytes(2)).ok());
+  size_t queued = 0;
+  for (int fill = 0; fill < 3; ++fill) {
+    filled = hub->FillFromLog(map_);
+    ASSERT_TRUE(filled.ok()) << filled.status().ToString();
+    queued += *filled;
+  }
+  EXPECT_EQ(queued, 1u) << "position 6 is skipped, 7 queued once";
+  WaitForPoses(6);
+  expected.emplace_back("b", 2);
+  EXPECT_EQ(Published(), expected);
+  EXPECT_EQ(map_->map().scan_count(), 6u);
+  EXPECT_EQ(hub->pending("m"), 0u);
   hub->RemovePoseListener(listener_);
 }
 
