@@ -458,13 +458,10 @@ Status MapRuntime::SetWriter(MapHandle& handle, bool writer) {
   return Status::Ok();
 }
 
+// No flush_mutex_: a read of the record and a set-once of the handle's origin are safe beside a
+// flush or AdoptOrigin (which stores the origin before it sets it), and the cluster thread's fill
+// must not wait behind a whole flush.
 Status MapRuntime::AdoptStoredOrigin(MapHandle& handle) {
-  if (handle.origin()) return Status::Ok();
-  std::lock_guard flush_lock(flush_mutex_);
-  return AdoptStoredOriginLocked(handle);
-}
-
-Status MapRuntime::AdoptStoredOriginLocked(MapHandle& handle) {
   if (handle.origin()) return Status::Ok();
   auto record = map_store().GetMap(handle.info().map_id);
   if (!record.ok()) return record.status();
@@ -868,7 +865,7 @@ StatusOr<GeodeticOrigin> MapRuntime::AdoptOrigin(MapHandle& map, const GeodeticO
   if (auto current = map.origin()) return *current;
   if (map.deleted()) return NotFoundError("map_id: map " + Quoted(map.info().map_id) + " was deleted");
   // Another node sharing the store may have given it one already.
-  MAPSERVER_RETURN_IF_ERROR(AdoptStoredOriginLocked(map));
+  MAPSERVER_RETURN_IF_ERROR(AdoptStoredOrigin(map));
   if (auto current = map.origin()) return *current;
   MapSettings stored = map.info();
   stored.origin = origin;

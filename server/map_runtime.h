@@ -358,6 +358,7 @@ class MapRuntime {
   // only a restart drops them).
   Status SetWriter(MapHandle& handle, bool writer);
   // Gives a map without an origin the one its stored record has (adopted on another node).
+  // Takes no lock that a flush holds.
   Status AdoptStoredOrigin(MapHandle& handle);
   // The log position the stored map has applied (as last flushed or refreshed).
   storage::LogPosition applied_position(MapHandle& handle);
@@ -375,7 +376,6 @@ class MapRuntime {
   Status LoadMaps();
   // One map as stored: its blocks, counters and road network. maps_ not touched.
   StatusOr<std::shared_ptr<MapHandle>> LoadMap(const storage::MapRecord& record);
-  Status AdoptStoredOriginLocked(MapHandle& handle);  // flush_mutex_ held
   Status LoadRobots();
   Status FindLostFrames();
   void FlushLoop();
