@@ -21,6 +21,11 @@ class MetricsWriter {
   void Sample(const std::string& name, const std::string& labels, uint64_t value) {
     text_ << name << (labels.empty() ? "" : "{" + labels + "}") << ' ' << value << '\n';
   }
+  // A family of one unlabelled sample.
+  void Single(const std::string& name, const char* type, const char* help, uint64_t value) {
+    Family(name, type, help);
+    Sample(name, "", value);
+  }
   // The _bucket (cumulative, le in seconds, +Inf last), _sum and _count lines of one histogram.
   void Histogram(const std::string& name, const std::string& labels, const LatencyHistogram::Snapshot& h) {
     uint64_t cumulative = 0;
@@ -47,18 +52,19 @@ class MetricsWriter {
 
 void ClusterMetrics(const ClusterSync& cluster, MetricsWriter& out) {
   const ClusterSyncCounters c = cluster.counters();
-  out.Family("mapserver_cluster_lease_takeovers_total", "counter",
-             "Maps this node became the writer of after another node held them (failovers).");
-  out.Sample("mapserver_cluster_lease_takeovers_total", "", c.lease_takeovers);
-  out.Family("mapserver_cluster_leases_lost_total", "counter", "Maps this node stopped writing (lease lost).");
-  out.Sample("mapserver_cluster_leases_lost_total", "", c.leases_lost);
-  out.Family("mapserver_cluster_frames_read_from_log_total", "counter",
-             "Frames the writer read back from the shared log (other nodes' and its own not yet queued).");
-  out.Sample("mapserver_cluster_frames_read_from_log_total", "", c.frames_from_log);
-  out.Family("mapserver_cluster_refreshes_total", "counter", "Reader copies of maps brought up to the store.");
-  out.Sample("mapserver_cluster_refreshes_total", "", c.refreshes);
-  out.Family("mapserver_cluster_errors_total", "counter", "Failed claims, refreshes and log reads (logged).");
-  out.Sample("mapserver_cluster_errors_total", "", c.errors);
+  out.Single("mapserver_cluster_lease_takeovers_total", "counter",
+             "Maps this node became the writer of after another node held them (failovers).",
+             c.lease_takeovers);
+  out.Single("mapserver_cluster_leases_lost_total", "counter",
+             "Maps this node stopped writing (lease lost).", c.leases_lost);
+  out.Single("mapserver_cluster_frames_read_from_log_total", "counter",
+             "Frames the writer queued from the shared log: appended through other nodes, or "
+             "before it wrote the map.",
+             c.frames_from_log);
+  out.Single("mapserver_cluster_refreshes_total", "counter",
+             "Reader copies of maps brought up to the store.", c.refreshes);
+  out.Single("mapserver_cluster_errors_total", "counter",
+             "Failed claims, refreshes and log reads (logged).", c.errors);
   const std::map<std::string, ClusterMapStatus> maps = cluster.map_status();
   out.Family("mapserver_cluster_map_writer", "gauge", "1 when this node writes the map (holds its lease), else 0.");
   for (const auto& [id, m] : maps) {
@@ -81,8 +87,8 @@ void TransportMetrics(const http::ServerStats& s, MetricsWriter& out) {
   out.Sample("mapserver_http_connections", "state=\"open\"", s.connections_open);
   out.Sample("mapserver_http_connections", "state=\"unauthenticated\"", s.unauthenticated_open);
   out.Sample("mapserver_http_connections", "state=\"streaming\"", s.streams_open);
-  out.Family("mapserver_http_connections_accepted_total", "counter", "HTTP connections accepted.");
-  out.Sample("mapserver_http_connections_accepted_total", "", s.accepted_total);
+  out.Single("mapserver_http_connections_accepted_total", "counter", "HTTP connections accepted.",
+             s.accepted_total);
   out.Family("mapserver_http_connections_refused_total", "counter",
              "HTTP connections closed at accept or evicted, by reason.");
   out.Sample("mapserver_http_connections_refused_total", "reason=\"per_address\"", s.rejected_per_address_total);
@@ -93,10 +99,10 @@ void TransportMetrics(const http::ServerStats& s, MetricsWriter& out) {
   out.Sample("mapserver_http_timeouts_total", "phase=\"header\"", s.header_timeouts_total);
   out.Sample("mapserver_http_timeouts_total", "phase=\"body\"", s.body_timeouts_total);
   out.Sample("mapserver_http_timeouts_total", "phase=\"write\"", s.write_timeouts_total);
-  out.Family("mapserver_http_busy_total", "counter", "HTTP requests answered 503 because every worker was busy.");
-  out.Sample("mapserver_http_busy_total", "", s.busy_rejections_total);
-  out.Family("mapserver_http_queued_requests", "gauge", "HTTP requests and stream pieces waiting for a worker.");
-  out.Sample("mapserver_http_queued_requests", "", s.queued_requests);
+  out.Single("mapserver_http_busy_total", "counter",
+             "HTTP requests answered 503 because every worker was busy.", s.busy_rejections_total);
+  out.Single("mapserver_http_queued_requests", "gauge",
+             "HTTP requests and stream pieces waiting for a worker.", s.queued_requests);
 }
 
 }  // namespace
@@ -152,8 +158,7 @@ std::string MetricsText(const MetricsSources& sources) {
   }
 
   MetricsWriter out;
-  out.Family("mapserver_maps", "gauge", "Number of maps the server holds.");
-  out.Sample("mapserver_maps", "", maps.size());
+  out.Single("mapserver_maps", "gauge", "Number of maps the server holds.", maps.size());
   out.Family("mapserver_map_scans", "counter", "Scans integrated into the map since it was created.");
   for (const MapSample& m : maps) out.Sample("mapserver_map_scans", m.label, m.stats.scans);
   out.Family("mapserver_map_version", "counter", "The map's version (+1 per integrated scan).");
@@ -173,10 +178,10 @@ std::string MetricsText(const MetricsSources& sources) {
              "Stored blocks of the map dropped from memory to keep maps.memory_budget_bytes.");
   for (const MapSample& m : maps) out.Sample("mapserver_map_block_evictions_total", m.label, m.stats.block_evictions);
   if (const auto& budget = sources.runtime->memory_budget(); budget != nullptr) {
-    out.Family("mapserver_block_cache_bytes", "gauge", "Bytes the resident blocks of all maps hold.");
-    out.Sample("mapserver_block_cache_bytes", "", budget->used_bytes());
-    out.Family("mapserver_block_cache_limit_bytes", "gauge", "maps.memory_budget_bytes as resolved at start.");
-    out.Sample("mapserver_block_cache_limit_bytes", "", budget->limit_bytes());
+    out.Single("mapserver_block_cache_bytes", "gauge",
+               "Bytes the resident blocks of all maps hold.", budget->used_bytes());
+    out.Single("mapserver_block_cache_limit_bytes", "gauge",
+               "maps.memory_budget_bytes as resolved at start.", budget->limit_bytes());
   }
   if (sources.hub != nullptr) {
     out.Family("mapserver_ingest_pending_frames", "gauge", "Durable frames of the map waiting for its integrator.");
@@ -211,10 +216,11 @@ std::string MetricsText(const MetricsSources& sources) {
   for (const auto& [map_id, counts] : robots) {
     out.Sample("mapserver_robots_connected", "map=\"" + LabelValue(map_id) + "\"", counts.second);
   }
-  out.Family("mapserver_lost_acknowledged_frames", "gauge",
-             "Frames acknowledged as durable that the start found missing from the scan log (a damaged or cut "
-             "write-ahead log).");
-  out.Sample("mapserver_lost_acknowledged_frames", "", sources.runtime->lost_frames_total());
+  out.Single("mapserver_lost_acknowledged_frames", "gauge",
+             "Frames acknowledged as durable that the start found missing from the scan log (a "
+             "damaged or cut "
+             "write-ahead log).",
+             sources.runtime->lost_frames_total());
   if (sources.cluster != nullptr) ClusterMetrics(*sources.cluster, out);
   if (sources.transport) TransportMetrics(sources.transport(), out);
   out.Family("mapserver_http_api_requests_total", "counter",
