@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "client/map_client.h"
+#include "tests/integration/region_util.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/nats_server.h"
 #include "tests/testdata/testdata.h"
@@ -113,11 +114,7 @@ class ClusterFaults {
 
   ServerProcess& node(size_t i) { return *nodes_[i]; }
 
-  MapClient Admin(size_t i) {
-    auto client = MapClient::Connect(nodes_[i]->grpc_target(), integration::WithToken(integration::kTestAdminToken));
-    EXPECT_TRUE(client.ok()) << client.status().ToString();
-    return std::move(*client);
-  }
+  MapClient Admin(size_t i) { return integration::AdminOf(*nodes_[i]); }
 
   // The node whose /metrics says it writes `map_id` (nullopt if none says so).
   std::optional<size_t> Writer(const std::string& map_id) {
@@ -223,13 +220,8 @@ class ClusterFaults {
   int exits_75_ = 0;
 };
 
-Region RegionOf(MapClient& client, const std::string& map_id) {
-  RegionQuery q;
-  q.map_id = map_id;
-  q.box_map = {-60, -60, -5, 60, 60, 5};
-  auto region = client.GetRegion(q);
-  EXPECT_TRUE(region.ok()) << region.status().ToString();
-  return region.ok() ? *region : Region{};
+Region RegionOf(const MapClient& client, const std::string& map_id) {
+  return integration::CellsAround(client, map_id, 60);
 }
 
 // The map one RocksDB node builds from the robot's first `frames` frames.

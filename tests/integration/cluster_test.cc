@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "client/map_client.h"
+#include "tests/integration/region_util.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/nats_server.h"
 #include "tests/testdata/testdata.h"
@@ -44,20 +45,9 @@ std::string RocksConfig(const std::string& data_dir) {
   return integration::TestServerConfig(data_dir, R"("dynamics": {"estimator": "all-static"})");
 }
 
-MapClient Admin(const ServerProcess& server) {
-  auto client = MapClient::Connect(server.grpc_target(), integration::WithToken(integration::kTestAdminToken));
-  EXPECT_TRUE(client.ok()) << client.status().ToString();
-  return std::move(*client);
-}
+MapClient Admin(const ServerProcess& server) { return integration::AdminOf(server); }
 
-Region RegionOf(const MapClient& client) {
-  RegionQuery q;
-  q.map_id = kMapId;
-  q.box_map = {-40, -40, -5, 40, 40, 5};
-  auto region = client.GetRegion(q);
-  EXPECT_TRUE(region.ok()) << region.status().ToString();
-  return region.ok() ? *region : Region{};
-}
+Region RegionOf(const MapClient& client) { return integration::CellsAround(client, kMapId, 40); }
 
 // The map as `client`'s node answers it once it reflects `scans` scans (a reader's copy follows
 // the store within a second or two of the writer's flush).

@@ -11,6 +11,7 @@
 #include <thread>
 
 #include "client/map_client.h"
+#include "tests/integration/region_util.h"
 #include "tests/integration/server_process.h"
 #include "tests/testdata/nats_server.h"
 #include "tests/testdata/testdata.h"
@@ -34,14 +35,7 @@ std::string JetStreamConfig(const std::string& data_dir, const std::string& url)
                     R"(", "flush_interval_s": 0.5}, "dynamics": {"estimator": "all-static"})");
 }
 
-Region MustRegion(const MapClient& client) {
-  RegionQuery q;
-  q.map_id = kMapId;
-  q.box_map = {-30, -30, -5, 30, 30, 5};
-  auto region = client.GetRegion(q);
-  EXPECT_TRUE(region.ok()) << region.status().ToString();
-  return region.ok() ? *region : Region{};
-}
+Region MustRegion(const MapClient& client) { return integration::CellsAround(client, kMapId, 30); }
 
 TEST(JetStreamEngineTest, ASecondServerOnTheSameJetStreamServesTheMapAndContinuesTheRobot) {
   const testdata::TempDir dir;
