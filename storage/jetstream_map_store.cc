@@ -201,6 +201,32 @@ struct JetStreamMapStore::Impl {
   };
   // The outer map guarded by mutex; a map's entries by the map's write lock.
   std::map<std::string, std::unordered_map<uint64_t, Written>, std::less<>> written_blocks;
+  // Per map, the KV revision of the counters value at which GetCounters first read each recent
+  // counters version. Every block a flush writes goes in before the flush's counters, so the
+  // blocks of any later version are at revisions after it: Changes since such a version reads
+  // only the bucket's messages after that revision instead of every block of the map.
+  static constexpr size_t kCountersRemembered = 32;
+  std::map<std::string, std::map<uint64_t, uint64_t>, std::less<>> counters_seen;  // guarded by mutex
+
+  void RememberCounters(std::string_view map_id, uint64_t version, uint64_t revision) {
+    std::lock_guard lock(mutex);
+    auto it = counters_seen.find(map_id);
+    if (it == counters_seen.end()) it = counters_seen.emplace(std::string(map_id), std::map<uint64_t, uint64_t>{}).first;
+    it->second.emplace(version, revision);  // the first revision: reading from it misses nothing
+    while (it->second.size() > kCountersRemembered) it->second.erase(it->second.begin());
+  }
+  std::optional<uint64_t> CountersRevisionAt(std::string_view map_id, uint64_t version) {
+    std::lock_guard lock(mutex);
+    auto it = counters_seen.find(map_id);
+    if (it == counters_seen.end()) return std::nullopt;
+    auto at = it->second.find(version);
+    if (at == it->second.end()) return std::nullopt;
+    return at->second;
+  }
+  void ForgetCounters(std::string_view map_id) {
+    std::lock_guard lock(mutex);
+    if (auto it = counters_seen.find(map_id); it != counters_seen.end()) counters_seen.erase(it);
+  }
 
   ~Impl() {
     StopRenewingAndRelease();
@@ -461,6 +487,51 @@ struct JetStreamMapStore::Impl {
     }
     return out;
   }
+
+  // The blocks stored in the map's bucket at revisions after `after_revision`, the later message
+  // of a key read twice kept, in key order; nullopt when the bucket's stream no longer reaches
+  // back that far (recreated, or history dropped) and everything must be read.
+  StatusOr<std::optional<std::vector<StoredBlock>>> BlocksWrittenAfter(std::string_view map_id,
+                                                                       uint64_t after_revision) {
+    const std::string stream = "KV_" + BucketOf(map_id);
+    const std::string prefix = "$KV." + BucketOf(map_id) + ".";
+    jsCtx* js = connection->js();
+    jsOptions o = connection->RequestOptions();
+    jsErrCode jerr = static_cast<jsErrCode>(0);
+    jsStreamInfo* info = nullptr;
+    natsStatus s = js_GetStreamInfo(&info, js, stream.c_str(), &o, &jerr);
+    if (s != NATS_OK) return jetstream::NatsError("stream info of " + stream, s, jerr);
+    const uint64_t last = info->State.LastSeq;
+    jsStreamInfo_Destroy(info);
+    if (last < after_revision) return std::optional<std::vector<StoredBlock>>{};
+    std::map<uint64_t, StoredBlock> by_code;
+    for (uint64_t seq = after_revision + 1; seq <= last; ++seq) {
+      o = connection->RequestOptions();
+      natsMsg* msg = nullptr;
+      s = js_GetMsg(&msg, js, stream.c_str(), seq, &o, &jerr);
+      if (s == NATS_NOT_FOUND || jerr == JSNoMessageFoundErr) continue;  // replaced by a later write
+      if (s != NATS_OK) return jetstream::NatsError("read of " + stream + " at " + std::to_string(seq), s, jerr);
+      const std::string_view subject = natsMsg_GetSubject(msg);
+      const char* operation = nullptr;
+      const bool removed = natsMsgHeader_Get(msg, "KV-Operation", &operation) == NATS_OK;
+      const std::optional<uint64_t> code =
+          subject.substr(0, prefix.size()) == prefix ? MortonOfKey(subject.substr(prefix.size())) : std::nullopt;
+      if (code && !removed) {
+        const std::string_view value(natsMsg_GetData(msg), static_cast<size_t>(natsMsg_GetDataLength(msg)));
+        std::optional<StoredBlock> block = DecodeBlock(PosOfMorton(*code), value, nullptr);
+        if (!block) {
+          natsMsg_Destroy(msg);
+          return Unreadable(map_id, "block " + ToString(PosOfMorton(*code)));
+        }
+        by_code[*code] = std::move(*block);
+      }
+      natsMsg_Destroy(msg);
+    }
+    std::vector<StoredBlock> out;
+    out.reserve(by_code.size());
+    for (auto& [code, block] : by_code) out.push_back(std::move(block));
+    return std::optional<std::vector<StoredBlock>>{std::move(out)};
+  }
 };
 
 StatusOr<std::unique_ptr<JetStreamMapStore>> JetStreamMapStore::Connect(const JetStreamOptions& options) {
@@ -553,6 +624,7 @@ Status JetStreamMapStore::DeleteMap(std::string_view map_id) {
   // map created later under the same id would find.
   impl_->ForgetBucket(map_id);
   impl_->WrittenOf(map_id).clear();
+  impl_->ForgetCounters(map_id);
   const std::string bucket = Impl::BucketOf(map_id);
   const natsStatus s = js_DeleteKeyValue(impl_->connection->js(), bucket.c_str());
   if (s != NATS_OK && s != NATS_NOT_FOUND) return jetstream::NatsError("delete of bucket " + bucket, s);
@@ -564,8 +636,10 @@ Status JetStreamMapStore::DeleteMap(std::string_view map_id) {
 StatusOr<MapCounters> JetStreamMapStore::GetCounters(std::string_view map_id) {
   StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
   if (!kv.ok()) return kv.status();
-  StatusOr<CountersValue> value = impl_->CountersOf(*kv, map_id, nullptr);
+  uint64_t revision = 0;
+  StatusOr<CountersValue> value = impl_->CountersOf(*kv, map_id, &revision);
   if (!value.ok()) return value.status();
+  impl_->RememberCounters(map_id, value->counters.version, revision);
   return value->counters;
 }
 
@@ -695,7 +769,16 @@ Status JetStreamMapStore::ScanRegion(std::string_view map_id, const BlockBox& bo
 Status JetStreamMapStore::Changes(std::string_view map_id, uint64_t since_version, const BlockVisitor& visit) {
   StatusOr<kvStore*> kv = impl_->MapBucket(map_id);
   if (!kv.ok()) return kv.status();
-  StatusOr<std::vector<StoredBlock>> blocks = impl_->BlocksWhere(*kv, map_id, [](const BlockPos&) { return true; });
+  // Since a version whose counters this node read: only the bucket's messages after them.
+  std::optional<std::vector<StoredBlock>> written_after;
+  if (const std::optional<uint64_t> revision = impl_->CountersRevisionAt(map_id, since_version)) {
+    StatusOr<std::optional<std::vector<StoredBlock>>> after = impl_->BlocksWrittenAfter(map_id, *revision);
+    if (!after.ok()) return after.status();
+    written_after = std::move(*after);
+  }
+  StatusOr<std::vector<StoredBlock>> blocks =
+      written_after ? StatusOr<std::vector<StoredBlock>>(std::move(*written_after))
+                    : impl_->BlocksWhere(*kv, map_id, [](const BlockPos&) { return true; });
   if (!blocks.ok()) return blocks.status();
   std::vector<StoredBlock> newer;
   for (StoredBlock& b : *blocks) {

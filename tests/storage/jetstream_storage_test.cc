@@ -193,6 +193,47 @@ TEST(JetStreamMapStoreTest, NodesShareMapsBlocksCheckpointsAndRobotsAcrossAResta
   EXPECT_TRUE(store->Checkpoints("city")->empty());
 }
 
+// A reader's Changes since the counters it last read (the cluster refresh) reads only the bucket's
+// messages after them, and answers what a node that never read the counters answers by reading
+// every block: the newer blocks, a block written twice once, in version order.
+TEST(JetStreamMapStoreTest, ChangesSinceCountersAReaderReadGiveWhatAFullReadGives) {
+  testdata::TempDir dir;
+  auto server = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  auto writer = MustConnectAs<JetStreamMapStore>(**server), reader = MustConnectAs<JetStreamMapStore>(**server);
+  ASSERT_TRUE(writer && reader);
+  ASSERT_TRUE(writer->CreateMap({"m", "m", ""}).ok());
+  const auto block = [](int32_t x, uint64_t version) {
+    return BlockWrite{{x, 0, 0}, std::nullopt, version, version, "block " + std::to_string(x) + " v" + std::to_string(version)};
+  };
+  std::vector<BlockWrite> first;
+  for (int32_t x = 0; x < 40; ++x) first.push_back(block(x, 1 + static_cast<uint64_t>(x) % 5));
+  ASSERT_TRUE(writer->PutBatch("m", first, {5, 5, 5}).ok());
+  EXPECT_EQ(reader->GetCounters("m")->version, 5u);  // the reader's copy is at version 5
+  // The next flushes: blocks 3 and 7 changed, then 7 again and 41 new.
+  std::vector<BlockWrite> second{BlockWrite{{3, 0, 0}, 4, 6, 6, "block 3 v6"}, BlockWrite{{7, 0, 0}, 3, 8, 8, "block 7 v8"}};
+  ASSERT_TRUE(writer->PutBatch("m", second, {8, 8, 8}).ok());
+  std::vector<BlockWrite> third{BlockWrite{{7, 0, 0}, 8, 9, 9, "block 7 v9"}, block(41, 10)};
+  ASSERT_TRUE(writer->PutBatch("m", third, {10, 10, 10}).ok());
+  const auto changes = [](JetStreamMapStore& store, uint64_t since) {
+    std::vector<std::string> out;
+    EXPECT_TRUE(store.Changes("m", since, [&](const StoredBlock& b) {
+      out.push_back(b.bytes + " @" + std::to_string(b.version));
+      return true;
+    }).ok());
+    return out;
+  };
+  const std::vector<std::string> expected{"block 3 v6 @6", "block 7 v9 @9", "block 41 v10 @10"};
+  EXPECT_EQ(changes(*reader, 5), expected) << "read after the counters of version 5";
+  auto fresh = MustConnectAs<JetStreamMapStore>(**server);  // never read the counters: reads every block
+  ASSERT_TRUE(fresh);
+  EXPECT_EQ(changes(*fresh, 5), expected);
+  EXPECT_EQ(reader->GetCounters("m")->version, 10u);
+  EXPECT_TRUE(changes(*reader, 10).empty());
+  // A version the reader never read the counters at is answered by reading every block.
+  EXPECT_EQ(changes(*reader, 8), (std::vector<std::string>{"block 7 v9 @9", "block 41 v10 @10"}));
+}
+
 // A log at its byte limit refuses new frames (nothing stored, nothing acknowledged) and keeps
 // every one it holds; once they are released the refused frame is accepted.
 TEST(JetStreamScanLogTest, AFullLogRefusesFramesUntilReleasedAndDropsNone) {
