@@ -1,5 +1,5 @@
-mapserver_executable(mapbench SOURCES mapbench.cc fleet_bench.cc changes_bench.cc frames_bench.cc city_bench.cc)
-target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_testdata mapserver_server mapserver_client mapserver_edge mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
+mapserver_executable(mapbench SOURCES mapbench.cc robot_replay.cc fleet_bench.cc scaleout_bench.cc changes_bench.cc frames_bench.cc city_bench.cc)
+target_link_libraries(mapbench PRIVATE PkgConfig::HTTPLIB mapserver_testdata mapserver_integration_util mapserver_server mapserver_client mapserver_edge mapserver_proto gRPC::grpc++ spdlog::spdlog mapserver_mapping mapserver_readers mapserver_dynamics_estimators ${OpenCV_LIBS} octomap octomath
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(mapbench SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(mapbench PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
@@ -38,6 +38,14 @@ add_test(NAME mapbench_fleet_jetstream_smoke
 set_tests_properties(mapbench_fleet_jetstream_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"frames_acked\": 10,.*\"jetstream_server_cpu_ms_per_frame\": [0-9]")
+
+# Scale-out smoke test: both layouts (1 node, 2 nodes pinned to a core each) on a nats-server, 4
+# real frames per map; checks the JSON has the ratio (no speed asserted: a shared 2-core host).
+add_test(NAME mapbench_scaleout_smoke
+  COMMAND mapbench scaleout --frames 4 --rate 2 --estimator all-static --json)
+set_tests_properties(mapbench_scaleout_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"two_nodes_over_one_node\": [0-9]")
 
 # Change-stream smoke test: 2 real frames, every form read after each; checks the JSON has its
 # figures (no size asserted).

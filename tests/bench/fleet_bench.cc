@@ -26,6 +26,7 @@
 #include "server/server.h"
 #include "tests/bench/bench_stats.h"
 #include "tests/bench/cpu_time.h"
+#include "tests/bench/robot_replay.h"
 #include "tests/testdata/nats_server.h"
 #include "tests/testdata/prometheus_text.h"
 
@@ -37,10 +38,9 @@ namespace {
 using namespace ::mapserver::client;  // the client library these tests drive
 
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
+using Clock = BenchClock;
 
 constexpr const char* kAdminToken = "fleet-bench-admin-token-000000";
-constexpr double kSensorPeriodS = 0.1;  // HDL-64 at 10 Hz
 constexpr double kRealTimeMaxLagS = 1.0;  // see real_time below
 
 // Mean wall time per frame of each pipeline stage of map "fleet" [ms], read from the server's
@@ -63,9 +63,6 @@ double SecondsSince(Clock::time_point start, Clock::time_point t) {
   return std::chrono::duration<double>(t - start).count();
 }
 
-// What the robots' frames say produced their probabilities with --estimate-on-client.
-constexpr char kClientEstimateSource[] = "mapbench-client";
-
 // The probabilities of `frames` (in order) by the estimator the server would run, run as a robot
 // would (edge/robot_estimator.h), and the mean
 // wall time per frame [ms] in `ms_per_frame`.
@@ -85,84 +82,6 @@ StatusOr<std::vector<DynamicProbabilitiesPerPoint>> EstimateOnClient(const Fleet
   }
   *ms_per_frame = frames.empty() ? 0.0 : 1000.0 * SecondsSince(start, Clock::now()) / static_cast<double>(frames.size());
   return out;
-}
-
-struct RobotResult {
-  Status status;
-  std::vector<double> ack_latency_ms;
-  uint64_t frames_acked = 0;
-  uint64_t points_acked = 0;
-  Clock::time_point last_send;
-  // CPU time of the robot's own thread (reading nothing: its frames are in memory; encoding them
-  // and writing them to its gRPC stream) [s].
-  double thread_cpu_s = 0.0;
-};
-
-// One robot: opens its session with its own token and sends `frames` frames on the real-time
-// schedule (frame i at start + i * period); records send -> ack latency per frame.
-RobotResult RunRobot(const std::string& target, const std::string& token, const std::string& robot_id,
-                     const std::vector<ReplayFrame>& source, const std::vector<DynamicProbabilitiesPerPoint>& client_estimates,
-                     int frames, double period_s, Clock::time_point start) {
-  RobotResult result;
-  const double cpu_start_s = ThreadCpuSeconds();
-  struct CountCpu {
-    RobotResult& result;
-    double start_s;
-    ~CountCpu() { result.thread_cpu_s = ThreadCpuSeconds() - start_s; }
-  } count_cpu{result, cpu_start_s};
-  ClientOptions client_options;
-  client_options.token = token;
-  auto client = MapClient::Connect(target, client_options);
-  if (!client.ok()) {
-    result.status = client.status();
-    return result;
-  }
-  std::mutex mutex;
-  std::vector<Clock::time_point> sent(static_cast<size_t>(frames) + 1);
-  IngestOptions options;
-  options.robot_id = robot_id;
-  options.map_id = "fleet";
-  options.max_in_flight = 8;
-  options.on_ack = [&](uint64_t seq, bool durable) {
-    if (!durable || seq == 0 || seq > static_cast<uint64_t>(frames)) return;
-    std::lock_guard lock(mutex);
-    result.ack_latency_ms.push_back(1000.0 * std::chrono::duration<double>(Clock::now() - sent[seq]).count());
-  };
-  auto session = IngestSession::Open(*client, options);
-  if (!session.ok()) {
-    result.status = session.status();
-    return result;
-  }
-  for (int i = 0; i < frames; ++i) {
-    std::this_thread::sleep_until(start + std::chrono::duration_cast<Clock::duration>(
-                                              std::chrono::duration<double>(period_s * i)));
-    const ReplayFrame& f = source[static_cast<size_t>(i) % source.size()];
-    IngestFrame frame;
-    frame.seq = static_cast<uint64_t>(i) + 1;
-    frame.scan = f.scan;
-    frame.scan.timestamp_s = period_s * i;
-    frame.T_odom_base = f.T_odom_base;
-    frame.T_base_sensor = f.T_base_sensor;
-    frame.T_map_sensor = f.T_map_sensor;
-    if (!client_estimates.empty()) {
-      frame.probabilities = client_estimates[static_cast<size_t>(i) % client_estimates.size()];
-      frame.probabilities_source = kClientEstimateSource;
-    }
-    {
-      std::lock_guard lock(mutex);
-      sent[frame.seq] = Clock::now();
-    }
-    if (Status s = (*session)->Send(std::move(frame)); !s.ok()) {
-      result.status = s;
-      return result;
-    }
-  }
-  result.last_send = Clock::now();
-  result.status = (*session)->Finish(120.0);
-  const IngestProgress progress = (*session)->progress();
-  result.frames_acked = progress.frames_acked;
-  result.points_acked = progress.points_acked;
-  return result;
 }
 
 // `origin`: the map's origin, the fix the frames' poses were converted at (ENU there).
@@ -265,8 +184,9 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   std::vector<std::thread> threads;
   for (int r = 0; r < robots; ++r) {
     threads.emplace_back([&, r] {
-      results[static_cast<size_t>(r)] = RunRobot(target, tokens[static_cast<size_t>(r)], "robot" + std::to_string(r),
-                                                 source, client_estimates, options.frames_per_robot, period_s, start);
+      const RobotPlan plan{target, tokens[static_cast<size_t>(r)], "robot" + std::to_string(r), "fleet",
+                           options.frames_per_robot, period_s, start};
+      results[static_cast<size_t>(r)] = ReplayRobot(plan, source, client_estimates);
     });
   }
   for (std::thread& t : threads) t.join();
@@ -374,29 +294,13 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
 
 int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
   spdlog::set_level(spdlog::level::warn);
-  const std::string folder = options.data_dir + "/kitti-tracking-0000";
-  auto source = OpenReplaySource(folder, ReplayPoses::kProvided);
-  if (!source.ok()) {
-    std::fprintf(stderr, "mapbench fleet: %s\n", source.status().ToString().c_str());
+  auto drive = LoadTrackingDrive(options.data_dir, options.frames_per_robot);
+  if (!drive.ok()) {
+    std::fprintf(stderr, "mapbench fleet: %s\n", drive.status().ToString().c_str());
     return 1;
   }
-  // Read() converts the OXTS poses into ENU at the first frame's fix: the map's origin.
-  const std::optional<Geodetic> first_fix = (*source)->FixOf(0);
-  if (!first_fix) {
-    std::fprintf(stderr, "mapbench fleet: %s has no GNSS fix for its first frame\n", folder.c_str());
-    return 1;
-  }
-  const Geodetic origin = *first_fix;
-  std::vector<ReplayFrame> frames;
-  const size_t n = std::min<size_t>((*source)->size(), static_cast<size_t>(options.frames_per_robot));
-  for (size_t i = 0; i < n; ++i) {
-    auto frame = (*source)->Read(i);
-    if (!frame.ok()) {
-      std::fprintf(stderr, "mapbench fleet: %s\n", frame.status().ToString().c_str());
-      return 1;
-    }
-    frames.push_back(std::move(*frame));
-  }
+  const Geodetic origin = drive->origin;
+  const std::vector<ReplayFrame>& frames = drive->frames;
   // Estimation on the robots' side, before the timed run: the same estimator over the frames in
   // order (its motion prior keeps the history of one robot; every robot replays these frames).
   std::vector<DynamicProbabilitiesPerPoint> client_estimates;

@@ -20,6 +20,7 @@
 #include "tests/bench/city_bench.h"
 #include "tests/bench/fleet_bench.h"
 #include "tests/bench/frames_bench.h"
+#include "tests/bench/scaleout_bench.h"
 #include <string>
 #include <vector>
 
@@ -397,6 +398,20 @@ int main(int argc, char** argv) {
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
   AddRayTracingOption(fleet, &fleet_options.ray_tracing, "maps.ray_tracing of the server");
 
+  auto* scaleout = app.add_subcommand("scaleout", "2 maps on 1 node pinned to one core vs 2 nodes on a core each (cluster mode)");
+  mapserver::bench::ScaleOutBenchOptions scaleout_options;
+  scaleout_options.data_dir = data;
+  scaleout->add_option("--frames", scaleout_options.frames_per_map, "Frames per map (one robot each)")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  scaleout->add_option("--rate", scaleout_options.rate, "Replay speed of each robot: 1 = real time (10 Hz)")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  scaleout->add_option("--estimator", scaleout_options.estimator, "dynamics.estimator of the nodes")->capture_default_str();
+  scaleout->add_option("--nats-servers", scaleout_options.nats_servers, "1, or 3 clustered (3 replicas)")
+      ->check(CLI::IsMember({1, 3}))->capture_default_str();
+  scaleout->add_option("--flush-interval", scaleout_options.flush_interval_s, "storage.flush_interval_s of the nodes [s]")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  scaleout->add_option("--data-dir", scaleout_options.data_dir, "Shared data folder")->capture_default_str();
+
   auto* changes = app.add_subcommand("changes", "Bytes per scan of each change-stream form (HTTP and gRPC)");
   mapserver::bench::ChangesBenchOptions changes_options;
   changes_options.data_dir = data;
@@ -434,6 +449,7 @@ int main(int argc, char** argv) {
   if (*city) return mapserver::bench::RunCityBench(city_options, as_json);
   if (*frames) return mapserver::bench::RunFramesBench(frames_options, as_json);
   if (*fleet) return mapserver::bench::RunFleetBench(fleet_options, as_json);
+  if (*scaleout) return mapserver::bench::RunScaleOutBench(scaleout_options, as_json);
   if (*changes) return mapserver::bench::RunChangesBench(changes_options, as_json);
   if (*dyn) return mapserver::Dynamics(dyn_data, dyn_repeat, as_json);
   if (*integ) {
