@@ -1,5 +1,8 @@
 #include "storage/jetstream_common.h"
 
+#include <mutex>
+#include <unordered_map>
+
 #include <algorithm>
 #include <cstdio>
 
@@ -128,6 +131,90 @@ StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::
   }
   if (s != NATS_OK) return NatsError("bucket " + bucket + " (" + description + ")", s);
   return kv;
+}
+
+namespace {
+
+// The acks of KvWriteAll's publishes, by subject.
+struct PendingWrites {
+  std::mutex mutex;
+  std::unordered_map<std::string, size_t> index_of_subject;
+  Connection::KvWriteResults* results = nullptr;
+};
+
+void OnWriteAck(jsCtx*, natsMsg* msg, jsPubAck* ack, jsPubAckErr* error, void* closure) {
+  auto& pending = *static_cast<PendingWrites*>(closure);
+  std::lock_guard lock(pending.mutex);
+  const auto it = pending.index_of_subject.find(natsMsg_GetSubject(msg));
+  if (it != pending.index_of_subject.end()) {
+    StatusOr<uint64_t>& result = (*pending.results)[it->second];
+    if (error == nullptr && ack != nullptr) {
+      result = ack->Sequence;
+    } else if (error != nullptr && error->ErrCode == JSStreamWrongLastSequenceErr) {
+      result = Status(StatusCode::kAborted, std::string(natsMsg_GetSubject(msg)) + " changed meanwhile");
+    } else {
+      result = NatsError(std::string("write of ") + natsMsg_GetSubject(msg), error != nullptr ? error->Err : NATS_ERR,
+                         error != nullptr ? error->ErrCode : static_cast<jsErrCode>(0));
+    }
+  }
+  natsMsg_Destroy(msg);
+}
+
+}  // namespace
+
+Connection::KvWriteResults Connection::KvWriteAll(const std::string& bucket, const std::vector<KvWrite>& writes,
+                                                  int in_flight) {
+  KvWriteResults results(writes.size(), StatusOr<uint64_t>(UnavailableError("write of bucket " + bucket + ": no ack")));
+  if (writes.empty()) return results;
+  PendingWrites pending;
+  pending.results = &results;
+  const std::string prefix = "$KV." + bucket + ".";
+  for (size_t i = 0; i < writes.size(); ++i) pending.index_of_subject.emplace(prefix + writes[i].key, i);
+  // A context of its own: its ack handler routes this call's acks, and it is destroyed after.
+  jsOptions o = RequestOptions();
+  o.PublishAsync.MaxPending = in_flight;
+  o.PublishAsync.AckHandler = OnWriteAck;
+  o.PublishAsync.AckHandlerClosure = &pending;
+  o.PublishAsync.StallWait = o.Wait;  // a full window waits for acks, up to a request's timeout
+  jsCtx* js = nullptr;
+  natsStatus s = natsConnection_JetStream(&js, nc_, &o);
+  if (s != NATS_OK) {
+    const Status error = NatsError("JetStream context for writes to " + bucket, s);
+    for (auto& r : results) r = error;
+    return results;
+  }
+  for (size_t i = 0; i < writes.size(); ++i) {
+    natsMsg* msg = nullptr;
+    s = natsMsg_Create(&msg, (prefix + writes[i].key).c_str(), nullptr, writes[i].bytes.data(),
+                       static_cast<int>(writes[i].bytes.size()));
+    jsPubOptions po;
+    jsPubOptions_Init(&po);
+    if (writes[i].revision == 0) {
+      po.ExpectNoMessage = true;
+    } else {
+      po.ExpectLastSubjectSeq = writes[i].revision;
+    }
+    if (s == NATS_OK) s = js_PublishMsgAsync(js, &msg, &po);
+    natsMsg_Destroy(msg);  // no-op once the library owns it
+    if (s != NATS_OK) {
+      std::lock_guard lock(pending.mutex);
+      results[i] = NatsError("write of key " + writes[i].key, s);
+    }
+  }
+  jsPubOptions wait;
+  jsPubOptions_Init(&wait);
+  wait.MaxWait = o.Wait;
+  if (js_PublishAsyncComplete(js, &wait) != NATS_OK) {
+    // Acks that did not come in time: those writes keep their "no ack" error. Taking them off
+    // the context means no handler runs for them; one running now is waited for (the context
+    // counts it until its handler returns), so none touches `pending` after this call.
+    natsMsgList unacked{};
+    if (js_PublishAsyncGetPendingList(&unacked, js) == NATS_OK) natsMsgList_Destroy(&unacked);
+    (void)js_PublishAsyncComplete(js, &wait);
+  }
+  jsCtx_Destroy(js);
+  std::lock_guard lock(pending.mutex);
+  return results;
 }
 
 StatusOr<std::optional<KvValue>> KvGet(kvStore* kv, const std::string& key) {

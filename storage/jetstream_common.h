@@ -47,6 +47,20 @@ class Connection {
   // `ttl_s` after their last write; 0: never) when missing.
   StatusOr<kvStore*> OpenBucket(const std::string& bucket, const std::string& description, double ttl_s = 0);
 
+  // A write of KvWriteAll: `bytes` at `key` if its revision is still `revision` (0: absent).
+  struct KvWrite {
+    std::string key;
+    std::string bytes;
+    uint64_t revision = 0;
+  };
+  // The outcome of each write, in order: the new revision, ABORTED when another writer came
+  // first, or the error.
+  using KvWriteResults = std::vector<StatusOr<uint64_t>>;
+  // The writes into `bucket` as KvWriteIf would do them one by one, but published at once with
+  // at most `in_flight` awaiting their acks (one round trip for many writes rather than one
+  // each). Every write has its outcome when it returns; the keys must differ.
+  KvWriteResults KvWriteAll(const std::string& bucket, const std::vector<KvWrite>& writes, int in_flight = 256);
+
  private:
   explicit Connection(const JetStreamOptions& options) : options_(options) {}
   JetStreamOptions options_;

@@ -425,13 +425,29 @@ struct JetStreamMapStore::Impl {
     return revision;
   }
 
+  // Whether this node wrote the block last under `epoch` (its write needs no read).
+  bool Known(std::string_view map_id, const BlockWrite& w, uint64_t epoch) {
+    const std::unordered_map<uint64_t, Written>& known = WrittenOf(map_id);
+    auto it = known.find(MortonOf(w.pos));
+    return it != known.end() && it->second.epoch == epoch;
+  }
+
+  // With `optimistic_creates`, a block this node has not written (and whose write expects no
+  // version) is not read: it is written as a create (revision 0 in `revisions`).
   Status CheckWrites(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes, uint64_t epoch,
-                     std::vector<uint64_t>* revisions) {
+                     std::vector<uint64_t>* revisions, bool optimistic_creates = false) {
     std::set<uint64_t> seen;
     for (const BlockWrite& w : writes) {
       MAPSERVER_RETURN_IF_ERROR(ValidateBlockPos(w.pos));
       if (!seen.insert(MortonOf(w.pos)).second) {
         return InvalidArgumentError("map '" + std::string(map_id) + "': block " + ToString(w.pos) + " listed twice in one batch");
+      }
+      if (optimistic_creates && !w.expected_version && !Known(map_id, w, epoch)) {
+        // Not written by this node under its lease: most such blocks are new (the robots reach
+        // new ground), so the write goes out as a create rather than after a read each. Where
+        // the block exists the create fails, and WriteBlocks checks it on a fresh read then.
+        revisions->push_back(0);
+        continue;
       }
       StatusOr<uint64_t> revision = CheckWrite(kv, map_id, w, epoch);
       if (!revision.ok()) return revision.status();
@@ -445,27 +461,49 @@ struct JetStreamMapStore::Impl {
   // checked again on a fresh read (the epoch and version rules included) and retried a few times.
   static constexpr int kStaleReadRetries = 5;
 
+  // The writes, compare-and-set on `revisions`, published all at once (Connection::KvWriteAll:
+  // a flush of thousands of blocks costs a few round trips, not one each). The writes whose
+  // compare-and-set failed (an optimistic create of a block that exists, or a stale read) are
+  // checked again on a fresh read of their block and sent again together, a few rounds at most.
   Status WriteBlocks(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes, uint64_t epoch,
                      const std::vector<uint64_t>& revisions) {
     std::unordered_map<uint64_t, Written>& known = WrittenOf(map_id);
-    for (size_t i = 0; i < writes.size(); ++i) {
-      uint64_t revision = revisions[i];
-      const uint64_t code = MortonOf(writes[i].pos);
-      for (int attempt = 0;; ++attempt) {
-        StatusOr<uint64_t> written = KvWriteIf(kv, BlockKey(writes[i].pos), EncodeBlock(writes[i], epoch), revision);
-        if (written.ok()) {
-          known[code] = Written{*written, writes[i].version, epoch};
-          break;
+    std::vector<size_t> round(writes.size());
+    for (size_t i = 0; i < writes.size(); ++i) round[i] = i;
+    std::vector<uint64_t> revision = revisions;
+    for (int attempt = 0;; ++attempt) {
+      std::vector<jetstream::Connection::KvWrite> batch;
+      batch.reserve(round.size());
+      for (const size_t i : round) batch.push_back({BlockKey(writes[i].pos), EncodeBlock(writes[i], epoch), revision[i]});
+      const jetstream::Connection::KvWriteResults results = connection->KvWriteAll(BucketOf(map_id), batch);
+      std::vector<size_t> again;
+      Status error = Status::Ok();
+      for (size_t k = 0; k < round.size(); ++k) {
+        const size_t i = round[k];
+        const uint64_t code = MortonOf(writes[i].pos);
+        if (results[k].ok()) {
+          known[code] = Written{*results[k], writes[i].version, epoch};
+          continue;
         }
         known.erase(code);  // unknown now: read again
-        if (written.status().code() != StatusCode::kAborted || attempt == kStaleReadRetries) return written.status();
-        std::this_thread::sleep_for(std::chrono::milliseconds(10 * (attempt + 1)));
+        if (results[k].status().code() == StatusCode::kAborted && attempt < kStaleReadRetries) {
+          again.push_back(i);
+        } else if (error.ok()) {
+          error = results[k].status();
+        }
+      }
+      if (!error.ok()) return error;
+      if (again.empty()) return Status::Ok();
+      // A failed create found the block stored: no wait. A failed update may have read a
+      // replica that lagged: a short one before reading again.
+      if (attempt > 0) std::this_thread::sleep_for(std::chrono::milliseconds(10 * attempt));
+      for (const size_t i : again) {
         StatusOr<uint64_t> fresh = CheckWrite(kv, map_id, writes[i], epoch);
         if (!fresh.ok()) return fresh.status();
-        revision = *fresh;
+        revision[i] = *fresh;
       }
+      round = std::move(again);
     }
-    return Status::Ok();
   }
 
   // The stored blocks whose key passes `want`, read one by one.
@@ -693,7 +731,7 @@ Status JetStreamMapStore::PutBatch(std::string_view map_id, std::span<const Bloc
   MAPSERVER_RETURN_IF_ERROR(CheckCounters(map_id, counters, stored->counters));
   for (const RobotCheckpoint& c : checkpoints) MAPSERVER_RETURN_IF_ERROR(ValidateId("robot_id", c.robot_id));
   std::vector<uint64_t> revisions;
-  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, *epoch, &revisions));
+  MAPSERVER_RETURN_IF_ERROR(impl_->CheckWrites(*kv, map_id, writes, *epoch, &revisions, /*optimistic_creates=*/true));
   MAPSERVER_RETURN_IF_ERROR(impl_->WriteBlocks(*kv, map_id, writes, *epoch, revisions));
   // The checkpoints under a new generation, then the switch to it with the counters.
   CountersValue next = *stored;
