@@ -151,7 +151,12 @@ StatusOr<storage::WriterClaim> ClusterSync::ClaimRole(const std::shared_ptr<MapH
   if (claim->writer && !map->writer()) {
     MAPSERVER_RETURN_IF_ERROR(TakeOver(map, claim->epoch));
   } else if (!map->writer()) {
+    const auto refresh_period = std::chrono::duration_cast<Clock::duration>(
+        std::chrono::duration<double>(options_.refresh_period_s));
+    const Clock::time_point now = Clock::now();
+    if (auto last = refreshed_.find(id); last != refreshed_.end() && now - last->second < refresh_period) return claim;
     MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map));
+    refreshed_[id] = now;
     std::lock_guard lock(mutex_);
     ++counters_.refreshes;
   }

@@ -49,6 +49,8 @@ struct ClusterSyncOptions {
   double fill_period_s = 0.05;
   // How often every map is claimed, readers refreshed and new maps and robots loaded [s].
   double claim_period_s = 1.0;
+  // How often a reader's copy of a map is brought up to the store, at claims [s].
+  double refresh_period_s = 1.0;
   // A map whose lease this node lost with frames integrated but not flushed (see above).
   std::function<void(const std::string& map_id)> on_lost_writer;
 };
@@ -108,6 +110,7 @@ class ClusterSync {
   MapRuntime& runtime_;
   IngestHub& hub_;
   const ClusterSyncOptions options_;
+  std::map<std::string, Clock::time_point> refreshed_;  // maps read here -> last refresh; the thread's own
   std::map<std::string, uint64_t> epochs_;  // maps written here -> lease epoch; the thread's own
 
   mutable std::mutex mutex_;

@@ -282,6 +282,7 @@ std::vector<Field> Schema(ServerConfig* c) {
                IntField("jetstream_replicas", &c->storage.jetstream_replicas, 1, 5),
                IntField("jetstream_max_log_bytes", &c->storage.jetstream_max_log_bytes, int64_t{1} << 20, int64_t{1} << 50),
                DoubleField("jetstream_lease_ttl_s", &c->storage.jetstream_lease_ttl_s, 1.0, 600.0),
+               DoubleField("cluster_refresh_interval_s", &c->storage.cluster_refresh_interval_s, 0.1, 86400.0),
                StringField("node_id", &c->storage.node_id),
                DoubleField("flush_interval_s", &c->storage.flush_interval_s, 0.01, 3600.0),
                ChoiceField("wal_recovery", &c->storage.wal_recovery, storage::WalRecoveryNames()),

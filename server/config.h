@@ -179,6 +179,10 @@ struct StorageConfig {
   // A map's write lease on JetStream expires this long after its writer last renewed it (every
   // third of it); another node then takes the map over. Shorter: faster failover, more renewals.
   double jetstream_lease_ttl_s = 10.0;
+  // How often a node that does not write a map brings its copy up to the store [s]. Each refresh
+  // reads and decodes the blocks the writer flushed since: longer spares this node and JetStream
+  // that work for maps it seldom answers, and its answers reflect an older map version.
+  double cluster_refresh_interval_s = 1.0;
   // This node's name in the leases ("" = host:pid); unique per running process.
   std::string node_id;
   // Period of the background flush of changed map blocks to storage [s]; the scan log is

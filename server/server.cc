@@ -161,6 +161,7 @@ Status MapServer::OpenRuntime() {
   if (runtime_->scan_log().SharedByNodes()) {
     // The maps another node writes are read, not replayed, here.
     ClusterSyncOptions cluster;
+    cluster.refresh_period_s = config_.storage.cluster_refresh_interval_s;
     cluster.on_lost_writer = [](const std::string& map_id) {
       spdlog::critical("map {}: exiting so that the supervisor restarts this node as the map's reader (its copy "
                        "holds frames that the new writer integrates from the log)", map_id);

@@ -410,6 +410,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({1, 3}))->capture_default_str();
   scaleout->add_option("--flush-interval", scaleout_options.flush_interval_s, "storage.flush_interval_s of the nodes [s]")
       ->check(CLI::PositiveNumber)->capture_default_str();
+  scaleout->add_option("--refresh-interval", scaleout_options.refresh_interval_s,
+                       "storage.cluster_refresh_interval_s of the nodes [s]")
+      ->check(CLI::PositiveNumber)->capture_default_str();
   scaleout->add_option("--data-dir", scaleout_options.data_dir, "Shared data folder")->capture_default_str();
 
   auto* changes = app.add_subcommand("changes", "Bytes per scan of each change-stream form (HTTP and gRPC)");

@@ -68,7 +68,8 @@ std::string NodeConfig(const ScaleOutBenchOptions& options, const std::string& d
         {"jetstream_url", url},
         {"jetstream_replicas", replicas},
         {"node_id", node_id},
-        {"flush_interval_s", options.flush_interval_s}}},
+        {"flush_interval_s", options.flush_interval_s},
+        {"cluster_refresh_interval_s", options.refresh_interval_s}}},
       // One core per node: one estimate worker and one integration thread per map.
       {"pipeline", {{"workers", 1}, {"estimate_workers", 1}}},
       {"dynamics", {{"estimator", options.estimator}}},
@@ -279,6 +280,7 @@ int RunScaleOutBench(const ScaleOutBenchOptions& options, bool as_json) {
               {"rate", options.rate},
               {"frames_per_map", options.frames_per_map},
               {"flush_interval_s", options.flush_interval_s},
+              {"cluster_refresh_interval_s", options.refresh_interval_s},
               {"pinning", "node i on core i (every thread, as taskset -a -p); nats-server and robots unpinned"},
               {"usable_cores", UsableCores()},
               {"layouts", json::array()}};

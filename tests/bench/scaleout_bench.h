@@ -20,7 +20,8 @@ struct ScaleOutBenchOptions {
   double rate = 1.0;              // each robot at 10 Hz times this
   std::string estimator = "cnn";  // dynamics.estimator of the nodes
   int nats_servers = 1;           // 1, or 3 clustered with 3 replicas
-  double flush_interval_s = 2.0;  // storage.flush_interval_s of the nodes
+  double flush_interval_s = 5.0;  // storage.flush_interval_s of the nodes
+  double refresh_interval_s = 1.0;  // storage.cluster_refresh_interval_s of the nodes
 };
 
 // Runs both layouts; prints JSON (as_json) or a line per layout. Returns the process exit code

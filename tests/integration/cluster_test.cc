@@ -32,12 +32,14 @@ using integration::WaitForMapVersion;
 
 constexpr char kMapId[] = "cluster-street";
 
+// `refresh_s`: storage.cluster_refresh_interval_s.
 std::string NodeConfig(const std::string& data_dir, const std::string& url, const std::string& node_id,
-                       int replicas) {
+                       int replicas, double refresh_s = 1.0) {
   return integration::TestServerConfig(
       data_dir, R"("storage": {"engine": "jetstream", "jetstream_url": ")" + url +
                     R"(", "jetstream_replicas": )" + std::to_string(replicas) +
-                    R"(, "flush_interval_s": 0.5, "jetstream_lease_ttl_s": 3, "node_id": ")" + node_id +
+                    R"(, "flush_interval_s": 0.5, "jetstream_lease_ttl_s": 3, "cluster_refresh_interval_s": )" +
+                    std::to_string(refresh_s) + R"(, "node_id": ")" + node_id +
                     R"("}, "dynamics": {"estimator": "all-static"})");
 }
 
@@ -100,11 +102,11 @@ class ClusterTest : public ::testing::Test {
     replicas_ = servers;
   }
 
-  std::unique_ptr<ServerProcess> StartNode(const std::string& name) {
+  std::unique_ptr<ServerProcess> StartNode(const std::string& name, double refresh_s = 1.0) {
     if (nats_.empty()) StartNats(1);
     std::filesystem::create_directories(dir_.File(name));
-    auto node = ServerProcess::Start(
-        dir_.File(name), NodeConfig(dir_.File(name + "/var"), testdata::NatsServer::UrlsOf(nats_), name, replicas_));
+    auto node = ServerProcess::Start(dir_.File(name), NodeConfig(dir_.File(name + "/var"), testdata::NatsServer::UrlsOf(nats_),
+                                                                 name, replicas_, refresh_s));
     EXPECT_TRUE(node.ok()) << node.status().ToString();
     return node.ok() ? std::move(*node) : nullptr;
   }
@@ -185,6 +187,28 @@ TEST_F(ClusterTest, RobotsOnEitherNodeFeedOneMapThatBothNodesAnswer) {
   ASSERT_GT(on_a.cells.size(), 1000u);
   EXPECT_EQ(on_b.cells.size(), on_a.cells.size());
   EXPECT_TRUE(on_b.cells == on_a.cells) << "node b answers other cells than the writer";
+}
+
+// storage.cluster_refresh_interval_s: a reader set to refresh every 10 min answers the map as it
+// first read it while the writer goes on (no refresh after the first), and a reader at the
+// default follows it.
+TEST_F(ClusterTest, AReaderRefreshesItsCopyOnlyAsOftenAsConfigured) {
+  auto a = StartNode("a");
+  ASSERT_TRUE(a);
+  auto [car1, car2] = CreateMapAndRobots(*a);
+  Replay(*a, "car1", car1, 4);
+  ASSERT_EQ(WaitForMapVersion(Admin(*a), kMapId, 4, std::chrono::seconds(60)), 4u);
+  auto slow = StartNode("slow", /*refresh_s=*/600);
+  auto quick = StartNode("quick");
+  ASSERT_TRUE(slow && quick);
+  const Region first = RegionAt(Admin(*slow), 4);  // loaded at its start (a flushes every 0.5 s)
+  ASSERT_EQ(first.map_version, 4u);
+  Replay(*a, "car1", car1, 8);
+  EXPECT_EQ(RegionAt(Admin(*quick), 8).map_version, 8u);
+  std::this_thread::sleep_for(std::chrono::seconds(3));  // three claims of `slow` since
+  const Region later = RegionOf(Admin(*slow));
+  EXPECT_EQ(later.map_version, 4u) << "the slow reader refreshed before its interval";
+  EXPECT_TRUE(later.cells == first.cells);
 }
 
 TEST_F(ClusterTest, TheOtherNodeTakesTheMapOverWhenItsWriterIsKilled) { TakeOverWhenTheWriterIsKilled(1); }
