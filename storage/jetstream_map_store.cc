@@ -408,15 +408,46 @@ struct JetStreamMapStore::Impl {
     return it->second;
   }
 
-  // The rules of one block write against the stored block; its KV revision for the write.
-  StatusOr<uint64_t> CheckWrite(kvStore* kv, std::string_view map_id, const BlockWrite& w, uint64_t epoch) {
+  // The block as the bucket stream's leader has it (never a lagging replica, which a KV get may
+  // ask), with its revision and the epoch it was written in.
+  StatusOr<std::optional<StoredBlock>> BlockAtLeader(std::string_view map_id, const BlockPos& pos, uint64_t* revision,
+                                                     uint64_t* epoch) {
+    const std::string stream = "KV_" + BucketOf(map_id);
+    const std::string subject = "$KV." + BucketOf(map_id) + "." + BlockKey(pos);
+    jsOptions o = connection->RequestOptions();
+    jsErrCode jerr = static_cast<jsErrCode>(0);
+    natsMsg* msg = nullptr;
+    const natsStatus s = js_GetLastMsg(&msg, connection->js(), stream.c_str(), subject.c_str(), &o, &jerr);
+    *revision = 0;
+    *epoch = 0;
+    if (s == NATS_NOT_FOUND || jerr == JSNoMessageFoundErr) return std::optional<StoredBlock>{};
+    if (s != NATS_OK) return jetstream::NatsError("read of " + subject, s, jerr);
+    const char* operation = nullptr;
+    const bool removed = natsMsgHeader_Get(msg, "KV-Operation", &operation) == NATS_OK;
+    std::optional<StoredBlock> block;
+    if (!removed) {
+      block = DecodeBlock(pos, std::string_view(natsMsg_GetData(msg), static_cast<size_t>(natsMsg_GetDataLength(msg))),
+                          epoch);
+    }
+    *revision = natsMsg_GetSequence(msg);
+    natsMsg_Destroy(msg);
+    if (removed) return std::optional<StoredBlock>{};
+    if (!block) return Unreadable(map_id, "block " + ToString(pos));
+    return block;
+  }
+
+  // The rules of one block write against the stored block; its KV revision for the write. With
+  // `from_leader` the block is read from the stream's leader (after a compare-and-set failed).
+  StatusOr<uint64_t> CheckWrite(kvStore* kv, std::string_view map_id, const BlockWrite& w, uint64_t epoch,
+                                bool from_leader = false) {
     const std::unordered_map<uint64_t, Written>& known = WrittenOf(map_id);
     if (auto it = known.find(MortonOf(w.pos)); it != known.end() && it->second.epoch == epoch) {
       MAPSERVER_RETURN_IF_ERROR(CheckBlockWrite(map_id, w, it->second.version));
       return it->second.revision;
     }
     uint64_t revision = 0, written_in = 0;
-    StatusOr<std::optional<StoredBlock>> stored = BlockAt(kv, map_id, w.pos, &revision, &written_in);
+    StatusOr<std::optional<StoredBlock>> stored = from_leader ? BlockAtLeader(map_id, w.pos, &revision, &written_in)
+                                                              : BlockAt(kv, map_id, w.pos, &revision, &written_in);
     if (!stored.ok()) return stored.status();
     MAPSERVER_RETURN_IF_ERROR(CheckEpoch(map_id, "block " + ToString(w.pos), written_in, epoch));
     const std::optional<uint64_t> version =
@@ -464,7 +495,8 @@ struct JetStreamMapStore::Impl {
   // The writes, compare-and-set on `revisions`, published all at once (Connection::KvWriteAll:
   // a flush of thousands of blocks costs a few round trips, not one each). The writes whose
   // compare-and-set failed (an optimistic create of a block that exists, or a stale read) are
-  // checked again on a fresh read of their block and sent again together, a few rounds at most.
+  // checked again on a read of their block from the stream's leader and sent again together, a
+  // few rounds at most.
   Status WriteBlocks(kvStore* kv, std::string_view map_id, std::span<const BlockWrite> writes, uint64_t epoch,
                      const std::vector<uint64_t>& revisions) {
     std::unordered_map<uint64_t, Written>& known = WrittenOf(map_id);
@@ -494,11 +526,11 @@ struct JetStreamMapStore::Impl {
       }
       if (!error.ok()) return error;
       if (again.empty()) return Status::Ok();
-      // A failed create found the block stored: no wait. A failed update may have read a
-      // replica that lagged: a short one before reading again.
+      // A failed create found the block stored: no wait. Another failure (a write of the block
+      // between our read and our write): a short one before reading again.
       if (attempt > 0) std::this_thread::sleep_for(std::chrono::milliseconds(10 * attempt));
       for (const size_t i : again) {
-        StatusOr<uint64_t> fresh = CheckWrite(kv, map_id, writes[i], epoch);
+        StatusOr<uint64_t> fresh = CheckWrite(kv, map_id, writes[i], epoch, /*from_leader=*/true);
         if (!fresh.ok()) return fresh.status();
         revision[i] = *fresh;
       }
