@@ -221,6 +221,7 @@ StatusOr<size_t> IngestHub::FillFromLog(const std::shared_ptr<MapHandle>& map) {
     return visited < room;
   }));
   MAPSERVER_RETURN_IF_ERROR(error);
+  if (queued > 0) spdlog::debug("map {}: {} frames queued from the log after position {}", map_id, queued, from - 1);
   return queued;
 }
 
@@ -417,6 +418,9 @@ void IngestHub::Finish(MapQueue& q, storage::LogPosition position, const std::st
   if (result.integrated) {
     runtime_.OnIntegrated(q.map->info().map_id, result.integration.scan, position);
     q.metrics->CountIntegrated(frame.points_sensor.size());
+  } else {
+    spdlog::debug("map {}: frame at log position {} (robot {} seq {}) not integrated: its pose is not converged",
+                  q.map->info().map_id, position, robot_id, frame.seq);
   }
   {
     // A later flush stores the map as of a position at or above every one reported so far:
