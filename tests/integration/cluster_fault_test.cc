@@ -16,13 +16,16 @@
 // writer committing into its copy, the fence gap for keys not yet rewritten, a takeover skipping
 // blocks newer than the counters); the one left is the flush under replica churn.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <optional>
+#include <tuple>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -69,6 +72,7 @@ class ClusterFaults {
     nats_ = std::move(*nats);
     urls_ = testdata::NatsServer::UrlsOf(nats_);
     nodes_.resize(3);
+    incarnations_.resize(3, 0);
     for (size_t i = 0; i < nodes_.size(); ++i) ASSERT_TRUE(StartNode(i)) << "node " << i;
   }
 
@@ -80,8 +84,11 @@ class ClusterFaults {
                                       R"(", "jetstream_replicas": 3, "flush_interval_s": 0.5, "jetstream_lease_ttl_s": )" +
                                       std::to_string(kLeaseTtlS) + R"(, "node_id": ")" + name +
                                       R"("}, "dynamics": {"estimator": "all-static"})");
+    // Each start logs to a folder of its own (the data folder stays): a failed run keeps them all.
+    const std::string work = dir_.File(name + ".run" + std::to_string(++incarnations_[i]));
+    std::filesystem::create_directories(work);
     for (int attempt = 0; attempt < 10; ++attempt) {  // JetStream may be electing leaders
-      auto node = ServerProcess::Start(dir_.File(name), config);
+      auto node = ServerProcess::Start(work, config);
       if (node.ok()) {
         nodes_[i] = std::move(*node);
         return true;
@@ -151,10 +158,12 @@ class ClusterFaults {
         robot.sent = std::max(robot.sent, upto);
         return;
       }
-      output = run->stdout_text + run->stderr_text;
+      output += "n" + std::to_string(i) + ": " + run->stdout_text + run->stderr_text;
+      if (output.empty() || output.back() != '\n') output += '\n';
       std::this_thread::sleep_for(std::chrono::milliseconds(300));
     }
-    FAIL() << "mapctl replay as " << robot.id << " never succeeded: " << output;
+    PrintNodeLogs();
+    FAIL() << "mapctl replay as " << robot.id << " never succeeded; each attempt:\n" << output;
   }
 
   // Starts a replay of many frames and kills the client (-9) after `after`: frames acknowledged
@@ -191,8 +200,27 @@ class ClusterFaults {
     return -1;
   }
 
-  // What the nodes up said about leases, takeovers and errors (for a failed run).
+  // Every node's and nats-server's log so far, copied to a folder under /tmp that outlives the
+  // run (for a failed one); its path.
+  std::string KeepLogs() {
+    const std::string kept = "/tmp/cluster-fault-logs-" + std::to_string(::getpid());
+    std::error_code error;
+    for (const auto& entry : std::filesystem::recursive_directory_iterator(dir_.path(), error)) {
+      const std::string name = entry.path().filename().string();
+      if (!entry.is_regular_file() || (name.find(".stderr") == std::string::npos && name.find(".log") == std::string::npos)) {
+        continue;
+      }
+      const std::filesystem::path to = kept / std::filesystem::relative(entry.path(), dir_.path());
+      std::filesystem::create_directories(to.parent_path(), error);
+      std::filesystem::copy_file(entry.path(), to, std::filesystem::copy_options::overwrite_existing, error);
+    }
+    return kept;
+  }
+
+  // What the nodes up said about leases, takeovers and errors (for a failed run), and where all
+  // the logs were kept.
   void PrintNodeLogs() {
+    std::printf("all logs: %s\n", KeepLogs().c_str());
     for (size_t i = 0; i < nodes_.size(); ++i) {
       if (nodes_[i] == nullptr) continue;
       std::istringstream lines(nodes_[i]->process().Stderr());
@@ -217,11 +245,39 @@ class ClusterFaults {
   std::vector<std::unique_ptr<testdata::NatsServer>> nats_;
   std::string urls_;
   std::vector<std::unique_ptr<ServerProcess>> nodes_;
+  std::vector<int> incarnations_;  // starts of each node so far
   int exits_75_ = 0;
 };
 
 Region RegionOf(const MapClient& client, const std::string& map_id) {
   return integration::CellsAround(client, map_id, 60);
+}
+
+// How two answers differ: the cells in each and, of the cells at the same place, how many differ
+// and in which fields (the first few).
+std::string CellDiff(const Region& a, const Region& b) {
+  std::map<std::tuple<float, float, float>, const PackedCell*> in_b;
+  for (const PackedCell& c : b.cells) in_b[{c.center_x_m, c.center_y_m, c.center_z_m}] = &c;
+  size_t only_a = 0, differ = 0;
+  std::ostringstream first;
+  for (const PackedCell& c : a.cells) {
+    auto it = in_b.find({c.center_x_m, c.center_y_m, c.center_z_m});
+    if (it == in_b.end()) {
+      ++only_a;
+      continue;
+    }
+    const PackedCell& d = *it->second;
+    if (c == d) continue;
+    if (++differ <= 3) {
+      first << " (" << c.center_x_m << ", " << c.center_y_m << ", " << c.center_z_m << "): reflectance " << c.reflectance
+            << "/" << d.reflectance << " p_static " << c.p_static << "/" << d.p_static << " p_moving " << c.p_moving << "/"
+            << d.p_moving << " break " << c.last_break_scan << "/" << d.last_break_scan << ";";
+    }
+  }
+  std::ostringstream out;
+  out << a.cells.size() << " vs " << b.cells.size() << " cells (truncated " << a.truncated << "/" << b.truncated << "), "
+      << only_a << " only in the first, " << differ << " differ:" << first.str();
+  return out.str();
 }
 
 // The map one RocksDB node builds from the robot's first `frames` frames.
@@ -345,7 +401,13 @@ TEST(ClusterFaultTest, DISABLED_EveryAcknowledgedFrameIsIntegratedOnceThroughTwe
       }
       EXPECT_EQ(region.map_version, static_cast<uint64_t>(kFinalFrames)) << robot.map_id << " on n" << i;
       EXPECT_EQ(region.cells.size(), reference.cells.size()) << robot.map_id << " on n" << i;
-      EXPECT_TRUE(region.cells == reference.cells) << robot.map_id << " on n" << i << " differs from one node's map";
+      EXPECT_TRUE(region.cells == reference.cells)
+          << robot.map_id << " on n" << i << " differs from one node's map: " << CellDiff(region, reference);
+      if (i > 0) {
+        const Region first = RegionOf(cluster.Admin(0), robot.map_id);
+        EXPECT_TRUE(region.cells == first.cells) << robot.map_id << " on n" << i << " differs from n0: "
+                                                 << CellDiff(region, first);
+      }
     }
   }
   if (::testing::Test::HasFailure()) cluster.PrintNodeLogs();
