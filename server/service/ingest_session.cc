@@ -128,6 +128,14 @@ void IngestSession::AppendAnswered() {
 
 void IngestSession::Submit(const v1::ScanFrame& frame) {
   const uint64_t seq = frame.seq();
+  // A frame of this session was not stored (a storage error, e.g. a JetStream timeout): the
+  // frames after it wait until it is. Stored, they would leave a hole in the robot's seqs that
+  // the log then keeps as skipped, so the refused frame could never be stored when sent again.
+  if (const uint64_t unstored = first_unstored_seq_.load(); unstored != 0 && seq > unstored) {
+    Ack({seq, false, false,
+         "not stored: frame seq " + std::to_string(unstored) + " of this session was not stored; send again from it"});
+    return;
+  }
   StatusOr<pipeline::IngestFrame> decoded =
       pipeline::DecodeScanFrame(frame, pipeline::FrameLimits{limits_.max_points_per_frame});
   if (!decoded.ok()) {
@@ -153,11 +161,16 @@ void IngestSession::Submit(const v1::ScanFrame& frame) {
       map_id_, storage::FrameId{robot_id_, seq}, std::move(bytes),
       [this, shared_frame, seq](StatusOr<storage::AppendResult> r) {
         if (r.ok()) {
+          uint64_t stored = seq;
+          first_unstored_seq_.compare_exchange_strong(stored, 0);  // the refused frame came again
           if (!r->duplicate) hub_.Enqueue(map_, r->position, robot_id_, shared_frame);
           Ack({seq, true, r->duplicate, ""});
         } else if (r.status().code() == StatusCode::kInvalidArgument) {
           Ack({seq, false, false, r.status().message()});  // names the field (seq)
         } else {
+          uint64_t lowest = first_unstored_seq_.load();
+          while ((lowest == 0 || seq < lowest) && !first_unstored_seq_.compare_exchange_weak(lowest, seq)) {
+          }
           Ack({seq, false, false, "not stored: " + r.status().ToString()});
         }
         AppendAnswered();  // last: Close may destroy the session right after

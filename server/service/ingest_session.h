@@ -20,6 +20,7 @@
 #pragma once
 
 #include <chrono>
+#include <atomic>
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
@@ -153,6 +154,9 @@ class IngestSession {
   std::mutex appends_mutex_;
   std::condition_variable appends_done_;
   size_t appends_in_flight_ = 0;  // guarded by appends_mutex_
+  // The lowest seq of this session whose append failed on a storage error (0: none): later
+  // frames are refused, not appended, until it is stored (see Submit).
+  std::atomic<uint64_t> first_unstored_seq_{0};
 };
 
 }  // namespace mapserver::service

@@ -317,6 +317,58 @@ TEST(IngestSessionFaultTest, AFailedSyncIsNotAckedAndTheResentFrameIsStoredOnce)
   EXPECT_TRUE((*runtime)->Close().ok());
 }
 
+// A frame not stored (a failed sync) holds the session's later frames back: they are refused,
+// not appended (stored, they would leave a hole in the robot's seqs that the log keeps as
+// skipped, and the first frame could never be stored); sent again from it, all are stored in
+// order.
+TEST(IngestSessionFaultTest, FramesAfterOneNotStoredAreRefusedUntilItIsSentAgain) {
+  storage::InMemoryScanLog log;
+  storage::InMemoryMapStore store;
+  storage::InMemoryRobotStore robots;
+  storage::FaultSwitches faults;
+  storage::FaultInjectionScanLog faulty_log(log, faults);
+  MapRuntime::Options options;
+  options.flush_interval_s = 0.0;
+  auto runtime = MapRuntime::Open(options, {.scan_log = faulty_log, .map_store = store, .robot_store = robots});
+  ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+  NewMap map;
+  map.map_id = "m";
+  ASSERT_TRUE((*runtime)->CreateMap(map).ok());
+  ASSERT_TRUE((*runtime)->RegisterRobot("r1", "m", RegisteredRobotRole::kMapper).ok());
+  IngestHubOptions hub_options;
+  hub_options.dynamics.estimator = dynamics::kAllStaticEstimator;
+  IngestHub hub(**runtime, hub_options);
+  auto session = IngestSession::Open(**runtime, hub, IngestLimits{}, "m", "r1");
+  ASSERT_TRUE(session.ok()) << session.status().ToString();
+  Heard heard;
+  (*session)->Start(heard.Sink());
+  faults.FailNextSyncs(1);
+  (*session)->Submit(LineFrame(1));
+  ASSERT_TRUE(heard.WaitFor([&] { return heard.acks.count(1) == 1; }));
+  EXPECT_FALSE(heard.acks[1].durable);
+  for (uint64_t seq = 2; seq <= 3; ++seq) (*session)->Submit(LineFrame(seq));
+  ASSERT_TRUE(heard.WaitFor([&] { return heard.acks.count(3) == 1; }));
+  for (uint64_t seq = 2; seq <= 3; ++seq) {
+    EXPECT_FALSE(heard.acks[seq].durable) << seq;
+    EXPECT_NE(heard.acks[seq].rejection.find("frame seq 1 of this session was not stored"), std::string::npos)
+        << heard.acks[seq].rejection;
+  }
+  EXPECT_EQ(faults.failed_syncs(), 1u) << "frames 2 and 3 were not appended";
+  for (uint64_t seq = 1; seq <= 3; ++seq) (*session)->Submit(LineFrame(seq));  // the robot sends again
+  ASSERT_TRUE(heard.WaitFor([&] {
+    return heard.acks[1].durable && heard.acks[2].durable && heard.acks[3].durable && heard.poses >= 3;
+  }));
+  EXPECT_TRUE((*session)->Close().ok());
+  std::vector<uint64_t> seqs;
+  ASSERT_TRUE(log.Replay("m", 0, [&](const storage::LogRecord& record) {
+                   seqs.push_back(record.frame.seq);
+                   return true;
+                 }).ok());
+  EXPECT_EQ(seqs, (std::vector<uint64_t>{1, 2, 3}));
+  hub.Stop();
+  EXPECT_TRUE((*runtime)->Close().ok());
+}
+
 TEST(FrameRateLimiterTest, ASecondsWorthIsSavedAndTheRestWaits) {
   FrameRateLimiter limiter(5.0);
   int waited = 0;
