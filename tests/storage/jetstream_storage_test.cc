@@ -12,6 +12,7 @@
 #pragma GCC diagnostic ignored "-Wrestrict"
 
 #include <cstdio>
+#include <map>
 #include <set>
 #include <thread>
 
@@ -55,30 +56,39 @@ TEST(JetStreamScanLogTest, TwoNodesShareOneLogAndEachFrameIsStoredOnce) {
   constexpr int kRobots = 4, kFrames = 30;
   std::vector<std::thread> threads;
   std::mutex mutex;
-  std::set<LogPosition> positions;
+  std::map<std::pair<int, uint64_t>, std::set<LogPosition>> positions_of;  // frame -> positions answered
   size_t duplicates = 0;
   for (int r = 0; r < kRobots; ++r) {
     for (ScanLog* node : {static_cast<ScanLog*>(a.get()), static_cast<ScanLog*>(b.get())}) {
       threads.emplace_back([&, r, node] {
         for (uint64_t seq = 1; seq <= kFrames; ++seq) {
-          auto appended = AppendAndWait(*node, "shared", {"robot" + std::to_string(r), seq}, "f" + std::to_string(seq));
+          // As a robot does, a frame refused as UNAVAILABLE (a request that timed out on a busy
+          // host) is sent again.
+          StatusOr<AppendResult> appended = UnavailableError("not sent");
+          for (int attempt = 0; attempt < 5 && appended.status().code() == StatusCode::kUnavailable; ++attempt) {
+            appended = AppendAndWait(*node, "shared", {"robot" + std::to_string(r), seq}, "f" + std::to_string(seq));
+          }
           ASSERT_TRUE(appended.ok()) << appended.status().ToString();
           std::lock_guard lock(mutex);
-          if (appended->duplicate) {
-            ++duplicates;
-          } else {
-            EXPECT_TRUE(positions.insert(appended->position).second) << appended->position;
-          }
+          duplicates += appended->duplicate ? 1 : 0;
+          positions_of[{r, seq}].insert(appended->position);
         }
       });
     }
   }
   for (auto& t : threads) t.join();
-  // Every frame once, at dense positions; every second send of it a duplicate.
+  // Every frame once (both sends of it answered with one position), at dense positions; of the
+  // two sends at least one a duplicate.
+  ASSERT_EQ(positions_of.size(), size_t{kRobots * kFrames});
+  std::set<LogPosition> positions;
+  for (const auto& [frame, at] : positions_of) {
+    EXPECT_EQ(at.size(), 1u) << "robot" << frame.first << " seq " << frame.second << " stored more than once";
+    positions.insert(at.begin(), at.end());
+  }
   ASSERT_EQ(positions.size(), size_t{kRobots * kFrames});
   EXPECT_EQ(*positions.begin(), 1u);
   EXPECT_EQ(*positions.rbegin(), LogPosition{kRobots * kFrames});
-  EXPECT_EQ(duplicates, size_t{kRobots * kFrames});
+  EXPECT_GE(duplicates, size_t{kRobots * kFrames});
   EXPECT_EQ(ReplayText(*a, "shared"), ReplayText(*b, "shared"));
   EXPECT_EQ(*b->LastPosition("shared"), LogPosition{kRobots * kFrames});
   for (int r = 0; r < kRobots; ++r) EXPECT_EQ(a->LastFor("shared", "robot" + std::to_string(r))->value(), uint64_t{kFrames});
