@@ -261,28 +261,46 @@ TEST_F(IngestSessionTest, APoseFeedOpensWithTheLatestPoseThenCarriesLiveOnes) {
   EXPECT_EQ(feed.Ended().code(), StatusCode::kCancelled);
 }
 
-// A failed sync during an append: the robot hears no durable ack, sends the frame again, and it
-// is stored once (storage/fault_injection.h over the in-memory stores).
-TEST(IngestSessionFaultTest, AFailedSyncIsNotAckedAndTheResentFrameIsStoredOnce) {
+// The in-memory stores with faults injected into the scan log and the map store
+// (storage/fault_injection.h), map "m", robot "r1" and a hub.
+class IngestSessionFaultTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    MapRuntime::Options options;
+    options.flush_interval_s = 0.0;
+    auto runtime = MapRuntime::Open(options, {.scan_log = faulty_log, .map_store = faulty_store, .robot_store = robots});
+    ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
+    runtime_ = std::move(*runtime);
+    NewMap map;
+    map.map_id = "m";
+    ASSERT_TRUE(runtime_->CreateMap(map).ok());
+    ASSERT_TRUE(runtime_->RegisterRobot("r1", "m", RegisteredRobotRole::kMapper).ok());
+    IngestHubOptions hub_options;
+    hub_options.dynamics.estimator = dynamics::kAllStaticEstimator;
+    hub_ = std::make_unique<IngestHub>(*runtime_, hub_options);
+  }
+  void TearDown() override {
+    if (hub_) hub_->Stop();
+    if (runtime_) {
+      EXPECT_TRUE(runtime_->Close().ok());
+    }
+  }
+
   storage::InMemoryScanLog log;
   storage::InMemoryMapStore store;
   storage::InMemoryRobotStore robots;
   storage::FaultSwitches faults;
-  storage::FaultInjectionScanLog faulty_log(log, faults);
-  storage::FaultInjectionMapStore faulty_store(store, faults);
-  MapRuntime::Options options;
-  options.flush_interval_s = 0.0;
-  auto runtime = MapRuntime::Open(options, {.scan_log = faulty_log, .map_store = faulty_store, .robot_store = robots});
-  ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
-  NewMap map;
-  map.map_id = "m";
-  ASSERT_TRUE((*runtime)->CreateMap(map).ok());
-  ASSERT_TRUE((*runtime)->RegisterRobot("r1", "m", RegisteredRobotRole::kMapper).ok());
-  IngestHubOptions hub_options;
-  hub_options.dynamics.estimator = dynamics::kAllStaticEstimator;
-  IngestHub hub(**runtime, hub_options);
+  storage::FaultInjectionScanLog faulty_log{log, faults};
+  storage::FaultInjectionMapStore faulty_store{store, faults};
+  std::unique_ptr<MapRuntime> runtime_;
+  std::unique_ptr<IngestHub> hub_;
+};
+
+// A failed sync during an append: the robot hears no durable ack, sends the frame again, and it
+// is stored once (storage/fault_injection.h over the in-memory stores).
+TEST_F(IngestSessionFaultTest, AFailedSyncIsNotAckedAndTheResentFrameIsStoredOnce) {
   {
-    auto session = IngestSession::Open(**runtime, hub, IngestLimits{}, "m", "r1");
+    auto session = IngestSession::Open(*runtime_, *hub_, IngestLimits{}, "m", "r1");
     ASSERT_TRUE(session.ok()) << session.status().ToString();
     Heard heard;
     (*session)->Start(heard.Sink());
@@ -296,7 +314,7 @@ TEST(IngestSessionFaultTest, AFailedSyncIsNotAckedAndTheResentFrameIsStoredOnce)
     EXPECT_TRUE((*session)->Close().ok());
   }
   // The robot's next session resumes before the frame, which it sends again.
-  auto session = IngestSession::Open(**runtime, hub, IngestLimits{}, "m", "r1");
+  auto session = IngestSession::Open(*runtime_, *hub_, IngestLimits{}, "m", "r1");
   ASSERT_TRUE(session.ok());
   EXPECT_EQ((*session)->terms().last_durable_seq, 0u);
   Heard heard;
@@ -313,32 +331,14 @@ TEST(IngestSessionFaultTest, AFailedSyncIsNotAckedAndTheResentFrameIsStoredOnce)
                    return true;
                  }).ok());
   EXPECT_EQ(records, 1u);
-  hub.Stop();
-  EXPECT_TRUE((*runtime)->Close().ok());
 }
 
 // A frame not stored (a failed sync) holds the session's later frames back: they are refused,
 // not appended (stored, they would leave a hole in the robot's seqs that the log keeps as
 // skipped, and the first frame could never be stored); sent again from it, all are stored in
 // order.
-TEST(IngestSessionFaultTest, FramesAfterOneNotStoredAreRefusedUntilItIsSentAgain) {
-  storage::InMemoryScanLog log;
-  storage::InMemoryMapStore store;
-  storage::InMemoryRobotStore robots;
-  storage::FaultSwitches faults;
-  storage::FaultInjectionScanLog faulty_log(log, faults);
-  MapRuntime::Options options;
-  options.flush_interval_s = 0.0;
-  auto runtime = MapRuntime::Open(options, {.scan_log = faulty_log, .map_store = store, .robot_store = robots});
-  ASSERT_TRUE(runtime.ok()) << runtime.status().ToString();
-  NewMap map;
-  map.map_id = "m";
-  ASSERT_TRUE((*runtime)->CreateMap(map).ok());
-  ASSERT_TRUE((*runtime)->RegisterRobot("r1", "m", RegisteredRobotRole::kMapper).ok());
-  IngestHubOptions hub_options;
-  hub_options.dynamics.estimator = dynamics::kAllStaticEstimator;
-  IngestHub hub(**runtime, hub_options);
-  auto session = IngestSession::Open(**runtime, hub, IngestLimits{}, "m", "r1");
+TEST_F(IngestSessionFaultTest, FramesAfterOneNotStoredAreRefusedUntilItIsSentAgain) {
+  auto session = IngestSession::Open(*runtime_, *hub_, IngestLimits{}, "m", "r1");
   ASSERT_TRUE(session.ok()) << session.status().ToString();
   Heard heard;
   (*session)->Start(heard.Sink());
@@ -365,8 +365,6 @@ TEST(IngestSessionFaultTest, FramesAfterOneNotStoredAreRefusedUntilItIsSentAgain
                    return true;
                  }).ok());
   EXPECT_EQ(seqs, (std::vector<uint64_t>{1, 2, 3}));
-  hub.Stop();
-  EXPECT_TRUE((*runtime)->Close().ok());
 }
 
 TEST(FrameRateLimiterTest, ASecondsWorthIsSavedAndTheRestWaits) {
