@@ -130,7 +130,65 @@ StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::
     if (s != NATS_OK) s = js_KeyValue(&kv, js_, bucket.c_str());  // created by another node meanwhile
   }
   if (s != NATS_OK) return NatsError("bucket " + bucket + " (" + description + ")", s);
+  return ReadingFromLeader(kv, bucket);
+}
+
+StatusOr<kvStore*> Connection::ReadingFromLeader(kvStore* kv, const std::string& bucket) {
+  const std::string stream = "KV_" + bucket;
+  jsOptions o = RequestOptions();
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  jsStreamInfo* info = nullptr;
+  natsStatus s = js_GetStreamInfo(&info, js_, stream.c_str(), &o, &jerr);
+  if (s != NATS_OK) {
+    kvStore_Destroy(kv);
+    return NatsError("stream info of " + stream, s, jerr);
+  }
+  if (!info->Config->AllowDirect) {
+    jsStreamInfo_Destroy(info);
+    return kv;
+  }
+  jsStreamConfig config = *info->Config;  // its strings stay `info`'s until it is destroyed
+  config.AllowDirect = false;
+  jsStreamInfo* updated = nullptr;
+  o = RequestOptions();
+  s = js_UpdateStream(&updated, js_, &config, &o, &jerr);
+  jsStreamInfo_Destroy(info);
+  jsStreamInfo_Destroy(updated);
+  kvStore_Destroy(kv);
+  if (s != NATS_OK) return NatsError("update of " + stream + " to leader reads", s, jerr);
+  kv = nullptr;
+  s = js_KeyValue(&kv, js_, bucket.c_str());  // opened again: its gets follow the new config
+  if (s != NATS_OK) return NatsError("bucket " + bucket, s);
   return kv;
+}
+
+StatusOr<std::vector<std::string>> Connection::KvKeysAtLeader(kvStore* kv) {
+  const std::string bucket = kvStore_Bucket(kv);
+  const std::string stream = "KV_" + bucket;
+  const std::string filter = "$KV." + bucket + ".>";
+  jsOptions o = RequestOptions();
+  o.Stream.Info.SubjectsFilter = filter.c_str();
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  jsStreamInfo* info = nullptr;
+  const natsStatus s = js_GetStreamInfo(&info, js_, stream.c_str(), &o, &jerr);
+  if (s != NATS_OK) return NatsError("key listing of " + stream, s, jerr);
+  std::vector<std::string> keys;
+  const jsStreamStateSubjects* subjects = info->State.Subjects;
+  const int64_t listed = subjects != nullptr ? subjects->Count : 0;
+  if (listed < info->State.NumSubjects) {
+    // More keys than one stream-info answer lists: the watcher's listing, which a lagging
+    // replica may answer, is the one left.
+    jsStreamInfo_Destroy(info);
+    return KvKeys(kv);
+  }
+  const size_t prefix = filter.size() - 1;
+  keys.reserve(static_cast<size_t>(listed));
+  for (int64_t i = 0; i < listed; ++i) {
+    const std::string_view subject = subjects->List[i].Subject;
+    if (subject.size() > prefix) keys.emplace_back(subject.substr(prefix));
+  }
+  jsStreamInfo_Destroy(info);
+  return keys;
 }
 
 namespace {

@@ -45,7 +45,13 @@ class Connection {
 
   // The bucket, created (file storage, history 1, the options' replicas, entries expiring
   // `ttl_s` after their last write; 0: never) when missing.
+  // Its gets are answered by the bucket stream's leader, never by a replica that lags (which a
+  // direct get may ask: a node loading a map would hold older blocks under newer counters).
   StatusOr<kvStore*> OpenBucket(const std::string& bucket, const std::string& description, double ttl_s = 0);
+
+  // Every key of the bucket, deleted ones included (their gets find nothing), as the stream's
+  // leader lists them.
+  StatusOr<std::vector<std::string>> KvKeysAtLeader(kvStore* kv);
 
   // A write of KvWriteAll: `bytes` at `key` if its revision is still `revision` (0: absent).
   struct KvWrite {
@@ -63,6 +69,8 @@ class Connection {
 
  private:
   explicit Connection(const JetStreamOptions& options) : options_(options) {}
+  // `kv` (consumed) as a bucket whose stream allows no direct gets, its config changed if need be.
+  StatusOr<kvStore*> ReadingFromLeader(kvStore* kv, const std::string& bucket);
   JetStreamOptions options_;
   natsConnection* nc_ = nullptr;
   jsCtx* js_ = nullptr;
@@ -77,7 +85,7 @@ StatusOr<std::optional<KvValue>> KvGet(kvStore* kv, const std::string& key);
 // Writes `bytes` at `key` if its revision is still `revision` (0: the key must be absent).
 // ABORTED when another writer came first.
 StatusOr<uint64_t> KvWriteIf(kvStore* kv, const std::string& key, std::string_view bytes, uint64_t revision);
-// Every key of the bucket (none for an empty one).
+// Every key of the bucket (none for an empty one), as its watcher (an ordered consumer) lists them.
 StatusOr<std::vector<std::string>> KvKeys(kvStore* kv);
 
 }  // namespace mapserver::storage::jetstream

@@ -541,7 +541,7 @@ struct JetStreamMapStore::Impl {
   // The stored blocks whose key passes `want`, read one by one.
   StatusOr<std::vector<StoredBlock>> BlocksWhere(kvStore* kv, std::string_view map_id,
                                                  const std::function<bool(const BlockPos&)>& want) {
-    StatusOr<std::vector<std::string>> keys = jetstream::KvKeys(kv);
+    StatusOr<std::vector<std::string>> keys = connection->KvKeysAtLeader(kv);
     if (!keys.ok()) return keys.status();
     std::vector<uint64_t> codes;
     for (const std::string& key : *keys) {
@@ -667,7 +667,7 @@ Status JetStreamMapStore::UpdateMap(const MapRecord& record) {
 }
 
 StatusOr<std::vector<MapRecord>> JetStreamMapStore::ListMaps() {
-  StatusOr<std::vector<std::string>> keys = jetstream::KvKeys(impl_->maps);
+  StatusOr<std::vector<std::string>> keys = impl_->connection->KvKeysAtLeader(impl_->maps);
   if (!keys.ok()) return keys.status();
   std::vector<std::pair<std::string, MapRecord>> found;  // (MapPrefix(id), record)
   for (const std::string& key : *keys) {

@@ -244,6 +244,62 @@ TEST(JetStreamMapStoreTest, ChangesSinceCountersAReaderReadGiveWhatAFullReadGive
   EXPECT_EQ(changes(*reader, 8), (std::vector<std::string>{"block 7 v9 @9", "block 41 v10 @10"}));
 }
 
+// Every bucket's gets go to its stream's leader: a direct get may be answered by a replica that
+// lags, and a node loading a map from one would hold older blocks under newer counters. A bucket
+// made elsewhere with direct gets (as the NATS client makes them) is switched when opened.
+TEST(JetStreamMapStoreTest, BucketsAreReadFromTheirStreamLeaderOnly) {
+  testdata::TempDir dir;
+  auto server = testdata::NatsServer::Start(dir.File("nats"));
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  natsConnection* nc = nullptr;
+  ASSERT_EQ(natsConnection_ConnectTo(&nc, (*server)->url().c_str()), NATS_OK);
+  jsCtx* js = nullptr;
+  ASSERT_EQ(natsConnection_JetStream(&js, nc, nullptr), NATS_OK);
+  const auto allows_direct = [&](const char* stream) {
+    jsStreamInfo* info = nullptr;
+    EXPECT_EQ(js_GetStreamInfo(&info, js, stream, nullptr, nullptr), NATS_OK) << stream;
+    const bool direct = info != nullptr && info->Config->AllowDirect;
+    jsStreamInfo_Destroy(info);
+    return direct;
+  };
+  kvConfig cfg;
+  kvConfig_Init(&cfg);
+  cfg.Bucket = "MAPSTORE_MAPS";
+  kvStore* made_elsewhere = nullptr;
+  ASSERT_EQ(js_CreateKeyValue(&made_elsewhere, js, &cfg), NATS_OK);
+  kvStore_Destroy(made_elsewhere);
+  ASSERT_TRUE(allows_direct("KV_MAPSTORE_MAPS"));
+
+  auto store = MustConnectAs<JetStreamMapStore>(**server);
+  auto robots = MustConnectAs<JetStreamRobotStore>(**server);
+  ASSERT_TRUE(store && robots);
+  ASSERT_TRUE(store->CreateMap({"m", "M", ""}).ok());
+  std::vector<BlockWrite> writes;
+  for (int32_t x = 0; x < 30; ++x) writes.push_back(BlockWrite{{x, 0, 0}, std::nullopt, 1, 1, "b" + std::to_string(x)});
+  ASSERT_TRUE(store->PutBatch("m", writes, {1, 1, 1}).ok());
+  ASSERT_TRUE(robots->Put({"m", "r", "v"}).ok());
+  jsStreamNamesList* names = nullptr;
+  ASSERT_EQ(js_StreamNames(&names, js, nullptr, nullptr), NATS_OK);
+  int buckets = 0;
+  for (int i = 0; i < names->Count; ++i) {
+    if (std::string_view(names->List[i]).substr(0, 3) != "KV_") continue;
+    ++buckets;
+    EXPECT_FALSE(allows_direct(names->List[i])) << names->List[i];
+  }
+  jsStreamNamesList_Destroy(names);
+  EXPECT_GE(buckets, 4) << "maps, leases, robots and the map's blocks";
+  // The leader's key listing finds every block and the map.
+  size_t scanned = 0;
+  ASSERT_TRUE(store->ScanRegion("m", BlockBox{{0, 0, 0}, {100, 0, 0}}, [&](const StoredBlock&) {
+    ++scanned;
+    return true;
+  }).ok());
+  EXPECT_EQ(scanned, 30u);
+  EXPECT_EQ(store->ListMaps()->size(), 1u);
+  jsCtx_Destroy(js);
+  natsConnection_Destroy(nc);
+}
+
 // A log at its byte limit refuses new frames (nothing stored, nothing acknowledged) and keeps
 // every one it holds; once they are released the refused frame is accepted.
 TEST(JetStreamScanLogTest, AFullLogRefusesFramesUntilReleasedAndDropsNone) {
