@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <map>
 #include <mutex>
+#include <random>
 #include <set>
 #include <thread>
 #include <unordered_map>
@@ -35,7 +36,9 @@ constexpr char kRobotsKey[] = "all";
 constexpr char kLeasesBucket[] = "MAPSTORE_LEASES";
 constexpr char kCountersKey[] = "n";
 constexpr char kBlockKeyPrefix[] = "b.";
-constexpr int kCasTries = 8;
+// Compare-and-set tries of a record that many nodes write (a map's record, the registered
+// robots) before giving up as ABORTED.
+constexpr int kCasTries = 20;
 // Checkpoints (a robot's estimator history: megabytes) are stored in parts of this size, below
 // the server's max_payload (1 MB by default).
 constexpr size_t kCheckpointPartBytes = size_t{512} << 10;
@@ -179,6 +182,15 @@ std::string CheckpointKey(std::string_view robot_id, uint64_t generation, uint64
 
 Status Unreadable(std::string_view map_id, std::string_view what) {
   return DataLossError("jetstream map store: " + std::string(what) + " of map '" + std::string(map_id) + "' is unreadable");
+}
+
+// Before another compare-and-set try: a wait that grows with the try and is drawn at random, so
+// that writers who collided do not collide again in step (two nodes registering robots at once).
+void WaitBeforeCasTry(int attempt) {
+  if (attempt == 0) return;
+  thread_local std::minstd_rand random(std::random_device{}());
+  const int most_ms = std::min(1 << std::min(attempt, 8), 200);
+  std::this_thread::sleep_for(std::chrono::milliseconds(std::uniform_int_distribution<int>(0, most_ms)(random)));
 }
 
 }  // namespace
@@ -657,6 +669,7 @@ StatusOr<MapRecord> JetStreamMapStore::GetMap(std::string_view map_id) {
 
 Status JetStreamMapStore::UpdateMap(const MapRecord& record) {
   for (int attempt = 0; attempt < kCasTries; ++attempt) {
+    WaitBeforeCasTry(attempt);
     StatusOr<std::optional<KvValue>> value = impl_->RecordOf(record.id);
     if (!value.ok()) return value.status();
     if (!value->has_value()) return NotFoundError("map '" + record.id + "' not found");
@@ -914,6 +927,7 @@ struct JetStreamRobotStore::Impl {
   // Reads, changes and writes back the whole set, again when another writer came in between.
   Status Change(const std::function<void(std::map<RobotKey, RobotRecord>&)>& change) {
     for (int attempt = 0; attempt < kCasTries; ++attempt) {
+      WaitBeforeCasTry(attempt);
       uint64_t revision = 0;
       StatusOr<std::map<RobotKey, RobotRecord>> robots = Load(&revision);
       if (!robots.ok()) return robots.status();

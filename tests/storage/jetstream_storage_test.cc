@@ -171,10 +171,10 @@ TEST(JetStreamMapStoreTest, NodesShareMapsBlocksCheckpointsAndRobotsAcrossAResta
     auto ra = MustConnectAs<JetStreamRobotStore>(**server), rb = MustConnectAs<JetStreamRobotStore>(**server);
     ASSERT_TRUE(ra && rb);
     std::thread ta([&] {
-      for (int i = 0; i < 20; ++i) EXPECT_TRUE(ra->Put({"city", "a" + std::to_string(i), "va"}).ok());
+      for (int i = 0; i < 20; ++i) EXPECT_TRUE(ra->Put({"city", "a" + std::to_string(i), "va"}).ok()) << i;
     });
     std::thread tb([&] {
-      for (int i = 0; i < 20; ++i) EXPECT_TRUE(rb->Put({"city", "b" + std::to_string(i), "vb"}).ok());
+      for (int i = 0; i < 20; ++i) EXPECT_TRUE(rb->Put({"city", "b" + std::to_string(i), "vb"}).ok()) << i;
     });
     ta.join();
     tb.join();
