@@ -11,7 +11,14 @@
 // inlined (GCC bug 105329).
 #pragma GCC diagnostic ignored "-Wrestrict"
 
+#include <sys/mount.h>
+#include <sys/statvfs.h>
+
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <map>
 #include <set>
 #include <thread>
@@ -496,6 +503,126 @@ TEST(JetStreamClusterTest, NoAcknowledgedFrameIsLostWhenOneOfThreeServersDies) {
   EXPECT_EQ((*log)->LastFor("m", "car")->value(), 40u);
   EXPECT_EQ((*(*store)->Get("m", {0, 0, 0}))->bytes, "block");
   EXPECT_EQ(*(*store)->GetCounters("m"), (MapCounters{1, 1, 20}));
+}
+
+// A small tmpfs at a folder for a test's life: one server's disk that can fill up. Mounting needs
+// root (CAP_SYS_ADMIN); Mount says whether it could.
+class SmallDisk {
+ public:
+  bool Mount(const std::string& path, int megabytes) {
+    std::filesystem::create_directories(path);
+    const std::string size = "size=" + std::to_string(megabytes) + "m";
+    if (::mount("tmpfs", path.c_str(), "tmpfs", 0, size.c_str()) != 0) return false;
+    path_ = path;
+    return true;
+  }
+  uint64_t FreeBytes() const {
+    struct statvfs fs {};
+    return ::statvfs(path_.c_str(), &fs) == 0 ? static_cast<uint64_t>(fs.f_bavail) * fs.f_frsize : 0;
+  }
+  uint64_t UsedBytes() const {
+    struct statvfs fs {};
+    return ::statvfs(path_.c_str(), &fs) == 0 ? static_cast<uint64_t>(fs.f_blocks - fs.f_bfree) * fs.f_frsize : 0;
+  }
+  // Fills it up to `leave_bytes` free with one file; Free removes it.
+  void Fill(uint64_t leave_bytes) {
+    const uint64_t free = FreeBytes();
+    std::ofstream filler(path_ + "/filler", std::ios::binary);
+    const std::string chunk(64 * 1024, 'x');
+    for (uint64_t written = 0; written + leave_bytes + chunk.size() <= free; written += chunk.size()) filler << chunk;
+  }
+  void Free() { std::filesystem::remove(path_ + "/filler"); }
+  ~SmallDisk() {
+    if (!path_.empty()) ::umount2(path_.c_str(), MNT_DETACH);
+  }
+
+ private:
+  std::string path_;
+};
+
+// One server of three runs out of disk while a robot streams. Where that server only follows, the
+// two others store and acknowledge every frame; where it leads the stream (or the cluster's
+// metadata) nats-server 2.9 stalls the stream, and the robot's frame stays unacknowledged, sent
+// again, until the space returns and the server is restarted. Either way no frame is acknowledged
+// that the log does not hold, and afterwards the robot's frames are acknowledged again and the
+// server holds the whole stream.
+TEST(JetStreamClusterTest, AFullDiskOnOneServerGivesNoAckThatIsNotStoredAndRecoversWhenSpaceReturns) {
+  testdata::TempDir dir;
+  SmallDisk disk;  // before the cluster: unmounted after its servers stopped
+  if (!disk.Mount(dir.File("cluster") + "/n2", 48)) {
+    GTEST_SKIP() << "a small tmpfs for one server's disk needs root: " << std::strerror(errno);
+  }
+  auto cluster = testdata::NatsServer::StartCluster(dir.File("cluster"), 3);
+  ASSERT_TRUE(cluster.ok()) << cluster.status().ToString();
+  JetStreamOptions options;
+  options.url = testdata::NatsServer::UrlsOf(*cluster);
+  options.replicas = 3;
+  options.request_timeout_s = 2;
+  options.max_log_bytes = int64_t{16} << 20;  // within what the small disk can reserve
+  auto log = JetStreamScanLog::Connect(options);
+  ASSERT_TRUE(log.ok()) << log.status().ToString();
+  const std::string payload(100 * 1024, 'p');
+  const auto frame = [&](uint64_t seq) { return std::to_string(seq) + payload; };
+  std::vector<uint64_t> acked;
+  size_t refusals = 0;
+  using Clock = std::chrono::steady_clock;
+  // Sends seq until it is acknowledged, as a robot does; false when `until` came first.
+  const auto ack = [&](uint64_t seq, Clock::time_point until) {
+    while (Clock::now() < until) {
+      auto r = AppendAndWait(**log, "m", {"car", seq}, frame(seq));
+      if (r.ok()) {
+        acked.push_back(seq);
+        return true;
+      }
+      ++refusals;
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    return false;
+  };
+  const auto in = [](int seconds) { return Clock::now() + std::chrono::seconds(seconds); };
+  for (uint64_t seq = 1; seq <= 5; ++seq) ASSERT_TRUE(ack(seq, in(30))) << seq;
+
+  // n2's disk fills: 1 MB left for 40 frames of 100 kB, 20 s to send them.
+  disk.Fill(1 << 20);
+  ASSERT_LT(disk.FreeBytes(), uint64_t{2} << 20);
+  const auto full_until = in(20);
+  uint64_t next = 6;
+  while (next <= 45 && ack(next, full_until)) ++next;
+  const size_t acked_while_full = acked.size() - 5;
+
+  // Space returns; n2 is restarted (nats-server 2.9 turns JetStream off on a server out of
+  // space) and catches up; the robot sends on from its first unacknowledged frame.
+  disk.Free();
+  (*cluster)[2]->Kill();
+  ASSERT_TRUE((*cluster)[2]->Restart().ok());
+  const auto restarted = Clock::now();
+  for (; next <= 55; ++next) ASSERT_TRUE(ack(next, in(30))) << next << " after n2's disk had space again";
+  const double first_ack_s = std::chrono::duration<double>(Clock::now() - restarted).count();
+
+  // Every acknowledged frame, and only those, once each, in order, with its bytes.
+  std::vector<uint64_t> seqs;
+  size_t wrong = 0;
+  const Status replayed = (*log)->Replay("m", 0, [&](const LogRecord& r) {
+    seqs.push_back(r.frame.seq);
+    wrong += std::string(r.bytes) == frame(r.frame.seq) ? 0 : 1;
+    return true;
+  });
+  ASSERT_TRUE(replayed.ok()) << replayed.ToString();
+  std::vector<uint64_t> all(55);
+  for (uint64_t seq = 1; seq <= 55; ++seq) all[seq - 1] = seq;
+  EXPECT_EQ(acked, all);
+  EXPECT_EQ(seqs, acked);
+  EXPECT_EQ(wrong, 0u);
+  // n2 holds the stream again.
+  const auto deadline = in(30);
+  while (disk.UsedBytes() < 55 * payload.size() && Clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  EXPECT_GE(disk.UsedBytes(), 55 * payload.size()) << "n2 caught up on the stream";
+  std::printf("with n2's disk full: %zu of 40 frames acknowledged in 20 s; after its restart all 55 within %.1f s; "
+              "%zu appends refused and sent again\n",
+              acked_while_full, first_ack_s, refusals);
+  RecordProperty("frames_acked_while_full", std::to_string(acked_while_full));
 }
 
 TEST(JetStreamScanLogTest, AnUnreachableServerIsUnavailableNamingTheUrl) {
