@@ -267,6 +267,7 @@ struct JetStreamMapStore::Impl {
     uint64_t revision = 0;
     std::chrono::steady_clock::time_point renewed;
     bool lost = false;
+    bool lost_answered = false;  // a claim answered it as lost (Claim)
   };
   kvStore* leases_kv = nullptr;
   std::string node_id;
@@ -283,14 +284,28 @@ struct JetStreamMapStore::Impl {
     return HoldLeaseLocked(map_id);
   }
 
-  // A lost lease is forgotten and taken again if free (the caller reloads the map first).
+  // A lost lease is first answered as lost (a reader's claim) while the node's writes stay
+  // refused, so that the node stops writing the map (a flush under way included) before any
+  // claim may take it again; the next claim forgets it and takes the lease again if free (the
+  // caller reloads the map then). Taking it back at once let a writer paused past its lease
+  // finish a flush of its old copy under the new epoch.
   StatusOr<WriterClaim> Claim(std::string_view map_id) {
     std::lock_guard lock(mutex);
     auto it = leases.find(map_id);
-    if (it != leases.end() && it->second.lost) leases.erase(it);
-    StatusOr<uint64_t> epoch = HoldLeaseLocked(map_id);
-    if (epoch.ok()) return WriterClaim{true, node_id, *epoch};
-    if (epoch.status().code() != StatusCode::kFailedPrecondition) return epoch.status();
+    bool answer_lost = false;
+    if (it != leases.end() && it->second.lost) {
+      answer_lost = !it->second.lost_answered;
+      if (answer_lost) {
+        it->second.lost_answered = true;
+      } else {
+        leases.erase(it);
+      }
+    }
+    if (!answer_lost) {
+      StatusOr<uint64_t> epoch = HoldLeaseLocked(map_id);
+      if (epoch.ok()) return WriterClaim{true, node_id, *epoch};
+      if (epoch.status().code() != StatusCode::kFailedPrecondition) return epoch.status();
+    }
     StatusOr<std::optional<KvValue>> holder = KvGet(leases_kv, Hex(map_id));
     if (!holder.ok()) return holder.status();
     return WriterClaim{false, holder->has_value() ? (*holder)->bytes : std::string(), 0};
@@ -314,7 +329,7 @@ struct JetStreamMapStore::Impl {
                                      "' (it holds the map's write lease); node '" + node_id + "' may not write it");
     }
     if (!taken.ok()) return taken.status();
-    leases[std::string(map_id)] = Lease{*taken, *taken, std::chrono::steady_clock::now(), false};
+    leases[std::string(map_id)] = Lease{*taken, *taken, std::chrono::steady_clock::now(), false, false};
     return *taken;
   }
 

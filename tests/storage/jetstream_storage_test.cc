@@ -414,6 +414,29 @@ TEST(JetStreamMapStoreTest, OneWriterPerMapAndAPausedOwnerCannotOverwriteItsSucc
   EXPECT_TRUE(a_claim->writer);
   EXPECT_GT(a_claim->epoch, c_claim->epoch);
   EXPECT_TRUE(a->Put("m", write(6, "a6")).ok());
+
+  // a pauses past its lease and nobody takes the map meanwhile. Its first claim after that says
+  // it lost the map, and its writes (a flush of its old copy under way) stay refused; only the
+  // next claim, once it stopped writing, takes the lease again, under a newer epoch.
+  a->PauseLeaseRenewalForTest(true);
+  std::this_thread::sleep_for(std::chrono::seconds(4));
+  a->PauseLeaseRenewalForTest(false);
+  Status expired = Status::Ok();
+  for (int i = 0; i < 50; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    expired = a->Put("m", write(7, "a7"));
+    if (!expired.ok()) break;
+  }
+  EXPECT_NE(expired.message().find("lost its write lease"), std::string::npos) << expired.ToString();
+  auto lost_claim = a->ClaimWriter("m");
+  ASSERT_TRUE(lost_claim.ok()) << lost_claim.status().ToString();
+  EXPECT_FALSE(lost_claim->writer);
+  EXPECT_EQ(a->Put("m", write(7, "a7")).code(), StatusCode::kFailedPrecondition);
+  auto again = a->ClaimWriter("m");
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_TRUE(again->writer);
+  EXPECT_GT(again->epoch, a_claim->epoch);
+  EXPECT_TRUE(a->Put("m", write(7, "a7")).ok());
 }
 
 // Which server (n<i>) leads the stream whose name starts with `prefix`; -1 if none is found.
