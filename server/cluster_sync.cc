@@ -163,11 +163,15 @@ StatusOr<storage::WriterClaim> ClusterSync::ClaimRole(const std::shared_ptr<MapH
   return claim;
 }
 
-Status ClusterSync::StampCounters(const std::string& map_id) {
+Status ClusterSync::StampCounters(MapHandle& map) {
+  const std::string& map_id = map.info().map_id;
   Status stamped = Status::Ok();
   for (int attempt = 0; attempt < 3; ++attempt) {  // the old writer may still store its last batch
     StatusOr<storage::MapCounters> counters = runtime_.map_store().GetCounters(map_id);
     if (!counters.ok()) return counters.status();
+    // Counters older than this node's copy are a wrong read (stamping them would set the map
+    // back): the takeover waits for the next claim.
+    MAPSERVER_RETURN_IF_ERROR(CheckCountersNotBehind(map_id, *counters, map.map().version(), map.map().scan_count()));
     stamped = runtime_.map_store().PutBatch(map_id, {}, *counters);
     if (stamped.ok()) return stamped;
   }
@@ -179,7 +183,7 @@ Status ClusterSync::TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epo
   // Fence the old writer first: the counters stamped with the new epoch refuse its next batch
   // (every batch checks them before writing a block), so the store is final from here on up to
   // its applied position, and the log holds the rest.
-  MAPSERVER_RETURN_IF_ERROR(StampCounters(id));
+  MAPSERVER_RETURN_IF_ERROR(StampCounters(*map));
   MAPSERVER_RETURN_IF_ERROR(runtime_.RefreshFromStore(*map, /*always=*/true));
   StatusOr<std::vector<storage::RobotCheckpoint>> checkpoints = runtime_.map_store().Checkpoints(id);
   if (!checkpoints.ok()) return checkpoints.status();

@@ -104,8 +104,9 @@ class ClusterSync {
   StatusOr<ClusterMapStatus> Claim(const std::shared_ptr<MapHandle>& map);
   StatusOr<storage::WriterClaim> ClaimRole(const std::shared_ptr<MapHandle>& map);
   Status TakeOver(const std::shared_ptr<MapHandle>& map, uint64_t epoch);
-  // Rewrites the map's counters as stored, under this node's lease epoch.
-  Status StampCounters(const std::string& map_id);
+  // Rewrites the map's counters as stored, under this node's lease epoch (UNAVAILABLE when
+  // the store answers counters older than this node's copy).
+  Status StampCounters(MapHandle& map);
 
   MapRuntime& runtime_;
   IngestHub& hub_;

@@ -411,6 +411,15 @@ StatusOr<std::vector<std::shared_ptr<MapHandle>>> MapRuntime::LoadNewMaps() {
   return loaded;
 }
 
+Status CheckCountersNotBehind(std::string_view map_id, const storage::MapCounters& stored, uint64_t version,
+                              uint64_t scans) {
+  if (stored.version >= version && stored.scans >= scans) return Status::Ok();
+  return UnavailableError("map " + Quoted(map_id) + ": the store answered counters of version " +
+                          std::to_string(stored.version) + " (" + std::to_string(stored.scans) +
+                          " scans), older than this node's copy at version " + std::to_string(version) + " (" +
+                          std::to_string(scans) + " scans); a server that lags or recovers answered, read again later");
+}
+
 Status MapRuntime::RefreshFromStore(MapHandle& handle, bool always) {
   if (handle.writer()) {
     return FailedPreconditionError("map " + Quoted(handle.info().map_id) + ": this node writes it; nothing to refresh");
@@ -423,6 +432,7 @@ Status MapRuntime::RefreshFromStore(MapHandle& handle, bool always) {
   if (!counters.ok()) return counters.status();
   mapping::MultiClassMap& map = handle.map();
   const uint64_t before = map.version();
+  MAPSERVER_RETURN_IF_ERROR(CheckCountersNotBehind(id, *counters, before, map.scan_count()));
   if (!always && counters->version <= before && counters->scans == map.scan_count()) return Status::Ok();
   Status restore = Status::Ok();
   MAPSERVER_RETURN_IF_ERROR(map_store().Changes(id, before, [&](const storage::StoredBlock& block) {

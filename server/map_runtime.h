@@ -111,6 +111,12 @@ struct RobotStatus {
 // first a letter or a digit (so "." and ".." are not ids).
 Status ValidateEntityId(std::string_view field, std::string_view id);
 
+// UNAVAILABLE when counters read from the store are older than a node's copy of the map at
+// `version` with `scans`: stored counters only grow, so such a read came from a server that lags
+// or recovers (a refresh or takeover on it would set the map back and replay frames twice).
+Status CheckCountersNotBehind(std::string_view map_id, const storage::MapCounters& stored, uint64_t version,
+                              uint64_t scans);
+
 // One live map. Shared by the runtime and the calls reading it (a deleted map stays readable
 // by calls that already hold it; `deleted()` tells them).
 class MapHandle {

@@ -127,6 +127,7 @@ StatusOr<MapCounters> FaultInjectionMapStore::GetCounters(std::string_view map_i
   if (before) before();
   auto counters = base_.GetCounters(map_id);
   if (after) after();
+  if (counters.ok() && faults_.counters_absent_) return MapCounters{};
   return counters;
 }
 

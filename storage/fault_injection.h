@@ -17,6 +17,8 @@
 // - AroundNextCountersRead(before, after): the next GetCounters runs `before` just before it
 //   reads and `after` just after (either may be empty), once: another node's write at that
 //   point, for tests of reads that race a writer.
+// - SetCountersAnsweredAbsent(true): every GetCounters answers the counters of a map never
+//   flushed (zeros), as a server that lags or recovers answers "no such key".
 //
 // Thread-safety: the switches may be flipped from any thread while the wrappers are in use;
 // the wrappers are as thread-safe as the stores they wrap. The switches and the wrapped stores
@@ -55,6 +57,8 @@ class FaultSwitches {
     after_counters_read_ = std::move(after);
   }
 
+  void SetCountersAnsweredAbsent(bool absent) { counters_absent_ = absent; }
+
   bool crashed() const { return crashed_.load(); }
   // Appends failed by FailNextSyncs, and writes refused for the full disk, so far.
   uint64_t failed_syncs() const { return failed_syncs_.load(); }
@@ -79,6 +83,7 @@ class FaultSwitches {
   std::atomic<int> failing_syncs_{0};
   std::atomic<bool> disk_full_{false};
   std::atomic<bool> crashed_{false};
+  std::atomic<bool> counters_absent_{false};
   std::atomic<int64_t> write_delay_us_{0};
   std::atomic<uint64_t> failed_syncs_{0};
   std::atomic<uint64_t> refused_writes_{0};

@@ -139,6 +139,51 @@ TEST(MapRuntimeTest, AMapLoadedWhileAnotherNodeFlushesItMatchesThatNodeAfterOneR
   }
 }
 
+// Stored counters only grow. A store that answers older ones than a node's copy (a NATS server
+// that lags or recovers answered "no counters") must not set the copy back: a takeover on it
+// would replay the frames the copy holds a second time. The refresh is refused as UNAVAILABLE
+// (the next claim reads again) and the copy stays as it was.
+TEST(MapRuntimeTest, ARefreshRefusesCountersOlderThanTheNodesCopy) {
+  storage::InMemoryScanLog log;
+  storage::InMemoryMapStore store;
+  storage::InMemoryRobotStore robots;
+  MapRuntime::Options options;
+  options.flush_interval_s = 0;  // flushed by hand
+  auto writer = MapRuntime::Open(options, {.scan_log = log, .map_store = store, .robot_store = robots});
+  ASSERT_TRUE(writer.ok()) << writer.status().ToString();
+  ASSERT_TRUE((*writer)->CreateMap(SimpleMap("m")).ok());
+  // SYNTHETIC: wall scans (tests/server/server_test_util.h).
+  IntegrateReported(**writer, "m", WallScan({0, 0, 0}, DynamicType::kStatic, DynamicType::kMoving).Input());
+  IntegrateReported(**writer, "m", WallScan({0, 8, 0}, DynamicType::kMoving, DynamicType::kStatic).Input());
+  ASSERT_TRUE((*writer)->Flush().ok());
+  ASSERT_TRUE((*writer)->Close().ok());
+  storage::FaultSwitches faults;
+  storage::FaultInjectionMapStore lagging_store(store, faults);
+  auto reader = MapRuntime::Open(options, {.scan_log = log, .map_store = lagging_store, .robot_store = robots});
+  ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+  auto read = (*reader)->FindMap("m");
+  ASSERT_TRUE(read.ok());
+  ASSERT_TRUE((*reader)->SetWriter(**read, false).ok());
+  const uint64_t version = (*read)->map().version();
+  const storage::LogPosition applied = (*reader)->applied_position(**read);
+  ASSERT_EQ((*read)->map().scan_count(), 2u);
+  const auto cells = AllCells((*read)->map());
+  faults.SetCountersAnsweredAbsent(true);
+  for (const bool always : {false, true}) {
+    const Status refreshed = (*reader)->RefreshFromStore(**read, always);
+    EXPECT_EQ(refreshed.code(), StatusCode::kUnavailable) << refreshed.ToString();
+    EXPECT_NE(refreshed.message().find("older than this node's copy"), std::string::npos) << refreshed.ToString();
+  }
+  EXPECT_EQ((*read)->map().version(), version);
+  EXPECT_EQ((*read)->map().scan_count(), 2u);
+  EXPECT_EQ((*reader)->applied_position(**read), applied);
+  ExpectSameCells(AllCells((*read)->map()), cells);
+  faults.SetCountersAnsweredAbsent(false);  // the server answers right again
+  EXPECT_TRUE((*reader)->RefreshFromStore(**read, true).ok());
+  EXPECT_EQ((*read)->map().version(), version);
+  ASSERT_TRUE((*reader)->Close().ok());
+}
+
 // A runtime works on whatever stores it is given: on the in-memory ones (no database, no data
 // folder), what one runtime flushed a second runtime on the same stores finds (the map, its
 // settings, cells and counters, the robot and its token), and the frame that was logged but
