@@ -134,30 +134,27 @@ StatusOr<kvStore*> Connection::OpenBucket(const std::string& bucket, const std::
 }
 
 StatusOr<kvStore*> Connection::ReadingFromLeader(kvStore* kv, const std::string& bucket) {
+  kvStore_Destroy(kv);  // opened before the check below: it may still use direct gets
   const std::string stream = "KV_" + bucket;
   jsOptions o = RequestOptions();
   jsErrCode jerr = static_cast<jsErrCode>(0);
   jsStreamInfo* info = nullptr;
   natsStatus s = js_GetStreamInfo(&info, js_, stream.c_str(), &o, &jerr);
-  if (s != NATS_OK) {
-    kvStore_Destroy(kv);
-    return NatsError("stream info of " + stream, s, jerr);
+  if (s != NATS_OK) return NatsError("stream info of " + stream, s, jerr);
+  if (info->Config->AllowDirect) {
+    jsStreamConfig config = *info->Config;  // its strings stay `info`'s until it is destroyed
+    config.AllowDirect = false;
+    jsStreamInfo* updated = nullptr;
+    o = RequestOptions();
+    s = js_UpdateStream(&updated, js_, &config, &o, &jerr);
+    jsStreamInfo_Destroy(updated);
   }
-  if (!info->Config->AllowDirect) {
-    jsStreamInfo_Destroy(info);
-    return kv;
-  }
-  jsStreamConfig config = *info->Config;  // its strings stay `info`'s until it is destroyed
-  config.AllowDirect = false;
-  jsStreamInfo* updated = nullptr;
-  o = RequestOptions();
-  s = js_UpdateStream(&updated, js_, &config, &o, &jerr);
   jsStreamInfo_Destroy(info);
-  jsStreamInfo_Destroy(updated);
-  kvStore_Destroy(kv);
   if (s != NATS_OK) return NatsError("update of " + stream + " to leader reads", s, jerr);
+  // Opened again, after the stream allows no direct gets (whoever switched it): the handle's
+  // gets follow the config it reads now, and no node switches it back.
   kv = nullptr;
-  s = js_KeyValue(&kv, js_, bucket.c_str());  // opened again: its gets follow the new config
+  s = js_KeyValue(&kv, js_, bucket.c_str());
   if (s != NATS_OK) return NatsError("bucket " + bucket, s);
   return kv;
 }
