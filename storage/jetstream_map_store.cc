@@ -579,8 +579,19 @@ struct JetStreamMapStore::Impl {
     std::vector<StoredBlock> out;
     for (const uint64_t code : codes) {
       StatusOr<std::optional<StoredBlock>> block = BlockAt(kv, map_id, PosOfMorton(code), nullptr);
+      // Blocks are only ever deleted with their map: a listed block that a get does not find
+      // was answered by a server that lags or recovers. Skipping it would leave the reader's
+      // copy without it for good (later changes are read from its version on).
+      for (int attempt = 1; attempt < 4 && block.ok() && !block->has_value(); ++attempt) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100 * attempt));
+        block = BlockAt(kv, map_id, PosOfMorton(code), nullptr);
+      }
       if (!block.ok()) return block.status();
-      if (block->has_value()) out.push_back(std::move(**block));  // deleted meanwhile: gone
+      if (!block->has_value()) {
+        return UnavailableError("map '" + std::string(map_id) + "': block " + ToString(PosOfMorton(code)) +
+                                " is listed but its reads find nothing (a server that lags or recovers); read again later");
+      }
+      out.push_back(std::move(**block));
     }
     return out;
   }
