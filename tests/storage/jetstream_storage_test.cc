@@ -524,8 +524,22 @@ TEST(JetStreamClusterTest, NoAcknowledgedFrameIsLostWhenOneOfThreeServersDies) {
     EXPECT_EQ(replayed[seq - 1], std::to_string(seq) + ":car#" + std::to_string(seq) + "=frame " + std::to_string(seq));
   }
   EXPECT_EQ((*log)->LastFor("m", "car")->value(), 40u);
-  EXPECT_EQ((*(*store)->Get("m", {0, 0, 0}))->bytes, "block");
-  EXPECT_EQ(*(*store)->GetCounters("m"), (MapCounters{1, 1, 20}));
+  // Reads go to each bucket's stream leader: where the killed server led a bucket, its reads
+  // are UNAVAILABLE until the bucket elected another (a reader tries again), and then find what
+  // was stored.
+  StatusOr<std::optional<StoredBlock>> block = UnavailableError("not read");
+  StatusOr<MapCounters> counters = UnavailableError("not read");
+  const auto read_deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while ((!block.ok() || !counters.ok()) && std::chrono::steady_clock::now() < read_deadline) {
+    block = (*store)->Get("m", {0, 0, 0});
+    counters = (*store)->GetCounters("m");
+    if (!block.ok() || !counters.ok()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  ASSERT_TRUE(block.ok()) << block.status().ToString();
+  ASSERT_TRUE(block->has_value()) << "the block stored before the kill";
+  EXPECT_EQ((*block)->bytes, "block");
+  ASSERT_TRUE(counters.ok()) << counters.status().ToString();
+  EXPECT_EQ(*counters, (MapCounters{1, 1, 20}));
 }
 
 // A small tmpfs at a folder for a test's life: one server's disk that can fill up. Mounting needs
