@@ -114,6 +114,21 @@ class ClusterFaults {
     }
   }
 
+  // RestartExited until every node stayed up for `quiet` (at most 90 s): a writer resumed after
+  // its lease expired exits some seconds after SIGCONT, once it noticed.
+  void Settle(std::chrono::seconds quiet) {
+    const auto give_up = Clock::now() + std::chrono::seconds(90);
+    auto quiet_since = Clock::now();
+    while (Clock::now() - quiet_since < quiet && Clock::now() < give_up) {
+      for (size_t i = 0; i < nodes_.size(); ++i) {
+        if (!Alive(i)) quiet_since = Clock::now();
+      }
+      RestartExited();
+      if (::testing::Test::HasFatalFailure()) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    }
+  }
+
   void Kill(size_t i) {
     nodes_[i]->process().Kill();
     nodes_[i].reset();
@@ -384,6 +399,8 @@ TEST(ClusterFaultTest, DISABLED_EveryAcknowledgedFrameIsIntegratedOnceThroughTwe
   std::this_thread::sleep_for(std::chrono::seconds(2));
   cluster.RestartExited();
   for (Robot& robot : robots) cluster.Stream(robot, kFinalFrames, 0);
+  cluster.Settle(std::chrono::seconds(15));
+  ASSERT_FALSE(::testing::Test::HasFatalFailure());
   const Region reference = SingleNodeReference(dir, kFinalFrames);
   ASSERT_GT(reference.cells.size(), 1000u);
   for (const Robot& robot : robots) {
