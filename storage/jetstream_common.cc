@@ -159,7 +159,7 @@ StatusOr<kvStore*> Connection::ReadingFromLeader(kvStore* kv, const std::string&
   return kv;
 }
 
-StatusOr<std::vector<std::string>> Connection::KvKeysAtLeader(kvStore* kv) {
+StatusOr<std::vector<std::string>> Connection::KvKeysAtLeader(kvStore* kv, uint64_t* last_seq, int64_t* created) {
   const std::string bucket = kvStore_Bucket(kv);
   const std::string stream = "KV_" + bucket;
   const std::string filter = "$KV." + bucket + ".>";
@@ -170,6 +170,8 @@ StatusOr<std::vector<std::string>> Connection::KvKeysAtLeader(kvStore* kv) {
   const natsStatus s = js_GetStreamInfo(&info, js_, stream.c_str(), &o, &jerr);
   if (s != NATS_OK) return NatsError("key listing of " + stream, s, jerr);
   std::vector<std::string> keys;
+  if (last_seq != nullptr) *last_seq = info->State.LastSeq;
+  if (created != nullptr) *created = info->Created;
   const jsStreamStateSubjects* subjects = info->State.Subjects;
   const int64_t listed = subjects != nullptr ? subjects->Count : 0;
   if (listed < info->State.NumSubjects) {
@@ -272,15 +274,27 @@ Connection::KvWriteResults Connection::KvWriteAll(const std::string& bucket, con
   return results;
 }
 
-StatusOr<std::optional<KvValue>> KvGet(kvStore* kv, const std::string& key) {
-  kvEntry* entry = nullptr;
-  const natsStatus s = kvStore_Get(&entry, kv, key.c_str());
-  if (s == NATS_NOT_FOUND) return std::optional<KvValue>{};
-  if (s != NATS_OK) return NatsError("get of key " + key, s);
-  KvValue value{std::string(static_cast<const char*>(kvEntry_Value(entry)), static_cast<size_t>(kvEntry_ValueLen(entry))),
-                kvEntry_Revision(entry)};
-  kvEntry_Destroy(entry);
-  return std::optional<KvValue>{std::move(value)};
+StatusOr<std::optional<KvValue>> Connection::KvGet(kvStore* kv, const std::string& key) const {
+  const std::string bucket = kvStore_Bucket(kv);
+  const std::string stream = "KV_" + bucket;
+  const std::string subject = "$KV." + bucket + "." + key;
+  jsOptions o = RequestOptions();
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  natsMsg* msg = nullptr;
+  const natsStatus s = js_GetLastMsg(&msg, js_, stream.c_str(), subject.c_str(), &o, &jerr);
+  // Absent only when the stream's leader says it holds no message of the key: a "stream not
+  // found" (also a 404, from a server that does not know the stream yet) is no answer.
+  if (jerr == JSNoMessageFoundErr) return std::optional<KvValue>{};
+  if (s != NATS_OK) return NatsError("get of key " + key, s == NATS_NOT_FOUND ? NATS_ERR : s, jerr);
+  const char* operation = nullptr;
+  const bool removed = natsMsgHeader_Get(msg, "KV-Operation", &operation) == NATS_OK;
+  std::optional<KvValue> value;
+  if (!removed) {
+    value = KvValue{std::string(natsMsg_GetData(msg), static_cast<size_t>(natsMsg_GetDataLength(msg))),
+                    natsMsg_GetSequence(msg)};
+  }
+  natsMsg_Destroy(msg);
+  return value;
 }
 
 StatusOr<uint64_t> KvWriteIf(kvStore* kv, const std::string& key, std::string_view bytes, uint64_t revision) {

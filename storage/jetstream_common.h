@@ -26,6 +26,12 @@ std::string NameHashOf(std::string_view map_id);
 // UNAVAILABLE naming the operation, with the NATS and JetStream error texts.
 Status NatsError(std::string_view op, natsStatus s, jsErrCode jerr = static_cast<jsErrCode>(0));
 
+// A key's value and revision; nullopt when the key is absent (or deleted).
+struct KvValue {
+  std::string bytes;
+  uint64_t revision = 0;
+};
+
 class Connection {
  public:
   // UNAVAILABLE naming the url when no server answers.
@@ -49,9 +55,16 @@ class Connection {
   // direct get may ask: a node loading a map would hold older blocks under newer counters).
   StatusOr<kvStore*> OpenBucket(const std::string& bucket, const std::string& description, double ttl_s = 0);
 
+  // The key's value as the bucket stream's leader holds it; nullopt when the leader says it
+  // holds none (or the key was deleted). UNAVAILABLE for any other answer, "stream not found"
+  // included (a server that does not know the stream yet answers so).
+  StatusOr<std::optional<KvValue>> KvGet(kvStore* kv, const std::string& key) const;
+
   // Every key of the bucket, deleted ones included (their gets find nothing), as the stream's
-  // leader lists them.
-  StatusOr<std::vector<std::string>> KvKeysAtLeader(kvStore* kv);
+  // leader lists them; `last_seq` and `created` (if given): the stream's last sequence and
+  // creation time (ns since the epoch) in the same answer.
+  StatusOr<std::vector<std::string>> KvKeysAtLeader(kvStore* kv, uint64_t* last_seq = nullptr,
+                                                    int64_t* created = nullptr);
 
   // A write of KvWriteAll: `bytes` at `key` if its revision is still `revision` (0: absent).
   struct KvWrite {
@@ -76,12 +89,6 @@ class Connection {
   jsCtx* js_ = nullptr;
 };
 
-// A key's value and revision; nullopt when the key is absent (or deleted).
-struct KvValue {
-  std::string bytes;
-  uint64_t revision = 0;
-};
-StatusOr<std::optional<KvValue>> KvGet(kvStore* kv, const std::string& key);
 // Writes `bytes` at `key` if its revision is still `revision` (0: the key must be absent).
 // ABORTED when another writer came first.
 StatusOr<uint64_t> KvWriteIf(kvStore* kv, const std::string& key, std::string_view bytes, uint64_t revision);

@@ -26,7 +26,6 @@ namespace mapserver::storage {
 namespace {
 
 using jetstream::Hex;
-using jetstream::KvGet;
 using jetstream::KvValue;
 using jetstream::KvWriteIf;
 
@@ -220,8 +219,37 @@ struct JetStreamMapStore::Impl {
   static constexpr size_t kCountersRemembered = 32;
   std::map<std::string, std::map<uint64_t, uint64_t>, std::less<>> counters_seen;  // guarded by mutex
 
+  // The highest revision of the counters this node read, per map: a stream whose leader answers
+  // with a last sequence below it lags (or recovers) behind what this node already saw.
+  // With the creation time of the bucket's stream they were read on: a stream made again (the
+  // map deleted and created again by another node) starts its revisions anew.
+  std::map<std::string, uint64_t, std::less<>> counters_read_at;  // guarded by mutex
+  std::map<std::string, int64_t, std::less<>> stream_created;    // guarded by mutex
+  Status CheckNotBehindCounters(std::string_view map_id, uint64_t last_seq, int64_t created,
+                                bool* made_again = nullptr) {
+    std::lock_guard lock(mutex);
+    if (made_again != nullptr) *made_again = false;
+    auto made = stream_created.find(map_id);
+    if (made == stream_created.end()) {
+      stream_created.emplace(std::string(map_id), created);
+    } else if (made->second != created) {
+      made->second = created;
+      if (auto seen = counters_seen.find(map_id); seen != counters_seen.end()) counters_seen.erase(seen);
+      if (auto read = counters_read_at.find(map_id); read != counters_read_at.end()) counters_read_at.erase(read);
+      if (made_again != nullptr) *made_again = true;
+      return Status::Ok();
+    }
+    auto it = counters_read_at.find(map_id);
+    if (it == counters_read_at.end() || last_seq >= it->second) return Status::Ok();
+    return UnavailableError("map '" + std::string(map_id) + "': its bucket answered up to revision " +
+                            std::to_string(last_seq) + ", behind the counters read at revision " +
+                            std::to_string(it->second) + " (a server that lags or recovers); read again later");
+  }
+
   void RememberCounters(std::string_view map_id, uint64_t version, uint64_t revision) {
     std::lock_guard lock(mutex);
+    uint64_t& read_at = counters_read_at[std::string(map_id)];
+    read_at = std::max(read_at, revision);
     auto it = counters_seen.find(map_id);
     if (it == counters_seen.end()) it = counters_seen.emplace(std::string(map_id), std::map<uint64_t, uint64_t>{}).first;
     it->second.emplace(version, revision);  // the first revision: reading from it misses nothing
@@ -238,6 +266,8 @@ struct JetStreamMapStore::Impl {
   void ForgetCounters(std::string_view map_id) {
     std::lock_guard lock(mutex);
     if (auto it = counters_seen.find(map_id); it != counters_seen.end()) counters_seen.erase(it);
+    if (auto it = counters_read_at.find(map_id); it != counters_read_at.end()) counters_read_at.erase(it);
+    if (auto it = stream_created.find(map_id); it != stream_created.end()) stream_created.erase(it);
   }
 
   ~Impl() {
@@ -306,7 +336,7 @@ struct JetStreamMapStore::Impl {
       if (epoch.ok()) return WriterClaim{true, node_id, *epoch};
       if (epoch.status().code() != StatusCode::kFailedPrecondition) return epoch.status();
     }
-    StatusOr<std::optional<KvValue>> holder = KvGet(leases_kv, Hex(map_id));
+    StatusOr<std::optional<KvValue>> holder = connection->KvGet(leases_kv, Hex(map_id));
     if (!holder.ok()) return holder.status();
     return WriterClaim{false, holder->has_value() ? (*holder)->bytes : std::string(), 0};
   }
@@ -323,7 +353,7 @@ struct JetStreamMapStore::Impl {
     }
     StatusOr<uint64_t> taken = KvWriteIf(leases_kv, Hex(map_id), node_id, 0);
     if (taken.status().code() == StatusCode::kAborted) {
-      StatusOr<std::optional<KvValue>> holder = KvGet(leases_kv, Hex(map_id));
+      StatusOr<std::optional<KvValue>> holder = connection->KvGet(leases_kv, Hex(map_id));
       const std::string who = holder.ok() && holder->has_value() ? (*holder)->bytes : std::string("another node");
       return FailedPreconditionError("map '" + std::string(map_id) + "' is written by node '" + who +
                                      "' (it holds the map's write lease); node '" + node_id + "' may not write it");
@@ -378,7 +408,7 @@ struct JetStreamMapStore::Impl {
 
   StatusOr<std::optional<KvValue>> RecordOf(std::string_view map_id) {
     MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
-    return KvGet(maps, Hex(map_id));
+    return connection->KvGet(maps, Hex(map_id));
   }
 
   // The bucket of an existing map; NOT_FOUND for an unknown one.
@@ -403,7 +433,7 @@ struct JetStreamMapStore::Impl {
   }
 
   StatusOr<CountersValue> CountersOf(kvStore* kv, std::string_view map_id, uint64_t* revision) {
-    StatusOr<std::optional<KvValue>> value = KvGet(kv, kCountersKey);
+    StatusOr<std::optional<KvValue>> value = connection->KvGet(kv, kCountersKey);
     if (!value.ok()) return value.status();
     if (revision != nullptr) *revision = value->has_value() ? (*value)->revision : 0;
     if (!value->has_value()) return CountersValue{};
@@ -414,7 +444,7 @@ struct JetStreamMapStore::Impl {
 
   StatusOr<std::optional<StoredBlock>> BlockAt(kvStore* kv, std::string_view map_id, const BlockPos& pos,
                                                uint64_t* revision, uint64_t* epoch = nullptr) {
-    StatusOr<std::optional<KvValue>> value = KvGet(kv, BlockKey(pos));
+    StatusOr<std::optional<KvValue>> value = connection->KvGet(kv, BlockKey(pos));
     if (!value.ok()) return value.status();
     if (revision != nullptr) *revision = value->has_value() ? (*value)->revision : 0;
     if (epoch != nullptr) *epoch = 0;
@@ -447,8 +477,8 @@ struct JetStreamMapStore::Impl {
     const natsStatus s = js_GetLastMsg(&msg, connection->js(), stream.c_str(), subject.c_str(), &o, &jerr);
     *revision = 0;
     *epoch = 0;
-    if (s == NATS_NOT_FOUND || jerr == JSNoMessageFoundErr) return std::optional<StoredBlock>{};
-    if (s != NATS_OK) return jetstream::NatsError("read of " + subject, s, jerr);
+    if (jerr == JSNoMessageFoundErr) return std::optional<StoredBlock>{};  // the leader holds none
+    if (s != NATS_OK) return jetstream::NatsError("read of " + subject, s == NATS_NOT_FOUND ? NATS_ERR : s, jerr);
     const char* operation = nullptr;
     const bool removed = natsMsgHeader_Get(msg, "KV-Operation", &operation) == NATS_OK;
     std::optional<StoredBlock> block;
@@ -568,8 +598,11 @@ struct JetStreamMapStore::Impl {
   // The stored blocks whose key passes `want`, read one by one.
   StatusOr<std::vector<StoredBlock>> BlocksWhere(kvStore* kv, std::string_view map_id,
                                                  const std::function<bool(const BlockPos&)>& want) {
-    StatusOr<std::vector<std::string>> keys = connection->KvKeysAtLeader(kv);
+    uint64_t last_seq = 0;
+    int64_t created = 0;
+    StatusOr<std::vector<std::string>> keys = connection->KvKeysAtLeader(kv, &last_seq, &created);
     if (!keys.ok()) return keys.status();
+    MAPSERVER_RETURN_IF_ERROR(CheckNotBehindCounters(map_id, last_seq, created));
     std::vector<uint64_t> codes;
     for (const std::string& key : *keys) {
       const std::optional<uint64_t> code = MortonOfKey(key);
@@ -577,23 +610,31 @@ struct JetStreamMapStore::Impl {
     }
     std::sort(codes.begin(), codes.end());
     std::vector<StoredBlock> out;
+    out.reserve(codes.size());
     for (const uint64_t code : codes) {
-      StatusOr<std::optional<StoredBlock>> block = BlockAt(kv, map_id, PosOfMorton(code), nullptr);
-      // Blocks are only ever deleted with their map: a listed block that a get does not find
-      // was answered by a server that lags or recovers. Skipping it would leave the reader's
-      // copy without it for good (later changes are read from its version on).
-      for (int attempt = 1; attempt < 4 && block.ok() && !block->has_value(); ++attempt) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(100 * attempt));
-        block = BlockAt(kv, map_id, PosOfMorton(code), nullptr);
-      }
+      StatusOr<std::optional<StoredBlock>> block = ListedBlock(kv, map_id, PosOfMorton(code));
       if (!block.ok()) return block.status();
-      if (!block->has_value()) {
-        return UnavailableError("map '" + std::string(map_id) + "': block " + ToString(PosOfMorton(code)) +
-                                " is listed but its reads find nothing (a server that lags or recovers); read again later");
-      }
       out.push_back(std::move(**block));
     }
     return out;
+  }
+
+  // A block the bucket's key listing named. Blocks are only ever deleted with their map: one
+  // that a get does not find was answered by a server that lags or recovers, and skipping it
+  // would leave a reader's copy without it for good (later changes are read from its version
+  // on), so it is read again a few times and then UNAVAILABLE.
+  StatusOr<std::optional<StoredBlock>> ListedBlock(kvStore* kv, std::string_view map_id, const BlockPos& pos) {
+    StatusOr<std::optional<StoredBlock>> block = BlockAt(kv, map_id, pos, nullptr);
+    for (int attempt = 1; attempt < 4 && block.ok() && !block->has_value(); ++attempt) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(100 * attempt));
+      block = BlockAt(kv, map_id, pos, nullptr);
+    }
+    if (!block.ok()) return block.status();
+    if (!block->has_value()) {
+      return UnavailableError("map '" + std::string(map_id) + "': block " + ToString(pos) +
+                              " is listed but its reads find nothing (a server that lags or recovers); read again later");
+    }
+    return block;
   }
 
   // The blocks stored in the map's bucket at revisions after `after_revision`, the later message
@@ -610,8 +651,13 @@ struct JetStreamMapStore::Impl {
     natsStatus s = js_GetStreamInfo(&info, js, stream.c_str(), &o, &jerr);
     if (s != NATS_OK) return jetstream::NatsError("stream info of " + stream, s, jerr);
     const uint64_t last = info->State.LastSeq;
+    const int64_t created = info->Created;
     jsStreamInfo_Destroy(info);
-    if (last < after_revision) return std::optional<std::vector<StoredBlock>>{};
+    // A leader behind the counters read would answer "no message" for what it lacks, and the
+    // blocks it lacks would be skipped as replaced ones.
+    bool made_again = false;
+    MAPSERVER_RETURN_IF_ERROR(CheckNotBehindCounters(map_id, last, created, &made_again));
+    if (made_again || last < after_revision) return std::optional<std::vector<StoredBlock>>{};
     std::map<uint64_t, StoredBlock> by_code;
     for (uint64_t seq = after_revision + 1; seq <= last; ++seq) {
       o = connection->RequestOptions();
@@ -852,7 +898,8 @@ StatusOr<std::vector<RobotCheckpoint>> JetStreamMapStore::Checkpoints(std::strin
   for (const auto& [robot, where] : value->checkpoints) {
     RobotCheckpoint checkpoint{robot, ""};
     for (uint64_t part = 0; part < where.parts; ++part) {
-      StatusOr<std::optional<KvValue>> bytes = KvGet(*kv, CheckpointKey(robot, where.generation, part));
+      StatusOr<std::optional<KvValue>> bytes =
+          impl_->connection->KvGet(*kv, CheckpointKey(robot, where.generation, part));
       if (!bytes.ok()) return bytes.status();
       if (!bytes->has_value()) return Unreadable(map_id, "the checkpoint of robot '" + robot + "'");
       checkpoint.bytes += (*bytes)->bytes;
@@ -941,7 +988,7 @@ struct JetStreamRobotStore::Impl {
   ~Impl() { kvStore_Destroy(kv); }
 
   StatusOr<std::map<RobotKey, RobotRecord>> Load(uint64_t* revision) {
-    StatusOr<std::optional<KvValue>> value = KvGet(kv, kRobotsKey);
+    StatusOr<std::optional<KvValue>> value = connection->KvGet(kv, kRobotsKey);
     if (!value.ok()) return value.status();
     *revision = value->has_value() ? (*value)->revision : 0;
     if (!value->has_value()) return std::map<RobotKey, RobotRecord>{};

@@ -154,7 +154,7 @@ struct JetStreamScanLog::Impl {
   }
 
   StatusOr<RobotState> LoadRobot(MapLog& log, std::string_view robot_id) {
-    StatusOr<std::optional<jetstream::KvValue>> value = jetstream::KvGet(log.kv, Hex(robot_id));
+    StatusOr<std::optional<jetstream::KvValue>> value = connection->KvGet(log.kv, Hex(robot_id));
     if (!value.ok()) return value.status();
     if (!value->has_value()) return RobotState{};
     std::optional<RobotState> state = RobotState::Decode((*value)->bytes);

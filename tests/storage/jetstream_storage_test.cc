@@ -249,6 +249,14 @@ TEST(JetStreamMapStoreTest, ChangesSinceCountersAReaderReadGiveWhatAFullReadGive
   EXPECT_TRUE(changes(*reader, 10).empty());
   // A version the reader never read the counters at is answered by reading every block.
   EXPECT_EQ(changes(*reader, 8), (std::vector<std::string>{"block 7 v9 @9", "block 41 v10 @10"}));
+  // Another node deletes the map and makes it again: its bucket's revisions start anew, below
+  // the counters the reader read before, and are not taken for a server that lags.
+  ASSERT_TRUE(writer->DeleteMap("m").ok());
+  ASSERT_TRUE(writer->CreateMap({"m", "m", ""}).ok());
+  ASSERT_TRUE(writer->PutBatch("m", std::vector<BlockWrite>{block(1, 1)}, {1, 1, 1}).ok());
+  EXPECT_EQ(reader->GetCounters("m")->version, 1u);
+  EXPECT_EQ(changes(*reader, 0), (std::vector<std::string>{"block 1 v1 @1"}));
+  EXPECT_TRUE(changes(*reader, 1).empty());
 }
 
 // Every bucket's gets go to its stream's leader: a direct get may be answered by a replica that
