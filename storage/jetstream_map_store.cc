@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
@@ -609,15 +610,40 @@ struct JetStreamMapStore::Impl {
       if (code && want(PosOfMorton(*code))) codes.push_back(*code);
     }
     std::sort(codes.begin(), codes.end());
+    // One get per block, from the stream's leader: several requests in flight at once (the
+    // connection is shared by the threads), since each waits a round trip.
+    std::vector<std::optional<StoredBlock>> found(codes.size());
+    std::mutex error_mutex;
+    Status error = Status::Ok();
+    std::atomic<size_t> next{0};
+    const auto read = [&] {
+      for (size_t i = next++; i < codes.size(); i = next++) {
+        {
+          std::lock_guard lock(error_mutex);
+          if (!error.ok()) return;
+        }
+        StatusOr<std::optional<StoredBlock>> block = ListedBlock(kv, map_id, PosOfMorton(codes[i]));
+        if (!block.ok()) {
+          std::lock_guard lock(error_mutex);
+          if (error.ok()) error = block.status();
+          return;
+        }
+        found[i] = std::move(*block);
+      }
+    };
+    const size_t threads = std::min<size_t>(kParallelReads, (codes.size() + 63) / 64);
+    std::vector<std::thread> readers;
+    for (size_t t = 1; t < threads; ++t) readers.emplace_back(read);
+    read();
+    for (std::thread& t : readers) t.join();
+    MAPSERVER_RETURN_IF_ERROR(error);
     std::vector<StoredBlock> out;
-    out.reserve(codes.size());
-    for (const uint64_t code : codes) {
-      StatusOr<std::optional<StoredBlock>> block = ListedBlock(kv, map_id, PosOfMorton(code));
-      if (!block.ok()) return block.status();
-      out.push_back(std::move(**block));
-    }
+    out.reserve(found.size());
+    for (std::optional<StoredBlock>& block : found) out.push_back(std::move(*block));
     return out;
   }
+
+  static constexpr size_t kParallelReads = 8;
 
   // A block the bucket's key listing named. Blocks are only ever deleted with their map: one
   // that a get does not find was answered by a server that lags or recovers, and skipping it
