@@ -93,6 +93,10 @@ class ClusterFaults {
         nodes_[i] = std::move(*node);
         return true;
       }
+      const std::string why = node.status().ToString();
+      const size_t config_at = why.find("configuration:");
+      std::printf("%s did not start (attempt %d): %s ... %s\n", name.c_str(), attempt + 1, why.substr(0, 300).c_str(),
+                  config_at == std::string::npos ? "" : why.substr(why.find('\n', config_at) + 1).c_str());
       std::this_thread::sleep_for(std::chrono::seconds(1));
     }
     return false;
