@@ -639,26 +639,25 @@ struct JetStreamMapStore::Impl {
     MAPSERVER_RETURN_IF_ERROR(error);
     std::vector<StoredBlock> out;
     out.reserve(found.size());
-    for (std::optional<StoredBlock>& block : found) out.push_back(std::move(*block));
+    for (std::optional<StoredBlock>& block : found) {
+      if (block) out.push_back(std::move(*block));
+    }
     return out;
   }
 
   static constexpr size_t kParallelReads = 8;
 
-  // A block the bucket's key listing named. Blocks are only ever deleted with their map: one
-  // that a get does not find was answered by a server that lags or recovers, and skipping it
-  // would leave a reader's copy without it for good (later changes are read from its version
-  // on), so it is read again a few times and then UNAVAILABLE.
+  // A block the bucket's key listing named. Blocks are only ever deleted with their map, so one
+  // that a get does not find was answered by a server that lags or recovers: it is read again a
+  // few times. A block still not found then is skipped (nullopt), not an error: fault run 19 saw
+  // a leader list a block whose message it could not load for good after servers were killed
+  // with -9 (nats-server 2.9.10), and refusing it kept the node from ever loading the map. The
+  // copy lacks that block until its writer writes it again.
   StatusOr<std::optional<StoredBlock>> ListedBlock(kvStore* kv, std::string_view map_id, const BlockPos& pos) {
     StatusOr<std::optional<StoredBlock>> block = BlockAt(kv, map_id, pos, nullptr);
     for (int attempt = 1; attempt < 4 && block.ok() && !block->has_value(); ++attempt) {
       std::this_thread::sleep_for(std::chrono::milliseconds(100 * attempt));
       block = BlockAt(kv, map_id, pos, nullptr);
-    }
-    if (!block.ok()) return block.status();
-    if (!block->has_value()) {
-      return UnavailableError("map '" + std::string(map_id) + "': block " + ToString(pos) +
-                              " is listed but its reads find nothing (a server that lags or recovers); read again later");
     }
     return block;
   }
