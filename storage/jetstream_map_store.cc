@@ -648,15 +648,15 @@ struct JetStreamMapStore::Impl {
   static constexpr size_t kParallelReads = 8;
 
   // A block the bucket's key listing named. Blocks are only ever deleted with their map, so one
-  // that a get does not find was answered by a server that lags or recovers: it is read again a
-  // few times. A block still not found then is skipped (nullopt), not an error: fault run 19 saw
+  // that a get does not find was answered by a server that lags or recovers: it is read once
+  // more. A block still not found then is skipped (nullopt), not an error: fault run 19 saw
   // a leader list a block whose message it could not load for good after servers were killed
   // with -9 (nats-server 2.9.10), and refusing it kept the node from ever loading the map. The
   // copy lacks that block until its writer writes it again.
   StatusOr<std::optional<StoredBlock>> ListedBlock(kvStore* kv, std::string_view map_id, const BlockPos& pos) {
     StatusOr<std::optional<StoredBlock>> block = BlockAt(kv, map_id, pos, nullptr);
-    for (int attempt = 1; attempt < 4 && block.ok() && !block->has_value(); ++attempt) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(100 * attempt));
+    if (block.ok() && !block->has_value()) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
       block = BlockAt(kv, map_id, pos, nullptr);
     }
     return block;
