@@ -3,6 +3,7 @@
 // server. Real nats-server.
 #include "storage/jetstream_map_store.h"
 #include "storage/jetstream_scan_log.h"
+#include "storage/jetstream_common.h"
 
 #include <gtest/gtest.h>
 #include <nats/nats.h>
@@ -14,6 +15,7 @@
 #include <sys/mount.h>
 #include <sys/statvfs.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -668,6 +670,80 @@ TEST(JetStreamClusterTest, AFullDiskOnOneServerGivesNoAckThatIsNotStoredAndRecov
               "%zu appends refused and sent again\n",
               acked_while_full, first_ack_s, refusals);
   RecordProperty("frames_acked_while_full", std::to_string(acked_while_full));
+}
+
+// An experiment, not a CI test (disabled; run with --gtest_also_run_disabled_tests): does
+// nats-server keep every acknowledged write of a 3-replica KV bucket when its servers are
+// killed with -9 one at a time and started again, as the cluster fault test does? Each round
+// writes new keys and rewrites others (each acknowledged), kills one server while writing,
+// restarts it; at the end every key's last acknowledged value is read from the stream's leader.
+TEST(JetStreamClusterTest, DISABLED_AcknowledgedKvWritesSurviveServersKilledOneAtATime) {
+  testdata::TempDir dir;
+  auto cluster = testdata::NatsServer::StartCluster(dir.File("cluster"), 3);
+  ASSERT_TRUE(cluster.ok()) << cluster.status().ToString();
+  JetStreamOptions options;
+  options.url = testdata::NatsServer::UrlsOf(*cluster);
+  options.replicas = 3;
+  options.request_timeout_s = 2;
+  auto connection = jetstream::Connection::Open(options);
+  ASSERT_TRUE(connection.ok()) << connection.status().ToString();
+  StatusOr<kvStore*> kv = UnavailableError("not opened");
+  for (int i = 0; i < 50 && !kv.ok(); ++i) {
+    kv = (*connection)->OpenBucket("EXPERIMENT", "kill -9 experiment");
+    if (!kv.ok()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  ASSERT_TRUE(kv.ok()) << kv.status().ToString();
+  std::map<std::string, std::string> acked;
+  size_t refused = 0;
+  const std::string payload(2000, 'v');
+  for (int round = 0; round < 10; ++round) {
+    std::atomic<bool> writing{true};
+    std::thread writer([&] {
+      for (int i = 0; writing || i < 200; ++i) {
+        // Half new keys, half rewrites of 50 keys (as the map counters and blocks are).
+        const std::string key = i % 2 == 0 ? "r" + std::to_string(round) + "k" + std::to_string(i)
+                                           : "again" + std::to_string(i % 100);
+        const std::string value = key + "@" + std::to_string(round) + "." + std::to_string(i) + payload;
+        uint64_t revision = 0;
+        if (kvStore_Put(&revision, *kv, key.c_str(), value.data(), static_cast<int>(value.size())) == NATS_OK) {
+          acked[key] = value;  // the last acknowledged value of the key
+        } else {
+          ++refused;
+          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+        if (i > 5000) break;
+      }
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    const size_t victim = static_cast<size_t>(round) % cluster->size();
+    (*cluster)[victim]->Kill();
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    ASSERT_TRUE((*cluster)[victim]->Restart().ok());
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+    writing = false;
+    writer.join();
+  }
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  size_t missing = 0, unreadable = 0;
+  std::string first_missing;
+  for (const auto& [key, value] : acked) {
+    StatusOr<std::optional<jetstream::KvValue>> got = UnavailableError("not read");
+    for (int i = 0; i < 20 && !got.ok(); ++i) {
+      got = (*connection)->KvGet(*kv, key);
+      if (!got.ok()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    if (!got.ok()) {
+      ++unreadable;
+    } else if (!got->has_value() || (*got)->bytes != value) {
+      if (missing++ == 0) first_missing = key;
+    }
+  }
+  std::printf("%zu keys written and acknowledged (%zu puts refused) over 10 kills; %zu missing or other (first %s), "
+              "%zu unreadable\n",
+              acked.size(), refused, missing, first_missing.c_str(), unreadable);
+  kvStore_Destroy(*kv);
+  EXPECT_EQ(missing, 0u);
+  EXPECT_EQ(unreadable, 0u);
 }
 
 TEST(JetStreamScanLogTest, AnUnreachableServerIsUnavailableNamingTheUrl) {
