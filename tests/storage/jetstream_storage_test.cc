@@ -449,6 +449,15 @@ TEST(JetStreamMapStoreTest, OneWriterPerMapAndAPausedOwnerCannotOverwriteItsSucc
   EXPECT_TRUE(a->Put("m", write(7, "a7")).ok());
 }
 
+// Options for a 3-server test cluster: every stream and bucket on all three, 2 s requests.
+JetStreamOptions ThreeReplicaOptions(const std::vector<std::unique_ptr<testdata::NatsServer>>& cluster) {
+  JetStreamOptions options;
+  options.url = testdata::NatsServer::UrlsOf(cluster);
+  options.replicas = 3;
+  options.request_timeout_s = 2;
+  return options;
+}
+
 // Which server (n<i>) leads the stream whose name starts with `prefix`; -1 if none is found.
 int StreamLeaderIndex(const std::string& urls, const std::string& prefix) {
   natsConnection* nc = nullptr;
@@ -482,10 +491,7 @@ TEST(JetStreamClusterTest, NoAcknowledgedFrameIsLostWhenOneOfThreeServersDies) {
   testdata::TempDir dir;
   auto cluster = testdata::NatsServer::StartCluster(dir.File("cluster"), 3);
   ASSERT_TRUE(cluster.ok()) << cluster.status().ToString();
-  JetStreamOptions options;
-  options.url = testdata::NatsServer::UrlsOf(*cluster);
-  options.replicas = 3;
-  options.request_timeout_s = 2;
+  JetStreamOptions options = ThreeReplicaOptions(*cluster);
   auto log = JetStreamScanLog::Connect(options);
   ASSERT_TRUE(log.ok()) << log.status().ToString();
   auto store = JetStreamMapStore::Connect(options);
@@ -601,10 +607,7 @@ TEST(JetStreamClusterTest, AFullDiskOnOneServerGivesNoAckThatIsNotStoredAndRecov
   }
   auto cluster = testdata::NatsServer::StartCluster(dir.File("cluster"), 3);
   ASSERT_TRUE(cluster.ok()) << cluster.status().ToString();
-  JetStreamOptions options;
-  options.url = testdata::NatsServer::UrlsOf(*cluster);
-  options.replicas = 3;
-  options.request_timeout_s = 2;
+  JetStreamOptions options = ThreeReplicaOptions(*cluster);
   options.max_log_bytes = int64_t{16} << 20;  // within what the small disk can reserve
   auto log = JetStreamScanLog::Connect(options);
   ASSERT_TRUE(log.ok()) << log.status().ToString();
@@ -681,10 +684,7 @@ TEST(JetStreamClusterTest, DISABLED_AcknowledgedKvWritesSurviveServersKilledOneA
   testdata::TempDir dir;
   auto cluster = testdata::NatsServer::StartCluster(dir.File("cluster"), 3);
   ASSERT_TRUE(cluster.ok()) << cluster.status().ToString();
-  JetStreamOptions options;
-  options.url = testdata::NatsServer::UrlsOf(*cluster);
-  options.replicas = 3;
-  options.request_timeout_s = 2;
+  JetStreamOptions options = ThreeReplicaOptions(*cluster);
   auto connection = jetstream::Connection::Open(options);
   ASSERT_TRUE(connection.ok()) << connection.status().ToString();
   StatusOr<kvStore*> kv = UnavailableError("not opened");
