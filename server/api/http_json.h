@@ -44,8 +44,9 @@ std::string ErrorJsonText(const Status& status);
 
 nlohmann::json ToJson(const v1::MapInfo& info);
 nlohmann::json ToJson(const PackedCell& cell);
-// Appends ToJson(cell) as JSON text, written directly (no JSON tree: region answers hold
-// thousands of cells); the same keys in the same order and the same numbers as JsonText of it.
+// Appends the cell as JSON text, written directly (no JSON tree: region answers hold thousands
+// of cells): the keys of ToJson(cell) in the same order; each number is the shortest text that
+// reads back as the cell's float (ToJson's tree writes the float widened to double instead).
 void AppendCellJson(const PackedCell& cell, std::string* out);
 nlohmann::json ToJson(const v1::Transform& t);
 nlohmann::json ToJson(const v1::PoseEstimate& pose);

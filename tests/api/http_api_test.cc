@@ -187,9 +187,10 @@ v1::GetRegionRequest RegionRequest(uint32_t lod, float min_reflectance,
 
 constexpr const char* kRegionBox = "box=-15,-10,-2.5,20,12.5,1.5";
 
-// The region answer's cells are written without a JSON tree: the text parses to the same JSON as
-// the tree of the same cell, for ordinary, tiny, huge, negative and integral values.
-TEST(HttpJsonTest, CellTextWrittenDirectlyEqualsTheJsonTreeOfTheCell) {
+// The region answer's cells are written without a JSON tree: the text has the tree's keys in its
+// order, every number reads back as the cell's float exactly, and is never longer than the tree's
+// (the widened double's) text of it, for ordinary, tiny, huge, negative and integral values.
+TEST(HttpJsonTest, CellTextWrittenDirectlyReadsBackAsTheCellsFloats) {
   std::vector<PackedCell> cells;
   cells.push_back(PackedCell{});
   cells.push_back(PackedCell{0.1f, -0.3f, 1e-7f, 0.5f, 1.f / 3.f, 2.f / 3.f, 0.f, 4294967295u});
@@ -203,14 +204,33 @@ TEST(HttpJsonTest, CellTextWrittenDirectlyEqualsTheJsonTreeOfTheCell) {
     cells.push_back(PackedCell{(next() - 0.5f) * 2000.f, (next() - 0.5f) * 2000.f, (next() - 0.5f) * 40.f, next(),
                                next(), next(), next(), static_cast<uint32_t>(next() * 1e6f)});
   }
+  size_t text_bytes = 0, tree_bytes = 0;
   for (const PackedCell& cell : cells) {
     std::string text;
     api::AppendCellJson(cell, &text);
     const json parsed = json::parse(text);
-    EXPECT_EQ(parsed, api::ToJson(cell)) << text;
-    EXPECT_EQ(parsed.at("center_m").at(1).get<float>(), cell.center_y_m);
-    EXPECT_EQ(parsed.at("p_moving").get<float>(), cell.p_moving);
+    const json tree = api::ToJson(cell);
+    std::vector<std::string> parsed_keys, tree_keys;
+    for (const auto& [key, value] : parsed.items()) parsed_keys.push_back(key);
+    for (const auto& [key, value] : tree.items()) tree_keys.push_back(key);
+    EXPECT_EQ(parsed_keys, tree_keys) << text;
+    ASSERT_EQ(parsed.at("center_m").size(), 3u) << text;
+    EXPECT_EQ(parsed.at("center_m").at(0).get<float>(), cell.center_x_m) << text;
+    EXPECT_EQ(parsed.at("center_m").at(1).get<float>(), cell.center_y_m) << text;
+    EXPECT_EQ(parsed.at("center_m").at(2).get<float>(), cell.center_z_m) << text;
+    EXPECT_EQ(parsed.at("reflectance").get<float>(), cell.reflectance) << text;
+    EXPECT_EQ(parsed.at("p_static").get<float>(), cell.p_static) << text;
+    EXPECT_EQ(parsed.at("p_movable").get<float>(), cell.p_movable) << text;
+    EXPECT_EQ(parsed.at("p_moving").get<float>(), cell.p_moving) << text;
+    EXPECT_EQ(parsed.at("last_break_scan").get<uint32_t>(), cell.last_break_scan) << text;
+    text_bytes += text.size();
+    tree_bytes += tree.dump().size();
   }
+  EXPECT_LE(text_bytes, tree_bytes);
+  // A float that is not exactly a short double: its own shortest text, not the widened double's.
+  std::string tenth;
+  api::AppendCellJson(PackedCell{0.1f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0u}, &tenth);
+  EXPECT_NE(tenth.find("[0.1,0,0]"), std::string::npos) << tenth;
 }
 
 TEST_F(HttpApiTest, RegionJsonEqualsTheGrpcAnswerCellByCell) {
