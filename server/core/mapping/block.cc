@@ -1,5 +1,6 @@
 #include "server/core/mapping/block.h"
 
+#include <cassert>
 #include <limits>
 
 namespace mapserver::mapping {
@@ -62,6 +63,12 @@ uint32_t Block::Apply(const ScanBlockUpdate& update, uint32_t scan, uint64_t ver
   InsertNewCells(update.touched);
   uint32_t breaks = 0;
   size_t word_rank = 0;
+  // The first entry of rich_order_ at or after the current cell (cells come in local order).
+  size_t entry = 0;
+  const auto entry_at = [&](uint32_t local) {
+    while (entry < rich_order_.size() && rich_order_[entry].local < local) ++entry;
+    return entry;
+  };
   for (size_t w = 0; w < kBitmapWords; ++w) {
     uint64_t bits = update.touched[w];
     while (bits != 0) {
@@ -93,17 +100,28 @@ uint32_t Block::Apply(const ScanBlockUpdate& update, uint32_t scan, uint64_t ver
         if (RichCanCompact(r)) {
           c = r.ToCompact();
         } else {
-          slot = Slot::Rich(AllocateRich(std::move(r)));
+          const RichFilterKey key = FilterKeyOf(r, config);
+          const uint32_t index = AllocateRich(std::move(r));
+          slot = Slot::Rich(index);
+          const auto at = rich_order_.begin() + static_cast<std::ptrdiff_t>(entry_at(local));
+          rich_order_.insert(at, RichEntry{static_cast<uint16_t>(local), key, index});
+          ++entry;
         }
         continue;
       }
       const uint32_t index = slot.rich_index();
       RichCell& r = rich_[index];
       breaks += r.Push(u, scan, config) ? 1u : 0u;
+      const size_t e = entry_at(local);  // this cell's entry: rich cells have one
+      assert(e < rich_order_.size() && rich_order_[e].local == local);
       if (RichCanCompact(r)) {
         const CompactCell c = r.ToCompact();
         FreeRich(index);
         slot.compact = c;
+        rich_order_.erase(rich_order_.begin() + static_cast<std::ptrdiff_t>(e));
+      } else {
+        rich_order_[e].key = FilterKeyOf(r, config);
+        ++entry;
       }
     }
     word_rank += static_cast<size_t>(std::popcount(known_[w]));
@@ -120,17 +138,28 @@ void Block::TakeStateFrom(Block& other) {
   slots_ = std::move(other.slots_);
   rich_ = std::move(other.rich_);
   free_rich_ = std::move(other.free_rich_);
+  rich_order_ = std::move(other.rich_order_);
   other.version_ = 0;
   other.last_scan_ = 0;
   other.known_ = {};
   other.slots_.clear();
   other.rich_.clear();
   other.free_rich_.clear();
+  other.rich_order_.clear();
+}
+
+void Block::RebuildRichOrder(const MapConfig& config) {
+  rich_order_.clear();
+  ForEachKnownSlot([&](uint32_t local, const Slot& slot) {
+    if (!slot.is_rich()) return;
+    rich_order_.push_back({static_cast<uint16_t>(local), FilterKeyOf(rich_[slot.rich_index()], config), slot.rich_index()});
+  });
 }
 
 size_t Block::MemoryBytes() const {
   size_t bytes = sizeof(Block) + slots_.capacity() * sizeof(Slot) +
-                 rich_.capacity() * sizeof(RichCell) + free_rich_.capacity() * sizeof(uint32_t);
+                 rich_.capacity() * sizeof(RichCell) + free_rich_.capacity() * sizeof(uint32_t) +
+                 rich_order_.capacity() * sizeof(RichEntry);
   for (const RichCell& r : rich_) bytes += r.HeapBytes();
   return bytes;
 }

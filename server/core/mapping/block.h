@@ -79,19 +79,22 @@ class Block {
   template <typename Accept, typename AcceptRich, typename F>
   void ForEachCellIf(const MapConfig& config, bool with_compact, Accept&& accept,
                      AcceptRich&& accept_rich, F&& f) const {
-    size_t rank = 0;
-    for (size_t w = 0; w < kBitmapWords; ++w) {
-      uint64_t bits = known_[w];
-      while (bits != 0) {
-        const int b = std::countr_zero(bits);
-        bits &= bits - 1;
-        const Slot& slot = slots_[rank++];
-        if (!with_compact && !slot.is_rich()) continue;
-        const auto local = static_cast<uint32_t>(w * 64 + static_cast<size_t>(b));
-        if (!accept(local)) continue;
-        if (slot.is_rich() && !accept_rich(rich_[slot.rich_index()])) continue;
-        f(local, EstimateSlot(slot, config));
-      }
+    ForEachKnownSlot([&](uint32_t local, const Slot& slot) {
+      if (!with_compact && !slot.is_rich()) return;
+      if (!accept(local)) return;
+      if (slot.is_rich() && !accept_rich(rich_[slot.rich_index()])) return;
+      f(local, EstimateSlot(slot, config));
+    });
+  }
+  // Calls f(local_index, estimate) for the rich cells whose filter key passes accept_key(key) and
+  // for which accept(local_index) is true, in local index order: what ForEachCellIf gives without
+  // compact cells, reading the dense list of rich cells and their keys instead of every slot and
+  // every rich cell.
+  template <typename Accept, typename AcceptKey, typename F>
+  void ForEachRichCellIf(const MapConfig& config, Accept&& accept, AcceptKey&& accept_key, F&& f) const {
+    for (const RichEntry& e : rich_order_) {
+      if (!accept_key(e.key) || !accept(e.local)) continue;
+      f(static_cast<uint32_t>(e.local), EstimateRich(rich_[e.index], config));
     }
   }
   bool Knows(uint32_t local) const { return (known_[local >> 6] >> (local & 63)) & 1u; }
@@ -128,7 +131,27 @@ class Block {
     }
   };
   static constexpr uint16_t kRichMarker = 0xFFFF;
+  // A rich cell in rich_order_: its local index, filter key and index in rich_.
+  struct RichEntry {
+    uint16_t local = 0;
+    RichFilterKey key;
+    uint32_t index = 0;
+  };
+  static_assert(kBlockCells <= 65536, "RichEntry::local is 16 bits");
 
+  // Calls f(local_index, slot) for every known cell, in local index order.
+  template <typename F>
+  void ForEachKnownSlot(F&& f) const {
+    size_t rank = 0;
+    for (size_t w = 0; w < kBitmapWords; ++w) {
+      uint64_t bits = known_[w];
+      while (bits != 0) {
+        const int b = std::countr_zero(bits);
+        bits &= bits - 1;
+        f(static_cast<uint32_t>(w * 64 + static_cast<size_t>(b)), slots_[rank++]);
+      }
+    }
+  }
   size_t Rank(uint32_t local) const {
     size_t r = 0;
     const uint32_t w = local >> 6;
@@ -141,6 +164,8 @@ class Block {
                        : EstimateCompact(s.compact, config);
   }
   void InsertNewCells(const std::array<uint64_t, kBitmapWords>& touched);
+  // rich_order_ from the slots (after the codec rebuilt them).
+  void RebuildRichOrder(const MapConfig& config);
   uint32_t AllocateRich(RichCell&& cell);
   void FreeRich(uint32_t index);
 
@@ -152,6 +177,8 @@ class Block {
   std::vector<Slot> slots_;
   std::vector<RichCell> rich_;
   std::vector<uint32_t> free_rich_;
+  // Every rich cell, in local index order, with its filter key as of its last update.
+  std::vector<RichEntry> rich_order_;
 };
 
 }  // namespace mapserver::mapping

@@ -26,6 +26,7 @@ struct BlockCodecAccess {
     b.free_rich_.clear();
   }
   static void AppendCompact(Block& b, const CompactCell& c) { b.slots_.push_back(Block::Slot{c}); }
+  static void RebuildRichOrder(Block& b, const MapConfig& config) { b.RebuildRichOrder(config); }
   static void AppendRich(Block& b, RichCell&& r) {
     b.rich_.push_back(std::move(r));
     b.slots_.push_back(Block::Slot::Rich(static_cast<uint32_t>(b.rich_.size() - 1)));
@@ -364,6 +365,7 @@ StatusOr<std::unique_ptr<Block>> DecodeBlock(std::string_view bytes, const MapCo
     r.Corrupt(std::to_string(r.remaining()) + " trailing bytes", r.pos());
     return r.status();
   }
+  BlockCodecAccess::RebuildRichOrder(*block, config);
   return block;
 }
 

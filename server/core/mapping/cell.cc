@@ -231,10 +231,13 @@ CellEstimate EstimateRich(const RichCell& c, const MapConfig& config) {
   return e;
 }
 
+RichFilterKey FilterKeyOf(const RichCell& c, const MapConfig& config) {
+  return {ConfiguredReflectanceOf(c.totals(), c.MeanHistogram(), config), TypesOf(c.MeanHistogram()).MostLikely()};
+}
+
 bool RichPassesFilter(const RichCell& c, const MapConfig& config, float min_reflectance,
                       uint8_t type_mask) {
-  if (!(ConfiguredReflectanceOf(c.totals(), c.MeanHistogram(), config) >= min_reflectance)) return false;
-  return ((type_mask >> static_cast<int>(TypesOf(c.MeanHistogram()).MostLikely())) & 1u) != 0;
+  return KeyPassesFilter(FilterKeyOf(c, config), min_reflectance, type_mask);
 }
 
 CellEstimate EstimateCompact(const CompactCell& c, const MapConfig& config) {

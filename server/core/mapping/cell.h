@@ -132,8 +132,21 @@ struct CellEstimate {
 };
 
 CellEstimate EstimateRich(const RichCell& c, const MapConfig& config);
-// Whether EstimateRich(c, config) has reflectance >= min_reflectance and a most likely type in
-// type_mask (bit i: DynamicType(i)), computing only those two (the same code as EstimateRich).
+
+// What a region filter reads of a rich cell: the reflectance and most likely type of its
+// EstimateRich, computed by the same code. A block keeps one per rich cell in a dense list
+// (Block::ForEachRichCellIf), so that a region read does not load every rich cell it rejects.
+struct RichFilterKey {
+  float reflectance = 0.f;
+  DynamicType most_likely = DynamicType::kStatic;
+};
+RichFilterKey FilterKeyOf(const RichCell& c, const MapConfig& config);
+// Whether a cell with this key has reflectance >= min_reflectance and a most likely type in
+// type_mask (bit i: DynamicType(i)).
+inline bool KeyPassesFilter(const RichFilterKey& key, float min_reflectance, uint8_t type_mask) {
+  return key.reflectance >= min_reflectance && ((type_mask >> static_cast<int>(key.most_likely)) & 1u) != 0;
+}
+// KeyPassesFilter(FilterKeyOf(c, config), min_reflectance, type_mask).
 bool RichPassesFilter(const RichCell& c, const MapConfig& config, float min_reflectance,
                       uint8_t type_mask);
 CellEstimate EstimateCompact(const CompactCell& c, const MapConfig& config);

@@ -337,20 +337,28 @@ void MultiClassMap::ReadBlockCells(const BlockCoord& bc, const CellIndex& lo, co
   const CellIndex last = CellOfLocal(bc, kBlockCells - 1);
   const bool inside =
       first.x >= lo.x && first.y >= lo.y && first.z >= lo.z && last.x <= hi.x && last.y <= hi.y && last.z <= hi.z;
+  const auto accept = [&](uint32_t local) {
+    if (inside) return true;
+    const CellIndex c = CellOfLocal(bc, local);
+    return c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z;
+  };
+  const auto emit = [&](uint32_t local, const CellEstimate& e) {
+    if (!passes(e)) return;
+    const CellIndex c = CellOfLocal(bc, local);
+    f({c, CellCenter(c), e});
+  };
   std::shared_lock lock(b->mutex());
+  if (!with_compact) {
+    // Rich cells only (nearly every filtered read: most cells of a LiDAR map are compact).
+    b->ForEachRichCellIf(
+        config_, accept,
+        [&](const RichFilterKey& key) { return KeyPassesFilter(key, filter.min_reflectance, filter.type_mask); },
+        emit);
+    return;
+  }
   b->ForEachCellIf(
-      config_, with_compact,
-      [&](uint32_t local) {
-        if (inside) return true;
-        const CellIndex c = CellOfLocal(bc, local);
-        return c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z;
-      },
-      [&](const RichCell& r) { return RichPassesFilter(r, config_, filter.min_reflectance, filter.type_mask); },
-      [&](uint32_t local, const CellEstimate& e) {
-        if (!passes(e)) return;
-        const CellIndex c = CellOfLocal(bc, local);
-        f({c, CellCenter(c), e});
-      });
+      config_, with_compact, accept,
+      [&](const RichCell& r) { return RichPassesFilter(r, config_, filter.min_reflectance, filter.type_mask); }, emit);
 }
 
 std::vector<CellReading> MultiClassMap::ReadRegion(const Eigen::AlignedBox3d& box_map,

@@ -2,9 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include "server/core/mapping/block_codec.h"
 #include "tests/core/mapping/map_test_util.h"
 
 #include <atomic>
+#include <climits>
+#include <string>
+#include <vector>
 #include <cmath>
 #include <random>
 #include <set>
@@ -364,52 +368,126 @@ TEST(MultiClassMapTest, CompactCellsShareReflectanceAndTypeWhateverTheirCounts) 
   }
 }
 
-// The region read (which skips compact cells and box checks where it can) equals filtering every
-// cell of every block by hand, on random scans with random types, for boxes cutting blocks.
+// Every cell of `map` in `box` that passes `f`, found by estimating every cell of every block, in
+// block then local index order.
+std::vector<std::tuple<int32_t, int32_t, int32_t>> FilterEveryCell(const MultiClassMap& map, const Eigen::AlignedBox3d& box,
+                                                                   const RegionFilter& f) {
+  const CellIndex lo = map.CellOfPoint(box.min()), hi = map.CellOfPoint(box.max());
+  std::vector<std::tuple<int32_t, int32_t, int32_t>> out;
+  EXPECT_TRUE(map.ForEachBlock([&](const Block& b) {
+    b.ForEachCell(map.config(), [&](uint32_t local, const CellEstimate& e) {
+      const CellIndex ci = CellOfLocal(b.coord(), local);
+      if (ci.x < lo.x || ci.x > hi.x || ci.y < lo.y || ci.y > hi.y || ci.z < lo.z || ci.z > hi.z) return;
+      if (f.hits_only && !(e.hits > 0.f)) return;
+      if (e.reflectance < f.min_reflectance || ((f.type_mask >> static_cast<int>(e.most_likely)) & 1u) == 0) return;
+      out.push_back({ci.x, ci.y, ci.z});
+    });
+  }).ok());
+  return out;
+}
+
+size_t RichCellsOf(const MultiClassMap& map) {
+  size_t n = 0;
+  EXPECT_TRUE(map.ForEachBlock([&](const Block& b) { n += b.rich_cells(); }).ok());
+  return n;
+}
+
+// The region read (which skips compact cells and box checks where it can, and filters rich cells
+// by the keys each block keeps of them) equals filtering every cell of every block by hand: on
+// random scans with random types, for boxes cutting blocks, with every reflectance method and in
+// static-only mode; after scans that turn cells rich, after scans that see through them (breaks
+// turn many back to compact), after new hits among those, and on a copy restored from the
+// encoded blocks. Within a block the cells come in local index order.
 TEST(MultiClassMapTest, RegionReadEqualsFilteringEveryCell) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<float> coord(-8.f, 8.f), unit(0.f, 1.f);
-  for (ReflectanceMethod method : {ReflectanceMethod::kReflection, ReflectanceMethod::kHistogram}) {
+  const auto random_scan = [&](std::vector<PointXYZI>* pts, std::vector<DynamicProbabilities>* probs, float scale) {
+    pts->clear();
+    probs->clear();
+    for (int i = 0; i < 3000; ++i) {
+      pts->push_back({coord(rng) * scale, coord(rng) * scale, coord(rng) * 0.2f, 0.f});
+      const float a = unit(rng), b = unit(rng) * (1.f - a);
+      probs->push_back({a, b, 1.f - a - b});
+    }
+  };
+  struct Mode {
+    ReflectanceMethod method;
+    MapMode mode;
+  };
+  const std::vector<Mode> modes = {{ReflectanceMethod::kReflection, MapMode::kMultiClass},
+                                   {ReflectanceMethod::kHistogram, MapMode::kMultiClass},
+                                   {ReflectanceMethod::kDecayRate, MapMode::kMultiClass},
+                                   {ReflectanceMethod::kStaticReflection, MapMode::kMultiClass},
+                                   {ReflectanceMethod::kHistogram, MapMode::kStaticOnly}};
+  const Eigen::AlignedBox3d box(Eigen::Vector3d(-3.33, -5.05, -0.71), Eigen::Vector3d(4.17, 2.93, 0.87));
+  for (const Mode& m : modes) {
+    SCOPED_TRACE("method " + std::to_string(static_cast<int>(m.method)) + " mode " +
+                 std::to_string(static_cast<int>(m.mode)));
     MapConfig c = SmallConfig(0.2);
-    c.reflectance = method;
+    c.reflectance = m.method;
+    c.mode = m.mode;
     auto map = MakeMap(c);
-    for (int s = 0; s < 4; ++s) {
-      std::vector<PointXYZI> pts;
-      std::vector<DynamicProbabilities> probs;
-      for (int i = 0; i < 3000; ++i) {
-        pts.push_back({coord(rng), coord(rng), coord(rng) * 0.2f, 0.f});
-        const float a = unit(rng), b = unit(rng) * (1.f - a);
-        probs.push_back({a, b, 1.f - a - b});
+    const auto check = [&](const MultiClassMap& checked, const char* stage) {
+      SCOPED_TRACE(stage);
+      for (float min_reflectance : {-1.f, 0.f, 0.3f, 0.5f, 0.9f}) {
+        for (uint8_t mask : {uint8_t{0b111}, uint8_t{0b010}, uint8_t{0b101}}) {
+          for (bool hits_only : {false, true}) {
+            RegionFilter f;
+            f.min_reflectance = min_reflectance;
+            f.type_mask = mask;
+            f.hits_only = hits_only;
+            const auto expected = FilterEveryCell(checked, box, f);
+            std::vector<std::tuple<int32_t, int32_t, int32_t>> got;
+            std::vector<uint32_t> locals;  // per block in read order: increasing
+            BlockCoord last_block{INT32_MIN, INT32_MIN, INT32_MIN};
+            for (const CellReading& r : checked.ReadRegion(box, f)) {
+              got.push_back({r.cell.x, r.cell.y, r.cell.z});
+              const BlockCoord bc = BlockOfCell(r.cell);
+              if (!(bc == last_block)) locals.clear();
+              last_block = bc;
+              locals.push_back(LocalIndex(r.cell));
+              if (locals.size() >= 2) {
+                EXPECT_LT(locals[locals.size() - 2], locals.back());
+              }
+            }
+            using Set = std::set<std::tuple<int32_t, int32_t, int32_t>>;
+            EXPECT_EQ(Set(got.begin(), got.end()), Set(expected.begin(), expected.end()))
+                << "min " << min_reflectance << " mask " << int{mask} << " hits_only " << hits_only;
+            EXPECT_EQ(got.size(), expected.size());
+            if (min_reflectance < 0.f && mask == 0b111 && !hits_only) {
+              EXPECT_GT(expected.size(), 1000u);  // the random scans reach into the box
+            }
+          }
+        }
       }
+    };
+    std::vector<PointXYZI> pts;
+    std::vector<DynamicProbabilities> probs;
+    for (int s = 0; s < 4; ++s) {
+      random_scan(&pts, &probs, 1.f);
       Transform3d T = Transform3d::Identity();
       T.translation() = Eigen::Vector3d(0.3 * s, -0.2 * s, 0.05);
       map->Integrate(Input(pts, probs, T));
     }
-    for (float min_reflectance : {-1.f, 0.f, 0.3f, 0.5f, 0.9f}) {
-      for (uint8_t mask : {uint8_t{0b111}, uint8_t{0b010}, uint8_t{0b101}}) {
-        RegionFilter f;
-        f.min_reflectance = min_reflectance;
-        f.type_mask = mask;
-        const Eigen::AlignedBox3d box(Eigen::Vector3d(-3.33, -5.05, -0.71), Eigen::Vector3d(4.17, 2.93, 0.87));
-        const CellIndex lo = map->CellOfPoint(box.min()), hi = map->CellOfPoint(box.max());
-        std::set<std::tuple<int32_t, int32_t, int32_t>> expected;
-        EXPECT_TRUE(map->ForEachBlock([&](const Block& b) {
-          b.ForEachCell(c, [&](uint32_t local, const CellEstimate& e) {
-            const CellIndex ci = CellOfLocal(b.coord(), local);
-            if (ci.x < lo.x || ci.x > hi.x || ci.y < lo.y || ci.y > hi.y || ci.z < lo.z || ci.z > hi.z) return;
-            if (e.reflectance < f.min_reflectance || ((f.type_mask >> static_cast<int>(e.most_likely)) & 1u) == 0) return;
-            expected.insert({ci.x, ci.y, ci.z});
-          });
-        }).ok());
-        std::set<std::tuple<int32_t, int32_t, int32_t>> got;
-        for (const CellReading& r : map->ReadRegion(box, f)) got.insert({r.cell.x, r.cell.y, r.cell.z});
-        EXPECT_EQ(got, expected) << "method " << static_cast<int>(method) << " min " << min_reflectance << " mask "
-                                 << int{mask};
-        if (min_reflectance < 0.f && mask == 0b111) {
-          EXPECT_GT(expected.size(), 1000u);  // the random scans reach into the box
-        }
-      }
+    check(*map, "after hits");
+    const size_t rich_after_hits = RichCellsOf(*map);
+    // Rays past the cube (clipped at max range) see through the cells hit before.
+    for (int s = 0; s < 12; ++s) {
+      random_scan(&pts, &probs, 4.f);
+      map->Integrate(Input(pts, probs));
     }
+    check(*map, "after seeing through");
+    if (m.mode == MapMode::kMultiClass) {
+      EXPECT_LT(RichCellsOf(*map), rich_after_hits);  // breaks turned rich cells compact again
+    }
+    random_scan(&pts, &probs, 1.f);
+    map->Integrate(Input(pts, probs));
+    check(*map, "after new hits");
+    auto restored = MakeMap(c);
+    EXPECT_TRUE(map->ForEachBlock([&](const Block& b) {
+      EXPECT_TRUE(restored->RestoreBlock(b.coord(), EncodeBlock(b)).ok());
+    }).ok());
+    check(*restored, "restored from the encoded blocks");
   }
 }
 
