@@ -68,19 +68,15 @@ class Block {
   template <typename F>
   void ForEachCell(const MapConfig& config, F&& f) const {
     ForEachCellIf(
-        config, true, [](uint32_t) { return true; }, [](const RichCell&) { return true; },
-        std::forward<F>(f));
+        config, [](uint32_t) { return true; }, [](const RichCell&) { return true; }, std::forward<F>(f));
   }
   // Calls f(local_index, estimate) for the known cells for which accept(local_index) is true, in
-  // local index order, leaving out compact (miss-only) cells unless `with_compact` and rich cells
-  // for which accept_rich(cell) is false. The estimate is computed only for the cells passed to f:
-  // a region read skips most of the work this way, since nearly all cells of a LiDAR map are
-  // compact and most rich ones fail its filter (RichPassesFilter).
+  // local index order, leaving out rich cells for which accept_rich(cell) is false. The estimate
+  // is computed only for the cells passed to f. (A read that leaves out compact cells too, the
+  // usual region read, takes ForEachRichCellIf.)
   template <typename Accept, typename AcceptRich, typename F>
-  void ForEachCellIf(const MapConfig& config, bool with_compact, Accept&& accept,
-                     AcceptRich&& accept_rich, F&& f) const {
+  void ForEachCellIf(const MapConfig& config, Accept&& accept, AcceptRich&& accept_rich, F&& f) const {
     ForEachKnownSlot([&](uint32_t local, const Slot& slot) {
-      if (!with_compact && !slot.is_rich()) return;
       if (!accept(local)) return;
       if (slot.is_rich() && !accept_rich(rich_[slot.rich_index()])) return;
       f(local, EstimateSlot(slot, config));

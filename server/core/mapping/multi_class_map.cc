@@ -327,12 +327,13 @@ void MultiClassMap::ReadBlockCells(const BlockCoord& bc, const CellIndex& lo, co
                                    const RegionFilter& filter, const std::function<void(const CellReading&)>& f) const {
   const std::shared_ptr<const Block> b = Pin(bc);
   if (b == nullptr) return;
-  const auto passes = [&](const CellEstimate& e) {
-    return e.reflectance >= filter.min_reflectance && ((filter.type_mask >> static_cast<int>(e.most_likely)) & 1u) != 0;
+  const auto passes = [&](const RichFilterKey& key) {
+    return KeyPassesFilter(key, filter.min_reflectance, filter.type_mask);
   };
   // Every compact (miss-only) cell has the same reflectance and most likely type, whatever its
   // counts (EstimateCompact; asserted in multi_class_map_test), so one probe decides for all.
-  const bool with_compact = !filter.hits_only && passes(EstimateCompact(CompactCell{}, config_));
+  const CellEstimate compact = EstimateCompact(CompactCell{}, config_);
+  const bool with_compact = !filter.hits_only && passes({compact.reflectance, compact.most_likely});
   const CellIndex first = CellOfLocal(bc, 0);
   const CellIndex last = CellOfLocal(bc, kBlockCells - 1);
   const bool inside =
@@ -342,23 +343,21 @@ void MultiClassMap::ReadBlockCells(const BlockCoord& bc, const CellIndex& lo, co
     const CellIndex c = CellOfLocal(bc, local);
     return c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z;
   };
+  // Every cell given to emit passed the filter: compact ones all do when with_compact, rich ones
+  // by their key or RichPassesFilter (the values of their estimate, by the same code).
   const auto emit = [&](uint32_t local, const CellEstimate& e) {
-    if (!passes(e)) return;
     const CellIndex c = CellOfLocal(bc, local);
     f({c, CellCenter(c), e});
   };
   std::shared_lock lock(b->mutex());
   if (!with_compact) {
     // Rich cells only (nearly every filtered read: most cells of a LiDAR map are compact).
-    b->ForEachRichCellIf(
-        config_, accept,
-        [&](const RichFilterKey& key) { return KeyPassesFilter(key, filter.min_reflectance, filter.type_mask); },
-        emit);
+    b->ForEachRichCellIf(config_, accept, passes, emit);
     return;
   }
   b->ForEachCellIf(
-      config_, with_compact, accept,
-      [&](const RichCell& r) { return RichPassesFilter(r, config_, filter.min_reflectance, filter.type_mask); }, emit);
+      config_, accept, [&](const RichCell& r) { return RichPassesFilter(r, config_, filter.min_reflectance, filter.type_mask); },
+      emit);
 }
 
 std::vector<CellReading> MultiClassMap::ReadRegion(const Eigen::AlignedBox3d& box_map,
