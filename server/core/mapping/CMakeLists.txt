@@ -10,8 +10,10 @@ mapserver_library(mapserver_mapping SOURCES
   multi_class_map.cc
   region_pages.cc
   baselines.cc
+  map_evidence.cc
 )
-target_link_libraries(mapserver_mapping PUBLIC mapserver_core Threads::Threads)
+target_link_libraries(mapserver_mapping PUBLIC mapserver_core Threads::Threads
+  PRIVATE nlohmann_json::nlohmann_json)
 
 mapserver_library(mapserver_map_export SOURCES export.cc)
 target_link_libraries(mapserver_map_export PUBLIC mapserver_mapping PRIVATE octomap octomath)

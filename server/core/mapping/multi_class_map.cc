@@ -384,6 +384,37 @@ std::optional<CellEstimate> MultiClassMap::ReadCell(const CellIndex& cell) const
   return b->Estimate(local, config_);
 }
 
+void MultiClassMap::ReadCells(std::span<const CellIndex> cells, std::span<std::optional<CellEstimate>> out) const {
+  // Cells in block order, so that each block is pinned and locked once.
+  std::vector<std::pair<BlockKey, uint32_t>> order;
+  order.reserve(cells.size());
+  for (size_t i = 0; i < cells.size(); ++i) {
+    out[i].reset();
+    const BlockCoord b = BlockOfCell(cells[i]);
+    if (BlockCoordInKeyRange(b)) order.emplace_back(PackBlockKey(b), static_cast<uint32_t>(i));
+  }
+  std::sort(order.begin(), order.end());
+  std::vector<BlockCoord> coords;
+  for (size_t i = 0; i < order.size(); ++i) {
+    if (i == 0 || order[i].first != order[i - 1].first) coords.push_back(UnpackBlockKey(order[i].first));
+  }
+  const std::vector<std::shared_ptr<Block>> blocks = Pin(coords, false);
+  size_t next = 0;
+  for (size_t b = 0; b < coords.size(); ++b) {
+    const BlockKey key = PackBlockKey(coords[b]);
+    size_t end = next;
+    while (end < order.size() && order[end].first == key) ++end;
+    if (blocks[b] != nullptr) {
+      std::shared_lock lock(blocks[b]->mutex());
+      for (size_t k = next; k < end; ++k) {
+        const uint32_t local = LocalIndex(cells[order[k].second]);
+        if (blocks[b]->Knows(local)) out[order[k].second] = blocks[b]->Estimate(local, config_);
+      }
+    }
+    next = end;
+  }
+}
+
 Status MultiClassMap::ForEachBlock(const std::function<void(const Block&)>& f) const {
   std::vector<std::shared_ptr<const Block>> resident;
   std::vector<BlockCoord> evicted;

@@ -168,6 +168,9 @@ class MultiClassMap {
   void ReadBlockCells(const BlockCoord& coord, const CellIndex& lo, const CellIndex& hi, const RegionFilter& filter,
                       const std::function<void(const CellReading&)>& f) const;
   std::optional<CellEstimate> ReadCell(const CellIndex& cell) const;
+  // ReadCell of each of `cells` into out[i] (out.size() == cells.size()), one pin and one shared
+  // lock per block of the batch: what a per-point lookup of a whole scan needs.
+  void ReadCells(std::span<const CellIndex> cells, std::span<std::optional<CellEstimate>> out) const;
   // Calls f(block) for every block under the block's shared lock, in unspecified order; an
   // evicted block is read from the source for the call (and not made resident). Errors: the
   // source's, DATA_LOSS for a stored block that does not decode (f has seen the blocks before).

@@ -6,3 +6,4 @@ mapserver_test(export_test SOURCES export_test.cc LIBS mapserver_map_export octo
 mapserver_test(baselines_test SOURCES baselines_test.cc LIBS mapserver_mapping)
 # The block codec on real scans (helpers shared with the storage tests).
 mapserver_test(block_codec_test SOURCES block_codec_test.cc LIBS mapserver_mapping mapserver_readers)
+mapserver_test(map_evidence_test SOURCES map_evidence_test.cc LIBS mapserver_mapping)
