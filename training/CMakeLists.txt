@@ -2,3 +2,4 @@
 add_subdirectory(forest)
 add_subdirectory(cnn)
 add_subdirectory(road)
+add_subdirectory(map_evidence)

@@ -21,3 +21,6 @@ mapserver_test(train_dynamics_forest_smoke_test SOURCES train_dynamics_forest_sm
 target_compile_definitions(train_dynamics_forest_smoke_test PRIVATE
   MAPSERVER_DEFAULT_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
 add_dependencies(train_dynamics_forest_smoke_test train_dynamics_forest)
+
+# The map-evidence fit on synthetic samples drawn from a known fusion.
+mapserver_test(map_evidence_fit_test SOURCES map_evidence_fit_test.cc LIBS mapserver_map_evidence_fit)
