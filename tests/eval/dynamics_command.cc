@@ -11,6 +11,7 @@
 #include "server/core/dynamics/estimators.h"
 #include "server/core/dynamics/point_classifier.h"
 #include "tests/eval/dynamics_eval.h"
+#include "training/map_evidence/map_evidence_fit.h"
 
 namespace mapserver::eval {
 namespace {
@@ -24,6 +25,13 @@ struct EvalSet {
   bool two_class = false;
   std::vector<LabelledScan> scans;
   size_t first_scored = 0;  // scans before it only feed the motion history
+  size_t first_estimated = 0;  // where the pass without the map starts (earlier scans: map history only)
+  // The map-aware pass (issue 19): every scan from 0 is estimated, fused with the map of the
+  // scans before it and integrated; scans `prior` (estimated with their own motion history) are
+  // integrated first, as the map another robot built.
+  bool map_history = false;
+  std::vector<size_t> prior;
+  std::string prior_description;
 };
 
 struct Method {
@@ -35,7 +43,10 @@ StatusOr<std::vector<EvalSet>> LoadSets(const DynamicsCommandOptions& o) {
   std::vector<EvalSet> sets;
   {
     readers::KittiLoadOptions k;
-    k.first_scan = std::max(0, o.tracking_first_test_scan - o.warmup_scans);
+    const bool with_map = o.map_evidence_model != "none";
+    const int warmup_start = std::max(0, o.tracking_first_test_scan - o.warmup_scans);
+    // With the map: every scan before the test scans builds the map first.
+    k.first_scan = with_map ? 0 : warmup_start;
     k.num_scans = (o.quick ? 10 : 100) + (o.tracking_first_test_scan - k.first_scan);
     k.remove_ground = false;
     auto scans = readers::LoadKittiTracking(o.data_dir + "/kitti-tracking-0000", k);
@@ -47,6 +58,8 @@ StatusOr<std::vector<EvalSet>> LoadSets(const DynamicsCommandOptions& o) {
                     " (temporal split: the models trained on scans 0..69); 3 classes from the track boxes, "
                     "moving/parked by world-frame track speed; camera view only";
     s.first_scored = static_cast<size_t>(o.tracking_first_test_scan - k.first_scan);
+    s.first_estimated = static_cast<size_t>(warmup_start - k.first_scan);
+    s.map_history = with_map;
     s.scans = std::move(*scans);
     sets.push_back(std::move(s));
   }
@@ -57,6 +70,11 @@ StatusOr<std::vector<EvalSet>> LoadSets(const DynamicsCommandOptions& o) {
     s.description = "real SemanticKITTI seq. 00 frames 0..5 (another drive; 3 classes from the point labels; "
                     "frame 0 has no motion history)";
     s.scans = std::move(*scans);
+    s.map_history = o.map_evidence_model != "none";
+    // Frames 3..5 (the same street 0.3-0.5 s later, unlabelled) stand in for a map another robot
+    // built before: there are no frames before frame 0 in this set.
+    for (size_t i = 3; i < s.scans.size(); ++i) s.prior.push_back(i);
+    s.prior_description = "frames 3..5 integrated first, as the map another robot built of this street";
     sets.push_back(std::move(s));
   } else {
     return scans.status();
@@ -165,6 +183,61 @@ json ScoreJson(const DynamicsScore& score, double ms_per_scan, const dynamics::D
   return j;
 }
 
+
+struct MapRun {
+  json report;
+  std::vector<DynamicsScore::PrPoint> curve;
+};
+
+// The map-aware pass of one method over one set (see EvalSet::map_history), scored on the scans
+// from set.first_scored; with_prior integrates set.prior first.
+StatusOr<MapRun> RunWithMap(const EvalSet& set, dynamics::DynamicsEstimator& estimator,
+                            const mapping::MapEvidenceModel& model, bool with_prior) {
+  mapping::MapConfig mc;
+  mc.ray_tracing = mapping::RayTracing::kEndCell;  // the server's default
+  auto map = mapping::MultiClassMap::Create(mc);
+  if (!map.ok()) return map.status();
+  if (with_prior) {
+    std::vector<LabelledScan> prior;
+    for (size_t i : set.prior) prior.push_back(set.scans[i]);
+    estimator.Reset();
+    MAPSERVER_RETURN_IF_ERROR(training::RunMapAware(estimator, prior, **map, &model, [](const training::MapAwareScan&) {}));
+  }
+  estimator.Reset();
+  DynamicsScore score(set.two_class);
+  double estimate_ms = 0, evidence_ms = 0;
+  size_t timed = 0, known = 0, scored_points = 0;
+  std::vector<LabelledScan> scans(set.scans.begin(), set.scans.end());
+  if (with_prior) {
+    // The prior's scans are not this drive's history: only the labelled ones before them run.
+    scans.resize(std::min(scans.size(), set.prior.front()));
+  }
+  MAPSERVER_RETURN_IF_ERROR(training::RunMapAware(estimator, scans, **map, &model, [&](const training::MapAwareScan& v) {
+    if (v.index < set.first_scored) return;
+    const LabelledScan& s = scans[v.index];
+    score.Add(v.integrated, s.truth, s.labelled);
+    estimate_ms += v.estimate_ms;
+    evidence_ms += v.evidence_ms;
+    ++timed;
+    for (size_t p = 0; p < s.labelled.size(); ++p) {
+      if (!s.labelled[p]) continue;
+      ++scored_points;
+      known += v.evidence[p][mapping::kKnown] != 0.f;
+    }
+  }));
+  const double n = static_cast<double>(std::max<size_t>(timed, 1));
+  MapRun run;
+  run.report = ScoreJson(score, (estimate_ms + evidence_ms) / n, estimator.last_stage_times());
+  run.report.erase("ms_per_scan_by_stage");
+  run.report["ms_per_scan_estimator"] = estimate_ms / n;
+  run.report["ms_per_scan_map_evidence"] = evidence_ms / n;
+  run.report["scored_points_in_known_cells"] = known;
+  run.report["scored_points_in_known_cells_share"] =
+      scored_points > 0 ? static_cast<double>(known) / static_cast<double>(scored_points) : 0.0;
+  run.curve = score.PrCurve();
+  return run;
+}
+
 std::string FileSafe(std::string s) {
   for (char& ch : s) {
     if (!std::isalnum(static_cast<unsigned char>(ch)) && ch != '-') ch = '_';
@@ -183,11 +256,22 @@ int RunDynamicsCommand(const DynamicsCommandOptions& o, bool as_json) {
   if (!sets.ok()) return fail(sets.status());
   auto methods = MakeMethods(o);
   if (!methods.ok()) return fail(methods.status());
+  std::optional<mapping::MapEvidenceModel> map_model;
+  std::string map_model_path;
+  if (o.map_evidence_model != "none") {
+    dynamics::DynamicsConfig dc;
+    dc.model_dir = o.model_dir;
+    map_model_path = o.map_evidence_model.empty() ? dc.ResolvedModelDir() + "/map_evidence.json" : o.map_evidence_model;
+    auto m = mapping::LoadMapEvidenceModel(map_model_path);
+    if (!m.ok()) return fail(m.status());
+    map_model = *m;
+  }
 
   json out = {{"command", "dynamics"},
               {"note", "real labelled data, small: the learned models trained on 70 scans of ONE KITTI tracking "
                        "sequence (kitti-tracking-0000 scans 0..69); every number below is on scans not trained on"},
               {"datasets", json::array()}};
+  if (map_model) out["map_evidence_model"] = map_model_path;
   for (EvalSet& set : *sets) {
     json dj = {{"name", set.name}, {"description", set.description}, {"classes", set.two_class ? 2 : 3}};
     std::array<size_t, kNumDynamicTypes> counts{};
@@ -210,7 +294,7 @@ int RunDynamicsCommand(const DynamicsCommandOptions& o, bool as_json) {
       double total_ms = 0;
       dynamics::DynamicsStageTimes sum;
       size_t timed = 0;
-      for (size_t i = 0; i < set.scans.size(); ++i) {
+      for (size_t i = set.first_estimated; i < set.scans.size(); ++i) {
         const LabelledScan& s = set.scans[i];
         dynamics::DynamicsFrame f{s.points_sensor, s.T_map_sensor, s.has_pose, s.timestamp_s};
         const auto t0 = std::chrono::steady_clock::now();
@@ -236,6 +320,21 @@ int RunDynamicsCommand(const DynamicsCommandOptions& o, bool as_json) {
       sum.back_projection_ms /= n;
       dj["methods"][m.name] = ScoreJson(score, total_ms / n, sum);
       series.push_back({m.name, score.PrCurve()});
+      if (!map_model || !set.map_history) continue;
+      for (const bool with_prior : {false, true}) {
+        if (with_prior && set.prior.empty()) continue;
+        auto run = RunWithMap(set, *m.estimator, *map_model, with_prior);
+        if (!run.ok()) return fail(run.status());
+        const std::string name = m.name + (with_prior ? "+map+prior" : "+map");
+        dj["methods"][name] = run->report;
+        series.push_back({name, run->curve});
+      }
+    }
+    if (map_model && set.map_history) {
+      dj["map_evidence"] = {{"history", "map built from the scans before each test scan, each integrated with "
+                                        "the fused probabilities it was estimated with (the server's default map: "
+                                        "0.2 m, end_cell tracing)"}};
+      if (!set.prior.empty()) dj["map_evidence"]["prior"] = set.prior_description;
     }
     const std::string png = o.png_dir + "/dynamics_pr_" + FileSafe(set.name) + ".png";
     if (Status st = WritePrCurvePng(png, "dynamic vs static: " + set.name, series); !st.ok()) return fail(st);

@@ -17,6 +17,10 @@ struct DynamicsCommandOptions {
   int tracking_first_test_scan = 70;  // the temporal split: train 0..69, test 70..99
   int warmup_scans = 6;               // earlier scans fed for the motion history, not scored
   bool quick = false;                 // tracking test scans 70..79 only, other sets skipped
+  // The map-evidence fusion (issue 19): every method is also run as "<method>+map", fused with
+  // the map built from the scans before each test scan. Empty: the committed
+  // models/dynamics/map_evidence.json; "none": off.
+  std::string map_evidence_model;
 };
 
 // Prints the report (JSON with as_json); returns the process exit code.

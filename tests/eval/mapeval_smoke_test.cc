@@ -86,7 +86,8 @@ TEST(MapevalSmokeTest, DynamicsQuickScoresTheLearnedEstimatorsOnHeldOutScans) {
   const std::string png_dir = ::testing::TempDir();
   int status = 0;
   const std::string out = RunCommand(
-      MapevalPath() + " dynamics --json --quick --methods diffseq forest cnn --png-dir " + png_dir, &status);
+      MapevalPath() + " dynamics --json --quick --methods diffseq forest cnn --map-evidence none --png-dir " + png_dir,
+      &status);
   ASSERT_EQ(status, 0) << out;
   const json j = json::parse(out, nullptr, false);
   ASSERT_FALSE(j.is_discarded()) << out;
@@ -106,6 +107,29 @@ TEST(MapevalSmokeTest, DynamicsQuickScoresTheLearnedEstimatorsOnHeldOutScans) {
   FILE* png = std::fopen(d["pr_curve_png"].get<std::string>().c_str(), "rb");
   ASSERT_NE(png, nullptr);
   std::fclose(png);
+  EXPECT_FALSE(d["methods"].contains("cnn+map"));  // --map-evidence none
+}
+
+TEST(MapevalSmokeTest, DynamicsWithTheMapFusesEvidenceOfTheScansBeforeEachTestScan) {
+  int status = 0;
+  const std::string out =
+      RunCommand(MapevalPath() + " dynamics --json --quick --methods cnn --png-dir " + ::testing::TempDir(), &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  EXPECT_NE(j["map_evidence_model"].get<std::string>().find("map_evidence.json"), std::string::npos);
+  const json& d = j["datasets"][0];
+  ASSERT_TRUE(d.contains("map_evidence"));
+  const json& plain = d["methods"]["cnn"];
+  const json& fused = d["methods"]["cnn+map"];
+  ASSERT_TRUE(fused.contains("iou")) << d.dump();
+  // Scored on the same points; the map of scans 0..69 covers nearly all of them.
+  EXPECT_EQ(fused["points"], plain["points"]);
+  EXPECT_GT(fused["scored_points_in_known_cells_share"].get<double>(), 0.9);
+  EXPECT_GT(fused["ms_per_scan_map_evidence"].get<double>(), 0.0);
+  // The fusion changes decisions (a model of zeros would not) without ruining the estimator.
+  EXPECT_NE(fused["confusion_truth_by_predicted"], plain["confusion_truth_by_predicted"]);
+  EXPECT_GT(fused["iou"]["mean"].get<double>(), plain["iou"]["mean"].get<double>() - 0.05);
 }
 
 }  // namespace
