@@ -308,6 +308,8 @@ std::vector<Field> Schema(ServerConfig* c) {
                   ChoiceField("estimator", &c->dynamics.estimator, dynamics::DynamicsEstimatorNames()),
                   StringField("model_dir", &c->dynamics.model_dir),
                   BoolField("cnn_output_block_in_cpp", &c->dynamics.cnn_output_block_in_cpp),
+                  BoolField("map_evidence", &c->dynamics.map_evidence),
+                  StringField("map_evidence_model", &c->dynamics.map_evidence_model),
                   Section("motion_prior",
                           {
                               DoubleField("keyframe_distance_m", &c->dynamics.motion.keyframe_distance_m, 0.01, 1000.0),

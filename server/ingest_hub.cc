@@ -402,7 +402,7 @@ StatusOr<pipeline::RobotPipeline*> IngestHub::PipelineFor(MapQueue& q, const std
       }
     }
     StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made =
-        pipeline::RobotPipeline::Create(robot_id, options_.dynamics, std::move(roads));
+        pipeline::RobotPipeline::Create(robot_id, options_.dynamics, std::move(roads), options_.map_evidence);
     if (!made.ok()) {
       q.robots.erase(robot_id);
       return made.status();
@@ -648,7 +648,8 @@ pipeline::FrameResult IngestHub::TimedCommit(MapQueue& q, pipeline::PreparedFram
   const int threads = CommitThreadsFor(options_.commit_threads, kHardwareThreads, busy_stages_.load());
   const BusyStage busy(busy_stages_);
   const Clock::time_point started = Clock::now();
-  pipeline::FrameResult result = pipeline::CommitPreparedFrame(std::move(prepared), frame, q.map->map(), threads);
+  pipeline::FrameResult result =
+      pipeline::CommitPreparedFrame(std::move(prepared), frame, q.map->map(), threads, options_.map_evidence.get());
   if (result.integrated) q.metrics->integrate.Observe(SecondsBetween(started, Clock::now()));
   return result;
 }

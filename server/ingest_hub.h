@@ -37,6 +37,8 @@ namespace mapserver {
 
 struct IngestHubOptions {
   dynamics::DynamicsConfig dynamics;
+  // Set when dynamics.map_evidence is on: the fusion every frame gets before it is integrated.
+  std::shared_ptr<const mapping::MapEvidenceModel> map_evidence;
   pipeline::FrameLimits limits;
   size_t max_pending_frames = 16;  // per map
   // Threads that estimate one map's frames, one robot each at a time (0 = UsableCores()). One

@@ -28,6 +28,7 @@
 #include "server/data_dir.h"
 #include "server/http/http_server.h"
 #include "server/http/tls_files.h"
+#include "server/core/mapping/map_evidence.h"
 #include "server/ingest_hub.h"
 #include "server/map_runtime.h"
 
@@ -139,6 +140,16 @@ Status MapServer::OpenRuntime() {
   runtime_ = std::move(*runtime);
   IngestHubOptions hub_options;
   hub_options.dynamics = config_.dynamics;
+  if (config_.dynamics.map_evidence) {
+    const std::string path = config_.dynamics.map_evidence_model.empty()
+                                 ? config_.dynamics.ResolvedModelDir() + "/map_evidence.json"
+                                 : config_.dynamics.map_evidence_model;
+    auto model = mapping::LoadMapEvidenceModel(path);
+    if (!model.ok()) {
+      return Status(model.status().code(), "dynamics.map_evidence_model: " + model.status().message());
+    }
+    hub_options.map_evidence = std::make_shared<const mapping::MapEvidenceModel>(*model);
+  }
   hub_options.limits.max_points_per_frame = static_cast<uint32_t>(config_.limits.max_points_per_frame);
   hub_options.commit_threads = config_.pipeline.workers;
   hub_options.estimate_workers = config_.pipeline.estimate_workers;

@@ -275,13 +275,13 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
   return state;
 }
 
-StatusOr<std::unique_ptr<RobotPipeline>> RobotPipeline::Create(std::string robot_id,
-                                                               const dynamics::DynamicsConfig& config,
-                                                               RoadLocalization roads) {
+StatusOr<std::unique_ptr<RobotPipeline>> RobotPipeline::Create(
+    std::string robot_id, const dynamics::DynamicsConfig& config, RoadLocalization roads,
+    std::shared_ptr<const mapping::MapEvidenceModel> map_evidence) {
   StatusOr<std::unique_ptr<dynamics::DynamicsEstimator>> estimator = dynamics::MakeDynamicsEstimator(config);
   if (!estimator.ok()) return estimator.status();
   return std::unique_ptr<RobotPipeline>(
-      new RobotPipeline(std::move(robot_id), std::move(*estimator), std::move(roads)));
+      new RobotPipeline(std::move(robot_id), std::move(*estimator), std::move(roads), std::move(map_evidence)));
 }
 
 StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
@@ -303,6 +303,7 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
     result.dynamics_times = estimator_->last_stage_times();
     result.probabilities_source = estimator_->Name();
   }
+  if (map_evidence_ != nullptr) result.probabilities_source += "+map";
   AddToSourceRuns(result.probabilities_source, frame.seq, &sources_);
   // The estimator saw an unconverged localized scan (its motion history) but the map does not.
   result.integrated = !(result.pose.source == PoseSource::kLocalized && !result.pose.converged);
@@ -310,9 +311,14 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
 }
 
 FrameResult CommitPreparedFrame(PreparedFrame prepared, const IngestFrame& frame, mapping::MultiClassMap& map,
-                                int commit_threads) {
+                                int commit_threads, const mapping::MapEvidenceModel* map_evidence) {
   FrameResult result = std::move(prepared.result);
   if (!result.integrated) return result;
+  if (map_evidence != nullptr && map.scan_count() > 0) {
+    const std::vector<mapping::MapEvidence> evidence = mapping::ReadMapEvidence(
+        map, frame.points_sensor, result.pose.T_map_sensor, map_evidence->free_radius_cells);
+    mapping::FuseMapEvidence(*map_evidence, evidence, prepared.probabilities);
+  }
   mapping::ScanInput input;
   input.points_sensor = frame.points_sensor;
   input.probabilities = prepared.probabilities;
@@ -325,7 +331,7 @@ StatusOr<FrameResult> RobotPipeline::Process(const IngestFrame& frame, mapping::
                                              int commit_threads) {
   StatusOr<PreparedFrame> prepared = Prepare(frame);
   if (!prepared.ok()) return prepared.status();
-  return CommitPreparedFrame(std::move(*prepared), frame, map, commit_threads);
+  return CommitPreparedFrame(std::move(*prepared), frame, map, commit_threads, map_evidence_.get());
 }
 
 }  // namespace mapserver::pipeline

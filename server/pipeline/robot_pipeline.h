@@ -16,6 +16,7 @@
 #include "server/core/localization/geo_projection.h"
 #include "server/core/localization/particle_filter.h"
 #include "server/core/localization/road_classifier.h"
+#include "server/core/mapping/map_evidence.h"
 #include "server/core/mapping/multi_class_map.h"
 #include "server/pipeline/ingest_frame.h"
 
@@ -113,9 +114,11 @@ struct PreparedFrame {
 };
 
 // The second half of RobotPipeline::Process: integrates `prepared` (of `frame`) into `map` when
-// it is to be integrated; returns its result.
+// it is to be integrated; returns its result. With `map_evidence`, the frame's probabilities are
+// first fused with the evidence of `map` at its points (mapping::ReadMapEvidence, before this
+// frame is in it).
 FrameResult CommitPreparedFrame(PreparedFrame prepared, const IngestFrame& frame, mapping::MultiClassMap& map,
-                                int commit_threads = 1);
+                                int commit_threads = 1, const mapping::MapEvidenceModel* map_evidence = nullptr);
 
 // Consecutive frames of a robot whose probabilities one source produced (FrameResult::
 // probabilities_source), by ScanFrame.seq: the durable record of which estimator labelled
@@ -148,9 +151,12 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes);
 
 class RobotPipeline {
  public:
-  // Builds the robot's estimator. Errors: those of MakeDynamicsEstimator.
-  static StatusOr<std::unique_ptr<RobotPipeline>> Create(std::string robot_id, const dynamics::DynamicsConfig& config,
-                                                         RoadLocalization roads = {});
+  // Builds the robot's estimator. With `map_evidence`, Process fuses each frame with the map
+  // before integrating it, and every frame's probabilities source ends in "+map" (the caller of
+  // CommitPreparedFrame passes the same model). Errors: those of MakeDynamicsEstimator.
+  static StatusOr<std::unique_ptr<RobotPipeline>> Create(
+      std::string robot_id, const dynamics::DynamicsConfig& config, RoadLocalization roads = {},
+      std::shared_ptr<const mapping::MapEvidenceModel> map_evidence = nullptr);
 
   // Estimates the per-point probabilities, resolves the pose and integrates the frame into `map`
   // (the commit uses `commit_threads`). Errors: INTERNAL from the estimator.
@@ -168,10 +174,14 @@ class RobotPipeline {
 
  private:
   RobotPipeline(std::string robot_id, std::unique_ptr<dynamics::DynamicsEstimator> estimator,
-                RoadLocalization roads)
-      : robot_id_(std::move(robot_id)), estimator_(std::move(estimator)), poses_(std::move(roads)) {}
+                RoadLocalization roads, std::shared_ptr<const mapping::MapEvidenceModel> map_evidence)
+      : robot_id_(std::move(robot_id)),
+        estimator_(std::move(estimator)),
+        map_evidence_(std::move(map_evidence)),
+        poses_(std::move(roads)) {}
   std::string robot_id_;
   std::unique_ptr<dynamics::DynamicsEstimator> estimator_;
+  std::shared_ptr<const mapping::MapEvidenceModel> map_evidence_;
   PoseTracker poses_;
   std::vector<SourceRun> sources_;
 };

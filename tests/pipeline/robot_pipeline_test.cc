@@ -101,6 +101,65 @@ TEST(RobotPipelineTest, IntegratesLikeTheEngineWithTheConfiguredEstimator) {
   EXPECT_GT(cells.size(), 100000u);
 }
 
+// With map evidence, each frame is fused with the map of the frames before it, then integrated:
+// the map equals doing exactly that by hand, differs from the map without the fusion, and the
+// frames name the fusion in their source.
+TEST(RobotPipelineTest, MapEvidenceFusesEachFrameWithTheMapOfTheFramesBeforeIt) {
+  auto scans = TrackingScans(70, 4);
+  ASSERT_TRUE(scans.ok());
+  dynamics::DynamicsConfig dyn;
+  dyn.estimator = dynamics::kDiffSeqEstimator;
+  // Synthetic weights, strong enough to change decisions: moving where free space was seen,
+  // movable where the map's cells are movable.
+  auto model = std::make_shared<mapping::MapEvidenceModel>();
+  model->weights[1][mapping::kFreeSeen] = 2.f;
+  model->weights[0][mapping::kRichMovable] = 3.f;
+  model->weights[0][mapping::kRichMiss] = 2.f;
+  auto robot = RobotPipeline::Create("r1", dyn, {}, model);
+  auto reference_estimator = dynamics::MakeDynamicsEstimator(dyn);
+  auto plain_estimator = dynamics::MakeDynamicsEstimator(dyn);
+  ASSERT_TRUE(robot.ok() && reference_estimator.ok() && plain_estimator.ok());
+  auto map = mapping::MultiClassMap::Create(mapping::MapConfig{});
+  auto reference = mapping::MultiClassMap::Create(mapping::MapConfig{});
+  auto plain = mapping::MultiClassMap::Create(mapping::MapConfig{});
+  ASSERT_TRUE(map.ok() && reference.ok() && plain.ok());
+  size_t changed_points = 0;
+  for (size_t k = 0; k < scans->size(); ++k) {
+    const readers::LabelledScan& s = (*scans)[k];
+    auto result = (*robot)->Process(FrameOf(s, k + 1, true, Transform3d::Identity()), **map);
+    ASSERT_TRUE(result.ok()) << result.status().message();
+    EXPECT_EQ(result->probabilities_source, (*reference_estimator)->Name() + "+map");
+    auto probs = (*reference_estimator)->Estimate({s.points_sensor, s.T_map_sensor, true, s.timestamp_s});
+    ASSERT_TRUE(probs.ok());
+    (*plain)->Integrate({s.points_sensor, *probs, s.T_map_sensor});
+    if (k > 0) {
+      const auto evidence = mapping::ReadMapEvidence(**reference, s.points_sensor, s.T_map_sensor);
+      std::vector<DynamicProbabilities> fused = *probs;
+      mapping::FuseMapEvidence(*model, evidence, fused);
+      for (size_t p = 0; p < fused.size(); ++p) changed_points += fused[p].MostLikely() != (*probs)[p].MostLikely();
+      *probs = std::move(fused);
+    }
+    (*reference)->Integrate({s.points_sensor, *probs, s.T_map_sensor});
+  }
+  EXPECT_GT(changed_points, 50u);  // 115 with these weights; 0 without the fusion
+  const Eigen::AlignedBox3d everything(Eigen::Vector3d::Constant(-1e4), Eigen::Vector3d::Constant(1e4));
+  mapping::RegionFilter all;
+  all.min_reflectance = -1.f;
+  const std::vector<mapping::CellReading> cells = (*reference)->ReadRegion(everything, all);
+  size_t differ_from_plain = 0;
+  for (const mapping::CellReading& c : cells) {
+    const auto got = (*map)->ReadCell(c.cell);
+    ASSERT_TRUE(got.has_value());
+    ASSERT_EQ(got->types.p_movable, c.estimate.types.p_movable);
+    ASSERT_EQ(got->types.p_moving, c.estimate.types.p_moving);
+    const auto without = (*plain)->ReadCell(c.cell);
+    ASSERT_TRUE(without.has_value());
+    differ_from_plain += without->types.p_movable != c.estimate.types.p_movable;
+  }
+  EXPECT_EQ((*map)->Stats().known_cells, cells.size());
+  EXPECT_GT(differ_from_plain, 100u);
+}
+
 // A frame estimated on the robot: its probabilities go into the map as they came, the server's
 // estimator is skipped, and the result names the robot's source; a frame without them names the
 // server estimator.

@@ -45,6 +45,13 @@ struct DynamicsConfig {
   // The CNN's output block computed in C++ (CnnModel::Options::fuse_output_tail); false runs
   // every layer in OpenCV (same probabilities to ~1e-7, 13-16 ms slower per scan).
   bool cnn_output_block_in_cpp = true;
+  // Map-aware evidence (issue 19, server/core/mapping/map_evidence.h): every frame's
+  // probabilities, the server's or the robot's, are fused with what the map holds at its points
+  // before it is integrated (in scan-log order, so that recovery replays the same fusion). The
+  // frame's probabilities source then ends in "+map".
+  bool map_evidence = false;
+  // The fusion's weights; empty = map_evidence.json in the model folder.
+  std::string map_evidence_model;
   RangeImageConfig image;
   MotionPriorOptions motion;
   FeatureOptions features;
