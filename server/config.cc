@@ -310,6 +310,16 @@ std::vector<Field> Schema(ServerConfig* c) {
                   BoolField("cnn_output_block_in_cpp", &c->dynamics.cnn_output_block_in_cpp),
                   BoolField("map_evidence", &c->dynamics.map_evidence),
                   StringField("map_evidence_model", &c->dynamics.map_evidence_model),
+                  // The sensor's range image (issue 19, other LiDARs): rows = beams, evenly over
+                  // the vertical field of view. The forests and diffseq project with it; the CNN
+                  // projects with the geometry it was trained on (its model's json).
+                  Section("range_image",
+                          {
+                              IntField("height", &c->dynamics.image.height, 1, 4096),
+                              IntField("width", &c->dynamics.image.width, 8, 65536),
+                              DoubleField("fov_up_deg", &c->dynamics.image.fov_up_deg, -90.0, 90.0),
+                              DoubleField("fov_down_deg", &c->dynamics.image.fov_down_deg, -90.0, 90.0),
+                          }),
                   Section("motion_prior",
                           {
                               DoubleField("keyframe_distance_m", &c->dynamics.motion.keyframe_distance_m, 0.01, 1000.0),
@@ -407,6 +417,9 @@ Status ValidateServerConfig(const ServerConfig& config) {
                         " to carry a frame of limits.max_points_per_frame = " +
                         std::to_string(config.limits.max_points_per_frame) + " points, got " +
                         std::to_string(config.grpc.max_message_bytes));
+  }
+  if (!(config.dynamics.image.fov_up_deg > config.dynamics.image.fov_down_deg)) {
+    return KeyError("dynamics.range_image.fov_up_deg", "must be above dynamics.range_image.fov_down_deg");
   }
   if (config.tls.cert_file.empty() != config.tls.key_file.empty()) {
     return KeyError(config.tls.cert_file.empty() ? "tls.cert_file" : "tls.key_file",

@@ -121,6 +121,25 @@ TEST(ServerConfigTest, DynamicsEstimatorIsChosenByNameAndChecked) {
             std::string::npos);
 }
 
+TEST(ServerConfigTest, DynamicsRangeImageIsTheSensorsGeometryAndChecked) {
+  ServerConfig config;
+  ASSERT_TRUE(ApplyConfigJson(R"({"dynamics": {"range_image": {"height": 16, "width": 1800, "fov_up_deg": 15,
+                                  "fov_down_deg": -15}}})",
+                              &config)
+                  .ok());
+  EXPECT_EQ(config.dynamics.image.height, 16);
+  EXPECT_EQ(config.dynamics.image.width, 1800);
+  EXPECT_EQ(config.dynamics.image.fov_up_deg, 15.0);
+  EXPECT_EQ(config.dynamics.image.fov_down_deg, -15.0);
+  EXPECT_TRUE(ValidateServerConfig(config).ok());
+  EXPECT_NE(ErrorOf(R"({"dynamics": {"range_image": {"height": 0}}})").find("dynamics.range_image.height"),
+            std::string::npos);
+  config.dynamics.image.fov_down_deg = 20.0;
+  const Status inverted = ValidateServerConfig(config);
+  EXPECT_EQ(inverted.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(inverted.message().find("dynamics.range_image.fov_up_deg"), std::string::npos) << inverted.message();
+}
+
 TEST(ServerConfigTest, MapMemoryBudgetTakesBytesBeyond32BitsAndZeroMeansHalfTheMachine) {
   ServerConfig config;
   EXPECT_EQ(config.maps.memory_budget_bytes, 0);

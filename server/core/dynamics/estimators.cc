@@ -223,10 +223,23 @@ class Combined final : public DynamicsEstimator {
   MotionPrior prior_;
 };
 
+// How many model rows one sensor row fills: the sensor's image (config) has the model's columns and
+// field of view and a whole fraction of its rows (an HDL-32 or VLP-16 style sensor shown to a CNN
+// trained on HDL-64 images); 1 otherwise (the model's own geometry is projected).
+int RowRepeatOf(const RangeImageConfig& sensor, const RangeImageConfig& model) {
+  const bool same_view = sensor.width == model.width && sensor.fov_up_deg == model.fov_up_deg &&
+                         sensor.fov_down_deg == model.fov_down_deg;
+  if (!same_view || sensor.height >= model.height || model.height % sensor.height != 0) return 1;
+  return model.height / sensor.height;
+}
+
 class Cnn final : public DynamicsEstimator {
  public:
   Cnn(CnnModel model, const DynamicsConfig& c)
-      : model_(std::move(model)), image_config_(model_.info().image), prior_(c.motion, model_.info().image) {}
+      : model_(std::move(model)),
+        row_repeat_(RowRepeatOf(c.image, model_.info().image)),
+        image_config_(row_repeat_ > 1 ? c.image : model_.info().image),
+        prior_(c.motion, image_config_) {}
   std::string Name() const override { return kCnnEstimator; }
   void Reset() override { prior_.Reset(); }
   EstimatorHistory History() const override { return prior_.History(); }
@@ -237,6 +250,11 @@ class Cnn final : public DynamicsEstimator {
     if (!image.ok()) return image.status();
     std::vector<float> m;
     if (model_.info().uses_motion_prior()) m = TimedMotion(prior_, frame, *image, &times_);
+    if (row_repeat_ > 1) {
+      // Each sensor row shown as row_repeat_ model rows; a point takes the first copy's output.
+      *image = RepeatRows(*image, row_repeat_);
+      if (!m.empty()) m = RepeatRows(m, image_config_.height, image_config_.width, row_repeat_);
+    }
     const auto t0 = Clock::now();
     StatusOr<std::vector<float>> p = model_.PredictPixels(*image, m);
     if (!p.ok()) return p.status();
@@ -249,6 +267,7 @@ class Cnn final : public DynamicsEstimator {
 
  private:
   CnnModel model_;
+  int row_repeat_;
   RangeImageConfig image_config_;
   MotionPrior prior_;
 };

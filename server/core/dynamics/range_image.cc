@@ -129,4 +129,46 @@ StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points, cons
   return img;
 }
 
+namespace {
+
+template <typename T>
+std::vector<T> RepeatRowsOf(std::span<const T> per_pixel, size_t height, size_t width, size_t factor) {
+  std::vector<T> out(per_pixel.size() * factor);
+  for (size_t r = 0; r < height; ++r) {
+    for (size_t t = 0; t < factor; ++t) {
+      std::copy_n(per_pixel.begin() + static_cast<std::ptrdiff_t>(r * width), width,
+                  out.begin() + static_cast<std::ptrdiff_t>((r * factor + t) * width));
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<float> RepeatRows(std::span<const float> per_pixel, int height, int width, int factor) {
+  return RepeatRowsOf(per_pixel, static_cast<size_t>(height), static_cast<size_t>(width),
+                      static_cast<size_t>(std::max(factor, 1)));
+}
+
+RangeImage RepeatRows(const RangeImage& image, int factor) {
+  const auto h = static_cast<size_t>(image.height), w = static_cast<size_t>(image.width);
+  const auto f = static_cast<size_t>(std::max(factor, 1));
+  RangeImage out;
+  out.height = image.height * static_cast<int>(f);
+  out.width = image.width;
+  out.point_of_pixel = RepeatRowsOf<int32_t>(image.point_of_pixel, h, w, f);
+  out.points_in_pixel = RepeatRowsOf<uint16_t>(image.points_in_pixel, h, w, f);
+  out.range_m = RepeatRowsOf<float>(image.range_m, h, w, f);
+  out.intensity = RepeatRowsOf<float>(image.intensity, h, w, f);
+  out.height_m = RepeatRowsOf<float>(image.height_m, h, w, f);
+  out.range_diff = RepeatRowsOf<float>(image.range_diff, h, w, f);
+  out.pixel_of_point = image.pixel_of_point;
+  for (int32_t& px : out.pixel_of_point) {
+    if (px < 0) continue;
+    const auto row = static_cast<size_t>(px) / w, col = static_cast<size_t>(px) % w;
+    px = static_cast<int32_t>(row * f * w + col);
+  }
+  return out;
+}
+
 }  // namespace mapserver::dynamics

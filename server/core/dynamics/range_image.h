@@ -64,6 +64,13 @@ struct RangeImage {
 StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points_sensor,
                                          const RangeImageConfig& config);
 
+// The image of a sensor with fewer beams shown to a model trained on `factor` times as many rows
+// over the same field of view and columns (issue 19): every row repeated `factor` times (all
+// modalities and point_of_pixel); each point keeps the first copy of its row. `factor` >= 1.
+RangeImage RepeatRows(const RangeImage& image, int factor);
+// The same for one value per pixel of `image` (e.g. the motion prior's scores).
+std::vector<float> RepeatRows(std::span<const float> per_pixel, int height, int width, int factor);
+
 // Per point the value of its pixel (points that share a pixel get the pixel's value; points that
 // could not be projected get `fallback`). `per_pixel` has image.pixels() entries.
 template <typename T>

@@ -51,9 +51,7 @@ TEST(RangeImageTest, ForwardPointsLandInTheMiddleColumnAndShareAPixel) {
   EXPECT_EQ(img->points_in_pixel[p], 2u);
   // Back-projection: both points get their pixel's value, the unprojected one the fallback.
   const auto back = BackProject<float>(*img, img->range_m, -1.f);
-  EXPECT_EQ(back[0], 10.f);
-  EXPECT_EQ(back[1], 10.f);
-  EXPECT_EQ(back[2], -1.f);
+  EXPECT_EQ(back, (std::vector<float>{10.f, 10.f, -1.f}));
 }
 
 TEST(RangeImageTest, HeightAndRangeDiffOnAHandMadeImage) {
@@ -76,6 +74,44 @@ TEST(RangeImageTest, HeightAndRangeDiffOnAHandMadeImage) {
   EXPECT_NEAR(img->height_m[0], 4.0 * std::sin(10.0 * std::numbers::pi / 180.0), 1e-5);
   // Columns wrap around: pixel (1, 7) sees column 0 as a neighbour, all at range 4.
   EXPECT_NEAR(img->range_diff[1 * 8 + 7], 0.0, 1e-6);
+}
+
+TEST(RangeImageTest, RepeatRowsShowsEachSensorRowAsFactorModelRows) {
+  // A synthetic 2-row sensor image, each row repeated 4 times (an 8-row model).
+  RangeImageConfig c;
+  c.height = 2;
+  c.width = 8;
+  const std::vector<PointXYZI> points = {{10.f, 0.f, 0.f, 0.25f}, {10.f, 0.f, -2.5f, 0.75f}, {0.f, 0.f, 0.f, 0.f}};
+  auto projected = ProjectToRangeImage(points, c);
+  ASSERT_TRUE(projected.ok());
+  const RangeImage sensor = std::move(*projected);
+  ASSERT_GE(sensor.pixel_of_point[0], 0);
+  ASSERT_GE(sensor.pixel_of_point[1], 0);
+  ASSERT_EQ(sensor.pixel_of_point[2], -1);
+  const RangeImage up = RepeatRows(sensor, 4);
+  ASSERT_EQ(up.height, 8);
+  ASSERT_EQ(up.width, 8);
+  ASSERT_EQ(up.pixels(), 64u);
+  ASSERT_EQ(up.range_m.size(), 64u);
+  for (int row = 0; row < 8; ++row) {
+    for (int col = 0; col < 8; ++col) {
+      const size_t from = static_cast<size_t>((row / 4) * 8 + col), to = static_cast<size_t>(row * 8 + col);
+      EXPECT_EQ(up.range_m[to], sensor.range_m[from]);
+      EXPECT_EQ(up.intensity[to], sensor.intensity[from]);
+      EXPECT_EQ(up.point_of_pixel[to], sensor.point_of_pixel[from]);
+    }
+  }
+  for (size_t i = 0; i < 2; ++i) {
+    const int32_t px = sensor.pixel_of_point[i];
+    EXPECT_EQ(up.pixel_of_point[i], (px / 8) * 4 * 8 + px % 8);
+    EXPECT_EQ(up.point_of_pixel[static_cast<size_t>(up.pixel_of_point[i])], static_cast<int32_t>(i));
+  }
+  EXPECT_EQ(up.pixel_of_point[2], -1);
+  const std::vector<float> scores = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16};
+  const std::vector<float> scores_up = RepeatRows(scores, 2, 8, 4);
+  ASSERT_EQ(scores_up.size(), 64u);
+  EXPECT_EQ(scores_up[3 * 8 + 5], 6.f);
+  EXPECT_EQ(scores_up[4 * 8 + 5], 14.f);
 }
 
 TEST(RangeImageTest, RealKittiFramesRoundTrip) {
