@@ -11,6 +11,7 @@
 #include "server/core/dynamics/estimators.h"
 #include "server/core/dynamics/point_classifier.h"
 #include "tests/eval/dynamics_eval.h"
+#include "tests/eval/eval_scans.h"
 #include "training/map_evidence/map_evidence_fit.h"
 
 namespace mapserver::eval {
@@ -32,7 +33,33 @@ struct EvalSet {
   bool map_history = false;
   std::vector<size_t> prior;
   std::string prior_description;
+  int beams = 64;
 };
+
+// The sets at each beam count of `beams` (64: as loaded; fewer: derived by KeepEveryNthRing).
+StatusOr<std::vector<EvalSet>> AtBeamCounts(std::vector<EvalSet> loaded, const std::vector<int>& beams) {
+  std::vector<EvalSet> out;
+  const dynamics::RangeImageConfig hdl64;
+  for (const int b : beams) {
+    if (b < 1 || b > hdl64.height || hdl64.height % b != 0) {
+      return InvalidArgumentError("beams: " + std::to_string(b) + " does not divide the HDL-64's 64 rings");
+    }
+    const int keep_every = hdl64.height / b;
+    for (const EvalSet& set : loaded) {
+      EvalSet d = set;
+      d.beams = b;
+      if (keep_every > 1) {
+        for (LabelledScan& s : d.scans) s = KeepEveryNthRing(s, keep_every, hdl64);
+        d.name += " (" + std::to_string(b) + " beams, derived)";
+        d.description += "; DERIVED " + std::to_string(b) + "-beam scans: every " + std::to_string(keep_every) +
+                         "th ring of the real HDL-64 scans kept (ring = the point's row in the 64-row range image "
+                         "over +2..-24.8 deg), same field of view";
+      }
+      out.push_back(std::move(d));
+    }
+  }
+  return out;
+}
 
 struct Method {
   std::string name;
@@ -104,7 +131,16 @@ StatusOr<std::vector<EvalSet>> LoadSets(const DynamicsCommandOptions& o) {
   return sets;
 }
 
-StatusOr<std::vector<Method>> MakeMethods(const DynamicsCommandOptions& o) {
+// The range image a sensor of `beams` rings is configured with (DynamicsConfig::image): the
+// HDL-64's field of view and columns, one row per beam, or the HDL-64's own 64 rows when the
+// options ask for it.
+dynamics::RangeImageConfig SensorImage(const DynamicsCommandOptions& o, int beams) {
+  dynamics::RangeImageConfig image;
+  if (o.beams_image == "sensor") image.height = beams;
+  return image;
+}
+
+StatusOr<std::vector<Method>> MakeMethods(const DynamicsCommandOptions& o, const dynamics::RangeImageConfig& image) {
   std::vector<Method> methods;
   std::vector<std::string> names = o.methods;
   const bool explicit_list = !names.empty();
@@ -113,6 +149,7 @@ StatusOr<std::vector<Method>> MakeMethods(const DynamicsCommandOptions& o) {
     dynamics::DynamicsConfig c;
     c.estimator = name;
     c.model_dir = o.model_dir;
+    c.image = image;
     auto e = dynamics::MakeDynamicsEstimator(c);
     if (!e.ok()) {
       if (explicit_list) return e.status();
@@ -127,7 +164,9 @@ StatusOr<std::vector<Method>> MakeMethods(const DynamicsCommandOptions& o) {
       if (!std::filesystem::exists(path)) continue;
       auto model = dynamics::PointClassifier::Load(path);
       if (!model.ok()) return model.status();
-      auto e = dynamics::MakeClassifierEstimator(std::move(*model), dynamics::DynamicsConfig{}, kind);
+      dynamics::DynamicsConfig c;
+      c.image = image;
+      auto e = dynamics::MakeClassifierEstimator(std::move(*model), c, kind);
       if (!e.ok()) return e.status();
       methods.push_back({kind, std::move(*e)});
     }
@@ -252,9 +291,18 @@ int RunDynamicsCommand(const DynamicsCommandOptions& o, bool as_json) {
     std::cerr << "mapeval dynamics: " << s.ToString() << "\n";
     return 1;
   };
-  auto sets = LoadSets(o);
+  std::error_code png_dir_error;
+  std::filesystem::create_directories(o.png_dir, png_dir_error);
+  if (png_dir_error) return fail(InvalidArgumentError("png-dir: cannot create " + o.png_dir + ": " + png_dir_error.message()));
+  auto loaded = LoadSets(o);
+  if (!loaded.ok()) return fail(loaded.status());
+  auto sets = AtBeamCounts(std::move(*loaded), o.beams);
   if (!sets.ok()) return fail(sets.status());
-  auto methods = MakeMethods(o);
+  if (o.beams_image != "sensor" && o.beams_image != "hdl64") {
+    return fail(InvalidArgumentError("beams-image: expected sensor or hdl64, got \"" + o.beams_image + "\""));
+  }
+  int methods_beams = 64;
+  auto methods = MakeMethods(o, SensorImage(o, methods_beams));
   if (!methods.ok()) return fail(methods.status());
   std::optional<mapping::MapEvidenceModel> map_model;
   std::string map_model_path;
@@ -273,7 +321,22 @@ int RunDynamicsCommand(const DynamicsCommandOptions& o, bool as_json) {
               {"datasets", json::array()}};
   if (map_model) out["map_evidence_model"] = map_model_path;
   for (EvalSet& set : *sets) {
-    json dj = {{"name", set.name}, {"description", set.description}, {"classes", set.two_class ? 2 : 3}};
+    if (set.beams != methods_beams) {
+      methods_beams = set.beams;
+      methods = MakeMethods(o, SensorImage(o, methods_beams));
+      if (!methods.ok()) return fail(methods.status());
+    }
+    const dynamics::RangeImageConfig sensor_image = SensorImage(o, set.beams);
+    json dj = {{"name", set.name},
+               {"description", set.description},
+               {"classes", set.two_class ? 2 : 3},
+               {"beams", set.beams},
+               {"range_image", {{"height", sensor_image.height}, {"width", sensor_image.width},
+                                {"fov_up_deg", sensor_image.fov_up_deg}, {"fov_down_deg", sensor_image.fov_down_deg},
+                                {"cnn", sensor_image.height < 64 ? "each row shown as " +
+                                                                     std::to_string(64 / sensor_image.height) +
+                                                                     " rows of the 64-row model"
+                                                                 : "the model's 64 rows"}}}};
     std::array<size_t, kNumDynamicTypes> counts{};
     for (size_t i = set.first_scored; i < set.scans.size(); ++i) {
       const LabelledScan& s = set.scans[i];

@@ -21,6 +21,12 @@ struct DynamicsCommandOptions {
   // the map built from the scans before each test scan. Empty: the committed
   // models/dynamics/map_evidence.json; "none": off.
   std::string map_evidence_model;
+  // Beam counts to score at (issue 19): 64 = the real HDL-64 scans; 32, 16 = scans derived from
+  // them by keeping every 2nd / 4th ring (eval_scans.h KeepEveryNthRing).
+  std::vector<int> beams{64};
+  // The estimators' range image at fewer beams: "sensor" (one row per beam, as a server with
+  // dynamics.range_image set for that sensor projects) or "hdl64" (the 64 rows, some empty).
+  std::string beams_image = "sensor";
 };
 
 // Prints the report (JSON with as_json); returns the process exit code.

@@ -404,6 +404,13 @@ int main(int argc, char** argv) {
   dy->add_option("--png-dir", dyn.png_dir, "Where the PR-curve PNGs are written")->capture_default_str();
   dy->add_option("--methods", dyn.methods, "Estimators (default: all whose models exist)");
   dy->add_flag("--quick", dyn.quick, "Tracking test scans 70..79 only");
+  dy->add_option("--beams", dyn.beams,
+                 "Beam counts to score at: 64 (the real scans), 32, 16 (derived by keeping every 2nd / 4th ring)")
+      ->delimiter(',')
+      ->capture_default_str();
+  dy->add_option("--beams-image", dyn.beams_image,
+                 "Range image at fewer beams: sensor (one row per beam) or hdl64 (64 rows, some empty)")
+      ->capture_default_str();
   dy->add_option("--map-evidence", dyn.map_evidence_model,
                  "Map-evidence fusion model: each method also runs as <method>+map (default: the committed "
                  "models/dynamics/map_evidence.json; none: off)");

@@ -132,4 +132,33 @@ TEST(MapevalSmokeTest, DynamicsWithTheMapFusesEvidenceOfTheScansBeforeEachTestSc
   EXPECT_GT(fused["iou"]["mean"].get<double>(), plain["iou"]["mean"].get<double>() - 0.05);
 }
 
+TEST(MapevalSmokeTest, DynamicsAtFewerBeamsScoresDerivedScansWithTheSensorsImage) {
+  int status = 0;
+  const std::string out = RunCommand(MapevalPath() + " dynamics --json --quick --methods diffseq cnn --map-evidence none " +
+                                         "--beams 64,16 --png-dir " + ::testing::TempDir() + "/beams",
+                                     &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  ASSERT_EQ(j["datasets"].size(), 2u);
+  const json& full = j["datasets"][0];
+  const json& derived = j["datasets"][1];
+  EXPECT_EQ(full["beams"], 64);
+  EXPECT_EQ(derived["beams"], 16);
+  EXPECT_NE(derived["name"].get<std::string>().find("16 beams, derived"), std::string::npos);
+  EXPECT_NE(derived["description"].get<std::string>().find("DERIVED"), std::string::npos);
+  EXPECT_EQ(derived["range_image"]["height"], 16);
+  // Every 4th ring: about a quarter of the labelled points, with the same scans scored.
+  const double full_static = full["labelled_points"]["static"].get<double>();
+  const double derived_static = derived["labelled_points"]["static"].get<double>();
+  EXPECT_GT(derived_static, 0.2 * full_static);
+  EXPECT_LT(derived_static, 0.3 * full_static);
+  EXPECT_EQ(derived["scored_scans"], full["scored_scans"]);
+  // The CNN still finds parked cars in 16-beam scans shown to its 64-row model.
+  EXPECT_GT(derived["methods"]["cnn"]["iou"]["movable"].get<double>(), 0.2);
+  int bad = 0;
+  RunCommand(MapevalPath() + " dynamics --json --quick --methods diffseq --beams 24 2>/dev/null", &bad);
+  EXPECT_NE(bad, 0);
+}
+
 }  // namespace
