@@ -24,3 +24,6 @@ add_dependencies(train_dynamics_forest_smoke_test train_dynamics_forest)
 
 # The map-evidence fit on synthetic samples drawn from a known fusion.
 mapserver_test(map_evidence_fit_test SOURCES map_evidence_fit_test.cc LIBS mapserver_map_evidence_fit)
+
+# Labels derived from the map of a synthetic drive (self-supervision, issue 19).
+mapserver_test(map_labels_test SOURCES map_labels_test.cc LIBS mapserver_map_labels)

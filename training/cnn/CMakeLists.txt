@@ -6,7 +6,7 @@ mapserver_library(mapserver_cnn_dataset SOURCES cnn_dataset.cc)
 target_link_libraries(mapserver_cnn_dataset PUBLIC mapserver_dynamics mapserver_readers)
 
 mapserver_executable(export_cnn_dataset SOURCES export_cnn_dataset.cc)
-target_link_libraries(export_cnn_dataset PRIVATE mapserver_cnn_dataset mapserver_cnn_npy
+target_link_libraries(export_cnn_dataset PRIVATE mapserver_cnn_dataset mapserver_cnn_npy mapserver_map_labels
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(export_cnn_dataset PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
 

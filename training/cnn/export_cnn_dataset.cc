@@ -20,6 +20,7 @@
 #include "readers/labelled_scans.h"
 #include "training/cnn/cnn_dataset.h"
 #include "training/cnn/npy_file.h"
+#include "training/map_labels/map_labels.h"
 
 namespace mapserver::training {
 namespace {
@@ -34,6 +35,8 @@ struct ExportOptions {
   int origin_shifts = 3;
   double origin_shift_radius_m = 1.0;
   uint32_t seed = 1;
+  // Labels derived from the map (derive_map_labels) instead of the data set's ground truth.
+  std::string labels_dir;
 };
 
 struct ChannelStats {
@@ -120,6 +123,7 @@ Status Export(const ExportOptions& o) {
   int first_index = 0;
   auto scans = LoadScans(o, &first_exported, &first_index);
   if (!scans.ok()) return scans.status();
+  if (!o.labels_dir.empty()) MAPSERVER_RETURN_IF_ERROR(ApplyMapLabels(o.labels_dir, *scans));
   const dynamics::RangeImageConfig config;
   const std::vector<std::vector<float>> motion = MotionPerPointInTimeOrder(*scans, config);
 
@@ -183,6 +187,8 @@ int main(int argc, char** argv) {
   app.add_option("--history-scans", o.history_scans, "earlier scans fed to the motion prior only")->capture_default_str();
   app.add_option("--origin-shifts", o.origin_shifts, "extra images per scan with a shifted sensor origin")->capture_default_str();
   app.add_option("--origin-shift-radius-m", o.origin_shift_radius_m, "horizontal shift radius")->capture_default_str();
+  app.add_option("--labels-dir", o.labels_dir,
+                 "labels derive_map_labels wrote there instead of the ground truth (self-supervised)");
   app.add_option("--seed", o.seed, "seed of the origin shifts")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   const mapserver::Status status = mapserver::training::Export(o);

@@ -17,6 +17,7 @@
 #include "server/core/dynamics/features.h"
 #include "server/core/dynamics/motion_prior.h"
 #include "server/core/dynamics/point_classifier.h"
+#include "training/map_labels/map_labels.h"
 
 namespace mapserver::training {
 namespace {
@@ -35,6 +36,8 @@ struct TrainToolOptions {
   dynamics::ClassifierTrainOptions train;
   std::string out_dir = std::string(MAPSERVER_MODEL_DIR) + "/dynamics";
   int loader_threads = 2;
+  // Labels derived from the map (derive_map_labels) instead of the data set's ground truth.
+  std::string labels_dir;
 };
 
 double MsSince(std::chrono::steady_clock::time_point t0) {
@@ -236,6 +239,7 @@ Status Run(const TrainToolOptions& o) {
   auto t0 = std::chrono::steady_clock::now();
   auto scans = LoadScans(o);
   if (!scans.ok()) return scans.status();
+  if (!o.labels_dir.empty()) MAPSERVER_RETURN_IF_ERROR(ApplyMapLabels(o.labels_dir, *scans));
   std::printf("loaded %zu scans in %.1f s\n", scans->size(), MsSince(t0) / 1000.0);
   Samples s;
   t0 = std::chrono::steady_clock::now();
@@ -274,6 +278,8 @@ int main(int argc, char** argv) {
   app.add_option("--samples-per-class", o.train.samples_per_class, "class-balanced sample size")->capture_default_str();
   app.add_option("--seed", o.train.seed, "sampling and training seed")->capture_default_str();
   app.add_option("--out", o.out_dir, "output folder")->capture_default_str();
+  app.add_option("--labels-dir", o.labels_dir,
+                 "train on the labels derive_map_labels wrote there instead of the ground truth (self-supervised)");
   app.add_option("--loader-threads", o.loader_threads, "threads reading the scans")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   // Boosting wants many shallow learners: with the forest's deep trees its vote sums saturate
