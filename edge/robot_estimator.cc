@@ -18,7 +18,8 @@ StatusOr<std::function<Status(client::IngestFrame& frame)>> MakeRobotEstimator(c
   return std::function<Status(client::IngestFrame&)>([estimator, source](client::IngestFrame& frame) -> Status {
     const Transform3d T_map_sensor = frame.T_map_sensor.value_or(Transform3d::Identity());
     dynamics::DynamicsFrame input{frame.scan.points_sensor, T_map_sensor, frame.T_map_sensor.has_value(),
-                                  frame.scan.timestamp_s};
+                                  frame.scan.timestamp_s, frame.scan.has_ring() ? std::span<const uint16_t>(frame.scan.ring)
+                                                                                : std::span<const uint16_t>()};
     StatusOr<DynamicProbabilitiesPerPoint> probabilities = estimator->Estimate(input);
     if (!probabilities.ok()) return probabilities.status();
     frame.probabilities = std::move(*probabilities);

@@ -319,6 +319,9 @@ std::vector<Field> Schema(ServerConfig* c) {
                               IntField("width", &c->dynamics.image.width, 8, 65536),
                               DoubleField("fov_up_deg", &c->dynamics.image.fov_up_deg, -90.0, 90.0),
                               DoubleField("fov_down_deg", &c->dynamics.image.fov_down_deg, -90.0, 90.0),
+                              ChoiceField("rows", &c->dynamics.image.rows,
+                                          {dynamics::kRowsFromElevation, dynamics::kRowsFromRingTopFirst,
+                                           dynamics::kRowsFromRingBottomFirst}),
                           }),
                   Section("motion_prior",
                           {

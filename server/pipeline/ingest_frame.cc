@@ -74,6 +74,11 @@ StatusOr<IngestFrame> DecodeScanFrame(const v1::ScanFrame& f, const FrameLimits&
   StatusOr<std::vector<PointXYZI>> points = DecodePoints(f, limits);
   if (!points.ok()) return points.status();
   out.points_sensor = std::move(*points);
+  out.rings.resize(f.rings().size() / 2);
+  for (size_t i = 0; i < out.rings.size(); ++i) {
+    out.rings[i] = static_cast<uint16_t>(static_cast<uint8_t>(f.rings()[2 * i]) |
+                                         (static_cast<uint16_t>(static_cast<uint8_t>(f.rings()[2 * i + 1])) << 8));
+  }
   if (!f.has_t_odom_base()) return Bad("t_odom_base", "required");
   StatusOr<Transform3d> odom = proto::TransformFromProto(f.t_odom_base(), "frame.t_odom_base");
   if (!odom.ok()) return odom.status();

@@ -32,6 +32,8 @@ struct IngestFrame {
   std::optional<Transform3d> T_map_sensor;  // provided by the robot
   std::optional<GnssFix> gnss;
   std::string sensor_id;
+  // ScanFrame.rings: the laser ring of each point, or empty.
+  std::vector<uint16_t> rings;
   // Estimated on the robot (ScanFrame.probabilities), one per point; empty: the server estimates.
   DynamicProbabilitiesPerPoint probabilities;
   std::string probabilities_source;  // what produced `probabilities`; "" when empty

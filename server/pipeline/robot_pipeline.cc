@@ -296,7 +296,7 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
     prepared.probabilities = frame.probabilities;
     result.probabilities_source = "robot:" + frame.probabilities_source;
   } else {
-    dynamics::DynamicsFrame dyn{frame.points_sensor, result.pose.T_map_sensor, true, frame.timestamp_s};
+    dynamics::DynamicsFrame dyn{frame.points_sensor, result.pose.T_map_sensor, true, frame.timestamp_s, frame.rings};
     StatusOr<DynamicProbabilitiesPerPoint> probabilities = estimator_->Estimate(dyn);
     if (!probabilities.ok()) return probabilities.status();
     prepared.probabilities = std::move(*probabilities);

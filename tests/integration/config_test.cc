@@ -131,6 +131,11 @@ TEST(ServerConfigTest, DynamicsRangeImageIsTheSensorsGeometryAndChecked) {
   EXPECT_EQ(config.dynamics.image.width, 1800);
   EXPECT_EQ(config.dynamics.image.fov_up_deg, 15.0);
   EXPECT_EQ(config.dynamics.image.fov_down_deg, -15.0);
+  EXPECT_EQ(config.dynamics.image.rows, "elevation");
+  ASSERT_TRUE(ApplyConfigJson(R"({"dynamics": {"range_image": {"rows": "ring_bottom_first"}}})", &config).ok());
+  EXPECT_EQ(config.dynamics.image.rows, "ring_bottom_first");
+  EXPECT_NE(ErrorOf(R"({"dynamics": {"range_image": {"rows": "rings"}}})").find("dynamics.range_image.rows"),
+            std::string::npos);
   EXPECT_TRUE(ValidateServerConfig(config).ok());
   EXPECT_NE(ErrorOf(R"({"dynamics": {"range_image": {"height": 0}}})").find("dynamics.range_image.height"),
             std::string::npos);

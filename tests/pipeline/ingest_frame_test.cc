@@ -55,6 +55,15 @@ TEST(IngestFrameTest, DecodesPointsAndTransforms) {
   EXPECT_TRUE(d->T_map_sensor->linear().isApprox(pose.linear(), 1e-12));
 }
 
+TEST(IngestFrameTest, DecodesRingsAsLittleEndianUint16PerPoint) {
+  v1::ScanFrame f = ValidFrame(3);
+  EXPECT_TRUE(DecodeScanFrame(f, FrameLimits{})->rings.empty());
+  f.set_rings(std::string("\x00\x00\x05\x00\x01\x02", 6));
+  StatusOr<IngestFrame> d = DecodeScanFrame(f, FrameLimits{});
+  ASSERT_TRUE(d.ok()) << d.status().message();
+  EXPECT_EQ(d->rings, (std::vector<uint16_t>{0, 5, 0x0201}));
+}
+
 // Probabilities estimated on the robot (common/packed_probabilities.h).
 TEST(IngestFrameTest, DecodesRobotProbabilitiesAndRefusesBadOnes) {
   v1::ScanFrame f = ValidFrame(3);

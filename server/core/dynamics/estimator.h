@@ -32,6 +32,9 @@ struct DynamicsFrame {
   Transform3d T_map_sensor = Transform3d::Identity();
   bool has_pose = true;
   double timestamp_s = 0.0;
+  // The laser ring of each point (ScanFrame.rings), or empty; the projection takes its rows from
+  // them when RangeImageConfig::rows says so.
+  std::span<const uint16_t> rings = {};
 };
 
 // Wall time of the last Estimate call by stage (thesis Fig. 5.2) [ms]; stages an estimator does

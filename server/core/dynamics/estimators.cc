@@ -30,7 +30,7 @@ double MsSince(Clock::time_point start) {
 StatusOr<RangeImage> TimedProjection(const DynamicsFrame& frame, const RangeImageConfig& config,
                                      DynamicsStageTimes* times) {
   const auto t0 = Clock::now();
-  StatusOr<RangeImage> image = ProjectToRangeImage(frame.points_sensor, config);
+  StatusOr<RangeImage> image = ProjectToRangeImage(frame.points_sensor, config, frame.rings);
   times->range_image_ms = MsSince(t0);
   return image;
 }
@@ -223,22 +223,23 @@ class Combined final : public DynamicsEstimator {
   MotionPrior prior_;
 };
 
-// How many model rows one sensor row fills: the sensor's image (config) has the model's columns and
-// field of view and a whole fraction of its rows (an HDL-32 or VLP-16 style sensor shown to a CNN
-// trained on HDL-64 images); 1 otherwise (the model's own geometry is projected).
-int RowRepeatOf(const RangeImageConfig& sensor, const RangeImageConfig& model) {
-  const bool same_view = sensor.width == model.width && sensor.fov_up_deg == model.fov_up_deg &&
-                         sensor.fov_down_deg == model.fov_down_deg;
-  if (!same_view || sensor.height >= model.height || model.height % sensor.height != 0) return 1;
-  return model.height / sensor.height;
+// Whether a CNN trained on `model` images can take the sensor's: the same columns and field of
+// view, and the model's rows or a whole fraction of them (an HDL-32 or VLP-16 style sensor shown
+// to a CNN trained on HDL-64 images, each row repeated). Otherwise the model's own geometry is
+// projected.
+bool ModelTakesSensorImage(const RangeImageConfig& sensor, const RangeImageConfig& model) {
+  return sensor.width == model.width && sensor.fov_up_deg == model.fov_up_deg &&
+         sensor.fov_down_deg == model.fov_down_deg && sensor.height <= model.height &&
+         model.height % sensor.height == 0;
 }
 
 class Cnn final : public DynamicsEstimator {
  public:
   Cnn(CnnModel model, const DynamicsConfig& c)
       : model_(std::move(model)),
-        row_repeat_(RowRepeatOf(c.image, model_.info().image)),
-        image_config_(row_repeat_ > 1 ? c.image : model_.info().image),
+        row_repeat_(ModelTakesSensorImage(c.image, model_.info().image) ? model_.info().image.height / c.image.height
+                                                                         : 1),
+        image_config_(ModelTakesSensorImage(c.image, model_.info().image) ? c.image : model_.info().image),
         prior_(c.motion, image_config_) {}
   std::string Name() const override { return kCnnEstimator; }
   void Reset() override { prior_.Reset(); }

@@ -14,6 +14,10 @@ Status RangeImageConfig::Validate() const {
         fov_up_deg <= 90.0 && fov_down_deg >= -90.0)) {
     return InvalidArgumentError("range_image.fov_up_deg/fov_down_deg: expected -90 <= down < up <= 90");
   }
+  if (rows != kRowsFromElevation && rows != kRowsFromRingTopFirst && rows != kRowsFromRingBottomFirst) {
+    return InvalidArgumentError("range_image.rows: expected elevation, ring_top_first or ring_bottom_first, got \"" +
+                                rows + "\"");
+  }
   return Status::Ok();
 }
 
@@ -21,15 +25,30 @@ RangeImageProjector::RangeImageProjector(const RangeImageConfig& c)
     : height_(c.height),
       width_(c.width),
       up_rad_(c.fov_up_deg * std::numbers::pi / 180.0),
-      fov_rad_((c.fov_up_deg - c.fov_down_deg) * std::numbers::pi / 180.0) {}
+      fov_rad_((c.fov_up_deg - c.fov_down_deg) * std::numbers::pi / 180.0),
+      ring_rows_(c.rows == kRowsFromRingTopFirst ? 1 : c.rows == kRowsFromRingBottomFirst ? 2 : 0) {}
+
+int RangeImageProjector::Column(double x, double y) const {
+  const double yaw = std::atan2(y, x);
+  return std::clamp(static_cast<int>(std::floor(0.5 * (1.0 - yaw / std::numbers::pi) * width_)), 0, width_ - 1);
+}
+
+int32_t RangeImageProjector::PixelOfRing(double x, double y, double z, uint16_t ring, double* range_m) const {
+  if (ring_rows_ == 0) return Pixel(x, y, z, range_m);
+  if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z) || ring >= height_) return -1;
+  const double r = std::sqrt(x * x + y * y + z * z);
+  if (!(r > 0.0)) return -1;
+  const int row = ring_rows_ == 1 ? ring : height_ - 1 - ring;
+  *range_m = r;
+  return row * width_ + Column(x, y);
+}
 
 int32_t RangeImageProjector::Pixel(double x, double y, double z, double* range_m) const {
   if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) return -1;
   const double r = std::sqrt(x * x + y * y + z * z);
   if (!(r > 0.0)) return -1;
-  const double yaw = std::atan2(y, x);
   const double pitch = std::asin(std::clamp(z / r, -1.0, 1.0));
-  const int col = std::clamp(static_cast<int>(std::floor(0.5 * (1.0 - yaw / std::numbers::pi) * width_)), 0, width_ - 1);
+  const int col = Column(x, y);
   const int row = std::clamp(static_cast<int>(std::floor((up_rad_ - pitch) / fov_rad_ * height_)), 0, height_ - 1);
   *range_m = r;
   return row * width_ + col;
@@ -62,8 +81,10 @@ double RangeImage::ShareOfPointsOwningTheirPixel() const {
   return projected ? static_cast<double>(owners) / static_cast<double>(projected) : 0.0;
 }
 
-StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points, const RangeImageConfig& c) {
+StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points, const RangeImageConfig& c,
+                                         std::span<const uint16_t> rings) {
   MAPSERVER_RETURN_IF_ERROR(c.Validate());
+  const bool use_rings = c.rows != kRowsFromElevation && rings.size() == points.size();
   RangeImage img;
   img.height = c.height;
   img.width = c.width;
@@ -80,7 +101,7 @@ StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points, cons
   for (size_t i = 0; i < points.size(); ++i) {
     const PointXYZI& p = points[i];
     double r = 0.0;
-    const int32_t pixel = projector.Pixel(p.x, p.y, p.z, &r);
+    const int32_t pixel = use_rings ? projector.PixelOfRing(p.x, p.y, p.z, rings[i], &r) : projector.Pixel(p.x, p.y, p.z, &r);
     if (pixel < 0) continue;
     const double z = p.z;
     const size_t px = static_cast<size_t>(pixel);

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <span>
+#include <string>
 #include <vector>
 
 #include "common/pose.h"
@@ -15,11 +16,22 @@
 
 namespace mapserver::dynamics {
 
+// Where a point's row comes from: its elevation binned evenly over the field of view, or the
+// laser ring the sensor reported (ScanFrame.rings), ring 0 being the top or the bottom beam
+// (sensors differ: Ouster numbers from the top, Velodyne drivers from the bottom). Rings give the
+// exact row of sensors whose beams are not evenly spaced.
+inline constexpr char kRowsFromElevation[] = "elevation";
+inline constexpr char kRowsFromRingTopFirst[] = "ring_top_first";
+inline constexpr char kRowsFromRingBottomFirst[] = "ring_bottom_first";
+
 struct RangeImageConfig {
   int height = 64;     // laser rows (HDL-64: 64; 32- and 16-beam sensors: 32, 16)
   int width = 2048;    // azimuth columns
   double fov_up_deg = 2.0;      // HDL-64E: +2.0 deg
   double fov_down_deg = -24.8;  // HDL-64E: -24.8 deg
+  // kRowsFromElevation, kRowsFromRingTopFirst or kRowsFromRingBottomFirst. Frames without
+  // rings always take their rows from the elevation.
+  std::string rows = kRowsFromElevation;
   Status Validate() const;
 };
 
@@ -30,10 +42,16 @@ class RangeImageProjector {
   // Pixel index (row * width + col) of a point in the sensor frame and its range [m], or -1 for a
   // non-finite point or one at the origin.
   int32_t Pixel(double x, double y, double z, double* range_m) const;
+  // The same with the row from the point's laser ring when the configuration says so (-1 for a
+  // ring beyond the image's rows).
+  int32_t PixelOfRing(double x, double y, double z, uint16_t ring, double* range_m) const;
+  bool rows_from_rings() const { return ring_rows_ != 0; }
 
  private:
+  int Column(double x, double y) const;
   int height_, width_;
   double up_rad_, fov_rad_;
+  int ring_rows_ = 0;  // 0: elevation, 1: ring 0 at the top, 2: ring 0 at the bottom
 };
 
 // Only the range of the closest point per pixel (0: empty) of `points` mapped by `T_image_points`
@@ -60,9 +78,10 @@ struct RangeImage {
   double ShareOfPointsOwningTheirPixel() const;
 };
 
-// Projects the points (sensor frame) into the image and computes all modalities.
+// Projects the points (sensor frame) into the image and computes all modalities. `rings` (one
+// per point, or empty) give the rows when config.rows names a ring order.
 StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points_sensor,
-                                         const RangeImageConfig& config);
+                                         const RangeImageConfig& config, std::span<const uint16_t> rings = {});
 
 // The image of a sensor with fewer beams shown to a model trained on `factor` times as many rows
 // over the same field of view and columns (issue 19): every row repeated `factor` times (all

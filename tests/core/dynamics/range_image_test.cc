@@ -76,6 +76,32 @@ TEST(RangeImageTest, HeightAndRangeDiffOnAHandMadeImage) {
   EXPECT_NEAR(img->range_diff[1 * 8 + 7], 0.0, 1e-6);
 }
 
+TEST(RangeImageTest, RowsComeFromTheRingsWhenConfiguredInEitherOrder) {
+  // Three synthetic points at the same elevation, on rings 0, 5 and 16 of a 16-row image.
+  RangeImageConfig c;
+  c.height = 16;
+  c.width = 8;
+  const std::vector<PointXYZI> points = {{10.f, 0.f, 0.f, 0.f}, {0.f, 10.f, 0.f, 0.f}, {-10.f, 0.f, 0.f, 0.f}};
+  const std::vector<uint16_t> rings = {0, 5, 16};
+  const auto rows_of = [&](const RangeImageConfig& config, std::span<const uint16_t> r) {
+    auto img = ProjectToRangeImage(points, config, r);
+    EXPECT_TRUE(img.ok());
+    std::vector<int> rows;
+    for (const int32_t px : img->pixel_of_point) rows.push_back(px < 0 ? -1 : px / config.width);
+    return rows;
+  };
+  const std::vector<int> by_elevation = rows_of(c, rings);  // rows = elevation: rings ignored
+  EXPECT_EQ(by_elevation[0], by_elevation[1]);
+  EXPECT_EQ(by_elevation[0], by_elevation[2]);
+  c.rows = kRowsFromRingTopFirst;
+  EXPECT_EQ(rows_of(c, rings), (std::vector<int>{0, 5, -1}));  // ring 16 is beyond the rows
+  c.rows = kRowsFromRingBottomFirst;
+  EXPECT_EQ(rows_of(c, rings), (std::vector<int>{15, 10, -1}));
+  EXPECT_EQ(rows_of(c, {}), by_elevation);  // a frame without rings: the elevation
+  c.rows = "ring";
+  EXPECT_EQ(ProjectToRangeImage(points, c).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST(RangeImageTest, RepeatRowsShowsEachSensorRowAsFactorModelRows) {
   // A synthetic 2-row sensor image, each row repeated 4 times (an 8-row model).
   RangeImageConfig c;
