@@ -158,6 +158,8 @@ struct ReplayArgs {
   std::string client_estimator = "cnn";
   // IngestOptions::point_encoding by name (common/point_codec.h PointEncodingNames()).
   std::string point_encoding{mapserver::kDefaultPointEncodingName};
+  // Print what the source holds and what a replay would send; contact no server.
+  bool dry_run = false;
 };
 
 // A one-line progress bar on stderr, redrawn at most every 0.1 s (and at the end).
@@ -199,6 +201,52 @@ mapserver::client::ReplayPoses ParsePoses(const std::string& text) {
   return mapserver::client::ReplayPoses::kAuto;
 }
 
+const char* PoseFrameName(mapserver::client::ReplayPoseFrame frame) {
+  switch (frame) {
+    case mapserver::client::ReplayPoseFrame::kMapEnu:
+      return "provided, converted from GNSS/INS into the map's ENU frame";
+    case mapserver::client::ReplayPoseFrame::kSourceFrame:
+      return "provided, in the source's own frame (not ENU: no GNSS)";
+    case mapserver::client::ReplayPoseFrame::kNone:
+      break;
+  }
+  return "none sent: odometry and calibration only, the server localizes";
+}
+
+// `mapctl replay --dry-run`: what the source holds (its first and last frames read in full) and
+// what a replay with these options would send. Exit 0 when every selected frame's ends read.
+int RunReplayDryRun(const mapserver::client::ReplaySource& source, const ReplayArgs& args) {
+  const size_t last = std::min(source.size() - 1, args.first + std::min(args.count, source.size() - args.first) - 1);
+  auto first_frame = source.Read(args.first);
+  if (!first_frame.ok()) return Fail("replay --dry-run", first_frame.status());
+  auto last_frame = source.Read(last);
+  if (!last_frame.ok()) return Fail("replay --dry-run", last_frame.status());
+  std::printf("source: %s\n", source.Describe().c_str());
+  std::printf("frames: %zu in the source; would send positions %zu..%zu (%zu frames)\n", source.size(), args.first,
+              last, last - args.first + 1);
+  const double t0 = first_frame->scan.timestamp_s, t1 = last_frame->scan.timestamp_s;
+  std::printf("time: %.3f .. %.3f s (%.1f s)\n", t0, t1, t1 - t0);
+  std::printf("points: %zu in the first frame, %zu in the last; rings: %s\n", first_frame->scan.points_sensor.size(),
+              last_frame->scan.points_sensor.size(), first_frame->scan.has_ring() ? "yes" : "no");
+  std::printf("poses (--poses %s): %s\n", args.poses.c_str(), PoseFrameName(source.pose_frame()));
+  if (const std::optional<mapserver::client::Geodetic> fix = source.FixOf(args.first)) {
+    std::printf("gnss: yes, first fix %.7f, %.7f, %.2f m\n", fix->lat_deg, fix->lon_deg, fix->alt_m);
+  } else {
+    std::printf("gnss: no\n");
+  }
+  const Eigen::Vector3d t = first_frame->T_base_sensor.translation();
+  std::printf("calibration: sensor on the base at (%.3f, %.3f, %.3f) m%s\n", t.x(), t.y(), t.z(),
+              first_frame->T_base_sensor.isApprox(mapserver::Transform3d::Identity()) ? " (identity: base = sensor)"
+                                                                                     : "");
+  std::vector<std::string> missing;
+  if (source.pose_frame() == mapserver::client::ReplayPoseFrame::kNone) missing.push_back("ground-truth poses");
+  if (!source.FixOf(args.first)) missing.push_back("GNSS fixes (no georeference: the map stays in the source's frame)");
+  if (!first_frame->scan.has_ring()) missing.push_back("laser rings (rows come from the elevation)");
+  std::printf("missing: %s\n", missing.empty() ? "nothing" : "");
+  for (const std::string& m : missing) std::printf("  - %s\n", m.c_str());
+  return 0;
+}
+
 int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   auto source = mapserver::client::OpenReplaySource(args.source, ParsePoses(args.poses));
   if (!source.ok()) {
@@ -213,6 +261,11 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   if (args.first >= (*source)->size()) {
     std::fprintf(stderr, "mapctl replay: --first %zu: the source has only %zu frames\n",
                  args.first, (*source)->size());
+    return kExitUsage;
+  }
+  if (args.dry_run) return RunReplayDryRun(**source, args);
+  if (args.robot_id.empty() || args.map_id.empty()) {
+    std::fprintf(stderr, "mapctl replay: --robot and --map are required (except with --dry-run)\n");
     return kExitUsage;
   }
   auto client = Connect(global);
@@ -508,8 +561,11 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
   replay->add_option("source", args->source, "The sequence folder")
       ->required()
       ->check(CLI::ExistingDirectory);
-  replay->add_option("--robot", args->robot_id, "Robot id (as registered)")->required();
-  replay->add_option("--map", args->map_id, "Map id")->required();
+  replay->add_option("--robot", args->robot_id, "Robot id (as registered; required unless --dry-run)");
+  replay->add_option("--map", args->map_id, "Map id (required unless --dry-run)");
+  replay->add_flag("--dry-run", args->dry_run,
+                   "Print what the source holds (frames, time span, poses, GNSS, calibration, rings) and what "
+                   "is missing, and send nothing");
   replay
       ->add_option("--poses", args->poses,
                    "provided: send the source's ground-truth poses as t_map_sensor; odometry: "

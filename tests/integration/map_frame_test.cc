@@ -87,6 +87,32 @@ std::map<uint64_t, json> WaitForTrajectory(int http_port, const std::string& rob
   return by_seq;
 }
 
+// mapctl replay --dry-run: what a replay would send, read from the source alone. The server
+// address is one nothing listens on: a dry run must not connect.
+TEST(MapFrameTest, ReplayDryRunDescribesTheSourceAndSendsNothing) {
+  const std::string root = testdata::DataPath("kitti-tracking-0000");
+  const testdata::TempDir dir;
+  auto dry = RunProcess(BinPath("mapctl"),
+                        {"replay", root, "--dry-run", "--first", "10", "--count", "20", "--server", "127.0.0.1:1"},
+                        dir.path(), std::chrono::minutes(1));
+  ASSERT_TRUE(dry.ok()) << dry.status().ToString();
+  ASSERT_TRUE(dry->exit.ExitedWith(0)) << dry->exit.ToString() << dry->stderr_text;
+  const std::string& out = dry->stdout_text;
+  EXPECT_NE(out.find("source: KITTI tracking sequence 0000 (100 scans)"), std::string::npos) << out;
+  EXPECT_NE(out.find("frames: 100 in the source; would send positions 10..29 (20 frames)"), std::string::npos) << out;
+  EXPECT_NE(out.find("time: "), std::string::npos) << out;
+  EXPECT_NE(out.find("(2.0 s)"), std::string::npos) << out;  // 19 frame intervals at ~10 Hz: 1.97 s
+  EXPECT_NE(out.find("gnss: yes, first fix 49.0"), std::string::npos) << out;
+  EXPECT_NE(out.find("calibration: sensor on the base at"), std::string::npos) << out;
+  EXPECT_NE(out.find("laser rings"), std::string::npos) << out;  // listed as missing
+
+  auto no_robot = RunProcess(BinPath("mapctl"), {"replay", root, "--server", "127.0.0.1:1"}, dir.path(),
+                             std::chrono::minutes(1));
+  ASSERT_TRUE(no_robot.ok());
+  EXPECT_TRUE(no_robot->exit.ExitedWith(2)) << no_robot->exit.ToString();
+  EXPECT_NE(no_robot->stderr_text.find("--robot and --map are required"), std::string::npos) << no_robot->stderr_text;
+}
+
 // (a) ---------------------------------------------------------------------------------------
 
 TEST(MapFrameTest, ReplayedTrackingFramesHaveTheirOxtsFixAsBaseGeodetic) {
