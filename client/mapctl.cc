@@ -556,7 +556,8 @@ void AddGlobalOptions(CLI::App* app, GlobalOptions* global) {
 CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
   CLI::App* replay = app->add_subcommand(
       "replay",
-      "Stream a recorded sequence to the server: a KITTI tracking folder (pcd/ + oxts*/), a "
+      "Stream a recorded sequence to the server: a KITTI tracking folder (pcd/ + oxts*/), a KITTI "
+      "raw drive (velodyne_points/data/*.bin + oxts/ + calib_imu_to_velo.txt), a "
       "KITTI odometry folder (velodyne/*.bin + poses.txt + calib.txt) or a folder of .pcd[.xz]");
   replay->add_option("source", args->source, "The sequence folder")
       ->required()

@@ -119,8 +119,8 @@ class TrackingSource : public ReplaySource {
   }
 
   std::string Describe() const override {
-    return "KITTI tracking sequence " + sequence_.sequence + " (" + std::to_string(size()) +
-           " scans), " +
+    return std::string(sequence_.raw_layout ? "KITTI raw drive " : "KITTI tracking sequence ") + sequence_.sequence +
+           " (" + std::to_string(size()) + " scans), " +
            (provided_ ? "poses provided (OXTS, converted into the map's ENU frame)"
                       : "odometry only (OXTS)") +
            ", GNSS fixes (OXTS)";
@@ -239,13 +239,6 @@ class PcdFolderSource : public ReplaySource {
   std::vector<std::string> files_;
 };
 
-// The one calib/*.txt of a tracking folder names the sequence; "0000" when there are several.
-std::string TrackingSequenceName(const std::string& folder) {
-  const std::vector<std::string> calibs = ListFiles(folder + "/calib", {".txt"});
-  if (calibs.size() != 1) return "0000";
-  return fs::path(calibs.front()).stem().string();
-}
-
 bool HasOxtsFolder(const std::string& folder) {
   std::error_code ec;
   for (fs::directory_iterator it(folder, ec), end; !ec && it != end; it.increment(ec)) {
@@ -311,9 +304,9 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& fold
                                                          ReplayPoses poses) {
   std::error_code ec;
   if (!fs::is_directory(folder, ec)) return NotFoundError(folder + ": not a folder");
-  if (fs::is_directory(folder + "/pcd", ec) && HasOxtsFolder(folder)) {
-    StatusOr<readers::KittiTrackingSequence> sequence =
-        readers::OpenKittiTrackingSequence(folder, TrackingSequenceName(folder));
+  const bool raw_drive = fs::is_directory(folder + "/velodyne_points/data", ec) && fs::is_directory(folder + "/oxts", ec);
+  if (raw_drive || (fs::is_directory(folder + "/pcd", ec) && HasOxtsFolder(folder))) {
+    StatusOr<readers::KittiTrackingSequence> sequence = readers::OpenKittiDrive(folder);
     if (!sequence.ok()) return sequence.status();
     return TrackingSource::Create(std::move(*sequence), poses != ReplayPoses::kOdometry);
   }
@@ -328,7 +321,8 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& fold
   }
   return NotFoundError(folder +
                        ": not a replay source: expected a KITTI tracking folder (pcd/ and "
-                       "oxts*/), a KITTI odometry folder (velodyne/*.bin) or .pcd[.xz] files");
+                       "oxts*/), a KITTI raw drive (velodyne_points/data/*.bin and oxts/), a KITTI "
+                       "odometry folder (velodyne/*.bin) or .pcd[.xz] files");
 }
 
 namespace {

@@ -8,6 +8,9 @@
 //   poses provided T_map_sensor in the MAP's ENU frame (map_frame.h): the OXTS position and
 //   Rz(yaw)·Ry(pitch)·Rx(roll) converted with LocalCartesian at the map's origin, times
 //   T_imu_velo. The server's base_geodetic of such a frame is its OXTS fix.
+// - KITTI raw drive as published (`velodyne_points/data/*.bin`, `oxts/`, the day's
+//   `calib_imu_to_velo.txt` beside or above the drive folder; readers::OpenKittiRawDrive): as a
+//   tracking sequence, with T_imu_velo from that file.
 // - KITTI odometry sequence (`velodyne/*.bin`, optional `poses.txt` + `calib.txt`, optional
 //   `times.txt`): base = sensor = the Velodyne; T_odom_base = T_velo0_velo from the camera poses.
 //   No GNSS: provided poses stay in the sequence's own frame (the Velodyne at its first frame,

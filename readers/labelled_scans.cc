@@ -51,7 +51,7 @@ StatusOr<std::vector<LabelledScan>> LoadKittiTracking(const std::string& root,
   if (options.first_scan < 0 || options.num_scans < 1 || options.stride < 1 || options.threads < 1) {
     return InvalidArgumentError("kitti load: need first_scan >= 0, num_scans >= 1, stride >= 1, threads >= 1");
   }
-  StatusOr<KittiTrackingSequence> seq = OpenKittiTrackingSequence(root);
+  StatusOr<KittiTrackingSequence> seq = OpenKittiDrive(root);
   if (!seq.ok()) return seq.status();
   if (seq->scan_frames.empty()) return NotFoundError(root + ": no scans");
   const std::map<int, TrackMotion> tracks =
@@ -102,7 +102,7 @@ StatusOr<std::vector<LabelledScan>> LoadKittiTracking(const std::string& root,
         }
         out.points_sensor.push_back(p);
         out.truth.push_back(labels.type[k]);
-        out.labelled.push_back(labels.in_camera_fov[k] && !labels.ignore[k] ? 1 : 0);
+        out.labelled.push_back(seq->has_labels && labels.in_camera_fov[k] && !labels.ignore[k] ? 1 : 0);
       }
     }
   };

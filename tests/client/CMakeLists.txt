@@ -13,3 +13,6 @@ mapserver_test(client_test
 target_include_directories(client_test SYSTEM PRIVATE ${GeographicLib_INCLUDE_DIRS})
 # The mapctl tests run the binary: building the test builds it.
 add_dependencies(client_test mapctl)
+
+# A KITTI raw drive layout made from the real tracking files replays as the same frames.
+mapserver_test(kitti_raw_replay_test SOURCES kitti_raw_replay_test.cc LIBS mapserver_client mapserver_readers)

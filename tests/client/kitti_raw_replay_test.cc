@@ -1,0 +1,103 @@
+// A KITTI raw drive as published (velodyne_points/data/*.bin, oxts/, the day's
+// calib_imu_to_velo.txt one folder up), made here from the real kitti-tracking-0000 files under
+// other names (issue 21): it must read and replay as exactly the same frames as the tracking
+// layout, so that a map built from either is the same cell by cell.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "client/replay_source.h"
+#include "readers/kitti_tracking.h"
+#include "readers/kitti_velodyne.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver::client {
+namespace {
+
+namespace fs = std::filesystem;
+constexpr int kFirstFrame = 54, kFrames = 5;
+
+// `day`/2011_09_26_drive_0005_sync from the tracking folder: frames 54..58 as .bin, the OXTS
+// folder linked as oxts/, and Tr_imu_to_velo written as R and T (full precision) one folder up.
+std::string MakeRawDrive(const std::string& day) {
+  const std::string tracking = testdata::DataPath("kitti-tracking-0000");
+  auto seq = readers::OpenKittiTrackingSequence(tracking);
+  EXPECT_TRUE(seq.ok()) << seq.status().ToString();
+  const std::string drive = day + "/2011_09_26_drive_0005_sync";
+  fs::create_directories(drive + "/velodyne_points/data");
+  for (int f = kFirstFrame; f < kFirstFrame + kFrames; ++f) {
+    auto scan = seq->ReadScan(f);
+    EXPECT_TRUE(scan.ok()) << scan.status().ToString();
+    char name[32];
+    std::snprintf(name, sizeof name, "%010d.bin", f);
+    EXPECT_TRUE(readers::WriteKittiVelodyneBin(drive + "/velodyne_points/data/" + name, *scan).ok());
+  }
+  fs::create_directory_symlink(fs::absolute(tracking + "/oxts_2011_09_26_drive_0005"), drive + "/oxts");
+  std::ofstream calib(day + "/calib_imu_to_velo.txt");
+  const Eigen::Matrix4d m = seq->calib.T_velo_imu->matrix();
+  calib << "calib_time: 25-May-2012 16:47:16\nR:";
+  char v[40];
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) calib << (std::snprintf(v, sizeof v, " %.17g", m(r, c)), v);
+  }
+  calib << "\nT:";
+  for (int r = 0; r < 3; ++r) calib << (std::snprintf(v, sizeof v, " %.17g", m(r, 3)), v);
+  calib << "\n";
+  return drive;
+}
+
+TEST(KittiRawReplayTest, ARawDriveReplaysAsTheSameFramesAsTheTrackingLayout) {
+  const testdata::TempDir dir;
+  const std::string drive = MakeRawDrive(dir.File("2011_09_26"));
+  auto raw = OpenReplaySource(drive, ReplayPoses::kAuto);
+  ASSERT_TRUE(raw.ok()) << raw.status().ToString();
+  auto tracking = OpenReplaySource(testdata::DataPath("kitti-tracking-0000"), ReplayPoses::kAuto);
+  ASSERT_TRUE(tracking.ok()) << tracking.status().ToString();
+  EXPECT_EQ((*raw)->Describe().rfind("KITTI raw drive 2011_09_26_drive_0005_sync (5 scans), poses provided", 0), 0u)
+      << (*raw)->Describe();
+  ASSERT_EQ((*raw)->size(), static_cast<size_t>(kFrames));
+  EXPECT_EQ((*raw)->pose_frame(), ReplayPoseFrame::kMapEnu);
+  for (size_t i = 0; i < static_cast<size_t>(kFrames); ++i) {
+    auto a = (*raw)->Read(i);
+    auto b = (*tracking)->Read(i);  // the tracking layout's first frame is 54 too
+    ASSERT_TRUE(a.ok()) << a.status().ToString();
+    ASSERT_TRUE(b.ok()) << b.status().ToString();
+    ASSERT_EQ(a->scan.points_sensor.size(), b->scan.points_sensor.size()) << i;
+    for (size_t p = 0; p < a->scan.points_sensor.size(); ++p) {
+      ASSERT_EQ(a->scan.points_sensor[p].x, b->scan.points_sensor[p].x);
+      ASSERT_EQ(a->scan.points_sensor[p].intensity, b->scan.points_sensor[p].intensity);
+    }
+    EXPECT_EQ(a->scan.timestamp_s, b->scan.timestamp_s);
+    ASSERT_TRUE(a->T_map_sensor && b->T_map_sensor);
+    EXPECT_TRUE(a->T_map_sensor->isApprox(*b->T_map_sensor, 1e-12)) << i;
+    EXPECT_TRUE(a->T_odom_base.isApprox(b->T_odom_base, 1e-12)) << i;
+    EXPECT_TRUE(a->T_base_sensor.isApprox(b->T_base_sensor, 1e-12)) << i;
+    ASSERT_TRUE(a->gnss && b->gnss);
+    EXPECT_EQ(a->gnss->position.lat_deg, b->gnss->position.lat_deg);
+  }
+}
+
+TEST(KittiRawReplayTest, ARawDriveWithoutItsCalibrationSaysWhatIsMissing) {
+  const testdata::TempDir dir;
+  const std::string drive = MakeRawDrive(dir.File("2011_09_26"));
+  fs::remove(dir.File("2011_09_26/calib_imu_to_velo.txt"));
+  auto raw = OpenReplaySource(drive, ReplayPoses::kAuto);
+  ASSERT_FALSE(raw.ok());
+  EXPECT_EQ(raw.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(raw.status().message().find("calib_imu_to_velo.txt"), std::string::npos) << raw.status().message();
+}
+
+TEST(KittiRawReplayTest, LabelledScanLoaderTakesARawDriveWithNoGroundTruth) {
+  const testdata::TempDir dir;
+  const std::string drive = MakeRawDrive(dir.File("2011_09_26"));
+  auto seq = readers::OpenKittiDrive(drive);
+  ASSERT_TRUE(seq.ok()) << seq.status().ToString();
+  EXPECT_TRUE(seq->raw_layout);
+  EXPECT_FALSE(seq->has_labels);
+  EXPECT_EQ(seq->scan_frames, (std::vector<int>{54, 55, 56, 57, 58}));
+}
+
+}  // namespace
+}  // namespace mapserver::client
