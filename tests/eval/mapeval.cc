@@ -419,6 +419,14 @@ int main(int argc, char** argv) {
   osm.data_dir = DefaultDataDir();
   auto* os = app.add_subcommand("osm", "ch. 3.5: OSM localization on the real KITTI drive 0028 (synthetic scans)");
   os->add_option("--data-dir", osm.data_dir, "Shared data folder")->capture_default_str();
+  os->add_option("--osm", osm.osm_file,
+                 "OSM XML/PBF of the drive's area (default: <data-dir>/osm/OSM_2011_09_30_drive_0028_small.xml)");
+  os->add_option("--trajectory", osm.oxts_dir,
+                 "The drive's ground truth: a KITTI OXTS folder (timestamps.txt + data/) (default: "
+                 "<data-dir>/gps/kitti_raw_oxts/2011_09_30_drive_0028_oxts)");
+  os->add_option("--trajectory-format", osm.trajectory_format, "Format of --trajectory: oxts")
+      ->check(CLI::IsMember({"oxts"}))
+      ->capture_default_str();
   os->add_option("--png-dir", osm.png_dir, "Where the error-over-time PNGs are written")->capture_default_str();
   os->add_option("--runs", osm.runs, "Runs per method and setting")->check(CLI::PositiveNumber)->capture_default_str();
   os->add_option("--threads", osm.threads, "Worker threads")->check(CLI::Range(1, 64))->capture_default_str();

@@ -68,6 +68,14 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
     o.error_rates = {0.0, 0.2};
   }
   if (o.runs < 1) return Fail(InvalidArgumentError("--runs: must be >= 1"));
+  std::error_code input_error;
+  if (!std::filesystem::is_regular_file(o.osm_file, input_error)) {
+    return Fail(NotFoundError("--osm: " + o.osm_file + " is not a file"));
+  }
+  if (!std::filesystem::is_directory(o.oxts_dir, input_error)) {
+    return Fail(NotFoundError("--trajectory: " + o.oxts_dir + " is not a folder (KITTI OXTS: timestamps.txt + data/)"));
+  }
+  while (o.oxts_dir.size() > 1 && o.oxts_dir.back() == '/') o.oxts_dir.pop_back();  // the drive's name is its folder's
 
   // The map origin: the drive's first OXTS fix.
   StatusOr<std::vector<readers::OxtsRecord>> first = readers::ReadKittiOxtsDir(o.oxts_dir);
@@ -307,6 +315,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
       {"data",
        {{"map", o.osm_file + " (real OSM, (c) OpenStreetMap contributors, ODbL)"},
         {"trajectory", o.oxts_dir + " (real KITTI OXTS GPS/INS, ground truth)"},
+        {"drive", drive->name},
         {"frames", drive->truth_map.size()},
         {"duration_s", drive->duration_s()},
         {"origin", {{"lat_deg", origin.lat_deg}, {"lon_deg", origin.lon_deg}, {"alt_m", origin.alt_m}}},

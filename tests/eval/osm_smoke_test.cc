@@ -62,4 +62,38 @@ TEST(OsmSmokeTest, QuickRunReportsEveryMethodTaskAndSetting) {
   for (const json& p : j["pngs"]) EXPECT_TRUE(std::filesystem::exists(p.get<std::string>())) << p;
 }
 
+// Inputs given explicitly, under names that are not the shared data's (issue 21): the report
+// names what was read, and a missing input is an error naming its flag.
+TEST(OsmSmokeTest, ExplicitInputsUnderOtherNamesAreWhatTheReportNames) {
+  mapserver::testdata::TempDir dir;
+  const std::string data = mapserver::testdata::DataPath("");
+  std::filesystem::create_directories(dir.File("gt"));
+  std::filesystem::create_directory_symlink(data + "/gps/kitti_raw_oxts/2011_09_30_drive_0028_oxts",
+                                            dir.File("gt/my_drive_oxts"));
+  std::filesystem::create_symlink(data + "/osm/OSM_2011_09_30_drive_0028_small.xml", dir.File("area.osm"));
+  int status = 0;
+  const std::string out = mapserver::testdata::RunShellCommand(
+      MapevalPath() + " osm --json --osm " + dir.File("area.osm") + " --trajectory " + dir.File("gt/my_drive_oxts/") +
+          " --runs 1 --max-frames 200 --no-global --no-offroad --methods ours --error-rates 0 --png-dir " +
+          dir.File("png"),
+      &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  EXPECT_EQ(j["data"]["drive"], "my_drive_oxts");
+  EXPECT_EQ(j["data"]["map"].get<std::string>().rfind(dir.File("area.osm"), 0), 0u) << j["data"]["map"];
+  EXPECT_EQ(j["data"]["trajectory"].get<std::string>().rfind(dir.File("gt/my_drive_oxts "), 0), 0u)
+      << j["data"]["trajectory"];
+  EXPECT_EQ(j["data"]["frames"].get<int>(), 200);
+
+  const std::string missing = mapserver::testdata::RunShellCommand(
+      MapevalPath() + " osm --quick --json --osm " + dir.File("none.osm") + " 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(missing.find("--osm: " + dir.File("none.osm")), std::string::npos) << missing;
+  const std::string no_trajectory = mapserver::testdata::RunShellCommand(
+      MapevalPath() + " osm --quick --json --trajectory " + dir.File("none") + " 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(no_trajectory.find("--trajectory: " + dir.File("none")), std::string::npos) << no_trajectory;
+}
+
 }  // namespace
