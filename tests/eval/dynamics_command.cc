@@ -66,8 +66,63 @@ struct Method {
   std::unique_ptr<dynamics::DynamicsEstimator> estimator;
 };
 
+// One --set NAME=DIR:FORMAT: loaded as its format says, described by what was read.
+StatusOr<EvalSet> LoadExplicitSet(const DynamicsCommandOptions& o, const std::string& spec) {
+  const size_t eq = spec.find('='), colon = spec.rfind(':');
+  if (eq == std::string::npos || eq == 0 || colon == std::string::npos || colon < eq + 2) {
+    return InvalidArgumentError("--set: expected NAME=DIR:FORMAT, got \"" + spec + "\"");
+  }
+  EvalSet s;
+  s.name = spec.substr(0, eq);
+  const std::string dir = spec.substr(eq + 1, colon - eq - 1), format = spec.substr(colon + 1);
+  std::error_code ec;
+  if (!std::filesystem::is_directory(dir, ec)) return NotFoundError("--set " + s.name + ": " + dir + " is not a folder");
+  StatusOr<std::vector<LabelledScan>> scans = InvalidArgumentError(
+      "unknown format \"" + format + "\" (kitti-tracking, semantic-kitti, kitti-object, squeezeseg)");
+  std::string labels;
+  if (format == "kitti-tracking") {
+    readers::KittiLoadOptions k;
+    k.num_scans = 1000000;
+    k.remove_ground = false;
+    scans = readers::LoadKittiTracking(dir, k);
+    s.first_scored = static_cast<size_t>(o.warmup_scans);
+    s.map_history = o.map_evidence_model != "none";
+    labels = "3 classes from the track boxes (moving/parked by world-frame track speed), camera view only; the first " +
+             std::to_string(o.warmup_scans) + " scans are motion history, not scored";
+  } else if (format == "semantic-kitti") {
+    scans = readers::LoadSemanticKitti(dir);
+    s.map_history = o.map_evidence_model != "none";
+    labels = "3 classes from the point labels";
+  } else if (format == "kitti-object") {
+    scans = readers::LoadKittiObject(dir, 0.4);
+    s.two_class = true;
+    labels = "2 classes: boxes grown 0.4 m = dynamic; single frames";
+  } else if (format == "squeezeseg") {
+    scans = readers::LoadSqueezeSeg(dir);
+    s.two_class = true;
+    labels = "2 classes: car/pedestrian/cyclist = dynamic; single frames";
+  }
+  if (!scans.ok()) return Status(scans.status().code(), "--set " + s.name + ": " + scans.status().message());
+  if (scans->size() <= s.first_scored) {
+    return InvalidArgumentError("--set " + s.name + ": " + dir + " has " + std::to_string(scans->size()) +
+                                " scans, none after the motion history");
+  }
+  s.description = format + " folder " + dir + ", " + std::to_string(scans->size()) + " scans (frames " +
+                  std::to_string(scans->front().frame) + ".." + std::to_string(scans->back().frame) + "); " + labels;
+  s.scans = std::move(*scans);
+  return s;
+}
+
 StatusOr<std::vector<EvalSet>> LoadSets(const DynamicsCommandOptions& o) {
   std::vector<EvalSet> sets;
+  if (!o.sets.empty()) {
+    for (const std::string& spec : o.sets) {
+      auto s = LoadExplicitSet(o, spec);
+      if (!s.ok()) return s.status();
+      sets.push_back(std::move(*s));
+    }
+    return sets;
+  }
   {
     readers::KittiLoadOptions k;
     const bool with_map = o.map_evidence_model != "none";

@@ -27,6 +27,10 @@ struct DynamicsCommandOptions {
   // The estimators' range image at fewer beams: "sensor" (one row per beam, as a server with
   // dynamics.range_image set for that sensor projects) or "hdl64" (the 64 rows, some empty).
   std::string beams_image = "sensor";
+  // Sets given explicitly instead of the shared data's four (issue 21): "NAME=DIR:FORMAT" with
+  // FORMAT kitti-tracking (or a KITTI raw drive with labels), semantic-kitti, kitti-object or
+  // squeezeseg. A tracking set is scored from its warmup_scans-th scan on.
+  std::vector<std::string> sets;
 };
 
 // Prints the report (JSON with as_json); returns the process exit code.

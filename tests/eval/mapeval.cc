@@ -408,6 +408,9 @@ int main(int argc, char** argv) {
                  "Beam counts to score at: 64 (the real scans), 32, 16 (derived by keeping every 2nd / 4th ring)")
       ->delimiter(',')
       ->capture_default_str();
+  dy->add_option("--set", dyn.sets,
+                 "A set to score instead of the shared data's: NAME=DIR:FORMAT, FORMAT kitti-tracking, "
+                 "semantic-kitti, kitti-object or squeezeseg (repeatable)");
   dy->add_option("--beams-image", dyn.beams_image,
                  "Range image at fewer beams: sensor (one row per beam) or hdl64 (64 rows, some empty)")
       ->capture_default_str();

@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -159,6 +160,37 @@ TEST(MapevalSmokeTest, DynamicsAtFewerBeamsScoresDerivedScansWithTheSensorsImage
   int bad = 0;
   RunCommand(MapevalPath() + " dynamics --json --quick --methods diffseq --beams 24 2>/dev/null", &bad);
   EXPECT_NE(bad, 0);
+}
+
+// Sets given explicitly, under folder names that are not the shared data's (issue 21): the
+// report names the folders read and what they held.
+TEST(MapevalSmokeTest, DynamicsScoresExplicitSetsAndNamesTheirFolders) {
+  const mapserver::testdata::TempDir dir;
+  std::filesystem::create_directory_symlink(mapserver::testdata::DataPath("kitti-object-2frames"), dir.File("objs"));
+  int status = 0;
+  const std::string out = RunCommand(MapevalPath() + " dynamics --json --methods diffseq --map-evidence none --set mine=" +
+                                         dir.File("objs") + ":kitti-object --png-dir " + dir.File("png"),
+                                     &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  ASSERT_EQ(j["datasets"].size(), 1u);
+  const json& d = j["datasets"][0];
+  EXPECT_EQ(d["name"], "mine");
+  EXPECT_EQ(d["classes"], 2);
+  EXPECT_NE(d["description"].get<std::string>().find("kitti-object folder " + dir.File("objs") + ", 2 scans"),
+            std::string::npos)
+      << d["description"];
+  EXPECT_TRUE(d["methods"]["diffseq"].contains("iou"));
+  const std::string bad = RunCommand(MapevalPath() + " dynamics --methods diffseq --set x=" + dir.File("objs") +
+                                         ":kitti 2>&1",
+                                     &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(bad.find("--set x: unknown format"), std::string::npos) << bad;
+  const std::string missing =
+      RunCommand(MapevalPath() + " dynamics --methods diffseq --set y=" + dir.File("none") + ":kitti-object 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(missing.find("--set y: " + dir.File("none") + " is not a folder"), std::string::npos) << missing;
 }
 
 }  // namespace
