@@ -53,6 +53,9 @@ int Fail(const Status& s) {
 
 struct CommonOptions {
   std::string data_dir = DefaultDataDir();
+  // The KITTI tracking folder (or labelled raw drive) of --scene kitti; empty:
+  // <data_dir>/kitti-tracking-0000.
+  std::string scans_dir;
   std::string scene = "kitti";
   std::string source = kNoisyLabelsName;
   NoisyLabelOptions noise;
@@ -99,11 +102,19 @@ StatusOr<std::vector<LabelledScan>> LoadScene(const CommonOptions& c, int kitti_
     lo.box_grow_m = c.box_grow_m;
     lo.threads = c.threads;
     KittiSequenceInfo info;
-    StatusOr<std::vector<LabelledScan>> loaded =
-        LoadKittiTracking(c.data_dir + "/kitti-tracking-0000", lo, &info);
-    if (!loaded.ok()) return loaded.status();
+    const bool shared = c.scans_dir.empty();
+    const std::string dir = shared ? c.data_dir + "/kitti-tracking-0000" : c.scans_dir;
+    StatusOr<std::vector<LabelledScan>> loaded = LoadKittiTracking(dir, lo, &info);
+    if (!loaded.ok()) return Status(loaded.status().code(), "--scans-dir: " + loaded.status().message());
     scans = std::move(*loaded);
-    *scene_json = {{"name", "kitti-tracking-0000 (real KITTI raw 2011_09_26_drive_0005, OXTS poses)"},
+    const std::array<size_t, kNumDynamicTypes> labelled = CountLabelled(scans);
+    if (labelled[0] + labelled[1] + labelled[2] == 0) {
+      return InvalidArgumentError("--scans-dir: " + dir + " has no labelled points (no label_02/SSSS.txt track "
+                                  "labels): the measurement sources, the ground-truth map and P0 all come from "
+                                  "the labels; give a labelled KITTI tracking folder");
+    }
+    *scene_json = {{"name", shared ? "kitti-tracking-0000 (real KITTI raw 2011_09_26_drive_0005, OXTS poses)"
+                                   : dir + " (KITTI tracking layout or raw drive, OXTS poses)"},
                    {"frames", {info.frames.front(), info.frames.back()}},
                    {"scans", scans.size()},
                    {"stride", kitti_stride},
@@ -328,6 +339,9 @@ int Actuality(CommonOptions c, int num_scans, std::optional<double> p0_arg, Actu
 
 void AddCommon(CLI::App* cmd, CommonOptions& c) {
   cmd->add_option("--data-dir", c.data_dir, "Shared data folder")->capture_default_str();
+  cmd->add_option("--scans-dir", c.scans_dir,
+                  "--scene kitti: a labelled KITTI tracking folder or raw drive (default: "
+                  "<data-dir>/kitti-tracking-0000)");
   cmd->add_option("--scene", c.scene, "kitti (real kitti-tracking-0000) or synthetic (ray-cast street)")
       ->check(CLI::IsMember({"kitti", "synthetic"}))
       ->capture_default_str();

@@ -193,4 +193,30 @@ TEST(MapevalSmokeTest, DynamicsScoresExplicitSetsAndNamesTheirFolders) {
   EXPECT_NE(missing.find("--set y: " + dir.File("none") + " is not a folder"), std::string::npos) << missing;
 }
 
+// actuality on a drive given by folder (issue 21): the scene names it; a drive without labels is
+// refused saying what is needed instead of failing to learn P0.
+TEST(MapevalSmokeTest, ActualityTakesAScansDirAndSaysWhatAnUnlabelledOneLacks) {
+  const mapserver::testdata::TempDir dir;
+  const std::string tracking = mapserver::testdata::DataPath("kitti-tracking-0000");
+  std::filesystem::create_directory_symlink(tracking, dir.File("my_drive"));
+  int status = 0;
+  const std::string out = RunCommand(
+      MapevalPath() + " actuality --json --scans 10 --p0 0.5 --scans-dir " + dir.File("my_drive"), &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out.substr(out.find('{')), nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  EXPECT_EQ(j["scene"]["name"].get<std::string>().rfind(dir.File("my_drive") + " ", 0), 0u) << j["scene"];
+  EXPECT_EQ(j["scans_mapped"], 10);
+
+  std::filesystem::create_directories(dir.File("unlabelled"));
+  for (const char* part : {"pcd", "calib", "oxts_2011_09_26_drive_0005"}) {
+    std::filesystem::create_directory_symlink(tracking + "/" + part, dir.File(std::string("unlabelled/") + part));
+  }
+  const std::string refused =
+      RunCommand(MapevalPath() + " actuality --json --scans 5 --scans-dir " + dir.File("unlabelled") + " 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(refused.find("--scans-dir: " + dir.File("unlabelled") + " has no labelled points"), std::string::npos)
+      << refused;
+}
+
 }  // namespace
