@@ -15,5 +15,6 @@ mapserver_library(mapserver_readers SOURCES
   ply.cc
   squeezeseg_npy.cc
   labelled_scans.cc
+  enu_trajectory_csv.cc
 )
 target_link_libraries(mapserver_readers PUBLIC mapserver_common Eigen3::Eigen PRIVATE LibLZMA::LibLZMA)

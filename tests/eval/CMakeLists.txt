@@ -34,6 +34,6 @@ target_compile_definitions(mapeval_smoke_test PRIVATE MAPSERVER_DEFAULT_BIN_DIR=
 add_dependencies(mapeval_smoke_test mapeval)
 mapserver_test(dynamics_eval_test SOURCES dynamics_eval_test.cc LIBS mapserver_eval)
 mapserver_test(eval_scans_test SOURCES eval_scans_test.cc LIBS mapserver_eval)
-mapserver_test(osm_smoke_test SOURCES osm_smoke_test.cc LIBS nlohmann_json::nlohmann_json)
+mapserver_test(osm_smoke_test SOURCES osm_smoke_test.cc LIBS nlohmann_json::nlohmann_json mapserver_readers mapserver_localization)
 target_compile_definitions(osm_smoke_test PRIVATE MAPSERVER_DEFAULT_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
 add_dependencies(osm_smoke_test mapeval)

@@ -441,8 +441,10 @@ int main(int argc, char** argv) {
   os->add_option("--trajectory", osm.oxts_dir,
                  "The drive's ground truth: a KITTI OXTS folder (timestamps.txt + data/) (default: "
                  "<data-dir>/gps/kitti_raw_oxts/2011_09_30_drive_0028_oxts)");
-  os->add_option("--trajectory-format", osm.trajectory_format, "Format of --trajectory: oxts")
-      ->check(CLI::IsMember({"oxts"}))
+  os->add_option("--trajectory-format", osm.trajectory_format,
+                 "Format of --trajectory: oxts (a KITTI OXTS folder) or csv-enu (t_s,x_east_m,y_north_m,yaw_rad "
+                 "with a '# origin: LAT, LON, ALT' line; readers/enu_trajectory_csv.h)")
+      ->check(CLI::IsMember({"oxts", "csv-enu"}))
       ->capture_default_str();
   os->add_option("--png-dir", osm.png_dir, "Where the error-over-time PNGs are written")->capture_default_str();
   os->add_option("--runs", osm.runs, "Runs per method and setting")->check(CLI::PositiveNumber)->capture_default_str();

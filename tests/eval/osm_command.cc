@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "readers/enu_trajectory_csv.h"
 #include "readers/kitti_oxts.h"
 #include "server/core/localization/osm_import.h"
 #include "tests/eval/osm_eval.h"
@@ -72,19 +73,30 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   if (!std::filesystem::is_regular_file(o.osm_file, input_error)) {
     return Fail(NotFoundError("--osm: " + o.osm_file + " is not a file"));
   }
-  if (!std::filesystem::is_directory(o.oxts_dir, input_error)) {
-    return Fail(NotFoundError("--trajectory: " + o.oxts_dir + " is not a folder (KITTI OXTS: timestamps.txt + data/)"));
+  const bool csv = o.trajectory_format == "csv-enu";
+  if (csv ? !std::filesystem::is_regular_file(o.oxts_dir, input_error)
+          : !std::filesystem::is_directory(o.oxts_dir, input_error)) {
+    return Fail(NotFoundError("--trajectory: " + o.oxts_dir +
+                              (csv ? " is not a file (CSV: t_s,x_east_m,y_north_m,yaw_rad)"
+                                   : " is not a folder (KITTI OXTS: timestamps.txt + data/)")));
   }
   while (o.oxts_dir.size() > 1 && o.oxts_dir.back() == '/') o.oxts_dir.pop_back();  // the drive's name is its folder's
 
-  // The map origin: the drive's first OXTS fix.
-  StatusOr<std::vector<readers::OxtsRecord>> first = readers::ReadKittiOxtsDir(o.oxts_dir);
-  if (!first.ok()) return Fail(first.status());
-  if (first->empty()) return Fail(InvalidArgumentError(o.oxts_dir + ": no OXTS records"));
-  const localization::GeoPoint origin{(*first)[0].lat_deg, (*first)[0].lon_deg, (*first)[0].alt_m};
+  // The map origin: the drive's first OXTS fix, or the CSV's georeference.
+  localization::GeoPoint origin;
+  if (csv) {
+    StatusOr<readers::EnuTrajectory> t = readers::ReadEnuTrajectoryCsv(o.oxts_dir);
+    if (!t.ok()) return Fail(Status(t.status().code(), "--trajectory: " + t.status().message()));
+    origin = {t->origin_lat_deg, t->origin_lon_deg, t->origin_alt_m};
+  } else {
+    StatusOr<std::vector<readers::OxtsRecord>> first = readers::ReadKittiOxtsDir(o.oxts_dir);
+    if (!first.ok()) return Fail(first.status());
+    if (first->empty()) return Fail(InvalidArgumentError(o.oxts_dir + ": no OXTS records"));
+    origin = {(*first)[0].lat_deg, (*first)[0].lon_deg, (*first)[0].alt_m};
+  }
   StatusOr<localization::GeoProjection> proj = localization::GeoProjection::Create(origin);
   if (!proj.ok()) return Fail(proj.status());
-  StatusOr<OsmEvalDrive> drive = LoadOxtsDrive(o.oxts_dir, *proj, o.max_frames);
+  StatusOr<OsmEvalDrive> drive = csv ? LoadEnuCsvDrive(o.oxts_dir, o.max_frames) : LoadOxtsDrive(o.oxts_dir, *proj, o.max_frames);
   if (!drive.ok()) return Fail(drive.status());
   const OsmEvalDrive offroad = OffroadVariant(*drive, o.offroad_offset_m);
 
@@ -314,7 +326,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
       {"quick", o.quick},
       {"data",
        {{"map", o.osm_file + " (real OSM, (c) OpenStreetMap contributors, ODbL)"},
-        {"trajectory", o.oxts_dir + " (real KITTI OXTS GPS/INS, ground truth)"},
+        {"trajectory", o.oxts_dir + (csv ? " (CSV of ENU poses, ground truth)" : " (real KITTI OXTS GPS/INS, ground truth)")},
         {"drive", drive->name},
         {"frames", drive->truth_map.size()},
         {"duration_s", drive->duration_s()},

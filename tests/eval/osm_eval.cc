@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "readers/enu_trajectory_csv.h"
 #include "readers/kitti_oxts.h"
 #include "tests/bench/cpu_time.h"
 
@@ -39,6 +41,28 @@ StatusOr<OsmEvalDrive> LoadOxtsDrive(const std::string& dir, const localization:
     d.truth_map.push_back({p.x(), p.y(), r.yaw_rad});
     d.vf_mps.push_back(r.vf_mps);
     d.wz_radps.push_back(r.wz_radps);
+  }
+  return d;
+}
+
+StatusOr<OsmEvalDrive> LoadEnuCsvDrive(const std::string& path, size_t max_frames) {
+  StatusOr<readers::EnuTrajectory> trajectory = readers::ReadEnuTrajectoryCsv(path);
+  if (!trajectory.ok()) return trajectory.status();
+  const std::vector<readers::EnuTrajectoryPose>& poses = trajectory->poses;
+  if (poses.size() < 2) return InvalidArgumentError(path + ": fewer than two poses");
+  const size_t n = max_frames > 0 ? std::min(max_frames, poses.size()) : poses.size();
+  OsmEvalDrive d;
+  d.name = std::filesystem::path(path).stem().string();
+  for (size_t i = 0; i < n; ++i) {
+    d.t_s.push_back(poses[i].t_s - poses[0].t_s);
+    d.truth_map.push_back({poses[i].x_east_m, poses[i].y_north_m, poses[i].yaw_rad});
+    // Central differences (one-sided at the ends): the speed along the heading, the yaw rate.
+    const size_t a = i == 0 ? 0 : i - 1, b = i + 1 < poses.size() ? i + 1 : i;
+    const double dt = poses[b].t_s - poses[a].t_s;
+    const double dx = poses[b].x_east_m - poses[a].x_east_m, dy = poses[b].y_north_m - poses[a].y_north_m;
+    const double dyaw = std::remainder(poses[b].yaw_rad - poses[a].yaw_rad, 2.0 * M_PI);
+    d.vf_mps.push_back((dx * std::cos(poses[i].yaw_rad) + dy * std::sin(poses[i].yaw_rad)) / dt);
+    d.wz_radps.push_back(dyaw / dt);
   }
   return d;
 }

@@ -35,6 +35,10 @@ StatusOr<OsmEvalDrive> LoadOxtsDrive(const std::string& dir, const localization:
 
 // SYNTHETIC off-road variant: every pose shifted by offset_left_m to the left of its heading; the
 // forward speed becomes that of the parallel curve (vf − offset · wz), the yaw rate is unchanged.
+// A drive from an ENU trajectory (readers/enu_trajectory_csv.h) whose frame is `projection`'s
+// (the trajectory's own origin): forward speed and yaw rate by central differences of the poses.
+StatusOr<OsmEvalDrive> LoadEnuCsvDrive(const std::string& path, size_t max_frames);
+
 OsmEvalDrive OffroadVariant(const OsmEvalDrive& drive, double offset_left_m);
 
 struct OdometryNoise {

@@ -4,9 +4,13 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <iomanip>
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "readers/kitti_oxts.h"
+#include "server/core/localization/geo_projection.h"
 #include "tests/testdata/testdata.h"
 
 namespace {
@@ -94,6 +98,50 @@ TEST(OsmSmokeTest, ExplicitInputsUnderOtherNamesAreWhatTheReportNames) {
       MapevalPath() + " osm --quick --json --trajectory " + dir.File("none") + " 2>&1", &status);
   EXPECT_NE(status, 0);
   EXPECT_NE(no_trajectory.find("--trajectory: " + dir.File("none")), std::string::npos) << no_trajectory;
+}
+
+// The same drive as a CSV of ENU poses (converted here from the real OXTS fixes through the
+// ENU frame at the first fix; labelled as converted): the same frames, and tracking as close.
+TEST(OsmSmokeTest, ACsvTrajectoryInEnuRunsLikeTheOxtsItWasConvertedFrom) {
+  mapserver::testdata::TempDir dir;
+  const std::string data = mapserver::testdata::DataPath("");
+  const std::string oxts = data + "/gps/kitti_raw_oxts/2011_09_30_drive_0028_oxts";
+  auto records = mapserver::readers::ReadKittiOxtsDir(oxts);
+  ASSERT_TRUE(records.ok()) << records.status().ToString();
+  const auto& r0 = records->front();
+  auto projection = mapserver::localization::GeoProjection::Create({r0.lat_deg, r0.lon_deg, r0.alt_m});
+  ASSERT_TRUE(projection.ok());
+  {
+    std::ofstream csv(dir.File("drive0028_converted.csv"));
+    csv << "# CONVERTED from the real KITTI OXTS of 2011_09_30_drive_0028 (ENU at its first fix)\n";
+    csv << std::setprecision(17) << "# origin: " << r0.lat_deg << ", " << r0.lon_deg << ", " << r0.alt_m << "\n";
+    csv << "t_s,x_east_m,y_north_m,yaw_rad\n";
+    for (const auto& r : *records) {
+      const Eigen::Vector2d p = projection->ToMap2d(r.lat_deg, r.lon_deg);
+      csv << r.timestamp_s << "," << p.x() << "," << p.y() << "," << r.yaw_rad << "\n";
+    }
+  }
+  const std::string common = " osm --json --osm " + data + "/osm/OSM_2011_09_30_drive_0028_small.xml" +
+                             " --runs 1 --max-frames 200 --no-global --no-offroad --methods ours --error-rates 0 --png-dir " +
+                             dir.File("png");
+  int status = 0;
+  const std::string from_csv = mapserver::testdata::RunShellCommand(
+      MapevalPath() + common + " --trajectory-format csv-enu --trajectory " + dir.File("drive0028_converted.csv"), &status);
+  ASSERT_EQ(status, 0) << from_csv;
+  const std::string from_oxts =
+      mapserver::testdata::RunShellCommand(MapevalPath() + common + " --trajectory " + oxts, &status);
+  ASSERT_EQ(status, 0) << from_oxts;
+  const json a = json::parse(from_csv, nullptr, false), b = json::parse(from_oxts, nullptr, false);
+  ASSERT_FALSE(a.is_discarded() || b.is_discarded());
+  EXPECT_EQ(a["data"]["drive"], "drive0028_converted");
+  EXPECT_NE(a["data"]["trajectory"].get<std::string>().find("CSV of ENU poses"), std::string::npos);
+  EXPECT_EQ(a["data"]["frames"], b["data"]["frames"]);
+  EXPECT_NEAR(a["data"]["duration_s"].get<double>(), b["data"]["duration_s"].get<double>(), 1e-6);
+  // The odometry comes from differenced poses instead of the OXTS speeds: close, not equal.
+  const double csv_error = a["results"]["tracking"]["err0"]["ours"]["mean_error_m"].get<double>();
+  const double oxts_error = b["results"]["tracking"]["err0"]["ours"]["mean_error_m"].get<double>();
+  EXPECT_LT(csv_error, 5.0);
+  EXPECT_NEAR(csv_error, oxts_error, 2.0);
 }
 
 }  // namespace

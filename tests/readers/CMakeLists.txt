@@ -9,4 +9,5 @@ mapserver_test(readers_test
     ply_test.cc
     squeezeseg_npy_test.cc
     truncation_test.cc
+    enu_trajectory_csv_test.cc
   LIBS mapserver_readers)
