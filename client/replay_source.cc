@@ -211,11 +211,15 @@ class VelodyneSource : public ReplaySource {
 
 class PcdFolderSource : public ReplaySource {
  public:
-  explicit PcdFolderSource(std::vector<std::string> files) : files_(std::move(files)) {}
+  // `T_first_sensor`: empty, or one pose per file (poses.txt).
+  PcdFolderSource(std::vector<std::string> files, std::vector<Transform3d> T_first_sensor, bool provided)
+      : files_(std::move(files)), T_first_sensor_(std::move(T_first_sensor)), provided_(provided) {}
 
   size_t size() const override { return files_.size(); }
 
-  ReplayPoseFrame pose_frame() const override { return ReplayPoseFrame::kNone; }
+  ReplayPoseFrame pose_frame() const override {
+    return provided_ ? ReplayPoseFrame::kSourceFrame : ReplayPoseFrame::kNone;
+  }
 
   std::optional<Geodetic> FixOf(size_t /*index*/) const override { return std::nullopt; }
 
@@ -228,15 +232,24 @@ class PcdFolderSource : public ReplaySource {
     if (out.scan.timestamp_s == 0.0) {
       out.scan.timestamp_s = kDefaultFramePeriodS * static_cast<double>(index);
     }
+    if (!T_first_sensor_.empty()) {
+      out.T_odom_base = T_first_sensor_[index];
+      if (provided_) out.T_map_sensor = T_first_sensor_[index];
+    }
     return out;
   }
 
   std::string Describe() const override {
-    return "PCD folder (" + std::to_string(size()) + " scans), no poses (identity odometry)";
+    return "PCD folder (" + std::to_string(size()) + " scans), " +
+           (T_first_sensor_.empty() ? std::string("no poses (identity odometry)")
+                                    : provided_ ? "poses provided (poses.txt, the sensor at its first scan; not ENU)"
+                                                : "odometry only (poses.txt)");
   }
 
  private:
   std::vector<std::string> files_;
+  std::vector<Transform3d> T_first_sensor_;
+  bool provided_;
 };
 
 bool HasOxtsFolder(const std::string& folder) {
@@ -313,11 +326,22 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& fold
   if (fs::is_directory(folder + "/velodyne", ec)) return OpenVelodyneFolder(folder, poses);
   std::vector<std::string> pcds = ListFiles(folder, {".pcd", ".pcd.xz"});
   if (!pcds.empty()) {
-    if (poses == ReplayPoses::kProvided) {
+    std::vector<Transform3d> T_first_sensor;
+    if (fs::exists(folder + "/poses.txt", ec)) {
+      StatusOr<std::vector<Transform3d>> read = readers::ReadKittiOdometryPoses(folder + "/poses.txt");
+      if (!read.ok()) return read.status();
+      if (read->size() != pcds.size()) {
+        return InvalidArgumentError(folder + "/poses.txt: " + std::to_string(read->size()) + " poses for " +
+                                    std::to_string(pcds.size()) + " PCD files (one per file, in name order)");
+      }
+      T_first_sensor = std::move(*read);
+    } else if (poses == ReplayPoses::kProvided) {
       return InvalidArgumentError("--poses provided: a PCD folder (" + folder +
-                                  ") has no poses; use --poses odometry");
+                                  ") without poses.txt has no poses; use --poses odometry");
     }
-    return std::unique_ptr<ReplaySource>(std::make_unique<PcdFolderSource>(std::move(pcds)));
+    const bool provided = !T_first_sensor.empty() && poses != ReplayPoses::kOdometry;
+    return std::unique_ptr<ReplaySource>(
+        std::make_unique<PcdFolderSource>(std::move(pcds), std::move(T_first_sensor), provided));
   }
   return NotFoundError(folder +
                        ": not a replay source: expected a KITTI tracking folder (pcd/ and "

@@ -15,8 +15,10 @@
 //   `times.txt`): base = sensor = the Velodyne; T_odom_base = T_velo0_velo from the camera poses.
 //   No GNSS: provided poses stay in the sequence's own frame (the Velodyne at its first frame,
 //   from the camera-0 poses), not ENU. Without times.txt a frame's time is 0.1 s times its number.
-// - A folder of `.pcd` / `.pcd.xz` files, in name order: no poses (identity odometry), time
-//   0.1 s times the position when the file has none.
+// - A folder of `.pcd` / `.pcd.xz` files, in name order, time 0.1 s times the position when the
+//   file has none. Without `poses.txt`: no poses (identity odometry). With it: one line per file
+//   (12 numbers, the row-major 3x4 pose of the sensor in its frame at the first scan, the KITTI
+//   poses format), sent as odometry and as provided poses in that frame (not ENU).
 //
 // Thread-safety: a source is read-only after Open; Read() may be called from one thread at a time.
 #pragma once

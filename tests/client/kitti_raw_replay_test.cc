@@ -99,5 +99,45 @@ TEST(KittiRawReplayTest, LabelledScanLoaderTakesARawDriveWithNoGroundTruth) {
   EXPECT_EQ(seq->scan_frames, (std::vector<int>{54, 55, 56, 57, 58}));
 }
 
+// A folder of PCDs with a poses.txt (KITTI poses format, the sensor at its first scan): made from
+// the real tracking frames 54..56 under other names, poses from their OXTS.
+TEST(KittiRawReplayTest, APcdFolderWithPosesSendsThemInItsOwnFrame) {
+  const testdata::TempDir dir;
+  const std::string tracking = testdata::DataPath("kitti-tracking-0000");
+  auto seq = readers::OpenKittiTrackingSequence(tracking);
+  ASSERT_TRUE(seq.ok()) << seq.status().ToString();
+  const std::string folder = dir.File("scans");
+  fs::create_directories(folder);
+  std::ofstream poses(folder + "/poses.txt");
+  for (int k = 0; k < 3; ++k) {
+    fs::create_symlink(seq->ScanPath(54 + k), folder + "/scan_" + std::to_string(k) + ".pcd.xz");
+    const Eigen::Matrix4d m = seq->T_velo_a_velo_b(54, 54 + k).matrix();
+    char v[40];
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 4; ++c) poses << (std::snprintf(v, sizeof v, "%s%.17g", r + c == 0 ? "" : " ", m(r, c)), v);
+    }
+    poses << "\n";
+  }
+  poses.close();
+  auto source = OpenReplaySource(folder, ReplayPoses::kAuto);
+  ASSERT_TRUE(source.ok()) << source.status().ToString();
+  EXPECT_EQ((*source)->pose_frame(), ReplayPoseFrame::kSourceFrame);
+  EXPECT_NE((*source)->Describe().find("poses provided (poses.txt"), std::string::npos) << (*source)->Describe();
+  auto frame = (*source)->Read(2);
+  ASSERT_TRUE(frame.ok()) << frame.status().ToString();
+  ASSERT_TRUE(frame->T_map_sensor.has_value());
+  EXPECT_TRUE(frame->T_map_sensor->isApprox(seq->T_velo_a_velo_b(54, 56), 1e-12));
+  EXPECT_GT(frame->T_map_sensor->translation().norm(), 0.5);  // the car moved 0.85 m in the 0.2 s
+  auto odometry_only = OpenReplaySource(folder, ReplayPoses::kOdometry);
+  ASSERT_TRUE(odometry_only.ok());
+  EXPECT_FALSE((*odometry_only)->Read(2)->T_map_sensor.has_value());
+  EXPECT_TRUE((*odometry_only)->Read(2)->T_odom_base.isApprox(seq->T_velo_a_velo_b(54, 56), 1e-12));
+
+  fs::remove(folder + "/scan_2.pcd.xz");
+  auto mismatch = OpenReplaySource(folder, ReplayPoses::kAuto);
+  ASSERT_FALSE(mismatch.ok());
+  EXPECT_NE(mismatch.status().message().find("3 poses for 2 PCD files"), std::string::npos) << mismatch.status().message();
+}
+
 }  // namespace
 }  // namespace mapserver::client
