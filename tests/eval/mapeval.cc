@@ -446,6 +446,9 @@ int main(int argc, char** argv) {
                  "with a '# origin: LAT, LON, ALT' line; readers/enu_trajectory_csv.h)")
       ->check(CLI::IsMember({"oxts", "csv-enu"}))
       ->capture_default_str();
+  os->add_option("--layer", osm.layer, "Roads of the sensor model's distance field: vehicle, foot or both")
+      ->check(CLI::IsMember({"vehicle", "foot", "both"}))
+      ->capture_default_str();
   os->add_option("--png-dir", osm.png_dir, "Where the error-over-time PNGs are written")->capture_default_str();
   os->add_option("--runs", osm.runs, "Runs per method and setting")->check(CLI::PositiveNumber)->capture_default_str();
   os->add_option("--threads", osm.threads, "Worker threads")->check(CLI::Range(1, 64))->capture_default_str();

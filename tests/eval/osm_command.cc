@@ -69,6 +69,9 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
     o.error_rates = {0.0, 0.2};
   }
   if (o.runs < 1) return Fail(InvalidArgumentError("--runs: must be >= 1"));
+  if (o.layer != "vehicle" && o.layer != "foot" && o.layer != "both") {
+    return Fail(InvalidArgumentError("--layer: expected vehicle, foot or both, got \"" + o.layer + "\""));
+  }
   std::error_code input_error;
   if (!std::filesystem::is_regular_file(o.osm_file, input_error)) {
     return Fail(NotFoundError("--osm: " + o.osm_file + " is not a file"));
@@ -108,6 +111,8 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   localization::DistanceFieldOptions fo;
   fo.resolution_m = o.field_resolution_m;
   fo.layers = planning::kVehicleLayer;
+  if (o.layer == "foot") fo.layers = planning::kFootLayer;
+  if (o.layer == "both") fo.layers = planning::kVehicleLayer | planning::kFootLayer;
   for (const OsmEvalDrive* d : std::initializer_list<const OsmEvalDrive*>{&*drive, &offroad}) {
     for (const localization::Pose2d& p : d->truth_map) fo.bounds_map.extend(Eigen::Vector2d(p.x_m, p.y_m));
   }
@@ -334,7 +339,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
         {"network", {{"vehicle_ways", net->stats.vehicle_ways}, {"foot_ways", net->stats.foot_ways},
                      {"nodes", net->graph.nodes_map.size()}, {"edges", net->graph.edges.size()}}},
         {"import_s", import_s},
-        {"distance_field", {{"layers", "vehicle"}, {"resolution_m", field->resolution_m()},
+        {"distance_field", {{"layers", o.layer}, {"resolution_m", field->resolution_m()},
                             {"cells", {field->width(), field->height()}}, {"build_s", field_s}}},
         {"truth_distance_to_road_m", {{"median", Quantile(gt_dist, 0.5)}, {"p95", Quantile(gt_dist, 0.95)}}},
         {"offroad_distance_to_road_m", {{"median", Quantile(off_dist, 0.5)}, {"p95", Quantile(off_dist, 0.95)}}}}},

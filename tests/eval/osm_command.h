@@ -13,6 +13,8 @@ struct OsmCommandOptions {
   std::string data_dir;
   std::string osm_file;   // empty: <data_dir>/osm/OSM_2011_09_30_drive_0028_small.xml
   std::string oxts_dir;   // empty: <data_dir>/gps/kitti_raw_oxts/2011_09_30_drive_0028_oxts
+  // The roads the sensor model weighs against (issue 20: sidewalk robots): vehicle, foot or both.
+  std::string layer = "vehicle";
   std::string trajectory_format = "oxts";  // or "csv-enu" (readers/enu_trajectory_csv.h)
   std::string png_dir = ".";
   int runs = 10;

@@ -78,13 +78,14 @@ TEST(OsmSmokeTest, ExplicitInputsUnderOtherNamesAreWhatTheReportNames) {
   int status = 0;
   const std::string out = mapserver::testdata::RunShellCommand(
       MapevalPath() + " osm --json --osm " + dir.File("area.osm") + " --trajectory " + dir.File("gt/my_drive_oxts/") +
-          " --runs 1 --max-frames 200 --no-global --no-offroad --methods ours --error-rates 0 --png-dir " +
+          " --layer foot --runs 1 --max-frames 200 --no-global --no-offroad --methods ours --error-rates 0 --png-dir " +
           dir.File("png"),
       &status);
   ASSERT_EQ(status, 0) << out;
   const json j = json::parse(out, nullptr, false);
   ASSERT_FALSE(j.is_discarded()) << out;
   EXPECT_EQ(j["data"]["drive"], "my_drive_oxts");
+  EXPECT_EQ(j["data"]["distance_field"]["layers"], "foot");
   EXPECT_EQ(j["data"]["map"].get<std::string>().rfind(dir.File("area.osm"), 0), 0u) << j["data"]["map"];
   EXPECT_EQ(j["data"]["trajectory"].get<std::string>().rfind(dir.File("gt/my_drive_oxts "), 0), 0u)
       << j["data"]["trajectory"];
