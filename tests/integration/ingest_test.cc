@@ -137,8 +137,15 @@ TEST(IngestIntegrationTest, ReplayedTrackingScansGiveMovableParkedCarsPosesCostm
   EXPECT_NE((replay.stdout_text + replay.stderr_text).find("acked 100"), std::string::npos) << replay.stdout_text;
   ASSERT_EQ(WaitForMapVersion(*client, "kitti", 100, std::chrono::seconds(180)), 100u);
 
-  // The pose: the provided pose of the last frame.
+  // The pose: the provided pose of the last frame. The server publishes a frame's pose right
+  // after the commit that raises the map version, so for a moment it may trail the version by
+  // one frame (seen once in CI on a loaded machine: seq 99 at version 100).
   auto pose = client->GetPose("car1");
+  for (const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+       pose.ok() && pose->seq < 100u && std::chrono::steady_clock::now() < deadline;) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    pose = client->GetPose("car1");
+  }
   ASSERT_TRUE(pose.ok()) << pose.status().message();
   EXPECT_EQ(pose->seq, 100u);
   EXPECT_EQ(pose->source, PoseSource::kProvided);
