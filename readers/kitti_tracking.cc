@@ -66,6 +66,25 @@ Transform3d KittiTrackingSequence::T_velo_a_velo_b(int a, int b) const {
 
 namespace {
 
+// The frame numbers of `dir`'s NNNNNNNNNN<ext> files (PCDs also as .pcd.xz), ascending and unique.
+StatusOr<std::vector<int>> ListScanFrames(const std::string& dir, const std::string& ext) {
+  namespace fs = std::filesystem;
+  std::vector<int> frames;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    std::string name = it->path().filename().string();
+    if (ext == ".pcd" && name.ends_with(".pcd.xz")) name.resize(name.size() - 3);
+    if (!name.ends_with(ext)) continue;
+    const std::optional<int64_t> frame = ParseInt64(name.substr(0, name.size() - ext.size()));
+    if (!frame || *frame < 0 || *frame > 1000000000) continue;
+    frames.push_back(static_cast<int>(*frame));
+  }
+  if (ec) return NotFoundError(dir + ": cannot list the folder: " + ec.message() + " (at byte offset 0)");
+  std::sort(frames.begin(), frames.end());
+  frames.erase(std::unique(frames.begin(), frames.end()), frames.end());
+  return frames;
+}
+
 // The OXTS records of `oxts_dir`, their timestamps and the Velodyne poses through the sequence's
 // T_velo_imu.
 Status ReadOxtsAndPoses(const std::string& oxts_dir, KittiTrackingSequence* seq) {
@@ -102,17 +121,9 @@ StatusOr<KittiTrackingSequence> OpenKittiTrackingSequence(const std::string& roo
     }
     if (ec) return NotFoundError(root + ": cannot list the folder: " + ec.message() + " (at byte offset 0)");
     if (oxts_dir.empty()) return NotFoundError(root + ": no oxts* folder (at byte offset 0)");
-    for (fs::directory_iterator it(pcd_dir, ec), end; !ec && it != end; it.increment(ec)) {
-      std::string name = it->path().filename().string();
-      if (name.size() > 3 && name.ends_with(".xz")) name.resize(name.size() - 3);
-      if (!name.ends_with(".pcd")) continue;
-      const std::optional<int64_t> frame = ParseInt64(name.substr(0, name.size() - 4));
-      if (!frame || *frame < 0 || *frame > 1000000000) continue;
-      seq.scan_frames.push_back(static_cast<int>(*frame));
-    }
-    if (ec) return NotFoundError(pcd_dir + ": cannot list the folder: " + ec.message() + " (at byte offset 0)");
-    std::sort(seq.scan_frames.begin(), seq.scan_frames.end());
-    seq.scan_frames.erase(std::unique(seq.scan_frames.begin(), seq.scan_frames.end()), seq.scan_frames.end());
+    StatusOr<std::vector<int>> frames = ListScanFrames(pcd_dir, ".pcd");
+    if (!frames.ok()) return frames.status();
+    seq.scan_frames = std::move(*frames);
 
     const std::string calib_path = root + "/calib/" + sequence + ".txt";
     StatusOr<KittiCalib> calib = ReadKittiCalib(calib_path);
@@ -144,17 +155,11 @@ StatusOr<KittiTrackingSequence> OpenKittiRawDrive(const std::string& root) {
     seq.sequence = fs::path(root).lexically_normal().filename().string();
     if (seq.sequence.empty()) seq.sequence = fs::path(root).lexically_normal().parent_path().filename().string();
     const std::string scan_dir = root + "/velodyne_points/data";
+    StatusOr<std::vector<int>> frames = ListScanFrames(scan_dir, ".bin");
+    if (!frames.ok()) return frames.status();
+    if (frames->empty()) return NotFoundError(scan_dir + ": no NNNNNNNNNN.bin scans (at byte offset 0)");
+    seq.scan_frames = std::move(*frames);
     std::error_code ec;
-    for (fs::directory_iterator it(scan_dir, ec), end; !ec && it != end; it.increment(ec)) {
-      const std::string name = it->path().filename().string();
-      if (!name.ends_with(".bin")) continue;
-      const std::optional<int64_t> frame = ParseInt64(name.substr(0, name.size() - 4));
-      if (!frame || *frame < 0 || *frame > 1000000000) continue;
-      seq.scan_frames.push_back(static_cast<int>(*frame));
-    }
-    if (ec) return NotFoundError(scan_dir + ": cannot list the folder: " + ec.message() + " (at byte offset 0)");
-    if (seq.scan_frames.empty()) return NotFoundError(scan_dir + ": no NNNNNNNNNN.bin scans (at byte offset 0)");
-    std::sort(seq.scan_frames.begin(), seq.scan_frames.end());
     std::string calib_path = root + "/calib_imu_to_velo.txt";
     if (!fs::exists(calib_path, ec)) calib_path = (fs::path(root).lexically_normal().parent_path() / "calib_imu_to_velo.txt").string();
     if (!fs::exists(calib_path, ec)) {

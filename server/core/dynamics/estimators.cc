@@ -227,19 +227,20 @@ class Combined final : public DynamicsEstimator {
 // view, and the model's rows or a whole fraction of them (an HDL-32 or VLP-16 style sensor shown
 // to a CNN trained on HDL-64 images, each row repeated). Otherwise the model's own geometry is
 // projected.
-bool ModelTakesSensorImage(const RangeImageConfig& sensor, const RangeImageConfig& model) {
-  return sensor.width == model.width && sensor.fov_up_deg == model.fov_up_deg &&
-         sensor.fov_down_deg == model.fov_down_deg && sensor.height <= model.height &&
-         model.height % sensor.height == 0;
+// Returns the model rows per sensor row, or 0 when the model cannot take the sensor's image.
+int ModelRowsPerSensorRow(const RangeImageConfig& sensor, const RangeImageConfig& model) {
+  const bool takes = sensor.width == model.width && sensor.fov_up_deg == model.fov_up_deg &&
+                     sensor.fov_down_deg == model.fov_down_deg && sensor.height <= model.height &&
+                     model.height % sensor.height == 0;
+  return takes ? model.height / sensor.height : 0;
 }
 
 class Cnn final : public DynamicsEstimator {
  public:
   Cnn(CnnModel model, const DynamicsConfig& c)
       : model_(std::move(model)),
-        row_repeat_(ModelTakesSensorImage(c.image, model_.info().image) ? model_.info().image.height / c.image.height
-                                                                         : 1),
-        image_config_(ModelTakesSensorImage(c.image, model_.info().image) ? c.image : model_.info().image),
+        row_repeat_(std::max(ModelRowsPerSensorRow(c.image, model_.info().image), 1)),
+        image_config_(ModelRowsPerSensorRow(c.image, model_.info().image) > 0 ? c.image : model_.info().image),
         prior_(c.motion, image_config_) {}
   std::string Name() const override { return kCnnEstimator; }
   void Reset() override { prior_.Reset(); }
