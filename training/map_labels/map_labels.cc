@@ -90,8 +90,8 @@ StatusOr<std::vector<std::vector<uint8_t>>> DeriveMapLabels(std::span<const read
       const std::optional<mapping::CellEstimate>& e = estimates[i];
       if (!e) continue;
       const std::vector<uint16_t>& h = hit_scans[CellKey(cells[k][i])];
-      // Freed: the cell and its neighbours hold only misses since their last breaks (a surface
-      // seen at a grazing angle keeps hits around it).
+      // Freed: the cell holds only misses since its last break, enough of them, and so do its
+      // neighbours within free_radius_cells (0 by default: the cell alone).
       const bool freed = e->hits <= 0.f && evidence[i][mapping::kFreeSeen] >= min_free &&
                          static_cast<double>(scans[k].points_sensor[i].z) >= options.ground_z_m;
       if (freed) {
