@@ -28,6 +28,10 @@ packages=(
   # OSM localization and routing: libosmium (header-only; XML via expat, PBF via protozero/zlib),
   # GeographicLib (LocalCartesian projection)
   libosmium2-dev libprotozero-dev libexpat1-dev zlib1g-dev libbz2-dev libgeographiclib-dev
+  # ROS 1 bags: `mapctl replay FILE.bag` reads them with rosbag_storage (its bag.h needs
+  # pluginlib's headers) and the generated message headers; the tests write bags with python3-rosbag
+  librosbag-storage-dev pluginlib-dev libsensor-msgs-dev libnav-msgs-dev libtf2-msgs-dev
+  python3-rosbag python3-sensor-msgs python3-nav-msgs python3-tf2-msgs
   # tests (GoogleTest; GTest's CMake config also expects GoogleMock)
   libgtest-dev libgmock-dev
   # fuzzing: clang's libFuzzer and sanitizer runtimes (tests/fuzz, built in a second tree)
