@@ -93,10 +93,15 @@ StatusOr<Transform3d> EnuMapFrame::T_map_base(const InsPose& pose, const std::st
                                   std::to_string(value));
     }
   }
-  StatusOr<Eigen::Vector3d> p_map = ToMap(pose.position, field + ".position");
+  return T_map_base(pose.position, LocalEnuRotation(pose), field);
+}
+
+StatusOr<Transform3d> EnuMapFrame::T_map_base(const Geodetic& position, const Eigen::Matrix3d& R_enu_local_base,
+                                              const std::string& field) const {
+  StatusOr<Eigen::Vector3d> p_map = ToMap(position, field + ".position");
   if (!p_map.ok()) return p_map.status();
   Transform3d T = Transform3d::Identity();
-  T.linear() = R_map_enu_local(pose.position) * LocalEnuRotation(pose);
+  T.linear() = R_map_enu_local(position) * R_enu_local_base;
   T.translation() = *p_map;
   return T;
 }

@@ -63,6 +63,10 @@ class EnuMapFrame {
   // R_map_enu_local(position) · LocalEnuRotation(pose). Errors: those of ToMap; INVALID_ARGUMENT
   // naming `field`.roll_rad / pitch_rad / yaw_rad for an angle that is not finite.
   StatusOr<Transform3d> T_map_base(const InsPose& pose, const std::string& field = "pose") const;
+  // The same for a base whose orientation in the local ENU frame is a rotation matrix (an
+  // INS's quaternion); `R_enu_local_base` must be a rotation. Errors: those of ToMap.
+  StatusOr<Transform3d> T_map_base(const Geodetic& position, const Eigen::Matrix3d& R_enu_local_base,
+                                   const std::string& field = "pose") const;
 
  private:
   struct Impl;

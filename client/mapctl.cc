@@ -160,6 +160,8 @@ struct ReplayArgs {
   std::string point_encoding{mapserver::kDefaultPointEncodingName};
   // Print what the source holds and what a replay would send; contact no server.
   bool dry_run = false;
+  // ROS 1 bags: topics and frames (empty: found by type).
+  mapserver::client::RosBagInputs bag;
 };
 
 // A one-line progress bar on stderr, redrawn at most every 0.1 s (and at the end).
@@ -248,7 +250,10 @@ int RunReplayDryRun(const mapserver::client::ReplaySource& source, const ReplayA
 }
 
 int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
-  auto source = mapserver::client::OpenReplaySource(args.source, ParsePoses(args.poses));
+  mapserver::client::ReplaySourceOptions source_options;
+  source_options.poses = ParsePoses(args.poses);
+  source_options.bag = args.bag;
+  auto source = mapserver::client::OpenReplaySource(args.source, source_options);
   if (!source.ok()) {
     std::fprintf(stderr, "mapctl replay: %s\n", source.status().ToString().c_str());
     // A folder that is no source, or poses it cannot give, is a command-line mistake.
@@ -558,10 +563,30 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
       "replay",
       "Stream a recorded sequence to the server: a KITTI tracking folder (pcd/ + oxts*/), a KITTI "
       "raw drive (velodyne_points/data/*.bin + oxts/ + calib_imu_to_velo.txt), a "
-      "KITTI odometry folder (velodyne/*.bin + poses.txt + calib.txt) or a folder of .pcd[.xz]");
-  replay->add_option("source", args->source, "The sequence folder")
+      "KITTI odometry folder (velodyne/*.bin + poses.txt + calib.txt), a folder of .pcd[.xz] "
+      "(+ poses.txt) or a ROS 1 bag (PointCloud2 + Odometry or /tf, /tf_static, NavSatFix + Imu)");
+  replay->add_option("source", args->source, "The sequence folder or .bag file")
       ->required()
-      ->check(CLI::ExistingDirectory);
+      ->check(CLI::ExistingPath);
+  replay->add_option("--cloud-topic", args->bag.cloud_topic,
+                     "ROS bag: the sensor_msgs/PointCloud2 topic (default: the bag's only one)");
+  replay->add_option("--odom-topic", args->bag.odometry_topic,
+                     "ROS bag: the nav_msgs/Odometry topic (default: the bag's only one, else /tf into "
+                     "the base frame)");
+  replay->add_option("--fix-topic", args->bag.fix_topic,
+                     "ROS bag: the sensor_msgs/NavSatFix topic (default: the bag's only one)");
+  replay->add_option("--imu-topic", args->bag.imu_topic,
+                     "ROS bag: the sensor_msgs/Imu topic whose orientation, with the fixes, gives poses "
+                     "in the map's ENU frame (default: the bag's only one)");
+  replay->add_option("--base-frame", args->bag.base_frame,
+                     "ROS bag: the robot's base frame (default: the odometry's child frame, else the "
+                     "cloud's frame)");
+  replay
+      ->add_option("--sync-tolerance", args->bag.sync_tolerance_s,
+                   "ROS bag: most seconds between a cloud's stamp and the odometry, fix and IMU "
+                   "messages used with it; clouds without them are left out")
+      ->check(CLI::Range(0.0, 10.0))
+      ->capture_default_str();
   replay->add_option("--robot", args->robot_id, "Robot id (as registered; required unless --dry-run)");
   replay->add_option("--map", args->map_id, "Map id (required unless --dry-run)");
   replay->add_flag("--dry-run", args->dry_run,

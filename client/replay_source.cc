@@ -10,6 +10,7 @@
 #include <utility>
 #include <vector>
 
+#include "client/rosbag_replay_source.h"
 #include "readers/kitti_odometry.h"
 #include "readers/kitti_oxts.h"
 #include "readers/kitti_tracking.h"
@@ -315,8 +316,21 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenVelodyneFolder(const std::string& fo
 
 StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& folder,
                                                          ReplayPoses poses) {
+  ReplaySourceOptions options;
+  options.poses = poses;
+  return OpenReplaySource(folder, options);
+}
+
+StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& path,
+                                                         const ReplaySourceOptions& options) {
+  const std::string& folder = path;
+  const ReplayPoses poses = options.poses;
   std::error_code ec;
-  if (!fs::is_directory(folder, ec)) return NotFoundError(folder + ": not a folder");
+  if (fs::is_regular_file(path, ec)) {
+    if (LooksLikeRosBag(path)) return OpenRosBagSource(path, options);
+    return NotFoundError(path + ": a file that is not a ROS 1 bag (#ROSBAG V2.0); the other sources are folders");
+  }
+  if (!fs::is_directory(folder, ec)) return NotFoundError(folder + ": not a folder or a ROS bag");
   const bool raw_drive = fs::is_directory(folder + "/velodyne_points/data", ec) && fs::is_directory(folder + "/oxts", ec);
   if (raw_drive || (fs::is_directory(folder + "/pcd", ec) && HasOxtsFolder(folder))) {
     StatusOr<readers::KittiTrackingSequence> sequence = readers::OpenKittiDrive(folder);
@@ -346,7 +360,7 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& fold
   return NotFoundError(folder +
                        ": not a replay source: expected a KITTI tracking folder (pcd/ and "
                        "oxts*/), a KITTI raw drive (velodyne_points/data/*.bin and oxts/), a KITTI "
-                       "odometry folder (velodyne/*.bin) or .pcd[.xz] files");
+                       "odometry folder (velodyne/*.bin) or .pcd[.xz] files (or a ROS 1 bag file)");
 }
 
 namespace {

@@ -15,6 +15,8 @@
 //   `times.txt`): base = sensor = the Velodyne; T_odom_base = T_velo0_velo from the camera poses.
 //   No GNSS: provided poses stay in the sequence's own frame (the Velodyne at its first frame,
 //   from the camera-0 poses), not ENU. Without times.txt a frame's time is 0.1 s times its number.
+// - A ROS 1 bag (a file): PointCloud2 scans with odometry, /tf_static calibration, NavSatFix and
+//   Imu (rosbag_replay_source.h).
 // - A folder of `.pcd` / `.pcd.xz` files, in name order, time 0.1 s times the position when the
 //   file has none. Without `poses.txt`: no poses (identity odometry). With it: one line per file
 //   (12 numbers, the row-major 3x4 pose of the sensor in its frame at the first scan, the KITTI
@@ -80,6 +82,25 @@ class ReplaySource {
   // into the map's ENU frame), GNSS fixes (OXTS)".
   virtual std::string Describe() const = 0;
 };
+
+// Inputs of a ROS 1 bag (rosbag_replay_source.h); an empty topic is found by its type.
+struct RosBagInputs {
+  std::string cloud_topic;     // sensor_msgs/PointCloud2
+  std::string odometry_topic;  // nav_msgs/Odometry; none in the bag: /tf into the base frame
+  std::string fix_topic;       // sensor_msgs/NavSatFix
+  std::string imu_topic;       // sensor_msgs/Imu (its orientation)
+  std::string base_frame;      // empty: the odometry's child frame, else the cloud's frame
+  double sync_tolerance_s = 0.05;  // most time between a cloud and the messages used with it
+};
+
+struct ReplaySourceOptions {
+  ReplayPoses poses = ReplayPoses::kAuto;
+  RosBagInputs bag;
+};
+
+// Opens `path` as one of the sources above, or as a ROS 1 bag file (rosbag_replay_source.h).
+StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& path,
+                                                         const ReplaySourceOptions& options);
 
 // Opens `folder` as one of the sources above. Errors: NOT_FOUND for a missing folder or one
 // that matches no layout (the message lists what was looked for); INVALID_ARGUMENT for

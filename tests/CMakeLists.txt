@@ -20,6 +20,14 @@ add_subdirectory(bench)
 add_subdirectory(eval)
 add_subdirectory(training)
 if(MAPSERVER_BUILD_SERVER)
+  # Debian's python3 with python3-rosbag and the ROS messages: writes the test bags of
+  # tests/client and tests/integration (client/kitti_to_rosbag.py).
+  find_program(MAPSERVER_ROSBAG_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
+  execute_process(COMMAND ${MAPSERVER_ROSBAG_PYTHON} -c "import rosbag, sensor_msgs.msg, nav_msgs.msg, tf2_msgs.msg"
+                  RESULT_VARIABLE _rosbag_python_missing OUTPUT_QUIET ERROR_QUIET)
+  if(_rosbag_python_missing)
+    message(FATAL_ERROR "${MAPSERVER_ROSBAG_PYTHON} cannot import rosbag and the ROS messages: run deploy/install-deps.sh")
+  endif()
   add_subdirectory(integration)
   add_subdirectory(pipeline)
   add_subdirectory(server)

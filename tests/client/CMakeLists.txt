@@ -16,3 +16,11 @@ add_dependencies(client_test mapctl)
 
 # A KITTI raw drive layout made from the real tracking files replays as the same frames.
 mapserver_test(kitti_raw_replay_test SOURCES kitti_raw_replay_test.cc LIBS mapserver_client mapserver_readers)
+
+# ROS 1 bags: one converted from the real tracking frames (client/kitti_to_rosbag.py) and
+# synthetic ones (make_synthetic_bags.py), written at test time by MAPSERVER_ROSBAG_PYTHON.
+mapserver_test(rosbag_replay_test SOURCES rosbag_replay_test.cc LIBS mapserver_client mapserver_rosbag)
+target_compile_definitions(rosbag_replay_test PRIVATE
+  MAPSERVER_ROSBAG_PYTHON="${MAPSERVER_ROSBAG_PYTHON}"
+  MAPSERVER_KITTI_TO_ROSBAG="${PROJECT_SOURCE_DIR}/client/kitti_to_rosbag.py"
+  MAPSERVER_SYNTHETIC_BAGS="${CMAKE_CURRENT_SOURCE_DIR}/make_synthetic_bags.py")

@@ -11,6 +11,7 @@
 #include "client/replay_source.h"
 #include "readers/kitti_tracking.h"
 #include "readers/kitti_velodyne.h"
+#include "tests/client/kitti_layouts.h"
 #include "tests/testdata/testdata.h"
 
 namespace mapserver::client {
@@ -19,34 +20,7 @@ namespace {
 namespace fs = std::filesystem;
 constexpr int kFirstFrame = 54, kFrames = 5;
 
-// `day`/2011_09_26_drive_0005_sync from the tracking folder: frames 54..58 as .bin, the OXTS
-// folder linked as oxts/, and Tr_imu_to_velo written as R and T (full precision) one folder up.
-std::string MakeRawDrive(const std::string& day) {
-  const std::string tracking = testdata::DataPath("kitti-tracking-0000");
-  auto seq = readers::OpenKittiTrackingSequence(tracking);
-  EXPECT_TRUE(seq.ok()) << seq.status().ToString();
-  const std::string drive = day + "/2011_09_26_drive_0005_sync";
-  fs::create_directories(drive + "/velodyne_points/data");
-  for (int f = kFirstFrame; f < kFirstFrame + kFrames; ++f) {
-    auto scan = seq->ReadScan(f);
-    EXPECT_TRUE(scan.ok()) << scan.status().ToString();
-    char name[32];
-    std::snprintf(name, sizeof name, "%010d.bin", f);
-    EXPECT_TRUE(readers::WriteKittiVelodyneBin(drive + "/velodyne_points/data/" + name, *scan).ok());
-  }
-  fs::create_directory_symlink(fs::absolute(tracking + "/oxts_2011_09_26_drive_0005"), drive + "/oxts");
-  std::ofstream calib(day + "/calib_imu_to_velo.txt");
-  const Eigen::Matrix4d m = seq->calib.T_velo_imu->matrix();
-  calib << "calib_time: 25-May-2012 16:47:16\nR:";
-  char v[40];
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) calib << (std::snprintf(v, sizeof v, " %.17g", m(r, c)), v);
-  }
-  calib << "\nT:";
-  for (int r = 0; r < 3; ++r) calib << (std::snprintf(v, sizeof v, " %.17g", m(r, 3)), v);
-  calib << "\n";
-  return drive;
-}
+std::string MakeRawDrive(const std::string& day) { return testdata::MakeKittiRawDrive(day, kFirstFrame, kFrames); }
 
 TEST(KittiRawReplayTest, ARawDriveReplaysAsTheSameFramesAsTheTrackingLayout) {
   const testdata::TempDir dir;

@@ -487,7 +487,7 @@ TEST(MapctlArgumentsTest, BadArgumentsExitTwoWithAClearMessage) {
   const std::string data = testdata::DataPath("kitti00-semantic-mini");
   const std::vector<BadArgs> cases = {
       {{"replay", data, "--map", "m"}, "--robot"},
-      {{"replay", temp.File("nothing"), "--robot", "r", "--map", "m"}, "Directory does not exist"},
+      {{"replay", temp.File("nothing"), "--robot", "r", "--map", "m"}, "Path does not exist"},
       {{"replay", temp.path(), "--robot", "r", "--map", "m"}, "not a replay source"},
       {{"replay", data, "--robot", "r", "--map", "m", "--poses", "gps"}, "--poses"},
       {{"replay", data, "--robot", "r", "--map", "m", "--rate", "-1"}, "--rate"},

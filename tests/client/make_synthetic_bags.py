@@ -1,0 +1,68 @@
+#!/usr/bin/python3
+"""Writes the SYNTHETIC ROS 1 bags of rosbag_replay_test.cc into OUTDIR (made-up clouds and poses).
+
+synthetic_odometry.bag: /points (frame lidar; x, y, z FLOAT64, intensity UINT8, ring UINT16; the
+  third point of every cloud is NaN) at 100.0 + 0.1 k s for k = 0..6; /odom (nav_msgs/Odometry,
+  odom -> base_link, x = 10 (t - 100) m, yaw 0) at 100.03 + 0.1 k s for k = 0..4; /tf_static
+  base_link -> lidar at (1, 0, 2) m.
+synthetic_two_clouds.bag: /front and /rear PointCloud2 topics.
+"""
+import os
+import struct
+import sys
+
+import rosbag
+import rospy
+from geometry_msgs.msg import TransformStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import PointCloud2, PointField
+from tf2_msgs.msg import TFMessage
+
+
+def cloud(stamp, frame, k):
+    msg = PointCloud2()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame
+    msg.height, msg.width = 1, 4
+    msg.fields = [PointField("x", 0, PointField.FLOAT64, 1), PointField("y", 8, PointField.FLOAT64, 1),
+                  PointField("z", 16, PointField.FLOAT64, 1), PointField("intensity", 24, PointField.UINT8, 1),
+                  PointField("ring", 26, PointField.UINT16, 1)]
+    msg.point_step, msg.row_step = 28, 28 * 4
+    msg.is_bigendian, msg.is_dense = False, False
+    data = b""
+    for p in range(4):
+        x = float("nan") if p == 2 else 5.0 + p + 0.01 * k
+        data += struct.pack("<dddBxH", x, -1.0 * p, 0.5, 10 * p, p)
+    msg.data = data
+    return msg
+
+
+def main():
+    out = sys.argv[1]
+    with rosbag.Bag(os.path.join(out, "synthetic_odometry.bag"), "w") as bag:
+        t0 = rospy.Time(100, 0)
+        static = TransformStamped()
+        static.header.stamp = t0
+        static.header.frame_id, static.child_frame_id = "base_link", "lidar"
+        static.transform.translation.x, static.transform.translation.z = 1.0, 2.0
+        static.transform.rotation.w = 1.0
+        bag.write("/tf_static", TFMessage([static]), t0)
+        for k in range(7):
+            stamp = rospy.Time(100, k * 100000000)
+            bag.write("/points", cloud(stamp, "lidar", k), stamp)
+            if k < 5:
+                odom_stamp = rospy.Time(100, k * 100000000 + 30000000)
+                odom = Odometry()
+                odom.header.stamp = odom_stamp
+                odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+                odom.pose.pose.position.x = 10.0 * (odom_stamp.to_sec() - 100.0)
+                odom.pose.pose.orientation.w = 1.0
+                bag.write("/odom", odom, odom_stamp)
+    with rosbag.Bag(os.path.join(out, "synthetic_two_clouds.bag"), "w") as bag:
+        stamp = rospy.Time(100, 0)
+        bag.write("/front", cloud(stamp, "front", 0), stamp)
+        bag.write("/rear", cloud(stamp, "rear", 0), stamp)
+
+
+if __name__ == "__main__":
+    main()
