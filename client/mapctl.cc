@@ -564,7 +564,7 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
       "Stream a recorded sequence to the server: a KITTI tracking folder (pcd/ + oxts*/), a KITTI "
       "raw drive (velodyne_points/data/*.bin + oxts/ + calib_imu_to_velo.txt), a "
       "KITTI odometry folder (velodyne/*.bin + poses.txt + calib.txt), a folder of .pcd[.xz] "
-      "(+ poses.txt) or a ROS 1 bag (PointCloud2 + Odometry or /tf, /tf_static, NavSatFix + Imu)");
+      "(+ poses.txt or poses.csv) or a ROS 1 bag (PointCloud2 + Odometry or /tf, /tf_static, NavSatFix + Imu)");
   replay->add_option("source", args->source, "The sequence folder or .bag file")
       ->required()
       ->check(CLI::ExistingPath);

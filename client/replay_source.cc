@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "client/rosbag_replay_source.h"
+#include "readers/enu_trajectory_csv.h"
 #include "readers/kitti_odometry.h"
 #include "readers/kitti_oxts.h"
 #include "readers/kitti_tracking.h"
@@ -210,48 +211,115 @@ class VelodyneSource : public ReplaySource {
   bool provided_;
 };
 
+// The poses of a PCD folder: poses.txt (KITTI format, the sensor at its first scan) or poses.csv
+// (readers::ReadPoseCsv: with times, and with an origin line in ENU).
+struct PcdFolderPoses {
+  std::vector<Transform3d> T_frame_sensor;  // empty: none; else one per file
+  std::vector<double> times_s;              // poses.csv: one per file
+  std::optional<EnuMapFrame> csv_enu;       // poses.csv with an origin: ENU at it
+  std::string file;                         // "poses.txt" / "poses.csv"
+};
+
 class PcdFolderSource : public ReplaySource {
  public:
-  // `T_first_sensor`: empty, or one pose per file (poses.txt).
-  PcdFolderSource(std::vector<std::string> files, std::vector<Transform3d> T_first_sensor, bool provided)
-      : files_(std::move(files)), T_first_sensor_(std::move(T_first_sensor)), provided_(provided) {}
+  PcdFolderSource(std::vector<std::string> files, PcdFolderPoses poses, bool provided)
+      : files_(std::move(files)), poses_(std::move(poses)), provided_(provided) {}
 
   size_t size() const override { return files_.size(); }
 
   ReplayPoseFrame pose_frame() const override {
-    return provided_ ? ReplayPoseFrame::kSourceFrame : ReplayPoseFrame::kNone;
+    if (!provided_) return ReplayPoseFrame::kNone;
+    return poses_.csv_enu ? ReplayPoseFrame::kMapEnu : ReplayPoseFrame::kSourceFrame;
   }
 
-  std::optional<Geodetic> FixOf(size_t /*index*/) const override { return std::nullopt; }
+  std::optional<Geodetic> FixOf(size_t index) const override {
+    if (!poses_.csv_enu || index >= size()) return std::nullopt;
+    return poses_.csv_enu->ToGeodetic(poses_.T_frame_sensor[index].translation());
+  }
 
-  StatusOr<ReplayFrame> ReadInMap(size_t index, const EnuMapFrame* /*map_frame*/) const override {
+  StatusOr<ReplayFrame> ReadInMap(size_t index, const EnuMapFrame* map_frame) const override {
     if (index >= size()) return OutOfRange(index, size());
     StatusOr<Scan> scan = readers::ReadPcd(files_[index]);
     if (!scan.ok()) return scan.status();
     ReplayFrame out;
     out.scan = std::move(*scan);
     if (out.scan.timestamp_s == 0.0) {
-      out.scan.timestamp_s = kDefaultFramePeriodS * static_cast<double>(index);
+      out.scan.timestamp_s =
+          poses_.times_s.empty() ? kDefaultFramePeriodS * static_cast<double>(index) : poses_.times_s[index];
     }
-    if (!T_first_sensor_.empty()) {
-      out.T_odom_base = T_first_sensor_[index];
-      if (provided_) out.T_map_sensor = T_first_sensor_[index];
+    if (poses_.T_frame_sensor.empty()) return out;
+    const Transform3d& T = poses_.T_frame_sensor[index];
+    out.T_odom_base = T;
+    if (!provided_) return out;
+    if (!poses_.csv_enu) {
+      out.T_map_sensor = T;
+      return out;
     }
+    // ENU at the CSV's origin -> the local ENU at the pose -> the map's frame.
+    const Geodetic at = *FixOf(index);
+    const Eigen::Matrix3d R_enu_local_sensor = poses_.csv_enu->R_map_enu_local(at).transpose() * T.linear();
+    const EnuMapFrame& map = map_frame != nullptr ? *map_frame : *poses_.csv_enu;
+    StatusOr<Transform3d> T_map_sensor =
+        map.T_map_base(at, R_enu_local_sensor, files_[index] + " (" + poses_.file + ")");
+    if (!T_map_sensor.ok()) return T_map_sensor.status();
+    out.T_map_sensor = *T_map_sensor;
     return out;
   }
 
   std::string Describe() const override {
-    return "PCD folder (" + std::to_string(size()) + " scans), " +
-           (T_first_sensor_.empty() ? std::string("no poses (identity odometry)")
-                                    : provided_ ? "poses provided (poses.txt, the sensor at its first scan; not ENU)"
-                                                : "odometry only (poses.txt)");
+    std::string poses = "no poses (identity odometry)";
+    if (!poses_.T_frame_sensor.empty() && !provided_) poses = "odometry only (" + poses_.file + ")";
+    if (!poses_.T_frame_sensor.empty() && provided_) {
+      poses = poses_.csv_enu ? "poses provided (" + poses_.file +
+                                   ", ENU at its origin, converted into the map's ENU frame)"
+                             : "poses provided (" + poses_.file + ", in its own frame; not ENU)";
+    }
+    return "PCD folder (" + std::to_string(size()) + " scans), " + poses;
   }
 
  private:
   std::vector<std::string> files_;
-  std::vector<Transform3d> T_first_sensor_;
+  PcdFolderPoses poses_;
   bool provided_;
 };
+
+// poses.txt or poses.csv of a PCD folder with `files` scans; none when it has neither.
+StatusOr<PcdFolderPoses> ReadPcdFolderPoses(const std::string& folder, size_t files) {
+  std::error_code ec;
+  const bool txt = fs::exists(folder + "/poses.txt", ec), csv = fs::exists(folder + "/poses.csv", ec);
+  if (txt && csv) {
+    return InvalidArgumentError(folder + ": both poses.txt and poses.csv; keep the one to replay");
+  }
+  PcdFolderPoses poses;
+  if (txt) {
+    poses.file = "poses.txt";
+    StatusOr<std::vector<Transform3d>> read = readers::ReadKittiOdometryPoses(folder + "/poses.txt");
+    if (!read.ok()) return read.status();
+    poses.T_frame_sensor = std::move(*read);
+  } else if (csv) {
+    poses.file = "poses.csv";
+    StatusOr<readers::PoseCsv> read = readers::ReadPoseCsv(folder + "/poses.csv");
+    if (!read.ok()) return read.status();
+    for (const readers::PoseCsvRow& row : read->rows) {
+      Transform3d T = Transform3d::Identity();
+      T.linear() = row.rotation.toRotationMatrix();
+      T.translation() = row.position_m;
+      poses.T_frame_sensor.push_back(T);
+      poses.times_s.push_back(row.t_s);
+    }
+    if (read->origin) {
+      StatusOr<EnuMapFrame> enu = EnuMapFrame::AtOrigin(
+          Geodetic{read->origin->lat_deg, read->origin->lon_deg, read->origin->alt_m}, "poses.csv origin");
+      if (!enu.ok()) return enu.status();
+      poses.csv_enu = std::move(*enu);
+    }
+  }
+  if ((txt || csv) && poses.T_frame_sensor.size() != files) {
+    return InvalidArgumentError(folder + "/" + poses.file + ": " + std::to_string(poses.T_frame_sensor.size()) +
+                                " poses for " + std::to_string(files) + " PCD files (one per file, in name order)");
+  }
+  return poses;
+}
 
 bool HasOxtsFolder(const std::string& folder) {
   std::error_code ec;
@@ -340,22 +408,14 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& path
   if (fs::is_directory(folder + "/velodyne", ec)) return OpenVelodyneFolder(folder, poses);
   std::vector<std::string> pcds = ListFiles(folder, {".pcd", ".pcd.xz"});
   if (!pcds.empty()) {
-    std::vector<Transform3d> T_first_sensor;
-    if (fs::exists(folder + "/poses.txt", ec)) {
-      StatusOr<std::vector<Transform3d>> read = readers::ReadKittiOdometryPoses(folder + "/poses.txt");
-      if (!read.ok()) return read.status();
-      if (read->size() != pcds.size()) {
-        return InvalidArgumentError(folder + "/poses.txt: " + std::to_string(read->size()) + " poses for " +
-                                    std::to_string(pcds.size()) + " PCD files (one per file, in name order)");
-      }
-      T_first_sensor = std::move(*read);
-    } else if (poses == ReplayPoses::kProvided) {
+    StatusOr<PcdFolderPoses> read = ReadPcdFolderPoses(folder, pcds.size());
+    if (!read.ok()) return read.status();
+    if (read->T_frame_sensor.empty() && poses == ReplayPoses::kProvided) {
       return InvalidArgumentError("--poses provided: a PCD folder (" + folder +
-                                  ") without poses.txt has no poses; use --poses odometry");
+                                  ") without poses.txt or poses.csv has no poses; use --poses odometry");
     }
-    const bool provided = !T_first_sensor.empty() && poses != ReplayPoses::kOdometry;
-    return std::unique_ptr<ReplaySource>(
-        std::make_unique<PcdFolderSource>(std::move(pcds), std::move(T_first_sensor), provided));
+    const bool provided = !read->T_frame_sensor.empty() && poses != ReplayPoses::kOdometry;
+    return std::unique_ptr<ReplaySource>(std::make_unique<PcdFolderSource>(std::move(pcds), std::move(*read), provided));
   }
   return NotFoundError(folder +
                        ": not a replay source: expected a KITTI tracking folder (pcd/ and "

@@ -18,9 +18,13 @@
 // - A ROS 1 bag (a file): PointCloud2 scans with odometry, /tf_static calibration, NavSatFix and
 //   Imu (rosbag_replay_source.h).
 // - A folder of `.pcd` / `.pcd.xz` files, in name order, time 0.1 s times the position when the
-//   file has none. Without `poses.txt`: no poses (identity odometry). With it: one line per file
-//   (12 numbers, the row-major 3x4 pose of the sensor in its frame at the first scan, the KITTI
-//   poses format), sent as odometry and as provided poses in that frame (not ENU).
+//   file has none. Without a poses file: no poses (identity odometry). With `poses.txt`: one line
+//   per file (12 numbers, the row-major 3x4 pose of the sensor in its frame at the first scan, the
+//   KITTI poses format), sent as odometry and as provided poses in that frame (not ENU). With
+//   `poses.csv` (readers/enu_trajectory_csv.h: `t_s,x_m,y_m,z_m,qx,qy,qz,qw`, one row per file):
+//   the times are the frames' (for files without one), and with its `# origin:` line the poses
+//   are ENU at that origin, sent converted into the map's ENU frame (base = sensor), each pose's
+//   geodetic point as FixOf for the map's origin (no ScanFrame.gnss: the CSV has no accuracy).
 //
 // Thread-safety: a source is read-only after Open; Read() may be called from one thread at a time.
 #pragma once

@@ -25,11 +25,14 @@ bool ParseNumbers(const std::string& text, std::vector<double>* out) {
 
 }  // namespace
 
-StatusOr<EnuTrajectory> ReadEnuTrajectoryCsv(const std::string& path) {
+constexpr const char* kPlanarHeader = "t_s,x_east_m,y_north_m,yaw_rad";
+constexpr const char* kPoseHeader = "t_s,x_m,y_m,z_m,qx,qy,qz,qw";
+
+StatusOr<PoseCsv> ReadPoseCsv(const std::string& path) {
   std::ifstream in(path);
   if (!in) return NotFoundError(path + ": cannot open");
-  EnuTrajectory out;
-  bool have_origin = false, have_header = false;
+  PoseCsv out;
+  bool planar = false, have_header = false;
   std::string line;
   std::vector<double> v;
   for (size_t number = 1; std::getline(in, line); ++number) {
@@ -42,27 +45,53 @@ StatusOr<EnuTrajectory> ReadEnuTrajectoryCsv(const std::string& path) {
       if (!ParseNumbers(line.substr(at + 7), &v) || v.size() != 3 || std::abs(v[0]) > 90.0 || std::abs(v[1]) > 180.0) {
         return InvalidArgumentError(where + "expected '# origin: LAT, LON, ALT' (degrees, degrees, metres)");
       }
-      out.origin_lat_deg = v[0];
-      out.origin_lon_deg = v[1];
-      out.origin_alt_m = v[2];
-      have_origin = true;
+      out.origin = PoseCsv::Origin{v[0], v[1], v[2]};
       continue;
     }
     if (!have_header) {
-      if (line != "t_s,x_east_m,y_north_m,yaw_rad") {
-        return InvalidArgumentError(where + "expected the header t_s,x_east_m,y_north_m,yaw_rad");
+      if (line != kPlanarHeader && line != kPoseHeader) {
+        return InvalidArgumentError(where + "expected the header " + kPlanarHeader + " or " + kPoseHeader);
       }
+      planar = line == kPlanarHeader;
       have_header = true;
       continue;
     }
-    if (!ParseNumbers(line, &v) || v.size() != 4) return InvalidArgumentError(where + "expected 4 finite numbers");
-    if (!out.poses.empty() && !(v[0] > out.poses.back().t_s)) {
-      return InvalidArgumentError(where + "t_s must increase");
+    const size_t columns = planar ? 4 : 8;
+    if (!ParseNumbers(line, &v) || v.size() != columns) {
+      return InvalidArgumentError(where + "expected " + std::to_string(columns) + " finite numbers");
     }
-    out.poses.push_back({v[0], v[1], v[2], v[3]});
+    if (!out.rows.empty() && !(v[0] > out.rows.back().t_s)) return InvalidArgumentError(where + "t_s must increase");
+    PoseCsvRow row;
+    row.t_s = v[0];
+    if (planar) {
+      row.position_m = Eigen::Vector3d(v[1], v[2], 0.0);
+      row.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(v[3], Eigen::Vector3d::UnitZ()));
+      row.yaw_rad = v[3];
+    } else {
+      row.position_m = Eigen::Vector3d(v[1], v[2], v[3]);
+      const Eigen::Quaterniond q(v[7], v[4], v[5], v[6]);
+      if (q.norm() < 0.5) return InvalidArgumentError(where + "qx, qy, qz, qw: expected a unit quaternion");
+      row.rotation = q.normalized();
+      const Eigen::Vector3d forward = row.rotation * Eigen::Vector3d::UnitX();
+      row.yaw_rad = std::atan2(forward.y(), forward.x());
+    }
+    out.rows.push_back(row);
   }
-  if (!have_origin) return InvalidArgumentError(path + ": no '# origin: LAT, LON, ALT' line (the georeference)");
-  if (!have_header) return InvalidArgumentError(path + ": no header t_s,x_east_m,y_north_m,yaw_rad");
+  if (!have_header) return InvalidArgumentError(path + ": no header " + kPlanarHeader + " or " + kPoseHeader);
+  return out;
+}
+
+StatusOr<EnuTrajectory> ReadEnuTrajectoryCsv(const std::string& path) {
+  StatusOr<PoseCsv> csv = ReadPoseCsv(path);
+  if (!csv.ok()) return csv.status();
+  if (!csv->origin) return InvalidArgumentError(path + ": no '# origin: LAT, LON, ALT' line (the georeference)");
+  EnuTrajectory out;
+  out.origin_lat_deg = csv->origin->lat_deg;
+  out.origin_lon_deg = csv->origin->lon_deg;
+  out.origin_alt_m = csv->origin->alt_m;
+  for (const PoseCsvRow& row : csv->rows) {
+    out.poses.push_back({row.t_s, row.position_m.x(), row.position_m.y(), row.yaw_rad});
+  }
   return out;
 }
 

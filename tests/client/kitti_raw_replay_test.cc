@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "client/map_frame.h"
 #include "client/replay_source.h"
 #include "readers/kitti_tracking.h"
 #include "readers/kitti_velodyne.h"
@@ -111,6 +112,78 @@ TEST(KittiRawReplayTest, APcdFolderWithPosesSendsThemInItsOwnFrame) {
   auto mismatch = OpenReplaySource(folder, ReplayPoses::kAuto);
   ASSERT_FALSE(mismatch.ok());
   EXPECT_NE(mismatch.status().message().find("3 poses for 2 PCD files"), std::string::npos) << mismatch.status().message();
+}
+
+// A folder of PCDs with a poses.csv of ENU poses at a georeference (readers/enu_trajectory_csv.h):
+// the real tracking frames 54..56 linked under other names, their OXTS poses of the sensor written
+// as ENU at frame 54's fix. The replay converts them back into the map's frame: the same
+// T_map_sensor as the tracking layout's, and the CSV's times as the frames'.
+TEST(KittiRawReplayTest, APcdFolderWithEnuPosesCsvSendsThemInTheMapFrame) {
+  const testdata::TempDir dir;
+  const std::string tracking_root = testdata::DataPath("kitti-tracking-0000");
+  auto seq = readers::OpenKittiTrackingSequence(tracking_root);
+  ASSERT_TRUE(seq.ok()) << seq.status().ToString();
+  auto tracking = OpenReplaySource(tracking_root, ReplayPoses::kAuto);
+  ASSERT_TRUE(tracking.ok());
+  const Geodetic origin = *(*tracking)->FixOf(0);
+  auto enu = EnuMapFrame::AtOrigin(origin);
+  ASSERT_TRUE(enu.ok());
+  const std::string folder = dir.File("scans");
+  fs::create_directories(folder);
+  std::ofstream csv(folder + "/poses.csv");
+  char line[256];
+  std::snprintf(line, sizeof line, "# origin: %.12f, %.12f, %.6f\n", origin.lat_deg, origin.lon_deg, origin.alt_m);
+  csv << line << "t_s,x_m,y_m,z_m,qx,qy,qz,qw\n";
+  for (int k = 0; k < 3; ++k) {
+    fs::create_symlink(seq->ScanPath(54 + k), folder + "/scan_" + std::to_string(k) + ".pcd.xz");
+    auto frame = (*tracking)->ReadInMap(static_cast<size_t>(k), &*enu);
+    ASSERT_TRUE(frame.ok() && frame->T_map_sensor);
+    const Eigen::Quaterniond q(frame->T_map_sensor->linear());
+    const Eigen::Vector3d t = frame->T_map_sensor->translation();
+    std::snprintf(line, sizeof line, "%.6f,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", 1000.0 + 0.1 * k, t.x(), t.y(),
+                  t.z(), q.x(), q.y(), q.z(), q.w());
+    csv << line;
+  }
+  csv.close();
+  auto source = OpenReplaySource(folder, ReplayPoses::kAuto);
+  ASSERT_TRUE(source.ok()) << source.status().ToString();
+  EXPECT_EQ((*source)->pose_frame(), ReplayPoseFrame::kMapEnu);
+  EXPECT_NE((*source)->Describe().find("poses provided (poses.csv, ENU at its origin"), std::string::npos)
+      << (*source)->Describe();
+  // FixOf: the geodetic point of the sensor's pose (the CSV's poses are the sensor's).
+  ASSERT_TRUE((*source)->FixOf(0).has_value());
+  const Geodetic sensor0 = enu->ToGeodetic((*tracking)->ReadInMap(0, &*enu)->T_map_sensor->translation());
+  EXPECT_NEAR((*source)->FixOf(0)->lat_deg, sensor0.lat_deg, 1e-11);
+  EXPECT_NEAR((*source)->FixOf(0)->lon_deg, sensor0.lon_deg, 1e-11);
+  for (size_t k = 0; k < 3; ++k) {
+    auto a = (*source)->ReadInMap(k, &*enu);
+    auto b = (*tracking)->ReadInMap(k, &*enu);
+    ASSERT_TRUE(a.ok()) << a.status().ToString();
+    ASSERT_TRUE(a->T_map_sensor && b->T_map_sensor);
+    EXPECT_LT((a->T_map_sensor->translation() - b->T_map_sensor->translation()).norm(), 1e-6) << k;
+    // The tracking rotation carries the rounded Tr_imu_to_velo (not quite a rotation); a
+    // quaternion holds the nearest rotation.
+    EXPECT_LT((a->T_map_sensor->linear() - b->T_map_sensor->linear()).norm(), 1e-6) << k;
+    EXPECT_DOUBLE_EQ(a->scan.timestamp_s, 1000.0 + 0.1 * static_cast<double>(k));
+    EXPECT_FALSE(a->gnss.has_value());
+  }
+
+  // Without the origin line the same rows are poses in the CSV's own frame.
+  std::ifstream in(folder + "/poses.csv");
+  std::string first, rest, l;
+  std::getline(in, first);
+  while (std::getline(in, l)) rest += l + "\n";
+  in.close();
+  std::ofstream(folder + "/poses.csv") << rest;
+  auto own = OpenReplaySource(folder, ReplayPoses::kAuto);
+  ASSERT_TRUE(own.ok()) << own.status().ToString();
+  EXPECT_EQ((*own)->pose_frame(), ReplayPoseFrame::kSourceFrame);
+  EXPECT_FALSE((*own)->FixOf(0).has_value());
+
+  std::ofstream(folder + "/poses.txt") << "1 0 0 0 0 1 0 0 0 0 1 0\n";
+  auto both = OpenReplaySource(folder, ReplayPoses::kAuto);
+  ASSERT_FALSE(both.ok());
+  EXPECT_NE(both.status().message().find("both poses.txt and poses.csv"), std::string::npos);
 }
 
 }  // namespace

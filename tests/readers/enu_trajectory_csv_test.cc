@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
 
 #include "tests/testdata/testdata.h"
@@ -46,6 +47,32 @@ TEST(EnuTrajectoryCsvTest, ErrorsNameTheLine) {
   EXPECT_NE(error(header + "0,0,0,nan\n").find("t.csv:3: expected 4 finite numbers"), std::string::npos);
   EXPECT_NE(error(header + "0,0,0,0\n0,1,1,0\n").find("t.csv:4: t_s must increase"), std::string::npos);
   EXPECT_EQ(ReadEnuTrajectoryCsv(dir.File("none.csv")).status().code(), StatusCode::kNotFound);
+}
+
+TEST(EnuTrajectoryCsvTest, ThreeDimensionalPosesWithOrWithoutAnOrigin) {
+  const testdata::TempDir dir;
+  // SYNTHETIC: a quarter turn about z, then about x.
+  const double h = std::sqrt(0.5);
+  auto csv = ReadPoseCsv(Write(dir, "t_s,x_m,y_m,z_m,qx,qy,qz,qw\n"
+                                    "10.0,1,2,3,0,0," + std::to_string(h) + "," + std::to_string(h) + "\n"
+                                    "10.1,1,2,3.5,2,0,0,2\n"));
+  ASSERT_TRUE(csv.ok()) << csv.status().ToString();
+  EXPECT_FALSE(csv->origin.has_value());
+  ASSERT_EQ(csv->rows.size(), 2u);
+  EXPECT_TRUE(csv->rows[0].position_m.isApprox(Eigen::Vector3d(1, 2, 3)));
+  EXPECT_NEAR(csv->rows[0].yaw_rad, M_PI / 2, 1e-6);
+  EXPECT_NEAR(csv->rows[1].rotation.w(), h, 1e-12);  // normalised
+  EXPECT_NEAR(csv->rows[1].yaw_rad, 0.0, 1e-12);
+  EXPECT_FALSE(ReadEnuTrajectoryCsv(Write(dir, "t_s,x_m,y_m,z_m,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n")).ok());
+  auto with_origin = ReadEnuTrajectoryCsv(Write(dir, "# origin: 48.98, 8.39, 116.3\nt_s,x_m,y_m,z_m,qx,qy,qz,qw\n"
+                                                     "0,4,5,6,0,0," + std::to_string(h) + "," + std::to_string(h) + "\n"));
+  ASSERT_TRUE(with_origin.ok()) << with_origin.status().ToString();
+  EXPECT_NEAR(with_origin->poses[0].yaw_rad, M_PI / 2, 1e-6);
+  const auto error = [&](const std::string& text) { return ReadPoseCsv(Write(dir, text)).status().message(); };
+  EXPECT_NE(error("t_s,x_m,y_m,z_m,qx,qy,qz,qw\n0,0,0,0,0,0,0\n").find("t.csv:2: expected 8 finite numbers"),
+            std::string::npos);
+  EXPECT_NE(error("t_s,x_m,y_m,z_m,qx,qy,qz,qw\n0,0,0,0,0,0,0,0\n").find("t.csv:2: qx, qy, qz, qw: expected a unit"),
+            std::string::npos);
 }
 
 }  // namespace
