@@ -20,7 +20,8 @@ mapserver_test(train_dynamics_forest_smoke_test SOURCES train_dynamics_forest_sm
   LIBS mapserver_dynamics_forest)
 target_compile_definitions(train_dynamics_forest_smoke_test PRIVATE
   MAPSERVER_DEFAULT_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
-add_dependencies(train_dynamics_forest_smoke_test train_dynamics_forest)
+add_dependencies(train_dynamics_forest_smoke_test train_dynamics_forest train_road_classifier train_map_evidence
+  derive_map_labels export_cnn_dataset)
 
 # The map-evidence fit on synthetic samples drawn from a known fusion.
 mapserver_test(map_evidence_fit_test SOURCES map_evidence_fit_test.cc LIBS mapserver_map_evidence_fit)

@@ -180,8 +180,11 @@ int main(int argc, char** argv) {
   mapserver::training::ExportOptions o;
   CLI::App app{"Export range-image CNN training data (modalities + per-pixel labels) as .npy"};
   app.add_option("--out", o.out_dir, "output folder (outside the repository)")->required();
-  app.add_option("--kitti-tracking", o.kitti_tracking_dir, "kitti-tracking folder")->capture_default_str();
-  app.add_option("--semantic-kitti", o.semantic_kitti_dir, "SemanticKITTI sequence folder (instead of KITTI tracking)");
+  app.add_option("--kitti-tracking", o.kitti_tracking_dir, "kitti-tracking folder")
+      ->check(CLI::ExistingDirectory)
+      ->capture_default_str();
+  app.add_option("--semantic-kitti", o.semantic_kitti_dir, "SemanticKITTI sequence folder (instead of KITTI tracking)")
+      ->check(CLI::ExistingDirectory);
   app.add_option("--first-scan", o.first_scan, "first scan exported (index in the sequence)")->capture_default_str();
   app.add_option("--num-scans", o.num_scans, "scans exported")->capture_default_str();
   app.add_option("--history-scans", o.history_scans, "earlier scans fed to the motion prior only")->capture_default_str();

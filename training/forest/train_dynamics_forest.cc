@@ -261,8 +261,9 @@ Status Run(const TrainToolOptions& o) {
 int main(int argc, char** argv) {
   mapserver::training::TrainToolOptions o;
   CLI::App app{"Train the feature-based dynamics classifiers (thesis ch. 4.3) on labelled real scans"};
-  app.add_option("--data", o.data_dir, "kitti-tracking folder")->capture_default_str();
-  app.add_option("--semantic-kitti", o.semantic_kitti_dir, "SemanticKITTI sequence folder (instead of --data)");
+  app.add_option("--data", o.data_dir, "kitti-tracking folder")->check(CLI::ExistingDirectory)->capture_default_str();
+  app.add_option("--semantic-kitti", o.semantic_kitti_dir, "SemanticKITTI sequence folder (instead of --data)")
+      ->check(CLI::ExistingDirectory);
   app.add_option("--first-scan", o.first_scan, "first training scan (index in the sequence)")->capture_default_str();
   app.add_option("--num-scans", o.num_scans, "training scans (default split: 0..69; 70..99 are for evaluation)")
       ->capture_default_str();

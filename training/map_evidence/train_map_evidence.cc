@@ -150,9 +150,11 @@ int Run(const Options& o) {
 int main(int argc, char** argv) {
   mapserver::training::Options o;
   CLI::App app{"Fit the map-evidence fusion on a labelled KITTI tracking drive"};
-  app.add_option("--data-dir", o.data_dir, "KITTI tracking drive (default: the shared kitti-tracking-0000)");
+  app.add_option("--data-dir", o.data_dir, "KITTI tracking drive (default: the shared kitti-tracking-0000)")
+      ->check(CLI::ExistingDirectory);
   app.add_option("--estimator", o.estimator, "Single-scan estimator whose output is fused (default cnn)");
-  app.add_option("--model-dir", o.model_dir, "The estimator's models (default: the committed models/dynamics)");
+  app.add_option("--model-dir", o.model_dir, "The estimator's models (default: the committed models/dynamics)")
+      ->check(CLI::ExistingDirectory);
   app.add_option("--first-fit-scan", o.first_fit_scan, "First scan whose points are samples (scans before build the map)");
   app.add_option("--last-fit-scan", o.last_fit_scan, "Last scan whose points are samples");
   app.add_option("--voxel-size", o.voxel_size_m, "Map voxel size [m]");

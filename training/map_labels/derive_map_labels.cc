@@ -98,6 +98,7 @@ int main(int argc, char** argv) {
   mapserver::training::Options o;
   CLI::App app{"Per-point training labels of a drive from the map it builds (no annotation)"};
   app.add_option("--data-dir", o.data_dir, "KITTI tracking drive (its labels, if any, only grade the result)")
+      ->check(CLI::ExistingDirectory)
       ->capture_default_str();
   app.add_option("--first-scan", o.first_scan, "First scan")->capture_default_str();
   app.add_option("--num-scans", o.num_scans, "Scans (default 70: kitti-tracking-0000 70..99 are mapeval's test)")

@@ -94,6 +94,10 @@ Status Run(const Options& o) {
     if (all.count(f) != 0) return InvalidArgumentError("--test-frames: frame " + std::to_string(f) + " is also a training frame");
   }
   all.insert(o.test_frames.begin(), o.test_frames.end());
+  std::error_code ec;
+  if (!std::filesystem::is_directory(o.data_dir + "/velodyne", ec) || !std::filesystem::is_directory(o.data_dir + "/labels", ec)) {
+    return InvalidArgumentError("--data " + o.data_dir + ": expected a SemanticKITTI sequence folder with velodyne/ and labels/");
+  }
   std::printf("train_road_classifier: data %s, train frames %s, test frames %s, cell %.2f m, range %.1f..%.1f m, "
               "min points %d, Real AdaBoost %d weak trees of depth %d\n",
               o.data_dir.c_str(), FramesText(o.train_frames).c_str(), FramesText(o.test_frames).c_str(),
@@ -182,7 +186,9 @@ Status Run(const Options& o) {
 int main(int argc, char** argv) {
   mapserver::localization::Options o;
   CLI::App app{"Train the road / non-road cell classifier (thesis ch. 3.3.3) on labelled SemanticKITTI frames"};
-  app.add_option("--data", o.data_dir, "SemanticKITTI sequence folder (velodyne/, labels/)")->capture_default_str();
+  app.add_option("--data", o.data_dir, "SemanticKITTI sequence folder (velodyne/, labels/)")
+      ->check(CLI::ExistingDirectory)
+      ->capture_default_str();
   app.add_option("--train-frames", o.train_frames, "frames to train on")->delimiter(',')->capture_default_str();
   app.add_option("--test-frames", o.test_frames, "held-out frames to evaluate on")->delimiter(',')->capture_default_str();
   app.add_flag("--cross-validate", o.cross_validate, "also leave-one-frame-out over all train and test frames");
