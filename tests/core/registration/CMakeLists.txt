@@ -1,0 +1,1 @@
+mapserver_test(registration_test SOURCES registration_test.cc LIBS mapserver_registration)
