@@ -20,8 +20,12 @@ target_link_libraries(mapserver_osm_eval PUBLIC mapserver_localization mapserver
   nlohmann_json::nlohmann_json Threads::Threads PRIVATE ${OpenCV_LIBS})
 target_include_directories(mapserver_osm_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
+# mapeval lidar-odometry (issue 20): LiDAR odometry on real scans against their ground truth.
+mapserver_library(mapserver_odometry_eval SOURCES odometry_eval.cc lidar_odometry_command.cc)
+target_link_libraries(mapserver_odometry_eval PUBLIC mapserver_registration mapserver_readers nlohmann_json::nlohmann_json)
+
 mapserver_executable(mapeval SOURCES mapeval.cc)
-target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_osm_eval mapserver_mapping mapserver_readers
+target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_osm_eval mapserver_odometry_eval mapserver_mapping mapserver_readers
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(mapeval PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
 

@@ -28,6 +28,7 @@
 #include "tests/eval/dynamics_source.h"
 #include "tests/eval/synthetic_export.h"
 #include "tests/eval/eval_scans.h"
+#include "tests/eval/lidar_odometry_command.h"
 #include "tests/eval/osm_command.h"
 #include "tests/eval/synthetic_scene.h"
 
@@ -469,6 +470,25 @@ int main(int argc, char** argv) {
   os->add_flag("!--no-global", osm.global, "Skip the global localization runs");
   os->add_flag("--quick", osm.quick, "2 runs, 1000 frames, error rates 0 and 0.2 (CI smoke test)");
 
+  LidarOdometryCommandOptions lodo;
+  lodo.data_dir = DefaultDataDir();
+  auto* lo = app.add_subcommand("lidar-odometry",
+                                "LiDAR odometry (scan-to-local-map ICP) on real scans against their ground truth");
+  lo->add_option("--data-dir", lodo.data_dir, "Shared data folder")->capture_default_str();
+  lo->add_option("--set", lodo.sets,
+                 "A set instead of the shared kitti-tracking-0000 and kitti00-semantic-mini: NAME=DIR:FORMAT, FORMAT "
+                 "kitti-tracking (or a raw drive) or kitti-odometry (repeatable)");
+  lo->add_option("--voxel", lodo.voxel_m, "Local map voxel [m] (scans are registered at 1.5 times it)")
+      ->check(CLI::Range(0.1, 10.0))
+      ->capture_default_str();
+  lo->add_option("--max-range", lodo.max_range_m, "Points farther than this are dropped [m]")
+      ->check(CLI::Range(5.0, 300.0))
+      ->capture_default_str();
+  lo->add_option("--drift-scale", lodo.drift_scale_error, "SYNTHETIC drift of the chained baseline: scale error")
+      ->capture_default_str();
+  lo->add_option("--drift-yaw", lodo.drift_yaw_deg_per_100m, "SYNTHETIC drift of the chained baseline: deg per 100 m")
+      ->capture_default_str();
+
   std::string synthetic_out;
   int synthetic_scans = 60;
   auto* sy = app.add_subcommand("synthetic-scene",
@@ -490,6 +510,7 @@ int main(int argc, char** argv) {
   }
   if (*dy) return RunDynamicsCommand(dyn, as_json);
   if (*os) return RunOsmCommand(osm, as_json);
+  if (*lo) return RunLidarOdometryCommand(lodo, as_json);
   if (*bp) return Breakpoints(bp_common, quick, mode, bo, as_json);
   ao.threads = ac_common.threads;
   ao.fig714_labelled_only = !all_points_fig714;

@@ -219,4 +219,36 @@ TEST(MapevalSmokeTest, ActualityTakesAScansDirAndSaysWhatAnUnlabelledOneLacks) {
       << refused;
 }
 
+// lidar-odometry on the real sets (issue 20), the tracking one under another name: every scan
+// registers, and the relative error stays in the range measured when it was written (5.2 % against
+// the OXTS poses; a diverged odometry is hundreds of %). The chained baseline is 2 % scale error
+// by construction (SYNTHETIC drift).
+TEST(MapevalSmokeTest, LidarOdometryFollowsTheRealScans) {
+  const mapserver::testdata::TempDir dir;
+  std::filesystem::create_directory_symlink(mapserver::testdata::DataPath("kitti-tracking-0000"), dir.File("drive"));
+  int status = 0;
+  const std::string out = RunCommand(MapevalPath() + " lidar-odometry --json --set mine=" + dir.File("drive") +
+                                         ":kitti-tracking --set mini=" +
+                                         mapserver::testdata::DataPath("kitti00-semantic-mini") + ":kitti-odometry",
+                                     &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  ASSERT_EQ(j["sets"].size(), 2u);
+  const json& tracking = j["sets"][0];
+  EXPECT_EQ(tracking["name"], "mine");
+  EXPECT_EQ(tracking["dir"], dir.File("drive"));
+  EXPECT_EQ(tracking["frames"], 100);
+  EXPECT_GT(tracking["length_m"].get<double>(), 40.0);
+  const json& lidar = tracking["lidar_odometry"];
+  EXPECT_EQ(lidar["registration_failures"], 0);
+  EXPECT_LT(lidar["translation_pct"].get<double>(), 10.0) << lidar.dump();
+  EXPECT_LT(lidar["rotation_deg_per_m"].get<double>(), 0.1) << lidar.dump();
+  EXPECT_NEAR(tracking["chained_with_synthetic_drift"]["translation_pct"].get<double>(), 2.0, 0.5);
+  EXPECT_EQ(j["sets"][1]["frames"], 6);
+  const std::string bad = RunCommand(MapevalPath() + " lidar-odometry --set x=" + dir.File("none") + ":kitti-tracking 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(bad.find("--set x: " + dir.File("none") + " is not a folder"), std::string::npos) << bad;
+}
+
 }  // namespace
