@@ -30,6 +30,7 @@
 #include "client/map_client.h"
 #include "client/mapctl_output.h"
 #include "edge/robot_estimator.h"
+#include "client/lidar_odometry_source.h"
 #include "client/replay_source.h"
 
 namespace {
@@ -160,6 +161,8 @@ struct ReplayArgs {
   std::string point_encoding{mapserver::kDefaultPointEncodingName};
   // Print what the source holds and what a replay would send; contact no server.
   bool dry_run = false;
+  // Odometry from the scans (client/lidar_odometry_source.h).
+  bool lidar_odometry = false;
   // ROS 1 bags: topics and frames (empty: found by type).
   mapserver::client::RosBagInputs bag;
 };
@@ -231,6 +234,7 @@ int RunReplayDryRun(const mapserver::client::ReplaySource& source, const ReplayA
   std::printf("points: %zu in the first frame, %zu in the last; rings: %s\n", first_frame->scan.points_sensor.size(),
               last_frame->scan.points_sensor.size(), first_frame->scan.has_ring() ? "yes" : "no");
   std::printf("poses (--poses %s): %s\n", args.poses.c_str(), PoseFrameName(source.pose_frame()));
+  if (args.lidar_odometry) std::printf("odometry: from the scans (--lidar-odometry), computed while sending\n");
   if (const std::optional<mapserver::client::Geodetic> fix = source.FixOf(args.first)) {
     std::printf("gnss: yes, first fix %.7f, %.7f, %.2f m\n", fix->lat_deg, fix->lon_deg, fix->alt_m);
   } else {
@@ -269,6 +273,7 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
     return kExitUsage;
   }
   if (args.dry_run) return RunReplayDryRun(**source, args);
+  if (args.lidar_odometry) *source = mapserver::client::WithLidarOdometry(std::move(*source));
   if (args.robot_id.empty() || args.map_id.empty()) {
     std::fprintf(stderr, "mapctl replay: --robot and --map are required (except with --dry-run)\n");
     return kExitUsage;
@@ -306,6 +311,7 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   // API's ENU one does not line up with roads or lat/lon), so it is printed even with --quiet.
   auto map_frame = mapserver::client::ChooseReplayMapFrame(**source, **session, replay);
   if (!map_frame.ok()) return Fail("replay", map_frame.status());
+  std::printf("source: %s\n", (*source)->Describe().c_str());
   std::printf("map frame: %s\n", map_frame->description.c_str());
   std::fflush(stdout);
 
@@ -568,6 +574,9 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
   replay->add_option("source", args->source, "The sequence folder or .bag file")
       ->required()
       ->check(CLI::ExistingPath);
+  replay->add_flag("--lidar-odometry", args->lidar_odometry,
+                   "Send odometry computed from the scans (scan-to-local-map ICP) instead of the source's: "
+                   "for folders without usable odometry");
   replay->add_option("--cloud-topic", args->bag.cloud_topic,
                      "ROS bag: the sensor_msgs/PointCloud2 topic (default: the bag's only one)");
   replay->add_option("--odom-topic", args->bag.odometry_topic,

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "client/lidar_odometry_source.h"
 #include "client/map_frame.h"
 #include "client/replay_source.h"
 #include "readers/kitti_tracking.h"
@@ -184,6 +185,40 @@ TEST(KittiRawReplayTest, APcdFolderWithEnuPosesCsvSendsThemInTheMapFrame) {
   auto both = OpenReplaySource(folder, ReplayPoses::kAuto);
   ASSERT_FALSE(both.ok());
   EXPECT_NE(both.status().message().find("both poses.txt and poses.csv"), std::string::npos);
+}
+
+// --lidar-odometry on a PCD folder without poses (the real tracking frames 54..73 under other
+// names): the odometry the replay sends follows the OXTS motion, where the folder alone gives none.
+TEST(KittiRawReplayTest, LidarOdometryGivesAFolderWithoutPosesItsMotion) {
+  const testdata::TempDir dir;
+  auto seq = readers::OpenKittiTrackingSequence(testdata::DataPath("kitti-tracking-0000"));
+  ASSERT_TRUE(seq.ok()) << seq.status().ToString();
+  const std::string folder = dir.File("scans");
+  fs::create_directories(folder);
+  constexpr int kScans = 20;
+  for (int k = 0; k < kScans; ++k) {
+    char name[32];
+    std::snprintf(name, sizeof name, "scan_%02d.pcd.xz", k);
+    fs::create_symlink(seq->ScanPath(54 + k), folder + "/" + name);
+  }
+  auto plain = OpenReplaySource(folder, ReplayPoses::kAuto);
+  ASSERT_TRUE(plain.ok()) << plain.status().ToString();
+  EXPECT_TRUE((*plain)->Read(kScans - 1)->T_odom_base.isApprox(Transform3d::Identity()));
+  auto source = WithLidarOdometry(std::move(*plain));
+  EXPECT_NE(source->Describe().find("odometry from the scans"), std::string::npos);
+  // Out of order on purpose: the last frame first registers every one before it.
+  auto last = source->Read(kScans - 1);
+  ASSERT_TRUE(last.ok()) << last.status().ToString();
+  const Transform3d truth = seq->T_velo_a_velo_b(54, 54 + kScans - 1);
+  EXPECT_GT(truth.translation().norm(), 7.0);
+  // Measured 0.70 m of 7.5 m against the OXTS poses (mapeval lidar-odometry: 5.2 % over the drive);
+  // no odometry at all would be 7.5 m off.
+  EXPECT_LT((last->T_odom_base.translation() - truth.translation()).norm(), 1.0)
+      << last->T_odom_base.translation().transpose() << " vs " << truth.translation().transpose();
+  EXPECT_LT(Eigen::AngleAxisd((truth.inverse() * last->T_odom_base).linear()).angle(), 0.01);
+  auto fifth = source->Read(4);
+  ASSERT_TRUE(fifth.ok());
+  EXPECT_LT((fifth->T_odom_base.translation() - seq->T_velo_a_velo_b(54, 58).translation()).norm(), 0.3);
 }
 
 }  // namespace

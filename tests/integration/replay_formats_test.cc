@@ -12,7 +12,9 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <string>
+#include <thread>
 
 #include "client/map_client.h"
 #include "client/replay_source.h"
@@ -126,6 +128,58 @@ TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagBuildTheSameMap) {
               reference.cells.size(), kFrames, DifferingCells(regions["raw"], reference), differ,
               DifferingCells(regions["bag"], regions["bagcalib"]));
   EXPECT_LT(static_cast<double>(differ), 1e-4 * static_cast<double>(reference.cells.size()));
+  ASSERT_TRUE((*server)->Stop().ok());
+}
+
+// --lidar-odometry: a folder of the real tracking scans 54..73 with no poses at all, replayed into
+// a map without an origin: the server takes the odometry the replay computed (the robot maps in
+// its own odometry frame), integrates every frame, and its trajectory is that odometry, moving
+// as the OXTS says (7.5 m), where without --lidar-odometry every frame sits at the origin.
+TEST(ReplayFormatsTest, LidarOdometryMapsAFolderWithoutPoses) {
+  const testdata::TempDir dir;
+  auto sequence = readers::OpenKittiTrackingSequence(testdata::DataPath("kitti-tracking-0000"));
+  ASSERT_TRUE(sequence.ok()) << sequence.status().ToString();
+  constexpr int kScans = 20;
+  const std::string folder = dir.File("scans");
+  std::filesystem::create_directories(folder);
+  for (int k = 0; k < kScans; ++k) {
+    char name[32];
+    std::snprintf(name, sizeof name, "scan_%02d.pcd.xz", k);
+    std::filesystem::create_symlink(sequence->ScanPath(kFirstFrame + k), folder + "/" + name);
+  }
+  auto server = ServerProcess::Start(
+      dir.path(), TestServerConfig(dir.File("var"), R"("dynamics": {"estimator": "all-static"},
+                                                        "limits": {"max_frames_per_s": 1000})"));
+  ASSERT_TRUE(server.ok()) << server.status().message();
+  const MapClient admin = AdminOf(**server);
+  MapSpec spec;
+  spec.map_id = "odom";
+  ASSERT_TRUE(admin.CreateMap(spec).ok());
+  auto token = admin.RegisterRobot("walker", "odom", RobotRole::kMapper);
+  ASSERT_TRUE(token.ok()) << token.status().ToString();
+  auto replay = RunProcess(BinPath("mapctl"),
+                           {"replay", folder, "--lidar-odometry", "--robot", "walker", "--map", "odom", "--quiet",
+                            "--server", (*server)->grpc_target(), "--token", *token},
+                           dir.path(), std::chrono::minutes(4));
+  ASSERT_TRUE(replay.ok()) << replay.status().ToString();
+  ASSERT_TRUE(replay->exit.ExitedWith(0)) << replay->exit.ToString() << replay->stderr_text;
+  EXPECT_NE(replay->stdout_text.find("odometry from the scans"), std::string::npos) << replay->stdout_text;
+  EXPECT_NE(replay->stdout_text.find("acked " + std::to_string(kScans)), std::string::npos) << replay->stdout_text;
+  ASSERT_EQ(WaitForMapVersion(admin, "odom", kScans, std::chrono::seconds(120)), static_cast<uint64_t>(kScans));
+  // The last pose may trail the map version by a moment.
+  StatusOr<Pose> pose = admin.GetPose("walker");
+  for (int tries = 0; tries < 100 && (!pose.ok() || pose->seq < static_cast<uint64_t>(kScans)); ++tries) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    pose = admin.GetPose("walker");
+  }
+  ASSERT_TRUE(pose.ok()) << pose.status().ToString();
+  EXPECT_EQ(pose->seq, static_cast<uint64_t>(kScans));
+  EXPECT_EQ(pose->source, PoseSource::kOdometry);
+  const Transform3d truth = sequence->T_velo_a_velo_b(kFirstFrame, kFirstFrame + kScans - 1);
+  const double moved_m = pose->T_map_base.translation().norm();
+  std::printf("lidar odometry replay: %d real scans without poses, the server's last pose %.2f m from the first "
+              "(OXTS: %.2f m)\n", kScans, moved_m, truth.translation().norm());
+  EXPECT_NEAR(moved_m, truth.translation().norm(), 1.0);
   ASSERT_TRUE((*server)->Stop().ok());
 }
 
