@@ -44,6 +44,7 @@ MapInfo FromProto(const v1::MapInfo& info) {
   out.map_version = info.map_version();
   out.created_timestamp_s = info.created_timestamp_s();
   out.ray_tracing = info.ray_tracing();
+  out.road_layer = info.road_layer();
   return out;
 }
 
@@ -242,6 +243,7 @@ StatusOr<MapInfo> MapClient::CreateMap(const MapSpec& spec) const {
   request.set_max_range_m(spec.max_range_m);
   request.set_osm_path(spec.osm_path);
   request.set_ray_tracing(spec.ray_tracing);
+  request.set_road_layer(spec.road_layer);
   v1::MapInfo response;
   const grpc::Status status = impl_->admin->CreateMap(&context, request, &response);
   if (!status.ok()) return FromGrpcStatus(status);

@@ -53,6 +53,7 @@ struct MapSpec {
   double max_range_m = 0.0;
   std::string osm_path;  // on the server; empty for none
   std::string ray_tracing;  // "every_ray" or "end_cell"; empty: the server's default
+  std::string road_layer;   // "vehicle", "foot" or "both" (with osm_path); empty: vehicle
 };
 
 struct MapInfo {
@@ -65,6 +66,7 @@ struct MapInfo {
   uint64_t map_version = 0;
   double created_timestamp_s = 0.0;
   std::string ray_tracing;
+  std::string road_layer;
 };
 
 enum class RobotRole { kUnspecified = 0, kMapper = 1, kLocalizeOnly = 2, kViewer = 3 };

@@ -451,6 +451,7 @@ struct MapsArgs {
   double max_range_m = 0.0;
   std::string osm_path;
   std::string ray_tracing;
+  std::string road_layer;
 };
 
 int RunMapsList(const GlobalOptions& global) {
@@ -475,6 +476,7 @@ int RunMapsCreate(const GlobalOptions& global, const MapsArgs& args) {
   spec.max_range_m = args.max_range_m;
   spec.osm_path = args.osm_path;
   spec.ray_tracing = args.ray_tracing;
+  spec.road_layer = args.road_layer;
   auto client = Connect(global);
   if (!client.ok()) return Fail("maps create", client.status());
   auto info = client->CreateMap(spec);
@@ -742,6 +744,10 @@ int Run(int argc, char** argv) {
   maps_create->add_option("--ray-tracing", maps_args.ray_tracing,
                           "every_ray or end_cell (default: the server's maps.ray_tracing)")
       ->check(CLI::IsMember({"every_ray", "end_cell"}));
+  maps_create->add_option("--road-layer", maps_args.road_layer,
+                          "Roads the localizer weighs scans against: vehicle (default), foot (sidewalk "
+                          "robots) or both; needs --osm")
+      ->check(CLI::IsMember({"vehicle", "foot", "both"}));
   std::string delete_id;
   CLI::App* maps_delete = maps->add_subcommand("delete", "Delete a map and all its data");
   maps_delete->add_option("map_id", delete_id, "Map id")->required();

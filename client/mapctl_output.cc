@@ -93,7 +93,8 @@ nlohmann::json ToJson(const MapInfo& info) {
           {"has_road_network", info.has_road_network},
           {"map_version", info.map_version},
           {"created_timestamp_s", info.created_timestamp_s},
-          {"ray_tracing", info.ray_tracing}};
+          {"ray_tracing", info.ray_tracing},
+          {"road_layer", info.road_layer}};
 }
 
 nlohmann::json ToJson(const RobotInfo& info) {

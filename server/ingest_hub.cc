@@ -396,7 +396,7 @@ StatusOr<pipeline::RobotPipeline*> IngestHub::PipelineFor(MapQueue& q, const std
         classifier = RoadClassifierLocked();
       }
       if (classifier != nullptr) {
-        roads.field = map_roads->osm.vehicle_field;
+        roads.field = map_roads->osm.localization_field;
         roads.classifier = std::move(classifier);
         if (const auto projection = q.map->projection()) roads.projection = *projection;
       }

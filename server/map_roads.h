@@ -20,10 +20,12 @@ struct MapRoads {
   std::shared_ptr<const planning::RoutePlanner> planner;
 };
 
-// Loads `osm_path` (.osm, .osm.pbf, compressed XML) at `origin`. Errors name `osm_path`: NOT_FOUND
-// (no file), INVALID_ARGUMENT (unknown format or a file without vehicle roads), DATA_LOSS
-// (unparsable).
+// Loads `osm_path` (.osm, .osm.pbf, compressed XML) at `origin`; the localizer's distance field
+// (osm.localization_field) counts the roads of `localization_layers` (planning::RoadLayerBits).
+// Errors name `osm_path`: NOT_FOUND (no file), INVALID_ARGUMENT (unknown format, a file without
+// vehicle roads, or without roads of the localization layers), DATA_LOSS (unparsable).
 StatusOr<std::shared_ptr<const MapRoads>> LoadMapRoads(const std::string& osm_path,
-                                                       const localization::GeoPoint& origin);
+                                                       const localization::GeoPoint& origin,
+                                                       uint8_t localization_layers = planning::kVehicleLayer);
 
 }  // namespace mapserver

@@ -57,6 +57,7 @@ std::string EncodeMapMetadata(const MapSettings& info) {
   j["max_range_m"] = info.max_range_m;
   j["ray_tracing"] = mapping::RayTracingName(info.ray_tracing);
   j["osm_path"] = info.osm_path;
+  j["road_layer"] = planning::RoadLayersName(info.road_layers);
   j["created_timestamp_s"] = info.created_timestamp_s;
   return j.dump();
 }
@@ -85,6 +86,11 @@ StatusOr<MapSettings> DecodeMapMetadata(const storage::MapRecord& record) {
       info.ray_tracing = *tracing;
     }
     info.osm_path = j.at("osm_path").get<std::string>();
+    if (j.contains("road_layer")) {
+      const std::optional<uint8_t> layers = planning::ParseRoadLayers(j.at("road_layer").get<std::string>());
+      if (!layers) return DataLossError("map " + Quoted(record.id) + ": corrupt map record: road_layer");
+      info.road_layers = *layers;
+    }
     info.created_timestamp_s = j.at("created_timestamp_s").get<double>();
   } catch (const json::exception& e) {
     return DataLossError("map " + Quoted(record.id) + ": corrupt map record: " + e.what());
@@ -131,6 +137,12 @@ Status ValidateNewMap(const NewMap& request) {
   if (!request.ray_tracing.empty()) {
     MAPSERVER_RETURN_IF_ERROR(mapping::ParseRayTracing(request.ray_tracing).status());
   }
+  if (!request.road_layer.empty()) {
+    if (!planning::ParseRoadLayers(request.road_layer)) {
+      return InvalidArgumentError("road_layer: expected vehicle, foot or both, got \"" + request.road_layer + "\"");
+    }
+    if (request.osm_path.empty()) return InvalidArgumentError("road_layer: needs an osm_path (the map has no roads)");
+  }
   if (!request.osm_path.empty()) {
     std::ifstream osm(request.osm_path, std::ios::binary);
     if (!osm) {
@@ -170,7 +182,7 @@ localization::GeoPoint GeoPointOf(const GeodeticOrigin& origin) {
 // The road network of a map with an osm_path (and so an origin).
 StatusOr<std::shared_ptr<const MapRoads>> LoadRoadsOf(const MapSettings& info) {
   if (!info.origin) return FailedPreconditionError("origin: the map has an osm_path but no origin");
-  return LoadMapRoads(info.osm_path, GeoPointOf(*info.origin));
+  return LoadMapRoads(info.osm_path, GeoPointOf(*info.origin), info.road_layers);
 }
 
 std::shared_ptr<const localization::GeoProjection> ProjectionAt(const GeodeticOrigin& origin) {
@@ -810,6 +822,8 @@ StatusOr<MapSettings> MapRuntime::CreateMap(const NewMap& request) {
   info.ray_tracing = request.ray_tracing.empty() ? options_.default_ray_tracing
                                                  : *mapping::ParseRayTracing(request.ray_tracing);
   info.osm_path = request.osm_path;
+  info.road_layers = request.road_layer.empty() ? uint8_t{planning::kVehicleLayer}
+                                                : *planning::ParseRoadLayers(request.road_layer);
   info.created_timestamp_s = NowS();
 
   auto map = mapping::MultiClassMap::Create(MapConfigOf(info));

@@ -81,6 +81,9 @@ struct MapSettings {
   // Maps stored before this setting existed trace every ray.
   mapping::RayTracing ray_tracing = mapping::RayTracing::kEveryRay;
   std::string osm_path;  // "" for none
+  // The roads the localizer weighs scans against (planning::RoadLayerBits); maps stored before
+  // this setting existed use the vehicle roads.
+  uint8_t road_layers = planning::kVehicleLayer;
   double created_timestamp_s = 0.0;
 };
 
@@ -93,6 +96,8 @@ struct NewMap {
   // "every_ray" or "end_cell"; "" uses the server's maps.ray_tracing.
   std::string ray_tracing;
   std::string osm_path;
+  // "vehicle", "foot" or "both" (planning::ParseRoadLayers); "" is vehicle. Only with osm_path.
+  std::string road_layer;
 };
 
 inline constexpr double kDefaultVoxelSizeM = 0.2;

@@ -19,6 +19,7 @@ NewMap FromProto(const v1::CreateMapRequest& request) {
   map.max_range_m = request.max_range_m();
   map.osm_path = request.osm_path();
   map.ray_tracing = request.ray_tracing();
+  map.road_layer = request.road_layer();
   return map;
 }
 

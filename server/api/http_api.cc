@@ -285,14 +285,15 @@ http::Response AnswerPose(const ApiState& state, const http::Request& request, c
 }
 
 // POST /api/v1/maps: {"map_id", "origin": {"lat_deg", "lon_deg", "alt_m"}, "voxel_size_m",
-// "max_range_m", "osm_path", "ray_tracing"} (all but map_id optional), as AdminService.CreateMap.
+// "max_range_m", "osm_path", "ray_tracing", "road_layer"} (all but map_id optional), as
+// AdminService.CreateMap.
 StatusOr<NewMap> NewMapOfBody(const std::string& body) {
   StatusOr<json> parsed = ParseJsonRefusingDuplicateKeys(body, /*ignore_comments=*/false);
   if (!parsed.ok()) return InvalidArgumentError("body: " + parsed.status().message());
   json& document = *parsed;
   if (!document.is_object()) return InvalidArgumentError("body: expected a JSON object");
   static const std::set<std::string> kKnown = {"map_id", "origin", "voxel_size_m", "max_range_m", "osm_path",
-                                               "ray_tracing"};
+                                               "ray_tracing", "road_layer"};
   for (const auto& [key, value] : document.items()) {
     if (kKnown.count(key) == 0) return InvalidArgumentError(key + ": unknown field");
   }
@@ -333,6 +334,7 @@ StatusOr<NewMap> NewMapOfBody(const std::string& body) {
   };
   MAPSERVER_RETURN_IF_ERROR(optional_string("osm_path", &map.osm_path));
   MAPSERVER_RETURN_IF_ERROR(optional_string("ray_tracing", &map.ray_tracing));
+  MAPSERVER_RETURN_IF_ERROR(optional_string("road_layer", &map.road_layer));
   return map;
 }
 

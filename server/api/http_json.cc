@@ -86,6 +86,7 @@ json ToJson(const v1::MapInfo& info) {
       {"map_version", info.map_version()},
       {"created_timestamp_s", info.created_timestamp_s()},
       {"ray_tracing", info.ray_tracing()},
+      {"road_layer", info.road_layer()},
   };
   if (info.has_origin()) {
     out["origin"] = {{"lat_deg", info.origin().lat_deg()}, {"lon_deg", info.origin().lon_deg()},

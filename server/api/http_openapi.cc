@@ -84,7 +84,8 @@ json OpenApi() {
           {"has_road_network", {{"type", "boolean"}}},
           {"map_version", {{"type", "integer"}}},
           {"created_timestamp_s", number},
-          {"ray_tracing", {{"type", "string"}, {"enum", mapping::RayTracingNames()}}}}}}},
+          {"ray_tracing", {{"type", "string"}, {"enum", mapping::RayTracingNames()}}},
+          {"road_layer", {{"type", "string"}, {"enum", {"vehicle", "foot", "both"}}}}}}}},
       {"MapList",
        {{"type", "object"},
         {"properties", {{"maps", {{"type", "array"}, {"items", {{"$ref", "#/components/schemas/MapInfo"}}}}}}}}},
@@ -201,7 +202,8 @@ json OpenApi() {
             ErrorResponses({"400", "404", "503"})));
   paths["/api/v1/maps"]["post"] = Operation(
       "Create a map (admin token): JSON body {map_id, origin: {lat_deg, lon_deg, alt_m}, "
-      "voxel_size_m, max_range_m, osm_path, ray_tracing (every_ray or end_cell)}; all but map_id "
+      "voxel_size_m, max_range_m, osm_path, ray_tracing (every_ray or end_cell), road_layer (vehicle, "
+      "foot or both: the roads the localizer weighs scans against; needs osm_path)}; all but map_id "
       "optional (without an origin the map takes the first GNSS fix a robot sends; osm_path needs one)",
       json::array(),
       Merge({{"201", JsonResponse("The new map", "MapInfo")}},

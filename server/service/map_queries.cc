@@ -442,6 +442,7 @@ v1::MapInfo MapInfoOf(const MapHandle& map) {
   out->set_map_version(map.map().version());
   out->set_created_timestamp_s(info.created_timestamp_s);
   out->set_ray_tracing(mapping::RayTracingName(info.ray_tracing));
+  out->set_road_layer(std::string(planning::RoadLayersName(info.road_layers)));
   return result;
 }
 

@@ -8,6 +8,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <string>
 #include <thread>
 #include <vector>
@@ -216,6 +217,45 @@ TEST_F(OsmServerTest, RoutesOverGrpcAndHttpAgreeAndFollowTheRoads) {
   EXPECT_NE(bad.error_message().find("no road network"), std::string::npos) << bad.error_message();
   GetJson("/api/v1/maps/no-roads/roads.geojson", 404);
   GetJson("/api/v1/maps/karlsruhe/route?start=1,2&goal=3", 400);
+}
+
+// road_layer over both transports: a sidewalk robot's map on the same extract (gRPC), one on
+// both layers (HTTP), each listed with its layer; a bad layer is a 400 naming road_layer.
+TEST_F(OsmServerTest, AMapForSidewalkRobotsWeighsScansAgainstFootways) {
+  MapSpec foot;
+  foot.map_id = "sidewalks";
+  foot.origin = Geodetic{oxts_[0].lat_deg, oxts_[0].lon_deg, oxts_[0].alt_m};
+  foot.osm_path = OsmPath();
+  foot.road_layer = "foot";
+  auto created = admin_->CreateMap(foot);
+  ASSERT_TRUE(created.ok()) << created.status().ToString();
+  EXPECT_EQ(created->road_layer, "foot");
+  httplib::Client http("127.0.0.1", server_->http_port());
+  http.set_read_timeout(60, 0);
+  const httplib::Headers admin = {{"Authorization", std::string("Bearer ") + kTestAdminToken}};
+  const nlohmann::json body = {{"map_id", "both-layers"},
+                               {"origin", {{"lat_deg", foot.origin->lat_deg}, {"lon_deg", foot.origin->lon_deg},
+                                           {"alt_m", foot.origin->alt_m}}},
+                               {"osm_path", OsmPath()},
+                               {"road_layer", "both"}};
+  auto made = http.Post("/api/v1/maps", admin, body.dump(), "application/json");
+  ASSERT_TRUE(made);
+  EXPECT_EQ(made->status, 201) << made->body;
+  EXPECT_EQ(nlohmann::json::parse(made->body)["road_layer"], "both") << made->body;
+  nlohmann::json bad = body;
+  bad["map_id"] = "bad-layer";
+  bad["road_layer"] = "sidewalk";
+  auto refused = http.Post("/api/v1/maps", admin, bad.dump(), "application/json");
+  ASSERT_TRUE(refused);
+  EXPECT_EQ(refused->status, 400);
+  EXPECT_NE(refused->body.find("road_layer: expected vehicle, foot or both"), std::string::npos) << refused->body;
+  auto maps = admin_->ListMaps();
+  ASSERT_TRUE(maps.ok());
+  std::map<std::string, std::string> layers;
+  for (const auto& m : *maps) layers[m.map_id] = m.road_layer;
+  EXPECT_EQ(layers["karlsruhe"], "vehicle");
+  EXPECT_EQ(layers["sidewalks"], "foot");
+  EXPECT_EQ(layers["both-layers"], "both");
 }
 
 TEST_F(OsmServerTest, FramesWithoutAPoseAreLocalizedOnTheRoadNetwork) {

@@ -699,6 +699,65 @@ TEST(MapRuntimeTest, RayTracingIsStoredWithEachMapAndOlderRecordsTraceEveryRay) 
   EXPECT_FALSE(runtime->FindMap("bad").ok());
 }
 
+// road_layer (issue 20): the localizer of a map for sidewalk robots weighs scans against the
+// footways of the real Karlsruhe OSM extract, a car's map against its vehicle roads; the choice
+// is stored with the map, and maps stored before it existed use the vehicle roads.
+TEST(MapRuntimeTest, RoadLayerIsStoredWithEachMapAndPicksTheLocalizersRoads) {
+  testdata::TempDir dir;
+  const std::string osm = testdata::DataPath("osm/OSM_2011_09_30_drive_0028_small.xml");
+  {
+    auto runtime = OpenOrDie(dir);
+    ASSERT_NE(runtime, nullptr);
+    for (const char* layer : {"", "foot", "both"}) {
+      NewMap map = SimpleMap(std::string("roads_") + (*layer == '\0' ? "default" : layer));
+      map.osm_path = osm;
+      map.road_layer = layer;
+      auto created = runtime->CreateMap(map);
+      ASSERT_TRUE(created.ok()) << layer << ": " << created.status().ToString();
+    }
+    NewMap bad = SimpleMap("bad");
+    bad.osm_path = osm;
+    bad.road_layer = "sidewalk";
+    auto refused = runtime->CreateMap(bad);
+    EXPECT_EQ(refused.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_EQ(refused.status().message(), "road_layer: expected vehicle, foot or both, got \"sidewalk\"");
+    NewMap no_roads = SimpleMap("no_roads");
+    no_roads.road_layer = "foot";
+    EXPECT_EQ(runtime->CreateMap(no_roads).status().message().rfind("road_layer: needs an osm_path", 0), 0u);
+    ASSERT_TRUE(runtime->Close().ok());
+  }
+  auto runtime = OpenOrDie(dir);  // read back from the stored records
+  ASSERT_NE(runtime, nullptr);
+  const std::pair<const char*, uint8_t> expected[] = {
+      {"roads_default", planning::kVehicleLayer},
+      {"roads_foot", planning::kFootLayer},
+      {"roads_both", planning::kVehicleLayer | planning::kFootLayer}};
+  double foot_only_m = 0.0;
+  for (const auto& [id, layers] : expected) {
+    auto handle = runtime->FindMap(id);
+    ASSERT_TRUE(handle.ok()) << id << ": " << handle.status().ToString();
+    EXPECT_EQ((*handle)->info().road_layers, layers) << id;
+    ASSERT_NE((*handle)->roads(), nullptr) << id;
+    const auto& field = (*handle)->roads()->osm.localization_field;
+    ASSERT_NE(field, nullptr) << id;
+    EXPECT_EQ(field->layers(), layers) << id;
+    if (layers == planning::kFootLayer) {
+      // A footway away from every vehicle road: on the foot field it is a road, on the vehicle
+      // field metres off one.
+      for (const planning::RoadEdge& e : (*handle)->roads()->graph->edges) {
+        if (e.layers != planning::kFootLayer || e.shape_map.size() < 2) continue;
+        const Eigen::Vector2d mid = e.shape_map[e.shape_map.size() / 2];  // a vertex of the footway
+        const double vehicle_m = static_cast<double>((*handle)->roads()->osm.vehicle_field->BilinearM(mid));
+        if (vehicle_m > foot_only_m) {
+          foot_only_m = vehicle_m;
+          EXPECT_LT(static_cast<double>(field->BilinearM(mid)), 1.0);
+        }
+      }
+    }
+  }
+  EXPECT_GT(foot_only_m, 5.0);  // the extract has footways well away from the vehicle roads
+}
+
 // maps.memory_budget_bytes: a runtime whose budget holds a quarter of the map gives the cells of
 // one that holds all of it, flush after flush and after a restart (which reads the stored blocks
 // within the budget), and integrates into blocks it had evicted exactly as into resident ones.

@@ -23,8 +23,18 @@ StatusOr<OsmMap> LoadOsmMap(const std::string& osm_path, const GeoPoint& origin,
     if (!f.ok()) return f.status();
     foot = std::make_shared<const DistanceField>(std::move(*f));
   }
-  return OsmMap{std::move(*projection), std::move(*network),
-                std::make_shared<const DistanceField>(std::move(*vehicle)), std::move(foot)};
+  auto vehicle_field = std::make_shared<const DistanceField>(std::move(*vehicle));
+  std::shared_ptr<const DistanceField> localization = vehicle_field;
+  if (options.localization_layers == (planning::kVehicleLayer | planning::kFootLayer) && foot != nullptr) {
+    localization = foot;
+  } else if (options.localization_layers != planning::kVehicleLayer) {
+    fo.layers = options.localization_layers;
+    StatusOr<DistanceField> f = DistanceField::Build(network->graph, fo);
+    if (!f.ok()) return f.status();
+    localization = std::make_shared<const DistanceField>(std::move(*f));
+  }
+  return OsmMap{std::move(*projection), std::move(*network), std::move(vehicle_field), std::move(foot),
+                std::move(localization)};
 }
 
 }  // namespace mapserver::localization

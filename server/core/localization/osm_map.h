@@ -21,6 +21,9 @@ struct OsmMapOptions {
   double margin_m = 50.0;
   Eigen::AlignedBox2d bounds_map;  // empty: the bounds of the road network
   bool build_foot_field = true;    // also the vehicle + foot field
+  // The roads of localization_field (planning::RoadLayerBits): a sidewalk robot weighs its scans
+  // against footways, a car against vehicle roads.
+  uint8_t localization_layers = planning::kVehicleLayer;
 };
 
 struct OsmMap {
@@ -28,6 +31,7 @@ struct OsmMap {
   RoadNetwork network;
   std::shared_ptr<const DistanceField> vehicle_field;       // planning::kVehicleLayer
   std::shared_ptr<const DistanceField> vehicle_foot_field;  // kVehicleLayer | kFootLayer; null if not built
+  std::shared_ptr<const DistanceField> localization_field;  // OsmMapOptions::localization_layers
 };
 
 // Errors: those of GeoProjection::Create, LoadOsmRoadNetwork and DistanceField::Build.

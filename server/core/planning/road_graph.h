@@ -7,6 +7,8 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <string>
+#include <optional>
+#include <string_view>
 #include <vector>
 
 namespace mapserver::planning {
@@ -16,6 +18,19 @@ enum RoadLayerBits : uint8_t {
   kVehicleLayer = 1,  // highway=motorway..residential/service/unclassified/living_street/…
   kFootLayer = 2,     // footway, cycleway, path, pedestrian, steps, and roads a pedestrian may walk
 };
+
+// The layers a localizer's distance field counts, by name (a map's road_layer, issue 20):
+// "vehicle", "foot" or "both"; nullopt for another name.
+inline std::optional<uint8_t> ParseRoadLayers(std::string_view name) {
+  if (name == "vehicle") return uint8_t{kVehicleLayer};
+  if (name == "foot") return uint8_t{kFootLayer};
+  if (name == "both") return uint8_t{kVehicleLayer | kFootLayer};
+  return std::nullopt;
+}
+inline std::string_view RoadLayersName(uint8_t layers) {
+  if (layers == (kVehicleLayer | kFootLayer)) return "both";
+  return layers == kFootLayer ? "foot" : "vehicle";
+}
 
 struct RoadEdge {
   uint32_t from = 0;  // node index
