@@ -45,7 +45,7 @@ TEST(TrainRoadClassifierSmokeTest, BadOptionsFailWithAMessage) {
   EXPECT_NE(log.find("weak_count"), std::string::npos) << log;
   log = testdata::RunShellCommand(ToolPath() + " --data /nonexistent-folder 2>&1", &status);
   EXPECT_NE(status, 0);
-  EXPECT_NE(log.find("NOT_FOUND"), std::string::npos) << log;
+  EXPECT_NE(log.find("--data: Directory does not exist: /nonexistent-folder"), std::string::npos) << log;
 }
 
 }  // namespace
