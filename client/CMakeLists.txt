@@ -10,12 +10,11 @@ mapserver_library(mapserver_client SOURCES
   map_frame.cc
   replay_source.cc
   rosbag_replay_source.cc
-  lidar_odometry_source.cc
 )
 target_include_directories(mapserver_client SYSTEM PRIVATE ${GeographicLib_INCLUDE_DIRS})
 target_link_libraries(mapserver_client
   PUBLIC mapserver_common mapserver_readers
-  PRIVATE mapserver_rosbag mapserver_registration mapserver_health_proto mapserver_proto mapserver_proto_convert gRPC::grpc++
+  PRIVATE mapserver_rosbag mapserver_health_proto mapserver_proto mapserver_proto_convert gRPC::grpc++
           ${GeographicLib_LIBRARIES})
 
 mapserver_executable(mapctl SOURCES mapctl.cc mapctl_output.cc)

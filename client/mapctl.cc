@@ -30,7 +30,7 @@
 #include "client/map_client.h"
 #include "client/mapctl_output.h"
 #include "edge/robot_estimator.h"
-#include "client/lidar_odometry_source.h"
+#include "edge/lidar_odometry_source.h"
 #include "client/replay_source.h"
 
 namespace {
@@ -273,7 +273,7 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
     return kExitUsage;
   }
   if (args.dry_run) return RunReplayDryRun(**source, args);
-  if (args.lidar_odometry) *source = mapserver::client::WithLidarOdometry(std::move(*source));
+  if (args.lidar_odometry) *source = mapserver::edge::WithLidarOdometry(std::move(*source));
   if (args.robot_id.empty() || args.map_id.empty()) {
     std::fprintf(stderr, "mapctl replay: --robot and --map are required (except with --dry-run)\n");
     return kExitUsage;

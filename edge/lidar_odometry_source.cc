@@ -1,12 +1,18 @@
-#include "client/lidar_odometry_source.h"
+#include "edge/lidar_odometry_source.h"
 
 #include <utility>
 #include <vector>
 
 #include "server/core/registration/lidar_odometry.h"
 
-namespace mapserver::client {
+namespace mapserver::edge {
 namespace {
+
+using client::EnuMapFrame;
+using client::Geodetic;
+using client::ReplayFrame;
+using client::ReplayPoseFrame;
+using client::ReplaySource;
 
 class LidarOdometrySource : public ReplaySource {
  public:
@@ -58,4 +64,4 @@ std::unique_ptr<ReplaySource> WithLidarOdometry(std::unique_ptr<ReplaySource> so
   return std::make_unique<LidarOdometrySource>(std::move(source));
 }
 
-}  // namespace mapserver::client
+}  // namespace mapserver::edge

@@ -13,10 +13,10 @@
 
 #include "client/replay_source.h"
 
-namespace mapserver::client {
+namespace mapserver::edge {
 
 // Errors of the returned source's reads: the wrapped source's; FAILED_PRECONDITION naming the
 // frame when a scan does not register (registration::LidarOdometry::Add).
-std::unique_ptr<ReplaySource> WithLidarOdometry(std::unique_ptr<ReplaySource> source);
+std::unique_ptr<client::ReplaySource> WithLidarOdometry(std::unique_ptr<client::ReplaySource> source);
 
-}  // namespace mapserver::client
+}  // namespace mapserver::edge

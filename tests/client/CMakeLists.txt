@@ -15,7 +15,7 @@ target_include_directories(client_test SYSTEM PRIVATE ${GeographicLib_INCLUDE_DI
 add_dependencies(client_test mapctl)
 
 # A KITTI raw drive layout made from the real tracking files replays as the same frames.
-mapserver_test(kitti_raw_replay_test SOURCES kitti_raw_replay_test.cc LIBS mapserver_client mapserver_readers)
+mapserver_test(kitti_raw_replay_test SOURCES kitti_raw_replay_test.cc LIBS mapserver_client mapserver_edge mapserver_readers)
 
 # ROS 1 bags: one converted from the real tracking frames (client/kitti_to_rosbag.py) and
 # synthetic ones (make_synthetic_bags.py), written at test time by MAPSERVER_ROSBAG_PYTHON.

@@ -8,7 +8,7 @@
 #include <filesystem>
 #include <fstream>
 
-#include "client/lidar_odometry_source.h"
+#include "edge/lidar_odometry_source.h"
 #include "client/map_frame.h"
 #include "client/replay_source.h"
 #include "readers/kitti_tracking.h"
@@ -204,7 +204,7 @@ TEST(KittiRawReplayTest, LidarOdometryGivesAFolderWithoutPosesItsMotion) {
   auto plain = OpenReplaySource(folder, ReplayPoses::kAuto);
   ASSERT_TRUE(plain.ok()) << plain.status().ToString();
   EXPECT_TRUE((*plain)->Read(kScans - 1)->T_odom_base.isApprox(Transform3d::Identity()));
-  auto source = WithLidarOdometry(std::move(*plain));
+  auto source = edge::WithLidarOdometry(std::move(*plain));
   EXPECT_NE(source->Describe().find("odometry from the scans"), std::string::npos);
   // Out of order on purpose: the last frame first registers every one before it.
   auto last = source->Read(kScans - 1);
