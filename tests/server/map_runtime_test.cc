@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <cstdio>
 #include <fstream>
 #include <string>
 #include <vector>
@@ -755,6 +756,7 @@ TEST(MapRuntimeTest, RoadLayerIsStoredWithEachMapAndPicksTheLocalizersRoads) {
       }
     }
   }
+  std::printf("road_layer foot: the footway vertex farthest from the vehicle roads is %.1f m from one\n", foot_only_m);
   EXPECT_GT(foot_only_m, 5.0);  // the extract has footways well away from the vehicle roads
 }
 

@@ -46,7 +46,6 @@ Normal Linearize(const std::vector<Eigen::Vector3d>& source, const VoxelPointMap
     const int found = target.Nearest(p, std::max(o.max_correspondence_m, target.voxel_size_m()), k, &neighbours);
     if (found == 0) continue;
     const double nearest_sq = (neighbours[0] - p).squaredNorm();
-    ++n.correspondences;
     bool plane = false, line = false;
     Eigen::Vector3d normal = Eigen::Vector3d::Zero(), on_plane = Eigen::Vector3d::Zero();
     if (o.point_to_plane && found >= std::max(3, o.plane_neighbors)) {
@@ -72,15 +71,11 @@ Normal Linearize(const std::vector<Eigen::Vector3d>& source, const VoxelPointMap
       }
     }
     if (line) {
-      --n.correspondences;
       ++n.lines;
       continue;
     }
     if (plane && std::abs(normal.dot(p - on_plane)) > o.max_correspondence_m) plane = false;
-    if (!plane && nearest_sq > o.max_correspondence_m * o.max_correspondence_m) {
-      --n.correspondences;
-      continue;
-    }
+    if (!plane && nearest_sq > o.max_correspondence_m * o.max_correspondence_m) continue;
     if (plane) {
       const double r = normal.dot(p - on_plane);
       // Right perturbation T exp(xi): about the source frame's origin (the sensor), so that
@@ -95,6 +90,7 @@ Normal Linearize(const std::vector<Eigen::Vector3d>& source, const VoxelPointMap
       n.sq += r * r;
       n.rows += 1;
       ++n.planes;
+      ++n.correspondences;
     } else if (!o.point_to_plane || o.point_fallback) {
       const Eigen::Vector3d r = p - neighbours[0];
       Eigen::Matrix<double, 3, 6> J;
@@ -106,6 +102,7 @@ Normal Linearize(const std::vector<Eigen::Vector3d>& source, const VoxelPointMap
       n.weighted_sq += w * r_sq;
       n.sq += r_sq;
       n.rows += 3;
+      ++n.correspondences;
     }
   }
   return n;
@@ -169,7 +166,7 @@ StatusOr<IcpResult> Register(const std::vector<Eigen::Vector3d>& source_points, 
   }
   result.correspondences = last.correspondences;
   result.plane_correspondences = last.planes;
-  result.rmse_m = last.rows > 0 ? std::sqrt(last.sq / static_cast<double>(last.correspondences)) : 0.0;
+  result.rmse_m = last.correspondences > 0 ? std::sqrt(last.sq / static_cast<double>(last.correspondences)) : 0.0;
   const double dof = static_cast<double>(last.rows) - 6.0;
   const double sigma_sq = dof > 0.0 ? last.weighted_sq / dof : 1.0;
   result.covariance = sigma_sq * last.JtJ.inverse();
