@@ -1,5 +1,7 @@
 #include "server/core/registration/lidar_odometry.h"
 
+#include "server/core/registration/deskew.h"
+
 #include <algorithm>
 #include <cmath>
 #include <utility>
@@ -9,7 +11,10 @@ namespace mapserver::registration {
 LidarOdometry::LidarOdometry(LidarOdometryOptions options)
     : options_(std::move(options)), map_(options_.map_voxel_m, options_.max_points_per_voxel) {}
 
-StatusOr<LidarOdometryStep> LidarOdometry::Add(const std::vector<PointXYZI>& points_sensor) {
+StatusOr<LidarOdometryStep> LidarOdometry::Add(const std::vector<PointXYZI>& raw_points_sensor) {
+  std::vector<PointXYZI> compensated;
+  if (options_.deskew && scans_ >= 2) compensated = Deskew(raw_points_sensor, last_motion_);
+  const std::vector<PointXYZI>& points_sensor = compensated.empty() ? raw_points_sensor : compensated;
   std::vector<Eigen::Vector3d> in_range;
   in_range.reserve(points_sensor.size());
   const double min_sq = options_.min_range_m * options_.min_range_m;

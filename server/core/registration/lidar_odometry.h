@@ -40,6 +40,9 @@ struct LidarOdometryOptions {
   // The local map holds the last this many scans (0: every scan within max_range_m). A short
   // memory keeps moving objects' trails out of it.
   int map_scans = 0;
+  // Each scan compensated for the sweep's motion (deskew.h) with the last registered motion
+  // (constant velocity; a scan a sweep period after the one before) before anything else.
+  bool deskew = false;
   IcpOptions icp;
 };
 

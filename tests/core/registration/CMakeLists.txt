@@ -1,1 +1,3 @@
 mapserver_test(registration_test SOURCES registration_test.cc LIBS mapserver_registration)
+mapserver_test(map_localizer_test SOURCES map_localizer_test.cc LIBS mapserver_registration)
+mapserver_test(deskew_test SOURCES deskew_test.cc LIBS mapserver_registration)
