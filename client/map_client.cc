@@ -83,7 +83,7 @@ Pose FromProto(const v1::PoseEstimate& estimate) {
   pose.covariance_x_y_yaw.assign(estimate.covariance_x_y_yaw().begin(),
                                  estimate.covariance_x_y_yaw().end());
   pose.source = static_cast<PoseSource>(
-      estimate.source() >= 0 && estimate.source() <= 3 ? estimate.source() : 0);
+      estimate.source() >= 0 && estimate.source() <= 4 ? estimate.source() : 0);
   pose.base_geodetic = FromProto(estimate.base_geodetic());
   pose.converged = estimate.converged();
   return pose;
@@ -147,6 +147,8 @@ std::string_view PoseSourceName(PoseSource source) {
       return "LOCALIZED";
     case PoseSource::kOdometry:
       return "ODOMETRY";
+    case PoseSource::kRegistered:
+      return "REGISTERED";
     case PoseSource::kUnspecified:
       break;
   }

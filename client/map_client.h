@@ -138,7 +138,7 @@ struct Costmap {
 };
 inline constexpr uint8_t kCostmapUnknown = 255;
 
-enum class PoseSource { kUnspecified = 0, kProvided = 1, kLocalized = 2, kOdometry = 3 };
+enum class PoseSource { kUnspecified = 0, kProvided = 1, kLocalized = 2, kOdometry = 3, kRegistered = 4 };
 std::string_view PoseSourceName(PoseSource source);
 
 struct Pose {

@@ -290,7 +290,10 @@ std::vector<Field> Schema(ServerConfig* c) {
       Section("maps", {ChoiceField("ray_tracing", &c->maps.ray_tracing, mapping::RayTracingNames()),
                        IntField("memory_budget_bytes", &c->maps.memory_budget_bytes, 0, int64_t{1} << 50)}),
       Section("routes", {DoubleField("max_snap_distance_m", &c->routes.max_snap_distance_m, 0.0, 1e7)}),
-      Section("localization", {StringField("road_model", &c->localization.road_model)}),
+      Section("localization", {StringField("road_model", &c->localization.road_model),
+                               BoolField("scan_to_map", &c->localization.scan_to_map),
+                               BoolField("sweep_compensation", &c->localization.sweep_compensation),
+                               DoubleField("sweep_period_s", &c->localization.sweep_period_s, 0.001, 10.0)}),
       Section("auth",
               {
                   BoolField("enabled", &c->auth.enabled),

@@ -77,6 +77,13 @@ struct LocalizationConfig {
   // The road / non-road classifier of scans (OpenCV boosting, training/road); "" = the model
   // shipped with the server (models/road/road_boost.yml.gz of the source tree).
   std::string road_model;
+  // Frames without a pose are registered against the map's own static cells (issue 20): a robot
+  // that gave poses (or converged) is tracked in the map, one with no prior is searched for.
+  bool scan_to_map = true;
+  // The robots' scans are sweeps of a spinning LiDAR that were not motion-compensated (as
+  // KITTI's): every scan is compensated with the robot's odometry before it is used.
+  bool sweep_compensation = false;
+  double sweep_period_s = 0.1;
 };
 
 // Who may do what (server/api/auth.h). Tokens are compared in constant time.

@@ -14,6 +14,7 @@
 #include <spdlog/spdlog.h>
 
 #include "proto/convert.h"
+#include "server/pipeline/map_static_view.h"
 
 namespace mapserver {
 namespace {
@@ -50,10 +51,15 @@ v1::PoseEstimate PoseToProto(const RobotPose& p) {
     case pipeline::PoseSource::kOdometry:
       out.set_source(v1::POSE_SOURCE_ODOMETRY);
       break;
+    case pipeline::PoseSource::kRegistered:
+      out.set_source(v1::POSE_SOURCE_REGISTERED);
+      break;
   }
   out.set_probabilities_source(p.probabilities_source);
   out.set_converged(p.pose.source == pipeline::PoseSource::kProvided ||
-                    (p.pose.source == pipeline::PoseSource::kLocalized && p.pose.converged));
+                    ((p.pose.source == pipeline::PoseSource::kLocalized ||
+                      p.pose.source == pipeline::PoseSource::kRegistered) &&
+                     p.pose.converged));
   if (p.pose.covariance_x_y_yaw) {
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) out.add_covariance_x_y_yaw((*p.pose.covariance_x_y_yaw)(r, c));
@@ -401,8 +407,14 @@ StatusOr<pipeline::RobotPipeline*> IngestHub::PipelineFor(MapQueue& q, const std
         if (const auto projection = q.map->projection()) roads.projection = *projection;
       }
     }
-    StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made =
-        pipeline::RobotPipeline::Create(robot_id, options_.dynamics, std::move(roads), options_.map_evidence);
+    pipeline::MapLocalization in_map;
+    if (options_.scan_to_map) {
+      // The view reads the map the queue holds (q.map outlives q.robots).
+      in_map.map = std::make_shared<pipeline::MapStaticView>(q.map->map());
+      if (const auto projection = q.map->projection()) in_map.projection = *projection;
+    }
+    StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made = pipeline::RobotPipeline::Create(
+        robot_id, options_.dynamics, std::move(roads), options_.map_evidence, std::move(in_map), options_.sweep);
     if (!made.ok()) {
       q.robots.erase(robot_id);
       return made.status();

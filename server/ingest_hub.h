@@ -53,6 +53,9 @@ struct IngestHubOptions {
   // The road / non-road classifier of scans for localization on maps with a road network
   // ("" = none: frames without a pose on such maps fall back to odometry).
   std::string road_model_path;
+  // Frames without a pose registered against the map's static cells (pipeline::MapLocalization).
+  bool scan_to_map = true;
+  pipeline::SweepCompensation sweep;
   // Tests: called on the estimate worker right before it estimates a robot's frame.
   std::function<void(const std::string& robot_id, uint64_t seq)> before_estimate;
 };

@@ -157,6 +157,9 @@ Status MapServer::OpenRuntime() {
   dynamics::SetInferenceThreads(config_.pipeline.inference_threads);
   hub_options.road_model_path =
       config_.localization.road_model.empty() ? std::string(MAPSERVER_DEFAULT_ROAD_MODEL) : config_.localization.road_model;
+  hub_options.scan_to_map = config_.localization.scan_to_map;
+  hub_options.sweep.enabled = config_.localization.sweep_compensation;
+  hub_options.sweep.period_s = config_.localization.sweep_period_s;
   hub_ = std::make_unique<IngestHub>(*runtime_, hub_options);
   runtime_->SetCheckpointSource(hub_.get());
   // Each robot's pipeline continues from its state as of the stored map (exact recovery), then

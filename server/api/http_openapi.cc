@@ -126,7 +126,8 @@ json OpenApi() {
           {"covariance_x_y_yaw", {{"type", "array"}, {"items", number}}},
           {"source", {{"type", "string"},
                       {"enum", {"POSE_SOURCE_UNSPECIFIED", "POSE_SOURCE_PROVIDED",
-                                "POSE_SOURCE_LOCALIZED", "POSE_SOURCE_ODOMETRY"}}}},
+                                "POSE_SOURCE_LOCALIZED", "POSE_SOURCE_ODOMETRY",
+                                "POSE_SOURCE_REGISTERED"}}}},
           {"converged", {{"type", "boolean"}}},
           {"probabilities_source", {{"type", "string"}}}}}}},
   };

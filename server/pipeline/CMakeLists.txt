@@ -6,6 +6,7 @@
 mapserver_library(mapserver_ingest_frame SOURCES ingest_frame.cc)
 target_link_libraries(mapserver_ingest_frame PUBLIC mapserver_proto mapserver_proto_convert mapserver_core)
 
-mapserver_library(mapserver_pipeline SOURCES robot_pipeline.cc)
+mapserver_library(mapserver_pipeline SOURCES robot_pipeline.cc map_static_view.cc)
 target_link_libraries(mapserver_pipeline PUBLIC mapserver_ingest_frame mapserver_proto mapserver_proto_convert
-  mapserver_mapping mapserver_dynamics_estimators mapserver_localization mapserver_road_classifier)
+  mapserver_mapping mapserver_dynamics_estimators mapserver_localization mapserver_road_classifier
+  mapserver_registration)

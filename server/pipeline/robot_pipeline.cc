@@ -1,5 +1,7 @@
 #include "server/pipeline/robot_pipeline.h"
 
+#include "server/core/registration/deskew.h"
+
 #include <bit>
 #include <string>
 #include <string_view>
@@ -26,6 +28,10 @@ Transform3d WithPlanarPose(const Transform3d& T, const localization::Pose2d& pla
 
 }  // namespace
 
+PoseTracker::PoseTracker(RoadLocalization roads, MapLocalization map) : roads_(std::move(roads)), map_(std::move(map)) {
+  if (map_.map != nullptr) map_localizer_ = std::make_unique<registration::MapLocalizer>(map_.map, map_.options);
+}
+
 StatusOr<FramePose> PoseTracker::Resolve(const IngestFrame& frame) {
   FramePose pose;
   if (frame.T_map_sensor) {
@@ -36,19 +42,115 @@ StatusOr<FramePose> PoseTracker::Resolve(const IngestFrame& frame) {
     had_map_pose_ = true;
     localizer_.reset();  // a later frame without a pose starts again from this one
     last_T_odom_base_.reset();
+    candidate_T_map_odom_.reset();
   } else {
     pose.T_map_base = T_map_odom_ * frame.T_odom_base;
     pose.source = PoseSource::kOdometry;
-    if (localizes()) {
+    std::optional<FramePose> in_map;
+    if (registers()) in_map = KnowsMapPose() ? TrackInMap(frame, pose.T_map_base) : RelocalizeInMap(frame);
+    if (in_map) {
+      pose = *in_map;
+      if (pose.converged) {
+        T_map_odom_ = pose.T_map_base * frame.T_odom_base.inverse();
+        had_map_pose_ = true;
+        // Where registration stops holding, the road filter starts again around the last
+        // registered pose chained by odometry.
+        localizer_.reset();
+        last_T_odom_base_.reset();
+      }
+    } else if (localizes()) {
       StatusOr<FramePose> localized = Localize(frame, pose.T_map_base);
       if (!localized.ok()) return localized.status();
       pose = *localized;
       // Odometry continues from the localized pose.
       T_map_odom_ = pose.T_map_base * frame.T_odom_base.inverse();
+    } else if (registers() && !KnowsMapPose()) {
+      pose.converged = false;  // searched for in a map that holds something, not found yet
     }
     pose.T_map_sensor = pose.T_map_base * frame.T_base_sensor;
   }
   last_ = pose;
+  return pose;
+}
+
+namespace {
+
+// The covariance of (x, y, yaw) in the map of a registration whose covariance is of the
+// sensor-frame perturbation (translation, rotation) of T_map_sensor.
+Eigen::Matrix3d PlanarCovariance(const Transform3d& T_map_sensor, const Eigen::Matrix<double, 6, 6>& covariance) {
+  const Eigen::Matrix3d R = T_map_sensor.linear();
+  Eigen::Matrix<double, 3, 6> A = Eigen::Matrix<double, 3, 6>::Zero();
+  A.block<1, 3>(0, 0) = R.row(0);
+  A.block<1, 3>(1, 0) = R.row(1);
+  A.block<1, 3>(2, 3) = R.row(2);
+  return A * covariance * A.transpose();
+}
+
+FramePose RegisteredPose(const registration::MapRegistration& r, const Transform3d& T_base_sensor, bool converged) {
+  FramePose pose;
+  pose.source = PoseSource::kRegistered;
+  pose.T_map_sensor = r.T_map_sensor;
+  pose.T_map_base = r.T_map_sensor * T_base_sensor.inverse();
+  pose.covariance_x_y_yaw = PlanarCovariance(r.T_map_sensor, r.icp.covariance);
+  pose.converged = converged;
+  return pose;
+}
+
+}  // namespace
+
+std::optional<FramePose> PoseTracker::TrackInMap(const IngestFrame& frame, const Transform3d& T_map_base_predicted) {
+  StatusOr<registration::MapRegistration> tracked =
+      map_localizer_->Track(frame.points_sensor, frame.probabilities, T_map_base_predicted * frame.T_base_sensor);
+  if (!tracked.ok()) return std::nullopt;
+  return RegisteredPose(*tracked, frame.T_base_sensor, true);
+}
+
+std::optional<FramePose> PoseTracker::RelocalizeInMap(const IngestFrame& frame) {
+  if (candidate_T_map_odom_) {
+    const Transform3d predicted = *candidate_T_map_odom_ * frame.T_odom_base * frame.T_base_sensor;
+    StatusOr<registration::MapRegistration> tracked =
+        map_localizer_->Track(frame.points_sensor, frame.probabilities, predicted);
+    if (tracked.ok()) {
+      ++candidate_frames_;
+      FramePose pose = RegisteredPose(*tracked, frame.T_base_sensor, candidate_frames_ >= map_.confirm_frames);
+      candidate_T_map_odom_ = pose.T_map_base * frame.T_odom_base.inverse();
+      return pose;
+    }
+    candidate_T_map_odom_.reset();  // it did not hold: search again
+    frames_since_search_ = 0;
+    return std::nullopt;
+  }
+  const std::optional<Eigen::AlignedBox3d> bounds = map_.map->Bounds();
+  if (!bounds) {
+    // The map holds nothing: without roads to localize on, the robot maps in its odometry
+    // frame and is tracked in it from now on.
+    if (!localizes()) had_map_pose_ = true;
+    return std::nullopt;
+  }
+  if (searched_ && frames_since_search_ < map_.search_every_frames) {
+    ++frames_since_search_;
+    return std::nullopt;
+  }
+  searched_ = true;
+  frames_since_search_ = 0;
+  std::optional<Eigen::AlignedBox2d> area;
+  if (frame.gnss && map_.projection) {
+    const Eigen::Vector2d fix_map = map_.projection->ToMap2d(frame.gnss->lat_deg, frame.gnss->lon_deg);
+    const double half = std::max(map_.gnss_min_radius_m, 3.0 * frame.gnss->horizontal_stddev_m);
+    area = Eigen::AlignedBox2d(fix_map - Eigen::Vector2d(half, half), fix_map + Eigen::Vector2d(half, half));
+  }
+  // Roll and pitch from the odometry (its frame's z taken as up).
+  const Eigen::Matrix3d R_odom_sensor = (frame.T_odom_base * frame.T_base_sensor).linear();
+  StatusOr<registration::GlobalSearch> found =
+      map_localizer_->Search(frame.points_sensor, frame.probabilities, R_odom_sensor, area);
+  if (!found.ok() || found->ranked.empty()) return std::nullopt;
+  const registration::MapRegistration& best = found->ranked[0];
+  if (best.structure_inlier_fraction < map_.options.min_inlier_fraction || found->ambiguity > map_.max_ambiguity) {
+    return std::nullopt;
+  }
+  candidate_frames_ = 1;
+  FramePose pose = RegisteredPose(best, frame.T_base_sensor, candidate_frames_ >= map_.confirm_frames);
+  candidate_T_map_odom_ = pose.T_map_base * frame.T_odom_base.inverse();
   return pose;
 }
 
@@ -98,6 +200,8 @@ void PoseTracker::Restore(const PoseTrackerState& state) {
   last_ = state.last;
   last_T_odom_base_ = state.last_T_odom_base;
   localizer_.reset();
+  candidate_T_map_odom_.reset();
+  searched_ = false;
 }
 
 void RobotPipeline::Restore(PipelineState state) {
@@ -235,7 +339,7 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
   if (flag == 1) {
     FramePose pose;
     uint64_t source = 0, has_covariance = 0, converged = 0;
-    if (!in.Transform(&pose.T_map_base) || !in.Transform(&pose.T_map_sensor) || !in.U64(&source) || source > 2 ||
+    if (!in.Transform(&pose.T_map_base) || !in.Transform(&pose.T_map_sensor) || !in.U64(&source) || source > 3 ||
         !in.U64(&has_covariance) || has_covariance > 1) {
       return malformed("last pose");
     }
@@ -277,16 +381,34 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
 
 StatusOr<std::unique_ptr<RobotPipeline>> RobotPipeline::Create(
     std::string robot_id, const dynamics::DynamicsConfig& config, RoadLocalization roads,
-    std::shared_ptr<const mapping::MapEvidenceModel> map_evidence) {
+    std::shared_ptr<const mapping::MapEvidenceModel> map_evidence, MapLocalization map, SweepCompensation sweep) {
   StatusOr<std::unique_ptr<dynamics::DynamicsEstimator>> estimator = dynamics::MakeDynamicsEstimator(config);
   if (!estimator.ok()) return estimator.status();
-  return std::unique_ptr<RobotPipeline>(
-      new RobotPipeline(std::move(robot_id), std::move(*estimator), std::move(roads), std::move(map_evidence)));
+  return std::unique_ptr<RobotPipeline>(new RobotPipeline(std::move(robot_id), std::move(*estimator), std::move(roads),
+                                                          std::move(map_evidence), std::move(map), sweep));
 }
 
-StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
+bool CompensateSweep(const SweepCompensation& c, const std::optional<PreviousOdometry>& previous, IngestFrame* frame) {
+  if (!c.enabled || !previous || c.period_s <= 0.0) return false;
+  const double dt = frame->timestamp_s - previous->timestamp_s;
+  if (dt <= 0.0 || dt > c.max_gap_periods * c.period_s) return false;
+  const Transform3d T_odom_sensor = frame->T_odom_base * frame->T_base_sensor;
+  const Transform3d motion = previous->T_odom_sensor.inverse() * T_odom_sensor;
+  frame->points_sensor = registration::Deskew(frame->points_sensor, registration::ScaledMotion(motion, c.period_s / dt));
+  return true;
+}
+
+StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& raw_frame) {
   PreparedFrame prepared;
   FrameResult& result = prepared.result;
+  std::optional<IngestFrame> compensated;
+  if (sweep_.enabled) {
+    compensated = raw_frame;
+    if (!CompensateSweep(sweep_, previous_, &*compensated)) compensated.reset();
+    previous_ = PreviousOdometry{raw_frame.T_odom_base * raw_frame.T_base_sensor, raw_frame.timestamp_s};
+  }
+  const IngestFrame& frame = compensated ? *compensated : raw_frame;
+  if (compensated) prepared.compensated_points_sensor = compensated->points_sensor;
   StatusOr<FramePose> pose = poses_.Resolve(frame);
   if (!pose.ok()) return pose.status();
   result.pose = *pose;
@@ -305,8 +427,9 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& frame) {
   }
   if (map_evidence_ != nullptr) result.probabilities_source += "+map";
   AddToSourceRuns(result.probabilities_source, frame.seq, &sources_);
-  // The estimator saw an unconverged localized scan (its motion history) but the map does not.
-  result.integrated = !(result.pose.source == PoseSource::kLocalized && !result.pose.converged);
+  // The estimator saw an unconverged localized or registered scan (its motion history) but the
+  // map does not.
+  result.integrated = result.pose.converged;
   return prepared;
 }
 
@@ -314,13 +437,15 @@ FrameResult CommitPreparedFrame(PreparedFrame prepared, const IngestFrame& frame
                                 int commit_threads, const mapping::MapEvidenceModel* map_evidence) {
   FrameResult result = std::move(prepared.result);
   if (!result.integrated) return result;
+  const std::vector<PointXYZI>& points_sensor =
+      prepared.compensated_points_sensor ? *prepared.compensated_points_sensor : frame.points_sensor;
   if (map_evidence != nullptr && map.scan_count() > 0) {
     const std::vector<mapping::MapEvidence> evidence = mapping::ReadMapEvidence(
-        map, frame.points_sensor, result.pose.T_map_sensor, map_evidence->free_radius_cells);
+        map, points_sensor, result.pose.T_map_sensor, map_evidence->free_radius_cells);
     mapping::FuseMapEvidence(*map_evidence, evidence, prepared.probabilities);
   }
   mapping::ScanInput input;
-  input.points_sensor = frame.points_sensor;
+  input.points_sensor = points_sensor;
   input.probabilities = prepared.probabilities;
   input.T_map_sensor = result.pose.T_map_sensor;
   result.integration = map.Integrate(input, commit_threads);

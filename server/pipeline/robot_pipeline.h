@@ -18,17 +18,20 @@
 #include "server/core/localization/road_classifier.h"
 #include "server/core/mapping/map_evidence.h"
 #include "server/core/mapping/multi_class_map.h"
+#include "server/core/registration/map_localizer.h"
 #include "server/pipeline/ingest_frame.h"
 
 namespace mapserver::pipeline {
 
-enum class PoseSource { kProvided, kLocalized, kOdometry };
+// kRegistered: the scan registered against the map's own static cells (issue 20).
+enum class PoseSource { kProvided, kLocalized, kOdometry, kRegistered };
 
 struct FramePose {
   Transform3d T_map_base = Transform3d::Identity();
   Transform3d T_map_sensor = Transform3d::Identity();
   PoseSource source = PoseSource::kOdometry;
-  // kLocalized: covariance of (x, y, yaw) of T_map_base, and whether the filter has converged.
+  // kLocalized, kRegistered: covariance of (x, y, yaw) of T_map_base, and whether the filter
+  // (the relocalization) has converged.
   std::optional<Eigen::Matrix3d> covariance_x_y_yaw;
   bool converged = true;
 };
@@ -49,6 +52,48 @@ struct RoadLocalization {
   double gnss_min_radius_m = 20.0;
 };
 
+// What a robot needs to be localized in its map's own 3D map (issue 20): the map's static part
+// and the registration's options. `map` null: none.
+struct MapLocalization {
+  std::shared_ptr<const registration::StaticMapView> map;
+  registration::MapLocalizerOptions options;
+  // The map's projection, for GNSS fixes.
+  std::optional<localization::GeoProjection> projection;
+  // A robot with no prior: a global search's best candidate is taken when the second fits at
+  // most this well relative to it, and is converged once it has been tracked this many frames
+  // in a row (the search's frame the first).
+  double max_ambiguity = 0.9;
+  int confirm_frames = 3;
+  // A search that found nothing is tried again after this many frames (a search reads the map
+  // around the area and scores tens of thousands of poses).
+  int search_every_frames = 10;
+  // A GNSS fix: the search covers the square of half-side max(this, 3 sigma) around it.
+  double gnss_min_radius_m = 20.0;
+};
+
+// Motion compensation of a robot's scans (registration/deskew.h), from its odometry between
+// consecutive frames: for robots that send the sweeps of a spinning LiDAR as they were taken.
+// Off: the robot sends compensated scans (or per-point times the server does not read).
+struct SweepCompensation {
+  bool enabled = false;
+  double period_s = 0.1;  // the LiDAR's sweep period
+  // Frames further apart than this many periods are left as they are (a gap: the motion
+  // between them says little about the sweep's).
+  double max_gap_periods = 3.0;
+};
+
+// The odometry and time of a robot's previous frame, what CompensateSweep needs.
+struct PreviousOdometry {
+  Transform3d T_odom_sensor = Transform3d::Identity();
+  double timestamp_s = 0.0;
+};
+
+// `frame`'s points compensated for the sensor's motion between `previous` and it, at the same
+// velocity over one sweep; unchanged without a previous frame, across a gap, or when off.
+// Returns whether it compensated.
+bool CompensateSweep(const SweepCompensation& compensation, const std::optional<PreviousOdometry>& previous,
+                     IngestFrame* frame);
+
 // The map pose of each frame:
 // 1. the provided T_map_sensor when the frame has one;
 // 2. on a map with a road network: the particle filter of thesis ch. 3 (road-classified scan
@@ -60,6 +105,14 @@ struct RoadLocalization {
 // 3. otherwise the odometry chained from the last known map pose through the odometry frame's
 //    pose in the map, T_map_odom = T_map_base(last known) * inv(T_odom_base(last known)). A robot
 //    that never gave a pose maps in its odometry frame (T_map_odom = identity).
+// With map localization (MapLocalization, issue 20), before 2 and 3: a robot whose map pose is
+// known (provided before, converged on the roads or registered) has the odometry-chained pose
+// corrected by registering the scan against the map's static cells (PoseSource kRegistered);
+// where the map does not cover the scan or the registration does not hold, 2 or 3 follow. A
+// robot with no known pose on a map that holds something is searched for in the map (around its
+// GNSS fix when it has one), and its pose is kRegistered but not converged until the search's
+// candidate has held confirm_frames frames; a robot on a map that holds nothing (and has no
+// roads) maps in its odometry frame, and is then tracked in it.
 // Deterministic (seeded by the first localized frame's seq), so recovery replays the same poses
 // as long as the replay starts at the same frame.
 // What a PoseTracker carries from frame to frame, but its particle filter.
@@ -72,7 +125,7 @@ struct PoseTrackerState {
 
 class PoseTracker {
  public:
-  explicit PoseTracker(RoadLocalization roads = {}) : roads_(std::move(roads)) {}
+  explicit PoseTracker(RoadLocalization roads = {}, MapLocalization map = {});
   PoseTrackerState State() const { return {T_map_odom_, had_map_pose_, last_, last_T_odom_base_}; }
   // Continues from `state`. The particle filter is not part of it: a robot localized on the
   // road network starts a new filter at its next frame without a pose, around the restored
@@ -82,9 +135,18 @@ class PoseTracker {
   StatusOr<FramePose> Resolve(const IngestFrame& frame);
   const std::optional<FramePose>& last() const { return last_; }
   bool localizes() const { return roads_.field != nullptr && roads_.classifier != nullptr; }
+  bool registers() const { return map_localizer_ != nullptr; }
 
  private:
   StatusOr<FramePose> Localize(const IngestFrame& frame, const Transform3d& T_map_base_odometry);
+  // The registered pose for a robot whose map pose is known; nullopt where it does not hold.
+  std::optional<FramePose> TrackInMap(const IngestFrame& frame, const Transform3d& T_map_base_predicted);
+  // One frame of relocalization of a robot with no known pose; nullopt while it has no candidate.
+  std::optional<FramePose> RelocalizeInMap(const IngestFrame& frame);
+  // Whether the robot's map pose is known (registration may track it).
+  bool KnowsMapPose() const {
+    return had_map_pose_ || (last_ && last_->source == PoseSource::kLocalized && last_->converged);
+  }
 
   RoadLocalization roads_;
   Transform3d T_map_odom_ = Transform3d::Identity();
@@ -92,12 +154,19 @@ class PoseTracker {
   std::optional<FramePose> last_;
   std::unique_ptr<localization::Localizer> localizer_;  // started at the first frame without a pose
   std::optional<Transform3d> last_T_odom_base_;         // odometry of the previous localized frame
+  MapLocalization map_;
+  std::unique_ptr<registration::MapLocalizer> map_localizer_;
+  // Relocalization: the candidate T_map_odom of the last search and the frames it has held.
+  std::optional<Transform3d> candidate_T_map_odom_;
+  int candidate_frames_ = 0;
+  bool searched_ = false;
+  int frames_since_search_ = 0;
 };
 
 struct FrameResult {
   FramePose pose;
-  // False for a localized frame whose filter has not converged: it is not put into the map (a
-  // wrong pose would smear it), only its pose is reported.
+  // False for a localized or registered frame whose pose has not converged: it is not put into
+  // the map (a wrong pose would smear it), only its pose is reported.
   bool integrated = true;
   mapping::IntegrationStats integration;
   dynamics::DynamicsStageTimes dynamics_times;
@@ -111,6 +180,9 @@ struct FrameResult {
 struct PreparedFrame {
   FrameResult result;  // pose, dynamics times, integrated = whether Commit will integrate it
   DynamicProbabilitiesPerPoint probabilities;
+  // With SweepCompensation: the frame's points compensated (what the pose and the
+  // probabilities were computed from, and what Commit integrates).
+  std::optional<std::vector<PointXYZI>> compensated_points_sensor;
 };
 
 // The second half of RobotPipeline::Process: integrates `prepared` (of `frame`) into `map` when
@@ -156,7 +228,8 @@ class RobotPipeline {
   // CommitPreparedFrame passes the same model). Errors: those of MakeDynamicsEstimator.
   static StatusOr<std::unique_ptr<RobotPipeline>> Create(
       std::string robot_id, const dynamics::DynamicsConfig& config, RoadLocalization roads = {},
-      std::shared_ptr<const mapping::MapEvidenceModel> map_evidence = nullptr);
+      std::shared_ptr<const mapping::MapEvidenceModel> map_evidence = nullptr, MapLocalization map = {},
+      SweepCompensation sweep = {});
 
   // Estimates the per-point probabilities, resolves the pose and integrates the frame into `map`
   // (the commit uses `commit_threads`). Errors: INTERNAL from the estimator.
@@ -174,16 +247,20 @@ class RobotPipeline {
 
  private:
   RobotPipeline(std::string robot_id, std::unique_ptr<dynamics::DynamicsEstimator> estimator,
-                RoadLocalization roads, std::shared_ptr<const mapping::MapEvidenceModel> map_evidence)
+                RoadLocalization roads, std::shared_ptr<const mapping::MapEvidenceModel> map_evidence,
+                MapLocalization map, SweepCompensation sweep)
       : robot_id_(std::move(robot_id)),
         estimator_(std::move(estimator)),
         map_evidence_(std::move(map_evidence)),
-        poses_(std::move(roads)) {}
+        poses_(std::move(roads), std::move(map)),
+        sweep_(sweep) {}
   std::string robot_id_;
   std::unique_ptr<dynamics::DynamicsEstimator> estimator_;
   std::shared_ptr<const mapping::MapEvidenceModel> map_evidence_;
   PoseTracker poses_;
   std::vector<SourceRun> sources_;
+  SweepCompensation sweep_;
+  std::optional<PreviousOdometry> previous_;  // not part of the state: a restored robot's next frame is left as it is
 };
 
 }  // namespace mapserver::pipeline

@@ -174,7 +174,10 @@ TEST(ReplayFormatsTest, LidarOdometryMapsAFolderWithoutPoses) {
   }
   ASSERT_TRUE(pose.ok()) << pose.status().ToString();
   EXPECT_EQ(pose->seq, static_cast<uint64_t>(kScans));
-  EXPECT_EQ(pose->source, PoseSource::kOdometry);
+  // The first frame maps in the odometry frame (the map held nothing); the others are registered
+  // against the map of the frames before them.
+  EXPECT_EQ(pose->source, PoseSource::kRegistered);
+  EXPECT_TRUE(pose->converged);
   const Transform3d truth = sequence->T_velo_a_velo_b(kFirstFrame, kFirstFrame + kScans - 1);
   const double moved_m = pose->T_map_base.translation().norm();
   std::printf("lidar odometry replay: %d real scans without poses, the server's last pose %.2f m from the first "

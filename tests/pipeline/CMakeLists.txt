@@ -1,2 +1,2 @@
-mapserver_test(pipeline_test SOURCES ingest_frame_test.cc robot_pipeline_test.cc
+mapserver_test(pipeline_test SOURCES ingest_frame_test.cc robot_pipeline_test.cc map_localization_test.cc
   LIBS mapserver_pipeline mapserver_readers)

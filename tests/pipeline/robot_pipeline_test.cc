@@ -3,19 +3,11 @@
 #include <gtest/gtest.h>
 
 #include "readers/labelled_scans.h"
+#include "tests/pipeline/tracking_scans.h"
 #include "tests/testdata/testdata.h"
 
 namespace mapserver::pipeline {
 namespace {
-
-// Real scans first..first + count - 1 of kitti-tracking-0000, with the ground.
-StatusOr<std::vector<readers::LabelledScan>> TrackingScans(int first, int count) {
-  readers::KittiLoadOptions o;
-  o.first_scan = first;
-  o.num_scans = count;
-  o.remove_ground = false;
-  return readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
-}
 
 IngestFrame FrameOf(const readers::LabelledScan& s, uint64_t seq, bool with_pose, const Transform3d& T_base_sensor) {
   IngestFrame f;

@@ -1,0 +1,206 @@
+// Localization in the map's own static cells (PoseTracker with MapLocalization, issue 20) on real
+// kitti-tracking-0000 scans: a map from frames with their OXTS poses, then robots without poses
+// and with odometry that drifts (SYNTHETIC drift): one that gave a pose before and is tracked,
+// one with no prior that is searched for and not integrated before it is confirmed, one on an
+// empty map that maps in its odometry frame and is then tracked in it; and sweep compensation.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+
+#include "readers/labelled_scans.h"
+#include "server/core/mapping/multi_class_map.h"
+#include "server/pipeline/map_static_view.h"
+#include "server/pipeline/robot_pipeline.h"
+#include "tests/pipeline/tracking_scans.h"
+#include "tests/testdata/testdata.h"
+
+namespace mapserver::pipeline {
+namespace {
+
+// The frames' odometry: the true motion with its translation 3 % long and 2 deg of yaw per
+// 100 m added (SYNTHETIC drift), from the first frame's true pose.
+std::vector<Transform3d> DriftingOdometry(const std::vector<readers::LabelledScan>& scans) {
+  std::vector<Transform3d> out = {scans[0].T_map_sensor};
+  for (size_t i = 1; i < scans.size(); ++i) {
+    Transform3d motion = scans[i - 1].T_map_sensor.inverse() * scans[i].T_map_sensor;
+    const double step_m = motion.translation().norm();
+    motion.translation() *= 1.03;
+    motion.linear() = Eigen::AngleAxisd(2.0 * step_m / 100.0 * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix() *
+                      motion.linear();
+    out.push_back(out.back() * motion);
+  }
+  return out;
+}
+
+IngestFrame FrameOf(const readers::LabelledScan& s, uint64_t seq, const Transform3d& T_odom_sensor) {
+  IngestFrame f;
+  f.seq = seq;
+  f.timestamp_s = s.timestamp_s;
+  f.points_sensor = s.points_sensor;
+  f.T_odom_base = T_odom_sensor;  // base = sensor
+  return f;
+}
+
+dynamics::DynamicsConfig AllStatic() {
+  dynamics::DynamicsConfig c;
+  c.estimator = dynamics::kAllStaticEstimator;
+  return c;
+}
+
+class MapLocalizationTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    auto scans = TrackingScans(0, 24);
+    ASSERT_TRUE(scans.ok()) << scans.status().ToString();
+    scans_ = new std::vector<readers::LabelledScan>(std::move(*scans));
+    auto map = mapping::MultiClassMap::Create({});
+    ASSERT_TRUE(map.ok());
+    map_ = map->release();
+    auto mapper = RobotPipeline::Create("mapper", AllStatic());
+    ASSERT_TRUE(mapper.ok());
+    for (size_t i = 0; i < scans_->size(); i += 2) {  // the odd frames are not in the map
+      IngestFrame f = FrameOf((*scans_)[i], i + 1, (*scans_)[i].T_map_sensor);
+      f.T_map_sensor = (*scans_)[i].T_map_sensor;
+      ASSERT_TRUE((*mapper)->Process(f, *map_).ok());
+    }
+  }
+  static void TearDownTestSuite() {
+    delete map_;
+    delete scans_;
+  }
+  static MapLocalization Localization() {
+    MapLocalization m;
+    m.map = std::make_shared<MapStaticView>(*map_);
+    return m;
+  }
+  static double ErrorM(const FramePose& p, size_t i) {
+    return (p.T_map_sensor.translation() - (*scans_)[i].T_map_sensor.translation()).norm();
+  }
+  static std::vector<readers::LabelledScan>* scans_;
+  static mapping::MultiClassMap* map_;
+};
+std::vector<readers::LabelledScan>* MapLocalizationTest::scans_ = nullptr;
+mapping::MultiClassMap* MapLocalizationTest::map_ = nullptr;
+
+TEST_F(MapLocalizationTest, ARobotThatGavePosesIsTrackedInTheMapDespiteDrift) {
+  const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
+  PoseTracker tracker({}, Localization());
+  PoseTracker dead_reckoning;
+  double worst_registered = 0.0, last_odometry = 0.0;
+  for (size_t i = 0; i < scans_->size(); ++i) {
+    IngestFrame f = FrameOf((*scans_)[i], i + 1, odometry[i]);
+    if (i == 0) f.T_map_sensor = (*scans_)[0].T_map_sensor;
+    auto pose = tracker.Resolve(f);
+    auto chained = dead_reckoning.Resolve(f);
+    ASSERT_TRUE(pose.ok() && chained.ok());
+    if (i == 0) continue;
+    EXPECT_EQ(pose->source, PoseSource::kRegistered) << i;
+    EXPECT_TRUE(pose->converged) << i;
+    ASSERT_TRUE(pose->covariance_x_y_yaw.has_value());
+    EXPECT_GT((*pose->covariance_x_y_yaw)(0, 0), 0.0);
+    worst_registered = std::max(worst_registered, ErrorM(*pose, i));
+    last_odometry = ErrorM(*chained, i);
+  }
+  EXPECT_LT(worst_registered, 0.25);
+  // The odometry alone has drifted well beyond that by the end.
+  EXPECT_GT(last_odometry, 2 * worst_registered);
+}
+
+TEST_F(MapLocalizationTest, ARobotWithNoPriorIsFoundAndNotMappedBeforeItIsConfirmed) {
+  const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
+  // Its odometry frame is anywhere: shifted and turned away from the map's.
+  Transform3d T_odom_map = Transform3d::Identity();
+  T_odom_map.linear() = Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T_odom_map.translation() = Eigen::Vector3d(300, -40, 0);
+  auto robot = RobotPipeline::Create("r2", AllStatic(), {}, nullptr, Localization());
+  ASSERT_TRUE(robot.ok());
+  const MapLocalization defaults;
+  int converged_at = -1;
+  for (size_t i = 5; i < 15; ++i) {
+    auto prepared = (*robot)->Prepare(FrameOf((*scans_)[i], i + 1, T_odom_map * odometry[i]));
+    ASSERT_TRUE(prepared.ok()) << prepared.status().ToString();
+    const FrameResult& r = prepared->result;
+    EXPECT_EQ(r.pose.source, PoseSource::kRegistered) << i;
+    EXPECT_EQ(r.integrated, r.pose.converged) << i;
+    if (converged_at < 0 && r.pose.converged) converged_at = static_cast<int>(i);
+    if (r.pose.converged) {
+      EXPECT_LT(ErrorM(r.pose, i), 0.3) << i;
+    }
+  }
+  // The search's frame and two more.
+  EXPECT_EQ(converged_at, 5 + defaults.confirm_frames - 1);
+}
+
+TEST_F(MapLocalizationTest, ARobotOnAnEmptyMapMapsInItsOdometryFrameAndIsTrackedInIt) {
+  auto map = mapping::MultiClassMap::Create({});
+  ASSERT_TRUE(map.ok());
+  MapLocalization m;
+  m.map = std::make_shared<MapStaticView>(**map);
+  auto robot = RobotPipeline::Create("r3", AllStatic(), {}, nullptr, m);
+  ASSERT_TRUE(robot.ok());
+  // Exact odometry in a frame of its own: the registered poses stay near where the odometry
+  // says; the map is the robot's own, so they drift from it as LiDAR odometry does (0.25 m
+  // after 2.5 m here, the scans uncompensated and the moving cars taken for static).
+  Transform3d T_odom_map = Transform3d::Identity();
+  T_odom_map.translation() = Eigen::Vector3d(-7, 3, 0);
+  for (size_t i = 0; i < 8; ++i) {
+    const Transform3d T_odom_sensor = T_odom_map * (*scans_)[i].T_map_sensor;
+    auto result = (*robot)->Process(FrameOf((*scans_)[i], i + 1, T_odom_sensor), **map);
+    ASSERT_TRUE(result.ok()) << result.status().ToString();
+    EXPECT_TRUE(result->integrated) << i;
+    EXPECT_EQ(result->pose.source, i == 0 ? PoseSource::kOdometry : PoseSource::kRegistered) << i;
+    EXPECT_LT((result->pose.T_map_sensor.translation() - T_odom_sensor.translation()).norm(), 0.4) << i;
+  }
+}
+
+TEST_F(MapLocalizationTest, SweepCompensationMovesThePointsOfAllButTheFirstFrame) {
+  SweepCompensation sweep;
+  sweep.enabled = true;
+  auto robot = RobotPipeline::Create("r4", AllStatic(), {}, nullptr, {}, sweep);
+  ASSERT_TRUE(robot.ok());
+  for (size_t i = 0; i < 3; ++i) {
+    IngestFrame f = FrameOf((*scans_)[i], i + 1, (*scans_)[i].T_map_sensor);
+    f.T_map_sensor = (*scans_)[i].T_map_sensor;
+    auto prepared = (*robot)->Prepare(f);
+    ASSERT_TRUE(prepared.ok());
+    if (i == 0) {
+      EXPECT_FALSE(prepared->compensated_points_sensor.has_value());
+      continue;
+    }
+    ASSERT_TRUE(prepared->compensated_points_sensor.has_value());
+    const std::vector<PointXYZI>& moved = *prepared->compensated_points_sensor;
+    ASSERT_EQ(moved.size(), f.points_sensor.size());
+    double largest = 0.0;
+    for (size_t k = 0; k < moved.size(); ++k) {
+      largest = std::max(largest, static_cast<double>(std::hypot(moved[k].x - f.points_sensor[k].x, moved[k].y - f.points_sensor[k].y)));
+    }
+    // ~0.35 m per frame and 0.8 deg of turn: points behind move by about half of that.
+    EXPECT_GT(largest, 0.1);
+    EXPECT_LT(largest, 1.5);
+  }
+  // A frame after a gap is left as it is.
+  IngestFrame late = FrameOf((*scans_)[3], 4, (*scans_)[3].T_map_sensor);
+  late.timestamp_s += 5.0;
+  auto prepared = (*robot)->Prepare(late);
+  ASSERT_TRUE(prepared.ok());
+  EXPECT_FALSE(prepared->compensated_points_sensor.has_value());
+}
+
+TEST(PipelineStateTest, ARegisteredPoseRoundTrips) {
+  PipelineState state;
+  FramePose pose;
+  pose.source = PoseSource::kRegistered;
+  pose.converged = false;
+  pose.covariance_x_y_yaw = Eigen::Matrix3d::Identity() * 0.01;
+  state.poses.last = pose;
+  state.poses.had_map_pose = true;
+  auto decoded = DecodePipelineState(EncodePipelineState(state));
+  ASSERT_TRUE(decoded.ok()) << decoded.status().ToString();
+  ASSERT_TRUE(decoded->poses.last.has_value());
+  EXPECT_EQ(decoded->poses.last->source, PoseSource::kRegistered);
+  EXPECT_FALSE(decoded->poses.last->converged);
+}
+
+}  // namespace
+}  // namespace mapserver::pipeline
