@@ -21,11 +21,15 @@ target_link_libraries(mapserver_osm_eval PUBLIC mapserver_localization mapserver
 target_include_directories(mapserver_osm_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 # mapeval lidar-odometry (issue 20): LiDAR odometry on real scans against their ground truth.
-mapserver_library(mapserver_odometry_eval SOURCES odometry_eval.cc lidar_odometry_command.cc)
+mapserver_library(mapserver_odometry_eval SOURCES odometry_eval.cc pose_sets.cc lidar_odometry_command.cc)
 target_link_libraries(mapserver_odometry_eval PUBLIC mapserver_registration mapserver_readers nlohmann_json::nlohmann_json)
 
+# mapeval localize (issue 20): localization in the server's own 3D map on real scans.
+mapserver_library(mapserver_localize_eval SOURCES localize_command.cc)
+target_link_libraries(mapserver_localize_eval PUBLIC mapserver_odometry_eval mapserver_pipeline nlohmann_json::nlohmann_json)
+
 mapserver_executable(mapeval SOURCES mapeval.cc)
-target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_osm_eval mapserver_odometry_eval mapserver_mapping mapserver_readers
+target_link_libraries(mapeval PRIVATE mapserver_eval mapserver_osm_eval mapserver_odometry_eval mapserver_localize_eval mapserver_mapping mapserver_readers
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(mapeval PRIVATE MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}")
 

@@ -9,61 +9,14 @@
 #include <functional>
 
 #include "common/status.h"
-#include "readers/kitti_odometry.h"
-#include "readers/kitti_tracking.h"
-#include "readers/kitti_velodyne.h"
 #include "server/core/registration/lidar_odometry.h"
 #include "tests/eval/odometry_eval.h"
+#include "tests/eval/pose_sets.h"
 
 namespace mapserver::eval {
 namespace {
 
-namespace fs = std::filesystem;
 using nlohmann::json;
-
-// The frames of one set: a scan reader and the true sensor poses in the first scan's frame.
-struct OdometrySet {
-  std::string name, dir, format, truth;
-  std::vector<Transform3d> T_first_sensor;
-  std::function<StatusOr<Scan>(size_t)> read;
-};
-
-StatusOr<OdometrySet> LoadSet(const std::string& name, const std::string& dir, const std::string& format) {
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec)) return NotFoundError("--set " + name + ": " + dir + " is not a folder");
-  OdometrySet set{name, dir, format, "", {}, {}};
-  if (format == "kitti-tracking") {
-    StatusOr<readers::KittiTrackingSequence> seq = readers::OpenKittiDrive(dir);
-    if (!seq.ok()) return seq.status();
-    auto shared = std::make_shared<readers::KittiTrackingSequence>(std::move(*seq));
-    for (const int f : shared->scan_frames) set.T_first_sensor.push_back(shared->T_velo_a_velo_b(shared->scan_frames[0], f));
-    set.read = [shared](size_t i) { return shared->ReadScan(shared->scan_frames[i]); };
-    set.truth = "OXTS poses (GPS/INS) through the IMU-to-Velodyne calibration";
-    return set;
-  }
-  if (format == "kitti-odometry") {
-    std::vector<std::string> files;
-    for (fs::directory_iterator it(dir + "/velodyne", ec), end; !ec && it != end; it.increment(ec)) {
-      if (it->path().extension() == ".bin") files.push_back(it->path().string());
-    }
-    std::sort(files.begin(), files.end());
-    if (files.empty()) return NotFoundError("--set " + name + ": " + dir + "/velodyne has no .bin scans");
-    StatusOr<std::vector<Transform3d>> camera = readers::ReadKittiOdometryPoses(dir + "/poses.txt");
-    if (!camera.ok()) return camera.status();
-    StatusOr<readers::KittiOdometryCalib> calib = readers::ReadKittiOdometryCalib(dir + "/calib.txt");
-    if (!calib.ok()) return calib.status();
-    const std::vector<Transform3d> T_velo0_velo = readers::LidarPosesFromCameraPoses(*camera, calib->T_cam0_velo);
-    if (T_velo0_velo.size() < files.size()) {
-      return InvalidArgumentError(dir + "/poses.txt: " + std::to_string(T_velo0_velo.size()) + " poses for " +
-                                  std::to_string(files.size()) + " scans");
-    }
-    set.T_first_sensor.assign(T_velo0_velo.begin(), T_velo0_velo.begin() + static_cast<long>(files.size()));
-    set.read = [files](size_t i) { return readers::ReadKittiVelodyneBin(files[i]); };
-    set.truth = "poses.txt (camera 0) through calib.txt's Tr";
-    return set;
-  }
-  return InvalidArgumentError("--set " + name + ": unknown format \"" + format + "\" (kitti-tracking, kitti-odometry)");
-}
 
 json ErrorsJson(const TrajectoryErrors& e) {
   json segments = json::array();
@@ -81,11 +34,12 @@ json ErrorsJson(const TrajectoryErrors& e) {
           {"end_position_error_m", e.end_position_error_m}};
 }
 
-StatusOr<json> EvaluateSet(const OdometrySet& set, const LidarOdometryCommandOptions& o) {
+StatusOr<json> EvaluateSet(const PoseSet& set, const LidarOdometryCommandOptions& o) {
   registration::LidarOdometryOptions lo;
   lo.map_voxel_m = o.voxel_m;
   lo.registration_voxel_m = 1.5 * o.voxel_m;
   lo.max_range_m = o.max_range_m;
+  lo.deskew = o.deskew;
   registration::LidarOdometry odometry(lo);
   std::vector<Transform3d> estimate;
   std::vector<double> ms;
@@ -124,26 +78,18 @@ StatusOr<json> EvaluateSet(const OdometrySet& set, const LidarOdometryCommandOpt
 }  // namespace
 
 int RunLidarOdometryCommand(const LidarOdometryCommandOptions& o, bool as_json) {
-  std::vector<std::string> specs = o.sets;
-  if (specs.empty()) {
-    specs = {"kitti-tracking-0000=" + o.data_dir + "/kitti-tracking-0000:kitti-tracking",
-             "kitti00-semantic-mini=" + o.data_dir + "/kitti00-semantic-mini:kitti-odometry"};
-  }
+  const std::vector<std::string> specs = o.sets.empty() ? DefaultPoseSetSpecs(o.data_dir) : o.sets;
   json report = {{"options",
                   {{"voxel_m", o.voxel_m},
                    {"max_range_m", o.max_range_m},
+                   {"sweep_compensation", o.deskew},
                    {"synthetic_drift", {{"scale_error", o.drift_scale_error}, {"yaw_deg_per_100m", o.drift_yaw_deg_per_100m}}}}},
                  {"sets", json::array()}};
   for (const std::string& spec : specs) {
-    const size_t eq = spec.find('='), colon = spec.rfind(':');
-    if (eq == std::string::npos || eq == 0 || colon == std::string::npos || colon < eq + 2) {
-      std::fprintf(stderr, "mapeval lidar-odometry: --set: expected NAME=DIR:FORMAT, got \"%s\"\n", spec.c_str());
-      return 2;
-    }
-    StatusOr<OdometrySet> set = LoadSet(spec.substr(0, eq), spec.substr(eq + 1, colon - eq - 1), spec.substr(colon + 1));
+    StatusOr<PoseSet> set = LoadPoseSetSpec(spec);
     if (!set.ok()) {
       std::fprintf(stderr, "mapeval lidar-odometry: %s\n", set.status().ToString().c_str());
-      return 1;
+      return set.status().code() == StatusCode::kInvalidArgument ? 2 : 1;
     }
     StatusOr<json> result = EvaluateSet(*set, o);
     if (!result.ok()) {

@@ -17,6 +17,7 @@ struct LidarOdometryCommandOptions {
   std::vector<double> lengths_m = {1, 2, 5, 10, 20, 40, 100, 200, 400, 800};
   double voxel_m = 1.0;
   double max_range_m = 100.0;
+  bool deskew = false;  // registration::LidarOdometryOptions::deskew
   double drift_scale_error = 0.02;
   double drift_yaw_deg_per_100m = 1.0;
 };

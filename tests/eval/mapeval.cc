@@ -29,6 +29,7 @@
 #include "tests/eval/synthetic_export.h"
 #include "tests/eval/eval_scans.h"
 #include "tests/eval/lidar_odometry_command.h"
+#include "tests/eval/localize_command.h"
 #include "tests/eval/osm_command.h"
 #include "tests/eval/synthetic_scene.h"
 
@@ -470,6 +471,33 @@ int main(int argc, char** argv) {
   os->add_flag("!--no-global", osm.global, "Skip the global localization runs");
   os->add_flag("--quick", osm.quick, "2 runs, 1000 frames, error rates 0 and 0.2 (CI smoke test)");
 
+  LocalizeCommandOptions loc;
+  loc.data_dir = DefaultDataDir();
+  auto* lz = app.add_subcommand("localize",
+                                "Localization in the server's own 3D map: a map from true poses, then the scans "
+                                "without poses (odometry with SYNTHETIC drift), tracking and starts with no prior");
+  lz->add_option("--data-dir", loc.data_dir, "Shared data folder")->capture_default_str();
+  lz->add_option("--set", loc.sets, "A set instead of the shared ones: NAME=DIR:FORMAT as for lidar-odometry (repeatable)");
+  lz->add_option("--estimator", loc.estimator, "The map pass's dynamics estimator")->capture_default_str();
+  lz->add_option("--map-every", loc.map_every, "Only every n-th frame goes into the map (the others are unseen)")
+      ->check(CLI::Range(1, 100))
+      ->capture_default_str();
+  lz->add_option("--stages", loc.stages_m, "Registration: correspondence distances, coarse to fine [m]");
+  lz->add_option("--registration-voxel", loc.registration_voxel_m, "Registration: the scan voxelised at [m]");
+  lz->add_option("--max-iterations", loc.max_iterations, "Registration: ICP iterations per stage");
+  lz->add_flag("!--no-deskew", loc.deskew, "Leave the scans' sweeps uncompensated");
+  lz->add_option("--max-frames", loc.max_frames, "Use the first N frames of each set (0: all)")->capture_default_str();
+  lz->add_option("--drift-scale", loc.drift_scale_error, "SYNTHETIC odometry drift: scale error")->capture_default_str();
+  lz->add_option("--drift-yaw", loc.drift_yaw_deg_per_100m, "SYNTHETIC odometry drift: yaw [deg per 100 m]")
+      ->capture_default_str();
+  lz->add_option("--gnss-offset", loc.gnss_offset_m, "SYNTHETIC GNSS fix offset of the GNSS starts [m]")
+      ->check(CLI::Range(0.0, 100.0))
+      ->capture_default_str();
+  lz->add_option("--starts", loc.starts, "Start frames per prior")->check(CLI::Range(1, 1000))->capture_default_str();
+  lz->add_option("--max-start-frames", loc.max_start_frames, "A start not converged after this many frames failed")
+      ->check(CLI::Range(1, 10000))
+      ->capture_default_str();
+
   LidarOdometryCommandOptions lodo;
   lodo.data_dir = DefaultDataDir();
   auto* lo = app.add_subcommand("lidar-odometry",
@@ -484,6 +512,7 @@ int main(int argc, char** argv) {
   lo->add_option("--max-range", lodo.max_range_m, "Points farther than this are dropped [m]")
       ->check(CLI::Range(5.0, 300.0))
       ->capture_default_str();
+  lo->add_flag("--deskew", lodo.deskew, "Compensate each scan for its sweep with the last motion");
   lo->add_option("--drift-scale", lodo.drift_scale_error, "SYNTHETIC drift of the chained baseline: scale error")
       ->capture_default_str();
   lo->add_option("--drift-yaw", lodo.drift_yaw_deg_per_100m, "SYNTHETIC drift of the chained baseline: deg per 100 m")
@@ -511,6 +540,7 @@ int main(int argc, char** argv) {
   if (*dy) return RunDynamicsCommand(dyn, as_json);
   if (*os) return RunOsmCommand(osm, as_json);
   if (*lo) return RunLidarOdometryCommand(lodo, as_json);
+  if (*lz) return RunLocalizeCommand(loc, as_json);
   if (*bp) return Breakpoints(bp_common, quick, mode, bo, as_json);
   ao.threads = ac_common.threads;
   ao.fig714_labelled_only = !all_points_fig714;

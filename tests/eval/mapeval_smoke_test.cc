@@ -251,4 +251,39 @@ TEST(MapevalSmokeTest, LidarOdometryFollowsTheRealScans) {
   EXPECT_NE(bad.find("--set x: " + dir.File("none") + " is not a folder"), std::string::npos) << bad;
 }
 
+// localize on the first 30 real frames of kitti-tracking-0000 (issue 20): with the map from every
+// other frame and odometry with SYNTHETIC drift, every frame after the first is registered, the
+// error stays in the range measured when it was written (0.05 m mean on the whole set; the
+// odometry alone drifts to decimetres), and starts with no prior converge without a false one.
+TEST(MapevalSmokeTest, LocalizeTracksAndFindsTheRealScansInTheirMap) {
+  int status = 0;
+  const std::string out =
+      RunCommand(MapevalPath() + " localize --json --estimator all-static --max-frames 30 --starts 2 "
+                                 "--max-start-frames 8 --set t=" +
+                     mapserver::testdata::DataPath("kitti-tracking-0000") + ":kitti-tracking",
+                 &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  ASSERT_EQ(j["sets"].size(), 1u);
+  const json& set = j["sets"][0];
+  EXPECT_EQ(set["frames"], 30);
+  EXPECT_EQ(set["map"]["frames"], 15);
+  const json& tracking = set["tracking"];
+  EXPECT_EQ(tracking["sources"].value("registered", 0), 29) << tracking["sources"].dump();
+  EXPECT_LT(tracking["translation_error_m"]["mean"].get<double>(), 0.2) << tracking.dump();
+  EXPECT_LT(tracking["yaw_error_deg"]["p95"].get<double>(), 0.5);
+  EXPECT_GT(tracking["odometry_alone"]["translation_error_m"]["max"].get<double>(),
+            tracking["translation_error_m"]["max"].get<double>());
+  ASSERT_EQ(set["starts"].size(), 2u);
+  for (const json& start : set["starts"]) {
+    EXPECT_EQ(start["runs"], 2);
+    EXPECT_EQ(start["converged"], 2) << start.dump();
+    EXPECT_EQ(start["false_convergences"], 0) << start.dump();
+  }
+  const std::string bad = RunCommand(MapevalPath() + " localize --set x=/nonexistent:kitti-tracking 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(bad.find("--set x: /nonexistent is not a folder"), std::string::npos) << bad;
+}
+
 }  // namespace
