@@ -215,6 +215,11 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
     if (auto ms = http_query_ms()) http_query_idle_ms.push_back(*ms);
   }
   const json stage_mean_ms = StageMeansFromMetrics((*server)->http_port(), kAdminToken);
+  json last_pose_sources = json::object();
+  for (int r = 0; r < robots; ++r) {
+    const std::string id = "robot" + std::to_string(r);
+    if (auto pose = admin->GetPose(id); pose.ok()) last_pose_sources[id] = std::string(PoseSourceName(pose->source));
+  }
   (*server)->Shutdown();
   nats.reset();
   std::error_code ignored;
@@ -275,6 +280,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
       // Wall time per frame of the map's pipeline stages (server /metrics): estimate and
       // integrate overlap (two stages per map), so real time needs each below 1000 / offered fps.
       {"stage_mean_ms", stage_mean_ms},
+      {"last_pose_sources", last_pose_sources},
       {"ack_latency_ms", {{"p50", Percentile(ack_ms, 0.5)}, {"p99", ack_p99_ms},
                           {"max", Percentile(ack_ms, 1.0)}, {"count", ack_ms.size()}}},
       {"region_query_ms", {{"p50", Percentile(query_ms, 0.5)}, {"p99", Percentile(query_ms, 0.99)},
@@ -300,6 +306,9 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     return 1;
   }
   const Geodetic origin = drive->origin;
+  if (options.poses_withheld) {
+    for (size_t i = 1; i < drive->frames.size(); ++i) drive->frames[i].T_map_sensor.reset();
+  }
   const std::vector<ReplayFrame>& frames = drive->frames;
   // Estimation on the robots' side, before the timed run: the same estimator over the frames in
   // order (its motion prior keeps the history of one robot; every robot replays these frames).
@@ -314,7 +323,10 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     client_estimates = std::move(*estimates);
   }
   json out = {{"benchmark", "fleet"},
-              {"data", "kitti-tracking-0000 (real HDL-64 scans, OXTS poses provided)"},
+              {"data", options.poses_withheld
+                           ? "kitti-tracking-0000 (real HDL-64 scans, OXTS pose of the first frame of each loop only)"
+                           : "kitti-tracking-0000 (real HDL-64 scans, OXTS poses provided)"},
+              {"poses_withheld", options.poses_withheld},
               {"transport", "gRPC over loopback, one IngestSession per robot with its own token"},
               {"estimator", options.estimator},
               {"pipeline_workers", options.workers},

@@ -31,6 +31,9 @@ struct FleetBenchOptions {
   // estimator, computed before the timed run (as robots with processors of their own would);
   // the server skips its estimator for them.
   bool estimate_on_client = false;
+  // Every frame but each loop's first without its pose: the server localizes the robots in the
+  // map (registration against its static cells, issue 20).
+  bool poses_withheld = false;
   // storage.engine: "rocksdb" (the data folder's database) or "jetstream" (a nats-server with
   // JetStream started for the run, its CPU reported apart).
   std::string storage_engine = "rocksdb";

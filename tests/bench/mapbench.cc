@@ -377,6 +377,8 @@ int main(int argc, char** argv) {
   fleet->add_option("--estimator", fleet_options.estimator, "dynamics.estimator of the server")->capture_default_str();
   fleet->add_flag("--estimate-on-client", fleet_options.estimate_on_client,
                   "The robots send probabilities estimated on their side (same estimator, before the timed run)");
+  fleet->add_flag("--poses-withheld", fleet_options.poses_withheld,
+                  "Only each loop's first frame has its pose: the server localizes the robots in the map");
   fleet->add_option("--model-dir", fleet_options.model_dir, "dynamics.model_dir of the server (default: the committed models)");
   fleet->add_option("--cnn-output-block-in-cpp", fleet_options.cnn_output_block_in_cpp,
                     "dynamics.cnn_output_block_in_cpp of the server (false: every CNN layer in OpenCV)")
