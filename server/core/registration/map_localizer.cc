@@ -275,6 +275,11 @@ StatusOr<GlobalSearch> MapLocalizer::Search(const std::vector<PointXYZI>& points
   const std::optional<Eigen::AlignedBox3d> bounds = map_->Bounds();
   if (!bounds) return NotFoundError("map search: the map holds nothing");
   Eigen::AlignedBox2d area = area_xy.value_or(Eigen::AlignedBox2d(bounds->min().head<2>(), bounds->max().head<2>()));
+  if (area.volume() > options_.max_search_area_m2) {
+    return NotFoundError("map search: the area is " + std::to_string(static_cast<int64_t>(area.volume())) +
+                         " m^2, more than " + std::to_string(static_cast<int64_t>(options_.max_search_area_m2)) +
+                         " m^2 are not searched (a GNSS fix or a pose narrows it)");
+  }
   const double reach = options_.max_range_m + options_.target_margin_m;
   Eigen::AlignedBox3d read = *bounds;
   read.min().head<2>() = area.min() - Eigen::Vector2d(reach, reach);

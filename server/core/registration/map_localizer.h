@@ -83,6 +83,9 @@ struct MapLocalizerOptions {
   double max_correction_m = 5.0;
   double max_correction_rad = 0.2;
   // Global search.
+  // A larger area is not searched (with no prior, the area is the map's bounds: a city-sized map
+  // would be read whole at every try); the robot then needs a GNSS fix or a pose.
+  double max_search_area_m2 = 500.0 * 500.0;
   double search_step_m = 1.0;
   double search_yaw_step_rad = 0.0872664626;  // 5 degrees
   double search_voxel_m = 1.0;
@@ -141,7 +144,8 @@ class MapLocalizer {
 
   // Searches `area_xy` (the map's bounds when nullopt) for the scan. `R_level_sensor`: the
   // sensor's rotation in a frame whose z is up (its yaw is ignored). Errors: NOT_FOUND when the
-  // map holds no static points in the area or no candidate registers; INVALID_ARGUMENT as Track.
+  // map holds no static points in the area, the area is larger than max_search_area_m2 or no
+  // candidate registers; INVALID_ARGUMENT as Track.
   StatusOr<GlobalSearch> Search(const std::vector<PointXYZI>& points_sensor,
                                 const DynamicProbabilitiesPerPoint& probabilities,
                                 const Eigen::Matrix3d& R_level_sensor,

@@ -280,6 +280,22 @@ TEST(MapLocalizerTest, GlobalSearchWithinAnAreaAndInAMapThatRepeatsItself) {
   }
 }
 
+TEST(MapLocalizerTest, AnAreaLargerThanAllowedIsNotSearched) {
+  const std::vector<Eigen::Vector3d> town = SyntheticTown(80, 0.5, 1);
+  MapLocalizerOptions o = TestOptions();
+  o.max_search_area_m2 = 50.0 * 50.0;  // the town is 160 m square
+  MapLocalizer localizer(std::make_shared<PointsView>(town), o);
+  const Transform3d truth = Pose(3, -4, 1.8, 30);
+  auto whole = localizer.Search(ScanOf(town, truth), {}, Eigen::Matrix3d::Identity(), std::nullopt);
+  ASSERT_FALSE(whole.ok());
+  EXPECT_EQ(whole.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(whole.status().message().find("GNSS fix"), std::string::npos) << whole.status().ToString();
+  const Eigen::AlignedBox2d around(Eigen::Vector2d(-15, -20), Eigen::Vector2d(20, 10));
+  auto near = localizer.Search(ScanOf(town, truth), {}, Eigen::Matrix3d::Identity(), around);
+  ASSERT_TRUE(near.ok()) << near.status().ToString();
+  EXPECT_LT((near->ranked[0].T_map_sensor.translation() - truth.translation()).norm(), 0.1);
+}
+
 TEST(MapLocalizerTest, SearchOnAnEmptyMapIsNotFound) {
   MapLocalizer localizer(std::make_shared<PointsView>(std::vector<Eigen::Vector3d>{}), TestOptions());
   auto found = localizer.Search(ScanOf(SyntheticTown(80, 0.5, 1), Pose(0, 0, 1.8, 0)), {}, Eigen::Matrix3d::Identity(),
