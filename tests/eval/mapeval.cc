@@ -460,6 +460,9 @@ int main(int argc, char** argv) {
   os->add_option("--nonroad-coeff", osm.nonroad_coeff, "Sensor model 1/sigma2^2 (default: the filter's)");
   os->add_option("--max-cells", osm.max_cells, "Cells per update (0: all; default: the filter's)");
   os->add_option("--global-radius", osm.global_radius_m, "Global start radius [m] (default 250)");
+  os->add_option("--global-offset", osm.global_offset_m,
+                 "Global start: the disc's centre this far from the true first pose [m] (default 0)")
+      ->check(CLI::Range(0.0, 100000.0));
   os->add_option("--global-particles", osm.global_particles, "Global start particles (default 20000)");
   os->add_option("--temper", osm.temper, "Likelihood scale while not converged (default: the filter's)");
   os->add_option("--shrink", osm.shrink, "1/0: shrink a converged global filter to the tracking size");

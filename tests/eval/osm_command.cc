@@ -135,6 +135,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   if (o.nonroad_coeff >= 0.0) ro.filter.sensor.nonroad_coeff = o.nonroad_coeff;
   if (o.max_cells >= 0) ro.filter.sensor.max_cells = static_cast<size_t>(o.max_cells);
   if (o.global_radius_m > 0.0) ro.filter.global_radius_m = o.global_radius_m;
+  ro.global_offset_m = o.global_offset_m;
   if (o.global_particles > 0) ro.filter.global_particles = static_cast<size_t>(o.global_particles);
   if (o.shrink >= 0) ro.filter.shrink_when_converged = o.shrink != 0;
   if (o.temper > 0.0) ro.filter.unconverged_likelihood_scale = o.temper;
@@ -358,6 +359,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
         {"tracking", {{"particles", f.tracking_particles}, {"sigma_xy_m", f.tracking_sigma_xy_m},
                       {"sigma_yaw_rad", f.tracking_sigma_yaw_rad}}},
         {"global", {{"particles", f.global_particles}, {"radius_m", f.global_radius_m},
+                    {"centre_offset_from_truth_m", ro.global_offset_m},
                     {"shrinks_to", f.shrink_when_converged ? f.tracking_particles : f.global_particles}}},
         {"sensor", {{"d_m", f.sensor.max_dist_m}, {"road_coeff", f.sensor.road_coeff},
                     {"nonroad_coeff", f.sensor.nonroad_coeff}, {"max_cells_per_update", f.sensor.max_cells}}},

@@ -34,6 +34,7 @@ struct OsmCommandOptions {
   double nonroad_coeff = -1.0;
   int max_cells = -1;
   double global_radius_m = -1.0;
+  double global_offset_m = 0.0;  // OsmRunOptions::global_offset_m
   int global_particles = -1;
   int shrink = -1;
   double temper = -1.0;  // ParticleFilterOptions::unconverged_likelihood_scale  // 0/1: override ParticleFilterOptions::shrink_when_converged

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <cstdio>
 #include <filesystem>
 #include <opencv2/core.hpp>
@@ -135,6 +136,12 @@ StatusOr<OsmRunResult> RunOsmLocalization(const OsmEvalDrive& drive,
   init.mode = spec.mode;
   init.pose = drive.truth_map[0];
   init.seed = spec.seed * 104729 + 11;
+  if (spec.mode == localization::InitMode::kGlobal && options.global_offset_m > 0.0) {
+    std::mt19937_64 offset_rng(spec.seed * 15485863 + 5);
+    const double a = std::uniform_real_distribution<double>(0.0, 2.0 * std::numbers::pi)(offset_rng);
+    init.pose.x_m += options.global_offset_m * std::cos(a);
+    init.pose.y_m += options.global_offset_m * std::sin(a);
+  }
   double t0 = ThreadCpuSeconds();
   MAPSERVER_RETURN_IF_ERROR(loc.Init(init));
   r.compute_s += ThreadCpuSeconds() - t0;

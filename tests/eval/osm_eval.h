@@ -86,10 +86,14 @@ struct OsmRunOptions {
   ScanSimOptions scan;
   double converge_m = 5.0;
   int update_stride = 1;  // sensor update every n-th frame (prediction on every frame)
+  // Global runs: the disc's centre this far from the true first pose, in a direction drawn from
+  // the run's seed (0: centred on it, so the particles' mean starts near the truth).
+  double global_offset_m = 0.0;
 };
 
 // One run over `drive`: the simulated odometry and scans use spec.seed; the filter starts around
-// the true first pose (tracking: Gaussian; global: disc) with its own seed.
+// the true first pose (tracking: Gaussian; global: disc, its centre global_offset_m away) with
+// its own seed.
 StatusOr<OsmRunResult> RunOsmLocalization(const OsmEvalDrive& drive,
                                           std::shared_ptr<const localization::DistanceField> field,
                                           const OsmRunSpec& spec, const OsmRunOptions& options);
