@@ -408,7 +408,6 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& raw_frame) {
     previous_ = PreviousOdometry{raw_frame.T_odom_base * raw_frame.T_base_sensor, raw_frame.timestamp_s};
   }
   const IngestFrame& frame = compensated ? *compensated : raw_frame;
-  if (compensated) prepared.compensated_points_sensor = compensated->points_sensor;
   StatusOr<FramePose> pose = poses_.Resolve(frame);
   if (!pose.ok()) return pose.status();
   result.pose = *pose;
@@ -425,6 +424,7 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& raw_frame) {
     result.dynamics_times = estimator_->last_stage_times();
     result.probabilities_source = estimator_->Name();
   }
+  if (compensated) prepared.compensated_points_sensor = std::move(compensated->points_sensor);  // read no more
   if (map_evidence_ != nullptr) result.probabilities_source += "+map";
   AddToSourceRuns(result.probabilities_source, frame.seq, &sources_);
   // The estimator saw an unconverged localized or registered scan (its motion history) but the

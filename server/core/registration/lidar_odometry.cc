@@ -1,6 +1,7 @@
 #include "server/core/registration/lidar_odometry.h"
 
 #include "server/core/registration/deskew.h"
+#include "server/core/registration/scan_points.h"
 
 #include <algorithm>
 #include <cmath>
@@ -15,15 +16,8 @@ StatusOr<LidarOdometryStep> LidarOdometry::Add(const std::vector<PointXYZI>& raw
   std::vector<PointXYZI> compensated;
   if (options_.deskew && scans_ >= 2) compensated = Deskew(raw_points_sensor, last_motion_);
   const std::vector<PointXYZI>& points_sensor = compensated.empty() ? raw_points_sensor : compensated;
-  std::vector<Eigen::Vector3d> in_range;
-  in_range.reserve(points_sensor.size());
-  const double min_sq = options_.min_range_m * options_.min_range_m;
-  const double max_sq = options_.max_range_m * options_.max_range_m;
-  for (const PointXYZI& p : points_sensor) {
-    const Eigen::Vector3d v(p.x, p.y, p.z);
-    const double d_sq = v.squaredNorm();
-    if (d_sq >= min_sq && d_sq <= max_sq && v.allFinite()) in_range.push_back(v);
-  }
+  const std::vector<Eigen::Vector3d> in_range =
+      RegistrationPoints(points_sensor, options_.min_range_m, options_.max_range_m);
   if (in_range.empty()) return InvalidArgumentError("lidar odometry: no point within the range limits");
   const std::vector<Eigen::Vector3d> for_map = VoxelDownsample(
       in_range, options_.insert_voxel_m > 0.0 ? options_.insert_voxel_m : 0.5 * options_.map_voxel_m);

@@ -1,5 +1,7 @@
 #include "server/core/registration/map_localizer.h"
 
+#include "server/core/registration/scan_points.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -114,6 +116,20 @@ std::vector<GridPose> BestDistinct(std::vector<GridPose> poses, size_t count, do
   return out;
 }
 
+// The height of the scan's ground in a frame rotated by R from the sensor's (z up): the
+// `percentile` of the heights of its points within 20 m; nullopt without any.
+std::optional<double> GroundHeight(const std::vector<Eigen::Vector3d>& scan_sensor, const Eigen::Matrix3d& R,
+                                   double percentile) {
+  std::vector<double> heights;
+  for (const Eigen::Vector3d& p : scan_sensor) {
+    if (p.head<2>().norm() < 20.0) heights.push_back(R.row(2).dot(p));
+  }
+  if (heights.empty()) return std::nullopt;
+  const size_t at = std::min(heights.size() - 1, static_cast<size_t>(percentile * static_cast<double>(heights.size())));
+  std::nth_element(heights.begin(), heights.begin() + static_cast<long>(at), heights.end());
+  return heights[at];
+}
+
 void SortByStructureFit(std::vector<MapRegistration>* registrations) {
   std::stable_sort(registrations->begin(), registrations->end(), [](const MapRegistration& a, const MapRegistration& b) {
     return a.structure_inlier_fraction > b.structure_inlier_fraction;
@@ -143,17 +159,8 @@ MapLocalizer::MapLocalizer(std::shared_ptr<const StaticMapView> map, MapLocalize
 
 std::vector<Eigen::Vector3d> MapLocalizer::ScanPoints(const std::vector<PointXYZI>& points_sensor,
                                                       const DynamicProbabilitiesPerPoint& probabilities) const {
-  const bool labelled = probabilities.size() == points_sensor.size();
-  const double min_sq = options_.min_range_m * options_.min_range_m;
-  const double max_sq = options_.max_range_m * options_.max_range_m;
-  std::vector<Eigen::Vector3d> kept;
-  kept.reserve(points_sensor.size());
-  for (size_t i = 0; i < points_sensor.size(); ++i) {
-    if (labelled && probabilities[i].p_static < 0.5f) continue;
-    const Eigen::Vector3d v(points_sensor[i].x, points_sensor[i].y, points_sensor[i].z);
-    const double d_sq = v.squaredNorm();
-    if (d_sq >= min_sq && d_sq <= max_sq && v.allFinite()) kept.push_back(v);
-  }
+  const std::vector<Eigen::Vector3d> kept =
+      RegistrationPoints(points_sensor, options_.min_range_m, options_.max_range_m, probabilities);
   return VoxelDownsample(kept, options_.registration_voxel_m);
 }
 
@@ -200,17 +207,8 @@ StatusOr<MapRegistration> MapLocalizer::RegisterFrom(const std::vector<Eigen::Ve
   out.target_points = target_points_;
   // Structure: the points above the scan's ground (the map frame's z is up), where two places
   // differ; the ground fits anywhere on a road.
-  std::vector<double> heights;
-  for (const Eigen::Vector3d& p : scan) {
-    if (p.head<2>().norm() < 20.0) heights.push_back((out.T_map_sensor.linear() * p).z());
-  }
-  double ground_z = -std::numeric_limits<double>::infinity();
-  if (!heights.empty()) {
-    const size_t at = std::min(heights.size() - 1,
-                               static_cast<size_t>(options_.ground_percentile * static_cast<double>(heights.size())));
-    std::nth_element(heights.begin(), heights.begin() + static_cast<long>(at), heights.end());
-    ground_z = heights[at];
-  }
+  const double ground_z = GroundHeight(scan, out.T_map_sensor.linear(), options_.ground_percentile)
+                              .value_or(-std::numeric_limits<double>::infinity());
   std::vector<Eigen::Vector3d> nearest;
   size_t inliers = 0, structure = 0, structure_inliers = 0;
   for (const Eigen::Vector3d& p : scan) {
@@ -298,14 +296,9 @@ StatusOr<GlobalSearch> MapLocalizer::Search(const std::vector<PointXYZI>& points
   std::vector<Eigen::Vector3d> levelled;
   levelled.reserve(scan.size());
   for (const Eigen::Vector3d& p : scan) levelled.push_back(R_level * p);
-  std::vector<double> heights;
-  for (const Eigen::Vector3d& p : levelled) {
-    if (p.head<2>().norm() < 20.0) heights.push_back(p.z());
-  }
-  if (heights.empty()) return InvalidArgumentError("map search: the scan has no point within 20 m");
-  const size_t at = std::min(heights.size() - 1, static_cast<size_t>(options_.ground_percentile * static_cast<double>(heights.size())));
-  std::nth_element(heights.begin(), heights.begin() + static_cast<long>(at), heights.end());
-  const double sensor_above_ground_m = -heights[at];
+  const std::optional<double> scan_ground_z = GroundHeight(scan, R_level, options_.ground_percentile);
+  if (!scan_ground_z) return InvalidArgumentError("map search: the scan has no point within 20 m");
+  const double sensor_above_ground_m = -*scan_ground_z;
 
   GlobalSearch out;
   const auto grid_poses = [&](double step_m, double yaw_step_rad, const GroundColumns& ground,
