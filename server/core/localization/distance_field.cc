@@ -1,6 +1,7 @@
 #include "server/core/localization/distance_field.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <limits>
@@ -10,7 +11,15 @@
 namespace mapserver::localization {
 namespace {
 
-constexpr char kMagic[8] = {'M', 'S', 'D', 'F', 'v', '0', '0', '1'};
+constexpr char kMagic[8] = {'M', 'S', 'D', 'F', 'v', '0', '0', '2'};  // v002: + road headings
+constexpr double kPi = 3.14159265358979323846;
+
+uint8_t HeadingCode(const Eigen::Vector2d& from, const Eigen::Vector2d& to) {
+  double a = std::atan2(to.y() - from.y(), to.x() - from.x());
+  if (a < 0.0) a += kPi;
+  if (a >= kPi) a -= kPi;
+  return static_cast<uint8_t>(1 + std::lround(a / kPi * 254.0));
+}
 
 struct FileHeader {
   char magic[8];
@@ -76,6 +85,8 @@ StatusOr<DistanceField> DistanceField::BuildFromPolylines(const std::vector<std:
     return cv::Point(static_cast<int>(std::lround(((p.x() - lo.x()) / res - 0.5) * kScale)),
                      static_cast<int>(std::lround(((p.y() - lo.y()) / res - 0.5) * kScale)));
   };
+  // The headings of the road pixels, drawn along (a junction keeps the last road drawn).
+  cv::Mat headings(f.height_, f.width_, CV_8UC1, cv::Scalar(0));
   bool any_road = false;
   for (const auto& road : roads_map) {
     if (road.size() == 1) {
@@ -85,6 +96,8 @@ StatusOr<DistanceField> DistanceField::BuildFromPolylines(const std::vector<std:
     }
     for (size_t i = 1; i < road.size(); ++i) {
       cv::line(roads, to_px(road[i - 1]), to_px(road[i]), cv::Scalar(0), 1, cv::LINE_8, kShift);
+      cv::line(headings, to_px(road[i - 1]), to_px(road[i]), cv::Scalar(HeadingCode(road[i - 1], road[i])), 1,
+               cv::LINE_8, kShift);
       any_road = true;
     }
   }
@@ -102,6 +115,30 @@ StatusOr<DistanceField> DistanceField::BuildFromPolylines(const std::vector<std:
     }
     const float scale = static_cast<float>(res);
     for (float& d : f.dist_m_) d *= scale;
+    // The closest road pixel of every cell (a discrete Voronoi diagram; the precise transform has
+    // no labels, the 5x5 mask's nearest pixel is as good for a direction) and its heading.
+    cv::Mat approx, labels;
+    cv::distanceTransform(roads, approx, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+    double max_label = 0.0;
+    cv::minMaxLoc(labels, nullptr, &max_label);
+    std::vector<uint8_t> by_label(static_cast<size_t>(max_label) + 1, 0);
+    for (int y = 0; y < f.height_; ++y) {
+      const uchar* road_row = roads.ptr<uchar>(y);
+      const uchar* heading_row = headings.ptr<uchar>(y);
+      const int* label_row = labels.ptr<int>(y);
+      for (int x = 0; x < f.width_; ++x) {
+        if (road_row[x] == 0 && label_row[x] >= 0) by_label[static_cast<size_t>(label_row[x])] = heading_row[x];
+      }
+    }
+    f.heading_code_.resize(f.dist_m_.size());
+    for (int y = 0; y < f.height_; ++y) {
+      const int* label_row = labels.ptr<int>(y);
+      for (int x = 0; x < f.width_; ++x) {
+        const int l = label_row[x];
+        f.heading_code_[static_cast<size_t>(y) * static_cast<size_t>(f.width_) + static_cast<size_t>(x)] =
+            l >= 0 && static_cast<size_t>(l) < by_label.size() ? by_label[static_cast<size_t>(l)] : 0;
+      }
+    }
   }
   f.outside_m_ = *std::max_element(f.dist_m_.begin(), f.dist_m_.end());
   return f;
@@ -126,6 +163,15 @@ float DistanceField::BilinearM(const Eigen::Vector2d& p_map) const {
   return static_cast<float>(top * (1.0 - ay) + bottom * ay);
 }
 
+std::optional<double> DistanceField::RoadHeadingRad(const Eigen::Vector2d& p_map) const {
+  if (heading_code_.empty() || !Contains(p_map)) return std::nullopt;
+  const size_t fx = static_cast<size_t>((p_map.x() - origin_map_.x()) / resolution_m_);
+  const size_t fy = static_cast<size_t>((p_map.y() - origin_map_.y()) / resolution_m_);
+  const uint8_t code = heading_code_[fy * static_cast<size_t>(width_) + fx];
+  if (code == 0) return std::nullopt;
+  return static_cast<double>(code - 1) / 254.0 * kPi;
+}
+
 Status DistanceField::Save(const std::string& path) const {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) return UnavailableError(path + ": cannot open for writing");
@@ -140,6 +186,9 @@ Status DistanceField::Save(const std::string& path) const {
   h.outside_m = outside_m_;
   out.write(reinterpret_cast<const char*>(&h), sizeof(h));
   out.write(reinterpret_cast<const char*>(dist_m_.data()), static_cast<std::streamsize>(dist_m_.size() * sizeof(float)));
+  const uint8_t has_headings = heading_code_.empty() ? 0 : 1;
+  out.write(reinterpret_cast<const char*>(&has_headings), 1);
+  out.write(reinterpret_cast<const char*>(heading_code_.data()), static_cast<std::streamsize>(heading_code_.size()));
   out.flush();
   if (!out) return UnavailableError(path + ": write failed");
   return Status::Ok();
@@ -167,6 +216,15 @@ StatusOr<DistanceField> DistanceField::Load(const std::string& path) {
   f.dist_m_.resize(static_cast<size_t>(h.width) * static_cast<size_t>(h.height));
   in.read(reinterpret_cast<char*>(f.dist_m_.data()), static_cast<std::streamsize>(f.dist_m_.size() * sizeof(float)));
   if (!in) return DataLossError(path + ": truncated distance field");
+  uint8_t has_headings = 0;
+  in.read(reinterpret_cast<char*>(&has_headings), 1);
+  if (!in || has_headings > 1) return DataLossError(path + ": truncated distance field (road headings)");
+  if (has_headings == 1) {
+    std::string codes(f.dist_m_.size(), '\0');
+    in.read(codes.data(), static_cast<std::streamsize>(codes.size()));
+    if (!in) return DataLossError(path + ": truncated distance field (road headings)");
+    f.heading_code_.assign(codes.begin(), codes.end());
+  }
   return f;
 }
 

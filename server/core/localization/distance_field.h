@@ -14,6 +14,7 @@
 #include <cmath>
 #include <cstdint>
 #include <string>
+#include <optional>
 #include <vector>
 
 #include "server/core/planning/road_graph.h"
@@ -73,6 +74,9 @@ class DistanceField {
   // Bilinear interpolation between the four closest cell centres [m] (clamped at the border);
   // outside_distance_m() outside the raster.
   float BilinearM(const Eigen::Vector2d& p_map) const;
+  // Direction of the road segment closest to the cell that holds p_map, in [0, π) [rad] (a road
+  // runs both ways); nullopt outside the raster or where no road is in it.
+  std::optional<double> RoadHeadingRad(const Eigen::Vector2d& p_map) const;
 
  private:
   int width_ = 0;
@@ -82,6 +86,9 @@ class DistanceField {
   uint8_t layers_ = 0;
   float outside_m_ = 0.f;
   std::vector<float> dist_m_;
+  // Per cell, the closest road's direction: 1 + round(heading / π · 254) with heading in [0, π);
+  // 0: none.
+  std::vector<uint8_t> heading_code_;
 };
 
 // Exact distance from p to the closest of the polylines [m] (a brute-force reference).

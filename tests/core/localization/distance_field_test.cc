@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <optional>
 #include <random>
 
 #include "tests/testdata/testdata.h"
@@ -84,6 +86,31 @@ TEST(DistanceFieldTest, BuildsFromTheGraphLayersOnly) {
   EXPECT_NEAR(veh->BilinearM({5.0, 3.0}), 3.0, 0.5);
 }
 
+TEST(DistanceFieldTest, RoadHeadingIsTheClosestRoadsDirection) {
+  DistanceFieldOptions o;
+  o.margin_m = 15.0;
+  StatusOr<DistanceField> f = DistanceField::BuildFromPolylines(SmallMap(), o);
+  ASSERT_TRUE(f.ok());
+  const double kPi = 3.14159265358979323846;
+  // Modulo π: a road runs both ways.
+  auto near_heading = [&](const Eigen::Vector2d& p, double expected_rad) {
+    const std::optional<double> h = f->RoadHeadingRad(p);
+    ASSERT_TRUE(h.has_value()) << p.transpose();
+    EXPECT_GE(*h, 0.0);
+    EXPECT_LE(*h, kPi);
+    const double d = std::remainder(*h - expected_rad, kPi);
+    EXPECT_LT(std::abs(d), 0.03) << p.transpose() << " got " << *h << " expected " << expected_rad;
+  };
+  near_heading({8.0, 4.0}, 0.0);                 // beside the bent road's first piece, east
+  near_heading({8.0, -9.0}, 0.0);                // farther off it, still closest to it
+  near_heading({23.0, -20.0}, kPi / 2);          // beside the crossing road, north
+  near_heading({17.0, 22.0}, kPi / 2);
+  near_heading({52.0, 16.0}, std::atan2(25.0, 20.0));  // the bent road's second piece
+  near_heading({10.0, 46.0}, std::atan2(7.7, 40.3));   // the oblique road, from beside it
+  near_heading({10.0, 40.0}, std::atan2(7.7, 40.3));
+  EXPECT_FALSE(f->RoadHeadingRad({500.0, 500.0}).has_value());  // outside the raster
+}
+
 TEST(DistanceFieldTest, SaveLoadRoundTripAndErrors) {
   DistanceFieldOptions o;
   o.margin_m = 5.0;
@@ -98,6 +125,10 @@ TEST(DistanceFieldTest, SaveLoadRoundTripAndErrors) {
   EXPECT_EQ(g->origin_map(), f->origin_map());
   EXPECT_EQ(g->outside_distance_m(), f->outside_distance_m());
   for (size_t i = 0; i < static_cast<size_t>(f->width() * f->height()); ++i) ASSERT_EQ(g->data()[i], f->data()[i]);
+  for (const Eigen::Vector2d& p : {Eigen::Vector2d(10.0, 3.0), Eigen::Vector2d(22.0, -20.0), Eigen::Vector2d(0.0, 45.0)}) {
+    ASSERT_TRUE(f->RoadHeadingRad(p).has_value());
+    EXPECT_EQ(g->RoadHeadingRad(p), f->RoadHeadingRad(p)) << p.transpose();
+  }
   ASSERT_TRUE(testdata::WriteTruncatedCopy(dir.File("f.msdf"), dir.File("t.msdf"), 1000).ok());
   EXPECT_EQ(DistanceField::Load(dir.File("t.msdf")).status().code(), StatusCode::kDataLoss);
   EXPECT_EQ(DistanceField::Load(dir.File("none")).status().code(), StatusCode::kNotFound);
