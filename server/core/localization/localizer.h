@@ -47,12 +47,21 @@ enum class InitMode {
   kGlobal,    // uniform in a circle around a rough position, any yaw (default 250 m; 20000 particles)
 };
 
+// An axis-aligned box in the map frame [m]; empty by default.
+struct AreaMap {
+  double min_x_m = 0.0, min_y_m = 0.0, max_x_m = 0.0, max_y_m = 0.0;
+  bool empty() const { return !(max_x_m > min_x_m && max_y_m > min_y_m); }
+};
+
 struct LocalizerInit {
   InitMode mode = InitMode::kTracking;
   Pose2d pose;             // the rough pose; its yaw is ignored by kGlobal
   double sigma_xy_m = -1;  // < 0: the localizer's default
   double sigma_yaw_rad = -1;
   double radius_m = -1;
+  // kGlobal only: when not empty, the particles start anywhere in this box (e.g. the road
+  // network's bounding box) instead of the circle around `pose`.
+  AreaMap area_map;
   size_t num_particles = 0;  // 0: the localizer's default for the mode
   uint64_t seed = 1;
 };

@@ -3,6 +3,8 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <optional>
 #include <numeric>
 #include <string>
 
@@ -49,6 +51,20 @@ double EffectiveParticles(std::span<const double> weights) {
   return sum_sq > 0.0 ? 1.0 / sum_sq : 0.0;
 }
 
+size_t KldParticleBound(size_t occupied_bins, double epsilon, double z) {
+  if (occupied_bins <= 1) return 1;
+  const double k1 = static_cast<double>(occupied_bins - 1);
+  const double a = 2.0 / (9.0 * k1);
+  const double cube = 1.0 - a + std::sqrt(a) * z;
+  return static_cast<size_t>(std::ceil(k1 / (2.0 * epsilon) * cube * cube * cube));
+}
+
+size_t UnconvergedUpdateCells(size_t particles, size_t max_cells, const AdaptiveStartOptions& a) {
+  if (a.unconverged_cell_budget == 0 || particles == 0) return max_cells;
+  const size_t budget = std::max(a.min_cells, a.unconverged_cell_budget / particles);
+  return max_cells == 0 ? budget : std::min(max_cells, budget);
+}
+
 std::vector<uint32_t> StochasticUniversalSample(std::span<const double> weights, size_t n, double u0) {
   std::vector<uint32_t> out;
   if (weights.empty() || n == 0) return out;
@@ -64,19 +80,19 @@ std::vector<uint32_t> StochasticUniversalSample(std::span<const double> weights,
   return out;
 }
 
-PreparedScan RoadSensorModel::Prepare(const ClassifiedGrid& grid, std::mt19937_64* rng) const {
+PreparedScan RoadSensorModel::Prepare(const ClassifiedGrid& grid, std::mt19937_64* rng, size_t max_cells) const {
   PreparedScan s;
   const size_t total = grid.cells.size();
   std::vector<uint32_t> use(total);
   std::iota(use.begin(), use.end(), 0u);
-  if (params_.max_cells > 0 && total > params_.max_cells) {
+  if (max_cells > 0 && total > max_cells) {
     // Partial Fisher-Yates: a uniform random subset of max_cells cells.
-    for (size_t k = 0; k < params_.max_cells; ++k) {
+    for (size_t k = 0; k < max_cells; ++k) {
       std::uniform_int_distribution<size_t> pick(k, total - 1);
       std::swap(use[k], use[pick(*rng)]);
     }
-    use.resize(params_.max_cells);
-    s.scale = static_cast<double>(total) / static_cast<double>(params_.max_cells);
+    use.resize(max_cells);
+    s.scale = static_cast<double>(total) / static_cast<double>(max_cells);
   }
   const double inv_res = 1.0 / field_->resolution_m();
   for (uint32_t i : use) {
@@ -154,6 +170,17 @@ StatusOr<std::unique_ptr<ParticleFilter>> ParticleFilter::Create(LocalizerMethod
   if (!(o.resample_neff_fraction > 0.0 && o.resample_neff_fraction <= 1.0)) {
     return InvalidArgumentError("resample_neff_fraction: must be in (0, 1]");
   }
+  const AdaptiveStartOptions& a = o.adaptive;
+  if (!std::isfinite(a.init_max_road_distance_m)) {
+    return InvalidArgumentError("adaptive.init_max_road_distance_m: must be finite");
+  }
+  if (a.kld_sampling && !(a.kld_epsilon > 0.0 && a.kld_z >= 0.0 && a.kld_bin_xy_m > 0.0 && a.kld_bin_yaw_rad > 0.0)) {
+    return InvalidArgumentError("adaptive.kld_epsilon / kld_bin_xy_m / kld_bin_yaw_rad: must be > 0, kld_z >= 0");
+  }
+  if (a.min_cells == 0) return InvalidArgumentError("adaptive.min_cells: must be > 0");
+  if (!(a.road_aligned_fraction >= 0.0 && a.road_aligned_fraction <= 1.0) || !(a.road_yaw_sigma_rad >= 0.0)) {
+    return InvalidArgumentError("adaptive.road_aligned_fraction: must be in [0, 1], road_yaw_sigma_rad >= 0");
+  }
   const MotionNoise& m = o.motion;
   for (double v : {m.forward_per_m, m.lateral_per_m, m.yaw_per_rad, m.yaw_per_m, m.min_xy_m, m.min_yaw_rad}) {
     if (!(v >= 0.0)) return InvalidArgumentError("motion: noise parameters must be >= 0");
@@ -179,6 +206,10 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
   if (!std::isfinite(sigma_xy) || !std::isfinite(sigma_yaw) || !std::isfinite(radius)) {
     return InvalidArgumentError("sigma_xy_m / sigma_yaw_rad / radius_m: must be finite");
   }
+  if (!(std::isfinite(init.area_map.min_x_m) && std::isfinite(init.area_map.min_y_m) &&
+        std::isfinite(init.area_map.max_x_m) && std::isfinite(init.area_map.max_y_m))) {
+    return InvalidArgumentError("area_map: must be finite");
+  }
   rng_.seed(init.seed);
   x_.resize(n);
   y_.resize(n);
@@ -186,14 +217,37 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
   log_w_.assign(n, 0.0);
   std::normal_distribution<double> normal(0.0, 1.0);
   std::uniform_real_distribution<double> uniform(0.0, 1.0);
+  const bool in_box = global && !init.area_map.empty();
+  // A global draw: uniform over the box or the disc (radius ∝ sqrt(u)).
+  auto draw_area = [&]() -> Eigen::Vector2d {
+    if (in_box) {
+      const AreaMap& b = init.area_map;
+      return {b.min_x_m + (b.max_x_m - b.min_x_m) * uniform(rng_), b.min_y_m + (b.max_y_m - b.min_y_m) * uniform(rng_)};
+    }
+    const double r = radius * std::sqrt(uniform(rng_));
+    const double a = 2.0 * kPi * uniform(rng_);
+    return {init.pose.x_m + r * std::cos(a), init.pose.y_m + r * std::sin(a)};
+  };
+  // Near a road only (AdaptiveStartOptions::init_max_road_distance_m), by rejection; an area
+  // with no such point after many draws is sampled uniformly.
+  const double near_road_m = options_.adaptive.init_max_road_distance_m;
+  const size_t max_draws = 200 * n;
+  size_t draws = 0;
   for (size_t i = 0; i < n; ++i) {
     if (global) {
-      // Uniform over the disc: radius ∝ sqrt(u).
-      const double r = radius * std::sqrt(uniform(rng_));
-      const double a = 2.0 * kPi * uniform(rng_);
-      x_[i] = init.pose.x_m + r * std::cos(a);
-      y_[i] = init.pose.y_m + r * std::sin(a);
-      yaw_[i] = WrapAngle(2.0 * kPi * uniform(rng_));
+      Eigen::Vector2d p = draw_area();
+      while (near_road_m > 0.0 && draws < max_draws && static_cast<double>(field_->NearestM(p)) > near_road_m) {
+        ++draws;
+        p = draw_area();
+      }
+      x_[i] = p.x();
+      y_[i] = p.y();
+      const std::optional<double> road_heading =
+          near_road_m > 0.0 && uniform(rng_) < options_.adaptive.road_aligned_fraction ? field_->RoadHeadingRad(p)
+                                                                                       : std::nullopt;
+      yaw_[i] = road_heading ? WrapAngle(*road_heading + (uniform(rng_) < 0.5 ? 0.0 : kPi) +
+                                         options_.adaptive.road_yaw_sigma_rad * normal(rng_))
+                             : WrapAngle(2.0 * kPi * uniform(rng_));
     } else {
       x_[i] = init.pose.x_m + sigma_xy * normal(rng_);
       y_[i] = init.pose.y_m + sigma_xy * normal(rng_);
@@ -260,7 +314,10 @@ Status ParticleFilter::Update(const ClassifiedGrid& grid) {
         }
       }
       if (grid.cells.empty()) return Status::Ok();  // nothing observed: no information
-      const PreparedScan scan = sensor_.Prepare(grid, &rng_);
+      // While unconverged, the cells per update are bounded by the cell budget.
+      const PreparedScan scan =
+          converged_ ? sensor_.Prepare(grid, &rng_)
+                     : sensor_.Prepare(grid, &rng_, UnconvergedUpdateCells(n, options_.sensor.max_cells, options_.adaptive));
       for (size_t i = 0; i < n; ++i) log_w_[i] += k * sensor_.LogLikelihood({x_[i], y_[i], yaw_[i]}, scan);
       break;
     }
@@ -298,9 +355,12 @@ Status ParticleFilter::Update(const ClassifiedGrid& grid) {
   const std::vector<double> w = NormalizedWeights();
   converged_ = SpreadBelow(w, options_.converged_std_m);
   if (EffectiveParticles(w) < options_.resample_neff_fraction * static_cast<double>(n)) {
-    const size_t target = options_.shrink_when_converged && n > options_.tracking_particles && converged_
-                              ? options_.tracking_particles
-                              : n;
+    size_t target = n;
+    if (converged_) {
+      if (options_.shrink_when_converged && n > options_.tracking_particles) target = options_.tracking_particles;
+    } else if (options_.adaptive.kld_sampling) {
+      target = KldResampleSize(w);
+    }
     Resample(target);
   }
   return Status::Ok();
@@ -322,6 +382,30 @@ bool ParticleFilter::SpreadBelow(const std::vector<double>& w, double std_m) con
   // Largest eigenvalue of [[a, b], [b, c]].
   const double max_var = 0.5 * (a + c) + std::sqrt(0.25 * (a - c) * (a - c) + b * b);
   return std::sqrt(std::max(0.0, max_var)) < std_m;
+}
+
+size_t ParticleFilter::KldResampleSize(const std::vector<double>& w) {
+  // The bins the resampled set would occupy: those of the particles SUS draws at the current size.
+  std::uniform_real_distribution<double> u(0.0, 1.0 / static_cast<double>(w.size()));
+  const std::vector<uint32_t> idx = StochasticUniversalSample(w, w.size(), u(rng_));
+  const AdaptiveStartOptions& a = options_.adaptive;
+  std::vector<uint64_t> bins;
+  bins.reserve(idx.size());
+  uint32_t last = std::numeric_limits<uint32_t>::max();
+  for (uint32_t i : idx) {
+    if (i == last) continue;  // SUS indices are sorted: a particle drawn again is in its bin
+    last = i;
+    const auto cell = [](double v, double size) {
+      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / size)) & 0x1FFFFF);
+    };
+    bins.push_back(cell(x_[i], a.kld_bin_xy_m) << 42 | cell(y_[i], a.kld_bin_xy_m) << 21 |
+                   cell(yaw_[i] + kPi, a.kld_bin_yaw_rad));
+  }
+  std::sort(bins.begin(), bins.end());
+  const size_t k = static_cast<size_t>(std::unique(bins.begin(), bins.end()) - bins.begin());
+  const size_t bound = KldParticleBound(k, a.kld_epsilon, a.kld_z);
+  const size_t hi = std::max({options_.global_particles, options_.tracking_particles, w.size()});
+  return std::clamp(bound, options_.tracking_particles, hi);
 }
 
 void ParticleFilter::NormalizeLogWeights() {

@@ -54,6 +54,36 @@ struct SensorModelParams {
   size_t max_cells = 256;       // subsample larger grids per update (0: use every cell)
 };
 
+// The adaptive global start (issue 20): where the particles start, how many there are while the
+// belief is spread, and what one update may cost.
+struct AdaptiveStartOptions {
+  // Global starts draw particles only where the distance field has a road of its layers within
+  // this distance (the robot is on a road or beside one, ch. 3.5.5: 8 m off-road); where the
+  // area holds no such point the draw is uniform. <= 0: uniform over the whole area.
+  double init_max_road_distance_m = 20.0;
+  // Of those particles, this fraction starts along the closest road (DistanceField::RoadHeadingRad,
+  // either way, with road_yaw_sigma_rad of noise), the rest at any yaw: robots drive along roads,
+  // so the yaw's search space shrinks from 2π to two narrow bands.
+  double road_aligned_fraction = 0.8;
+  double road_yaw_sigma_rad = 0.1;
+  // KLD-sampling (D. Fox, 2003): a resampling of an unconverged filter draws as many particles as
+  // bound the Kullback-Leibler divergence between the particle belief and the true one by
+  // kld_epsilon with probability 1 − δ (kld_z: the standard normal's upper 1 − δ quantile), k
+  // counted as the bins of kld_bin_xy_m × kld_bin_xy_m × kld_bin_yaw_rad the resampled particles
+  // occupy; clamped to [tracking_particles, global_particles]. false: the size is kept.
+  bool kld_sampling = true;
+  double kld_epsilon = 0.05;
+  double kld_z = 2.326;  // δ = 0.01
+  double kld_bin_xy_m = 2.0;
+  double kld_bin_yaw_rad = 0.175;  // 10°
+  // Cost bound of an unconverged update of kRoadClassification: scan cells per update are cut so
+  // that particles × cells stays at or below this (at least min_cells; the log-likelihood is
+  // scaled by cells/used as for max_cells). 0: no bound. The default is what 2000 tracking
+  // particles cost at SensorModelParams::max_cells 256.
+  size_t unconverged_cell_budget = 512000;
+  size_t min_cells = 32;
+};
+
 struct ParticleFilterOptions {
   MotionNoise motion;
   SensorModelParams sensor;
@@ -77,6 +107,7 @@ struct ParticleFilterOptions {
   // Once converged, resampling draws only tracking_particles (a global start shrinks to the
   // tracking size instead of paying for 20000 particles all the way).
   bool shrink_when_converged = true;
+  AdaptiveStartOptions adaptive;
 };
 
 enum class LocalizerMethod { kRoadClassification, kDist2Street, kChamferPath };
@@ -87,6 +118,14 @@ StatusOr<LocalizerMethod> ParseLocalizerMethod(std::string_view name);
 
 // N_eff = 1 / Σ w² (eq. 3.1) of normalised weights.
 double EffectiveParticles(std::span<const double> weights);
+
+// Particles of the KLD-sampling bound for a belief that occupies k bins (D. Fox, 2003):
+// (k − 1)/(2ε) · (1 − 2/(9(k − 1)) + sqrt(2/(9(k − 1))) · z)³, rounded up; 1 for k <= 1.
+size_t KldParticleBound(size_t occupied_bins, double epsilon, double z);
+
+// Scan cells of one update of an unconverged filter with `particles` particles under
+// AdaptiveStartOptions::unconverged_cell_budget (max_cells: SensorModelParams::max_cells, 0: all).
+size_t UnconvergedUpdateCells(size_t particles, size_t max_cells, const AdaptiveStartOptions& adaptive);
 
 // Stochastic universal sampling: n indices drawn from the normalised `weights` with one random
 // offset u0 ∈ [0, 1/n) and n equally spaced pointers. Every particle with weight ≥ 1/n is drawn
@@ -106,7 +145,11 @@ class RoadSensorModel {
   RoadSensorModel(const DistanceField* field, const SensorModelParams& params) : field_(field), params_(params) {}
 
   // Uses every cell when max_cells is 0 or the grid is small; otherwise max_cells random ones.
-  PreparedScan Prepare(const ClassifiedGrid& grid, std::mt19937_64* rng) const;
+  PreparedScan Prepare(const ClassifiedGrid& grid, std::mt19937_64* rng) const {
+    return Prepare(grid, rng, params_.max_cells);
+  }
+  // The same with another cell bound (0: every cell).
+  PreparedScan Prepare(const ClassifiedGrid& grid, std::mt19937_64* rng, size_t max_cells) const;
   // Log-likelihood of eq. 3.7 (up to a constant) of the scan at T_map_base.
   double LogLikelihood(const Pose2d& T_map_base, const PreparedScan& scan) const;
 
@@ -135,11 +178,16 @@ class ParticleFilter final : public Localizer {
   std::span<const double> yaw_rad() const { return yaw_; }
   std::vector<double> NormalizedWeights() const;
   size_t resample_count() const { return resample_count_; }
+  // Whether the particles agreed after the last Update (or Init): the spread is below
+  // converged_std_m. Until then a global start is in its global phase.
+  bool converged() const { return converged_; }
 
  private:
   ParticleFilter(LocalizerMethod method, std::shared_ptr<const DistanceField> field, const ParticleFilterOptions& o);
 
   void Resample(size_t n);
+  // The size of the next resampling of an unconverged filter (AdaptiveStartOptions::kld_sampling).
+  size_t KldResampleSize(const std::vector<double>& normalized_weights);
   void NormalizeLogWeights();
   // Whether the weighted position spread (largest standard deviation) is below std_m.
   bool SpreadBelow(const std::vector<double>& normalized_weights, double std_m) const;

@@ -142,7 +142,9 @@ TEST(ResamplingTest, StochasticUniversalSamplingKeepsEveryParticleWithWeightAtLe
 
 TEST(ParticleFilterTest, ErrorsInitAndCircularMean) {
   const Roads roads = {{{-100.0, 0.0}, {100.0, 0.0}}};
-  auto made = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads));
+  ParticleFilterOptions uniform_start;
+  uniform_start.adaptive.init_max_road_distance_m = 0.0;  // the road prior: AdaptiveStartTest
+  auto made = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), uniform_start);
   ASSERT_TRUE(made.ok());
   ParticleFilter& pf = **made;
   EXPECT_EQ(pf.Predict({1.0, 0.0, 0.0}).code(), StatusCode::kFailedPrecondition);
@@ -281,6 +283,119 @@ TEST(ParticleFilterTest, TracksASyntheticDrive) {
   EXPECT_LT(chamfer, 50.0);
   EXPECT_LT(ours, dist2street);
   EXPECT_LT(ours, chamfer);
+}
+
+TEST(AdaptiveStartTest, KldBoundGrowsWithTheOccupiedBins) {
+  // (k − 1)/(2ε) · (1 − 2/(9(k − 1)) + sqrt(2/(9(k − 1))) · z)³ at ε 0.05, z 2.326 (δ 0.01).
+  EXPECT_EQ(KldParticleBound(0, 0.05, 2.326), 1u);
+  EXPECT_EQ(KldParticleBound(1, 0.05, 2.326), 1u);
+  EXPECT_EQ(KldParticleBound(2, 0.05, 2.326), 66u);
+  EXPECT_EQ(KldParticleBound(100, 0.05, 2.326), 1347u);
+  EXPECT_EQ(KldParticleBound(10000, 0.05, 2.326), 103309u);
+  // A tighter bound needs more particles; a belief in more bins needs more.
+  EXPECT_GT(KldParticleBound(100, 0.02, 2.326), KldParticleBound(100, 0.05, 2.326));
+  for (size_t k = 2; k < 2000; k += 37) EXPECT_LT(KldParticleBound(k, 0.05, 2.326), KldParticleBound(k + 1, 0.05, 2.326));
+}
+
+TEST(AdaptiveStartTest, UnconvergedUpdatesKeepToTheCellBudget) {
+  AdaptiveStartOptions a;
+  a.unconverged_cell_budget = 512000;
+  a.min_cells = 32;
+  EXPECT_EQ(UnconvergedUpdateCells(2000, 256, a), 256u);   // the tracking size: every allowed cell
+  EXPECT_EQ(UnconvergedUpdateCells(8000, 256, a), 64u);
+  EXPECT_EQ(UnconvergedUpdateCells(20000, 256, a), 32u);   // never below min_cells
+  EXPECT_EQ(UnconvergedUpdateCells(8000, 0, a), 64u);      // max_cells 0 (every cell) is bounded too
+  a.unconverged_cell_budget = 0;
+  EXPECT_EQ(UnconvergedUpdateCells(20000, 256, a), 256u);  // no budget: max_cells
+}
+
+// The global start on the SYNTHETIC city: particles near the roads, most of them along them.
+TEST(AdaptiveStartTest, GlobalStartDrawsNearRoadsAndAlongThem) {
+  const Roads roads = SyntheticCity();
+  ParticleFilterOptions o;
+  o.adaptive.init_max_road_distance_m = 6.0;
+  o.adaptive.road_aligned_fraction = 0.8;
+  o.adaptive.road_yaw_sigma_rad = 0.05;
+  auto pf = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), o);
+  ASSERT_TRUE(pf.ok());
+  LocalizerInit init;
+  init.mode = InitMode::kGlobal;
+  init.pose = {200.0, 160.0, 0.0};
+  init.radius_m = 150.0;
+  init.num_particles = 5000;
+  ASSERT_TRUE((*pf)->Init(init).ok());
+  ASSERT_EQ((*pf)->size(), 5000u);
+  size_t aligned = 0;
+  for (size_t i = 0; i < (*pf)->size(); ++i) {
+    const Eigen::Vector2d p((*pf)->x_m()[i], (*pf)->y_m()[i]);
+    ASSERT_LE((p - Eigen::Vector2d(200.0, 160.0)).norm(), 150.0 + 1e-9);
+    ASSERT_LE(DistanceToPolylinesM(p, roads), 6.0 + 0.75) << p.transpose();  // one cell of raster error
+    // The roads run east-west, north-south or along the diagonal (atan2(240, 160)).
+    double best = kPi;
+    for (double heading : {0.0, kPi / 2, std::atan2(240.0, 160.0)}) {
+      best = std::min(best, std::abs(std::remainder((*pf)->yaw_rad()[i] - heading, kPi)));
+    }
+    if (best < 0.2) ++aligned;
+  }
+  // 80 % aligned plus the share of the uniform 20 % that falls within ±0.2 rad of a road by chance
+  // (3 · 0.4 / π of them): about 0.8 + 0.2 · 0.38 = 0.88.
+  EXPECT_GT(static_cast<double>(aligned) / 5000.0, 0.84);
+  EXPECT_LT(static_cast<double>(aligned) / 5000.0, 0.92);
+
+  // In a box instead of the disc, and with the road prior off: anywhere in the box.
+  o.adaptive.init_max_road_distance_m = 0.0;
+  auto uniform = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), o);
+  ASSERT_TRUE(uniform.ok());
+  init.area_map = {-20.0, -20.0, 420.0, 350.0};
+  ASSERT_TRUE((*uniform)->Init(init).ok());
+  size_t far_from_roads = 0;
+  for (size_t i = 0; i < (*uniform)->size(); ++i) {
+    const Eigen::Vector2d p((*uniform)->x_m()[i], (*uniform)->y_m()[i]);
+    ASSERT_TRUE(p.x() >= -20.0 && p.x() <= 420.0 && p.y() >= -20.0 && p.y() <= 350.0) << p.transpose();
+    if (DistanceToPolylinesM(p, roads) > 10.0) ++far_from_roads;
+  }
+  EXPECT_GT(far_from_roads, 1000u);
+  init.area_map = {0.0, 0.0, std::nan(""), 1.0};
+  EXPECT_EQ((*uniform)->Init(init).code(), StatusCode::kInvalidArgument);
+}
+
+TEST(AdaptiveStartTest, KldSamplingShrinksTheParticlesAsTheBeliefConcentrates) {
+  // The synthetic drive from a 100 m disc with 8000 particles: with KLD-sampling the resamplings
+  // of the unconverged filter draw fewer particles as the hypotheses die out; without, all 8000.
+  size_t least_with = 1u << 30, least_without = 1u << 30;
+  for (bool kld : {true, false}) {
+    const Roads roads = SyntheticCity();
+    ParticleFilterOptions o;
+    o.adaptive.kld_sampling = kld;
+    o.global_particles = 8000;
+    o.tracking_particles = 500;
+    o.shrink_when_converged = false;
+    auto pf = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), o);
+    ASSERT_TRUE(pf.ok());
+    const std::vector<Pose2d> truth = SyntheticDrive();
+    LocalizerInit init;
+    init.mode = InitMode::kGlobal;
+    init.pose = truth[0];
+    init.radius_m = 100.0;
+    init.seed = 7;
+    ASSERT_TRUE((*pf)->Init(init).ok());
+    ASSERT_EQ((*pf)->size(), 8000u);
+    size_t& least = kld ? least_with : least_without;
+    for (size_t k = 1; k < truth.size() && !(*pf)->converged(); ++k) {
+      const Pose2d& a = truth[k - 1];
+      const Pose2d& b = truth[k];
+      const double c = std::cos(a.yaw_rad), s = std::sin(a.yaw_rad);
+      ASSERT_TRUE((*pf)->Predict({c * (b.x_m - a.x_m) + s * (b.y_m - a.y_m), -s * (b.x_m - a.x_m) + c * (b.y_m - a.y_m),
+                                  WrapAngle(b.yaw_rad - a.yaw_rad)}).ok());
+      ASSERT_TRUE((*pf)->Update(SimulateGrid(roads, b)).ok());
+      least = std::min(least, (*pf)->size());
+      ASSERT_GE((*pf)->size(), 500u);
+      ASSERT_LE((*pf)->size(), 8000u);
+    }
+    EXPECT_TRUE((*pf)->converged()) << "kld " << kld;
+  }
+  EXPECT_EQ(least_without, 8000u);
+  EXPECT_LT(least_with, 4000u);
 }
 
 TEST(ParticleFilterTest, GlobalStartConvergesOnASyntheticDrive) {
