@@ -16,7 +16,7 @@ target_include_directories(mapserver_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 # mapeval osm (thesis ch. 3.5): OSM localization on the real KITTI drive with synthetic scans.
 mapserver_library(mapserver_osm_eval SOURCES osm_eval.cc osm_command.cc)
-target_link_libraries(mapserver_osm_eval PUBLIC mapserver_localization mapserver_readers
+target_link_libraries(mapserver_osm_eval PUBLIC mapserver_localization mapserver_planning mapserver_readers
   nlohmann_json::nlohmann_json Threads::Threads PRIVATE ${OpenCV_LIBS})
 target_include_directories(mapserver_osm_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 

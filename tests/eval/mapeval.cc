@@ -464,6 +464,25 @@ int main(int argc, char** argv) {
                  "Global start: the disc's centre this far from the true first pose [m] (default 0)")
       ->check(CLI::Range(0.0, 100000.0));
   os->add_option("--global-particles", osm.global_particles, "Global start particles (default 20000)");
+  os->add_option("--start", osm.start,
+                 "Global start: disc (--global-radius around the true first pose, moved by --global-offset) or "
+                 "bbox (anywhere in the road network's bounding box)")
+      ->check(CLI::IsMember({"disc", "bbox"}))
+      ->capture_default_str();
+  os->add_option("--kld", osm.kld, "1/0: KLD-sampling of the particle count while not converged (default 1)");
+  os->add_option("--init-road-distance", osm.init_road_distance_m,
+                 "Global start: particles only this close to a road [m] (0: anywhere; default 20)");
+  os->add_option("--cell-budget", osm.cell_budget,
+                 "Particles x scan cells per unconverged update (0: no bound; default 512000)");
+  os->add_option("--road-aligned", osm.road_aligned_fraction,
+                 "Global start: fraction of the particles along the closest road's direction (default 0.8)")
+      ->check(CLI::Range(0.0, 1.0));
+  os->add_option("--synthetic-route", osm.synthetic_route_m,
+                 "Instead of --trajectory: a SYNTHETIC route of this length [m] on the --layer roads of --osm")
+      ->check(CLI::Range(0.0, 1e6));
+  os->add_option("--synthetic-speed", osm.synthetic_speed_mps, "Speed on the synthetic route [m/s] (1.4 foot, 8 vehicle)");
+  os->add_option("--synthetic-seed", osm.synthetic_seed, "Which synthetic route (its start and goal)")
+      ->capture_default_str();
   os->add_option("--temper", osm.temper, "Likelihood scale while not converged (default: the filter's)");
   os->add_option("--shrink", osm.shrink, "1/0: shrink a converged global filter to the tracking size");
   os->add_flag("!--no-tracking", osm.tracking, "Skip the tracking runs");

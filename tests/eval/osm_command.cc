@@ -72,22 +72,42 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   if (o.layer != "vehicle" && o.layer != "foot" && o.layer != "both") {
     return Fail(InvalidArgumentError("--layer: expected vehicle, foot or both, got \"" + o.layer + "\""));
   }
+  if (o.start != "disc" && o.start != "bbox") {
+    return Fail(InvalidArgumentError("--start: expected disc or bbox, got \"" + o.start + "\""));
+  }
   std::error_code input_error;
   if (!std::filesystem::is_regular_file(o.osm_file, input_error)) {
     return Fail(NotFoundError("--osm: " + o.osm_file + " is not a file"));
   }
+  const bool synthetic_route = o.synthetic_route_m > 0.0;
+  const planning::TravelMode route_mode = o.layer == "foot" ? planning::TravelMode::kFoot : planning::TravelMode::kVehicle;
+  if (synthetic_route && o.synthetic_speed_mps < 0.0) {
+    o.synthetic_speed_mps = route_mode == planning::TravelMode::kFoot ? 1.4 : 8.0;
+  }
   const bool csv = o.trajectory_format == "csv-enu";
-  if (csv ? !std::filesystem::is_regular_file(o.oxts_dir, input_error)
-          : !std::filesystem::is_directory(o.oxts_dir, input_error)) {
+  if (synthetic_route) {
+    o.oxts_dir.clear();
+  } else if (csv ? !std::filesystem::is_regular_file(o.oxts_dir, input_error)
+                 : !std::filesystem::is_directory(o.oxts_dir, input_error)) {
     return Fail(NotFoundError("--trajectory: " + o.oxts_dir +
                               (csv ? " is not a file (CSV: t_s,x_east_m,y_north_m,yaw_rad)"
                                    : " is not a folder (KITTI OXTS: timestamps.txt + data/)")));
   }
   while (o.oxts_dir.size() > 1 && o.oxts_dir.back() == '/') o.oxts_dir.pop_back();  // the drive's name is its folder's
 
-  // The map origin: the drive's first OXTS fix, or the CSV's georeference.
+  // The map origin: the drive's first OXTS fix, the CSV's georeference, or for a synthetic route
+  // the centre of the network (read once in a frame at 0°, 0°; LocalCartesian is exact there too).
   localization::GeoPoint origin;
-  if (csv) {
+  if (synthetic_route) {
+    StatusOr<localization::GeoProjection> at_zero = localization::GeoProjection::Create({0.0, 0.0, 0.0});
+    if (!at_zero.ok()) return Fail(at_zero.status());
+    StatusOr<localization::RoadNetwork> first = localization::LoadOsmRoadNetwork(o.osm_file, *at_zero);
+    if (!first.ok()) return Fail(first.status());
+    if (first->bounds_map.isEmpty()) return Fail(NotFoundError("--osm: " + o.osm_file + " holds no roads"));
+    const Eigen::Vector2d c = first->bounds_map.center();
+    origin = at_zero->ToGeodetic(Eigen::Vector3d(c.x(), c.y(), 0.0));
+    origin.alt_m = 0.0;
+  } else if (csv) {
     StatusOr<readers::EnuTrajectory> t = readers::ReadEnuTrajectoryCsv(o.oxts_dir);
     if (!t.ok()) return Fail(Status(t.status().code(), "--trajectory: " + t.status().message()));
     origin = {t->origin_lat_deg, t->origin_lon_deg, t->origin_alt_m};
@@ -99,14 +119,22 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   }
   StatusOr<localization::GeoProjection> proj = localization::GeoProjection::Create(origin);
   if (!proj.ok()) return Fail(proj.status());
-  StatusOr<OsmEvalDrive> drive = csv ? LoadEnuCsvDrive(o.oxts_dir, o.max_frames) : LoadOxtsDrive(o.oxts_dir, *proj, o.max_frames);
-  if (!drive.ok()) return Fail(drive.status());
-  const OsmEvalDrive offroad = OffroadVariant(*drive, o.offroad_offset_m);
-
   const auto tl = std::chrono::steady_clock::now();
   StatusOr<localization::RoadNetwork> net = localization::LoadOsmRoadNetwork(o.osm_file, *proj);
   if (!net.ok()) return Fail(net.status());
   const double import_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - tl).count();
+  StatusOr<OsmEvalDrive> drive =
+      synthetic_route ? SyntheticRouteDrive(net->graph, route_mode, o.synthetic_route_m, o.synthetic_speed_mps,
+                                            static_cast<uint64_t>(o.synthetic_seed))
+      : csv           ? LoadEnuCsvDrive(o.oxts_dir, o.max_frames)
+                      : LoadOxtsDrive(o.oxts_dir, *proj, o.max_frames);
+  if (!drive.ok()) return Fail(Status(drive.status().code(), (synthetic_route ? "--synthetic-route: " : "--trajectory: ") +
+                                                                drive.status().message()));
+  if (synthetic_route && o.max_frames > 0 && drive->t_s.size() > o.max_frames) {
+    for (auto* v : {&drive->t_s, &drive->vf_mps, &drive->wz_radps}) v->resize(o.max_frames);
+    drive->truth_map.resize(o.max_frames);
+  }
+  const OsmEvalDrive offroad = OffroadVariant(*drive, o.offroad_offset_m);
   // The field covers the drive plus the global start radius and the scan radius.
   localization::DistanceFieldOptions fo;
   fo.resolution_m = o.field_resolution_m;
@@ -117,6 +145,15 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
     for (const localization::Pose2d& p : d->truth_map) fo.bounds_map.extend(Eigen::Vector2d(p.x_m, p.y_m));
   }
   fo.margin_m = 300.0;
+  // A start anywhere in the network's bounding box: the field covers that box.
+  localization::AreaMap start_box;
+  if (o.start == "bbox") {
+    if (net->bounds_map.isEmpty()) return Fail(NotFoundError("--osm: " + o.osm_file + " holds no roads"));
+    start_box = {net->bounds_map.min().x(), net->bounds_map.min().y(), net->bounds_map.max().x(),
+                 net->bounds_map.max().y()};
+    fo.bounds_map.extend(net->bounds_map);
+    fo.margin_m = 50.0;
+  }
   const auto tf = std::chrono::steady_clock::now();
   StatusOr<localization::DistanceField> field_or = localization::DistanceField::Build(net->graph, fo);
   if (!field_or.ok()) return Fail(field_or.status());
@@ -139,6 +176,11 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   if (o.global_particles > 0) ro.filter.global_particles = static_cast<size_t>(o.global_particles);
   if (o.shrink >= 0) ro.filter.shrink_when_converged = o.shrink != 0;
   if (o.temper > 0.0) ro.filter.unconverged_likelihood_scale = o.temper;
+  if (o.kld >= 0) ro.filter.adaptive.kld_sampling = o.kld != 0;
+  if (o.init_road_distance_m >= 0.0) ro.filter.adaptive.init_max_road_distance_m = o.init_road_distance_m;
+  if (o.cell_budget >= 0) ro.filter.adaptive.unconverged_cell_budget = static_cast<size_t>(o.cell_budget);
+  if (o.road_aligned_fraction >= 0.0) ro.filter.adaptive.road_aligned_fraction = o.road_aligned_fraction;
+  ro.global_area = start_box;
 
   std::vector<Setting> settings;
   for (double e : o.error_rates) {
@@ -208,8 +250,9 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   json res = json::object();
   std::map<std::string, ErrorCurve> curves;
   for (const auto& [key, runs] : groups) {
-    std::vector<double> pooled, run_means, converge, first_below, final_err;
-    double compute = 0.0, drive_s = 0.0;
+    std::vector<double> pooled, run_means, converge, first_below, final_err, phase_s, phase_particles;
+    double compute = 0.0, drive_s = 0.0, phase_compute = 0.0, phase_drive = 0.0;
+    size_t max_particles = 0;
     size_t updates = 0, converged = 0;
     const size_t frames = runs.front()->error_m.size();
     ErrorCurve curve;
@@ -226,6 +269,11 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
         converge.push_back(r->converge_s);
       }
       if (r->first_below_s >= 0.0) first_below.push_back(r->first_below_s);
+      phase_s.push_back(r->global_phase_s);
+      phase_particles.push_back(r->mean_particles_global_phase);
+      phase_compute += r->global_phase_compute_s;
+      phase_drive += r->global_phase_s;
+      max_particles = std::max(max_particles, r->max_particles);
       for (size_t k = 0; k < frames; ++k) curve.mean_m[k] += r->error_m[k] / static_cast<double>(runs.size());
     }
     const size_t a = key.find('/'), b = key.rfind('/');
@@ -243,7 +291,14 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
               {"cpu_s", compute},
               {"realtime_factor", compute > 0.0 ? drive_s / compute : 0.0},
               {"ms_per_update", updates > 0 ? 1000.0 * compute / static_cast<double>(updates) : 0.0},
-              {"final_particles", runs.front()->final_particles}};
+              {"final_particles", runs.front()->final_particles},
+              {"max_particles", max_particles},
+              {"global_phase",
+               {{"what", "from the start until the filter's particles first agree (spread < converged_std_m)"},
+                {"duration_s_per_run", phase_s},
+                {"mean_particles_per_run", phase_particles},
+                {"cpu_s", phase_compute},
+                {"realtime_factor", phase_compute > 0.0 ? phase_drive / phase_compute : 0.0}}}};
     res[task][setting][method] = g;
     const OsmEvalDrive& d = setting == "offroad" ? offroad : *drive;
     curve.t_s = d.t_s;
@@ -311,8 +366,11 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   if (o.global) {
     const double conv_d = get("global", e0, "ours", "converged_runs");
     const size_t conv = std::isnan(conv_d) ? 0 : static_cast<size_t>(conv_d);
-    targets["global_converged_runs"] = {{"value", conv}, {"of", o.runs}, {"target", ">= 80 % of the runs"},
-                                        {"met", static_cast<double>(conv) >= 0.8 * o.runs}};
+    targets["global_converged_runs"] = {{"value", conv}, {"of", o.runs}, {"target", ">= 90 % of the runs"},
+                                        {"met", static_cast<double>(conv) >= 0.9 * o.runs}};
+    const json::json_pointer phase("/global/" + e0 + "/ours/global_phase/realtime_factor");
+    const double phase_rt = res.contains(phase) ? res.at(phase).get<double>() : 0.0;
+    targets["global_phase_realtime_factor"] = {{"value", phase_rt}, {"target", ">= 20"}, {"met", phase_rt >= 20.0}};
   }
   bool beats = true;
   for (const std::string& task : tasks) {
@@ -332,7 +390,8 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
       {"quick", o.quick},
       {"data",
        {{"map", o.osm_file + " (real OSM, (c) OpenStreetMap contributors, ODbL)"},
-        {"trajectory", o.oxts_dir + (csv ? " (CSV of ENU poses, ground truth)" : " (real KITTI OXTS GPS/INS, ground truth)")},
+        {"trajectory", synthetic_route ? drive->name + " on " + o.osm_file + " (SYNTHETIC ground truth)"
+                       : o.oxts_dir + (csv ? " (CSV of ENU poses, ground truth)" : " (real KITTI OXTS GPS/INS, ground truth)")},
         {"drive", drive->name},
         {"frames", drive->truth_map.size()},
         {"duration_s", drive->duration_s()},
@@ -346,7 +405,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
         {"offroad_distance_to_road_m", {{"median", Quantile(off_dist, 0.5)}, {"p95", Quantile(off_dist, 0.95)}}}}},
       {"synthetic",
        {{"scans", "SYNTHETIC classified scans: cells of 1 m within 15 m of the true pose, road when the cell centre "
-                  "is within 3 m of an OSM vehicle road (copied from the map, ch. 3.5.4); labels flipped at the error "
+                  "is within 3 m of an OSM road of the field's layers (copied from the map, ch. 3.5.4); labels flipped at the error "
                   "rate"},
         {"odometry", "from the real OXTS vf and wz, with SYNTHETIC noise: forward " +
                          std::to_string(ro.odometry.forward_fraction) + " (fraction), yaw rate sigma " +
@@ -358,8 +417,20 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
        {{"runs", o.runs},
         {"tracking", {{"particles", f.tracking_particles}, {"sigma_xy_m", f.tracking_sigma_xy_m},
                       {"sigma_yaw_rad", f.tracking_sigma_yaw_rad}}},
-        {"global", {{"particles", f.global_particles}, {"radius_m", f.global_radius_m},
+        {"global", {{"start", o.start == "bbox" ? "anywhere in the road network's bounding box" : "disc"},
+                    {"particles", f.global_particles}, {"radius_m", f.global_radius_m},
                     {"centre_offset_from_truth_m", ro.global_offset_m},
+                    {"bbox_m", o.start == "bbox" ? json::array({start_box.max_x_m - start_box.min_x_m,
+                                                                start_box.max_y_m - start_box.min_y_m})
+                                                 : json(nullptr)},
+                    {"adaptive", {{"init_max_road_distance_m", f.adaptive.init_max_road_distance_m},
+                                  {"road_aligned_fraction", f.adaptive.road_aligned_fraction},
+                                  {"road_yaw_sigma_rad", f.adaptive.road_yaw_sigma_rad},
+                                  {"kld_sampling", f.adaptive.kld_sampling},
+                                  {"kld_epsilon", f.adaptive.kld_epsilon}, {"kld_z", f.adaptive.kld_z},
+                                  {"kld_bins", {f.adaptive.kld_bin_xy_m, f.adaptive.kld_bin_yaw_rad}},
+                                  {"unconverged_cell_budget", f.adaptive.unconverged_cell_budget},
+                                  {"min_cells", f.adaptive.min_cells}}},
                     {"shrinks_to", f.shrink_when_converged ? f.tracking_particles : f.global_particles}}},
         {"sensor", {{"d_m", f.sensor.max_dist_m}, {"road_coeff", f.sensor.road_coeff},
                     {"nonroad_coeff", f.sensor.nonroad_coeff}, {"max_cells_per_update", f.sensor.max_cells}}},
@@ -384,10 +455,12 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   for (auto& [task, ts] : res.items()) {
     for (auto& [setting, ss] : ts.items()) {
       for (auto& [method, g] : ss.items()) {
-        std::printf("  %-8s %-8s %-12s mean %7.2f  median %7.2f  p95 %7.2f m  converged %zu/%zu  %.0fx real time\n",
+        std::printf("  %-8s %-8s %-12s mean %7.2f  median %7.2f  p95 %7.2f m  converged %zu/%zu  %.0fx real time"
+                    " (global phase %.0fx)\n",
                     task.c_str(), setting.c_str(), method.c_str(), g["mean_error_m"].get<double>(),
                     g["median_error_m"].get<double>(), g["p95_error_m"].get<double>(),
-                    g["converged_runs"].get<size_t>(), g["runs"].get<size_t>(), g["realtime_factor"].get<double>());
+                    g["converged_runs"].get<size_t>(), g["runs"].get<size_t>(), g["realtime_factor"].get<double>(),
+                    g["global_phase"]["realtime_factor"].get<double>());
       }
     }
   }

@@ -37,7 +37,20 @@ struct OsmCommandOptions {
   double global_offset_m = 0.0;  // OsmRunOptions::global_offset_m
   int global_particles = -1;
   int shrink = -1;
-  double temper = -1.0;  // ParticleFilterOptions::unconverged_likelihood_scale  // 0/1: override ParticleFilterOptions::shrink_when_converged
+  double temper = -1.0;  // ParticleFilterOptions::unconverged_likelihood_scale
+  // Global start: "disc" (global_radius_m around the true first pose, its centre global_offset_m
+  // away) or "bbox" (anywhere in the road network's bounding box).
+  std::string start = "disc";
+  // The adaptive start (AdaptiveStartOptions); < 0: the filter's defaults.
+  int kld = -1;                        // 0/1: KLD-sampling off/on
+  double init_road_distance_m = -1.0;  // 0: particles anywhere, not only near roads
+  int cell_budget = -1;                // 0: every update weighs max_cells cells
+  double road_aligned_fraction = -1.0;  // of the start particles along the closest road
+  // > 0: instead of --trajectory, a SYNTHETIC route of this length on the --layer roads (foot:
+  // the foot network, else the vehicle roads), followed at synthetic_speed_mps (SyntheticRouteDrive).
+  double synthetic_route_m = 0.0;
+  double synthetic_speed_mps = -1.0;  // < 0: 1.4 on foot, 8 by vehicle
+  int synthetic_seed = 1;
 };
 
 // Prints the report (JSON with as_json); returns the process exit code.

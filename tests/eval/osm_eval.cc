@@ -46,14 +46,13 @@ StatusOr<OsmEvalDrive> LoadOxtsDrive(const std::string& dir, const localization:
   return d;
 }
 
-StatusOr<OsmEvalDrive> LoadEnuCsvDrive(const std::string& path, size_t max_frames) {
-  StatusOr<readers::EnuTrajectory> trajectory = readers::ReadEnuTrajectoryCsv(path);
-  if (!trajectory.ok()) return trajectory.status();
-  const std::vector<readers::EnuTrajectoryPose>& poses = trajectory->poses;
-  if (poses.size() < 2) return InvalidArgumentError(path + ": fewer than two poses");
-  const size_t n = max_frames > 0 ? std::min(max_frames, poses.size()) : poses.size();
+namespace {
+
+// A drive from timed poses: speed along the heading and yaw rate by central differences
+// (one-sided at the ends).
+OsmEvalDrive DriveFromPoses(std::string name, const std::vector<readers::EnuTrajectoryPose>& poses, size_t n) {
   OsmEvalDrive d;
-  d.name = std::filesystem::path(path).stem().string();
+  d.name = std::move(name);
   for (size_t i = 0; i < n; ++i) {
     d.t_s.push_back(poses[i].t_s - poses[0].t_s);
     d.truth_map.push_back({poses[i].x_east_m, poses[i].y_north_m, poses[i].yaw_rad});
@@ -66,6 +65,78 @@ StatusOr<OsmEvalDrive> LoadEnuCsvDrive(const std::string& path, size_t max_frame
     d.wz_radps.push_back(dyaw / dt);
   }
   return d;
+}
+
+}  // namespace
+
+StatusOr<OsmEvalDrive> LoadEnuCsvDrive(const std::string& path, size_t max_frames) {
+  StatusOr<readers::EnuTrajectory> trajectory = readers::ReadEnuTrajectoryCsv(path);
+  if (!trajectory.ok()) return trajectory.status();
+  const std::vector<readers::EnuTrajectoryPose>& poses = trajectory->poses;
+  if (poses.size() < 2) return InvalidArgumentError(path + ": fewer than two poses");
+  const size_t n = max_frames > 0 ? std::min(max_frames, poses.size()) : poses.size();
+  return DriveFromPoses(std::filesystem::path(path).stem().string(), poses, n);
+}
+
+StatusOr<OsmEvalDrive> SyntheticRouteDrive(const planning::RoadGraph& graph, planning::TravelMode mode,
+                                           double length_m, double speed_mps, uint64_t seed) {
+  if (!(length_m > 0.0) || !(speed_mps > 0.0)) return InvalidArgumentError("length_m / speed_mps: must be > 0");
+  const uint8_t layer = mode == planning::TravelMode::kFoot ? planning::kFootLayer : planning::kVehicleLayer;
+  std::vector<uint32_t> nodes;  // nodes on an edge of the layer
+  for (const planning::RoadEdge& e : graph.edges) {
+    if ((e.layers & layer) == 0) continue;
+    nodes.push_back(e.from);
+    nodes.push_back(e.to);
+  }
+  std::sort(nodes.begin(), nodes.end());
+  nodes.erase(std::unique(nodes.begin(), nodes.end()), nodes.end());
+  if (nodes.size() < 2) return NotFoundError(std::string("the ") + planning::TravelModeName(mode) + " layer has no roads");
+  StatusOr<planning::RoutePlanner> planner =
+      planning::RoutePlanner::Create(std::make_shared<const planning::RoadGraph>(graph));
+  if (!planner.ok()) return planner.status();
+  std::mt19937_64 rng(seed * 2654435761ull + 97);
+  std::uniform_int_distribution<size_t> pick(0, nodes.size() - 1);
+  planning::Route best;
+  for (int attempt = 0; attempt < 200 && best.road_length_m < length_m; ++attempt) {
+    const Eigen::Vector2d a = graph.nodes_map[nodes[pick(rng)]], b = graph.nodes_map[nodes[pick(rng)]];
+    // Far enough apart that the route can be as long as asked, not so far that it crosses the city.
+    const double gap = (a - b).norm();
+    if (gap < 0.5 * length_m || gap > 1.5 * length_m) continue;
+    planning::RouteOptions ro;
+    ro.mode = mode;
+    StatusOr<planning::Route> r = planner->Plan(a, b, ro);
+    if (r.ok() && r->road_length_m > best.road_length_m) best = std::move(*r);
+  }
+  if (best.polyline_map.size() < 2) {
+    return NotFoundError(std::string("no ") + planning::TravelModeName(mode) + " route of " + std::to_string(length_m) +
+                         " m between the network's nodes");
+  }
+  // Sample the polyline at speed · 0.1 s, at most length_m.
+  std::vector<readers::EnuTrajectoryPose> poses;
+  const double step = 0.1 * speed_mps;
+  double along = 0.0;  // of the next sample from the start of the current segment
+  for (size_t s = 0; s + 1 < best.polyline_map.size(); ++s) {
+    const Eigen::Vector2d p = best.polyline_map[s], q = best.polyline_map[s + 1];
+    const double len = (q - p).norm();
+    for (; along < len; along += step) {
+      const Eigen::Vector2d x = p + (q - p) * (along / len);
+      poses.push_back({0.1 * static_cast<double>(poses.size()), x.x(), x.y(), 0.0});
+      if (static_cast<double>(poses.size()) * step >= length_m) break;
+    }
+    if (static_cast<double>(poses.size()) * step >= length_m) break;
+    along -= len;
+  }
+  if (poses.size() < 3) return NotFoundError("the synthetic route is shorter than three samples");
+  // Yaw along the path, smoothed over ±1 s so that corners are turns, not jumps.
+  const size_t half = 10;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    const size_t a = i >= half ? i - half : 0, b = std::min(poses.size() - 1, i + half);
+    poses[i].yaw_rad = std::atan2(poses[b].y_north_m - poses[a].y_north_m, poses[b].x_east_m - poses[a].x_east_m);
+  }
+  return DriveFromPoses(std::string("SYNTHETIC ") + planning::TravelModeName(mode) + " route, seed " +
+                            std::to_string(seed) + ", " + std::to_string(static_cast<int>(length_m)) + " m at " +
+                            std::to_string(speed_mps) + " m/s",
+                        poses, poses.size());
 }
 
 OsmEvalDrive OffroadVariant(const OsmEvalDrive& drive, double offset_left_m) {
@@ -136,7 +207,9 @@ StatusOr<OsmRunResult> RunOsmLocalization(const OsmEvalDrive& drive,
   init.mode = spec.mode;
   init.pose = drive.truth_map[0];
   init.seed = spec.seed * 104729 + 11;
-  if (spec.mode == localization::InitMode::kGlobal && options.global_offset_m > 0.0) {
+  if (spec.mode == localization::InitMode::kGlobal && !options.global_area.empty()) {
+    init.area_map = options.global_area;
+  } else if (spec.mode == localization::InitMode::kGlobal && options.global_offset_m > 0.0) {
     std::mt19937_64 offset_rng(spec.seed * 15485863 + 5);
     const double a = std::uniform_real_distribution<double>(0.0, 2.0 * std::numbers::pi)(offset_rng);
     init.pose.x_m += options.global_offset_m * std::cos(a);
@@ -145,6 +218,8 @@ StatusOr<OsmRunResult> RunOsmLocalization(const OsmEvalDrive& drive,
   double t0 = ThreadCpuSeconds();
   MAPSERVER_RETURN_IF_ERROR(loc.Init(init));
   r.compute_s += ThreadCpuSeconds() - t0;
+  bool global_phase_over = false;
+  double particles_sum = 0.0;
   auto record = [&](size_t k) -> Status {
     const double ts = ThreadCpuSeconds();
     StatusOr<localization::PoseEstimate> e = loc.Estimate();
@@ -153,6 +228,14 @@ StatusOr<OsmRunResult> RunOsmLocalization(const OsmEvalDrive& drive,
     r.error_m.push_back(std::hypot(e->T_map_base.x_m - drive.truth_map[k].x_m,
                                    e->T_map_base.y_m - drive.truth_map[k].y_m));
     r.final_particles = e->num_particles;
+    r.max_particles = std::max(r.max_particles, e->num_particles);
+    if (!global_phase_over) {
+      global_phase_over = e->converged;
+      r.global_phase_s = drive.t_s[k];
+      r.global_phase_compute_s = r.compute_s;
+      particles_sum += static_cast<double>(e->num_particles);
+      r.mean_particles_global_phase = particles_sum / static_cast<double>(k + 1);
+    }
     return Status::Ok();
   };
   MAPSERVER_RETURN_IF_ERROR(record(0));

@@ -16,6 +16,7 @@
 #include "server/core/localization/distance_field.h"
 #include "server/core/localization/geo_projection.h"
 #include "server/core/localization/particle_filter.h"
+#include "server/core/planning/route_planner.h"
 #include "common/status.h"
 
 namespace mapserver::eval {
@@ -38,6 +39,13 @@ StatusOr<OsmEvalDrive> LoadOxtsDrive(const std::string& dir, const localization:
 // A drive from an ENU trajectory (readers/enu_trajectory_csv.h) whose frame is `projection`'s
 // (the trajectory's own origin): forward speed and yaw rate by central differences of the poses.
 StatusOr<OsmEvalDrive> LoadEnuCsvDrive(const std::string& path, size_t max_frames);
+
+// A SYNTHETIC drive along the roads of `graph` (layer `mode`): the A* route between two nodes
+// drawn from `seed` whose road length is at least length_m (tries up to 200 pairs, the longest
+// route kept), followed at speed_mps and sampled at 10 Hz; yaw along the path, speed and yaw rate
+// by central differences. Errors: NOT_FOUND when the layer has no two connected nodes.
+StatusOr<OsmEvalDrive> SyntheticRouteDrive(const planning::RoadGraph& graph, planning::TravelMode mode,
+                                           double length_m, double speed_mps, uint64_t seed);
 
 OsmEvalDrive OffroadVariant(const OsmEvalDrive& drive, double offset_left_m);
 
@@ -78,6 +86,12 @@ struct OsmRunResult {
   double converge_s = -1.0;     // first time from which the error stays < converge_m; < 0: never
   double first_below_s = -1.0;  // first time the error is < converge_m
   size_t final_particles = 0;
+  // The global phase: from the start until the filter first says it converged (its particles
+  // agree, PoseEstimate::converged); the whole drive when it never does.
+  double global_phase_s = 0.0;          // drive time
+  double global_phase_compute_s = 0.0;  // CPU time of the filter calls in it
+  size_t max_particles = 0;             // the most particles of any frame
+  double mean_particles_global_phase = 0.0;
 };
 
 struct OsmRunOptions {
@@ -89,6 +103,9 @@ struct OsmRunOptions {
   // Global runs: the disc's centre this far from the true first pose, in a direction drawn from
   // the run's seed (0: centred on it, so the particles' mean starts near the truth).
   double global_offset_m = 0.0;
+  // Global runs: when not empty, the particles start anywhere in this box (LocalizerInit::area_map)
+  // and global_offset_m is not used.
+  localization::AreaMap global_area;
 };
 
 // One run over `drive`: the simulated odometry and scans use spec.seed; the filter starts around

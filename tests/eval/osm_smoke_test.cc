@@ -145,4 +145,46 @@ TEST(OsmSmokeTest, ACsvTrajectoryInEnuRunsLikeTheOxtsItWasConvertedFrom) {
   EXPECT_NEAR(csv_error, oxts_error, 2.0);
 }
 
+// A SYNTHETIC pedestrian route on the real Monaco network (no trajectory goes with that map): the
+// route is on the foot roads, the report says it is synthetic, and the global start finds it.
+TEST(OsmSmokeTest, ASyntheticFootRouteOnAnotherCitysNetworkIsLocalized) {
+  mapserver::testdata::TempDir dir;
+  const std::string data = mapserver::testdata::DataPath("");
+  int status = 0;
+  const std::string out = mapserver::testdata::RunShellCommand(
+      MapevalPath() + " osm --json --osm " + data + "/osm/monaco.osm.pbf --synthetic-route 300 --layer foot" +
+          " --runs 2 --no-tracking --no-offroad --methods ours --error-rates 0 --png-dir " + dir.File("png"),
+      &status);
+  ASSERT_EQ(status, 0) << out;
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  EXPECT_NE(j["data"]["drive"].get<std::string>().find("SYNTHETIC foot route"), std::string::npos) << j["data"]["drive"];
+  EXPECT_NE(j["data"]["trajectory"].get<std::string>().find("SYNTHETIC ground truth"), std::string::npos);
+  // 300 m at 1.4 m/s, 10 Hz.
+  EXPECT_NEAR(j["data"]["frames"].get<double>(), 300.0 / 0.14, 2.0);
+  EXPECT_LT(j["data"]["truth_distance_to_road_m"]["p95"].get<double>(), 0.75);  // on the foot roads
+  const json& g = j["results"]["global"]["err0"]["ours"];
+  EXPECT_EQ(g["converged_runs"].get<int>(), 2);
+  ASSERT_TRUE(g["global_phase"]["realtime_factor"].is_number());
+  EXPECT_GT(g["global_phase"]["realtime_factor"].get<double>(), 0.0);
+  ASSERT_EQ(g["global_phase"]["duration_s_per_run"].size(), 2u);
+  // KLD-sampling: fewer particles on average in the global phase than the 20000 it starts with.
+  for (const json& n : g["global_phase"]["mean_particles_per_run"]) EXPECT_LT(n.get<double>(), 20000.0);
+  EXPECT_TRUE(j["targets"].contains("global_phase_realtime_factor"));
+
+  // The start anywhere in the network's bounding box is reported with that box.
+  const std::string bbox = mapserver::testdata::RunShellCommand(
+      MapevalPath() + " osm --json --start bbox --runs 1 --max-frames 200 --no-tracking --no-offroad --methods ours" +
+          " --error-rates 0 --png-dir " + dir.File("png"),
+      &status);
+  ASSERT_EQ(status, 0) << bbox;
+  const json b = json::parse(bbox, nullptr, false);
+  ASSERT_FALSE(b.is_discarded()) << bbox;
+  ASSERT_TRUE(b["config"]["global"]["bbox_m"].is_array());
+  EXPECT_GT(b["config"]["global"]["bbox_m"][0].get<double>(), 500.0);
+  const std::string bad = mapserver::testdata::RunShellCommand(MapevalPath() + " osm --json --start everywhere 2>&1", &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(bad.find("--start"), std::string::npos) << bad;
+}
+
 }  // namespace
