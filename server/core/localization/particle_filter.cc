@@ -19,6 +19,43 @@ double WrapAngle(double a) {
   return a - kPi;
 }
 
+// WrapAngle for an angle that is usually within (−π, π] already: no fmod on the fast path.
+double WrapNear(double a) {
+  if (a > kPi) a -= 2.0 * kPi;
+  if (a <= -kPi) a += 2.0 * kPi;
+  return a > kPi || a <= -kPi ? WrapAngle(a) : a;
+}
+
+// N(0, 1) draws for the motion model: 4096 samples, standardised, looked up by 12-bit indices of
+// a xorshift64* stream (three per 64-bit draw). Motion noise needs the spread, not a
+// statistically perfect stream, and std::normal_distribution was most of a prediction's cost.
+constexpr size_t kNormalTableBits = 12;
+const std::vector<double>& NormalTable() {
+  static const std::vector<double> table = [] {
+    std::vector<double> t(size_t{1} << kNormalTableBits);
+    std::mt19937_64 rng(20261225);
+    std::normal_distribution<double> normal(0.0, 1.0);
+    double mean = 0.0;
+    for (double& v : t) mean += (v = normal(rng));
+    mean /= static_cast<double>(t.size());
+    double var = 0.0;
+    for (double& v : t) var += (v - mean) * (v - mean);
+    const double inv_std = 1.0 / std::sqrt(var / static_cast<double>(t.size()));
+    for (double& v : t) v = (v - mean) * inv_std;
+    return t;
+  }();
+  return table;
+}
+
+uint64_t XorShift64Star(uint64_t* state) {
+  uint64_t x = *state;
+  x ^= x >> 12;
+  x ^= x << 25;
+  x ^= x >> 27;
+  *state = x;
+  return x * 2685821657736338717ull;
+}
+
 bool Finite(const Pose2d& p) { return std::isfinite(p.x_m) && std::isfinite(p.y_m) && std::isfinite(p.yaw_rad); }
 
 // Composes a pose with a motion in its own frame.
@@ -211,10 +248,12 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
     return InvalidArgumentError("area_map: must be finite");
   }
   rng_.seed(init.seed);
+  noise_state_ = init.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E019ull;
+  if (noise_state_ == 0) noise_state_ = 1;  // xorshift's one fixed point
   x_.resize(n);
   y_.resize(n);
   yaw_.resize(n);
-  log_w_.assign(n, 0.0);
+  ResetWeights(n);
   std::normal_distribution<double> normal(0.0, 1.0);
   std::uniform_real_distribution<double> uniform(0.0, 1.0);
   const bool in_box = global && !init.area_map.empty();
@@ -259,7 +298,7 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
   T_odom_base_ = Pose2d{};
   since_path_point_m_ = 0.0;
   resample_count_ = 0;
-  converged_ = SpreadBelow(std::vector<double>(n, 1.0 / static_cast<double>(n)), options_.converged_std_m);
+  converged_ = SpreadBelow(weights_, options_.converged_std_m);
   initialized_ = true;
   return Status::Ok();
 }
@@ -274,17 +313,19 @@ Status ParticleFilter::Predict(const OdometryDelta& u) {
   const double s_fwd = std::max(m.min_xy_m, m.forward_per_m * dist);
   const double s_lat = std::max(m.min_xy_m, m.lateral_per_m * dist);
   const double s_yaw = std::max(m.min_yaw_rad, m.yaw_per_rad * std::abs(u.dyaw_rad) + m.yaw_per_m * dist);
-  std::normal_distribution<double> normal(0.0, 1.0);
+  const double* normal = NormalTable().data();
+  constexpr uint64_t kMask = (uint64_t{1} << kNormalTableBits) - 1;
   for (size_t i = 0; i < x_.size(); ++i) {
-    const double dx = u.dx_m + s_fwd * normal(rng_);
-    const double dy = u.dy_m + s_lat * normal(rng_);
+    const uint64_t r = XorShift64Star(&noise_state_);
+    const double dx = u.dx_m + s_fwd * normal[r >> (64 - kNormalTableBits)];
+    const double dy = u.dy_m + s_lat * normal[(r >> (64 - 2 * kNormalTableBits)) & kMask];
     // Half the rotation before the translation, half after (midpoint integration).
-    const double dyaw = u.dyaw_rad + s_yaw * normal(rng_);
+    const double dyaw = u.dyaw_rad + s_yaw * normal[(r >> (64 - 3 * kNormalTableBits)) & kMask];
     const double mid = yaw_[i] + 0.5 * dyaw;
     const double c = std::cos(mid), s = std::sin(mid);
     x_[i] += c * dx - s * dy;
     y_[i] += s * dx + c * dy;
-    yaw_[i] = WrapAngle(yaw_[i] + dyaw);
+    yaw_[i] = WrapNear(yaw_[i] + dyaw);
   }
   T_odom_base_ = Compose(T_odom_base_, u.dx_m, u.dy_m, u.dyaw_rad);
   since_path_point_m_ += dist;
@@ -352,7 +393,7 @@ Status ParticleFilter::Update(const ClassifiedGrid& grid) {
     }
   }
   NormalizeLogWeights();
-  const std::vector<double> w = NormalizedWeights();
+  const std::vector<double>& w = weights_;
   converged_ = SpreadBelow(w, options_.converged_std_m);
   if (EffectiveParticles(w) < options_.resample_neff_fraction * static_cast<double>(n)) {
     size_t target = n;
@@ -411,19 +452,19 @@ size_t ParticleFilter::KldResampleSize(const std::vector<double>& w) {
 void ParticleFilter::NormalizeLogWeights() {
   const double mx = *std::max_element(log_w_.begin(), log_w_.end());
   for (double& l : log_w_) l -= mx;
+  weights_.resize(log_w_.size());
+  double sum = 0.0;
+  for (size_t i = 0; i < weights_.size(); ++i) sum += (weights_[i] = std::exp(log_w_[i]));
+  for (double& v : weights_) v /= sum;
 }
 
-std::vector<double> ParticleFilter::NormalizedWeights() const {
-  std::vector<double> w(log_w_.size());
-  double sum = 0.0;
-  const double mx = log_w_.empty() ? 0.0 : *std::max_element(log_w_.begin(), log_w_.end());
-  for (size_t i = 0; i < w.size(); ++i) sum += (w[i] = std::exp(log_w_[i] - mx));
-  for (double& v : w) v /= sum;
-  return w;
+void ParticleFilter::ResetWeights(size_t n) {
+  log_w_.assign(n, 0.0);
+  weights_.assign(n, 1.0 / static_cast<double>(n));
 }
 
 void ParticleFilter::Resample(size_t n) {
-  const std::vector<double> w = NormalizedWeights();
+  const std::vector<double>& w = weights_;
   std::uniform_real_distribution<double> u(0.0, 1.0 / static_cast<double>(n));
   const std::vector<uint32_t> idx = StochasticUniversalSample(w, n, u(rng_));
   std::vector<double> nx(n), ny(n), nyaw(n);
@@ -435,13 +476,13 @@ void ParticleFilter::Resample(size_t n) {
   x_ = std::move(nx);
   y_ = std::move(ny);
   yaw_ = std::move(nyaw);
-  log_w_.assign(n, 0.0);
+  ResetWeights(n);
   ++resample_count_;
 }
 
 StatusOr<PoseEstimate> ParticleFilter::Estimate() const {
   if (!initialized_) return FailedPreconditionError("Estimate before Init");
-  const std::vector<double> w = NormalizedWeights();
+  const std::vector<double>& w = weights_;
   PoseEstimate e;
   double mx = 0.0, my = 0.0, sc = 0.0, ss = 0.0;
   for (size_t i = 0; i < w.size(); ++i) {
@@ -451,11 +492,18 @@ StatusOr<PoseEstimate> ParticleFilter::Estimate() const {
     ss += w[i] * std::sin(yaw_[i]);
   }
   const double myaw = std::atan2(ss, sc);
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  double cxx = 0.0, cxy = 0.0, cyy = 0.0, cxa = 0.0, cya = 0.0, caa = 0.0;
   for (size_t i = 0; i < w.size(); ++i) {
-    const Eigen::Vector3d d(x_[i] - mx, y_[i] - my, WrapAngle(yaw_[i] - myaw));
-    cov += w[i] * d * d.transpose();
+    const double dx = x_[i] - mx, dy = y_[i] - my, da = WrapNear(yaw_[i] - myaw);
+    cxx += w[i] * dx * dx;
+    cxy += w[i] * dx * dy;
+    cyy += w[i] * dy * dy;
+    cxa += w[i] * dx * da;
+    cya += w[i] * dy * da;
+    caa += w[i] * da * da;
   }
+  Eigen::Matrix3d cov;
+  cov << cxx, cxy, cxa, cxy, cyy, cya, cxa, cya, caa;
   e.T_map_base = {mx, my, myaw};
   e.covariance = cov;
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(cov.topLeftCorner<2, 2>());

@@ -176,7 +176,7 @@ class ParticleFilter final : public Localizer {
   std::span<const double> x_m() const { return x_; }
   std::span<const double> y_m() const { return y_; }
   std::span<const double> yaw_rad() const { return yaw_; }
-  std::vector<double> NormalizedWeights() const;
+  std::vector<double> NormalizedWeights() const { return weights_; }
   size_t resample_count() const { return resample_count_; }
   // Whether the particles agreed after the last Update (or Init): the spread is below
   // converged_std_m. Until then a global start is in its global phase.
@@ -188,7 +188,10 @@ class ParticleFilter final : public Localizer {
   void Resample(size_t n);
   // The size of the next resampling of an unconverged filter (AdaptiveStartOptions::kld_sampling).
   size_t KldResampleSize(const std::vector<double>& normalized_weights);
+  // Shifts the log-weights to a maximum of 0 and recomputes weights_.
   void NormalizeLogWeights();
+  // n particles of equal weight.
+  void ResetWeights(size_t n);
   // Whether the weighted position spread (largest standard deviation) is below std_m.
   bool SpreadBelow(const std::vector<double>& normalized_weights, double std_m) const;
 
@@ -200,6 +203,8 @@ class ParticleFilter final : public Localizer {
   bool initialized_ = false;
   // Particles (structure of arrays) and their log-weights (max normalised to 0).
   std::vector<double> x_, y_, yaw_, log_w_;
+  std::vector<double> weights_;  // normalised exp(log_w_), kept with log_w_
+  uint64_t noise_state_ = 1;     // the motion noise's xorshift64* state
   size_t resample_count_ = 0;
   bool converged_ = false;  // spread after the last Update (or Init)
   // Odometry path for the chamfer match: points in the odom frame, newest last, and the current
