@@ -96,6 +96,15 @@ size_t KldParticleBound(size_t occupied_bins, double epsilon, double z) {
   return static_cast<size_t>(std::ceil(k1 / (2.0 * epsilon) * cube * cube * cube));
 }
 
+size_t GlobalStartParticles(double area_m2, const ParticleFilterOptions& o) {
+  const double r = o.global_radius_m;
+  const double reference_m2 = kPi * r * r;
+  const size_t most = std::max(o.global_particles, o.adaptive.max_global_particles);
+  if (!(reference_m2 > 0.0) || !(area_m2 > reference_m2)) return o.global_particles;
+  const double scaled = static_cast<double>(o.global_particles) * area_m2 / reference_m2;
+  return scaled >= static_cast<double>(most) ? most : static_cast<size_t>(std::ceil(scaled));
+}
+
 size_t UnconvergedUpdateCells(size_t particles, size_t max_cells, const AdaptiveStartOptions& a) {
   if (a.unconverged_cell_budget == 0 || particles == 0) return max_cells;
   const size_t budget = std::max(a.min_cells, a.unconverged_cell_budget / particles);
@@ -215,6 +224,7 @@ StatusOr<std::unique_ptr<ParticleFilter>> ParticleFilter::Create(LocalizerMethod
     return InvalidArgumentError("adaptive.kld_epsilon / kld_bin_xy_m / kld_bin_yaw_rad: must be > 0, kld_z >= 0");
   }
   if (a.min_cells == 0) return InvalidArgumentError("adaptive.min_cells: must be > 0");
+  if (a.unconverged_update_every == 0) return InvalidArgumentError("adaptive.unconverged_update_every: must be > 0");
   if (!(a.road_aligned_fraction >= 0.0 && a.road_aligned_fraction <= 1.0) || !(a.road_yaw_sigma_rad >= 0.0)) {
     return InvalidArgumentError("adaptive.road_aligned_fraction: must be in [0, 1], road_yaw_sigma_rad >= 0");
   }
@@ -235,8 +245,6 @@ StatusOr<std::unique_ptr<Localizer>> MakeLocalizer(LocalizerMethod method, std::
 Status ParticleFilter::Init(const LocalizerInit& init) {
   if (!Finite(init.pose)) return InvalidArgumentError("pose: must be finite");
   const bool global = init.mode == InitMode::kGlobal;
-  const size_t n = init.num_particles > 0 ? init.num_particles
-                                          : (global ? options_.global_particles : options_.tracking_particles);
   const double sigma_xy = init.sigma_xy_m >= 0.0 ? init.sigma_xy_m : options_.tracking_sigma_xy_m;
   const double sigma_yaw = init.sigma_yaw_rad >= 0.0 ? init.sigma_yaw_rad : options_.tracking_sigma_yaw_rad;
   const double radius = init.radius_m >= 0.0 ? init.radius_m : options_.global_radius_m;
@@ -247,6 +255,13 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
         std::isfinite(init.area_map.max_x_m) && std::isfinite(init.area_map.max_y_m))) {
     return InvalidArgumentError("area_map: must be finite");
   }
+  const bool in_box = global && !init.area_map.empty();
+  const size_t n = init.num_particles > 0 ? init.num_particles
+                   : global ? GlobalStartParticles(in_box ? (init.area_map.max_x_m - init.area_map.min_x_m) *
+                                                                (init.area_map.max_y_m - init.area_map.min_y_m)
+                                                          : kPi * radius * radius,
+                                                   options_)
+                            : options_.tracking_particles;
   rng_.seed(init.seed);
   noise_state_ = init.seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E019ull;
   if (noise_state_ == 0) noise_state_ = 1;  // xorshift's one fixed point
@@ -256,7 +271,6 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
   ResetWeights(n);
   std::normal_distribution<double> normal(0.0, 1.0);
   std::uniform_real_distribution<double> uniform(0.0, 1.0);
-  const bool in_box = global && !init.area_map.empty();
   // A global draw: uniform over the box or the disc (radius ∝ sqrt(u)).
   auto draw_area = [&]() -> Eigen::Vector2d {
     if (in_box) {
@@ -298,6 +312,7 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
   T_odom_base_ = Pose2d{};
   since_path_point_m_ = 0.0;
   resample_count_ = 0;
+  unweighed_scans_ = 0;
   converged_ = SpreadBelow(weights_, options_.converged_std_m);
   initialized_ = true;
   return Status::Ok();
@@ -343,9 +358,8 @@ Status ParticleFilter::Update(const ClassifiedGrid& grid) {
   const size_t n = x_.size();
   // Tempering of the scan likelihood while not converged (see
   // ParticleFilterOptions::unconverged_likelihood_scale); the baselines keep their own σ.
-  const double k = method_ != LocalizerMethod::kRoadClassification || converged_
-                       ? 1.0
-                       : options_.unconverged_likelihood_scale;
+  double k = method_ != LocalizerMethod::kRoadClassification || converged_ ? 1.0
+                                                                           : options_.unconverged_likelihood_scale;
   switch (method_) {
     case LocalizerMethod::kRoadClassification: {
       if (!(grid.cell_size_m > 0.0)) return InvalidArgumentError("grid.cell_size_m: must be > 0");
@@ -355,6 +369,12 @@ Status ParticleFilter::Update(const ClassifiedGrid& grid) {
         }
       }
       if (grid.cells.empty()) return Status::Ok();  // nothing observed: no information
+      // Unconverged: every n-th scan is weighed, n times as strongly (AdaptiveStartOptions).
+      if (!converged_ && options_.adaptive.unconverged_update_every > 1) {
+        if (++unweighed_scans_ < options_.adaptive.unconverged_update_every) return Status::Ok();
+        k *= static_cast<double>(unweighed_scans_);
+      }
+      unweighed_scans_ = 0;
       // While unconverged, the cells per update are bounded by the cell budget.
       const PreparedScan scan =
           converged_ ? sensor_.Prepare(grid, &rng_)

@@ -82,6 +82,13 @@ struct AdaptiveStartOptions {
   // particles cost at SensorModelParams::max_cells 256.
   size_t unconverged_cell_budget = 512000;
   size_t min_cells = 32;
+  // kRoadClassification while unconverged: only every n-th scan is weighed, with n times the
+  // tempered scale. Scans 0.1 s apart overlap almost wholly, so the evidence per second stays the
+  // same at 1/n of the sensor model's cost. 1: every scan.
+  size_t unconverged_update_every = 2;
+  // A global start over a larger area than the default disc (π · global_radius_m²) draws
+  // proportionally more than global_particles, up to this many (GlobalStartParticles).
+  size_t max_global_particles = 50000;
 };
 
 struct ParticleFilterOptions {
@@ -122,6 +129,11 @@ double EffectiveParticles(std::span<const double> weights);
 // Particles of the KLD-sampling bound for a belief that occupies k bins (D. Fox, 2003):
 // (k − 1)/(2ε) · (1 − 2/(9(k − 1)) + sqrt(2/(9(k − 1))) · z)³, rounded up; 1 for k <= 1.
 size_t KldParticleBound(size_t occupied_bins, double epsilon, double z);
+
+// Particles of a global start over area_m2 (LocalizerInit::num_particles 0): global_particles
+// for the default disc or less, proportionally more for a larger area, at most
+// adaptive.max_global_particles.
+size_t GlobalStartParticles(double area_m2, const ParticleFilterOptions& options);
 
 // Scan cells of one update of an unconverged filter with `particles` particles under
 // AdaptiveStartOptions::unconverged_cell_budget (max_cells: SensorModelParams::max_cells, 0: all).
@@ -205,6 +217,7 @@ class ParticleFilter final : public Localizer {
   std::vector<double> x_, y_, yaw_, log_w_;
   std::vector<double> weights_;  // normalised exp(log_w_), kept with log_w_
   uint64_t noise_state_ = 1;     // the motion noise's xorshift64* state
+  size_t unweighed_scans_ = 0;   // scans since the last weighed one (unconverged_update_every)
   size_t resample_count_ = 0;
   bool converged_ = false;  // spread after the last Update (or Init)
   // Odometry path for the chamfer match: points in the odom frame, newest last, and the current

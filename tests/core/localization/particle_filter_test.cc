@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -307,6 +308,52 @@ TEST(AdaptiveStartTest, UnconvergedUpdatesKeepToTheCellBudget) {
   EXPECT_EQ(UnconvergedUpdateCells(8000, 0, a), 64u);      // max_cells 0 (every cell) is bounded too
   a.unconverged_cell_budget = 0;
   EXPECT_EQ(UnconvergedUpdateCells(20000, 256, a), 256u);  // no budget: max_cells
+}
+
+TEST(AdaptiveStartTest, ALargerStartAreaDrawsMoreParticlesUpToTheCap) {
+  ParticleFilterOptions o;
+  o.global_particles = 20000;
+  o.global_radius_m = 250.0;
+  o.adaptive.max_global_particles = 50000;
+  const double disc = kPi * 250.0 * 250.0;
+  EXPECT_EQ(GlobalStartParticles(disc, o), 20000u);
+  EXPECT_EQ(GlobalStartParticles(0.1 * disc, o), 20000u);  // a small disc keeps the default
+  EXPECT_EQ(GlobalStartParticles(2.0 * disc, o), 40000u);
+  EXPECT_EQ(GlobalStartParticles(10.0 * disc, o), 50000u);  // capped
+  o.adaptive.max_global_particles = 0;
+  EXPECT_EQ(GlobalStartParticles(10.0 * disc, o), 20000u);  // no cap above the default: the default
+}
+
+TEST(AdaptiveStartTest, UnconvergedFiltersWeighEveryNthScan) {
+  const Roads roads = SyntheticCity();
+  for (size_t every : {size_t{1}, size_t{3}}) {
+    ParticleFilterOptions o;
+    o.adaptive.unconverged_update_every = every;
+    auto pf = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), o);
+    ASSERT_TRUE(pf.ok());
+    LocalizerInit init;
+    init.mode = InitMode::kGlobal;
+    init.pose = {200.0, 160.0, 0.0};
+    init.radius_m = 150.0;
+    init.num_particles = 3000;
+    ASSERT_TRUE((*pf)->Init(init).ok());
+    const ClassifiedGrid scan = SimulateGrid(roads, {230.0, 100.0, kPi / 2});
+    for (size_t k = 1; k <= every; ++k) {
+      ASSERT_TRUE((*pf)->Update(scan).ok());
+      const std::vector<double> w = (*pf)->NormalizedWeights();
+      const auto [lo, hi] = std::minmax_element(w.begin(), w.end());
+      // Equal weights until the every-th scan, which is weighed.
+      if (k < every) {
+        EXPECT_DOUBLE_EQ(*lo, *hi) << "every " << every << " scan " << k;
+      } else {
+        EXPECT_LT(*lo, *hi) << "every " << every << " scan " << k;
+      }
+    }
+  }
+  ParticleFilterOptions bad;
+  bad.adaptive.unconverged_update_every = 0;
+  EXPECT_EQ(ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), bad).status().code(),
+            StatusCode::kInvalidArgument);
 }
 
 // The global start on the SYNTHETIC city: particles near the roads, most of them along them.
