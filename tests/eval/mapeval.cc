@@ -477,6 +477,9 @@ int main(int argc, char** argv) {
   os->add_option("--road-aligned", osm.road_aligned_fraction,
                  "Global start: fraction of the particles along the closest road's direction (default 0.8)")
       ->check(CLI::Range(0.0, 1.0));
+  os->add_option("--unconverged-update-every", osm.update_every,
+                 "Weigh every n-th scan (n times as strongly) until the filter converges (default 2)")
+      ->check(CLI::PositiveNumber);
   os->add_option("--synthetic-route", osm.synthetic_route_m,
                  "Instead of --trajectory: a SYNTHETIC route of this length [m] on the --layer roads of --osm")
       ->check(CLI::Range(0.0, 1e6));

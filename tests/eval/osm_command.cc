@@ -9,6 +9,7 @@
 #include <iostream>
 #include <map>
 #include <mutex>
+#include <numbers>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -180,6 +181,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
   if (o.init_road_distance_m >= 0.0) ro.filter.adaptive.init_max_road_distance_m = o.init_road_distance_m;
   if (o.cell_budget >= 0) ro.filter.adaptive.unconverged_cell_budget = static_cast<size_t>(o.cell_budget);
   if (o.road_aligned_fraction >= 0.0) ro.filter.adaptive.road_aligned_fraction = o.road_aligned_fraction;
+  if (o.update_every > 0) ro.filter.adaptive.unconverged_update_every = static_cast<size_t>(o.update_every);
   ro.global_area = start_box;
 
   std::vector<Setting> settings;
@@ -418,7 +420,13 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
         {"tracking", {{"particles", f.tracking_particles}, {"sigma_xy_m", f.tracking_sigma_xy_m},
                       {"sigma_yaw_rad", f.tracking_sigma_yaw_rad}}},
         {"global", {{"start", o.start == "bbox" ? "anywhere in the road network's bounding box" : "disc"},
-                    {"particles", f.global_particles}, {"radius_m", f.global_radius_m},
+                    {"particles", f.global_particles},
+                    {"start_particles", localization::GlobalStartParticles(
+                                            o.start == "bbox" ? (start_box.max_x_m - start_box.min_x_m) *
+                                                                    (start_box.max_y_m - start_box.min_y_m)
+                                                              : std::numbers::pi * f.global_radius_m * f.global_radius_m,
+                                            f)},
+                    {"radius_m", f.global_radius_m},
                     {"centre_offset_from_truth_m", ro.global_offset_m},
                     {"bbox_m", o.start == "bbox" ? json::array({start_box.max_x_m - start_box.min_x_m,
                                                                 start_box.max_y_m - start_box.min_y_m})
@@ -430,7 +438,8 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
                                   {"kld_epsilon", f.adaptive.kld_epsilon}, {"kld_z", f.adaptive.kld_z},
                                   {"kld_bins", {f.adaptive.kld_bin_xy_m, f.adaptive.kld_bin_yaw_rad}},
                                   {"unconverged_cell_budget", f.adaptive.unconverged_cell_budget},
-                                  {"min_cells", f.adaptive.min_cells}}},
+                                  {"min_cells", f.adaptive.min_cells},
+                                  {"unconverged_update_every", f.adaptive.unconverged_update_every}}},
                     {"shrinks_to", f.shrink_when_converged ? f.tracking_particles : f.global_particles}}},
         {"sensor", {{"d_m", f.sensor.max_dist_m}, {"road_coeff", f.sensor.road_coeff},
                     {"nonroad_coeff", f.sensor.nonroad_coeff}, {"max_cells_per_update", f.sensor.max_cells}}},

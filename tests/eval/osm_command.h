@@ -46,6 +46,7 @@ struct OsmCommandOptions {
   double init_road_distance_m = -1.0;  // 0: particles anywhere, not only near roads
   int cell_budget = -1;                // 0: every update weighs max_cells cells
   double road_aligned_fraction = -1.0;  // of the start particles along the closest road
+  int update_every = -1;                // AdaptiveStartOptions::unconverged_update_every
   // > 0: instead of --trajectory, a SYNTHETIC route of this length on the --layer roads (foot:
   // the foot network, else the vehicle roads), followed at synthetic_speed_mps (SyntheticRouteDrive).
   double synthetic_route_m = 0.0;
