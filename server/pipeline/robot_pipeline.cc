@@ -174,7 +174,10 @@ StatusOr<FramePose> PoseTracker::Localize(const IngestFrame& frame, const Transf
       init.pose = {fix_map.x(), fix_map.y(), 0.0};
       init.radius_m = std::max(roads_.gnss_min_radius_m, 3.0 * frame.gnss->horizontal_stddev_m);
     } else {
-      init.mode = localization::InitMode::kGlobal;  // around the map origin
+      // No prior at all: anywhere on the map's roads (the field covers the network and a margin).
+      init.mode = localization::InitMode::kGlobal;
+      const Eigen::AlignedBox2d extent = roads_.field->ExtentMap();
+      init.area_map = {extent.min().x(), extent.min().y(), extent.max().x(), extent.max().y()};
     }
     MAPSERVER_RETURN_IF_ERROR(localizer_->Init(init));
   } else if (last_T_odom_base_) {

@@ -99,7 +99,8 @@ bool CompensateSweep(const SweepCompensation& compensation, const std::optional<
 // 2. on a map with a road network: the particle filter of thesis ch. 3 (road-classified scan
 //    against the OSM distance field, odometry as motion model). It starts around the last known
 //    pose chained by odometry when the robot gave poses before, else in a circle around the
-//    frame's GNSS fix, else globally around the map origin (20000 particles within 250 m). The
+//    frame's GNSS fix, else anywhere in the road field's extent (the network's bounding box and
+//    margin; particles near roads and along them, KLD-sampled, localization/particle_filter.h). The
 //    pose's x, y, yaw come from the filter, z, roll and pitch from the odometry chain;
 //    PoseSource kLocalized with covariance and the converged flag;
 // 3. otherwise the odometry chained from the last known map pose through the odometry frame's

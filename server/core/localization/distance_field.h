@@ -57,6 +57,10 @@ class DistanceField {
   // Distance returned for points outside the raster [m]: the largest distance in it.
   float outside_distance_m() const { return outside_m_; }
   bool empty() const { return dist_m_.empty(); }
+  // The raster's area in the map frame: the roads' bounds and the margin.
+  Eigen::AlignedBox2d ExtentMap() const {
+    return {origin_map_, origin_map_ + resolution_m_ * Eigen::Vector2d(width_, height_)};
+  }
 
   bool Contains(const Eigen::Vector2d& p_map) const {
     const double fx = (p_map.x() - origin_map_.x()) / resolution_m_;

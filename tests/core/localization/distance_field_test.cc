@@ -49,6 +49,13 @@ TEST(DistanceFieldTest, MatchesBruteForceOnASmallMap) {
       EXPECT_NEAR(f->BilinearM(p), brute, res * 1.05) << p.transpose();
       EXPECT_NEAR(f->NearestM(p), brute, res * 1.42) << p.transpose();
     }
+    // The extent: the roads' bounds (x −10…60, y −30…47.7) and the margin, on whole cells.
+    const Eigen::AlignedBox2d extent = f->ExtentMap();
+    EXPECT_NEAR(extent.min().x(), -25.0, 1e-9);
+    EXPECT_NEAR(extent.min().y(), -45.0, 1e-9);
+    EXPECT_NEAR(extent.max().x(), -25.0 + res * f->width(), 1e-9);
+    EXPECT_GE(extent.max().y(), 47.7 + 15.0);
+    EXPECT_LT(extent.max().y(), 47.7 + 15.0 + res);
     // Outside the raster: the largest distance of the raster.
     EXPECT_FALSE(f->Contains({500.0, 500.0}));
     EXPECT_EQ(f->NearestM({500.0, 500.0}), f->outside_distance_m());
