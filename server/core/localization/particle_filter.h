@@ -8,7 +8,11 @@
 // Speed: the grid's cell offsets are computed once per update in raster units and looked up in
 // the distance field raster directly (nearest cell); a grid with more than
 // SensorModelParams::max_cells cells is randomly subsampled per update and its log-likelihood
-// scaled by cells/used, so the weighting keeps its magnitude.
+// scaled by cells/used, so the weighting keeps its magnitude. The motion noise comes from a
+// table of normal samples indexed by a xorshift stream, and the normalised weights are kept
+// beside the log-weights, so prediction and estimate cost a few ns a particle.
+// Global starts are adaptive (AdaptiveStartOptions): near and along roads, sized by the area,
+// KLD-sampled while the belief is spread, with a bounded cost per update.
 // Thread-safety: a ParticleFilter is not thread-safe (one per robot); the DistanceField it holds
 // is shared read-only.
 #pragma once
