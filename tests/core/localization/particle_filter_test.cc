@@ -324,6 +324,16 @@ TEST(AdaptiveStartTest, ALargerStartAreaDrawsMoreParticlesUpToTheCap) {
   EXPECT_EQ(GlobalStartParticles(10.0 * disc, o), 20000u);  // no cap above the default: the default
 }
 
+// A global start over the SYNTHETIC city: a 150 m disc around its middle.
+LocalizerInit CityDiscStart(size_t particles) {
+  LocalizerInit init;
+  init.mode = InitMode::kGlobal;
+  init.pose = {200.0, 160.0, 0.0};
+  init.radius_m = 150.0;
+  init.num_particles = particles;
+  return init;
+}
+
 TEST(AdaptiveStartTest, UnconvergedFiltersWeighEveryNthScan) {
   const Roads roads = SyntheticCity();
   for (size_t every : {size_t{1}, size_t{3}}) {
@@ -331,11 +341,7 @@ TEST(AdaptiveStartTest, UnconvergedFiltersWeighEveryNthScan) {
     o.adaptive.unconverged_update_every = every;
     auto pf = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), o);
     ASSERT_TRUE(pf.ok());
-    LocalizerInit init;
-    init.mode = InitMode::kGlobal;
-    init.pose = {200.0, 160.0, 0.0};
-    init.radius_m = 150.0;
-    init.num_particles = 3000;
+    const LocalizerInit init = CityDiscStart(3000);
     ASSERT_TRUE((*pf)->Init(init).ok());
     const ClassifiedGrid scan = SimulateGrid(roads, {230.0, 100.0, kPi / 2});
     for (size_t k = 1; k <= every; ++k) {
@@ -365,11 +371,7 @@ TEST(AdaptiveStartTest, GlobalStartDrawsNearRoadsAndAlongThem) {
   o.adaptive.road_yaw_sigma_rad = 0.05;
   auto pf = ParticleFilter::Create(LocalizerMethod::kRoadClassification, Field(roads), o);
   ASSERT_TRUE(pf.ok());
-  LocalizerInit init;
-  init.mode = InitMode::kGlobal;
-  init.pose = {200.0, 160.0, 0.0};
-  init.radius_m = 150.0;
-  init.num_particles = 5000;
+  LocalizerInit init = CityDiscStart(5000);
   ASSERT_TRUE((*pf)->Init(init).ok());
   ASSERT_EQ((*pf)->size(), 5000u);
   size_t aligned = 0;
