@@ -452,13 +452,13 @@ size_t ParticleFilter::KldResampleSize(const std::vector<double>& w) {
   const AdaptiveStartOptions& a = options_.adaptive;
   std::vector<uint64_t> bins;
   bins.reserve(idx.size());
+  const auto cell = [](double v, double size) {
+    return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / size)) & 0x1FFFFF);
+  };
   uint32_t last = std::numeric_limits<uint32_t>::max();
   for (uint32_t i : idx) {
     if (i == last) continue;  // SUS indices are sorted: a particle drawn again is in its bin
     last = i;
-    const auto cell = [](double v, double size) {
-      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / size)) & 0x1FFFFF);
-    };
     bins.push_back(cell(x_[i], a.kld_bin_xy_m) << 42 | cell(y_[i], a.kld_bin_xy_m) << 21 |
                    cell(yaw_[i] + kPi, a.kld_bin_yaw_rad));
   }
