@@ -10,7 +10,7 @@ mapserver_library(mapserver_eval SOURCES
   dynamics_command.cc
 )
 target_link_libraries(mapserver_eval PUBLIC mapserver_mapping mapserver_readers mapserver_dynamics_estimators
-  mapserver_map_evidence_fit
+  mapserver_map_evidence_fit mapserver_cnn_dataset
   nlohmann_json::nlohmann_json Threads::Threads PRIVATE ${OpenCV_LIBS})
 target_include_directories(mapserver_eval SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 

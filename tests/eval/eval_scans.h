@@ -9,6 +9,7 @@
 #include "readers/labelled_scans.h"
 #include "server/core/dynamics/range_image.h"
 #include "tests/eval/dynamics_source.h"
+#include "training/cnn/cnn_dataset.h"
 
 namespace mapserver::eval {
 
@@ -21,11 +22,7 @@ using readers::LoadKittiTracking;
 // Fills `probabilities` of every scan from `source` (scan id = frame).
 void ApplySource(const DynamicsSource& source, std::vector<LabelledScan>& scans);
 
-// A scan of a sensor with fewer beams, derived from a real HDL-64 scan (issue 19): each point's
-// ring is taken as its row in the 64-row range image of `hdl64` (its elevation, binned evenly over
-// the vertical field of view), and only the points of every `keep_every`-th ring are kept (2: a
-// 32-beam, 4: a 16-beam scan of the same field of view), with their truth, labels, objects and
-// probabilities. Points that do not project are dropped. `keep_every` >= 1.
-LabelledScan KeepEveryNthRing(const LabelledScan& scan, int keep_every, const dynamics::RangeImageConfig& hdl64);
+// KeepEveryNthRing (training/cnn/cnn_dataset.h): the 32- and 16-beam scans derived from the HDL-64.
+using training::KeepEveryNthRing;
 
 }  // namespace mapserver::eval

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "readers/labelled_scans.h"
@@ -122,6 +123,44 @@ TEST(CnnSmokeTrainingTest, SmokeTrainingWritesAModelThatCnnModelRuns) {
   for (size_t i = 0; i < sample.image.pixels(); i += 97) {
     EXPECT_NEAR((*p)[i * 3] + (*p)[i * 3 + 1] + (*p)[i * 3 + 2], 1.0f, 1e-5f) << "pixel " << i;
   }
+}
+
+// The per-sensor path: images of a 16-beam sensor DERIVED from the HDL-64 scans, one row per
+// beam, train a model of that geometry, which OpenCV runs on a 16-row image.
+TEST(CnnSmokeTrainingTest, SixteenBeamImagesTrainASixteenRowModel) {
+  const testdata::TempDir dir;
+  std::string out;
+  const std::string data = dir.File("data16"), model_dir = dir.File("model16");
+  const std::string export_cmd = BinDir() + "/export_cnn_dataset --kitti-tracking " + KittiTracking() +
+                                 " --out " + data + " --first-scan 0 --num-scans 2 --origin-shifts 0 --beams 16";
+  ASSERT_EQ(RunCommand(export_cmd, &out), 0) << export_cmd << "\n" << out;
+  std::ifstream index_file(data + "/index.json");
+  const nlohmann::json index = nlohmann::json::parse(index_file);
+  EXPECT_EQ(index["image"]["height"], 16);
+  EXPECT_EQ(index["beams"], 16);
+  EXPECT_EQ(index["beams_derived_from_hdl64"], true);
+  const std::string train_cmd = std::string(MAPSERVER_TORCH_PYTHON) + " " + Script("train_cnn.py") +
+                                " --smoke --threads 1 --data " + data + " --out " + model_dir;
+  ASSERT_EQ(RunCommand(train_cmd, &out), 0) << train_cmd << "\n" << out;
+  auto model = CnnModel::Load(model_dir + "/cnn.onnx");
+  ASSERT_TRUE(model.ok()) << model.status().ToString();
+  EXPECT_EQ(model->info().image.height, 16);
+  RangeImageConfig image;
+  image.height = 16;
+  RangeImage empty;
+  empty.height = 16;
+  empty.width = image.width;
+  const size_t pixels = empty.pixels();
+  for (std::vector<float>* plane : {&empty.range_m, &empty.intensity, &empty.height_m, &empty.range_diff}) {
+    plane->assign(pixels, 0.f);
+  }
+  auto p = model->PredictPixels(empty, std::vector<float>(pixels, 0.f));
+  ASSERT_TRUE(p.ok()) << p.status().ToString();
+  EXPECT_EQ(p->size(), pixels * 3);
+
+  const std::string bad_cmd = BinDir() + "/export_cnn_dataset --out " + dir.File("bad") + " --beams 24";
+  EXPECT_NE(RunCommand(bad_cmd + " 2>&1", &out), 0);
+  EXPECT_NE(out.find("--beams"), std::string::npos) << out;
 }
 
 }  // namespace

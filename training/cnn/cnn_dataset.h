@@ -42,4 +42,11 @@ StatusOr<CnnSample> BuildCnnSample(const readers::LabelledScan& scan, const std:
 // The five planes in kCnnExportChannels order, C x H x W.
 std::vector<float> ExportPlanes(const CnnSample& sample);
 
+// A scan of a sensor with fewer beams, derived from a real HDL-64 scan (issue 19): each point's
+// ring is taken as its row in the 64-row range image of `hdl64` (its elevation, binned evenly over
+// the vertical field of view), and only the points of every `keep_every`-th ring are kept (2: a
+// 32-beam, 4: a 16-beam scan of the same field of view), with their truth, labels, objects and
+// probabilities. Points that do not project are dropped. `keep_every` >= 1.
+readers::LabelledScan KeepEveryNthRing(const readers::LabelledScan& scan, int keep_every, const dynamics::RangeImageConfig& hdl64);
+
 }  // namespace mapserver::training

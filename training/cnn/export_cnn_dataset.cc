@@ -5,6 +5,10 @@
 // `index.json` lists the images, `channel_stats.json` holds per-channel mean and std over all
 // pixels of the exported images, and label counts.
 //
+// `--beams 32|16`: the images of a 32- or 16-beam sensor, DERIVED from the HDL-64 scans by
+// keeping every 2nd / 4th ring (KeepEveryNthRing), one image row per beam; a CNN trained on them
+// is a per-sensor model (cnn_<rows>rows.onnx, estimators.h).
+//
 // The default split: scans 0..69 train (60..69 used as held-in validation by train_cnn.py),
 // 70..99 are the held-out test set.
 #include <CLI/CLI.hpp>
@@ -37,6 +41,9 @@ struct ExportOptions {
   uint32_t seed = 1;
   // Labels derived from the map (derive_map_labels) instead of the data set's ground truth.
   std::string labels_dir;
+  // Fewer than 64: scans of a sensor with that many beams DERIVED from the HDL-64 scans
+  // (KeepEveryNthRing), projected with one row per beam (a per-sensor model's images).
+  int beams = 64;
 };
 
 struct ChannelStats {
@@ -116,6 +123,9 @@ Status Export(const ExportOptions& o) {
       !(o.origin_shift_radius_m >= 0.0)) {
     return InvalidArgumentError("need --num-scans >= 1, --first-scan/--history-scans/--origin-shifts >= 0");
   }
+  if (o.beams < 1 || dynamics::RangeImageConfig{}.height % o.beams != 0) {
+    return InvalidArgumentError("--beams: " + std::to_string(o.beams) + " does not divide the HDL-64's 64 rings");
+  }
   std::error_code ec;
   std::filesystem::create_directories(o.out_dir, ec);
   if (ec) return InternalError("cannot create " + o.out_dir + ": " + ec.message());
@@ -124,7 +134,11 @@ Status Export(const ExportOptions& o) {
   auto scans = LoadScans(o, &first_exported, &first_index);
   if (!scans.ok()) return scans.status();
   if (!o.labels_dir.empty()) MAPSERVER_RETURN_IF_ERROR(ApplyMapLabels(o.labels_dir, *scans));
-  const dynamics::RangeImageConfig config;
+  dynamics::RangeImageConfig config;
+  if (o.beams != config.height) {
+    for (readers::LabelledScan& scan : *scans) scan = KeepEveryNthRing(scan, config.height / o.beams, config);
+    config.height = o.beams;
+  }
   const std::vector<std::vector<float>> motion = MotionPerPointInTimeOrder(*scans, config);
 
   std::mt19937 rng(o.seed);
@@ -158,6 +172,7 @@ Status Export(const ExportOptions& o) {
       {{"source", source}, {"first_scan", o.first_scan}, {"num_scans", o.num_scans},
        {"origin_shifts", o.origin_shifts}, {"origin_shift_radius_m", o.origin_shift_radius_m},
        {"seed", o.seed}, {"channels", channels}, {"image", image},
+       {"beams", o.beams}, {"beams_derived_from_hdl64", o.beams != 64},
        {"labels", {"static", "movable", "moving", "ignore"}}, {"samples", samples}}));
   nlohmann::json means = nlohmann::json::array(), stds = nlohmann::json::array();
   for (size_t c = 0; c < kCnnExportChannels.size(); ++c) {
@@ -193,6 +208,10 @@ int main(int argc, char** argv) {
   app.add_option("--labels-dir", o.labels_dir,
                  "labels derive_map_labels wrote there instead of the ground truth (self-supervised)");
   app.add_option("--seed", o.seed, "seed of the origin shifts")->capture_default_str();
+  app.add_option("--beams", o.beams,
+                 "beams of the sensor the images are for: 64 (the real scans), 32 or 16 (DERIVED by keeping every "
+                 "2nd / 4th ring; one image row per beam)")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   const mapserver::Status status = mapserver::training::Export(o);
   if (!status.ok()) {
