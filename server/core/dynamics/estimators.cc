@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <filesystem>
 #include <optional>
 #include <opencv2/core.hpp>
 
@@ -294,6 +295,12 @@ StatusOr<std::unique_ptr<DynamicsEstimator>> MakeClassifierEstimator(PointClassi
   return std::unique_ptr<DynamicsEstimator>(std::make_unique<Forest>(std::move(classifier), config, three, name));
 }
 
+std::string CnnModelPathFor(const std::string& model_dir, const RangeImageConfig& image) {
+  const std::string per_sensor = model_dir + "/cnn_" + std::to_string(image.height) + "rows.onnx";
+  std::error_code ec;
+  return std::filesystem::is_regular_file(per_sensor, ec) ? per_sensor : model_dir + "/" + kCnnModelFile;
+}
+
 std::string DynamicsConfig::ResolvedModelDir() const {
   return model_dir.empty() ? std::string(MAPSERVER_DEFAULT_MODEL_DIR) + "/dynamics" : model_dir;
 }
@@ -319,8 +326,18 @@ StatusOr<std::unique_ptr<DynamicsEstimator>> MakeDynamicsEstimator(const Dynamic
   if (c.estimator == kCnnEstimator) {
     CnnModel::Options options;
     options.fuse_output_tail = c.cnn_output_block_in_cpp;
-    StatusOr<CnnModel> model = CnnModel::Load(dir + "/" + kCnnModelFile, options);
+    const std::string path = CnnModelPathFor(dir, c.image);
+    StatusOr<CnnModel> model = CnnModel::Load(path, options);
     if (!model.ok()) return model.status();
+    const RangeImageConfig& trained = model->info().image;
+    if (path != dir + "/" + kCnnModelFile &&
+        (trained.height != c.image.height || trained.width != c.image.width ||
+         trained.fov_up_deg != c.image.fov_up_deg || trained.fov_down_deg != c.image.fov_down_deg)) {
+      return InvalidArgumentError(path + ": trained for a " + std::to_string(trained.height) + " x " +
+                                  std::to_string(trained.width) + " range image, the sensor's " +
+                                  "(dynamics.range_image) is " + std::to_string(c.image.height) + " x " +
+                                  std::to_string(c.image.width) + " or has another field of view");
+    }
     return std::unique_ptr<DynamicsEstimator>(std::make_unique<Cnn>(std::move(*model), c));
   }
   const bool three = c.estimator == kForest3ClassEstimator;

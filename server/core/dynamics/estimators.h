@@ -38,6 +38,12 @@ inline constexpr char kForest2ClassModelFile[] = "forest_2class.yml.gz";
 inline constexpr char kForest3ClassModelFile[] = "forest_3class.yml.gz";
 inline constexpr char kCnnModelFile[] = "cnn.onnx";
 
+// The CNN file for a sensor's range image: `cnn_<rows>rows.onnx` in `model_dir` where one was
+// trained for a sensor of that many rows (a per-sensor model, e.g. the committed 32- and 16-row
+// ones, trained on scans DERIVED from the HDL-64), else kCnnModelFile, which shows each row of a
+// sensor of fewer rows as several of its own (estimators.cc ModelRowsPerSensorRow).
+std::string CnnModelPathFor(const std::string& model_dir, const RangeImageConfig& image);
+
 struct DynamicsConfig {
   std::string estimator = kCnnEstimator;
   // Folder of the trained models; empty = the project's committed defaults (models/dynamics).

@@ -2,5 +2,6 @@ mapserver_test(range_image_test SOURCES range_image_test.cc LIBS mapserver_dynam
 mapserver_test(motion_prior_test SOURCES motion_prior_test.cc LIBS mapserver_dynamics mapserver_readers)
 include(${CMAKE_CURRENT_SOURCE_DIR}/forest_tests.cmake)
 include(${CMAKE_CURRENT_SOURCE_DIR}/cnn_tests.cmake)
-mapserver_test(estimators_test SOURCES estimators_test.cc LIBS mapserver_dynamics_estimators mapserver_readers)
+mapserver_test(estimators_test SOURCES estimators_test.cc LIBS mapserver_dynamics_estimators mapserver_readers
+  mapserver_cnn_dataset)
 mapserver_test(map_integration_test SOURCES map_integration_test.cc LIBS mapserver_dynamics_estimators mapserver_mapping mapserver_readers)

@@ -4,8 +4,11 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 #include "readers/labelled_scans.h"
 #include "tests/testdata/testdata.h"
+#include "training/cnn/cnn_dataset.h"
 
 namespace mapserver::dynamics {
 namespace {
@@ -31,6 +34,27 @@ const std::vector<readers::LabelledScan>& HeldOutScans() {
   }();
   return scans;
 }
+
+// The mean p_movable + p_moving of a scan's labelled points, by their truth (static or not).
+struct DynamicShares {
+  double on_dynamic = 0, on_static = 0;
+  size_t n_dynamic = 0, n_static = 0;
+  // Failure where the sizes differ or a distribution is not valid.
+  ::testing::AssertionResult Add(const DynamicProbabilitiesPerPoint& p, const readers::LabelledScan& s) {
+    if (p.size() != s.points_sensor.size()) return ::testing::AssertionFailure() << p.size() << " probabilities";
+    for (size_t i = 0; i < p.size(); ++i) {
+      if (!p[i].IsValid()) return ::testing::AssertionFailure() << "point " << i << " is not a distribution";
+      if (!s.labelled[i]) continue;
+      const double dyn = static_cast<double>(p[i].p_movable + p[i].p_moving);
+      const bool is_static = s.truth[i] == DynamicType::kStatic;
+      (is_static ? on_static : on_dynamic) += dyn;
+      ++(is_static ? n_static : n_dynamic);
+    }
+    return ::testing::AssertionSuccess();
+  }
+  double MeanOnDynamic() const { return on_dynamic / static_cast<double>(n_dynamic); }
+  double MeanOnStatic() const { return on_static / static_cast<double>(n_static); }
+};
 
 TEST(DynamicsEstimatorsTest, ConfigErrorsNameTheField) {
   DynamicsConfig c;
@@ -62,28 +86,15 @@ TEST(DynamicsEstimatorsTest, EveryEstimatorGivesValidProbabilitiesOnRealScans) {
     auto e = MakeDynamicsEstimator(c);
     ASSERT_TRUE(e.ok()) << e.status().message();
     EXPECT_EQ((*e)->Name(), name);
-    double dyn_on_dynamic = 0, dyn_on_static = 0;
-    size_t n_dynamic = 0, n_static = 0;
+    DynamicShares shares;
     for (const readers::LabelledScan& s : scans) {
       auto p = (*e)->Estimate(FrameOf(s));
       ASSERT_TRUE(p.ok()) << p.status().message();
-      ASSERT_EQ(p->size(), s.points_sensor.size());
-      for (size_t i = 0; i < p->size(); ++i) {
-        ASSERT_TRUE((*p)[i].IsValid()) << "point " << i;
-        if (!s.labelled[i]) continue;
-        const double dyn = static_cast<double>((*p)[i].p_movable + (*p)[i].p_moving);
-        if (s.truth[i] == DynamicType::kStatic) {
-          dyn_on_static += dyn;
-          ++n_static;
-        } else {
-          dyn_on_dynamic += dyn;
-          ++n_dynamic;
-        }
-      }
+      ASSERT_TRUE(shares.Add(*p, s));
     }
-    ASSERT_GT(n_dynamic, 1000u);
-    const double mean_dynamic = dyn_on_dynamic / static_cast<double>(n_dynamic);
-    const double mean_static = dyn_on_static / static_cast<double>(n_static);
+    ASSERT_GT(shares.n_dynamic, 1000u);
+    const double mean_dynamic = shares.MeanOnDynamic();
+    const double mean_static = shares.MeanOnStatic();
     std::printf("%s: mean p_dynamic on dynamic points %.3f, on static points %.3f\n", name.c_str(), mean_dynamic,
                 mean_static);
     if (name == kAllStaticEstimator) {
@@ -111,6 +122,62 @@ TEST(DynamicsEstimatorsTest, FramesWithoutPoseGetNoMotionEvidence) {
     auto p = (*e)->Estimate(f);
     ASSERT_TRUE(p.ok());
     for (const DynamicProbabilities& q : *p) ASSERT_EQ(q.p_moving, 0.f);
+  }
+}
+
+std::string CommittedModelDir() { return DynamicsConfig{}.ResolvedModelDir(); }
+
+RangeImageConfig RowsImage(int rows) {
+  RangeImageConfig image;
+  image.height = rows;
+  return image;
+}
+
+TEST(DynamicsEstimatorsTest, CnnFileIsThePerSensorModelWhereOneWasTrainedForTheRows) {
+  const std::string dir = CommittedModelDir();
+  EXPECT_EQ(CnnModelPathFor(dir, RowsImage(64)), dir + "/cnn.onnx");
+  EXPECT_EQ(CnnModelPathFor(dir, RowsImage(32)), dir + "/cnn_32rows.onnx");
+  EXPECT_EQ(CnnModelPathFor(dir, RowsImage(16)), dir + "/cnn_16rows.onnx");
+  EXPECT_EQ(CnnModelPathFor(dir, RowsImage(8)), dir + "/cnn.onnx");  // none trained: the 64-row one
+}
+
+TEST(DynamicsEstimatorsTest, PerSensorCnnTrainedForAnotherImageIsRefusedNamingTheFile) {
+  const testdata::TempDir dir;
+  // The 32-row model posing as the 16-row one.
+  std::filesystem::copy_file(CommittedModelDir() + "/cnn_32rows.onnx", dir.File("cnn_16rows.onnx"));
+  std::filesystem::copy_file(CommittedModelDir() + "/cnn_32rows.json", dir.File("cnn_16rows.json"));
+  DynamicsConfig c;
+  c.model_dir = dir.path();
+  c.image = RowsImage(16);
+  auto e = MakeDynamicsEstimator(c);
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(e.status().message().find("cnn_16rows.onnx"), std::string::npos) << e.status().message();
+  EXPECT_NE(e.status().message().find("dynamics.range_image"), std::string::npos) << e.status().message();
+}
+
+// 16- and 32-beam scans DERIVED from the held-out HDL-64 scans, with the sensor's range image of
+// one row per beam: the per-sensor CNN gives a valid distribution per point and finds the moving
+// and movable points.
+TEST(DynamicsEstimatorsTest, PerSensorCnnFindsTheDynamicPointsOfDerivedScans) {
+  const auto& scans = HeldOutScans();
+  ASSERT_EQ(scans.size(), 6u);
+  for (const int beams : {16, 32}) {
+    SCOPED_TRACE(beams);
+    DynamicsConfig c;
+    c.image = RowsImage(beams);
+    auto e = MakeDynamicsEstimator(c);
+    ASSERT_TRUE(e.ok()) << e.status().message();
+    DynamicShares shares;
+    for (const readers::LabelledScan& full : scans) {
+      const readers::LabelledScan s = training::KeepEveryNthRing(full, 64 / beams, RangeImageConfig{});
+      ASSERT_LT(s.points_sensor.size(), full.points_sensor.size() * 2 / static_cast<size_t>(64 / beams) + 1);
+      auto p = (*e)->Estimate(FrameOf(s));
+      ASSERT_TRUE(p.ok()) << p.status().message();
+      ASSERT_TRUE(shares.Add(*p, s));
+    }
+    ASSERT_GT(shares.n_dynamic, 100u);
+    EXPECT_GT(shares.MeanOnDynamic(), 3.0 * shares.MeanOnStatic());
   }
 }
 
