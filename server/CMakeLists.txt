@@ -26,7 +26,7 @@ target_link_libraries(mapserver_server
 
 # The web viewer's built files (web/dist), served at / unless http.web_dir names another folder.
 target_compile_definitions(mapserver_server PRIVATE MAPSERVER_DEFAULT_WEB_DIR="${PROJECT_SOURCE_DIR}/web/dist"
-  MAPSERVER_DEFAULT_ROAD_MODEL="${MAPSERVER_MODEL_DIR}/road/road_boost.yml.gz")
+  MAPSERVER_DEFAULT_ROAD_MODEL_DIR="${MAPSERVER_MODEL_DIR}/road")
 
 mapserver_executable(mapserver SOURCES main.cc)
 target_link_libraries(mapserver PRIVATE mapserver_server spdlog::spdlog CLI11::CLI11 Threads::Threads)

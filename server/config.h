@@ -75,7 +75,8 @@ struct HttpConfig {
 // Localization of frames without a pose on maps with an OSM road network (thesis ch. 3).
 struct LocalizationConfig {
   // The road / non-road classifier of scans (OpenCV boosting, training/road); "" = the model
-  // shipped with the server (models/road/road_boost.yml.gz of the source tree).
+  // shipped with the server for the sensor's rows (dynamics.range_image.height): road_boost_16rows
+  // for 16, road_boost.yml.gz otherwise (models/road of the source tree).
   std::string road_model;
   // Frames without a pose are registered against the map's own static cells (issue 20): a robot
   // that gave poses (or converged) is tracked in the map, one with no prior is searched for.

@@ -156,7 +156,9 @@ Status MapServer::OpenRuntime() {
   hub_options.thread_nice = config_.pipeline.nice;
   dynamics::SetInferenceThreads(config_.pipeline.inference_threads);
   hub_options.road_model_path =
-      config_.localization.road_model.empty() ? std::string(MAPSERVER_DEFAULT_ROAD_MODEL) : config_.localization.road_model;
+      config_.localization.road_model.empty()
+          ? localization::RoadModelPathFor(MAPSERVER_DEFAULT_ROAD_MODEL_DIR, config_.dynamics.image.height)
+          : config_.localization.road_model;
   hub_options.scan_to_map = config_.localization.scan_to_map;
   hub_options.sweep.enabled = config_.localization.sweep_compensation;
   hub_options.sweep.period_s = config_.localization.sweep_period_s;

@@ -77,13 +77,8 @@ readers::LabelledScan KeepEveryNthRing(const readers::LabelledScan& scan, int ke
   out.labelled.clear();
   out.object.clear();
   out.probabilities.clear();
-  const dynamics::RangeImageProjector projector(hdl64);
-  for (size_t i = 0; i < scan.points_sensor.size(); ++i) {
-    const PointXYZI& p = scan.points_sensor[i];
-    double range_m = 0;
-    const int32_t pixel = projector.Pixel(p.x, p.y, p.z, &range_m);
-    if (pixel < 0 || (pixel / hdl64.width) % keep_every != 0) continue;
-    out.points_sensor.push_back(p);
+  for (const size_t i : dynamics::PointsOfEveryNthRow(scan.points_sensor, keep_every, hdl64)) {
+    out.points_sensor.push_back(scan.points_sensor[i]);
     if (i < scan.truth.size()) out.truth.push_back(scan.truth[i]);
     if (i < scan.labelled.size()) out.labelled.push_back(scan.labelled[i]);
     if (i < scan.object.size()) out.object.push_back(scan.object[i]);

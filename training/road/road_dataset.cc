@@ -1,9 +1,11 @@
 #include "training/road/road_dataset.h"
 
 #include <cstdio>
+#include <string>
 
 #include "readers/kitti_velodyne.h"
 #include "readers/semantic_kitti.h"
+#include "server/core/dynamics/range_image.h"
 #include "server/core/localization/road_classifier.h"
 
 namespace mapserver::localization {
@@ -21,6 +23,20 @@ StatusOr<RoadFrame> LoadSemanticKittiRoadFrame(const std::string& root, int fram
   out.points_sensor = std::move(scan->points_sensor);
   out.point_labels.reserve(labels->size());
   for (const readers::SemanticLabel& l : *labels) out.point_labels.push_back(RoadLabelOfSemanticKittiClass(l.semantic_class));
+  return out;
+}
+
+StatusOr<RoadFrame> WithFewerBeams(const RoadFrame& frame, int beams) {
+  const dynamics::RangeImageConfig hdl64;
+  if (beams < 1 || hdl64.height % beams != 0) {
+    return InvalidArgumentError("beams: " + std::to_string(beams) + " does not divide the HDL-64's 64 rings");
+  }
+  RoadFrame out;
+  out.frame = frame.frame;
+  for (const size_t i : dynamics::PointsOfEveryNthRow(frame.points_sensor, hdl64.height / beams, hdl64)) {
+    out.points_sensor.push_back(frame.points_sensor[i]);
+    out.point_labels.push_back(frame.point_labels[i]);
+  }
   return out;
 }
 

@@ -24,6 +24,11 @@ struct RoadFrame {
 // for a missing scan or label file, DATA_LOSS / INVALID_ARGUMENT for bad sizes).
 StatusOr<RoadFrame> LoadSemanticKittiRoadFrame(const std::string& root, int frame);
 
+// The frame as a sensor of `beams` beams over the HDL-64's field of view would have seen it:
+// every 64/beams-th ring kept (dynamics::PointsOfEveryNthRow), with the points' labels; DERIVED
+// data (issue 19). INVALID_ARGUMENT unless `beams` divides 64.
+StatusOr<RoadFrame> WithFewerBeams(const RoadFrame& frame, int beams);
+
 // The frame's cells in the grid (KITTI mount, KittiTBaseVelodyne) with their labels
 // (LabelCells with min_labelled_points = grid.min_points_per_cell).
 struct LabelledRoadCells {

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <set>
 #include <string>
 #include <vector>
@@ -27,6 +28,12 @@ struct Options {
   std::string out;
   RoadGridOptions grid;
   RoadBoostOptions boost;
+  // Fewer than 64: every frame as a sensor of that many beams would have seen it, DERIVED from
+  // the HDL-64 scan (WithFewerBeams).
+  int beams = 64;
+  // A trained model evaluated on the same held-out frames, in its own grid (e.g. the committed
+  // 64-beam model on 16-beam frames).
+  std::string compare_model;
 };
 
 double SecondsSince(std::chrono::steady_clock::time_point t0) {
@@ -98,16 +105,34 @@ Status Run(const Options& o) {
   if (!std::filesystem::is_directory(o.data_dir + "/velodyne", ec) || !std::filesystem::is_directory(o.data_dir + "/labels", ec)) {
     return InvalidArgumentError("--data " + o.data_dir + ": expected a SemanticKITTI sequence folder with velodyne/ and labels/");
   }
-  std::printf("train_road_classifier: data %s, train frames %s, test frames %s, cell %.2f m, range %.1f..%.1f m, "
+  std::optional<RoadClassifier> compare;
+  if (!o.compare_model.empty()) {
+    StatusOr<RoadClassifier> loaded = RoadClassifier::Load(o.compare_model);
+    if (!loaded.ok()) return InvalidArgumentError("--compare-model: " + loaded.status().ToString());
+    compare = std::move(*loaded);
+  }
+  std::printf("train_road_classifier: data %s%s, train frames %s, test frames %s, cell %.2f m, range %.1f..%.1f m, "
               "min points %d, Real AdaBoost %d weak trees of depth %d\n",
-              o.data_dir.c_str(), FramesText(o.train_frames).c_str(), FramesText(o.test_frames).c_str(),
+              o.data_dir.c_str(),
+              o.beams == 64 ? "" : (" as " + std::to_string(o.beams) + "-beam scans DERIVED by keeping every " +
+                                    std::to_string(64 / o.beams) + "th ring").c_str(),
+              FramesText(o.train_frames).c_str(), FramesText(o.test_frames).c_str(),
               o.grid.cell_size_m, o.grid.min_range_m, o.grid.max_range_m, o.grid.min_points_per_cell,
               o.boost.weak_count, o.boost.max_depth);
-  std::map<int, Pool> pools;
+  std::map<int, Pool> pools, compare_pools;
   std::vector<PointXYZI> timing_scan;  // the last frame read, to time Classify on
   for (const int f : all) {
     StatusOr<RoadFrame> frame = LoadSemanticKittiRoadFrame(o.data_dir, f);
     if (!frame.ok()) return frame.status();
+    if (o.beams != 64) {
+      frame = WithFewerBeams(*frame, o.beams);
+      if (!frame.ok()) return InvalidArgumentError("--" + frame.status().message());
+    }
+    if (compare) {
+      StatusOr<LabelledRoadCells> in_its_grid = LabelledCellsOfFrame(*frame, compare->grid_options());
+      if (!in_its_grid.ok()) return in_its_grid.status();
+      Append(*in_its_grid, &compare_pools[f]);
+    }
     timing_scan = frame->points_sensor;
     StatusOr<LabelledRoadCells> cells = LabelledCellsOfFrame(*frame, o.grid);
     if (!cells.ok()) return cells.status();
@@ -152,6 +177,11 @@ Status Run(const Options& o) {
     held_out.push_back(Evaluate(*model, pools[f]));
     std::printf("held-out frame %d: %s\n", f, held_out.back().ToString().c_str());
     PrintByRange(*model, pools[f]);
+    if (compare) {
+      std::printf("held-out frame %d, --compare-model %s (its grid: min points %d): %s\n", f, o.compare_model.c_str(),
+                  compare->grid_options().min_points_per_cell, Evaluate(*compare, compare_pools[f]).ToString().c_str());
+      PrintByRange(*compare, compare_pools[f]);
+    }
   }
 
   if (o.cross_validate) {
@@ -202,6 +232,10 @@ int main(int argc, char** argv) {
   app.add_option("--min-range", o.grid.min_range_m, "points closer than this are dropped [m]")->capture_default_str();
   app.add_option("--min-points", o.grid.min_points_per_cell, "cells with fewer points are skipped")
       ->capture_default_str();
+  app.add_option("--beams", o.beams,
+                 "beams of the sensor: 64 (the real scans), 32 or 16 (DERIVED by keeping every 2nd / 4th ring)")
+      ->capture_default_str();
+  app.add_option("--compare-model", o.compare_model, "a trained model also evaluated on the held-out frames");
   CLI11_PARSE(app, argc, argv);
   const mapserver::Status status = mapserver::localization::Run(o);
   if (!status.ok()) {

@@ -70,6 +70,19 @@ void ProjectRangesOnly(std::span<const PointXYZI> points, const Eigen::Isometry3
   }
 }
 
+std::vector<size_t> PointsOfEveryNthRow(std::span<const PointXYZI> points_sensor, int keep_every,
+                                        const RangeImageConfig& image) {
+  const RangeImageProjector projector(image);
+  std::vector<size_t> kept;
+  for (size_t i = 0; i < points_sensor.size(); ++i) {
+    const PointXYZI& p = points_sensor[i];
+    double range_m = 0.0;
+    const int32_t pixel = projector.Pixel(p.x, p.y, p.z, &range_m);
+    if (pixel >= 0 && (pixel / image.width) % keep_every == 0) kept.push_back(i);
+  }
+  return kept;
+}
+
 double RangeImage::ShareOfPointsOwningTheirPixel() const {
   size_t projected = 0, owners = 0;
   for (size_t i = 0; i < pixel_of_point.size(); ++i) {

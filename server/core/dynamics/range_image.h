@@ -83,6 +83,13 @@ struct RangeImage {
 StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points_sensor,
                                          const RangeImageConfig& config, std::span<const uint16_t> rings = {});
 
+// The indices of the points in every `keep_every`-th row of `image` (a point's row from its
+// elevation), in order: what a sensor of 1/keep_every the beams over the same field of view would
+// have seen (issue 19: 32- and 16-beam scans DERIVED from the HDL-64's). Points that do not
+// project are left out. `keep_every` >= 1.
+std::vector<size_t> PointsOfEveryNthRow(std::span<const PointXYZI> points_sensor, int keep_every,
+                                        const RangeImageConfig& image);
+
 // The image of a sensor with fewer beams shown to a model trained on `factor` times as many rows
 // over the same field of view and columns (issue 19): every row repeated `factor` times (all
 // modalities and point_of_pixel); each point keeps the first copy of its row. `factor` >= 1.

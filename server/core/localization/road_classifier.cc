@@ -224,6 +224,12 @@ StatusOr<ClassifiedGrid> RoadClassifier::Classify(std::span<const PointXYZI> poi
 const RoadGridOptions& RoadClassifier::grid_options() const { return impl_->grid; }
 int RoadClassifier::weak_count() const { return impl_->weak_count; }
 
+std::string RoadModelPathFor(const std::string& model_dir, int sensor_rows) {
+  const std::string per_sensor = model_dir + "/road_boost_" + std::to_string(sensor_rows) + "rows.yml.gz";
+  std::error_code ec;
+  return std::filesystem::is_regular_file(per_sensor, ec) ? per_sensor : model_dir + "/road_boost.yml.gz";
+}
+
 Transform3d KittiTBaseVelodyne() {
   Transform3d T = Transform3d::Identity();
   T.translation() = Eigen::Vector3d(0.0, 0.0, 1.73);

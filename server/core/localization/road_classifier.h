@@ -75,6 +75,11 @@ class RoadClassifier {
   std::unique_ptr<Impl> impl_;
 };
 
+// The shipped road model for a sensor of `sensor_rows` beams: `road_boost_<rows>rows.yml.gz` in
+// `model_dir` where one was trained for that many (committed: 16, on scans DERIVED from the
+// HDL-64; models/road/ROAD.md), else `road_boost.yml.gz`.
+std::string RoadModelPathFor(const std::string& model_dir, int sensor_rows);
+
 // The mount of the Velodyne HDL-64E in the KITTI car: 1.73 m above the road (KITTI setup), axes
 // aligned with the car. The base frame here has its origin on the road under the sensor.
 Transform3d KittiTBaseVelodyne();

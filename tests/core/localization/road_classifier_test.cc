@@ -71,6 +71,39 @@ TEST(RoadClassifierTest, CommittedModelOnTheHeldOutRealFrame) {
   EXPECT_GE(ahead_road, ahead * 9 / 10);
 }
 
+TEST(RoadClassifierTest, ShippedModelIsThePerSensorOneWhereOneWasTrainedForTheRows) {
+  const std::string dir = std::string(MAPSERVER_MODEL_DIR) + "/road";
+  EXPECT_EQ(RoadModelPathFor(dir, 64), kModel);
+  EXPECT_EQ(RoadModelPathFor(dir, 32), kModel);
+  EXPECT_EQ(RoadModelPathFor(dir, 16), dir + "/road_boost_16rows.yml.gz");
+}
+
+// The committed 16-row model on held-out frame 2 as a 16-beam sensor would see it (DERIVED:
+// every 4th ring), against the 64-beam model on the same scan (models/road/ROAD.md).
+TEST(RoadClassifierTest, SixteenRowModelOnTheDerivedHeldOutFrame) {
+  auto model16 = RoadClassifier::Load(RoadModelPathFor(std::string(MAPSERVER_MODEL_DIR) + "/road", 16));
+  auto model64 = RoadClassifier::Load(kModel);
+  ASSERT_TRUE(model16.ok() && model64.ok());
+  auto full = LoadSemanticKittiRoadFrame(MiniDir(), 2);
+  ASSERT_TRUE(full.ok()) << full.status().ToString();
+  auto frame = WithFewerBeams(*full, 16);
+  ASSERT_TRUE(frame.ok()) << frame.status().ToString();
+  EXPECT_LT(frame->points_sensor.size(), full->points_sensor.size() / 3);
+  EXPECT_FALSE(WithFewerBeams(*full, 24).ok());
+  const auto metrics = [&](const RoadClassifier& model) {
+    auto cells = LabelledCellsOfFrame(*frame, model.grid_options());
+    EXPECT_TRUE(cells.ok());
+    return std::make_pair(EvaluateRoad(model.PredictRoadProbability(cells->features), AsLabels(cells->is_road)),
+                          cells->is_road.size());
+  };
+  const auto [m16, cells16] = metrics(*model16);
+  const auto [m64, cells64] = metrics(*model64);
+  // Measured: 0.951 on 950 cells (>= 3 points) against 0.920 on 852 (>= 5 points).
+  EXPECT_GT(m16.accuracy, 0.93) << m16.ToString();
+  EXPECT_GT(m16.accuracy, m64.accuracy) << m16.ToString() << " / " << m64.ToString();
+  EXPECT_GT(cells16, cells64);
+}
+
 TEST(RoadClassifierTest, QuickRetrainOnOneRealFrameBeatsTheMajority) {
   RoadGridOptions grid;
   auto f0 = LoadSemanticKittiRoadFrame(MiniDir(), 0);
