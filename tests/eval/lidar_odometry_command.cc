@@ -4,9 +4,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <string>
 
 #include "common/status.h"
 #include "server/core/registration/lidar_odometry.h"
@@ -34,7 +36,49 @@ json ErrorsJson(const TrajectoryErrors& e) {
           {"end_position_error_m", e.end_position_error_m}};
 }
 
-StatusOr<json> EvaluateSet(const PoseSet& set, const LidarOdometryCommandOptions& o) {
+// How far the truth itself moves the sensor sideways: per scan pair with at least 0.1 m of
+// forward motion, |lateral| / forward of the true translation in the sensor's frame [%]. A car's
+// LiDAR moves almost only forward; a large share is an error of the truth (heading against
+// course) that any odometry from the scans will be scored against.
+json TruthLateralMotionJson(const std::vector<Transform3d>& T_first_sensor) {
+  std::vector<double> pct;
+  for (size_t i = 1; i < T_first_sensor.size(); ++i) {
+    const Eigen::Vector3d d = (T_first_sensor[i - 1].inverse() * T_first_sensor[i]).translation();
+    if (d.x() < 0.1) continue;
+    pct.push_back(100.0 * std::abs(d.y()) / d.x());
+  }
+  if (pct.empty()) return {{"pairs", 0}};
+  double sum = 0.0;
+  size_t above_3 = 0;
+  for (const double v : pct) {
+    sum += v;
+    above_3 += v > 3.0 ? 1 : 0;
+  }
+  return {{"pairs", pct.size()},
+          {"mean_pct", sum / static_cast<double>(pct.size())},
+          {"max_pct", *std::max_element(pct.begin(), pct.end())},
+          {"pairs_above_3_pct", above_3}};
+}
+
+StatusOr<json> EvaluateSet(const PoseSet& full_set, const LidarOdometryCommandOptions& o) {
+  PoseSet set = full_set;
+  if (o.first_scan > 0 || o.num_scans > 0) {
+    const size_t n = full_set.T_first_sensor.size();
+    if (o.first_scan + 2 > n) {
+      return InvalidArgumentError("--first-scan " + std::to_string(o.first_scan) + ": set " + full_set.name + " has " +
+                                  std::to_string(n) + " scans");
+    }
+    const size_t end = o.num_scans > 0 ? std::min(n, o.first_scan + o.num_scans) : n;
+    const Transform3d T_sub_first = full_set.T_first_sensor[o.first_scan].inverse();
+    set.T_first_sensor.clear();
+    set.timestamps_s.clear();
+    for (size_t i = o.first_scan; i < end; ++i) {
+      set.T_first_sensor.push_back(T_sub_first * full_set.T_first_sensor[i]);
+      if (i < full_set.timestamps_s.size()) set.timestamps_s.push_back(full_set.timestamps_s[i]);
+    }
+    const size_t offset = o.first_scan;
+    set.read = [read = full_set.read, offset](size_t i) { return read(i + offset); };
+  }
   registration::LidarOdometryOptions lo;
   lo.map_voxel_m = o.voxel_m;
   lo.registration_voxel_m = 1.5 * o.voxel_m;
@@ -69,7 +113,8 @@ StatusOr<json> EvaluateSet(const PoseSet& set, const LidarOdometryCommandOptions
   lidar_json["ms_per_scan_mean"] = sum / static_cast<double>(ms.size());
   lidar_json["ms_per_scan_p95"] = sorted[static_cast<size_t>(0.95 * static_cast<double>(sorted.size() - 1))];
   json out = {{"name", set.name}, {"dir", set.dir}, {"format", set.format}, {"truth", set.truth},
-              {"frames", set.T_first_sensor.size()}, {"length_m", lidar.length_m}};
+              {"first_scan", o.first_scan}, {"frames", set.T_first_sensor.size()}, {"length_m", lidar.length_m},
+              {"truth_lateral_motion", TruthLateralMotionJson(set.T_first_sensor)}};
   out["lidar_odometry"] = lidar_json;
   out["chained_with_synthetic_drift"] = ErrorsJson(drifted);
   return out;
@@ -111,6 +156,12 @@ int RunLidarOdometryCommand(const LidarOdometryCommandOptions& o, bool as_json) 
       std::printf("  %-30s %.2f %% , %.4f deg/m, position error mean %.3f m, max %.3f m\n", which,
                   e["translation_pct"].get<double>(), e["rotation_deg_per_m"].get<double>(),
                   e["mean_position_error_m"].get<double>(), e["max_position_error_m"].get<double>());
+    }
+    const json& lateral = s["truth_lateral_motion"];
+    if (lateral.contains("mean_pct")) {
+      std::printf("  truth's own sideways motion: mean %.1f %%, max %.1f %% of forward, %zu of %zu pairs above 3 %%\n",
+                  lateral["mean_pct"].get<double>(), lateral["max_pct"].get<double>(),
+                  lateral["pairs_above_3_pct"].get<size_t>(), lateral["pairs"].get<size_t>());
     }
     std::printf("  lidar odometry: %.1f ms per scan (p95 %.1f), %zu registration failures\n",
                 s["lidar_odometry"]["ms_per_scan_mean"].get<double>(), s["lidar_odometry"]["ms_per_scan_p95"].get<double>(),

@@ -18,6 +18,10 @@ struct LidarOdometryCommandOptions {
   double voxel_m = 1.0;
   double max_range_m = 100.0;
   bool deskew = false;  // registration::LidarOdometryOptions::deskew
+  // Only scans [first_scan, first_scan + num_scans) of each set (num_scans 0: to the end); the
+  // odometry starts at first_scan.
+  size_t first_scan = 0;
+  size_t num_scans = 0;
   double drift_scale_error = 0.02;
   double drift_yaw_deg_per_100m = 1.0;
 };

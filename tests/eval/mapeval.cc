@@ -538,6 +538,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(5.0, 300.0))
       ->capture_default_str();
   lo->add_flag("--deskew", lodo.deskew, "Compensate each scan for its sweep with the last motion");
+  lo->add_option("--first-scan", lodo.first_scan, "Start the odometry at this scan of each set")->capture_default_str();
+  lo->add_option("--num-scans", lodo.num_scans, "Scans from --first-scan on (0: to the end)")->capture_default_str();
   lo->add_option("--drift-scale", lodo.drift_scale_error, "SYNTHETIC drift of the chained baseline: scale error")
       ->capture_default_str();
   lo->add_option("--drift-yaw", lodo.drift_yaw_deg_per_100m, "SYNTHETIC drift of the chained baseline: deg per 100 m")

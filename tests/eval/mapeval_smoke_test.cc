@@ -246,6 +246,25 @@ TEST(MapevalSmokeTest, LidarOdometryFollowsTheRealScans) {
   EXPECT_LT(lidar["rotation_deg_per_m"].get<double>(), 0.1) << lidar.dump();
   EXPECT_NEAR(tracking["chained_with_synthetic_drift"]["translation_pct"].get<double>(), 2.0, 0.5);
   EXPECT_EQ(j["sets"][1]["frames"], 6);
+  // The OXTS poses of the drive's first third move the sensor sideways (heading against course).
+  EXPECT_GT(tracking["truth_lateral_motion"]["pairs_above_3_pct"].get<int>(), 10) << tracking.dump();
+
+  // Scans 40..69 only: the odometry starts there, in that scan's frame.
+  const std::string part = RunCommand(MapevalPath() + " lidar-odometry --json --first-scan 40 --num-scans 30 --set t=" +
+                                          dir.File("drive") + ":kitti-tracking",
+                                      &status);
+  ASSERT_EQ(status, 0) << part;
+  const json p = json::parse(part, nullptr, false);
+  ASSERT_FALSE(p.is_discarded()) << part;
+  EXPECT_EQ(p["sets"][0]["first_scan"], 40);
+  EXPECT_EQ(p["sets"][0]["frames"], 30);
+  EXPECT_LT(p["sets"][0]["length_m"].get<double>(), tracking["length_m"].get<double>() / 2);
+  EXPECT_EQ(p["sets"][0]["lidar_odometry"]["registration_failures"], 0);
+  const std::string beyond = RunCommand(MapevalPath() + " lidar-odometry --first-scan 99 --set t=" +
+                                            dir.File("drive") + ":kitti-tracking 2>&1",
+                                        &status);
+  EXPECT_NE(status, 0);
+  EXPECT_NE(beyond.find("--first-scan 99"), std::string::npos) << beyond;
   const std::string bad = RunCommand(MapevalPath() + " lidar-odometry --set x=" + dir.File("none") + ":kitti-tracking 2>&1", &status);
   EXPECT_NE(status, 0);
   EXPECT_NE(bad.find("--set x: " + dir.File("none") + " is not a folder"), std::string::npos) << bad;
