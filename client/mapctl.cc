@@ -290,7 +290,7 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   // The CLI checks the name against PointEncodingNames().
   options.point_encoding = *mapserver::PointEncodingOfName(args.point_encoding);
   if (args.estimate_on_client) {
-    auto estimate = mapserver::edge::MakeRobotEstimator({args.client_estimator, ""});
+    auto estimate = mapserver::edge::MakeRobotEstimator({args.client_estimator, "", {}});
     if (!estimate.ok()) return Fail("replay", estimate.status());
     options.estimate = std::move(*estimate);
   }

@@ -11,6 +11,7 @@ StatusOr<std::function<Status(client::IngestFrame& frame)>> MakeRobotEstimator(c
   dynamics::DynamicsConfig config;
   config.estimator = options.estimator;
   if (!options.model_dir.empty()) config.model_dir = options.model_dir;
+  config.image = options.image;
   auto made = dynamics::MakeDynamicsEstimator(config);
   if (!made.ok()) return made.status();
   std::shared_ptr<dynamics::DynamicsEstimator> estimator(std::move(*made));

@@ -12,6 +12,7 @@
 
 #include "client/ingest_session.h"
 #include "common/status.h"
+#include "server/core/dynamics/range_image.h"
 
 namespace mapserver::edge {
 
@@ -20,6 +21,9 @@ namespace mapserver::edge {
 struct RobotEstimatorOptions {
   std::string estimator = "cnn";
   std::string model_dir;
+  // The sensor's range image (the server's dynamics.range_image): the CNN takes the per-sensor
+  // model for its rows where one exists (dynamics/estimators.h CnnModelPathFor).
+  dynamics::RangeImageConfig image;
 };
 
 // A hook for client::IngestOptions::estimate: estimates each frame's probabilities with the

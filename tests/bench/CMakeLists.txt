@@ -31,6 +31,14 @@ set_tests_properties(mapbench_fleet_edge_smoke PROPERTIES
   ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
   PASS_REGULAR_EXPRESSION "\"client_estimate_ms_per_frame\": [0-9].*\"frames_acked\": 10,")
 
+# The same with 16-beam sensors (scans DERIVED from the HDL-64's): the robots and the server take
+# the 16-row models, and every frame is acked durable.
+add_test(NAME mapbench_fleet_16_beams_smoke
+  COMMAND mapbench fleet --robots 1 --frames 10 --rate 5 --estimate-on-client --beams 16 --json)
+set_tests_properties(mapbench_fleet_16_beams_smoke PROPERTIES
+  ENVIRONMENT "MAPSERVER_DATA_DIR=${MAPSERVER_DATA_DIR}"
+  PASS_REGULAR_EXPRESSION "\"beams\": 16,.*\"frames_acked\": 10,")
+
 # The same on storage.engine jetstream (a nats-server started by the bench): every frame acked
 # durable through the JetStream scan log and the nats-server's CPU reported.
 add_test(NAME mapbench_fleet_jetstream_smoke

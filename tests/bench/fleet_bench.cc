@@ -22,6 +22,7 @@
 #include "client/replay_source.h"
 #include "edge/robot_estimator.h"
 #include "server/config.h"
+#include "server/core/dynamics/range_image.h"
 #include "server/ingest_hub.h"
 #include "server/server.h"
 #include "tests/bench/bench_stats.h"
@@ -63,13 +64,36 @@ double SecondsSince(Clock::time_point start, Clock::time_point t) {
   return std::chrono::duration<double>(t - start).count();
 }
 
+// The range image of the robots' sensor: the HDL-64's, or one row per beam of a derived one.
+dynamics::RangeImageConfig SensorImage(const FleetBenchOptions& options) {
+  dynamics::RangeImageConfig image;
+  image.height = options.beams;
+  return image;
+}
+
+// Every 64/beams-th ring of each frame (DERIVED scans of a sensor with fewer beams).
+void KeepBeams(int beams, std::vector<ReplayFrame>* frames) {
+  const dynamics::RangeImageConfig hdl64;
+  for (ReplayFrame& f : *frames) {
+    const std::vector<size_t> kept = dynamics::PointsOfEveryNthRow(f.scan.points_sensor, hdl64.height / beams, hdl64);
+    Scan derived = f.scan;
+    derived.points_sensor.clear();
+    derived.ring.clear();
+    for (const size_t i : kept) {
+      derived.points_sensor.push_back(f.scan.points_sensor[i]);
+      if (f.scan.has_ring()) derived.ring.push_back(f.scan.ring[i]);
+    }
+    f.scan = std::move(derived);
+  }
+}
+
 // The probabilities of `frames` (in order) by the estimator the server would run, run as a robot
 // would (edge/robot_estimator.h), and the mean
 // wall time per frame [ms] in `ms_per_frame`.
 StatusOr<std::vector<DynamicProbabilitiesPerPoint>> EstimateOnClient(const FleetBenchOptions& options,
                                                                      const std::vector<ReplayFrame>& frames,
                                                                      double* ms_per_frame) {
-  auto estimate = edge::MakeRobotEstimator({options.estimator, options.model_dir});
+  auto estimate = edge::MakeRobotEstimator({options.estimator, options.model_dir, SensorImage(options)});
   if (!estimate.ok()) return estimate.status();
   std::vector<DynamicProbabilitiesPerPoint> out;
   const Clock::time_point start = Clock::now();
@@ -104,6 +128,7 @@ StatusOr<json> RunOnce(const FleetBenchOptions& options, const std::vector<Repla
   config.storage.flush_interval_s = options.flush_interval_s;
   config.maps.ray_tracing = options.ray_tracing;
   config.dynamics.cnn_output_block_in_cpp = options.cnn_output_block_in_cpp;
+  config.dynamics.image = SensorImage(options);
   if (!options.model_dir.empty()) config.dynamics.model_dir = options.model_dir;
   std::unique_ptr<testdata::NatsServer> nats;
   if (options.storage_engine == "jetstream") {
@@ -306,6 +331,12 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     return 1;
   }
   const Geodetic origin = drive->origin;
+  const dynamics::RangeImageConfig hdl64;
+  if (options.beams < 1 || hdl64.height % options.beams != 0) {
+    std::fprintf(stderr, "mapbench fleet: --beams %d does not divide the HDL-64's 64 rings\n", options.beams);
+    return 2;
+  }
+  if (options.beams != hdl64.height) KeepBeams(options.beams, &drive->frames);
   if (options.poses_withheld) {
     for (size_t i = 1; i < drive->frames.size(); ++i) drive->frames[i].T_map_sensor.reset();
   }
@@ -322,10 +353,15 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     }
     client_estimates = std::move(*estimates);
   }
+  const std::string scans = options.beams == hdl64.height
+                                ? "real HDL-64 scans"
+                                : std::to_string(options.beams) + "-beam scans DERIVED from the real HDL-64 ones (every " +
+                                      std::to_string(hdl64.height / options.beams) + "th ring)";
   json out = {{"benchmark", "fleet"},
               {"data", options.poses_withheld
-                           ? "kitti-tracking-0000 (real HDL-64 scans, OXTS pose of the first frame of each loop only)"
-                           : "kitti-tracking-0000 (real HDL-64 scans, OXTS poses provided)"},
+                           ? "kitti-tracking-0000 (" + scans + ", OXTS pose of the first frame of each loop only)"
+                           : "kitti-tracking-0000 (" + scans + ", OXTS poses provided)"},
+              {"beams", options.beams},
               {"poses_withheld", options.poses_withheld},
               {"transport", "gRPC over loopback, one IngestSession per robot with its own token"},
               {"estimator", options.estimator},

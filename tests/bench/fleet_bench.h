@@ -37,6 +37,10 @@ struct FleetBenchOptions {
   // storage.engine: "rocksdb" (the data folder's database) or "jetstream" (a nats-server with
   // JetStream started for the run, its CPU reported apart).
   std::string storage_engine = "rocksdb";
+  // Fewer than 64: the robots carry a sensor of that many beams, their frames DERIVED from the
+  // real HDL-64 ones by keeping every 64/beams-th ring; the server's (and the robots')
+  // dynamics.range_image has one row per beam, so the per-sensor models are used.
+  int beams = 64;
 };
 
 // Runs every robot count; prints JSON (as_json) or a table. Returns the process exit code

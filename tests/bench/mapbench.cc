@@ -398,6 +398,10 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"rocksdb", "jetstream"}))
       ->capture_default_str();
   fleet->add_option("--data-dir", fleet_options.data_dir, "Shared data folder")->capture_default_str();
+  fleet->add_option("--beams", fleet_options.beams,
+                    "Beams of the robots' sensor: 64 (the real scans), 32 or 16 (DERIVED by keeping every 2nd / 4th "
+                    "ring; the server's range image gets one row per beam)")
+      ->capture_default_str();
   AddRayTracingOption(fleet, &fleet_options.ray_tracing, "maps.ray_tracing of the server");
 
   auto* scaleout = app.add_subcommand("scaleout", "2 maps on 1 node pinned to one core vs 2 nodes on a core each (cluster mode)");

@@ -18,7 +18,7 @@ TEST(RobotEstimatorTest, FillsTheEstimatorsProbabilitiesAndNamesThem) {
   o.remove_ground = false;
   auto scans = readers::LoadKittiTracking(testdata::DataPath("kitti-tracking-0000"), o);
   ASSERT_TRUE(scans.ok()) << scans.status().ToString();
-  auto hook = MakeRobotEstimator({dynamics::kDiffSeqEstimator, ""});
+  auto hook = MakeRobotEstimator({dynamics::kDiffSeqEstimator, "", {}});
   ASSERT_TRUE(hook.ok()) << hook.status().ToString();
   dynamics::DynamicsConfig config;
   config.estimator = dynamics::kDiffSeqEstimator;
@@ -45,7 +45,7 @@ TEST(RobotEstimatorTest, FillsTheEstimatorsProbabilitiesAndNamesThem) {
 }
 
 TEST(RobotEstimatorTest, AnUnknownEstimatorIsRefusedNamingIt) {
-  auto hook = MakeRobotEstimator({"no-such-estimator", ""});
+  auto hook = MakeRobotEstimator({"no-such-estimator", "", {}});
   ASSERT_FALSE(hook.ok());
   EXPECT_NE(hook.status().message().find("no-such-estimator"), std::string::npos) << hook.status().message();
 }
