@@ -157,6 +157,8 @@ struct ReplayArgs {
   // Estimation on the robot (edge/robot_estimator.h).
   bool estimate_on_client = false;
   std::string client_estimator = "cnn";
+  // The robot's sensor for that estimation, as the server's dynamics.range_image says it.
+  mapserver::dynamics::RangeImageConfig sensor_image;
   // IngestOptions::point_encoding by name (common/point_codec.h PointEncodingNames()).
   std::string point_encoding{mapserver::kDefaultPointEncodingName};
   // Print what the source holds and what a replay would send; contact no server.
@@ -290,7 +292,7 @@ int RunReplay(const GlobalOptions& global, const ReplayArgs& args) {
   // The CLI checks the name against PointEncodingNames().
   options.point_encoding = *mapserver::PointEncodingOfName(args.point_encoding);
   if (args.estimate_on_client) {
-    auto estimate = mapserver::edge::MakeRobotEstimator({args.client_estimator, "", {}});
+    auto estimate = mapserver::edge::MakeRobotEstimator({args.client_estimator, "", args.sensor_image});
     if (!estimate.ok()) return Fail("replay", estimate.status());
     options.estimate = std::move(*estimate);
   }
@@ -653,6 +655,29 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
                    "them; the server then skips its own estimator");
   replay->add_option("--client-estimator", args->client_estimator,
                      "The estimator of --estimate-on-client (dynamics.estimator names)")
+      ->capture_default_str();
+  // The sensor's range image for --estimate-on-client (the server's dynamics.range_image): a
+  // 32- or 16-row one takes the per-sensor CNN.
+  replay->add_option("--range-image-rows", args->sensor_image.height,
+                     "Rows (beams) of the sensor's range image for --estimate-on-client")
+      ->check(CLI::Range(1, 4096))
+      ->capture_default_str();
+  replay->add_option("--range-image-columns", args->sensor_image.width,
+                     "Columns (points per revolution) of the sensor's range image for --estimate-on-client")
+      ->check(CLI::Range(8, 65536))
+      ->capture_default_str();
+  replay->add_option("--range-image-fov-up", args->sensor_image.fov_up_deg,
+                     "Upper edge of the sensor's vertical field of view [deg] for --estimate-on-client")
+      ->check(CLI::Range(-90.0, 90.0))
+      ->capture_default_str();
+  replay->add_option("--range-image-fov-down", args->sensor_image.fov_down_deg,
+                     "Lower edge of the sensor's vertical field of view [deg] for --estimate-on-client")
+      ->check(CLI::Range(-90.0, 90.0))
+      ->capture_default_str();
+  replay->add_option("--range-image-rows-from", args->sensor_image.rows,
+                     "A point's row for --estimate-on-client: elevation, ring_top_first or ring_bottom_first")
+      ->check(CLI::IsMember({mapserver::dynamics::kRowsFromElevation, mapserver::dynamics::kRowsFromRingTopFirst,
+                             mapserver::dynamics::kRowsFromRingBottomFirst}))
       ->capture_default_str();
   return replay;
 }

@@ -153,6 +153,31 @@ TEST(MapctlReplayTest, EstimateOnClientSendsEveryFramesProbabilities) {
   EXPECT_NE(unknown.stderr_text.find("nope"), std::string::npos) << unknown.stderr_text;
 }
 
+// --range-image-*: the robot's sensor for --estimate-on-client (the server's
+// dynamics.range_image); 16 rows take the 16-row CNN, a field of view upside down is refused.
+TEST(MapctlReplayTest, EstimateOnClientTakesTheSensorsRangeImage) {
+  const std::string root = testdata::DataPath("kitti-tracking-0000");
+  auto fake = StartFake();
+  ASSERT_NE(fake, nullptr);
+  testdata::TempDir temp;
+  const RunResult result = Mapctl({"replay", root, "--robot", "car", "--map", "m", "--poses", "provided", "--count",
+                                   "2", "--estimate-on-client", "--range-image-rows", "16", "--server", fake->target()},
+                                  temp, kReplayTimeout);
+  ASSERT_TRUE(result.exit.ExitedWith(0)) << result.exit.ToString() << result.stderr_text;
+  const auto frames = fake->stored_frames();
+  ASSERT_EQ(frames.size(), 2u);
+  for (const v1::ScanFrame& sent : frames) {
+    EXPECT_EQ(sent.probabilities().size(), 2u * sent.point_count()) << sent.seq();
+    EXPECT_EQ(sent.probabilities_source(), "cnn on the robot") << sent.seq();
+  }
+  const RunResult upside_down =
+      Mapctl({"replay", root, "--robot", "car", "--map", "m", "--count", "1", "--estimate-on-client",
+              "--range-image-fov-up", "-30", "--range-image-fov-down", "10", "--server", fake->target()},
+             temp, kReplayTimeout);
+  EXPECT_FALSE(upside_down.exit.ExitedWith(0));
+  EXPECT_NE(upside_down.stderr_text.find("fov_up_deg"), std::string::npos) << upside_down.stderr_text;
+}
+
 TEST(MapctlReplayTest, KittiTrackingSendsExactlyTheReaderFramesAndOxtsPoses) {
   const std::string root = testdata::DataPath("kitti-tracking-0000");
   auto sequence = readers::OpenKittiTrackingSequence(root);
