@@ -8,6 +8,7 @@
 
 #include <Eigen/Geometry>
 #include <array>
+#include <cmath>
 
 namespace mapserver {
 
@@ -26,6 +27,12 @@ inline Transform3d TransformFromRowMajor3x4(const std::array<double, 12>& v) {
 // Yaw (rotation about z) of a transform [rad], in (-pi, pi].
 inline double YawRad(const Transform3d& T) {
   return std::atan2(T.linear()(1, 0), T.linear()(0, 0));
+}
+
+// The angle between the yaws of two transforms [deg], in [0, 180].
+inline double YawDifferenceDeg(const Transform3d& a, const Transform3d& b) {
+  constexpr double kPi = 3.14159265358979323846;
+  return std::abs(std::remainder(YawRad(a) - YawRad(b), 2.0 * kPi)) * 180.0 / kPi;
 }
 
 }  // namespace mapserver

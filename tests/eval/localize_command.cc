@@ -45,9 +45,6 @@ Summary Summarize(std::vector<double> v) {
 }
 json SummaryJson(const Summary& s) { return {{"mean", s.mean}, {"p95", s.p95}, {"max", s.max}, {"frames", s.n}}; }
 
-double YawErrorDeg(const Transform3d& a, const Transform3d& b) {
-  return std::abs(std::remainder(YawRad(a) - YawRad(b), 2.0 * std::numbers::pi)) * 180.0 / std::numbers::pi;
-}
 
 const char* SourceName(pipeline::PoseSource s) {
   switch (s) {
@@ -164,14 +161,14 @@ json EvaluateTracking(const Frames& f, const mapping::MultiClassMap& map, const 
     ms.push_back(elapsed);
     ++sources[SourceName(pose->source)];
     const double t_err = (pose->T_map_sensor.translation() - f.T_map_sensor[i].translation()).norm();
-    const double yaw_err = YawErrorDeg(pose->T_map_sensor, f.T_map_sensor[i]);
+    const double yaw_err = YawDifferenceDeg(pose->T_map_sensor, f.T_map_sensor[i]);
     const bool in_map = i % static_cast<size_t>(o.map_every) == 0;
     (in_map ? t_in : t_out).push_back(t_err);
     (in_map ? yaw_in : yaw_out).push_back(yaw_err);
     // The odometry alone from the first frame's pose.
     const Transform3d odometry = f.T_map_sensor[0] * f.T_odom_sensor[0].inverse() * f.T_odom_sensor[i];
     t_odom.push_back((odometry.translation() - f.T_map_sensor[i].translation()).norm());
-    yaw_odom.push_back(YawErrorDeg(odometry, f.T_map_sensor[i]));
+    yaw_odom.push_back(YawDifferenceDeg(odometry, f.T_map_sensor[i]));
     const Eigen::Vector3d e_sensor = f.T_map_sensor[i].inverse() * pose->T_map_sensor.translation();
     per_frame.push_back({{"frame", i}, {"source", SourceName(pose->source)}, {"translation_error_m", t_err},
                          {"error_in_sensor_frame_m", {e_sensor.x(), e_sensor.y(), e_sensor.z()}},
@@ -236,7 +233,7 @@ json EvaluateStarts(const Frames& f, const mapping::MultiClassMap& map, const Lo
       if (i == first) search_ms.push_back(elapsed);
       if (!pose.ok() || pose->source != pipeline::PoseSource::kRegistered || !pose->converged) continue;
       const double t_err = (pose->T_map_sensor.translation() - f.T_map_sensor[i].translation()).norm();
-      const double yaw_err = YawErrorDeg(pose->T_map_sensor, f.T_map_sensor[i]);
+      const double yaw_err = YawDifferenceDeg(pose->T_map_sensor, f.T_map_sensor[i]);
       const bool wrong = prior == StartPrior::kElsewhere || t_err > o.false_m || yaw_err > o.false_deg;
       ++converged;
       false_convergences += wrong ? 1 : 0;

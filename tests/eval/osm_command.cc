@@ -422,8 +422,7 @@ int RunOsmCommand(OsmCommandOptions o, bool as_json) {
         {"global", {{"start", o.start == "bbox" ? "anywhere in the road network's bounding box" : "disc"},
                     {"particles", f.global_particles},
                     {"start_particles", localization::GlobalStartParticles(
-                                            o.start == "bbox" ? (start_box.max_x_m - start_box.min_x_m) *
-                                                                    (start_box.max_y_m - start_box.min_y_m)
+                                            o.start == "bbox" ? start_box.area_m2()
                                                               : std::numbers::pi * f.global_radius_m * f.global_radius_m,
                                             f)},
                     {"radius_m", f.global_radius_m},

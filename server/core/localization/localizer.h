@@ -51,6 +51,7 @@ enum class InitMode {
 struct AreaMap {
   double min_x_m = 0.0, min_y_m = 0.0, max_x_m = 0.0, max_y_m = 0.0;
   bool empty() const { return !(max_x_m > min_x_m && max_y_m > min_y_m); }
+  double area_m2() const { return empty() ? 0.0 : (max_x_m - min_x_m) * (max_y_m - min_y_m); }
 };
 
 struct LocalizerInit {

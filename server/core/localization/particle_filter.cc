@@ -257,9 +257,7 @@ Status ParticleFilter::Init(const LocalizerInit& init) {
   }
   const bool in_box = global && !init.area_map.empty();
   const size_t n = init.num_particles > 0 ? init.num_particles
-                   : global ? GlobalStartParticles(in_box ? (init.area_map.max_x_m - init.area_map.min_x_m) *
-                                                                (init.area_map.max_y_m - init.area_map.min_y_m)
-                                                          : kPi * radius * radius,
+                   : global ? GlobalStartParticles(in_box ? init.area_map.area_m2() : kPi * radius * radius,
                                                    options_)
                             : options_.tracking_particles;
   rng_.seed(init.seed);

@@ -111,9 +111,6 @@ std::vector<PointXYZI> ScanOf(const std::vector<Eigen::Vector3d>& scene, const T
   return out;
 }
 
-double YawErrorDeg(const Transform3d& a, const Transform3d& b) {
-  return std::abs(std::remainder(YawRad(a) - YawRad(b), 2 * M_PI)) * 180 / M_PI;
-}
 
 MapLocalizerOptions TestOptions() {
   MapLocalizerOptions o;
@@ -131,7 +128,7 @@ TEST(MapLocalizerTest, TrackRecoversAnOffsetPrediction) {
   auto tracked = localizer.Track(scan, {}, prediction);
   ASSERT_TRUE(tracked.ok()) << tracked.status().ToString();
   EXPECT_LT((tracked->T_map_sensor.translation() - truth.translation()).norm(), 0.05);
-  EXPECT_LT(YawErrorDeg(tracked->T_map_sensor, truth), 0.2);
+  EXPECT_LT(YawDifferenceDeg(tracked->T_map_sensor, truth), 0.2);
   EXPECT_GT(tracked->structure_inlier_fraction, 0.9);
   // The covariance is a covariance: symmetric, positive, small for a well-constrained fit.
   EXPECT_TRUE(tracked->icp.covariance.isApprox(tracked->icp.covariance.transpose(), 1e-9));
@@ -246,7 +243,7 @@ TEST(MapLocalizerTest, GlobalSearchFindsTheScanWithNoPrior) {
     const MapRegistration& best = found->ranked[0];
     EXPECT_LT((best.T_map_sensor.translation() - truth.translation()).norm(), 0.1)
         << best.T_map_sensor.translation().transpose();
-    EXPECT_LT(YawErrorDeg(best.T_map_sensor, truth), 0.3);
+    EXPECT_LT(YawDifferenceDeg(best.T_map_sensor, truth), 0.3);
     EXPECT_LT(found->ambiguity, 0.8);
     EXPECT_GT(found->poses_scored, 10000u);
   }
