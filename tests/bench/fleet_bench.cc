@@ -355,8 +355,8 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
   }
   const std::string scans = options.beams == hdl64.height
                                 ? "real HDL-64 scans"
-                                : std::to_string(options.beams) + "-beam scans DERIVED from the real HDL-64 ones (every " +
-                                      std::to_string(hdl64.height / options.beams) + "th ring)";
+                                : std::to_string(options.beams) + "-beam scans DERIVED from the real HDL-64 ones (1 ring in " +
+                                      std::to_string(hdl64.height / options.beams) + " kept)";
   json out = {{"benchmark", "fleet"},
               {"data", options.poses_withheld
                            ? "kitti-tracking-0000 (" + scans + ", OXTS pose of the first frame of each loop only)"

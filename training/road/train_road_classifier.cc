@@ -114,8 +114,8 @@ Status Run(const Options& o) {
   std::printf("train_road_classifier: data %s%s, train frames %s, test frames %s, cell %.2f m, range %.1f..%.1f m, "
               "min points %d, Real AdaBoost %d weak trees of depth %d\n",
               o.data_dir.c_str(),
-              o.beams == 64 ? "" : (" as " + std::to_string(o.beams) + "-beam scans DERIVED by keeping every " +
-                                    std::to_string(64 / o.beams) + "th ring").c_str(),
+              o.beams == 64 ? "" : (" as " + std::to_string(o.beams) + "-beam scans DERIVED by keeping 1 ring in " +
+                                    std::to_string(64 / o.beams)).c_str(),
               FramesText(o.train_frames).c_str(), FramesText(o.test_frames).c_str(),
               o.grid.cell_size_m, o.grid.min_range_m, o.grid.max_range_m, o.grid.min_points_per_cell,
               o.boost.weak_count, o.boost.max_depth);
