@@ -71,11 +71,11 @@ dynamics::RangeImageConfig SensorImage(const FleetBenchOptions& options) {
   return image;
 }
 
-// Every 64/beams-th ring of each frame (DERIVED scans of a sensor with fewer beams).
-void KeepBeams(int beams, std::vector<ReplayFrame>* frames) {
-  const dynamics::RangeImageConfig hdl64;
+// Every `rows_per_beam`-th ring of each frame (DERIVED scans of a sensor with fewer beams).
+void KeepBeams(int rows_per_beam, std::vector<ReplayFrame>* frames) {
   for (ReplayFrame& f : *frames) {
-    const std::vector<size_t> kept = dynamics::PointsOfEveryNthRow(f.scan.points_sensor, hdl64.height / beams, hdl64);
+    const std::vector<size_t> kept =
+        dynamics::PointsOfEveryNthRow(f.scan.points_sensor, rows_per_beam, dynamics::RangeImageConfig{});
     Scan derived = f.scan;
     derived.points_sensor.clear();
     derived.ring.clear();
@@ -331,12 +331,12 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     return 1;
   }
   const Geodetic origin = drive->origin;
-  const dynamics::RangeImageConfig hdl64;
-  if (options.beams < 1 || hdl64.height % options.beams != 0) {
-    std::fprintf(stderr, "mapbench fleet: --beams %d does not divide the HDL-64's 64 rings\n", options.beams);
+  const StatusOr<int> rows_per_beam = dynamics::Hdl64RowsPerBeam(options.beams);
+  if (!rows_per_beam.ok()) {
+    std::fprintf(stderr, "mapbench fleet: --%s\n", rows_per_beam.status().message().c_str());
     return 2;
   }
-  if (options.beams != hdl64.height) KeepBeams(options.beams, &drive->frames);
+  if (*rows_per_beam > 1) KeepBeams(*rows_per_beam, &drive->frames);
   if (options.poses_withheld) {
     for (size_t i = 1; i < drive->frames.size(); ++i) drive->frames[i].T_map_sensor.reset();
   }
@@ -353,10 +353,10 @@ int RunFleetBench(const FleetBenchOptions& options, bool as_json) {
     }
     client_estimates = std::move(*estimates);
   }
-  const std::string scans = options.beams == hdl64.height
+  const std::string scans = *rows_per_beam == 1
                                 ? "real HDL-64 scans"
                                 : std::to_string(options.beams) + "-beam scans DERIVED from the real HDL-64 ones (1 ring in " +
-                                      std::to_string(hdl64.height / options.beams) + " kept)";
+                                      std::to_string(*rows_per_beam) + " kept)";
   json out = {{"benchmark", "fleet"},
               {"data", options.poses_withheld
                            ? "kitti-tracking-0000 (" + scans + ", OXTS pose of the first frame of each loop only)"

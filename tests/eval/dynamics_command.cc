@@ -41,10 +41,9 @@ StatusOr<std::vector<EvalSet>> AtBeamCounts(std::vector<EvalSet> loaded, const s
   std::vector<EvalSet> out;
   const dynamics::RangeImageConfig hdl64;
   for (const int b : beams) {
-    if (b < 1 || b > hdl64.height || hdl64.height % b != 0) {
-      return InvalidArgumentError("beams: " + std::to_string(b) + " does not divide the HDL-64's 64 rings");
-    }
-    const int keep_every = hdl64.height / b;
+    const StatusOr<int> rows_per_beam = dynamics::Hdl64RowsPerBeam(b);
+    if (!rows_per_beam.ok()) return rows_per_beam.status();
+    const int keep_every = *rows_per_beam;
     for (const EvalSet& set : loaded) {
       EvalSet d = set;
       d.beams = b;

@@ -155,7 +155,7 @@ TEST(MapevalSmokeTest, DynamicsAtFewerBeamsScoresDerivedScansWithTheSensorsImage
   EXPECT_GT(derived_static, 0.2 * full_static);
   EXPECT_LT(derived_static, 0.3 * full_static);
   EXPECT_EQ(derived["scored_scans"], full["scored_scans"]);
-  // The CNN still finds parked cars in 16-beam scans shown to its 64-row model.
+  // The CNN (its committed 16-row model) still finds parked cars in 16-beam scans.
   EXPECT_GT(derived["methods"]["cnn"]["iou"]["movable"].get<double>(), 0.2);
   int bad = 0;
   RunCommand(MapevalPath() + " dynamics --json --quick --methods diffseq --beams 24 2>/dev/null", &bad);

@@ -123,9 +123,8 @@ Status Export(const ExportOptions& o) {
       !(o.origin_shift_radius_m >= 0.0)) {
     return InvalidArgumentError("need --num-scans >= 1, --first-scan/--history-scans/--origin-shifts >= 0");
   }
-  if (o.beams < 1 || dynamics::RangeImageConfig{}.height % o.beams != 0) {
-    return InvalidArgumentError("--beams: " + std::to_string(o.beams) + " does not divide the HDL-64's 64 rings");
-  }
+  const StatusOr<int> rows_per_beam = dynamics::Hdl64RowsPerBeam(o.beams);
+  if (!rows_per_beam.ok()) return InvalidArgumentError("--" + rows_per_beam.status().message());
   std::error_code ec;
   std::filesystem::create_directories(o.out_dir, ec);
   if (ec) return InternalError("cannot create " + o.out_dir + ": " + ec.message());
@@ -135,8 +134,8 @@ Status Export(const ExportOptions& o) {
   if (!scans.ok()) return scans.status();
   if (!o.labels_dir.empty()) MAPSERVER_RETURN_IF_ERROR(ApplyMapLabels(o.labels_dir, *scans));
   dynamics::RangeImageConfig config;
-  if (o.beams != config.height) {
-    for (readers::LabelledScan& scan : *scans) scan = KeepEveryNthRing(scan, config.height / o.beams, config);
+  if (*rows_per_beam > 1) {
+    for (readers::LabelledScan& scan : *scans) scan = KeepEveryNthRing(scan, *rows_per_beam, config);
     config.height = o.beams;
   }
   const std::vector<std::vector<float>> motion = MotionPerPointInTimeOrder(*scans, config);

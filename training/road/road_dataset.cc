@@ -27,13 +27,11 @@ StatusOr<RoadFrame> LoadSemanticKittiRoadFrame(const std::string& root, int fram
 }
 
 StatusOr<RoadFrame> WithFewerBeams(const RoadFrame& frame, int beams) {
-  const dynamics::RangeImageConfig hdl64;
-  if (beams < 1 || hdl64.height % beams != 0) {
-    return InvalidArgumentError("beams: " + std::to_string(beams) + " does not divide the HDL-64's 64 rings");
-  }
+  const StatusOr<int> rows_per_beam = dynamics::Hdl64RowsPerBeam(beams);
+  if (!rows_per_beam.ok()) return rows_per_beam.status();
   RoadFrame out;
   out.frame = frame.frame;
-  for (const size_t i : dynamics::PointsOfEveryNthRow(frame.points_sensor, hdl64.height / beams, hdl64)) {
+  for (const size_t i : dynamics::PointsOfEveryNthRow(frame.points_sensor, *rows_per_beam, dynamics::RangeImageConfig{})) {
     out.points_sensor.push_back(frame.points_sensor[i]);
     out.point_labels.push_back(frame.point_labels[i]);
   }

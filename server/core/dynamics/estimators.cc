@@ -2,10 +2,10 @@
 
 #include <algorithm>
 #include <chrono>
-#include <filesystem>
 #include <optional>
 #include <opencv2/core.hpp>
 
+#include "common/model_files.h"
 #include "server/core/dynamics/cnn_model.h"
 #include "server/core/dynamics/point_classifier.h"
 
@@ -296,9 +296,7 @@ StatusOr<std::unique_ptr<DynamicsEstimator>> MakeClassifierEstimator(PointClassi
 }
 
 std::string CnnModelPathFor(const std::string& model_dir, const RangeImageConfig& image) {
-  const std::string per_sensor = model_dir + "/cnn_" + std::to_string(image.height) + "rows.onnx";
-  std::error_code ec;
-  return std::filesystem::is_regular_file(per_sensor, ec) ? per_sensor : model_dir + "/" + kCnnModelFile;
+  return PerSensorModelPath(model_dir, "cnn", ".onnx", image.height);
 }
 
 std::string DynamicsConfig::ResolvedModelDir() const {

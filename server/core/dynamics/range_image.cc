@@ -70,6 +70,15 @@ void ProjectRangesOnly(std::span<const PointXYZI> points, const Eigen::Isometry3
   }
 }
 
+StatusOr<int> Hdl64RowsPerBeam(int beams) {
+  const int rows = RangeImageConfig{}.height;
+  if (beams < 1 || beams > rows || rows % beams != 0) {
+    return InvalidArgumentError("beams: " + std::to_string(beams) + " does not divide the HDL-64's " +
+                                std::to_string(rows) + " rings");
+  }
+  return rows / beams;
+}
+
 std::vector<size_t> PointsOfEveryNthRow(std::span<const PointXYZI> points_sensor, int keep_every,
                                         const RangeImageConfig& image) {
   const RangeImageProjector projector(image);

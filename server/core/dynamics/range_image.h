@@ -83,6 +83,11 @@ struct RangeImage {
 StatusOr<RangeImage> ProjectToRangeImage(std::span<const PointXYZI> points_sensor,
                                          const RangeImageConfig& config, std::span<const uint16_t> rings = {});
 
+// The HDL-64 rows each beam stands for in a scan of `beams` beams DERIVED from an HDL-64 one
+// (64 / beams, the `keep_every` of PointsOfEveryNthRow with the default RangeImageConfig).
+// INVALID_ARGUMENT "beams: ..." unless `beams` divides the HDL-64's 64 rings.
+StatusOr<int> Hdl64RowsPerBeam(int beams);
+
 // The indices of the points in every `keep_every`-th row of `image` (a point's row from its
 // elevation), in order: what a sensor of 1/keep_every the beams over the same field of view would
 // have seen (issue 19: 32- and 16-beam scans DERIVED from the HDL-64's). Points that do not

@@ -9,6 +9,8 @@
 #include <system_error>
 #include <utility>
 
+#include "common/model_files.h"
+
 namespace mapserver::localization {
 
 namespace {
@@ -225,9 +227,7 @@ const RoadGridOptions& RoadClassifier::grid_options() const { return impl_->grid
 int RoadClassifier::weak_count() const { return impl_->weak_count; }
 
 std::string RoadModelPathFor(const std::string& model_dir, int sensor_rows) {
-  const std::string per_sensor = model_dir + "/road_boost_" + std::to_string(sensor_rows) + "rows.yml.gz";
-  std::error_code ec;
-  return std::filesystem::is_regular_file(per_sensor, ec) ? per_sensor : model_dir + "/road_boost.yml.gz";
+  return PerSensorModelPath(model_dir, "road_boost", ".yml.gz", sensor_rows);
 }
 
 Transform3d KittiTBaseVelodyne() {
