@@ -7,7 +7,8 @@
 //
 // `--beams 32|16`: the images of a 32- or 16-beam sensor, DERIVED from the HDL-64 scans by
 // keeping every 2nd / 4th ring (KeepEveryNthRing), one image row per beam; a CNN trained on them
-// is a per-sensor model (cnn_<rows>rows.onnx, estimators.h).
+// is a per-sensor model (cnn_<rows>rows.onnx, estimators.h). `--columns N`: images N columns wide
+// (default 2048), for a model with a coarser azimuth.
 //
 // The default split: scans 0..69 train (60..69 used as held-in validation by train_cnn.py),
 // 70..99 are the held-out test set.
@@ -44,6 +45,8 @@ struct ExportOptions {
   // Fewer than 64: scans of a sensor with that many beams DERIVED from the HDL-64 scans
   // (KeepEveryNthRing), projected with one row per beam (a per-sensor model's images).
   int beams = 64;
+  // Azimuth columns of the images (the HDL-64's range image: 2048).
+  int columns = dynamics::RangeImageConfig{}.width;
 };
 
 struct ChannelStats {
@@ -134,6 +137,8 @@ Status Export(const ExportOptions& o) {
   if (!scans.ok()) return scans.status();
   if (!o.labels_dir.empty()) MAPSERVER_RETURN_IF_ERROR(ApplyMapLabels(o.labels_dir, *scans));
   dynamics::RangeImageConfig config;
+  config.width = o.columns;
+  if (Status valid = config.Validate(); !valid.ok()) return InvalidArgumentError("--columns: " + valid.message());
   if (*rows_per_beam > 1) {
     for (readers::LabelledScan& scan : *scans) scan = KeepEveryNthRing(scan, *rows_per_beam, config);
     config.height = o.beams;
@@ -211,6 +216,7 @@ int main(int argc, char** argv) {
                  "beams of the sensor the images are for: 64 (the real scans), 32 or 16 (DERIVED by keeping every "
                  "2nd / 4th ring; one image row per beam)")
       ->capture_default_str();
+  app.add_option("--columns", o.columns, "azimuth columns of the range images")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   const mapserver::Status status = mapserver::training::Export(o);
   if (!status.ok()) {
