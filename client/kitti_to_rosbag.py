@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Converts frames of a KITTI tracking folder into a ROS 1 bag, as a robot would have recorded them.
+"""Converts frames of a KITTI tracking folder into a ROS 1 or ROS 2 bag, as a robot would have recorded them.
 
 The bag is a CONVERTED copy of the real KITTI frames (say so wherever it is used), laid out the way
 KITTI bags usually are:
@@ -18,8 +18,11 @@ of the kitti-tracking PCDs is dropped, as the project's tracking reader does. A 
 so the calibration's rotation (rounded to 7 digits in calib/SSSS.txt, not quite orthonormal)
 arrives as the nearest rotation.
 
-Usage: kitti_to_rosbag.py TRACKING_FOLDER OUT.bag [--first N] [--count N] [--odometry tf|odom]
-                          [--compression none|bz2|lz4]
+With --format ros2 the output is a ROS 2 bag folder (rosbag2, sqlite3 storage, CDR messages of
+the same types; client/ros2bag_writer.py) instead of a ROS 1 bag file.
+
+Usage: kitti_to_rosbag.py TRACKING_FOLDER OUT.bag|OUT_FOLDER [--first N] [--count N]
+                          [--odometry tf|odom] [--compression none|bz2|lz4] [--format ros1|ros2]
 Needs Debian's python3-rosbag, python3-sensor-msgs, python3-nav-msgs, python3-tf2-msgs.
 """
 
@@ -166,11 +169,13 @@ def cloud_msg(points, stamp):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("tracking", help="KITTI tracking folder (pcd/, calib/SSSS.txt, oxts*/)")
-    parser.add_argument("bag", help="the bag to write")
+    parser.add_argument("bag", help="the bag to write (ros2: its folder)")
     parser.add_argument("--first", type=int, default=0, help="position of the first scan (name order)")
     parser.add_argument("--count", type=int, default=10, help="number of scans")
     parser.add_argument("--odometry", choices=["tf", "odom"], default="tf")
-    parser.add_argument("--compression", choices=["none", "bz2", "lz4"], default="lz4")
+    parser.add_argument("--compression", choices=["none", "bz2", "lz4"], default="lz4",
+                        help="chunk compression of a ROS 1 bag")
+    parser.add_argument("--format", choices=["ros1", "ros2"], default="ros1")
     args = parser.parse_args()
 
     scans = sorted(glob.glob(os.path.join(args.tracking, "pcd", "*.pcd*")))
@@ -194,7 +199,12 @@ def main():
     world_imu0_inv = np.linalg.inv(oxts_world_pose(records[0], scale))
     t_imu_velo = np.linalg.inv(read_tr_imu_velo(calibs[0]))
 
-    with rosbag.Bag(args.bag, "w", compression=args.compression) as bag:
+    if args.format == "ros2":
+        from ros2bag_writer import Ros2BagWriter
+        writer = Ros2BagWriter(args.bag)
+    else:
+        writer = rosbag.Bag(args.bag, "w", compression=args.compression)
+    with writer as bag:
         for k, path in enumerate(scans):
             frame = int(os.path.basename(path).split(".")[0])
             if frame >= len(records) or frame >= len(stamps):
@@ -239,8 +249,8 @@ def main():
                 odom.pose.pose.position.z = pose.translation.z
                 odom.pose.pose.orientation = pose.rotation
                 bag.write("/kitti/oxts/odom", odom, stamp)
-    print("kitti_to_rosbag: wrote %d CONVERTED KITTI frames (%s .. %s) to %s" %
-          (len(scans), os.path.basename(scans[0]), os.path.basename(scans[-1]), args.bag))
+    print("kitti_to_rosbag: wrote %d CONVERTED KITTI frames (%s .. %s) to %s (%s)" %
+          (len(scans), os.path.basename(scans[0]), os.path.basename(scans[-1]), args.bag, args.format))
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@
 #include "readers/kitti_tracking.h"
 #include "readers/kitti_velodyne.h"
 #include "readers/pcd.h"
+#include "readers/rosbag/ros2_bag.h"
 
 namespace mapserver::client {
 namespace {
@@ -395,10 +396,12 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& path
   const ReplayPoses poses = options.poses;
   std::error_code ec;
   if (fs::is_regular_file(path, ec)) {
-    if (LooksLikeRosBag(path)) return OpenRosBagSource(path, options);
-    return NotFoundError(path + ": a file that is not a ROS 1 bag (#ROSBAG V2.0); the other sources are folders");
+    if (LooksLikeRosBag(path) || readers::LooksLikeRos2Bag(path)) return OpenRosBagSource(path, options);
+    return NotFoundError(path + ": a file that is not a ROS 1 bag (#ROSBAG V2.0) or a ROS 2 bag's .db3; the other "
+                         "sources are folders");
   }
   if (!fs::is_directory(folder, ec)) return NotFoundError(folder + ": not a folder or a ROS bag");
+  if (readers::LooksLikeRos2Bag(folder)) return OpenRosBagSource(folder, options);
   const bool raw_drive = fs::is_directory(folder + "/velodyne_points/data", ec) && fs::is_directory(folder + "/oxts", ec);
   if (raw_drive || (fs::is_directory(folder + "/pcd", ec) && HasOxtsFolder(folder))) {
     StatusOr<readers::KittiTrackingSequence> sequence = readers::OpenKittiDrive(folder);
@@ -420,7 +423,7 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& path
   return NotFoundError(folder +
                        ": not a replay source: expected a KITTI tracking folder (pcd/ and "
                        "oxts*/), a KITTI raw drive (velodyne_points/data/*.bin and oxts/), a KITTI "
-                       "odometry folder (velodyne/*.bin) or .pcd[.xz] files (or a ROS 1 bag file)");
+                       "odometry folder (velodyne/*.bin) or .pcd[.xz] files (or a ROS 1 bag file, or a ROS 2 bag folder)");
 }
 
 namespace {

@@ -15,8 +15,9 @@
 //   `times.txt`): base = sensor = the Velodyne; T_odom_base = T_velo0_velo from the camera poses.
 //   No GNSS: provided poses stay in the sequence's own frame (the Velodyne at its first frame,
 //   from the camera-0 poses), not ENU. Without times.txt a frame's time is 0.1 s times its number.
-// - A ROS 1 bag (a file): PointCloud2 scans with odometry, /tf_static calibration, NavSatFix and
-//   Imu (rosbag_replay_source.h).
+// - A ROS 1 bag (a file) or a ROS 2 bag in sqlite3 storage (its folder with metadata.yaml and
+//   .db3 files, or one .db3 file): PointCloud2 scans with odometry, /tf_static calibration,
+//   NavSatFix and Imu (rosbag_replay_source.h).
 // - A folder of `.pcd` / `.pcd.xz` files, in name order, time 0.1 s times the position when the
 //   file has none. Without a poses file: no poses (identity odometry). With `poses.txt`: one line
 //   per file (12 numbers, the row-major 3x4 pose of the sensor in its frame at the first scan, the
@@ -87,7 +88,7 @@ class ReplaySource {
   virtual std::string Describe() const = 0;
 };
 
-// Inputs of a ROS 1 bag (rosbag_replay_source.h); an empty topic is found by its type.
+// Inputs of a ROS 1 or ROS 2 bag (rosbag_replay_source.h); an empty topic is found by its type.
 struct RosBagInputs {
   std::string cloud_topic;     // sensor_msgs/PointCloud2
   std::string odometry_topic;  // nav_msgs/Odometry; none in the bag: /tf into the base frame
@@ -102,7 +103,7 @@ struct ReplaySourceOptions {
   RosBagInputs bag;
 };
 
-// Opens `path` as one of the sources above, or as a ROS 1 bag file (rosbag_replay_source.h).
+// Opens `path` as one of the sources above (a ROS bag: rosbag_replay_source.h).
 StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& path,
                                                          const ReplaySourceOptions& options);
 

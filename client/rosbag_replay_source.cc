@@ -11,6 +11,7 @@
 #include <utility>
 #include <vector>
 
+#include "readers/rosbag/ros2_bag.h"
 #include "readers/rosbag/ros_bag.h"
 #include "readers/rosbag/ros_bag_io.h"
 
@@ -19,6 +20,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using readers::rosbag_io::BagFile;
+using readers::rosbag_io::BagReader;
 using readers::rosbag_io::BagFix;
 using readers::rosbag_io::BagOrientation;
 using readers::rosbag_io::BagTopic;
@@ -193,7 +195,7 @@ class RosBagSource : public ReplaySource {
  private:
   RosBagSource() = default;
 
-  std::unique_ptr<BagFile> bag_;
+  std::unique_ptr<BagReader> bag_;
   std::string cloud_topic_;
   std::vector<BagFrame> frames_;
   Transform3d T_base_sensor_ = Transform3d::Identity();
@@ -211,9 +213,15 @@ StatusOr<std::unique_ptr<ReplaySource>> RosBagSource::Open(const std::string& pa
   }
   std::unique_ptr<RosBagSource> source(new RosBagSource());
   std::string error;
-  source->bag_ = BagFile::Open(path, &error);
-  if (!source->bag_) return NotFoundError(error);
-  BagFile& bag = *source->bag_;
+  if (LooksLikeRosBag(path)) {
+    source->bag_ = BagFile::Open(path, &error);
+    if (!source->bag_) return NotFoundError(error);
+  } else {
+    StatusOr<std::unique_ptr<BagReader>> ros2 = readers::OpenRos2Bag(path);
+    if (!ros2.ok()) return ros2.status();
+    source->bag_ = std::move(*ros2);
+  }
+  BagReader& bag = *source->bag_;
   const std::vector<BagTopic> topics = bag.Topics();
 
   // Scans.
@@ -402,7 +410,7 @@ StatusOr<std::unique_ptr<ReplaySource>> RosBagSource::Open(const std::string& pa
     source->default_map_frame_ = std::move(*frame);
   }
 
-  std::string d = "ROS bag " + fs::path(path).filename().string() + " (" + std::to_string(source->frames_.size()) +
+  std::string d = bag.Format() + " bag " + fs::path(fs::path(path).lexically_normal()).filename().string() + " (" + std::to_string(source->frames_.size()) +
                   " scans of " + *cloud_topic + ", frame " + sensor_frame;
   const size_t skipped = cloud_stamps_s.size() - source->frames_.size();
   if (skipped > 0) {

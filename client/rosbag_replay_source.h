@@ -1,4 +1,6 @@
-// A ROS 1 bag as a replay source (replay_source.h; `mapctl replay FILE.bag`).
+// A ROS bag as a replay source (replay_source.h): a ROS 1 bag (`mapctl replay FILE.bag`) or a ROS 2
+// bag in sqlite3 storage (`mapctl replay BAG_FOLDER` or `FILE.db3`; readers/rosbag/ros2_bag.h).
+// Both formats are read the same way:
 //
 // What a bag's frames are made of (topics by flag, or found by type when the bag has one of it):
 // - scans: one sensor_msgs/PointCloud2 topic (readers/rosbag/ros_bag.h: x, y, z, optional
@@ -29,10 +31,12 @@
 
 namespace mapserver::client {
 
-// Errors: NOT_FOUND for a file that is not a readable bag, a topic that is not in it or a
+// Errors: NOT_FOUND for a file that is not a readable bag; UNIMPLEMENTED for a ROS 2 bag in MCAP
+// storage; a topic that is not in it or a
 // missing /tf_static chain; INVALID_ARGUMENT for a topic of the wrong type, several topics of a
 // type where one is needed (the message names the flag), a bad tolerance, or kProvided without
 // poses; the readers'.
+// `path` is read as a ROS 1 bag when LooksLikeRosBag, else as a ROS 2 bag.
 StatusOr<std::unique_ptr<ReplaySource>> OpenRosBagSource(const std::string& path, const ReplaySourceOptions& options);
 
 // Whether `path` starts like a ROS 1 bag ("#ROSBAG V2.0").

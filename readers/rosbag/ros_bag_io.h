@@ -1,94 +1,36 @@
-// The messages of a ROS 1 bag that a replay needs, read with Debian's rosbag_storage (any chunk
-// compression it reads: none, bz2, lz4), as plain structs.
+// A ROS 1 bag read with Debian's rosbag_storage (any chunk compression it reads: none, bz2, lz4)
+// as a BagReader (bag_reader.h).
 //
 // This header and ros_bag_io.cc are C++17 on purpose: the generated ROS 1 message headers do not
 // compile as C++20 (std::allocator<void>::rebind), so nothing of the project (C++20) is included
-// here, and errors are strings; readers/rosbag/ros_bag.h turns them into the project's types.
-// Stamps are header stamps (seconds since the epoch), not the bag's record times.
+// here.
 // Thread-safety: one BagFile is used from one thread at a time.
 #pragma once
 
-#include <array>
-#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "readers/rosbag/bag_reader.h"
+
 namespace mapserver::readers::rosbag_io {
 
-struct BagTopic {
-  std::string name;
-  std::string type;  // e.g. "sensor_msgs/PointCloud2"
-  uint64_t messages = 0;
-};
-
-// geometry_msgs/TransformStamped (tf2_msgs/TFMessage entries) or nav_msgs/Odometry's pose: the
-// pose of `child` in `parent`.
-struct BagTransform {
-  double stamp_s = 0.0;
-  std::string parent;
-  std::string child;
-  std::array<double, 3> translation{};
-  std::array<double, 4> rotation_xyzw{0, 0, 0, 1};
-};
-
-// sensor_msgs/NavSatFix.
-struct BagFix {
-  double stamp_s = 0.0;
-  std::string frame;
-  int status = -1;  // NavSatStatus: -1 no fix, 0 fix, 1 SBAS, 2 GBAS
-  double latitude_deg = 0.0, longitude_deg = 0.0, altitude_m = 0.0;
-  std::array<double, 9> position_covariance{};  // ENU, m^2, row-major
-  int covariance_type = 0;                        // 0 unknown, 1 approximated, 2 diagonal known, 3 known
-};
-
-// sensor_msgs/Imu's orientation.
-struct BagOrientation {
-  double stamp_s = 0.0;
-  std::string frame;
-  std::array<double, 4> rotation_xyzw{0, 0, 0, 1};
-  double orientation_covariance_0 = 0.0;  // -1: the message has no orientation
-};
-
-struct BagCloudField {
-  std::string name;
-  uint32_t offset = 0;
-  uint8_t datatype = 0;  // sensor_msgs/PointField: 1 INT8 .. 8 FLOAT64
-  uint32_t count = 1;
-};
-
-// sensor_msgs/PointCloud2, its bytes as they are.
-struct BagCloud {
-  double stamp_s = 0.0;
-  std::string frame;
-  uint32_t height = 0, width = 0, point_step = 0, row_step = 0;
-  bool is_bigendian = false;
-  std::vector<BagCloudField> fields;
-  std::vector<uint8_t> data;
-};
-
-class BagFile {
+class BagFile final : public BagReader {
  public:
   // nullptr and `*error` set when `path` does not open as a bag.
   static std::unique_ptr<BagFile> Open(const std::string& path, std::string* error);
-  ~BagFile();
+  ~BagFile() override;
   BagFile(const BagFile&) = delete;
   BagFile& operator=(const BagFile&) = delete;
 
-  // Every topic with its message type and count, by name.
-  std::vector<BagTopic> Topics() const;
-
-  // All messages of one topic, in record order; false and `*error` set on a message that does
-  // not deserialise as the type (or a topic of another type).
-  bool ReadTransforms(const std::string& topic, std::vector<BagTransform>* out, std::string* error);  // TFMessage
-  bool ReadOdometry(const std::string& topic, std::vector<BagTransform>* out, std::string* error);
-  bool ReadFixes(const std::string& topic, std::vector<BagFix>* out, std::string* error);
-  bool ReadOrientations(const std::string& topic, std::vector<BagOrientation>* out, std::string* error);
-
-  // The header stamps of a PointCloud2 topic's messages, in record order: what
-  // ReadCloud(topic, i) reads as message i.
-  bool ListClouds(const std::string& topic, std::vector<double>* stamps_s, std::string* error);
-  bool ReadCloud(const std::string& topic, size_t index, BagCloud* out, std::string* error);
+  std::string Format() const override { return "ROS 1"; }
+  std::vector<BagTopic> Topics() const override;
+  bool ReadTransforms(const std::string& topic, std::vector<BagTransform>* out, std::string* error) override;
+  bool ReadOdometry(const std::string& topic, std::vector<BagTransform>* out, std::string* error) override;
+  bool ReadFixes(const std::string& topic, std::vector<BagFix>* out, std::string* error) override;
+  bool ReadOrientations(const std::string& topic, std::vector<BagOrientation>* out, std::string* error) override;
+  bool ListClouds(const std::string& topic, std::vector<double>* stamps_s, std::string* error) override;
+  bool ReadCloud(const std::string& topic, size_t index, BagCloud* out, std::string* error) override;
 
  private:
   struct State;

@@ -6,10 +6,15 @@ synthetic_odometry.bag: /points (frame lidar; x, y, z FLOAT64, intensity UINT8, 
   odom -> base_link, x = 10 (t - 100) m, yaw 0) at 100.03 + 0.1 k s for k = 0..4; /tf_static
   base_link -> lidar at (1, 0, 2) m.
 synthetic_two_clouds.bag: /front and /rear PointCloud2 topics.
+The same two as ROS 2 bags (client/ros2bag_writer.py): synthetic_odometry_ros2/ and
+synthetic_two_clouds_ros2/; synthetic_truncated_ros2/, whose only cloud is cut after 60 bytes;
+synthetic_cloud.cdr, the CDR bytes of the first /points cloud.
 """
 import os
 import struct
 import sys
+
+import sqlite3
 
 import rosbag
 import rospy
@@ -37,9 +42,8 @@ def cloud(stamp, frame, k):
     return msg
 
 
-def main():
-    out = sys.argv[1]
-    with rosbag.Bag(os.path.join(out, "synthetic_odometry.bag"), "w") as bag:
+def write_bags(odometry_bag, two_clouds_bag):
+    with odometry_bag as bag:
         t0 = rospy.Time(100, 0)
         static = TransformStamped()
         static.header.stamp = t0
@@ -58,10 +62,29 @@ def main():
                 odom.pose.pose.position.x = 10.0 * (odom_stamp.to_sec() - 100.0)
                 odom.pose.pose.orientation.w = 1.0
                 bag.write("/odom", odom, odom_stamp)
-    with rosbag.Bag(os.path.join(out, "synthetic_two_clouds.bag"), "w") as bag:
+    with two_clouds_bag as bag:
         stamp = rospy.Time(100, 0)
         bag.write("/front", cloud(stamp, "front", 0), stamp)
         bag.write("/rear", cloud(stamp, "rear", 0), stamp)
+
+
+def main():
+    out = sys.argv[1]
+    write_bags(rosbag.Bag(os.path.join(out, "synthetic_odometry.bag"), "w"),
+               rosbag.Bag(os.path.join(out, "synthetic_two_clouds.bag"), "w"))
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "client"))
+    from ros2bag_writer import Ros2BagWriter, serialize
+    with open(os.path.join(out, "synthetic_cloud.cdr"), "wb") as f:
+        f.write(serialize(cloud(rospy.Time(100, 0), "lidar", 0)))
+    write_bags(Ros2BagWriter(os.path.join(out, "synthetic_odometry_ros2")),
+               Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_ros2")))
+    truncated = os.path.join(out, "synthetic_truncated_ros2")
+    with Ros2BagWriter(truncated) as bag:
+        bag.write("/points", cloud(rospy.Time(100, 0), "lidar", 0), rospy.Time(100, 0))
+    db = sqlite3.connect(os.path.join(truncated, "synthetic_truncated_ros2_0.db3"))
+    db.execute("UPDATE messages SET data = substr(data, 1, 60)")
+    db.commit()
+    db.close()
 
 
 if __name__ == "__main__":

@@ -1,18 +1,27 @@
-// ROS 1 bags as replay sources (issue 21):
+// ROS 1 and ROS 2 bags as replay sources (issue 21):
 // - a bag CONVERTED from the real kitti-tracking-0000 frames by client/kitti_to_rosbag.py reads
 //   as the same frames as the tracking layout (points and stamps exactly; poses to the precision
 //   a TF quaternion holds of the rounded KITTI calibration), with /tf or nav_msgs/Odometry;
 // - SYNTHETIC bags (tests/client/make_synthetic_bags.py) for what the KITTI bag lacks: FLOAT64
 //   coordinates, NaN returns, rings, odometry at other stamps (interpolated, held, left out),
-//   and the errors that name the flag to set.
+//   and the errors that name the flag to set;
+// - ROS 2 bags (sqlite3 storage, CDR) written by client/ros2bag_writer.py with the same messages
+//   read as exactly the same frames as those ROS 1 bags; the CDR reader's alignment and errors.
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
+#include <iterator>
+#include <span>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "client/replay_source.h"
+#include "readers/rosbag/cdr.h"
+#include "readers/rosbag/ros2_bag.h"
 #include "readers/rosbag/ros_bag.h"
 #include "tests/testdata/testdata.h"
 
@@ -28,11 +37,12 @@ void Run(const std::string& command) {
   ASSERT_EQ(status, 0) << command << "\n" << output;
 }
 
-std::string KittiBag(const testdata::TempDir& dir, const std::string& odometry) {
-  const std::string bag = dir.File("kitti_" + odometry + ".bag");
+// `format` ros1: a .bag file; ros2: a bag folder.
+std::string KittiBag(const testdata::TempDir& dir, const std::string& odometry, const std::string& format = "ros1") {
+  const std::string bag = dir.File("kitti_" + odometry + (format == "ros1" ? ".bag" : "_ros2"));
   Run(std::string(MAPSERVER_ROSBAG_PYTHON) + " " + MAPSERVER_KITTI_TO_ROSBAG + " " +
       testdata::DataPath("kitti-tracking-0000") + " " + bag + " --count " + std::to_string(kFrames) +
-      " --odometry " + odometry);
+      " --odometry " + odometry + " --format " + format);
   return bag;
 }
 
@@ -59,7 +69,7 @@ TEST(RosBagReplayTest, AConvertedKittiBagReadsAsTheTrackingFrames) {
   ASSERT_TRUE(bag.ok()) << bag.status().ToString();
   auto odom = OpenBag(odom_bag);
   ASSERT_TRUE(odom.ok()) << odom.status().ToString();
-  EXPECT_EQ((*bag)->Describe().rfind("ROS bag kitti_tf.bag (5 scans of /kitti/velo/pointcloud, frame velo_link), "
+  EXPECT_EQ((*bag)->Describe().rfind("ROS 1 bag kitti_tf.bag (5 scans of /kitti/velo/pointcloud, frame velo_link), "
                                      "poses provided (/kitti/oxts/gps/fix + /kitti/oxts/imu",
                                      0),
             0u)
@@ -234,6 +244,215 @@ TEST(RosBagReplayTest, CloudsThatDoNotDecodeSayWhy) {
   ASSERT_TRUE(fine.ok());
   EXPECT_EQ(fine->points_sensor.size(), 2u);
   EXPECT_FALSE(fine->has_ring());
+}
+
+// Every frame of `a` equals `b`'s: points, rings, stamps, poses and fixes bit for bit.
+void ExpectSameFrames(const ReplaySource& a, const ReplaySource& b) {
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_EQ(a.pose_frame(), b.pose_frame());
+  for (size_t i = 0; i < a.size(); ++i) {
+    auto x = a.Read(i);
+    auto y = b.Read(i);
+    ASSERT_TRUE(x.ok()) << x.status().ToString();
+    ASSERT_TRUE(y.ok()) << y.status().ToString();
+    ASSERT_EQ(x->scan.points_sensor.size(), y->scan.points_sensor.size()) << i;
+    for (size_t p = 0; p < x->scan.points_sensor.size(); ++p) {
+      ASSERT_EQ(x->scan.points_sensor[p].x, y->scan.points_sensor[p].x) << i << " " << p;
+      ASSERT_EQ(x->scan.points_sensor[p].y, y->scan.points_sensor[p].y);
+      ASSERT_EQ(x->scan.points_sensor[p].z, y->scan.points_sensor[p].z);
+      ASSERT_EQ(x->scan.points_sensor[p].intensity, y->scan.points_sensor[p].intensity);
+    }
+    EXPECT_EQ(x->scan.ring, y->scan.ring) << i;
+    EXPECT_EQ(x->scan.sensor_id, y->scan.sensor_id) << i;
+    EXPECT_EQ(x->scan.timestamp_s, y->scan.timestamp_s) << i;
+    EXPECT_EQ(x->T_base_sensor.matrix(), y->T_base_sensor.matrix()) << i;
+    EXPECT_EQ(x->T_odom_base.matrix(), y->T_odom_base.matrix()) << i;
+    ASSERT_EQ(x->T_map_sensor.has_value(), y->T_map_sensor.has_value()) << i;
+    if (x->T_map_sensor) {
+      EXPECT_EQ(x->T_map_sensor->matrix(), y->T_map_sensor->matrix()) << i;
+    }
+    ASSERT_EQ(x->gnss.has_value(), y->gnss.has_value()) << i;
+    if (x->gnss) {
+      EXPECT_EQ(x->gnss->position.lat_deg, y->gnss->position.lat_deg);
+      EXPECT_EQ(x->gnss->position.lon_deg, y->gnss->position.lon_deg);
+      EXPECT_EQ(x->gnss->position.alt_m, y->gnss->position.alt_m);
+      EXPECT_EQ(x->gnss->horizontal_stddev_m, y->gnss->horizontal_stddev_m);
+    }
+  }
+}
+
+TEST(RosBagReplayTest, ARos2BagOfTheKittiFramesReadsAsTheRos1Bag) {
+  const testdata::TempDir dir;
+  for (const std::string odometry : {"tf", "odom"}) {
+    auto ros1 = OpenBag(KittiBag(dir, odometry));
+    const std::string folder = KittiBag(dir, odometry, "ros2");
+    auto ros2 = OpenBag(folder);
+    ASSERT_TRUE(ros1.ok()) << ros1.status().ToString();
+    ASSERT_TRUE(ros2.ok()) << ros2.status().ToString();
+    EXPECT_EQ((*ros2)->Describe().rfind("ROS 2 bag kitti_" + odometry + "_ros2 (5 scans of /kitti/velo/pointcloud", 0),
+              0u)
+        << (*ros2)->Describe();
+    EXPECT_EQ((*ros2)->pose_frame(), ReplayPoseFrame::kMapEnu);
+    ExpectSameFrames(**ros2, **ros1);
+    // The database file alone is the same bag.
+    auto db3 = OpenBag(folder + "/kitti_" + odometry + "_ros2_0.db3");
+    ASSERT_TRUE(db3.ok()) << db3.status().ToString();
+    ExpectSameFrames(**db3, **ros1);
+  }
+}
+
+TEST(RosBagReplayTest, SyntheticRos2BagsReadAsTheRos1Ones) {
+  const testdata::TempDir dir;
+  const std::string bags = SyntheticBags(dir);
+  for (const double tolerance_s : {0.05, 0.2}) {
+    RosBagInputs inputs;
+    inputs.sync_tolerance_s = tolerance_s;
+    for (const ReplayPoses poses : {ReplayPoses::kAuto, ReplayPoses::kProvided}) {
+      auto ros1 = OpenBag(bags + "/synthetic_odometry.bag", poses, inputs);
+      auto ros2 = OpenBag(bags + "/synthetic_odometry_ros2", poses, inputs);
+      ASSERT_TRUE(ros1.ok()) << ros1.status().ToString();
+      ASSERT_TRUE(ros2.ok()) << ros2.status().ToString();
+      EXPECT_EQ((*ros2)->size(), tolerance_s < 0.1 ? 5u : 7u);
+      // FLOAT64 coordinates, a NaN return left out, UINT8 intensity, UINT16 rings.
+      ASSERT_EQ((*ros2)->Read(0)->scan.ring, (std::vector<uint16_t>{0, 1, 3}));
+      ExpectSameFrames(**ros2, **ros1);
+    }
+  }
+  auto two = OpenBag(bags + "/synthetic_two_clouds_ros2");
+  ASSERT_FALSE(two.ok());
+  EXPECT_NE(two.status().message().find("2 sensor_msgs/PointCloud2 topics (/front, /rear): choose one with --cloud-topic"),
+            std::string::npos)
+      << two.status().message();
+  RosBagInputs wrong_type;
+  wrong_type.cloud_topic = "/odom";
+  auto wrong = OpenBag(bags + "/synthetic_odometry_ros2", ReplayPoses::kAuto, wrong_type);
+  ASSERT_FALSE(wrong.ok());
+  EXPECT_NE(wrong.status().message().find("is a nav_msgs/Odometry topic, expected a sensor_msgs/PointCloud2"),
+            std::string::npos)
+      << wrong.status().message();
+}
+
+TEST(RosBagReplayTest, Ros2BagsThatCannotBeReadSayWhy) {
+  const testdata::TempDir dir;
+  const std::string bags = SyntheticBags(dir);
+  auto truncated = OpenBag(bags + "/synthetic_truncated_ros2");
+  ASSERT_FALSE(truncated.ok());
+  EXPECT_EQ(truncated.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(truncated.status().message().find("/points message 0: does not read as a sensor_msgs/PointCloud2: truncated"),
+            std::string::npos)
+      << truncated.status().message();
+
+  const std::string mcap = dir.File("mcap_bag");
+  std::filesystem::create_directories(mcap);
+  std::ofstream(mcap + "/metadata.yaml") << "rosbag2_bagfile_information:\n  version: 8\n  storage_identifier: mcap\n";
+  std::ofstream(mcap + "/mcap_bag_0.mcap") << "\x89MCAP0\r\n";
+  auto unsupported = OpenBag(mcap);
+  ASSERT_FALSE(unsupported.ok());
+  EXPECT_EQ(unsupported.status().code(), StatusCode::kUnimplemented);
+  EXPECT_NE(unsupported.status().message().find("storage 'mcap' is not read"), std::string::npos)
+      << unsupported.status().message();
+  EXPECT_NE(unsupported.status().message().find("ros2 bag convert"), std::string::npos);
+
+  const std::string not_sqlite = dir.File("not_sqlite");
+  std::filesystem::create_directories(not_sqlite);
+  std::ofstream(not_sqlite + "/not_sqlite_0.db3") << "not a database, but long enough to be looked at";
+  auto not_db = OpenBag(not_sqlite);
+  ASSERT_FALSE(not_db.ok());
+  EXPECT_EQ(not_db.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(not_db.status().message().find("not an SQLite database"), std::string::npos) << not_db.status().message();
+
+  EXPECT_TRUE(readers::LooksLikeRos2Bag(bags + "/synthetic_odometry_ros2"));
+  EXPECT_TRUE(readers::LooksLikeRos2Bag(bags + "/synthetic_odometry_ros2/synthetic_odometry_ros2_0.db3"));
+  EXPECT_FALSE(readers::LooksLikeRos2Bag(bags + "/synthetic_odometry.bag"));
+  EXPECT_FALSE(readers::LooksLikeRos2Bag(testdata::DataPath("kitti-tracking-0000")));
+  const std::string other_yaml = dir.File("other_yaml");
+  std::filesystem::create_directories(other_yaml);
+  std::ofstream(other_yaml + "/metadata.yaml") << "dataset: not a bag\n";
+  EXPECT_FALSE(readers::LooksLikeRos2Bag(other_yaml));
+  EXPECT_TRUE(readers::LooksLikeRos2Bag(mcap));
+}
+
+TEST(RosBagReplayTest, EveryCutOfACloudMessageIsRefused) {
+  const testdata::TempDir dir;
+  std::ifstream in(SyntheticBags(dir) + "/synthetic_cloud.cdr", std::ios::binary);
+  const std::vector<uint8_t> message((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_GT(message.size(), 100u);
+  auto whole = readers::DecodeCloudCdr(message);
+  ASSERT_TRUE(whole.ok()) << whole.status().ToString();
+  EXPECT_EQ(whole->frame, "lidar");
+  EXPECT_EQ(whole->width, 4u);
+  EXPECT_EQ(whole->point_step, 28u);
+  ASSERT_EQ(whole->fields.size(), 5u);
+  EXPECT_EQ(whole->fields[4].name, "ring");
+  EXPECT_EQ(whole->fields[4].datatype, 4);  // UINT16
+  EXPECT_EQ(whole->data.size(), 112u);
+  auto scan = readers::ScanFromCloud(*whole, "synthetic");
+  ASSERT_TRUE(scan.ok()) << scan.status().ToString();
+  EXPECT_EQ(scan->points_sensor.size(), 3u);
+  for (size_t length = 0; length < message.size(); ++length) {
+    auto cut = readers::DecodeCloudCdr(std::span<const uint8_t>(message.data(), length));
+    ASSERT_FALSE(cut.ok()) << length;
+    EXPECT_TRUE(cut.status().code() == StatusCode::kDataLoss || cut.status().code() == StatusCode::kInvalidArgument)
+        << length << ": " << cut.status().ToString();
+  }
+}
+
+// The CDR bytes of a message: the encapsulation header, then `body`.
+std::vector<uint8_t> Cdr(uint8_t representation, const std::vector<uint8_t>& body) {
+  std::vector<uint8_t> out;
+  out.reserve(4 + body.size());
+  for (const uint8_t b : {uint8_t{0}, representation, uint8_t{0}, uint8_t{0}}) out.push_back(b);
+  for (const uint8_t b : body) out.push_back(b);
+  return out;
+}
+
+TEST(CdrReaderTest, AlignsEachPrimitiveFromAfterTheHeader) {
+  // uint8 7, then a double 1.0: at byte 8 in XCDR1, at byte 4 in XCDR2.
+  const std::vector<uint8_t> xcdr1 = {7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0xf0, 0x3f};
+  const std::vector<uint8_t> xcdr2 = {7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0xf0, 0x3f};
+  for (const auto& [representation, body] : {std::pair{uint8_t{1}, xcdr1}, std::pair{uint8_t{7}, xcdr2}}) {
+    const std::vector<uint8_t> bytes = Cdr(representation, body);
+    auto r = readers::CdrReader::Open(bytes);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_EQ(r->U8("a"), 7);
+    EXPECT_EQ(r->F64("b"), 1.0);
+    EXPECT_TRUE(r->ok()) << r->error();
+  }
+  // A string (length with its NUL), a uint16 after it aligned to 2, a sequence count.
+  const std::vector<uint8_t> bytes = Cdr(1, {3, 0, 0, 0, 'a', 'b', 0, 0, 0x34, 0x12, 0, 0, 2, 0, 0, 0, 9, 8});
+  auto r = readers::CdrReader::Open(bytes);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->String("s"), "ab");
+  EXPECT_EQ(r->U16("u"), 0x1234);
+  EXPECT_EQ(r->SequenceCount("q", 1), 2u);
+  const std::span<const uint8_t> payload = r->Bytes(2, "q");
+  ASSERT_EQ(payload.size(), 2u);
+  EXPECT_EQ(payload[0], 9);
+  EXPECT_TRUE(r->ok());
+}
+
+TEST(CdrReaderTest, TruncatedAndForeignMessagesAreRefused) {
+  const std::vector<uint8_t> short_body = Cdr(1, {1, 0, 0, 0, 0, 0, 0, 0, 0, 0});
+  auto r = readers::CdrReader::Open(short_body);
+  ASSERT_TRUE(r.ok());
+  r->U32("height");
+  EXPECT_EQ(r->F64("latitude"), 0.0);
+  EXPECT_FALSE(r->ok());
+  EXPECT_NE(r->error().find("truncated: latitude (8 bytes at byte 12 of 14)"), std::string::npos) << r->error();
+  EXPECT_EQ(r->U32("later"), 0u);  // the first failure is kept
+  EXPECT_NE(r->error().find("latitude"), std::string::npos);
+
+  const std::vector<uint8_t> huge = Cdr(1, {0xff, 0xff, 0xff, 0x0f, 1, 2, 3});
+  auto h = readers::CdrReader::Open(huge);
+  ASSERT_TRUE(h.ok());
+  EXPECT_EQ(h->SequenceCount("fields", 13), 0u);
+  EXPECT_NE(h->error().find("fields of 268435455 elements in 3 bytes left"), std::string::npos) << h->error();
+
+  const std::vector<uint8_t> big_endian = Cdr(0, {0, 0, 0, 1});
+  EXPECT_EQ(readers::CdrReader::Open(big_endian).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(readers::CdrReader::Open(big_endian).status().message().find("big-endian"), std::string::npos);
+  const std::vector<uint8_t> tiny = {0, 1};
+  EXPECT_EQ(readers::CdrReader::Open(tiny).status().code(), StatusCode::kInvalidArgument);
 }
 
 }  // namespace

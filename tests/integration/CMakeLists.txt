@@ -126,7 +126,7 @@ add_test(NAME cluster_local_script
   COMMAND sh -c "rm -rf '${CMAKE_BINARY_DIR}/cluster-local-test' && '${PROJECT_SOURCE_DIR}/deploy/cluster/run-local.sh' --nodes 2 --dir '${CMAKE_BINARY_DIR}/cluster-local-test' --base-port 21222 --check")
 set_tests_properties(cluster_local_script PROPERTIES ENVIRONMENT "MAPSERVER_BIN=$<TARGET_FILE:mapserver>" TIMEOUT 300)
 
-# The same real frames as a tracking folder, a KITTI raw drive and a converted ROS 1 bag, each
+# The same real frames as a tracking folder, a KITTI raw drive and converted ROS 1 and ROS 2 bags, each
 # replayed by mapctl into a running server: the maps compared cell by cell (~1 min).
 mapserver_test(replay_formats_integration_test SOURCES replay_formats_test.cc
   LIBS mapserver_integration_util mapserver_client mapserver_readers)

@@ -1,12 +1,13 @@
 // `mapctl replay` of the same real frames delivered in other layouts, into one running server,
 // each into its own map (issue 21): kitti-tracking-0000 frames 54..63 as the tracking layout, as
 // a KITTI raw drive (velodyne_points/ + oxts/ + calib_imu_to_velo.txt, made from the same files
-// under other names) and as a ROS 1 bag CONVERTED by client/kitti_to_rosbag.py. Every frame is
-// acked and the maps are compared cell by cell:
+// under other names) and as a ROS 1 bag and a ROS 2 bag (sqlite3 storage) CONVERTED by
+// client/kitti_to_rosbag.py. Every frame is acked and the maps are compared cell by cell:
 // - raw drive == tracking, exactly;
 // - bag == a raw drive written with the bag's calibration, exactly: a TF quaternion holds the
 //   nearest rotation to the rounded Tr_imu_to_velo, not the matrix itself, so that is the
 //   tracking replay the bag can equal;
+// - ROS 2 bag == ROS 1 bag, exactly;
 // - bag vs tracking (the rounded calibration): nearly all cells the same (measured, printed).
 // The all-static estimator: the inputs are under test, not the dynamics.
 #include <gtest/gtest.h>
@@ -15,6 +16,7 @@
 #include <filesystem>
 #include <string>
 #include <thread>
+#include <utility>
 
 #include "client/map_client.h"
 #include "client/replay_source.h"
@@ -72,7 +74,7 @@ size_t DifferingCells(const Region& a, const Region& b) {
   return a.cells.size() + b.cells.size() - 2 * same;
 }
 
-TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagBuildTheSameMap) {
+TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagsBuildTheSameMap) {
   const testdata::TempDir dir;
   const std::string tracking = testdata::DataPath("kitti-tracking-0000");
   auto sequence = readers::OpenKittiTrackingSequence(tracking);
@@ -80,12 +82,16 @@ TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagBuildTheSameMap) {
   const std::string raw_drive = testdata::MakeKittiRawDrive(dir.File("raw/2011_09_26"), kFirstFrame, kFrames);
 
   const std::string bag = dir.File("kitti_0000_converted.bag");
-  int status = 0;
-  const std::string made = testdata::RunShellCommand(std::string(MAPSERVER_ROSBAG_PYTHON) + " " +
-                                                         MAPSERVER_KITTI_TO_ROSBAG + " " + tracking + " " + bag +
-                                                         " --count " + std::to_string(kFrames) + " 2>&1",
-                                                     &status);
-  ASSERT_EQ(status, 0) << made;
+  const std::string ros2_bag = dir.File("kitti_0000_converted_ros2");
+  for (const auto& [out, format] : {std::pair{bag, "ros1"}, std::pair{ros2_bag, "ros2"}}) {
+    int status = 0;
+    const std::string made = testdata::RunShellCommand(std::string(MAPSERVER_ROSBAG_PYTHON) + " " +
+                                                           MAPSERVER_KITTI_TO_ROSBAG + " " + tracking + " " + out +
+                                                           " --count " + std::to_string(kFrames) + " --format " +
+                                                           format + " 2>&1",
+                                                       &status);
+    ASSERT_EQ(status, 0) << made;
+  }
   // The bag's calibration as the replay reads it, written as a raw drive's calib_imu_to_velo.txt.
   auto bag_source = OpenReplaySource(bag, ReplaySourceOptions{});
   ASSERT_TRUE(bag_source.ok()) << bag_source.status().ToString();
@@ -101,7 +107,8 @@ TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagBuildTheSameMap) {
   const MapClient admin = AdminOf(**server);
   const readers::OxtsRecord& origin = sequence->oxts[kFirstFrame];
   const Replayed maps[] = {
-      {"tracking", tracking}, {"raw", raw_drive}, {"bag", bag}, {"bagcalib", bag_calibrated_drive}};
+      {"tracking", tracking}, {"raw", raw_drive}, {"bag", bag}, {"bagcalib", bag_calibrated_drive},
+      {"ros2bag", ros2_bag}};
   for (const Replayed& m : maps) {
     MapSpec spec;
     spec.map_id = m.map_id;
@@ -122,11 +129,14 @@ TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagBuildTheSameMap) {
   EXPECT_TRUE(regions["raw"].cells == reference.cells) << "raw drive != tracking layout";
   EXPECT_TRUE(regions["bag"].cells == regions["bagcalib"].cells)
       << DifferingCells(regions["bag"], regions["bagcalib"]) << " cells differ";
+  EXPECT_TRUE(regions["ros2bag"].cells == regions["bag"].cells)
+      << DifferingCells(regions["ros2bag"], regions["bag"]) << " cells differ between the ROS 2 and the ROS 1 bag";
   const size_t differ = DifferingCells(regions["bag"], reference);
   std::printf("replay formats: %zu cells from %d real frames; raw drive differs in %zu, the ROS bag in %zu from the "
-              "tracking layout (%zu from the tracking frames with the bag's calibration)\n",
+              "tracking layout (%zu from the tracking frames with the bag's calibration), the ROS 2 bag in %zu from the "
+              "ROS 1 bag\n",
               reference.cells.size(), kFrames, DifferingCells(regions["raw"], reference), differ,
-              DifferingCells(regions["bag"], regions["bagcalib"]));
+              DifferingCells(regions["bag"], regions["bagcalib"]), DifferingCells(regions["ros2bag"], regions["bag"]));
   EXPECT_LT(static_cast<double>(differ), 1e-4 * static_cast<double>(reference.cells.size()));
   ASSERT_TRUE((*server)->Stop().ok());
 }

@@ -1,0 +1,450 @@
+#include "readers/rosbag/ros2_bag.h"
+
+#include <sqlite3.h>
+
+#include <algorithm>
+#include <cctype>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <span>
+#include <sstream>
+#include <utility>
+#include <vector>
+
+#include "readers/rosbag/cdr.h"
+
+namespace mapserver::readers {
+namespace {
+
+namespace fs = std::filesystem;
+using rosbag_io::BagCloud;
+using rosbag_io::BagFix;
+using rosbag_io::BagOrientation;
+using rosbag_io::BagTopic;
+using rosbag_io::BagTransform;
+
+constexpr const char* kPointCloud2 = "sensor_msgs/PointCloud2";
+constexpr const char* kOdometry = "nav_msgs/Odometry";
+constexpr const char* kNavSatFix = "sensor_msgs/NavSatFix";
+constexpr const char* kImu = "sensor_msgs/Imu";
+constexpr const char* kTfMessage = "tf2_msgs/TFMessage";
+
+// "sensor_msgs/msg/PointCloud2" -> "sensor_msgs/PointCloud2"; other names as they are.
+std::string Ros1TypeName(const std::string& type) {
+  const size_t at = type.find("/msg/");
+  if (at == std::string::npos) return type;
+  return type.substr(0, at) + "/" + type.substr(at + 5);
+}
+
+struct DbCloser {
+  void operator()(sqlite3* db) const { sqlite3_close(db); }
+};
+struct StatementFinalizer {
+  void operator()(sqlite3_stmt* s) const { sqlite3_finalize(s); }
+};
+using Db = std::unique_ptr<sqlite3, DbCloser>;
+using Statement = std::unique_ptr<sqlite3_stmt, StatementFinalizer>;
+
+// A prepared statement, or nullptr and `*error` set.
+Statement Prepare(sqlite3* db, const std::string& sql, const std::string& path, std::string* error) {
+  sqlite3_stmt* raw = nullptr;
+  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &raw, nullptr) != SQLITE_OK) {
+    *error = path + ": " + sqlite3_errmsg(db);
+    sqlite3_finalize(raw);
+    return nullptr;
+  }
+  return Statement(raw);
+}
+
+std::span<const uint8_t> BlobOf(sqlite3_stmt* s, int column) {
+  const void* data = sqlite3_column_blob(s, column);
+  const int bytes = sqlite3_column_bytes(s, column);
+  if (data == nullptr || bytes <= 0) return {};
+  return {static_cast<const uint8_t*>(data), static_cast<size_t>(bytes)};
+}
+
+std::string Where(const std::string& topic, size_t index) {
+  return topic + " message " + std::to_string(index) + ": ";
+}
+
+struct Header {
+  double stamp_s = 0.0;
+  std::string frame;
+};
+
+Header ReadHeader(CdrReader& r) {
+  Header h;
+  const int32_t sec = r.I32("header.stamp.sec");
+  const uint32_t nanosec = r.U32("header.stamp.nanosec");
+  h.stamp_s = static_cast<double>(sec) + static_cast<double>(nanosec) * 1e-9;
+  h.frame = r.String("header.frame_id");
+  return h;
+}
+
+void ReadDoubles(CdrReader& r, std::span<double> out, const char* what) {
+  for (double& v : out) v = r.F64(what);
+}
+
+void SkipDoubles(CdrReader& r, size_t n, const char* what) {
+  for (size_t i = 0; i < n; ++i) r.F64(what);
+}
+
+// geometry_msgs/Transform or Pose: translation / position, then rotation / orientation (x, y, z, w).
+void ReadPose(CdrReader& r, BagTransform* t) {
+  ReadDoubles(r, t->translation, "translation");
+  ReadDoubles(r, t->rotation_xyzw, "rotation");
+}
+
+// The split index of "name_<k>.db3" (k), or -1.
+long SplitIndex(const fs::path& file) {
+  const std::string stem = file.stem().string();
+  const size_t underscore = stem.rfind('_');
+  if (underscore == std::string::npos || underscore + 1 == stem.size()) return -1;
+  long k = 0;
+  for (size_t i = underscore + 1; i < stem.size(); ++i) {
+    if (!std::isdigit(static_cast<unsigned char>(stem[i]))) return -1;
+    k = k * 10 + (stem[i] - '0');
+  }
+  return k;
+}
+
+// metadata.yaml's storage_identifier, "" when the file or the key is absent.
+std::string StorageIdentifier(const fs::path& metadata) {
+  std::ifstream in(metadata);
+  std::string line;
+  while (std::getline(in, line)) {
+    const size_t key = line.find("storage_identifier:");
+    if (key == std::string::npos) continue;
+    std::string value = line.substr(key + 19);
+    value.erase(0, value.find_first_not_of(" \t'\""));
+    value.erase(value.find_last_not_of(" \t'\"\r") + 1);
+    return value;
+  }
+  return {};
+}
+
+bool HasExtension(const fs::path& dir, const char* extension) {
+  std::error_code ec;
+  for (const fs::directory_entry& e : fs::directory_iterator(dir, ec)) {
+    if (e.path().extension() == extension) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+StatusOr<BagCloud> DecodeCloudCdr(std::span<const uint8_t> message) {
+  StatusOr<CdrReader> reader = CdrReader::Open(message);
+  if (!reader.ok()) return reader.status();
+  CdrReader& r = *reader;
+  BagCloud out;
+  const Header h = ReadHeader(r);
+  out.stamp_s = h.stamp_s;
+  out.frame = h.frame;
+  out.height = r.U32("height");
+  out.width = r.U32("width");
+  // A PointField is at least a name (4 bytes), an offset, a datatype and a count.
+  const uint32_t fields = r.SequenceCount("fields", 13);
+  for (uint32_t i = 0; i < fields && r.ok(); ++i) {
+    rosbag_io::BagCloudField field;
+    field.name = r.String("fields.name");
+    field.offset = r.U32("fields.offset");
+    field.datatype = r.U8("fields.datatype");
+    field.count = r.U32("fields.count");
+    out.fields.push_back(std::move(field));
+  }
+  out.is_bigendian = r.Bool("is_bigendian");
+  out.point_step = r.U32("point_step");
+  out.row_step = r.U32("row_step");
+  const uint32_t bytes = r.SequenceCount("data", 1);
+  const std::span<const uint8_t> data = r.Bytes(bytes, "data");
+  out.data.assign(data.begin(), data.end());
+  r.Bool("is_dense");
+  if (!r.ok()) return DataLossError("does not read as a sensor_msgs/PointCloud2: " + r.error());
+  return out;
+}
+
+namespace {
+
+class Ros2Bag final : public rosbag_io::BagReader {
+ public:
+  static StatusOr<std::unique_ptr<rosbag_io::BagReader>> Open(const std::string& path, std::vector<fs::path> files) {
+    std::unique_ptr<Ros2Bag> bag(new Ros2Bag());
+    for (const fs::path& file : files) {
+      sqlite3* raw = nullptr;
+      const int rc = sqlite3_open_v2(file.c_str(), &raw, SQLITE_OPEN_READONLY, nullptr);
+      Db db(raw);
+      if (rc != SQLITE_OK) return NotFoundError(file.string() + ": cannot open: " + sqlite3_errstr(rc));
+      MAPSERVER_RETURN_IF_ERROR(bag->AddFile(file.string(), db.get()));
+      bag->files_.push_back({file.string(), std::move(db)});
+    }
+    if (bag->files_.empty()) return NotFoundError(path + ": no .db3 file");
+    return std::unique_ptr<rosbag_io::BagReader>(std::move(bag));
+  }
+
+  std::string Format() const override { return "ROS 2"; }
+
+  std::vector<BagTopic> Topics() const override {
+    std::vector<BagTopic> out;
+    for (const auto& [name, topic] : topics_) out.push_back(topic.info);
+    return out;
+  }
+
+  bool ReadTransforms(const std::string& topic, std::vector<BagTransform>* out, std::string* error) override {
+    return ForEach(topic, kTfMessage, error, [out](CdrReader& r) {
+      // A TransformStamped is at least a header (12 bytes), a child frame (4) and 7 doubles.
+      const uint32_t n = r.SequenceCount("transforms", 72);
+      for (uint32_t i = 0; i < n && r.ok(); ++i) {
+        BagTransform t;
+        const Header h = ReadHeader(r);
+        t.stamp_s = h.stamp_s;
+        t.parent = h.frame;
+        t.child = r.String("child_frame_id");
+        ReadPose(r, &t);
+        out->push_back(std::move(t));
+      }
+    });
+  }
+
+  bool ReadOdometry(const std::string& topic, std::vector<BagTransform>* out, std::string* error) override {
+    return ForEach(topic, kOdometry, error, [out](CdrReader& r) {
+      BagTransform t;
+      const Header h = ReadHeader(r);
+      t.stamp_s = h.stamp_s;
+      t.parent = h.frame;
+      t.child = r.String("child_frame_id");
+      ReadPose(r, &t);
+      SkipDoubles(r, 36, "pose.covariance");
+      SkipDoubles(r, 6 + 36, "twist");
+      if (r.ok()) out->push_back(std::move(t));
+    });
+  }
+
+  bool ReadFixes(const std::string& topic, std::vector<BagFix>* out, std::string* error) override {
+    return ForEach(topic, kNavSatFix, error, [out](CdrReader& r) {
+      BagFix f;
+      const Header h = ReadHeader(r);
+      f.stamp_s = h.stamp_s;
+      f.frame = h.frame;
+      f.status = r.I8("status.status");
+      r.U16("status.service");
+      f.latitude_deg = r.F64("latitude");
+      f.longitude_deg = r.F64("longitude");
+      f.altitude_m = r.F64("altitude");
+      ReadDoubles(r, f.position_covariance, "position_covariance");
+      f.covariance_type = r.U8("position_covariance_type");
+      if (r.ok()) out->push_back(std::move(f));
+    });
+  }
+
+  bool ReadOrientations(const std::string& topic, std::vector<BagOrientation>* out, std::string* error) override {
+    return ForEach(topic, kImu, error, [out](CdrReader& r) {
+      BagOrientation o;
+      const Header h = ReadHeader(r);
+      o.stamp_s = h.stamp_s;
+      o.frame = h.frame;
+      ReadDoubles(r, o.rotation_xyzw, "orientation");
+      o.orientation_covariance_0 = r.F64("orientation_covariance");
+      SkipDoubles(r, 8 + 3 + 9 + 3 + 9, "angular_velocity, linear_acceleration");
+      if (r.ok()) out->push_back(std::move(o));
+    });
+  }
+
+  bool ListClouds(const std::string& topic, std::vector<double>* stamps_s, std::string* error) override {
+    std::vector<std::pair<size_t, int64_t>> rows;
+    stamps_s->clear();
+    const bool ok = ForEachRow(topic, kPointCloud2, error, [&](size_t file, int64_t id, CdrReader& r) {
+      const Header h = ReadHeader(r);
+      if (!r.ok()) return;
+      rows.emplace_back(file, id);
+      stamps_s->push_back(h.stamp_s);
+    });
+    if (!ok) return false;
+    clouds_[topic] = std::move(rows);
+    return true;
+  }
+
+  bool ReadCloud(const std::string& topic, size_t index, BagCloud* out, std::string* error) override {
+    auto it = clouds_.find(topic);
+    if (it == clouds_.end()) {
+      std::vector<double> stamps;
+      if (!ListClouds(topic, &stamps, error)) return false;
+      it = clouds_.find(topic);
+    }
+    if (index >= it->second.size()) {
+      *error = topic + ": no message " + std::to_string(index) + " (the topic has " +
+               std::to_string(it->second.size()) + ")";
+      return false;
+    }
+    const auto [file, id] = it->second[index];
+    const File& f = files_[file];
+    Statement s = Prepare(f.db.get(), "SELECT data FROM messages WHERE id = ?", f.path, error);
+    if (!s) return false;
+    sqlite3_bind_int64(s.get(), 1, id);
+    if (sqlite3_step(s.get()) != SQLITE_ROW) {
+      *error = Where(topic, index) + "gone from " + f.path;
+      return false;
+    }
+    StatusOr<BagCloud> cloud = DecodeCloudCdr(BlobOf(s.get(), 0));
+    if (!cloud.ok()) {
+      *error = Where(topic, index) + cloud.status().message();
+      return false;
+    }
+    *out = std::move(*cloud);
+    return true;
+  }
+
+ private:
+  struct File {
+    std::string path;
+    Db db;
+  };
+  struct Topic {
+    BagTopic info;
+    std::string serialization_format;
+    std::vector<std::pair<size_t, int64_t>> ids;  // (file, topic id in that file)
+  };
+
+  Ros2Bag() = default;
+
+  Status AddFile(const std::string& path, sqlite3* db) {
+    std::string error;
+    Statement topics = Prepare(db, "SELECT id, name, type, serialization_format FROM topics", path, &error);
+    Statement counts = topics ? Prepare(db, "SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id", path, &error)
+                              : nullptr;
+    if (!topics || !counts) {
+      if (sqlite3_errcode(db) == SQLITE_NOTADB) return NotFoundError(path + ": not an SQLite database");
+      return DataLossError(error + " (a rosbag2 database has the tables topics and messages)");
+    }
+    const size_t file = files_.size();
+    std::map<int64_t, std::string> names;
+    while (sqlite3_step(topics.get()) == SQLITE_ROW) {
+      const auto text = [&](int column) {
+        const unsigned char* t = sqlite3_column_text(topics.get(), column);
+        return t != nullptr ? std::string(reinterpret_cast<const char*>(t)) : std::string();
+      };
+      const int64_t id = sqlite3_column_int64(topics.get(), 0);
+      Topic& topic = topics_[text(1)];
+      topic.info.name = text(1);
+      topic.info.type = Ros1TypeName(text(2));
+      topic.serialization_format = text(3);
+      topic.ids.emplace_back(file, id);
+      names[id] = text(1);
+    }
+    while (sqlite3_step(counts.get()) == SQLITE_ROW) {
+      const auto name = names.find(sqlite3_column_int64(counts.get(), 0));
+      if (name != names.end()) topics_[name->second].info.messages += static_cast<uint64_t>(sqlite3_column_int64(counts.get(), 1));
+    }
+    return Status::Ok();
+  }
+
+  // Calls each(file, message id, reader) for every message of `topic` in record order, after
+  // checking the topic's type and format; false and `*error` on the first that fails.
+  template <typename Each>
+  bool ForEachRow(const std::string& topic, const char* type, std::string* error, Each each) {
+    const auto t = topics_.find(topic);
+    if (t == topics_.end()) {
+      *error = topic + ": not in the bag";
+      return false;
+    }
+    if (t->second.info.type != type) {
+      *error = topic + ": is a " + t->second.info.type + ", expected a " + type;
+      return false;
+    }
+    if (t->second.serialization_format != "cdr") {
+      *error = topic + ": serialization format '" + t->second.serialization_format + "', only cdr is read";
+      return false;
+    }
+    size_t index = 0;
+    for (const auto& [file, topic_id] : t->second.ids) {
+      const File& f = files_[file];
+      Statement s = Prepare(f.db.get(), "SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id",
+                            f.path, error);
+      if (!s) return false;
+      sqlite3_bind_int64(s.get(), 1, topic_id);
+      int rc = SQLITE_ROW;
+      while ((rc = sqlite3_step(s.get())) == SQLITE_ROW) {
+        StatusOr<CdrReader> reader = CdrReader::Open(BlobOf(s.get(), 1));
+        if (!reader.ok()) {
+          *error = Where(topic, index) + reader.status().message();
+          return false;
+        }
+        each(file, sqlite3_column_int64(s.get(), 0), *reader);
+        if (!reader->ok()) {
+          *error = Where(topic, index) + "does not read as a " + type + ": " + reader->error();
+          return false;
+        }
+        ++index;
+      }
+      if (rc != SQLITE_DONE) {
+        *error = f.path + ": " + sqlite3_errmsg(f.db.get());
+        return false;
+      }
+    }
+    return true;
+  }
+
+  template <typename Each>
+  bool ForEach(const std::string& topic, const char* type, std::string* error, Each each) {
+    return ForEachRow(topic, type, error, [&each](size_t, int64_t, CdrReader& r) { each(r); });
+  }
+
+  std::vector<File> files_;
+  std::map<std::string, Topic> topics_;
+  std::map<std::string, std::vector<std::pair<size_t, int64_t>>> clouds_;  // (file, message id) per cloud
+};
+
+bool IsRosbag2Metadata(const fs::path& file) {
+  std::ifstream in(file);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.find("rosbag2_bagfile_information:") != std::string::npos) return true;
+  }
+  return false;
+}
+
+bool StartsLikeSqlite(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  char magic[16] = {};
+  in.read(magic, 16);
+  return in.gcount() == 16 && std::string(magic, 16) == std::string("SQLite format 3\0", 16);
+}
+
+}  // namespace
+
+bool LooksLikeRos2Bag(const std::string& path) {
+  std::error_code ec;
+  const fs::path p(path);
+  if (fs::is_directory(p, ec)) {
+    return IsRosbag2Metadata(p / "metadata.yaml") || HasExtension(p, ".db3");
+  }
+  return p.extension() == ".db3" && StartsLikeSqlite(p);
+}
+
+StatusOr<std::unique_ptr<rosbag_io::BagReader>> OpenRos2Bag(const std::string& path) {
+  std::error_code ec;
+  const fs::path p(path);
+  if (!fs::is_directory(p, ec)) {
+    if (!fs::is_regular_file(p, ec)) return NotFoundError(path + ": no such ROS 2 bag");
+    return Ros2Bag::Open(path, {p});
+  }
+  const std::string storage = StorageIdentifier(p / "metadata.yaml");
+  if ((!storage.empty() && storage != "sqlite3") || (storage.empty() && HasExtension(p, ".mcap"))) {
+    return UnimplementedError(path + ": rosbag2 storage '" + (storage.empty() ? "mcap" : storage) +
+                              "' is not read; convert the bag to sqlite3 first (ros2 bag convert, "
+                              "storage_id: sqlite3)");
+  }
+  std::vector<fs::path> files;
+  for (const fs::directory_entry& e : fs::directory_iterator(p, ec)) {
+    if (e.path().extension() == ".db3") files.push_back(e.path());
+  }
+  std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
+    const long ka = SplitIndex(a), kb = SplitIndex(b);
+    return ka != kb ? ka < kb : a.filename() < b.filename();
+  });
+  if (files.empty()) return NotFoundError(path + ": a folder without .db3 files (not a ROS 2 bag in sqlite3 storage)");
+  return Ros2Bag::Open(path, std::move(files));
+}
+
+}  // namespace mapserver::readers
