@@ -18,11 +18,13 @@ of the kitti-tracking PCDs is dropped, as the project's tracking reader does. A 
 so the calibration's rotation (rounded to 7 digits in calib/SSSS.txt, not quite orthonormal)
 arrives as the nearest rotation.
 
-With --format ros2 the output is a ROS 2 bag folder (rosbag2, sqlite3 storage, CDR messages of
-the same types; client/ros2bag_writer.py) instead of a ROS 1 bag file.
+With --format ros2 (sqlite3 storage) or ros2-mcap (MCAP storage) the output is a ROS 2 bag
+folder (rosbag2, CDR messages of the same types; client/ros2bag_writer.py) instead of a ROS 1 bag
+file.
 
 Usage: kitti_to_rosbag.py TRACKING_FOLDER OUT.bag|OUT_FOLDER [--first N] [--count N]
-                          [--odometry tf|odom] [--compression none|bz2|lz4] [--format ros1|ros2]
+                          [--odometry tf|odom] [--compression none|bz2|lz4|zstd]
+                          [--format ros1|ros2|ros2-mcap]
 Needs Debian's python3-rosbag, python3-sensor-msgs, python3-nav-msgs, python3-tf2-msgs.
 """
 
@@ -173,9 +175,10 @@ def main():
     parser.add_argument("--first", type=int, default=0, help="position of the first scan (name order)")
     parser.add_argument("--count", type=int, default=10, help="number of scans")
     parser.add_argument("--odometry", choices=["tf", "odom"], default="tf")
-    parser.add_argument("--compression", choices=["none", "bz2", "lz4"], default="lz4",
-                        help="chunk compression of a ROS 1 bag")
-    parser.add_argument("--format", choices=["ros1", "ros2"], default="ros1")
+    parser.add_argument("--compression", choices=["none", "bz2", "lz4", "zstd"], default="lz4",
+                        help="chunk compression: none, bz2 or lz4 in a ROS 1 bag, none, lz4 or zstd in MCAP")
+    parser.add_argument("--format", choices=["ros1", "ros2", "ros2-mcap"], default="ros1",
+                        help="ros2: rosbag2 in sqlite3 storage (uncompressed); ros2-mcap: in MCAP storage")
     args = parser.parse_args()
 
     scans = sorted(glob.glob(os.path.join(args.tracking, "pcd", "*.pcd*")))
@@ -199,10 +202,15 @@ def main():
     world_imu0_inv = np.linalg.inv(oxts_world_pose(records[0], scale))
     t_imu_velo = np.linalg.inv(read_tr_imu_velo(calibs[0]))
 
-    if args.format == "ros2":
+    if args.format.startswith("ros2"):
         from ros2bag_writer import Ros2BagWriter
-        writer = Ros2BagWriter(args.bag)
+        if args.format == "ros2-mcap" and args.compression == "bz2":
+            fail("--compression bz2: MCAP chunks are none, lz4 or zstd")
+        writer = Ros2BagWriter(args.bag, "mcap" if args.format == "ros2-mcap" else "sqlite3",
+                               "" if args.compression == "none" else args.compression)
     else:
+        if args.compression == "zstd":
+            fail("--compression zstd: ROS 1 bag chunks are none, bz2 or lz4")
         writer = rosbag.Bag(args.bag, "w", compression=args.compression)
     with writer as bag:
         for k, path in enumerate(scans):

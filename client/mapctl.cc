@@ -574,9 +574,9 @@ CLI::App* AddReplay(CLI::App* app, ReplayArgs* args) {
       "Stream a recorded sequence to the server: a KITTI tracking folder (pcd/ + oxts*/), a KITTI "
       "raw drive (velodyne_points/data/*.bin + oxts/ + calib_imu_to_velo.txt), a "
       "KITTI odometry folder (velodyne/*.bin + poses.txt + calib.txt), a folder of .pcd[.xz] "
-      "(+ poses.txt or poses.csv), a ROS 1 bag or a ROS 2 bag in sqlite3 storage (folder or .db3; PointCloud2 + "
+      "(+ poses.txt or poses.csv), a ROS 1 bag or a ROS 2 bag (folder, .db3 or .mcap; PointCloud2 + "
       "Odometry or /tf, /tf_static, NavSatFix + Imu)");
-  replay->add_option("source", args->source, "The sequence folder, .bag file, ROS 2 bag folder or .db3 file")
+  replay->add_option("source", args->source, "The sequence folder, .bag file, ROS 2 bag folder, .db3 or .mcap file")
       ->required()
       ->check(CLI::ExistingPath);
   replay->add_flag("--lidar-odometry", args->lidar_odometry,

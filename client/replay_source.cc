@@ -397,7 +397,7 @@ StatusOr<std::unique_ptr<ReplaySource>> OpenReplaySource(const std::string& path
   std::error_code ec;
   if (fs::is_regular_file(path, ec)) {
     if (LooksLikeRosBag(path) || readers::LooksLikeRos2Bag(path)) return OpenRosBagSource(path, options);
-    return NotFoundError(path + ": a file that is not a ROS 1 bag (#ROSBAG V2.0) or a ROS 2 bag's .db3; the other "
+    return NotFoundError(path + ": a file that is not a ROS 1 bag (#ROSBAG V2.0) or a ROS 2 bag's .db3 or .mcap; the other "
                          "sources are folders");
   }
   if (!fs::is_directory(folder, ec)) return NotFoundError(folder + ": not a folder or a ROS bag");

@@ -15,8 +15,8 @@
 //   `times.txt`): base = sensor = the Velodyne; T_odom_base = T_velo0_velo from the camera poses.
 //   No GNSS: provided poses stay in the sequence's own frame (the Velodyne at its first frame,
 //   from the camera-0 poses), not ENU. Without times.txt a frame's time is 0.1 s times its number.
-// - A ROS 1 bag (a file) or a ROS 2 bag in sqlite3 storage (its folder with metadata.yaml and
-//   .db3 files, or one .db3 file): PointCloud2 scans with odometry, /tf_static calibration,
+// - A ROS 1 bag (a file) or a ROS 2 bag in sqlite3 or MCAP storage (its folder with
+//   metadata.yaml and .db3 / .mcap files, or one such file): PointCloud2 scans with odometry, /tf_static calibration,
 //   NavSatFix and Imu (rosbag_replay_source.h).
 // - A folder of `.pcd` / `.pcd.xz` files, in name order, time 0.1 s times the position when the
 //   file has none. Without a poses file: no poses (identity odometry). With `poses.txt`: one line

@@ -1,5 +1,6 @@
 // A ROS bag as a replay source (replay_source.h): a ROS 1 bag (`mapctl replay FILE.bag`) or a ROS 2
-// bag in sqlite3 storage (`mapctl replay BAG_FOLDER` or `FILE.db3`; readers/rosbag/ros2_bag.h).
+// bag in sqlite3 or MCAP storage (`mapctl replay BAG_FOLDER`, `FILE.db3` or `FILE.mcap`;
+// readers/rosbag/ros2_bag.h).
 // Both formats are read the same way:
 //
 // What a bag's frames are made of (topics by flag, or found by type when the bag has one of it):
@@ -31,8 +32,8 @@
 
 namespace mapserver::client {
 
-// Errors: NOT_FOUND for a file that is not a readable bag; UNIMPLEMENTED for a ROS 2 bag in MCAP
-// storage; a topic that is not in it or a
+// Errors: NOT_FOUND for a file that is not a readable bag; UNIMPLEMENTED for a ROS 2 bag in
+// another storage or chunk compression; DATA_LOSS for a damaged one; a topic that is not in it or a
 // missing /tf_static chain; INVALID_ARGUMENT for a topic of the wrong type, several topics of a
 // type where one is needed (the message names the flag), a bad tolerance, or kProvided without
 // poses; the readers'.

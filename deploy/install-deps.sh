@@ -32,9 +32,10 @@ packages=(
   # pluginlib's headers) and the generated message headers; the tests write bags with python3-rosbag
   librosbag-storage-dev pluginlib-dev libsensor-msgs-dev libnav-msgs-dev libtf2-msgs-dev
   python3-rosbag python3-sensor-msgs python3-nav-msgs python3-tf2-msgs
-  # ROS 2 bags (rosbag2, sqlite3 storage): read with libsqlite3 and the project's CDR reader;
-  # the tests write them with Python's own sqlite3 module
-  libsqlite3-dev
+  # ROS 2 bags (rosbag2): sqlite3 storage read with libsqlite3, MCAP with liblz4 / libzstd (and
+  # zlib's CRC32), messages with the project's CDR reader; the tests write them with Python's
+  # sqlite3 module and compress MCAP chunks with the zstd and lz4 tools
+  libsqlite3-dev liblz4-dev zstd lz4
   # tests (GoogleTest; GTest's CMake config also expects GoogleMock)
   libgtest-dev libgmock-dev
   # fuzzing: clang's libFuzzer and sanitizer runtimes (tests/fuzz, built in a second tree)

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cctype>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <map>
 #include <span>
@@ -13,6 +14,7 @@
 #include <vector>
 
 #include "readers/rosbag/cdr.h"
+#include "readers/rosbag/ros2_storage.h"
 
 namespace mapserver::readers {
 namespace {
@@ -29,13 +31,6 @@ constexpr const char* kOdometry = "nav_msgs/Odometry";
 constexpr const char* kNavSatFix = "sensor_msgs/NavSatFix";
 constexpr const char* kImu = "sensor_msgs/Imu";
 constexpr const char* kTfMessage = "tf2_msgs/TFMessage";
-
-// "sensor_msgs/msg/PointCloud2" -> "sensor_msgs/PointCloud2"; other names as they are.
-std::string Ros1TypeName(const std::string& type) {
-  const size_t at = type.find("/msg/");
-  if (at == std::string::npos) return type;
-  return type.substr(0, at) + "/" + type.substr(at + 5);
-}
 
 struct DbCloser {
   void operator()(sqlite3* db) const { sqlite3_close(db); }
@@ -96,7 +91,7 @@ void ReadPose(CdrReader& r, BagTransform* t) {
   ReadDoubles(r, t->rotation_xyzw, "rotation");
 }
 
-// The split index of "name_<k>.db3" (k), or -1.
+// The split index of "name_<k>.db3" or "name_<k>.mcap" (k), or -1.
 long SplitIndex(const fs::path& file) {
   const std::string stem = file.stem().string();
   const size_t underscore = stem.rfind('_');
@@ -167,27 +162,135 @@ StatusOr<BagCloud> DecodeCloudCdr(std::span<const uint8_t> message) {
 
 namespace {
 
-class Ros2Bag final : public rosbag_io::BagReader {
+// rosbag2's sqlite3 storage: one or more .db3 files with the tables topics and messages.
+class SqliteStorage final : public Ros2Storage {
  public:
-  static StatusOr<std::unique_ptr<rosbag_io::BagReader>> Open(const std::string& path, std::vector<fs::path> files) {
-    std::unique_ptr<Ros2Bag> bag(new Ros2Bag());
+  static StatusOr<std::unique_ptr<Ros2Storage>> Open(const std::vector<fs::path>& files) {
+    std::unique_ptr<SqliteStorage> storage(new SqliteStorage());
     for (const fs::path& file : files) {
       sqlite3* raw = nullptr;
       const int rc = sqlite3_open_v2(file.c_str(), &raw, SQLITE_OPEN_READONLY, nullptr);
       Db db(raw);
       if (rc != SQLITE_OK) return NotFoundError(file.string() + ": cannot open: " + sqlite3_errstr(rc));
-      MAPSERVER_RETURN_IF_ERROR(bag->AddFile(file.string(), db.get()));
-      bag->files_.push_back({file.string(), std::move(db)});
+      MAPSERVER_RETURN_IF_ERROR(storage->AddFile(file.string(), db.get()));
+      storage->files_.push_back({file.string(), std::move(db)});
     }
-    if (bag->files_.empty()) return NotFoundError(path + ": no .db3 file");
-    return std::unique_ptr<rosbag_io::BagReader>(std::move(bag));
+    return std::unique_ptr<Ros2Storage>(std::move(storage));
   }
+
+  const std::map<std::string, TopicInfo>& topics() const override { return topics_; }
+
+  bool ForEach(const std::string& topic, const MessageFn& each, std::string* error) override {
+    return Scan(topic, error, [&each](size_t, int64_t, std::span<const uint8_t> data) { return each(data); });
+  }
+
+  bool Read(const std::string& topic, size_t index, std::vector<uint8_t>* bytes, std::string* error) override {
+    auto rows = rows_.find(topic);
+    if (rows == rows_.end()) {
+      std::vector<std::pair<size_t, int64_t>> list;
+      if (!Scan(topic, error, [&list](size_t file, int64_t id, std::span<const uint8_t>) {
+            list.emplace_back(file, id);
+            return true;
+          })) {
+        return false;
+      }
+      rows = rows_.emplace(topic, std::move(list)).first;
+    }
+    if (index >= rows->second.size()) {
+      *error = topic + ": no message " + std::to_string(index) + " (the topic has " +
+               std::to_string(rows->second.size()) + ")";
+      return false;
+    }
+    const auto [file, id] = rows->second[index];
+    const File& f = files_[file];
+    Statement s = Prepare(f.db.get(), "SELECT data FROM messages WHERE id = ?", f.path, error);
+    if (!s) return false;
+    sqlite3_bind_int64(s.get(), 1, id);
+    if (sqlite3_step(s.get()) != SQLITE_ROW) {
+      *error = Where(topic, index) + "gone from " + f.path;
+      return false;
+    }
+    const std::span<const uint8_t> data = BlobOf(s.get(), 0);
+    bytes->assign(data.begin(), data.end());
+    return true;
+  }
+
+ private:
+  struct File {
+    std::string path;
+    Db db;
+  };
+
+  SqliteStorage() = default;
+
+  Status AddFile(const std::string& path, sqlite3* db) {
+    std::string error;
+    Statement topics = Prepare(db, "SELECT id, name, type, serialization_format FROM topics", path, &error);
+    Statement counts = topics ? Prepare(db, "SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id", path, &error)
+                              : nullptr;
+    if (!topics || !counts) {
+      if (sqlite3_errcode(db) == SQLITE_NOTADB) return NotFoundError(path + ": not an SQLite database");
+      return DataLossError(error + " (a rosbag2 database has the tables topics and messages)");
+    }
+    const size_t file = files_.size();
+    std::map<int64_t, std::string> names;
+    while (sqlite3_step(topics.get()) == SQLITE_ROW) {
+      const auto text = [&](int column) {
+        const unsigned char* t = sqlite3_column_text(topics.get(), column);
+        return t != nullptr ? std::string(reinterpret_cast<const char*>(t)) : std::string();
+      };
+      const int64_t id = sqlite3_column_int64(topics.get(), 0);
+      TopicInfo& topic = topics_[text(1)];
+      topic.type = Ros1TypeName(text(2));
+      topic.encoding = text(3);
+      ids_[text(1)].emplace_back(file, id);
+      names[id] = text(1);
+    }
+    while (sqlite3_step(counts.get()) == SQLITE_ROW) {
+      const auto name = names.find(sqlite3_column_int64(counts.get(), 0));
+      if (name != names.end()) topics_[name->second].messages += static_cast<uint64_t>(sqlite3_column_int64(counts.get(), 1));
+    }
+    return Status::Ok();
+  }
+
+  // Calls each(file, message id, data) for every message of `topic` in record order until it
+  // returns false.
+  template <typename Each>
+  bool Scan(const std::string& topic, std::string* error, Each each) {
+    for (const auto& [file, topic_id] : ids_[topic]) {
+      const File& f = files_[file];
+      Statement s = Prepare(f.db.get(), "SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id",
+                            f.path, error);
+      if (!s) return false;
+      sqlite3_bind_int64(s.get(), 1, topic_id);
+      int rc = SQLITE_ROW;
+      while ((rc = sqlite3_step(s.get())) == SQLITE_ROW) {
+        if (!each(file, sqlite3_column_int64(s.get(), 0), BlobOf(s.get(), 1))) return true;
+      }
+      if (rc != SQLITE_DONE) {
+        *error = f.path + ": " + sqlite3_errmsg(f.db.get());
+        return false;
+      }
+    }
+    return true;
+  }
+
+  std::vector<File> files_;
+  std::map<std::string, TopicInfo> topics_;
+  std::map<std::string, std::vector<std::pair<size_t, int64_t>>> ids_;   // (file, topic id) per topic
+  std::map<std::string, std::vector<std::pair<size_t, int64_t>>> rows_;  // (file, message id) per topic
+};
+
+// The BagReader of a ROS 2 storage: decodes its CDR messages.
+class Ros2Bag final : public rosbag_io::BagReader {
+ public:
+  explicit Ros2Bag(std::unique_ptr<Ros2Storage> storage) : storage_(std::move(storage)) {}
 
   std::string Format() const override { return "ROS 2"; }
 
   std::vector<BagTopic> Topics() const override {
     std::vector<BagTopic> out;
-    for (const auto& [name, topic] : topics_) out.push_back(topic.info);
+    for (const auto& [name, topic] : storage_->topics()) out.push_back({name, topic.type, topic.messages});
     return out;
   }
 
@@ -252,41 +355,18 @@ class Ros2Bag final : public rosbag_io::BagReader {
   }
 
   bool ListClouds(const std::string& topic, std::vector<double>* stamps_s, std::string* error) override {
-    std::vector<std::pair<size_t, int64_t>> rows;
     stamps_s->clear();
-    const bool ok = ForEachRow(topic, kPointCloud2, error, [&](size_t file, int64_t id, CdrReader& r) {
+    return ForEach(topic, kPointCloud2, error, [stamps_s](CdrReader& r) {
       const Header h = ReadHeader(r);
-      if (!r.ok()) return;
-      rows.emplace_back(file, id);
-      stamps_s->push_back(h.stamp_s);
+      if (r.ok()) stamps_s->push_back(h.stamp_s);
     });
-    if (!ok) return false;
-    clouds_[topic] = std::move(rows);
-    return true;
   }
 
   bool ReadCloud(const std::string& topic, size_t index, BagCloud* out, std::string* error) override {
-    auto it = clouds_.find(topic);
-    if (it == clouds_.end()) {
-      std::vector<double> stamps;
-      if (!ListClouds(topic, &stamps, error)) return false;
-      it = clouds_.find(topic);
-    }
-    if (index >= it->second.size()) {
-      *error = topic + ": no message " + std::to_string(index) + " (the topic has " +
-               std::to_string(it->second.size()) + ")";
-      return false;
-    }
-    const auto [file, id] = it->second[index];
-    const File& f = files_[file];
-    Statement s = Prepare(f.db.get(), "SELECT data FROM messages WHERE id = ?", f.path, error);
-    if (!s) return false;
-    sqlite3_bind_int64(s.get(), 1, id);
-    if (sqlite3_step(s.get()) != SQLITE_ROW) {
-      *error = Where(topic, index) + "gone from " + f.path;
-      return false;
-    }
-    StatusOr<BagCloud> cloud = DecodeCloudCdr(BlobOf(s.get(), 0));
+    if (!Check(topic, kPointCloud2, error)) return false;
+    std::vector<uint8_t> bytes;
+    if (!storage_->Read(topic, index, &bytes, error)) return false;
+    StatusOr<BagCloud> cloud = DecodeCloudCdr(bytes);
     if (!cloud.ok()) {
       *error = Where(topic, index) + cloud.status().message();
       return false;
@@ -296,103 +376,54 @@ class Ros2Bag final : public rosbag_io::BagReader {
   }
 
  private:
-  struct File {
-    std::string path;
-    Db db;
-  };
-  struct Topic {
-    BagTopic info;
-    std::string serialization_format;
-    std::vector<std::pair<size_t, int64_t>> ids;  // (file, topic id in that file)
-  };
-
-  Ros2Bag() = default;
-
-  Status AddFile(const std::string& path, sqlite3* db) {
-    std::string error;
-    Statement topics = Prepare(db, "SELECT id, name, type, serialization_format FROM topics", path, &error);
-    Statement counts = topics ? Prepare(db, "SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id", path, &error)
-                              : nullptr;
-    if (!topics || !counts) {
-      if (sqlite3_errcode(db) == SQLITE_NOTADB) return NotFoundError(path + ": not an SQLite database");
-      return DataLossError(error + " (a rosbag2 database has the tables topics and messages)");
-    }
-    const size_t file = files_.size();
-    std::map<int64_t, std::string> names;
-    while (sqlite3_step(topics.get()) == SQLITE_ROW) {
-      const auto text = [&](int column) {
-        const unsigned char* t = sqlite3_column_text(topics.get(), column);
-        return t != nullptr ? std::string(reinterpret_cast<const char*>(t)) : std::string();
-      };
-      const int64_t id = sqlite3_column_int64(topics.get(), 0);
-      Topic& topic = topics_[text(1)];
-      topic.info.name = text(1);
-      topic.info.type = Ros1TypeName(text(2));
-      topic.serialization_format = text(3);
-      topic.ids.emplace_back(file, id);
-      names[id] = text(1);
-    }
-    while (sqlite3_step(counts.get()) == SQLITE_ROW) {
-      const auto name = names.find(sqlite3_column_int64(counts.get(), 0));
-      if (name != names.end()) topics_[name->second].info.messages += static_cast<uint64_t>(sqlite3_column_int64(counts.get(), 1));
-    }
-    return Status::Ok();
-  }
-
-  // Calls each(file, message id, reader) for every message of `topic` in record order, after
-  // checking the topic's type and format; false and `*error` on the first that fails.
-  template <typename Each>
-  bool ForEachRow(const std::string& topic, const char* type, std::string* error, Each each) {
-    const auto t = topics_.find(topic);
-    if (t == topics_.end()) {
+  // Whether `topic` is in the storage with `type` in CDR; else false and `*error`.
+  bool Check(const std::string& topic, const char* type, std::string* error) const {
+    const auto t = storage_->topics().find(topic);
+    if (t == storage_->topics().end()) {
       *error = topic + ": not in the bag";
       return false;
     }
-    if (t->second.info.type != type) {
-      *error = topic + ": is a " + t->second.info.type + ", expected a " + type;
+    if (t->second.type != type) {
+      *error = topic + ": is a " + t->second.type + ", expected a " + type;
       return false;
     }
-    if (t->second.serialization_format != "cdr") {
-      *error = topic + ": serialization format '" + t->second.serialization_format + "', only cdr is read";
+    if (t->second.encoding != "cdr") {
+      *error = topic + ": serialization format '" + t->second.encoding + "', only cdr is read";
       return false;
-    }
-    size_t index = 0;
-    for (const auto& [file, topic_id] : t->second.ids) {
-      const File& f = files_[file];
-      Statement s = Prepare(f.db.get(), "SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id",
-                            f.path, error);
-      if (!s) return false;
-      sqlite3_bind_int64(s.get(), 1, topic_id);
-      int rc = SQLITE_ROW;
-      while ((rc = sqlite3_step(s.get())) == SQLITE_ROW) {
-        StatusOr<CdrReader> reader = CdrReader::Open(BlobOf(s.get(), 1));
-        if (!reader.ok()) {
-          *error = Where(topic, index) + reader.status().message();
-          return false;
-        }
-        each(file, sqlite3_column_int64(s.get(), 0), *reader);
-        if (!reader->ok()) {
-          *error = Where(topic, index) + "does not read as a " + type + ": " + reader->error();
-          return false;
-        }
-        ++index;
-      }
-      if (rc != SQLITE_DONE) {
-        *error = f.path + ": " + sqlite3_errmsg(f.db.get());
-        return false;
-      }
     }
     return true;
   }
 
+  // Calls each(reader) for every message of `topic` in record order, after checking the topic's
+  // type and format; false and `*error` on the first message that does not decode.
   template <typename Each>
   bool ForEach(const std::string& topic, const char* type, std::string* error, Each each) {
-    return ForEachRow(topic, type, error, [&each](size_t, int64_t, CdrReader& r) { each(r); });
+    if (!Check(topic, type, error)) return false;
+    size_t index = 0;
+    std::string failure;
+    const bool read = storage_->ForEach(topic, [&](std::span<const uint8_t> data) {
+      StatusOr<CdrReader> reader = CdrReader::Open(data);
+      if (!reader.ok()) {
+        failure = Where(topic, index) + reader.status().message();
+        return false;
+      }
+      each(*reader);
+      if (!reader->ok()) {
+        failure = Where(topic, index) + "does not read as a " + type + ": " + reader->error();
+        return false;
+      }
+      ++index;
+      return true;
+    }, error);
+    if (!read) return false;
+    if (!failure.empty()) {
+      *error = failure;
+      return false;
+    }
+    return true;
   }
 
-  std::vector<File> files_;
-  std::map<std::string, Topic> topics_;
-  std::map<std::string, std::vector<std::pair<size_t, int64_t>>> clouds_;  // (file, message id) per cloud
+  std::unique_ptr<Ros2Storage> storage_;
 };
 
 bool IsRosbag2Metadata(const fs::path& file) {
@@ -402,6 +433,13 @@ bool IsRosbag2Metadata(const fs::path& file) {
     if (line.find("rosbag2_bagfile_information:") != std::string::npos) return true;
   }
   return false;
+}
+
+bool StartsLikeMcap(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  char magic[8] = {};
+  in.read(magic, 8);
+  return in.gcount() == 8 && std::string(magic, 8) == "\x89MCAP0\r\n";
 }
 
 bool StartsLikeSqlite(const fs::path& file) {
@@ -417,34 +455,44 @@ bool LooksLikeRos2Bag(const std::string& path) {
   std::error_code ec;
   const fs::path p(path);
   if (fs::is_directory(p, ec)) {
-    return IsRosbag2Metadata(p / "metadata.yaml") || HasExtension(p, ".db3");
+    return IsRosbag2Metadata(p / "metadata.yaml") || HasExtension(p, ".db3") || HasExtension(p, ".mcap");
   }
-  return p.extension() == ".db3" && StartsLikeSqlite(p);
+  if (p.extension() == ".db3") return StartsLikeSqlite(p);
+  return p.extension() == ".mcap" && StartsLikeMcap(p);
 }
 
 StatusOr<std::unique_ptr<rosbag_io::BagReader>> OpenRos2Bag(const std::string& path) {
   std::error_code ec;
   const fs::path p(path);
+  std::vector<fs::path> files;
+  bool mcap = false;
   if (!fs::is_directory(p, ec)) {
     if (!fs::is_regular_file(p, ec)) return NotFoundError(path + ": no such ROS 2 bag");
-    return Ros2Bag::Open(path, {p});
+    files = {p};
+    mcap = p.extension() == ".mcap";
+  } else {
+    std::string storage = StorageIdentifier(p / "metadata.yaml");
+    if (storage.empty()) storage = HasExtension(p, ".db3") || !HasExtension(p, ".mcap") ? "sqlite3" : "mcap";
+    if (storage != "sqlite3" && storage != "mcap") {
+      return UnimplementedError(path + ": rosbag2 storage '" + storage + "' is not read (sqlite3 and mcap are)");
+    }
+    mcap = storage == "mcap";
+    const char* extension = mcap ? ".mcap" : ".db3";
+    for (const fs::directory_entry& e : fs::directory_iterator(p, ec)) {
+      if (e.path().extension() == extension) files.push_back(e.path());
+    }
+    std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
+      const long ka = SplitIndex(a), kb = SplitIndex(b);
+      return ka != kb ? ka < kb : a.filename() < b.filename();
+    });
+    if (files.empty()) {
+      return NotFoundError(path + ": a folder without " + extension + " files (not a ROS 2 bag in " + storage +
+                           " storage)");
+    }
   }
-  const std::string storage = StorageIdentifier(p / "metadata.yaml");
-  if ((!storage.empty() && storage != "sqlite3") || (storage.empty() && HasExtension(p, ".mcap"))) {
-    return UnimplementedError(path + ": rosbag2 storage '" + (storage.empty() ? "mcap" : storage) +
-                              "' is not read; convert the bag to sqlite3 first (ros2 bag convert, "
-                              "storage_id: sqlite3)");
-  }
-  std::vector<fs::path> files;
-  for (const fs::directory_entry& e : fs::directory_iterator(p, ec)) {
-    if (e.path().extension() == ".db3") files.push_back(e.path());
-  }
-  std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
-    const long ka = SplitIndex(a), kb = SplitIndex(b);
-    return ka != kb ? ka < kb : a.filename() < b.filename();
-  });
-  if (files.empty()) return NotFoundError(path + ": a folder without .db3 files (not a ROS 2 bag in sqlite3 storage)");
-  return Ros2Bag::Open(path, std::move(files));
+  StatusOr<std::unique_ptr<Ros2Storage>> storage = mcap ? OpenMcapStorage(files) : SqliteStorage::Open(files);
+  if (!storage.ok()) return storage.status();
+  return std::unique_ptr<rosbag_io::BagReader>(std::make_unique<Ros2Bag>(std::move(*storage)));
 }
 
 }  // namespace mapserver::readers

@@ -8,7 +8,9 @@ synthetic_odometry.bag: /points (frame lidar; x, y, z FLOAT64, intensity UINT8, 
 synthetic_two_clouds.bag: /front and /rear PointCloud2 topics.
 The same two as ROS 2 bags (client/ros2bag_writer.py): synthetic_odometry_ros2/ and
 synthetic_two_clouds_ros2/; synthetic_truncated_ros2/, whose only cloud is cut after 60 bytes;
-synthetic_cloud.cdr, the CDR bytes of the first /points cloud.
+synthetic_cloud.cdr, the CDR bytes of the first /points cloud; synthetic_odometry_mcap/ (MCAP
+storage, zstd chunks), synthetic_odometry_mcap_lz4/ (lz4) and synthetic_odometry_mcap_unchunked/
+(no chunks), the first bag again.
 """
 import os
 import struct
@@ -78,6 +80,12 @@ def main():
         f.write(serialize(cloud(rospy.Time(100, 0), "lidar", 0)))
     write_bags(Ros2BagWriter(os.path.join(out, "synthetic_odometry_ros2")),
                Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_ros2")))
+    write_bags(Ros2BagWriter(os.path.join(out, "synthetic_odometry_mcap"), "mcap", "zstd"),
+               Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_mcap"), "mcap", ""))
+    write_bags(Ros2BagWriter(os.path.join(out, "synthetic_odometry_mcap_lz4"), "mcap", "lz4"),
+               Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_mcap_lz4"), "mcap", "lz4"))
+    write_bags(Ros2BagWriter(os.path.join(out, "synthetic_odometry_mcap_unchunked"), "mcap", "unchunked"),
+               Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_mcap_unchunked"), "mcap", "unchunked"))
     truncated = os.path.join(out, "synthetic_truncated_ros2")
     with Ros2BagWriter(truncated) as bag:
         bag.write("/points", cloud(rospy.Time(100, 0), "lidar", 0), rospy.Time(100, 0))

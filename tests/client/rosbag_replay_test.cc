@@ -9,11 +9,11 @@
 //   read as exactly the same frames as those ROS 1 bags; the CDR reader's alignment and errors.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <iterator>
 #include <span>
 #include <string>
 #include <utility>
@@ -37,12 +37,13 @@ void Run(const std::string& command) {
   ASSERT_EQ(status, 0) << command << "\n" << output;
 }
 
-// `format` ros1: a .bag file; ros2: a bag folder.
-std::string KittiBag(const testdata::TempDir& dir, const std::string& odometry, const std::string& format = "ros1") {
-  const std::string bag = dir.File("kitti_" + odometry + (format == "ros1" ? ".bag" : "_ros2"));
+// `format` ros1: a .bag file; ros2, ros2-mcap: a bag folder, named kitti_<odometry>_<format>.
+std::string KittiBag(const testdata::TempDir& dir, const std::string& odometry, const std::string& format = "ros1",
+                     const std::string& compression = "lz4") {
+  const std::string bag = dir.File("kitti_" + odometry + (format == "ros1" ? ".bag" : "_" + format));
   Run(std::string(MAPSERVER_ROSBAG_PYTHON) + " " + MAPSERVER_KITTI_TO_ROSBAG + " " +
       testdata::DataPath("kitti-tracking-0000") + " " + bag + " --count " + std::to_string(kFrames) +
-      " --odometry " + odometry + " --format " + format);
+      " --odometry " + odometry + " --format " + format + " --compression " + compression);
   return bag;
 }
 
@@ -246,6 +247,14 @@ TEST(RosBagReplayTest, CloudsThatDoNotDecodeSayWhy) {
   EXPECT_FALSE(fine->has_ring());
 }
 
+std::string FileBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  std::string bytes(static_cast<size_t>(std::max<std::streamoff>(0, in.tellg())), '\0');
+  in.seekg(0);
+  in.read(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  return bytes;
+}
+
 // Every frame of `a` equals `b`'s: points, rings, stamps, poses and fixes bit for bit.
 void ExpectSameFrames(const ReplaySource& a, const ReplaySource& b) {
   ASSERT_EQ(a.size(), b.size());
@@ -283,21 +292,33 @@ void ExpectSameFrames(const ReplaySource& a, const ReplaySource& b) {
 
 TEST(RosBagReplayTest, ARos2BagOfTheKittiFramesReadsAsTheRos1Bag) {
   const testdata::TempDir dir;
-  for (const std::string odometry : {"tf", "odom"}) {
-    auto ros1 = OpenBag(KittiBag(dir, odometry));
-    const std::string folder = KittiBag(dir, odometry, "ros2");
+  // sqlite3 storage with /tf and with nav_msgs/Odometry; MCAP with zstd and with lz4 chunks.
+  struct Case {
+    std::string odometry, format, compression, file;
+  };
+  const Case cases[] = {{"tf", "ros2", "none", "kitti_tf_ros2_0.db3"},
+                        {"odom", "ros2", "none", "kitti_odom_ros2_0.db3"},
+                        {"tf", "ros2-mcap", "zstd", "kitti_tf_ros2-mcap_0.mcap"},
+                        {"odom", "ros2-mcap", "lz4", "kitti_odom_ros2-mcap_0.mcap"}};
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.format + " " + c.odometry + " " + c.compression);
+    auto ros1 = OpenBag(dir.File("kitti_" + c.odometry + ".bag"));
+    if (!ros1.ok()) ros1 = OpenBag(KittiBag(dir, c.odometry));
+    const std::string folder = KittiBag(dir, c.odometry, c.format, c.compression);
     auto ros2 = OpenBag(folder);
     ASSERT_TRUE(ros1.ok()) << ros1.status().ToString();
     ASSERT_TRUE(ros2.ok()) << ros2.status().ToString();
-    EXPECT_EQ((*ros2)->Describe().rfind("ROS 2 bag kitti_" + odometry + "_ros2 (5 scans of /kitti/velo/pointcloud", 0),
+    EXPECT_EQ((*ros2)->Describe().rfind("ROS 2 bag kitti_" + c.odometry + "_" + c.format +
+                                            " (5 scans of /kitti/velo/pointcloud",
+                                        0),
               0u)
         << (*ros2)->Describe();
     EXPECT_EQ((*ros2)->pose_frame(), ReplayPoseFrame::kMapEnu);
     ExpectSameFrames(**ros2, **ros1);
-    // The database file alone is the same bag.
-    auto db3 = OpenBag(folder + "/kitti_" + odometry + "_ros2_0.db3");
-    ASSERT_TRUE(db3.ok()) << db3.status().ToString();
-    ExpectSameFrames(**db3, **ros1);
+    // The storage file alone is the same bag.
+    auto file = OpenBag(folder + "/" + c.file);
+    ASSERT_TRUE(file.ok()) << file.status().ToString();
+    ExpectSameFrames(**file, **ros1);
   }
 }
 
@@ -309,20 +330,25 @@ TEST(RosBagReplayTest, SyntheticRos2BagsReadAsTheRos1Ones) {
     inputs.sync_tolerance_s = tolerance_s;
     for (const ReplayPoses poses : {ReplayPoses::kAuto, ReplayPoses::kProvided}) {
       auto ros1 = OpenBag(bags + "/synthetic_odometry.bag", poses, inputs);
-      auto ros2 = OpenBag(bags + "/synthetic_odometry_ros2", poses, inputs);
       ASSERT_TRUE(ros1.ok()) << ros1.status().ToString();
-      ASSERT_TRUE(ros2.ok()) << ros2.status().ToString();
-      EXPECT_EQ((*ros2)->size(), tolerance_s < 0.1 ? 5u : 7u);
-      // FLOAT64 coordinates, a NaN return left out, UINT8 intensity, UINT16 rings.
-      ASSERT_EQ((*ros2)->Read(0)->scan.ring, (std::vector<uint16_t>{0, 1, 3}));
-      ExpectSameFrames(**ros2, **ros1);
+      for (const char* storage : {"ros2", "mcap", "mcap_lz4", "mcap_unchunked"}) {
+        SCOPED_TRACE(storage);
+        auto ros2 = OpenBag(bags + "/synthetic_odometry_" + storage, poses, inputs);
+        ASSERT_TRUE(ros2.ok()) << ros2.status().ToString();
+        EXPECT_EQ((*ros2)->size(), tolerance_s < 0.1 ? 5u : 7u);
+        // FLOAT64 coordinates, a NaN return left out, UINT8 intensity, UINT16 rings.
+        ASSERT_EQ((*ros2)->Read(0)->scan.ring, (std::vector<uint16_t>{0, 1, 3}));
+        ExpectSameFrames(**ros2, **ros1);
+      }
     }
   }
-  auto two = OpenBag(bags + "/synthetic_two_clouds_ros2");
-  ASSERT_FALSE(two.ok());
-  EXPECT_NE(two.status().message().find("2 sensor_msgs/PointCloud2 topics (/front, /rear): choose one with --cloud-topic"),
-            std::string::npos)
-      << two.status().message();
+  for (const char* storage : {"ros2", "mcap", "mcap_unchunked"}) {
+    auto two = OpenBag(bags + "/synthetic_two_clouds_" + storage);
+    ASSERT_FALSE(two.ok());
+    EXPECT_NE(two.status().message().find("2 sensor_msgs/PointCloud2 topics (/front, /rear): choose one with --cloud-topic"),
+              std::string::npos)
+        << two.status().message();
+  }
   RosBagInputs wrong_type;
   wrong_type.cloud_topic = "/odom";
   auto wrong = OpenBag(bags + "/synthetic_odometry_ros2", ReplayPoses::kAuto, wrong_type);
@@ -342,16 +368,44 @@ TEST(RosBagReplayTest, Ros2BagsThatCannotBeReadSayWhy) {
             std::string::npos)
       << truncated.status().message();
 
-  const std::string mcap = dir.File("mcap_bag");
-  std::filesystem::create_directories(mcap);
-  std::ofstream(mcap + "/metadata.yaml") << "rosbag2_bagfile_information:\n  version: 8\n  storage_identifier: mcap\n";
-  std::ofstream(mcap + "/mcap_bag_0.mcap") << "\x89MCAP0\r\n";
-  auto unsupported = OpenBag(mcap);
+  const std::string other = dir.File("other_storage");
+  std::filesystem::create_directories(other);
+  std::ofstream(other + "/metadata.yaml") << "rosbag2_bagfile_information:\n  version: 8\n  storage_identifier: foo\n";
+  auto unsupported = OpenBag(other);
   ASSERT_FALSE(unsupported.ok());
   EXPECT_EQ(unsupported.status().code(), StatusCode::kUnimplemented);
-  EXPECT_NE(unsupported.status().message().find("storage 'mcap' is not read"), std::string::npos)
+  EXPECT_NE(unsupported.status().message().find("storage 'foo' is not read (sqlite3 and mcap are)"), std::string::npos)
       << unsupported.status().message();
-  EXPECT_NE(unsupported.status().message().find("ros2 bag convert"), std::string::npos);
+
+  // An MCAP file cut after its magic, one cut inside its chunk, one whose chunk fails its CRC.
+  const std::string mcap = dir.File("mcap_bag");
+  std::filesystem::create_directories(mcap);
+  std::ofstream(mcap + "/mcap_bag_0.mcap", std::ios::binary) << "\x89MCAP0\r\n";
+  auto empty = OpenBag(mcap);
+  ASSERT_FALSE(empty.ok());
+  EXPECT_EQ(empty.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(empty.status().message().find("ends at byte 8 before its Data End"), std::string::npos)
+      << empty.status().message();
+  const std::string good = bags + "/synthetic_odometry_mcap/synthetic_odometry_mcap_0.mcap";
+  const std::string bytes = FileBytes(good);
+  ASSERT_GT(bytes.size(), 200u);
+  std::ofstream(dir.File("cut.mcap"), std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  auto cut = OpenBag(dir.File("cut.mcap"));
+  ASSERT_FALSE(cut.ok());
+  EXPECT_EQ(cut.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(cut.status().message().find("runs past the end"), std::string::npos) << cut.status().message();
+  // The uncompressed chunk of the two-cloud bag: a flipped byte near its end (a point's data).
+  const std::string plain = bags + "/synthetic_two_clouds_mcap/synthetic_two_clouds_mcap_0.mcap";
+  std::string flipped = FileBytes(plain);
+  ASSERT_GT(flipped.size(), 100u);
+  flipped[flipped.size() - 60] = static_cast<char>(flipped[flipped.size() - 60] ^ 0x40);
+  std::ofstream(dir.File("flipped.mcap"), std::ios::binary) << flipped;
+  RosBagInputs front;
+  front.cloud_topic = "/front";
+  auto corrupt = OpenBag(dir.File("flipped.mcap"), ReplayPoses::kAuto, front);
+  ASSERT_FALSE(corrupt.ok());
+  EXPECT_EQ(corrupt.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(corrupt.status().message().find("fails its CRC"), std::string::npos) << corrupt.status().message();
 
   const std::string not_sqlite = dir.File("not_sqlite");
   std::filesystem::create_directories(not_sqlite);
@@ -370,12 +424,14 @@ TEST(RosBagReplayTest, Ros2BagsThatCannotBeReadSayWhy) {
   std::ofstream(other_yaml + "/metadata.yaml") << "dataset: not a bag\n";
   EXPECT_FALSE(readers::LooksLikeRos2Bag(other_yaml));
   EXPECT_TRUE(readers::LooksLikeRos2Bag(mcap));
+  EXPECT_TRUE(readers::LooksLikeRos2Bag(good));
+  EXPECT_FALSE(readers::LooksLikeRos2Bag(dir.File("other_yaml/metadata.yaml")));
 }
 
 TEST(RosBagReplayTest, EveryCutOfACloudMessageIsRefused) {
   const testdata::TempDir dir;
-  std::ifstream in(SyntheticBags(dir) + "/synthetic_cloud.cdr", std::ios::binary);
-  const std::vector<uint8_t> message((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string cdr = FileBytes(SyntheticBags(dir) + "/synthetic_cloud.cdr");
+  const std::vector<uint8_t> message(cdr.begin(), cdr.end());
   ASSERT_GT(message.size(), 100u);
   auto whole = readers::DecodeCloudCdr(message);
   ASSERT_TRUE(whole.ok()) << whole.status().ToString();

@@ -2,12 +2,12 @@
 // each into its own map (issue 21): kitti-tracking-0000 frames 54..63 as the tracking layout, as
 // a KITTI raw drive (velodyne_points/ + oxts/ + calib_imu_to_velo.txt, made from the same files
 // under other names) and as a ROS 1 bag and a ROS 2 bag (sqlite3 storage) CONVERTED by
-// client/kitti_to_rosbag.py. Every frame is acked and the maps are compared cell by cell:
+// client/kitti_to_rosbag.py (and the ROS 2 bag again in MCAP storage). Every frame is acked and the maps are compared cell by cell:
 // - raw drive == tracking, exactly;
 // - bag == a raw drive written with the bag's calibration, exactly: a TF quaternion holds the
 //   nearest rotation to the rounded Tr_imu_to_velo, not the matrix itself, so that is the
 //   tracking replay the bag can equal;
-// - ROS 2 bag == ROS 1 bag, exactly;
+// - ROS 2 bags (sqlite3, MCAP) == ROS 1 bag, exactly;
 // - bag vs tracking (the rounded calibration): nearly all cells the same (measured, printed).
 // The all-static estimator: the inputs are under test, not the dynamics.
 #include <gtest/gtest.h>
@@ -83,7 +83,9 @@ TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagsBuildTheSameMap) {
 
   const std::string bag = dir.File("kitti_0000_converted.bag");
   const std::string ros2_bag = dir.File("kitti_0000_converted_ros2");
-  for (const auto& [out, format] : {std::pair{bag, "ros1"}, std::pair{ros2_bag, "ros2"}}) {
+  const std::string mcap_bag = dir.File("kitti_0000_converted_mcap");
+  for (const auto& [out, format] :
+       {std::pair{bag, "ros1"}, std::pair{ros2_bag, "ros2"}, std::pair{mcap_bag, "ros2-mcap --compression zstd"}}) {
     int status = 0;
     const std::string made = testdata::RunShellCommand(std::string(MAPSERVER_ROSBAG_PYTHON) + " " +
                                                            MAPSERVER_KITTI_TO_ROSBAG + " " + tracking + " " + out +
@@ -108,7 +110,7 @@ TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagsBuildTheSameMap) {
   const readers::OxtsRecord& origin = sequence->oxts[kFirstFrame];
   const Replayed maps[] = {
       {"tracking", tracking}, {"raw", raw_drive}, {"bag", bag}, {"bagcalib", bag_calibrated_drive},
-      {"ros2bag", ros2_bag}};
+      {"ros2bag", ros2_bag}, {"mcapbag", mcap_bag}};
   for (const Replayed& m : maps) {
     MapSpec spec;
     spec.map_id = m.map_id;
@@ -131,12 +133,15 @@ TEST(ReplayFormatsTest, TrackingRawDriveAndRosBagsBuildTheSameMap) {
       << DifferingCells(regions["bag"], regions["bagcalib"]) << " cells differ";
   EXPECT_TRUE(regions["ros2bag"].cells == regions["bag"].cells)
       << DifferingCells(regions["ros2bag"], regions["bag"]) << " cells differ between the ROS 2 and the ROS 1 bag";
+  EXPECT_TRUE(regions["mcapbag"].cells == regions["bag"].cells)
+      << DifferingCells(regions["mcapbag"], regions["bag"]) << " cells differ between the MCAP and the ROS 1 bag";
   const size_t differ = DifferingCells(regions["bag"], reference);
   std::printf("replay formats: %zu cells from %d real frames; raw drive differs in %zu, the ROS bag in %zu from the "
-              "tracking layout (%zu from the tracking frames with the bag's calibration), the ROS 2 bag in %zu from the "
-              "ROS 1 bag\n",
+              "tracking layout (%zu from the tracking frames with the bag's calibration), the ROS 2 bags (sqlite3, "
+              "MCAP) in %zu and %zu from the ROS 1 bag\n",
               reference.cells.size(), kFrames, DifferingCells(regions["raw"], reference), differ,
-              DifferingCells(regions["bag"], regions["bagcalib"]), DifferingCells(regions["ros2bag"], regions["bag"]));
+              DifferingCells(regions["bag"], regions["bagcalib"]), DifferingCells(regions["ros2bag"], regions["bag"]),
+              DifferingCells(regions["mcapbag"], regions["bag"]));
   EXPECT_LT(static_cast<double>(differ), 1e-4 * static_cast<double>(reference.cells.size()));
   ASSERT_TRUE((*server)->Stop().ok());
 }
