@@ -9,7 +9,9 @@ counted from after the header), the way ROS 2's middlewares serialise them, into
 `<folder>/<folder name>_0.mcap` (profile ros2; Schema, Channel and Message records in chunks of
 about 1 MB compressed with the `zstd` or `lz4` command-line tools, or uncompressed, each with its
 CRC32, or with compression="unchunked" straight in the data section; no message indexes or summary, which MCAP makes optional; the schemas carry their names,
-not their definitions), and `metadata.yaml` beside it.
+not their definitions), and `metadata.yaml` beside it. rosbag2's own zstd compression
+(compression_mode="message": each message's data a zstd frame; "file": the storage file
+compressed whole into NAME_0.db3.zstd) is made with the `zstd` command-line tool.
 
     with Ros2BagWriter("out_folder", storage="mcap", compression="zstd") as bag:
         bag.write("/points", cloud_msg, rospy.Time(...))
@@ -174,8 +176,15 @@ class _McapFile:
         self.f.close()
 
 
+def _zstd(data):
+    return subprocess.run(["zstd", "-q", "-c"], input=data, stdout=subprocess.PIPE, check=True).stdout
+
+
 class Ros2BagWriter:
-    def __init__(self, folder, storage="sqlite3", compression="zstd"):
+    def __init__(self, folder, storage="sqlite3", compression="zstd", compression_mode=""):
+        if compression_mode not in ("", "message", "file"):
+            raise SystemExit("ros2bag_writer: compression_mode must be message, file or empty")
+        self.compression_mode = compression_mode
         if os.path.exists(folder) and os.listdir(folder):
             raise SystemExit("ros2bag_writer: " + folder + " exists and is not empty")
         os.makedirs(folder, exist_ok=True)
@@ -205,10 +214,19 @@ class Ros2BagWriter:
         ns = stamp.to_nsec()
         self.first_ns = ns if self.first_ns is None else min(self.first_ns, ns)
         self.last_ns = ns if self.last_ns is None else max(self.last_ns, ns)
-        self.out.add_message(entry[0], ns, serialize(msg))
+        data = serialize(msg)
+        self.out.add_message(entry[0], ns, _zstd(data) if self.compression_mode == "message" else data)
 
     def close(self):
         self.out.close()
+        if self.compression_mode == "file":
+            path = os.path.join(self.folder, self.file)
+            with open(path, "rb") as f:
+                packed = _zstd(f.read())
+            with open(path + ".zstd", "wb") as f:
+                f.write(packed)
+            os.remove(path)
+            self.file += ".zstd"
         first = self.first_ns or 0
         duration = (self.last_ns or 0) - first
         count = sum(entry[2] for entry in self.topics.values())
@@ -220,7 +238,8 @@ class Ros2BagWriter:
             lines += ["    - topic_metadata:", "        name: %s" % name, "        type: %s" % kind,
                       "        serialization_format: cdr", "        offered_qos_profiles: \"\"",
                       "      message_count: %d" % n]
-        lines += ["  compression_format: \"\"", "  compression_mode: \"\"", "  relative_file_paths:",
+        lines += ["  compression_format: %s" % ("zstd" if self.compression_mode else "\"\""),
+                  "  compression_mode: %s" % (self.compression_mode.upper() or "\"\""), "  relative_file_paths:",
                   "    - %s" % self.file, "  files:", "    - path: %s" % self.file,
                   "      starting_time:", "        nanoseconds_since_epoch: %d" % first,
                   "      duration:", "        nanoseconds: %d" % duration, "      message_count: %d" % count]

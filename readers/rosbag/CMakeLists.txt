@@ -32,5 +32,5 @@ target_link_libraries(mapserver_rosbag_io PRIVATE
   ${ROSBAG_STORAGE_LIBRARY} PkgConfig::ROS_SERIALIZATION ${BOOST_FILESYSTEM_LIBRARY})
 mapserver_warnings(mapserver_rosbag_io)
 
-mapserver_library(mapserver_rosbag SOURCES ros_bag.cc cdr.cc ros2_bag.cc mcap_storage.cc)
+mapserver_library(mapserver_rosbag SOURCES ros_bag.cc cdr.cc ros2_bag.cc mcap_storage.cc rosbag2_compression.cc)
 target_link_libraries(mapserver_rosbag PUBLIC mapserver_rosbag_io mapserver_common Eigen3::Eigen PRIVATE SQLite::SQLite3 PkgConfig::ZSTD PkgConfig::LZ4 ZLIB::ZLIB)

@@ -10,6 +10,7 @@
 #include <map>
 #include <span>
 #include <sstream>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -91,9 +92,20 @@ void ReadPose(CdrReader& r, BagTransform* t) {
   ReadDoubles(r, t->rotation_xyzw, "rotation");
 }
 
-// The split index of "name_<k>.db3" or "name_<k>.mcap" (k), or -1.
+// A bag file's name without its storage and compression extensions ("bag_0.db3.zstd" ->
+// "bag_0").
+std::string BareName(const fs::path& file) {
+  std::string name = file.filename().string();
+  for (const char* suffix : {".zstd", ".db3", ".mcap"}) {
+    const std::string_view s(suffix);
+    if (name.size() > s.size() && name.compare(name.size() - s.size(), s.size(), s) == 0) name.resize(name.size() - s.size());
+  }
+  return name;
+}
+
+// The split index of "name_<k>.db3" (or .mcap, with .zstd after either): k, or -1.
 long SplitIndex(const fs::path& file) {
-  const std::string stem = file.stem().string();
+  const std::string stem = BareName(file);
   const size_t underscore = stem.rfind('_');
   if (underscore == std::string::npos || underscore + 1 == stem.size()) return -1;
   long k = 0;
@@ -104,19 +116,25 @@ long SplitIndex(const fs::path& file) {
   return k;
 }
 
-// metadata.yaml's storage_identifier, "" when the file or the key is absent.
-std::string StorageIdentifier(const fs::path& metadata) {
+// A top-level value of rosbag2's metadata.yaml (storage_identifier, compression_format,
+// compression_mode), "" when the file or the key is absent.
+std::string MetadataValue(const fs::path& metadata, const std::string& key) {
   std::ifstream in(metadata);
   std::string line;
   while (std::getline(in, line)) {
-    const size_t key = line.find("storage_identifier:");
-    if (key == std::string::npos) continue;
-    std::string value = line.substr(key + 19);
+    const size_t at = line.find(key + ":");
+    if (at == std::string::npos) continue;
+    std::string value = line.substr(at + key.size() + 1);
     value.erase(0, value.find_first_not_of(" \t'\""));
     value.erase(value.find_last_not_of(" \t'\"\r") + 1);
     return value;
   }
   return {};
+}
+
+bool EndsWith(const fs::path& file, const std::string& suffix) {
+  const std::string name = file.filename().string();
+  return name.size() > suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 bool HasExtension(const fs::path& dir, const char* extension) {
@@ -455,7 +473,7 @@ bool LooksLikeRos2Bag(const std::string& path) {
   std::error_code ec;
   const fs::path p(path);
   if (fs::is_directory(p, ec)) {
-    return IsRosbag2Metadata(p / "metadata.yaml") || HasExtension(p, ".db3") || HasExtension(p, ".mcap");
+    return IsRosbag2Metadata(p / "metadata.yaml") || HasExtension(p, ".db3") || HasExtension(p, ".mcap");  // .zstd files come with a metadata.yaml
   }
   if (p.extension() == ".db3") return StartsLikeSqlite(p);
   return p.extension() == ".mcap" && StartsLikeMcap(p);
@@ -465,21 +483,34 @@ StatusOr<std::unique_ptr<rosbag_io::BagReader>> OpenRos2Bag(const std::string& p
   std::error_code ec;
   const fs::path p(path);
   std::vector<fs::path> files;
-  bool mcap = false;
+  bool mcap = false, file_compressed = false, message_compressed = false;
   if (!fs::is_directory(p, ec)) {
     if (!fs::is_regular_file(p, ec)) return NotFoundError(path + ": no such ROS 2 bag");
     files = {p};
     mcap = p.extension() == ".mcap";
   } else {
-    std::string storage = StorageIdentifier(p / "metadata.yaml");
-    if (storage.empty()) storage = HasExtension(p, ".db3") || !HasExtension(p, ".mcap") ? "sqlite3" : "mcap";
+    const fs::path metadata = p / "metadata.yaml";
+    std::string storage = MetadataValue(metadata, "storage_identifier");
+    const std::string compression = MetadataValue(metadata, "compression_format");
+    std::string mode = MetadataValue(metadata, "compression_mode");
+    std::transform(mode.begin(), mode.end(), mode.begin(), [](unsigned char c) { return std::tolower(c); });
+    if (!compression.empty() && compression != "zstd") {
+      return UnimplementedError(path + ": rosbag2 compression_format '" + compression + "' is not read (zstd is)");
+    }
+    if (!compression.empty() && mode != "file" && mode != "message") {
+      return UnimplementedError(path + ": rosbag2 compression_mode '" + mode + "' is not read (file and message are)");
+    }
+    file_compressed = !compression.empty() && mode == "file";
+    message_compressed = !compression.empty() && mode == "message";
+    const std::string zstd = file_compressed ? ".zstd" : "";
+    if (storage.empty()) storage = HasExtension(p, ".mcap") && !HasExtension(p, ".db3") ? "mcap" : "sqlite3";
     if (storage != "sqlite3" && storage != "mcap") {
       return UnimplementedError(path + ": rosbag2 storage '" + storage + "' is not read (sqlite3 and mcap are)");
     }
     mcap = storage == "mcap";
-    const char* extension = mcap ? ".mcap" : ".db3";
+    const std::string extension = (mcap ? ".mcap" : ".db3") + zstd;
     for (const fs::directory_entry& e : fs::directory_iterator(p, ec)) {
-      if (e.path().extension() == extension) files.push_back(e.path());
+      if (EndsWith(e.path(), extension)) files.push_back(e.path());
     }
     std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
       const long ka = SplitIndex(a), kb = SplitIndex(b);
@@ -490,9 +521,26 @@ StatusOr<std::unique_ptr<rosbag_io::BagReader>> OpenRos2Bag(const std::string& p
                            " storage)");
     }
   }
+  // Whole compressed files are decompressed into temporary files, opened, and removed at once
+  // (the open files stay readable until the bag is closed).
+  std::vector<fs::path> temporary;
+  if (file_compressed) {
+    for (fs::path& file : files) {
+      StatusOr<fs::path> plain = DecompressFileToTemp(file);
+      if (!plain.ok()) {
+        for (const fs::path& t : temporary) fs::remove_all(t.parent_path(), ec);
+        return plain.status();
+      }
+      temporary.push_back(*plain);
+      file = *plain;
+    }
+  }
   StatusOr<std::unique_ptr<Ros2Storage>> storage = mcap ? OpenMcapStorage(files) : SqliteStorage::Open(files);
+  for (const fs::path& t : temporary) fs::remove_all(t.parent_path(), ec);
   if (!storage.ok()) return storage.status();
-  return std::unique_ptr<rosbag_io::BagReader>(std::make_unique<Ros2Bag>(std::move(*storage)));
+  std::unique_ptr<Ros2Storage> opened = std::move(*storage);
+  if (message_compressed) opened = DecompressingMessages(std::move(opened));
+  return std::unique_ptr<rosbag_io::BagReader>(std::make_unique<Ros2Bag>(std::move(opened)));
 }
 
 }  // namespace mapserver::readers

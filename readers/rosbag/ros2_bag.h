@@ -1,7 +1,9 @@
 // A ROS 2 bag (rosbag2) as a BagReader (bag_reader.h): the bag's folder (metadata.yaml and its
 // .db3 or .mcap files, read in the order of their split index) or one .db3 or .mcap file, in
 // sqlite3 storage (the default of ROS 2 Humble) or MCAP (the default since Iron; chunks
-// uncompressed, zstd or lz4), with CDR messages (cdr.h). Message types are reported the ROS 1 way ("sensor_msgs/msg/PointCloud2"
+// uncompressed, zstd or lz4), with CDR messages (cdr.h); rosbag2's own compression_format zstd
+// in compression_mode MESSAGE (each message) or FILE (NAME_0.db3.zstd, decompressed into a
+// temporary file that is removed once opened) too. Message types are reported the ROS 1 way ("sensor_msgs/msg/PointCloud2"
 // becomes "sensor_msgs/PointCloud2"); messages of a topic come in the order of their record time
 // stamps. The messages read are those of the ROS 1 reader: sensor_msgs PointCloud2, NavSatFix,
 // Imu, nav_msgs Odometry and tf2_msgs TFMessage, whose ROS 2 definitions have the same fields

@@ -10,7 +10,8 @@ The same two as ROS 2 bags (client/ros2bag_writer.py): synthetic_odometry_ros2/ 
 synthetic_two_clouds_ros2/; synthetic_truncated_ros2/, whose only cloud is cut after 60 bytes;
 synthetic_cloud.cdr, the CDR bytes of the first /points cloud; synthetic_odometry_mcap/ (MCAP
 storage, zstd chunks), synthetic_odometry_mcap_lz4/ (lz4) and synthetic_odometry_mcap_unchunked/
-(no chunks), the first bag again.
+(no chunks), synthetic_odometry_zstd_message/ and synthetic_odometry_zstd_file/ (sqlite3 with
+rosbag2's zstd compression per message and per file), the first bag again.
 """
 import os
 import struct
@@ -86,6 +87,9 @@ def main():
                Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_mcap_lz4"), "mcap", "lz4"))
     write_bags(Ros2BagWriter(os.path.join(out, "synthetic_odometry_mcap_unchunked"), "mcap", "unchunked"),
                Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_mcap_unchunked"), "mcap", "unchunked"))
+    for mode in ("message", "file"):
+        write_bags(Ros2BagWriter(os.path.join(out, "synthetic_odometry_zstd_" + mode), compression_mode=mode),
+                   Ros2BagWriter(os.path.join(out, "synthetic_two_clouds_zstd_" + mode), compression_mode=mode))
     truncated = os.path.join(out, "synthetic_truncated_ros2")
     with Ros2BagWriter(truncated) as bag:
         bag.write("/points", cloud(rospy.Time(100, 0), "lidar", 0), rospy.Time(100, 0))

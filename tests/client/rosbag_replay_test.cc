@@ -331,7 +331,7 @@ TEST(RosBagReplayTest, SyntheticRos2BagsReadAsTheRos1Ones) {
     for (const ReplayPoses poses : {ReplayPoses::kAuto, ReplayPoses::kProvided}) {
       auto ros1 = OpenBag(bags + "/synthetic_odometry.bag", poses, inputs);
       ASSERT_TRUE(ros1.ok()) << ros1.status().ToString();
-      for (const char* storage : {"ros2", "mcap", "mcap_lz4", "mcap_unchunked"}) {
+      for (const char* storage : {"ros2", "mcap", "mcap_lz4", "mcap_unchunked", "zstd_message", "zstd_file"}) {
         SCOPED_TRACE(storage);
         auto ros2 = OpenBag(bags + "/synthetic_odometry_" + storage, poses, inputs);
         ASSERT_TRUE(ros2.ok()) << ros2.status().ToString();
@@ -367,6 +367,27 @@ TEST(RosBagReplayTest, Ros2BagsThatCannotBeReadSayWhy) {
   EXPECT_NE(truncated.status().message().find("/points message 0: does not read as a sensor_msgs/PointCloud2: truncated"),
             std::string::npos)
       << truncated.status().message();
+
+  // rosbag2 compression other than zstd, and a per-file zstd bag whose file is cut.
+  const std::string bz2 = dir.File("bz2_bag");
+  std::filesystem::create_directories(bz2);
+  std::ofstream(bz2 + "/metadata.yaml") << "rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n"
+                                           "  compression_format: bz2\n  compression_mode: FILE\n";
+  auto bz2_bag = OpenBag(bz2);
+  ASSERT_FALSE(bz2_bag.ok());
+  EXPECT_EQ(bz2_bag.status().code(), StatusCode::kUnimplemented);
+  EXPECT_NE(bz2_bag.status().message().find("compression_format 'bz2' is not read (zstd is)"), std::string::npos)
+      << bz2_bag.status().message();
+  const std::string cut_zstd = dir.File("cut_zstd");
+  std::filesystem::create_directories(cut_zstd);
+  std::filesystem::copy_file(bags + "/synthetic_odometry_zstd_file/metadata.yaml", cut_zstd + "/metadata.yaml");
+  const std::string packed = FileBytes(bags + "/synthetic_odometry_zstd_file/synthetic_odometry_zstd_file_0.db3.zstd");
+  std::ofstream(cut_zstd + "/cut_zstd_0.db3.zstd", std::ios::binary) << packed.substr(0, packed.size() / 2);
+  auto cut_file = OpenBag(cut_zstd);
+  ASSERT_FALSE(cut_file.ok());
+  EXPECT_EQ(cut_file.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(cut_file.status().message().find("zstd: the file ends early"), std::string::npos)
+      << cut_file.status().message();
 
   const std::string other = dir.File("other_storage");
   std::filesystem::create_directories(other);
@@ -485,6 +506,25 @@ TEST(CdrReaderTest, AlignsEachPrimitiveFromAfterTheHeader) {
   ASSERT_EQ(payload.size(), 2u);
   EXPECT_EQ(payload[0], 9);
   EXPECT_TRUE(r->ok());
+}
+
+// A std_msgs/Header then a geometry_msgs/Vector3 as ROS 2's middlewares lay them out (the
+// layout of published CDR test vectors, written out here): stamp 708 s 256 ns, frame "foo42"
+// (length 6 with its NUL), 6 bytes of padding to the first double at byte 24 of the body.
+TEST(CdrReaderTest, ReadsAHeaderAndDoublesAsRos2LaysThemOut) {
+  std::vector<uint8_t> body = {0xc4, 0x02, 0, 0, 0x00, 0x01, 0, 0, 6, 0, 0, 0, 'f', 'o', 'o', '4', '2', 0,
+                               0, 0, 0, 0, 0, 0};
+  for (int i = 0; i < 3; ++i) {
+    for (const uint8_t b : {0, 0, 0, 0, 0, 0, 0x60, 0x40}) body.push_back(b);  // 128.0
+  }
+  const std::vector<uint8_t> bytes = Cdr(1, body);
+  auto r = readers::CdrReader::Open(bytes);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->I32("sec"), 708);
+  EXPECT_EQ(r->U32("nanosec"), 256u);
+  EXPECT_EQ(r->String("frame_id"), "foo42");
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(r->F64("xyz"), 128.0);
+  EXPECT_TRUE(r->ok()) << r->error();
 }
 
 TEST(CdrReaderTest, TruncatedAndForeignMessagesAreRefused) {
