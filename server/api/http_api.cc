@@ -121,6 +121,9 @@ http::Response AnswerMap(const ApiState& state, const http::Request& request) {
 class RegionJsonBody final : public http::StreamBody {
  public:
   static constexpr size_t kJsonPageCells = 4096;
+  // About what one cell's JSON takes (AppendCellJson: 150-170 bytes for map cells), reserved
+  // for a sub-page at once instead of growing the text cell by cell.
+  static constexpr size_t kJsonBytesPerCell = 176;
 
   RegionJsonBody(std::shared_ptr<MapHandle> map, service::RegionQuery query)
       : map_(std::move(map)), query_(std::move(query)), limit_(query_.page.max_cells) {}
@@ -135,6 +138,7 @@ class RegionJsonBody final : public http::StreamBody {
     mapping::RegionPageRequest sub = query_.page;
     sub.max_cells = std::min(kJsonPageCells, limit_ - count_);
     const mapping::RegionPage page = mapping::ReadRegionPage(map_->map(), sub);
+    out->reserve(out->size() + page.cells.size() * kJsonBytesPerCell);
     for (const mapping::RegionCell& cell : page.cells) {
       if (count_++ > 0) out->push_back(',');
       AppendCellJson(service::PackedCellOf(cell), out);

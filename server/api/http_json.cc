@@ -1,7 +1,9 @@
 #include "server/api/http_json.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <string_view>
 #include <vector>
 
 namespace mapserver::api {
@@ -110,42 +112,44 @@ json ToJson(const PackedCell& cell) {
 
 namespace {
 
-// A float as JSON: the shortest text that reads back as that float (std::to_chars of the float),
-// so a reader that narrows the number gets the float exactly. About half the bytes and 0.6 of the
-// time of the shortest text of the float widened to double ("0.1" instead of
+// A float as JSON at `at`: the shortest text that reads back as that float (std::to_chars of
+// the float), so a reader that narrows the number gets the float exactly. About half the bytes
+// and 0.6 of the time of the shortest text of the float widened to double ("0.1" instead of
 // "0.10000000149011612"), which is what a JSON tree of the widened value writes. Non-finite
-// values (never in a map) become null, as in nlohmann::json.
-void AppendNumber(float value, std::string* out) {
-  if (!std::isfinite(value)) {
-    *out += "null";
-    return;
-  }
-  char text[32];
-  const auto written = std::to_chars(text, text + sizeof(text), value);
-  out->append(text, written.ptr);
+// values (never in a map) become null, as in nlohmann::json. Returns the end.
+char* PutNumber(float value, char* at, char* end) {
+  if (!std::isfinite(value)) return std::copy_n("null", 4, at);
+  return std::to_chars(at, end, value).ptr;
 }
+
+char* PutText(std::string_view text, char* at) { return std::copy(text.begin(), text.end(), at); }
 
 }  // namespace
 
 void AppendCellJson(const PackedCell& cell, std::string* out) {
-  // Keys in nlohmann::json's (sorted) order.
-  *out += "{\"center_m\":[";
-  AppendNumber(cell.center_x_m, out);
-  out->push_back(',');
-  AppendNumber(cell.center_y_m, out);
-  out->push_back(',');
-  AppendNumber(cell.center_z_m, out);
-  *out += "],\"last_break_scan\":";
-  *out += std::to_string(cell.last_break_scan);
-  *out += ",\"p_movable\":";
-  AppendNumber(cell.p_movable, out);
-  *out += ",\"p_moving\":";
-  AppendNumber(cell.p_moving, out);
-  *out += ",\"p_static\":";
-  AppendNumber(cell.p_static, out);
-  *out += ",\"reflectance\":";
-  AppendNumber(cell.reflectance, out);
-  out->push_back('}');
+  // Keys in nlohmann::json's (sorted) order. Written into one buffer and appended once: a
+  // region answer is tens of thousands of cells. 7 floats of at most 15 characters, a uint32 of
+  // at most 10 and 86 characters of keys and punctuation fit.
+  char text[256];
+  char* const end = text + sizeof(text);
+  char* at = PutText("{\"center_m\":[", text);
+  at = PutNumber(cell.center_x_m, at, end);
+  *at++ = ',';
+  at = PutNumber(cell.center_y_m, at, end);
+  *at++ = ',';
+  at = PutNumber(cell.center_z_m, at, end);
+  at = PutText("],\"last_break_scan\":", at);
+  at = std::to_chars(at, end, cell.last_break_scan).ptr;
+  at = PutText(",\"p_movable\":", at);
+  at = PutNumber(cell.p_movable, at, end);
+  at = PutText(",\"p_moving\":", at);
+  at = PutNumber(cell.p_moving, at, end);
+  at = PutText(",\"p_static\":", at);
+  at = PutNumber(cell.p_static, at, end);
+  at = PutText(",\"reflectance\":", at);
+  at = PutNumber(cell.reflectance, at, end);
+  *at++ = '}';
+  out->append(text, at);
 }
 
 StatusOr<json> CellsToJson(const v1::PackedCells& packed) {
