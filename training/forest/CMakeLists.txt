@@ -1,6 +1,6 @@
 # forest training tool (train_dynamics_forest): trains models/dynamics/forest_{2,3}class.yml.gz.
 mapserver_executable(train_dynamics_forest SOURCES train_dynamics_forest.cc)
-target_link_libraries(train_dynamics_forest PRIVATE mapserver_dynamics_forest mapserver_readers mapserver_map_labels CLI11::CLI11)
+target_link_libraries(train_dynamics_forest PRIVATE mapserver_dynamics_forest mapserver_readers mapserver_map_labels mapserver_cnn_dataset CLI11::CLI11)
 target_compile_definitions(train_dynamics_forest PRIVATE
   MAPSERVER_DEFAULT_DATA_DIR="${MAPSERVER_DATA_DIR}"
   MAPSERVER_MODEL_DIR="${MAPSERVER_MODEL_DIR}")

@@ -6,6 +6,11 @@
 // loaded scans in time order. Only labelled points (`LabelledScan::labelled`) whose pixel was
 // computed give training rows. The default split trains on scans 0..69 of kitti-tracking-0000;
 // scans 70..99 are the evaluation's and must not be trained on.
+//
+// `--beams 32|16`: the classifiers of a 32- or 16-beam sensor, trained on scans DERIVED from the
+// HDL-64 ones by keeping every 2nd / 4th ring (KeepEveryNthRing, as export_cnn_dataset does),
+// projected with one row per beam; written as <kind>_<N>class_<beams>rows.yml.gz, the per-sensor
+// file the estimator takes for a range image of that many rows (common/model_files.h).
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <cstdio>
@@ -17,6 +22,8 @@
 #include "server/core/dynamics/features.h"
 #include "server/core/dynamics/motion_prior.h"
 #include "server/core/dynamics/point_classifier.h"
+#include "server/core/dynamics/range_image.h"
+#include "training/cnn/cnn_dataset.h"
 #include "training/map_labels/map_labels.h"
 
 namespace mapserver::training {
@@ -38,6 +45,8 @@ struct TrainToolOptions {
   int loader_threads = 2;
   // Labels derived from the map (derive_map_labels) instead of the data set's ground truth.
   std::string labels_dir;
+  // Fewer than 64: scans of a sensor with that many beams DERIVED from the HDL-64 scans.
+  int beams = 64;
 };
 
 double MsSince(std::chrono::steady_clock::time_point t0) {
@@ -72,8 +81,8 @@ StatusOr<std::vector<readers::LabelledScan>> LoadScans(const TrainToolOptions& o
   return out;
 }
 
-Status ExtractSamples(const std::vector<readers::LabelledScan>& scans, Samples* s) {
-  const dynamics::RangeImageConfig image_config;
+Status ExtractSamples(const std::vector<readers::LabelledScan>& scans, const dynamics::RangeImageConfig& image_config,
+                      Samples* s) {
   dynamics::MotionPrior prior(dynamics::MotionPriorOptions{}, image_config);
   for (const readers::LabelledScan& scan : scans) {
     auto t0 = std::chrono::steady_clock::now();
@@ -163,8 +172,9 @@ void ReportAccuracy(const char* what, const dynamics::PointClassifier& model, co
 
 // Wall time on this thread of features + prediction of every computed row of one full scan (the
 // per-scan cost of the estimator without projection and motion prior).
-Status TimeOneScan(const std::vector<PointXYZI>& points, const dynamics::PointClassifier& model) {
-  auto image = dynamics::ProjectToRangeImage(points, dynamics::RangeImageConfig{});
+Status TimeOneScan(const std::vector<PointXYZI>& points, const dynamics::RangeImageConfig& image_config,
+                   const dynamics::PointClassifier& model) {
+  auto image = dynamics::ProjectToRangeImage(points, image_config);
   if (!image.ok()) return image.status();
   double best_features_ms = 1e300, best_predict_ms = 1e300;
   for (int rep = 0; rep < 3; ++rep) {
@@ -188,7 +198,7 @@ Status TimeOneScan(const std::vector<PointXYZI>& points, const dynamics::PointCl
 }
 
 Status TrainOne(const TrainToolOptions& o, ClassifierKind kind, const Samples& s, int num_classes,
-                const std::vector<PointXYZI>& timing_scan) {
+                const std::vector<PointXYZI>& timing_scan, const dynamics::RangeImageConfig& image_config) {
   std::vector<float> features;
   std::vector<int> labels;
   TaskRows(s, num_classes, &features, &labels);
@@ -208,11 +218,11 @@ Status TrainOne(const TrainToolOptions& o, ClassifierKind kind, const Samples& s
   std::printf("  training time: %.1f s\n", MsSince(t0) / 1000.0);
   ReportAccuracy("training-set accuracy (the balanced sample)", *model, features, labels, sample);
   ReportAccuracy("accuracy on all labelled rows of the training scans", *model, features, labels, {});
-  MAPSERVER_RETURN_IF_ERROR(TimeOneScan(timing_scan, *model));
+  MAPSERVER_RETURN_IF_ERROR(TimeOneScan(timing_scan, image_config, *model));
   std::error_code ec;
   std::filesystem::create_directories(o.out_dir, ec);
-  const std::string path =
-      o.out_dir + "/" + ClassifierKindName(kind) + "_" + std::to_string(num_classes) + "class.yml.gz";
+  const std::string path = o.out_dir + "/" + ClassifierKindName(kind) + "_" + std::to_string(num_classes) + "class" +
+                           (o.beams == 64 ? "" : "_" + std::to_string(o.beams) + "rows") + ".yml.gz";
   const auto t1 = std::chrono::steady_clock::now();
   MAPSERVER_RETURN_IF_ERROR(model->Save(path));
   std::printf("  wrote %s (%.2f MB, %.1f s)\n", path.c_str(),
@@ -230,6 +240,8 @@ Status Run(const TrainToolOptions& o) {
   }
   if (o.first_scan < 0 || o.num_scans < 1) return InvalidArgumentError("first-scan / num-scans: expected >= 0 / >= 1");
   MAPSERVER_RETURN_IF_ERROR(o.train.Validate());
+  const StatusOr<int> rows_per_beam = dynamics::Hdl64RowsPerBeam(o.beams);
+  if (!rows_per_beam.ok()) return InvalidArgumentError("--" + rows_per_beam.status().message());
   const std::string source = o.semantic_kitti_dir.empty() ? o.data_dir : o.semantic_kitti_dir;
   std::printf("train_dynamics_forest: %s, scans %d..%d, kind %s, trees %d, depth %d, min samples %d, "
               "samples per class %zu, seed %llu\n",
@@ -241,9 +253,16 @@ Status Run(const TrainToolOptions& o) {
   if (!scans.ok()) return scans.status();
   if (!o.labels_dir.empty()) MAPSERVER_RETURN_IF_ERROR(ApplyMapLabels(o.labels_dir, *scans));
   std::printf("loaded %zu scans in %.1f s\n", scans->size(), MsSince(t0) / 1000.0);
+  dynamics::RangeImageConfig image_config;
+  if (*rows_per_beam > 1) {
+    for (readers::LabelledScan& scan : *scans) scan = KeepEveryNthRing(scan, *rows_per_beam, image_config);
+    image_config.height = o.beams;
+    std::printf("DERIVED %d-beam scans: every %d-th ring of the HDL-64 kept, %d image rows\n", o.beams, *rows_per_beam,
+                o.beams);
+  }
   Samples s;
   t0 = std::chrono::steady_clock::now();
-  MAPSERVER_RETURN_IF_ERROR(ExtractSamples(*scans, &s));
+  MAPSERVER_RETURN_IF_ERROR(ExtractSamples(*scans, image_config, &s));
   const double n = static_cast<double>(std::max<size_t>(s.scans, 1));
   std::printf("features of %zu scans (%.0f points per scan) in %.1f s: per scan projection %.1f ms, motion prior "
               "%.1f ms, features %.1f ms (one thread); %zu labelled rows\n",
@@ -251,7 +270,7 @@ Status Run(const TrainToolOptions& o) {
               s.motion_ms / n, s.features_ms / n, s.rows());
   const std::vector<PointXYZI> timing_scan = scans->front().points_sensor;
   scans->clear();
-  for (const int c : o.classes) MAPSERVER_RETURN_IF_ERROR(TrainOne(o, kind, s, c, timing_scan));
+  for (const int c : o.classes) MAPSERVER_RETURN_IF_ERROR(TrainOne(o, kind, s, c, timing_scan, image_config));
   return Status::Ok();
 }
 
@@ -282,6 +301,10 @@ int main(int argc, char** argv) {
   app.add_option("--labels-dir", o.labels_dir,
                  "train on the labels derive_map_labels wrote there instead of the ground truth (self-supervised)");
   app.add_option("--loader-threads", o.loader_threads, "threads reading the scans")->capture_default_str();
+  app.add_option("--beams", o.beams,
+                 "beams of the sensor the classifiers are for: 64 (the real scans), 32 or 16 (DERIVED by keeping "
+                 "every 2nd / 4th ring; written as <kind>_<N>class_<beams>rows.yml.gz)")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   // Boosting wants many shallow learners: with the forest's deep trees its vote sums saturate
   // (nearly every point gets probability ~0 or ~1) and the PR curve collapses to one point.

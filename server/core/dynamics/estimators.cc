@@ -299,6 +299,10 @@ std::string CnnModelPathFor(const std::string& model_dir, const RangeImageConfig
   return PerSensorModelPath(model_dir, "cnn", ".onnx", image.height);
 }
 
+std::string ForestModelPathFor(const std::string& model_dir, int num_classes, const RangeImageConfig& image) {
+  return PerSensorModelPath(model_dir, num_classes == 3 ? "forest_3class" : "forest_2class", ".yml.gz", image.height);
+}
+
 std::string DynamicsConfig::ResolvedModelDir() const {
   return model_dir.empty() ? std::string(MAPSERVER_DEFAULT_MODEL_DIR) + "/dynamics" : model_dir;
 }
@@ -339,11 +343,11 @@ StatusOr<std::unique_ptr<DynamicsEstimator>> MakeDynamicsEstimator(const Dynamic
     return std::unique_ptr<DynamicsEstimator>(std::make_unique<Cnn>(std::move(*model), c));
   }
   const bool three = c.estimator == kForest3ClassEstimator;
-  StatusOr<PointClassifier> forest =
-      PointClassifier::Load(dir + "/" + (three ? kForest3ClassModelFile : kForest2ClassModelFile));
+  const std::string forest_path = ForestModelPathFor(dir, three ? 3 : 2, c.image);
+  StatusOr<PointClassifier> forest = PointClassifier::Load(forest_path);
   if (!forest.ok()) return forest.status();
   if (c.estimator == kCombinedEstimator) {
-    if (forest->num_classes() != 2) return InvalidArgumentError(dir + "/" + kForest2ClassModelFile + ": expected a 2-class model");
+    if (forest->num_classes() != 2) return InvalidArgumentError(forest_path + ": expected a 2-class model");
     return std::unique_ptr<DynamicsEstimator>(std::make_unique<Combined>(std::move(*forest), c));
   }
   return std::unique_ptr<DynamicsEstimator>(std::make_unique<Forest>(std::move(*forest), c, three));

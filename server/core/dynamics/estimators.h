@@ -43,6 +43,9 @@ inline constexpr char kCnnModelFile[] = "cnn.onnx";
 // ones, trained on scans DERIVED from the HDL-64), else kCnnModelFile, which shows each row of a
 // sensor of fewer rows as several of its own (estimators.cc ModelRowsPerSensorRow).
 std::string CnnModelPathFor(const std::string& model_dir, const RangeImageConfig& image);
+// The forest file (2 or 3 classes) for a sensor's range image: `forest_<N>class_<rows>rows.yml.gz`
+// where one was trained for that many rows (train_dynamics_forest --beams), else the default.
+std::string ForestModelPathFor(const std::string& model_dir, int num_classes, const RangeImageConfig& image);
 
 struct DynamicsConfig {
   std::string estimator = kCnnEstimator;

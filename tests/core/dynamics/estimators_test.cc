@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 
 #include "readers/labelled_scans.h"
 #include "tests/testdata/testdata.h"
@@ -154,6 +155,26 @@ TEST(DynamicsEstimatorsTest, PerSensorCnnTrainedForAnotherImageIsRefusedNamingTh
   EXPECT_EQ(e.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(e.status().message().find("cnn_16rows.onnx"), std::string::npos) << e.status().message();
   EXPECT_NE(e.status().message().find("dynamics.range_image"), std::string::npos) << e.status().message();
+}
+
+// A forest trained for a sensor's rows (train_dynamics_forest --beams) is the one loaded for that
+// sensor; the default is loaded for the others. Shown with a per-sensor file that does not load.
+TEST(DynamicsEstimatorsTest, ForestFileIsThePerSensorModelWhereOneWasTrainedForTheRows) {
+  const testdata::TempDir dir;
+  std::filesystem::copy_file(CommittedModelDir() + "/forest_2class.yml.gz", dir.File("forest_2class.yml.gz"));
+  std::ofstream(dir.File("forest_2class_16rows.yml.gz")) << "not a model";
+  EXPECT_EQ(ForestModelPathFor(dir.path(), 2, RowsImage(16)), dir.File("forest_2class_16rows.yml.gz"));
+  EXPECT_EQ(ForestModelPathFor(dir.path(), 2, RowsImage(32)), dir.File("forest_2class.yml.gz"));
+  EXPECT_EQ(ForestModelPathFor(dir.path(), 3, RowsImage(16)), dir.File("forest_3class.yml.gz"));
+  DynamicsConfig c;
+  c.estimator = kForestEstimator;
+  c.model_dir = dir.path();
+  c.image = RowsImage(32);
+  EXPECT_TRUE(MakeDynamicsEstimator(c).ok());
+  c.image = RowsImage(16);
+  auto e = MakeDynamicsEstimator(c);
+  ASSERT_FALSE(e.ok());
+  EXPECT_NE(e.status().message().find("forest_2class_16rows.yml.gz"), std::string::npos) << e.status().message();
 }
 
 // 16- and 32-beam scans DERIVED from the held-out HDL-64 scans, with the sensor's range image of
