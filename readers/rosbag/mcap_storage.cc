@@ -30,6 +30,9 @@ constexpr size_t kMessageFieldBytes = 2 + 4 + 8 + 8;
 // Chunked messages up to this size are kept in memory from the scan on.
 constexpr uint64_t kKeptMessageBytes = 64 * 1024;
 constexpr int64_t kInMemory = -2;  // Location::chunk of a kept message
+// A chunk's records are decompressed into memory whole: larger ones are refused (rosbag2 writes
+// chunks of about 1 MB; a damaged size field must not ask for terabytes).
+constexpr uint64_t kMaxChunkBytes = uint64_t{1} << 31;
 
 uint64_t Le(const uint8_t* p, size_t bytes) {
   uint64_t v = 0;
@@ -216,6 +219,11 @@ class McapStorage final : public Ros2Storage {
     StatusOr<std::vector<uint8_t>> tail = ReadBytes(file, content + 32, uint64_t{name_bytes} + 8);
     if (!tail.ok()) return tail.status();
     chunk.compression.assign(tail->begin(), tail->begin() + name_bytes);
+    if (chunk.uncompressed_size > kMaxChunkBytes) {
+      return DataLossError(f.path + ": a Chunk at byte " + std::to_string(content) + " says " +
+                           std::to_string(chunk.uncompressed_size) + " bytes uncompressed, more than the " +
+                           std::to_string(kMaxChunkBytes) + " read");
+    }
     chunk.compressed_size = Le(tail->data() + name_bytes, 8);
     chunk.offset = content + 32 + name_bytes + 8;
     if (chunk.compressed_size > content + length - chunk.offset) {

@@ -14,6 +14,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// One message decompresses to at most this (a PointCloud2 of a 128-beam LiDAR is ~10 MB).
+constexpr size_t kMaxMessageBytes = size_t{1} << 30;
+
 // Decompresses each message of a storage before its reader sees it.
 class DecompressedMessages final : public Ros2Storage {
  public:
@@ -74,6 +77,10 @@ Status ZstdDecompress(std::span<const uint8_t> frame, std::vector<uint8_t>* out)
     hint = ZSTD_decompressStream(stream, &o, &in);
     if (ZSTD_isError(hint)) break;
     out->insert(out->end(), buffer.begin(), buffer.begin() + static_cast<std::ptrdiff_t>(o.pos));
+    if (out->size() > kMaxMessageBytes) {
+      ZSTD_freeDStream(stream);
+      return DataLossError("zstd: a message decompresses to more than " + std::to_string(kMaxMessageBytes) + " bytes");
+    }
   }
   ZSTD_freeDStream(stream);
   if (ZSTD_isError(hint)) return DataLossError(std::string("zstd: ") + ZSTD_getErrorName(hint));

@@ -415,6 +415,18 @@ TEST(RosBagReplayTest, Ros2BagsThatCannotBeReadSayWhy) {
   ASSERT_FALSE(cut.ok());
   EXPECT_EQ(cut.status().code(), StatusCode::kDataLoss);
   EXPECT_NE(cut.status().message().find("runs past the end"), std::string::npos) << cut.status().message();
+  // A chunk whose uncompressed size says 1 TiB: refused, not allocated. The first chunk follows the
+  // magic (8 bytes) and the Header record (9 + "ros2" + "mapserver ros2bag_writer" = 45 bytes);
+  // its uncompressed_size is at byte 16 of its content.
+  std::string huge = FileBytes(bags + "/synthetic_two_clouds_mcap/synthetic_two_clouds_mcap_0.mcap");
+  ASSERT_EQ(huge[53], '\x06');  // a Chunk
+  for (int i = 0; i < 8; ++i) huge[static_cast<size_t>(78 + i)] = i == 5 ? '\x01' : '\0';  // 2^40
+  std::ofstream(dir.File("huge.mcap"), std::ios::binary) << huge;
+  auto too_big = OpenBag(dir.File("huge.mcap"), ReplayPoses::kAuto, RosBagInputs{"/front", "", "", "", "", 0.05});
+  ASSERT_FALSE(too_big.ok());
+  EXPECT_EQ(too_big.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(too_big.status().message().find("1099511627776 bytes uncompressed, more than"), std::string::npos)
+      << too_big.status().message();
   // The uncompressed chunk of the two-cloud bag: a flipped byte near its end (a point's data).
   const std::string plain = bags + "/synthetic_two_clouds_mcap/synthetic_two_clouds_mcap_0.mcap";
   std::string flipped = FileBytes(plain);
