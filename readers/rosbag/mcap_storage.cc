@@ -31,8 +31,8 @@ constexpr size_t kMessageFieldBytes = 2 + 4 + 8 + 8;
 constexpr uint64_t kKeptMessageBytes = 64 * 1024;
 constexpr int64_t kInMemory = -2;  // Location::chunk of a kept message
 // A chunk's records are decompressed into memory whole: larger ones are refused (rosbag2 writes
-// chunks of about 1 MB; a damaged size field must not ask for terabytes).
-constexpr uint64_t kMaxChunkBytes = uint64_t{1} << 31;
+// chunks of about 1 MB by default; a damaged size field must not ask for terabytes).
+constexpr uint64_t kMaxChunkBytes = uint64_t{256} << 20;
 
 uint64_t Le(const uint8_t* p, size_t bytes) {
   uint64_t v = 0;
@@ -318,28 +318,32 @@ class McapStorage final : public Ros2Storage {
       if (compressed.size() != c.uncompressed_size) return DataLossError(where + " is not its uncompressed size");
       return compressed;
     }
-    std::vector<uint8_t> out(c.uncompressed_size);
+    // The output grows with what the data yields, up to the size the chunk says: a damaged size
+    // field costs no memory the data does not fill.
+    std::vector<uint8_t> out;
     if (c.compression == "zstd") {
-      const size_t n = ZSTD_decompress(out.data(), out.size(), compressed.data(), compressed.size());
-      if (ZSTD_isError(n) || n != out.size()) {
-        return DataLossError(where + ": zstd: " + (ZSTD_isError(n) ? ZSTD_getErrorName(n) : "another size"));
-      }
+      Status s = ZstdDecompress(compressed, &out, c.uncompressed_size);
+      if (!s.ok()) return DataLossError(where + ": " + s.message());
+      if (out.size() != c.uncompressed_size) return DataLossError(where + ": zstd: not the chunk's uncompressed size");
       return out;
     }
     if (c.compression == "lz4") {
       LZ4F_dctx* dctx = nullptr;
       if (LZ4F_isError(LZ4F_createDecompressionContext(&dctx, LZ4F_VERSION))) return InternalError("lz4: no context");
-      size_t in_at = 0, out_at = 0, hint = 1;
-      while (hint != 0 && in_at < compressed.size()) {
+      constexpr size_t kStep = size_t{1} << 20;
+      size_t in_at = 0, hint = 1;
+      while (hint != 0 && in_at < compressed.size() && out.size() < c.uncompressed_size) {
+        const size_t out_at = out.size();
+        out.resize(std::min<uint64_t>(c.uncompressed_size, out_at + kStep));
         size_t in_size = compressed.size() - in_at, out_size = out.size() - out_at;
         hint = LZ4F_decompress(dctx, out.data() + out_at, &out_size, compressed.data() + in_at, &in_size, nullptr);
+        out.resize(out_at + (LZ4F_isError(hint) ? 0 : out_size));
         if (LZ4F_isError(hint)) break;
         in_at += in_size;
-        out_at += out_size;
         if (in_size == 0 && out_size == 0) break;
       }
       LZ4F_freeDecompressionContext(dctx);
-      if (LZ4F_isError(hint) || hint != 0 || out_at != out.size()) {
+      if (LZ4F_isError(hint) || hint != 0 || out.size() != c.uncompressed_size) {
         return DataLossError(where + ": lz4: " + (LZ4F_isError(hint) ? LZ4F_getErrorName(hint) : "ends early or another size"));
       }
       return out;

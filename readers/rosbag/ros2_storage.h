@@ -46,9 +46,9 @@ inline std::string Ros1TypeName(const std::string& type) {
 // DATA_LOSS for one that ends early or fails its CRC, UNIMPLEMENTED for another compression.
 StatusOr<std::unique_ptr<Ros2Storage>> OpenMcapStorage(const std::vector<std::filesystem::path>& files);
 
-// rosbag2's compression_format zstd. A zstd frame (or several) decompressed into `out`;
-// DATA_LOSS when it does not decode or ends early.
-Status ZstdDecompress(std::span<const uint8_t> frame, std::vector<uint8_t>* out);
+// A zstd frame (or several) decompressed into `out`, growing with what it yields; DATA_LOSS when
+// it does not decode, ends early or yields more than `max_bytes`.
+Status ZstdDecompress(std::span<const uint8_t> frame, std::vector<uint8_t>* out, size_t max_bytes);
 // compression_mode MESSAGE: each message of `storage` decompressed before it is read.
 std::unique_ptr<Ros2Storage> DecompressingMessages(std::unique_ptr<Ros2Storage> storage);
 // compression_mode FILE: `file` (NAME.db3.zstd or NAME.mcap.zstd) decompressed into a new

@@ -15,7 +15,7 @@ namespace {
 namespace fs = std::filesystem;
 
 // One message decompresses to at most this (a PointCloud2 of a 128-beam LiDAR is ~10 MB).
-constexpr size_t kMaxMessageBytes = size_t{1} << 30;
+constexpr size_t kMaxMessageBytes = size_t{256} << 20;
 
 // Decompresses each message of a storage before its reader sees it.
 class DecompressedMessages final : public Ros2Storage {
@@ -31,7 +31,7 @@ class DecompressedMessages final : public Ros2Storage {
     const bool read = inner_->ForEach(
         topic,
         [&](std::span<const uint8_t> data) {
-          Status s = ZstdDecompress(data, &plain);
+          Status s = ZstdDecompress(data, &plain, kMaxMessageBytes);
           if (!s.ok()) {
             failure = topic + " message " + std::to_string(index) + ": " + s.message();
             return false;
@@ -51,7 +51,7 @@ class DecompressedMessages final : public Ros2Storage {
   bool Read(const std::string& topic, size_t index, std::vector<uint8_t>* bytes, std::string* error) override {
     std::vector<uint8_t> packed;
     if (!inner_->Read(topic, index, &packed, error)) return false;
-    Status s = ZstdDecompress(packed, bytes);
+    Status s = ZstdDecompress(packed, bytes, kMaxMessageBytes);
     if (!s.ok()) {
       *error = topic + " message " + std::to_string(index) + ": " + s.message();
       return false;
@@ -65,7 +65,7 @@ class DecompressedMessages final : public Ros2Storage {
 
 }  // namespace
 
-Status ZstdDecompress(std::span<const uint8_t> frame, std::vector<uint8_t>* out) {
+Status ZstdDecompress(std::span<const uint8_t> frame, std::vector<uint8_t>* out, size_t max_bytes) {
   out->clear();
   ZSTD_DStream* stream = ZSTD_createDStream();
   if (stream == nullptr) return InternalError("zstd: no decompression stream");
@@ -77,9 +77,9 @@ Status ZstdDecompress(std::span<const uint8_t> frame, std::vector<uint8_t>* out)
     hint = ZSTD_decompressStream(stream, &o, &in);
     if (ZSTD_isError(hint)) break;
     out->insert(out->end(), buffer.begin(), buffer.begin() + static_cast<std::ptrdiff_t>(o.pos));
-    if (out->size() > kMaxMessageBytes) {
+    if (out->size() > max_bytes) {
       ZSTD_freeDStream(stream);
-      return DataLossError("zstd: a message decompresses to more than " + std::to_string(kMaxMessageBytes) + " bytes");
+      return DataLossError("zstd: decompresses to more than " + std::to_string(max_bytes) + " bytes");
     }
   }
   ZSTD_freeDStream(stream);
