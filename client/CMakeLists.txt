@@ -14,7 +14,7 @@ mapserver_library(mapserver_client SOURCES
 target_include_directories(mapserver_client SYSTEM PRIVATE ${GeographicLib_INCLUDE_DIRS})
 target_link_libraries(mapserver_client
   PUBLIC mapserver_common mapserver_readers
-  PRIVATE mapserver_rosbag mapserver_health_proto mapserver_proto mapserver_proto_convert gRPC::grpc++
+  PRIVATE mapserver_rosbag mapserver_rosbag_io mapserver_health_proto mapserver_proto mapserver_proto_convert gRPC::grpc++
           ${GeographicLib_LIBRARIES})
 
 mapserver_executable(mapctl SOURCES mapctl.cc mapctl_output.cc)

@@ -24,7 +24,7 @@ file.
 
 Usage: kitti_to_rosbag.py TRACKING_FOLDER OUT.bag|OUT_FOLDER [--first N] [--count N]
                           [--odometry tf|odom] [--compression none|bz2|lz4|zstd]
-                          [--format ros1|ros2|ros2-mcap]
+                          [--format ros1|ros2|ros2-mcap] [--max-points N]
 Needs Debian's python3-rosbag, python3-sensor-msgs, python3-nav-msgs, python3-tf2-msgs.
 """
 
@@ -174,6 +174,8 @@ def main():
     parser.add_argument("bag", help="the bag to write (ros2: its folder)")
     parser.add_argument("--first", type=int, default=0, help="position of the first scan (name order)")
     parser.add_argument("--count", type=int, default=10, help="number of scans")
+    parser.add_argument("--max-points", type=int, default=0,
+                        help="keep only the first N points of each scan (0: all; small bags for seeds and tests)")
     parser.add_argument("--odometry", choices=["tf", "odom"], default="tf")
     parser.add_argument("--compression", choices=["none", "bz2", "lz4", "zstd"], default="lz4",
                         help="chunk compression: none, bz2 or lz4 in a ROS 1 bag, none, lz4 or zstd in MCAP")
@@ -221,7 +223,10 @@ def main():
             if k == 0:
                 bag.write("/tf_static", TFMessage([transform_msg("imu_link", "velo_link", stamp,
                                                                  t_imu_velo)]), stamp)
-            bag.write("/kitti/velo/pointcloud", cloud_msg(read_pcd(path), stamp), stamp)
+            points = read_pcd(path)
+            if args.max_points > 0:
+                points = points[:args.max_points]
+            bag.write("/kitti/velo/pointcloud", cloud_msg(points, stamp), stamp)
 
             fix = NavSatFix()
             fix.header.stamp = stamp

@@ -1,13 +1,23 @@
-# ROS bags. ROS 1: Debian's rosbag_storage and the generated message headers of sensor_msgs,
-# nav_msgs, tf2_msgs; ROS 2 (rosbag2 in sqlite3 or MCAP storage): Debian's libsqlite3, libzstd,
-# liblz4 and zlib (MCAP chunks and their CRCs) and our CDR reader,
-# no ROS 2 packages (Debian 12 has none). Two targets, because the ROS 1 headers do not compile as
-# C++20:
-# - mapserver_rosbag_io: C++17, the bag and its messages as plain structs (ros_bag_io.h);
-# - mapserver_rosbag: the project's types from them (ros_bag.h) and the ROS 2 reader (ros2_bag.h).
+# ROS bags, two targets:
+# - mapserver_rosbag: the project's types from a bag's messages (ros_bag.h) and the ROS 2 reader
+#   (ros2_bag.h: rosbag2 in sqlite3 or MCAP storage, read with Debian's libsqlite3, libzstd,
+#   liblz4 and zlib, messages with our CDR reader; no ROS 2 packages, Debian 12 has none). No ROS 1
+#   dependency, so the fuzz tree builds it too.
+# - mapserver_rosbag_io: ROS 1 bags with Debian's rosbag_storage and the generated message headers
+#   of sensor_msgs, nav_msgs, tf2_msgs, as the same plain structs (ros_bag_io.h). C++17, because
+#   those headers do not compile as C++20.
 find_package(SQLite3 REQUIRED)
 find_package(ZLIB REQUIRED)
 pkg_check_modules(LZ4 REQUIRED IMPORTED_TARGET liblz4)
+
+mapserver_library(mapserver_rosbag SOURCES ros_bag.cc cdr.cc ros2_bag.cc mcap_storage.cc rosbag2_compression.cc)
+target_link_libraries(mapserver_rosbag PUBLIC mapserver_common Eigen3::Eigen
+  PRIVATE SQLite::SQLite3 PkgConfig::ZSTD PkgConfig::LZ4 ZLIB::ZLIB)
+
+if(MAPSERVER_FUZZ)
+  return()  # the fuzz tree reads ROS 2 bags only
+endif()
+
 pkg_check_modules(ROS_SERIALIZATION REQUIRED IMPORTED_TARGET roscpp_serialization rostime roslz4 console_bridge)
 find_library(ROSBAG_STORAGE_LIBRARY rosbag_storage REQUIRED)
 find_library(BOOST_FILESYSTEM_LIBRARY boost_filesystem REQUIRED)
@@ -31,6 +41,3 @@ target_include_directories(mapserver_rosbag_io SYSTEM PRIVATE
 target_link_libraries(mapserver_rosbag_io PRIVATE
   ${ROSBAG_STORAGE_LIBRARY} PkgConfig::ROS_SERIALIZATION ${BOOST_FILESYSTEM_LIBRARY})
 mapserver_warnings(mapserver_rosbag_io)
-
-mapserver_library(mapserver_rosbag SOURCES ros_bag.cc cdr.cc ros2_bag.cc mcap_storage.cc rosbag2_compression.cc)
-target_link_libraries(mapserver_rosbag PUBLIC mapserver_rosbag_io mapserver_common Eigen3::Eigen PRIVATE SQLite::SQLite3 PkgConfig::ZSTD PkgConfig::LZ4 ZLIB::ZLIB)

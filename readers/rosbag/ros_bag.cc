@@ -117,6 +117,9 @@ StatusOr<Scan> ScanFromCloud(const rosbag_io::BagCloud& cloud, const std::string
   Scan scan;
   scan.timestamp_s = cloud.stamp_s;
   scan.sensor_id = cloud.frame;
+  // A cloud without columns has no points, however many rows it says (a row_step of 0 lets any
+  // height match empty data; found by tests/fuzz/ros2_bag_fuzzer).
+  if (cloud.width == 0) return scan;
   scan.points_sensor.reserve(static_cast<size_t>(cloud.height) * cloud.width);
   for (uint32_t row = 0; row < cloud.height; ++row) {
     const uint8_t* row_start = cloud.data.data() + static_cast<size_t>(row) * cloud.row_step;

@@ -1,5 +1,5 @@
 // ROS 1 bag messages as the project's types: a sensor_msgs/PointCloud2 as a Scan, a transform
-// as a Transform3d. The bag itself is read by ros_bag_io.h (rosbag_storage).
+// as a Transform3d. The bag itself is read by ros_bag_io.h (ROS 1) or ros2_bag.h (ROS 2).
 //
 // PointCloud2 fields read: x, y, z (FLOAT32 or FLOAT64, required), intensity (also `i` or
 // `reflectivity`; any numeric type, optional, else 0), ring (any integer type, optional). Points
@@ -14,7 +14,7 @@
 #include "common/pose.h"
 #include "common/scan.h"
 #include "common/status.h"
-#include "readers/rosbag/ros_bag_io.h"
+#include "readers/rosbag/bag_reader.h"
 
 namespace mapserver::readers {
 

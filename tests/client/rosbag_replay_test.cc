@@ -486,6 +486,17 @@ TEST(RosBagReplayTest, EveryCutOfACloudMessageIsRefused) {
   }
 }
 
+// Found by tests/fuzz/ros2_bag_fuzzer (a 15 s timeout): no columns, no data, row_step 0 and
+// 4 billion rows matched the size check, and every row was visited. Now no points, at once.
+TEST(RosBagReplayTest, FuzzACloudOfRowsWithoutColumnsHasNoPoints) {
+  readers::rosbag_io::BagCloud rows_only = XyzCloud(0);
+  rows_only.height = 4000000000u;
+  rows_only.row_step = 0;
+  auto empty = readers::ScanFromCloud(rows_only, "m");
+  ASSERT_TRUE(empty.ok()) << empty.status().ToString();
+  EXPECT_EQ(empty->points_sensor.size(), 0u);
+}
+
 // The CDR bytes of a message: the encapsulation header, then `body`.
 std::vector<uint8_t> Cdr(uint8_t representation, const std::vector<uint8_t>& body) {
   std::vector<uint8_t> out;

@@ -48,6 +48,7 @@ mapserver_add_fuzzer(block_codec_fuzzer block_codec_fuzzer.cc mapserver_mapping 
 mapserver_add_fuzzer(http_params_fuzzer http_params_fuzzer.cc mapserver_proto mapserver_core)
 mapserver_add_fuzzer(config_fuzzer config_fuzzer.cc mapserver_dynamics_estimators mapserver_mapping
   nlohmann_json::nlohmann_json)
+mapserver_add_fuzzer(ros2_bag_fuzzer ros2_bag_fuzzer.cc mapserver_rosbag)
 
 if(MAPSERVER_FUZZ)
   # server/config.cc is compiled into its fuzzer: its library (mapserver_server) would bring

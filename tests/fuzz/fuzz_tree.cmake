@@ -36,6 +36,7 @@ add_subdirectory(server/core EXCLUDE_FROM_ALL)
 add_subdirectory(readers EXCLUDE_FROM_ALL)
 add_subdirectory(proto EXCLUDE_FROM_ALL)
 add_subdirectory(server/pipeline EXCLUDE_FROM_ALL)
+add_subdirectory(readers/rosbag EXCLUDE_FROM_ALL)  # ROS 2 bags only (no ROS 1 in this tree)
 
 # clang 14 warns on float -> double in Eigen constructors where GCC does not
 # (-Wdouble-promotion); those files are outside this work's reach, so the warning stays a

@@ -123,6 +123,31 @@ seeds_block_codec_fuzzer() {
 }
 max_len_block_codec_fuzzer=16385
 
+seeds_ros2_bag_fuzzer() {
+  local out=$1 tmp c
+  tmp=$(mktemp -d)
+  # odd: MCAP files of the first 2 real tracking frames cut to 200 points, with /tf, fixes and
+  # IMU orientations, chunks uncompressed, zstd and lz4 (client/kitti_to_rosbag.py)
+  for c in none zstd lz4; do
+    /usr/bin/python3 "$repo/client/kitti_to_rosbag.py" "$data/kitti-tracking-0000" "$tmp/mcap_$c" --count 2 \
+      --max-points 200 --format ros2-mcap --compression "$c" >/dev/null
+    with_selector 01 "$tmp/mcap_$c/mcap_${c}_0.mcap" "$out/mcap-$c"
+  done
+  # even: the CDR bytes of those clouds, from the same frames written as a sqlite3 bag
+  /usr/bin/python3 "$repo/client/kitti_to_rosbag.py" "$data/kitti-tracking-0000" "$tmp/db" --count 2 \
+    --max-points 200 --format ros2 >/dev/null
+  /usr/bin/python3 - "$tmp/db/db_0.db3" "$out" <<'PY'
+import sqlite3, sys
+db = sqlite3.connect(sys.argv[1])
+query = "SELECT m.id, m.data FROM messages m JOIN topics t ON t.id = m.topic_id WHERE t.type LIKE '%PointCloud2'"
+for i, data in db.execute(query):
+    with open("%s/cloud-%d" % (sys.argv[2], i), "wb") as f:
+        f.write(b"\x00" + data)
+PY
+  rm -rf "$tmp"
+}
+max_len_ros2_bag_fuzzer=16384
+
 seeds_config_fuzzer() {
   cp "$repo/deploy/mapserver.example.json" "$1/mapserver.example.json"
   # The JSON documents of the config tests (their raw string literals that hold an object).
@@ -181,6 +206,22 @@ regressions_block_codec_fuzzer() {
 regressions_osm_import_fuzzer() {
   # Selector 1 (.osm.pbf), a BlobHeader of 2 bytes {datasize = 5} without a type, 5 bytes.
   printf '\x01\x00\x00\x00\x02\x18\x05\x01\x02\x03\x04\x05' > "$1/regression-pbf-blob-header-without-type"
+}
+
+regressions_ros2_bag_fuzzer() {
+  # Selector 0 (a CDR cloud): 4,000,000,000 rows, no columns, row_step 0, no data (it looped over
+  # the rows in ScanFromCloud).
+  /usr/bin/python3 - "$1" "$repo/client" <<'PY'
+import sys
+sys.path.insert(0, sys.argv[2])
+from ros2bag_writer import serialize
+from sensor_msgs.msg import PointCloud2, PointField
+m = PointCloud2()
+m.height, m.width, m.point_step, m.row_step, m.data = 4000000000, 0, 12, 0, b""
+m.fields = [PointField(n, 4 * i, PointField.FLOAT32, 1) for i, n in enumerate("xyz")]
+with open(sys.argv[1] + "/regression-rows-without-columns", "wb") as f:
+    f.write(b"\x00" + serialize(m))
+PY
 }
 
 # --- Running.
