@@ -9,7 +9,6 @@
 #include <fstream>
 #include <map>
 #include <span>
-#include <sstream>
 #include <string_view>
 #include <utility>
 #include <vector>
@@ -110,7 +109,7 @@ long SplitIndex(const fs::path& file) {
   if (underscore == std::string::npos || underscore + 1 == stem.size()) return -1;
   long k = 0;
   for (size_t i = underscore + 1; i < stem.size(); ++i) {
-    if (!std::isdigit(static_cast<unsigned char>(stem[i]))) return -1;
+    if (!std::isdigit(static_cast<unsigned char>(stem[i])) || k > 100000000) return -1;
     k = k * 10 + (stem[i] - '0');
   }
   return k;
