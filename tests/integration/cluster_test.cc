@@ -198,10 +198,15 @@ TEST_F(ClusterTest, AReaderRefreshesItsCopyOnlyAsOftenAsConfigured) {
   auto [car1, car2] = CreateMapAndRobots(*a);
   Replay(*a, "car1", car1, 4);
   ASSERT_EQ(WaitForMapVersion(Admin(*a), kMapId, 4, std::chrono::seconds(60)), 4u);
-  auto slow = StartNode("slow", /*refresh_s=*/600);
+  // The store holds all 4 scans before `slow` starts: `quick` reads them from it. (Started right
+  // after `a` integrated them, `slow` could load the store before a's flush of the fourth on a
+  // busy host, and then rightly keep version 3 for its 10 minutes.)
   auto quick = StartNode("quick");
-  ASSERT_TRUE(slow && quick);
-  const Region first = RegionAt(Admin(*slow), 4);  // loaded at its start (a flushes every 0.5 s)
+  ASSERT_TRUE(quick);
+  ASSERT_EQ(RegionAt(Admin(*quick), 4).map_version, 4u);
+  auto slow = StartNode("slow", /*refresh_s=*/600);
+  ASSERT_TRUE(slow);
+  const Region first = RegionAt(Admin(*slow), 4);  // loaded at its start
   ASSERT_EQ(first.map_version, 4u);
   Replay(*a, "car1", car1, 8);
   EXPECT_EQ(RegionAt(Admin(*quick), 8).map_version, 8u);
