@@ -26,11 +26,11 @@ using readers::rosbag_io::BagOrientation;
 using readers::rosbag_io::BagTopic;
 using readers::rosbag_io::BagTransform;
 
-constexpr const char* kPointCloud2 = "sensor_msgs/PointCloud2";
-constexpr const char* kOdometry = "nav_msgs/Odometry";
-constexpr const char* kNavSatFix = "sensor_msgs/NavSatFix";
-constexpr const char* kImu = "sensor_msgs/Imu";
-constexpr const char* kTfMessage = "tf2_msgs/TFMessage";
+constexpr const char* kPointCloud2 = readers::rosbag_io::kPointCloud2Type;
+constexpr const char* kOdometry = readers::rosbag_io::kOdometryType;
+constexpr const char* kNavSatFix = readers::rosbag_io::kNavSatFixType;
+constexpr const char* kImu = readers::rosbag_io::kImuType;
+constexpr const char* kTfMessage = readers::rosbag_io::kTfMessageType;
 
 // Poses by stamp, sorted.
 struct PoseTrack {

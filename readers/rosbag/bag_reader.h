@@ -16,6 +16,13 @@
 
 namespace mapserver::readers::rosbag_io {
 
+// The message types read, as BagTopic::type names them.
+inline constexpr char kPointCloud2Type[] = "sensor_msgs/PointCloud2";
+inline constexpr char kOdometryType[] = "nav_msgs/Odometry";
+inline constexpr char kNavSatFixType[] = "sensor_msgs/NavSatFix";
+inline constexpr char kImuType[] = "sensor_msgs/Imu";
+inline constexpr char kTfMessageType[] = "tf2_msgs/TFMessage";
+
 struct BagTopic {
   std::string name;
   std::string type;  // e.g. "sensor_msgs/PointCloud2"

@@ -26,11 +26,11 @@ using rosbag_io::BagOrientation;
 using rosbag_io::BagTopic;
 using rosbag_io::BagTransform;
 
-constexpr const char* kPointCloud2 = "sensor_msgs/PointCloud2";
-constexpr const char* kOdometry = "nav_msgs/Odometry";
-constexpr const char* kNavSatFix = "sensor_msgs/NavSatFix";
-constexpr const char* kImu = "sensor_msgs/Imu";
-constexpr const char* kTfMessage = "tf2_msgs/TFMessage";
+constexpr const char* kPointCloud2 = rosbag_io::kPointCloud2Type;
+constexpr const char* kOdometry = rosbag_io::kOdometryType;
+constexpr const char* kNavSatFix = rosbag_io::kNavSatFixType;
+constexpr const char* kImu = rosbag_io::kImuType;
+constexpr const char* kTfMessage = rosbag_io::kTfMessageType;
 
 struct DbCloser {
   void operator()(sqlite3* db) const { sqlite3_close(db); }
@@ -85,10 +85,18 @@ void SkipDoubles(CdrReader& r, size_t n, const char* what) {
   for (size_t i = 0; i < n; ++i) r.F64(what);
 }
 
-// geometry_msgs/Transform or Pose: translation / position, then rotation / orientation (x, y, z, w).
-void ReadPose(CdrReader& r, BagTransform* t) {
-  ReadDoubles(r, t->translation, "translation");
-  ReadDoubles(r, t->rotation_xyzw, "rotation");
+// What geometry_msgs/TransformStamped and nav_msgs/Odometry start with: a header (stamp, parent
+// frame), the child frame, then a Transform or Pose (translation / position, then rotation /
+// orientation x, y, z, w).
+BagTransform ReadStampedPose(CdrReader& r) {
+  BagTransform t;
+  const Header h = ReadHeader(r);
+  t.stamp_s = h.stamp_s;
+  t.parent = h.frame;
+  t.child = r.String("child_frame_id");
+  ReadDoubles(r, t.translation, "translation");
+  ReadDoubles(r, t.rotation_xyzw, "rotation");
+  return t;
 }
 
 // A bag file's name without its storage and compression extensions ("bag_0.db3.zstd" ->
@@ -316,25 +324,14 @@ class Ros2Bag final : public rosbag_io::BagReader {
       // A TransformStamped is at least a header (12 bytes), a child frame (4) and 7 doubles.
       const uint32_t n = r.SequenceCount("transforms", 72);
       for (uint32_t i = 0; i < n && r.ok(); ++i) {
-        BagTransform t;
-        const Header h = ReadHeader(r);
-        t.stamp_s = h.stamp_s;
-        t.parent = h.frame;
-        t.child = r.String("child_frame_id");
-        ReadPose(r, &t);
-        out->push_back(std::move(t));
+        out->push_back(ReadStampedPose(r));
       }
     });
   }
 
   bool ReadOdometry(const std::string& topic, std::vector<BagTransform>* out, std::string* error) override {
     return ForEach(topic, kOdometry, error, [out](CdrReader& r) {
-      BagTransform t;
-      const Header h = ReadHeader(r);
-      t.stamp_s = h.stamp_s;
-      t.parent = h.frame;
-      t.child = r.String("child_frame_id");
-      ReadPose(r, &t);
+      BagTransform t = ReadStampedPose(r);
       SkipDoubles(r, 36, "pose.covariance");
       SkipDoubles(r, 6 + 36, "twist");
       if (r.ok()) out->push_back(std::move(t));

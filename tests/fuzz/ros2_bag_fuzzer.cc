@@ -68,15 +68,15 @@ void FuzzMcap(std::string_view file) {
     std::vector<rosbag_io::BagFix> fixes;
     std::vector<rosbag_io::BagOrientation> orientations;
     std::vector<double> stamps;
-    if (topic.type == "tf2_msgs/TFMessage") {
+    if (topic.type == rosbag_io::kTfMessageType) {
       RequireReason((*bag)->ReadTransforms(topic.name, &transforms, &error), error, "ReadTransforms says why");
-    } else if (topic.type == "nav_msgs/Odometry") {
+    } else if (topic.type == rosbag_io::kOdometryType) {
       RequireReason((*bag)->ReadOdometry(topic.name, &transforms, &error), error, "ReadOdometry says why");
-    } else if (topic.type == "sensor_msgs/NavSatFix") {
+    } else if (topic.type == rosbag_io::kNavSatFixType) {
       RequireReason((*bag)->ReadFixes(topic.name, &fixes, &error), error, "ReadFixes says why");
-    } else if (topic.type == "sensor_msgs/Imu") {
+    } else if (topic.type == rosbag_io::kImuType) {
       RequireReason((*bag)->ReadOrientations(topic.name, &orientations, &error), error, "ReadOrientations says why");
-    } else if (topic.type == "sensor_msgs/PointCloud2") {
+    } else if (topic.type == rosbag_io::kPointCloud2Type) {
       const bool listed = (*bag)->ListClouds(topic.name, &stamps, &error);
       RequireReason(listed, error, "ListClouds says why");
       for (size_t i = 0; listed && i < stamps.size() && i < 16; ++i) {
