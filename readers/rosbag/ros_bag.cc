@@ -127,11 +127,12 @@ StatusOr<Scan> ScanFromCloud(const rosbag_io::BagCloud& cloud, const std::string
       const uint8_t* p = row_start + static_cast<size_t>(col) * cloud.point_step;
       double v[3];
       for (int a = 0; a < 3; ++a) v[a] = ValueAt(p + xyz[a]->offset, xyz[a]->datatype);
-      if (!std::isfinite(v[0]) || !std::isfinite(v[1]) || !std::isfinite(v[2])) continue;
       PointXYZI point;
       point.x = static_cast<float>(v[0]);
       point.y = static_cast<float>(v[1]);
       point.z = static_cast<float>(v[2]);
+      // NaN returns, and FLOAT64 values beyond float range (found by ros2_bag_fuzzer), are left out.
+      if (!std::isfinite(point.x) || !std::isfinite(point.y) || !std::isfinite(point.z)) continue;
       if (*intensity) point.intensity = static_cast<float>(ValueAt(p + (*intensity)->offset, (*intensity)->datatype));
       scan.points_sensor.push_back(point);
       if (*ring) {
