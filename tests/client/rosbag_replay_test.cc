@@ -10,8 +10,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <span>
@@ -495,6 +497,25 @@ TEST(RosBagReplayTest, FuzzACloudOfRowsWithoutColumnsHasNoPoints) {
   auto empty = readers::ScanFromCloud(rows_only, "m");
   ASSERT_TRUE(empty.ok()) << empty.status().ToString();
   EXPECT_EQ(empty->points_sensor.size(), 0u);
+}
+
+// Found by tests/fuzz/ros2_bag_fuzzer ("finite points"): a FLOAT64 coordinate of 1e300 is finite
+// as a double but infinite as the float a Scan holds. Such a point is left out like a NaN return.
+TEST(RosBagReplayTest, FuzzAFloat64PointBeyondFloatRangeIsLeftOut) {
+  readers::rosbag_io::BagCloud cloud;
+  cloud.height = 1;
+  cloud.width = 2;
+  cloud.point_step = 24;
+  cloud.row_step = 48;
+  cloud.fields = {{"x", 0, 8, 1}, {"y", 8, 8, 1}, {"z", 16, 8, 1}};
+  const std::array<double, 6> xyz = {1e300, 2.0, 3.0, 4.0, 5.0, 6.0};
+  cloud.data.resize(48);
+  std::memcpy(cloud.data.data(), xyz.data(), 48);
+  auto scan = readers::ScanFromCloud(cloud, "m");
+  ASSERT_TRUE(scan.ok()) << scan.status().ToString();
+  ASSERT_EQ(scan->points_sensor.size(), 1u);
+  EXPECT_EQ(scan->points_sensor[0].x, 4.0f);
+  EXPECT_EQ(scan->points_sensor[0].z, 6.0f);
 }
 
 // The CDR bytes of a message: the encapsulation header, then `body`.

@@ -210,7 +210,7 @@ regressions_osm_import_fuzzer() {
 
 regressions_ros2_bag_fuzzer() {
   # Selector 0 (a CDR cloud): 4,000,000,000 rows, no columns, row_step 0, no data (it looped over
-  # the rows in ScanFromCloud).
+  # the rows in ScanFromCloud); and a FLOAT64 point beyond float range.
   /usr/bin/python3 - "$1" "$repo/client" <<'PY'
 import sys
 sys.path.insert(0, sys.argv[2])
@@ -220,6 +220,14 @@ m = PointCloud2()
 m.height, m.width, m.point_step, m.row_step, m.data = 4000000000, 0, 12, 0, b""
 m.fields = [PointField(n, 4 * i, PointField.FLOAT32, 1) for i, n in enumerate("xyz")]
 with open(sys.argv[1] + "/regression-rows-without-columns", "wb") as f:
+    f.write(b"\x00" + serialize(m))
+# Two FLOAT64 points, the first with x = 1e300: finite as a double, infinite as a float (it
+# reached the Scan as an infinite point).
+import struct
+m.height, m.width, m.point_step, m.row_step = 1, 2, 24, 48
+m.fields = [PointField(n, 8 * i, PointField.FLOAT64, 1) for i, n in enumerate("xyz")]
+m.data = struct.pack("<6d", 1e300, 2.0, 3.0, 4.0, 5.0, 6.0)
+with open(sys.argv[1] + "/regression-float64-beyond-float-range", "wb") as f:
     f.write(b"\x00" + serialize(m))
 PY
 }
