@@ -151,7 +151,17 @@ Status IngestHub::ReplayRecord(MapHandle& handle, const storage::LogRecord& reco
   }
   StatusOr<pipeline::IngestFrame> decoded = DecodeLoggedFrame(handle.info().map_id, record, options_.limits);
   if (!decoded.ok()) return decoded.status();
-  return Integrate(*q, record.position, record.frame.robot_id, *decoded);
+  std::optional<pipeline::MapAnswers> answers;
+  if (!record.note.empty()) {
+    StatusOr<pipeline::MapAnswers> kept = pipeline::DecodeMapAnswers(record.note);
+    if (kept.ok()) {
+      answers = std::move(*kept);
+    } else {  // the map answers again
+      spdlog::warn("map {}: the note beside log position {} is not used: {}", handle.info().map_id, record.position,
+                   kept.status().ToString());
+    }
+  }
+  return Integrate(*q, record.position, record.frame.robot_id, *decoded, answers ? &*answers : nullptr);
 }
 
 bool IngestHub::Enqueue(const std::shared_ptr<MapHandle>& map, storage::LogPosition position, std::string robot_id,
@@ -381,7 +391,7 @@ void IngestHub::RunCommitter(MapQueue* q) {
     if (next.prepared) {
       std::shared_lock role(q->map->role_mutex());
       if (q->map->writer()) {  // else this node lost the map's lease: its new writer integrates it
-        const pipeline::FrameResult result = TimedCommit(*q, std::move(*next.prepared), *next.frame);
+        const pipeline::FrameResult result = TimedCommit(*q, next.position, std::move(*next.prepared), *next.frame);
         Finish(*q, next.position, next.robot_id, *next.frame, result);
         q->metrics->durable_to_integrated.Observe(SecondsBetween(next.durable_at, Clock::now()));
       }
@@ -455,13 +465,13 @@ void IngestHub::Finish(MapQueue& q, storage::LogPosition position, const std::st
 }
 
 Status IngestHub::Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
-                            const pipeline::IngestFrame& frame) {
+                            const pipeline::IngestFrame& frame, const pipeline::MapAnswers* replayed) {
   StatusOr<pipeline::RobotPipeline*> robot = PipelineFor(q, robot_id);
   if (!robot.ok()) return robot.status();
-  StatusOr<pipeline::PreparedFrame> prepared = TimedPrepare(q, **robot, frame);
+  StatusOr<pipeline::PreparedFrame> prepared = TimedPrepare(q, **robot, frame, replayed);
   if (!prepared.ok()) return prepared.status();
   KeepCheckpoint(q, position, robot_id, frame, (*robot)->State());
-  Finish(q, position, robot_id, frame, TimedCommit(q, std::move(*prepared), frame));
+  Finish(q, position, robot_id, frame, TimedCommit(q, position, std::move(*prepared), frame));
   return Status::Ok();
 }
 
@@ -646,16 +656,26 @@ class BusyStage {
 }  // namespace
 
 StatusOr<pipeline::PreparedFrame> IngestHub::TimedPrepare(MapQueue& q, pipeline::RobotPipeline& robot,
-                                                          const pipeline::IngestFrame& frame) {
+                                                          const pipeline::IngestFrame& frame,
+                                                          const pipeline::MapAnswers* replayed) {
   const BusyStage busy(busy_stages_);
   const Clock::time_point started = Clock::now();
-  StatusOr<pipeline::PreparedFrame> prepared = robot.Prepare(frame);
+  StatusOr<pipeline::PreparedFrame> prepared = robot.Prepare(frame, replayed);
   if (prepared.ok()) q.metrics->estimate.Observe(SecondsBetween(started, Clock::now()));
   return prepared;
 }
 
-pipeline::FrameResult IngestHub::TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared,
-                                             const pipeline::IngestFrame& frame) {
+pipeline::FrameResult IngestHub::TimedCommit(MapQueue& q, storage::LogPosition position,
+                                             pipeline::PreparedFrame prepared, const pipeline::IngestFrame& frame) {
+  if (prepared.map_answers_to_keep) {
+    // Before the frame is in the map, so that no flush releases its record before the note is
+    // there (a flush's position is at most the last frame integrated). A note not kept only
+    // means that a replay asks the map again.
+    const std::string& map_id = q.map->info().map_id;
+    const Status kept =
+        runtime_.scan_log().PutNote(map_id, position, pipeline::EncodeMapAnswers(*prepared.map_answers_to_keep));
+    if (!kept.ok()) spdlog::warn("map {}: the map's answers for log position {} not kept: {}", map_id, position, kept.ToString());
+  }
   static const int kHardwareThreads = UsableCores();
   const int threads = CommitThreadsFor(options_.commit_threads, kHardwareThreads, busy_stages_.load());
   const BusyStage busy(busy_stages_);

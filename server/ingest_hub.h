@@ -231,13 +231,17 @@ class IngestHub : public CheckpointSource {
   };
   static constexpr size_t kMaxPrepared = 2;
 
+  // `replayed`: the map's answers kept beside the frame when it was first resolved (null: none).
   Status Integrate(MapQueue& q, storage::LogPosition position, const std::string& robot_id,
-                   const pipeline::IngestFrame& frame);
+                   const pipeline::IngestFrame& frame, const pipeline::MapAnswers* replayed = nullptr);
   // The two stages of a frame, each timed into the map's metrics (every path that integrates
-  // goes through them: the two stage threads and recovery).
+  // goes through them: the two stage threads and recovery). The commit first keeps the map's
+  // answers of the frame's pose beside it in the scan log (PreparedFrame::map_answers_to_keep).
   StatusOr<pipeline::PreparedFrame> TimedPrepare(MapQueue& q, pipeline::RobotPipeline& robot,
-                                                 const pipeline::IngestFrame& frame);
-  pipeline::FrameResult TimedCommit(MapQueue& q, pipeline::PreparedFrame prepared, const pipeline::IngestFrame& frame);
+                                                 const pipeline::IngestFrame& frame,
+                                                 const pipeline::MapAnswers* replayed = nullptr);
+  pipeline::FrameResult TimedCommit(MapQueue& q, storage::LogPosition position, pipeline::PreparedFrame prepared,
+                                    const pipeline::IngestFrame& frame);
   void RunWorker(MapQueue* q);
   void RunCommitter(MapQueue* q);
   // The queued frame a worker may estimate next (see MapQueue), or queue.end(). mutex_ held.

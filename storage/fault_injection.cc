@@ -93,6 +93,11 @@ Status FaultInjectionScanLog::Release(std::string_view map_id, LogPosition upto_
   return base_.Release(map_id, upto_position);
 }
 
+Status FaultInjectionScanLog::PutNote(std::string_view map_id, LogPosition position, std::string_view note) {
+  MAPSERVER_RETURN_IF_ERROR(faults_.CheckWrite());
+  return base_.PutNote(map_id, position, note);
+}
+
 // ---------------------------------------------------------------------------------------------
 // FaultInjectionMapStore
 

@@ -104,6 +104,8 @@ class FaultInjectionScanLog final : public ScanLog {
   StatusOr<LogPosition> LastPosition(std::string_view map_id) override;
   Status Replay(std::string_view map_id, LogPosition from_position, const RecordVisitor& visit) override;
   Status Release(std::string_view map_id, LogPosition upto_position) override;
+  Status PutNote(std::string_view map_id, LogPosition position, std::string_view note) override;
+  bool KeepsNotes() const override { return base_.KeepsNotes(); }
 
  private:
   ScanLog& base_;

@@ -351,7 +351,8 @@ Status JetStreamScanLog::Replay(std::string_view map_id, LogPosition from_positi
                            "' has an unreadable subject '" + bad + "'");
     }
     const LogRecord record{position, FrameId{*robot, seq},
-                           std::string_view(natsMsg_GetData(msg), static_cast<size_t>(natsMsg_GetDataLength(msg)))};
+                           std::string_view(natsMsg_GetData(msg), static_cast<size_t>(natsMsg_GetDataLength(msg))),
+                           std::string_view()};  // no notes kept (KeepsNotes false)
     const bool more = visit(record);
     natsMsg_Destroy(msg);
     if (!more) break;

@@ -66,17 +66,24 @@ StatusOr<LogPosition> InMemoryScanLog::LastPosition(std::string_view map_id) {
 Status InMemoryScanLog::Replay(std::string_view map_id, LogPosition from_position,
                                const RecordVisitor& visit) {
   // A copy, so that the visitor may append to the log.
-  std::vector<std::pair<LogPosition, std::pair<FrameId, std::string>>> records;
+  struct Copy {
+    LogPosition position;
+    FrameId frame;
+    std::string bytes, note;
+  };
+  std::vector<Copy> records;
   {
     std::lock_guard lock(mutex_);
     auto m = maps_.find(map_id);
     if (m == maps_.end()) return Status::Ok();
     for (auto it = m->second.records.lower_bound(from_position); it != m->second.records.end(); ++it) {
-      records.emplace_back(it->first, it->second);
+      const auto note = m->second.notes.find(it->first);
+      records.push_back({it->first, it->second.first, it->second.second,
+                         note == m->second.notes.end() ? std::string() : note->second});
     }
   }
-  for (const auto& [position, record] : records) {
-    if (!visit(LogRecord{position, record.first, record.second})) break;
+  for (const Copy& r : records) {
+    if (!visit(LogRecord{r.position, r.frame, r.bytes, r.note})) break;
   }
   return Status::Ok();
 }
@@ -92,6 +99,16 @@ Status InMemoryScanLog::Release(std::string_view map_id, LogPosition upto_positi
     if (r != log.robots.end()) r->second.positions.erase(it->second.first.seq);
   }
   log.records.erase(log.records.begin(), end);
+  log.notes.erase(log.notes.begin(), log.notes.upper_bound(upto_position));
+  return Status::Ok();
+}
+
+Status InMemoryScanLog::PutNote(std::string_view map_id, LogPosition position, std::string_view note) {
+  MAPSERVER_RETURN_IF_ERROR(ValidateNote(map_id, position));
+  std::lock_guard lock(mutex_);
+  auto m = maps_.find(map_id);
+  if (m == maps_.end()) m = maps_.emplace(std::string(map_id), MapLog{}).first;
+  m->second.notes[position] = std::string(note);
   return Status::Ok();
 }
 

@@ -22,6 +22,8 @@ class InMemoryScanLog final : public ScanLog {
   StatusOr<LogPosition> LastPosition(std::string_view map_id) override;
   Status Replay(std::string_view map_id, LogPosition from_position, const RecordVisitor& visit) override;
   Status Release(std::string_view map_id, LogPosition upto_position) override;
+  Status PutNote(std::string_view map_id, LogPosition position, std::string_view note) override;
+  bool KeepsNotes() const override { return true; }
 
  private:
   struct Robot {
@@ -32,6 +34,7 @@ class InMemoryScanLog final : public ScanLog {
   struct MapLog {
     LogPosition last_position = 0;
     std::map<LogPosition, std::pair<FrameId, std::string>> records;
+    std::map<LogPosition, std::string> notes;
     std::map<std::string, Robot, std::less<>> robots;
   };
   StatusOr<AppendResult> AppendLocked(std::string_view map_id, const FrameId& frame, std::string bytes);

@@ -34,6 +34,8 @@ constexpr char kMetaGap = 'G';
 constexpr char kMetaCheckpoint = 'S';
 // 'A' map prefix + robot id -> a registered robot (RobotRecord::value).
 constexpr char kMetaRegisteredRobot = 'A';
+// 'P' map prefix + BE64 position -> the note kept beside that log record (ScanLog::PutNote).
+constexpr char kMetaNote = 'P';
 
 // ---------------------------------------------------------------------------------------------
 // The database and its column families.
@@ -165,6 +167,11 @@ std::string CheckpointKey(std::string_view map_id, std::string_view robot_id) {
   AppendId(k, robot_id);
   return k;
 }
+std::string NoteKey(std::string_view map_id, LogPosition position) {
+  std::string k = MetaKey(kMetaNote, map_id);
+  AppendBigEndian64(k, position);
+  return k;
+}
 std::string LogKey(std::string_view map_id, LogPosition position) {
   std::string k = MapPrefix(map_id);
   AppendBigEndian64(k, position);
@@ -270,12 +277,25 @@ class RocksScanLog final : public ScanLog {
   Status Replay(std::string_view map_id, LogPosition from_position, const RecordVisitor& visit) override {
     MAPSERVER_RETURN_IF_ERROR(ValidateId("map_id", map_id));
     const std::string prefix = MapPrefix(map_id);
+    // The notes are walked beside the records: both are in position order.
+    const std::string note_prefix = MetaKey(kMetaNote, map_id);
+    std::unique_ptr<rocksdb::Iterator> notes(db_.db().NewIterator(rocksdb::ReadOptions(), db_.meta));
+    notes->Seek(NoteKey(map_id, from_position));
     std::unique_ptr<rocksdb::Iterator> it(db_.db().NewIterator(rocksdb::ReadOptions(), db_.log));
     for (it->Seek(LogKey(map_id, from_position)); it->Valid() && StartsWith(it->key(), prefix); it->Next()) {
       const std::optional<uint64_t> position = ReadBigEndian64(it->key().ToStringView(), prefix.size());
       const std::optional<LogValue> v = ParseLogValue(it->value().ToStringView());
       if (!position || !v) return CorruptRecord("log", it->key());
-      if (!visit(LogRecord{*position, v->frame, v->bytes})) return Status::Ok();
+      std::string_view note;
+      for (; notes->Valid() && StartsWith(notes->key(), note_prefix); notes->Next()) {
+        const std::optional<uint64_t> at = ReadBigEndian64(notes->key().ToStringView(), note_prefix.size());
+        if (!at) return CorruptRecord("note", notes->key());
+        if (*at < *position) continue;
+        if (*at == *position) note = notes->value().ToStringView();
+        break;
+      }
+      MAPSERVER_RETURN_IF_ERROR(db_.Map(notes->status(), "replay"));
+      if (!visit(LogRecord{*position, v->frame, v->bytes, note})) return Status::Ok();
     }
     return db_.Map(it->status(), "replay");
   }
@@ -297,8 +317,19 @@ class RocksScanLog final : public ScanLog {
     MAPSERVER_RETURN_IF_ERROR(db_.Map(it->status(), "release"));
     const std::string end = upto_position == UINT64_MAX ? PrefixSuccessor(prefix) : LogKey(map_id, upto_position + 1);
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.log, LogKey(map_id, 0), end), "release"));
+    const std::string note_end = upto_position == UINT64_MAX ? PrefixSuccessor(MetaKey(kMetaNote, map_id))
+                                                             : NoteKey(map_id, upto_position + 1);
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.meta, NoteKey(map_id, 0), note_end), "release"));
     return db_.Write(batch, /*sync=*/false, "release");
   }
+
+  Status PutNote(std::string_view map_id, LogPosition position, std::string_view note) override {
+    MAPSERVER_RETURN_IF_ERROR(ValidateNote(map_id, position));
+    rocksdb::WriteBatch batch;
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Put(db_.meta, NoteKey(map_id, position), note), "put note"));
+    return db_.Write(batch, /*sync=*/false, "put note");
+  }
+  bool KeepsNotes() const override { return true; }
 
   uint64_t writes() const { return writes_.load(); }
 
@@ -617,6 +648,8 @@ class RocksMapStore final : public MapStore {
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.Delete(db_.meta, MetaKey(kMetaCounters, map_id)), "delete map"));
     const std::string checkpoints = MetaKey(kMetaCheckpoint, map_id);
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.meta, checkpoints, PrefixSuccessor(checkpoints)), "delete map"));
+    const std::string notes = MetaKey(kMetaNote, map_id);
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.meta, notes, PrefixSuccessor(notes)), "delete map"));
     stored_versions_.erase(std::string(map_id));
     return db_.Write(batch, true, "delete map");
   }

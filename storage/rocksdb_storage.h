@@ -8,7 +8,8 @@
 //              'N' map prefix -> last log position; 'R' map prefix + robot id -> BE64 seq, BE64 pos;
 //              'G' map prefix + robot id + BE64 first seq -> BE64 last seq (skipped seqs);
 //              'S' map prefix + robot id -> robot checkpoint;
-//              'A' map prefix + robot id -> registered robot (robot_store.h, value opaque)
+//              'A' map prefix + robot id -> registered robot (robot_store.h, value opaque);
+//              'P' map prefix + BE64 position -> note beside a log record (ScanLog::PutNote)
 //
 // Durability: every log append, every block write and every robot record is a WriteBatch written with
 // WriteOptions::sync (the WAL is fsynced) before it is acknowledged. Group commit: appends are

@@ -61,6 +61,16 @@ class ScanLog {
   // Positions are never reused and LastFor keeps answering for the robots of dropped records.
   virtual Status Release(std::string_view map_id, LogPosition upto_position) = 0;
 
+  // Keeps `note` beside the record at `position` (replacing an earlier one): what the pipeline
+  // derived for that frame from state a replay cannot rebuild (the map of the moment a scan was
+  // registered against), so that a replay after a restart repeats it. Replay delivers it in
+  // LogRecord::note; Release drops it with its record. Written without fsync: it survives the
+  // process, and a note lost with the machine's power is recomputed by the replay. Engines
+  // that keep no notes (KeepsNotes false) ignore it. Errors: INVALID_ARGUMENT for a bad map id
+  // or position 0, or the mapped storage error.
+  virtual Status PutNote(std::string_view map_id, LogPosition position, std::string_view note);
+  virtual bool KeepsNotes() const { return false; }
+
   // For metrics: by default only the last position (LastPosition).
   virtual StatusOr<LogStats> Stats(std::string_view map_id) {
     StatusOr<LogPosition> last = LastPosition(map_id);
@@ -76,6 +86,9 @@ class ScanLog {
 // The checks every Append makes before anything else: INVALID_ARGUMENT naming map_id, robot_id
 // or seq (see Append).
 Status ValidateAppend(std::string_view map_id, const FrameId& frame);
+
+// The checks of PutNote: INVALID_ARGUMENT naming map_id or position.
+Status ValidateNote(std::string_view map_id, LogPosition position);
 
 // The rejection of a skipped seq sent late (both implementations word it alike).
 std::string SkippedSeqMessage(uint64_t seq, uint64_t last_durable_seq);

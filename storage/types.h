@@ -31,11 +31,13 @@ struct AppendResult {
   bool duplicate = false;  // the frame was durable before this append; nothing was stored
 };
 
-// One record as Replay delivers it; `bytes` is valid during the callback only.
+// One record as Replay delivers it; `bytes` and `note` are valid during the callback only.
 struct LogRecord {
   LogPosition position = 0;
   FrameId frame;
   std::string_view bytes;
+  // The note kept beside the record (ScanLog::PutNote); empty when none.
+  std::string_view note;
 };
 
 // Block coordinates of a map (cells of kBlockSide^3); each axis in [-2^20, 2^20).

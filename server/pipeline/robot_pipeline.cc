@@ -32,7 +32,10 @@ PoseTracker::PoseTracker(RoadLocalization roads, MapLocalization map) : roads_(s
   if (map_.map != nullptr) map_localizer_ = std::make_unique<registration::MapLocalizer>(map_.map, map_.options);
 }
 
-StatusOr<FramePose> PoseTracker::Resolve(const IngestFrame& frame) {
+StatusOr<FramePose> PoseTracker::Resolve(const IngestFrame& frame, const MapAnswers* replayed) {
+  replayed_ = replayed;
+  answers_ = {};
+  asked_map_ = false;
   FramePose pose;
   if (frame.T_map_sensor) {
     pose.T_map_sensor = *frame.T_map_sensor;
@@ -86,31 +89,82 @@ Eigen::Matrix3d PlanarCovariance(const Transform3d& T_map_sensor, const Eigen::M
   return A * covariance * A.transpose();
 }
 
-FramePose RegisteredPose(const registration::MapRegistration& r, const Transform3d& T_base_sensor, bool converged) {
+RegisteredFix FixOf(const registration::MapRegistration& r) {
+  return {r.T_map_sensor, PlanarCovariance(r.T_map_sensor, r.icp.covariance), r.structure_inlier_fraction};
+}
+
+FramePose RegisteredPose(const RegisteredFix& r, const Transform3d& T_base_sensor, bool converged) {
   FramePose pose;
   pose.source = PoseSource::kRegistered;
   pose.T_map_sensor = r.T_map_sensor;
   pose.T_map_base = r.T_map_sensor * T_base_sensor.inverse();
-  pose.covariance_x_y_yaw = PlanarCovariance(r.T_map_sensor, r.icp.covariance);
+  pose.covariance_x_y_yaw = r.covariance_x_y_yaw;
   pose.converged = converged;
   return pose;
 }
 
 }  // namespace
 
+std::optional<RegisteredFix> PoseTracker::AskTrack(const IngestFrame& frame, const Transform3d& T_map_sensor_predicted) {
+  if (replayed_ != nullptr && replayed_->tracked) {
+    answers_.tracked = *replayed_->tracked;
+  } else {
+    asked_map_ = true;
+    StatusOr<registration::MapRegistration> tracked =
+        map_localizer_->Track(frame.points_sensor, frame.probabilities, T_map_sensor_predicted);
+    answers_.tracked = tracked.ok() ? std::optional<RegisteredFix>(FixOf(*tracked)) : std::nullopt;
+  }
+  return *answers_.tracked;
+}
+
+bool PoseTracker::AskHoldsSomething() {
+  if (replayed_ != nullptr && replayed_->holds_something) {
+    answers_.holds_something = *replayed_->holds_something;
+  } else {
+    asked_map_ = true;
+    answers_.holds_something = map_.map->Bounds().has_value();
+  }
+  return *answers_.holds_something;
+}
+
+std::optional<RegisteredFix> PoseTracker::AskSearch(const IngestFrame& frame, double* ambiguity) {
+  if (replayed_ != nullptr && replayed_->found) {
+    answers_.found = *replayed_->found;
+    answers_.ambiguity = replayed_->ambiguity;
+  } else {
+    asked_map_ = true;
+    std::optional<Eigen::AlignedBox2d> area;
+    if (frame.gnss && map_.projection) {
+      const Eigen::Vector2d fix_map = map_.projection->ToMap2d(frame.gnss->lat_deg, frame.gnss->lon_deg);
+      const double half = std::max(map_.gnss_min_radius_m, 3.0 * frame.gnss->horizontal_stddev_m);
+      area = Eigen::AlignedBox2d(fix_map - Eigen::Vector2d(half, half), fix_map + Eigen::Vector2d(half, half));
+    }
+    // Roll and pitch from the odometry (its frame's z taken as up).
+    const Eigen::Matrix3d R_odom_sensor = (frame.T_odom_base * frame.T_base_sensor).linear();
+    StatusOr<registration::GlobalSearch> searched =
+        map_localizer_->Search(frame.points_sensor, frame.probabilities, R_odom_sensor, area);
+    answers_.found = std::nullopt;
+    answers_.ambiguity = 0.0;
+    if (searched.ok() && !searched->ranked.empty()) {
+      answers_.found = FixOf(searched->ranked[0]);
+      answers_.ambiguity = searched->ambiguity;
+    }
+  }
+  *ambiguity = answers_.ambiguity;
+  return *answers_.found;
+}
+
 std::optional<FramePose> PoseTracker::TrackInMap(const IngestFrame& frame, const Transform3d& T_map_base_predicted) {
-  StatusOr<registration::MapRegistration> tracked =
-      map_localizer_->Track(frame.points_sensor, frame.probabilities, T_map_base_predicted * frame.T_base_sensor);
-  if (!tracked.ok()) return std::nullopt;
+  const std::optional<RegisteredFix> tracked = AskTrack(frame, T_map_base_predicted * frame.T_base_sensor);
+  if (!tracked) return std::nullopt;
   return RegisteredPose(*tracked, frame.T_base_sensor, true);
 }
 
 std::optional<FramePose> PoseTracker::RelocalizeInMap(const IngestFrame& frame) {
   if (candidate_T_map_odom_) {
     const Transform3d predicted = *candidate_T_map_odom_ * frame.T_odom_base * frame.T_base_sensor;
-    StatusOr<registration::MapRegistration> tracked =
-        map_localizer_->Track(frame.points_sensor, frame.probabilities, predicted);
-    if (tracked.ok()) {
+    const std::optional<RegisteredFix> tracked = AskTrack(frame, predicted);
+    if (tracked) {
       ++candidate_frames_;
       FramePose pose = RegisteredPose(*tracked, frame.T_base_sensor, candidate_frames_ >= map_.confirm_frames);
       candidate_T_map_odom_ = pose.T_map_base * frame.T_odom_base.inverse();
@@ -120,8 +174,7 @@ std::optional<FramePose> PoseTracker::RelocalizeInMap(const IngestFrame& frame) 
     frames_since_search_ = 0;
     return std::nullopt;
   }
-  const std::optional<Eigen::AlignedBox3d> bounds = map_.map->Bounds();
-  if (!bounds) {
+  if (!AskHoldsSomething()) {
     // The map holds nothing: without roads to localize on, the robot maps in its odometry
     // frame and is tracked in it from now on.
     if (!localizes()) had_map_pose_ = true;
@@ -133,23 +186,14 @@ std::optional<FramePose> PoseTracker::RelocalizeInMap(const IngestFrame& frame) 
   }
   searched_ = true;
   frames_since_search_ = 0;
-  std::optional<Eigen::AlignedBox2d> area;
-  if (frame.gnss && map_.projection) {
-    const Eigen::Vector2d fix_map = map_.projection->ToMap2d(frame.gnss->lat_deg, frame.gnss->lon_deg);
-    const double half = std::max(map_.gnss_min_radius_m, 3.0 * frame.gnss->horizontal_stddev_m);
-    area = Eigen::AlignedBox2d(fix_map - Eigen::Vector2d(half, half), fix_map + Eigen::Vector2d(half, half));
-  }
-  // Roll and pitch from the odometry (its frame's z taken as up).
-  const Eigen::Matrix3d R_odom_sensor = (frame.T_odom_base * frame.T_base_sensor).linear();
-  StatusOr<registration::GlobalSearch> found =
-      map_localizer_->Search(frame.points_sensor, frame.probabilities, R_odom_sensor, area);
-  if (!found.ok() || found->ranked.empty()) return std::nullopt;
-  const registration::MapRegistration& best = found->ranked[0];
-  if (best.structure_inlier_fraction < map_.options.min_inlier_fraction || found->ambiguity > map_.max_ambiguity) {
+  double ambiguity = 0.0;
+  const std::optional<RegisteredFix> best = AskSearch(frame, &ambiguity);
+  if (!best) return std::nullopt;
+  if (best->structure_inlier_fraction < map_.options.min_inlier_fraction || ambiguity > map_.max_ambiguity) {
     return std::nullopt;
   }
   candidate_frames_ = 1;
-  FramePose pose = RegisteredPose(best, frame.T_base_sensor, candidate_frames_ >= map_.confirm_frames);
+  FramePose pose = RegisteredPose(*best, frame.T_base_sensor, candidate_frames_ >= map_.confirm_frames);
   candidate_T_map_odom_ = pose.T_map_base * frame.T_odom_base.inverse();
   return pose;
 }
@@ -382,6 +426,94 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
   return state;
 }
 
+namespace {
+
+constexpr char kAnswersMagic[] = "MA1";
+// Flag bits of an encoded MapAnswers.
+constexpr uint64_t kAskedBounds = 1u << 0;
+constexpr uint64_t kHoldsSomething = 1u << 1;
+constexpr uint64_t kAskedTrack = 1u << 2;
+constexpr uint64_t kTrackHeld = 1u << 3;
+constexpr uint64_t kAskedSearch = 1u << 4;
+constexpr uint64_t kSearchFound = 1u << 5;
+constexpr uint64_t kAllAnswerFlags = (1u << 6) - 1;
+
+void PutFix(const RegisteredFix& fix, std::string* out) {
+  PutTransform(fix.T_map_sensor, out);
+  for (int i = 0; i < 9; ++i) PutF64(fix.covariance_x_y_yaw(i / 3, i % 3), out);
+  PutF64(fix.structure_inlier_fraction, out);
+}
+
+bool ReadFix(StateReader& in, RegisteredFix* fix) {
+  if (!in.Transform(&fix->T_map_sensor)) return false;
+  for (int i = 0; i < 9; ++i) {
+    if (!in.F64(&fix->covariance_x_y_yaw(i / 3, i % 3))) return false;
+  }
+  return in.F64(&fix->structure_inlier_fraction);
+}
+
+bool SameFix(const std::optional<std::optional<RegisteredFix>>& a, const std::optional<std::optional<RegisteredFix>>& b) {
+  if (a.has_value() != b.has_value()) return false;
+  if (!a) return true;
+  if (a->has_value() != b->has_value()) return false;
+  if (!a->has_value()) return true;
+  const RegisteredFix& x = **a;
+  const RegisteredFix& y = **b;
+  return x.T_map_sensor.matrix() == y.T_map_sensor.matrix() && x.covariance_x_y_yaw == y.covariance_x_y_yaw &&
+         x.structure_inlier_fraction == y.structure_inlier_fraction;
+}
+
+}  // namespace
+
+bool MapAnswers::operator==(const MapAnswers& other) const {
+  return holds_something == other.holds_something && SameFix(tracked, other.tracked) && SameFix(found, other.found) &&
+         ambiguity == other.ambiguity;
+}
+
+std::string EncodeMapAnswers(const MapAnswers& a) {
+  std::string out = kAnswersMagic;
+  uint64_t flags = 0;
+  if (a.holds_something) flags |= kAskedBounds | (*a.holds_something ? kHoldsSomething : uint64_t{0});
+  if (a.tracked) flags |= kAskedTrack | (a.tracked->has_value() ? kTrackHeld : uint64_t{0});
+  if (a.found) flags |= kAskedSearch | (a.found->has_value() ? kSearchFound : uint64_t{0});
+  PutU64(flags, &out);
+  if (a.tracked && *a.tracked) PutFix(**a.tracked, &out);
+  if (a.found) {
+    if (*a.found) PutFix(**a.found, &out);
+    PutF64(a.ambiguity, &out);
+  }
+  return out;
+}
+
+StatusOr<MapAnswers> DecodeMapAnswers(std::string_view bytes) {
+  const auto malformed = [](const char* what) { return DataLossError(std::string("map answers: malformed ") + what); };
+  StateReader in(bytes);
+  if (!in.Magic(kAnswersMagic)) return malformed("header (not answers of this version)");
+  uint64_t flags = 0;
+  if (!in.U64(&flags) || (flags & ~kAllAnswerFlags) != 0) return malformed("flags");
+  MapAnswers a;
+  if ((flags & kAskedBounds) != 0) a.holds_something = (flags & kHoldsSomething) != 0;
+  if ((flags & kAskedTrack) != 0) {
+    a.tracked.emplace();
+    if ((flags & kTrackHeld) != 0) {
+      RegisteredFix fix;
+      if (!ReadFix(in, &fix)) return malformed("tracked fix");
+      *a.tracked = fix;
+    }
+  }
+  if ((flags & kAskedSearch) != 0) {
+    a.found.emplace();
+    if ((flags & kSearchFound) != 0) {
+      RegisteredFix fix;
+      if (!ReadFix(in, &fix)) return malformed("search's best fix");
+      *a.found = fix;
+    }
+    if (!in.F64(&a.ambiguity)) return malformed("search's ambiguity");
+  }
+  if (!in.done()) return malformed("end (trailing bytes)");
+  return a;
+}
+
 StatusOr<std::unique_ptr<RobotPipeline>> RobotPipeline::Create(
     std::string robot_id, const dynamics::DynamicsConfig& config, RoadLocalization roads,
     std::shared_ptr<const mapping::MapEvidenceModel> map_evidence, MapLocalization map, SweepCompensation sweep) {
@@ -401,7 +533,7 @@ bool CompensateSweep(const SweepCompensation& c, const std::optional<PreviousOdo
   return true;
 }
 
-StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& raw_frame) {
+StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& raw_frame, const MapAnswers* replayed) {
   PreparedFrame prepared;
   FrameResult& result = prepared.result;
   std::optional<IngestFrame> compensated;
@@ -411,9 +543,10 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& raw_frame) {
     previous_ = PreviousOdometry{raw_frame.T_odom_base * raw_frame.T_base_sensor, raw_frame.timestamp_s};
   }
   const IngestFrame& frame = compensated ? *compensated : raw_frame;
-  StatusOr<FramePose> pose = poses_.Resolve(frame);
+  StatusOr<FramePose> pose = poses_.Resolve(frame, replayed);
   if (!pose.ok()) return pose.status();
   result.pose = *pose;
+  if (poses_.last_answers_asked_map()) prepared.map_answers_to_keep = poses_.last_answers();
   if (!frame.probabilities.empty()) {
     // Estimated on the robot: the server's estimator is skipped (its motion history does not see
     // this frame).

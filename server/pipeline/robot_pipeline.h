@@ -9,6 +9,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "server/core/dynamics/estimators.h"
@@ -35,6 +36,31 @@ struct FramePose {
   std::optional<Eigen::Matrix3d> covariance_x_y_yaw;
   bool converged = true;
 };
+
+// A registration's outcome as the pose tracker uses it.
+struct RegisteredFix {
+  Transform3d T_map_sensor = Transform3d::Identity();
+  Eigen::Matrix3d covariance_x_y_yaw = Eigen::Matrix3d::Zero();  // of T_map_base's x, y, yaw
+  double structure_inlier_fraction = 0.0;
+};
+
+// What a frame's pose took from the map it was registered against. Registration reads a map
+// that other frames are being integrated into at the same moment (the next frame is prepared
+// while this one is integrated), so the same frame registers a little differently a moment
+// later. The ingest hub keeps these answers beside the frame in the scan log (ScanLog::PutNote),
+// and a replay after a restart resolves each frame from them: the pose it had, and so the map it
+// made. Each field is set when the tracker asked that question of the map for the frame.
+struct MapAnswers {
+  std::optional<bool> holds_something;              // the map's Bounds: whether it held anything
+  std::optional<std::optional<RegisteredFix>> tracked;  // Track: its fix, or nullopt when it did not hold
+  std::optional<std::optional<RegisteredFix>> found;    // Search: its best candidate, or none
+  double ambiguity = 0.0;                            // of the search (GlobalSearch::ambiguity)
+  bool empty() const { return !holds_something && !tracked && !found; }
+  bool operator==(const MapAnswers&) const;
+};
+// A versioned binary form, and back (DATA_LOSS naming what is malformed).
+std::string EncodeMapAnswers(const MapAnswers& answers);
+StatusOr<MapAnswers> DecodeMapAnswers(std::string_view bytes);
 
 // What a robot needs to be localized on its map's road network (thesis ch. 3): the vehicle
 // distance field and the road / non-road classifier of scans. Both null: no localization.
@@ -133,7 +159,13 @@ class PoseTracker {
   // pose chained by odometry (as after a provided pose).
   void Restore(const PoseTrackerState& state);
   // Errors: those of the localizer and the road classifier (INVALID_ARGUMENT naming the field).
-  StatusOr<FramePose> Resolve(const IngestFrame& frame);
+  // `replayed`: the map's answers for this frame when it was first resolved; the questions they
+  // answer are not asked of the map again (those they lack are).
+  StatusOr<FramePose> Resolve(const IngestFrame& frame, const MapAnswers* replayed = nullptr);
+  // What the last Resolve asked of the map and was answered (from `replayed` or the map), and
+  // whether the map itself answered any of it.
+  const MapAnswers& last_answers() const { return answers_; }
+  bool last_answers_asked_map() const { return asked_map_; }
   const std::optional<FramePose>& last() const { return last_; }
   bool localizes() const { return roads_.field != nullptr && roads_.classifier != nullptr; }
   bool registers() const { return map_localizer_ != nullptr; }
@@ -144,6 +176,10 @@ class PoseTracker {
   std::optional<FramePose> TrackInMap(const IngestFrame& frame, const Transform3d& T_map_base_predicted);
   // One frame of relocalization of a robot with no known pose; nullopt while it has no candidate.
   std::optional<FramePose> RelocalizeInMap(const IngestFrame& frame);
+  // The map's answers, from the replayed ones where they have them (recorded in answers_).
+  std::optional<RegisteredFix> AskTrack(const IngestFrame& frame, const Transform3d& T_map_sensor_predicted);
+  bool AskHoldsSomething();
+  std::optional<RegisteredFix> AskSearch(const IngestFrame& frame, double* ambiguity);
   // Whether the robot's map pose is known (registration may track it).
   bool KnowsMapPose() const {
     return had_map_pose_ || (last_ && last_->source == PoseSource::kLocalized && last_->converged);
@@ -162,6 +198,10 @@ class PoseTracker {
   int candidate_frames_ = 0;
   bool searched_ = false;
   int frames_since_search_ = 0;
+  // The frame being resolved: its replayed answers (null: none) and the answers it got.
+  const MapAnswers* replayed_ = nullptr;
+  MapAnswers answers_;
+  bool asked_map_ = false;
 };
 
 struct FrameResult {
@@ -184,6 +224,9 @@ struct PreparedFrame {
   // With SweepCompensation: the frame's points compensated (what the pose and the
   // probabilities were computed from, and what Commit integrates).
   std::optional<std::vector<PointXYZI>> compensated_points_sensor;
+  // What the pose took from the map when the map itself answered (not only replayed answers):
+  // to be kept beside the frame in the scan log before it is integrated.
+  std::optional<MapAnswers> map_answers_to_keep;
 };
 
 // The second half of RobotPipeline::Process: integrates `prepared` (of `frame`) into `map` when
@@ -236,8 +279,8 @@ class RobotPipeline {
   // (the commit uses `commit_threads`). Errors: INTERNAL from the estimator.
   StatusOr<FrameResult> Process(const IngestFrame& frame, mapping::MultiClassMap& map, int commit_threads = 1);
   // The first half: resolves the pose and estimates the probabilities (in frame order per robot;
-  // does not touch the map).
-  StatusOr<PreparedFrame> Prepare(const IngestFrame& frame);
+  // does not write the map). `replayed`: see PoseTracker::Resolve.
+  StatusOr<PreparedFrame> Prepare(const IngestFrame& frame, const MapAnswers* replayed = nullptr);
 
   const std::string& robot_id() const { return robot_id_; }
   const PoseTracker& poses() const { return poses_; }

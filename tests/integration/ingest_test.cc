@@ -368,5 +368,56 @@ TEST(IngestIntegrationTest, KilledServerRecoversEveryAcknowledgedFrameExactlyOnc
   EXPECT_EQ(differing, 0u) << "of " << reference.size() << " cells";
 }
 
+// A robot without poses is registered against the map it builds, while its earlier frames are
+// still being integrated (the next frame is prepared beside the commit): the same frame can
+// register a little differently a moment later. The map's answers of each frame's pose are kept
+// beside it in the scan log, so a server SIGKILLed before any flush replays every frame with the
+// pose it had: the map after the restart equals the map before the kill, cell by cell and bit
+// for bit, and so does the last pose. pipeline.workers 1: integration on one thread both times.
+TEST(IngestIntegrationTest, KilledServerReplaysTheRegisteredPosesOfItsFrames) {
+  constexpr int kScans = 40;
+  const testdata::TempDir dir;
+  // No flush before the kill: the restart replays the whole log.
+  const std::string config =
+      TestServerConfig(dir.File("var"), R"("pipeline": {"workers": 1}, "storage": {"flush_interval_s": 3600})");
+  auto seq = readers::OpenKittiTrackingSequence(TrackingDir());
+  ASSERT_TRUE(seq.ok());
+  auto server = ServerProcess::Start(dir.path(), config);
+  ASSERT_TRUE(server.ok()) << server.status().message();
+  ASSERT_TRUE(Mapctl(**server, {"maps", "create", "kitti"}, dir.path()).exit.ExitedWith(0));
+  ASSERT_TRUE(Mapctl(**server, {"robots", "register", "car1", "--map", "kitti"}, dir.path()).exit.ExitedWith(0));
+  const RunResult replay = Mapctl(**server, {"replay", TrackingDir(), "--robot", "car1", "--map", "kitti", "--poses",
+                                             "odometry", "--count", std::to_string(kScans), "--rate", "0", "--quiet"},
+                                  dir.path());
+  ASSERT_TRUE(replay.exit.ExitedWith(0)) << replay.stderr_text;
+  const std::vector<PackedCell> before = WholeMap(**server, kScans);
+  auto client = MapClient::Connect((*server)->grpc_target(), integration::WithToken(integration::kTestAdminToken));
+  ASSERT_TRUE(client.ok());
+  auto pose_before = client->GetPose("car1");
+  ASSERT_TRUE(pose_before.ok()) << pose_before.status().message();
+  EXPECT_EQ(pose_before->source, client::PoseSource::kRegistered);
+  EXPECT_EQ(pose_before->seq, static_cast<uint64_t>(kScans));
+  (*server)->process().Kill();  // SIGKILL: nothing flushed
+
+  auto restarted = ServerProcess::Start(dir.path(), config);
+  ASSERT_TRUE(restarted.ok()) << restarted.status().message();
+  const std::vector<PackedCell> after = WholeMap(**restarted, kScans);
+  auto client_after = MapClient::Connect((*restarted)->grpc_target(), integration::WithToken(integration::kTestAdminToken));
+  ASSERT_TRUE(client_after.ok());
+  auto pose_after = client_after->GetPose("car1");
+  ASSERT_TRUE(pose_after.ok()) << pose_after.status().message();
+  ASSERT_TRUE((*restarted)->Stop().ok());
+
+  ASSERT_GT(before.size(), 100000u);
+  ASSERT_EQ(after.size(), before.size());
+  size_t differing = 0;
+  for (size_t i = 0; i < before.size(); ++i) differing += !(after[i] == before[i]);
+  std::printf("registered-pose recovery: %zu of %zu cells differ after the restart\n", differing, before.size());
+  EXPECT_EQ(differing, 0u) << "of " << before.size() << " cells";
+  EXPECT_EQ(pose_after->seq, pose_before->seq);
+  EXPECT_EQ(pose_after->source, client::PoseSource::kRegistered);
+  EXPECT_TRUE(pose_after->T_map_sensor.matrix() == pose_before->T_map_sensor.matrix());
+}
+
 }  // namespace
 }  // namespace mapserver

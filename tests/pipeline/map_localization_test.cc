@@ -5,6 +5,7 @@
 // empty map that maps in its odometry frame and is then tracked in it; and sweep compensation.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <memory>
 
@@ -185,6 +186,104 @@ TEST_F(MapLocalizationTest, SweepCompensationMovesThePointsOfAllButTheFirstFrame
   auto prepared = (*robot)->Prepare(late);
   ASSERT_TRUE(prepared.ok());
   EXPECT_FALSE(prepared->compensated_points_sensor.has_value());
+}
+
+// A view that counts the questions asked of the map it shows.
+class CountingView final : public registration::StaticMapView {
+ public:
+  explicit CountingView(const mapping::MultiClassMap& map) : view_(map) {}
+  std::vector<Eigen::Vector3d> StaticPoints(const Eigen::AlignedBox3d& box_map) const override {
+    ++asked_;
+    return view_.StaticPoints(box_map);
+  }
+  std::optional<Eigen::AlignedBox3d> Bounds() const override {
+    ++asked_;
+    return view_.Bounds();
+  }
+  uint64_t version() const override { return view_.version(); }
+  int asked() const { return asked_.load(); }
+
+ private:
+  MapStaticView view_;
+  mutable std::atomic<int> asked_{0};
+};
+
+// Recovery repeats registered poses: a robot found with no prior, confirmed and then tracked
+// keeps the map's answers of each frame (PreparedFrame::map_answers_to_keep); a second robot
+// given those answers (through their encoded form, as the scan log keeps them) resolves the same
+// poses bit for bit without asking its map anything, though its map is empty.
+TEST_F(MapLocalizationTest, AFrameResolvedFromKeptAnswersHasThePoseOfItsFirstResolve) {
+  const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
+  Transform3d T_odom_map = Transform3d::Identity();
+  T_odom_map.linear() = Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T_odom_map.translation() = Eigen::Vector3d(300, -40, 0);
+  auto first = RobotPipeline::Create("first", AllStatic(), {}, nullptr, Localization());
+  auto empty_map = mapping::MultiClassMap::Create({});
+  ASSERT_TRUE(first.ok() && empty_map.ok());
+  auto counting = std::make_shared<CountingView>(**empty_map);
+  MapLocalization on_empty;
+  on_empty.map = counting;
+  auto again = RobotPipeline::Create("again", AllStatic(), {}, nullptr, on_empty);
+  ASSERT_TRUE(again.ok());
+  int searched = 0, tracked = 0;
+  for (size_t i = 5; i < 20; ++i) {
+    const IngestFrame f = FrameOf((*scans_)[i], i + 1, T_odom_map * odometry[i]);
+    auto prepared = (*first)->Prepare(f);
+    ASSERT_TRUE(prepared.ok()) << prepared.status().ToString();
+    ASSERT_TRUE(prepared->map_answers_to_keep.has_value()) << i;
+    const MapAnswers& kept = *prepared->map_answers_to_keep;
+    searched += kept.found.has_value();
+    tracked += kept.tracked.has_value();
+    auto decoded = DecodeMapAnswers(EncodeMapAnswers(kept));
+    ASSERT_TRUE(decoded.ok()) << decoded.status().ToString();
+    EXPECT_TRUE(*decoded == kept) << i;
+    auto replayed = (*again)->Prepare(f, &*decoded);
+    ASSERT_TRUE(replayed.ok()) << replayed.status().ToString();
+    EXPECT_FALSE(replayed->map_answers_to_keep.has_value()) << i;
+    const FramePose& a = prepared->result.pose;
+    const FramePose& b = replayed->result.pose;
+    EXPECT_EQ(a.source, b.source) << i;
+    EXPECT_EQ(a.converged, b.converged) << i;
+    EXPECT_TRUE(a.T_map_sensor.matrix() == b.T_map_sensor.matrix()) << i;
+    EXPECT_TRUE(a.covariance_x_y_yaw == b.covariance_x_y_yaw) << i;
+    EXPECT_EQ(prepared->result.integrated, replayed->result.integrated) << i;
+  }
+  EXPECT_EQ(searched, 1);  // the search's frame; then its candidate is tracked
+  EXPECT_EQ(tracked, 14);
+  EXPECT_EQ(counting->asked(), 0);
+  EXPECT_TRUE((*first)->poses().last()->converged);
+  // Without the answers the empty map is asked, and has nothing.
+  auto asked = (*again)->Prepare(FrameOf((*scans_)[20], 21, T_odom_map * odometry[20]));
+  ASSERT_TRUE(asked.ok());
+  EXPECT_GT(counting->asked(), 0);
+  ASSERT_TRUE(asked->map_answers_to_keep.has_value());
+  ASSERT_TRUE(asked->map_answers_to_keep->tracked.has_value());
+  EXPECT_FALSE(asked->map_answers_to_keep->tracked->has_value());
+}
+
+TEST(MapAnswersTest, EveryFormRoundTripsAndACutOneIsDataLoss) {
+  RegisteredFix fix;
+  fix.T_map_sensor.translation() = Eigen::Vector3d(1.5, -2.25, 0.125);
+  fix.covariance_x_y_yaw = Eigen::Matrix3d::Identity() * 0.02;
+  fix.structure_inlier_fraction = 0.7;
+  std::vector<MapAnswers> forms(5);
+  forms[1].holds_something = false;
+  forms[2].tracked = std::optional<RegisteredFix>();
+  forms[3].tracked = fix;
+  forms[4].holds_something = true;
+  forms[4].found = fix;
+  forms[4].ambiguity = 0.8;
+  for (const MapAnswers& a : forms) {
+    const std::string bytes = EncodeMapAnswers(a);
+    auto decoded = DecodeMapAnswers(bytes);
+    ASSERT_TRUE(decoded.ok()) << decoded.status().ToString();
+    EXPECT_TRUE(*decoded == a);
+    for (size_t cut = 0; cut < bytes.size(); ++cut) {
+      EXPECT_EQ(DecodeMapAnswers(bytes.substr(0, cut)).status().code(), StatusCode::kDataLoss) << cut;
+    }
+    EXPECT_EQ(DecodeMapAnswers(bytes + "x").status().code(), StatusCode::kDataLoss);
+  }
+  EXPECT_FALSE(forms[3] == forms[2]);
 }
 
 TEST(PipelineStateTest, ARegisteredPoseRoundTrips) {

@@ -266,6 +266,41 @@ TYPED_TEST(ScanLogTest, ReleaseTrimsUpToThePositionAndPositionsContinue) {
   EXPECT_EQ(this->MustAppend("m", "r", 7, "7").position, 7u);
 }
 
+// Notes beside records (what a replay should not recompute): delivered with their records from
+// any replay start, replaced by a second put, dropped by Release with their records, and never
+// mixed between maps. An engine that keeps none delivers none and accepts the put.
+TYPED_TEST(ScanLogTest, NotesComeBackWithTheirRecordsUntilReleased) {
+  for (uint64_t s = 1; s <= 5; ++s) this->MustAppend("m", "r", s, std::to_string(s));
+  this->MustAppend("other", "r", 1, "o");
+  ASSERT_TRUE(this->log().PutNote("m", 2, "first").ok());
+  ASSERT_TRUE(this->log().PutNote("m", 2, "second").ok());
+  ASSERT_TRUE(this->log().PutNote("m", 4, std::string("a\0b", 3)).ok());
+  ASSERT_TRUE(this->log().PutNote("other", 1, "of the other map").ok());
+  EXPECT_EQ(this->log().PutNote("m", 0, "x").code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(this->log().PutNote("", 1, "x").code(), StatusCode::kInvalidArgument);
+  const auto notes_from = [&](std::string_view map, LogPosition from) {
+    std::map<LogPosition, std::string> out;
+    const Status replayed = this->log().Replay(map, from, [&](const LogRecord& r) {
+      if (!r.note.empty()) out[r.position] = std::string(r.note);
+      return true;
+    });
+    EXPECT_TRUE(replayed.ok()) << replayed.ToString();
+    return out;
+  };
+  if (!this->log().KeepsNotes()) {
+    EXPECT_TRUE(notes_from("m", 0).empty());
+    return;
+  }
+  EXPECT_EQ(notes_from("m", 0), (std::map<LogPosition, std::string>{{2, "second"}, {4, std::string("a\0b", 3)}}));
+  EXPECT_EQ(notes_from("m", 3), (std::map<LogPosition, std::string>{{4, std::string("a\0b", 3)}}));
+  EXPECT_EQ(notes_from("other", 0), (std::map<LogPosition, std::string>{{1, "of the other map"}}));
+  ASSERT_TRUE(this->log().Release("m", 2).ok());
+  EXPECT_EQ(notes_from("m", 0), (std::map<LogPosition, std::string>{{4, std::string("a\0b", 3)}}));
+  ASSERT_TRUE(this->log().Release("m", 4).ok());
+  EXPECT_TRUE(notes_from("m", 0).empty());
+  EXPECT_EQ(notes_from("other", 0).size(), 1u);
+}
+
 TYPED_TEST(ScanLogTest, BadFrameIdsAreRejectedNamingTheField) {
   StatusOr<AppendResult> r = AppendAndWait(this->log(), "", {"r", 1}, "x");
   ASSERT_FALSE(r.ok());
