@@ -32,8 +32,10 @@ PoseTracker::PoseTracker(RoadLocalization roads, MapLocalization map) : roads_(s
   if (map_.map != nullptr) map_localizer_ = std::make_unique<registration::MapLocalizer>(map_.map, map_.options);
 }
 
-StatusOr<FramePose> PoseTracker::Resolve(const IngestFrame& frame, const MapAnswers* replayed) {
+StatusOr<FramePose> PoseTracker::Resolve(const IngestFrame& frame, const MapAnswers* replayed,
+                                         const DynamicProbabilitiesPerPoint* probabilities) {
   replayed_ = replayed;
+  probabilities_ = probabilities != nullptr && frame.probabilities.empty() ? probabilities : &frame.probabilities;
   answers_ = {};
   asked_map_ = false;
   FramePose pose;
@@ -111,7 +113,7 @@ std::optional<RegisteredFix> PoseTracker::AskTrack(const IngestFrame& frame, con
   } else {
     asked_map_ = true;
     StatusOr<registration::MapRegistration> tracked =
-        map_localizer_->Track(frame.points_sensor, frame.probabilities, T_map_sensor_predicted);
+        map_localizer_->Track(frame.points_sensor, *probabilities_, T_map_sensor_predicted);
     answers_.tracked = tracked.ok() ? std::optional<RegisteredFix>(FixOf(*tracked)) : std::nullopt;
   }
   return *answers_.tracked;
@@ -142,7 +144,7 @@ std::optional<RegisteredFix> PoseTracker::AskSearch(const IngestFrame& frame, do
     // Roll and pitch from the odometry (its frame's z taken as up).
     const Eigen::Matrix3d R_odom_sensor = (frame.T_odom_base * frame.T_base_sensor).linear();
     StatusOr<registration::GlobalSearch> searched =
-        map_localizer_->Search(frame.points_sensor, frame.probabilities, R_odom_sensor, area);
+        map_localizer_->Search(frame.points_sensor, *probabilities_, R_odom_sensor, area);
     answers_.found = std::nullopt;
     answers_.ambiguity = 0.0;
     if (searched.ok() && !searched->ranked.empty()) {
@@ -543,22 +545,33 @@ StatusOr<PreparedFrame> RobotPipeline::Prepare(const IngestFrame& raw_frame, con
     previous_ = PreviousOdometry{raw_frame.T_odom_base * raw_frame.T_base_sensor, raw_frame.timestamp_s};
   }
   const IngestFrame& frame = compensated ? *compensated : raw_frame;
-  StatusOr<FramePose> pose = poses_.Resolve(frame, replayed);
-  if (!pose.ok()) return pose.status();
-  result.pose = *pose;
-  if (poses_.last_answers_asked_map()) prepared.map_answers_to_keep = poses_.last_answers();
-  if (!frame.probabilities.empty()) {
-    // Estimated on the robot: the server's estimator is skipped (its motion history does not see
-    // this frame).
-    prepared.probabilities = frame.probabilities;
-    result.probabilities_source = "robot:" + frame.probabilities_source;
-  } else {
-    dynamics::DynamicsFrame dyn{frame.points_sensor, result.pose.T_map_sensor, true, frame.timestamp_s, frame.rings};
+  const auto estimate_at = [&](const Transform3d& T_map_sensor) -> Status {
+    dynamics::DynamicsFrame dyn{frame.points_sensor, T_map_sensor, true, frame.timestamp_s, frame.rings};
     StatusOr<DynamicProbabilitiesPerPoint> probabilities = estimator_->Estimate(dyn);
     if (!probabilities.ok()) return probabilities.status();
     prepared.probabilities = std::move(*probabilities);
     result.dynamics_times = estimator_->last_stage_times();
     result.probabilities_source = estimator_->Name();
+    return Status::Ok();
+  };
+  const bool estimated_on_robot = !frame.probabilities.empty();
+  // A frame that may be registered is estimated first, at the predicted pose, so that the
+  // registration leaves its movable and moving points out (the motion prior compares scans
+  // through their poses in a fixed frame; the prediction differs from the registered pose by the
+  // registration's correction, centimetres while tracking).
+  const bool estimate_first = !estimated_on_robot && !frame.T_map_sensor && poses_.estimates_before_registration();
+  if (estimate_first) MAPSERVER_RETURN_IF_ERROR(estimate_at(poses_.PredictedMapSensor(frame)));
+  StatusOr<FramePose> pose = poses_.Resolve(frame, replayed, estimate_first ? &prepared.probabilities : nullptr);
+  if (!pose.ok()) return pose.status();
+  result.pose = *pose;
+  if (poses_.last_answers_asked_map()) prepared.map_answers_to_keep = poses_.last_answers();
+  if (estimated_on_robot) {
+    // Estimated on the robot: the server's estimator is skipped (its motion history does not see
+    // this frame).
+    prepared.probabilities = frame.probabilities;
+    result.probabilities_source = "robot:" + frame.probabilities_source;
+  } else if (!estimate_first) {
+    MAPSERVER_RETURN_IF_ERROR(estimate_at(result.pose.T_map_sensor));
   }
   if (compensated) prepared.compensated_points_sensor = std::move(compensated->points_sensor);  // read no more
   if (map_evidence_ != nullptr) result.probabilities_source += "+map";

@@ -95,6 +95,11 @@ struct MapLocalization {
   int search_every_frames = 10;
   // A GNSS fix: the search covers the square of half-side max(this, 3 sigma) around it.
   double gnss_min_radius_m = 20.0;
+  // A frame the server estimates is estimated before it is registered (at the pose the odometry
+  // predicts), so that its movable and moving points are left out of the registration as a
+  // robot's own estimate leaves them out. False: registered first with all its points, and
+  // estimated at the registered pose (for comparisons).
+  bool estimate_before_registration = true;
 };
 
 // Motion compensation of a robot's scans (registration/deskew.h), from its odometry between
@@ -160,8 +165,17 @@ class PoseTracker {
   void Restore(const PoseTrackerState& state);
   // Errors: those of the localizer and the road classifier (INVALID_ARGUMENT naming the field).
   // `replayed`: the map's answers for this frame when it was first resolved; the questions they
-  // answer are not asked of the map again (those they lack are).
-  StatusOr<FramePose> Resolve(const IngestFrame& frame, const MapAnswers* replayed = nullptr);
+  // answer are not asked of the map again (those they lack are). `probabilities`: the frame's
+  // per-point probabilities where the frame carries none (the server's estimate), for the
+  // registration to leave movable and moving points out.
+  StatusOr<FramePose> Resolve(const IngestFrame& frame, const MapAnswers* replayed = nullptr,
+                              const DynamicProbabilitiesPerPoint* probabilities = nullptr);
+  // The pose Resolve starts from before it asks the map or the road filter: the provided one,
+  // else the odometry chained from the last known pose.
+  Transform3d PredictedMapSensor(const IngestFrame& frame) const {
+    return frame.T_map_sensor ? *frame.T_map_sensor : T_map_odom_ * frame.T_odom_base * frame.T_base_sensor;
+  }
+  bool estimates_before_registration() const { return registers() && map_.estimate_before_registration; }
   // What the last Resolve asked of the map and was answered (from `replayed` or the map), and
   // whether the map itself answered any of it.
   const MapAnswers& last_answers() const { return answers_; }
@@ -198,8 +212,10 @@ class PoseTracker {
   int candidate_frames_ = 0;
   bool searched_ = false;
   int frames_since_search_ = 0;
-  // The frame being resolved: its replayed answers (null: none) and the answers it got.
+  // The frame being resolved: its replayed answers (null: none), the probabilities its
+  // registration reads and the answers it got.
   const MapAnswers* replayed_ = nullptr;
+  const DynamicProbabilitiesPerPoint* probabilities_ = nullptr;
   MapAnswers answers_;
   bool asked_map_ = false;
 };

@@ -143,6 +143,23 @@ StatusOr<std::unique_ptr<mapping::MultiClassMap>> BuildMap(const Frames& f, cons
 json EvaluateTracking(const Frames& f, const mapping::MultiClassMap& map, const LocalizeCommandOptions& o) {
   const pipeline::SweepCompensation sweep = SweepOf(o);
   pipeline::PoseTracker tracker({}, MapLocalizationOf(map, o));
+  std::unique_ptr<pipeline::RobotPipeline> robot;
+  if (!o.tracking_estimator.empty()) {
+    dynamics::DynamicsConfig dynamics;
+    dynamics.estimator = o.tracking_estimator;
+    pipeline::MapLocalization in_map = MapLocalizationOf(map, o);
+    in_map.estimate_before_registration = !o.register_before_estimate;
+    StatusOr<std::unique_ptr<pipeline::RobotPipeline>> made =
+        pipeline::RobotPipeline::Create("tracked", dynamics, {}, nullptr, std::move(in_map));
+    if (!made.ok()) return {{"error", made.status().ToString()}};
+    robot = std::move(*made);
+  }
+  const auto resolve = [&](const pipeline::IngestFrame& frame) -> StatusOr<pipeline::FramePose> {
+    if (robot == nullptr) return tracker.Resolve(frame);
+    StatusOr<pipeline::PreparedFrame> prepared = robot->Prepare(frame);
+    if (!prepared.ok()) return prepared.status();
+    return prepared->result.pose;
+  };
   std::vector<double> t_in, t_out, yaw_in, yaw_out, t_odom, yaw_odom, ms;
   std::map<std::string, size_t> sources;
   size_t failures = 0;
@@ -151,7 +168,7 @@ json EvaluateTracking(const Frames& f, const mapping::MultiClassMap& map, const 
     pipeline::IngestFrame frame = FrameAt(f, i, sweep);
     if (i == 0) frame.T_map_sensor = f.T_map_sensor[0];
     const auto start = std::chrono::steady_clock::now();
-    StatusOr<pipeline::FramePose> pose = tracker.Resolve(frame);
+    StatusOr<pipeline::FramePose> pose = resolve(frame);
     const double elapsed = Ms(start);
     if (!pose.ok()) {
       ++failures;
@@ -178,6 +195,10 @@ json EvaluateTracking(const Frames& f, const mapping::MultiClassMap& map, const 
   t_all.insert(t_all.end(), t_out.begin(), t_out.end());
   yaw_all.insert(yaw_all.end(), yaw_out.begin(), yaw_out.end());
   return {{"frames", f.scans.size() - 1},
+          {"pipeline", robot == nullptr ? json("pose tracker alone")
+                                        : json({{"estimator", o.tracking_estimator},
+                                                {"order", o.register_before_estimate ? "register, then estimate"
+                                                                                     : "estimate, then register"}})},
           {"sources", sources},
           {"errors", failures},
           {"translation_error_m", SummaryJson(Summarize(t_all))},

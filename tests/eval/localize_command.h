@@ -21,6 +21,14 @@ struct LocalizeCommandOptions {
   std::string data_dir;
   std::vector<std::string> sets;  // "NAME=DIR:FORMAT" as mapeval lidar-odometry; empty: the shared ones
   std::string estimator = "cnn";  // the first pass's dynamics estimator (DynamicsEstimatorNames)
+  // "": the tracking pass gives the frames to the pose tracker alone (no per-point
+  // probabilities); an estimator name: to the server's pipeline (RobotPipeline::Prepare) with
+  // that estimator, whose probabilities the registration reads (its ms then include the
+  // estimator's).
+  std::string tracking_estimator;
+  // With tracking_estimator: register first with every point, then estimate (the order before
+  // MapLocalization::estimate_before_registration).
+  bool register_before_estimate = false;
   int map_every = 2;
   // Both passes' scans compensated for the sweep's motion (pipeline::SweepCompensation; the KITTI
   // scans are not).

@@ -504,6 +504,11 @@ int main(int argc, char** argv) {
   lz->add_option("--data-dir", loc.data_dir, "Shared data folder")->capture_default_str();
   lz->add_option("--set", loc.sets, "A set instead of the shared ones: NAME=DIR:FORMAT as for lidar-odometry (repeatable)");
   lz->add_option("--estimator", loc.estimator, "The map pass's dynamics estimator")->capture_default_str();
+  lz->add_option("--tracking-estimator", loc.tracking_estimator,
+                 "Track through the server's pipeline with this estimator (its probabilities leave moving "
+                 "points out of the registration); default: the pose tracker alone");
+  lz->add_flag("--register-before-estimate", loc.register_before_estimate,
+               "With --tracking-estimator: register with every point first, then estimate");
   lz->add_option("--map-every", loc.map_every, "Only every n-th frame goes into the map (the others are unseen)")
       ->check(CLI::Range(1, 100))
       ->capture_default_str();

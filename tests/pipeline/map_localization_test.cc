@@ -7,7 +7,9 @@
 
 #include <atomic>
 #include <cmath>
+#include <cstdio>
 #include <memory>
+#include <random>
 
 #include "readers/labelled_scans.h"
 #include "server/core/mapping/multi_class_map.h"
@@ -259,6 +261,57 @@ TEST_F(MapLocalizationTest, AFrameResolvedFromKeptAnswersHasThePoseOfItsFirstRes
   ASSERT_TRUE(asked->map_answers_to_keep.has_value());
   ASSERT_TRUE(asked->map_answers_to_keep->tracked.has_value());
   EXPECT_FALSE(asked->map_answers_to_keep->tracked->has_value());
+}
+
+// A frame the server estimates is estimated before it is registered, so the registration leaves
+// out what the estimator calls moving. Frame 6 gets a SYNTHETIC ghost: 6000 points scattered
+// 1-6 m above the road within 30 m. The motion prior (diffseq) calls those moving where the
+// frames before saw through (about half; 3,253 when written), and the frame registers without
+// them; registered first, with every point, the ghost is structure that fits nothing, and the
+// registration does not hold (the frame falls back to odometry).
+TEST_F(MapLocalizationTest, TheServersEstimateLeavesMovingPointsOutOfTheRegistration) {
+  const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
+  dynamics::DynamicsConfig motion_only;
+  motion_only.estimator = dynamics::kDiffSeqEstimator;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> xy(-30.f, 30.f), z(-0.5f, 4.5f);
+  std::vector<PointXYZI> ghost;
+  while (ghost.size() < 6000) {
+    const float x = xy(rng), y = xy(rng);
+    if (std::abs(x) > 4.f || std::abs(y) > 4.f) ghost.push_back({x, y, z(rng), 0.3f});
+  }
+  for (const bool estimate_first : {true, false}) {
+    MapLocalization m = Localization();
+    m.estimate_before_registration = estimate_first;
+    auto robot = RobotPipeline::Create("ghost", motion_only, {}, nullptr, m);
+    ASSERT_TRUE(robot.ok());
+    for (size_t i = 0; i <= 6; ++i) {
+      IngestFrame f = FrameOf((*scans_)[i], i + 1, odometry[i]);
+      if (i == 0) f.T_map_sensor = (*scans_)[0].T_map_sensor;
+      if (i == 6) f.points_sensor.insert(f.points_sensor.end(), ghost.begin(), ghost.end());
+      auto prepared = (*robot)->Prepare(f);
+      ASSERT_TRUE(prepared.ok()) << prepared.status().ToString();
+      const FrameResult& r = prepared->result;
+      if (i == 0) continue;
+      if (i < 6 || estimate_first) {
+        EXPECT_EQ(r.pose.source, PoseSource::kRegistered) << i << (estimate_first ? " estimated first" : "");
+        EXPECT_LT(ErrorM(r.pose, i), 0.3) << i;
+      } else {
+        EXPECT_NE(r.pose.source, PoseSource::kRegistered) << "the ghost did not spoil the registration";
+      }
+      if (i == 6) {
+        size_t ghost_moving = 0;
+        for (size_t k = f.points_sensor.size() - ghost.size(); k < f.points_sensor.size(); ++k) {
+          ghost_moving += prepared->probabilities[k].p_moving > prepared->probabilities[k].p_static;
+        }
+        std::printf("estimate first %d: %zu of %zu ghost points moving, pose source %d\n", estimate_first,
+                    ghost_moving, ghost.size(), static_cast<int>(r.pose.source));
+        if (estimate_first) {
+          EXPECT_GT(ghost_moving, ghost.size() / 3);
+        }
+      }
+    }
+  }
 }
 
 TEST(MapAnswersTest, EveryFormRoundTripsAndACutOneIsDataLoss) {
