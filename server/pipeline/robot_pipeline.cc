@@ -249,8 +249,10 @@ void PoseTracker::Restore(const PoseTrackerState& state) {
   last_ = state.last;
   last_T_odom_base_ = state.last_T_odom_base;
   localizer_.reset();
-  candidate_T_map_odom_.reset();
-  searched_ = false;
+  candidate_T_map_odom_ = state.candidate_T_map_odom;
+  candidate_frames_ = state.candidate_frames;
+  searched_ = state.searched;
+  frames_since_search_ = state.frames_since_search;
 }
 
 void RobotPipeline::Restore(PipelineState state) {
@@ -271,8 +273,10 @@ void AddToSourceRuns(const std::string& source, uint64_t seq, std::vector<Source
 
 namespace {
 
-// PS2 = PS1 followed by the source runs; PS1 states (before the runs) still decode, with none.
-constexpr char kStateMagic[] = "PS2";
+// PS3 = PS2 followed by the relocalization's state; PS2 = PS1 followed by the source runs. Older
+// states still decode, without what they lack.
+constexpr char kStateMagic[] = "PS3";
+constexpr char kStateMagicWithoutRelocalization[] = "PS2";
 constexpr char kStateMagicWithoutSources[] = "PS1";
 // A run's source name is at most this long (what ScanFrame.probabilities_source allows, with
 // the "robot:" prefix, or an estimator name).
@@ -363,6 +367,11 @@ std::string EncodePipelineState(const PipelineState& state) {
     PutU64(run.last_seq, &out);
     PutU64(run.frames, &out);
   }
+  PutU64(p.candidate_T_map_odom.has_value() ? 1 : 0, &out);
+  if (p.candidate_T_map_odom) PutTransform(*p.candidate_T_map_odom, &out);
+  PutU64(static_cast<uint64_t>(std::max(0, p.candidate_frames)), &out);
+  PutU64(p.searched ? 1 : 0, &out);
+  PutU64(static_cast<uint64_t>(std::max(0, p.frames_since_search)), &out);
   return out;
 }
 
@@ -371,7 +380,8 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
     return DataLossError(std::string("pipeline state: malformed ") + what);
   };
   StateReader in(bytes);
-  const bool with_sources = in.Magic(kStateMagic);
+  const bool with_relocalization = in.Magic(kStateMagic);
+  const bool with_sources = with_relocalization || in.Magic(kStateMagicWithoutRelocalization);
   if (!with_sources && !in.Magic(kStateMagicWithoutSources)) return malformed("header (not a state of this version)");
   PipelineState state;
   uint64_t history_bytes = 0;
@@ -423,6 +433,24 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
     }
     run.source = std::string(source);
     state.sources.push_back(std::move(run));
+  }
+  if (with_relocalization) {
+    // Counts beyond this are not a tracker's (a search is retried every few frames).
+    constexpr uint64_t kMaxFrames = uint64_t{1} << 31;
+    uint64_t candidate_frames = 0, searched = 0, since_search = 0;
+    if (!in.U64(&flag) || flag > 1) return malformed("relocalization candidate flag");
+    if (flag == 1) {
+      Transform3d T;
+      if (!in.Transform(&T)) return malformed("relocalization candidate");
+      p.candidate_T_map_odom = T;
+    }
+    if (!in.U64(&candidate_frames) || candidate_frames >= kMaxFrames || !in.U64(&searched) || searched > 1 ||
+        !in.U64(&since_search) || since_search >= kMaxFrames) {
+      return malformed("relocalization counts");
+    }
+    p.candidate_frames = static_cast<int>(candidate_frames);
+    p.searched = searched == 1;
+    p.frames_since_search = static_cast<int>(since_search);
   }
   if (!in.done()) return malformed("end (trailing bytes)");
   return state;

@@ -153,12 +153,21 @@ struct PoseTrackerState {
   bool had_map_pose = false;
   std::optional<FramePose> last;
   std::optional<Transform3d> last_T_odom_base;
+  // Relocalization in the map: the last search's candidate and the frames it has held, whether
+  // a search was made and the frames since the last one.
+  std::optional<Transform3d> candidate_T_map_odom;
+  int candidate_frames = 0;
+  bool searched = false;
+  int frames_since_search = 0;
 };
 
 class PoseTracker {
  public:
   explicit PoseTracker(RoadLocalization roads = {}, MapLocalization map = {});
-  PoseTrackerState State() const { return {T_map_odom_, had_map_pose_, last_, last_T_odom_base_}; }
+  PoseTrackerState State() const {
+    return {T_map_odom_,           had_map_pose_,     last_,    last_T_odom_base_,
+            candidate_T_map_odom_, candidate_frames_, searched_, frames_since_search_};
+  }
   // Continues from `state`. The particle filter is not part of it: a robot localized on the
   // road network starts a new filter at its next frame without a pose, around the restored
   // pose chained by odometry (as after a provided pose).

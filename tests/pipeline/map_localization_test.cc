@@ -135,6 +135,37 @@ TEST_F(MapLocalizationTest, ARobotWithNoPriorIsFoundAndNotMappedBeforeItIsConfir
   EXPECT_EQ(converged_at, 5 + defaults.confirm_frames - 1);
 }
 
+// A robot restored from the state of another halfway through its relocalization (the search's
+// candidate held one frame of three) goes on as that one does: the same poses, confirmed at the
+// same frame. Restored without the candidate it would search again and be confirmed later.
+TEST_F(MapLocalizationTest, ARelocalizationGoesOnFromARestoredState) {
+  const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
+  Transform3d T_odom_map = Transform3d::Identity();
+  T_odom_map.linear() = Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T_odom_map.translation() = Eigen::Vector3d(300, -40, 0);
+  auto original = RobotPipeline::Create("r5", AllStatic(), {}, nullptr, Localization());
+  auto restored = RobotPipeline::Create("r5", AllStatic(), {}, nullptr, Localization());
+  ASSERT_TRUE(original.ok() && restored.ok());
+  const auto frame = [&](size_t i) { return FrameOf((*scans_)[i], i + 1, T_odom_map * odometry[i]); };
+  for (size_t i = 5; i <= 6; ++i) ASSERT_TRUE((*original)->Prepare(frame(i)).ok());
+  ASSERT_FALSE((*original)->poses().last()->converged);
+  auto state = DecodePipelineState(EncodePipelineState((*original)->State()));
+  ASSERT_TRUE(state.ok()) << state.status().ToString();
+  EXPECT_TRUE(state->poses.candidate_T_map_odom.has_value());
+  EXPECT_EQ(state->poses.candidate_frames, 2);
+  (*restored)->Restore(std::move(*state));
+  for (size_t i = 7; i <= 9; ++i) {
+    auto a = (*original)->Prepare(frame(i));
+    auto b = (*restored)->Prepare(frame(i));
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(a->result.pose.converged, b->result.pose.converged) << i;
+    EXPECT_TRUE(a->result.pose.T_map_sensor.isApprox(b->result.pose.T_map_sensor, 1e-9)) << i;
+    if (i == 7) {
+      EXPECT_TRUE(b->result.pose.converged);
+    }
+  }
+}
+
 TEST_F(MapLocalizationTest, ARobotOnAnEmptyMapMapsInItsOdometryFrameAndIsTrackedInIt) {
   auto map = mapping::MultiClassMap::Create({});
   ASSERT_TRUE(map.ok());

@@ -265,8 +265,15 @@ TEST(RobotPipelineTest, AMalformedStateIsDataLossNotACrash) {
   EXPECT_EQ(DecodePipelineState(bytes + "x").status().code(), StatusCode::kDataLoss);
   EXPECT_EQ(DecodePipelineState(bytes.substr(0, bytes.size() - 1)).status().code(), StatusCode::kDataLoss);
   EXPECT_EQ(dynamics::DecodeEstimatorHistory("EH1").status().code(), StatusCode::kDataLoss);
-  // A state of the version before the source runs (PS1: no run count at the end) still decodes.
-  std::string before_runs = bytes.substr(0, bytes.size() - 8);
+  // States of the versions before the relocalization's state (PS2: without the 32 bytes of
+  // a state with no candidate at the end) and before the source runs (PS1: nor the run count)
+  // still decode.
+  std::string before_relocalization = bytes.substr(0, bytes.size() - 32);
+  before_relocalization[2] = '2';
+  auto ps2 = DecodePipelineState(before_relocalization);
+  ASSERT_TRUE(ps2.ok()) << ps2.status().ToString();
+  EXPECT_FALSE(ps2->poses.searched);
+  std::string before_runs = bytes.substr(0, bytes.size() - 40);
   before_runs[2] = '1';
   auto old = DecodePipelineState(before_runs);
   ASSERT_TRUE(old.ok()) << old.status().ToString();
