@@ -64,7 +64,7 @@ StatusOr<FramePose> PoseTracker::Resolve(const IngestFrame& frame, const MapAnsw
         last_T_odom_base_.reset();
       }
     } else if (localizes()) {
-      StatusOr<FramePose> localized = Localize(frame, pose.T_map_base);
+      StatusOr<FramePose> localized = AskRoads(frame, pose.T_map_base);
       if (!localized.ok()) return localized.status();
       pose = *localized;
       // Odometry continues from the localized pose.
@@ -154,6 +154,21 @@ std::optional<RegisteredFix> PoseTracker::AskSearch(const IngestFrame& frame, do
   }
   *ambiguity = answers_.ambiguity;
   return *answers_.found;
+}
+
+StatusOr<FramePose> PoseTracker::AskRoads(const IngestFrame& frame, const Transform3d& T_map_base_odometry) {
+  if (replayed_ != nullptr && replayed_->localized) {
+    // The filter's answer of the first run; the filter itself is not run (a live frame after the
+    // replay starts a new one, as after a restore).
+    answers_.localized = *replayed_->localized;
+    localizer_.reset();
+    last_T_odom_base_ = frame.T_odom_base;
+    return *answers_.localized;
+  }
+  asked_map_ = true;
+  StatusOr<FramePose> localized = Localize(frame, T_map_base_odometry);
+  if (localized.ok()) answers_.localized = *localized;
+  return localized;
 }
 
 std::optional<FramePose> PoseTracker::TrackInMap(const IngestFrame& frame, const Transform3d& T_map_base_predicted) {
@@ -466,7 +481,10 @@ constexpr uint64_t kAskedTrack = 1u << 2;
 constexpr uint64_t kTrackHeld = 1u << 3;
 constexpr uint64_t kAskedSearch = 1u << 4;
 constexpr uint64_t kSearchFound = 1u << 5;
-constexpr uint64_t kAllAnswerFlags = (1u << 6) - 1;
+constexpr uint64_t kLocalized = 1u << 6;
+constexpr uint64_t kLocalizedConverged = 1u << 7;
+constexpr uint64_t kLocalizedCovariance = 1u << 8;
+constexpr uint64_t kAllAnswerFlags = (1u << 9) - 1;
 
 void PutFix(const RegisteredFix& fix, std::string* out) {
   PutTransform(fix.T_map_sensor, out);
@@ -496,8 +514,13 @@ bool SameFix(const std::optional<std::optional<RegisteredFix>>& a, const std::op
 }  // namespace
 
 bool MapAnswers::operator==(const MapAnswers& other) const {
+  const auto same_pose = [](const std::optional<FramePose>& a, const std::optional<FramePose>& b) {
+    if (a.has_value() != b.has_value()) return false;
+    return !a || (a->T_map_base.matrix() == b->T_map_base.matrix() && a->source == b->source &&
+                  a->converged == b->converged && a->covariance_x_y_yaw == b->covariance_x_y_yaw);
+  };
   return holds_something == other.holds_something && SameFix(tracked, other.tracked) && SameFix(found, other.found) &&
-         ambiguity == other.ambiguity;
+         ambiguity == other.ambiguity && same_pose(localized, other.localized);
 }
 
 std::string EncodeMapAnswers(const MapAnswers& a) {
@@ -506,11 +529,21 @@ std::string EncodeMapAnswers(const MapAnswers& a) {
   if (a.holds_something) flags |= kAskedBounds | (*a.holds_something ? kHoldsSomething : uint64_t{0});
   if (a.tracked) flags |= kAskedTrack | (a.tracked->has_value() ? kTrackHeld : uint64_t{0});
   if (a.found) flags |= kAskedSearch | (a.found->has_value() ? kSearchFound : uint64_t{0});
+  if (a.localized) {
+    flags |= kLocalized | (a.localized->converged ? kLocalizedConverged : uint64_t{0}) |
+             (a.localized->covariance_x_y_yaw ? kLocalizedCovariance : uint64_t{0});
+  }
   PutU64(flags, &out);
   if (a.tracked && *a.tracked) PutFix(**a.tracked, &out);
   if (a.found) {
     if (*a.found) PutFix(**a.found, &out);
     PutF64(a.ambiguity, &out);
+  }
+  if (a.localized) {
+    PutTransform(a.localized->T_map_base, &out);
+    if (a.localized->covariance_x_y_yaw) {
+      for (int i = 0; i < 9; ++i) PutF64((*a.localized->covariance_x_y_yaw)(i / 3, i % 3), &out);
+    }
   }
   return out;
 }
@@ -539,6 +572,22 @@ StatusOr<MapAnswers> DecodeMapAnswers(std::string_view bytes) {
       *a.found = fix;
     }
     if (!in.F64(&a.ambiguity)) return malformed("search's ambiguity");
+  }
+  if ((flags & kLocalized) != 0) {
+    FramePose pose;
+    pose.source = PoseSource::kLocalized;
+    pose.converged = (flags & kLocalizedConverged) != 0;
+    if (!in.Transform(&pose.T_map_base)) return malformed("road filter's pose");
+    if ((flags & kLocalizedCovariance) != 0) {
+      Eigen::Matrix3d c;
+      for (int i = 0; i < 9; ++i) {
+        if (!in.F64(&c(i / 3, i % 3))) return malformed("road filter's covariance");
+      }
+      pose.covariance_x_y_yaw = c;
+    }
+    a.localized = pose;
+  } else if ((flags & (kLocalizedConverged | kLocalizedCovariance)) != 0) {
+    return malformed("flags");
   }
   if (!in.done()) return malformed("end (trailing bytes)");
   return a;

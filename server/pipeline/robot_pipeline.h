@@ -44,18 +44,22 @@ struct RegisteredFix {
   double structure_inlier_fraction = 0.0;
 };
 
-// What a frame's pose took from the map it was registered against. Registration reads a map
+// What a frame's pose took from state that a replay cannot rebuild. Registration reads a map
 // that other frames are being integrated into at the same moment (the next frame is prepared
 // while this one is integrated), so the same frame registers a little differently a moment
-// later. The ingest hub keeps these answers beside the frame in the scan log (ScanLog::PutNote),
-// and a replay after a restart resolves each frame from them: the pose it had, and so the map it
-// made. Each field is set when the tracker asked that question of the map for the frame.
+// later; the road filter's particles are not part of a robot's checkpoint (a restored robot
+// starts a new filter). The ingest hub keeps these answers beside the frame in the scan log
+// (ScanLog::PutNote), and a replay after a restart resolves each frame from them: the pose it
+// had, and so the map it made. Each field is set when the tracker asked that question for the
+// frame.
 struct MapAnswers {
   std::optional<bool> holds_something;              // the map's Bounds: whether it held anything
   std::optional<std::optional<RegisteredFix>> tracked;  // Track: its fix, or nullopt when it did not hold
   std::optional<std::optional<RegisteredFix>> found;    // Search: its best candidate, or none
   double ambiguity = 0.0;                            // of the search (GlobalSearch::ambiguity)
-  bool empty() const { return !holds_something && !tracked && !found; }
+  // The road filter's pose (PoseSource kLocalized, with its covariance and converged flag).
+  std::optional<FramePose> localized;
+  bool empty() const { return !holds_something && !tracked && !found && !localized; }
   bool operator==(const MapAnswers&) const;
 };
 // A versioned binary form, and back (DATA_LOSS naming what is malformed).
@@ -145,8 +149,9 @@ bool CompensateSweep(const SweepCompensation& compensation, const std::optional<
 // GNSS fix when it has one), and its pose is kRegistered but not converged until the search's
 // candidate has held confirm_frames frames; a robot on a map that holds nothing (and has no
 // roads) maps in its odometry frame, and is then tracked in it.
-// Deterministic (seeded by the first localized frame's seq), so recovery replays the same poses
-// as long as the replay starts at the same frame.
+// The road filter is deterministic (seeded by the first localized frame's seq), but its particles
+// are not in the checkpoint, and registration reads a map that is being integrated into: a replay
+// takes both answers from those kept beside each frame (MapAnswers), so it repeats the poses.
 // What a PoseTracker carries from frame to frame, but its particle filter.
 struct PoseTrackerState {
   Transform3d T_map_odom = Transform3d::Identity();
@@ -203,6 +208,7 @@ class PoseTracker {
   std::optional<RegisteredFix> AskTrack(const IngestFrame& frame, const Transform3d& T_map_sensor_predicted);
   bool AskHoldsSomething();
   std::optional<RegisteredFix> AskSearch(const IngestFrame& frame, double* ambiguity);
+  StatusOr<FramePose> AskRoads(const IngestFrame& frame, const Transform3d& T_map_base_odometry);
   // Whether the robot's map pose is known (registration may track it).
   bool KnowsMapPose() const {
     return had_map_pose_ || (last_ && last_->source == PoseSource::kLocalized && last_->converged);

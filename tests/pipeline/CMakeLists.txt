@@ -1,2 +1,4 @@
 mapserver_test(pipeline_test SOURCES ingest_frame_test.cc robot_pipeline_test.cc map_localization_test.cc
   LIBS mapserver_pipeline mapserver_readers)
+mapserver_test(road_replay_test SOURCES road_replay_test.cc LIBS mapserver_pipeline mapserver_client mapserver_readers)
+target_compile_definitions(road_replay_test PRIVATE MAPSERVER_MODEL_DIR="${MAPSERVER_MODEL_DIR}")

@@ -350,13 +350,21 @@ TEST(MapAnswersTest, EveryFormRoundTripsAndACutOneIsDataLoss) {
   fix.T_map_sensor.translation() = Eigen::Vector3d(1.5, -2.25, 0.125);
   fix.covariance_x_y_yaw = Eigen::Matrix3d::Identity() * 0.02;
   fix.structure_inlier_fraction = 0.7;
-  std::vector<MapAnswers> forms(5);
+  std::vector<MapAnswers> forms(7);
   forms[1].holds_something = false;
   forms[2].tracked = std::optional<RegisteredFix>();
   forms[3].tracked = fix;
   forms[4].holds_something = true;
   forms[4].found = fix;
   forms[4].ambiguity = 0.8;
+  FramePose localized;
+  localized.source = PoseSource::kLocalized;
+  localized.T_map_base.translation() = Eigen::Vector3d(10.0, 20.0, 0.5);
+  localized.converged = true;
+  forms[5].localized = localized;
+  localized.covariance_x_y_yaw = Eigen::Matrix3d::Identity() * 4.0;
+  localized.converged = false;
+  forms[6].localized = localized;
   for (const MapAnswers& a : forms) {
     const std::string bytes = EncodeMapAnswers(a);
     auto decoded = DecodeMapAnswers(bytes);
@@ -368,6 +376,7 @@ TEST(MapAnswersTest, EveryFormRoundTripsAndACutOneIsDataLoss) {
     EXPECT_EQ(DecodeMapAnswers(bytes + "x").status().code(), StatusCode::kDataLoss);
   }
   EXPECT_FALSE(forms[3] == forms[2]);
+  EXPECT_FALSE(forms[5] == forms[6]);
 }
 
 TEST(PipelineStateTest, ARegisteredPoseRoundTrips) {
