@@ -317,9 +317,17 @@ class RocksScanLog final : public ScanLog {
     MAPSERVER_RETURN_IF_ERROR(db_.Map(it->status(), "release"));
     const std::string end = upto_position == UINT64_MAX ? PrefixSuccessor(prefix) : LogKey(map_id, upto_position + 1);
     MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.log, LogKey(map_id, 0), end), "release"));
-    const std::string note_end = upto_position == UINT64_MAX ? PrefixSuccessor(MetaKey(kMetaNote, map_id))
+    // The notes up to the position, where there are any (most maps have none: a range
+    // tombstone per release would pile up in the meta family for nothing).
+    const std::string note_prefix = MetaKey(kMetaNote, map_id);
+    const std::string note_end = upto_position == UINT64_MAX ? PrefixSuccessor(note_prefix)
                                                              : NoteKey(map_id, upto_position + 1);
-    MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.meta, NoteKey(map_id, 0), note_end), "release"));
+    std::unique_ptr<rocksdb::Iterator> notes(db_.db().NewIterator(rocksdb::ReadOptions(), db_.meta));
+    notes->Seek(note_prefix);
+    if (notes->Valid() && notes->key().compare(note_end) < 0) {
+      MAPSERVER_RETURN_IF_ERROR(db_.Map(batch.DeleteRange(db_.meta, NoteKey(map_id, 0), note_end), "release"));
+    }
+    MAPSERVER_RETURN_IF_ERROR(db_.Map(notes->status(), "release"));
     return db_.Write(batch, /*sync=*/false, "release");
   }
 
