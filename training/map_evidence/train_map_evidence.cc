@@ -18,6 +18,7 @@
 
 #include "readers/labelled_scans.h"
 #include "server/core/dynamics/estimators.h"
+#include "training/cnn/cnn_dataset.h"
 #include "training/map_evidence/map_evidence_fit.h"
 
 namespace mapserver::training {
@@ -38,7 +39,10 @@ struct Options {
   // re-calibrate the estimator instead of weighing the map, which did not carry over to the
   // test scans (docs/benchmarks.md, "Map-aware motion evidence").
   std::vector<std::string> fixed_zero{"known", "rich_static", "rich_hits"};
-  std::string out = std::string(MAPSERVER_MODEL_DIR) + "/dynamics/map_evidence.json";
+  // 32 or 16: the scans DERIVED from the HDL-64 by keeping every 2nd / 4th ring, estimated with
+  // a range image of one row per beam (as mapeval dynamics --beams scores them).
+  int beams = 64;
+  std::string out;  // default: models/dynamics/map_evidence.json, map_evidence_<beams>rows.json below 64
 };
 
 int Fail(const Status& s) {
@@ -61,12 +65,19 @@ int Run(const Options& o) {
   k.remove_ground = false;
   auto scans = readers::LoadKittiTracking(o.data_dir, k);
   if (!scans.ok()) return Fail(scans.status());
+  const StatusOr<int> rows_per_beam = dynamics::Hdl64RowsPerBeam(o.beams);
+  if (!rows_per_beam.ok()) return Fail(rows_per_beam.status());
+  if (*rows_per_beam > 1) {
+    const dynamics::RangeImageConfig hdl64;
+    for (readers::LabelledScan& s : *scans) s = KeepEveryNthRing(s, *rows_per_beam, hdl64);
+  }
   if (static_cast<int>(scans->size()) <= o.first_fit_scan) {
     return Fail(InvalidArgumentError("first-fit-scan: the drive has only " + std::to_string(scans->size()) + " scans"));
   }
   dynamics::DynamicsConfig dc;
   dc.estimator = o.estimator;
   dc.model_dir = o.model_dir;
+  dc.image.height = o.beams;
   auto estimator = dynamics::MakeDynamicsEstimator(dc);
   if (!estimator.ok()) return Fail(estimator.status());
   mapping::MapConfig mc;
@@ -163,7 +174,14 @@ int main(int argc, char** argv) {
   app.add_option("--free-radius", o.free_radius_cells, "Cells around a point that must be free too (0..3)")
       ->check(CLI::Range(0, 3));
   app.add_option("--fixed-zero", o.fixed_zero, "Features whose weights stay 0 (default: known rich_static rich_hits)");
-  app.add_option("--out", o.out, "Model file to write");
+  app.add_option("--beams", o.beams, "64, or 32 / 16: fit on scans derived by keeping every 2nd / 4th ring")
+      ->capture_default_str();
+  app.add_option("--out", o.out, "Model file to write (default: models/dynamics/map_evidence.json, "
+                                 "map_evidence_<beams>rows.json for fewer beams)");
   CLI11_PARSE(app, argc, argv);
+  if (o.out.empty()) {
+    o.out = std::string(MAPSERVER_MODEL_DIR) + "/dynamics/" +
+            (o.beams == 64 ? std::string("map_evidence.json") : "map_evidence_" + std::to_string(o.beams) + "rows.json");
+  }
   return mapserver::training::Run(o);
 }
