@@ -344,6 +344,12 @@ class StateReader {
     at_ += magic.size();
     return true;
   }
+  bool Matrix3(Eigen::Matrix3d* m) {
+    for (int i = 0; i < 9; ++i) {
+      if (!F64(&(*m)(i / 3, i % 3))) return false;
+    }
+    return true;
+  }
   bool done() const { return at_ == bytes_.size(); }
 
  private:
@@ -351,7 +357,49 @@ class StateReader {
   size_t at_ = 0;
 };
 
+void PutMatrix3(const Eigen::Matrix3d& m, std::string* out) {
+  for (int i = 0; i < 9; ++i) PutF64(m(i / 3, i % 3), out);
+}
+
+void PutFramePose(const FramePose& pose, std::string* out) {
+  PutTransform(pose.T_map_base, out);
+  PutTransform(pose.T_map_sensor, out);
+  PutU64(static_cast<uint64_t>(pose.source), out);
+  PutU64(pose.covariance_x_y_yaw.has_value() ? 1 : 0, out);
+  if (pose.covariance_x_y_yaw) PutMatrix3(*pose.covariance_x_y_yaw, out);
+  PutU64(pose.converged ? 1 : 0, out);
+}
+
+// False when the bytes are no FramePose.
+bool ReadFramePose(StateReader& in, FramePose* pose) {
+  uint64_t source = 0, has_covariance = 0, converged = 0;
+  if (!in.Transform(&pose->T_map_base) || !in.Transform(&pose->T_map_sensor) || !in.U64(&source) || source > 3 ||
+      !in.U64(&has_covariance) || has_covariance > 1) {
+    return false;
+  }
+  pose->source = static_cast<PoseSource>(source);
+  pose->covariance_x_y_yaw.reset();
+  if (has_covariance == 1) {
+    Eigen::Matrix3d c;
+    if (!in.Matrix3(&c)) return false;
+    pose->covariance_x_y_yaw = c;
+  }
+  if (!in.U64(&converged) || converged > 1) return false;
+  pose->converged = converged == 1;
+  return true;
+}
+
 }  // namespace
+
+bool FramePose::operator==(const FramePose& other) const {
+  return T_map_base.matrix() == other.T_map_base.matrix() && T_map_sensor.matrix() == other.T_map_sensor.matrix() &&
+         source == other.source && covariance_x_y_yaw == other.covariance_x_y_yaw && converged == other.converged;
+}
+
+bool RegisteredFix::operator==(const RegisteredFix& other) const {
+  return T_map_sensor.matrix() == other.T_map_sensor.matrix() && covariance_x_y_yaw == other.covariance_x_y_yaw &&
+         structure_inlier_fraction == other.structure_inlier_fraction;
+}
 
 std::string EncodePipelineState(const PipelineState& state) {
   std::string out = kStateMagic;
@@ -362,16 +410,7 @@ std::string EncodePipelineState(const PipelineState& state) {
   PutTransform(p.T_map_odom, &out);
   PutU64(p.had_map_pose ? 1 : 0, &out);
   PutU64(p.last.has_value() ? 1 : 0, &out);
-  if (p.last) {
-    PutTransform(p.last->T_map_base, &out);
-    PutTransform(p.last->T_map_sensor, &out);
-    PutU64(static_cast<uint64_t>(p.last->source), &out);
-    PutU64(p.last->covariance_x_y_yaw.has_value() ? 1 : 0, &out);
-    if (p.last->covariance_x_y_yaw) {
-      for (int i = 0; i < 9; ++i) PutF64((*p.last->covariance_x_y_yaw)(i / 3, i % 3), &out);
-    }
-    PutU64(p.last->converged ? 1 : 0, &out);
-  }
+  if (p.last) PutFramePose(*p.last, &out);
   PutU64(p.last_T_odom_base.has_value() ? 1 : 0, &out);
   if (p.last_T_odom_base) PutTransform(*p.last_T_odom_base, &out);
   PutU64(state.sources.size(), &out);
@@ -412,21 +451,7 @@ StatusOr<PipelineState> DecodePipelineState(std::string_view bytes) {
   if (!in.U64(&flag) || flag > 1) return malformed("last pose flag");
   if (flag == 1) {
     FramePose pose;
-    uint64_t source = 0, has_covariance = 0, converged = 0;
-    if (!in.Transform(&pose.T_map_base) || !in.Transform(&pose.T_map_sensor) || !in.U64(&source) || source > 3 ||
-        !in.U64(&has_covariance) || has_covariance > 1) {
-      return malformed("last pose");
-    }
-    pose.source = static_cast<PoseSource>(source);
-    if (has_covariance == 1) {
-      Eigen::Matrix3d c;
-      for (int i = 0; i < 9; ++i) {
-        if (!in.F64(&c(i / 3, i % 3))) return malformed("last pose covariance");
-      }
-      pose.covariance_x_y_yaw = c;
-    }
-    if (!in.U64(&converged) || converged > 1) return malformed("last pose");
-    pose.converged = converged == 1;
+    if (!ReadFramePose(in, &pose)) return malformed("last pose");
     p.last = pose;
   }
   if (!in.U64(&flag) || flag > 1) return malformed("odometry flag");
@@ -482,46 +507,20 @@ constexpr uint64_t kTrackHeld = 1u << 3;
 constexpr uint64_t kAskedSearch = 1u << 4;
 constexpr uint64_t kSearchFound = 1u << 5;
 constexpr uint64_t kLocalized = 1u << 6;
-constexpr uint64_t kLocalizedConverged = 1u << 7;
-constexpr uint64_t kLocalizedCovariance = 1u << 8;
-constexpr uint64_t kAllAnswerFlags = (1u << 9) - 1;
+constexpr uint64_t kAllAnswerFlags = (1u << 7) - 1;
 
 void PutFix(const RegisteredFix& fix, std::string* out) {
   PutTransform(fix.T_map_sensor, out);
-  for (int i = 0; i < 9; ++i) PutF64(fix.covariance_x_y_yaw(i / 3, i % 3), out);
+  PutMatrix3(fix.covariance_x_y_yaw, out);
   PutF64(fix.structure_inlier_fraction, out);
 }
 
 bool ReadFix(StateReader& in, RegisteredFix* fix) {
-  if (!in.Transform(&fix->T_map_sensor)) return false;
-  for (int i = 0; i < 9; ++i) {
-    if (!in.F64(&fix->covariance_x_y_yaw(i / 3, i % 3))) return false;
-  }
-  return in.F64(&fix->structure_inlier_fraction);
-}
-
-bool SameFix(const std::optional<std::optional<RegisteredFix>>& a, const std::optional<std::optional<RegisteredFix>>& b) {
-  if (a.has_value() != b.has_value()) return false;
-  if (!a) return true;
-  if (a->has_value() != b->has_value()) return false;
-  if (!a->has_value()) return true;
-  const RegisteredFix& x = **a;
-  const RegisteredFix& y = **b;
-  return x.T_map_sensor.matrix() == y.T_map_sensor.matrix() && x.covariance_x_y_yaw == y.covariance_x_y_yaw &&
-         x.structure_inlier_fraction == y.structure_inlier_fraction;
+  return in.Transform(&fix->T_map_sensor) && in.Matrix3(&fix->covariance_x_y_yaw) &&
+         in.F64(&fix->structure_inlier_fraction);
 }
 
 }  // namespace
-
-bool MapAnswers::operator==(const MapAnswers& other) const {
-  const auto same_pose = [](const std::optional<FramePose>& a, const std::optional<FramePose>& b) {
-    if (a.has_value() != b.has_value()) return false;
-    return !a || (a->T_map_base.matrix() == b->T_map_base.matrix() && a->source == b->source &&
-                  a->converged == b->converged && a->covariance_x_y_yaw == b->covariance_x_y_yaw);
-  };
-  return holds_something == other.holds_something && SameFix(tracked, other.tracked) && SameFix(found, other.found) &&
-         ambiguity == other.ambiguity && same_pose(localized, other.localized);
-}
 
 std::string EncodeMapAnswers(const MapAnswers& a) {
   std::string out = kAnswersMagic;
@@ -529,22 +528,14 @@ std::string EncodeMapAnswers(const MapAnswers& a) {
   if (a.holds_something) flags |= kAskedBounds | (*a.holds_something ? kHoldsSomething : uint64_t{0});
   if (a.tracked) flags |= kAskedTrack | (a.tracked->has_value() ? kTrackHeld : uint64_t{0});
   if (a.found) flags |= kAskedSearch | (a.found->has_value() ? kSearchFound : uint64_t{0});
-  if (a.localized) {
-    flags |= kLocalized | (a.localized->converged ? kLocalizedConverged : uint64_t{0}) |
-             (a.localized->covariance_x_y_yaw ? kLocalizedCovariance : uint64_t{0});
-  }
+  if (a.localized) flags |= kLocalized;
   PutU64(flags, &out);
   if (a.tracked && *a.tracked) PutFix(**a.tracked, &out);
   if (a.found) {
     if (*a.found) PutFix(**a.found, &out);
     PutF64(a.ambiguity, &out);
   }
-  if (a.localized) {
-    PutTransform(a.localized->T_map_base, &out);
-    if (a.localized->covariance_x_y_yaw) {
-      for (int i = 0; i < 9; ++i) PutF64((*a.localized->covariance_x_y_yaw)(i / 3, i % 3), &out);
-    }
-  }
+  if (a.localized) PutFramePose(*a.localized, &out);
   return out;
 }
 
@@ -575,19 +566,8 @@ StatusOr<MapAnswers> DecodeMapAnswers(std::string_view bytes) {
   }
   if ((flags & kLocalized) != 0) {
     FramePose pose;
-    pose.source = PoseSource::kLocalized;
-    pose.converged = (flags & kLocalizedConverged) != 0;
-    if (!in.Transform(&pose.T_map_base)) return malformed("road filter's pose");
-    if ((flags & kLocalizedCovariance) != 0) {
-      Eigen::Matrix3d c;
-      for (int i = 0; i < 9; ++i) {
-        if (!in.F64(&c(i / 3, i % 3))) return malformed("road filter's covariance");
-      }
-      pose.covariance_x_y_yaw = c;
-    }
+    if (!ReadFramePose(in, &pose) || pose.source != PoseSource::kLocalized) return malformed("road filter's pose");
     a.localized = pose;
-  } else if ((flags & (kLocalizedConverged | kLocalizedCovariance)) != 0) {
-    return malformed("flags");
   }
   if (!in.done()) return malformed("end (trailing bytes)");
   return a;

@@ -35,6 +35,7 @@ struct FramePose {
   // (the relocalization) has converged.
   std::optional<Eigen::Matrix3d> covariance_x_y_yaw;
   bool converged = true;
+  bool operator==(const FramePose&) const;  // every field, bit for bit
 };
 
 // A registration's outcome as the pose tracker uses it.
@@ -42,6 +43,7 @@ struct RegisteredFix {
   Transform3d T_map_sensor = Transform3d::Identity();
   Eigen::Matrix3d covariance_x_y_yaw = Eigen::Matrix3d::Zero();  // of T_map_base's x, y, yaw
   double structure_inlier_fraction = 0.0;
+  bool operator==(const RegisteredFix&) const;  // every field, bit for bit
 };
 
 // What a frame's pose took from state that a replay cannot rebuild. Registration reads a map
@@ -60,7 +62,7 @@ struct MapAnswers {
   // The road filter's pose (PoseSource kLocalized, with its covariance and converged flag).
   std::optional<FramePose> localized;
   bool empty() const { return !holds_something && !tracked && !found && !localized; }
-  bool operator==(const MapAnswers&) const;
+  bool operator==(const MapAnswers&) const = default;
 };
 // A versioned binary form, and back (DATA_LOSS naming what is malformed).
 std::string EncodeMapAnswers(const MapAnswers& answers);

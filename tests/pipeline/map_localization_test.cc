@@ -45,6 +45,14 @@ IngestFrame FrameOf(const readers::LabelledScan& s, uint64_t seq, const Transfor
   return f;
 }
 
+// The map frame in the odometry frame of a robot with no prior: anywhere, shifted and turned away.
+Transform3d OdometryFrameElsewhere() {
+  Transform3d T_odom_map = Transform3d::Identity();
+  T_odom_map.linear() = Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T_odom_map.translation() = Eigen::Vector3d(300, -40, 0);
+  return T_odom_map;
+}
+
 dynamics::DynamicsConfig AllStatic() {
   dynamics::DynamicsConfig c;
   c.estimator = dynamics::kAllStaticEstimator;
@@ -112,10 +120,7 @@ TEST_F(MapLocalizationTest, ARobotThatGavePosesIsTrackedInTheMapDespiteDrift) {
 
 TEST_F(MapLocalizationTest, ARobotWithNoPriorIsFoundAndNotMappedBeforeItIsConfirmed) {
   const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
-  // Its odometry frame is anywhere: shifted and turned away from the map's.
-  Transform3d T_odom_map = Transform3d::Identity();
-  T_odom_map.linear() = Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-  T_odom_map.translation() = Eigen::Vector3d(300, -40, 0);
+  const Transform3d T_odom_map = OdometryFrameElsewhere();
   auto robot = RobotPipeline::Create("r2", AllStatic(), {}, nullptr, Localization());
   ASSERT_TRUE(robot.ok());
   const MapLocalization defaults;
@@ -140,9 +145,7 @@ TEST_F(MapLocalizationTest, ARobotWithNoPriorIsFoundAndNotMappedBeforeItIsConfir
 // same frame. Restored without the candidate it would search again and be confirmed later.
 TEST_F(MapLocalizationTest, ARelocalizationGoesOnFromARestoredState) {
   const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
-  Transform3d T_odom_map = Transform3d::Identity();
-  T_odom_map.linear() = Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-  T_odom_map.translation() = Eigen::Vector3d(300, -40, 0);
+  const Transform3d T_odom_map = OdometryFrameElsewhere();
   auto original = RobotPipeline::Create("r5", AllStatic(), {}, nullptr, Localization());
   auto restored = RobotPipeline::Create("r5", AllStatic(), {}, nullptr, Localization());
   ASSERT_TRUE(original.ok() && restored.ok());
@@ -247,9 +250,7 @@ class CountingView final : public registration::StaticMapView {
 // poses bit for bit without asking its map anything, though its map is empty.
 TEST_F(MapLocalizationTest, AFrameResolvedFromKeptAnswersHasThePoseOfItsFirstResolve) {
   const std::vector<Transform3d> odometry = DriftingOdometry(*scans_);
-  Transform3d T_odom_map = Transform3d::Identity();
-  T_odom_map.linear() = Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-  T_odom_map.translation() = Eigen::Vector3d(300, -40, 0);
+  const Transform3d T_odom_map = OdometryFrameElsewhere();
   auto first = RobotPipeline::Create("first", AllStatic(), {}, nullptr, Localization());
   auto empty_map = mapping::MultiClassMap::Create({});
   ASSERT_TRUE(first.ok() && empty_map.ok());
